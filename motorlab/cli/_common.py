@@ -5,6 +5,54 @@ from __future__ import annotations
 from contextlib import contextmanager
 
 import typer
+from typer.core import TyperCommand
+
+#: The one typer style of every command and group: help text printed literally (no console
+#: markup, so ``A:B:STEP`` stays as written and option types show as words), no local
+#: variables in tracebacks (they can hold participant data).
+TYPER_STYLE = {
+    "no_args_is_help": True,
+    "rich_markup_mode": None,
+    "pretty_exceptions_show_locals": False,
+}
+
+
+class Command(TyperCommand):
+    """A command whose help names positional arguments by their word (``FILE``, ``FOLDER``).
+
+    typer shows an argument as ``{name}`` in the usage line and adds its Python type
+    (``<path>``); options already show their ``metavar``.  Register every command with
+    ``cls=Command`` so that all of them read the same way.
+    """
+
+    def collect_usage_pieces(self, ctx) -> list[str]:
+        pieces = [self.options_metavar] if self.options_metavar else []
+        for param in self.get_params(ctx):
+            if param.param_type_name == "argument":
+                pieces.append(_argument_word(param))
+            else:
+                pieces.extend(param.get_usage_pieces(ctx))
+        return pieces
+
+    def format_options(self, ctx, formatter) -> None:
+        params = [p for p in self.get_params(ctx) if not p.hidden]
+        arguments = [
+            (_argument_word(p), p.help or "") for p in params if p.param_type_name == "argument"
+        ]
+        options = [p.get_help_record(ctx) for p in params if p.param_type_name == "option"]
+        if arguments:
+            with formatter.section("Arguments"):
+                formatter.write_dl(arguments)
+        if options:
+            with formatter.section("Options"):
+                formatter.write_dl([record for record in options if record is not None])
+
+
+def _argument_word(param) -> str:
+    word = param.metavar or param.name.upper()
+    if param.nargs != 1:
+        word += "..."
+    return word if param.required else f"[{word}]"
 
 
 def not_available(name: str) -> None:

@@ -10,23 +10,38 @@ from motorlab.cli._common import progress_bar
 
 
 def analyze(
-    study: Path = typer.Argument(..., help="Study folder.", show_default=False),
-    out: Path = typer.Option(..., "--out", "-o", help="Results folder (created)."),
+    study: Path = typer.Argument(..., metavar="FOLDER", help="Study folder.", show_default=False),
+    out: Path = typer.Option(
+        ..., "--out", "-o", metavar="FOLDER", help="Results folder (created)."
+    ),
     estimator: str = typer.Option(
-        "spectrogram,hilbert", "--estimator", help="Frequency trackers, comma separated."
+        "spectrogram,hilbert",
+        "--estimator",
+        metavar="LIST",
+        help="Frequency trackers, comma separated.",
     ),
     jobs: int | None = typer.Option(
-        None, "--jobs", "-j", help="Worker processes (default: one per core)."
+        None, "--jobs", "-j", metavar="N", help="Worker processes (default: one per core)."
     ),
-    executor: str = typer.Option("local", "--executor", help="local (process pool) or dask."),
+    executor: str = typer.Option(
+        "local", "--executor", metavar="NAME", help="local (process pool) or dask."
+    ),
     scheduler: str | None = typer.Option(
-        None, "--scheduler", help="dask scheduler address (default: a LocalCluster)."
+        None,
+        "--scheduler",
+        metavar="ADDRESS",
+        help="dask scheduler address (default: a LocalCluster).",
     ),
     reference: str = typer.Option(
-        "fd", "--reference", help="Steady-state reference: fd, fn, position_peak, impedance_peak."
+        "fd",
+        "--reference",
+        metavar="NAME",
+        help="Steady-state reference: fd, fn, position_peak, impedance_peak.",
     ),
-    bootstrap: int = typer.Option(1000, "--bootstrap", help="Bootstrap resamples per fit."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap."),
+    bootstrap: int = typer.Option(
+        1000, "--bootstrap", metavar="N", help="Bootstrap resamples per fit."
+    ),
+    seed: int = typer.Option(0, "--seed", metavar="N", help="Seed of the bootstrap."),
 ) -> None:
     """Track, fit and test every catch trial of a study; write tidy CSV tables to --out."""
     from motorlab.analysis.batch import AnalysisOptions, analyze_study, write_results

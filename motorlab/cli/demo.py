@@ -8,13 +8,15 @@ import typer
 
 
 def demo(
-    out: Path = typer.Option(Path("motorlab-demo"), "--out", "-o", help="Folder to create."),
+    out: Path = typer.Option(
+        Path("motorlab-demo"), "--out", "-o", metavar="FOLDER", help="Folder to create."
+    ),
     force: bool = typer.Option(False, "--force", help="Replace the folder if it is not empty."),
-    seed: int = typer.Option(0, "--seed", help="Seed for schedules and participants."),
-    participants: int = typer.Option(4, "--participants", hidden=True),
-    blocks: int = typer.Option(3, "--blocks", hidden=True),
-    seating: list[str] = typer.Option(None, "--seating", hidden=True),
-    jobs: int | None = typer.Option(None, "--jobs", "-j", hidden=True),
+    seed: int = typer.Option(0, "--seed", metavar="N", help="Seed for schedules and participants."),
+    participants: int = typer.Option(4, "--participants", metavar="N", hidden=True),
+    blocks: int = typer.Option(3, "--blocks", metavar="N", hidden=True),
+    seating: list[str] = typer.Option(None, "--seating", metavar="ID", hidden=True),
+    jobs: int | None = typer.Option(None, "--jobs", "-j", metavar="N", hidden=True),
 ) -> None:
     """Simulate 4 participants in seatings S1 and S5 of the shipped protocol, analyse, report."""
     from motorlab.pipeline import run_demo

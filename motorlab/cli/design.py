@@ -6,23 +6,31 @@ from pathlib import Path
 
 import typer
 
-app = typer.Typer(no_args_is_help=True, help="Design virtual systems.")
+from motorlab.cli._common import TYPER_STYLE, Command
+
+app = typer.Typer(**TYPER_STYLE, help="Design virtual systems.")
 
 
-@app.command()
+@app.command(cls=Command)
 def equivalent(
     source: str = typer.Option(
         ...,
         "--from",
+        metavar="SYSTEM",
         help="A system: a name in --protocol, a YAML file with m, b, k, G, or inline YAML "
         "such as '{m: 0.8, b: 2.4, k: 64, G: 0.32}'.",
     ),
-    keep: str = typer.Option(..., "--keep", help="position or impedance: the TF to keep."),
+    keep: str = typer.Option(
+        ..., "--keep", metavar="NAME", help="position or impedance: the TF to keep."
+    ),
     scales: str = typer.Option(
-        ..., "--scales", help="Comma-separated scale factors, e.g. 0.25,0.5,2,4."
+        ..., "--scales", metavar="LIST", help="Comma-separated scale factors, e.g. 0.25,0.5,2,4."
     ),
     protocol: Path | None = typer.Option(
-        None, "--protocol", help="Protocol to look names up in (default: the shipped one)."
+        None,
+        "--protocol",
+        metavar="FILE",
+        help="Protocol to look names up in (default: the shipped one).",
     ),
 ) -> None:
     """Print a family of systems sharing the nominal's position or impedance TF, as YAML."""

@@ -3,16 +3,17 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
 
 import typer
 
 
 def inspect(
-    path: Annotated[Path, typer.Argument(help="Trial file (.mcap).")],
-    salvage: Annotated[
-        bool, typer.Option("--salvage", help="Summarise the intact part of a damaged file.")
-    ] = False,
+    path: Path = typer.Argument(
+        ..., metavar="FILE", help="Trial file (.mcap).", show_default=False
+    ),
+    salvage: bool = typer.Option(
+        False, "--salvage", help="Summarise the intact part of a damaged file."
+    ),
 ) -> None:
     """Print a summary of one trial file; a damaged file is an error (exit code 2)."""
     from motorlab.recording import summarize_trial

@@ -7,24 +7,42 @@ import sys
 import typer
 
 from motorlab.cli import analyze, demo, design, inspect, power, protocol, report, run, simulate
+from motorlab.cli._common import TYPER_STYLE, Command
 
 app = typer.Typer(
     name="motorlab",
-    help="Human motor-learning experiments on haptic devices: protocol, session, analysis, report.",
-    no_args_is_help=True,
-    # Local variables can hold participant data: never print them in a traceback.
-    pretty_exceptions_show_locals=False,
-    add_completion=False,
+    **TYPER_STYLE,
 )
 app.add_typer(protocol.app, name="protocol")
 app.add_typer(design.app, name="design")
-app.command("simulate")(simulate.simulate)
-app.command("inspect")(inspect.inspect)
-app.command("run")(run.run)
-app.command("analyze")(analyze.analyze)
-app.command("report")(report.report)
-app.command("demo")(demo.demo)
-app.command("power")(power.power)
+app.command("simulate", cls=Command)(simulate.simulate)
+app.command("inspect", cls=Command)(inspect.inspect)
+app.command("run", cls=Command)(run.run)
+app.command("analyze", cls=Command)(analyze.analyze)
+app.command("report", cls=Command)(report.report)
+app.command("demo", cls=Command)(demo.demo)
+app.command("power", cls=Command)(power.power)
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        from motorlab import __version__
+
+        typer.echo(f"motorlab {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False,
+        "--version",
+        callback=_print_version,
+        is_eager=True,
+        help="Print the version and exit.",
+    ),
+) -> None:
+    """Human motor-learning experiments on haptic devices: protocol, session, analysis, report."""
 
 
 def main() -> None:

@@ -10,29 +10,55 @@ from motorlab.cli._common import progress_bar
 
 
 def power(
-    protocol: Path = typer.Argument(..., help="Protocol YAML file.", show_default=False),
-    seating: str = typer.Option(..., "--seating", help="Seating id.", show_default=False),
-    metric: str = typer.Option("tau", "--metric", help="tau or linf."),
+    protocol: Path = typer.Argument(
+        ..., metavar="FILE", help="Protocol YAML file.", show_default=False
+    ),
+    seating: str = typer.Option(
+        ..., "--seating", metavar="ID", help="Seating id.", show_default=False
+    ),
+    metric: str = typer.Option("tau", "--metric", metavar="NAME", help="tau or linf."),
     participants: str = typer.Option(
-        "5:20", "--participants", help="Participant counts: N, A:B, A:B:STEP or N,M,..."
+        "5:20",
+        "--participants",
+        metavar="COUNTS",
+        help="Participant counts: N, A:B, A:B:STEP or N,M,...",
     ),
-    sims: int = typer.Option(1000, "--sims", help="Simulated seatings per participant count."),
+    sims: int = typer.Option(
+        1000, "--sims", metavar="N", help="Simulated seatings per participant count."
+    ),
     effect: str = typer.Option(
-        "model", "--effect", help="none, model, law:ALPHA or means:NAME=V,... (see docs/power.md)."
+        "model",
+        "--effect",
+        metavar="EFFECT",
+        help="none, model, law:ALPHA or means:NAME=V,... (see docs/power.md).",
     ),
-    alpha: float = typer.Option(0.05, "--alpha", help="Significance level."),
-    estimator: str = typer.Option("hilbert", "--estimator", help="hilbert or spectrogram."),
+    alpha: float = typer.Option(0.05, "--alpha", metavar="P", help="Significance level."),
+    estimator: str = typer.Option(
+        "hilbert", "--estimator", metavar="NAME", help="hilbert or spectrogram."
+    ),
     correction: str = typer.Option(
-        "none", "--correction", help="Omnibus p: none (as the source) or gg (Greenhouse-Geisser)."
+        "none",
+        "--correction",
+        metavar="NAME",
+        help="Omnibus p: none (as the source) or gg (Greenhouse-Geisser).",
     ),
-    seed: int = typer.Option(0, "--seed", help="Seed; the same seed gives the same table."),
-    executor: str = typer.Option("local", "--executor", help="local (process pool) or dask."),
-    jobs: int = typer.Option(1, "--jobs", "-j", help="Worker processes."),
+    seed: int = typer.Option(
+        0, "--seed", metavar="N", help="Seed; the same seed gives the same table."
+    ),
+    executor: str = typer.Option(
+        "local", "--executor", metavar="NAME", help="local (process pool) or dask."
+    ),
+    jobs: int = typer.Option(1, "--jobs", "-j", metavar="N", help="Worker processes."),
     calibrate: Path | None = typer.Option(
-        None, "--calibrate", help="A study's fits.csv to estimate the noise spreads from."
+        None,
+        "--calibrate",
+        metavar="FILE",
+        help="A study's fits.csv to estimate the noise spreads from.",
     ),
-    out: Path | None = typer.Option(None, "--out", "-o", help="CSV file to write."),
-    plot: Path | None = typer.Option(None, "--plot", help="PNG file for the power curve."),
+    out: Path | None = typer.Option(None, "--out", "-o", metavar="FILE", help="CSV file to write."),
+    plot: Path | None = typer.Option(
+        None, "--plot", metavar="FILE", help="PNG file for the power curve."
+    ),
 ) -> None:
     """Power of the omnibus test and of each pairwise comparison, per participant count."""
     import time

@@ -7,12 +7,14 @@ from pathlib import Path
 
 import typer
 
-app = typer.Typer(no_args_is_help=True, help="Check and inspect an experiment protocol.")
+from motorlab.cli._common import TYPER_STYLE, Command
 
-FILE = typer.Argument(..., help="Protocol YAML file.", show_default=False)
+app = typer.Typer(**TYPER_STYLE, help="Check and inspect an experiment protocol.")
+
+FILE = typer.Argument(..., metavar="FILE", help="Protocol YAML file.", show_default=False)
 
 
-@app.command()
+@app.command(cls=Command)
 def validate(path: Path = FILE) -> None:
     """Check a protocol file; print one line per problem-free file, exit 2 on the first error."""
     from motorlab.protocol import load_protocol
@@ -24,10 +26,12 @@ def validate(path: Path = FILE) -> None:
     )
 
 
-@app.command()
+@app.command(cls=Command)
 def show(
     path: Path = FILE,
-    seating: str | None = typer.Option(None, "--seating", help="Only this seating's levels."),
+    seating: str | None = typer.Option(
+        None, "--seating", metavar="ID", help="Only this seating's levels."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print JSON instead of a table."),
 ) -> None:
     """List the systems with m, b, k, G and their derived frequencies and gains."""
@@ -65,12 +69,16 @@ def show(
             typer.echo(f"{s.id}: {s.title} — levels {', '.join(s.levels)} (nominal {s.nominal})")
 
 
-@app.command()
+@app.command(cls=Command)
 def schedule(
     path: Path = FILE,
-    participant: str = typer.Option(..., "--participant", help="Participant id, e.g. P01."),
-    seating: str = typer.Option(..., "--seating", help="Seating id."),
-    seed: int = typer.Option(0, "--seed", help="User seed combined with the protocol's seed."),
+    participant: str = typer.Option(
+        ..., "--participant", metavar="ID", help="Participant id, e.g. P01."
+    ),
+    seating: str = typer.Option(..., "--seating", metavar="ID", help="Seating id."),
+    seed: int = typer.Option(
+        0, "--seed", metavar="N", help="User seed combined with the protocol's seed."
+    ),
     as_json: bool = typer.Option(False, "--json", help="Print the full plan as JSON."),
 ) -> None:
     """Print the deterministic plan of one participant's session."""
@@ -96,11 +104,13 @@ def schedule(
     typer.echo(f"{plan.n_catch} catch trials, {washouts} wash-out trials between blocks")
 
 
-@app.command()
+@app.command(cls=Command)
 def bode(
     path: Path = FILE,
-    seating: str = typer.Option(..., "--seating", help="Seating id."),
-    out: Path = typer.Option(..., "-o", "--out", help="Output figure (.png, .svg or .pdf)."),
+    seating: str = typer.Option(..., "--seating", metavar="ID", help="Seating id."),
+    out: Path = typer.Option(
+        ..., "-o", "--out", metavar="FILE", help="Output figure (.png, .svg or .pdf)."
+    ),
 ) -> None:
     """Magnitude Bode plots of the position and impedance TFs of a seating's systems."""
     from motorlab.protocol import load_protocol

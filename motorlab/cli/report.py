@@ -9,23 +9,31 @@ import typer
 
 def report(
     results: Path = typer.Argument(
-        ..., help="Results folder written by 'motorlab analyze'.", show_default=False
+        ...,
+        metavar="FOLDER",
+        help="Results folder written by 'motorlab analyze'.",
+        show_default=False,
     ),
     output: list[Path] = typer.Option(
         ...,
         "--output",
         "-o",
+        metavar="FILE",
         help="Report file, .html or .pdf (repeat for both).",
         show_default=False,
     ),
     study: Path | None = typer.Option(
         None,
         "--study",
+        metavar="FOLDER",
         help="Study folder, for the example catch trials and data quality "
         "(default: the one analysis.json names).",
     ),
     protocol: Path | None = typer.Option(
-        None, "--protocol", help="Protocol file (default: the one attached to the trial files)."
+        None,
+        "--protocol",
+        metavar="FILE",
+        help="Protocol file (default: the one attached to the trial files).",
     ),
 ) -> None:
     """Write a self-contained HTML report and/or a PDF report of an analysed study."""

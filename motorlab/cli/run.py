@@ -9,17 +9,24 @@ import typer
 
 
 def run(
-    protocol: Path = typer.Argument(..., help="Protocol YAML file.", show_default=False),
-    participant: str = typer.Option(..., "--participant", "-p", help="Participant id."),
-    seating: str = typer.Option(..., "--seating", "-s", help="Seating id."),
+    protocol: Path = typer.Argument(
+        ..., metavar="FILE", help="Protocol YAML file.", show_default=False
+    ),
+    participant: str = typer.Option(
+        ..., "--participant", "-p", metavar="ID", help="Participant id."
+    ),
+    seating: str = typer.Option(..., "--seating", "-s", metavar="ID", help="Seating id."),
     device: str = typer.Option(
         ...,
         "--device",
         "-d",
+        metavar="DEVICE",
         help="sim:adaptive, sim:phenomenological, mouse, udp or udp:HOST:PORT.",
     ),
-    data: Path = typer.Option(Path("data"), "--data", help="Study folder."),
-    seed: int = typer.Option(0, "--seed", help="Seed for the schedule and simulated participants."),
+    data: Path = typer.Option(Path("data"), "--data", metavar="FOLDER", help="Study folder."),
+    seed: int = typer.Option(
+        0, "--seed", metavar="N", help="Seed for the schedule and simulated participants."
+    ),
     fast: bool = typer.Option(False, "--fast", help="No real-time pacing (simulated devices)."),
     headless: bool = typer.Option(False, "--headless", help="No window (SDL_VIDEODRIVER=dummy)."),
     resume: bool = typer.Option(False, "--resume", help="Continue an interrupted session."),
@@ -27,15 +34,19 @@ def run(
         False, "--force", help="Replace an existing session (the old one is moved aside)."
     ),
     blocks: int | None = typer.Option(
-        None, "--blocks", help="Catch blocks (default: the protocol's)."
+        None, "--blocks", metavar="N", help="Catch blocks (default: the protocol's)."
     ),
     token: str | None = typer.Option(
         None,
         "--token",
+        metavar="TOKEN",
         help="udp session token, decimal or 0x hex (default $MOTORLAB_UDP_TOKEN, else random).",
     ),
     connect_timeout: float = typer.Option(
-        30.0, "--connect-timeout", help="udp: seconds to wait for the device controller."
+        30.0,
+        "--connect-timeout",
+        metavar="SECONDS",
+        help="udp: seconds to wait for the device controller.",
     ),
     attended: bool | None = typer.Option(
         None,

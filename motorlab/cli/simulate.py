@@ -10,22 +10,31 @@ from motorlab.cli._common import progress_bar
 
 
 def simulate(
-    protocol: Path = typer.Argument(..., help="Protocol YAML file.", show_default=False),
-    participants: int = typer.Option(..., "--participants", "-n", help="Simulated participants."),
-    out: Path = typer.Option(..., "--out", "-o", help="Study folder to create."),
-    seating: list[str] = typer.Option(None, "--seating", help="Seating id (repeat; default all)."),
-    model: str = typer.Option("phenomenological", "--model", help="phenomenological or adaptive."),
-    seed: int = typer.Option(0, "--seed", help="Seed for schedules and participants."),
+    protocol: Path = typer.Argument(
+        ..., metavar="FILE", help="Protocol YAML file.", show_default=False
+    ),
+    participants: int = typer.Option(
+        ..., "--participants", "-n", metavar="N", help="Simulated participants."
+    ),
+    out: Path = typer.Option(..., "--out", "-o", metavar="FOLDER", help="Study folder to create."),
+    seating: list[str] = typer.Option(
+        None, "--seating", metavar="ID", help="Seating id (repeat; default all)."
+    ),
+    model: str = typer.Option(
+        "phenomenological", "--model", metavar="NAME", help="phenomenological or adaptive."
+    ),
+    seed: int = typer.Option(0, "--seed", metavar="N", help="Seed for schedules and participants."),
     blocks: int | None = typer.Option(
-        None, "--blocks", help="Catch blocks per session (default: the protocol's)."
+        None, "--blocks", metavar="N", help="Catch blocks per session (default: the protocol's)."
     ),
     params: Path | None = typer.Option(
         None,
         "--params",
+        metavar="FILE",
         help="YAML file of participant-model parameters (default: the model's defaults).",
     ),
     jobs: int | None = typer.Option(
-        None, "--jobs", "-j", help="Worker processes (default: one per core)."
+        None, "--jobs", "-j", metavar="N", help="Worker processes (default: one per core)."
     ),
 ) -> None:
     """Simulate every session of the protocol for N participants, writing a real study folder."""
