@@ -44,12 +44,21 @@ def show(
         typer.echo(json.dumps(rows, indent=2))
         return
     typer.echo(f"{protocol.name}: {protocol.title}  (sha256 {protocol.sha256[:12]})")
+    from motorlab.protocol.describe import UNITS as U
+
     header = (
-        f"{'system':<16} {'m':>5} {'b':>5} {'k':>5} {'G':>6} {'fn Hz':>7} {'zeta':>6} "
-        f"{'fd Hz':>7} {'|X2/X1| pk':>10} {'|F/X1| pk':>9} {'|X2/X1|@fn':>10} "
+        f"{'system':<16} {'m':>5} {'b':>5} {'k':>5} {'G':>6} {'fn':>7} {'zeta':>6} "
+        f"{'fd':>7} {'|X2/X1| pk':>10} {'|F/X1| pk':>9} {'|X2/X1|@fn':>10} "
         f"{'|F/X1|@fn':>9}  seatings"
     )
+    units = (
+        f"{'':<16} {U['m']:>5} {U['b']:>5} {U['k']:>5} {U['G']:>6} {U['fn_hz']:>7} "
+        f"{U['zeta']:>6} {U['fd_hz']:>7} {U['position_peak_hz']:>10} "
+        f"{U['impedance_peak_hz']:>9} {U['position_gain_at_fn']:>10} "
+        f"{U['impedance_gain_at_fn']:>9}"
+    )
     typer.echo(header)
+    typer.echo(units)
     typer.echo("-" * len(header))
 
     def num(value, fmt):

@@ -22,6 +22,23 @@ def shipped_protocol_path(name: str = DEFAULT_PROTOCOL) -> Path:
     return path
 
 
+#: Units of the values :func:`describe_systems` returns (docs/task.md §2: m kg, b N s/m, k N/m;
+#: G is a ratio; |F/X1| is a force per metre of hand movement).
+UNITS = {
+    "m": "kg",
+    "b": "N s/m",
+    "k": "N/m",
+    "G": "-",
+    "fn_hz": "Hz",
+    "zeta": "-",
+    "fd_hz": "Hz",
+    "position_peak_hz": "Hz",
+    "impedance_peak_hz": "Hz",
+    "position_gain_at_fn": "m/m",
+    "impedance_gain_at_fn": "N/m",
+}
+
+
 def describe_systems(protocol: Protocol, seating: str | None = None) -> list[dict]:
     """Every system (or one seating's levels) with its parameters and derived values.
 
@@ -31,7 +48,7 @@ def describe_systems(protocol: Protocol, seating: str | None = None) -> list[dic
         Keys ``name, label, m, b, k, G, fn_hz, zeta, fd_hz, position_peak_hz,
         impedance_peak_hz, position_gain_at_fn, impedance_gain_at_fn, seatings`` (the ids of the
         seatings that use the system as a level) and ``role`` where the system is the nominal,
-        learning or catch-start system.
+        learning or catch-start system.  Units are in :data:`UNITS`.
     """
     names = list(protocol.seating(seating).levels) if seating else list(protocol.systems)
     rows = []

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -115,3 +116,14 @@ def test_design_equivalent_round_trips_through_the_loader(tmp_path):
         "design", "equivalent", "--from", "high_nominal", "--keep", "force", "--scales", "2"
     )
     assert bad.returncode == 2 and "--keep" in bad.stderr
+
+
+def test_show_table_gives_units_of_m_b_k_under_their_columns():
+    out = motorlab("protocol", "show", SHIPPED, "--seating", "S1")
+    assert out.returncode == 0, out.stderr
+    header, units = out.stdout.splitlines()[1:3]
+    # Units of docs/task.md §2 (Table 5.1 of the source): m kg, b N s/m, k N/m.  Each unit
+    # ends in the same column as its column's name (the table is right-aligned).
+    for name, unit in (("m", "kg"), ("b", "N s/m"), ("k", "N/m")):
+        end = re.search(rf" {re.escape(name)} ", header).end() - 1
+        assert units[:end].endswith(unit), (name, header, units)
