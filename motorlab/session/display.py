@@ -14,6 +14,9 @@ moves by its own displacement.
 from __future__ import annotations
 
 import os
+import sys
+import tempfile
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
@@ -266,6 +269,47 @@ def render_screen(
         y += int(line_px * 1.4)
 
 
+@contextmanager
+def _c_stderr_lines():
+    """Collect what C libraries write to file descriptor 2 inside the block (a list of lines).
+
+    SDL, and the Wayland and ALSA libraries under it, print straight to the process's stderr
+    ("error: XDG_RUNTIME_DIR is invalid or not set in the environment."), past Python's
+    ``sys.stderr``; left alone those lines land in the middle of the operator's terminal.
+    """
+    lines: list[str] = []
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # no file descriptor 2: nothing to keep apart
+        yield lines
+        return
+    with tempfile.TemporaryFile() as sink:
+        os.dup2(sink.fileno(), 2)
+        try:
+            yield lines
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            sink.seek(0)
+            text = sink.read().decode("utf-8", "replace")
+            lines.extend(line.strip() for line in text.splitlines() if line.strip())
+
+
+def sdl_start_note(lines: list[str], driver: str) -> str | None:
+    """The one operator line that stands for SDL's start-up messages (None if there were none)."""
+    if not lines:
+        return None
+    hidden = "; no window can be seen" if driver in ("offscreen", "dummy") else ""
+    if any("XDG_RUNTIME_DIR" in line for line in lines):
+        return (
+            "display: SDL found no Wayland session (XDG_RUNTIME_DIR is not set) and uses "
+            f"its '{driver}' driver{hidden}"
+        )
+    extra = f" (+{len(lines) - 1} more)" if len(lines) > 1 else ""
+    return f"display ({driver}{hidden}): SDL said: {lines[0]}{extra}"
+
+
 class Display:
     """The participant's window.
 
@@ -289,14 +333,18 @@ class Display:
         if headless:
             os.environ["SDL_VIDEODRIVER"] = "dummy"
         try:
-            pygame.display.init()
-            pygame.font.init()
-            self.surface = pygame.display.set_mode((width, height))
+            with _c_stderr_lines() as said:
+                pygame.display.init()
+                pygame.font.init()
+                self.surface = pygame.display.set_mode((width, height))
         except pygame.error as exc:
             raise SessionError(
                 f"display: cannot open a {width}x{height} window ({exc}); "
                 "use headless mode (SDL_VIDEODRIVER=dummy) on a machine without a screen"
             ) from exc
+        #: One line about what SDL and the libraries below it printed while the window opened
+        #: (None when they printed nothing), for the caller to show the operator.
+        self.start_note = sdl_start_note(said, pygame.display.get_driver())
         pygame.display.set_caption(title)
         self.headless = headless
         self._closed = False

@@ -20,6 +20,7 @@ in) starts every trial without waiting for SPACE.
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -156,8 +157,38 @@ class FrequencyEstimate:
         return (len(c) - 1) / (c[-1] - c[0])
 
 
+#: The widest the operator's live line is by design (an 80-column terminal).
+STATUS_WIDTH = 80
+
+
+def status_text(
+    *,
+    run: int,
+    total: int,
+    phase: str,
+    t_s: float,
+    duration_s: float,
+    frequency_hz: float,
+    period_median_ms: float,
+    period_max_ms: float,
+    overruns: int,
+) -> str:
+    """The operator's live line, shorter than :data:`STATUS_WIDTH` characters for runs below
+    1000, trials of up to 99 s, excitation below 10 Hz, loop periods under 100 ms and fewer
+    than 10,000 overruns (the terminal cuts anything wider, see :class:`OperatorLine`)."""
+    f = "--" if math.isnan(frequency_hz) else f"{frequency_hz:.2f}"
+    return (
+        f"run {run}/{total} {phase} {t_s:5.2f}/{duration_s:g} s | {f} Hz | "
+        f"loop {period_median_ms:.2f}/{period_max_ms:.2f} ms, {overruns} overruns"
+    )
+
+
 class OperatorLine:
-    """The operator's live status line: rewritten in place on a terminal, else one per trial."""
+    """The operator's live status line: rewritten in place on a terminal, else one per trial.
+
+    A line wider than the terminal would wrap, and ``\\r`` would then rewrite only its last
+    row; so the live line is cut to the terminal's width, and redraws in place.
+    """
 
     def __init__(self, stream: TextIO, *, interval_s: float = 0.2) -> None:
         self.stream = stream
@@ -166,12 +197,24 @@ class OperatorLine:
         self._last = 0.0
         self._text = ""
 
+    def width(self) -> int:
+        """Columns of the terminal (``COLUMNS``, else the stream's terminal), at most 80."""
+        try:
+            columns = (
+                int(os.environ.get("COLUMNS", ""))
+                or os.get_terminal_size(self.stream.fileno()).columns
+            )
+        except (ValueError, OSError, AttributeError):
+            columns = STATUS_WIDTH
+        return max(20, min(columns, STATUS_WIDTH))
+
     def update(self, text: str) -> None:
         self._text = text
         now = time.monotonic()
         if self.tty and now - self._last >= self.interval_s:
             self._last = now
-            self.stream.write("\r\x1b[2K" + text)
+            # one column spare: some terminals wrap when the last column is written
+            self.stream.write("\r\x1b[2K" + text[: self.width() - 1])
             self.stream.flush()
 
     def say(self, text: str) -> None:
@@ -185,8 +228,8 @@ def _phase_name(kind: str, phase: int) -> str:
     if phase == 2:
         return "ramp-down"
     if kind == "catch":
-        return "catch, after switch" if phase == 1 else "catch, before switch"
-    return kind
+        return "switched" if phase == 1 else "catch"
+    return "wash-out" if kind == "washout" else kind
 
 
 class _Screens:
@@ -261,6 +304,8 @@ class LiveSession:
             attended=self.attended,
             display_hz=self.display_hz,
         )
+        if screens.display.start_note:
+            self.line.say(screens.display.start_note)
         loop = None
         try:
             if self.options.fast:
@@ -484,12 +529,18 @@ class LiveSession:
         periods = np.concatenate(state.periods[-50:]) if state.periods else np.zeros(0)
         med = float(np.median(periods)) * 1e3 if periods.size else math.nan
         top = float(periods.max()) * 1e3 if periods.size else math.nan
-        f = state.frequency_hz
         self.line.update(
-            f"trial {spec.run} of {machine.total_planned} | {_phase_name(spec.kind, state.phase)} "
-            f"| t {state.t / spec.rate_hz:5.2f}/{spec.duration_s:g} s | excitation "
-            f"{'--' if math.isnan(f) else f'{f:.2f}'} Hz | loop period {med:.3f} ms "
-            f"(max {top:.3f}) busy max {state.busy_max_s * 1e3:.3f} ms overruns {state.overruns}"
+            status_text(
+                run=spec.run,
+                total=machine.total_planned,
+                phase=_phase_name(spec.kind, state.phase),
+                t_s=state.t / spec.rate_hz,
+                duration_s=spec.duration_s,
+                frequency_hz=state.frequency_hz,
+                period_median_ms=med,
+                period_max_ms=top,
+                overruns=state.overruns,
+            )
         )
 
     def _draw(self, state, spec, screens: _Screens, lost: int) -> None:
