@@ -27,3 +27,88 @@ def test_readme_gives_the_install_line_for_the_report_tests_system_packages():
     ci_packages |= set(re.search(r'"\$\{need\[@\]\}" (.*?) >', ci).group(1).split())
     assert {"chromium", "poppler-utils"} <= ci_packages
     assert readme_packages == ci_packages
+
+
+# --------------------------------------------------------------------------------------------
+# The study block, run as written (with small sizes)
+
+STUDY_HEADING = "## A study from protocol to report"
+SHIPPED = ROOT / "protocols" / "erdogan2014-resonance.yaml"
+
+
+def study_block() -> str:
+    return bash_fences(README.split(STUDY_HEADING, 1)[1])[0]
+
+
+def small_protocol(path: Path) -> None:
+    """The shipped protocol with short trials and sessions, same systems and seatings.
+
+    2 learning trials of 2 s (criterion over those 2, no extension), 2 catch blocks of 6 s
+    trials switching at 3 s, 2 s wash-outs: a live seating takes seconds, not 25 minutes.
+    """
+    from ruamel.yaml import YAML
+
+    yaml = YAML()
+    doc = yaml.load(SHIPPED.read_text(encoding="utf-8"))
+    learning, catch = doc["defaults"]["learning"], doc["defaults"]["catch"]
+    learning.update(trials_first_day=2, trials_later_days=2, trial_duration_s=2,
+                    extension_trials=1, max_extensions=0)  # fmt: skip
+    learning["criterion"].update(window=2, required=2)
+    catch.update(blocks=2, trial_duration_s=6, switch_time_s=3)
+    catch["washout"]["duration_s"] = 2
+    path.parent.mkdir(parents=True)
+    with path.open("w", encoding="utf-8") as f:
+        yaml.dump(doc, f)
+
+
+def substitute(block: str, old: str, new: str) -> str:
+    assert block.count(old) == 1, f"the README's study block no longer has {old!r} once"
+    return block.replace(old, new)
+
+
+def test_study_block_runs_top_to_bottom(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    block = study_block()
+    # The sizes a test can afford: 2 simulated participants instead of 7, the first catch
+    # trial of the short protocol (run 3, after its 2 learning trials; in the shipped protocol
+    # it is run 41 on P01's first day, and run 45 the fifth catch trial), fewer resamples, 20
+    # simulated seatings per power row; no window (the live session is unattended then) and
+    # one catch block in the live session (about 35 s in real time).
+    block = substitute(block, "--participants 7 ", "--participants 2 ")
+    block = substitute(block, "run-045_catch", "run-003_catch")
+    block = substitute(block, "--data study-lab/", "--data study-lab/ --headless --blocks 1")
+    block = substitute(
+        block, "--estimator spectrogram,hilbert", "--estimator spectrogram,hilbert --bootstrap 50"
+    )
+    block = substitute(block, "--participants 5:20", "--participants 5:20 --sims 20")
+    small_protocol(tmp_path / "protocols" / "erdogan2014-resonance.yaml")
+    script = tmp_path / "block.sh"
+    script.write_text(
+        "set -euo pipefail\nPS4='+ $(date +%T) '\nset -x\n"
+        + block
+        # the background controller must have ended well too
+        + "for pid in $(jobs -p); do wait $pid; done\n",
+        encoding="utf-8",
+    )
+    env = {**os.environ, "MPLBACKEND": "Agg", "SDL_VIDEODRIVER": "dummy"}
+    env["PATH"] = str(Path(sys.executable).parent) + os.pathsep + env.get("PATH", "")
+    env.pop("MOTORLAB_UDP_TOKEN", None)
+    out = subprocess.run(
+        ["bash", str(script)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=900
+    )
+    assert out.returncode == 0, (out.stdout[-3000:], out.stderr[-5000:])
+    assert (tmp_path / "s5.png").stat().st_size > 0
+    session = (tmp_path / "study-lab" / "sub-P01" / "ses-S1" / "session.json").read_text()
+    assert '"status": "complete"' in session
+    assert (tmp_path / "results" / "anova.csv").is_file()
+    assert (tmp_path / "report.html").is_file() and (tmp_path / "report.pdf").is_file()
+    # Whatever the block writes next to the protocols is ignored by git in the repository.
+    written = sorted(p for p in tmp_path.iterdir() if p.name not in ("protocols", "block.sh"))
+    names = [p.name + ("/" if p.is_dir() else "") for p in written]
+    ignored = subprocess.run(
+        ["git", "check-ignore", "--no-index", *names], cwd=ROOT, capture_output=True, text=True
+    ).stdout.split()
+    assert sorted(ignored) == sorted(names), names
