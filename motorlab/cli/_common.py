@@ -66,15 +66,24 @@ def progress_bar():
     """A transient rich progress display; yields ``update(stage, done, total)``.
 
     Each distinct ``stage`` text gets its own bar, so multi-stage work (tracking, fitting,
-    statistics) shows where it is.
+    statistics) shows where it is; each bar shows the time spent and an estimate of the time
+    left.
     """
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
     with Progress(
         "[progress.description]{task.description}",
         BarColumn(),
         MofNCompleteColumn(),
         TimeElapsedColumn(),
+        "left",
+        TimeRemainingColumn(),
         transient=True,
     ) as bar:
         tasks: dict[str, int] = {}

@@ -24,7 +24,17 @@ def power(
         help="Participant counts: N, A:B, A:B:STEP or N,M,...",
     ),
     sims: int = typer.Option(
-        1000, "--sims", metavar="N", help="Simulated seatings per participant count."
+        1000,
+        "--sims",
+        metavar="N",
+        help="Most simulated seatings per participant count (a row stops at --precision).",
+    ),
+    precision: float | None = typer.Option(
+        None,
+        "--precision",
+        metavar="H",
+        help="Stop a row once its power's 95 % interval is +-H or narrower "
+        "(default 0.031, as 1,000 seatings at power 0.5; 0: always --sims).",
     ),
     effect: str = typer.Option(
         "model",
@@ -48,7 +58,9 @@ def power(
     executor: str = typer.Option(
         "local", "--executor", metavar="NAME", help="local (process pool) or dask."
     ),
-    jobs: int = typer.Option(1, "--jobs", "-j", metavar="N", help="Worker processes."),
+    jobs: int | None = typer.Option(
+        None, "--jobs", "-j", metavar="N", help="Worker processes (default: one per core)."
+    ),
     calibrate: Path | None = typer.Option(
         None,
         "--calibrate",
@@ -65,15 +77,18 @@ def power(
 
     from motorlab.planning.calibrate import calibrate_from_file
     from motorlab.planning.power import (
+        DEFAULT_PRECISION,
+        PowerInterrupted,
         parse_effect,
         parse_participants,
-        plot_power,
         power_table,
         seating_design,
     )
     from motorlab.protocol import load_protocol
 
     counts = parse_participants(participants)
+    if precision is None:
+        precision = DEFAULT_PRECISION
     proto = load_protocol(protocol)
     params = None
     if calibrate is not None:
@@ -96,25 +111,55 @@ def power(
         correction=correction,
     )
     started = time.perf_counter()
-    with progress_bar() as progress:
-        table = power_table(
-            design, counts, n_sims=sims, seed=seed, executor=executor, jobs=jobs, progress=progress
+    try:
+        with progress_bar() as progress:
+            table = power_table(
+                design,
+                counts,
+                n_sims=sims,
+                precision=precision,
+                seed=seed,
+                executor=executor,
+                jobs=jobs,
+                progress=progress,
+            )
+    except PowerInterrupted as stop:
+        rows = stop.table
+        if not len(rows):
+            typer.echo("interrupted before any seating was simulated; nothing written", err=True)
+            raise typer.Exit(130) from None
+        _write(rows, out, plot, proto, seating, metric, design, alpha)
+        n_partial = int(rows["partial"].sum()) if len(rows) else 0
+        where = f" to {out}" if out is not None else ""
+        typer.echo(
+            f"interrupted: wrote the {len(rows) - n_partial} finished rows and {n_partial} "
+            f"partial ones (column partial = True){where}",
+            err=True,
         )
+        raise typer.Exit(130) from None
     wall = time.perf_counter() - started
+    _write(table, out, plot, proto, seating, metric, design, alpha)
+    typer.echo(
+        f"{int(table['sims'].sum())} simulated seatings over {len(counts)} participant counts "
+        f"in {wall:.1f} s"
+        + (f"; wrote {out}" if out is not None else "")
+        + (f", {plot}" if plot is not None else ""),
+        err=True,
+    )
+
+
+def _write(table, out, plot, proto, seating, metric, design, alpha) -> None:
+    """Print the table, write the CSV and the plot (what exists of them)."""
+    from motorlab.planning.power import plot_power
+
     if out is not None:
         table.to_csv(out, index=False)
-    if plot is not None:
+    if plot is not None and len(table):
         plot_power(
             table,
             plot,
             alpha=alpha,
             title=f"{proto.name} {seating}: {metric}, effect {design.effect}",
         )
-    shown = table[["participants", "power", "ci_low", "ci_high"]]
+    shown = table[["participants", "power", "ci_low", "ci_high", "sims"]]
     typer.echo(shown.to_string(index=False, float_format=lambda v: f"{v:.3f}"))
-    typer.echo(
-        f"{sims} simulated seatings x {len(counts)} participant counts in {wall:.1f} s"
-        + (f"; wrote {out}" if out is not None else "")
-        + (f", {plot}" if plot is not None else ""),
-        err=True,
-    )

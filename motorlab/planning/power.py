@@ -54,13 +54,16 @@ from motorlab.planning.batch import (
 
 __all__ = [
     "CORRECTIONS",
+    "DEFAULT_PRECISION",
     "ESTIMATORS",
     "EXECUTORS",
     "METRICS",
     "ChunkResult",
     "Effect",
+    "PowerInterrupted",
     "SeatingDesign",
     "clopper_pearson",
+    "half_width",
     "parse_effect",
     "parse_participants",
     "plot_power",
@@ -450,22 +453,119 @@ def clopper_pearson(k: Any, n: Any, level: float = 0.95) -> tuple[np.ndarray, np
 
 
 def _run_task(task: tuple) -> tuple[np.ndarray, np.ndarray]:
+    _leave_ctrl_c_to_the_parent()
     return _run_chunk(*task)
 
 
-def _execute(tasks, design, seed, executor, jobs, dask_processes, progress=None):
-    """Run the chunks on the analysis' executors, one chunk per worker task, in input order."""
-    from motorlab.analysis.executors import open_executor
+def _leave_ctrl_c_to_the_parent() -> None:
+    """In a pool worker, ignore SIGINT: Ctrl-C reaches the whole process group, and the parent
+    (not each worker, with its own traceback) decides what happens to the finished work."""
+    import multiprocessing
+    import signal
+    import threading
 
-    def report(done: int, total: int) -> None:
+    if multiprocessing.parent_process() is not None and (
+        threading.current_thread() is threading.main_thread()
+    ):
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+#: The default ``precision`` of ``motorlab power``: the 95 % interval's half-width at which a
+#: row stops.  1,000 seatings at power 0.5 give a half-width of 0.0316, so rows near 0.5 still
+#: run every ``--sims`` seating (as before early stopping existed) and no row ends less
+#: precise than that; rows near 0 or 1 stop after about 60 seatings.
+DEFAULT_PRECISION = 0.031
+#: z of the 95 % interval, for the planning estimate of how many seatings a row needs.
+_Z95 = 1.959964
+#: Most chunks of one row simulated between two looks at the results, per worker: bounds
+#: what Ctrl-C loses and how far a row can overshoot its precision.
+ROUND_CHUNKS = 1
+
+
+class PowerInterrupted(KeyboardInterrupt):
+    """Ctrl-C during :func:`power_table`; ``table`` holds the rows simulated so far.
+
+    Rows that met their stopping rule have ``partial`` False; rows cut short have ``partial``
+    True and the seatings simulated before the interrupt.
+    """
+
+    def __init__(self, table: Any) -> None:
+        super().__init__("power analysis interrupted")
+        self.table = table
+
+
+def half_width(k: Any, n: Any) -> np.ndarray:
+    """Half the width of the 95 % Clopper-Pearson interval of k / n."""
+    low, high = clopper_pearson(k, n)
+    return (high - low) / 2.0
+
+
+@dataclass
+class _Row:
+    """One participant count's simulated seatings, consumed chunk by chunk in index order."""
+
+    participants: int
+    per_chunk: int
+    max_sims: int
+    p_omnibus: list = field(default_factory=list)
+    p_pairs: list = field(default_factory=list)
+    chunks: int = 0
+    done: bool = False
+
+    @property
+    def sims(self) -> int:
+        return int(sum(len(p) for p in self.p_omnibus))
+
+    def hits(self, alpha: float) -> int:
+        return int(sum(int(np.sum(p < alpha)) for p in self.p_omnibus))
+
+    def chunk_size(self, chunk: int) -> int:
+        return min(self.per_chunk, self.max_sims - chunk * self.per_chunk)
+
+    def add(self, result: tuple[np.ndarray, np.ndarray], alpha: float, precision: float) -> None:
+        """Take the next chunk's results; the row is done at its precision or its maximum."""
+        if self.done:
+            return
+        self.p_omnibus.append(result[0])
+        self.p_pairs.append(result[1])
+        self.chunks += 1
+        n = self.sims
+        self.done = n >= self.max_sims or (
+            precision > 0 and float(half_width(self.hits(alpha), n)) <= precision
+        )
+
+    def wanted(self, alpha: float, precision: float, most: int) -> int:
+        """Chunks to simulate next (at most ``most``): enough for the precision at the power
+        seen so far."""
+        if self.done:
+            return 0
+        if precision <= 0:
+            target = self.max_sims
+        else:
+            # All seatings rejecting (or none) needs n with 0.025 ** (1 / n) >= 1 - 2 H.
+            floor = math.ceil(math.log(0.025) / math.log1p(-2.0 * min(precision, 0.49)))
+            n = self.sims
+            p = (self.hits(alpha) + 0.5) / (n + 1.0) if n else 0.5
+            target = max(floor, math.ceil(_Z95**2 * p * (1 - p) / precision**2)) if n else floor
+            target = min(self.max_sims, max(target, n + 1))
+        remaining = max(0, target - self.chunks * self.per_chunk)
+        return min(most, max(1, math.ceil(remaining / self.per_chunk)))
+
+
+def _execute(tasks, design, seed, pool, progress, base: int, total: int):
+    """Run chunks on an open executor, one chunk per worker task, results in input order."""
+
+    seatings = sum(m for _, _, m in tasks)
+
+    def report(done: int, count: int) -> None:
+        # Every chunk holds about CHUNK_TRIALS trials, so the fraction of chunks done is the
+        # fraction of the work done; shown in simulated seatings.
         if progress is not None:
-            progress("simulated chunks", done, total)
+            progress("simulated seatings", base + round(seatings * done / max(count, 1)), total)
 
     report(0, len(tasks))
     items = [(design, p, c, m, seed) for p, c, m in tasks]
-    cluster = {"processes": dask_processes} if executor == "dask" else None
-    with open_executor(executor, jobs=jobs, cluster_kwargs=cluster) as pool:
-        return pool.map(_run_task, items, progress=report, chunk_size=1)
+    return pool.map(_run_task, items, progress=report, chunk_size=1)
 
 
 def power_table(
@@ -473,9 +573,10 @@ def power_table(
     participants: Sequence[int],
     *,
     n_sims: int = 1000,
+    precision: float | None = None,
     seed: int = 0,
     executor: str = "local",
-    jobs: int = 1,
+    jobs: int | None = None,
     dask_processes: bool = True,
     progress: Any = None,
 ) -> Any:
@@ -488,19 +589,25 @@ def power_table(
     participants : sequence of int
         Participant counts (each at least 2).
     n_sims : int
-        Simulated seatings per count.
+        Most simulated seatings per count (every row runs all of them without ``precision``).
+    precision : float, optional
+        Stop simulating a row once the 95 % Clopper-Pearson interval of its omnibus power has
+        a half-width of at most this (``motorlab power`` uses :data:`DEFAULT_PRECISION`);
+        None or 0: every row runs ``n_sims`` seatings.  The rule is checked after every chunk
+        of seatings, in chunk order, so the table still depends only on the seed.
     seed : int
         The only source of randomness; the same seed gives the same table for any executor
         and any ``jobs``.
     executor : {"local", "dask"}
         A local process pool (``jobs`` processes; 1 runs in this process) or a dask
         ``LocalCluster`` with ``jobs`` single-threaded workers.
-    jobs : int
-        Worker processes.
+    jobs : int, optional
+        Worker processes (default: one per core).
     dask_processes : bool
         Dask workers as processes (default) or as threads of this process.
     progress : callable, optional
-        ``progress(stage, done, total)`` as chunks of simulated seatings finish.
+        ``progress(stage, done, total)`` in simulated seatings; ``total`` is an estimate that
+        is revised as the rows' powers become known.
 
     Returns
     -------
@@ -509,45 +616,79 @@ def power_table(
         ``ci_low``, ``ci_high`` (95 % Clopper-Pearson interval of the Monte-Carlo estimate),
         then one column per pairwise comparison ``"a vs b"`` (Bonferroni-corrected rejection
         rate), then ``"a vs b ci_low"`` / ``"a vs b ci_high"`` for each, then ``sims``,
-        ``failed`` (studies with a cell that could not be fitted; counted as not rejecting),
-        ``alpha``, ``metric``, ``estimator``, ``effect``, ``seating``.
+        ``half_width`` (of the omnibus interval), ``partial`` (False here), ``failed``
+        (studies with a cell that could not be fitted; counted as not rejecting), ``alpha``,
+        ``metric``, ``estimator``, ``effect``, ``seating``.
+
+    Raises
+    ------
+    PowerInterrupted
+        On Ctrl-C (KeyboardInterrupt), with the rows simulated so far in its ``table``.
     """
-    import pandas as pd
+    from motorlab.analysis.executors import open_executor
 
     _check_choice("executor", executor, EXECUTORS)
     if int(n_sims) < 1:
-        raise UsageError(f"--sims: expected a positive count, found {n_sims}")
-    if int(jobs) < 1:
-        raise UsageError(f"--jobs: expected a positive count, found {jobs}")
+        raise UsageError(f"n_sims: expected a positive count, found {n_sims}")
+    if jobs is not None and int(jobs) < 1:
+        raise UsageError(f"jobs: expected a positive count, found {jobs}")
     if isinstance(seed, bool) or int(seed) < 0:
-        raise UsageError(f"--seed: expected a non-negative integer, found {seed!r}")
+        raise UsageError(f"seed: expected a non-negative integer, found {seed!r}")
+    precision = 0.0 if precision is None else float(precision)
+    if not (math.isfinite(precision) and 0.0 <= precision < 0.5):
+        raise UsageError(f"precision: expected a half-width from 0 to 0.5, found {precision!r}")
     counts = [int(p) for p in participants]
     if not counts or min(counts) < 2:
         raise UsageError(f"participants: expected counts of at least 2, found {counts}")
-    tasks = []
-    for p in counts:
-        per = studies_per_chunk(design, p)
-        for c, start in enumerate(range(0, int(n_sims), per)):
-            tasks.append((p, c, min(per, int(n_sims) - start)))
-    results = _execute(tasks, design, int(seed), executor, int(jobs), dask_processes, progress)
+    rows = [_Row(p, studies_per_chunk(design, p), int(n_sims)) for p in counts]
+    cluster = {"processes": dask_processes} if executor == "dask" else None
+    try:
+        with open_executor(executor, jobs=jobs, cluster_kwargs=cluster) as pool:
+            most = max(2, ROUND_CHUNKS * pool.workers) if precision > 0 else int(n_sims)
+            while not all(r.done for r in rows):
+                tasks, owners = [], []
+                for r in rows:
+                    for c in range(r.chunks, r.chunks + r.wanted(design.alpha, precision, most)):
+                        if c * r.per_chunk < r.max_sims:
+                            tasks.append((r.participants, c, r.chunk_size(c)))
+                            owners.append(r)
+                done = sum(r.sims for r in rows)
+                total = done + sum(m for _, _, m in tasks)
+                results = _execute(tasks, design, int(seed), pool, progress, done, total)
+                for r, result in zip(owners, results, strict=True):
+                    r.add(result, design.alpha, precision)
+    except KeyboardInterrupt:
+        raise PowerInterrupted(_table(design, [r for r in rows if r.sims], partial=True)) from None
+    return _table(design, rows, partial=False)
+
+
+def _table(design: SeatingDesign, rows: list[_Row], *, partial: bool) -> Any:
+    import pandas as pd
+
     names = design.pair_names
-    rows = []
-    for p in counts:
-        mine = [res for task, res in zip(tasks, results, strict=True) if task[0] == p]
-        p_omni = np.concatenate([r[0] for r in mine])
-        p_pairs = np.concatenate([r[1] for r in mine])
+    out = []
+    for r in rows:
+        p_omni = np.concatenate(r.p_omnibus)
+        p_pairs = np.concatenate(r.p_pairs)
         n = p_omni.size
         hits = int(np.sum(p_omni < design.alpha))
         pair_hits = np.sum(p_pairs < design.alpha, axis=0)
         low, high = clopper_pearson(hits, n)
         pair_low, pair_high = clopper_pearson(pair_hits, n)
-        row = {"participants": p, "power": hits / n, "ci_low": float(low), "ci_high": float(high)}
+        row = {
+            "participants": r.participants,
+            "power": hits / n,
+            "ci_low": float(low),
+            "ci_high": float(high),
+        }
         row.update({name: pair_hits[j] / n for j, name in enumerate(names)})
         for j, name in enumerate(names):
             row[f"{name} ci_low"] = float(pair_low[j])
             row[f"{name} ci_high"] = float(pair_high[j])
         row.update(
             sims=n,
+            half_width=float(high - low) / 2.0,
+            partial=bool(partial and not r.done),
             failed=int(np.sum(~np.isfinite(p_omni))),
             alpha=design.alpha,
             metric=design.metric,
@@ -555,45 +696,39 @@ def power_table(
             effect=str(design.effect),
             seating=design.seating,
         )
-        rows.append(row)
-    return pd.DataFrame(rows)
+        out.append(row)
+    return pd.DataFrame(out)
 
 
 def plot_power(table: Any, path: Any, *, alpha: float | None = None, title: str = "") -> None:
-    """Save power vs participants (omnibus, with its CI band; pairwise as thin lines).
-
-    Draws the ``alpha`` line (the rejection rate with no effect) and the 80 % line.
-    """
+    """Save power vs participants: the omnibus test with its 95 % band and every pairwise
+    comparison, each line named in the legend, with the ``alpha`` line (the rejection rate
+    with no effect) and the 80 % line."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     if alpha is None:
         alpha = float(table["alpha"].iloc[0]) if "alpha" in table else 0.05
     x = table["participants"].to_numpy()
-    fig, ax = plt.subplots(figsize=(6.4, 4.2), constrained_layout=True)
     pair_cols = [c for c in table.columns if " vs " in c and not c.endswith(("ci_low", "ci_high"))]
+    fig, ax = plt.subplots(figsize=(9.0, 4.6), constrained_layout=True)
+    colours = plt.get_cmap("tab20")
     for j, col in enumerate(pair_cols):
-        ax.plot(
-            x,
-            table[col],
-            color="0.65",
-            lw=0.8,
-            label="pairwise (Bonferroni)" if j == 0 else None,
-        )
-    ax.fill_between(x, table["ci_low"], table["ci_high"], color="C0", alpha=0.25, lw=0)
-    ax.plot(x, table["power"], "o-", color="C0", label="omnibus rm ANOVA (95 % CI)")
-    ax.axhline(0.8, color="C2", ls="--", lw=1, label="80 % power")
-    ax.axhline(alpha, color="C3", ls=":", lw=1, label=f"alpha = {alpha:g}")
-    from matplotlib.ticker import MaxNLocator
-
+        ax.plot(x, table[col], color=colours(j % 20), lw=1.0, marker=".", ms=4,
+                label=f"{col} (Bonferroni)")  # fmt: skip
+    ax.fill_between(x, table["ci_low"], table["ci_high"], color="k", alpha=0.12, lw=0)
+    ax.plot(x, table["power"], "o-", color="k", lw=2, label="omnibus rm ANOVA (95 % CI band)")
+    ax.axhline(0.8, color="0.4", ls="--", lw=1, label="80 % power")
+    ax.axhline(alpha, color="0.4", ls=":", lw=1, label=f"alpha = {alpha:g}")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("participants")
     ax.set_ylabel("power (rejection rate)")
     ax.set_ylim(0, 1.02)
     if title:
         ax.set_title(title)
-    ax.legend(loc="best", fontsize=8)
+    ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=7, frameon=False)
     fig.savefig(path, dpi=120)
     plt.close(fig)

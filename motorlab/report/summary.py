@@ -152,9 +152,7 @@ class SeatingFindings:
             elif sig:
                 out.append(f"No pair of systems differs in {name} after Bonferroni correction.")
         for s in self.steady:
-            rel = (
-                f"{s.worst_error_rel * 100:+.1f} %, " if math.isfinite(s.worst_error_rel) else ""
-            )
+            rel = f"{s.worst_error_rel * 100:+.1f} %, " if math.isfinite(s.worst_error_rel) else ""
             out.append(
                 f"Steady state ({s.estimator}): Linf within the {s.jnd * 100:g} % JND of "
                 f"{s.reference} in {s.within} of {s.fits} fits; largest mean error "

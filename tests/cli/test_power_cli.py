@@ -80,3 +80,28 @@ def test_calibrate_from_fits_csv(tmp_path):
     )
     assert out.returncode == 0, out.stderr
     assert "tau_sd_between" in out.stderr
+
+
+def test_ctrl_c_writes_the_rows_so_far_marked_partial(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    csv = tmp_path / "power.csv"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "motorlab.cli.main", "power", str(SHIPPED), "--seating", "S1",
+         "--participants", "2", "--sims", "100000", "--precision", "0.0001", "--jobs", "2",
+         "-o", str(csv)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )  # fmt: skip
+    time.sleep(40)  # some rounds of 2 chunks (40 seatings each at 2 participants) finish
+    os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does: the whole group
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted: wrote the 0 finished rows and 1 partial ones" in err, err
+    assert "Traceback" not in err, err
+    table = pd.read_csv(csv)
+    assert list(table["participants"]) == [2] and bool(table["partial"].iloc[0])
+    assert 0 < table["sims"].iloc[0] < 100000

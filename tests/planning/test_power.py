@@ -142,3 +142,46 @@ def test_calibrate_recovers_known_spreads():
     assert summary["linf_bias_sd_between"] < 0.02
     with pytest.raises(UsageError, match="missing"):
         calibrate_params(fits.drop(columns="tau_per_s"))
+
+
+def test_precision_stops_each_row_at_its_interval_and_keeps_the_table_seeded():
+    from motorlab.planning.power import half_width
+
+    design = small("law:0.3")
+    kw = dict(n_sims=400, precision=0.06, seed=5)
+    table = power_table(design, [2, 8], **kw)
+    # Each row ran until its 95 % half-width was at most 0.06, or to the 400 seatings; a row
+    # near power 1 needs far fewer (all-rejecting n seatings: 0.025 ** (1/n) >= 0.88 -> 29).
+    for row in table.itertuples():
+        assert row.half_width <= 0.06 or row.sims == 400, row
+        assert row.half_width == pytest.approx(float(half_width(row.power * row.sims, row.sims)))
+    assert table["sims"].min() < 400
+    assert not table["partial"].any()
+    # The stopping rule looks at chunks in their order: any worker count gives the same table.
+    pd.testing.assert_frame_equal(table, power_table(design, [2, 8], jobs=2, **kw))
+    # Without a precision every row runs all its seatings, as before early stopping.
+    assert list(power_table(design, [2], n_sims=30, seed=5)["sims"]) == [30]
+
+
+def test_ctrl_c_keeps_the_rows_finished_so_far_marked():
+    from motorlab.planning.power import PowerInterrupted
+
+    design = small("law:0.3")
+    calls = []
+
+    def progress(stage, done, total):
+        calls.append((done, total))
+        if len(calls) > 12:  # Ctrl-C in the middle of the simulation
+            raise KeyboardInterrupt
+
+    with pytest.raises(PowerInterrupted) as caught:
+        power_table(design, [2, 8], n_sims=2000, precision=0.02, seed=5, jobs=1,
+                    progress=progress)  # fmt: skip
+    table = caught.value.table
+    assert len(table) >= 1
+    assert isinstance(caught.value, KeyboardInterrupt)  # callers that only know Ctrl-C stop too
+    for row in table.itertuples():
+        finished = row.half_width <= 0.02 or row.sims == 2000
+        assert row.partial == (not finished), row
+    assert table["partial"].any()
+    assert calls[0][0] == 0 and all(stage_total > 0 for _, stage_total in calls)
