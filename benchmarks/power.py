@@ -1,6 +1,8 @@
 """Power-analysis throughput: 1,000 simulated seatings of 7 participants, and a baseline.
 
 Run as ``python benchmarks/power.py [--sims 1000] [--jobs 2]``; prints one JSON document.
+``python benchmarks/power.py --readme`` instead times the README's ``motorlab power`` example,
+run exactly as written there (a subprocess, its defaults), against the 2-minute target.
 The baseline, measured in the same run, analyses a few simulated seatings with the per-trial
 functions of motorlab.analysis (track_frequency per trial, average_repetitions, fit_adaptation
 per curve, rm_anova and pairwise_ttests per study) on the same 50 Hz trials, and is
@@ -155,14 +157,75 @@ def stage_cpu(design, n_participants, repeats):
     return stages, [round(r["total"], 1) for r in runs]
 
 
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def readme_power_command() -> list[str]:
+    """The ``motorlab power`` line of the README's study block, as arguments."""
+    import re
+    import shlex
+
+    text = README.read_text(encoding="utf-8")
+    block = text.split("## A study from protocol to report", 1)[1]
+    fence = re.search(r"^```bash\n(.*?)^```$", block, flags=re.S | re.M).group(1)
+    (line,) = [ln for ln in fence.splitlines() if ln.startswith("motorlab power ")]
+    return shlex.split(line.split("#", 1)[0])
+
+
+def time_readme_example() -> dict:
+    """Wall and CPU time of the README's power example, with the table it printed."""
+    import subprocess
+    import sys
+    import tempfile
+
+    args = readme_power_command()
+    with tempfile.TemporaryDirectory() as tmp:
+        csv = Path(tmp) / "power.csv"
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        load = os.getloadavg()[0]
+        start = time.perf_counter()
+        subprocess.run(
+            [sys.executable, "-m", "motorlab.cli.main", *args[1:], "-o", str(csv)],
+            check=True, cwd=README.parent, capture_output=True, text=True,
+        )  # fmt: skip
+        wall = time.perf_counter() - start
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        table = pd.read_csv(csv)
+    cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    cores = os.cpu_count() or 1
+    return {
+        "command": " ".join(args),
+        "cores": cores,
+        "load_average_at_start": round(load, 2),
+        "wall_s": round(wall, 1),
+        "cpu_s_all_processes": round(cpu, 1),
+        "cpu_implied_wall_s_on_2_cores": round(cpu / 2, 1),
+        "target_wall_s": 120,
+        "rows": [
+            {
+                "participants": int(r.participants),
+                "power": round(float(r.power), 3),
+                "half_width": round(float(r.half_width), 4),
+                "sims": int(r.sims),
+            }
+            for r in table.itertuples()
+        ],
+        "seatings": int(table["sims"].sum()),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
+    parser.add_argument("--readme", action="store_true", help="time the README's example")
     parser.add_argument("--sims", type=int, default=1000)
     parser.add_argument("--participants", type=int, default=7)
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--baseline-seatings", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=5, help="chunks timed for CPU per trial")
     args = parser.parse_args()
+    if args.readme:
+        print(json.dumps(time_readme_example(), indent=2))
+        return
     protocol = load_protocol(PROTOCOL)
     design = seating_design(protocol, "S1", metric="tau", effect="model")
 
