@@ -84,6 +84,28 @@ def _parse_token(text: str) -> int:
     return value
 
 
+class _ForceLog:
+    """CSV of the commanded and rendered force, one row per tick, flushed every 0.1 s."""
+
+    FLUSH_EVERY_S = 0.1
+
+    def __init__(self, path: str) -> None:
+        self._file = open(path, "w", encoding="utf-8", newline="")
+        self._file.write("t_s,fx_cmd_n,fy_cmd_n,fx_n,fy_n\n")
+        self._file.flush()
+        self._next_flush = time.perf_counter() + self.FLUSH_EVERY_S
+
+    def row(self, t_s: float, fx_cmd: float, fy_cmd: float, fx: float, fy: float) -> None:
+        self._file.write(f"{t_s:.6f},{fx_cmd!r},{fy_cmd!r},{fx!r},{fy!r}\n")
+        now = time.perf_counter()
+        if now >= self._next_flush:
+            self._file.flush()
+            self._next_flush = now + self.FLUSH_EVERY_S
+
+    def close(self) -> None:
+        self._file.close()
+
+
 def _say(quiet: bool, message: str) -> None:
     if not quiet:
         print(message, flush=True)
@@ -101,8 +123,15 @@ def run_peer(
     exit_on_bye: bool = True,
     status_every_s: float = 1.0,
     quiet: bool = False,
+    force_log: str | None = None,
 ) -> int:
-    """Serve one motorlab host at ``rate_hz`` until it says bye (or ``duration_s`` passes)."""
+    """Serve one motorlab host at ``rate_hz`` until it says bye (or ``duration_s`` passes).
+
+    ``force_log``, if given, is a CSV file written with one row per device tick: ``t_s`` (the
+    controller's monotonic time since start), the force motorlab commanded (``fx_cmd_n``,
+    ``fy_cmd_n``) and the force rendered after the controller's own rules (``fx_n``,
+    ``fy_n``).  It is flushed at least every 0.1 s and on exit, so another process can follow it.
+    """
     sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind((host, port))
     sock.setblocking(False)
@@ -115,6 +144,7 @@ def run_peer(
     last_cmd_seq = 0
     last_cmd_s = 0.0
     fx = fy = 0.0
+    fx_cmd = fy_cmd = 0.0  # the last force commanded, before the controller's own rules
     flags = 0
     timed_out = False
     counts = {"states": 0, "commands": 0, "dropped": 0}
@@ -125,84 +155,96 @@ def run_peer(
         stop = True
 
     signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
     t0 = time.perf_counter()
     next_tick = t0
     next_status = t0 + status_every_s
-    while not stop:
-        now = time.perf_counter()
-        if duration_s and now - t0 > duration_s:
-            break
-        # 1. Read every waiting datagram: hellos open a session, commands set the force.
-        while select.select([sock], [], [], 0)[0]:
-            try:
-                n, addr = sock.recvfrom_into(buf)
-            except OSError:
+    log = _ForceLog(force_log) if force_log else None
+    try:
+        while not stop:
+            now = time.perf_counter()
+            if duration_s and now - t0 > duration_s:
                 break
-            reason, ptype, f = decode_packet(buf, token, n)
-            if reason:
-                counts["dropped"] += 1
-                continue
-            if ptype == HELLO:
-                if host_addr != addr:
-                    _say(quiet, f"hello from {addr[0]}:{addr[1]}: host rate {f[6]:g} Hz, connected")
-                host_addr = addr
-                last_cmd_seq = 0
-                last_cmd_s = now
-                command_timeout_s = f[7] if f[7] > 0 else command_timeout_s
-                seq += 1
-                sock.sendto(pack_hello_ack(token, seq, now, rate_hz, f[4]), addr)
-            elif addr != host_addr:
-                counts["dropped"] += 1  # valid token but not the host we serve
-            elif ptype == COMMAND:
-                if f[4] <= last_cmd_seq:
-                    counts["dropped"] += 1  # stale: late or duplicated
-                    continue
-                last_cmd_seq = f[4]
-                last_cmd_s = now
-                flags = f[8]
-                fx, fy = (0.0, 0.0) if flags & FLAG_ZERO_FORCE else (f[6], f[7])
-                counts["commands"] += 1
-                if timed_out:
-                    timed_out = False
-                    _say(quiet, "commands resumed: force enabled")
-            elif ptype == BYE:
-                _say(quiet, "bye from host: force zero")
-                fx = fy = 0.0
-                host_addr = None
-                if exit_on_bye:
-                    stop = True
+            # 1. Read every waiting datagram: hellos open a session, commands set the force.
+            while select.select([sock], [], [], 0)[0]:
+                try:
+                    n, addr = sock.recvfrom_into(buf)
+                except OSError:
                     break
-        # 2. Device-side link rule: no valid command for too long -> zero force at once.
-        if host_addr is not None and not timed_out and now - last_cmd_s > command_timeout_s:
-            timed_out = True
-            fx = fy = 0.0
-            _say(quiet, f"command timeout after {command_timeout_s:g} s: force zero")
-        # 3. Render the force and sample the handle (a real device: write DACs, read encoders).
-        x, v, y, vy = handle.step(period_s, fx, fy)
-        # 4. Stream the state to the host.
-        if host_addr is not None:
-            status = STATUS_COMMAND_TIMEOUT if timed_out else STATUS_FORCE_ENABLED
-            seq += 1
-            packet = pack_state(token, seq, now, handle.t_s, x, v, y, vy, fx, fy, status,
-                                last_cmd_seq)  # fmt: skip
-            try:
-                sock.sendto(packet, host_addr)
-                counts["states"] += 1
-            except OSError:
-                counts["dropped"] += 1
-        if now >= next_status:
-            next_status += status_every_s
-            _say(quiet, f"t={now - t0:7.2f} s x={x:+.4f} m fx={fx:+7.3f} N flags=0x{flags:x} "
-                 f"states={counts['states']} commands={counts['commands']} "
-                 f"dropped={counts['dropped']}")  # fmt: skip
-        # 5. Wait for the next tick on an absolute schedule (no drift); resync after a stall.
-        next_tick += period_s
-        delay = next_tick - time.perf_counter()
-        if delay > 0:
-            time.sleep(delay)
-        elif delay < -10 * period_s:
-            next_tick = time.perf_counter()
-    sock.close()
+                reason, ptype, f = decode_packet(buf, token, n)
+                if reason:
+                    counts["dropped"] += 1
+                    continue
+                if ptype == HELLO:
+                    if host_addr != addr:
+                        _say(
+                            quiet,
+                            f"hello from {addr[0]}:{addr[1]}: host rate {f[6]:g} Hz, connected",
+                        )
+                    host_addr = addr
+                    last_cmd_seq = 0
+                    last_cmd_s = now
+                    command_timeout_s = f[7] if f[7] > 0 else command_timeout_s
+                    seq += 1
+                    sock.sendto(pack_hello_ack(token, seq, now, rate_hz, f[4]), addr)
+                elif addr != host_addr:
+                    counts["dropped"] += 1  # valid token but not the host we serve
+                elif ptype == COMMAND:
+                    if f[4] <= last_cmd_seq:
+                        counts["dropped"] += 1  # stale: late or duplicated
+                        continue
+                    last_cmd_seq = f[4]
+                    last_cmd_s = now
+                    flags = f[8]
+                    fx_cmd, fy_cmd = f[6], f[7]
+                    fx, fy = (0.0, 0.0) if flags & FLAG_ZERO_FORCE else (fx_cmd, fy_cmd)
+                    counts["commands"] += 1
+                    if timed_out:
+                        timed_out = False
+                        _say(quiet, "commands resumed: force enabled")
+                elif ptype == BYE:
+                    _say(quiet, "bye from host: force zero")
+                    fx = fy = 0.0
+                    host_addr = None
+                    if exit_on_bye:
+                        stop = True
+                        break
+            # 2. Device-side link rule: no valid command for too long -> zero force at once.
+            if host_addr is not None and not timed_out and now - last_cmd_s > command_timeout_s:
+                timed_out = True
+                fx = fy = 0.0
+                _say(quiet, f"command timeout after {command_timeout_s:g} s: force zero")
+            # 3. Render the force and sample the handle (a real device: write DACs, read encoders).
+            x, v, y, vy = handle.step(period_s, fx, fy)
+            if log is not None:
+                log.row(now - t0, fx_cmd, fy_cmd, fx, fy)
+            # 4. Stream the state to the host.
+            if host_addr is not None:
+                status = STATUS_COMMAND_TIMEOUT if timed_out else STATUS_FORCE_ENABLED
+                seq += 1
+                packet = pack_state(token, seq, now, handle.t_s, x, v, y, vy, fx, fy, status,
+                                    last_cmd_seq)  # fmt: skip
+                try:
+                    sock.sendto(packet, host_addr)
+                    counts["states"] += 1
+                except OSError:
+                    counts["dropped"] += 1
+            if now >= next_status:
+                next_status += status_every_s
+                _say(quiet, f"t={now - t0:7.2f} s x={x:+.4f} m fx={fx:+7.3f} N flags=0x{flags:x} "
+                     f"states={counts['states']} commands={counts['commands']} "
+                     f"dropped={counts['dropped']}")  # fmt: skip
+            # 5. Wait for the next tick on an absolute schedule (no drift); resync after a stall.
+            next_tick += period_s
+            delay = next_tick - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -10 * period_s:
+                next_tick = time.perf_counter()
+    finally:
+        if log is not None:
+            log.close()
+        sock.close()
     _say(quiet, "udp peer: stopped")
     return 0
 
@@ -229,6 +271,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--stay", action="store_true", help="keep serving after a bye")
     parser.add_argument("--allow-remote", action="store_true", help="listen off loopback")
     parser.add_argument("--quiet", action="store_true")
+    parser.add_argument(
+        "--force-log",
+        metavar="PATH",
+        help="write the commanded and rendered force of every tick to this CSV file",
+    )
     args = parser.parse_args(argv)
     if args.token is None:
         parser.error("a session token is required (--token or $MOTORLAB_UDP_TOKEN)")
@@ -249,6 +296,7 @@ def main(argv: list[str] | None = None) -> int:
             duration_s=args.duration,
             exit_on_bye=not args.stay,
             quiet=args.quiet,
+            force_log=args.force_log,
         )
     except KeyboardInterrupt:
         return 0
