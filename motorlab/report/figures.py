@@ -20,6 +20,18 @@ def _pyplot():
     return plt
 
 
+def plain_text(text) -> str:
+    """``text`` as matplotlib must show it, literally: every ``$`` escaped.
+
+    Matplotlib parses a string with a pair of unescaped ``$`` as mathtext, and an unknown
+    command such as ``$\\foo$`` then fails the whole figure.  With every ``$`` written ``\\$``
+    nothing is parsed; matplotlib turns ``\\$`` back into ``$`` and leaves backslashes alone,
+    so the text appears exactly as given.  Apply it to text that comes from a protocol or a
+    data file (titles, labels, participant ids), never to the figures' own mathtext.
+    """
+    return str(text).replace("$", r"\$")
+
+
 def bode_figure(systems, *, title: str = "", f_hz=None):
     """Magnitude Bode plots of |X2/X1| and |F/X1| for ``systems`` (one panel each).
 
@@ -40,8 +52,9 @@ def bode_figure(systems, *, title: str = "", f_hz=None):
     for system in systems:
         pos = 20 * np.log10(np.abs(system.position_response(f)))
         imp = 20 * np.log10(np.abs(system.impedance_response(f)))
-        (line,) = ax_pos.semilogx(f, pos, label=system.label)
-        ax_imp.semilogx(f, imp, color=line.get_color(), label=system.label)
+        label = plain_text(system.label)
+        (line,) = ax_pos.semilogx(f, pos, label=label)
+        ax_imp.semilogx(f, imp, color=line.get_color(), label=label)
     for ax, name, unit in (
         (ax_pos, "Position |X2/X1|", "dB (m/m)"),
         (ax_imp, "Impedance |F/X1|", "dB (N/m)"),
@@ -56,7 +69,7 @@ def bode_figure(systems, *, title: str = "", f_hz=None):
             ax.axvline(fn, color="0.5", lw=0.8, ls="--")
     ax_imp.legend(fontsize=8, loc="lower right")
     if title:
-        fig.suptitle(title)
+        fig.suptitle(plain_text(title))
     return fig
 
 
@@ -178,7 +191,7 @@ def box_panel(ax, values_by_level, labels, *, color: str, pairs=(), references=N
         for x, ref in zip(positions, references, strict=True):
             if ref is not None and np.isfinite(ref):
                 ax.plot([x - 0.32, x + 0.32], [ref, ref], color="0.35", lw=1.4, ls=(0, (2, 1)))
-    ax.set_xticks(positions, labels, rotation=25, ha="right", fontsize=8)
+    ax.set_xticks(positions, [plain_text(t) for t in labels], rotation=25, ha="right", fontsize=8)
     ax.grid(True, axis="y", alpha=0.3)
     finite = [v.max() for v in clean if v.size]
     all_vals = np.concatenate([v for v in clean if v.size]) if finite else np.array([0.0, 1.0])
@@ -223,12 +236,12 @@ def boxplot_figure(panels, *, labels, title: str = "", ncols: int = 2, height: f
             pairs=panel.get("pairs", ()),
             references=panel.get("references"),
         )
-        ax.set_title(panel["title"], fontsize=10)
-        ax.set_ylabel(panel["ylabel"], fontsize=9)
+        ax.set_title(plain_text(panel["title"]), fontsize=10)
+        ax.set_ylabel(plain_text(panel["ylabel"]), fontsize=9)
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
     if title:
-        fig.suptitle(title, fontsize=11)
+        fig.suptitle(plain_text(title), fontsize=11)
     return fig
 
 
@@ -311,7 +324,7 @@ def timefreq_figure(t_s, x1_m, rate_hz: float, *, switch_time_s: float = 10.0, t
     ax.set_ylabel("frequency (Hz)")
     ax.legend(fontsize=7.5, loc="upper left", framealpha=0.9)
     if title:
-        ax.set_title(title, fontsize=10)
+        ax.set_title(plain_text(title), fontsize=10)
     return fig, fits
 
 
@@ -338,11 +351,11 @@ def learning_figure(series, *, target_hz: float | None, tolerance: float = 0.05,
         ax.axhline(target_hz, color="#2ca02c", lw=0.9)
     cmap = plt.get_cmap("tab10")
     for i, (pid, (trial, freq)) in enumerate(sorted(series.items())):
-        ax.plot(trial, freq, "-o", ms=2.5, lw=0.9, color=cmap(i % 10), label=pid)
+        ax.plot(trial, freq, "-o", ms=2.5, lw=0.9, color=cmap(i % 10), label=plain_text(pid))
     ax.set_xlabel("learning trial")
     ax.set_ylabel("excitation frequency (Hz)")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7.5, ncol=min(6, len(series) + 1), loc="upper right")
     if title:
-        ax.set_title(title, fontsize=10)
+        ax.set_title(plain_text(title), fontsize=10)
     return fig

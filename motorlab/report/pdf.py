@@ -290,7 +290,9 @@ def write_pdf(report: Report, path: str | Path) -> Path:
             level, text, anchor = info
             self.canv.bookmarkPage(anchor)
             self.canv.addOutlineEntry(text, anchor, level=level - 1, closed=level > 1)
-            self.notify("TOCEntry", (level - 1, text, self.page, anchor))
+            # The contents page draws its entries as Paragraph markup: escape them like every
+            # other text, or a heading "<a href=...>" becomes a live link and "x<y" a parse error.
+            self.notify("TOCEntry", (level - 1, escape(text), self.page, anchor))
 
     buf = io.BytesIO()
     doc = _Doc(
