@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from pathlib import Path
 
@@ -29,11 +30,13 @@ def run(
     blocks: int | None = typer.Option(
         None, "--blocks", help="Catch blocks (default: the protocol's)."
     ),
-    token: str | None = typer.Option(
+    token_file: Path | None = typer.Option(
         None,
-        "--token",
-        help="udp session token, decimal or 0x hex (default $MOTORLAB_UDP_TOKEN, else random).",
+        "--token-file",
+        help="udp: file with the session token, mode 600 (made with a fresh token if missing); "
+        "default $MOTORLAB_UDP_TOKEN.",
     ),
+    token: str | None = typer.Option(None, "--token", hidden=True),
     connect_timeout: float = typer.Option(
         30.0, "--connect-timeout", help="udp: seconds to wait for the device controller."
     ),
@@ -45,7 +48,7 @@ def run(
 ) -> None:
     """Run one seating live: instructions, learning with feedback, catch blocks, closing screen."""
     from motorlab.devices.registry import is_udp, parse_udp
-    from motorlab.devices.udp import session_token
+    from motorlab.devices.udp import TOKEN_ENV, resolve_token
     from motorlab.errors import UsageError
     from motorlab.protocol import compile_schedule, load_protocol
     from motorlab.session.live import LiveOptions, check_options, run_live_session
@@ -56,10 +59,10 @@ def run(
     if headless:
         os.environ["SDL_VIDEODRIVER"] = "dummy"
     udp = is_udp(device)
-    token_value = None
-    if udp:
-        token_value = session_token(
-            token if token is not None else os.environ.get("MOTORLAB_UDP_TOKEN")
+    if token is not None:
+        raise UsageError(
+            "--token: a token on the command line is visible to every user of this machine; "
+            f"set ${TOKEN_ENV} or pass --token-file PATH (mode 600)"
         )
     options = LiveOptions(
         device=device,
@@ -67,19 +70,32 @@ def run(
         fast=fast,
         headless=headless,
         attended=attended,
-        token=token_value,
         connect_timeout_s=connect_timeout,
     )
     check_options(options)
+    token_source = None
+    if udp:
+        if token_file is None and TOKEN_ENV not in os.environ:
+            raise UsageError(
+                f"--device {device}: needs a session token; set ${TOKEN_ENV} or pass "
+                "--token-file PATH (created with a fresh token if it does not exist)"
+            )
+        token_value, token_source = resolve_token(token_file, create=True)
+        options = dataclasses.replace(options, token=token_value)
     proto = load_protocol(protocol)
     plan = compile_schedule(proto, participant, seating, seed=seed, blocks=blocks)
     recorder = SessionRecorder.open(data, proto, plan, device=device, resume=resume, force=force)
     if udp:
+        # Never the token itself: the controller reads it from the same place.
         _, port = parse_udp(device)
-        typer.echo(
-            f"udp token 0x{token_value:016x}; start the controller with: python -m "
-            f"motorlab.devices.udp_peer --port {port} --token 0x{token_value:016x}"
-        )
+        peer = f"python -m motorlab.devices.udp_peer --port {port}"
+        if token_file is None:
+            typer.echo(f"udp token from ${TOKEN_ENV}; start the controller with the same "
+                       f"${TOKEN_ENV} set: {peer}")  # fmt: skip
+        else:
+            made = "a fresh " if token_source == "new file" else ""
+            typer.echo(f"udp token in {made}token file {token_file}; start the controller with: "
+                       f"{peer} --token-file {token_file}")  # fmt: skip
     outcome = run_live_session(proto, recorder, options)
     if outcome.status != "complete":
         typer.echo(f"session {outcome.status}: resume with the same command and --resume", err=True)

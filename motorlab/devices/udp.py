@@ -10,19 +10,25 @@ Every packet is little-endian, fixed size, and starts with a 32-byte header::
 
     magic b"MLHP" | version u16 | type u16 | token u64 | seq u64 | t_send_s f64
 
-A packet is dropped (and counted) when its size, magic, version, token or type is wrong, or
-when its sequence number is not newer than the last accepted one from the same sender.
+A packet is dropped (and counted) when its size, magic, version, token or type is wrong, when
+it comes from anywhere but the controller's address (pinned at the handshake, and the socket
+``connect``-ed to it so the kernel drops other sources), or when its sequence number is not newer
+than the last accepted one, or more than :data:`SEQ_WINDOW` ahead of it.
 """
 
 from __future__ import annotations
 
 import ipaddress
 import math
+import os
 import secrets
 import select
 import socket
+import stat
 import struct
 import time
+from collections.abc import Mapping
+from pathlib import Path
 
 from motorlab.devices.base import HandState, TrialInfo
 from motorlab.errors import DeviceError
@@ -74,8 +80,22 @@ PACKETS = {
 }
 MAX_PACKET = 512  # receive buffer; anything longer than a known packet is dropped as "size"
 
-#: Why :func:`decode_packet` dropped a packet (also the keys of the drop counters).
-DROP_REASONS = ("size", "magic", "version", "token", "type", "stale")
+#: Why a packet was dropped (the keys of the drop counters): the first five from
+#: :func:`decode_packet`; ``source``: not from the pinned controller address; ``stale``: a
+#: sequence number not newer than the last accepted one; ``seq_jump``: one more than
+#: :data:`SEQ_WINDOW` ahead of it.
+DROP_REASONS = ("size", "magic", "version", "token", "type", "source", "stale", "seq_jump")
+
+#: The furthest a sequence number may run ahead of the last accepted one.  A packet beyond it
+#: is dropped, so one forged (or corrupted) packet with a huge ``seq`` cannot make every later
+#: real packet look stale.  4096 lost packets is 0.4 s at 10 kHz: the link-loss timeout has
+#: long fired (and the reconnect resets the count) before a real stream jumps that far.
+SEQ_WINDOW = 4096
+
+#: The environment variable both sides read the session token from.
+TOKEN_ENV = "MOTORLAB_UDP_TOKEN"
+#: Largest token file read (a token is at most 20 decimal digits; comments are not allowed).
+_TOKEN_FILE_MAX = 128
 
 
 def new_token() -> int:
@@ -83,25 +103,127 @@ def new_token() -> int:
     return secrets.randbits(64) or 1
 
 
-def session_token(text: str | None) -> int:
-    """The token given as text (decimal or 0x hex), or a fresh one when ``text`` is None.
+def seq_is_next(seq: int, last: int) -> bool:
+    """True if ``seq`` is newer than ``last`` and at most :data:`SEQ_WINDOW` ahead of it."""
+    return last < seq <= last + SEQ_WINDOW
+
+
+def parse_token(text: str, *, where: str = "token") -> int:
+    """A session token written as text: decimal or ``0x`` hex, 1 .. 2**64 - 1.
 
     Raises
     ------
     DeviceError
-        Not a number, or outside 1 .. 2**64 - 1.
+        Not a number, or out of range; the message starts with ``where`` and never repeats
+        the text itself (it may be a token).
     """
-    if text is None:
-        return new_token()
     try:
-        value = int(text, 0)
+        value = int(text.strip(), 0)
     except ValueError:
         raise DeviceError(
-            f"--token: expected a 64-bit number (decimal or 0x hex), found {text!r}"
+            f"{where}: expected a 64-bit number (decimal or 0x hex), found something else"
         ) from None
     if not 0 < value < 2**64:
-        raise DeviceError(f"--token: expected a 64-bit token (1 .. 2**64 - 1), found {text!r}")
+        raise DeviceError(f"{where}: expected a 64-bit token (1 .. 2**64 - 1), found {value}")
     return value
+
+
+def read_token_file(path: str | Path) -> int:
+    """The token held in a token file, which only its owner may read.
+
+    Raises
+    ------
+    DeviceError
+        The file is missing, not a regular file, readable or writable by group or others
+        (``chmod 600`` it), or does not hold one token.
+    """
+    path = Path(path)
+    try:
+        # O_NONBLOCK: a FIFO put where the token file should be must not hang the start.
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
+        raise DeviceError(f"token file {path}: cannot open ({exc.strerror})") from None
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise DeviceError(f"token file {path}: expected a regular file, found something else")
+        if info.st_mode & 0o077:
+            raise DeviceError(
+                f"token file {path}: expected access for its owner only (mode 600), found mode "
+                f"{stat.S_IMODE(info.st_mode):o}; run: chmod 600 {path}"
+            )
+        data = os.read(fd, _TOKEN_FILE_MAX + 1)
+    finally:
+        os.close(fd)
+    if len(data) > _TOKEN_FILE_MAX:
+        raise DeviceError(f"token file {path}: expected one token, found {len(data)}+ bytes")
+    return parse_token(data.decode("ascii", "replace"), where=f"token file {path}")
+
+
+def create_token_file(path: str | Path) -> int:
+    """Write a fresh token to a new file readable by its owner only (mode 600); return it.
+
+    Raises
+    ------
+    DeviceError
+        The file exists already (never overwritten) or cannot be created.
+    """
+    path = Path(path)
+    token = new_token()
+    try:
+        fd = os.open(
+            path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o600
+        )
+    except OSError as exc:
+        raise DeviceError(f"token file {path}: cannot create ({exc.strerror})") from None
+    try:
+        os.write(fd, f"0x{token:016x}\n".encode("ascii"))
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    return token
+
+
+def resolve_token(
+    token_file: str | Path | None = None,
+    *,
+    environ: Mapping[str, str] | None = None,
+    create: bool = False,
+) -> tuple[int, str]:
+    """The session token and where it came from: the token file, else ``$MOTORLAB_UDP_TOKEN``.
+
+    Parameters
+    ----------
+    token_file : path-like, optional
+        A file holding the token (mode 600, see :func:`read_token_file`).
+    environ : mapping, optional
+        The environment to read :data:`TOKEN_ENV` from (default ``os.environ``).
+    create : bool
+        Create ``token_file`` with a fresh token when it does not exist (motorlab's side;
+        the controller only reads it).
+
+    Returns
+    -------
+    (token, source)
+        ``source`` is ``"file"``, ``"new file"`` or ``"environment"``.
+
+    Raises
+    ------
+    DeviceError
+        No token anywhere, or an unusable one.  A token is never taken from a command line:
+        every user of the machine can read those.
+    """
+    if token_file is not None:
+        if create and not os.path.lexists(token_file):
+            return create_token_file(token_file), "new file"
+        return read_token_file(token_file), "file"
+    text = (os.environ if environ is None else environ).get(TOKEN_ENV)
+    if text is None:
+        raise DeviceError(
+            f"udp session token: expected a token file (token_file) or ${TOKEN_ENV} in the "
+            "environment, found neither"
+        )
+    return parse_token(text, where=f"${TOKEN_ENV}"), "environment"
 
 
 def pack_hello(token, seq, t_send_s, host_rate_hz, device_timeout_s) -> bytes:
@@ -206,8 +328,8 @@ class UdpDevice:
         Address of the device controller (the peer); loopback by default.
     token : int, optional
         The per-session 64-bit token every packet carries; a random one
-        (:func:`new_token`) by default.  The controller must be given the same token (the
-        reference peer takes ``--token``); read it back from :attr:`token`.
+        (:func:`new_token`) by default.  The controller must be given the same token, never on
+        a command line (see :func:`resolve_token`); read it back from :attr:`token`.
     timeout_s : float
         Link loss: no valid state packet for this long, s.
     lost_after_ticks : int, optional
@@ -223,6 +345,13 @@ class UdpDevice:
 
     Notes
     -----
+    The handshake pins the controller: only a hello-ack from ``(host, port)`` itself is
+    accepted, and the socket is then ``connect``-ed to that address, so the kernel drops
+    datagrams from any other source before they reach the socket buffer (a flood from
+    elsewhere cannot crowd out the real state packets); a source check in :meth:`read` drops
+    anything that was queued before.  States and byes count only with a sequence number newer
+    than the last accepted one and at most :data:`SEQ_WINDOW` ahead of it.
+
     :meth:`read` drains every waiting datagram and keeps the newest valid state.  Once the link
     is lost, ``link_lost`` latches (an event ``{"type": "link_lost", ...}`` is queued), the very
     next :meth:`write` and every later one sends zero force with ``FLAG_ZERO_FORCE |
@@ -280,6 +409,7 @@ class UdpDevice:
         self._tx = bytearray(COMMAND_PACKET.size)
         self._pack_command = COMMAND_PACKET.pack_into
         self._closed = False
+        self._pinned = False  # the socket is connect()-ed to the controller's address
         self.connected = False
         self.link_lost = False
         self.paused = False
@@ -324,6 +454,7 @@ class UdpDevice:
         hello_seq = 0
         next_hello = 0.0
         acked = False
+        accepted_before = self.accepted
         while time.perf_counter() < deadline:
             now = time.perf_counter()
             if not acked and now >= next_hello:
@@ -342,10 +473,12 @@ class UdpDevice:
                 elif ptype == HELLO_ACK and fields[7] == hello_seq:
                     acked = True
                     self.device_rate_hz = fields[6]
-                    self._last_state_seq = 0
+                    # The controller numbers its ack and its states with one counter.
+                    self._last_state_seq = fields[4]
+                    self._pin()
                 elif ptype == STATE and acked:
-                    self._accept_state(fields)
-            if acked and self._last_state_seq:
+                    self._handle_state(fields)
+            if acked and self.accepted > accepted_before:
                 self.connected = True
                 self.link_lost = False
                 self._last_rx_s = time.perf_counter()
@@ -452,17 +585,33 @@ class UdpDevice:
         if self._closed:
             raise DeviceError("udp device: expected an open device, found it closed")
 
+    def _pin(self) -> None:
+        # From now on the kernel delivers only the controller's datagrams to this socket.
+        if not self._pinned:
+            self._sock.connect(self.address)
+            self._pinned = True
+
     def _recv(self) -> int:
+        """Receive one datagram into the buffer: its length, or -1 (none, or not the peer's)."""
         try:
-            return self._sock.recv_into(self._rx)
+            n, source = self._sock.recvfrom_into(self._rx)
         except (BlockingIOError, InterruptedError):
             return -1
-        except ConnectionResetError:  # Windows reports an ICMP port-unreachable this way
+        except (ConnectionResetError, ConnectionRefusedError):
+            # An ICMP port-unreachable (the controller is gone): the link-loss rules apply.
             return -1
+        if source[:2] != self.address[:2]:
+            # Queued before the socket was connected, or the handshake's stray traffic.
+            self.drops["source"] += 1
+            return -1
+        return n
 
     def _send(self, data) -> None:
         try:
-            self._sock.sendto(data, self.address)
+            if self._pinned:
+                self._sock.send(data)
+            else:
+                self._sock.sendto(data, self.address)
         except OSError:
             # A full buffer or an unreachable peer: the link-loss rules handle the consequences.
             self.send_errors += 1
@@ -473,12 +622,11 @@ class UdpDevice:
             self.drops[reason] += 1
             return False
         if ptype == STATE:
-            if fields[4] <= self._last_state_seq:
-                self.drops["stale"] += 1
-                return False
-            self._accept_state(fields)
-            return True
+            return self._handle_state(fields)
         if ptype == BYE:
+            if not self._next_seq(fields[4]):
+                return False  # a replayed (or forged far-ahead) bye ends nothing
+            self._last_state_seq = fields[4]
             if not self.link_lost:
                 self._lose_link(self.t_s, "controller said bye", math.nan)
             return False
@@ -486,6 +634,18 @@ class UdpDevice:
             return False
         self.drops["type"] += 1
         return False
+
+    def _next_seq(self, seq: int) -> bool:
+        if seq_is_next(seq, self._last_state_seq):
+            return True
+        self.drops["stale" if seq <= self._last_state_seq else "seq_jump"] += 1
+        return False
+
+    def _handle_state(self, fields: tuple) -> bool:
+        if not self._next_seq(fields[4]):
+            return False
+        self._accept_state(fields)
+        return True
 
     def _accept_state(self, f: tuple) -> None:
         self._last_state_seq = f[4]

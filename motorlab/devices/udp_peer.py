@@ -1,11 +1,14 @@
 """Reference device controller for the UDP bridge, with a simulated handle.
 
-Run it as ``python -m motorlab.devices.udp_peer --port P --token T [--rate 500]``.  It plays the
-device side of :mod:`motorlab.devices.udp`: it waits for motorlab's hello, then at its own rate
-reads the commanded force, steps a simulated handle, and streams the hand state back.  It is
-also the template for wiring a real device: replace :class:`SimulatedHandle` with the code that
-reads the encoders and drives the motors (``read_state`` / ``render_force``), keep the rest.
-See ``docs/udp.md``.
+Run it as ``python -m motorlab.devices.udp_peer --port P [--token-file F] [--rate 500]``, with
+the session token in ``$MOTORLAB_UDP_TOKEN`` or in the token file (never on the command line,
+which every local user can read).  It plays the device side of :mod:`motorlab.devices.udp`: it
+waits for motorlab's hello, then at its own rate reads the commanded force, steps a simulated
+handle, and streams the hand state back.  It is also the template for wiring a real device:
+replace :class:`SimulatedHandle` with the code that reads the encoders and drives the motors,
+keep the rest, and above all keep :class:`HostLink`, the controller's own safety rules (one host
+at a time, force norm limit, zero force on a non-finite or missing command).  See
+``docs/udp.md``.
 
 The simulated handle is a mass driven by the commanded force and by a "hand": a spring-damper
 pulling the handle towards a sinusoid (default 1 Hz, 5 cm), as a person shaking it would.
@@ -15,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import select
 import signal
 import socket
@@ -34,7 +36,127 @@ from motorlab.devices.udp import (
     is_loopback,
     pack_hello_ack,
     pack_state,
+    resolve_token,
+    seq_is_next,
 )
+from motorlab.errors import DeviceError
+
+#: The controller's own force limit by default, N: whatever motorlab commands, the norm of the
+#: rendered force vector never exceeds it.
+DEFAULT_FORCE_LIMIT_N = 10.0
+# Scaling a vector onto the limit can land one rounding step above it; shrink by a few ulps.
+_NORM_SHRINK = 1.0 - 8.0 * 2.0**-52
+
+
+def limit_force(fx_n: float, fy_n: float, limit_n: float) -> tuple[float, float]:
+    """The force to render for a command: zero if either component is not finite, else the
+    vector scaled back (same direction) so that its norm is at most ``limit_n``."""
+    if not (math.isfinite(fx_n) and math.isfinite(fy_n)):
+        return 0.0, 0.0
+    norm = math.hypot(fx_n, fy_n)
+    if norm <= limit_n:
+        return fx_n, fy_n
+    if not math.isfinite(norm):  # pragma: no cover - two finite floats near the float maximum
+        return 0.0, 0.0
+    scale = limit_n / norm * _NORM_SHRINK
+    return fx_n * scale, fy_n * scale
+
+
+class HostLink:
+    """The controller's side of the link rules, without the socket: what to accept, what to
+    render.
+
+    One host at a time: a hello is accepted only while no host is served (at start, or after
+    the host's bye) or from the host already served (a reconnect).  Every later packet must
+    come from that host's address, with a sequence number newer than the last one accepted and
+    at most :data:`~motorlab.devices.udp.SEQ_WINDOW` ahead.  Every commanded force is rendered
+    through :func:`limit_force` with ``force_limit_n``; the zero-force flag, a command timeout
+    and a bye render zero.
+
+    Parameters
+    ----------
+    force_limit_n : float
+        The largest force norm this controller renders, N.
+    command_timeout_s : float
+        Zero force after this long without a valid command, s, unless the hello gives its own.
+    """
+
+    def __init__(
+        self, *, force_limit_n: float = DEFAULT_FORCE_LIMIT_N, command_timeout_s: float = 0.05
+    ) -> None:
+        if not (math.isfinite(force_limit_n) and force_limit_n > 0):
+            raise DeviceError(f"force_limit_n: expected a positive number, found {force_limit_n}")
+        self.force_limit_n = float(force_limit_n)
+        self.default_command_timeout_s = float(command_timeout_s)
+        self.command_timeout_s = float(command_timeout_s)
+        self.host = None  # the one host served, learnt from an accepted hello
+        self.last_seq = 0  # the host's newest accepted sequence number
+        self.last_cmd_seq = 0  # the newest command applied (reported in the states)
+        self.last_cmd_s = 0.0
+        self.flags = 0
+        self.fx_cmd_n = self.fy_cmd_n = 0.0  # as commanded, before this controller's rules
+        self.fx_n = self.fy_n = 0.0  # as rendered
+        self.timed_out = False
+        self.counts = {"commands": 0, "dropped": 0, "refused": 0, "limited": 0}
+
+    def hello(self, addr, seq: int, device_timeout_s: float, now: float) -> bool:
+        """A valid hello from ``addr``: True if accepted (answer it with a hello-ack)."""
+        if self.host is not None and addr != self.host:
+            self.counts["refused"] += 1  # another host's hello never takes the handle over
+            return False
+        if addr == self.host and seq <= self.last_seq:
+            self.counts["dropped"] += 1  # a replayed hello of the host already served
+            return False
+        self.host = addr
+        self.last_seq = seq
+        self.last_cmd_s = now
+        self.timed_out = False
+        # The hello says how long motorlab tolerates (its link timeout); else our own default.
+        ok = math.isfinite(device_timeout_s) and device_timeout_s > 0
+        self.command_timeout_s = device_timeout_s if ok else self.default_command_timeout_s
+        return True
+
+    def _from_host(self, addr, seq: int) -> bool:
+        if addr != self.host or not seq_is_next(seq, self.last_seq):
+            self.counts["dropped"] += 1  # not the host we serve, late, duplicated or far ahead
+            return False
+        self.last_seq = seq
+        return True
+
+    def command(self, addr, seq: int, fx_n: float, fy_n: float, flags: int, now: float) -> bool:
+        """A valid command: True if applied."""
+        if not self._from_host(addr, seq):
+            return False
+        self.last_cmd_seq = seq
+        self.last_cmd_s = now
+        self.flags = flags
+        self.fx_cmd_n, self.fy_cmd_n = fx_n, fy_n
+        if flags & FLAG_ZERO_FORCE:
+            self.fx_n = self.fy_n = 0.0
+        else:
+            self.fx_n, self.fy_n = limit_force(fx_n, fy_n, self.force_limit_n)
+            if (self.fx_n, self.fy_n) != (fx_n, fy_n):
+                self.counts["limited"] += 1
+        self.counts["commands"] += 1
+        self.timed_out = False
+        return True
+
+    def bye(self, addr, seq: int) -> bool:
+        """A valid bye: True if it ends the session (force zero, no host served)."""
+        if not self._from_host(addr, seq):
+            return False
+        self.fx_n = self.fy_n = 0.0
+        self.host = None
+        self.last_seq = 0
+        return True
+
+    def check_timeout(self, now: float) -> bool:
+        """Zero the force when no valid command came for too long; True on the tick it does."""
+        if self.host is None or self.timed_out or now - self.last_cmd_s <= self.command_timeout_s:
+            return False
+        self.timed_out = True
+        self.fx_n = self.fy_n = 0.0
+        return True
 
 
 class SimulatedHandle:
@@ -77,13 +199,6 @@ class SimulatedHandle:
         return (self.x, self.v, self.y, self.vy)
 
 
-def _parse_token(text: str) -> int:
-    value = int(text, 0)  # decimal or 0x-prefixed hex
-    if not 0 < value < 2**64:
-        raise argparse.ArgumentTypeError(f"expected a 64-bit token, found {text!r}")
-    return value
-
-
 class _ForceLog:
     """CSV of the commanded and rendered force, one row per tick, flushed every 0.1 s."""
 
@@ -119,6 +234,7 @@ def run_peer(
     rate_hz: float,
     handle: SimulatedHandle,
     command_timeout_s: float = 0.05,
+    force_limit_n: float = DEFAULT_FORCE_LIMIT_N,
     duration_s: float = 0.0,
     exit_on_bye: bool = True,
     status_every_s: float = 1.0,
@@ -127,27 +243,25 @@ def run_peer(
 ) -> int:
     """Serve one motorlab host at ``rate_hz`` until it says bye (or ``duration_s`` passes).
 
-    ``force_log``, if given, is a CSV file written with one row per device tick: ``t_s`` (the
-    controller's monotonic time since start), the force motorlab commanded (``fx_cmd_n``,
-    ``fy_cmd_n``) and the force rendered after the controller's own rules (``fx_n``,
-    ``fy_n``).  It is flushed at least every 0.1 s and on exit, so another process can follow it.
+    The rules of :class:`HostLink` decide what is accepted and what force is rendered
+    (``force_limit_n``, N, on the norm).  ``force_log``, if given, is a CSV file written with
+    one row per device tick: ``t_s`` (the controller's monotonic time since start), the force
+    motorlab commanded (``fx_cmd_n``, ``fy_cmd_n``) and the force rendered after the
+    controller's own rules (``fx_n``, ``fy_n``).  It is flushed at least every 0.1 s and on
+    exit (SIGTERM and SIGINT stop the loop cleanly), so another process can follow it.
     """
+    link = HostLink(force_limit_n=force_limit_n, command_timeout_s=command_timeout_s)
     sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind((host, port))
     sock.setblocking(False)
     buf = bytearray(512)
     period_s = 1.0 / rate_hz
-    _say(quiet, f"udp peer: listening on {host}:{port} at {rate_hz:g} Hz")
-
-    host_addr = None  # the one host this controller serves, learnt from a valid hello
+    _say(quiet, f"udp peer: listening on {host}:{port} at {rate_hz:g} Hz, "
+         f"force limit {link.force_limit_n:g} N")  # fmt: skip
     seq = 0
-    last_cmd_seq = 0
-    last_cmd_s = 0.0
-    fx = fy = 0.0
-    fx_cmd = fy_cmd = 0.0  # the last force commanded, before the controller's own rules
-    flags = 0
-    timed_out = False
-    counts = {"states": 0, "commands": 0, "dropped": 0}
+    counts = link.counts
+    counts["states"] = 0
+    next_refusal_note = 0.0
     stop = False
 
     def _stop(*_args: object) -> None:
@@ -174,66 +288,58 @@ def run_peer(
                 reason, ptype, f = decode_packet(buf, token, n)
                 if reason:
                     counts["dropped"] += 1
-                    continue
-                if ptype == HELLO:
-                    if host_addr != addr:
-                        _say(
-                            quiet,
-                            f"hello from {addr[0]}:{addr[1]}: host rate {f[6]:g} Hz, connected",
-                        )
-                    host_addr = addr
-                    last_cmd_seq = 0
-                    last_cmd_s = now
-                    command_timeout_s = f[7] if f[7] > 0 else command_timeout_s
-                    seq += 1
-                    sock.sendto(pack_hello_ack(token, seq, now, rate_hz, f[4]), addr)
-                elif addr != host_addr:
-                    counts["dropped"] += 1  # valid token but not the host we serve
+                elif ptype == HELLO:
+                    was_timed_out = link.timed_out
+                    served = link.host
+                    if link.hello(addr, f[4], f[7], now):
+                        if served != addr:
+                            _say(quiet, f"hello from {addr[0]}:{addr[1]}: host rate {f[6]:g} Hz, "
+                                 "connected")  # fmt: skip
+                        elif was_timed_out:
+                            _say(quiet, "host reconnected")
+                        seq += 1
+                        sock.sendto(pack_hello_ack(token, seq, now, rate_hz, f[4]), addr)
+                    elif served != addr and now >= next_refusal_note:
+                        next_refusal_note = now + 1.0  # at most one line a second
+                        _say(quiet, f"hello from {addr[0]}:{addr[1]} refused: serving "
+                             f"{served[0]}:{served[1]} until it says bye")  # fmt: skip
                 elif ptype == COMMAND:
-                    if f[4] <= last_cmd_seq:
-                        counts["dropped"] += 1  # stale: late or duplicated
-                        continue
-                    last_cmd_seq = f[4]
-                    last_cmd_s = now
-                    flags = f[8]
-                    fx_cmd, fy_cmd = f[6], f[7]
-                    fx, fy = (0.0, 0.0) if flags & FLAG_ZERO_FORCE else (fx_cmd, fy_cmd)
-                    counts["commands"] += 1
-                    if timed_out:
-                        timed_out = False
+                    was_timed_out = link.timed_out
+                    if link.command(addr, f[4], f[6], f[7], f[8], now) and was_timed_out:
                         _say(quiet, "commands resumed: force enabled")
                 elif ptype == BYE:
-                    _say(quiet, "bye from host: force zero")
-                    fx = fy = 0.0
-                    host_addr = None
-                    if exit_on_bye:
-                        stop = True
-                        break
+                    if link.bye(addr, f[4]):
+                        _say(quiet, "bye from host: force zero")
+                        if exit_on_bye:
+                            stop = True
+                            break
+                else:
+                    counts["dropped"] += 1  # a state or hello-ack sent to a controller
             # 2. Device-side link rule: no valid command for too long -> zero force at once.
-            if host_addr is not None and not timed_out and now - last_cmd_s > command_timeout_s:
-                timed_out = True
-                fx = fy = 0.0
-                _say(quiet, f"command timeout after {command_timeout_s:g} s: force zero")
+            if link.check_timeout(now):
+                _say(quiet, f"command timeout after {link.command_timeout_s:g} s: force zero")
             # 3. Render the force and sample the handle (a real device: write DACs, read encoders).
+            fx, fy = link.fx_n, link.fy_n
             x, v, y, vy = handle.step(period_s, fx, fy)
             if log is not None:
-                log.row(now - t0, fx_cmd, fy_cmd, fx, fy)
+                log.row(now - t0, link.fx_cmd_n, link.fy_cmd_n, fx, fy)
             # 4. Stream the state to the host.
-            if host_addr is not None:
-                status = STATUS_COMMAND_TIMEOUT if timed_out else STATUS_FORCE_ENABLED
+            if link.host is not None:
+                status = STATUS_COMMAND_TIMEOUT if link.timed_out else STATUS_FORCE_ENABLED
                 seq += 1
                 packet = pack_state(token, seq, now, handle.t_s, x, v, y, vy, fx, fy, status,
-                                    last_cmd_seq)  # fmt: skip
+                                    link.last_cmd_seq)  # fmt: skip
                 try:
-                    sock.sendto(packet, host_addr)
+                    sock.sendto(packet, link.host)
                     counts["states"] += 1
                 except OSError:
                     counts["dropped"] += 1
             if now >= next_status:
                 next_status += status_every_s
-                _say(quiet, f"t={now - t0:7.2f} s x={x:+.4f} m fx={fx:+7.3f} N flags=0x{flags:x} "
-                     f"states={counts['states']} commands={counts['commands']} "
-                     f"dropped={counts['dropped']}")  # fmt: skip
+                _say(quiet, f"t={now - t0:7.2f} s x={x:+.4f} m fx={fx:+7.3f} N "
+                     f"flags=0x{link.flags:x} states={counts['states']} "
+                     f"commands={counts['commands']} dropped={counts['dropped']} "
+                     f"refused={counts['refused']} limited={counts['limited']}")  # fmt: skip
             # 5. Wait for the next tick on an absolute schedule (no drift); resync after a stall.
             next_tick += period_s
             delay = next_tick - time.perf_counter()
@@ -253,17 +359,25 @@ def main(argv: list[str] | None = None) -> int:
     """Command-line entry point; returns the exit code."""
     parser = argparse.ArgumentParser(
         prog="python -m motorlab.devices.udp_peer",
-        description="Reference motorlab UDP device controller with a simulated handle.",
+        description="Reference motorlab UDP device controller with a simulated handle. The "
+        "session token comes from --token-file or $MOTORLAB_UDP_TOKEN, never the command line.",
     )
     parser.add_argument("--host", default="127.0.0.1", help="address to listen on")
     parser.add_argument("--port", type=int, default=DEFAULT_PORT)
     parser.add_argument(
-        "--token",
-        type=_parse_token,
-        default=os.environ.get("MOTORLAB_UDP_TOKEN"),
-        help="the session token (decimal or 0x hex; default $MOTORLAB_UDP_TOKEN)",
+        "--token-file",
+        metavar="PATH",
+        help="file holding the session token, mode 600 (default: $MOTORLAB_UDP_TOKEN)",
     )
+    # Kept only to refuse it with a reason: argv is readable by every user (ps, /proc).
+    parser.add_argument("--token", help=argparse.SUPPRESS)
     parser.add_argument("--rate", type=float, default=500.0, help="device loop rate, Hz")
+    parser.add_argument(
+        "--force-limit",
+        type=float,
+        default=DEFAULT_FORCE_LIMIT_N,
+        help="largest force norm rendered, N (default %(default)g)",
+    )
     parser.add_argument("--amplitude", type=float, default=0.05, help="hand amplitude, m")
     parser.add_argument("--frequency", type=float, default=1.0, help="hand frequency, Hz")
     parser.add_argument("--command-timeout", type=float, default=0.05, help="s")
@@ -277,29 +391,36 @@ def main(argv: list[str] | None = None) -> int:
         help="write the commanded and rendered force of every tick to this CSV file",
     )
     args = parser.parse_args(argv)
-    if args.token is None:
-        parser.error("a session token is required (--token or $MOTORLAB_UDP_TOKEN)")
-    token = args.token if isinstance(args.token, int) else _parse_token(args.token)
+    if args.token is not None:
+        parser.error(
+            "--token: a token on the command line is visible to every user of this machine; "
+            "set $MOTORLAB_UDP_TOKEN or pass --token-file PATH (mode 600)"
+        )
+    try:
+        token, _source = resolve_token(args.token_file)
+    except DeviceError as exc:
+        parser.error(str(exc).replace("(token_file)", "(--token-file)"))
     if not args.allow_remote and not is_loopback(args.host):
         parser.error(f"--host {args.host}: not a loopback address (pass --allow-remote)")
     if not (args.rate > 0 and math.isfinite(args.rate)):
         parser.error(f"--rate: expected a positive number, found {args.rate}")
+    if not (args.force_limit > 0 and math.isfinite(args.force_limit)):
+        parser.error(f"--force-limit: expected a positive number of newtons, found "
+                     f"{args.force_limit}")  # fmt: skip
     handle = SimulatedHandle(amplitude_m=args.amplitude, frequency_hz=args.frequency)
-    try:
-        return run_peer(
-            host=args.host,
-            port=args.port,
-            token=token,
-            rate_hz=args.rate,
-            handle=handle,
-            command_timeout_s=args.command_timeout,
-            duration_s=args.duration,
-            exit_on_bye=not args.stay,
-            quiet=args.quiet,
-            force_log=args.force_log,
-        )
-    except KeyboardInterrupt:
-        return 0
+    return run_peer(
+        host=args.host,
+        port=args.port,
+        token=token,
+        rate_hz=args.rate,
+        handle=handle,
+        command_timeout_s=args.command_timeout,
+        force_limit_n=args.force_limit,
+        duration_s=args.duration,
+        exit_on_bye=not args.stay,
+        quiet=args.quiet,
+        force_log=args.force_log,
+    )
 
 
 if __name__ == "__main__":

@@ -66,12 +66,13 @@ def free_port() -> int:
 def test_udp_session_with_the_reference_peer_over_loopback(tmp_path):
     port = free_port()
     token = "0x00c0ffee12345678"
+    env = {**__import__("os").environ, "MOTORLAB_UDP_TOKEN": token}
     peer = subprocess.Popen(
-        [sys.executable, "-m", "motorlab.devices.udp_peer", "--port", str(port), "--token",
-         token, "--rate", "500", "--quiet"],
+        [sys.executable, "-m", "motorlab.devices.udp_peer", "--port", str(port), "--rate", "500",
+         "--quiet"],
+        env=env,
     )  # fmt: skip
     try:
-        env = {**__import__("os").environ, "MOTORLAB_UDP_TOKEN": token}
         out = motorlab("run", SHORT, "-p", "P02", "-s", "A", "--device",
                        f"udp:127.0.0.1:{port}", "--data", tmp_path, "--headless",
                        "--blocks", "1", env=env)  # fmt: skip
@@ -79,7 +80,9 @@ def test_udp_session_with_the_reference_peer_over_loopback(tmp_path):
         peer.kill()
         peer.wait()
     assert out.returncode == 0, out.stderr
-    assert "udp token 0x00c0ffee12345678" in out.stdout
+    # the controller's command line is printed without the token, which is never echoed
+    assert f"python -m motorlab.devices.udp_peer --port {port}\n" in out.stdout
+    assert "c0ffee" not in out.stdout + out.stderr and "--token" not in out.stdout
     files = list(StudyLayout(tmp_path).iter_trial_files())
     assert [f.kind for f in files] == ["learning", "learning", "catch", "catch"]
     record = read_trial(files[0].path)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import socket
 import subprocess
 import sys
@@ -55,7 +56,8 @@ def peer():
     dev = UdpDevice(port=port, timeout_s=0.2, device_timeout_s=0.2, connect_timeout_s=10.0)
     proc = subprocess.Popen(
         [sys.executable, "-m", "motorlab.devices.udp_peer", "--port", str(port),
-         "--token", str(dev.token), "--rate", str(RATE_HZ)],
+         "--rate", str(RATE_HZ)],
+        env={**os.environ, "MOTORLAB_UDP_TOKEN": hex(dev.token)},
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     dev.start_trial(INFO)
@@ -115,8 +117,9 @@ def test_forged_packets_are_ignored_both_ways(peer):
     finally:
         forger.close()
     assert all(abs(s.x_m - 0.09) > 1e-9 for s in states)
-    assert dev.drops["token"] >= 20 and dev.drops["magic"] >= 20
-    assert dev.drops["version"] >= 20 and dev.drops["size"] >= 20
+    # motorlab's socket is connected to the controller: the kernel dropped every forged
+    # datagram before it reached the socket (the counters below see only the pinned source)
+    assert sum(dev.drops.values()) == 0
     assert dev.device_fx_n == 1.0  # the peer never rendered the forged 9 N
     assert not dev.link_lost
 
@@ -227,12 +230,11 @@ def test_refuses_non_loopback_unless_allowed():
     UdpDevice(host="192.0.2.10", port=40000, allow_remote=True).close()
 
 
-def test_session_token_parses_or_makes_one():
-    from motorlab.devices.udp import session_token
-    from motorlab.errors import DeviceError
+def test_tokens_parse_from_text_and_never_echo_it():
+    from motorlab.devices.udp import parse_token
 
-    assert session_token("0x10") == 16 and session_token("42") == 42
-    assert 0 < session_token(None) < 2**64
+    assert parse_token("0x10") == 16 and parse_token(" 42\n") == 42
     for bad in ("xyz", "0", str(2**64), "-1"):
-        with pytest.raises(DeviceError, match="--token"):
-            session_token(bad)
+        with pytest.raises(DeviceError, match="^token: expected a 64-bit") as info:
+            parse_token(bad)
+        assert "xyz" not in str(info.value)  # a mistyped token is still half a secret

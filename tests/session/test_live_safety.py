@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import signal
 import socket
 import subprocess
@@ -178,8 +179,9 @@ def test_udp_wrong_token_ignored_and_link_loss_zeroes_force_within_two_ticks():
     token = 0x5EED_0000_1234_ABCD
     port = free_port()
     peer = subprocess.Popen(
-        [sys.executable, "-m", "motorlab.devices.udp_peer", "--port", str(port), "--token",
-         hex(token), "--rate", "500", "--quiet"],
+        [sys.executable, "-m", "motorlab.devices.udp_peer", "--port", str(port), "--rate",
+         "500", "--quiet"],
+        env={**os.environ, "MOTORLAB_UDP_TOKEN": hex(token)},
     )  # fmt: skip
     try:
         # A 0.25 s link timeout: a stall of the shared machine must not look like the link loss
@@ -210,7 +212,8 @@ def test_udp_wrong_token_ignored_and_link_loss_zeroes_force_within_two_ticks():
         peer.wait()
     s = result.data.samples
     assert result.stop == "link_lost"
-    assert result.extra["device_stats"]["dropped_token"] > 0
+    # motorlab's socket is connected to the controller: the kernel drops the stray traffic
+    assert result.extra["device_stats"]["dropped_token"] == 0
     assert not np.any(np.isclose(s["x1_m"], 0.12))
     assert np.max(np.abs(s["force_cmd_n"])) > 0.0  # force was being rendered before the loss
     lost = [e for e in result.data.events if e["type"] == "link_lost"]
