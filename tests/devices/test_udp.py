@@ -235,6 +235,6 @@ def test_tokens_parse_from_text_and_never_echo_it():
 
     assert parse_token("0x10") == 16 and parse_token(" 42\n") == 42
     for bad in ("xyz", "0", str(2**64), "-1"):
-        with pytest.raises(DeviceError, match="^token: expected a 64-bit") as info:
+        with pytest.raises(DeviceError, match=r"^token: expected a 64-bit") as info:
             parse_token(bad)
         assert "xyz" not in str(info.value)  # a mistyped token is still half a secret

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import itertools
+import math
 import os
 import signal
 import socket
@@ -11,10 +12,11 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from motorlab.devices.base import TrialInfo
-from motorlab.devices.udp import UdpDevice
+from motorlab.devices.udp import HELLO_ACK, UdpDevice, decode_packet, pack_command, pack_hello
 
 RATE_HZ = 500.0
 INFO = TrialInfo(participant="p01", seating="1", run=1, kind="learning", duration_s=10.0,
@@ -78,3 +80,149 @@ def test_force_log_has_a_row_per_tick_and_is_complete_after_a_signal(tmp_path, s
     gaps = sorted(b - a for a, b in itertools.pairwise(times))
     assert gaps[len(gaps) // 2] == pytest.approx(1.0 / RATE_HZ, rel=0.25)
     assert len(rows) >= 100
+
+
+# -- the controller's own rules -----------------------------------------------------------------
+
+
+def test_limit_force_clamps_the_norm_and_zeroes_non_finite_commands():
+    from motorlab.devices.udp_peer import limit_force
+
+    assert limit_force(3.0, -4.0, 10.0) == (3.0, -4.0)
+    fx, fy = limit_force(3e5, 4e5, 10.0)  # 5e5 N along (0.6, 0.8)
+    assert math.hypot(fx, fy) <= 10.0 and fx == pytest.approx(6.0) and fy == pytest.approx(8.0)
+    rng = np.random.default_rng(5)
+    for fx, fy in rng.normal(0, 1, (2000, 2)) * 10.0 ** rng.uniform(-2, 300, (2000, 1)):
+        gx, gy = limit_force(fx, fy, 7.5)
+        assert math.hypot(gx, gy) <= 7.5
+    for bad in (math.nan, math.inf, -math.inf):
+        assert limit_force(bad, 1.0, 10.0) == (0.0, 0.0)
+        assert limit_force(1.0, bad, 10.0) == (0.0, 0.0)
+
+
+def _hello(token: int, seq: int) -> bytes:
+    return pack_hello(token, seq, 0.0, 500.0, 0.5)
+
+
+def _recv_types(sock: socket.socket, token: int, seconds: float) -> list[int]:
+    """Types of the valid packets arriving at ``sock`` within ``seconds``."""
+    sock.settimeout(0.05)
+    types, end = [], time.monotonic() + seconds
+    while time.monotonic() < end:
+        try:
+            data = sock.recv(512)
+        except TimeoutError:
+            continue
+        reason, ptype, _ = decode_packet(data, token)
+        if not reason:
+            types.append(ptype)
+    return types
+
+
+def test_a_second_hosts_hello_and_a_huge_force_never_reach_the_handle(tmp_path):
+    port = _free_port()
+    dev = UdpDevice(port=port, timeout_s=0.5, device_timeout_s=0.5, connect_timeout_s=10.0)
+    log = tmp_path / "force.csv"
+    proc = _start_peer(port, dev.token, "--force-log", str(log))
+    # Another "host" on this machine with the token: 127.0.0.2 is loopback too (all of 127/8).
+    intruder = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    intruder.bind(("127.0.0.2", 0))
+    try:
+        dev.start_trial(INFO)
+        _drive(dev, 50, fx=1.0)
+        intruder.sendto(_hello(dev.token, 1), ("127.0.0.1", port))
+        for seq in range(2, 200):
+            intruder.sendto(pack_command(dev.token, seq, 0.0, 1e6, 0.0, 0, 0), ("127.0.0.1", port))
+        # before: the controller acked the intruder, streamed states to it and rendered 1e6 N
+        assert HELLO_ACK not in _recv_types(intruder, dev.token, 0.3)
+        _drive(dev, 50, fx=1.0)
+        assert dev.device_fx_n == 1.0 and not dev.link_lost
+        # the host itself commands far too much, then garbage: the controller's own limits
+        _drive(dev, 50, fx=1e6, fy=-1e6)
+        assert math.hypot(dev.device_fx_n, dev.device_fy_n) == pytest.approx(10.0)
+        _drive(dev, 30, fx=math.nan)
+        assert (dev.device_fx_n, dev.device_fy_n) == (0.0, 0.0)
+        _drive(dev, 30, fx=2.0)
+    finally:
+        dev.close()
+        intruder.close()
+        assert proc.wait(10) == 0  # the host's bye ends the controller
+    rows = _read_log(log)
+    rendered = np.array([math.hypot(r["fx_n"], r["fy_n"]) for r in rows])
+    commanded = np.array([math.hypot(r["fx_cmd_n"], r["fy_cmd_n"]) for r in rows])
+    assert np.nanmax(commanded) > 1e6  # the host's 1e6 N arrived ...
+    assert rendered.max() <= 10.0  # ... and the handle never rendered more than its limit
+    assert np.isclose(rendered, 10.0).sum() > 20
+    assert not any(r["fx_cmd_n"] == 1e6 and r["fy_cmd_n"] == 0.0 for r in rows)  # intruder's
+    assert any(math.isnan(r["fx_cmd_n"]) and r["fx_n"] == 0.0 for r in rows)
+
+
+def test_force_limit_option_is_the_limit(tmp_path):
+    port = _free_port()
+    dev = UdpDevice(port=port, timeout_s=0.5, device_timeout_s=0.5, connect_timeout_s=10.0)
+    proc = _start_peer(port, dev.token, "--force-limit", "2.5")
+    try:
+        dev.start_trial(INFO)
+        _drive(dev, 50, fx=-4.0, fy=3.0)
+        assert (dev.device_fx_n, dev.device_fy_n) == pytest.approx((-2.0, 1.5))
+    finally:
+        dev.close()
+        proc.wait(10)
+
+
+def test_the_host_served_may_reconnect_and_after_its_bye_another_may_connect():
+    from motorlab.devices.udp_peer import HostLink
+
+    link = HostLink()
+    a, b = ("127.0.0.1", 4000), ("127.0.0.2", 4000)
+    assert link.hello(a, 1, 0.05, 0.0) and not link.hello(b, 1, 0.05, 0.0)
+    assert link.command(a, 2, 1.0, 0.0, 0, 0.0) and not link.command(b, 3, 5.0, 0.0, 0, 0.0)
+    assert link.hello(a, 3, 0.05, 0.0)  # a reconnect of the same host
+    assert not link.hello(a, 3, 0.05, 0.0)  # a replay of that hello
+    assert not link.bye(b, 4) and not link.bye(a, 2) and link.host == a  # forged, replayed
+    assert link.bye(a, 4) and link.host is None and link.fx_n == 0.0
+    assert link.hello(b, 1, 0.05, 0.0)
+    assert link.counts["refused"] == 1
+
+
+# -- the token -------------------------------------------------------------------------------
+
+
+def test_the_controller_refuses_a_token_on_its_command_line():
+    out = subprocess.run(
+        [sys.executable, "-m", "motorlab.devices.udp_peer", "--token", "0x1234", "--port", "1"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert out.returncode == 2
+    assert "visible to every user" in out.stderr and "MOTORLAB_UDP_TOKEN" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+def test_the_controller_reads_a_private_token_file_only(tmp_path):
+    from motorlab.devices.udp import create_token_file
+
+    path = tmp_path / "token"
+    token = create_token_file(path)
+    assert path.stat().st_mode & 0o777 == 0o600
+    port = _free_port()
+    dev = UdpDevice(port=port, token=token, timeout_s=0.5, connect_timeout_s=10.0)
+    env = {k: v for k, v in os.environ.items() if k != "MOTORLAB_UDP_TOKEN"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "motorlab.devices.udp_peer", "--port", str(port), "--quiet",
+         "--token-file", str(path)],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    try:
+        dev.start_trial(INFO)
+        assert dev.connected
+    finally:
+        dev.close()
+        proc.wait(10)
+    path.chmod(0o640)
+    out = subprocess.run(
+        [sys.executable, "-m", "motorlab.devices.udp_peer", "--port", str(port), "--token-file",
+         str(path)],
+        env=env, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert out.returncode == 2 and "mode 600" in out.stderr and "chmod 600" in out.stderr
+    assert f"{token:x}" not in out.stderr
