@@ -39,6 +39,16 @@ def _start_peer(port: int, token: int, *extra: str) -> subprocess.Popen:
     )  # fmt: skip
 
 
+def _finish(proc: subprocess.Popen, timeout_s: float = 10.0) -> int | None:
+    """The controller's exit code once it stops by itself (killed after ``timeout_s``: None)."""
+    try:
+        return proc.wait(timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(5)
+        return None
+
+
 def _read_log(path) -> list[dict]:
     with open(path, newline="", encoding="utf-8") as f:
         reader = csv.DictReader(f)
@@ -146,7 +156,8 @@ def test_a_second_hosts_hello_and_a_huge_force_never_reach_the_handle(tmp_path):
     finally:
         dev.close()
         intruder.close()
-        assert proc.wait(10) == 0  # the host's bye ends the controller
+        rc = _finish(proc)
+    assert rc == 0  # the host's bye ends the controller
     rows = _read_log(log)
     rendered = np.array([math.hypot(r["fx_n"], r["fy_n"]) for r in rows])
     commanded = np.array([math.hypot(r["fx_cmd_n"], r["fy_cmd_n"]) for r in rows])
@@ -167,7 +178,7 @@ def test_force_limit_option_is_the_limit(tmp_path):
         assert (dev.device_fx_n, dev.device_fy_n) == pytest.approx((-2.0, 1.5))
     finally:
         dev.close()
-        proc.wait(10)
+        _finish(proc)
 
 
 def test_the_host_served_may_reconnect_and_after_its_bye_another_may_connect():
@@ -217,7 +228,7 @@ def test_the_controller_reads_a_private_token_file_only(tmp_path):
         assert dev.connected
     finally:
         dev.close()
-        proc.wait(10)
+        _finish(proc)
     path.chmod(0o640)
     out = subprocess.run(
         [sys.executable, "-m", "motorlab.devices.udp_peer", "--port", str(port), "--token-file",
