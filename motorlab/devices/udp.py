@@ -13,7 +13,8 @@ Every packet is little-endian, fixed size, and starts with a 32-byte header::
 A packet is dropped (and counted) when its size, magic, version, token or type is wrong, when
 it comes from anywhere but the controller's address (pinned at the handshake, and the socket
 ``connect``-ed to it so the kernel drops other sources), or when its sequence number is not newer
-than the last accepted one, or more than :data:`SEQ_WINDOW` ahead of it.
+than the last accepted one, or further ahead of it than the sender can have counted (see
+:data:`SEQ_WINDOW`).
 """
 
 from __future__ import annotations
@@ -82,15 +83,20 @@ MAX_PACKET = 512  # receive buffer; anything longer than a known packet is dropp
 
 #: Why a packet was dropped (the keys of the drop counters): the first five from
 #: :func:`decode_packet`; ``source``: not from the pinned controller address; ``stale``: a
-#: sequence number not newer than the last accepted one; ``seq_jump``: one more than
-#: :data:`SEQ_WINDOW` ahead of it.
+#: sequence number not newer than the last accepted one; ``seq_jump``: one further ahead of it
+#: than the sender can have counted (:data:`SEQ_WINDOW`).
 DROP_REASONS = ("size", "magic", "version", "token", "type", "source", "stale", "seq_jump")
 
-#: The furthest a sequence number may run ahead of the last accepted one.  A packet beyond it
-#: is dropped, so one forged (or corrupted) packet with a huge ``seq`` cannot make every later
-#: real packet look stale.  4096 lost packets is 0.4 s at 10 kHz: the link-loss timeout has
-#: long fired (and the reconnect resets the count) before a real stream jumps that far.
+#: How far a sequence number may run ahead of the last accepted one.  A packet beyond it is
+#: dropped, so one forged (or corrupted) packet with a huge ``seq`` cannot make every later
+#: real packet look stale.  The controller reads every command as it arrives, so a fixed window
+#: suffices there: 4096 lost packets is 0.4 s at 10 kHz, long past any link timeout.  motorlab
+#: does not read between trials, when the socket buffer overflows and a real gap grows with
+#: the time: its window adds twice the packets the controller can have sent since the last
+#: accepted one, at the rate its hello-ack declared (:data:`MAX_DEVICE_RATE_HZ` at most).
 SEQ_WINDOW = 4096
+#: The highest controller rate the sequence window believes (a hello-ack may say anything).
+MAX_DEVICE_RATE_HZ = 100_000.0
 
 #: The environment variable both sides read the session token from.
 TOKEN_ENV = "MOTORLAB_UDP_TOKEN"
@@ -103,9 +109,9 @@ def new_token() -> int:
     return secrets.randbits(64) or 1
 
 
-def seq_is_next(seq: int, last: int) -> bool:
-    """True if ``seq`` is newer than ``last`` and at most :data:`SEQ_WINDOW` ahead of it."""
-    return last < seq <= last + SEQ_WINDOW
+def seq_is_next(seq: int, last: int, window: int = SEQ_WINDOW) -> bool:
+    """True if ``seq`` is newer than ``last`` and at most ``window`` ahead of it."""
+    return last < seq <= last + window
 
 
 def parse_token(text: str, *, where: str = "token") -> int:
@@ -350,7 +356,8 @@ class UdpDevice:
     datagrams from any other source before they reach the socket buffer (a flood from
     elsewhere cannot crowd out the real state packets); a source check in :meth:`read` drops
     anything that was queued before.  States and byes count only with a sequence number newer
-    than the last accepted one and at most :data:`SEQ_WINDOW` ahead of it.
+    than the last accepted one and not further ahead than the controller can have counted
+    since (:data:`SEQ_WINDOW`).
 
     :meth:`read` drains every waiting datagram and keeps the newest valid state.  Once the link
     is lost, ``link_lost`` latches (an event ``{"type": "link_lost", ...}`` is queued), the very
@@ -424,6 +431,8 @@ class UdpDevice:
 
     def _reset_link_state(self) -> None:
         self._last_state_seq = 0
+        self._last_accept_s = time.perf_counter()
+        self._window = SEQ_WINDOW
         self._last_rx_s = time.perf_counter()
         self._ticks_without = 0
         self._x = self._v = self._y = self._vy = 0.0
@@ -473,6 +482,7 @@ class UdpDevice:
                 elif ptype == HELLO_ACK and fields[7] == hello_seq:
                     acked = True
                     self.device_rate_hz = fields[6]
+                    self._last_accept_s = time.perf_counter()
                     # The controller numbers its ack and its states with one counter.
                     self._last_state_seq = fields[4]
                     self._pin()
@@ -502,12 +512,14 @@ class UdpDevice:
         """Drain the socket, check the link, and return the newest hand state."""
         self.t_s = t_s
         got = False
+        self._window = self._seq_window(time.perf_counter())
         while self._readable():
             n = self._recv()
             if n >= 0 and self._handle(n):
                 got = True
         now = time.perf_counter()
         if got:
+            self._last_accept_s = now
             self._last_rx_s = now
             self._ticks_without = 0
         else:
@@ -635,8 +647,16 @@ class UdpDevice:
         self.drops["type"] += 1
         return False
 
+    def _seq_window(self, now: float) -> int:
+        # Twice what the controller can have sent since the last accepted packet, and the
+        # fixed slack: a real gap (packets lost while nobody read) always fits, 2**62 never.
+        rate = self.device_rate_hz
+        if not (rate > 0.0 and rate <= MAX_DEVICE_RATE_HZ):  # NaN, absurd or unknown
+            rate = MAX_DEVICE_RATE_HZ
+        return SEQ_WINDOW + int(2.0 * rate * max(0.0, now - self._last_accept_s))
+
     def _next_seq(self, seq: int) -> bool:
-        if seq_is_next(seq, self._last_state_seq):
+        if seq_is_next(seq, self._last_state_seq, self._window):
             return True
         self.drops["stale" if seq <= self._last_state_seq else "seq_jump"] += 1
         return False

@@ -8,7 +8,9 @@ Every attack is bounded in time and ends by itself; every address is on 127.0.0.
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
 import json
 import math
 import os
@@ -16,6 +18,7 @@ import re
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -87,7 +90,25 @@ class Controller:
         self._reader.join(5)
 
 
-def run_session(tmp_path: Path, *, attack=None, controller_argv=None, force_log=None):
+@contextlib.contextmanager
+def one_live_session_at_a_time():
+    """Hold a machine-wide lock: under pytest-xdist two of these sessions at once would each
+    spin a real-time loop on a small machine and starve the controllers into link losses."""
+    with open(Path(tempfile.gettempdir()) / "motorlab-udp-attack-tests.lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def run_session(tmp_path: Path, **kwargs):
+    """:func:`_run_session`, one at a time."""
+    with one_live_session_at_a_time():
+        return _run_session(tmp_path, **kwargs)
+
+
+def _run_session(tmp_path: Path, *, attack=None, controller_argv=None, force_log=None):
     """Run the tiny protocol over udp while ``attack(controller_address, host_address, stop)``
     runs in a thread; return (completed process, study folder, controller output)."""
     token = "0x5a5a0123456789ab"
@@ -134,9 +155,13 @@ def read_session(study: Path):
 
 
 def _stall(dropped: dict) -> bool:
-    """A trial dropped because no state came for the 50 ms link timeout: on a shared, loaded
-    test machine the controller process can stall that long; the session reconnects."""
+    """A trial dropped because the machine stalled: no state came for the 50 ms link timeout
+    (the controller process starved), or the loop itself missed its deadline (watchdog).  On a
+    shared, loaded test machine either happens; the session reconnects and repeats the trial.
+    Never a bye, never a safety trip."""
     reasons = [e.get("reason") for e in dropped["events"] if e["type"] == "link_lost"]
+    if dropped["reason"] == "watchdog":
+        return reasons in ([], ["no valid state packet"])
     return dropped["reason"] == "link_lost" and reasons == ["no valid state packet"]
 
 

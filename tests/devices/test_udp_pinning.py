@@ -109,8 +109,10 @@ def test_a_sequence_jump_far_ahead_does_not_make_the_real_stream_stale(link):
     dev, controller, _attacker, token = link
     host = _handshake(dev, controller, token)
     # From the controller's own address (a corrupted counter, or a forger who can spoof it):
+    # The ack declared 500 Hz: within a second, the controller cannot count 2 * 500 + 4096
+    # packets further; 2**62 never.
     controller.sendto(_state(token, 2**62, 0.0777), host)
-    controller.sendto(_state(token, 2 + SEQ_WINDOW + 1, 0.0778), host)
+    controller.sendto(_state(token, 2 + SEQ_WINDOW + 1000, 0.0778), host)
     controller.sendto(_state(token, 3, 0.003), host)
     assert _settle(dev).x_m == 0.003
     assert dev.drops["seq_jump"] == 2
@@ -118,11 +120,21 @@ def test_a_sequence_jump_far_ahead_does_not_make_the_real_stream_stale(link):
     assert _settle(dev).x_m == 0.004
 
 
+def test_a_long_gap_while_nobody_reads_is_not_a_jump(link):
+    dev, controller, _attacker, token = link
+    host = _handshake(dev, controller, token)
+    # Between trials motorlab does not read: the socket buffer overflows, and the next state
+    # read is as far ahead as the controller (500 Hz) counted meanwhile, 0.8 s here.
+    time.sleep(0.8)
+    controller.sendto(_state(token, 2 + SEQ_WINDOW + 700, 0.005), host)
+    assert _settle(dev).x_m == 0.005 and dev.drops["seq_jump"] == 0
+
+
 def test_a_bye_counts_only_with_a_valid_sequence_number(link):
     dev, controller, _attacker, token = link
     host = _handshake(dev, controller, token)
     controller.sendto(_state(token, 10, 0.01), host)
-    for seq in (1, 2, 10, 10 + SEQ_WINDOW + 1, 2**62):  # replayed, duplicated, far ahead
+    for seq in (1, 2, 10, 10 + SEQ_WINDOW + 1000, 2**62):  # replayed, duplicated, far ahead
         controller.sendto(pack_bye(token, seq, 0.0), host)
     assert _settle(dev).x_m == 0.01
     assert not dev.link_lost and not dev.drain_events()
