@@ -168,11 +168,11 @@ def _stall(dropped: dict) -> bool:
 def assert_complete_and_clean(done, study):
     """The session completed with every trial and no forged position recorded; no trial was
     dropped, except after a stall of the machine (never after a bye or a safety trip)."""
-    assert done.returncode == 0, done.stderr
     manifest, records = read_session(study)
+    dropped = [e for e in manifest["events"] if e["type"] == "trial_dropped"]
+    assert done.returncode == 0, (done.stderr, dropped)
     assert manifest["status"] == "complete"
     assert [r.metadata["kind"] for r in records] == KINDS
-    dropped = [e for e in manifest["events"] if e["type"] == "trial_dropped"]
     assert all(_stall(e) for e in dropped), dropped
     for record in records:
         x = record.samples["x1_m"]
