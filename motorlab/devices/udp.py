@@ -497,7 +497,8 @@ class UdpDevice:
         what = "a state packet" if acked else "an answer to its hello"
         raise DeviceError(
             f"udp device at {host}:{port}: expected {what} within {timeout_s:g} s, found none "
-            "(is the controller running, and was it given this session's token?)"
+            "(is the controller running, was it given this session's token, and is it free? "
+            "a controller still serving an earlier session refuses others until restarted)"
         )
 
     def start_trial(self, info: TrialInfo) -> None:
