@@ -2,8 +2,8 @@
 
 Run as a script: ``python nan_controller.py --nan-after S [udp_peer options]``.  Every option
 but ``--nan-after`` is the reference controller's; the simulated
-handle reports x = NaN for one tick, S s after the first non-zero force (so: during the first
-trial), then carries on.
+handle reports x = NaN for one tick, the first tick with a force rendered at least S s after
+the first non-zero force (so: during a trial), then carries on.
 """
 
 from __future__ import annotations
@@ -27,7 +27,10 @@ class GlitchingHandle(udp_peer.SimulatedHandle):
         x, v, y, vy = super().step(dt_s, fx_n, fy_n)
         if fx_n != 0.0 and self.first_force_s == math.inf:
             self.first_force_s = self.t_s
-        if not self.glitched and self.t_s >= self.first_force_s + self.nan_after_s:
+        # Only while a force is rendered, i.e. during a trial: between trials motorlab does not
+        # read, and a newer state would hide the glitch.
+        due = self.t_s >= self.first_force_s + self.nan_after_s
+        if not self.glitched and due and fx_n != 0.0:
             self.glitched = True
             return (math.nan, v, y, vy)
         return (x, v, y, vy)
