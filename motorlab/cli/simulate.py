@@ -65,6 +65,7 @@ def simulate(
             jobs=jobs,
             params=model_params,
             progress=progress,
+            on_plan=lambda plan: typer.echo(f"simulating {plan.describe()} into {out}"),
         )
     wall = time.perf_counter() - started
     trials = sum(r.trials for r in results)

@@ -11,6 +11,7 @@ import csv
 import io
 import math
 import os
+import shutil
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -21,6 +22,7 @@ from motorlab.errors import SessionError
 from motorlab.protocol import Protocol, compile_schedule, load_protocol, seating_order
 from motorlab.recording import StudyLayout, update_participant
 from motorlab.recording.atomic import replace_file_atomic
+from motorlab.recording.size import estimate_trial_bytes, human_bytes
 from motorlab.session.constraint import YConstraint
 from motorlab.session.machine import SessionMachine
 from motorlab.session.recorder import SessionRecorder, utc_now
@@ -130,6 +132,62 @@ def _simulate_session(args: tuple) -> SessionResult:
     )
 
 
+@dataclass(frozen=True)
+class StudyPlan:
+    """What :func:`simulate_study` is about to write.
+
+    ``sessions`` are (participant, seating) pairs; ``trials`` and ``ticks`` count the planned
+    trials (learning extensions that the criterion may add are not known in advance);
+    ``bytes`` is the expected size of the trial files.
+    """
+
+    sessions: tuple[tuple[str, str], ...]
+    trials: int
+    ticks: int
+    bytes: int
+
+    def describe(self) -> str:
+        """``42 sessions, 4158 trials, about 2.0 GB``."""
+        return (
+            f"{len(self.sessions)} sessions, {self.trials} trials, about {human_bytes(self.bytes)}"
+        )
+
+
+def plan_study(
+    protocol: Protocol,
+    *,
+    participants: int,
+    seatings: Sequence[str] | None = None,
+    seed: int = 0,
+    blocks: int | None = None,
+) -> StudyPlan:
+    """The sessions, trials and expected size of a simulated study, before anything is written.
+
+    Raises
+    ------
+    ProtocolError
+        An unknown seating or an impossible schedule (e.g. ``blocks`` below 1).
+    """
+    wanted = list(seatings) if seatings else list(protocol.seating_ids)
+    sessions, trials, ticks, size = [], 0, 0, 0
+    for pid in participant_ids(participants):
+        for seating in (s for s in seating_order(protocol, pid) if s in wanted):
+            plan = compile_schedule(protocol, pid, seating, seed=seed, blocks=blocks)
+            rate_hz = protocol.seating(seating).settings.rates.haptic_hz
+            for spec in (*plan.learning, *plan.catch):
+                n = round(spec.duration_s * rate_hz)
+                trials, ticks, size = trials + 1, ticks + n, size + estimate_trial_bytes(n)
+            sessions.append((pid, seating))
+    return StudyPlan(tuple(sessions), trials, ticks, size)
+
+
+def _free_bytes(folder: Path) -> int:
+    probe = folder.absolute()
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    return shutil.disk_usage(probe).free
+
+
 def simulate_study(
     protocol_path: str | Path,
     out: str | Path,
@@ -143,6 +201,7 @@ def simulate_study(
     jobs: int | None = None,
     params=None,
     progress: Callable[[SessionResult, int, int], None] | None = None,
+    on_plan: Callable[[StudyPlan], None] | None = None,
 ) -> list[SessionResult]:
     """Simulate every session of ``participants`` simulated participants into study ``out``.
 
@@ -167,11 +226,20 @@ def simulate_study(
     params
         Parameters of the simulated participant model (``PhenomenologicalParams`` or
         ``AdaptiveParams``); the model's defaults otherwise.
+    on_plan
+        Called with the :class:`StudyPlan` once the study is checked, before anything is
+        written (e.g. to tell the user how big it will be).
 
     Returns
     -------
     list of SessionResult
         One per session, in (participant, seating order) order.
+
+    Raises
+    ------
+    SessionError
+        An existing session in ``out``, or less free disk space than the study needs; in
+        both cases nothing is written.
     """
     if model not in MODELS:
         raise SessionError(f"--model: expected phenomenological or adaptive, found {model!r}")
@@ -196,6 +264,18 @@ def simulate_study(
             tasks.append(
                 (str(protocol_path), str(study), pid, seating, model, seed, blocks, method, params)
             )
+    planned = plan_study(
+        protocol, participants=participants, seatings=wanted, seed=seed, blocks=blocks
+    )
+    free = _free_bytes(study)
+    if free < planned.bytes:
+        raise SessionError(
+            f"{study}: the simulated study needs about {human_bytes(planned.bytes)} "
+            f"({planned.describe()}) and its disk has {human_bytes(free)} free; free some space "
+            "or simulate fewer participants, seatings or blocks"
+        )
+    if on_plan is not None:
+        on_plan(planned)
     study.mkdir(parents=True, exist_ok=True)
     results: list[SessionResult] = []
     jobs = max(1, jobs or os.cpu_count() or 1)
