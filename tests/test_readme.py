@@ -83,7 +83,7 @@ def test_study_block_runs_top_to_bottom(tmp_path):
     block = substitute(
         block, "--estimator spectrogram,hilbert", "--estimator spectrogram,hilbert --bootstrap 50"
     )
-    block = substitute(block, "--participants 5:20", "--participants 5:20 --sims 20")
+    block = substitute(block, "--participants 2:8:2", "--participants 2:8:2 --sims 20")
     small_protocol(tmp_path / "protocols" / "erdogan2014-resonance.yaml")
     script = tmp_path / "block.sh"
     script.write_text(

@@ -126,7 +126,9 @@ def power(
     except PowerInterrupted as stop:
         rows = stop.table
         if not len(rows):
-            typer.echo("interrupted before any seating was simulated; nothing written", err=True)
+            typer.echo(
+                "interrupted before the first seatings were gathered; nothing written", err=True
+            )
             raise typer.Exit(130) from None
         _write(rows, out, plot, proto, seating, metric, design, alpha)
         n_partial = int(rows["partial"].sum()) if len(rows) else 0
