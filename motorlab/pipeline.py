@@ -36,7 +36,7 @@ def _session_dirs(study: Path):
                 yield sub.name[4:], ses.name[4:], ses
 
 
-def study_extras(study: str | Path, data):
+def study_extras(study: str | Path, data, *, example: tuple[str, str, int] | None = None):
     """Read what the report shows from the study folder itself.
 
     Parameters
@@ -44,8 +44,9 @@ def study_extras(study: str | Path, data):
     study : path-like
         The study folder the results were computed from.
     data : motorlab.report.data.ResultsData
-        The loaded results (chooses the example trials: per seating, the first non-excluded
-        catch trial of the first participant, preferring a catch to a non-nominal system).
+        The loaded results (they choose the example trials, see :func:`example_choices`).
+    example : (participant, seating, run), optional
+        The catch trial to show for that seating instead of the representative one.
         Per-session loop timing and safety figures come from its ``sessions.csv``, which the
         analysis computed while it read every trial; only the example trials are read again.
 
@@ -65,7 +66,7 @@ def study_extras(study: str | Path, data):
     modes: set[str] = set()
     sessions = []
     examples: dict[str, ExampleTrial] = {}
-    wanted = _example_choices(data)
+    wanted = example_choices(data, example=example)
     for pid, seating, folder in _session_dirs(study):
         manifest = _read_json(folder / "session.json") or {}
         schedule = manifest.get("schedule", {}) if isinstance(manifest, dict) else {}
@@ -143,10 +144,41 @@ def _finite(value) -> float | None:
     return value if np.isfinite(value) else None
 
 
-def _example_choices(data) -> dict[str, tuple[str, int]]:
-    """seating -> (participant, run) of the catch trial to show."""
+def parse_example(text: str) -> tuple[str, str, int]:
+    """``PARTICIPANT:SEATING:RUN`` (e.g. ``P03:S1:45``) as (participant, seating, run).
+
+    Raises
+    ------
+    UsageError
+        Not three fields, or a run that is not a positive whole number.
+    """
+    parts = str(text).split(":")
+    if len(parts) != 3 or not all(parts) or not parts[2].isdigit() or int(parts[2]) < 1:
+        raise UsageError(
+            f"example: expected PARTICIPANT:SEATING:RUN such as P03:S1:45, found {text!r}"
+        )
+    return parts[0], parts[1], int(parts[2])
+
+
+def example_choices(data, *, example: tuple[str, str, int] | None = None):
+    """seating -> (participant, run) of the catch trial to show.
+
+    By default a representative trial: among the seating's analysed catch trials to a system
+    other than the nominal (they show the estimators disagreeing most), the one whose single-
+    trial tau (first estimator) is closest to the median of them all; ties go to the first
+    participant and run.  ``example`` picks one seating's trial instead.
+
+    Raises
+    ------
+    UsageError
+        ``example`` names no analysed catch trial of the results.
+    """
     t = data.trials
     t = t[(t["kind"] == "catch") & ~t["excluded"]]
+    estimators = data.estimators
+    if estimators and "estimator" in t:
+        first = t[t["estimator"] == estimators[0]]
+        t = first if len(first) else t
     out = {}
     for seating in data.seatings:
         rows = t[t["seating"] == seating].sort_values(["participant", "run"])
@@ -155,12 +187,23 @@ def _example_choices(data) -> dict[str, tuple[str, int]]:
         nominal = None
         if data.protocol is not None and seating in data.protocol.seating_ids:
             nominal = data.protocol.seating(seating).nominal
-        first_pid = rows["participant"].iloc[0]
-        mine = rows[rows["participant"] == first_pid]
-        # A catch to a system other than the nominal shows the estimators disagreeing most.
-        varied = mine[mine["system"] != nominal] if nominal else mine
-        pick = varied if len(varied) else mine
-        out[seating] = (str(first_pid), int(pick["run"].iloc[0]))
+        varied = rows[rows["system"] != nominal] if nominal else rows
+        pick = varied if len(varied) else rows
+        tau = pick["tau_per_s"].astype(float)
+        if tau.notna().any():
+            distance = (tau - tau.median()).abs()
+            pick = pick.assign(_d=distance).sort_values(["_d", "participant", "run"])
+        out[seating] = (str(pick["participant"].iloc[0]), int(pick["run"].iloc[0]))
+    if example is not None:
+        pid, seating, run = example
+        hit = t[(t["participant"].astype(str) == pid) & (t["seating"].astype(str) == seating)
+                & (t["run"].astype(int) == int(run))]  # fmt: skip
+        if not len(hit):
+            raise UsageError(
+                f"example {pid}:{seating}:{run}: no analysed catch trial of participant {pid} "
+                f"in seating {seating} has run {run}"
+            )
+        out[seating] = (pid, int(run))
     return out
 
 
@@ -229,7 +272,8 @@ def write_report(
     *,
     study: str | Path | None = None,
     protocol: str | Path | None = None,
-) -> list[Path]:
+    example: tuple[str, str, int] | None = None,
+) -> ReportWritten:
     """Load a results folder, gather the study extras, and write each output (.html/.pdf).
 
     Parameters
@@ -242,11 +286,14 @@ def write_report(
         The study folder (default: the one ``analysis.json`` names, when it exists).
     protocol : path-like, optional
         The protocol file (default: attached to the trial files, else the shipped one).
+    example : (participant, seating, run), optional
+        The example catch trial of that seating (default: a representative one).
 
     Returns
     -------
-    list of Path
-        The files written, in the order given.
+    ReportWritten
+        The files written in the order given, those that replaced an existing file, and what
+        the report had to leave out.
     """
     from motorlab.report import build_report, load_results, write_html, write_pdf
     from motorlab.report.data import StudyExtras
@@ -255,11 +302,30 @@ def write_report(
     folder = study_folder(results, study)
     proto = resolve_protocol(results, folder, protocol)
     data = load_results(results, protocol=proto)
-    extras = study_extras(folder, data) if folder is not None else StudyExtras()
+    if folder is not None:
+        extras = study_extras(folder, data, example=example)
+    else:
+        if example is not None:
+            example_choices(data, example=example)  # still refuse a trial that does not exist
+        named = data.analysis.get("study") if isinstance(data.analysis, dict) else None
+        extras = StudyExtras(
+            note=f"The study folder {named} was not found." if named else "No study folder given."
+        )
     report = build_report(data, extras)
+    replaced = tuple(p for p in paths if p.exists())
     for p in paths:
         (write_pdf if p.suffix.lower() == ".pdf" else write_html)(report, p)
-    return paths
+    return ReportWritten(tuple(paths), replaced, report.missing)
+
+
+@dataclass(frozen=True)
+class ReportWritten:
+    """What :func:`write_report` did: ``paths`` written, those of them that ``replaced`` an
+    existing file, and the parts the report had to leave out (``missing``, one line each)."""
+
+    paths: tuple[Path, ...]
+    replaced: tuple[Path, ...]
+    missing: tuple[str, ...]
 
 
 @dataclass(frozen=True)

@@ -35,10 +35,21 @@ def report(
         metavar="FILE",
         help="Protocol file (default: the one attached to the trial files).",
     ),
+    example: str | None = typer.Option(
+        None,
+        "--example",
+        metavar="PARTICIPANT:SEATING:RUN",
+        help="The example catch trial of that seating (default: the one closest to the "
+        "group's median tau).",
+    ),
 ) -> None:
     """Write a self-contained HTML report and/or a PDF report of an analysed study."""
-    from motorlab.pipeline import check_outputs, write_report
+    from motorlab.pipeline import check_outputs, parse_example, write_report
 
     check_outputs(output)
-    for path in write_report(results, output, study=study, protocol=protocol):
-        typer.echo(f"wrote {path}")
+    chosen = parse_example(example) if example is not None else None
+    done = write_report(results, output, study=study, protocol=protocol, example=chosen)
+    for path in done.paths:
+        typer.echo(f"{'replaced' if path in done.replaced else 'wrote'} {path}")
+    for line in done.missing:
+        typer.echo(f"left out: {line}", err=True)

@@ -37,10 +37,16 @@ class Heading:
 
 @dataclass(frozen=True)
 class Paragraph:
-    """Plain text (renderers escape it); ``style`` is ``body`` or ``note``."""
+    """Plain text (renderers escape it); ``style`` is ``body`` or ``note``.
+
+    ``link`` is the anchor of a heading this paragraph points to, shown as ``link_text`` after
+    the text (a link in the HTML and in the PDF).
+    """
 
     text: str
     style: str = "body"
+    link: str = ""
+    link_text: str = ""
 
 
 @dataclass(frozen=True)
@@ -82,6 +88,8 @@ class Report:
     subtitle: str
     created_utc: str
     blocks: tuple = field(default_factory=tuple)
+    #: What the report had to leave out and why, one line each (also said in the report).
+    missing: tuple[str, ...] = ()
 
     @property
     def headings(self) -> list[Heading]:
@@ -139,6 +147,31 @@ def _fixed(value: Any, places: int) -> str:
     return f"{v:.{places}f}" if math.isfinite(v) else "–"
 
 
+def _options(data: ResultsData) -> dict:
+    options = data.analysis.get("options", {}) if isinstance(data.analysis, dict) else {}
+    return options if isinstance(options, dict) else {}
+
+
+def _jnd(data: ResultsData) -> float:
+    """The JND the analysis judged ``within_jnd`` with (a fraction)."""
+    try:
+        return float(_options(data)["jnd"])
+    except (KeyError, TypeError, ValueError):
+        return math.nan
+
+
+def _catch_window(data: ResultsData, seating: str) -> tuple[float, float] | None:
+    """(catch time, trial end) of a seating's catch trials, s, from the protocol."""
+    if data.protocol is None or seating not in data.protocol.seating_ids:
+        return None
+    catch = data.protocol.seating(seating).settings.catch
+    return float(catch.switch_time_s), float(catch.trial_duration_s)
+
+
+def _seating_anchor(seating: str) -> str:
+    return _anchor(f"seating {seating}")
+
+
 def _anchor(text: str) -> str:
     return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")
 
@@ -148,8 +181,15 @@ class _Builder:
         self.blocks: list = []
         self.numbers = [0, 0]
         self.anchors: set[str] = set()
+        self.missing: list[str] = []
 
-    def heading(self, level: int, text: str, *, number: bool = True) -> None:
+    def left_out(self, text: str) -> None:
+        """A note in the report about a part that could not be made, also kept for the caller."""
+        self.para(text, "note")
+        if text not in self.missing:
+            self.missing.append(text)
+
+    def heading(self, level: int, text: str, *, number: bool = True, anchor: str = "") -> None:
         if number:
             if level == 1:
                 self.numbers = [self.numbers[0] + 1, 0]
@@ -157,15 +197,15 @@ class _Builder:
             else:
                 self.numbers[1] += 1
                 text = f"{self.numbers[0]}.{self.numbers[1]} {text}"
-        anchor = base = _anchor(text) or "section"
+        anchor = base = anchor or _anchor(text) or "section"
         i = 2
         while anchor in self.anchors:
             anchor, i = f"{base}-{i}", i + 1
         self.anchors.add(anchor)
         self.blocks.append(Heading(level, text, anchor))
 
-    def para(self, text: str, style: str = "body") -> None:
-        self.blocks.append(Paragraph(text, style))
+    def para(self, text: str, style: str = "body", *, link: str = "", link_text: str = "") -> None:
+        self.blocks.append(Paragraph(text, style, link, link_text))
 
     def table(self, columns, rows, caption: str = "", *, numeric=(), widths=(), small=False):
         self.blocks.append(
@@ -184,6 +224,41 @@ class _Builder:
 
 
 # ------------------------------------------------------------------------------ sections
+
+
+def _summary(b: _Builder, data: ResultsData) -> None:
+    from motorlab.report.summary import summarize_findings
+
+    b.heading(1, "Summary of findings")
+    jnd = _jnd(data)
+    reference = str(_options(data).get("reference", "fd"))
+    found = summarize_findings(
+        data.anova,
+        data.pairwise,
+        data.fits,
+        alpha=ALPHA,
+        jnd=jnd if math.isfinite(jnd) else 0.0,
+        reference=reference,
+        seatings=data.seatings,
+    )
+    b.para(
+        f"Per seating: the metrics that differ across its systems (one-way repeated-measures "
+        f"ANOVA at alpha {ALPHA}; Greenhouse-Geisser corrected where Mauchly's test rejects "
+        "sphericity or cannot be computed), the pairs of systems that differ after Bonferroni "
+        f"correction, and how close the steady state Linf came to each system's {reference}"
+        + (f" (JND {jnd * 100:g} %)." if math.isfinite(jnd) else ".")
+    )
+    for f in found:
+        title = ""
+        if data.protocol is not None and f.seating in data.protocol.seating_ids:
+            title = f" ({data.protocol.seating(f.seating).title})"
+        who = f"{f.n_participants} participants, {f.n_systems} systems"
+        sentences = " ".join(f.sentences(data.label)) or "No statistics for this seating."
+        b.para(
+            f"Seating {f.seating}{title}, {who}: {sentences}",
+            link=_seating_anchor(f.seating),
+            link_text=f"Details: seating {f.seating}.",
+        )
 
 
 def _flatten(options: Any, prefix: str = "") -> list[tuple[str, str]]:
@@ -277,10 +352,14 @@ def _overview(b: _Builder, data: ResultsData, extras: StudyExtras) -> None:
             "Each participant's order of seatings over the days, as scheduled." + mode,
         )
     else:
-        b.para("The seating order was not available (the study folder was not read).", "note")
+        b.left_out("The seating order was not available (the study folder was not read).")
     b.heading(2, "Trials recorded and excluded")
     trials = _unique_trials(data)
     rows = []
+    learning_runs = {
+        (str(p), str(s)): n
+        for (p, s), n in data.learning.groupby(["participant", "seating"]).size().items()
+    }
     for (pid, seating), group in trials.groupby(["participant", "seating"]):
         kinds = group["kind"].value_counts()
         rows.append(
@@ -288,14 +367,16 @@ def _overview(b: _Builder, data: ResultsData, extras: StudyExtras) -> None:
                 pid,
                 seating,
                 fmt(int(kinds.get("catch", 0))),
-                fmt(int(sum(v for k, v in kinds.items() if k != "catch"))),
                 fmt(int(group["excluded"].sum())),
+                fmt(int(learning_runs.get((str(pid), str(seating)), 0))),
             )
         )
     b.table(
-        ("participant", "seating", "catch trials", "other trials", "excluded"),
+        ("participant", "seating", "catch trials", "excluded", "learning and wash-out trials"),
         rows,
-        "Trials in trials.csv per session (one row per trial, whatever the estimators).",
+        "Catch trials analysed per session (trials.csv, one row per trial whatever the "
+        "estimators), how many were excluded, and the learning and wash-out trials whose "
+        "excitation frequency the analysis measured (learning.csv).",
         numeric=(False, False, True, True, True),
     )
     excluded = trials[trials["excluded"]]
@@ -369,10 +450,9 @@ def _overview(b: _Builder, data: ResultsData, extras: StudyExtras) -> None:
             small=True,
         )
     else:
-        b.para(
+        b.left_out(
             "Per-session data quality (loop timing, safety events) comes from the study folder, "
-            "which was not available to this report." + (f" {extras.note}" if extras.note else ""),
-            "note",
+            "which was not available to this report." + (f" {extras.note}" if extras.note else "")
         )
 
 
@@ -469,7 +549,9 @@ def _seating(b: _Builder, data: ResultsData, extras: StudyExtras, seating: str) 
     if data.protocol is not None and seating in data.protocol.seating_ids:
         title = data.protocol.seating(seating).title
     b.blocks.append(PageBreak())
-    b.heading(1, f"Seating {seating}" + (f": {title}" if title else ""))
+    b.heading(
+        1, f"Seating {seating}" + (f": {title}" if title else ""), anchor=_seating_anchor(seating)
+    )
     levels = data.levels(seating)
     labels = [data.label(n) for n in levels]
     fits = data.fits[data.fits["seating"] == seating]
@@ -479,7 +561,7 @@ def _seating(b: _Builder, data: ResultsData, extras: StudyExtras, seating: str) 
         b.table(
             SYSTEM_COLUMNS,
             _system_rows(data, levels),
-            f"The five catch systems of seating {seating} with their derived quantities "
+            f"The {len(levels)} catch systems of seating {seating} with their derived quantities "
             "(fn = sqrt(k/m)/2π, zeta = b/(2 sqrt(k m)), fd = fn sqrt(1 - zeta²); '|F/X1| "
             "peak: none' where the impedance magnitude has no interior peak).",
             numeric=(False, False) + (True,) * 11,
@@ -494,7 +576,10 @@ def _seating(b: _Builder, data: ResultsData, extras: StudyExtras, seating: str) 
             f"Bode plots of seating {seating}",
         )
     else:
-        b.para("The protocol was not available: systems table and Bode plots left out.", "note")
+        b.left_out(
+            f"Seating {seating}: the protocol was not available, so its systems table and Bode "
+            "plots are left out."
+        )
 
     b.heading(2, "Example catch trial")
     example = extras.examples.get(seating)
@@ -507,17 +592,24 @@ def _seating(b: _Builder, data: ResultsData, extras: StudyExtras, seating: str) 
             title=f"{example.participant}, seating {seating}, run {example.run}: catch to "
             f"{data.label(example.system)}",
         )
+        target_hz = _options(data).get("target_hz", 50)
         b.figure(
             fig,
-            "Spectrogram of the hand position x1 (decimated to 50 Hz, 129-sample Hamming "
-            "window = 2.58 s, grey scale in dB below the maximum), the spectrogram ridge (the "
+            f"Spectrogram of the hand position x1 (decimated to {fmt(target_hz)} Hz, 129-sample "
+            "Hamming window, grey scale in dB below the maximum), the spectrogram ridge (the "
             "source's estimator), the band-pass + Hilbert phase-derivative track, and each "
             "estimator's exponential fit to this single trial (dashed). The orange dotted line "
             "is the catch. The tables below fit the average of each system's repetitions.",
             f"Time-frequency picture of a catch trial of seating {seating}",
         )
     else:
-        b.para("No example catch trial: the study folder was not available.", "note")
+        why = extras.note or (
+            "the study folder was not available"
+            if not extras.study
+            else f"no readable catch trial of seating {seating} in {extras.study}"
+        )
+        why = why[:1].lower() + why[1:]
+        b.left_out(f"No example catch trial for seating {seating} ({why.rstrip('.')}).")
 
     estimators = data.estimators or [""]
     b.heading(2, "Adaptation rate and steady state")
@@ -537,6 +629,13 @@ def _seating(b: _Builder, data: ResultsData, extras: StudyExtras, seating: str) 
                         "references": refs if col == "linf_hz" else None,
                     }
                 )
+        named = [e for e in estimators if e]
+        columns = (
+            f"Columns, left to right: the {', '.join(named)} estimators. "
+            if len(named) > 1
+            else (f"Estimator: {named[0]}. " if named else "")
+        )
+        reference = str(_options(data).get("reference", "fd"))
         b.figure(
             figures.boxplot_figure(
                 panels,
@@ -544,33 +643,35 @@ def _seating(b: _Builder, data: ResultsData, extras: StudyExtras, seating: str) 
                 ncols=len(estimators),
                 title=f"Seating {seating}: adaptation rate and steady-state frequency per system",
             ),
-            "Per system: one dot per participant (fit to the average of that participant's "
-            "repetitions), boxes over participants. Left column and right column are the two "
-            "estimators. Brackets mark pairs whose Bonferroni-corrected paired t-test is "
-            "significant (* p < 0.05, ** p < 0.01, *** p < 0.001). Dashed dashes on the Linf "
-            "panels: each catch system's reference frequency.",
+            f"Per system: one dot per participant (fit to the average of that participant's "
+            f"repetitions; {fits['participant'].nunique()} participants), boxes over "
+            f"participants. {columns}Brackets mark pairs whose Bonferroni-corrected paired "
+            "t-test is significant (* p < 0.05, ** p < 0.01, *** p < 0.001). Dashed lines on "
+            f"the Linf panels: each catch system's reference frequency ({reference}).",
             f"Box plots of tau and Linf for seating {seating}",
         )
-        b.blocks.append(Table(*_fit_summary(fits, levels, labels, estimators)))
+        b.blocks.append(Table(*_fit_summary(fits, levels, labels, estimators, _jnd(data))))
     else:
-        b.para("No fits for this seating.", "note")
+        b.left_out(f"Seating {seating}: no fits, so no box plots or fit summary.")
 
     b.heading(2, "Mechanical power")
     if len(fits):
         est0 = estimators[0]
         sub = fits[fits["estimator"] == est0] if est0 else fits
+        window = _catch_window(data, seating)
+        span = f" ({fmt(window[0])}-{fmt(window[1])} s)" if window else ""
         panel = {
             "values": _values(sub, levels, "power_w"),
             "color": "#555555",
-            "title": "mechanical power after the catch (10-20 s)",
+            "title": f"mechanical power after the catch{span}",
             "ylabel": figures.METRIC_LABELS["power_w"],
             "pairs": _pairs(data, seating, "power_w", est0 or None, levels),
         }
         b.figure(
             figures.boxplot_figure([panel], labels=labels, ncols=1, height=3.6),
-            "Mean |F x1'| over the catch half of the trial (the power exchanged with the hand), "
-            "one dot per participant; brackets as above. Power does not depend on the "
-            "frequency estimator.",
+            f"Mean |F x1'| from the catch to the end of the trial{span} (the power exchanged "
+            "with the hand), one dot per participant; brackets as above. Power does not depend "
+            "on the frequency estimator.",
             f"Box plot of mechanical power for seating {seating}",
             width=0.62,
         )
@@ -579,7 +680,7 @@ def _seating(b: _Builder, data: ResultsData, extras: StudyExtras, seating: str) 
     _stats_tables(b, data, seating, levels)
 
 
-def _fit_summary(fits, levels, labels, estimators):
+def _fit_summary(fits, levels, labels, estimators, jnd: float):
     rows = []
     for est in estimators:
         sub = fits[fits["estimator"] == est] if est else fits
@@ -606,7 +707,7 @@ def _fit_summary(fits, levels, labels, estimators):
             "Linf (Hz)",
             "tau (1/s)",
             "steady-state error (Hz)",
-            "within 4 % JND",
+            f"within {jnd * 100:g} % JND" if math.isfinite(jnd) else "within JND",
         ),
         tuple(rows),
         "Mean (SD) over participants of the per-participant fits.",
@@ -856,6 +957,7 @@ def build_report(
     extras = extras or StudyExtras()
     created = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S")
     b = _Builder()
+    _summary(b, data)
     _provenance(b, data, extras, created)
     _overview(b, data, extras)
     for seating in data.seatings:
@@ -865,4 +967,4 @@ def build_report(
     protocol_title = data.protocol.title if data.protocol is not None else ""
     heading = title or "Study report"
     subtitle = f"{data.protocol_name}" + (f" — {protocol_title}" if protocol_title else "")
-    return Report(heading, subtitle, created, tuple(b.blocks))
+    return Report(heading, subtitle, created, tuple(b.blocks), tuple(b.missing))

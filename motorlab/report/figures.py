@@ -352,6 +352,9 @@ def learning_figure(series, *, target_hz: float | None, tolerance: float = 0.05,
     cmap = plt.get_cmap("tab10")
     for i, (pid, (trial, freq)) in enumerate(sorted(series.items())):
         ax.plot(trial, freq, "-o", ms=2.5, lw=0.9, color=cmap(i % 10), label=plain_text(pid))
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # trials are counted, not measured
     ax.set_xlabel("learning trial")
     ax.set_ylabel("excitation frequency (Hz)")
     ax.grid(True, alpha=0.3)

@@ -29,7 +29,13 @@ def _view(block) -> dict | None:
     if isinstance(block, Heading):
         return {"kind": "heading", "level": block.level, "text": block.text, "anchor": block.anchor}
     if isinstance(block, Paragraph):
-        return {"kind": "paragraph", "text": block.text, "style": block.style}
+        return {
+            "kind": "paragraph",
+            "text": block.text,
+            "style": block.style,
+            "link": block.link,
+            "link_text": block.link_text,
+        }
     if isinstance(block, Figure):
         w, h = _png_size(block.png)
         return {

@@ -226,7 +226,14 @@ def _story(report: Report, styles, width: float, height: float) -> list:
                 story.append(CondPageBreak(3 * cm))
             pending.append(para)
         elif isinstance(block, Paragraph):
-            add([P(escape(block.text), styles.get(block.style, styles["body"]))])
+            text = escape(block.text)
+            if block.link:
+                # An internal link to the heading's bookmark (the same anchor as in the HTML).
+                text += (
+                    f' <a href="#{escape(block.link, {chr(34): "&quot;"})}" color="#1f4e79">'
+                    f"{escape(block.link_text)}</a>"
+                )
+            add([P(text, styles.get(block.style, styles["body"]))])
         elif isinstance(block, Figure):
             from reportlab.lib.utils import ImageReader
 

@@ -25,11 +25,21 @@ METRICS = ("tau_per_s", "linf_hz", "power_w")
 
 
 def make_results(
-    folder: Path, *, participants: int = 4, seatings=("S1", "S5"), seed: int = 1
+    folder: Path,
+    *,
+    participants: int = 4,
+    seatings=("S1", "S5"),
+    seed: int = 1,
+    protocol=None,
+    jnd: float | None = None,
 ) -> Path:
-    """Write trials/fits/anova/pairwise/learning/problems CSVs and analysis.json to ``folder``."""
+    """Write trials/fits/anova/pairwise/learning/problems CSVs and analysis.json to ``folder``.
+
+    ``protocol`` defaults to the shipped one; ``jnd`` (a fraction) is written into the
+    analysis options when given.
+    """
     rng = np.random.default_rng(seed)
-    protocol = load_protocol(shipped_protocol_path())
+    protocol = protocol if protocol is not None else load_protocol(shipped_protocol_path())
     pids = [f"P{i:02d}" for i in range(1, participants + 1)]
     trials, fits, learning = [], [], []
     for pid in pids:
@@ -145,7 +155,12 @@ def make_results(
                 "software_version": "0.1.0",
                 "created_utc": "2026-01-01T00:00:00Z",
                 "protocol": {"name": protocol.name, "sha256": protocol.sha256},
-                "options": {"estimators": list(ESTIMATORS), "jobs": 2, "reference": "fd"},
+                "options": {
+                    "estimators": list(ESTIMATORS),
+                    "jobs": 2,
+                    "reference": "fd",
+                    **({"jnd": jnd} if jnd is not None else {}),
+                },
                 "input_checksums": {f"file{i:03d}.mcap": f"{i:064x}" for i in range(12)},
             },
             indent=2,
@@ -158,3 +173,9 @@ def make_results(
 def results_dir(tmp_path_factory) -> Path:
     """A fake results folder (4 participants, seatings S1 and S5, both estimators)."""
     return make_results(tmp_path_factory.mktemp("results") / "RESULTS")
+
+
+@pytest.fixture(scope="session")
+def results_maker():
+    """:func:`make_results` itself, for tests that need results of another design."""
+    return make_results

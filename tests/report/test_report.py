@@ -184,9 +184,10 @@ def test_pdf_pages_and_table_of_contents(pdf_path, tmp_path):
     assert "Contents" in first
     for wanted in ("Seating S1: Gain change", "Seating S5", "Learning sessions", "Appendix"):
         assert wanted in first, wanted
-    assert re.search(r"1 Provenance[\s.]*2", first)
+    assert re.search(r"1 Summary of findings[\s.]*\d", first)
+    assert re.search(r"2 Provenance[\s.]*\d", first)
     outline = [item.title for item in reader.outline if not isinstance(item, list)]
-    assert any(t.startswith("3 Seating S1") for t in outline)
+    assert any(t.startswith("4 Seating S1") for t in outline)
     assert "page 2" in reader.pages[1].extract_text()
     need("pdftoppm")
     subprocess.run(

@@ -1,0 +1,192 @@
+"""The report leads with findings, says what it leaves out, and takes its words from the data.
+
+Results are the fake ones of conftest.py (their ANOVA and pairwise tables computed with
+motorlab's statistics); the checks read those CSVs, never a fixed text.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from _cli import motorlab
+from ruamel.yaml import YAML
+
+from motorlab.errors import UsageError
+from motorlab.pipeline import example_choices, parse_example
+from motorlab.protocol import load_protocol
+from motorlab.protocol.describe import shipped_protocol_path
+from motorlab.report import build_report, load_results, render_html
+from motorlab.report.document import Figure, Heading, Paragraph, Table
+
+ALPHA = 0.05
+
+
+@pytest.fixture(scope="module")
+def protocol():
+    return load_protocol(shipped_protocol_path())
+
+
+@pytest.fixture(scope="module")
+def report(results_dir, protocol):
+    return build_report(load_results(results_dir, protocol=protocol))
+
+
+def _section(report, title: str) -> list:
+    """The blocks of the level-1 section whose heading ends with ``title``."""
+    out, inside = [], False
+    for block in report.blocks:
+        if isinstance(block, Heading) and block.level == 1:
+            inside = block.text.endswith(title)
+            continue
+        if inside:
+            out.append(block)
+    return out
+
+
+def test_summary_comes_first_and_names_every_significant_effect(report, results_dir, protocol):
+    first = next(b for b in report.blocks if isinstance(b, Heading))
+    assert first.text == "1 Summary of findings"
+    paragraphs = [b for b in _section(report, "Summary of findings") if isinstance(b, Paragraph)]
+    by_seating = {m.group(1): p for p in paragraphs if (m := re.match(r"Seating (\w+)", p.text))}
+    anova = pd.read_csv(results_dir / "anova.csv")
+    pairwise = pd.read_csv(results_dir / "pairwise.csv")
+    assert set(by_seating) == set(anova["seating"])
+    anchors = {h.anchor for h in report.headings}
+    label = {name: (s.label or name) for name, s in protocol.systems.items()}
+    significant = 0
+    for row in anova.itertuples():
+        p = row.p_unc if row.sphericity_p >= ALPHA else row.p_gg  # GG unless sphericity holds
+        if p < ALPHA:
+            significant += 1
+            text = by_seating[row.seating].text
+            assert f"F({row.df1:.0f}, {row.df2:.0f}) = {row.F:.2f}" in text, (row, text)
+    for row in pairwise[pairwise["p_bonf"] < ALPHA].itertuples():
+        assert f"{label[row.a]} vs {label[row.b]}" in by_seating[row.seating].text
+    assert significant >= 2
+    for seating, paragraph in by_seating.items():  # a link to the seating's own section
+        assert paragraph.link in anchors and seating in paragraph.link_text
+    html = render_html(report)
+    assert f'<a href="#{by_seating["S1"].link}">' in html
+
+
+def _three_system_protocol(tmp_path: Path):
+    """The shipped protocol with S1 cut to 3 catch systems and a 6 s catch trial (switch 3 s)."""
+    yaml = YAML()
+    doc = yaml.load(shipped_protocol_path().read_text(encoding="utf-8"))
+    doc["defaults"]["catch"].update(trial_duration_s=6, switch_time_s=3)
+    doc["seatings"][0]["levels"] = ["S1-G-lowest", "high_nominal", "S1-G-highest"]
+    path = tmp_path / "three.yaml"
+    with path.open("w", encoding="utf-8") as f:
+        yaml.dump(doc, f)
+    return load_protocol(path)
+
+
+def test_captions_and_counts_come_from_the_protocol_and_the_analysis(tmp_path, results_maker):
+    protocol = _three_system_protocol(tmp_path)
+    folder = results_maker(tmp_path / "results", participants=3, seatings=("S1",),
+                          protocol=protocol, jnd=0.05)  # fmt: skip
+    report = build_report(load_results(folder, protocol=protocol))
+    captions = [b.caption for b in report.blocks if isinstance(b, Figure | Table)]
+    text = (
+        " ".join(captions)
+        + " "
+        + " ".join(" ".join(b.columns) for b in report.blocks if isinstance(b, Table))
+    )
+    assert "The 3 catch systems of seating S1" in text
+    assert "from the catch to the end of the trial (3-6 s)" in text
+    assert "within 5 % JND" in text  # the analysis' JND, not a fixed 4 %
+    assert "3 participants" in text
+    for fixed in ("five", "10-20 s", "4 % JND", "Dashed dashes", "two estimators"):
+        assert fixed not in text, fixed
+    overview = [b for b in report.blocks if isinstance(b, Table) and "catch trials" in b.columns]
+    assert "other trials" not in overview[0].columns
+
+
+def test_learning_plots_count_trials_in_whole_numbers():
+    from motorlab.report import figures
+
+    series = {"P01": (np.arange(1, 8, dtype=float), np.linspace(1.2, 1.0, 7))}
+    fig = figures.learning_figure(series, target_hz=1.0066)
+    ticks = fig.axes[0].get_xticks()
+    assert len(ticks) and np.allclose(ticks, np.round(ticks))
+
+
+def test_example_trial_is_the_one_closest_to_the_median_tau(results_dir, protocol):
+    data = load_results(results_dir, protocol=protocol)
+    chosen = example_choices(data)
+    t = data.trials
+    for seating, (pid, run) in chosen.items():
+        # From trials.csv by hand: analysed catch trials of the first estimator, not to the
+        # nominal system; the one nearest the median of their tau.
+        rows = t[(t.seating == seating) & (t.kind == "catch") & ~t.excluded
+                 & (t.estimator == data.estimators[0])
+                 & (t.system != protocol.seating(seating).nominal)]  # fmt: skip
+        distance = (rows.tau_per_s - rows.tau_per_s.median()).abs()
+        best = rows[distance == distance.min()].sort_values(["participant", "run"]).iloc[0]
+        assert (pid, run) == (best.participant, best.run)
+    mine = t[(t.seating == "S5") & (t.kind == "catch") & ~t.excluded]
+    pick = mine[mine.estimator == data.estimators[0]].iloc[-1]
+    again = example_choices(data, example=(pick.participant, "S5", int(pick.run)))
+    assert again["S5"] == (pick.participant, int(pick.run)) and again["S1"] == chosen["S1"]
+    with pytest.raises(UsageError, match="no analysed catch trial"):
+        example_choices(data, example=("P01", "S1", 9999))
+    for bad in ("P01:S1", "P01:S1:x", "P01::3", "P01:S1:0"):
+        with pytest.raises(UsageError, match="PARTICIPANT:SEATING:RUN"):
+            parse_example(bad)
+    assert parse_example("P03:S1:45") == ("P03", "S1", 45)
+
+
+def test_terminal_says_what_is_missing_and_what_was_replaced(results_dir, tmp_path):
+    html = tmp_path / "report.html"
+    args = ("report", results_dir, "-o", html, "--study", tmp_path / "moved-away")
+    first = motorlab(*args)
+    assert first.returncode == 0, first.stderr
+    assert first.stdout.strip() == f"wrote {html}"
+    lines = first.stderr.strip().splitlines()
+    assert any("No example catch trial for seating S1" in ln for ln in lines), lines
+    assert any("data quality" in ln for ln in lines), lines
+    assert all(ln.startswith("left out: ") and "moved-away" in ln for ln in lines[1:]), lines
+    second = motorlab(*args)
+    assert second.returncode == 0 and second.stdout.strip() == f"replaced {html}"
+    bad = motorlab("report", results_dir, "-o", tmp_path / "x.html", "--example", "P01-S1-3")
+    assert bad.returncode == 2 and "PARTICIPANT:SEATING:RUN" in bad.stderr
+    assert not (tmp_path / "x.html").exists()
+
+
+def test_wide_tables_fit_the_page_at_1100_px(results_dir, protocol, tmp_path):
+    chromium = shutil.which("chromium")
+    if chromium is None:
+        pytest.skip("chromium not installed")
+    from motorlab.report.data import SessionQuality, StudyExtras
+
+    sessions = tuple(
+        SessionQuality(p, s, "complete", 131, day=1, criterion="met", period_median_s=0.002,
+                       period_p99_s=0.0021, period_max_s=0.004, overruns=12345)
+        for p in ("P01", "P02", "P03", "P04") for s in ("S1", "S5")
+    )  # fmt: skip
+    extras = StudyExtras("study", {}, sessions, {"P01": ["S1", "S5"]}, "latin_square")
+    html = render_html(build_report(load_results(results_dir, protocol=protocol), extras))
+    # A copy with a measuring script (the report itself has none): the page's scroll width.
+    probe = html.replace(
+        "</body>",
+        "<script>document.title = 'W' + document.documentElement.scrollWidth + ' ' + "
+        "window.innerWidth;</script></body>",
+    )
+    page = tmp_path / "probe.html"
+    page.write_text(probe, encoding="utf-8")
+    dom = subprocess.run(
+        [chromium, "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+         "--hide-scrollbars", f"--user-data-dir={tmp_path / 'profile'}",
+         "--window-size=1100,1400", "--dump-dom", page.as_uri()],
+        capture_output=True, text=True, timeout=120,
+    ).stdout  # fmt: skip
+    found = re.search(r"<title>W(\d+) (\d+)</title>", dom)
+    assert found, dom[:500]
+    scroll, inner = map(int, found.groups())
+    assert scroll <= inner == 1100
