@@ -181,6 +181,10 @@ def time_readme_example() -> dict:
     args = readme_power_command()
     with tempfile.TemporaryDirectory() as tmp:
         csv = Path(tmp) / "power.csv"
+        # The README's own output files go to the temporary folder, not the repository.
+        for flag, name in (("-o", "power.csv"), ("--plot", "power.png")):
+            if flag in args:
+                args[args.index(flag) + 1] = str(Path(tmp) / name)
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         load = os.getloadavg()[0]
         start = time.perf_counter()
