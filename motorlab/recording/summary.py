@@ -44,6 +44,10 @@ class TrialSummary:
     overruns: int
     attachments: list[str] = field(default_factory=list)
     salvaged: bool = False
+    #: The systems felt, by name, in order (the catch system last in a catch trial), and the
+    #: time of the switch (None outside catch trials); from the trial metadata.
+    systems: list[str] = field(default_factory=list)
+    switch_time_s: float | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """Plain dict (JSON-able) of every field."""
@@ -63,6 +67,7 @@ class TrialSummary:
             f"participant: {self.participant}   seating: {self.seating}   "
             f"run: {self.run}   kind: {self.kind}",
             f"ticks:       {self.ticks} over {self.duration_s:.3f} s at {rate}",
+            "systems:     " + _systems_text(self.kind, self.systems, self.switch_time_s),
             "phases:      " + (", ".join(f"{k} {v}" for k, v in self.phases.items()) or "none"),
             "channels:    " + ", ".join(f"{t} {n}" for t, n in self.channels.items()),
             "events:      "
@@ -75,6 +80,27 @@ class TrialSummary:
         if self.salvaged:
             lines.append("SALVAGED:    the file is damaged; this is the part before the damage")
         return "\n".join(lines)
+
+
+def _systems_text(kind: str | None, systems: list[str], switch_time_s: float | None) -> str:
+    if not systems:
+        return "not recorded"
+    if kind == "catch" and len(systems) > 1:
+        at = f" at {switch_time_s:g} s" if switch_time_s is not None else ""
+        return f"catch system {systems[-1]} (from {', '.join(systems[:-1])}{at})"
+    return ", ".join(systems)
+
+
+def _system_names(value: Any) -> list[str]:
+    """Names of the ``systems`` metadata entries (their ``name``, else their ``label``)."""
+    if not isinstance(value, list):
+        return []
+    names = []
+    for item in value:
+        name = (item.get("name") or item.get("label")) if isinstance(item, dict) else item
+        if isinstance(name, str) and name:
+            names.append(name)
+    return names
 
 
 def _optional_int(value: Any) -> int | None:
@@ -135,4 +161,14 @@ def summarize_trial(path: str | Path, *, salvage: bool = False) -> TrialSummary:
         overruns=int(np.count_nonzero(record.timing["overrun"])),
         attachments=sorted(record.attachments),
         salvaged=record.salvaged,
+        systems=_system_names(meta.get("systems")),
+        switch_time_s=_optional_float(meta.get("switch_time_s")),
     )
+
+
+def _optional_float(value: Any) -> float | None:
+    try:
+        number = None if value is None else float(value)
+    except (TypeError, ValueError):
+        return None
+    return number if number is not None and np.isfinite(number) else None
