@@ -728,6 +728,10 @@ def _trial_table(scan: StudyScan, outcomes, options: AnalysisOptions, protocol):
         if task.kind != "catch":
             continue
         system = o.meta.get("level") or (task.systems[-1] if task.systems else None)
+        if system is None:
+            # Neither the file nor a manifest says which system it caught to (an unreadable
+            # file no manifest lists): its problems row is all there is to say, not a level.
+            continue
         members = groups.setdefault((task.participant, task.seating, str(system)), [])
         members.append((task, o))
         # The repetition is the catch block; without one, the order of the system's trials.
