@@ -28,3 +28,66 @@ def lazy_exports(
         return sorted(set(namespace) | set(exports))
 
     return __getattr__, __dir__
+
+
+def describe_file_type(mode: int) -> str:
+    """``"a FIFO"``, ``"a device"``, ... for an ``os.stat`` mode that is not a regular file."""
+    import stat
+
+    for test, name in (
+        (stat.S_ISDIR, "a folder"),
+        (stat.S_ISFIFO, "a FIFO (named pipe)"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+        (stat.S_ISLNK, "a symbolic link"),
+    ):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def read_regular_file(path, *, max_bytes: int, what: str = "file") -> bytes:
+    """The bytes of the regular file ``path`` (links followed), refusing anything else.
+
+    A FIFO would block the reader and a device never ends, so the type is checked before the
+    file is opened, opened without blocking (in case it was swapped since) and checked again on
+    the open descriptor; a file larger than ``max_bytes`` is refused before it is read, and at
+    most ``max_bytes`` are ever read (in case it grows meanwhile).
+
+    Raises
+    ------
+    ValueError
+        Not a regular file, or larger than ``max_bytes``; the message starts with what was
+        found, without the path.
+    OSError
+        The file cannot be opened or read (missing, permissions, ...).
+    """
+    import os
+    import stat
+
+    def check(st: os.stat_result) -> None:
+        if not stat.S_ISREG(st.st_mode):
+            raise ValueError(f"expected a regular {what}, found {describe_file_type(st.st_mode)}")
+        if st.st_size > max_bytes:
+            raise ValueError(
+                f"expected a {what} of at most {max_bytes} bytes, found {st.st_size} bytes"
+            )
+
+    check(os.stat(path))
+    flags = os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_NOCTTY", 0) | getattr(os, "O_CLOEXEC", 0)
+    fd = os.open(path, flags)
+    try:
+        check(os.fstat(fd))
+        parts, total = [], 0
+        while True:
+            part = os.read(fd, min(1 << 20, max_bytes + 1 - total))
+            if not part:
+                break
+            parts.append(part)
+            total += len(part)
+            if total > max_bytes:
+                raise ValueError(f"expected a {what} of at most {max_bytes} bytes, found more")
+        return b"".join(parts)
+    finally:
+        os.close(fd)

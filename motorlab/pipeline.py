@@ -55,6 +55,7 @@ def study_extras(study: str | Path, data):
         Never raises on damaged data: unreadable files are skipped (the analysis lists them).
     """
     from motorlab.recording import read_trial
+    from motorlab.recording.layout import run_files
     from motorlab.report.data import ExampleTrial, SessionQuality, StudyExtras
 
     study = Path(study)
@@ -97,8 +98,9 @@ def study_extras(study: str | Path, data):
             )
         )
     for seating, (pid, run) in wanted.items():
-        pattern = f"sub-{pid}/ses-{seating}/sub-{pid}_ses-{seating}_run-{int(run):03d}_catch.mcap"
-        for path in study.glob(pattern):
+        folder = study / f"sub-{pid}" / f"ses-{seating}"
+        found = run_files(folder, int(run)) if folder.is_dir() else []
+        for path in (p for p in found if p.name.endswith("_catch.mcap")):
             try:
                 record = read_trial(path)
             except (MotorlabError, OSError):

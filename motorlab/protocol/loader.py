@@ -18,7 +18,17 @@ from pydantic import BaseModel, ValidationError
 from ruamel.yaml import YAML
 from ruamel.yaml.comments import CommentedMap, CommentedSeq
 from ruamel.yaml.error import MarkedYAMLError, YAMLError
+from ruamel.yaml.events import (
+    AliasEvent,
+    MappingEndEvent,
+    MappingStartEvent,
+    ScalarEvent,
+    SequenceEndEvent,
+    SequenceStartEvent,
+)
 
+from motorlab import limits
+from motorlab._util import read_regular_file
 from motorlab.errors import EquivalenceError, ProtocolError, did_you_mean
 from motorlab.protocol.models import (
     Protocol,
@@ -53,15 +63,27 @@ def load_protocol(path: str | Path) -> Protocol:
     """
     path = Path(path)
     try:
-        data = path.read_bytes()
+        data = read_regular_file(path, max_bytes=limits.MAX_PROTOCOL_BYTES, what="protocol file")
+    except ValueError as exc:
+        raise ProtocolError(f"{path}: {exc}") from None
     except OSError as exc:
         raise ProtocolError(f"{path}: cannot read protocol file ({exc.strerror or exc})") from None
     return loads_protocol(data, filename=str(path))
 
 
 def loads_protocol(data: bytes | str, *, filename: str = "<protocol>") -> Protocol:
-    """Like :func:`load_protocol`, from the file's contents."""
+    """Like :func:`load_protocol`, from the file's contents.
+
+    The same bounds apply: at most ``motorlab.limits.MAX_PROTOCOL_BYTES`` bytes, nesting at
+    most :data:`MAX_DEPTH` deep, and at most :data:`MAX_NODES` values once YAML aliases are
+    expanded, all checked before the document is built.
+    """
     raw_bytes = data.encode() if isinstance(data, str) else data
+    if len(raw_bytes) > limits.MAX_PROTOCOL_BYTES:
+        raise ProtocolError(
+            f"{filename}: expected a protocol file of at most {limits.MAX_PROTOCOL_BYTES} bytes, "
+            f"found {len(raw_bytes)}"
+        )
     try:
         text = raw_bytes.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -137,6 +159,7 @@ def _cross_check(protocol: Protocol, plain: dict, ctx: _Context) -> None:
                 f"({', '.join(seating.levels)}){did_you_mean(seating.nominal, seating.levels)}",
             )
         _check_settings(seating.settings, ("seatings", i), plain["seatings"][i], ctx, known)
+        _check_session_size(seating, ("seatings", i), ctx)
         for g, group in enumerate(seating.equivalence):
             for j, name in enumerate(group.systems):
                 known(name, ("seatings", i, "equivalence", g, "systems", j))
@@ -201,12 +224,39 @@ def _check_settings(settings: SessionSettings, base: Path_, raw_seating: dict, c
             where("rates", "display_hz"),
             f"expected at most the haptic rate ({rates.haptic_hz:g} Hz), found {rates.display_hz:g}",
         )
+    safety = settings.safety
+    if safety.force_limit_n > limits.HIGH_FORCE_N and not safety.high_force_acknowledged:
+        ctx.fail(
+            where("safety", "force_limit_n"),
+            f"expected at most {limits.HIGH_FORCE_N:g} N (more than desktop haptic devices "
+            "render continuously) unless safety.high_force_acknowledged: true, found "
+            f"{safety.force_limit_n:g} N",
+        )
     ratio = rates.haptic_hz / 50.0
     if abs(ratio - round(ratio)) > 1e-9:
         ctx.fail(
             where("rates", "haptic_hz"),
             "expected a multiple of 50 Hz (the analysis decimates to 50 Hz), "
             f"found {rates.haptic_hz:g}",
+        )
+
+
+def _check_session_size(seating: Seating, path: Path_, ctx: _Context) -> None:
+    """A seating's session, at its longest, must fit the run numbers of one session folder."""
+    learn, catch = seating.settings.learning, seating.settings.catch
+    learning = max(learn.trials_first_day, learn.trials_later_days)
+    extensions = learn.extension_trials * learn.max_extensions
+    catches = catch.blocks * len(seating.levels)
+    washouts = (catch.blocks - 1) * catch.washout.trials
+    total = learning + extensions + catches + washouts
+    if total > limits.MAX_TRIALS_PER_SESSION:
+        ctx.fail(
+            path,
+            f"expected a session of at most {limits.MAX_TRIALS_PER_SESSION} trials (the run "
+            f"numbers of one session), found up to {total}: {learning} learning + "
+            f"{learn.extension_trials} x {learn.max_extensions} extension + {catch.blocks} "
+            f"blocks x {len(seating.levels)} catch + {catch.blocks - 1} x "
+            f"{catch.washout.trials} wash-out",
         )
 
 
@@ -231,12 +281,55 @@ class _Missing:
 _MISSING = _Missing()
 
 
+#: Mappings and lists nested deeper than this are refused (a protocol needs about 6 levels).
+MAX_DEPTH = 32
+#: Values (scalars, mappings, lists) a protocol may hold once its aliases are expanded.
+MAX_NODES = 50_000
+
+
+def _check_structure(yaml: YAML, text: str, filename: str) -> None:
+    """Refuse deep nesting and alias expansion beyond the caps, from the event stream alone.
+
+    The parser's events neither recurse nor expand aliases, so this costs time in proportion
+    to the text and stops at the first breach; building the document afterwards cannot blow up.
+    """
+    open_nodes: list[tuple[str | None, int]] = []  # anchor, node count when opened
+    expanded: dict[str, int] = {}  # anchor -> node count of its expanded value
+    nodes = 0
+    for event in yaml.parse(text):
+        if isinstance(event, MappingStartEvent | SequenceStartEvent):
+            nodes += 1
+            open_nodes.append((event.anchor, nodes))
+            if len(open_nodes) > MAX_DEPTH:
+                raise ProtocolError(
+                    f"{filename}:{event.start_mark.line + 1}: expected mappings and lists "
+                    f"nested at most {MAX_DEPTH} deep, found deeper nesting"
+                )
+        elif isinstance(event, MappingEndEvent | SequenceEndEvent):
+            anchor, first = open_nodes.pop()
+            if anchor is not None:
+                expanded[anchor] = nodes - first + 1
+        elif isinstance(event, ScalarEvent):
+            nodes += 1
+            if event.anchor is not None:
+                expanded[event.anchor] = 1
+        elif isinstance(event, AliasEvent):
+            nodes += expanded.get(event.anchor, 1)
+        if nodes > MAX_NODES:
+            raise ProtocolError(
+                f"{filename}:{event.start_mark.line + 1}: expected at most {MAX_NODES} values "
+                "with aliases expanded, found more (an alias bomb, or a file that is not a "
+                "protocol)"
+            )
+
+
 def _parse_yaml(text: str, filename: str) -> Any:
     # The round-trip loader keeps line numbers; it constructs only plain mappings, sequences
     # and scalars (no arbitrary Python objects), i.e. it is a safe loader.
     yaml = YAML(typ="rt", pure=True)
     yaml.allow_duplicate_keys = False
     try:
+        _check_structure(yaml, text, filename)
         return yaml.load(text)
     except MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark

@@ -14,6 +14,7 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator
 
+from motorlab import limits
 from motorlab.engine import VirtualSystem
 
 FORMAT_VERSION = 1
@@ -23,8 +24,17 @@ FORMAT_VERSION = 1
 Label = Annotated[str, Field(pattern=r"^[A-Za-z0-9-]{1,64}$")]
 SystemName = Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_.-]{0,63}$")]
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+#: Display sizes in pixels (a 16k screen is 15360 pixels wide).
+MAX_PIXELS = 16384
 NonNegativeFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 PositiveInt = Annotated[int, Field(gt=0)]
+# Every count, duration and rate has a ceiling (motorlab.limits) that the session, the file
+# names and the trial-file reader honour; the total trials of a session are checked on load.
+TrialCount = Annotated[int, Field(gt=0, le=limits.MAX_TRIALS_PER_SESSION)]
+TrialCountOrZero = Annotated[int, Field(ge=0, le=limits.MAX_TRIALS_PER_SESSION)]
+TrialDuration = Annotated[float, Field(gt=0, le=limits.MAX_TRIAL_DURATION_S, allow_inf_nan=False)]
+RateHz = Annotated[float, Field(gt=0, le=limits.MAX_HAPTIC_HZ, allow_inf_nan=False)]
+Pixels = Annotated[int, Field(gt=0, le=MAX_PIXELS)]
 
 
 class _Model(BaseModel):
@@ -48,8 +58,8 @@ class SystemSpec(_Model):
 class Criterion(_Model):
     """Learning criterion: at least ``required`` of the last ``window`` trials within tolerance."""
 
-    window: PositiveInt = 10
-    required: PositiveInt = 8
+    window: TrialCount = 10
+    required: TrialCount = 8
     tolerance: Annotated[float, Field(gt=0, lt=1)] = Field(
         default=0.05, description="relative tolerance around the target frequency (0.05 = 5 %)"
     )
@@ -64,14 +74,14 @@ class LearningSettings(_Model):
     system: SystemName | None = Field(
         default=None, description="system of the learning trials (required somewhere)"
     )
-    trials_first_day: PositiveInt = 40
-    trials_later_days: PositiveInt = 20
-    trial_duration_s: PositiveFloat = 10.0
+    trials_first_day: TrialCount = 40
+    trials_later_days: TrialCount = 20
+    trial_duration_s: TrialDuration = 10.0
     criterion: Criterion = Criterion()
-    extension_trials: PositiveInt = Field(
+    extension_trials: TrialCount = Field(
         default=10, description="trials added each time the criterion is not met"
     )
-    max_extensions: Annotated[int, Field(ge=0)] = Field(
+    max_extensions: TrialCountOrZero = Field(
         default=5, description="cap on the number of extensions (0: never extend)"
     )
     feedback: bool = True
@@ -80,18 +90,18 @@ class LearningSettings(_Model):
 class WashoutSettings(_Model):
     """Learning-like trials between catch blocks."""
 
-    trials: Annotated[int, Field(ge=0)] = 1
+    trials: TrialCountOrZero = 1
     system: SystemName | None = Field(default=None, description="default: the learning system")
-    duration_s: PositiveFloat = 10.0
+    duration_s: TrialDuration = 10.0
     feedback: bool = True
 
 
 class CatchSettings(_Model):
     """The catch session: blocks of one trial per level, switching mid-trial."""
 
-    blocks: PositiveInt = 10
-    trial_duration_s: PositiveFloat = 20.0
-    switch_time_s: PositiveFloat = 10.0
+    blocks: TrialCount = 10
+    trial_duration_s: TrialDuration = 20.0
+    switch_time_s: TrialDuration = 10.0
     start_system: SystemName | None = Field(
         default=None, description="default: the learning system"
     )
@@ -99,21 +109,30 @@ class CatchSettings(_Model):
 
 
 class Rates(_Model):
-    haptic_hz: PositiveFloat = 500.0
-    display_hz: PositiveFloat = 50.0
+    haptic_hz: RateHz = 500.0
+    display_hz: RateHz = 50.0
 
 
 class Safety(_Model):
     """Limits enforced inside the real-time loop."""
 
-    force_limit_n: PositiveFloat = 10.0
+    force_limit_n: PositiveFloat = Field(
+        default=10.0,
+        description=f"force limit, N; above {limits.HIGH_FORCE_N:g} N only with "
+        "high_force_acknowledged: true",
+    )
     workspace_limit_m: PositiveFloat = 0.15
     velocity_limit_m_s: PositiveFloat = 2.0
     ramp_down_s: Annotated[float, Field(gt=0, le=0.1)] = Field(
         default=0.05, description="time to ramp the force to zero after a trip (at most 100 ms)"
     )
-    watchdog_period_s: PositiveFloat = Field(
-        default=0.02, description="a tick period longer than this trips the watchdog"
+    watchdog_period_s: Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)] = Field(
+        default=0.02, description="a tick period longer than this trips the watchdog (at most 1 s)"
+    )
+    high_force_acknowledged: bool = Field(
+        default=False,
+        description=f"true to allow a force limit above {limits.HIGH_FORCE_N:g} N, more than "
+        "desktop haptic devices render continuously",
     )
 
 
@@ -128,12 +147,12 @@ class YConstraint(_Model):
 class DisplaySettings(_Model):
     """What the participant sees; ``pixels_per_m`` is the visual scaling of x."""
 
-    width_px: PositiveInt = 1280
-    height_px: PositiveInt = 720
+    width_px: Pixels = 1280
+    height_px: Pixels = 720
     pixels_per_m: PositiveFloat = 2500.0
-    block_width_px: PositiveInt = 70
-    block_height_px: PositiveInt = 70
-    spring_rest_px: PositiveInt = 260
+    block_width_px: Pixels = 70
+    block_height_px: Pixels = 70
+    spring_rest_px: Pixels = 260
     fullscreen: bool = False
 
 
@@ -198,7 +217,7 @@ class ProtocolFile(_Model):
     name: Label
     title: str = ""
     description: str = ""
-    seed: Annotated[int, Field(ge=0)] = 0
+    seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
     systems: dict[SystemName, SystemSpec] = Field(min_length=1)
     defaults: SessionSettings = SessionSettings()
     seating_order: SeatingOrder = SeatingOrder()

@@ -31,7 +31,7 @@ from motorlab.recording.model import (
     empty_samples,
     empty_timing,
 )
-from motorlab.recording.reader import read_trial, salvage_trial
+from motorlab.recording.reader import read_trial, read_trial_bytes, salvage_trial
 from motorlab.recording.schemas import FORMAT_VERSION
 from motorlab.recording.summary import TrialSummary, summarize_trial
 from motorlab.recording.writer import encode_trial, write_trial
@@ -59,6 +59,7 @@ __all__ = [
     "read_manifest",
     "read_participants",
     "read_trial",
+    "read_trial_bytes",
     "salvage_trial",
     "sha256_file",
     "summarize_trial",

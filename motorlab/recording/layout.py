@@ -4,9 +4,10 @@
 
     STUDY/participants.tsv
     STUDY/sub-<id>/ses-<seating>/session.json
-    STUDY/sub-<id>/ses-<seating>/sub-<id>_ses-<seating>_run-<nnn>_<kind>.mcap
+    STUDY/sub-<id>/ses-<seating>/sub-<id>_ses-<seating>_run-<nnnn>_<kind>.mcap
 
-Every label that becomes part of a path goes through :func:`validate_label` first, so no id can
+Run numbers have four digits (``run-0001`` ... ``run-9999``, :data:`motorlab.limits.MAX_RUN`);
+studies recorded with three-digit names (``run-045``) read as before.  Every label that becomes part of a path goes through :func:`validate_label` first, so no id can
 name a file outside the study folder.
 """
 
@@ -18,13 +19,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from motorlab import limits
 from motorlab.errors import RecordingError, did_you_mean
 from motorlab.recording.atomic import is_temp_name, replace_file_atomic
 
 #: Trial kinds, as they appear at the end of trial file names.
 TRIAL_KINDS = ("learning", "catch", "washout")
 MAX_LABEL_LENGTH = 64
-MAX_RUN = 999
+MAX_RUN = limits.MAX_RUN
 MANIFEST_NAME = "session.json"
 PARTICIPANTS_NAME = "participants.tsv"
 #: What participants.tsv holds in a cell with no value (the BIDS convention).
@@ -36,7 +38,8 @@ MISSING = "n/a"
 _LABEL = re.compile(r"[A-Za-z0-9][A-Za-z0-9-]*", re.ASCII)
 _TRIAL_NAME = re.compile(
     r"sub-(?P<participant>[A-Za-z0-9][A-Za-z0-9-]*)_ses-(?P<seating>[A-Za-z0-9][A-Za-z0-9-]*)"
-    r"_run-(?P<run>[0-9]{3})_(?P<kind>learning|catch|washout)\.mcap",
+    # Three digits: studies recorded before run numbers were widened to four.
+    r"_run-(?P<run>[0-9]{3,4})_(?P<kind>learning|catch|washout)\.mcap",
     re.ASCII,
 )
 
@@ -86,10 +89,25 @@ def validate_kind(kind: Any) -> str:
 
 
 def validate_run(run: Any) -> int:
-    """Return ``run`` if it is an int in 0..999 (three digits in the file name)."""
+    """Return ``run`` if it is an int in 0..MAX_RUN (four digits in the file name)."""
     if isinstance(run, bool) or not isinstance(run, int) or not 0 <= run <= MAX_RUN:
         raise RecordingError(f"run: expected an integer from 0 to {MAX_RUN}, found {run!r}")
     return run
+
+
+def format_run(run: int) -> str:
+    """``"0045"``: the run number as it appears in new trial file names."""
+    return f"{validate_run(run):0{limits.RUN_DIGITS}d}"
+
+
+def run_files(folder: str | Path, run: int) -> list[Path]:
+    """The trial files of ``run`` in a session folder, sorted, whichever width their names use."""
+    validate_run(run)
+    return sorted(
+        entry
+        for entry in Path(folder).iterdir()
+        if (parsed := parse_trial_name(entry.name)) is not None and parsed[2] == run
+    )
 
 
 @dataclass(frozen=True, order=True)
@@ -153,10 +171,10 @@ class StudyLayout:
         return self.session_dir(participant, seating) / MANIFEST_NAME
 
     def trial_name(self, participant: str, seating: str, run: int, kind: str) -> str:
-        """``sub-<participant>_ses-<seating>_run-<nnn>_<kind>.mcap``."""
+        """``sub-<participant>_ses-<seating>_run-<nnnn>_<kind>.mcap``."""
         validate_label(participant, "participant id")
         validate_label(seating, "seating label")
-        return f"sub-{participant}_ses-{seating}_run-{validate_run(run):03d}_{validate_kind(kind)}.mcap"
+        return f"sub-{participant}_ses-{seating}_run-{format_run(run)}_{validate_kind(kind)}.mcap"
 
     def trial_path(self, participant: str, seating: str, run: int, kind: str) -> Path:
         """Full path of a trial file (see the module docstring for the pattern)."""

@@ -13,6 +13,7 @@ from the start and keeps every complete record before the first damage.
 from __future__ import annotations
 
 import json
+import re
 import struct
 import threading
 import zlib
@@ -24,6 +25,8 @@ from typing import Any
 import numpy as np
 import zstandard
 
+from motorlab import limits
+from motorlab._util import read_regular_file
 from motorlab.errors import CorruptFileError, RecordingError
 from motorlab.recording import _mcap as m
 from motorlab.recording import schemas
@@ -31,6 +34,7 @@ from motorlab.recording.model import (
     SAMPLE_DTYPE,
     TIMING_DTYPE,
     TrialRecord,
+    check_event,
     empty_timing,
 )
 
@@ -43,6 +47,37 @@ _PAYLOAD_DTYPES = {
         [("cdr_kind", ">u2"), ("cdr_options", "<u2"), *TIMING_DTYPE.descr]
     ),
 }
+# What a trial can hold, from the protocol bounds (motorlab.limits): every declared size is
+# checked against these before anything is allocated.  A message record is the record prefix,
+# the message head, the CDR header and the packed row.
+SAMPLE_RECORD_BYTES = m.RECORD_PREFIX + m.MESSAGE_HEAD + 4 + SAMPLE_DTYPE.itemsize
+TIMING_RECORD_BYTES = m.RECORD_PREFIX + m.MESSAGE_HEAD + 4 + TIMING_DTYPE.itemsize
+#: One event message (JSON) and one metadata value (JSON text) at most.
+MAX_EVENT_BYTES = 64 * 1024
+MAX_METADATA_VALUE_BYTES = 1 << 20
+#: Objects and arrays nested deeper than this in event or metadata JSON mean a damaged file.
+MAX_JSON_DEPTH = 32
+#: Attachments of one trial (the protocol, the schedule of up to MAX_RUN trials, ...).
+MAX_ATTACHMENT_BYTES = 16 << 20
+#: Uncompressed chunk contents of one file: every tick's sample and timing records, every
+#: event, and 1 MiB for schema and channel records.
+MAX_CONTENT_BYTES = (
+    limits.MAX_TICKS_PER_TRIAL * (SAMPLE_RECORD_BYTES + TIMING_RECORD_BYTES)
+    + limits.MAX_EVENTS_PER_TRIAL * 1024
+    + (1 << 20)
+)
+#: A whole trial file: uncompressed contents, a 16-byte message index entry per message, the
+#: attachments and the metadata (chunk compression only ever makes a file smaller).
+MAX_FILE_BYTES = (
+    MAX_CONTENT_BYTES
+    + 16 * (2 * limits.MAX_TICKS_PER_TRIAL + limits.MAX_EVENTS_PER_TRIAL)
+    + MAX_ATTACHMENT_BYTES
+    + (4 << 20)
+)
+
+#: Messages of one file: a sample and a timing message per tick, and the events.
+MAX_MESSAGES = 2 * limits.MAX_TICKS_PER_TRIAL + limits.MAX_EVENTS_PER_TRIAL
+
 _SCHEMA_TEXTS = {
     schemas.SAMPLE_SCHEMA_NAME: schemas.SAMPLE_MSG,
     schemas.TIMING_SCHEMA_NAME: schemas.LOOP_TIMING_MSG,
@@ -70,6 +105,32 @@ class _Contents:
     attachments: dict[str, bytes] = field(default_factory=dict)
     statistics: dict[str, Any] | None = None
     chunks: int = 0
+    messages: int = 0
+
+    def count_messages(self, n: int, where: str) -> None:
+        """Add ``n`` messages; a file holding more than a trial can is damaged."""
+        self.messages += n
+        if self.messages > MAX_MESSAGES:
+            raise m.Damage(
+                f"{where}: more than {MAX_MESSAGES} messages, more than a trial can hold "
+                f"({limits.MAX_TICKS_PER_TRIAL} ticks)"
+            )
+
+
+class _Source:
+    """The bytes of one file being read, and each chunk's contents once decompressed.
+
+    The strict pass and the salvage pass after it see the same chunks; the cache makes each
+    chunk decompress at most once per read, and ``content_bytes`` counts what was allocated
+    for chunk contents against :data:`MAX_CONTENT_BYTES`.
+    """
+
+    __slots__ = ("buf", "chunks", "content_bytes")
+
+    def __init__(self, buf: bytes) -> None:
+        self.buf = buf
+        self.chunks: dict[int, tuple[bytes, int] | m.Damage] = {}
+        self.content_bytes = 0
 
 
 # A zstandard decompressor is not thread-safe: keep one per thread (dask runs threaded workers).
@@ -122,8 +183,22 @@ def _parse_metadata(buf, start: int, end: int, out: _Contents) -> None:
     out.metadata[name] = cur.string_map()
 
 
-def _decompress_chunk(buf, start: int, end: int, where: str) -> tuple[bytes, int]:
-    """Return the uncompressed records of the Chunk body ``buf[start:end]``, CRC-checked."""
+def _decompress_chunk(src: _Source, start: int, end: int, where: str) -> tuple[bytes, int]:
+    """The chunk body ``src.buf[start:end]``'s records, CRC-checked, decompressed once."""
+    cached = src.chunks.get(start)
+    if cached is None:
+        try:
+            cached = _decompress_new_chunk(src, start, end, where)
+        except m.Damage as exc:
+            cached = exc
+        src.chunks[start] = cached
+    if isinstance(cached, m.Damage):
+        raise cached
+    return cached
+
+
+def _decompress_new_chunk(src: _Source, start: int, end: int, where: str) -> tuple[bytes, int]:
+    buf = src.buf
     cur = m.Cursor(buf, start, end)
     cur.u64()
     cur.u64()
@@ -132,23 +207,21 @@ def _decompress_chunk(buf, start: int, end: int, where: str) -> tuple[bytes, int
     compression = cur.string()
     n = cur.u64()
     data_start = cur._take(n)
+    # Never trust a declared size: check it against what a trial can hold first.
+    room = MAX_CONTENT_BYTES - src.content_bytes
+    if size > room:
+        raise m.Damage(
+            f"{where} declares {size} uncompressed bytes, more than a trial can hold "
+            f"({MAX_CONTENT_BYTES} bytes in all chunks, {room} left)"
+        )
+    src.content_bytes += size
     data = memoryview(buf)[data_start : data_start + n]
     if compression == "":
         content = bytes(data)
     elif compression == "zstd":
-        try:
-            content = _decompressor().decompress(data, max_output_size=size)
-        except zstandard.ZstdError as exc:
-            raise m.Damage(f"{where}: zstd data does not decompress ({exc})") from None
+        content = _bounded_zstd(data, size, where)
     elif compression == "lz4":
-        try:
-            import lz4.frame
-
-            content = lz4.frame.decompress(bytes(data))
-        except ImportError:
-            raise RecordingError(f"{where}: lz4-compressed; install the lz4 package") from None
-        except RuntimeError as exc:
-            raise m.Damage(f"{where}: lz4 data does not decompress ({exc})") from None
+        content = _bounded_lz4(data, size, where)
     else:
         raise m.Damage(f"{where}: unknown compression {compression!r}")
     if len(content) != size:
@@ -158,9 +231,45 @@ def _decompress_chunk(buf, start: int, end: int, where: str) -> tuple[bytes, int
     return content, size
 
 
-def _parse_chunk(buf, start: int, end: int, out: _Contents) -> None:
+def _bounded_zstd(data: memoryview, size: int, where: str) -> bytes:
+    """Decompress at most ``size + 1`` bytes (one more shows that the data holds more).
+
+    ``ZstdDecompressor.decompress`` allocates what the frame header claims, whatever
+    ``max_output_size`` says; a stream reader allocates only what is asked of it.
+    """
+    parts, got = [], 0
+    try:
+        with _decompressor().stream_reader(data, read_across_frames=True) as reader:
+            while got <= size:
+                part = reader.read(size + 1 - got)
+                if not part:
+                    break
+                parts.append(part)
+                got += len(part)
+    except zstandard.ZstdError as exc:
+        raise m.Damage(f"{where}: zstd data does not decompress ({exc})") from None
+    if got > size:
+        raise m.Damage(f"{where}: zstd data holds more than the declared {size} bytes")
+    return b"".join(parts)
+
+
+def _bounded_lz4(data: memoryview, size: int, where: str) -> bytes:
+    try:
+        import lz4.frame
+    except ImportError:
+        raise RecordingError(f"{where}: lz4-compressed; install the lz4 package") from None
+    try:
+        content = lz4.frame.LZ4FrameDecompressor().decompress(bytes(data), max_length=size + 1)
+    except RuntimeError as exc:
+        raise m.Damage(f"{where}: lz4 data does not decompress ({exc})") from None
+    if len(content) > size:
+        raise m.Damage(f"{where}: lz4 data holds more than the declared {size} bytes")
+    return content
+
+
+def _parse_chunk(src: _Source, start: int, end: int, out: _Contents) -> None:
     where = f"chunk at byte {start - m.RECORD_PREFIX}"
-    content, size = _decompress_chunk(buf, start, end, where)
+    content, size = _decompress_chunk(src, start, end, where)
     out.chunks += 1
     if size >= m.RECORD_PREFIX + m.MESSAGE_HEAD and content[0] == m.OP_MESSAGE:
         length = struct.unpack_from("<Q", content, 1)[0]
@@ -174,6 +283,7 @@ def _parse_chunk(buf, start: int, end: int, out: _Contents) -> None:
                 and np.all(recs["length"] == length)
                 and np.all(recs["channel_id"] == cid)
             ):
+                out.count_messages(recs.shape[0], where)
                 out.blocks[cid].append(_Block(log_ns=recs["log_time"], payload=recs["payload"]))
                 return
     _parse_records(content, 0, size, out, where=where)
@@ -190,6 +300,7 @@ def _parse_records(buf, pos: int, limit: int, out: _Contents, *, where: str) -> 
         if opcode == m.OP_MESSAGE:
             if end - start < m.MESSAGE_HEAD:
                 raise m.Damage(f"{where}: message record at byte {pos} is too short")
+            out.count_messages(1, where)
             cid, _seq, log_ns, _pub = struct.unpack_from("<HIQQ", buf, start)
             times, items = per_channel[cid]
             times.append(log_ns)
@@ -203,8 +314,9 @@ def _parse_records(buf, pos: int, limit: int, out: _Contents, *, where: str) -> 
         out.blocks[cid].append(_Block(log_ns=np.asarray(times, dtype=np.uint64), items=items))
 
 
-def _parse_data_record(buf, opcode: int, start: int, end: int, out: _Contents) -> None:
+def _parse_data_record(src: _Source, opcode: int, start: int, end: int, out: _Contents) -> None:
     """Handle one top-level data-section record (shared by the strict and salvage passes)."""
+    buf = src.buf
     if opcode == m.OP_HEADER:
         cur = m.Cursor(buf, start, end)
         out.header = (cur.string(), cur.string())
@@ -213,7 +325,7 @@ def _parse_data_record(buf, opcode: int, start: int, end: int, out: _Contents) -
     elif opcode == m.OP_CHANNEL:
         _parse_channel(m.Cursor(buf, start, end), out)
     elif opcode == m.OP_CHUNK:
-        _parse_chunk(buf, start, end, out)
+        _parse_chunk(src, start, end, out)
     elif opcode == m.OP_MESSAGE:
         _parse_records(buf, start - m.RECORD_PREFIX, end, out, where=f"byte {start}")
     elif opcode == m.OP_METADATA:
@@ -225,8 +337,9 @@ def _parse_data_record(buf, opcode: int, start: int, end: int, out: _Contents) -
 # ------------------------------------------------------------------------------- passes
 
 
-def _read_strict(buf: bytes) -> _Contents:
+def _read_strict(src: _Source) -> _Contents:
     """Index-driven read that checks every CRC; raises Damage on the first problem."""
+    buf = src.buf
     size = len(buf)
     if size < 2 * len(m.MAGIC) + m.FOOTER_SIZE:
         raise m.Damage(f"only {size} bytes, too short for a complete MCAP file (cut short?)")
@@ -280,7 +393,7 @@ def _read_strict(buf: bytes) -> _Contents:
     header_op, _, header_end = m.read_record_at(buf, len(m.MAGIC), data_end)
     if header_op != m.OP_HEADER:
         raise m.Damage("the first record is not an MCAP Header")
-    _parse_data_record(buf, header_op, len(m.MAGIC) + m.RECORD_PREFIX, header_end, out)
+    _parse_data_record(src, header_op, len(m.MAGIC) + m.RECORD_PREFIX, header_end, out)
 
     expected = {"chunk": m.OP_CHUNK, "metadata": m.OP_METADATA, "attachment": m.OP_ATTACHMENT}
     spans = [("chunk", s) for s in chunk_spans] + [("metadata", s) for s in meta_spans]
@@ -291,10 +404,10 @@ def _read_strict(buf: bytes) -> _Contents:
         opcode, start, end = m.read_record_at(buf, offset, data_end)
         if opcode != expected[what] or end - offset != total:
             raise m.Damage(f"the index points a {what} at byte {offset}, but none is there")
-        _parse_data_record(buf, opcode, start, end, out)
+        _parse_data_record(src, opcode, start, end, out)
     if not chunk_spans and out.statistics and out.statistics["message_count"]:
         # Unchunked file: messages sit directly in the data section.
-        _scan(buf, out, data_end, strict=True, only_messages=True)
+        _scan(src, out, data_end, strict=True, only_messages=True)
 
     (data_crc,) = struct.unpack_from("<I", buf, data_end + m.RECORD_PREFIX)
     if data_crc and zlib.crc32(memoryview(buf)[:data_end]) != data_crc:
@@ -308,7 +421,7 @@ def _read_strict(buf: bytes) -> _Contents:
 
 
 def _scan(
-    buf: bytes,
+    src: _Source,
     out: _Contents,
     limit: int,
     *,
@@ -319,11 +432,11 @@ def _scan(
     pos = len(m.MAGIC)
     while pos < limit:
         try:
-            opcode, start, end = m.read_record_at(buf, pos, limit)
+            opcode, start, end = m.read_record_at(src.buf, pos, limit)
             if opcode in (m.OP_DATA_END, m.OP_FOOTER):
                 return None
             if not only_messages or opcode == m.OP_MESSAGE:
-                _parse_data_record(buf, opcode, start, end, out)
+                _parse_data_record(src, opcode, start, end, out)
         except m.Damage as exc:
             if strict:
                 raise
@@ -332,12 +445,12 @@ def _scan(
     return None if pos == limit else f"record at byte {pos} is cut off"
 
 
-def _salvage(buf: bytes) -> tuple[_Contents, str]:
+def _salvage(src: _Source) -> tuple[_Contents, str]:
     """Everything complete before the first damage; raises Damage if not even the header is."""
-    if buf[: len(m.MAGIC)] != m.MAGIC:
+    if src.buf[: len(m.MAGIC)] != m.MAGIC:
         raise m.Damage("it does not start with the MCAP magic (not an MCAP file?)")
     out = _Contents()
-    reason = _scan(buf, out, len(buf), strict=False)
+    reason = _scan(src, out, len(src.buf), strict=False)
     if out.header is None:
         raise m.Damage(f"no intact MCAP header ({reason or 'the file holds nothing else'})")
     if _find_channel(out, schemas.SAMPLE_SCHEMA_NAME) is None:
@@ -386,6 +499,29 @@ def _fixed_channel(out: _Contents, cid: int, schema_name: str, where: str) -> np
     return rows
 
 
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)
+_JSON_BRACKET = re.compile(r"[\[\]{}]")
+
+
+def _bounded_json(raw: bytes | str, max_bytes: int, what: str) -> Any:
+    """``json.loads`` after checking the size and the nesting depth (Damage when beyond)."""
+    if len(raw) > max_bytes:
+        raise m.Damage(f"{what} is {len(raw)} bytes of JSON, more than the {max_bytes} allowed")
+    try:
+        text = raw.decode("utf-8") if isinstance(raw, bytes) else raw
+    except UnicodeDecodeError as exc:
+        raise m.Damage(f"{what} is not UTF-8 text ({exc})") from None
+    depth = 0
+    for bracket in _JSON_BRACKET.findall(_JSON_STRING.sub("", text)):
+        depth += 1 if bracket in "[{" else -1
+        if depth > MAX_JSON_DEPTH:
+            raise m.Damage(f"{what} is JSON nested more than {MAX_JSON_DEPTH} deep")
+    try:
+        return json.loads(text)
+    except (ValueError, RecursionError) as exc:
+        raise m.Damage(f"{what} is not JSON ({exc})") from None
+
+
 def _events(out: _Contents, cid: int | None, where: str) -> list[dict]:
     if cid is None:
         return []
@@ -396,31 +532,36 @@ def _events(out: _Contents, cid: int | None, where: str) -> list[dict]:
         else:
             items += block.items
         times.append(block.log_ns)
+    if len(items) > limits.MAX_EVENTS_PER_TRIAL:
+        raise m.Damage(
+            f"{where}: {len(items)} events, more than a trial can hold "
+            f"({limits.MAX_EVENTS_PER_TRIAL})"
+        )
     order = np.argsort(np.concatenate(times), kind="stable") if times else []
     events = []
-    for i in order:
+    for k, i in enumerate(order):
+        event = _bounded_json(items[i], MAX_EVENT_BYTES, f"{where}: event message {k}")
         try:
-            event = json.loads(items[i].decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise m.Damage(f"{where}: an event message is not JSON ({exc})") from None
+            check_event(event, k)
+        except RecordingError as exc:
+            reason = str(exc).partition(": ")[2]
+            raise m.Damage(f"{where}: event message {k} is not a trial event ({reason})") from None
         events.append(event)
     return events
 
 
 def _metadata(entries: dict[str, str]) -> dict[str, Any]:
-    try:
-        json_keys = set(json.loads(entries.get("_json_keys", "[]")))
-    except json.JSONDecodeError:
-        raise m.Damage("the trial metadata's _json_keys is not JSON") from None
+    json_keys = _bounded_json(
+        entries.get("_json_keys", "[]"), MAX_METADATA_VALUE_BYTES, "the trial metadata's _json_keys"
+    )
+    if not isinstance(json_keys, list) or not all(isinstance(k, str) for k in json_keys):
+        raise m.Damage("the trial metadata's _json_keys is not a list of names")
     out: dict[str, Any] = {}
     for key, text in entries.items():
         if key == "_json_keys":
             continue
         if key in json_keys:
-            try:
-                out[key] = json.loads(text)
-            except json.JSONDecodeError:
-                raise m.Damage(f"trial metadata {key!r} is not JSON") from None
+            out[key] = _bounded_json(text, MAX_METADATA_VALUE_BYTES, f"trial metadata {key!r}")
         else:
             out[key] = text
     return out
@@ -456,6 +597,10 @@ def _to_record(out: _Contents, path: Path) -> TrialRecord:
                 f"not read (it reads {schemas.LIBRARY} files)"
             )
     samples = _fixed_channel(out, sample_cid, schemas.SAMPLE_SCHEMA_NAME, where)
+    if samples.shape[0] > limits.MAX_TICKS_PER_TRIAL:
+        raise m.Damage(
+            f"{samples.shape[0]} ticks, more than a trial can hold ({limits.MAX_TICKS_PER_TRIAL})"
+        )
     timing_cid = _find_channel(out, schemas.TIMING_SCHEMA_NAME)
     timing = (
         empty_timing(0)
@@ -476,15 +621,40 @@ def _to_record(out: _Contents, path: Path) -> TrialRecord:
 # -------------------------------------------------------------------------------- public
 
 
-def _read_bytes(path: Path) -> bytes:
+def read_trial_bytes(path: str | Path) -> bytes:
+    """The bytes of a trial file, refused as :func:`read_trial` refuses them, unparsed.
+
+    Only a regular file of at most :data:`MAX_FILE_BYTES` is read: a FIFO, a device or a
+    folder is never opened for reading (symbolic links are followed; whether a link may leave
+    a study folder is the study scan's decision).
+
+    Raises
+    ------
+    RecordingError
+        Missing, not a regular file, larger than a trial can be, or unreadable.
+    """
+    path = Path(path)
     try:
-        return path.read_bytes()
+        return read_regular_file(path, max_bytes=MAX_FILE_BYTES, what="trial file")
     except FileNotFoundError:
         raise RecordingError(f"{path}: no such trial file") from None
-    except IsADirectoryError:
-        raise RecordingError(f"{path}: is a folder, not a trial file") from None
+    except ValueError as exc:
+        raise RecordingError(f"{path}: {exc}") from None
     except OSError as exc:
         raise RecordingError(f"{path}: cannot read ({exc.strerror or exc})") from exc
+
+
+#: What malformed bytes can make the parsing code raise besides Damage; a file that does any
+#: of this is damaged, like one that fails a check.
+_MALFORMED = (
+    ValueError,
+    TypeError,
+    KeyError,
+    IndexError,
+    OverflowError,
+    RecursionError,
+    struct.error,
+)
 
 
 def _salvaged_record(out: _Contents, path: Path, reason: str) -> TrialRecord:
@@ -519,18 +689,29 @@ def read_trial(path: str | Path, *, salvage: bool = False) -> TrialRecord:
         middle...).  The one-line message names the file and the damage and says how many
         ticks salvage would recover; ``exc.salvageable`` tells whether it would recover any.
     RecordingError
-        The file is missing, or is an MCAP file but not a motorlab trial.
+        The file is missing, not a regular file (a FIFO, a device: never opened for reading),
+        larger than a trial can be, or an MCAP file but not a motorlab trial.
+
+    Notes
+    -----
+    Nothing a file declares is trusted: each chunk's uncompressed size is checked against what
+    the longest trial at the highest rate can hold (``motorlab.limits``) before it is
+    decompressed, decompression stops one byte past the declared size, every chunk is
+    decompressed at most once (the salvage pass reuses the strict pass's work), and event and
+    metadata JSON is checked for size and nesting depth before it is parsed.
     """
     path = Path(path)
-    buf = _read_bytes(path)
+    src = _Source(read_trial_bytes(path))
     try:
-        return _to_record(_read_strict(buf), path)
+        return _to_record(_read_strict(src), path)
     except m.Damage as exc:
         damage = str(exc)
+    except _MALFORMED as exc:
+        damage = f"unreadable ({type(exc).__name__}: {exc})"
     try:
-        contents, reason = _salvage(buf)
+        contents, reason = _salvage(src)
         record = _salvaged_record(contents, path, f"{damage}; stopped at: {reason}")
-    except (m.Damage, RecordingError) as exc:
+    except (m.Damage, RecordingError, *_MALFORMED) as exc:
         raise CorruptFileError(
             f"{path}: damaged trial file: {damage}; cannot be salvaged ({exc})",
             salvageable=False,

@@ -11,7 +11,7 @@ import numpy as np
 
 from motorlab.recording import schemas
 from motorlab.recording.model import PHASES
-from motorlab.recording.reader import _read_bytes, read_trial
+from motorlab.recording.reader import read_trial, read_trial_bytes
 
 
 @dataclass(frozen=True)
@@ -100,7 +100,7 @@ def summarize_trial(path: str | Path, *, salvage: bool = False) -> TrialSummary:
         The file is damaged and ``salvage`` is False (see :func:`read_trial`).
     """
     path = Path(path)
-    raw = _read_bytes(path)
+    raw = read_trial_bytes(path)
     record = read_trial(path, salvage=salvage)
     t_s = record.samples["t_s"]
     steps = np.diff(t_s)

@@ -180,13 +180,13 @@ class SessionRecorder:
 
     def _adopt_orphans(self) -> None:
         """Register trial files that were written just before a crash but not in the manifest."""
+        from motorlab.recording.layout import run_files
+
         known = {t["file"] for t in self.manifest["trials"]}
         run = len(self.manifest["trials"])
         while True:
             run += 1
-            found = [
-                p for p in self.session_dir.glob(f"*_run-{run:03d}_*.mcap") if p.name not in known
-            ]
+            found = [p for p in run_files(self.session_dir, run) if p.name not in known]
             if not found:
                 return
             path = found[0]

@@ -16,6 +16,7 @@ from motorlab.recording import (
     update_participant,
     validate_label,
 )
+from motorlab.recording.layout import run_files
 
 
 @pytest.mark.parametrize("good", ["P01", "a", "sub-7", "S1-high-G", "x" * 64, "007"])
@@ -70,12 +71,36 @@ def test_paths_follow_the_documented_pattern(tmp_path):
     layout = StudyLayout(tmp_path)
     assert layout.session_dir("P01", "2") == tmp_path / "sub-P01" / "ses-2"
     assert layout.trial_path("P01", "2", 7, "catch") == (
-        tmp_path / "sub-P01" / "ses-2" / "sub-P01_ses-2_run-007_catch.mcap"
+        tmp_path / "sub-P01" / "ses-2" / "sub-P01_ses-2_run-0007_catch.mcap"
     )
     assert layout.manifest_path("P01", "2") == tmp_path / "sub-P01" / "ses-2" / "session.json"
     assert layout.participants_path == tmp_path / "participants.tsv"
-    assert parse_trial_name("sub-P01_ses-2_run-007_catch.mcap") == ("P01", "2", 7, "catch")
-    assert parse_trial_name(".sub-P01_ses-2_run-007_catch.mcap.1a2b3c4d.tmp") is None
+    assert parse_trial_name("sub-P01_ses-2_run-0007_catch.mcap") == ("P01", "2", 7, "catch")
+    assert parse_trial_name(".sub-P01_ses-2_run-0007_catch.mcap.1a2b3c4d.tmp") is None
+
+
+def test_run_numbers_have_four_digits_up_to_the_session_bound(tmp_path):
+    # Issue: a session died after trial 999 because names had three digits.
+    layout = StudyLayout(tmp_path)
+    assert layout.trial_name("P01", "2", 1000, "learning") == "sub-P01_ses-2_run-1000_learning.mcap"
+    assert layout.trial_name("P01", "2", 9999, "catch").endswith("_run-9999_catch.mcap")
+    assert parse_trial_name("sub-P01_ses-2_run-9999_catch.mcap")[2] == 9999
+    assert parse_trial_name("sub-P01_ses-2_run-00001_catch.mcap") is None
+
+
+def test_three_digit_names_of_existing_studies_still_read(tmp_path):
+    assert parse_trial_name("sub-P01_ses-S1_run-045_catch.mcap") == ("P01", "S1", 45, "catch")
+    session = tmp_path / "sub-P01" / "ses-S1"
+    session.mkdir(parents=True)
+    for name in ("sub-P01_ses-S1_run-045_catch.mcap", "sub-P01_ses-S1_run-0046_catch.mcap"):
+        (session / name).write_bytes(b"")
+    found = list(StudyLayout(tmp_path).iter_trial_files())
+    assert [(f.run, f.path.name) for f in found] == [
+        (45, "sub-P01_ses-S1_run-045_catch.mcap"),
+        (46, "sub-P01_ses-S1_run-0046_catch.mcap"),
+    ]
+    assert run_files(session, 45) == [session / "sub-P01_ses-S1_run-045_catch.mcap"]
+    assert run_files(session, 46) == [session / "sub-P01_ses-S1_run-0046_catch.mcap"]
 
 
 @pytest.mark.parametrize(
@@ -83,7 +108,7 @@ def test_paths_follow_the_documented_pattern(tmp_path):
     [
         (("../P", "1", 1, "catch"), "participant id"),
         (("P", "1/2", 1, "catch"), "seating label"),
-        (("P", "1", 1000, "catch"), "run: expected an integer from 0 to 999"),
+        (("P", "1", 10000, "catch"), "run: expected an integer from 0 to 9999"),
         (("P", "1", -1, "catch"), "run"),
         (("P", "1", True, "catch"), "run"),
         (("P", "1", 1, "cacth"), "did you mean 'catch'"),

@@ -1,0 +1,34 @@
+"""Upper bounds that the protocol, the session, the trial files and the reader all honour.
+
+One place for every ceiling that more than one room relies on: ``protocol validate`` refuses a
+protocol that exceeds them, the study layout names runs within them, and the trial-file reader
+derives from them how many bytes a trial can hold, so it checks a file's declared sizes before
+it allocates anything.  Every room may import this module (like :mod:`motorlab.errors`).
+"""
+
+from __future__ import annotations
+
+#: Run numbers are written with four digits (``run-0001``); runs count from 1.
+RUN_DIGITS = 4
+MAX_RUN = 10**RUN_DIGITS - 1
+#: A session (one seating: learning, extensions, catch and wash-out trials) has at most one
+#: trial per run number.
+MAX_TRIALS_PER_SESSION = MAX_RUN
+
+#: The haptic loop's rate.  The task needs 500 Hz and 1 kHz; desktop haptic devices update at
+#: most a few kHz, and the reader's memory bound below scales with this.
+MAX_HAPTIC_HZ = 2000.0
+#: Any one trial, learning, wash-out or catch.  The reference task's longest is 20 s.
+MAX_TRIAL_DURATION_S = 120.0
+#: Ticks one trial file may hold: the longest trial at the highest rate, plus a quarter for the
+#: force ramp-down after an abort, pauses and timing jitter.
+MAX_TICKS_PER_TRIAL = int(MAX_HAPTIC_HZ * MAX_TRIAL_DURATION_S * 1.25)
+#: Events (start, switch, end, safety trips, ...) one trial file may hold.
+MAX_EVENTS_PER_TRIAL = 10_000
+
+#: Forces a desktop haptic device renders continuously stay below this; a protocol may set a
+#: higher force limit only with ``safety.high_force_acknowledged: true``.
+HIGH_FORCE_N = 20.0
+
+#: Protocol files larger than this are refused before they are read.
+MAX_PROTOCOL_BYTES = 1_000_000
