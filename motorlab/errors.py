@@ -39,6 +39,10 @@ class CorruptFileError(RecordingError):
         self.salvageable = salvageable
 
 
+class MissingFileError(RecordingError, FileNotFoundError):
+    """A file that should be there (a trial file, a manifest) is not."""
+
+
 class DataExistsError(RecordingError, FileExistsError):
     """Writing would overwrite a participant's existing data."""
 

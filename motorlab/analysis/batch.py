@@ -246,21 +246,30 @@ def analyze_trial(job: TrialJob) -> TrialOutcome:
     to the single-trial ridge, and the mechanical power over the catch half. Learning and
     wash-out trials: :func:`~motorlab.analysis.learning.excitation_frequency`.
 
-    Never raises for bad data: the reason a trial cannot be used is in ``problem``.
+    Never raises: whatever goes wrong with one file, the reason it cannot be used is in
+    ``problem``, ending with the error type in brackets (``[CorruptFileError]``).
     """
+    try:
+        return _analyze_trial(job)
+    except Exception as exc:  # one trial must never end the batch
+        problem = f"cannot be analysed ({_short(exc, job.task.path)}) [{type(exc).__name__}]"
+        return TrialOutcome(job.task.index, problem=problem)
+
+
+def _analyze_trial(job: TrialJob) -> TrialOutcome:
     from motorlab.errors import MotorlabError
-    from motorlab.recording import read_trial
+    from motorlab.recording import read_trial, read_trial_bytes
 
     task = job.task
     out = TrialOutcome(task.index)
     started = time.perf_counter()
     try:
-        data = Path(task.path).read_bytes()
+        data = read_trial_bytes(task.path)  # never opens a FIFO or a device, bounded in size
     except FileNotFoundError:
         out.problem = "missing: listed in session.json but not in the session folder"
         return out
     except OSError as exc:
-        out.problem = f"cannot read ({exc.strerror or exc})"
+        out.problem = f"cannot read ({_short(exc, task.path)}) [{type(exc).__name__}]"
         return out
     out.sha256 = hashlib.sha256(data).hexdigest()
     del data
@@ -273,7 +282,8 @@ def analyze_trial(job: TrialJob) -> TrialOutcome:
     try:
         record = read_trial(task.path)
     except MotorlabError as exc:
-        out.problem = "; ".join(filter(None, [mismatch, _short(exc, task.path)]))
+        reason = f"{_short(exc, task.path)} [{type(exc).__name__}]"
+        out.problem = "; ".join(filter(None, [mismatch, reason]))
         out.read_s = time.perf_counter() - started
         return out
     out.read_s = time.perf_counter() - started
@@ -565,6 +575,7 @@ def analyze_study(
     scheduler: str | None = None,
     cluster_kwargs: dict | None = None,
     progress: Progress | None = None,
+    follow_links: bool = False,
 ) -> StudyResults:
     """Analyse every trial of a study folder.
 
@@ -587,6 +598,9 @@ def analyze_study(
     progress : callable, optional
         ``progress(stage, done, total)`` with stage ``"trials"``, ``"fits"``,
         ``"statistics"``.
+    follow_links : bool
+        Read files reached through symbolic links that leave the study folder (see
+        :func:`~motorlab.analysis.study.scan_study`); by default they are problems.
 
     Returns
     -------
@@ -612,7 +626,7 @@ def analyze_study(
         )
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
-    scan = scan_study(study)
+    scan = scan_study(study, follow_links=follow_links)
     protocol = _load_protocol(scan, scan.tasks)
     study_sha = scan.protocol_sha256 or protocol.sha256
     timings["scan_s"] = time.perf_counter() - t_start

@@ -4,15 +4,26 @@
 trial files are read later, in parallel, by :mod:`motorlab.analysis.batch`. It checks that the
 folder is a study, that it is not empty and that every manifest names the same protocol
 version, and writes down (rather than raising) anything wrong with a single session or file.
+
+Only regular files inside the study folder become trials: a FIFO, a device node, a folder or a
+socket with a trial file's name is listed as a problem and never opened (a FIFO would block
+the reader forever, ``/dev/zero`` never ends), and so is a file reached through a symbolic
+link that leaves the study folder, unless ``follow_links`` allows it.
 """
 
 from __future__ import annotations
 
+import os
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from motorlab._util import describe_file_type
 from motorlab.errors import AnalysisError, RecordingError
 from motorlab.recording import StudyLayout, parse_trial_name, read_manifest
+
+#: A session.json larger than this is not read (a full manifest of 9999 trials is ~5 MB).
+MAX_MANIFEST_BYTES = 64 << 20
 
 __all__ = ["SessionInfo", "StudyScan", "TrialTask", "scan_study"]
 
@@ -83,6 +94,47 @@ def _rel(root: Path, path: Path) -> str:
         return str(path)
 
 
+def _refusal(path: Path, root_real: Path, *, follow_links: bool) -> str | None:
+    """Why ``path`` must not be opened, or None for a regular file the scan may pass on.
+
+    Missing paths return None (the caller reports them as missing).  Checked with
+    ``os.lstat`` / ``os.stat`` only: nothing is opened here.
+    """
+    try:
+        own = os.lstat(path)
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        return f"cannot be examined ({exc.strerror or exc}); not read"
+    real = Path(os.path.realpath(path))
+    if not follow_links and not real.is_relative_to(root_real):
+        how = "is a symbolic link" if stat.S_ISLNK(own.st_mode) else "sits in a linked folder"
+        return (
+            f"{how} leading outside the study folder (to {real}); not read (follow_links allows it)"
+        )
+    try:
+        target = os.stat(path)
+    except OSError:
+        return "is a broken symbolic link; not read"
+    if not stat.S_ISREG(target.st_mode):
+        return f"is {describe_file_type(target.st_mode)}, not a regular file; never opened"
+    return None
+
+
+def _int_or_none(value) -> int | None:
+    return value if isinstance(value, int) and not isinstance(value, bool) else None
+
+
+def _float_or_none(value) -> float | None:
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        return float(value)
+    return None
+
+
+def _str_or_none(value) -> str | None:
+    return value if isinstance(value, str) else None
+
+
 def _problem(file: str, problem: str, *, participant=None, seating=None, run=None) -> dict:
     return {
         "file": file,
@@ -94,13 +146,18 @@ def _problem(file: str, problem: str, *, participant=None, seating=None, run=Non
     }
 
 
-def scan_study(root: str | Path) -> StudyScan:
+def scan_study(root: str | Path, *, follow_links: bool = False) -> StudyScan:
     """List a study's sessions and trials from its manifests and folders.
 
     Parameters
     ----------
     root : path-like
         The study folder (``STUDY/participants.tsv``, ``STUDY/sub-<id>/ses-<seating>/``).
+    follow_links : bool, keyword-only
+        Read trial files and manifests reached through symbolic links that leave the study
+        folder.  By default they are listed in ``problems`` and not read.  Links inside the
+        study folder are always followed; a path that is not a regular file (FIFO, device,
+        folder) is never opened either way.
 
     Returns
     -------
@@ -108,7 +165,8 @@ def scan_study(root: str | Path) -> StudyScan:
         Every trial a manifest lists (present or not) and every trial file found that no
         manifest lists. Problems found here (an unreadable manifest, a listed file that is
         missing, an unlisted file) are in ``problems``; the trials stay in ``tasks`` so that
-        the batch reports them per trial.
+        the batch reports them per trial.  Paths that must not be opened (see
+        ``follow_links``) are in ``problems`` only.
 
     Raises
     ------
@@ -120,6 +178,7 @@ def scan_study(root: str | Path) -> StudyScan:
     root = Path(root)
     if not root.is_dir():
         raise AnalysisError(f"{root}: expected a study folder, found {_what(root)}")
+    root_real = Path(os.path.realpath(root))
     layout = StudyLayout(root)
     refs = layout.find_sessions()
     if not refs:
@@ -138,39 +197,28 @@ def scan_study(root: str | Path) -> StudyScan:
     names: set[str] = set()
     for ref in refs:
         where = _rel(root, ref.manifest_path)
-        manifest = None
-        if ref.manifest_path.exists():
-            try:
-                manifest = read_manifest(ref.manifest_path)
-            except RecordingError as exc:
-                problems.append(
-                    _problem(
-                        where,
-                        f"session manifest unreadable ({_tail(exc)}); its trial files are "
-                        "analysed from their own metadata, unchecked",
-                        participant=ref.participant,
-                        seating=ref.seating,
-                    )
-                )
-        elif any(ref.path.iterdir()):
-            problems.append(
-                _problem(
-                    where,
-                    "no session.json; the session's trial files are analysed from their own "
-                    "metadata, unchecked",
-                    participant=ref.participant,
-                    seating=ref.seating,
-                )
-            )
+        manifest = _scan_manifest(ref, where, root_real, problems, follow_links=follow_links)
         if manifest is not None:
-            proto = manifest.get("protocol") or {}
+            proto = manifest.get("protocol")
+            proto = proto if isinstance(proto, dict) else {}
             sha = proto.get("sha256")
             if isinstance(sha, str):
                 by_sha.setdefault(sha, []).append(f"sub-{ref.participant}/ses-{ref.seating}")
                 names.add(str(proto.get("name")))
         sessions.append(SessionInfo(ref.participant, ref.seating, str(ref.path), manifest))
         listed: set[str] = set()
-        for entry in (manifest or {}).get("trials") or []:
+        entries = (manifest or {}).get("trials") or []
+        if not isinstance(entries, list):
+            problems.append(
+                _problem(
+                    where,
+                    f"manifest 'trials' is {type(entries).__name__}, not a list; ignored",
+                    participant=ref.participant,
+                    seating=ref.seating,
+                )
+            )
+            entries = []
+        for entry in entries:
             name = entry.get("file") if isinstance(entry, dict) else None
             parsed = parse_trial_name(name) if isinstance(name, str) else None
             if parsed is None or parsed[:2] != (ref.participant, ref.seating):
@@ -186,6 +234,18 @@ def scan_study(root: str | Path) -> StudyScan:
                 continue
             listed.add(name)
             path = ref.path / name
+            refusal = _refusal(path, root_real, follow_links=follow_links)
+            if refusal is not None:
+                problems.append(
+                    _problem(
+                        _rel(root, path),
+                        refusal,
+                        participant=ref.participant,
+                        seating=ref.seating,
+                        run=parsed[2],
+                    )
+                )
+                continue
             if not path.is_file():
                 problems.append(
                     _problem(
@@ -196,6 +256,7 @@ def scan_study(root: str | Path) -> StudyScan:
                         run=parsed[2],
                     )
                 )
+            systems = entry.get("systems")
             raw_tasks.append(
                 {
                     "participant": ref.participant,
@@ -204,18 +265,35 @@ def scan_study(root: str | Path) -> StudyScan:
                     "kind": parsed[3],
                     "path": str(path),
                     "file": _rel(root, path),
-                    "expected_sha256": entry.get("sha256"),
-                    "systems": tuple(str(s) for s in entry.get("systems") or ()),
-                    "block": entry.get("block"),
-                    "position": entry.get("position"),
-                    "recorded_frequency_hz": entry.get("frequency_hz"),
-                    "recorded_verdict": entry.get("verdict"),
+                    "expected_sha256": _str_or_none(entry.get("sha256")),
+                    "systems": tuple(str(s) for s in systems) if isinstance(systems, list) else (),
+                    "block": _int_or_none(entry.get("block")),
+                    "position": _int_or_none(entry.get("position")),
+                    "recorded_frequency_hz": _float_or_none(entry.get("frequency_hz")),
+                    "recorded_verdict": _str_or_none(entry.get("verdict")),
                 }
             )
-        for tf in layout.iter_trial_files(ref.participant, ref.seating):
-            if tf.path.name in listed:
+        for path in sorted(ref.path.iterdir()):
+            parsed = parse_trial_name(path.name)
+            if (
+                path.name in listed
+                or parsed is None
+                or parsed[:2] != (ref.participant, ref.seating)
+            ):
                 continue
-            rel = _rel(root, tf.path)
+            rel = _rel(root, path)
+            refusal = _refusal(path, root_real, follow_links=follow_links)
+            if refusal is not None:
+                problems.append(
+                    _problem(
+                        rel,
+                        refusal,
+                        participant=ref.participant,
+                        seating=ref.seating,
+                        run=parsed[2],
+                    )
+                )
+                continue
             if manifest is not None:
                 problems.append(
                     _problem(
@@ -224,16 +302,16 @@ def scan_study(root: str | Path) -> StudyScan:
                         "from its own metadata, checksum unchecked",
                         participant=ref.participant,
                         seating=ref.seating,
-                        run=tf.run,
+                        run=parsed[2],
                     )
                 )
             raw_tasks.append(
                 {
-                    "participant": tf.participant,
-                    "seating": tf.seating,
-                    "run": tf.run,
-                    "kind": tf.kind,
-                    "path": str(tf.path),
+                    "participant": parsed[0],
+                    "seating": parsed[1],
+                    "run": parsed[2],
+                    "kind": parsed[3],
+                    "path": str(path),
                     "file": rel,
                     "expected_sha256": None,
                     "listed": False,
@@ -257,6 +335,36 @@ def scan_study(root: str | Path) -> StudyScan:
     sha = next(iter(by_sha)) if by_sha else None
     name = next(iter(names)) if len(names) == 1 else None
     return StudyScan(root, name, sha, sessions, tasks, problems)
+
+
+def _scan_manifest(
+    ref, where: str, root_real: Path, problems: list[dict], *, follow_links: bool
+) -> dict | None:
+    """The session's manifest, or None (with a problem row) when it cannot be used."""
+
+    def note(problem: str) -> None:
+        problems.append(_problem(where, problem, participant=ref.participant, seating=ref.seating))
+
+    unchecked = "its trial files are analysed from their own metadata, unchecked"
+    path = ref.manifest_path
+    if not os.path.lexists(path):
+        if any(ref.path.iterdir()):
+            note(
+                "no session.json; the session's trial files are analysed from their own "
+                "metadata, unchecked"
+            )
+        return None
+    refusal = _refusal(path, root_real, follow_links=follow_links)
+    if refusal is None and path.stat().st_size > MAX_MANIFEST_BYTES:
+        refusal = f"is {path.stat().st_size} bytes, more than a manifest can be; not read"
+    if refusal is not None:
+        note(f"session manifest {refusal}; {unchecked}")
+        return None
+    try:
+        return read_manifest(path)
+    except (RecordingError, ValueError, RecursionError) as exc:
+        note(f"session manifest unreadable ({_tail(exc)}); {unchecked}")
+        return None
 
 
 def _what(path: Path) -> str:

@@ -27,6 +27,12 @@ def analyze(
     ),
     bootstrap: int = typer.Option(1000, "--bootstrap", help="Bootstrap resamples per fit."),
     seed: int = typer.Option(0, "--seed", help="Seed of the bootstrap."),
+    follow_links: bool = typer.Option(
+        False,
+        "--follow-links",
+        help="Read trial files reached through symbolic links that leave the study folder "
+        "(by default they are listed in problems.csv and not read).",
+    ),
 ) -> None:
     """Track, fit and test every catch trial of a study; write tidy CSV tables to --out."""
     from motorlab.analysis.batch import AnalysisOptions, analyze_study, write_results
@@ -45,6 +51,7 @@ def analyze(
             executor=executor,
             scheduler=scheduler,
             progress=progress,
+            follow_links=follow_links,
         )
     write_results(results, out)
     counts = results.info["counts"]

@@ -27,7 +27,7 @@ import zstandard
 
 from motorlab import limits
 from motorlab._util import read_regular_file
-from motorlab.errors import CorruptFileError, RecordingError
+from motorlab.errors import CorruptFileError, MissingFileError, RecordingError
 from motorlab.recording import _mcap as m
 from motorlab.recording import schemas
 from motorlab.recording.model import (
@@ -630,14 +630,16 @@ def read_trial_bytes(path: str | Path) -> bytes:
 
     Raises
     ------
+    MissingFileError
+        Nothing there (also a :class:`RecordingError` and a :class:`FileNotFoundError`).
     RecordingError
-        Missing, not a regular file, larger than a trial can be, or unreadable.
+        Not a regular file, larger than a trial can be, or unreadable.
     """
     path = Path(path)
     try:
         return read_regular_file(path, max_bytes=MAX_FILE_BYTES, what="trial file")
     except FileNotFoundError:
-        raise RecordingError(f"{path}: no such trial file") from None
+        raise MissingFileError(f"{path}: no such trial file") from None
     except ValueError as exc:
         raise RecordingError(f"{path}: {exc}") from None
     except OSError as exc:
