@@ -25,7 +25,7 @@ ALLOWED = {
     "planning": {"engine", "protocol", "devices", "analysis"},
     "report": {"engine", "protocol", "analysis"},
 }
-SHARED = {"errors", "__init__", "_version", "_util"}
+SHARED = {"errors", "limits", "__init__", "_version", "_util"}
 
 
 def _imports(path: Path) -> list[tuple[str, int]]:

@@ -106,18 +106,18 @@ def _refusal(path: Path, root_real: Path, *, follow_links: bool) -> str | None:
         return None
     except OSError as exc:
         return f"cannot be examined ({exc.strerror or exc}); not read"
-    real = Path(os.path.realpath(path))
-    if not follow_links and not real.is_relative_to(root_real):
-        how = "is a symbolic link" if stat.S_ISLNK(own.st_mode) else "sits in a linked folder"
-        return (
-            f"{how} leading outside the study folder (to {real}); not read (follow_links allows it)"
-        )
     try:
         target = os.stat(path)
     except OSError:
         return "is a broken symbolic link; not read"
     if not stat.S_ISREG(target.st_mode):
         return f"is {describe_file_type(target.st_mode)}, not a regular file; never opened"
+    real = Path(os.path.realpath(path))
+    if not follow_links and not real.is_relative_to(root_real):
+        how = "is a symbolic link" if stat.S_ISLNK(own.st_mode) else "sits in a linked folder"
+        return (
+            f"{how} leading outside the study folder (to {real}); not read (follow_links allows it)"
+        )
     return None
 
 

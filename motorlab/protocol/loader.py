@@ -284,7 +284,7 @@ _MISSING = _Missing()
 #: Mappings and lists nested deeper than this are refused (a protocol needs about 6 levels).
 MAX_DEPTH = 32
 #: Values (scalars, mappings, lists) a protocol may hold once its aliases are expanded.
-MAX_NODES = 50_000
+MAX_NODES = 10_000
 
 
 def _check_structure(yaml: YAML, text: str, filename: str) -> None:

@@ -522,7 +522,7 @@ def _bounded_json(raw: bytes | str, max_bytes: int, what: str) -> Any:
         raise m.Damage(f"{what} is not JSON ({exc})") from None
 
 
-def _events(out: _Contents, cid: int | None, where: str) -> list[dict]:
+def _events(out: _Contents, cid: int | None) -> list[dict]:
     if cid is None:
         return []
     items, times = [], []
@@ -534,18 +534,17 @@ def _events(out: _Contents, cid: int | None, where: str) -> list[dict]:
         times.append(block.log_ns)
     if len(items) > limits.MAX_EVENTS_PER_TRIAL:
         raise m.Damage(
-            f"{where}: {len(items)} events, more than a trial can hold "
-            f"({limits.MAX_EVENTS_PER_TRIAL})"
+            f"{len(items)} events, more than a trial can hold ({limits.MAX_EVENTS_PER_TRIAL})"
         )
     order = np.argsort(np.concatenate(times), kind="stable") if times else []
     events = []
     for k, i in enumerate(order):
-        event = _bounded_json(items[i], MAX_EVENT_BYTES, f"{where}: event message {k}")
+        event = _bounded_json(items[i], MAX_EVENT_BYTES, f"event message {k}")
         try:
             check_event(event, k)
         except RecordingError as exc:
             reason = str(exc).partition(": ")[2]
-            raise m.Damage(f"{where}: event message {k} is not a trial event ({reason})") from None
+            raise m.Damage(f"event message {k} is not a trial event ({reason})") from None
         events.append(event)
     return events
 
@@ -607,7 +606,7 @@ def _to_record(out: _Contents, path: Path) -> TrialRecord:
         if timing_cid is None
         else _fixed_channel(out, timing_cid, schemas.TIMING_SCHEMA_NAME, where)
     )
-    events = _events(out, _find_channel(out, schemas.EVENT_SCHEMA_NAME), where)
+    events = _events(out, _find_channel(out, schemas.EVENT_SCHEMA_NAME))
     metadata = _metadata(out.metadata["trial"]) if "trial" in out.metadata else {}
     return TrialRecord(
         samples=samples,

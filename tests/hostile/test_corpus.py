@@ -1,0 +1,210 @@
+"""The hostile-input corpus through the installed ``motorlab`` command, one child per input.
+
+Each input is refused with exit code 2 and one line on stderr (no traceback), within 2 s of
+the child's start, and the child's own peak memory (``os.wait4``'s rusage) stays below
+300 MB.  On the code before these bounds, the same inputs raised MemoryError, RecursionError
+or TypeError tracebacks, hung (FIFO, billion laughs, 1.2 M keys), took gigabytes (zstd bomb,
+/dev/zero) or validated ("ok" for 1e11 catch blocks).  The figures are printed (``-s``).
+
+The 2 s and 300 MB bounds are the issue's; the 2 s is measured as wall time from the child's
+start, which includes starting Python on a shared machine, so the CPU time the child used is
+printed beside it.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+
+import pytest
+from hostile import corpus
+from hostile.harness import ChildRun, run_motorlab
+
+MAX_WALL_S = 2.0
+MAX_PEAK_MB = 300.0
+#: A child still running after this is hung (a FIFO read blocks forever): kill it and fail.
+HANG_S = 30.0
+
+
+def _assert_refused(run: ChildRun, *, needle: str | None = None) -> None:
+    print(run.describe())
+    assert not run.timed_out, f"hung: {run.describe()}"
+    lines = run.stderr.strip().splitlines()
+    assert run.returncode == 2, run.stderr[-2000:]
+    assert len(lines) == 1, run.stderr[-2000:]
+    assert lines[0].startswith("error: ") and "Traceback" not in run.stderr
+    if needle is not None:
+        assert needle in lines[0], lines[0]
+    assert run.wall_s < MAX_WALL_S, run.describe()
+    assert run.peak_rss_mb < MAX_PEAK_MB, run.describe()
+
+
+# ---------------------------------------------------------------------------- inspect
+
+TRIAL_NEEDLES = {
+    "huge-declared-chunk": "declares 1099511627776 uncompressed bytes, more than a trial can hold",
+    "zstd-bomb": "uncompressed bytes, more than a trial can hold",
+    "zstd-bomb-lying": "zstd data holds more than the declared",
+    "deep-json-event": "event message 1 is 400000 bytes of JSON",
+    "deep-json-event-small": "event message 1 is JSON nested more than 32 deep",
+    "wrong-type-event": "event message 1 is not a trial event (expected a dict, found int)",
+    "deep-json-metadata": "trial metadata 'systems' is JSON nested more than 32 deep",
+    "wrong-type-json-keys": "_json_keys is not a list of names",
+    "record-length-overflow": "claims 18446744073709551615 bytes",
+    "chunk-record-overflow": "claims 18446744073709551607 bytes",
+}
+
+
+@pytest.mark.parametrize("name", sorted(corpus.TRIAL_FILES))
+def test_inspect_refuses_each_hostile_trial_file(tmp_path, name):
+    path = corpus.TRIAL_FILES[name](tmp_path)
+    run = run_motorlab("inspect", path, timeout_s=HANG_S)
+    _assert_refused(run, needle=TRIAL_NEEDLES.get(name))
+    assert "damaged trial file" in run.stderr
+
+
+def test_salvage_does_not_take_a_declared_size_on_trust(tmp_path):
+    # Salvage keeps what is intact before the lying chunk: the definitions, no ticks (before:
+    # a MemoryError traceback from allocating the declared 1 TiB).
+    for build in (corpus.huge_declared_chunk, corpus.huge_declared_chunk_unindexed):
+        run = run_motorlab("inspect", "--salvage", build(tmp_path), timeout_s=HANG_S)
+        print(run.describe())
+        assert run.returncode == 0, run.stderr[-2000:]
+        assert "ticks:       0 over" in run.stdout and "SALVAGED" in run.stdout
+        assert run.wall_s < MAX_WALL_S and run.peak_rss_mb < MAX_PEAK_MB, run.describe()
+
+
+@pytest.mark.parametrize("name", sorted(corpus.SPECIAL_FILES))
+def test_inspect_never_opens_a_path_that_is_not_a_regular_file(tmp_path, name):
+    path = corpus.SPECIAL_FILES[name](tmp_path)
+    run = run_motorlab("inspect", path, timeout_s=HANG_S)
+    _assert_refused(run, needle="expected a regular trial file, found a")
+
+
+# ------------------------------------------------------------------------- protocols
+
+PROTOCOL_NEEDLES = {
+    "billion-laughs": "values with aliases expanded",
+    "deep-nesting": "nested at most 32 deep",
+    "deep-block-nesting": "nested at most 32 deep",
+    "many-keys": "expected a protocol file of at most 1000000 bytes, found 49200000 bytes",
+    "many-keys-small": "values with aliases expanded",
+    "blocks-1e11": "defaults.catch.blocks: expected a number <= 9999",
+    "blocks-float-1e11": "defaults.catch.blocks: expected a number <= 9999",
+    "trial-duration-1e12": "defaults.catch.trial_duration_s: expected a number <= 120",
+    "learning-10000": "defaults.learning.trials_first_day: expected a number <= 9999",
+    "session-10000": "seatings[0]: expected a session of at most 9999 trials",
+    "haptic-1e9": "defaults.rates.haptic_hz: expected a number <= 2000",
+    "force-50-unacknowledged": "safety.high_force_acknowledged: true, found 50 N",
+}
+
+
+@pytest.mark.parametrize("name", sorted(PROTOCOL_NEEDLES))
+def test_protocol_validate_refuses_each_hostile_protocol(tmp_path, name):
+    builder = corpus.PROTOCOLS.get(name)
+    path = builder(tmp_path) if builder else corpus.huge_counts(tmp_path)[name]
+    run = run_motorlab("protocol", "validate", path, timeout_s=HANG_S)
+    _assert_refused(run, needle=PROTOCOL_NEEDLES[name])
+
+
+def test_protocol_validate_never_opens_a_fifo(tmp_path):
+    path = corpus.fifo(tmp_path, "protocol.yaml")
+    run = run_motorlab("protocol", "validate", path, timeout_s=HANG_S)
+    _assert_refused(run, needle="expected a regular protocol file, found a FIFO")
+
+
+# --------------------------------------------------------------------------- analyze
+
+
+@pytest.fixture(scope="module")
+def small_study(tmp_path_factory):
+    """A simulated one-participant study of the short protocol (the good trials)."""
+    from motorlab.session.simulate import simulate_study
+
+    study = tmp_path_factory.mktemp("study") / "study"
+    protocol = corpus.Path(__file__).resolve().parents[1] / "data" / "protocols" / "short.yaml"
+    simulate_study(protocol, study, participants=1, jobs=1)
+    return study
+
+
+def test_analyze_lists_every_hostile_trial_file_in_problems_and_finishes(tmp_path, small_study):
+    study = tmp_path / "study"
+    shutil.copytree(small_study, study, symlinks=True)
+    session = study / f"sub-{corpus.PARTICIPANT}" / f"ses-{corpus.SEATING}"
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    manifest_path = session / "session.json"
+    manifest = json.loads(manifest_path.read_text())
+    builders = {**corpus.TRIAL_FILES, **corpus.ANALYSIS_BREAKERS}
+    outside = corpus.small_record(run=1)
+    from motorlab.recording import write_trial
+
+    outside_path = scratch / "outside.mcap"
+    write_trial(outside_path, outside)
+    names = {}
+    run = 100
+    for name in [*sorted(builders), *sorted(corpus.SPECIAL_FILES), "outside-link"]:
+        run += 1
+        target = f"sub-{corpus.PARTICIPANT}_ses-{corpus.SEATING}_run-{run:04d}_learning.mcap"
+        if name in builders:
+            built = builders[name](scratch)
+            built.rename(session / target)
+        elif name == "outside-link":
+            corpus.link_outside(session, outside_path, target)
+        else:
+            corpus.SPECIAL_FILES[name](session, target)
+        names[target] = name
+        # Listed in the manifest, as a trial written by a session would be: a listed FIFO is
+        # what hung the analysis before (unlisted ones were skipped unseen).
+        if name not in ("folder",):
+            manifest["trials"].append({"file": target, "run": run, "kind": "learning"})
+    manifest_path.write_text(json.dumps(manifest))
+
+    out = tmp_path / "results"
+    child = run_motorlab(
+        "analyze", study, "--out", out, "--jobs", "1", "--bootstrap", "0", timeout_s=600
+    )
+    print(child.describe())
+    assert not child.timed_out and child.returncode == 0, child.stderr[-3000:]
+    assert "Traceback" not in child.stderr
+    assert child.peak_rss_mb < MAX_PEAK_MB, child.describe()
+    with (out / "problems.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    for target, name in names.items():
+        mine = [r for r in rows if r["file"].endswith(target)]
+        real = [r for r in mine if not r["problem"].startswith("not listed in session.json")]
+        assert real, f"{name}: no problem row, found {mine}"
+        problem = real[0]["problem"]
+        if name in corpus.TRIAL_FILES:
+            assert "[CorruptFileError]" in problem, (name, problem)
+        elif name in corpus.ANALYSIS_BREAKERS:
+            assert problem.startswith("cannot be analysed") and "[TypeError]" in problem
+        elif name == "outside-link":
+            assert "leading outside the study folder" in problem and "follow_links" in problem
+        else:
+            assert "never opened" in problem, (name, problem)
+    with (out / "trials.csv").open() as fh:
+        good = [r for r in csv.DictReader(fh) if r["excluded"] == "False"]
+    assert good, "the good trials of the study were analysed too"
+
+
+def test_analyze_reads_a_link_leaving_the_study_only_when_asked(tmp_path, small_study):
+    study = tmp_path / "study"
+    shutil.copytree(small_study, study, symlinks=True)
+    session = study / f"sub-{corpus.PARTICIPANT}" / f"ses-{corpus.SEATING}"
+    first = sorted(session.glob("*_learning.mcap"))[0]
+    moved = tmp_path / "elsewhere.mcap"
+    shutil.move(first, moved)
+    first.symlink_to(moved)
+    default = run_motorlab("analyze", study, "--out", tmp_path / "a", "-j", "1", "--bootstrap", "0")
+    assert default.returncode == 0, default.stderr[-2000:]
+    with (tmp_path / "a" / "problems.csv").open() as fh:
+        rows = [r for r in csv.DictReader(fh) if r["file"].endswith(first.name)]
+    assert rows and "leading outside the study folder" in rows[0]["problem"]
+    followed = run_motorlab(
+        "analyze", study, "--out", tmp_path / "b", "-j", "1", "--bootstrap", "0", "--follow-links"
+    )
+    assert followed.returncode == 0, followed.stderr[-2000:]
+    with (tmp_path / "b" / "problems.csv").open() as fh:
+        assert not [r for r in csv.DictReader(fh) if r["file"].endswith(first.name)]
