@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from motorlab import limits
 from motorlab.errors import ProtocolError
 from motorlab.protocol.models import Protocol, Seating
 
@@ -206,8 +207,21 @@ def compile_schedule(
     )
     rng = session_rng(protocol.seed, participant, seat.id, seed, "catch-blocks")
     n_blocks = s.catch.blocks if blocks is None else int(blocks)
-    if n_blocks < 1:
-        raise ProtocolError(f"blocks: expected at least 1 catch block, found {n_blocks}")
+    if not 1 <= n_blocks <= limits.MAX_TRIALS_PER_SESSION:
+        raise ProtocolError(
+            f"blocks: expected 1 to {limits.MAX_TRIALS_PER_SESSION} catch blocks, found {n_blocks}"
+        )
+    longest = (
+        n_learning
+        + learn.extension_trials * learn.max_extensions
+        + n_blocks * len(seat.levels)
+        + (n_blocks - 1) * s.catch.washout.trials
+    )
+    if longest > limits.MAX_TRIALS_PER_SESSION:
+        raise ProtocolError(
+            f"blocks: {n_blocks} catch blocks make a session of up to {longest} trials, more "
+            f"than the {limits.MAX_TRIALS_PER_SESSION} run numbers of one session"
+        )
     wash = s.catch.washout
     catch: list[PlannedTrial] = []
     block_orders = []
