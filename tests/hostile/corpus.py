@@ -264,8 +264,8 @@ def not_mcap(folder: Path) -> Path:
     return _write(folder, "not-mcap", b"this is not a trial file\n" * 100)
 
 
-def _write(folder: Path, stem: str, data: bytes) -> Path:
-    path = Path(folder) / f"{stem}.mcap"
+def _write(folder: Path, stem: str, data: bytes, suffix: str = ".mcap") -> Path:
+    path = Path(folder) / f"{stem}{suffix}"
     path.write_bytes(data)
     return path
 
@@ -404,9 +404,7 @@ def huge_counts(folder: Path) -> dict[str, Path]:
 
 
 def _write_text(folder: Path, stem: str, text: str) -> Path:
-    path = Path(folder) / f"{stem}.yaml"
-    path.write_text(text)
-    return path
+    return _write(folder, stem, text.encode("utf-8"), ".yaml")
 
 
 PROTOCOLS: dict[str, Callable[[Path], Path]] = {
