@@ -6,9 +6,12 @@ the child's start, and the child's own peak memory (``os.wait4``'s rusage) stays
 or TypeError tracebacks, hung (FIFO, billion laughs, 1.2 M keys), took gigabytes (zstd bomb,
 /dev/zero) or validated ("ok" for 1e11 catch blocks).  The figures are printed (``-s``).
 
-The 2 s and 300 MB bounds are the issue's; the 2 s is measured as wall time from the child's
-start, which includes starting Python on a shared machine, so the CPU time the child used is
-printed beside it.
+The 2 s and 300 MB bounds are the issue's.  The 2 s is asserted on the CPU time the child
+used from its start (``os.wait4``'s rusage: user + system), which includes starting Python and
+does not depend on how busy the machine is; its wall time is printed beside it and asserted
+against a looser bound that still catches a hang.  Measured on an idle machine: about 1 s of
+wall time and 0.3 s of CPU per child; with the test suite and other jobs sharing two cores,
+wall times reached 4 s while the CPU times stayed under 0.8 s.
 """
 
 from __future__ import annotations
@@ -21,7 +24,9 @@ import pytest
 from hostile import corpus
 from hostile.harness import ChildRun, run_motorlab
 
-MAX_WALL_S = 2.0
+MAX_CPU_S = 2.0
+#: Wall time from the child's start: generous, as the machine may be busy; a hang is far beyond.
+MAX_WALL_S = 15.0
 MAX_PEAK_MB = 300.0
 #: A child still running after this is hung (a FIFO read blocks forever): kill it and fail.
 HANG_S = 30.0
@@ -36,7 +41,7 @@ def _assert_refused(run: ChildRun, *, needle: str | None = None) -> None:
     assert lines[0].startswith("error: ") and "Traceback" not in run.stderr
     if needle is not None:
         assert needle in lines[0], lines[0]
-    assert run.wall_s < MAX_WALL_S, run.describe()
+    assert run.cpu_s < MAX_CPU_S and run.wall_s < MAX_WALL_S, run.describe()
     assert run.peak_rss_mb < MAX_PEAK_MB, run.describe()
 
 
@@ -72,7 +77,8 @@ def test_salvage_does_not_take_a_declared_size_on_trust(tmp_path):
         print(run.describe())
         assert run.returncode == 0, run.stderr[-2000:]
         assert "ticks:       0 over" in run.stdout and "SALVAGED" in run.stdout
-        assert run.wall_s < MAX_WALL_S and run.peak_rss_mb < MAX_PEAK_MB, run.describe()
+        assert run.cpu_s < MAX_CPU_S and run.wall_s < MAX_WALL_S, run.describe()
+        assert run.peak_rss_mb < MAX_PEAK_MB, run.describe()
 
 
 @pytest.mark.parametrize("name", sorted(corpus.SPECIAL_FILES))

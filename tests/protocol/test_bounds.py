@@ -205,8 +205,8 @@ def test_a_blocks_override_is_bounded_like_the_protocol(base):
     # simulate/demo --blocks: before, 10**8 blocks built a plan of half a billion trials.
     protocol = load_protocol(base)
     seating = protocol.seating_ids[0]
-    with pytest.raises(ProtocolError, match="^blocks: expected 1 to 9999 catch blocks, found"):
+    with pytest.raises(ProtocolError, match=r"^blocks: expected 1 to 9999 catch blocks, found"):
         compile_schedule(protocol, "P01", seating, blocks=10**8)
-    with pytest.raises(ProtocolError, match="^blocks: 5000 catch blocks make a session of up to"):
+    with pytest.raises(ProtocolError, match=r"^blocks: 5000 catch blocks make a session of up to"):
         compile_schedule(protocol, "P01", seating, blocks=5000)
     assert compile_schedule(protocol, "P01", seating, blocks=2).block_orders
