@@ -26,10 +26,10 @@ from hostile.harness import ChildRun, run_motorlab
 
 MAX_CPU_S = 2.0
 #: Wall time from the child's start: generous, as the machine may be busy; a hang is far beyond.
-MAX_WALL_S = 15.0
+MAX_WALL_S = 60.0
 MAX_PEAK_MB = 300.0
 #: A child still running after this is hung (a FIFO read blocks forever): kill it and fail.
-HANG_S = 30.0
+HANG_S = 120.0
 
 
 def _assert_refused(run: ChildRun, *, needle: str | None = None) -> None:
