@@ -65,3 +65,7 @@ def did_you_mean(word: str, choices: Iterable[str]) -> str:
 
 class UsageError(MotorlabError, ValueError):
     """A command was asked for something it cannot do (bad option value, wrong file type)."""
+
+
+class ExportError(MotorlabError, ValueError):
+    """A study cannot be exported as asked (bad format, an output folder in the way)."""

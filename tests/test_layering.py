@@ -24,6 +24,7 @@ ALLOWED = {
     "session": {"engine", "protocol", "devices", "recording", "analysis"},
     "planning": {"engine", "protocol", "devices", "analysis"},
     "report": {"engine", "protocol", "analysis"},
+    "export": {"protocol", "recording"},
 }
 SHARED = {"errors", "__init__", "_version", "_util"}
 

@@ -6,7 +6,18 @@ import sys
 
 import typer
 
-from motorlab.cli import analyze, demo, design, inspect, power, protocol, report, run, simulate
+from motorlab.cli import (
+    analyze,
+    demo,
+    design,
+    export,
+    inspect,
+    power,
+    protocol,
+    report,
+    run,
+    simulate,
+)
 
 app = typer.Typer(
     name="motorlab",
@@ -25,6 +36,7 @@ app.command("analyze")(analyze.analyze)
 app.command("report")(report.report)
 app.command("demo")(demo.demo)
 app.command("power")(power.power)
+app.command("export")(export.export)
 
 
 def main() -> None:

@@ -1,0 +1,524 @@
+"""Export a study as a BIDS dataset with the ``motion`` datatype (BIDS 1.9).
+
+::
+
+    OUT/dataset_description.json   README.md   participants.tsv   participants.json
+    OUT/task-<task>_events.json                                  (columns of every events file)
+    OUT/code/protocol-<task>-<sha12>.yaml                        (the protocol, byte for byte)
+    OUT/sourcedata/motorlab/checksums.tsv                        (source files and SHA-256)
+    OUT/sourcedata/motorlab/sub-<id>_ses-<seating>_session.json  (the session manifests)
+    OUT/sub-<id>/ses-<seating>/motion/
+        sub-<id>_ses-<seating>_task-<task>_tracksys-haptic_acq-<kind>_run-<nnn>_motion.tsv
+        ..._motion.json   ..._channels.tsv
+        sub-<id>_ses-<seating>_task-<task>_acq-<kind>_run-<nnn>_events.tsv
+
+One motorlab trial is one BIDS run.  The ``acq-`` entity carries the trial kind (learning,
+catch, washout); the catch system is the ``system`` column of the ``switch`` row of the events
+file, and ``CatchSystem`` / ``CatchSwitchTime`` in the ``_motion.json`` sidecar.  See
+``docs/export.md``.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import re
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from motorlab.errors import ExportError
+from motorlab.export.common import (
+    ExportResult,
+    LoadedTrial,
+    Problem,
+    Progress,
+    System,
+    TrialSource,
+    guarded,
+    parallel_map,
+    prepare_out,
+    scan_study,
+    tsv_cell,
+)
+from motorlab.recording import PHASES, SAMPLE_DTYPE, read_participants, read_trial
+
+#: The BIDS version the dataset declares (the motion datatype arrived in 1.9).
+BIDS_VERSION = "1.9.0"
+#: The ``tracksys-`` label: the haptic device is the one tracking system.
+TRACKSYS = "haptic"
+TRACKED_POINT = "handle"
+
+#: Per sample field: component, type, tracked point, units, description.  Only the hand's
+#: measured position and velocity are motion channels; the virtual system's state, forces and
+#: codes are MISC, as BIDS asks of non-motion columns.
+CHANNELS: dict[str, tuple[str, str, str, str, str]] = {
+    "t_s": ("n/a", "LATENCY", "n/a", "s", "time since the trial start"),
+    "x1_m": ("x", "POS", TRACKED_POINT, "m", "hand (block 1) position along the task axis"),
+    "v1_m_s": ("x", "VEL", TRACKED_POINT, "m/s", "hand velocity along the task axis"),
+    "x2_m": ("n/a", "MISC", "n/a", "m", "virtual block 2 position"),
+    "v2_m_s": ("n/a", "MISC", "n/a", "m/s", "virtual block 2 velocity"),
+    "a2_m_s2": ("n/a", "MISC", "n/a", "m/s^2", "virtual block 2 acceleration"),
+    "force_n": ("n/a", "MISC", "n/a", "N", "force of the virtual system on the hand"),
+    "force_cmd_n": ("n/a", "MISC", "n/a", "N", "x force commanded after the safety limits"),
+    "y_m": ("y", "POS", TRACKED_POINT, "m", "hand position across the task axis"),
+    "force_y_n": ("n/a", "MISC", "n/a", "N", "y-constraint force commanded"),
+    "system": ("n/a", "MISC", "n/a", "n/a", "active system: 0 first, 1 catch system"),
+    "phase": (
+        "n/a",
+        "MISC",
+        "n/a",
+        "n/a",
+        "safety state: " + ", ".join(f"{code} {name}" for code, name in PHASES.items()),
+    ),
+}
+if tuple(CHANNELS) != SAMPLE_DTYPE.names:  # pragma: no cover - a format change must add rows
+    raise ImportError("motorlab.export.bids.CHANNELS must list every SAMPLE_DTYPE field in order")
+
+#: Columns of every ``_events.tsv``, described once in the root ``task-<task>_events.json``.
+EVENT_COLUMNS = {
+    "onset": {"Description": "Time of the event since the trial start.", "Units": "s"},
+    "duration": {"Description": "Zero: motorlab events are instants.", "Units": "s"},
+    "sample": {"Description": "Index of the haptic tick at the onset (0 = the trial start)."},
+    "trial_type": {
+        "Description": "The motorlab event type.",
+        "Levels": {
+            "start": "trial start, the first system becomes active",
+            "switch": "catch switch: the catch system becomes active",
+            "end": "trial end",
+            "abort": "the trial was aborted; force ramps to zero",
+            "safety": "a safety limit tripped; force ramps to zero",
+            "pause": "the session was paused",
+            "resume": "the session resumed",
+        },
+    },
+    "system": {
+        "Description": "The system that becomes active at this event (start: the first "
+        "system; switch: the catch system); n/a for other events."
+    },
+    "trial_kind": {
+        "Description": "The trial's kind, as in the acq- entity.",
+        "Levels": {
+            "learning": "learning trial with feedback",
+            "catch": "catch trial: the system switches without warning",
+            "washout": "wash-out learning trial between catch blocks",
+        },
+    },
+    "details": {"Description": "Other fields of the motorlab event, as compact JSON."},
+}
+
+PARTICIPANT_COLUMNS = {
+    "participant_id": {"Description": "Pseudonymous participant id."},
+    "seating_order": {"Description": "The participant's seating order, space separated."},
+    "order_mode": {
+        "Description": "How the seating order was assigned.",
+        "Levels": {
+            "fixed": "the protocol's order",
+            "latin_square": "counterbalanced (Latin square by participant)",
+        },
+    },
+    "device": {"Description": "The device (or simulated participant) of the sessions."},
+}
+
+INSTRUCTIONS = (
+    "Shake the handle so that the virtual block hanging from it oscillates as much as possible, "
+    "with smooth natural movements."
+)
+
+_NON_ALNUM = re.compile(r"[^A-Za-z0-9]")
+
+
+def bids_label(value: str) -> str:
+    """A BIDS label (letters and digits only) from a motorlab id: dashes are dropped."""
+    return _NON_ALNUM.sub("", value)
+
+
+def motion_stem(participant: str, seating: str, task: str, kind: str, run: int) -> str:
+    """The entities of one trial's motion files, without the suffix."""
+    return (
+        f"sub-{participant}_ses-{seating}_task-{task}_tracksys-{TRACKSYS}_acq-{kind}_run-{run:03d}"
+    )
+
+
+def events_stem(participant: str, seating: str, task: str, kind: str, run: int) -> str:
+    """The entities of one trial's events file (no ``tracksys-``: events belong to the run)."""
+    return f"sub-{participant}_ses-{seating}_task-{task}_acq-{kind}_run-{run:03d}"
+
+
+def protocol_file(task: str, sha256: str) -> str:
+    """Where the dataset keeps a protocol, relative to its root."""
+    return f"code/protocol-{task}-{sha256[:12]}.yaml"
+
+
+def export_bids(
+    study: str | Path,
+    out: str | Path,
+    *,
+    jobs: int | None = None,
+    force: bool = False,
+    progress: Progress | None = None,
+) -> ExportResult:
+    """Write ``study`` as a BIDS motion dataset into ``out``.
+
+    Parameters
+    ----------
+    study : path-like
+        A motorlab study folder.
+    out : path-like
+        The dataset folder: created, or empty, or written over when ``force``.
+    jobs : int, optional
+        Worker processes (default: one per core; 1 runs in this process).
+    force : bool
+        Write into a non-empty ``out`` (same-named files are replaced, others kept).
+    progress : callable, optional
+        ``progress("trials", done, total)`` as trials finish.
+
+    Returns
+    -------
+    ExportResult
+        Counts and the trials left out (damaged files, changed files, bad metadata).
+
+    Raises
+    ------
+    ExportError
+        No study, ``out`` in the way, or two ids that become one BIDS label.
+    """
+    scan = scan_study(study)
+    out = prepare_out(out, study, force=force)
+    labels = _labels(scan.trials)
+    write = functools.partial(_export_one, out=str(out), labels=labels)
+    results = parallel_map(
+        functools.partial(guarded, write),
+        scan.trials,
+        jobs=jobs,
+        progress=progress,
+        stage="trials",
+    )
+    problems = list(scan.problems) + [r for r in results if isinstance(r, Problem)]
+    done = [r for r in results if not isinstance(r, Problem)]
+    files = 3 * len(done) + sum(1 for r in done if r["events"])
+    files += _write_dataset_files(Path(study), out, scan, labels, done, problems)
+    return ExportResult("bids-motion", out, len(done), files, tuple(problems))
+
+
+def _labels(trials: tuple[TrialSource, ...]) -> dict[str, dict[str, str]]:
+    """motorlab id -> BIDS label for participants and seatings; refuse ids that collide."""
+    out: dict[str, dict[str, str]] = {"participant": {}, "seating": {}}
+    for what in out:
+        for value in sorted({getattr(t, what) for t in trials}):
+            out[what][value] = bids_label(value)
+        seen: dict[str, str] = {}
+        for value, label in out[what].items():
+            if label in seen:
+                raise ExportError(
+                    f"{what} ids {seen[label]!r} and {value!r} both become the BIDS label "
+                    f"{label!r} (BIDS labels have letters and digits only); rename one"
+                )
+            seen[label] = value
+    return out
+
+
+def _export_one(trial: LoadedTrial, *, out: str, labels: dict) -> dict[str, Any]:
+    """Write one trial's motion, channels, sidecar and events files (in a worker)."""
+    source, record, info = trial.source, trial.record, trial.info
+    if not info.protocol or not bids_label(info.protocol):
+        raise ExportError(f"metadata 'protocol': expected a protocol name, found {info.protocol!r}")
+    task = bids_label(info.protocol)
+    sub = labels["participant"][source.participant]
+    ses = labels["seating"][source.seating]
+    folder = Path(out) / f"sub-{sub}" / f"ses-{ses}" / "motion"
+    folder.mkdir(parents=True, exist_ok=True)
+    stem = motion_stem(sub, ses, task, source.kind, source.run)
+    events = _events_table(record.events, trial)
+    (folder / f"{stem}_motion.tsv").write_text(motion_tsv(record.samples), encoding="utf-8")
+    (folder / f"{stem}_channels.tsv").write_text(channels_tsv(), encoding="utf-8")
+    sidecar = _sidecar(trial, task)
+    (folder / f"{stem}_motion.json").write_text(
+        json.dumps(sidecar, indent=2, ensure_ascii=False) + "\n", encoding="utf-8"
+    )
+    if events:
+        name = events_stem(sub, ses, task, source.kind, source.run) + "_events.tsv"
+        (folder / name).write_text(events, encoding="utf-8")
+    return {
+        "source": source.name,
+        "sha256": trial.sha256,
+        "task": task,
+        "path": source.path,
+        "protocol_sha256": info.protocol_sha256,
+        "events": bool(events),
+    }
+
+
+def motion_tsv(samples: np.ndarray) -> str:
+    """The ``_motion.tsv`` text: no header, one row per tick, columns as :data:`CHANNELS`.
+
+    Floats are written as Python's shortest round-trip text, so a reader gets every sample
+    back exactly; ``t_s`` (a LATENCY channel, which BIDS limits to microseconds) with six
+    decimals.
+    """
+    columns = []
+    for name in SAMPLE_DTYPE.names:
+        values = samples[name]
+        if name == "t_s":
+            columns.append([f"{v:.6f}" for v in values.tolist()])
+        elif values.dtype.kind == "f":
+            columns.append([repr(v) for v in values.tolist()])
+        else:
+            columns.append([str(v) for v in values.tolist()])
+    return "".join("\t".join(row) + "\n" for row in zip(*columns, strict=True))
+
+
+def channels_tsv() -> str:
+    """The ``_channels.tsv`` text: one row per ``_motion.tsv`` column, in the same order."""
+    lines = ["name\tcomponent\ttype\ttracked_point\tunits\tdescription"]
+    lines += ["\t".join((name, *row)) for name, row in CHANNELS.items()]
+    return "\n".join(lines) + "\n"
+
+
+def _system_json(system: System) -> dict[str, Any]:
+    return {"Name": system.name, "m": system.m, "b": system.b, "k": system.k, "G": system.G}
+
+
+def _sidecar(trial: LoadedTrial, task: str) -> dict[str, Any]:
+    """The ``_motion.json`` sidecar of one trial."""
+    record, info = trial.record, trial.info
+    meta = record.metadata
+    types = [row[1] for row in CHANNELS.values()]
+    period = record.timing["period_s"][1:] if len(record.timing) > 1 else np.empty(0)
+    # Unpaced (simulated) trials tick exactly at the nominal rate; paced ones at the mean of
+    # the measured loop periods.
+    effective = info.rate_hz
+    if period.size and meta.get("paced") is True and float(np.mean(period)) > 0:
+        effective = round(1.0 / float(np.mean(period)), 6)
+    sidecar: dict[str, Any] = {
+        "TaskName": task,
+        "TaskDescription": _task_description(trial, task),
+        "Instructions": INSTRUCTIONS,
+        "SamplingFrequency": info.rate_hz,
+        "SamplingFrequencyEffective": effective,
+        "RecordingDuration": round(record.n_ticks / info.rate_hz, 6),
+        "RecordingType": "continuous",
+        "TrackingSystemName": info.device or "n/a",
+        "Manufacturer": "n/a",
+        "ManufacturersModelName": info.device or "n/a",
+        "DeviceSerialNumber": "n/a",
+        "SoftwareVersions": f"motorlab {meta.get('software_version', 'n/a')}",
+        "MotionChannelCount": sum(t in ("POS", "VEL") for t in types),
+        "POSChannelCount": types.count("POS"),
+        "VELChannelCount": types.count("VEL"),
+        "ACCELChannelCount": 0,
+        "ANGACCELChannelCount": 0,
+        "GYROChannelCount": 0,
+        "JNTANGChannelCount": 0,
+        "MAGNChannelCount": 0,
+        "ORNTChannelCount": 0,
+        "LATENCYChannelCount": types.count("LATENCY"),
+        "MISCChannelCount": types.count("MISC"),
+        "TrackedPointsCount": 1,
+        "MissingValues": "n/a",
+        "SubjectArtefactDescription": "n/a",
+        "TrialKind": trial.source.kind,
+        "InitialSystem": _system_json(info.systems[0]),
+    }
+    if info.catch_system is not None:
+        sidecar["CatchSystem"] = _system_json(info.catch_system)
+        sidecar["CatchSwitchTime"] = info.switch_time_s
+    for key, value in (("Block", info.block), ("PositionInBlock", info.position)):
+        if value is not None:
+            sidecar[key] = value
+    sidecar["SourceFile"] = trial.source.name
+    sidecar["SourceSHA256"] = trial.sha256
+    sidecar["MotorlabMetadata"] = meta
+    return sidecar
+
+
+def _task_description(trial: LoadedTrial, task: str) -> str:
+    info = trial.info
+    text = f"motorlab protocol '{info.protocol}'"
+    if info.protocol_sha256:
+        text += (
+            f"; the protocol file, byte for byte, is {protocol_file(task, info.protocol_sha256)}"
+            f" (SHA-256 {info.protocol_sha256})"
+        )
+    return text + "."
+
+
+def _events_table(events: list[dict], trial: LoadedTrial) -> str:
+    """The ``_events.tsv`` text of one trial (empty if it has no events)."""
+    if not events:
+        return ""
+    info = trial.info
+    rows = ["\t".join(EVENT_COLUMNS)]
+    for i, event in enumerate(events):
+        where = f"events[{i}]"
+        kind = event["type"]
+        system = None
+        if kind == "start":
+            system = event.get("system", info.systems[0].name)
+        elif kind == "switch":
+            fallback = info.catch_system.name if info.catch_system else None
+            system = event.get("to", fallback)
+        rest = {k: v for k, v in event.items() if k not in ("t_s", "type")}
+        if kind == "start":
+            rest.pop("system", None)
+        elif kind == "switch":
+            rest.pop("to", None)
+        onset = float(event["t_s"])
+        rows.append(
+            "\t".join(
+                [
+                    repr(onset),
+                    "0",
+                    str(round(onset * info.rate_hz)),
+                    tsv_cell(kind, where),
+                    tsv_cell(system, f"{where}.system"),
+                    trial.source.kind,
+                    tsv_cell(
+                        json.dumps(rest, sort_keys=True, ensure_ascii=False) if rest else None,
+                        where,
+                    ),
+                ]
+            )
+        )
+    return "\n".join(rows) + "\n"
+
+
+# ------------------------------------------------------------------------- dataset files
+
+
+def _write_json(path: Path, data: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
+
+
+def _write_dataset_files(
+    study: Path,
+    out: Path,
+    scan,
+    labels: dict,
+    done: list[dict],
+    problems: list[Problem],
+) -> int:
+    """dataset_description, README, participants, events columns, provenance; returns count."""
+    from motorlab import __version__
+
+    written = 0
+    tasks = sorted({r["task"] for r in done})
+    protocols: dict[str, tuple[str, str]] = {}  # sha -> (task, a trial that carries it)
+    for r in done:
+        if r["protocol_sha256"]:
+            protocols.setdefault(r["protocol_sha256"], (r["task"], r["path"]))
+    checksums = [("path", "sha256", "role")]
+    for sha, (task, path) in sorted(protocols.items()):
+        data = read_trial(path).attachments.get("protocol.yaml")
+        if data is None:
+            problems.append(Problem(path, "no protocol.yaml attached to copy into code/"))
+            continue
+        target = out / protocol_file(task, sha)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes(data)
+        checksums.append((protocol_file(task, sha), sha, "protocol"))
+        written += 1
+    for (participant, seating), data in sorted(scan.manifests.items()):
+        sub = labels["participant"].get(participant, participant)
+        ses = labels["seating"].get(seating, seating)
+        target = out / "sourcedata" / "motorlab" / f"sub-{sub}_ses-{ses}_session.json"
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_bytes(data)
+        checksums.append(
+            (
+                f"sub-{participant}/ses-{seating}/session.json",
+                hashlib.sha256(data).hexdigest(),
+                "session manifest",
+            )
+        )
+        written += 1
+    checksums += [(r["source"], r["sha256"], "trial") for r in done]
+    provenance = out / "sourcedata" / "motorlab" / "checksums.tsv"
+    provenance.parent.mkdir(parents=True, exist_ok=True)
+    provenance.write_text("".join("\t".join(row) + "\n" for row in checksums), encoding="utf-8")
+    written += 1
+    if problems:
+        (out / "sourcedata" / "motorlab" / "problems.tsv").write_text(
+            "file\tproblem\n"
+            + "".join(f"{p.file}\t{' '.join(p.problem.split())}\n" for p in problems),
+            encoding="utf-8",
+        )
+        written += 1
+
+    _write_json(
+        out / "dataset_description.json",
+        {
+            "Name": f"motorlab study ({', '.join(tasks) or 'no trials'})",
+            "BIDSVersion": BIDS_VERSION,
+            "DatasetType": "raw",
+            "GeneratedBy": [
+                {
+                    "Name": "motorlab",
+                    "Version": __version__,
+                    "Description": "motorlab export --to bids-motion. The protocols that ran "
+                    "the sessions are in code/; the session manifests and the SHA-256 of every "
+                    "source file (protocol, manifests, trial files) in sourcedata/motorlab/.",
+                }
+            ],
+        },
+    )
+    for task in tasks:
+        _write_json(
+            out / f"task-{task}_events.json",
+            {
+                **EVENT_COLUMNS,
+                "StimulusPresentation": {
+                    "SoftwareName": "motorlab",
+                    "SoftwareVersion": __version__,
+                },
+            },
+        )
+    written += 1 + len(tasks)
+    written += _write_participants(study, out, labels)
+    (out / "README.md").write_text(_readme(tasks), encoding="utf-8")
+    return written + 1
+
+
+def _write_participants(study: Path, out: Path, labels: dict) -> int:
+    """participants.tsv (the study's columns, BIDS labels as ids) and participants.json."""
+    rows = read_participants(study / "participants.tsv")
+    columns: list[str] = []
+    for cells in rows.values():
+        columns += [c for c in cells if c not in columns]
+    lines = ["\t".join(["participant_id", *columns])]
+    for participant, label in sorted(labels["participant"].items(), key=lambda kv: kv[1]):
+        cells = rows.get(participant, {})
+        lines.append(
+            "\t".join(
+                [f"sub-{label}"]
+                + [tsv_cell(cells.get(c), f"participants.tsv {participant}.{c}") for c in columns]
+            )
+        )
+    (out / "participants.tsv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    described = {
+        c: PARTICIPANT_COLUMNS.get(c, {"Description": f"{c}, as motorlab recorded it."})
+        for c in ["participant_id", *columns]
+    }
+    _write_json(out / "participants.json", described)
+    return 2
+
+
+def _readme(tasks: list[str]) -> str:
+    return f"""# motorlab study exported as BIDS motion data
+
+Resonance task with catch trials on a haptic device, exported by `motorlab export --to
+bids-motion` (BIDS {BIDS_VERSION}, motion datatype). Tasks: {", ".join(tasks) or "none"}.
+
+- One motorlab trial is one run: `sub-<id>_ses-<seating>_task-<task>_tracksys-{TRACKSYS}_acq-<kind>_run-<nnn>_motion.tsv`
+  with its `_channels.tsv` and `_motion.json`, and `..._acq-<kind>_run-<nnn>_events.tsv`.
+- The `acq-` entity is the trial kind: `learning`, `catch` or `washout`.
+- The catch system is the `system` column of the `switch` row of the events file, and
+  `CatchSystem` / `CatchSwitchTime` (s) in the `_motion.json` sidecar.
+- The hand's position and velocity are POS and VEL channels of the tracked point `{TRACKED_POINT}`;
+  the virtual system's state, the forces, the active system and the safety state are MISC.
+- `code/` holds the protocols that ran the sessions, byte for byte; `sourcedata/motorlab/`
+  the session manifests and `checksums.tsv` (the SHA-256 of every source file).
+"""

@@ -1,0 +1,363 @@
+"""What every export format shares: the study scan, one checked trial read, the output folder
+guard and the parallel map with progress.
+
+A trial that cannot be exported (damaged, changed since it was recorded, metadata that does not
+match its name, values that cannot go into a table cell) never stops an export: it becomes a
+:class:`Problem` and the export goes on with the other trials.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from motorlab.errors import ExportError, MotorlabError, RecordingError
+from motorlab.recording import (
+    StudyLayout,
+    TrialRecord,
+    read_manifest,
+    read_trial,
+)
+
+#: ``progress(stage, done, total)``, as the CLI's progress bar takes it.
+Progress = Callable[[str, int, int], None]
+
+
+@dataclass(frozen=True, order=True)
+class TrialSource:
+    """One trial file of the study, with the checksum its session manifest lists (if any)."""
+
+    participant: str
+    seating: str
+    run: int
+    kind: str
+    path: str
+    #: Path relative to the study folder, as problems and index tables name it.
+    name: str
+    expected_sha256: str | None = None
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A file left out of an export, and why."""
+
+    file: str
+    problem: str
+
+
+@dataclass(frozen=True)
+class System:
+    """One virtual system of a trial, as its metadata records it."""
+
+    name: str
+    m: float
+    b: float
+    k: float
+    G: float
+
+
+@dataclass(frozen=True)
+class TrialInfo:
+    """What the exports need from a trial's metadata, checked once.
+
+    ``systems[0]`` is active from the trial start; a catch trial's ``systems[1]`` (the catch
+    system) from ``switch_time_s``.
+    """
+
+    rate_hz: float
+    systems: tuple[System, ...]
+    switch_time_s: float | None
+    duration_s: float | None
+    level: str | None
+    block: int | None
+    position: int | None
+    device: str | None
+    protocol: str | None
+    protocol_sha256: str | None
+
+    @property
+    def catch_system(self) -> System | None:
+        """The system after the switch (None for single-system trials)."""
+        return self.systems[1] if len(self.systems) > 1 else None
+
+
+@dataclass(frozen=True)
+class LoadedTrial:
+    """A trial read and checked: the record, its metadata as :class:`TrialInfo`, its SHA-256."""
+
+    source: TrialSource
+    record: TrialRecord
+    info: TrialInfo
+    sha256: str
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    """What an export wrote.
+
+    ``trials`` counts the trials exported, ``files`` the files written (every format's own
+    index files included), ``problems`` lists every trial left out and why.
+    """
+
+    format: str
+    out: Path
+    trials: int
+    files: int
+    problems: tuple[Problem, ...]
+
+
+# ------------------------------------------------------------------------------ the study
+
+
+@dataclass(frozen=True)
+class StudyScan:
+    """The trials of a study, its session manifests (raw bytes) and what could not be used."""
+
+    trials: tuple[TrialSource, ...]
+    manifests: dict[tuple[str, str], bytes]
+    problems: tuple[Problem, ...]
+
+
+def scan_study(study: str | Path) -> StudyScan:
+    """Find every trial file of ``study`` and the checksum its session manifest gives it.
+
+    Raises
+    ------
+    ExportError
+        ``study`` is not a folder, or holds no trial file at all.
+    """
+    root = Path(study)
+    if not root.is_dir():
+        raise ExportError(f"{root}: expected a study folder, found no folder there")
+    layout = StudyLayout(root)
+    manifests: dict[tuple[str, str], bytes] = {}
+    expected: dict[str, str] = {}
+    problems: list[Problem] = []
+    for session in layout.find_sessions():
+        path = session.manifest_path
+        if not path.is_file():
+            continue
+        name = path.relative_to(root).as_posix()
+        try:
+            data = read_manifest(path)
+            manifests[(session.participant, session.seating)] = path.read_bytes()
+        except (RecordingError, OSError) as exc:
+            problems.append(Problem(name, f"session manifest not usable ({_first_line(exc)})"))
+            continue
+        for entry in data.get("trials", []) if isinstance(data, dict) else []:
+            if isinstance(entry, dict) and isinstance(entry.get("file"), str):
+                sha = entry.get("sha256")
+                if isinstance(sha, str):
+                    expected[(session.path / entry["file"]).as_posix()] = sha
+    trials = tuple(
+        TrialSource(
+            f.participant,
+            f.seating,
+            f.run,
+            f.kind,
+            str(f.path),
+            f.path.relative_to(root).as_posix(),
+            expected.get(f.path.as_posix()),
+        )
+        for f in layout.iter_trial_files()
+    )
+    if not trials:
+        raise ExportError(f"{root}: expected a study folder with trial files, found none")
+    return StudyScan(trials, manifests, tuple(problems))
+
+
+def load_trial(source: TrialSource) -> LoadedTrial:
+    """Read one trial and check it against its manifest entry and its file name.
+
+    Raises
+    ------
+    MotorlabError
+        Damaged file, checksum differing from the manifest's, metadata that does not match
+        the file name or lacks what an export needs.
+    """
+    try:
+        data = Path(source.path).read_bytes()
+    except OSError as exc:
+        raise RecordingError(f"cannot read ({exc.strerror or exc})") from None
+    sha256 = hashlib.sha256(data).hexdigest()
+    del data
+    # Read first: a damaged file is reported as damaged, which says more than its checksum.
+    record = read_trial(source.path)
+    if source.expected_sha256 is not None and sha256 != source.expected_sha256:
+        raise RecordingError(
+            f"SHA-256 {sha256[:12]} differs from the session manifest's "
+            f"{source.expected_sha256[:12]} (the file was changed after recording)"
+        )
+    meta = record.metadata
+    found = (meta.get("participant"), meta.get("seating"), meta.get("run"), meta.get("kind"))
+    if found != (source.participant, source.seating, source.run, source.kind):
+        raise ExportError(
+            "the file's metadata (participant, seating, run, kind) "
+            f"{found!r} does not match its name (moved or renamed?)"
+        )
+    return LoadedTrial(source, record, trial_info(meta), sha256)
+
+
+def trial_info(meta: dict) -> TrialInfo:
+    """Check and type the metadata fields an export uses.
+
+    Raises
+    ------
+    ExportError
+        A field missing or of the wrong type, naming it.
+    """
+    rate = meta.get("rate_hz")
+    if not _is_number(rate) or not float(rate) > 0:
+        raise ExportError(f"metadata 'rate_hz': expected a positive number, found {rate!r}")
+    raw = meta.get("systems")
+    if not isinstance(raw, list) or not 1 <= len(raw) <= 2:
+        raise ExportError(f"metadata 'systems': expected a list of 1 or 2 systems, found {raw!r}")
+    systems = []
+    for i, entry in enumerate(raw):
+        if not isinstance(entry, dict) or not isinstance(entry.get("name"), str):
+            raise ExportError(f"metadata 'systems[{i}]': expected a named system, found {entry!r}")
+        values = {}
+        for key in ("m", "b", "k", "G"):
+            if not _is_number(entry.get(key)):
+                raise ExportError(
+                    f"metadata 'systems[{i}].{key}': expected a number, found {entry.get(key)!r}"
+                )
+            values[key] = float(entry[key])
+        systems.append(System(entry["name"], **values))
+    switch = _optional(meta, "switch_time_s", _is_number, "a number of seconds")
+    if len(systems) == 2 and switch is None:
+        raise ExportError("metadata 'switch_time_s': a two-system trial needs its switch time")
+    return TrialInfo(
+        rate_hz=float(rate),
+        systems=tuple(systems),
+        switch_time_s=None if switch is None else float(switch),
+        duration_s=_optional(meta, "duration_s", _is_number, "a number of seconds"),
+        level=_optional(meta, "level", _is_str, "a system name"),
+        block=_optional(meta, "block", _is_int, "an integer"),
+        position=_optional(meta, "position", _is_int, "an integer"),
+        device=_optional(meta, "device", _is_str, "a device name"),
+        protocol=_optional(meta, "protocol", _is_str, "a protocol name"),
+        protocol_sha256=_optional(meta, "protocol_sha256", _is_str, "a SHA-256"),
+    )
+
+
+def _is_number(value: Any) -> bool:
+    return (
+        isinstance(value, int | float)
+        and not isinstance(value, bool)
+        and math.isfinite(float(value))
+    )
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_str(value: Any) -> bool:
+    return isinstance(value, str)
+
+
+def _optional(meta: dict, key: str, check: Callable[[Any], bool], what: str) -> Any:
+    value = meta.get(key)
+    if value is not None and not check(value):
+        raise ExportError(f"metadata {key!r}: expected {what} or null, found {value!r}")
+    return value
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
+
+
+def problem_text(exc: BaseException, source: TrialSource) -> str:
+    """One line for a problem listing, without the file's full path (the listing names it)."""
+    return _first_line(exc).replace(f"{source.path}: ", "").replace(source.path, "the file")
+
+
+# --------------------------------------------------------------------- output and workers
+
+
+def prepare_out(out: str | Path, study: str | Path, *, force: bool) -> Path:
+    """Create ``out`` (or accept it empty, or non-empty with ``force``) and return it.
+
+    Raises
+    ------
+    ExportError
+        ``out`` is inside the study or the study inside ``out`` (even with ``force``: an
+        export never writes among a participant's recordings), ``out`` is a file, or a
+        non-empty folder without ``force``.
+    """
+    out = Path(out)
+    study_root = Path(study).resolve()
+    target = out.resolve()
+    if target == study_root or study_root in target.parents or target in study_root.parents:
+        raise ExportError(
+            f"{out}: the export folder must lie outside the study {study}, found them nested"
+        )
+    if out.exists() and not out.is_dir():
+        raise ExportError(f"{out}: expected a folder for the export, found a file")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise ExportError(
+            f"{out}: the export folder is not empty; choose another one or pass force=True "
+            "to write over it"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def parallel_map(
+    fn: Callable[[Any], Any],
+    items: Sequence[Any],
+    *,
+    jobs: int | None,
+    progress: Progress | None,
+    stage: str,
+) -> list[Any]:
+    """``[fn(item) for item in items]`` on ``jobs`` worker processes, in input order.
+
+    ``fn`` must be a module-level function; ``jobs`` 1 runs in this process.  ``progress``
+    is called as items finish.
+    """
+    n = jobs or os.cpu_count() or 1
+    if n < 1:
+        raise ExportError(f"jobs: expected at least 1, found {jobs}")
+    total = len(items)
+    if progress is not None:
+        progress(stage, 0, total)
+    if n == 1 or total <= 1:
+        out = []
+        for i, item in enumerate(items):
+            out.append(fn(item))
+            if progress is not None:
+                progress(stage, i + 1, total)
+        return out
+    results: list[Any] = [None] * total
+    with ProcessPoolExecutor(max_workers=min(n, total)) as pool:
+        futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
+        for done, future in enumerate(as_completed(futures), start=1):
+            results[futures[future]] = future.result()
+            if progress is not None:
+                progress(stage, done, total)
+    return results
+
+
+def guarded(fn: Callable[[LoadedTrial], Any], source: TrialSource) -> Any:
+    """``fn(load_trial(source))``, or a :class:`Problem` if the trial cannot be exported."""
+    try:
+        return fn(load_trial(source))
+    except MotorlabError as exc:
+        return Problem(source.name, problem_text(exc, source))
+
+
+def tsv_cell(value: Any, where: str) -> str:
+    """Text of one TSV cell (None -> ``n/a``); tabs and line breaks are refused."""
+    text = "n/a" if value is None else str(value)
+    if any(c in text for c in "\t\r\n"):
+        raise ExportError(f"{where}: tabs and line breaks cannot go in a TSV cell, found {text!r}")
+    return text

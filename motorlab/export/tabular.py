@@ -1,0 +1,308 @@
+"""Export a study as tidy CSV tables or as MATLAB files.
+
+CSV::
+
+    OUT/trials.csv                                      one row per exported trial (the index)
+    OUT/events.csv                                      one row per event of every trial
+    OUT/sub-<id>/ses-<seating>/sub-<id>_ses-<seating>_run-<nnn>_<kind>.csv   one row per tick
+
+MATLAB (``scipy.io.savemat``, format 5)::
+
+    OUT/sub-<id>_ses-<seating>.mat     one struct per trial, named run<nnn>_<kind>
+
+See ``docs/export.md`` for the columns and fields.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import re
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from motorlab.errors import MotorlabError
+from motorlab.export.common import (
+    ExportResult,
+    LoadedTrial,
+    Problem,
+    Progress,
+    TrialSource,
+    guarded,
+    load_trial,
+    parallel_map,
+    prepare_out,
+    problem_text,
+    scan_study,
+)
+from motorlab.recording import SAMPLE_DTYPE, TIMING_DTYPE
+
+#: Columns of ``trials.csv``, in order.
+INDEX_COLUMNS = (
+    "participant",
+    "seating",
+    "run",
+    "kind",
+    "file",
+    "source",
+    "source_sha256",
+    "ticks",
+    "rate_hz",
+    "system",
+    "catch_system",
+    "switch_time_s",
+    "block",
+    "position",
+    "protocol",
+    "protocol_sha256",
+)
+#: Columns of ``events.csv``, in order.
+EVENT_COLUMNS = ("participant", "seating", "run", "kind", "t_s", "type", "details")
+
+#: MATLAB's limit on the length of a variable or field name.
+MATLAB_NAME_MAX = 63
+_MATLAB_ILLEGAL = re.compile(r"[^A-Za-z0-9_]")
+
+
+# ------------------------------------------------------------------------------------ CSV
+
+
+def trial_csv_name(source: TrialSource) -> str:
+    """Where a trial's CSV goes, relative to the export folder."""
+    return (
+        f"sub-{source.participant}/ses-{source.seating}/"
+        f"sub-{source.participant}_ses-{source.seating}_run-{source.run:03d}_{source.kind}.csv"
+    )
+
+
+def export_csv(
+    study: str | Path,
+    out: str | Path,
+    *,
+    jobs: int | None = None,
+    force: bool = False,
+    progress: Progress | None = None,
+) -> ExportResult:
+    """Write one tidy CSV per trial (one row per tick), ``trials.csv`` and ``events.csv``.
+
+    Floats are written as their shortest round-trip text, so ``pandas.read_csv`` gives every
+    sample back exactly.  Parameters, return value and errors as
+    :func:`motorlab.export.bids.export_bids`.
+    """
+    scan = scan_study(study)
+    out = prepare_out(out, study, force=force)
+    results = parallel_map(
+        functools.partial(guarded, functools.partial(_csv_one, out=str(out))),
+        scan.trials,
+        jobs=jobs,
+        progress=progress,
+        stage="trials",
+    )
+    problems = list(scan.problems) + [r for r in results if isinstance(r, Problem)]
+    done = [r for r in results if not isinstance(r, Problem)]
+    import pandas as pd
+
+    pd.DataFrame([r["index"] for r in done], columns=list(INDEX_COLUMNS)).to_csv(
+        out / "trials.csv", index=False
+    )
+    pd.DataFrame([e for r in done for e in r["events"]], columns=list(EVENT_COLUMNS)).to_csv(
+        out / "events.csv", index=False
+    )
+    files = len(done) + 2 + _write_problems(out, problems)
+    return ExportResult("csv", out, len(done), files, tuple(problems))
+
+
+def _csv_one(trial: LoadedTrial, *, out: str) -> dict[str, Any]:
+    source = trial.source
+    name = trial_csv_name(source)
+    path = Path(out) / name
+    path.parent.mkdir(parents=True, exist_ok=True)
+    samples = trial.record.samples
+    lines = [",".join(SAMPLE_DTYPE.names)]
+    columns = [
+        [repr(v) for v in samples[f].tolist()]
+        if samples[f].dtype.kind == "f"
+        else [str(v) for v in samples[f].tolist()]
+        for f in SAMPLE_DTYPE.names
+    ]
+    lines += [",".join(row) for row in zip(*columns, strict=True)]
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    keys = {
+        "participant": source.participant,
+        "seating": source.seating,
+        "run": source.run,
+        "kind": source.kind,
+    }
+    events = [
+        {
+            **keys,
+            "t_s": e["t_s"],
+            "type": e["type"],
+            "details": _details(e),
+        }
+        for e in trial.record.events
+    ]
+    return {"index": {**keys, "file": name, **_index_fields(trial)}, "events": events}
+
+
+def _details(event: dict) -> str:
+    rest = {k: v for k, v in event.items() if k not in ("t_s", "type")}
+    return json.dumps(rest, sort_keys=True, ensure_ascii=False) if rest else ""
+
+
+def _index_fields(trial: LoadedTrial) -> dict[str, Any]:
+    info = trial.info
+    return {
+        "source": trial.source.name,
+        "source_sha256": trial.sha256,
+        "ticks": trial.record.n_ticks,
+        "rate_hz": info.rate_hz,
+        "system": info.systems[0].name,
+        "catch_system": info.catch_system.name if info.catch_system else None,
+        "switch_time_s": info.switch_time_s,
+        "block": info.block,
+        "position": info.position,
+        "protocol": info.protocol,
+        "protocol_sha256": info.protocol_sha256,
+    }
+
+
+def _write_problems(out: Path, problems: list[Problem]) -> int:
+    if not problems:
+        return 0
+    import pandas as pd
+
+    pd.DataFrame([(p.file, p.problem) for p in problems], columns=["file", "problem"]).to_csv(
+        out / "problems.csv", index=False
+    )
+    return 1
+
+
+# --------------------------------------------------------------------------------- MATLAB
+
+
+def matlab_name(key: str, taken: set[str] | None = None) -> str:
+    """A legal MATLAB field name for ``key``: letters, digits, underscores, a letter first,
+    at most 63 characters; other characters become ``_``, a name not starting with a letter
+    gets an ``x`` in front, and a name already in ``taken`` a numbered suffix."""
+    name = _MATLAB_ILLEGAL.sub("_", key)
+    if not name or not name[0].isalpha():
+        name = "x" + name
+    name = name[:MATLAB_NAME_MAX]
+    if taken is not None:
+        base, n = name, 1
+        while name in taken:
+            suffix = f"_{n}"
+            name = base[: MATLAB_NAME_MAX - len(suffix)] + suffix
+            n += 1
+        taken.add(name)
+    return name
+
+
+def to_matlab(value: Any) -> Any:
+    """A JSON-like value as ``savemat`` stores it: dicts become structs with legal field
+    names, lists of numbers numeric row vectors, other lists cell arrays, None an empty
+    matrix."""
+    if value is None:
+        return np.zeros((0, 0))
+    if isinstance(value, dict):
+        taken: set[str] = set()
+        return {matlab_name(str(k), taken): to_matlab(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        if value and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value):
+            return np.asarray(value, dtype=float).reshape(1, -1)
+        cell = np.empty((1, len(value)), dtype=object)
+        for i, v in enumerate(value):
+            cell[0, i] = to_matlab(v)
+        return cell
+    return value
+
+
+def trial_struct_name(source: TrialSource) -> str:
+    """The MATLAB variable of one trial in its session's file: ``run<nnn>_<kind>``."""
+    return f"run{source.run:03d}_{source.kind}"
+
+
+def session_mat_name(participant: str, seating: str) -> str:
+    """A session's MATLAB file, relative to the export folder."""
+    return f"sub-{participant}_ses-{seating}.mat"
+
+
+def export_mat(
+    study: str | Path,
+    out: str | Path,
+    *,
+    jobs: int | None = None,
+    force: bool = False,
+    progress: Progress | None = None,
+) -> ExportResult:
+    """Write one MATLAB file per session, one struct per trial.
+
+    Each trial struct has ``samples`` (a struct of column vectors, one per sample field,
+    float64 or uint8 as recorded), ``timing`` (likewise, the loop timing), ``events`` (a cell
+    array of structs) and ``metadata`` (a struct; keys made legal MATLAB names).  Parameters,
+    return value and errors as :func:`motorlab.export.bids.export_bids`;
+    ``progress("sessions", done, total)``.
+    """
+    scan = scan_study(study)
+    out = prepare_out(out, study, force=force)
+    sessions: dict[tuple[str, str], list[TrialSource]] = defaultdict(list)
+    for source in scan.trials:
+        sessions[(source.participant, source.seating)].append(source)
+    results = parallel_map(
+        functools.partial(_mat_session, out=str(out)),
+        list(sessions.values()),
+        jobs=jobs,
+        progress=progress,
+        stage="sessions",
+    )
+    problems = list(scan.problems) + [p for r in results for p in r["problems"]]
+    trials = sum(r["trials"] for r in results)
+    files = sum(1 for r in results if r["trials"]) + _write_problems(out, problems)
+    return ExportResult("mat", out, trials, files, tuple(problems))
+
+
+def _mat_session(sources: list[TrialSource], *, out: str) -> dict[str, Any]:
+    from scipy.io import savemat
+
+    problems: list[Problem] = []
+    contents: dict[str, Any] = {}
+    for source in sources:
+        try:
+            trial = load_trial(source)
+        except MotorlabError as exc:
+            problems.append(Problem(source.name, problem_text(exc, source)))
+            continue
+        contents[trial_struct_name(source)] = _trial_struct(trial)
+    if contents:
+        first = sources[0]
+        savemat(
+            Path(out) / session_mat_name(first.participant, first.seating),
+            contents,
+            do_compression=True,
+            oned_as="column",
+        )
+    return {"trials": len(contents), "problems": problems}
+
+
+def _columns(rows: np.ndarray) -> dict[str, np.ndarray]:
+    return {name: np.ascontiguousarray(rows[name]) for name in rows.dtype.names}
+
+
+def _trial_struct(trial: LoadedTrial) -> dict[str, Any]:
+    record = trial.record
+    timing = record.timing if len(record.timing) else np.zeros(0, dtype=TIMING_DTYPE)
+    events = np.empty((1, len(record.events)), dtype=object)
+    for i, event in enumerate(record.events):
+        events[0, i] = to_matlab(event)
+    return {
+        "samples": _columns(record.samples),
+        "timing": _columns(timing),
+        "events": events,
+        "metadata": to_matlab(record.metadata),
+        "source": trial.source.name,
+        "source_sha256": trial.sha256,
+    }

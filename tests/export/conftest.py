@@ -1,0 +1,30 @@
+"""A small simulated study of two protocols (the short test protocol and the minimal one)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+PROTOCOLS = ROOT / "tests" / "data" / "protocols"
+
+
+@pytest.fixture(scope="session")
+def study(tmp_path_factory) -> Path:
+    from motorlab.session.simulate import simulate_study
+
+    out = tmp_path_factory.mktemp("export") / "study"
+    simulate_study(PROTOCOLS / "short.yaml", out, participants=2, seed=3, jobs=1)
+    # A second protocol in the same study: sub-P01 gets a seating B of the minimal protocol.
+    simulate_study(PROTOCOLS / "minimal.yaml", out, participants=1, seatings=["B"], seed=3,
+                   blocks=1, jobs=1)  # fmt: skip
+    return out
+
+
+@pytest.fixture(scope="session")
+def trials(study):
+    """(TrialFile, TrialRecord) of every trial, read with the recording room's reader."""
+    from motorlab.recording import StudyLayout, read_trial
+
+    return [(f, read_trial(f.path)) for f in StudyLayout(study).iter_trial_files()]
