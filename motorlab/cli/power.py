@@ -27,6 +27,9 @@ def power(
     ),
     seed: int = typer.Option(0, "--seed", help="Seed; the same seed gives the same table."),
     executor: str = typer.Option("local", "--executor", help="local (process pool) or dask."),
+    scheduler: str | None = typer.Option(
+        None, "--scheduler", help="dask scheduler address (default: a LocalCluster)."
+    ),
     jobs: int = typer.Option(1, "--jobs", "-j", help="Worker processes."),
     calibrate: Path | None = typer.Option(
         None, "--calibrate", help="A study's fits.csv to estimate the noise spreads from."
@@ -72,7 +75,14 @@ def power(
     started = time.perf_counter()
     with progress_bar() as progress:
         table = power_table(
-            design, counts, n_sims=sims, seed=seed, executor=executor, jobs=jobs, progress=progress
+            design,
+            counts,
+            n_sims=sims,
+            seed=seed,
+            executor=executor,
+            jobs=jobs,
+            scheduler=scheduler,
+            progress=progress,
         )
     wall = time.perf_counter() - started
     if out is not None:

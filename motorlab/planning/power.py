@@ -453,7 +453,7 @@ def _run_task(task: tuple) -> tuple[np.ndarray, np.ndarray]:
     return _run_chunk(*task)
 
 
-def _execute(tasks, design, seed, executor, jobs, dask_processes, progress=None):
+def _execute(tasks, design, seed, executor, jobs, dask_processes, progress=None, scheduler=None):
     """Run the chunks on the analysis' executors, one chunk per worker task, in input order."""
     from motorlab.analysis.executors import open_executor
 
@@ -464,7 +464,7 @@ def _execute(tasks, design, seed, executor, jobs, dask_processes, progress=None)
     report(0, len(tasks))
     items = [(design, p, c, m, seed) for p, c, m in tasks]
     cluster = {"processes": dask_processes} if executor == "dask" else None
-    with open_executor(executor, jobs=jobs, cluster_kwargs=cluster) as pool:
+    with open_executor(executor, jobs=jobs, scheduler=scheduler, cluster_kwargs=cluster) as pool:
         return pool.map(_run_task, items, progress=report, chunk_size=1)
 
 
@@ -477,6 +477,7 @@ def power_table(
     executor: str = "local",
     jobs: int = 1,
     dask_processes: bool = True,
+    scheduler: str | None = None,
     progress: Any = None,
 ) -> Any:
     """Power of the omnibus test and of each pairwise comparison per participant count.
@@ -499,6 +500,9 @@ def power_table(
         Worker processes.
     dask_processes : bool
         Dask workers as processes (default) or as threads of this process.
+    scheduler : str, optional
+        Address of a running dask scheduler (``tcp://host:8786``), whose workers run the
+        chunks instead of a ``LocalCluster``; only with ``dask``.
     progress : callable, optional
         ``progress(stage, done, total)`` as chunks of simulated seatings finish.
 
@@ -529,7 +533,9 @@ def power_table(
         per = studies_per_chunk(design, p)
         for c, start in enumerate(range(0, int(n_sims), per)):
             tasks.append((p, c, min(per, int(n_sims) - start)))
-    results = _execute(tasks, design, int(seed), executor, int(jobs), dask_processes, progress)
+    results = _execute(
+        tasks, design, int(seed), executor, int(jobs), dask_processes, progress, scheduler
+    )
     names = design.pair_names
     rows = []
     for p in counts:
