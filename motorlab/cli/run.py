@@ -42,6 +42,12 @@ def run(
         "--attended/--unattended",
         help="Wait for SPACE between trials (default: yes for real devices with a window).",
     ),
+    lsl: bool = typer.Option(
+        False, "--lsl", help="Stream ticks and events to Lab Streaming Layer (docs/lsl.md)."
+    ),
+    lsl_wait: float = typer.Option(
+        30.0, "--lsl-wait", help="--lsl: seconds to wait for a consumer before the first trial."
+    ),
 ) -> None:
     """Run one seating live: instructions, learning with feedback, catch blocks, closing screen."""
     from motorlab.devices.registry import is_udp, parse_udp
@@ -69,6 +75,8 @@ def run(
         attended=attended,
         token=token_value,
         connect_timeout_s=connect_timeout,
+        lsl=lsl,
+        lsl_wait_s=lsl_wait,
     )
     check_options(options)
     proto = load_protocol(protocol)

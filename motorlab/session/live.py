@@ -78,6 +78,10 @@ class LiveOptions:
         Save one mid-trial frame of the participant's window as a PNG here.
     method : str
         Engine discretisation (``exact`` or ``euler``).
+    lsl : bool
+        Stream every tick and every trial event to Lab Streaming Layer (``docs/lsl.md``).
+    lsl_wait_s : float
+        With ``lsl``: how long to wait for a consumer of both streams before the first trial.
     """
 
     device: str
@@ -89,6 +93,8 @@ class LiveOptions:
     connect_timeout_s: float = 30.0
     snapshot: Path | None = None
     method: str = "exact"
+    lsl: bool = False
+    lsl_wait_s: float = 30.0
 
 
 @dataclass(frozen=True)
@@ -117,6 +123,11 @@ def check_options(options: LiveOptions) -> None:
         raise SessionError(
             f"--fast: expected a simulated device ({', '.join(SIMULATED)}), found "
             f"{options.device!r}; a person or a real device must run in real time"
+        )
+    if options.lsl and (options.fast or options.device == "mouse"):
+        raise SessionError(
+            "lsl: streams come from the real-time loop process, which neither the mouse "
+            "(its loop runs with the window) nor a fast run has; use another device"
         )
 
 
@@ -251,6 +262,7 @@ class LiveSession:
         self.dropped = 0
         self._snapshot_done = options.snapshot is None
         self.freq = FrequencyEstimate()
+        self.lsl = None
 
     # -- the whole session -------------------------------------------------------------------
 
@@ -265,6 +277,8 @@ class LiveSession:
         try:
             if self.options.fast:
                 return self._run_fast(screens)
+            if self.options.lsl:
+                self.lsl = self._open_lsl()
             if self.options.device != "mouse":
                 loop = LoopProcess(
                     LoopConfig(
@@ -277,6 +291,7 @@ class LiveSession:
                         method=self.options.method,
                         token=self.options.token,
                         connect_timeout_s=self.options.connect_timeout_s,
+                        ring_capacity=self._ring_capacity(),
                     )
                 )
                 self.line.say(f"real-time loop process: {loop.info.get('scheduling')}")
@@ -284,12 +299,37 @@ class LiveSession:
         except _Abort as exc:
             self.line.say(f"session aborted ({exc}); continue it later with --resume")
             self.recorder.note({"type": "session_aborted", "reason": str(exc)})
+            if self.lsl is not None:
+                self.lsl.marker({"type": "session_aborted", "reason": str(exc)})
             self.recorder.finish(self.machine.criterion_outcome, status="aborted")
             return self._outcome("aborted")
         finally:
             if loop is not None:
                 loop.close()
+            if self.lsl is not None:
+                self.lsl.close()
             screens.close()
+
+    def _open_lsl(self):
+        from motorlab.session.lsl import LslStreams
+
+        plan = self.recorder.plan
+        lsl = LslStreams(
+            participant=plan.participant, seating=plan.seating, protocol=plan.protocol,
+            protocol_sha256=plan.protocol_sha256, rate_hz=self.rate_hz,
+        )  # fmt: skip
+        self.line.say(f"lsl: streams {', '.join(lsl.source_ids.values())}; waiting for a consumer")
+        if not lsl.wait_for_consumers(self.options.lsl_wait_s):
+            self.line.say(f"lsl: no consumer after {self.options.lsl_wait_s:g} s; going on")
+        return lsl
+
+    def _ring_capacity(self) -> int:
+        """0 (the loop's default, a few seconds) unless LSL needs every row: a whole trial."""
+        if self.lsl is None:
+            return 0
+        plan = self.recorder.plan
+        longest = max(t.duration_s for t in (*plan.learning, *plan.catch))
+        return int(self.rate_hz * (longest + 2.0))
 
     def _outcome(self, status: str) -> LiveOutcome:
         return LiveOutcome(status, self.recorded, self.dropped, self.machine.criterion_outcome)
@@ -362,20 +402,34 @@ class LiveSession:
             started = utc_now()
             self.freq.reset()
             if loop is not None:
+                if self.lsl is not None:
+                    self.lsl.begin_trial(spec)
                 loop.start_trial(spec, paced=True)
                 result = self._follow(spec, loop, screens)
             else:
                 result = self._run_in_process(spec, mouse, screens)
+            streamed = None
+            if self.lsl is not None:
+                streamed = self.lsl.end_trial(result.data.events, len(result.data.samples))
             if not result.stop:
                 drops_in_a_row = 0
                 done = machine.complete(spec, result.data.samples["x1_m"])
                 extra = {**result.extra, "loop": timing_summary(result.data.timing, spec.rate_hz)}
+                if streamed is not None:
+                    extra["lsl"] = streamed
                 self.recorder.record(
                     spec, result.data, done, device=self.options.device, started_utc=started,
                     paced=True, extra=extra,
                 )  # fmt: skip
                 self.recorded += 1
                 self._say_done(done, len(result.data.samples), result.data.timing)
+                if streamed is not None:
+                    from motorlab.session.lsl import check_complete
+
+                    check_complete(streamed)  # after the trial is safely on disk
+                    if self._feedback(done) is not None:
+                        self.lsl.marker({"type": "feedback", "run": done.run,
+                                         "verdict": done.verdict})  # fmt: skip
                 if machine.next_trial() is not None:
                     feedback = self._feedback(done)
                     screens.wait_next(
@@ -422,7 +476,10 @@ class LiveSession:
         state = _FollowState(spec)
         while True:
             result = loop.poll_result(screens.frame_s)
-            self._consume(state, loop.ring.pop_available(), spec, machine=self.machine)
+            rows = loop.ring.pop_available()
+            if self.lsl is not None:
+                self.lsl.push_rows(rows)
+            self._consume(state, rows, spec, machine=self.machine)
             lost = loop.ring.lost
             if result is not None:
                 return result

@@ -39,9 +39,10 @@ from motorlab.session.ring import SharedRing
 from motorlab.session.safety import SafetyGuard
 from motorlab.session.trial import TickLoop, TrialData, TrialSpec
 
-#: One row per tick for the display and the operator line (not the record: that is
-#: ``TickLoop.samples``).  ``frequency_hz`` is the device's own excitation frequency when it
-#: has one (the adaptive participant), NaN otherwise.
+#: One row per tick for the display, the operator line and the LSL outlets (not the record:
+#: that is ``TickLoop.samples``).  ``frequency_hz`` is the device's own excitation frequency
+#: when it has one (the adaptive participant), NaN otherwise; ``clock_s`` is the tick's start
+#: on ``time.perf_counter`` (the system's monotonic clock, the same in every process).
 RING_DTYPE = np.dtype(
     [
         ("run", "<i8"),
@@ -55,6 +56,11 @@ RING_DTYPE = np.dtype(
         ("frequency_hz", "<f8"),
         ("phase", "<i8"),
         ("overrun", "<i8"),
+        ("v1_m_s", "<f8"),
+        ("y_m", "<f8"),
+        ("force_n", "<f8"),
+        ("system", "<i8"),
+        ("clock_s", "<f8"),
     ]
 )
 
@@ -211,8 +217,10 @@ def run_paced_trial(
             busy = perf() - start
             timing[i] = (t, actual, busy, overrun)
             if push is not None:
-                push(run, i, t, samples[i]["x1_m"], samples[i]["x2_m"], fx, actual, busy, freq(),
-                     guard.phase_code, overrun)  # fmt: skip
+                row = samples[i]
+                push(run, i, t, row["x1_m"], row["x2_m"], fx, actual, busy, freq(),
+                     guard.phase_code, overrun, row["v1_m_s"], row["y_m"], row["force_n"],
+                     row["system"], start)  # fmt: skip
             if on_tick is not None:
                 on_tick(i, samples)
             if i + 1 >= stop_at:
