@@ -6,7 +6,12 @@ timing back from the trial files, and prints JSON: median, p99 and max of |perio
 the number of overruns (ticks that started more than one period late), and the same figures
 for a bare ``time.sleep(period)`` loop measured in the same run, for comparison.
 
+With ``--lsl`` it also runs the same session with ``--lsl`` (both outlets, a pylsl inlet
+pulling them in another process) and reports both, alternating ``--repeats`` times, with the
+medians and the difference of the p99 period error.
+
     python benchmarks/loop.py [--seconds 60] [--rates 500 1000] [--baseline-seconds S]
+    python benchmarks/loop.py --lsl --seconds 20 --rates 500 --repeats 3
 """
 
 from __future__ import annotations
@@ -75,7 +80,31 @@ def error_stats(period_s: np.ndarray, rate_hz: float) -> dict:
     }
 
 
-def live_loop(rate_hz: float, seconds: float) -> dict:
+def _inlet(prefix: str, seconds: float) -> int:
+    """Pull both LSL streams of a session (the ``--inlet`` mode of this script)."""
+    import pylsl
+    from pylsl.util import LostError
+
+    inlets = []
+    for name in ("haptic", "markers"):
+        found = pylsl.resolve_byprop("source_id", f"{prefix}-{name}", timeout=60)
+        if not found:
+            return 1
+        inlets.append(pylsl.StreamInlet(found[0], max_buflen=360, recover=False))
+    pulled = 0
+    deadline = time.monotonic() + seconds
+    while inlets and time.monotonic() < deadline:
+        for inlet in list(inlets):
+            try:
+                _, ts = inlet.pull_chunk(timeout=0.02)
+                pulled += len(ts)
+            except LostError:
+                inlets.remove(inlet)
+    print(pulled)
+    return 0
+
+
+def live_loop(rate_hz: float, seconds: float, *, lsl: bool = False) -> dict:
     from motorlab.protocol import compile_schedule, load_protocol
     from motorlab.recording import StudyLayout, read_trial
     from motorlab.session.live import LiveOptions, run_live_session
@@ -94,10 +123,22 @@ def live_loop(rate_hz: float, seconds: float) -> dict:
         plan = compile_schedule(protocol, "B01", "A")
         study = Path(tmp) / "study"
         recorder = SessionRecorder.open(study, protocol, plan, device="sim:adaptive")
+        inlet = None
+        if lsl:
+            import subprocess
+
+            prefix = f"motorlab-{protocol.name}-B01-A"
+            inlet = subprocess.Popen(
+                [sys.executable, __file__, "--inlet", prefix, str(seconds + 120)],
+                stdout=subprocess.PIPE, text=True,
+            )  # fmt: skip
         started = time.perf_counter()
-        outcome = run_live_session(
-            protocol, recorder, LiveOptions(device="sim:adaptive", headless=True), out=sys.stderr
-        )
+        options = LiveOptions(device="sim:adaptive", headless=True, lsl=lsl, lsl_wait_s=60)
+        try:
+            outcome = run_live_session(protocol, recorder, options, out=sys.stderr)
+        finally:
+            if inlet is not None:
+                pulled = int(inlet.communicate(timeout=60)[0].strip() or 0)
         wall = time.perf_counter() - started
         periods, busy, overruns = [], [], 0
         for f in StudyLayout(study).iter_trial_files():
@@ -114,6 +155,8 @@ def live_loop(rate_hz: float, seconds: float) -> dict:
     stats["busy_max_us"] = float(np.max(np.concatenate(busy)) * 1e6)
     stats["trials"] = outcome.trials_recorded
     stats["wall_s"] = round(wall, 2)
+    if lsl:
+        stats["lsl_samples_pulled"] = pulled
     return stats
 
 
@@ -129,6 +172,24 @@ def sleep_baseline(rate_hz: float, seconds: float) -> dict:
     return error_stats(np.diff(stamps), rate_hz)
 
 
+def lsl_comparison(rate_hz: float, seconds: float, repeats: int) -> dict:
+    """The live loop without and with --lsl, alternating; medians of the runs."""
+    runs: dict[str, list[dict]] = {"without_lsl": [], "with_lsl": []}
+    for _ in range(repeats):
+        runs["without_lsl"].append(live_loop(rate_hz, seconds))
+        runs["with_lsl"].append(live_loop(rate_hz, seconds, lsl=True))
+    out: dict = {"runs": runs}
+    for key, stats in runs.items():
+        out[f"{key}_p99_error_us_median"] = float(np.median([s["error_p99_us"] for s in stats]))
+        out[f"{key}_median_error_us_median"] = float(
+            np.median([s["error_median_us"] for s in stats])
+        )
+    out["p99_error_rise_us"] = (
+        out["with_lsl_p99_error_us_median"] - out["without_lsl_p99_error_us_median"]
+    )
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=60.0, help="loop time per rate, s")
@@ -136,10 +197,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--baseline-seconds", type=float, default=None, help="baseline time per rate, s"
     )
+    parser.add_argument("--lsl", action="store_true", help="also with --lsl, alternating")
+    parser.add_argument("--repeats", type=int, default=1, help="--lsl: runs of each")
+    parser.add_argument("--inlet", nargs=2, metavar=("PREFIX", "SECONDS"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.inlet:
+        return _inlet(args.inlet[0], float(args.inlet[1]))
     baseline_s = args.seconds if args.baseline_seconds is None else args.baseline_seconds
     results = {"seconds": args.seconds, "python": sys.version.split()[0], "rates": {}}
     for rate in args.rates:
+        if args.lsl:
+            results["rates"][f"{rate:g}"] = lsl_comparison(rate, args.seconds, args.repeats)
+            continue
         results["rates"][f"{rate:g}"] = {
             "live_loop_with_recording": live_loop(rate, args.seconds),
             "baseline_sleep_loop": sleep_baseline(rate, baseline_s),

@@ -37,9 +37,8 @@ from motorlab.export.common import (
     Progress,
     System,
     TrialSource,
-    guarded,
-    parallel_map,
-    prepare_out,
+    column_texts,
+    export_trials,
     scan_study,
     tsv_cell,
 )
@@ -185,19 +184,11 @@ def export_bids(
     ExportError
         No study, ``out`` in the way, or two ids that become one BIDS label.
     """
-    scan = scan_study(study)
-    out = prepare_out(out, study, force=force)
-    labels = _labels(scan.trials)
+    labels = _labels(scan_study(study).trials)
     write = functools.partial(_export_one, out=str(out), labels=labels)
-    results = parallel_map(
-        functools.partial(guarded, write),
-        scan.trials,
-        jobs=jobs,
-        progress=progress,
-        stage="trials",
+    scan, out, done, problems = export_trials(
+        study, out, write, jobs=jobs, force=force, progress=progress
     )
-    problems = list(scan.problems) + [r for r in results if isinstance(r, Problem)]
-    done = [r for r in results if not isinstance(r, Problem)]
     files = 3 * len(done) + sum(1 for r in done if r["events"])
     files += _write_dataset_files(Path(study), out, scan, labels, done, problems)
     return ExportResult("bids-motion", out, len(done), files, tuple(problems))
@@ -258,15 +249,7 @@ def motion_tsv(samples: np.ndarray) -> str:
     back exactly; ``t_s`` (a LATENCY channel, which BIDS limits to microseconds) with six
     decimals.
     """
-    columns = []
-    for name in SAMPLE_DTYPE.names:
-        values = samples[name]
-        if name == "t_s":
-            columns.append([f"{v:.6f}" for v in values.tolist()])
-        elif values.dtype.kind == "f":
-            columns.append([repr(v) for v in values.tolist()])
-        else:
-            columns.append([str(v) for v in values.tolist()])
+    columns = column_texts(samples, microseconds=("t_s",))
     return "".join("\t".join(row) + "\n" for row in zip(*columns, strict=True))
 
 

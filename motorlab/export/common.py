@@ -8,6 +8,7 @@ match its name, values that cannot go into a table cell) never stops an export: 
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import os
@@ -16,6 +17,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from motorlab.errors import ExportError, MotorlabError, RecordingError
 from motorlab.recording import (
@@ -353,6 +356,46 @@ def guarded(fn: Callable[[LoadedTrial], Any], source: TrialSource) -> Any:
         return fn(load_trial(source))
     except MotorlabError as exc:
         return Problem(source.name, problem_text(exc, source))
+
+
+def export_trials(
+    study: str | Path,
+    out: str | Path,
+    write: Callable[[LoadedTrial], Any],
+    *,
+    jobs: int | None,
+    force: bool,
+    progress: Progress | None,
+) -> tuple[StudyScan, Path, list[Any], list[Problem]]:
+    """Scan ``study``, prepare ``out`` and run ``write`` on every trial in parallel.
+
+    Returns the scan, the output folder, ``write``'s results of the trials exported (in study
+    order) and the problems (the scan's, then each trial left out).
+    """
+    scan = scan_study(study)
+    out = prepare_out(out, study, force=force)
+    results = parallel_map(
+        functools.partial(guarded, write), scan.trials, jobs=jobs, progress=progress,
+        stage="trials",
+    )  # fmt: skip
+    problems = list(scan.problems) + [r for r in results if isinstance(r, Problem)]
+    return scan, out, [r for r in results if not isinstance(r, Problem)], problems
+
+
+def column_texts(samples: np.ndarray, *, microseconds: tuple[str, ...] = ()) -> list[list[str]]:
+    """Each field of ``samples`` as text: floats as the shortest text that reads back as the
+    same float64 (so a reader gets every sample exactly), integers as they are, the fields in
+    ``microseconds`` with six decimals."""
+    columns = []
+    for name in samples.dtype.names:
+        values = samples[name].tolist()
+        if name in microseconds:
+            columns.append([f"{v:.6f}" for v in values])
+        elif samples[name].dtype.kind == "f":
+            columns.append([repr(v) for v in values])
+        else:
+            columns.append([str(v) for v in values])
+    return columns
 
 
 def tsv_cell(value: Any, where: str) -> str:

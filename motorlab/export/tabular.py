@@ -31,7 +31,8 @@ from motorlab.export.common import (
     Problem,
     Progress,
     TrialSource,
-    guarded,
+    column_texts,
+    export_trials,
     load_trial,
     parallel_map,
     prepare_out,
@@ -92,17 +93,10 @@ def export_csv(
     sample back exactly.  Parameters, return value and errors as
     :func:`motorlab.export.bids.export_bids`.
     """
-    scan = scan_study(study)
-    out = prepare_out(out, study, force=force)
-    results = parallel_map(
-        functools.partial(guarded, functools.partial(_csv_one, out=str(out))),
-        scan.trials,
-        jobs=jobs,
+    _, out, done, problems = export_trials(
+        study, out, functools.partial(_csv_one, out=str(out)), jobs=jobs, force=force,
         progress=progress,
-        stage="trials",
-    )
-    problems = list(scan.problems) + [r for r in results if isinstance(r, Problem)]
-    done = [r for r in results if not isinstance(r, Problem)]
+    )  # fmt: skip
     import pandas as pd
 
     pd.DataFrame([r["index"] for r in done], columns=list(INDEX_COLUMNS)).to_csv(
@@ -122,13 +116,7 @@ def _csv_one(trial: LoadedTrial, *, out: str) -> dict[str, Any]:
     path.parent.mkdir(parents=True, exist_ok=True)
     samples = trial.record.samples
     lines = [",".join(SAMPLE_DTYPE.names)]
-    columns = [
-        [repr(v) for v in samples[f].tolist()]
-        if samples[f].dtype.kind == "f"
-        else [str(v) for v in samples[f].tolist()]
-        for f in SAMPLE_DTYPE.names
-    ]
-    lines += [",".join(row) for row in zip(*columns, strict=True)]
+    lines += [",".join(row) for row in zip(*column_texts(samples), strict=True)]
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     keys = {
         "participant": source.participant,

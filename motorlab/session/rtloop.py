@@ -217,10 +217,9 @@ def run_paced_trial(
             busy = perf() - start
             timing[i] = (t, actual, busy, overrun)
             if push is not None:
-                row = samples[i]
-                push(run, i, t, row["x1_m"], row["x2_m"], fx, actual, busy, freq(),
-                     guard.phase_code, overrun, row["v1_m_s"], row["y_m"], row["force_n"],
-                     row["system"], start)  # fmt: skip
+                _, x1, v1, x2, _, _, f, _, y, _, system, _ = loop.last_row
+                push(run, i, t, x1, x2, fx, actual, busy, freq(), guard.phase_code, overrun,
+                     v1, y, f, system, start)  # fmt: skip
             if on_tick is not None:
                 on_tick(i, samples)
             if i + 1 >= stop_at:

@@ -120,7 +120,8 @@ class TickLoop:
             fx_cmd = fy_cmd = 0.0
         self.device.write(fx_cmd, fy_cmd)
         phase = self.guard.phase_code or (Phase.AFTER_SWITCH if self._system_code else 0)
-        self.samples[i] = (
+        # Kept as plain floats too: the loop's ring row reads them without numpy scalars.
+        self.last_row = (
             t,
             x1,
             v1,
@@ -134,6 +135,7 @@ class TickLoop:
             self._system_code,
             phase,
         )
+        self.samples[i] = self.last_row
         self.ticks_done = i + 1
         return fx_cmd, fy_cmd
 
