@@ -129,6 +129,10 @@ def check_options(options: LiveOptions) -> None:
             "lsl: streams come from the real-time loop process, which neither the mouse "
             "(its loop runs with the window) nor a fast run has; use another device"
         )
+    if options.lsl:
+        from motorlab.session.lsl import require_pylsl
+
+        require_pylsl()  # before the session folder is touched
 
 
 class FrequencyEstimate:

@@ -49,7 +49,8 @@ CLOSE_GRACE_S = 0.5
 LIVE_EVENTS = ("start", "switch")
 
 
-def _pylsl():
+def require_pylsl():
+    """The pylsl module, or a :class:`SessionError` saying how to install it."""
     try:
         import pylsl
     except ImportError as exc:
@@ -61,7 +62,7 @@ def _pylsl():
 
 def perf_to_lsl_offset_s(pylsl=None) -> float:
     """``local_clock() - perf_counter()``, read back to back (the tightest of five tries)."""
-    pylsl = pylsl or _pylsl()
+    pylsl = pylsl or require_pylsl()
     best = (math.inf, 0.0)
     for _ in range(5):
         a = time.perf_counter()
@@ -86,7 +87,7 @@ class LslStreams:
         self, *, participant: str, seating: str, protocol: str, protocol_sha256: str,
         rate_hz: float,
     ) -> None:  # fmt: skip
-        pylsl = self._pylsl = _pylsl()
+        pylsl = self._pylsl = require_pylsl()
         base = f"motorlab-{protocol}-{participant}-{seating}"
         self.source_ids = {"haptic": f"{base}-haptic", "markers": f"{base}-markers"}
         self.rate_hz = float(rate_hz)
@@ -173,7 +174,7 @@ class LslStreams:
             i = int(ticks[first_after])
             self._marker(
                 {"type": "switch", "run": self._run, "to": self._spec.system_names[1],
-                 "t_s": i / self.rate_hz},
+                 "t_s": i * (1.0 / self.rate_hz)},
                 float(stamps[first_after]),
             )  # fmt: skip
             self._haptic.push_chunk(values[first_after:], stamps[first_after:].tolist())

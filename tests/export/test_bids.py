@@ -211,3 +211,22 @@ def test_cli_exports_and_refuses_a_non_empty_folder(study, tmp_path):
     ]
     forced = motorlab("export", study, "--to", "bids-motion", "--out", out, "--force")
     assert forced.returncode == 0, forced.stderr
+
+
+def test_ids_become_bids_labels_and_collisions_are_refused(tmp_path):
+    from motorlab.errors import ExportError
+    from motorlab.export.bids import _labels, bids_label
+    from motorlab.export.common import TrialSource
+
+    # BIDS labels are alphanumeric (specification, "Common principles": label).
+    assert bids_label("erdogan2014-resonance") == "erdogan2014resonance"
+    assert bids_label("S-1") == "S1"
+
+    def source(participant, seating):
+        return TrialSource(participant, seating, 1, "catch", "x", "x")
+
+    labels = _labels((source("P-01", "S-1"), source("P02", "S2")))
+    assert labels == {"participant": {"P-01": "P01", "P02": "P02"},
+                      "seating": {"S-1": "S1", "S2": "S2"}}  # fmt: skip
+    with pytest.raises(ExportError, match="'P-1' and 'P1' both become the BIDS label 'P1'"):
+        _labels((source("P-1", "A"), source("P1", "A")))

@@ -190,3 +190,19 @@ def test_the_ring_carries_what_the_streams_need():
         assert np.array_equal(rows[name], samples[name]), name
     assert np.array_equal(rows["system"], samples["system"])
     assert np.all(np.diff(rows["clock_s"]) > 0) and rows["clock_s"][0] >= before
+
+
+def test_without_pylsl_lsl_is_one_line_and_touches_nothing(tmp_path):
+    code = (
+        "import sys; sys.modules['pylsl'] = None\n"  # as if pylsl were not installed
+        "from motorlab.cli.main import main\n"
+        f"sys.argv = ['motorlab', 'run', {str(SHORT)!r}, '-p', 'P01', '-s', 'A', '-d',"
+        f" 'sim:adaptive', '--headless', '--lsl', '--data', {str(tmp_path / 'study')!r}]\n"
+        "main()\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=_env(), timeout=120)  # fmt: skip
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "pip install 'motorlab[lsl]'" in lines[0]
+    assert not (tmp_path / "study").exists()
