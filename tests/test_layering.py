@@ -24,8 +24,9 @@ ALLOWED = {
     "session": {"engine", "protocol", "devices", "recording", "analysis"},
     "planning": {"engine", "protocol", "devices", "analysis"},
     "report": {"engine", "protocol", "analysis"},
+    "export": {"protocol", "recording"},
 }
-SHARED = {"errors", "__init__", "_version", "_util"}
+SHARED = {"errors", "limits", "__init__", "_version", "_util"}
 
 
 def _imports(path: Path) -> list[tuple[str, int]]:

@@ -6,7 +6,18 @@ import sys
 
 import typer
 
-from motorlab.cli import analyze, demo, design, inspect, power, protocol, report, run, simulate
+from motorlab.cli import (
+    analyze,
+    demo,
+    design,
+    export,
+    inspect,
+    power,
+    protocol,
+    report,
+    run,
+    simulate,
+)
 from motorlab.cli._common import TYPER_STYLE, Command
 
 app = typer.Typer(
@@ -22,6 +33,7 @@ app.command("analyze", cls=Command)(analyze.analyze)
 app.command("report", cls=Command)(report.report)
 app.command("demo", cls=Command)(demo.demo)
 app.command("power", cls=Command)(power.power)
+app.command("export", cls=Command)(export.export)
 
 
 def _print_version(value: bool) -> None:

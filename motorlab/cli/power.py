@@ -61,6 +61,12 @@ def power(
     jobs: int | None = typer.Option(
         None, "--jobs", "-j", metavar="N", help="Worker processes (default: one per core)."
     ),
+    scheduler: str | None = typer.Option(
+        None,
+        "--scheduler",
+        metavar="ADDRESS",
+        help="dask scheduler address (default: a LocalCluster).",
+    ),
     calibrate: Path | None = typer.Option(
         None,
         "--calibrate",
@@ -121,6 +127,7 @@ def power(
                 seed=seed,
                 executor=executor,
                 jobs=jobs,
+                scheduler=scheduler,
                 progress=progress,
             )
     except PowerInterrupted as stop:

@@ -578,6 +578,7 @@ def power_table(
     executor: str = "local",
     jobs: int | None = None,
     dask_processes: bool = True,
+    scheduler: str | None = None,
     progress: Any = None,
 ) -> Any:
     """Power of the omnibus test and of each pairwise comparison per participant count.
@@ -605,6 +606,9 @@ def power_table(
         Worker processes (default: one per core).
     dask_processes : bool
         Dask workers as processes (default) or as threads of this process.
+    scheduler : str, optional
+        Address of a running dask scheduler (``tcp://host:8786``), whose workers run the
+        chunks instead of a ``LocalCluster``; only with ``dask``.
     progress : callable, optional
         ``progress(stage, done, total)`` in simulated seatings; ``total`` is an estimate that
         is revised as the rows' powers become known.
@@ -643,7 +647,9 @@ def power_table(
     rows = [_Row(p, studies_per_chunk(design, p), int(n_sims)) for p in counts]
     cluster = {"processes": dask_processes} if executor == "dask" else None
     try:
-        with open_executor(executor, jobs=jobs, cluster_kwargs=cluster) as pool:
+        with open_executor(
+            executor, jobs=jobs, scheduler=scheduler, cluster_kwargs=cluster
+        ) as pool:
             most = max(2, ROUND_CHUNKS * pool.workers) if precision > 0 else int(n_sims)
             while not all(r.done for r in rows):
                 tasks, owners = [], []
