@@ -25,8 +25,9 @@ DOCS = Path(__file__).resolve().parent
 ROOT = DOCS.parent
 #: The width the report is designed for (docs/report.md) and the first screen's height.
 WIDTH_PX, HEIGHT_PX = 1100, 1400
-#: The heading of the section whose PDF page becomes report-boxplots.png.
-BOXPLOT_SECTION = "3.3 Adaptation rate and steady state"
+#: The heading (after its number) of the section whose PDF page becomes report-boxplots.png:
+#: its first occurrence is seating S1's.
+BOXPLOT_SECTION = "Adaptation rate and steady state"
 
 
 def tool(name: str) -> str:
@@ -65,12 +66,15 @@ def html_first_screen(html: Path, png: Path, profile: Path) -> None:
 
 
 def pdf_page_with(pdf: Path, heading: str) -> int:
-    """1-based number of the first PDF page (after the contents) whose text has ``heading``."""
+    """1-based number of the first PDF page (after the contents) with the numbered ``heading``."""
+    import re
+
     from pypdf import PdfReader
 
+    pattern = re.compile(r"^\d+\.\d+ " + re.escape(heading), re.M)
     pages = PdfReader(pdf).pages
     for number, page in enumerate(pages[1:], start=2):
-        if heading in (page.extract_text() or ""):
+        if pattern.search(page.extract_text() or ""):
             return number
     sys.exit(f"make_screenshots: no page of {pdf} has the heading '{heading}'")
 
