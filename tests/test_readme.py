@@ -78,7 +78,7 @@ def test_study_block_runs_top_to_bottom(tmp_path):
     # simulated seatings per power row; no window (the live session is unattended then) and
     # one catch block in the live session (about 35 s in real time).
     block = substitute(block, "--participants 7 ", "--participants 2 ")
-    block = substitute(block, "run-045_catch", "run-003_catch")
+    block = substitute(block, "run-0045_catch", "run-0003_catch")
     block = substitute(block, "--data study-lab/", "--data study-lab/ --headless --blocks 1")
     block = substitute(
         block, "--estimator spectrogram,hilbert", "--estimator spectrogram,hilbert --bootstrap 50"
