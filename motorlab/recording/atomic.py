@@ -17,6 +17,11 @@ from typing import Any
 
 from motorlab.errors import DataExistsError, RecordingError
 
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - Windows: no flock; locks are then advisory no-ops
+    fcntl = None
+
 TEMP_PREFIX = "."
 TEMP_SUFFIX = ".tmp"
 
@@ -192,6 +197,118 @@ def read_manifest(path: str | Path) -> dict[str, Any]:
             f"{path}: a manifest must hold a JSON object, found {type(data).__name__}"
         )
     return data
+
+
+class LockedError(RecordingError, BlockingIOError):
+    """Another process holds the lock; ``holder_pid`` is its process id when it wrote one."""
+
+    def __init__(self, message: str, *, holder_pid: int | None = None) -> None:
+        super().__init__(message)
+        self.holder_pid = holder_pid
+
+
+class ExclusiveLock:
+    """An exclusive ``flock`` on a lock file or a folder, held until :meth:`release`.
+
+    Use :meth:`acquire`; the kernel releases the lock when the process ends, however it ends
+    (a ``kill -9`` included), so a stale lock file never blocks anyone.  A lock *file* holds the
+    holder's process id (one line of text) so that the process refused can name it.
+    """
+
+    def __init__(self, path: Path, fd: int) -> None:
+        self.path = path
+        self._fd: int | None = fd
+
+    @classmethod
+    def acquire(cls, path: str | Path, *, blocking: bool = False) -> ExclusiveLock:
+        """Lock ``path`` (a folder, or a file created if missing).
+
+        Parameters
+        ----------
+        path : path-like
+            An existing folder (nothing is written), or a lock file.
+        blocking : bool
+            Wait for the holder to release it (for short critical sections); otherwise
+            fail at once.
+
+        Raises
+        ------
+        LockedError
+            ``blocking`` is False and another process holds the lock (its PID in the message
+            when it is known).
+        RecordingError
+            The lock file cannot be created or opened.
+        """
+        path = Path(path)
+        folder = path.is_dir()
+        flags = os.O_RDONLY if folder else os.O_RDWR | os.O_CREAT
+        for _ in range(100):
+            try:
+                fd = os.open(path, flags, 0o666)
+            except OSError as exc:
+                raise RecordingError(f"{path}: cannot open the lock ({exc.strerror or exc})") from exc
+            if fcntl is None:  # pragma: no cover
+                return cls(path, fd)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+            except BlockingIOError:
+                holder = _read_pid(fd) if not folder else None
+                os.close(fd)
+                who = f"process {holder}" if holder else "another process"
+                raise LockedError(
+                    f"{path}: in use by {who}; expected no other motorlab process on it",
+                    holder_pid=holder,
+                ) from None
+            except BaseException:
+                os.close(fd)
+                raise
+            if folder or _same_file(fd, path):
+                break
+            os.close(fd)  # the lock file was removed while we waited: lock the new one
+        else:  # pragma: no cover - a lock file replaced 100 times in a row
+            raise RecordingError(f"{path}: the lock file keeps changing")
+        if not folder:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        return cls(path, fd)
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def release(self, *, remove: bool = False) -> None:
+        """Release the lock (safe to call twice); ``remove`` also deletes the lock file first."""
+        if self._fd is None:
+            return
+        try:
+            if remove:
+                self.path.unlink(missing_ok=True)
+        finally:
+            os.close(self._fd)  # closing the descriptor releases the flock
+            self._fd = None
+
+    def __enter__(self) -> ExclusiveLock:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def _read_pid(fd: int) -> int | None:
+    try:
+        text = os.pread(fd, 32, 0).decode("ascii").strip()
+        return int(text) if text.isdigit() else None
+    except (OSError, UnicodeDecodeError):
+        return None
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    try:
+        now = os.stat(path)
+    except FileNotFoundError:
+        return False
+    here = os.fstat(fd)
+    return (here.st_dev, here.st_ino) == (now.st_dev, now.st_ino)
 
 
 def sha256_file(path: str | Path) -> str:

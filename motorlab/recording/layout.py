@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from motorlab.errors import RecordingError, did_you_mean
-from motorlab.recording.atomic import is_temp_name, replace_file_atomic
+from motorlab.recording.atomic import ExclusiveLock, is_temp_name, replace_file_atomic
 
 #: Trial kinds, as they appear at the end of trial file names.
 TRIAL_KINDS = ("learning", "catch", "washout")
@@ -267,7 +267,12 @@ def read_participants(path: str | Path) -> dict[str, dict[str, str]]:
 def update_participant(
     path: str | Path, participant: str, columns: Mapping[str, Any] | None = None
 ) -> Path:
-    """Add or update one participant's row of ``participants.tsv``, atomically.
+    """Add or update one participant's row of ``participants.tsv``, atomically and under a lock.
+
+    The read-modify-write runs under an exclusive lock on the study folder (``flock``, waited
+    for), so concurrent sessions of one study never lose each other's rows, and the new table
+    replaces the old one atomically (temporary file, fsync, rename), so a crash leaves the old
+    or the new table.
 
     Parameters
     ----------
@@ -292,6 +297,16 @@ def update_participant(
         if not isinstance(name, str) or not name or name == "participant_id":
             raise RecordingError(f"{path}: invalid column name {name!r}")
         _cell(name, f"{path}: column name")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise RecordingError(f"{path}: cannot write ({exc.strerror or exc})") from exc
+    with ExclusiveLock.acquire(path.parent, blocking=True):
+        _update_locked(path, participant, columns)
+    return path
+
+
+def _update_locked(path: Path, participant: str, columns: dict[str, Any]) -> None:
     rows = read_participants(path)
     header: list[str] = []
     if path.exists():
@@ -305,4 +320,3 @@ def update_participant(
     for pid, cells in rows.items():
         lines.append("\t".join([f"sub-{pid}", *(cells.get(c, MISSING) for c in header)]))
     replace_file_atomic(path, ("\n".join(lines) + "\n").encode("utf-8"))
-    return path

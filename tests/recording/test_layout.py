@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import textwrap
 from pathlib import Path
 
 import pytest
@@ -163,3 +166,33 @@ def test_participants_tsv_errors(tmp_path):
     path.write_text("id\tage\n")
     with pytest.raises(RecordingError, match=r":1: expected a header"):
         read_participants(path)
+
+
+def test_participants_tsv_two_processes_lose_no_rows(tmp_path):
+    # Two sessions of one study registering at the same moment: each process adds 150 rows; an
+    # unlocked read-modify-write loses rows (167 of 300 before the study lock).
+    path = StudyLayout(tmp_path).participants_path
+    code = textwrap.dedent(
+        """
+        import sys
+        from motorlab.recording import update_participant
+        prefix, path = sys.argv[1], sys.argv[2]
+        sys.stdin.readline()  # start together
+        for i in range(150):
+            update_participant(path, f"{prefix}{i:03d}", {"device": "sim:adaptive"})
+        """
+    )
+    procs = [
+        subprocess.Popen([sys.executable, "-c", code, prefix, str(path)], stdin=subprocess.PIPE)
+        for prefix in ("A", "B")
+    ]
+    for proc in procs:
+        proc.stdin.write(b"go\n")
+        proc.stdin.flush()
+    for proc in procs:
+        proc.stdin.close()
+        assert proc.wait(timeout=120) == 0
+    rows = read_participants(path)
+    assert len(rows) == 300
+    assert sorted(rows) == [f"{p}{i:03d}" for p in "AB" for i in range(150)]
+    assert [p.name for p in tmp_path.iterdir()] == ["participants.tsv"]  # no lock file, no temp
