@@ -50,6 +50,7 @@ def run(
     from motorlab.protocol import compile_schedule, load_protocol
     from motorlab.session.live import LiveOptions, check_options, run_live_session
     from motorlab.session.recorder import SessionRecorder
+    from motorlab.session.signals import Interrupted
 
     if resume and force:
         raise UsageError("--resume and --force exclude each other; choose one")
@@ -73,14 +74,21 @@ def run(
     check_options(options)
     proto = load_protocol(protocol)
     plan = compile_schedule(proto, participant, seating, seed=seed, blocks=blocks)
-    recorder = SessionRecorder.open(data, proto, plan, device=device, resume=resume, force=force)
+    # Claimed (locked and checked) now, written once the device answers: a failed start
+    # leaves nothing behind, and the lock lasts until this process ends.
+    recorder = SessionRecorder.claim(data, proto, plan, device=device, resume=resume, force=force)
     if udp:
         _, port = parse_udp(device)
         typer.echo(
             f"udp token 0x{token_value:016x}; start the controller with: python -m "
             f"motorlab.devices.udp_peer --port {port} --token 0x{token_value:016x}"
         )
-    outcome = run_live_session(proto, recorder, options)
+    try:
+        with recorder:
+            outcome = run_live_session(proto, recorder, options)
+    except Interrupted as exc:
+        typer.echo(f"session {exc}: resume with the same command and --resume", err=True)
+        raise typer.Exit(130) from None
     if outcome.status != "complete":
         typer.echo(f"session {outcome.status}: resume with the same command and --resume", err=True)
         raise typer.Exit(1)

@@ -15,11 +15,21 @@ is noted in the manifest (``trial_dropped`` event) and never written as a trial 
 
 Unattended mode (simulated devices, or ``--headless``, where there is no window to press keys
 in) starts every trial without waiting for SPACE.
+
+Ctrl-C and SIGTERM (:mod:`motorlab.session.signals`) stop the session like an abort: mid-trial
+the force ramps to zero through the guard and the trial is dropped; the manifest gets an
+``interrupted`` event and status, and :class:`~motorlab.session.signals.Interrupted` is raised
+(exit code 130 on the command line).
+
+Nothing of a new session is written before its device answers: the recorder is claimed (locked
+and checked) by the caller, and :meth:`SessionRecorder.begin` runs here once the device, the
+loop and the window are up, so a start that fails leaves no trace.
 """
 
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -28,12 +38,14 @@ from typing import TextIO
 
 import numpy as np
 
-from motorlab.errors import SessionError
+from motorlab.devices.registry import DEVICES, is_udp, parse_udp
+from motorlab.errors import DeviceError, SessionError, did_you_mean
 from motorlab.protocol import Protocol
 from motorlab.session.machine import SessionMachine, verdict_message
 from motorlab.session.recorder import SessionRecorder, utc_now
 from motorlab.session.rtloop import (
     STOP_ABORT,
+    STOP_INTERRUPT,
     STOP_NONE,
     STOP_PAUSE,
     LoopConfig,
@@ -41,6 +53,7 @@ from motorlab.session.rtloop import (
     LoopResult,
     run_paced_trial,
 )
+from motorlab.session.signals import Interrupted, StopSignals
 
 SIMULATED = ("sim:phenomenological", "sim:adaptive")
 #: Consecutive dropped trials after which an unattended session gives up (status "aborted").
@@ -93,7 +106,8 @@ class LiveOptions:
 
 @dataclass(frozen=True)
 class LiveOutcome:
-    """How a live session ended: ``status`` is ``complete`` or ``aborted``."""
+    """How a live session ended: ``status`` is ``complete`` or ``aborted`` (an interrupted
+    session raises :class:`~motorlab.session.signals.Interrupted` instead)."""
 
     status: str
     trials_recorded: int
@@ -105,14 +119,55 @@ class _Abort(Exception):
     """The operator asked to stop the session."""
 
 
+def check_device_name(name: str) -> None:
+    """Refuse a device name that is not one of :data:`~motorlab.devices.registry.DEVICES`
+    (``udp:HOST:PORT`` included), with the nearest name.
+
+    Raises
+    ------
+    DeviceError
+        Unknown name, or a ``udp:`` address without a valid port.
+    """
+    if is_udp(name):
+        _, port = parse_udp(name)
+        if not 0 < port < 65536:
+            raise DeviceError(f"device {name!r}: expected a port from 1 to 65535, found {port}")
+        return
+    if name not in DEVICES:
+        raise DeviceError(
+            f"unknown device {name!r}: expected one of {', '.join(DEVICES)}"
+            f"{did_you_mean(name, DEVICES)}"
+        )
+
+
+def display_available(environ=os.environ, platform: str = sys.platform) -> bool:
+    """Whether a window can be shown: an X11 or Wayland display, or an SDL driver chosen.
+
+    Only X11/Wayland systems are checked (macOS and Windows always have their own display).
+    """
+    if platform.startswith(("win", "darwin")):
+        return True
+    return any(environ.get(name) for name in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER"))
+
+
 def check_options(options: LiveOptions) -> None:
     """Refuse option combinations that cannot work (before any file is touched).
 
     Raises
     ------
+    DeviceError
+        An unknown or mistyped device name.
     SessionError
-        ``--fast`` with a device that needs real-time pacing.
+        ``--fast`` with a device that needs real-time pacing; a window is needed (not
+        ``headless``) but there is no display to show it on.
     """
+    check_device_name(options.device)
+    if not (options.fast or options.headless) and not display_available():
+        raise SessionError(
+            f"device {options.device!r}: the participant's window needs a display, found none "
+            "(DISPLAY and WAYLAND_DISPLAY are unset); run it from the lab PC's desktop, or "
+            "headless (no window)"
+        )
     if options.fast and options.device not in SIMULATED:
         raise SessionError(
             f"--fast: expected a simulated device ({', '.join(SIMULATED)}), found "
@@ -192,13 +247,16 @@ def _phase_name(kind: str, phase: int) -> str:
 class _Screens:
     """The participant's window and the keys, for the session flow."""
 
-    def __init__(self, settings, *, headless: bool, attended: bool, display_hz: float) -> None:
+    def __init__(
+        self, settings, *, headless: bool, attended: bool, display_hz: float, signals: StopSignals
+    ) -> None:
         from motorlab.session.display import Display
 
         self.display = Display(settings, headless=headless, title="motorlab")
         self.attended = attended
         self.frame_s = 1.0 / display_hz
         self.pause_requested = False
+        self.signals = signals
 
     def keys(self) -> set[str]:
         return self.display.poll_keys()
@@ -209,6 +267,7 @@ class _Screens:
 
         self.display.screen(title, lines)
         while True:
+            self.signals.check()
             keys = self.keys()
             if ABORT in keys:
                 raise _Abort("operator abort between trials")
@@ -251,21 +310,43 @@ class LiveSession:
         self.dropped = 0
         self._snapshot_done = options.snapshot is None
         self.freq = FrequencyEstimate()
+        self.signals = StopSignals()  # replaced by the active one in run()
 
     # -- the whole session -------------------------------------------------------------------
 
     def run(self) -> LiveOutcome:
-        screens = _Screens(
-            self.settings.display,
-            headless=self.options.headless,
-            attended=self.attended,
-            display_hz=self.display_hz,
-        )
+        with StopSignals() as signals:
+            self.signals = signals
+            return self._run(signals)
+
+    def _run(self, signals: StopSignals) -> LiveOutcome:
+        # The start: window, then the device (the loop process, or the mouse in this process);
+        # only once they are up is the session written (recorder.begin), so a start that fails
+        # leaves nothing behind.
+        screens = None
         loop = None
+        device = None
         try:
+            screens = _Screens(
+                self.settings.display,
+                headless=self.options.headless,
+                attended=self.attended,
+                display_hz=self.display_hz,
+                signals=signals,
+            )
             if self.options.fast:
-                return self._run_fast(screens)
-            if self.options.device != "mouse":
+                from motorlab.devices.registry import open_device
+
+                device = open_device(
+                    self.options.device,
+                    participant=self.recorder.plan.participant,
+                    seed=self.options.seed,
+                )
+            elif self.options.device == "mouse":
+                from motorlab.devices.registry import open_device
+
+                device = open_device("mouse", participant="", display=self.settings.display)
+            else:
                 loop = LoopProcess(
                     LoopConfig(
                         device=self.options.device,
@@ -277,19 +358,36 @@ class LiveSession:
                         method=self.options.method,
                         token=self.options.token,
                         connect_timeout_s=self.options.connect_timeout_s,
-                    )
+                    ),
+                    signals=signals,
                 )
+            signals.check()
+            self.recorder.begin()
+            if loop is not None:
                 self.line.say(f"real-time loop process: {loop.info.get('scheduling')}")
-            return self._run_paced(screens, loop)
-        except _Abort as exc:
-            self.line.say(f"session aborted ({exc}); continue it later with --resume")
-            self.recorder.note({"type": "session_aborted", "reason": str(exc)})
-            self.recorder.finish(self.machine.criterion_outcome, status="aborted")
-            return self._outcome("aborted")
+            try:
+                if self.options.fast:
+                    return self._run_fast(screens, device)
+                return self._run_paced(screens, loop, device)
+            except _Abort as exc:
+                self.line.say(f"session aborted ({exc}); continue it later with --resume")
+                self.recorder.note({"type": "session_aborted", "reason": str(exc)})
+                self.recorder.finish(self.machine.criterion_outcome, status="aborted")
+                return self._outcome("aborted")
+            except Interrupted:
+                self.line.say(
+                    f"session interrupted ({signals.received}); continue it later with --resume"
+                )
+                self.recorder.note({"type": "interrupted", "signal": signals.received})
+                self.recorder.finish(self.machine.criterion_outcome, status="interrupted")
+                raise
         finally:
             if loop is not None:
                 loop.close()
-            screens.close()
+            if device is not None:
+                device.close()
+            if screens is not None:
+                screens.close()
 
     def _outcome(self, status: str) -> LiveOutcome:
         return LiveOutcome(status, self.recorded, self.dropped, self.machine.criterion_outcome)
@@ -305,36 +403,30 @@ class LiveSession:
 
     # -- --fast: simulated participants back to back -----------------------------------------
 
-    def _run_fast(self, screens: _Screens) -> LiveOutcome:
-        from motorlab.devices.registry import open_device
+    def _run_fast(self, screens: _Screens, device) -> LiveOutcome:
         from motorlab.session.display import ABORT
         from motorlab.session.simulate import run_session
 
-        device = open_device(
-            self.options.device, participant=self.recorder.plan.participant, seed=self.options.seed
-        )
-
         def on_trial(machine: SessionMachine, data) -> None:
+            self.machine = machine
             done = machine.completed[-1]
             self.recorded += 1
             self._say_done(done, len(data.samples))
             screens.display.screen(
                 f"Trial {done.run} of {machine.total_planned}", [self._feedback(done) or ""]
             )
+            self.signals.check()
             if ABORT in screens.keys():
                 raise _Abort("operator abort")
 
-        try:
-            self.machine = run_session(
-                self.protocol,
-                self.recorder,
-                device,
-                device_name=self.options.device,
-                method=self.options.method,
-                on_trial=on_trial,
-            )
-        finally:
-            device.close()
+        self.machine = run_session(
+            self.protocol,
+            self.recorder,
+            device,
+            device_name=self.options.device,
+            method=self.options.method,
+            on_trial=on_trial,
+        )
         # run_session has already written the criterion and the "complete" status.
         screens.display.screen("Thank you!", ["The session is complete."])
         self.line.say(f"session complete: {len(self.machine.completed)} trials")
@@ -342,7 +434,7 @@ class LiveSession:
 
     # -- real time ------------------------------------------------------------------------------
 
-    def _run_paced(self, screens: _Screens, loop: LoopProcess | None) -> LiveOutcome:
+    def _run_paced(self, screens: _Screens, loop: LoopProcess | None, mouse) -> LiveOutcome:
         machine = self.machine
         if machine.next_trial() is None:
             return self._finish(screens)
@@ -352,11 +444,6 @@ class LiveSession:
             INSTRUCTIONS if first else ("The session continues where it stopped.",
                                         "Press SPACE to start."),
         )  # fmt: skip
-        mouse = None
-        if loop is None:
-            from motorlab.devices.registry import open_device
-
-            mouse = open_device("mouse", participant="", display=self.settings.display)
         drops_in_a_row = 0
         while (spec := machine.next_trial()) is not None:
             started = utc_now()
@@ -401,6 +488,7 @@ class LiveSession:
                 f"run {spec.run}: dropped ({result.stop}) after "
                 f"{len(result.data.samples) / spec.rate_hz:.2f} s; force ramped to zero"
             )
+            self.signals.check()
             if result.stop == "abort":
                 raise _Abort("operator abort during a trial")
             if not self.attended and drops_in_a_row >= MAX_UNATTENDED_DROPS:
@@ -417,21 +505,30 @@ class LiveSession:
 
     def _follow(self, spec, loop: LoopProcess, screens: _Screens) -> LoopResult:
         """Draw the trial from the ring and poll keys until the loop hands the trial back."""
+        state = _FollowState(spec)
+        # A signal stops the trial from the handler itself: the ramp starts at once.
+        interrupt = self.signals.on_signal(lambda: loop.stop(STOP_INTERRUPT))
+        try:
+            while True:
+                result = loop.poll_result(screens.frame_s)
+                self._consume(state, loop.ring.pop_available(), spec, machine=self.machine)
+                lost = loop.ring.lost
+                if result is not None:
+                    return result
+                self._keys_to_loop(screens, loop)
+                self._draw(state, spec, screens, lost)
+        finally:
+            self.signals.forget(interrupt)
+
+    @staticmethod
+    def _keys_to_loop(screens: _Screens, loop: LoopProcess) -> None:
         from motorlab.session.display import ABORT, PAUSE
 
-        state = _FollowState(spec)
-        while True:
-            result = loop.poll_result(screens.frame_s)
-            self._consume(state, loop.ring.pop_available(), spec, machine=self.machine)
-            lost = loop.ring.lost
-            if result is not None:
-                return result
-            keys = screens.keys()
-            if ABORT in keys:
-                loop.stop(STOP_ABORT)
-            elif PAUSE in keys:
-                loop.stop(STOP_PAUSE)
-            self._draw(state, spec, screens, lost)
+        keys = screens.keys()
+        if ABORT in keys:
+            loop.stop(STOP_ABORT)
+        elif PAUSE in keys:
+            loop.stop(STOP_PAUSE)
 
     def _run_in_process(self, spec, mouse, screens: _Screens) -> LoopResult:
         """The mouse lives with the window: the paced loop runs here and draws every frame."""
@@ -452,7 +549,9 @@ class LiveSession:
             state.x1, state.x2, state.t = float(rows[-1]["x1_m"]), float(rows[-1]["x2_m"]), i
             self.freq.update(rows["t_s"], rows["x1_m"])
             keys = screens.keys()
-            if ABORT in keys:
+            if self.signals.received is not None:
+                flag.value = STOP_INTERRUPT
+            elif ABORT in keys:
                 flag.value = STOP_ABORT
             elif PAUSE in keys:
                 flag.value = STOP_PAUSE
@@ -592,7 +691,8 @@ def run_live_session(
     protocol : Protocol
         The loaded protocol.
     recorder : SessionRecorder
-        The opened (new or resumed) session.
+        The claimed (:meth:`SessionRecorder.claim`) or opened session, new or resumed; it is
+        begun here once the device answers.
     options : LiveOptions
         Device, pacing, window.
     out : text stream, optional
@@ -603,5 +703,13 @@ def run_live_session(
     LiveOutcome
         ``complete`` or ``aborted`` (resume it with ``--resume``), trials recorded and dropped
         in this run, and the criterion outcome.
+
+    Raises
+    ------
+    Interrupted
+        SIGINT or SIGTERM arrived: the running trial was ramped down and dropped, the manifest
+        says ``interrupted`` (or, before the session was begun, nothing was written).
+    DeviceError, SessionError
+        The device, the loop process or the window could not be started.
     """
     return LiveSession(protocol, recorder, options, out=out).run()

@@ -21,6 +21,7 @@ from motorlab.errors import DataExistsError, SessionError
 from motorlab.protocol import Protocol, SessionPlan
 from motorlab.recording import (
     StudyLayout,
+    parse_trial_name,
     TrialRecord,
     read_manifest,
     read_trial,
@@ -29,14 +30,65 @@ from motorlab.recording import (
     write_manifest_atomic,
     write_trial,
 )
+from motorlab.recording.atomic import ExclusiveLock, LockedError
 from motorlab.session.machine import CompletedTrial
 from motorlab.session.trial import TrialData, TrialSpec
 
 MANIFEST_FORMAT = "motorlab-session/1"
+#: The session's lock file (in the session folder; holds the PID of the process recording it).
+LOCK_NAME = ".session.lock"
 
 
 def utc_now() -> str:
     return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+
+
+def _lock_session(session_dir: Path, plan: SessionPlan) -> ExclusiveLock:
+    try:
+        session_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SessionError(f"{session_dir}: cannot create ({exc.strerror or exc})") from exc
+    try:
+        return ExclusiveLock.acquire(session_dir / LOCK_NAME)
+    except LockedError as exc:
+        who = f"process {exc.holder_pid}" if exc.holder_pid else "another process"
+        raise LockedError(
+            f"{session_dir}: participant {plan.participant}, seating {plan.seating} is being "
+            f"recorded by {who} (a run or --resume in progress); wait for it to end",
+            holder_pid=exc.holder_pid,
+        ) from None
+
+
+#: What a manifest must hold for a resume: key -> the JSON type(s) of its value.
+_MANIFEST_SHAPE = {"protocol": dict, "schedule": dict, "trials": list, "events": list}
+_PROTOCOL_SHAPE = {"name": str, "sha256": str}
+_TRIAL_SHAPE = {"run": int, "kind": str, "file": str, "sha256": str, "systems": list}
+
+
+def _check_shape(manifest: dict, where: Path) -> None:
+    """One clear line for a manifest that is JSON but not of the shape this version writes."""
+
+    def check(obj: object, shape: dict, path: str) -> None:
+        if not isinstance(obj, dict):
+            raise SessionError(
+                f"{where}: {path or 'manifest'}: expected a JSON object, found "
+                f"{type(obj).__name__}"
+            )
+        for key, kind in shape.items():
+            value = obj.get(key)
+            if not isinstance(value, kind) or isinstance(value, bool):
+                found = "nothing" if key not in obj else f"{type(value).__name__} {value!r:.40}"
+                raise SessionError(
+                    f"{where}: {path}{key}: expected {_JSON_NAMES[kind]}, found {found}"
+                )
+
+    check(manifest, _MANIFEST_SHAPE, "")
+    check(manifest["protocol"], _PROTOCOL_SHAPE, "protocol.")
+    for i, trial in enumerate(manifest["trials"]):
+        check(trial, _TRIAL_SHAPE, f"trials[{i}].")
+
+
+_JSON_NAMES = {dict: "an object", list: "a list", str: "a string", int: "an integer"}
 
 
 class SessionRecorder:
@@ -58,6 +110,11 @@ class SessionRecorder:
         self.clock = clock
         self.session_dir = layout.session_dir(plan.participant, plan.seating)
         self.manifest_path = layout.manifest_path(plan.participant, plan.seating)
+        self.resuming = False
+        self._lock: ExclusiveLock | None = None
+        self._created: list[Path] = []
+        self._register = False
+        self._begun = True  # a recorder built directly (not claimed) owns no folders
 
     # -- opening -------------------------------------------------------------------------
 
@@ -76,45 +133,107 @@ class SessionRecorder:
         register_participant: bool = True,
         clock=utc_now,
     ) -> SessionRecorder:
-        """Create the session folder, or resume / replace an existing one.
+        """Create the session folder, or resume / replace an existing one (:meth:`claim`, then
+        :meth:`begin`).  The session stays locked until :meth:`close` or the process ends."""
+        recorder = cls.claim(
+            study, protocol, plan, device=device, method=method, resume=resume, force=force,
+            extra=extra, register_participant=register_participant, clock=clock,
+        )  # fmt: skip
+        try:
+            recorder.begin()
+        except BaseException:
+            recorder.close()
+            raise
+        return recorder
+
+    @classmethod
+    def claim(
+        cls,
+        study: str | Path,
+        protocol: Protocol,
+        plan: SessionPlan,
+        *,
+        device: str,
+        method: str = "exact",
+        resume: bool = False,
+        force: bool = False,
+        extra: dict | None = None,
+        register_participant: bool = True,
+        clock=utc_now,
+    ) -> SessionRecorder:
+        """Lock the session and check that it can start or resume; write no data yet.
+
+        The lock (``flock`` on ``.session.lock`` in the session folder, not waited for) is held
+        until :meth:`close` or the end of the process.  A resumed session's manifest must have
+        the expected shape, the same protocol and schedule, and every trial it lists must be
+        present with its recorded SHA-256.  Nothing is written but the lock file (and the
+        folders holding it) until :meth:`begin`; :meth:`close` before :meth:`begin` removes
+        them again, so a start that fails leaves nothing behind.
 
         Raises
         ------
+        LockedError
+            Another process holds the session (its PID is in the message).
         DataExistsError
             The session exists and neither ``resume`` nor ``force`` was asked for.
         SessionError
-            Resuming a session recorded under another protocol file or another schedule.
+            Resuming a session whose manifest is malformed, recorded under another protocol
+            file or schedule, or whose trial files are missing or changed.
         """
         if resume and force:
-            raise SessionError("--resume and --force exclude each other")
+            raise SessionError("resume and force exclude each other")
         layout = StudyLayout(Path(study))
         session_dir = layout.session_dir(plan.participant, plan.seating)
-        manifest_path = layout.manifest_path(plan.participant, plan.seating)
-        exists = manifest_path.exists() or (session_dir.exists() and any(session_dir.iterdir()))
+        created = [
+            d
+            for d in (session_dir, session_dir.parent, layout.root)
+            if not d.exists()
+        ]
+        lock = _lock_session(session_dir, plan)
+        recorder = cls(layout, protocol, plan, {}, clock=clock)
+        recorder._lock = lock
+        recorder._created = created
+        recorder._register = register_participant
+        recorder._begun = False
+        try:
+            recorder._claim(device, method, resume, force, extra)
+        except BaseException:
+            recorder.close()
+            raise
+        return recorder
+
+    def _claim(self, device: str, method: str, resume: bool, force: bool, extra) -> None:
+        layout, plan, clock = self.layout, self.plan, self.clock
+        session_dir, manifest_path = self.session_dir, self.manifest_path
+        exists = manifest_path.exists() or any(
+            p.name != LOCK_NAME for p in session_dir.iterdir()
+        )
         if exists and not (resume or force):
             raise DataExistsError(
                 f"{session_dir}: participant {plan.participant} already has data for seating "
                 f"{plan.seating}; use --resume to continue it or --force to replace it"
             )
         if exists and force:
-            cls._set_aside(layout, plan)
+            old = self._lock
+            self._set_aside(layout, plan)
+            self._lock = _lock_session(session_dir, plan)
+            old.release()
             exists = False
         if exists:
             if not manifest_path.exists():
                 raise SessionError(
                     f"{session_dir}: has files but no session.json; move them away to start again"
                 )
-            recorder = cls(layout, protocol, plan, read_manifest(manifest_path), clock=clock)
-            recorder._check_resumable()
-            recorder._clean_temp_files()
-            recorder._adopt_orphans()
-            recorder.manifest["events"].append({"utc": clock(), "type": "resume"})
-            recorder._save()
-            return recorder
-        manifest = {
+            self.manifest = read_manifest(manifest_path)
+            self._check_resumable()
+            self._verify_trials()
+            self._adopt_orphans()
+            self.resuming = True
+            return
+        self.manifest = {
             "format": MANIFEST_FORMAT,
             "software_version": __version__,
-            "protocol": {"name": protocol.name, "sha256": protocol.sha256},
+            "protocol": {"name": self.protocol.name, "sha256": self.protocol.sha256},
             "participant": plan.participant,
             "seating": plan.seating,
             "device": device,
@@ -128,20 +247,51 @@ class SessionRecorder:
             "events": [{"utc": clock(), "type": "created"}],
             **({"extra": extra} if extra else {}),
         }
-        recorder = cls(layout, protocol, plan, manifest, clock=clock)
-        session_dir.mkdir(parents=True, exist_ok=True)
-        recorder._save()
-        if register_participant:
-            update_participant(
-                layout.participants_path,
-                plan.participant,
-                {
-                    "seating_order": " ".join(plan.seating_order),
-                    "order_mode": plan.order_mode,
-                    "device": device,
-                },
-            )
-        return recorder
+
+    def begin(self) -> None:
+        """Write the new session's manifest and participants.tsv row, or note the resume."""
+        if self.resuming:
+            self._clean_temp_files()
+            self.manifest["events"].append({"utc": self.clock(), "type": "resume"})
+            self._save()
+        else:
+            self._save()
+            if self._register:
+                plan = self.plan
+                update_participant(
+                    self.layout.participants_path,
+                    plan.participant,
+                    {
+                        "seating_order": " ".join(plan.seating_order),
+                        "order_mode": plan.order_mode,
+                        "device": self.manifest["device"],
+                    },
+                )
+        self._begun = True
+
+    def close(self) -> None:
+        """Release the session lock (safe to call twice).
+
+        Before :meth:`begin` this also removes the lock file and the folders :meth:`claim`
+        created, when nothing else was put in them.
+        """
+        lock, self._lock = self._lock, None
+        if lock is None:
+            return
+        discard = not self._begun and bool(self._created)
+        lock.release(remove=discard)
+        if discard:
+            for folder in self._created:
+                try:
+                    folder.rmdir()
+                except OSError:
+                    break  # not empty (or gone): keep it and everything above it
+
+    def __enter__(self) -> SessionRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     @staticmethod
     def _set_aside(layout: StudyLayout, plan: SessionPlan) -> None:
@@ -158,18 +308,52 @@ class SessionRecorder:
         m = self.manifest
         where = self.manifest_path
         if m.get("format") != MANIFEST_FORMAT:
-            raise SessionError(f"{where}: not a motorlab session manifest")
+            raise SessionError(
+                f"{where}: expected a motorlab session manifest ({MANIFEST_FORMAT}), found "
+                f"format {m.get('format')!r}"
+            )
+        _check_shape(m, where)
         if m["protocol"]["sha256"] != self.protocol.sha256:
             raise SessionError(
                 f"{where}: recorded with another version of protocol '{m['protocol']['name']}' "
                 f"(sha256 {m['protocol']['sha256'][:12]}, this file {self.protocol.sha256[:12]}); "
                 "resume with the protocol file it was started with"
             )
-        if SessionPlan.from_dict(m["schedule"]) != self.plan:
+        try:
+            recorded = SessionPlan.from_dict(m["schedule"])
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise SessionError(
+                f"{where}: schedule: expected the schedule motorlab compiled, found a malformed "
+                f"one ({type(exc).__name__}: {exc})"
+            ) from None
+        if recorded != self.plan:
             raise SessionError(
                 f"{where}: the recorded schedule differs from this one (another --seed or "
                 "participant?); resume with the same options the session was started with"
             )
+
+    def _verify_trials(self) -> None:
+        """Every trial the manifest lists is there, with the SHA-256 it was recorded with."""
+        for i, entry in enumerate(self.manifest["trials"]):
+            name = entry["file"]
+            if parse_trial_name(name) is None:
+                raise SessionError(
+                    f"{self.manifest_path}: trials[{i}].file: expected a trial file name, "
+                    f"found {name!r}"
+                )
+            path = self.session_dir / name
+            if not path.is_file():
+                raise SessionError(
+                    f"{path}: recorded trial {entry['run']} is missing (session.json lists it "
+                    "with its SHA-256); restore the file before resuming"
+                )
+            digest = sha256_file(path)
+            if digest != entry["sha256"]:
+                raise SessionError(
+                    f"{path}: changed since it was recorded (SHA-256 expected "
+                    f"{entry['sha256'][:16]}..., found {digest[:16]}...); restore the original "
+                    "file before resuming"
+                )
 
     def _clean_temp_files(self) -> None:
         from motorlab.recording.atomic import is_temp_name
@@ -184,9 +368,13 @@ class SessionRecorder:
         run = len(self.manifest["trials"])
         while True:
             run += 1
-            found = [
-                p for p in self.session_dir.glob(f"*_run-{run:03d}_*.mcap") if p.name not in known
-            ]
+            found = sorted(
+                p
+                for p in self.session_dir.iterdir()
+                if (parsed := parse_trial_name(p.name)) is not None
+                and parsed[2] == run
+                and p.name not in known
+            )
             if not found:
                 return
             path = found[0]

@@ -26,6 +26,7 @@ import gc
 import math
 import multiprocessing as mp
 import os
+import signal
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -37,6 +38,7 @@ from motorlab.errors import DeviceError, SessionError
 from motorlab.session.constraint import YConstraint
 from motorlab.session.ring import SharedRing
 from motorlab.session.safety import SafetyGuard
+from motorlab.session.signals import StopSignals, ignoring_signals
 from motorlab.session.trial import TickLoop, TrialData, TrialSpec
 
 #: One row per tick for the display and the operator line (not the record: that is
@@ -62,7 +64,13 @@ RING_DTYPE = np.dtype(
 STOP_NONE = 0
 STOP_ABORT = 1
 STOP_PAUSE = 2
-STOP_REASONS = {STOP_ABORT: "operator abort", STOP_PAUSE: "operator pause"}
+STOP_INTERRUPT = 3
+#: Stop flag value -> (the trial's ``stop`` reason, the guard's abort reason).
+STOP_REASONS = {
+    STOP_ABORT: ("abort", "operator abort"),
+    STOP_PAUSE: ("pause", "operator pause"),
+    STOP_INTERRUPT: ("interrupted", "interrupted (SIGINT or SIGTERM)"),
+}
 
 #: Sleep until this long before a deadline, then spin (sleep overshoots by ~0.1 ms on Linux).
 SPIN_S = 0.001
@@ -84,7 +92,7 @@ class LoopResult:
         Samples, timing and events (aborted trials included).
     stop : str
         ``""`` for a complete trial, else why it stopped early: ``"abort"``, ``"pause"``,
-        ``"watchdog"``, ``"safety"``, ``"link_lost"``, ``"parent_gone"``.
+        ``"interrupted"``, ``"watchdog"``, ``"safety"``, ``"link_lost"``, ``"parent_gone"``.
     extra : dict
         Device information for the trial's metadata (udp counters, simulated truth).
     """
@@ -130,8 +138,8 @@ def run_paced_trial(
     ring : SharedRing, optional
         Receives one :data:`RING_DTYPE` row per tick.
     stop_flag : object with an integer ``value``, optional
-        :data:`STOP_ABORT` or :data:`STOP_PAUSE` stops the trial: the guard ramps the force to
-        zero, the loop runs until the ramp has reached zero, then ends.
+        :data:`STOP_ABORT`, :data:`STOP_PAUSE` or :data:`STOP_INTERRUPT` stops the trial: the
+        guard ramps the force to zero, the loop runs until the ramp has reached zero, then ends.
     parent_pid : int, optional
         Stop (as for an abort) when this process is no longer our parent.
     on_tick : callable, optional
@@ -185,8 +193,8 @@ def run_paced_trial(
             if not stop:
                 code = stop_flag.value if stop_flag is not None else STOP_NONE
                 if code:
-                    stop = "abort" if code == STOP_ABORT else "pause"
-                    guard.abort(STOP_REASONS.get(code, "operator abort"), t_s=t)
+                    stop, why = STOP_REASONS.get(code, STOP_REASONS[STOP_ABORT])
+                    guard.abort(why, t_s=t)
                 elif (
                     parent_pid is not None
                     and i % PARENT_CHECK_TICKS == 0
@@ -306,7 +314,14 @@ def raise_priority() -> str:
 
 
 def _loop_main(conn, config: LoopConfig, ring_name: str, stop_flag, parent_pid: int) -> None:
-    """Entry point of the loop process: open the device, then serve trials until told to stop."""
+    """Entry point of the loop process: open the device, then serve trials until told to stop.
+
+    SIGINT and SIGTERM are ignored here (they were already ignored when the process started):
+    the session process hears them and stops the trial through the stop flag, so every end of
+    a trial goes through the guard's ramp.
+    """
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
     ring = None
     device = None
     try:
@@ -362,9 +377,19 @@ class LoopProcess:
         Device and safety settings.
     ready_timeout_s : float
         How long to wait for the child to open its device, s.
+    signals : StopSignals, optional
+        Stop waiting for the device (raising :class:`~motorlab.session.signals.Interrupted`)
+        when a signal arrives.
     """
 
-    def __init__(self, config: LoopConfig, *, ready_timeout_s: float = 60.0) -> None:
+    def __init__(
+        self,
+        config: LoopConfig,
+        *,
+        ready_timeout_s: float = 60.0,
+        signals: StopSignals | None = None,
+    ) -> None:
+        self._signals = signals
         ctx = mp.get_context("spawn")
         capacity = config.ring_capacity or int(4 * config.rate_hz)
         self.ring = SharedRing.create(RING_DTYPE, capacity)
@@ -376,7 +401,8 @@ class LoopProcess:
             name="motorlab-loop",
             daemon=True,
         )
-        self.process.start()
+        with ignoring_signals():
+            self.process.start()
         child.close()
         self.busy = False
         self.info: dict = {}
@@ -393,6 +419,8 @@ class LoopProcess:
     def _wait(self, timeout_s: float):
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
+            if self._signals is not None:
+                self._signals.check()
             if self._conn.poll(0.05):
                 return self._conn.recv()
             if not self.process.is_alive():
@@ -453,7 +481,7 @@ class LoopProcess:
                 pass
             self.process.join(5.0)
             if self.process.is_alive():
-                self.process.terminate()
+                self.process.kill()  # it ignores SIGTERM
                 self.process.join(2.0)
         self._conn.close()
         self.ring.close()

@@ -9,6 +9,7 @@ the safety guard tick by tick, so the result is the same record either way.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,6 +19,8 @@ from motorlab.engine import Simulator, VirtualSystem, simulate
 from motorlab.recording.model import SAMPLE_DTYPE, Phase, empty_samples, empty_timing
 from motorlab.session.constraint import YConstraint
 from motorlab.session.safety import SafetyGuard
+
+_INF = math.inf
 
 
 @dataclass(frozen=True)
@@ -100,20 +103,29 @@ class TickLoop:
         self.events: list[dict] = []
         # A bridge device (udp) that has lost its link renders nothing; command and record zero.
         self._has_link = hasattr(device, "link_lost")
+        self._x1_finite = 0.0
+        self._v1_finite = 0.0
 
     def tick(self, i: int) -> tuple[float, float]:
         """Run tick ``i`` and return the commanded (fx, fy) in N."""
         t = i * self._dt
         hand: HandState = self.device.read(t)
         x1, v1 = hand.x_m, hand.v_m_s
+        # The guard trips on a non-finite hand (and the trial is dropped); the engine never
+        # sees it: it keeps the last finite input, or starts from the centre at rest.
+        if -_INF < x1 < _INF and -_INF < v1 < _INF:
+            ex1 = self._x1_finite = x1
+            ev1 = self._v1_finite = v1
+        else:
+            ex1, ev1 = self._x1_finite, self._v1_finite
         if i == self._switch:
             self.sim.set_system(self.spec.systems[1])
             self._system_code = 1
             self.events.append({"t_s": t, "type": "switch", "to": self.spec.system_names[1]})
         if i == 0:
-            x2, v2, a2, f = self.sim.reset(0.0, 0.0, x1, v1)
+            x2, v2, a2, f = self.sim.reset(0.0, 0.0, ex1, ev1)
         else:
-            x2, v2, a2, f = self.sim.step(x1, v1)
+            x2, v2, a2, f = self.sim.step(ex1, ev1)
         fy = self.constraint.force(hand.y_m, hand.vy_m_s)
         fx_cmd, fy_cmd = self.guard.apply(t, x1, v1, f, fy, y_m=hand.y_m, vy_m_s=hand.vy_m_s)
         if self._has_link and self.device.link_lost:

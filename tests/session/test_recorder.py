@@ -38,6 +38,8 @@ def _run(protocol, study, plan, *, stop_after=None, **kw):
                     on_trial=on_trial)  # fmt: skip
     except Stop:
         pass
+    finally:
+        recorder.close()
     return recorder
 
 
@@ -71,6 +73,7 @@ def test_a_file_linked_before_the_manifest_was_updated_is_adopted(tmp_path, prot
     temp = recorder.session_dir / ".sub-P02_ses-A_run-004_learning.mcap.abc.tmp"
     temp.write_bytes(b"partial")
     resumed = SessionRecorder.open(tmp_path, protocol, plan, device="x", resume=True)
+    resumed.close()
     entry = resumed.manifest["trials"][-1]
     assert entry["file"] == last["file"] and entry["sha256"] == last["sha256"]
     assert entry["adopted_after_crash"] is True
@@ -93,7 +96,7 @@ def test_resume_refuses_another_protocol_or_schedule(tmp_path, protocol):
 def test_force_sets_the_old_session_aside_instead_of_deleting_it(tmp_path, protocol):
     plan = compile_schedule(protocol, "P04", "A")
     _run(protocol, tmp_path, plan, stop_after=2)
-    SessionRecorder.open(tmp_path, protocol, plan, device="x", force=True)
+    SessionRecorder.open(tmp_path, protocol, plan, device="x", force=True).close()
     kept = list((tmp_path / "sub-P04" / ".replaced").glob("ses-A-*/*.mcap"))
     assert len(kept) == 2
     # the set-aside copy is not data of the study

@@ -1,0 +1,233 @@
+"""Ctrl-C and SIGTERM during a live session, sent to its whole process group as a terminal does.
+
+The session runs in its own process group (``start_new_session``); ``os.killpg`` delivers the
+signal to the session process and to its real-time loop process at once.  The force must ramp
+to zero through the guard (never a step), the manifest must say ``interrupted``, the exit code
+is 130 without a traceback, and ``--resume`` completes the session.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from motorlab.protocol import load_protocol
+from motorlab.recording import StudyLayout
+
+ROOT = Path(__file__).resolve().parents[2]
+TOKEN = "0x5eed5eed0badf00d"
+RAMP_S = 0.08  # the test protocol's ramp_down_s (the shipped protocol uses the default 0.05)
+
+# Not the shipped durations: 2.5 s learning trials, 1.6 s catch trials switching at 0.7 s, one
+# catch block (no wash-out), a slower ramp, and a lenient watchdog for a loaded test machine.
+PROTOCOL = """\
+format_version: 1
+name: interrupt-test
+seed: 5
+systems:
+  low: {m: 1.0, b: 2.4, k: 40, G: 0.272}
+  high: {m: 0.8, b: 2.4, k: 64, G: 0.32}
+  high-d: {m: 0.8, b: 3.6, k: 64, G: 0.32}
+defaults:
+  learning:
+    system: low
+    trials_first_day: 2
+    trials_later_days: 2
+    trial_duration_s: 2.5
+    criterion: {window: 2, required: 2, tolerance: 0.05}
+    extension_trials: 1
+    max_extensions: 0
+  catch:
+    blocks: 1
+    trial_duration_s: 1.6
+    switch_time_s: 0.7
+    washout: {trials: 1, duration_s: 0.9}
+  rates: {haptic_hz: 500, display_hz: 50}
+  safety: {ramp_down_s: %(ramp)s, watchdog_period_s: 0.25}
+  display: {width_px: 320, height_px: 200, pixels_per_m: 1500, block_width_px: 20,
+            block_height_px: 20, spring_rest_px: 70}
+seating_order: {mode: fixed, order: [A]}
+seatings:
+  - id: A
+    title: Damping
+    nominal: high
+    levels: [high, high-d]
+""" % {"ramp": RAMP_S}
+
+
+@pytest.fixture()
+def protocol_file(tmp_path) -> Path:
+    path = tmp_path / "interrupt.yaml"
+    path.write_text(PROTOCOL)
+    return path
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def environment() -> dict:
+    # The token travels in the environment, never on a command line (ps shows those).
+    return {**os.environ, "MOTORLAB_UDP_TOKEN": TOKEN, "SDL_VIDEODRIVER": "dummy"}
+
+
+def start_controller(port: int, log: Path) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "motorlab.devices.udp_peer", "--port", str(port), "--rate",
+         "500", "--quiet", "--force-log", str(log)],
+        env=environment(), cwd=ROOT,
+    )  # fmt: skip
+
+
+def start_session(protocol: Path, study: Path, device: str, out: Path, *extra: str):
+    return subprocess.Popen(
+        [sys.executable, "-m", "motorlab.cli.main", "run", str(protocol), "-p", "P01", "-s", "A",
+         "--device", device, "--data", str(study), "--headless", *extra],
+        env=environment(), cwd=ROOT, stdout=out.open("w"), stderr=subprocess.PIPE,
+        start_new_session=True,  # its own process group, as a terminal's foreground job
+    )  # fmt: skip
+
+
+def read_log(path: Path) -> np.ndarray:
+    """The controller's force log: t_s, fx_cmd_n, fy_cmd_n, fx_n, fy_n per device tick."""
+    if not path.exists():
+        return np.zeros((0, 5))
+    with path.open() as fh:
+        rows = [r for r in csv.reader(fh)][1:]
+    rows = [r for r in rows if len(r) == 5]  # a row being written has fewer cells
+    return np.array(rows, dtype=float).reshape(-1, 5)
+
+
+def wait_for_strong_force(log: Path, proc: subprocess.Popen, *, timeout_s: float = 60.0) -> None:
+    """Return once the first trial has run 1 s and the rendered force is near its running peak,
+    so that the ramp starts from a force worth ramping (the log is at most 0.1 s behind)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.stderr.read().decode()
+        rows = read_log(log)
+        on = np.flatnonzero(rows[:, 3] != 0.0) if rows.size else []
+        if len(on) and rows[-1, 0] - rows[on[0], 0] > 1.0:
+            recent = np.abs(rows[on[0] :, 3])
+            if recent[-1] >= 0.6 * recent.max() and recent[-1] > 0.3:
+                return
+        time.sleep(0.005)
+    raise AssertionError("the first trial never rendered a force")
+
+
+def ramp_of(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The last stretch of rendered force before it became zero for good: from the last peak of
+    |fx| (after which |fx| never rises) to the first zero.  Returns (t_s, fx_n)."""
+    fx = rows[:, 3]
+    nonzero = np.flatnonzero(fx != 0.0)
+    assert nonzero.size, "no force was ever rendered"
+    last = int(nonzero[-1])
+    assert np.all(fx[last + 1 :] == 0.0)
+    assert last + 1 < len(fx), "the force never reached zero"
+    start = last
+    while start > 0 and abs(fx[start - 1]) >= abs(fx[start]):
+        start -= 1
+    return rows[start : last + 2, 0], fx[start : last + 2]
+
+
+def test_sigint_to_the_process_group_ramps_the_force_and_resume_completes(tmp_path,
+                                                                          protocol_file):
+    port = free_port()
+    device = f"udp:127.0.0.1:{port}"
+    study = tmp_path / "study"
+    log = tmp_path / "force.csv"
+    controller = start_controller(port, log)
+    session = start_session(protocol_file, study, device, tmp_path / "out.txt")
+    try:
+        wait_for_strong_force(log, session)
+        os.killpg(session.pid, signal.SIGINT)  # the session and its loop process, at once
+        _, err = session.communicate(timeout=30)
+    finally:
+        if session.poll() is None:
+            os.killpg(session.pid, signal.SIGKILL)
+        controller.wait(timeout=10)  # it stops on the session's bye
+    err = err.decode()
+    assert session.returncode == 130, err
+    assert "Traceback" not in err
+    assert err.strip().splitlines() == [
+        "session interrupted by SIGINT: resume with the same command and --resume"
+    ]
+
+    # The controller's log: a linear ramp over ramp_down_s to exactly zero, not a step.
+    t, fx = ramp_of(read_log(log))
+    f0 = abs(fx[0])
+    assert f0 > 0.2, f"the ramp starts from {f0:.3f} N: the signal came too late in the swing"
+    duration = t[-1] - t[0]
+    assert 0.7 * RAMP_S <= duration <= 1.6 * RAMP_S + 0.01, duration
+    inner = np.abs(fx[1:-1])
+    assert len(np.unique(inner)) >= RAMP_S * 500 / 2  # about one value per host tick
+    assert np.all(np.diff(np.abs(fx)) <= 0.0) and fx[-1] == 0.0
+    line = f0 * (1.0 - (t - t[0]) / duration)  # the straight line from the start to zero
+    assert np.max(np.abs(np.abs(fx) - line)) < 0.15 * f0
+
+    manifest = json.loads((study / "sub-P01" / "ses-A" / "session.json").read_text())
+    assert manifest["status"] == "interrupted"
+    events = manifest["events"]
+    assert {"type": "interrupted", "signal": "SIGINT"}.items() <= events[-1].items()
+    dropped = [e for e in events if e["type"] == "trial_dropped"]
+    # (a loaded machine may have dropped an earlier attempt of run 1 for a link loss)
+    assert (dropped[-1]["run"], dropped[-1]["reason"]) == (1, "interrupted")
+    assert manifest["trials"] == []
+
+    # --resume, with the controller started again, completes the session.
+    controller = start_controller(port, tmp_path / "force2.csv")
+    try:
+        again = start_session(protocol_file, study, device, tmp_path / "out2.txt", "--resume")
+        _, err = again.communicate(timeout=120)
+    finally:
+        controller.wait(timeout=10)
+    assert again.returncode == 0, err.decode()
+    manifest = json.loads((study / "sub-P01" / "ses-A" / "session.json").read_text())
+    assert manifest["status"] == "complete"
+    runs = [t["run"] for t in manifest["trials"]]
+    assert runs == [1, 2, 3, 4]  # 2 learning + 1 catch block of 2 levels
+    assert len(list(StudyLayout(study).iter_trial_files())) == 4
+
+
+def test_sigterm_mid_trial_with_a_simulated_participant(tmp_path, protocol_file):
+    study = tmp_path / "study"
+    session = start_session(protocol_file, study, "sim:adaptive", tmp_path / "out.txt")
+    manifest_path = study / "sub-P01" / "ses-A" / "session.json"
+    try:
+        deadline = time.monotonic() + 60
+        while not manifest_path.exists():  # the session is written once the loop is up
+            assert time.monotonic() < deadline and session.poll() is None
+            time.sleep(0.01)
+        time.sleep(1.0)  # into the first 2.5 s trial
+        os.killpg(session.pid, signal.SIGTERM)
+        _, err = session.communicate(timeout=30)
+    finally:
+        if session.poll() is None:
+            os.killpg(session.pid, signal.SIGKILL)
+    err = err.decode()
+    assert session.returncode == 130 and "Traceback" not in err, err
+    manifest = json.loads(manifest_path.read_text())
+    assert manifest["status"] == "interrupted"
+    dropped = [e for e in manifest["events"] if e["type"] == "trial_dropped"]
+    assert [d["reason"] for d in dropped] == ["interrupted"]
+    # the guard's own record of the trip (the trial's closing "abort" event has no reason)
+    trips = [e for e in dropped[0]["events"] if e["type"] == "abort" and "reason" in e]
+    assert [e["reason"] for e in trips] == [
+        "interrupted (SIGINT or SIGTERM)"
+    ]
+    resumed = start_session(protocol_file, study, "sim:adaptive", tmp_path / "o2.txt", "--resume")
+    _, err = resumed.communicate(timeout=120)
+    assert resumed.returncode == 0, err.decode()
+    assert json.loads(manifest_path.read_text())["status"] == "complete"
+    assert load_protocol(protocol_file).seating("A").settings.safety.ramp_down_s == RAMP_S
