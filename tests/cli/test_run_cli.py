@@ -3,16 +3,19 @@
 from __future__ import annotations
 
 import json
+import os
+import signal
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 from _cli import motorlab
 
 from motorlab.protocol import load_protocol, seating_order
-from motorlab.recording import StudyLayout, read_trial
+from motorlab.recording import StudyLayout, read_participants, read_trial
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "protocols" / "erdogan2014-resonance.yaml"
@@ -88,3 +91,143 @@ def test_udp_session_with_the_reference_peer_over_loopback(tmp_path):
     assert 0.03 < np.max(np.abs(record.samples["x1_m"])) < 0.08
     assert record.metadata["device_stats"]["accepted"] > 500
     assert np.median(record.timing["period_s"][1:]) > 0
+
+
+# -- a start that fails leaves nothing behind ---------------------------------------------------
+
+
+def run_short(study, device, *extra, env=None, participant="P05"):
+    return motorlab("run", SHORT, "-p", participant, "-s", "A", "--device", device, "--data",
+                    study, "--blocks", "1", *extra, env=env)  # fmt: skip
+
+
+def assert_nothing_left(study: Path) -> None:
+    # no session folder, no manifest, no participants.tsv row: not even the study folder
+    assert not study.exists(), sorted(p.name for p in study.rglob("*"))
+
+
+def test_failed_starts_leave_nothing_and_the_corrected_retry_works(tmp_path):
+    study = tmp_path / "study"
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "MOTORLAB_UDP_TOKEN": "0x1234"}
+    failures = {
+        # mistyped device, with and without --fast: a device problem, with the near name
+        ("sim:adaptiv", "--headless"): "did you mean 'sim:adaptive'?",
+        ("sim:adaptiv", "--fast", "--headless"): "did you mean 'sim:adaptive'?",
+        ("udp:127.0.0.1:70000", "--headless"): "expected a port from 1 to 65535",
+        # no controller answering
+        (f"udp:127.0.0.1:{free_port()}", "--headless", "--connect-timeout", "0.5"):
+            "expected an answer to its hello",
+    }  # fmt: skip
+    for (device, *extra), message in failures.items():
+        out = run_short(study, device, *extra, env=env)
+        assert out.returncode == 2, out.stderr
+        assert len(out.stderr.strip().splitlines()) == 1 and message in out.stderr, out.stderr
+        assert "--fast" not in out.stderr
+        assert_nothing_left(study)
+    retry = run_short(study, "sim:adaptive", "--fast", "--headless", env=env)
+    assert retry.returncode == 0, retry.stderr
+    assert read_participants(study / "participants.tsv").keys() == {"P05"}
+
+
+def test_the_mouse_without_a_display_fails_at_once(tmp_path):
+    study = tmp_path / "study"
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER")}  # fmt: skip
+    started = time.monotonic()
+    out = run_short(study, "mouse", env=env)
+    assert time.monotonic() - started < 20  # a start-up, not a session waiting for SPACE
+    assert out.returncode == 2
+    assert out.stderr.strip().splitlines() == [
+        "error: device 'mouse': the participant's window needs a display, found none (DISPLAY "
+        "and WAYLAND_DISPLAY are unset); run it from the lab PC's desktop, or headless (no window)"
+    ]
+    assert_nothing_left(study)
+
+
+# -- resume verifies the recorded trials; one session, one process ----------------------------
+
+
+def complete_session(study: Path) -> tuple[Path, dict]:
+    out = run_short(study, "sim:phenomenological", "--fast", "--headless")
+    assert out.returncode == 0, out.stderr
+    session = study / "sub-P05" / "ses-A"
+    return session, json.loads((session / "session.json").read_text())
+
+
+def reopen(session: Path, manifest: dict) -> None:
+    """Make the complete session look interrupted (resumable with trials still to check)."""
+    (session / "session.json").write_text(json.dumps({**manifest, "status": "in_progress"}))
+
+
+def test_resume_stops_on_a_missing_or_changed_trial_file(tmp_path):
+    study = tmp_path / "study"
+    session, manifest = complete_session(study)
+    second = session / manifest["trials"][1]["file"]
+    kept = second.read_bytes()
+    second.unlink()
+    reopen(session, manifest)
+    out = run_short(study, "sim:phenomenological", "--fast", "--headless", "--resume")
+    assert out.returncode == 2
+    assert out.stderr.strip().splitlines() == [
+        f"error: {second}: recorded trial 2 is missing (session.json lists it with its "
+        "SHA-256); restore the file before resuming"
+    ]
+    assert json.loads((session / "session.json").read_text())["status"] == "in_progress"
+
+    second.write_bytes(kept[:-1] + bytes([kept[-1] ^ 1]))  # one bit changed
+    out = run_short(study, "sim:phenomenological", "--fast", "--headless", "--resume")
+    assert out.returncode == 2 and str(second) in out.stderr and "changed since" in out.stderr
+    assert json.loads((session / "session.json").read_text())["status"] == "in_progress"
+
+    second.write_bytes(kept)  # restored: the resume goes through
+    out = run_short(study, "sim:phenomenological", "--fast", "--headless", "--resume")
+    assert out.returncode == 0, out.stderr
+    assert json.loads((session / "session.json").read_text())["status"] == "complete"
+
+
+def test_a_manifest_of_the_wrong_shape_is_one_line(tmp_path):
+    study = tmp_path / "study"
+    session, manifest = complete_session(study)
+    wrong = {
+        "protocol": ({**manifest, "protocol": "short"}, "protocol: expected an object"),
+        "trials": ({**manifest, "trials": {"1": "x"}}, "trials: expected a list"),
+        "entry": ({**manifest, "trials": [{"run": 1}]}, "trials[0].kind: expected a string"),
+        "schedule": ({**manifest, "schedule": {"seating": "A"}}, "schedule: expected the"),
+        "format": ({"format": 3}, "expected a motorlab session manifest"),
+    }
+    for name, (content, message) in wrong.items():
+        (session / "session.json").write_text(json.dumps(content))
+        out = run_short(study, "sim:phenomenological", "--fast", "--headless", "--resume")
+        assert out.returncode == 2, (name, out.stderr)
+        assert len(out.stderr.strip().splitlines()) == 1 and message in out.stderr, out.stderr
+
+
+def test_a_second_run_or_resume_of_a_session_in_use_exits_at_once(tmp_path):
+    study = tmp_path / "study"
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "MOTORLAB_UDP_TOKEN": "0x1234"}
+    # The first run waits for a controller that is not there: it holds the session meanwhile.
+    first = subprocess.Popen(
+        [sys.executable, "-m", "motorlab.cli.main", "run", str(SHORT), "-p", "P05", "-s", "A",
+         "--device", f"udp:127.0.0.1:{free_port()}", "--data", str(study), "--headless",
+         "--connect-timeout", "60"],
+        env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    lock = study / "sub-P05" / "ses-A" / ".session.lock"
+    try:
+        deadline = time.monotonic() + 60
+        while not (lock.exists() and lock.read_text().strip()):
+            assert time.monotonic() < deadline and first.poll() is None
+            time.sleep(0.02)
+        for extra in ((), ("--resume",), ("--force",)):
+            started = time.monotonic()
+            out = run_short(study, "sim:adaptive", "--fast", "--headless", *extra, env=env)
+            assert time.monotonic() - started < 20
+            assert out.returncode == 2
+            assert f"is being recorded by process {first.pid}" in out.stderr, out.stderr
+        assert not (study / "sub-P05" / "ses-A" / "session.json").exists()
+        assert not (study / "sub-P05" / ".replaced").exists()
+    finally:
+        first.send_signal(signal.SIGINT)  # Ctrl-C while it waits: exit 130, nothing written
+        _, err = first.communicate(timeout=30)
+    assert first.returncode == 130, err.decode()
+    assert_nothing_left(study)
