@@ -27,10 +27,14 @@ def simulate(
     jobs: int | None = typer.Option(
         None, "--jobs", "-j", help="Worker processes (default: one per core)."
     ),
+    resume: bool = typer.Option(
+        False, "--resume", help="Complete an interrupted simulation (complete sessions are kept)."
+    ),
 ) -> None:
     """Simulate every session of the protocol for N participants, writing a real study folder."""
     import time
 
+    from motorlab.session.signals import Interrupted
     from motorlab.session.simulate import simulate_study
 
     model_params = None
@@ -40,29 +44,36 @@ def simulate(
         model_params = load_model_params(params, model)
 
     started = time.perf_counter()
-    with progress_bar() as update:
+    try:
+        with progress_bar() as update:
 
-        def progress(result, done, total):
-            update("simulating sessions", done, total)
+            def progress(result, done, total):
+                update("simulating sessions", done, total)
 
-        results = simulate_study(
-            protocol,
-            out,
-            participants=participants,
-            seatings=seating or None,
-            model=model,
-            seed=seed,
-            blocks=blocks,
-            jobs=jobs,
-            params=model_params,
-            progress=progress,
-        )
+            results = simulate_study(
+                protocol,
+                out,
+                participants=participants,
+                seatings=seating or None,
+                model=model,
+                seed=seed,
+                blocks=blocks,
+                jobs=jobs,
+                params=model_params,
+                resume=resume,
+                progress=progress,
+            )
+    except Interrupted as exc:
+        typer.echo(f"simulate {exc}; finish with the same command and --resume", err=True)
+        raise typer.Exit(130) from None
     wall = time.perf_counter() - started
     trials = sum(r.trials for r in results)
     simulated = sum(r.simulated_s for r in results)
+    kept = sum(r.status == "skipped" for r in results)
     typer.echo(
-        f"wrote {len(results)} sessions, {trials} trials ({simulated / 60:.1f} min of data) to "
-        f"{out} in {wall:.1f} s ({simulated / max(wall, 1e-9):.0f}x real time)"
+        f"wrote {len(results) - kept} sessions, {trials} trials ({simulated / 60:.1f} min of "
+        f"data) to {out} in {wall:.1f} s ({simulated / max(wall, 1e-9):.0f}x real time)"
+        + (f"; {kept} sessions already complete were kept" if kept else "")
     )
     if model == "phenomenological":
         typer.echo(f"truth: {Path(out) / 'truth.csv'}")

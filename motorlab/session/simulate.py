@@ -3,6 +3,12 @@
 Produces exactly the files a real study would (one MCAP per trial, manifests,
 ``participants.tsv``), plus ``truth.csv`` for the phenomenological participant: the true L0,
 Linf and tau of every trial, which the analysis must recover.
+
+Ctrl-C or SIGTERM stops a simulation between trials: the worker processes ignore both signals
+and are told through a shared event; every session they had started is left ``interrupted``
+(its finished trials kept), ``participants.tsv`` lists every participant with a session on disk,
+and :class:`~motorlab.session.signals.Interrupted` is raised.  ``resume=True`` then completes
+the sessions that are not complete and leaves complete ones untouched.
 """
 
 from __future__ import annotations
@@ -11,6 +17,7 @@ import csv
 import io
 import math
 import os
+import signal
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -18,6 +25,7 @@ from pathlib import Path
 
 from motorlab.devices.registry import open_device
 from motorlab.errors import SessionError
+from motorlab.recording import read_manifest
 from motorlab.protocol import Protocol, compile_schedule, load_protocol, seating_order
 from motorlab.recording import StudyLayout, update_participant
 from motorlab.recording.atomic import replace_file_atomic
@@ -25,6 +33,7 @@ from motorlab.session.constraint import YConstraint
 from motorlab.session.machine import SessionMachine
 from motorlab.session.recorder import SessionRecorder, utc_now
 from motorlab.session.safety import SafetyGuard
+from motorlab.session.signals import Interrupted, StopSignals, ignoring_signals
 from motorlab.session.trial import run_trial
 
 MODELS = {"phenomenological": "sim:phenomenological", "adaptive": "sim:adaptive"}
@@ -33,6 +42,10 @@ TRUTH_COLUMNS = ("participant", "seating", "run", "kind", "system", "l0_hz", "li
 
 @dataclass(frozen=True)
 class SessionResult:
+    """One simulated session: ``status`` is ``complete``, ``interrupted`` (resumable) or
+    ``skipped`` (already complete on disk, left untouched by a resume); ``trials``, ``ticks``
+    and ``truth`` count this run's trials only."""
+
     participant: str
     seating: str
     trials: int
@@ -40,6 +53,33 @@ class SessionResult:
     simulated_s: float
     truth: tuple[dict, ...]
     criterion: dict
+    status: str = "complete"
+
+
+#: Set in each worker process by :func:`_init_worker`: the parent's "stop now" event.
+_STOP = None
+
+
+def _init_worker(stop, *, worker: bool = False) -> None:
+    global _STOP
+    _STOP = stop
+    if worker:  # only the parent decides how to stop (started with both ignored, too)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+
+
+def _init_pool_worker(stop) -> None:
+    _init_worker(stop, worker=True)
+
+
+class _SignalsStop:
+    """The in-process stand-in for the shared event (jobs=1)."""
+
+    def __init__(self, signals: StopSignals) -> None:
+        self.signals = signals
+
+    def is_set(self) -> bool:
+        return self.signals.received is not None
 
 
 def run_session(
@@ -84,8 +124,11 @@ def participant_ids(n: int) -> list[str]:
     return [f"P{i:0{width}d}" for i in range(1, n + 1)]
 
 
-def _simulate_session(args: tuple) -> SessionResult:
-    protocol_path, study, participant, seating, model, seed, blocks, method, params = args
+def _simulate_session(args: tuple) -> SessionResult | None:
+    """Run (or resume) one session; None when a stop was asked for before it began."""
+    protocol_path, study, participant, seating, model, seed, blocks, method, params, resume = args
+    if _STOP is not None and _STOP.is_set():
+        return None
     protocol = load_protocol(protocol_path)
     plan = compile_schedule(protocol, participant, seating, seed=seed, blocks=blocks)
     device_name = MODELS[model]
@@ -98,14 +141,17 @@ def _simulate_session(args: tuple) -> SessionResult:
             learning.trials_first_day + (plan.day - 2) * learning.trials_later_days
         )
     recorder = SessionRecorder.open(
-        study, protocol, plan, device=device_name, method=method, register_participant=False
-    )
+        study, protocol, plan, device=device_name, method=method, resume=resume,
+        register_participant=False,
+    )  # fmt: skip
     truth: list[dict] = []
+    trials = 0
     ticks = 0
     simulated = 0.0
 
     def collect(machine, data):
-        nonlocal ticks, simulated
+        nonlocal trials, ticks, simulated
+        trials += 1
         ticks += len(data.samples)
         simulated += len(data.samples) / machine.rate_hz
         t = getattr(device, "truth", None)
@@ -114,19 +160,26 @@ def _simulate_session(args: tuple) -> SessionResult:
             truth.append(
                 {**t.as_row(), "run": spec.run, "kind": spec.kind, "system": spec.systems[-1]}
             )
+        if _STOP is not None and _STOP.is_set():
+            raise Interrupted("interrupted")
 
-    machine = run_session(
-        protocol, recorder, device, device_name=device_name, method=method, on_trial=collect
-    )
-    device.close()
+    status = "complete"
+    with recorder:
+        try:
+            machine = run_session(
+                protocol, recorder, device, device_name=device_name, method=method,
+                on_trial=collect,
+            )  # fmt: skip
+            criterion = machine.criterion_outcome
+        except Interrupted:
+            status = "interrupted"
+            criterion = recorder.manifest.get("criterion") or {}
+            recorder.note({"type": "interrupted"})
+            recorder.finish(criterion, status="interrupted")
+        finally:
+            device.close()
     return SessionResult(
-        participant,
-        seating,
-        len(machine.completed),
-        ticks,
-        simulated,
-        tuple(truth),
-        machine.criterion_outcome,
+        participant, seating, trials, ticks, simulated, tuple(truth), criterion, status
     )
 
 
@@ -142,6 +195,7 @@ def simulate_study(
     method: str = "exact",
     jobs: int | None = None,
     params=None,
+    resume: bool = False,
     progress: Callable[[SessionResult, int, int], None] | None = None,
 ) -> list[SessionResult]:
     """Simulate every session of ``participants`` simulated participants into study ``out``.
@@ -167,16 +221,25 @@ def simulate_study(
     params
         Parameters of the simulated participant model (``PhenomenologicalParams`` or
         ``AdaptiveParams``); the model's defaults otherwise.
+    resume
+        Complete a simulation that was interrupted: sessions already complete are skipped
+        (their files untouched), the others are resumed or started.  Without it, an existing
+        session is an error.
 
     Returns
     -------
     list of SessionResult
         One per session, in (participant, seating order) order.
+
+    Raises
+    ------
+    Interrupted
+        SIGINT or SIGTERM arrived; the message says how many sessions are complete.
     """
     if model not in MODELS:
-        raise SessionError(f"--model: expected phenomenological or adaptive, found {model!r}")
+        raise SessionError(f"model: expected phenomenological or adaptive, found {model!r}")
     if participants < 1:
-        raise SessionError(f"--participants: expected at least 1, found {participants}")
+        raise SessionError(f"participants: expected at least 1, found {participants}")
     protocol = load_protocol(protocol_path)
     wanted = list(seatings) if seatings else list(protocol.seating_ids)
     for s in wanted:
@@ -184,59 +247,111 @@ def simulate_study(
     study = Path(out)
     layout = StudyLayout(study)
     tasks = []
+    skipped: dict[int, SessionResult] = {}
     for pid in participant_ids(participants):
         order = [s for s in seating_order(protocol, pid) if s in wanted]
         for seating in order:
             manifest = layout.manifest_path(pid, seating)
             if manifest.exists():
-                raise SessionError(
-                    f"{manifest.parent}: already exists; simulate into a new folder (existing "
-                    "data is never overwritten)"
-                )
+                if not resume:
+                    raise SessionError(
+                        f"{manifest.parent}: already exists; simulate into a new folder "
+                        "(existing data is never overwritten) or resume the simulation"
+                    )
+                status = read_manifest(manifest).get("status")
+                if status == "complete":
+                    skipped[len(tasks)] = SessionResult(pid, seating, 0, 0, 0.0, (), {}, "skipped")
             tasks.append(
-                (str(protocol_path), str(study), pid, seating, model, seed, blocks, method, params)
-            )
+                (str(protocol_path), str(study), pid, seating, model, seed, blocks, method, params,
+                 resume)
+            )  # fmt: skip
     study.mkdir(parents=True, exist_ok=True)
+    truth_path = study / "truth.csv"
+    truth = _read_truth(truth_path) if resume and model == "phenomenological" else {}
+    todo = [t for i, t in enumerate(tasks) if i not in skipped]
     results: list[SessionResult] = []
     jobs = max(1, jobs or os.cpu_count() or 1)
-    if jobs == 1 or len(tasks) == 1:
-        mapped = map(_simulate_session, tasks)
-    else:
-        pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)))
-        mapped = pool.map(_simulate_session, tasks)
-    try:
-        for result in mapped:
-            results.append(result)
-            plan = compile_schedule(
-                protocol, result.participant, result.seating, seed=seed, blocks=blocks
+    pool = None
+    with StopSignals() as signals:
+        if jobs == 1 or len(todo) <= 1:
+            _init_worker(_SignalsStop(signals))
+            mapped = map(_simulate_session, todo)
+        else:
+            import multiprocessing as mp
+
+            ctx = mp.get_context()
+            stop = ctx.Event()
+            signals.on_signal(stop.set)
+            with ignoring_signals():  # the workers leave signals to this process
+                pool = ProcessPoolExecutor(
+                    max_workers=min(jobs, len(todo)), mp_context=ctx,
+                    initializer=_init_pool_worker, initargs=(stop,),
+                )  # fmt: skip
+                mapped = pool.map(_simulate_session, todo)
+        try:
+            ran = iter(mapped)
+            for i, task in enumerate(tasks):
+                result = skipped.get(i) or next(ran)
+                if result is None:  # stopped before it began: nothing of it on disk
+                    continue
+                results.append(result)
+                _register(layout, protocol, result, seed=seed, blocks=blocks, model=model)
+                if model == "phenomenological" and result.status != "skipped":
+                    for row in result.truth:
+                        truth[(row["participant"], row["seating"], int(row["run"]))] = row
+                    write_truth(truth_path, _ordered_truth(truth, tasks))
+                if progress is not None:
+                    progress(result, len(results), len(tasks))
+        finally:
+            _init_worker(None)
+            if pool is not None:
+                pool.shutdown(cancel_futures=True)
+        if signals.received is not None:
+            done = sum(r.status in ("complete", "skipped") for r in results)
+            raise Interrupted(
+                f"interrupted by {signals.received}: {done} of {len(tasks)} sessions complete"
             )
-            update_participant(
-                layout.participants_path,
-                result.participant,
-                {
-                    "seating_order": " ".join(plan.seating_order),
-                    "order_mode": plan.order_mode,
-                    "device": MODELS[model],
-                },
-            )
-            if model == "phenomenological":
-                write_truth(study / "truth.csv", results)
-            if progress is not None:
-                progress(result, len(results), len(tasks))
-    finally:
-        if jobs > 1 and len(tasks) > 1:
-            pool.shutdown(cancel_futures=True)
     return results
 
 
-def write_truth(path: Path, results: Sequence[SessionResult]) -> None:
+def _register(layout: StudyLayout, protocol: Protocol, result: SessionResult, **kw) -> None:
+    """The participant's participants.tsv row, once a session of theirs is on disk."""
+    plan = compile_schedule(
+        protocol, result.participant, result.seating, seed=kw["seed"], blocks=kw["blocks"]
+    )
+    update_participant(
+        layout.participants_path,
+        result.participant,
+        {
+            "seating_order": " ".join(plan.seating_order),
+            "order_mode": plan.order_mode,
+            "device": MODELS[kw["model"]],
+        },
+    )
+
+
+def _read_truth(path: Path) -> dict[tuple, dict]:
+    """The rows of an existing truth.csv, by (participant, seating, run)."""
+    if not path.exists():
+        return {}
+    with path.open(encoding="utf-8", newline="") as fh:
+        return {(r["participant"], r["seating"], int(r["run"])): r for r in csv.DictReader(fh)}
+
+
+def _ordered_truth(truth: dict[tuple, dict], tasks: list[tuple]) -> list[dict]:
+    rank = {(t[2], t[3]): i for i, t in enumerate(tasks)}
+    return [
+        truth[k] for k in sorted(truth, key=lambda k: (rank.get(k[:2], len(rank)), k[:2], k[2]))
+    ]
+
+
+def write_truth(path: Path, rows: Sequence[dict]) -> None:
     """``truth.csv``: one row per simulated trial (replaced atomically as sessions finish)."""
     buf = io.StringIO()
     writer = csv.DictWriter(
         buf, fieldnames=TRUTH_COLUMNS, extrasaction="ignore", lineterminator="\n"
     )
     writer.writeheader()
-    for result in results:
-        for row in result.truth:
-            writer.writerow(row)
+    for row in rows:
+        writer.writerow(row)
     replace_file_atomic(path, buf.getvalue().encode("utf-8"))
