@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import subprocess
 import sys
 import textwrap
@@ -163,3 +164,35 @@ def test_trial_write_into_existing_study_keeps_other_files(tmp_path):
     write_trial(b, read_trial_like())
     assert [f.run for f in layout.iter_trial_files()] == [1, 2]
     assert read_trial(a).n_ticks == 1
+
+
+def test_exclusive_lock_names_its_holder_and_dies_with_it(tmp_path):
+    from motorlab.recording.atomic import ExclusiveLock, LockedError
+
+    path = tmp_path / ".session.lock"
+    code = textwrap.dedent(
+        f"""
+        import sys
+        from motorlab.recording.atomic import ExclusiveLock
+        lock = ExclusiveLock.acquire({str(path)!r})
+        print("held", flush=True)
+        sys.stdin.readline()
+        """
+    )
+    holder = subprocess.Popen(
+        [sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(LockedError, match=f"in use by process {holder.pid}") as info:
+            ExclusiveLock.acquire(path)
+        assert info.value.holder_pid == holder.pid
+    finally:
+        holder.kill()  # however the holder ends, the kernel releases its lock
+        holder.wait()
+    with ExclusiveLock.acquire(path) as lock:
+        assert lock.held and path.read_text() == f"{os.getpid()}\n"
+    assert not lock.held and path.exists()  # the file stays: removing it would race
+    lock = ExclusiveLock.acquire(path)
+    lock.release(remove=True)
+    assert not path.exists()

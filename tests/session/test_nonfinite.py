@@ -18,7 +18,7 @@ import pytest
 
 import motorlab.devices.registry as registry
 from motorlab.devices.base import HandState
-from motorlab.protocol import compile_schedule, load_protocol
+from motorlab.protocol import compile_schedule, load_protocol, loads_protocol
 from motorlab.session.constraint import YConstraint
 from motorlab.session.live import LiveOptions, run_live_session
 from motorlab.session.machine import SessionMachine
@@ -88,21 +88,24 @@ def test_the_trial_after_a_nonfinite_sample_starts_from_a_finite_state(value):
 
 def test_a_session_pauses_after_a_nonfinite_sample_and_completes(tmp_path, monkeypatch):
     pytest.importorskip("pygame")
+    # short.yaml with a lenient watchdog: this in-process loop also draws, on a loaded machine
+    text = SHORT.read_text().replace(
+        "  rates: {", "  safety: {watchdog_period_s: 0.5}\n  rates: {"
+    )
+    protocol = loads_protocol(text, filename="short-lenient.yaml")
     device = BrokenEncoder(bad_from=500, bad_reads=36)
     # The in-process loop (the mouse's path) with this device in the mouse's place.
     monkeypatch.setattr(registry, "open_device", lambda *a, **k: device)
-    plan = compile_schedule(PROTOCOL, "P01", "A", blocks=1)
-    recorder = SessionRecorder.open(tmp_path, PROTOCOL, plan, device="mouse")
+    plan = compile_schedule(protocol, "P01", "A", blocks=1)
+    recorder = SessionRecorder.open(tmp_path, protocol, plan, device="mouse")
     out = io.StringIO()
     options = LiveOptions(device="mouse", headless=True, attended=False)
     with recorder:
-        outcome = run_live_session(PROTOCOL, recorder, options, out=out)
+        outcome = run_live_session(protocol, recorder, options, out=out)
     assert outcome.status == "complete"
     manifest = json.loads(recorder.manifest_path.read_text())
     assert manifest["status"] == "complete"
     dropped = [e for e in manifest["events"] if e["type"] == "trial_dropped"]
-    # (the in-process loop on a loaded machine may also miss a deadline: a watchdog drop)
-    dropped = [d for d in dropped if d["reason"] != "watchdog"]
     assert [(d["run"], d["reason"]) for d in dropped] == [(1, "safety"), (1, "safety")]
     assert dropped[0]["events"][0]["reason"] == "nonfinite state"
     assert [t["run"] for t in manifest["trials"]] == [1, 2, 3, 4]
