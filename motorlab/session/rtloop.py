@@ -9,9 +9,14 @@ the display, the keys, the operator line and the disk; the two talk through
 - a :class:`~motorlab.session.ring.SharedRing` that the loop fills with one :data:`RING_DTYPE`
   row per tick (the display and the operator line read it; a slow reader never blocks the
   loop: rows it cannot take are counted as lost);
-- a shared integer, the *stop flag*: the main process sets it to :data:`STOP_ABORT` or
-  :data:`STOP_PAUSE` and the loop trips the safety guard on its next tick, so the force ramps
-  to zero within ``ramp_down_s`` (<= 100 ms), then ends the trial as aborted.
+- a shared integer, the *stop flag*: the main process sets it to :data:`STOP_ABORT`,
+  :data:`STOP_PAUSE` or :data:`STOP_INTERRUPT` and the loop trips the safety guard on its next
+  tick, so the force ramps to zero within ``ramp_down_s`` (<= 100 ms), then ends the trial as
+  aborted.
+
+The loop process is started with SIGINT and SIGTERM ignored and keeps them ignored: a terminal's
+Ctrl-C reaches the whole process group, and it is the main process that answers it, through the
+stop flag (see :mod:`motorlab.session.signals`).
 
 :func:`run_paced_trial` is the loop itself; it also runs in-process (the mouse device must live
 with the window, and the tests drive it directly).  Per tick it sleeps until about 1 ms before
