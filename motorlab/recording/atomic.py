@@ -246,7 +246,9 @@ class ExclusiveLock:
             try:
                 fd = os.open(path, flags, 0o666)
             except OSError as exc:
-                raise RecordingError(f"{path}: cannot open the lock ({exc.strerror or exc})") from exc
+                raise RecordingError(
+                    f"{path}: cannot open the lock ({exc.strerror or exc})"
+                ) from exc
             if fcntl is None:  # pragma: no cover
                 return cls(path, fd)
             try:

@@ -120,25 +120,12 @@ class SessionRecorder:
 
     @classmethod
     def open(
-        cls,
-        study: str | Path,
-        protocol: Protocol,
-        plan: SessionPlan,
-        *,
-        device: str,
-        method: str = "exact",
-        resume: bool = False,
-        force: bool = False,
-        extra: dict | None = None,
-        register_participant: bool = True,
-        clock=utc_now,
+        cls, study: str | Path, protocol: Protocol, plan: SessionPlan, **options
     ) -> SessionRecorder:
-        """Create the session folder, or resume / replace an existing one (:meth:`claim`, then
-        :meth:`begin`).  The session stays locked until :meth:`close` or the process ends."""
-        recorder = cls.claim(
-            study, protocol, plan, device=device, method=method, resume=resume, force=force,
-            extra=extra, register_participant=register_participant, clock=clock,
-        )  # fmt: skip
+        """Create the session folder, or resume / replace an existing one: :meth:`claim` (same
+        parameters), then :meth:`begin`.  The session stays locked until :meth:`close` or the
+        end of the process."""
+        recorder = cls.claim(study, protocol, plan, **options)
         try:
             recorder.begin()
         except BaseException:
