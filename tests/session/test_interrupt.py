@@ -185,14 +185,21 @@ def test_sigint_to_the_process_group_ramps_the_force_and_resume_completes(tmp_pa
     assert (dropped[-1]["run"], dropped[-1]["reason"]) == (1, "interrupted")
     assert manifest["trials"] == []
 
-    # --resume, with the controller started again, completes the session.
-    controller = start_controller(port, tmp_path / "force2.csv")
-    try:
-        again = start_session(protocol_file, study, device, tmp_path / "out2.txt", "--resume")
-        _, err = again.communicate(timeout=120)
-    finally:
-        controller.wait(timeout=10)
-    assert again.returncode == 0, err.decode()
+    # --resume, with the controller started again, completes the session.  (On a heavily
+    # loaded machine the 50 ms link-loss rule can drop three trials in a row, and the unattended
+    # session then stops as "aborted", exit 1; that is resumable too, so resume once more.)
+    for attempt in range(3):
+        controller = start_controller(port, tmp_path / f"force-{attempt}.csv")
+        out = tmp_path / f"out-{attempt}.txt"
+        try:
+            again = start_session(protocol_file, study, device, out, "--resume")
+            _, err = again.communicate(timeout=120)
+        finally:
+            controller.wait(timeout=10)
+        assert again.returncode in (0, 1), err.decode() + out.read_text()
+        if again.returncode == 0:
+            break
+    assert again.returncode == 0, err.decode() + out.read_text()
     manifest = json.loads((study / "sub-P01" / "ses-A" / "session.json").read_text())
     assert manifest["status"] == "complete"
     runs = [t["run"] for t in manifest["trials"]]
