@@ -334,18 +334,17 @@ class LiveSession:
                 display_hz=self.display_hz,
                 signals=signals,
             )
-            if self.options.fast:
+            if self.options.fast or self.options.device == "mouse":
+                # Simulated participants back to back, or the mouse, which lives with the
+                # window: the device is opened in this process.
                 from motorlab.devices.registry import open_device
 
                 device = open_device(
                     self.options.device,
                     participant=self.recorder.plan.participant,
                     seed=self.options.seed,
+                    display=self.settings.display,
                 )
-            elif self.options.device == "mouse":
-                from motorlab.devices.registry import open_device
-
-                device = open_device("mouse", participant="", display=self.settings.display)
             else:
                 loop = LoopProcess(
                     LoopConfig(

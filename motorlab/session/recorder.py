@@ -4,8 +4,12 @@ The manifest (``session.json``) is written before the first trial with the full 
 replaced atomically after each completed trial with that trial's file name and SHA-256.  A
 crash therefore loses at most the trial in progress; :meth:`SessionRecorder.open` with
 ``resume=True`` picks the session up where it stopped, checking that the protocol and the
-schedule are the same, and adopting a trial whose file was linked into place just before the
-crash (its manifest entry is rebuilt from the file's own metadata).
+schedule are the same and that every recorded trial file is there with its SHA-256, and
+adopting a trial whose file was linked into place just before the crash (its manifest entry is
+rebuilt from the file's own metadata).
+
+A session is locked (``flock`` on ``.session.lock`` in its folder) from :meth:`claim` to
+:meth:`close` or the end of the process, so two processes never record the same session.
 """
 
 from __future__ import annotations
@@ -21,8 +25,8 @@ from motorlab.errors import DataExistsError, SessionError
 from motorlab.protocol import Protocol, SessionPlan
 from motorlab.recording import (
     StudyLayout,
-    parse_trial_name,
     TrialRecord,
+    parse_trial_name,
     read_manifest,
     read_trial,
     sha256_file,
@@ -63,6 +67,7 @@ def _lock_session(session_dir: Path, plan: SessionPlan) -> ExclusiveLock:
 _MANIFEST_SHAPE = {"protocol": dict, "schedule": dict, "trials": list, "events": list}
 _PROTOCOL_SHAPE = {"name": str, "sha256": str}
 _TRIAL_SHAPE = {"run": int, "kind": str, "file": str, "sha256": str, "systems": list}
+_JSON_NAMES = {dict: "an object", list: "a list", str: "a string", int: "an integer"}
 
 
 def _check_shape(manifest: dict, where: Path) -> None:
@@ -86,9 +91,6 @@ def _check_shape(manifest: dict, where: Path) -> None:
     check(manifest["protocol"], _PROTOCOL_SHAPE, "protocol.")
     for i, trial in enumerate(manifest["trials"]):
         check(trial, _TRIAL_SHAPE, f"trials[{i}].")
-
-
-_JSON_NAMES = {dict: "an object", list: "a list", str: "a string", int: "an integer"}
 
 
 class SessionRecorder:
@@ -171,11 +173,7 @@ class SessionRecorder:
             raise SessionError("resume and force exclude each other")
         layout = StudyLayout(Path(study))
         session_dir = layout.session_dir(plan.participant, plan.seating)
-        created = [
-            d
-            for d in (session_dir, session_dir.parent, layout.root)
-            if not d.exists()
-        ]
+        created = [d for d in (session_dir, session_dir.parent, layout.root) if not d.exists()]
         lock = _lock_session(session_dir, plan)
         recorder = cls(layout, protocol, plan, {}, clock=clock)
         recorder._lock = lock
@@ -205,6 +203,7 @@ class SessionRecorder:
             self._set_aside(layout, plan)
             self._lock = _lock_session(session_dir, plan)
             old.release()
+            self._created.insert(0, session_dir)  # the new one goes again if the start fails
             exists = False
         if exists:
             if not manifest_path.exists():
