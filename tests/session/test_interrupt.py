@@ -110,12 +110,14 @@ def read_log(path: Path) -> np.ndarray:
     return np.array(rows, dtype=float).reshape(-1, 5)
 
 
-def wait_for_strong_force(log: Path, proc: subprocess.Popen, *, timeout_s: float = 60.0) -> None:
+def wait_for_strong_force(
+    log: Path, proc: subprocess.Popen, out: Path, *, timeout_s: float = 60.0
+) -> None:
     """Return once the first trial has run 1 s and the rendered force is near its running peak,
     so that the ramp starts from a force worth ramping (the log is at most 0.1 s behind)."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        assert proc.poll() is None, proc.stderr.read().decode()
+        assert proc.poll() is None, proc.stderr.read().decode() + out.read_text()
         rows = read_log(log)
         on = np.flatnonzero(rows[:, 3] != 0.0) if rows.size else []
         if len(on) and rows[-1, 0] - rows[on[0], 0] > 1.0:
@@ -150,7 +152,7 @@ def test_sigint_to_the_process_group_ramps_the_force_and_resume_completes(tmp_pa
     controller = start_controller(port, log)
     session = start_session(protocol_file, study, device, tmp_path / "out.txt")
     try:
-        wait_for_strong_force(log, session)
+        wait_for_strong_force(log, session, tmp_path / "out.txt")
         os.killpg(session.pid, signal.SIGINT)  # the session and its loop process, at once
         _, err = session.communicate(timeout=30)
     finally:
