@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _hands import ScriptedHand
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -38,31 +39,18 @@ def first_spec() -> TrialSpec:
     return SessionMachine(PROTOCOL, plan).next_trial()
 
 
-class NoisyHand:
+class NoisyHand(ScriptedHand):
     """A fuzzed hand: random positions and velocities, sometimes huge, drawn per tick."""
 
     name = "fuzz"
-    realtime = False
 
     def __init__(self, rng: np.random.Generator, scale_m: float) -> None:
         self.rng = rng
         self.scale_m = scale_m
 
-    def start_trial(self, info) -> None:
-        pass
-
     def read(self, t_s: float) -> HandState:
         x, v, y, vy = (self.scale_m * self.rng.standard_normal(4)).tolist()
         return HandState(x, 50.0 * v, y, 50.0 * vy)
-
-    def write(self, fx: float, fy: float = 0.0) -> None:
-        pass
-
-    def end_trial(self) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])

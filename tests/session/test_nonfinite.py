@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _hands import ScriptedHand
 
 import motorlab.devices.registry as registry
 from motorlab.devices.base import HandState
@@ -32,20 +33,16 @@ PROTOCOL = load_protocol(SHORT)
 SETTINGS = PROTOCOL.seating("A").settings
 
 
-class BrokenEncoder:
+class BrokenEncoder(ScriptedHand):
     """A 1 Hz, 4 cm hand whose reading turns non-finite at ``bad_from`` (counted in reads over
     the whole session) and stays so for ``bad_reads`` reads: a bridge holding its last value."""
 
     name = "broken"
-    realtime = False
 
     def __init__(self, *, bad_from: int, bad_reads: int, value: float = math.nan) -> None:
         self.bad = range(bad_from, bad_from + bad_reads)
         self.value = value
         self.reads = 0
-
-    def start_trial(self, info) -> None:
-        pass
 
     def read(self, t_s: float) -> HandState:
         self.reads += 1
@@ -53,15 +50,6 @@ class BrokenEncoder:
             return HandState(self.value, 0.0, 0.0, 0.0)
         w = 2 * math.pi
         return HandState(0.04 * math.sin(w * t_s), 0.04 * w * math.cos(w * t_s), 0.0, 0.0)
-
-    def write(self, fx: float, fy: float = 0.0) -> None:
-        pass
-
-    def end_trial(self) -> None:
-        pass
-
-    def close(self) -> None:
-        pass
 
 
 @pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
