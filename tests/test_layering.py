@@ -26,7 +26,7 @@ ALLOWED = {
     "report": {"engine", "protocol", "analysis"},
     "export": {"protocol", "recording"},
 }
-SHARED = {"errors", "__init__", "_version", "_util"}
+SHARED = {"errors", "limits", "__init__", "_version", "_util"}
 
 
 def _imports(path: Path) -> list[tuple[str, int]]:

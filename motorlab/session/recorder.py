@@ -350,17 +350,13 @@ class SessionRecorder:
 
     def _adopt_orphans(self) -> None:
         """Register trial files that were written just before a crash but not in the manifest."""
+        from motorlab.recording.layout import run_files
+
         known = {t["file"] for t in self.manifest["trials"]}
         run = len(self.manifest["trials"])
         while True:
             run += 1
-            found = sorted(
-                p
-                for p in self.session_dir.iterdir()
-                if (parsed := parse_trial_name(p.name)) is not None
-                and parsed[2] == run
-                and p.name not in known
-            )
+            found = [p for p in run_files(self.session_dir, run) if p.name not in known]
             if not found:
                 return
             path = found[0]
