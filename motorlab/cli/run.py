@@ -59,6 +59,7 @@ def run(
     from motorlab.protocol import compile_schedule, load_protocol
     from motorlab.session.live import LiveOptions, check_options, run_live_session
     from motorlab.session.recorder import SessionRecorder
+    from motorlab.session.signals import Interrupted
 
     if resume and force:
         raise UsageError("--resume and --force exclude each other; choose one")
@@ -92,7 +93,9 @@ def run(
         options = dataclasses.replace(options, token=token_value)
     proto = load_protocol(protocol)
     plan = compile_schedule(proto, participant, seating, seed=seed, blocks=blocks)
-    recorder = SessionRecorder.open(data, proto, plan, device=device, resume=resume, force=force)
+    # Claimed (locked and checked) now, written once the device answers: a failed start
+    # leaves nothing behind, and the lock lasts until this process ends.
+    recorder = SessionRecorder.claim(data, proto, plan, device=device, resume=resume, force=force)
     if udp:
         # Never the token itself: the controller reads it from the same place.
         _, port = parse_udp(device)
@@ -104,7 +107,12 @@ def run(
             made = "a fresh " if token_source == "new file" else ""
             typer.echo(f"udp token in {made}token file {token_file}; start the controller with: "
                        f"{peer} --token-file {token_file}")  # fmt: skip
-    outcome = run_live_session(proto, recorder, options)
+    try:
+        with recorder:
+            outcome = run_live_session(proto, recorder, options)
+    except Interrupted as exc:
+        typer.echo(f"session {exc}: resume with the same command and --resume", err=True)
+        raise typer.Exit(130) from None
     if outcome.status != "complete":
         typer.echo(f"session {outcome.status}: resume with the same command and --resume", err=True)
         raise typer.Exit(1)

@@ -9,9 +9,14 @@ the display, the keys, the operator line and the disk; the two talk through
 - a :class:`~motorlab.session.ring.SharedRing` that the loop fills with one :data:`RING_DTYPE`
   row per tick (the display and the operator line read it; a slow reader never blocks the
   loop: rows it cannot take are counted as lost);
-- a shared integer, the *stop flag*: the main process sets it to :data:`STOP_ABORT` or
-  :data:`STOP_PAUSE` and the loop trips the safety guard on its next tick, so the force ramps
-  to zero within ``ramp_down_s`` (<= 100 ms), then ends the trial as aborted.
+- a shared integer, the *stop flag*: the main process sets it to :data:`STOP_ABORT`,
+  :data:`STOP_PAUSE` or :data:`STOP_INTERRUPT` and the loop trips the safety guard on its next
+  tick, so the force ramps to zero within ``ramp_down_s`` (<= 100 ms), then ends the trial as
+  aborted.
+
+The loop process is started with SIGINT and SIGTERM ignored and keeps them ignored: a terminal's
+Ctrl-C reaches the whole process group, and it is the main process that answers it, through the
+stop flag (see :mod:`motorlab.session.signals`).
 
 :func:`run_paced_trial` is the loop itself; it also runs in-process (the mouse device must live
 with the window, and the tests drive it directly).  Per tick it sleeps until about 1 ms before
@@ -26,6 +31,7 @@ import gc
 import math
 import multiprocessing as mp
 import os
+import signal
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -37,6 +43,7 @@ from motorlab.errors import DeviceError, SessionError
 from motorlab.session.constraint import YConstraint
 from motorlab.session.ring import SharedRing
 from motorlab.session.safety import SafetyGuard
+from motorlab.session.signals import StopSignals, ignoring_signals
 from motorlab.session.trial import TickLoop, TrialData, TrialSpec
 
 #: One row per tick for the display, the operator line and the LSL outlets (not the record:
@@ -68,7 +75,13 @@ RING_DTYPE = np.dtype(
 STOP_NONE = 0
 STOP_ABORT = 1
 STOP_PAUSE = 2
-STOP_REASONS = {STOP_ABORT: "operator abort", STOP_PAUSE: "operator pause"}
+STOP_INTERRUPT = 3
+#: Stop flag value -> (the trial's ``stop`` reason, the guard's abort reason).
+STOP_REASONS = {
+    STOP_ABORT: ("abort", "operator abort"),
+    STOP_PAUSE: ("pause", "operator pause"),
+    STOP_INTERRUPT: ("interrupted", "interrupted (SIGINT or SIGTERM)"),
+}
 
 #: Sleep until this long before a deadline, then spin (sleep overshoots by ~0.1 ms on Linux).
 SPIN_S = 0.001
@@ -90,7 +103,7 @@ class LoopResult:
         Samples, timing and events (aborted trials included).
     stop : str
         ``""`` for a complete trial, else why it stopped early: ``"abort"``, ``"pause"``,
-        ``"watchdog"``, ``"safety"``, ``"link_lost"``, ``"parent_gone"``.
+        ``"interrupted"``, ``"watchdog"``, ``"safety"``, ``"link_lost"``, ``"parent_gone"``.
     extra : dict
         Device information for the trial's metadata (udp counters, simulated truth).
     """
@@ -136,8 +149,8 @@ def run_paced_trial(
     ring : SharedRing, optional
         Receives one :data:`RING_DTYPE` row per tick.
     stop_flag : object with an integer ``value``, optional
-        :data:`STOP_ABORT` or :data:`STOP_PAUSE` stops the trial: the guard ramps the force to
-        zero, the loop runs until the ramp has reached zero, then ends.
+        :data:`STOP_ABORT`, :data:`STOP_PAUSE` or :data:`STOP_INTERRUPT` stops the trial: the
+        guard ramps the force to zero, the loop runs until the ramp has reached zero, then ends.
     parent_pid : int, optional
         Stop (as for an abort) when this process is no longer our parent.
     on_tick : callable, optional
@@ -191,8 +204,8 @@ def run_paced_trial(
             if not stop:
                 code = stop_flag.value if stop_flag is not None else STOP_NONE
                 if code:
-                    stop = "abort" if code == STOP_ABORT else "pause"
-                    guard.abort(STOP_REASONS.get(code, "operator abort"), t_s=t)
+                    stop, why = STOP_REASONS.get(code, STOP_REASONS[STOP_ABORT])
+                    guard.abort(why, t_s=t)
                 elif (
                     parent_pid is not None
                     and i % PARENT_CHECK_TICKS == 0
@@ -313,7 +326,14 @@ def raise_priority() -> str:
 
 
 def _loop_main(conn, config: LoopConfig, ring_name: str, stop_flag, parent_pid: int) -> None:
-    """Entry point of the loop process: open the device, then serve trials until told to stop."""
+    """Entry point of the loop process: open the device, then serve trials until told to stop.
+
+    SIGINT and SIGTERM are ignored here (they were already ignored when the process started):
+    the session process hears them and stops the trial through the stop flag, so every end of
+    a trial goes through the guard's ramp.
+    """
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
     ring = None
     device = None
     try:
@@ -369,9 +389,19 @@ class LoopProcess:
         Device and safety settings.
     ready_timeout_s : float
         How long to wait for the child to open its device, s.
+    signals : StopSignals, optional
+        Stop waiting for the device (raising :class:`~motorlab.session.signals.Interrupted`)
+        when a signal arrives.
     """
 
-    def __init__(self, config: LoopConfig, *, ready_timeout_s: float = 60.0) -> None:
+    def __init__(
+        self,
+        config: LoopConfig,
+        *,
+        ready_timeout_s: float = 60.0,
+        signals: StopSignals | None = None,
+    ) -> None:
+        self._signals = signals
         ctx = mp.get_context("spawn")
         capacity = config.ring_capacity or int(4 * config.rate_hz)
         self.ring = SharedRing.create(RING_DTYPE, capacity)
@@ -383,7 +413,8 @@ class LoopProcess:
             name="motorlab-loop",
             daemon=True,
         )
-        self.process.start()
+        with ignoring_signals():
+            self.process.start()
         child.close()
         self.busy = False
         self.info: dict = {}
@@ -400,6 +431,8 @@ class LoopProcess:
     def _wait(self, timeout_s: float):
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
+            if self._signals is not None:
+                self._signals.check()
             if self._conn.poll(0.05):
                 return self._conn.recv()
             if not self.process.is_alive():
@@ -460,7 +493,7 @@ class LoopProcess:
                 pass
             self.process.join(5.0)
             if self.process.is_alive():
-                self.process.terminate()
+                self.process.kill()  # it ignores SIGTERM
                 self.process.join(2.0)
         self._conn.close()
         self.ring.close()
