@@ -42,6 +42,7 @@ from motorlab.export.common import (
     scan_study,
     tsv_cell,
 )
+from motorlab.recording.layout import format_run
 from motorlab.recording import PHASES, SAMPLE_DTYPE, read_participants, read_trial
 
 #: The BIDS version the dataset declares (the motion datatype arrived in 1.9).
@@ -137,13 +138,13 @@ def bids_label(value: str) -> str:
 def motion_stem(participant: str, seating: str, task: str, kind: str, run: int) -> str:
     """The entities of one trial's motion files, without the suffix."""
     return (
-        f"sub-{participant}_ses-{seating}_task-{task}_tracksys-{TRACKSYS}_acq-{kind}_run-{run:03d}"
+        f"sub-{participant}_ses-{seating}_task-{task}_tracksys-{TRACKSYS}_acq-{kind}_run-{format_run(run)}"
     )
 
 
 def events_stem(participant: str, seating: str, task: str, kind: str, run: int) -> str:
     """The entities of one trial's events file (no ``tracksys-``: events belong to the run)."""
-    return f"sub-{participant}_ses-{seating}_task-{task}_acq-{kind}_run-{run:03d}"
+    return f"sub-{participant}_ses-{seating}_task-{task}_acq-{kind}_run-{format_run(run)}"
 
 
 def protocol_file(task: str, sha256: str) -> str:

@@ -39,6 +39,7 @@ from motorlab.export.common import (
     problem_text,
     scan_study,
 )
+from motorlab.recording.layout import format_run
 from motorlab.recording import SAMPLE_DTYPE, TIMING_DTYPE
 
 #: Columns of ``trials.csv``, in order.
@@ -75,7 +76,7 @@ def trial_csv_name(source: TrialSource) -> str:
     """Where a trial's CSV goes, relative to the export folder."""
     return (
         f"sub-{source.participant}/ses-{source.seating}/"
-        f"sub-{source.participant}_ses-{source.seating}_run-{source.run:03d}_{source.kind}.csv"
+        f"sub-{source.participant}_ses-{source.seating}_run-{format_run(source.run)}_{source.kind}.csv"
     )
 
 
@@ -211,7 +212,7 @@ def to_matlab(value: Any) -> Any:
 
 def trial_struct_name(source: TrialSource) -> str:
     """The MATLAB variable of one trial in its session's file: ``run<nnn>_<kind>``."""
-    return f"run{source.run:03d}_{source.kind}"
+    return f"run{format_run(source.run)}_{source.kind}"
 
 
 def session_mat_name(participant: str, seating: str) -> str:

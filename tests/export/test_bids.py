@@ -41,7 +41,7 @@ def _stem(f, task):
 def _motion_path(bids, f, task):
     return (
         bids / f"sub-{f.participant}" / f"ses-{f.seating}" / "motion"
-        / f"{_stem(f, task)}_tracksys-haptic_acq-{f.kind}_run-{f.run:03d}"
+        / f"{_stem(f, task)}_tracksys-haptic_acq-{f.kind}_run-{f.run:04d}"
     )  # fmt: skip
 
 
@@ -72,7 +72,7 @@ def test_every_trial_is_a_run_with_motion_channels_sidecar_and_events(bids, tria
             assert "CatchSystem" not in sidecar
         events = pd.read_csv(
             bids / f"sub-{f.participant}" / f"ses-{f.seating}" / "motion"
-            / f"{_stem(f, task)}_acq-{f.kind}_run-{f.run:03d}_events.tsv",
+            / f"{_stem(f, task)}_acq-{f.kind}_run-{f.run:04d}_events.tsv",
             sep="\t", keep_default_na=False,
         )  # fmt: skip
         assert list(events["trial_type"]) == [e["type"] for e in record.events]

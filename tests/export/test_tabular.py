@@ -57,7 +57,7 @@ def test_mat_gives_back_every_sample_exactly(study, trials, tmp_path):
     loaded = {name: loadmat(out / name, squeeze_me=False) for name in files}
     for f, record in trials:
         mat = loaded[f"sub-{f.participant}_ses-{f.seating}.mat"]
-        struct = mat[f"run{f.run:03d}_{f.kind}"][0, 0]
+        struct = mat[f"run{f.run:04d}_{f.kind}"][0, 0]
         samples = struct["samples"][0, 0]
         for name in SAMPLE_DTYPE.names:
             column = samples[name]
