@@ -8,19 +8,20 @@ so f starts at L0 at the catch and approaches Linf at the rate tau (1/s; larger 
 1/tau is the time constant). The source prints ``F = L0 - (L0 - Linf) exp(-tau t)``, which
 starts at Linf and ends at L0: the two letters are swapped there, and the text around it (L0
 "the starting frequency", Linf "the steady state") says which is meant. L0 is not fitted: it
-is the mean of the averaged ridge over 8-10 s, as in the source.
+is the mean of the averaged ridge over the 2 s before the catch (8-10 s in the source).
 
 Only tau enters the model nonlinearly. For a fixed tau the best Linf is a linear least-squares
 solution in closed form, so the fit is a 1-D profile over tau: a log-spaced grid over the
-allowed range, a parabola through the best grid point and its neighbours, and a bounded Brent
-polish. That never needs a starting guess and cannot wander off, and the same profile is
-evaluated for a thousand bootstrap samples at once as one matrix product.
+allowed range, a parabola through the best grid point and its neighbours, and successive
+local parabolas to polish it. That never needs a starting guess and cannot wander off, and
+:func:`fit_adaptation_rows` evaluates it for many curves (a thousand bootstrap resamples, or
+every cell of a simulated study) as one matrix product; :func:`fit_adaptation` is it on one
+curve.
 """
 
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -32,21 +33,25 @@ from motorlab.errors import AnalysisError
 __all__ = [
     "BOOTSTRAP_COLUMNS",
     "AdaptationFit",
+    "AdaptationFits",
     "adaptation_curve",
     "average_repetitions",
+    "average_stacked",
     "bootstrap_fit_ci",
     "bootstrap_fits",
     "fit_adaptation",
+    "fit_adaptation_rows",
     "stack_repetitions",
 ]
 
 _TAU_BOUNDS = (0.01, 50.0)
 _GRID_SIZE = 400
+_POLISH_ROUNDS = 10
 BOOTSTRAP_COLUMNS = ("l0_hz", "linf_hz", "tau_per_s", "time_constant_s", "converged")
 
 
 def adaptation_curve(
-    t_s: ArrayLike, *, l0_hz: float, linf_hz: float, tau_per_s: float, t_catch_s: float = 10.0
+    t_s: ArrayLike, *, l0_hz: float, linf_hz: float, tau_per_s: float, t_catch_s: float
 ) -> NDArray[np.float64]:
     """The adaptation model: ``l0_hz`` before the catch, then an exponential approach to ``linf_hz``.
 
@@ -103,10 +108,6 @@ class AdaptationFit:
     converged: bool
 
 
-def _nan_fit(l0: float = math.nan, n: int = 0) -> AdaptationFit:
-    return AdaptationFit(l0, math.nan, math.nan, math.nan, math.nan, n, False)
-
-
 def _tau_grid(tau_bounds: tuple[float, float], size: int = _GRID_SIZE) -> NDArray[np.float64]:
     lo, hi = (float(v) for v in tau_bounds)
     if not (0 < lo < hi and math.isfinite(hi)):
@@ -114,21 +115,33 @@ def _tau_grid(tau_bounds: tuple[float, float], size: int = _GRID_SIZE) -> NDArra
     return np.geomspace(lo, hi, size)
 
 
-def _profile(
-    dt: NDArray[np.float64], g: NDArray[np.float64], taus: NDArray[np.float64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """RSS over the tau grid for rows of ``g = f - L0`` at times ``dt`` after the catch.
+@dataclass(frozen=True)
+class AdaptationFits:
+    """Fits of many curves at once (:func:`fit_adaptation_rows`): arrays of shape (curves,).
 
-    With u = 1 - exp(-tau dt) the model is g = a u, a = Linf - L0, so the best a is
-    (g.u)/(u.u) and the residual sum of squares is g.g - (g.u)^2 / (u.u).
-    Returns (rss (rows, taus), gu, uu).
+    The attributes are those of :class:`AdaptationFit`, one entry per curve; :meth:`row`
+    gives one curve's fit.
     """
-    u = -np.expm1(-np.outer(taus, dt))
-    uu = np.einsum("ij,ij->i", u, u)
-    gu = g @ u.T
-    gg = np.einsum("ij,ij->i", g, g)
-    rss = np.maximum(gg[:, None] - gu**2 / uu[None, :], 0.0)
-    return rss, gu, uu
+
+    l0_hz: NDArray[np.float64]
+    linf_hz: NDArray[np.float64]
+    tau_per_s: NDArray[np.float64]
+    time_constant_s: NDArray[np.float64]
+    rmse_hz: NDArray[np.float64]
+    n_points: NDArray[np.int64]
+    converged: NDArray[np.bool_]
+
+    def row(self, i: int) -> AdaptationFit:
+        """The fit of curve ``i`` as an :class:`AdaptationFit`."""
+        return AdaptationFit(
+            float(self.l0_hz[i]),
+            float(self.linf_hz[i]),
+            float(self.tau_per_s[i]),
+            float(self.time_constant_s[i]),
+            float(self.rmse_hz[i]),
+            int(self.n_points[i]),
+            bool(self.converged[i]),
+        )
 
 
 def _refine(
@@ -150,28 +163,31 @@ def _refine(
     return tau, interior
 
 
-def _polish(
-    dt: NDArray[np.float64],
-    g: NDArray[np.float64],
-    tau: NDArray[np.float64],
-    step: float,
-    rounds: int = 2,
-) -> NDArray[np.float64]:
-    """Per-row parabolic refinement of tau on ever finer local log-spaced triplets."""
-    gg = np.einsum("ij,ij->i", g, g)
+def _rss(dt, g, w, gg, tau):
+    """Residual sum of squares of rows of ``g`` (weights ``w``) at taus (rows, k)."""
+    u = -np.expm1(-tau[:, :, None] * dt[None, None, :])  # (rows, k, p)
+    gu = np.einsum("rkp,rp->rk", u, g)
+    uu = np.einsum("rkp,rkp,rp->rk", u, u, w)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return gg[:, None] - gu**2 / uu
+
+
+def _polish(dt, g, w, gg, tau, step, rounds: int = _POLISH_ROUNDS):
+    """Per-row successive parabolas through (log tau - h, log tau, log tau + h), h shrinking.
+
+    Starting at the grid step and dividing by 6, ten rounds end at 3e-10 of the step: the
+    minimum of the profile to rounding, as a bounded Brent search would find it.
+    """
     log_tau = np.log(tau)
-    h = step / 4.0
+    h = step
+    offsets = np.array([-1.0, 0.0, 1.0])
     for _ in range(rounds):
-        trial = np.exp(log_tau[:, None] + np.array([-h, 0.0, h])[None, :])  # (rows, 3)
-        u = -np.expm1(-trial[:, :, None] * dt[None, None, :])  # (rows, 3, p)
-        gu = np.einsum("rkp,rp->rk", u, g)
-        uu = np.einsum("rkp,rkp->rk", u, u)
-        rss = gg[:, None] - gu**2 / uu
-        denom = rss[:, 0] - 2.0 * rss[:, 1] + rss[:, 2]
+        r3 = _rss(dt, g, w, gg, np.exp(log_tau[:, None] + h * offsets[None, :]))
+        denom = r3[:, 0] - 2.0 * r3[:, 1] + r3[:, 2]
         with np.errstate(divide="ignore", invalid="ignore"):
-            shift = np.where(denom > 0, 0.5 * (rss[:, 0] - rss[:, 2]) / denom, 0.0)
+            shift = np.where(denom > 0, 0.5 * (r3[:, 0] - r3[:, 2]) / denom, 0.0)
         log_tau = log_tau + np.clip(np.nan_to_num(shift), -1.0, 1.0) * h
-        h /= 8.0
+        h /= 6.0
     return np.exp(log_tau)
 
 
@@ -187,22 +203,120 @@ def _windows(
             f"l0_window_s: expected (start, end) with start < end, found {l0_window_s!r}"
         )
     in_l0 = (t >= start) & (t < end)
-    in_fit = t >= t_catch_s
+    in_fit = t >= float(t_catch_s)
     if fit_end_s is not None:
         in_fit &= t <= float(fit_end_s)
     return in_l0, in_fit
+
+
+def fit_adaptation_rows(
+    t_s: ArrayLike,
+    f_hz: ArrayLike,
+    *,
+    t_catch_s: float,
+    l0_window_s: tuple[float, float],
+    fit_end_s: float | None = None,
+    tau_bounds: tuple[float, float] = _TAU_BOUNDS,
+) -> AdaptationFits:
+    """Fit the exponential adaptation to every row of ``f_hz`` at once.
+
+    For every row: L0 is the mean of its finite points in ``l0_window_s``; then, over its
+    finite points from ``t_catch_s`` on, the residual sum of squares of the best Linf is
+    profiled over a log grid of 400 taus (one matrix product for all rows), the grid minimum
+    refined by a parabola and polished by successive local parabolas in log tau.
+
+    Parameters
+    ----------
+    t_s : array_like, shape (m,)
+        Times in s, from the start of the trial; common to all rows.
+    f_hz : array_like, shape (curves, m)
+        Frequencies in Hz (NaN points are left out of that row's fit).
+    t_catch_s : float, keyword-only
+        Catch time in s (the protocol's ``catch.switch_time_s``); the fit uses
+        ``t_s >= t_catch_s``.
+    l0_window_s : (float, float)
+        L0 is the mean of the finite ``f_hz`` with ``start <= t_s < end``
+        (:class:`~motorlab.analysis.settings.SeatingSettings`: the 2 s before the catch).
+    fit_end_s : float, optional
+        Last time used in the fit (default: the end of the ridge).
+    tau_bounds : (float, float)
+        Allowed range of tau in 1/s (default 0.01-50).
+
+    Returns
+    -------
+    AdaptationFits
+        Rows with no finite L0 or fewer than 3 finite points after the catch are NaN but for
+        ``l0_hz`` and ``n_points``, with ``converged`` False; so is ``converged`` where tau
+        ends on a bound (values kept).
+
+    Raises
+    ------
+    AnalysisError
+        Only for malformed input: shapes that do not match, an empty or reversed window.
+    """
+    t = np.asarray(t_s, dtype=float)
+    f = np.asarray(f_hz, dtype=float)
+    if t.ndim != 1 or f.ndim != 2 or f.shape[1] != t.size:
+        raise AnalysisError(
+            f"f_hz: expected shape (curves, {t.size}) to match 1-D t_s, found {f.shape}"
+        )
+    taus = _tau_grid(tau_bounds)
+    in_l0, in_fit = _windows(t, t_catch_s, l0_window_s, fit_end_s)
+    ok = np.isfinite(f) & np.isfinite(t)[None, :]
+    rows = f.shape[0]
+    l0_ok = ok[:, in_l0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        l0 = np.where(l0_ok, f[:, in_l0], 0.0).sum(axis=1) / l0_ok.sum(axis=1)
+    use = ok[:, in_fit]
+    n = use.sum(axis=1)
+    dt = t[in_fit] - float(t_catch_s)
+    out = {k: np.full(rows, np.nan) for k in ("linf", "tau", "rmse")}
+    conv = np.zeros(rows, dtype=bool)
+    todo = np.isfinite(l0) & (n >= 3)
+    if todo.any():
+        w = use[todo].astype(float)
+        g = np.where(use[todo], f[todo][:, in_fit] - l0[todo, None], 0.0)
+        gg = np.einsum("rp,rp->r", g, g)
+        u = -np.expm1(-np.outer(taus, dt))  # (taus, p)
+        gu = g @ u.T
+        if w.all():  # the usual case: no gaps, one u.u for every row
+            uu = np.einsum("tp,tp->t", u, u)[None, :]
+        else:
+            uu = w @ (u * u).T
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rss = np.maximum(gg[:, None] - gu**2 / uu, 0.0)
+        tau, interior = _refine(rss, taus)
+        step = math.log(taus[1] / taus[0])
+        if interior.any():
+            tau[interior] = _polish(dt, g[interior], w[interior], gg[interior], tau[interior], step)
+        ub = -np.expm1(-np.outer(tau, dt))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            a = np.einsum("rp,rp->r", g, ub) / np.einsum("rp,rp,rp->r", ub, ub, w)
+            resid = (g - a[:, None] * ub) * w
+            rmse = np.sqrt(np.einsum("rp,rp->r", resid, resid) / n[todo])
+        linf = l0[todo] + a
+        good = np.isfinite(linf) & np.isfinite(tau)
+        out["linf"][todo] = np.where(good, linf, np.nan)
+        out["tau"][todo] = np.where(good, tau, np.nan)
+        out["rmse"][todo] = np.where(good, rmse, np.nan)
+        conv[todo] = interior & good
+    with np.errstate(divide="ignore"):
+        tc = 1.0 / out["tau"]
+    return AdaptationFits(l0, out["linf"], out["tau"], tc, out["rmse"], n.astype(np.int64), conv)
 
 
 def fit_adaptation(
     t_s: ArrayLike,
     f_hz: ArrayLike,
     *,
-    t_catch_s: float = 10.0,
-    l0_window_s: tuple[float, float] = (8.0, 10.0),
+    t_catch_s: float,
+    l0_window_s: tuple[float, float],
     fit_end_s: float | None = None,
     tau_bounds: tuple[float, float] = _TAU_BOUNDS,
 ) -> AdaptationFit:
     """Fit the exponential adaptation to a (usually averaged) frequency ridge.
+
+    This is :func:`fit_adaptation_rows` on one row.
 
     Parameters
     ----------
@@ -211,9 +325,10 @@ def fit_adaptation(
     f_hz : array_like, shape (n,)
         Frequency in Hz at those times; NaN points are ignored.
     t_catch_s : float, keyword-only
-        Catch time in s (10 s in the source); the fit uses ``t_s >= t_catch_s``.
+        Catch time in s (the protocol's); the fit uses ``t_s >= t_catch_s``.
     l0_window_s : (float, float)
-        L0 is the mean of the finite ``f_hz`` with ``start <= t_s < end`` (8-10 s).
+        L0 is the mean of the finite ``f_hz`` with ``start <= t_s < end`` (the 2 s before
+        the catch, :class:`~motorlab.analysis.settings.SeatingSettings`).
     fit_end_s : float, optional
         Last time used in the fit (default: the end of the ridge).
     tau_bounds : (float, float)
@@ -238,42 +353,15 @@ def fit_adaptation(
             f"fit_adaptation: expected 1-D t_s and f_hz of equal length, found shapes "
             f"{t.shape} and {f.shape}"
         )
-    taus = _tau_grid(tau_bounds)
-    in_l0, in_fit = _windows(t, t_catch_s, l0_window_s, fit_end_s)
-    ok = np.isfinite(f) & np.isfinite(t)
-    l0_vals = f[in_l0 & ok]
-    l0 = float(l0_vals.mean()) if l0_vals.size else math.nan
-    use = in_fit & ok
-    n = int(use.sum())
-    if not math.isfinite(l0) or n < 3:
-        return _nan_fit(l0, n)
-    dt = t[use] - t_catch_s
-    g = f[use] - l0
-    rss, _, _ = _profile(dt, g[None, :], taus)
-    tau_arr, interior = _refine(rss, taus)
-    tau = float(tau_arr[0])
-    converged = bool(interior[0])
-    if converged:
-        from scipy.optimize import minimize_scalar
-
-        def cost(log_tau: float) -> float:
-            return float(_profile(dt, g[None, :], np.array([math.exp(log_tau)]))[0][0, 0])
-
-        i = int(np.argmin(rss[0]))
-        lo, hi = math.log(taus[max(i - 1, 0)]), math.log(taus[min(i + 1, taus.size - 1)])
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            res = minimize_scalar(cost, bounds=(lo, hi), method="bounded", options={"xatol": 1e-10})
-        if res.success and res.fun <= cost(math.log(tau)):
-            tau = math.exp(float(res.x))
-    u = -np.expm1(-tau * dt)
-    a = float(g @ u / (u @ u))
-    linf = l0 + a
-    resid = g - a * u
-    rmse = float(math.sqrt(resid @ resid / n))
-    if not (math.isfinite(linf) and math.isfinite(tau)):
-        return _nan_fit(l0, n)
-    return AdaptationFit(l0, linf, tau, 1.0 / tau, rmse, n, converged)
+    fits = fit_adaptation_rows(
+        t,
+        f[None, :],
+        t_catch_s=t_catch_s,
+        l0_window_s=l0_window_s,
+        fit_end_s=fit_end_s,
+        tau_bounds=tau_bounds,
+    )
+    return fits.row(0)
 
 
 def stack_repetitions(
@@ -361,13 +449,23 @@ def average_repetitions(
         Mean over repetitions ignoring NaN; NaN where fewer than ``min_count`` are finite.
     """
     t, stack = stack_repetitions(ridges, grid_s=grid_s)
-    finite = np.isfinite(stack)
-    count = finite.sum(axis=0)
-    total = np.where(finite, stack, 0.0).sum(axis=0)
+    return t, average_stacked(stack, axis=0, min_count=min_count)
+
+
+def average_stacked(f_hz: ArrayLike, *, axis: int = -2, min_count: int = 1) -> NDArray[np.float64]:
+    """Mean of ridges on one common grid over the repetitions along ``axis``, ignoring NaN.
+
+    ``f_hz`` is (..., repetitions, times) by default (every cell of a simulated study at
+    once); NaN where fewer than ``min_count`` repetitions are finite.
+    """
+    f = np.asarray(f_hz, dtype=float)
+    finite = np.isfinite(f)
+    count = finite.sum(axis=axis)
+    total = np.where(finite, f, 0.0).sum(axis=axis)
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = total / count
     mean[count < max(1, int(min_count))] = np.nan
-    return t, mean
+    return mean
 
 
 def bootstrap_fits(
@@ -376,16 +474,17 @@ def bootstrap_fits(
     *,
     rng: np.random.Generator,
     n_boot: int = 1000,
-    t_catch_s: float = 10.0,
-    l0_window_s: tuple[float, float] = (8.0, 10.0),
+    t_catch_s: float,
+    l0_window_s: tuple[float, float],
     fit_end_s: float | None = None,
     tau_bounds: tuple[float, float] = _TAU_BOUNDS,
 ):
     """Refit the adaptation on bootstrap resamples of the repetitions.
 
-    Each resample draws ``n_rep`` rows of ``ridges_2d`` with replacement, averages them
-    (ignoring NaN, as :func:`average_repetitions` does) and fits the model as
-    :func:`fit_adaptation` does. The profile over tau is computed for all resamples at once.
+    Each resample draws ``n_rep`` rows of ``ridges_2d`` with replacement and averages them
+    (ignoring NaN, as :func:`average_repetitions` does); all resamples are averaged by one
+    matrix product and fitted by one call of :func:`fit_adaptation_rows`, so a resample's fit
+    is exactly :func:`fit_adaptation` of its mean.
 
     Parameters
     ----------
@@ -405,8 +504,7 @@ def bootstrap_fits(
     pandas.DataFrame
         One row per resample, columns ``l0_hz``, ``linf_hz``, ``tau_per_s``,
         ``time_constant_s`` (floats; NaN where a resample could not be fitted) and
-        ``converged`` (bool). The grid optimum is refined by successive local parabolas
-        (no Brent polish), which agrees with :func:`fit_adaptation` to about 1e-6 in tau.
+        ``converged`` (bool).
     """
     import pandas as pd
 
@@ -419,48 +517,29 @@ def bootstrap_fits(
     if n_boot < 1:
         raise AnalysisError(f"n_boot: expected a positive count, found {n_boot}")
     n_rep = r.shape[0]
-    taus = _tau_grid(tau_bounds)
-    in_l0, in_fit = _windows(t, t_catch_s, l0_window_s, fit_end_s)
     idx = rng.integers(0, n_rep, size=(n_boot, n_rep))
     counts = np.zeros((n_boot, n_rep))
     np.add.at(counts, (np.repeat(np.arange(n_boot), n_rep), idx.ravel()), 1.0)
     finite = np.isfinite(r)
     with np.errstate(invalid="ignore", divide="ignore"):
         means = (counts @ np.where(finite, r, 0.0)) / (counts @ finite.astype(float))
-    out = np.full((n_boot, 4), np.nan)
-    conv = np.zeros(n_boot, dtype=bool)
-    l0_block = means[:, in_l0]
-    l0_ok = np.isfinite(l0_block)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        l0 = np.where(l0_ok, l0_block, 0.0).sum(axis=1) / l0_ok.sum(axis=1)
-    fit_block = means[:, in_fit]
-    dt = t[in_fit] - t_catch_s
-    complete = np.isfinite(fit_block).all(axis=1) & np.isfinite(l0) & (dt.size >= 3)
-    if complete.any():
-        g = fit_block[complete] - l0[complete, None]
-        rss, _, _ = _profile(dt, g, taus)
-        tau, interior = _refine(rss, taus)
-        step = math.log(taus[1] / taus[0])
-        tau = np.where(interior, _polish(dt, g, tau, step), tau)
-        u = -np.expm1(-np.outer(tau, dt))
-        a = np.einsum("ij,ij->i", g, u) / np.einsum("ij,ij->i", u, u)
-        out[complete] = np.column_stack([l0[complete], l0[complete] + a, tau, 1.0 / tau])
-        conv[complete] = interior
-    t_fit = t[in_fit]
-    for b in np.flatnonzero(~complete):
-        # Rare: a resample with gaps after the catch; fit it on its own finite points.
-        fit = fit_adaptation(
-            np.concatenate([t[in_l0], t_fit]),
-            np.concatenate([means[b, in_l0], fit_block[b]]),
-            t_catch_s=t_catch_s,
-            l0_window_s=l0_window_s,
-            fit_end_s=fit_end_s,
-            tau_bounds=tau_bounds,
-        )
-        out[b] = [fit.l0_hz, fit.linf_hz, fit.tau_per_s, fit.time_constant_s]
-        conv[b] = fit.converged
-    frame = pd.DataFrame(out, columns=list(BOOTSTRAP_COLUMNS[:4]))
-    frame["converged"] = conv
+    fits = fit_adaptation_rows(
+        t,
+        means,
+        t_catch_s=t_catch_s,
+        l0_window_s=l0_window_s,
+        fit_end_s=fit_end_s,
+        tau_bounds=tau_bounds,
+    )
+    frame = pd.DataFrame(
+        {
+            "l0_hz": fits.l0_hz,
+            "linf_hz": fits.linf_hz,
+            "tau_per_s": fits.tau_per_s,
+            "time_constant_s": fits.time_constant_s,
+        }
+    )
+    frame["converged"] = fits.converged
     return frame
 
 

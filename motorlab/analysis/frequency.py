@@ -3,8 +3,9 @@
 Two trackers are offered for the hand position ``x1``:
 
 ``"spectrogram"``
-    The source's ridge: a short-time Fourier transform with a 129-sample Hamming window at
-    50 Hz (2.58 s), hop 1 sample, and the frequency of maximum power at every window centre.
+    The source's ridge: a short-time Fourier transform with a 2.58 s Hamming window (129
+    samples at 50 Hz), hop 0.02 s (one sample at 50 Hz), and the frequency of maximum power
+    at every window centre.
     The source read the ridge off raw 0.39 Hz bins; here the spectrum is zero-padded and the
     peak refined by parabolic interpolation of the log power, so the ridge is continuous.
     The long window still smears fast changes (see ``docs/estimators.md``).
@@ -14,7 +15,9 @@ Two trackers are offered for the hand position ``x1``:
     short centred span (``smooth_s``), i.e. the mean instantaneous frequency over that span.
     It follows the catch far more closely than the spectrogram.
 
-All functions are pure: arrays in, arrays or floats out.
+Every length is given in seconds, so a tracker's answer does not depend on the sampling rate.
+:func:`track_frequency_rows` tracks many trials (rows) at once; :func:`track_frequency` is it
+on one row. All functions are pure: arrays in, arrays or floats out.
 """
 
 from __future__ import annotations
@@ -29,13 +32,24 @@ from motorlab.errors import AnalysisError, did_you_mean
 
 __all__ = [
     "METHODS",
+    "SPECTROGRAM_BIN_HZ",
+    "SPECTROGRAM_HOP_S",
+    "SPECTROGRAM_WINDOW_S",
     "decimate",
     "learning_verdict",
+    "spectrogram_window_samples",
     "track_frequency",
+    "track_frequency_rows",
     "trial_frequency",
 ]
 
 METHODS = ("spectrogram", "hilbert")
+#: The source's spectrogram window, 129 samples at 50 Hz (2.58 s).
+SPECTROGRAM_WINDOW_S = 129 / 50.0
+#: The source's hop, one sample at 50 Hz.
+SPECTROGRAM_HOP_S = 1 / 50.0
+#: Zero-padded bin width: the 1024-point FFT at 50 Hz (0.049 Hz).
+SPECTROGRAM_BIN_HZ = 50.0 / 1024
 Method = Literal["spectrogram", "hilbert"]
 Verdict = Literal["above", "below", "within", "none"]
 
@@ -50,6 +64,19 @@ def _as_signal(x: ArrayLike, name: str = "x") -> NDArray[np.float64]:
     if bad:
         raise AnalysisError(
             f"{name}: expected finite samples, found {bad} NaN/inf of {arr.size}; "
+            "split the recording at the gap or fill it before tracking"
+        )
+    return arr
+
+
+def _as_rows(x: ArrayLike) -> NDArray[np.float64]:
+    arr = np.ascontiguousarray(x, dtype=float)
+    if arr.ndim != 2:
+        raise AnalysisError(f"x: expected a 2-D array (trials x samples), found shape {arr.shape}")
+    bad = int(np.count_nonzero(~np.isfinite(arr)))
+    if bad:
+        raise AnalysisError(
+            f"x: expected finite samples, found {bad} NaN/inf of {arr.size}; "
             "split the recording at the gap or fill it before tracking"
         )
     return arr
@@ -117,39 +144,50 @@ def decimate(
     return np.asarray(y, dtype=float), rate / factor
 
 
-def _check_band(band_hz: tuple[float, float], rate: float) -> tuple[float, float]:
+def _check_band(
+    band_hz: tuple[float, float], rate: float, *, name: str = "band_hz"
+) -> tuple[float, float]:
     lo, hi = (float(v) for v in band_hz)
     if not (0.0 <= lo < hi <= rate / 2):
         raise AnalysisError(
-            f"band_hz: expected 0 <= low < high <= Nyquist ({rate / 2:g} Hz), found {band_hz!r}"
+            f"{name}: expected 0 <= low < high <= Nyquist ({rate / 2:g} Hz), found {band_hz!r}"
         )
     return lo, hi
 
 
-def _spectrogram_ridge(
+def spectrogram_window_samples(window_s: float, rate_hz: float) -> int:
+    """Samples of a spectrogram window of ``window_s`` seconds at ``rate_hz`` (at least 3)."""
+    return max(3, round(float(window_s) * float(rate_hz)))
+
+
+def _spectrogram_rows(
     x: NDArray[np.float64],
     rate: float,
     *,
-    window: int | NDArray[np.float64],
-    nfft: int | None,
-    hop: int,
+    window_s: float,
+    hop_s: float,
+    bin_hz: float,
     band_hz: tuple[float, float],
     interpolate: bool,
+    t_min_s: float | None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    win = np.hamming(int(window)) if np.ndim(window) == 0 else np.asarray(window, dtype=float)
-    n_win = win.size
-    if n_win < 3:
-        raise AnalysisError(f"window: expected at least 3 samples, found {n_win}")
-    if hop < 1:
-        raise AnalysisError(f"hop: expected a positive number of samples, found {hop}")
-    if nfft is None:
-        nfft = max(1024, 1 << (n_win - 1).bit_length())
-    if nfft < n_win:
-        raise AnalysisError(f"nfft: expected at least the window length {n_win}, found {nfft}")
-    if x.size < n_win:
-        empty = np.empty(0)
-        return empty, empty
+    n_win = spectrogram_window_samples(window_s, rate)
+    win = np.hamming(n_win)
+    hop = max(1, round(float(hop_s) * rate))
+    if not (math.isfinite(bin_hz) and bin_hz > 0):
+        raise AnalysisError(f"bin_hz: expected a positive bin width in Hz, found {bin_hz!r}")
+    # Zero-padding to bins of bin_hz whatever the rate (1024 points at 50 Hz, the default):
+    # the ridge then does not depend on the rate the hand position was sampled at.
+    nfft = max(n_win, round(rate / float(bin_hz)))
     lo, hi = _check_band(band_hz, rate)
+    n_rows, n = x.shape
+    n_frames = (n - n_win) // hop + 1 if n >= n_win else 0
+    t_all = (np.arange(n_frames) * hop + (n_win - 1) / 2.0) / rate
+    first = 0 if t_min_s is None else int(np.searchsorted(t_all, float(t_min_s) - 1e-12))
+    t = t_all[first:]
+    out = np.empty((n_rows, t.size))
+    if t.size == 0:
+        return t, out
     df = rate / nfft
     # Only the zero-padded FFT bins inside the band are needed (plus one each side for the
     # interpolation), so a real matrix product replaces the full FFT: the same numbers, ~8x less.
@@ -158,123 +196,108 @@ def _spectrogram_ridge(
     k = np.arange(k_lo, k_hi + 1)
     arg = 2.0 * np.pi * np.outer(np.arange(n_win), k) / nfft
     basis = np.concatenate([win[:, None] * np.cos(arg), win[:, None] * np.sin(arg)], axis=1)
-    frames = np.lib.stride_tricks.sliding_window_view(x, n_win)[::hop]
-    spec = frames @ basis
-    # Remove each frame's mean (its DC leaks through the Hamming main lobe up to ~0.8 Hz).
-    spec -= frames.mean(axis=1)[:, None] * basis.sum(axis=0)[None, :]
+    basis_sum = basis.sum(axis=0)
     n_k = k.size
-    power = spec[:, :n_k] ** 2 + spec[:, n_k:] ** 2
     inside = (k * df >= lo) & (k * df <= hi)
-    masked = np.where(inside[None, :], power, -np.inf)
-    idx = np.argmax(masked, axis=1)
-    peak = power[np.arange(power.shape[0]), idx]
-    f = (k_lo + idx).astype(float)
-    if interpolate:
-        # Parabola through the log power of the peak bin and its neighbours; the Hamming main
-        # lobe is close to Gaussian, for which this is nearly exact.
+    for row in range(n_rows):
+        frames = np.lib.stride_tricks.sliding_window_view(x[row, first * hop :], n_win)[::hop]
+        frames = frames[: t.size]
+        spec = frames @ basis
+        # Remove each frame's mean (its DC leaks through the Hamming main lobe up to ~0.8 Hz).
+        spec -= frames.mean(axis=1)[:, None] * basis_sum[None, :]
+        power = spec[:, :n_k] ** 2 + spec[:, n_k:] ** 2
+        masked = np.where(inside[None, :], power, -np.inf)
+        idx = np.argmax(masked, axis=1)
         rows = np.arange(power.shape[0])
-        has_both = (idx > 0) & (idx < n_k - 1)
-        i0 = np.clip(idx - 1, 0, n_k - 1)
-        i2 = np.clip(idx + 1, 0, n_k - 1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            a = np.log(power[rows, i0])
-            b = np.log(peak)
-            c = np.log(power[rows, i2])
-            denom = a - 2.0 * b + c
-            delta = np.where(has_both & (denom < 0), 0.5 * (a - c) / denom, 0.0)
-        f += np.clip(np.nan_to_num(delta), -0.5, 0.5)
-    f *= df
-    f[~(peak > 0)] = np.nan  # a frame with no power has no frequency
-    t = (np.arange(frames.shape[0]) * hop + (n_win - 1) / 2.0) / rate
-    return t, f
+        peak = power[rows, idx]
+        f = (k_lo + idx).astype(float)
+        if interpolate:
+            # Parabola through the log power of the peak bin and its neighbours; the Hamming
+            # main lobe is close to Gaussian, for which this is nearly exact.
+            has_both = (idx > 0) & (idx < n_k - 1)
+            i0 = np.clip(idx - 1, 0, n_k - 1)
+            i2 = np.clip(idx + 1, 0, n_k - 1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                a = np.log(power[rows, i0])
+                b = np.log(peak)
+                c = np.log(power[rows, i2])
+                denom = a - 2.0 * b + c
+                delta = np.where(has_both & (denom < 0), 0.5 * (a - c) / denom, 0.0)
+            f += np.clip(np.nan_to_num(delta), -0.5, 0.5)
+        f *= df
+        f[~(peak > 0)] = np.nan  # a frame with no power has no frequency
+        out[row] = f
+    return t, out
 
 
-def _sinusoid_extension(seg: NDArray[np.float64], rate: float, n_out: int) -> NDArray[np.float64]:
-    """Continue ``seg`` (oldest sample first) by ``n_out`` samples of its best-fitting sinusoid.
-
-    The frequency is the peak of the zero-padded periodogram of the segment (0.2 Hz to
-    Nyquist), refined by a parabola; amplitude, phase and offset are least squares. The
-    continuation fades to the offset over its second half with a raised cosine.
-    """
-    n = seg.size
-    centred = seg - seg.mean()
-    nfft = max(4096, 1 << (4 * n - 1).bit_length())
-    spec = np.abs(np.fft.rfft(centred * np.hanning(n), nfft)) ** 2
-    freqs = np.fft.rfftfreq(nfft, 1.0 / rate)
-    lo = int(np.searchsorted(freqs, 0.2))
-    i = lo + int(np.argmax(spec[lo:])) if spec[lo:].size else 0
-    f0 = freqs[i]
-    if 0 < i < spec.size - 1 and spec[i] > 0 and spec[i - 1] > 0 and spec[i + 1] > 0:
-        a, b, c = np.log(spec[i - 1 : i + 2])
-        if a - 2 * b + c < 0:
-            f0 += 0.5 * (a - c) / (a - 2 * b + c) * (freqs[1] - freqs[0])
-    tn = np.arange(n) / rate
-    # A short segment holds few cycles, so the periodogram peak is only a start: refine the
-    # frequency by least squares of offset + cosine + sine over a fine grid around it.
-    cands = f0 * (1.0 + np.linspace(-0.25, 0.25, 41))
-    arg = 2 * np.pi * cands[:, None] * tn[None, :]
-    designs = np.stack([np.cos(arg), np.sin(arg), np.ones_like(arg)], axis=2)
-    normal = np.einsum("fni,fnj->fij", designs, designs)
-    rhs = np.einsum("fni,n->fi", designs, seg)
-    coefs = np.linalg.solve(normal + 1e-12 * np.eye(3), rhs[..., None])[..., 0]
-    resid = np.einsum("fni,fi->fn", designs, coefs) - seg
-    sse = np.einsum("fn,fn->f", resid, resid)
-    best = int(np.clip(np.argmin(sse), 1, cands.size - 2))
-    y0, y1, y2 = sse[best - 1 : best + 2]
-    shift = 0.5 * (y0 - y2) / (y0 - 2 * y1 + y2) if y0 - 2 * y1 + y2 > 0 else 0.0
-    f0 = float(cands[best] + np.clip(shift, -1.0, 1.0) * (cands[1] - cands[0]))
-    design = np.column_stack([np.cos(2 * np.pi * f0 * tn), np.sin(2 * np.pi * f0 * tn), np.ones(n)])
-    coef, *_ = np.linalg.lstsq(design, seg, rcond=None)
-    tf = (n + np.arange(n_out)) / rate
-    wave = coef[0] * np.cos(2 * np.pi * f0 * tf) + coef[1] * np.sin(2 * np.pi * f0 * tf)
-    fade = np.ones(n_out)
-    half = n_out // 2
-    if half:
-        fade[n_out - half :] = 0.5 * (1 + np.cos(np.pi * np.arange(1, half + 1) / half))
-    return coef[2] + wave * fade
-
-
-def _hilbert_track(
-    x: NDArray[np.float64],
-    rate: float,
+def track_frequency_rows(
+    x: ArrayLike,
+    rate_hz: float,
     *,
-    band_hz: tuple[float, float],
-    order: int,
-    smooth_s: float,
-    edge_s: float,
+    method: Method = "spectrogram",
+    band_hz: tuple[float, float] = (0.3, 4.0),
+    window_s: float = SPECTROGRAM_WINDOW_S,
+    hop_s: float = SPECTROGRAM_HOP_S,
+    bin_hz: float = SPECTROGRAM_BIN_HZ,
+    interpolate: bool = True,
+    filter_band_hz: tuple[float, float] = (0.2, 6.0),
+    filter_order: int = 3,
+    smooth_s: float = 0.1,
+    edge_s: float = 0.5,
+    t_min_s: float | None = None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    from scipy.signal import butter, hilbert, sosfiltfilt
+    """:func:`track_frequency` of every row of a 2-D array (trials of one length) at once.
 
-    lo, hi = _check_band(band_hz, rate)
-    n = x.size
-    half = max(1, round(smooth_s * rate / 2.0))
-    trim = max(round(edge_s * rate), half)
-    if n <= 2 * trim + 2:
-        empty = np.empty(0)
-        return empty, empty
-    # The Hilbert transform is not local (a 1/t kernel): an abrupt end disturbs the phase for
-    # seconds. Continuing each end by its own best-fitting sinusoid keeps that error small.
-    fit_n = min(n, max(round(3.0 * rate), 8))
-    pad = round(max(6.0, 3.0 / max(lo, 0.2)) * rate)
-    head = _sinusoid_extension(x[:fit_n][::-1], rate, pad)[::-1]
-    tail = _sinusoid_extension(x[-fit_n:], rate, pad)
-    ext = np.concatenate([head, x, tail])
-    ext = ext - ext.mean()
-    nyq = 0.999 * rate / 2
-    if lo > 0:
-        sos = butter(order, [lo, min(hi, nyq)], btype="bandpass", fs=rate, output="sos")
-    else:
-        sos = butter(order, min(hi, nyq), btype="lowpass", fs=rate, output="sos")
-    y = sosfiltfilt(sos, ext)
-    z = hilbert(y)[pad : pad + n]
-    phase = np.unwrap(np.angle(z))
-    # Centred difference over 2*half samples = the mean instantaneous frequency over smooth_s.
-    f = np.full(n, np.nan)
-    f[half:-half] = (phase[2 * half :] - phase[: -2 * half]) * rate / (2.0 * np.pi * 2 * half)
-    amp = np.abs(z)
-    f[amp <= 1e-9 * max(float(amp.max()), 1e-300)] = np.nan
-    keep = slice(trim, n - trim)
-    return np.arange(n)[keep] / rate, f[keep]
+    Parameters
+    ----------
+    x : array_like, shape (trials, n)
+        Hand positions (m), finite, at ``rate_hz``.
+    rate_hz, method, band_hz, window_s, hop_s, bin_hz, interpolate, filter_band_hz,
+    filter_order, smooth_s, edge_s
+        As in :func:`track_frequency`.
+    t_min_s : float, optional
+        Return only times from this one on (s): the power analysis needs the ridge from the L0
+        window on, and the earlier frames are most of the cost.
+
+    Returns
+    -------
+    t_s : ndarray, shape (m,)
+        Times in s, as :func:`track_frequency` gives them.
+    f_hz : ndarray, shape (trials, m)
+        The frequency of each row; row ``i`` equals ``track_frequency(x[i], ...)``.
+    """
+    if method not in METHODS:
+        raise AnalysisError(
+            f"method: expected one of {', '.join(METHODS)}, found {method!r}"
+            + did_you_mean(method, METHODS)
+        )
+    arr = _as_rows(x)
+    rate = _check_rate(rate_hz)
+    for name, value in (("window_s", window_s), ("hop_s", hop_s), ("edge_s", edge_s)):
+        if not (math.isfinite(float(value)) and float(value) > 0):
+            raise AnalysisError(f"{name}: expected a positive length in s, found {value!r}")
+    if method == "spectrogram":
+        return _spectrogram_rows(
+            arr,
+            rate,
+            window_s=float(window_s),
+            hop_s=float(hop_s),
+            bin_hz=float(bin_hz),
+            band_hz=band_hz,
+            interpolate=bool(interpolate),
+            t_min_s=t_min_s,
+        )
+    from motorlab.analysis._hilbert import hilbert_rows
+
+    return hilbert_rows(
+        arr,
+        rate,
+        band_hz=_check_band(filter_band_hz, rate, name="filter_band_hz"),
+        order=int(filter_order),
+        smooth_s=float(smooth_s),
+        edge_s=float(edge_s),
+        t_min_s=t_min_s,
+    )
 
 
 def track_frequency(
@@ -283,9 +306,9 @@ def track_frequency(
     *,
     method: Method = "spectrogram",
     band_hz: tuple[float, float] = (0.3, 4.0),
-    window: int | ArrayLike = 129,
-    nfft: int | None = None,
-    hop: int = 1,
+    window_s: float = SPECTROGRAM_WINDOW_S,
+    hop_s: float = SPECTROGRAM_HOP_S,
+    bin_hz: float = SPECTROGRAM_BIN_HZ,
     interpolate: bool = True,
     filter_band_hz: tuple[float, float] = (0.2, 6.0),
     filter_order: int = 3,
@@ -294,25 +317,30 @@ def track_frequency(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Instantaneous excitation frequency of a signal over time.
 
+    Every length is in seconds and every resolution in Hz, so the answer does not depend on
+    the rate ``x`` is sampled at: the 500 Hz recording and its 50 Hz decimation give the same
+    ridge (to well under 1 %; the 50 Hz one is ten times cheaper).
+
     Parameters
     ----------
     x : array_like, shape (n,)
         Hand position in m (any unit works), usually after :func:`decimate` to 50 Hz. Must be
         finite: NaN/inf raise :class:`~motorlab.errors.AnalysisError`.
     rate_hz : float
-        Sampling rate of ``x`` in Hz. Every length below is in samples of this rate.
+        Sampling rate of ``x`` in Hz.
     method : {"spectrogram", "hilbert"}, keyword-only
         The tracker (see the module notes).
     band_hz : (float, float)
         Spectrogram: search band for the ridge in Hz (default 0.3-4 Hz).
-    window : int or array_like
-        Spectrogram: Hamming window length in samples (129 = 2.58 s at 50 Hz, the source's),
-        or the window itself.
-    nfft : int, optional
-        Spectrogram: FFT length after zero-padding. Default: the larger of 1024 and the next
-        power of two above the window (0.049 Hz bins at 50 Hz, refined by ``interpolate``).
-    hop : int
-        Spectrogram: samples between successive windows (1 in the source).
+    window_s : float
+        Spectrogram: Hamming window length in s (default 2.58 s, the source's 129 samples at
+        50 Hz); ``round(window_s * rate_hz)`` samples.
+    hop_s : float
+        Spectrogram: time between successive windows in s (default 0.02 s, the source's one
+        sample at 50 Hz); rounded to a whole number of samples, at least one.
+    bin_hz : float
+        Spectrogram: width of the zero-padded FFT bins in Hz (default 50/1024 = 0.049 Hz, the
+        1024-point FFT at 50 Hz), refined by ``interpolate``.
     interpolate : bool
         Spectrogram: refine the peak by a parabola through the log power of the peak bin and
         its two neighbours (default True; False gives raw bin frequencies).
@@ -333,7 +361,8 @@ def track_frequency(
     -------
     t_s : ndarray, shape (m,)
         Times in s from the first sample of ``x`` (window centres for the spectrogram:
-        ``(j * hop + (window - 1) / 2) / rate_hz``; sample times for the Hilbert tracker).
+        ``(j * hop + (window - 1) / 2) / rate_hz`` with hop and window in samples; sample
+        times for the Hilbert tracker).
     f_hz : ndarray, shape (m,)
         Frequency in Hz at each time. NaN where there is no signal (a window with zero power,
         or a vanishing analytic amplitude). Both arrays are empty if ``x`` is shorter than
@@ -342,39 +371,31 @@ def track_frequency(
     Raises
     ------
     AnalysisError
-        Unknown method, bad band or window, NaN in ``x``.
+        Unknown method, bad band or lengths, NaN in ``x``.
 
     Notes
     -----
-    The 129-sample spectrogram needs about two cycles per window: below ~0.7 Hz at 50 Hz the
-    tone and its mirror image at -f share the Hamming main lobe and the ridge is biased by a
-    few hundredths of a Hz. The Hilbert tracker has no such floor above its band's low edge.
+    The 2.58 s spectrogram needs about two cycles per window: below ~0.7 Hz the tone and its
+    mirror image at -f share the Hamming main lobe and the ridge is biased by a few
+    hundredths of a Hz. The Hilbert tracker has no such floor above its band's low edge.
+    This is :func:`track_frequency_rows` on one row.
     """
-    if method not in METHODS:
-        raise AnalysisError(
-            f"method: expected one of {', '.join(METHODS)}, found {method!r}"
-            + did_you_mean(method, METHODS)
-        )
     arr = _as_signal(x)
-    rate = _check_rate(rate_hz)
-    if method == "spectrogram":
-        return _spectrogram_ridge(
-            arr,
-            rate,
-            window=window if np.ndim(window) == 0 else np.asarray(window, dtype=float),
-            nfft=nfft,
-            hop=int(hop),
-            band_hz=band_hz,
-            interpolate=interpolate,
-        )
-    return _hilbert_track(
-        arr,
-        rate,
-        band_hz=filter_band_hz,
-        order=int(filter_order),
-        smooth_s=float(smooth_s),
-        edge_s=float(edge_s),
+    t, f = track_frequency_rows(
+        arr[None, :],
+        rate_hz,
+        method=method,
+        band_hz=band_hz,
+        window_s=window_s,
+        hop_s=hop_s,
+        bin_hz=bin_hz,
+        interpolate=interpolate,
+        filter_band_hz=filter_band_hz,
+        filter_order=filter_order,
+        smooth_s=smooth_s,
+        edge_s=edge_s,
     )
+    return t, f[0]
 
 
 def trial_frequency(
@@ -419,7 +440,7 @@ def trial_frequency(
     return float(np.median(f)) if f.size else math.nan
 
 
-def learning_verdict(f_hz: float, target_hz: float, *, tolerance: float = 0.05) -> Verdict:
+def learning_verdict(f_hz: float, target_hz: float, *, tolerance: float) -> Verdict:
     """Feedback after a learning trial: was the excitation above, below or within tolerance?
 
     Parameters
@@ -429,8 +450,8 @@ def learning_verdict(f_hz: float, target_hz: float, *, tolerance: float = 0.05) 
     target_hz : float
         The system's natural frequency fn in Hz.
     tolerance : float, keyword-only
-        Relative band: ``|f - target| <= tolerance * target`` is "within" (5 % in the source;
-        the boundary counts as within).
+        Relative band: ``|f - target| <= tolerance * target`` is "within" (the protocol's
+        ``learning.criterion.tolerance``, 5 % in the source; the boundary counts as within).
 
     Returns
     -------

@@ -32,7 +32,12 @@ VERDICT_METHOD = "hilbert"
 
 
 def excitation_frequency(
-    x1_m: ArrayLike, rate_hz: float, *, settle_s: float = SETTLE_S, method: str = VERDICT_METHOD
+    x1_m: ArrayLike,
+    rate_hz: float,
+    *,
+    settle_s: float = SETTLE_S,
+    method: str = VERDICT_METHOD,
+    target_hz: float = 50.0,
 ) -> float:
     """A trial's excitation frequency in Hz: decimate to 50 Hz, track, median after settling.
 
@@ -47,6 +52,8 @@ def excitation_frequency(
         Seconds at the start left out (2 s); ignored for trials shorter than ``settle_s + 1``.
     method : {"hilbert", "spectrogram"}
         Tracker (:func:`~motorlab.analysis.frequency.track_frequency`).
+    target_hz : float
+        Rate the position is decimated to first (50 Hz, the analysis rate).
 
     Returns
     -------
@@ -60,7 +67,7 @@ def excitation_frequency(
     x = np.ascontiguousarray(x1_m, dtype=float)
     if x.size < 2 or not np.all(np.isfinite(x)) or np.ptp(x) < 1e-6:
         return math.nan
-    y, rate = decimate(x, rate_hz, target_hz=50.0)
+    y, rate = decimate(x, rate_hz, target_hz=target_hz)
     duration = y.size / rate
     if duration <= settle_s + 1.0:
         settle_s = 0.0

@@ -1,15 +1,98 @@
-"""Per-fit and per-trial performance metrics: steady-state error, JND check, mechanical power."""
+"""Per-fit and per-trial performance metrics: steady-state error, JND check, mechanical power.
+
+:data:`METRICS` is the one registry of the metrics the results tables report: each metric's
+name, its column in ``fits.csv`` (also its name in ``anova.csv`` and ``pairwise.csv``), its
+label and unit, and whether the statistics test it. The tables and the report both read it, so
+a new metric is added here and nowhere else.
+"""
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from motorlab.errors import AnalysisError
 
-__all__ = ["mechanical_power", "steady_state_error", "within_jnd"]
+__all__ = [
+    "METRICS",
+    "TESTED_METRICS",
+    "Metric",
+    "mechanical_power",
+    "metric",
+    "steady_state_error",
+    "within_jnd",
+]
+
+
+@dataclass(frozen=True)
+class Metric:
+    """One reported metric.
+
+    Attributes
+    ----------
+    name : str
+        Short name (``tau``).
+    column : str
+        Column in fits.csv and trials.csv, and the ``metric`` value of anova.csv and
+        pairwise.csv (``tau_per_s``).
+    label : str
+        What it is, for axes and tables (``adaptation rate tau``).
+    symbol : str
+        Short form for table headers (``tau``).
+    unit : str
+        Unit (``1/s``).
+    tested : bool
+        Whether the omnibus test and the pairwise comparisons are run on it.
+    """
+
+    name: str
+    column: str
+    label: str
+    symbol: str
+    unit: str
+    tested: bool = True
+
+    @property
+    def axis_label(self) -> str:
+        """``label (unit)``, for a figure axis."""
+        return f"{self.label} ({self.unit})"
+
+    @property
+    def header(self) -> str:
+        """``symbol (unit)``, for a table header."""
+        return f"{self.symbol} ({self.unit})"
+
+
+METRICS: tuple[Metric, ...] = (
+    Metric("tau", "tau_per_s", "adaptation rate tau", "tau", "1/s"),
+    Metric("linf", "linf_hz", "steady-state frequency Linf", "Linf", "Hz"),
+    Metric("power", "power_w", "mechanical power mean |F x1'|", "power", "W"),
+    Metric("l0", "l0_hz", "pre-catch frequency L0", "L0", "Hz", tested=False),
+)
+#: The metrics the statistics are run on, in table order.
+TESTED_METRICS: tuple[Metric, ...] = tuple(m for m in METRICS if m.tested)
+
+
+def metric(key: str) -> Metric:
+    """The registered metric with this name or column.
+
+    Raises
+    ------
+    AnalysisError
+        No such metric (with a near match).
+    """
+    for m in METRICS:
+        if key in (m.name, m.column):
+            return m
+    from motorlab.errors import did_you_mean
+
+    names = [m.column for m in METRICS]
+    raise AnalysisError(
+        f"metric: expected one of {', '.join(names)}, found {key!r}" + did_you_mean(key, names)
+    )
 
 
 def _positive(value: float, name: str) -> float:
@@ -35,7 +118,7 @@ def steady_state_error(linf_hz: float, reference_hz: float) -> float:
     return float(linf_hz) - ref
 
 
-def within_jnd(linf_hz: float, reference_hz: float, *, jnd: float = 0.04) -> bool:
+def within_jnd(linf_hz: float, reference_hz: float, *, jnd: float) -> bool:
     """Whether ``|linf_hz - reference_hz| <= jnd * reference_hz`` (JND 4 % in the source).
 
     A NaN ``linf_hz`` (a failed fit) is not within the JND: returns False.

@@ -29,8 +29,10 @@ __all__ = [
     "RM_ANOVA_COLUMNS",
     "mixed_model_omnibus",
     "omnibus",
+    "paired_ttests_rows",
     "pairwise_ttests",
     "rm_anova",
+    "rm_anova_rows",
 ]
 
 RM_ANOVA_COLUMNS = (
@@ -117,14 +119,17 @@ def _orthonormal_contrasts(k: int) -> np.ndarray:
     return q
 
 
-def _mauchly(m_cov: np.ndarray, df_resid: int, k: int) -> tuple[float, float, float]:
-    """Mauchly's W, chi-square and p (with R's second-order term, as pingouin and R do)."""
-    d = m_cov.shape[0]
+def _mauchly(m_cov: np.ndarray, trace: np.ndarray, df_resid: int, k: int):
+    """Mauchly's W, chi-square and p of stacks of contrast covariances (sets, d, d).
+
+    p with R's second-order term, as pingouin and R compute it.
+    """
+    d = m_cov.shape[-1]
     ddof = d * (d + 1) / 2 - 1
     sign, logdet = np.linalg.slogdet(m_cov)
-    trace = np.trace(m_cov)
-    log_w = logdet - d * math.log(trace / d) if sign > 0 and trace > 0 else -math.inf
-    w = math.exp(log_w)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        log_w = np.where((sign > 0) & (trace > 0), logdet - d * np.log(trace / d), -np.inf)
+    w = np.exp(log_w)
     f = 1 - (2 * d**2 + d + 2) / (6 * d * df_resid)
     w2 = (
         (d + 2)
@@ -136,7 +141,7 @@ def _mauchly(m_cov: np.ndarray, df_resid: int, k: int) -> tuple[float, float, fl
     chi_sq = -df_resid * f * log_w
     p1 = sps.chi2.sf(chi_sq, ddof)
     p2 = sps.chi2.sf(chi_sq, ddof + 4)
-    return w, float(chi_sq), float(p1 + w2 * (p2 - p1))
+    return w, chi_sq, p1 + w2 * (p2 - p1)
 
 
 def _missing_report(wide: pd.DataFrame) -> tuple[list, list]:
@@ -149,6 +154,126 @@ def _missing_report(wide: pd.DataFrame) -> tuple[list, list]:
 
 def _ids(items: list) -> str:
     return ",".join(str(s) for s in items)
+
+
+def rm_anova_rows(y: np.ndarray) -> dict[str, np.ndarray]:
+    """One-way repeated-measures ANOVA of many complete data sets at once.
+
+    Parameters
+    ----------
+    y : ndarray, shape (sets, participants, levels)
+        One value per participant and level in every set (a study, or a simulated one).
+
+    Returns
+    -------
+    dict of str to ndarray, each of shape (sets,)
+        ``F``, ``df1``, ``df2``, ``p_unc``, ``eps_gg``, ``p_gg``, ``np2``, ``ng2``,
+        ``sphericity_W``, ``sphericity_chi2``, ``sphericity_p``, as :func:`rm_anova`
+        documents them. F is NaN where the error sum of squares is 0 or a value is NaN.
+        Mauchly's test needs more participants than contrasts (n > k - 1): with
+        n <= k - 1 the contrasts' covariance is singular, W would be 0 whatever the data,
+        and the three sphericity values are NaN; the Greenhouse-Geisser epsilon is still
+        defined and kept.
+    """
+    y = np.asarray(y, dtype=float)
+    if y.ndim != 3 or y.shape[1] < 2 or y.shape[2] < 2:
+        raise AnalysisError(
+            f"y: expected shape (sets, participants >= 2, levels >= 2), found {y.shape}"
+        )
+    sets, n, k = y.shape
+    grand = y.mean(axis=(1, 2))
+    ss_effect = n * ((y.mean(axis=1) - grand[:, None]) ** 2).sum(axis=1)
+    ss_subject = k * ((y.mean(axis=2) - grand[:, None]) ** 2).sum(axis=1)
+    ss_total = ((y - grand[:, None, None]) ** 2).sum(axis=(1, 2))
+    ss_error = ss_total - ss_effect - ss_subject
+    df1, df2 = k - 1, (k - 1) * (n - 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f_val = np.where(ss_error > 0, (ss_effect / df1) / (ss_error / df2), np.nan)
+        np2 = np.where(ss_effect + ss_error > 0, ss_effect / (ss_effect + ss_error), np.nan)
+        ng2 = np.where(ss_total > 0, ss_effect / (ss_effect + ss_subject + ss_error), np.nan)
+    p_unc = sps.f.sf(f_val, df1, df2)
+    d = k - 1
+    nan = np.full(sets, np.nan)
+    if d <= 1:  # two levels: sphericity holds trivially
+        eps, w, chi_sq, p_spher = np.ones(sets), nan, nan, np.ones(sets)
+    else:
+        c = _orthonormal_contrasts(k)
+        z = y @ c
+        z = z - z.mean(axis=1, keepdims=True)
+        m_cov = np.einsum("snd,sne->sde", z, z) / (n - 1)
+        tr = np.einsum("sdd->s", m_cov)
+        tr2 = np.einsum("sde,sed->s", m_cov, m_cov)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            eps = np.where(tr2 > 0, np.minimum(tr**2 / (d * tr2), 1.0), np.nan)
+        if n - 1 < d:
+            w, chi_sq, p_spher = nan, nan, nan.copy()
+        else:
+            w, chi_sq, p_spher = _mauchly(m_cov, tr, n - 1, k)
+    with np.errstate(invalid="ignore"):
+        p_gg = sps.f.sf(f_val, df1 * eps, df2 * eps)
+    return {
+        "F": f_val,
+        "df1": np.full(sets, df1),
+        "df2": np.full(sets, df2),
+        "p_unc": p_unc,
+        "eps_gg": eps,
+        "p_gg": p_gg,
+        "np2": np2,
+        "ng2": ng2,
+        "sphericity_W": w,
+        "sphericity_chi2": chi_sq,
+        "sphericity_p": p_spher,
+    }
+
+
+def paired_ttests_rows(y: np.ndarray) -> dict[str, np.ndarray]:
+    """Paired t-tests between every pair of levels, for many data sets at once.
+
+    Parameters
+    ----------
+    y : ndarray, shape (sets, participants, levels)
+        NaN allowed: each pair uses the participants with both values.
+
+    Returns
+    -------
+    dict of str to ndarray, each of shape (sets, pairs)
+        ``n``, ``t`` (positive when level a > level b; pairs (a, b) with a before b, as
+        :func:`itertools.combinations` orders them), ``df`` (n - 1), ``p_unc`` (two-sided),
+        ``p_bonf`` (min(1, p_unc x pairs)), ``hedges_g``, as :func:`pairwise_ttests`
+        documents them; NaN statistics where a pair has fewer than two participants.
+    """
+    y = np.asarray(y, dtype=float)
+    if y.ndim != 3 or y.shape[2] < 2:
+        raise AnalysisError(f"y: expected shape (sets, participants, levels >= 2), found {y.shape}")
+    ia, ib = np.triu_indices(y.shape[2], 1)
+    a, b = y[:, :, ia], y[:, :, ib]  # (sets, participants, pairs)
+    both = np.isfinite(a) & np.isfinite(b)
+    cnt = both.sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+
+        def mean(v):
+            return np.where(both, v, 0.0).sum(axis=1) / cnt
+
+        def var(v, m):
+            return np.where(both, (v - m[:, None, :]) ** 2, 0.0).sum(axis=1) / (cnt - 1)
+
+        diff = a - b
+        mean_d = mean(diff)
+        sd = np.sqrt(var(diff, mean_d))
+        ok = (cnt >= 2) & (sd > 0)
+        t_val = np.where(ok, mean_d / (sd / np.sqrt(cnt)), np.nan)
+        ma, mb = mean(a), mean(b)
+        d_av = (ma - mb) / np.sqrt((var(a, ma) + var(b, mb)) / 2)
+        g = np.where(cnt >= 2, d_av * (1 - 3 / (4 * (2 * cnt) - 9)), np.nan)
+        p_unc = np.where(ok, 2 * sps.t.sf(np.abs(t_val), cnt - 1), np.nan)
+    return {
+        "n": cnt,
+        "t": t_val,
+        "df": cnt - 1,
+        "p_unc": p_unc,
+        "p_bonf": np.minimum(p_unc * ia.size, 1.0),
+        "hedges_g": np.where(np.isfinite(g), g, np.nan),
+    }
 
 
 def rm_anova(data: pd.DataFrame, *, dv: str, within: str, subject: str) -> pd.DataFrame:
@@ -175,7 +300,9 @@ def rm_anova(data: pd.DataFrame, *, dv: str, within: str, subject: str) -> pd.Da
           eta squared SS_effect / (SS_effect + SS_subjects + SS_error) (Bakeman 2005)
         - ``sphericity_W``, ``sphericity_chi2``, ``sphericity_p``: Mauchly's test on the
           covariance of orthonormal contrasts (p as in R's ``mauchly.test``); NaN, NaN, 1 with
-          two levels, where sphericity holds trivially
+          two levels, where sphericity holds trivially; NaN, NaN, NaN when
+          n_participants <= levels - 1, where the test is undefined (``eps_gg`` and ``p_gg``
+          are still given)
         - ``n_participants``, ``method`` (``"rm_anova"``)
 
     Raises
@@ -198,47 +325,12 @@ def rm_anova(data: pd.DataFrame, *, dv: str, within: str, subject: str) -> pd.Da
         raise AnalysisError(
             f"rm_anova: expected at least 2 levels and 2 participants, found {k} and {n}"
         )
-    grand = y.mean()
-    ss_effect = n * float(((y.mean(axis=0) - grand) ** 2).sum())
-    ss_subject = k * float(((y.mean(axis=1) - grand) ** 2).sum())
-    ss_total = float(((y - grand) ** 2).sum())
-    ss_error = ss_total - ss_effect - ss_subject
-    df1 = k - 1
-    df2 = (k - 1) * (n - 1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        f_val = (ss_effect / df1) / (ss_error / df2) if ss_error > 0 else math.nan
-        np2 = ss_effect / (ss_effect + ss_error) if ss_effect + ss_error > 0 else math.nan
-        ng2 = ss_effect / (ss_effect + ss_subject + ss_error) if ss_total > 0 else math.nan
-    p_unc = float(sps.f.sf(f_val, df1, df2)) if math.isfinite(f_val) else math.nan
-    d = k - 1
-    if d <= 1:
-        eps, w, chi_sq, p_spher = 1.0, math.nan, math.nan, 1.0
-    else:
-        c = _orthonormal_contrasts(k)
-        m_cov = c.T @ np.cov(y, rowvar=False) @ c
-        tr2 = float(np.trace(m_cov @ m_cov))
-        eps = min(float(np.trace(m_cov)) ** 2 / (d * tr2), 1.0) if tr2 > 0 else math.nan
-        w, chi_sq, p_spher = _mauchly(m_cov, n - 1, k)
-    if math.isfinite(f_val) and math.isfinite(eps):
-        p_gg = float(sps.f.sf(f_val, df1 * eps, df2 * eps))
-    else:
-        p_gg = math.nan
-    row = {
-        "source": within,
-        "F": f_val,
-        "df1": df1,
-        "df2": df2,
-        "p_unc": p_unc,
-        "eps_gg": eps,
-        "p_gg": p_gg,
-        "np2": np2,
-        "ng2": ng2,
-        "sphericity_W": w,
-        "sphericity_chi2": chi_sq,
-        "sphericity_p": p_spher,
-        "n_participants": n,
-        "method": "rm_anova",
-    }
+    res = rm_anova_rows(y[None])
+    row = {"source": within}
+    for col in RM_ANOVA_COLUMNS[1:-2]:
+        value = res[col][0]
+        row[col] = int(value) if col in ("df1", "df2") else float(value)
+    row.update(n_participants=n, method="rm_anova")
     return pd.DataFrame([row], columns=list(RM_ANOVA_COLUMNS))
 
 
@@ -291,22 +383,19 @@ def pairwise_ttests(
             f"pairwise_ttests: expected at least 2 levels of {within!r}, found {len(levels)}"
         )
     pairs = list(combinations(levels, 2))
-    rows = []
-    for a, b in pairs:
-        both = wide[[a, b]].dropna()
-        x = both[a].to_numpy(dtype=float)
-        y = both[b].to_numpy(dtype=float)
-        n = x.size
-        t_val = p = g = math.nan
-        if n >= 2:
-            diff = x - y
-            sd = diff.std(ddof=1)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t_val = float(diff.mean() / (sd / math.sqrt(n))) if sd > 0 else math.nan
-                d_av = (x.mean() - y.mean()) / math.sqrt((x.var(ddof=1) + y.var(ddof=1)) / 2)
-            p = float(2 * sps.t.sf(abs(t_val), n - 1)) if math.isfinite(t_val) else math.nan
-            g = float(d_av * (1 - 3 / (4 * (2 * n) - 9))) if math.isfinite(d_av) else math.nan
-        rows.append({"a": a, "b": b, "n": n, "t": t_val, "df": n - 1, "p_unc": p, "hedges_g": g})
+    res = paired_ttests_rows(wide.to_numpy(dtype=float)[None])
+    rows = [
+        {
+            "a": a,
+            "b": b,
+            "n": int(res["n"][0, j]),
+            "t": float(res["t"][0, j]),
+            "df": int(res["df"][0, j]),
+            "p_unc": float(res["p_unc"][0, j]),
+            "hedges_g": float(res["hedges_g"][0, j]),
+        }
+        for j, (a, b) in enumerate(pairs)
+    ]
     out = pd.DataFrame(rows)
     m = len(pairs)
     out["p_bonf"] = np.minimum(out["p_unc"] * m, 1.0)

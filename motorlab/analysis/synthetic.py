@@ -65,8 +65,8 @@ def catch_trial(
     l0_hz: float = 1.0,
     linf_hz: float = 1.42,
     tau_per_s: float = 1.0,
-    t_catch_s: float = 10.0,
-    duration_s: float = 20.0,
+    t_catch_s: float,
+    duration_s: float,
     rate_hz: float = 500.0,
     amplitude_m: float = 0.05,
     amplitude_noise: float = 0.1,
@@ -138,6 +138,8 @@ def estimator_accuracy(
     l0_hz: float = 1.0,
     linf_hz: float = 1.42,
     methods: tuple[str, ...] = ("spectrogram", "hilbert"),
+    t_catch_s: float,
+    duration_s: float,
     rate_hz: float = 500.0,
     target_hz: float = 50.0,
     **trial_kwargs: float,
@@ -147,7 +149,8 @@ def estimator_accuracy(
     For every ``tau`` and each of ``n_sets`` sets, ``n_rep`` trials are drawn with
     :func:`catch_trial`; every method tracks the same trials (decimate -> track), the ridges
     are averaged (:func:`~motorlab.analysis.adaptation.average_repetitions`) and fitted
-    (:func:`~motorlab.analysis.adaptation.fit_adaptation`).
+    (:func:`~motorlab.analysis.adaptation.fit_adaptation`, catch at ``t_catch_s``, L0 over the
+    :data:`~motorlab.analysis.settings.L0_SPAN_S` before it), as ``motorlab analyze`` does.
 
     Returns
     -------
@@ -160,6 +163,7 @@ def estimator_accuracy(
 
     from motorlab.analysis.adaptation import average_repetitions, fit_adaptation
     from motorlab.analysis.frequency import decimate, track_frequency
+    from motorlab.analysis.settings import L0_SPAN_S
 
     rows = []
     for tau in taus_per_s:
@@ -171,6 +175,8 @@ def estimator_accuracy(
                     l0_hz=l0_hz,
                     linf_hz=linf_hz,
                     tau_per_s=tau,
+                    t_catch_s=t_catch_s,
+                    duration_s=duration_s,
                     rate_hz=rate_hz,
                     **trial_kwargs,
                 )
@@ -179,7 +185,12 @@ def estimator_accuracy(
                     ridges[m].append(track_frequency(y, rate, method=m))
             for m in methods:
                 t, f = average_repetitions(ridges[m])
-                fit = fit_adaptation(t, f)
+                fit = fit_adaptation(
+                    t,
+                    f,
+                    t_catch_s=t_catch_s,
+                    l0_window_s=(max(0.0, t_catch_s - L0_SPAN_S), t_catch_s),
+                )
                 rows.append(
                     {
                         "method": m,

@@ -18,8 +18,11 @@ Two departures from a recorded study, both on purpose:
 - Only the catch trials are simulated (the learning and wash-out trials do not enter the
   statistics).
 
-Everything is vectorised across trials and simulated studies (:mod:`motorlab.planning.batch`);
-the work is cut into chunks of whole studies, and chunk ``c`` of participant count ``P`` draws
+Everything is vectorised across trials and simulated studies, on the same kernels the study
+analysis uses (:func:`~motorlab.analysis.frequency.track_frequency_rows`,
+:func:`~motorlab.analysis.adaptation.fit_adaptation_rows`,
+:func:`~motorlab.analysis.stats.rm_anova_rows`, with the seating's catch time and L0 window
+from :class:`~motorlab.analysis.settings.SeatingSettings`); the work is cut into chunks of whole studies, and chunk ``c`` of participant count ``P`` draws
 from ``SeedSequence(seed).spawn(P + 1)[P].spawn(c + 1)[c]``, so the result depends on the seed
 and on the chunk size only, never on the executor or the number of workers.
 """
@@ -30,10 +33,15 @@ import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from itertools import combinations
 from typing import Any
 
 import numpy as np
 
+from motorlab.analysis.adaptation import average_stacked, fit_adaptation_rows
+from motorlab.analysis.frequency import track_frequency_rows
+from motorlab.analysis.settings import SeatingSettings, seating_settings
+from motorlab.analysis.stats import paired_ttests_rows, rm_anova_rows
 from motorlab.devices.phenomenological import (
     PhenomenologicalParams,
     draw_catch_trials,
@@ -42,15 +50,6 @@ from motorlab.devices.phenomenological import (
     generate,
 )
 from motorlab.errors import UsageError, did_you_mean
-from motorlab.planning.batch import (
-    average_batch,
-    fit_adaptation_batch,
-    level_pairs,
-    paired_ttests_batch,
-    rm_anova_batch,
-    track_hilbert_batch,
-    track_spectrogram_batch,
-)
 
 __all__ = [
     "CORRECTIONS",
@@ -188,7 +187,8 @@ class SeatingDesign:
 
     ``levels`` are the catch systems' names; ``systems`` the engine systems, relabelled with
     their names (so per-level model parameters are keyed by name); ``params`` already carry the
-    effect.
+    effect; ``settings`` the protocol's numbers for the seating (catch time, L0 window, trial
+    duration); ``n_repetitions`` the catch blocks (the protocol's unless changed on purpose).
     """
 
     seating: str
@@ -196,8 +196,7 @@ class SeatingDesign:
     systems: tuple[Any, ...]
     start_system: Any
     n_repetitions: int
-    duration_s: float
-    switch_time_s: float
+    settings: SeatingSettings
     params: PhenomenologicalParams
     metric: str = "tau"
     estimator: str = "hilbert"
@@ -207,9 +206,19 @@ class SeatingDesign:
     rate_hz: float = ANALYSIS_RATE_HZ
 
     @property
+    def duration_s(self) -> float:
+        """Length of a catch trial, s (the protocol's)."""
+        return self.settings.catch_duration_s
+
+    @property
+    def switch_time_s(self) -> float:
+        """Time of the catch, s (the protocol's)."""
+        return self.settings.switch_time_s
+
+    @property
     def pairs(self) -> list[tuple[str, str]]:
         """Level pairs (a, b), a before b, as ``pairwise_ttests`` orders them."""
-        return level_pairs(self.levels)
+        return list(combinations(self.levels, 2))
 
     @property
     def pair_names(self) -> list[str]:
@@ -306,11 +315,10 @@ def seating_design(
         raise UsageError(f"alpha: expected a level between 0 and 1, found {alpha!r}")
     if not isinstance(effect, Effect):
         effect = parse_effect(effect)
-    seating = protocol.seating(seating_id)
-    settings = seating.settings
-    levels = tuple(seating.levels)
+    settings = seating_settings(protocol, seating_id)
+    levels = settings.levels
     systems = tuple(replace(protocol.system(name), label=name) for name in levels)
-    start_name = settings.catch_start_system
+    start_name = settings.start_system
     start = replace(protocol.system(start_name), label=start_name)
     base = params if params is not None else PhenomenologicalParams()
     return SeatingDesign(
@@ -318,9 +326,8 @@ def seating_design(
         levels=levels,
         systems=systems,
         start_system=start,
-        n_repetitions=int(settings.catch.blocks),
-        duration_s=float(settings.catch.trial_duration_s),
-        switch_time_s=float(settings.catch.switch_time_s),
+        n_repetitions=settings.catch_blocks,
+        settings=settings,
         params=apply_effect(base, effect, levels, systems, metric),
         metric=metric,
         estimator=estimator,
@@ -350,10 +357,9 @@ class ChunkResult:
 
 def track_batch(design: SeatingDesign, x1_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Track the frequency of rows of ``x1_m`` with the design's estimator, from the L0 window on."""
-    t_min = design.switch_time_s - 2.0  # the L0 window is the 2 s before the catch
-    if design.estimator == "hilbert":
-        return track_hilbert_batch(x1_m, design.rate_hz, t_min_s=t_min)
-    return track_spectrogram_batch(x1_m, design.rate_hz, t_min_s=t_min)
+    return track_frequency_rows(
+        x1_m, design.rate_hz, method=design.estimator, t_min_s=design.settings.l0_window_s[0]
+    )
 
 
 def simulate_chunk(
@@ -395,18 +401,22 @@ def simulate_chunk(
         if ridges is None:
             ridges = np.empty((batch.size, t_track.size))
         ridges[rows] = f
-    mean = average_batch(ridges.reshape(n_p * n_l, n_r, -1))
-    fit = fit_adaptation_batch(t_track, mean, t_catch_s=design.switch_time_s)
+    mean = average_stacked(ridges.reshape(n_p * n_l, n_r, -1))
+    fit = fit_adaptation_rows(
+        t_track,
+        mean,
+        t_catch_s=design.settings.switch_time_s,
+        l0_window_s=design.settings.l0_window_s,
+    )
     metric = fit.tau_per_s if design.metric == "tau" else fit.linf_hz
     values = metric.reshape(int(n_studies), int(n_participants), n_l)
     ok = np.isfinite(values).all(axis=(1, 2))
     p_omni = np.full(values.shape[0], np.nan)
     p_pairs = np.full((values.shape[0], len(design.pairs)), np.nan)
     if ok.any():
-        _, p_unc, p_gg = rm_anova_batch(values[ok])
-        p_omni[ok] = p_gg if design.correction == "gg" else p_unc
-        _, _, p_bonf = paired_ttests_batch(values[ok])
-        p_pairs[ok] = p_bonf
+        anova = rm_anova_rows(values[ok])
+        p_omni[ok] = anova["p_gg"] if design.correction == "gg" else anova["p_unc"]
+        p_pairs[ok] = paired_ttests_rows(values[ok])["p_bonf"]
     return ChunkResult(p_omnibus=p_omni, p_pairs=p_pairs, values=values)
 
 

@@ -29,6 +29,12 @@ from motorlab.recording import (
     write_manifest_atomic,
     write_trial,
 )
+from motorlab.recording.trialmeta import (
+    SystemParams,
+    TrialMeta,
+    trial_meta_from_dict,
+    trial_meta_to_dict,
+)
 from motorlab.session.machine import CompletedTrial
 from motorlab.session.trial import TrialData, TrialSpec
 
@@ -191,7 +197,7 @@ class SessionRecorder:
                 return
             path = found[0]
             record = read_trial(path)
-            meta = record.metadata
+            meta = trial_meta_from_dict(record.metadata, where=path.name)
             self.manifest["trials"].append(
                 self._entry(path, sha256_file(path), meta, record.n_ticks, adopted=True)
             )
@@ -230,36 +236,36 @@ class SessionRecorder:
         started_utc: str,
         paced: bool,
         extra: dict | None = None,
-    ) -> dict:
-        systems = [
-            {"name": name, **s.as_dict()}
+    ) -> TrialMeta:
+        systems = tuple(
+            SystemParams(name=name, m=s.m, b=s.b, k=s.k, G=s.G, label=s.label)
             for name, s in zip(spec.system_names, spec.systems, strict=True)
-        ]
-        return {
-            "participant": spec.participant,
-            "seating": spec.seating,
-            "run": spec.run,
-            "kind": spec.kind,
-            "block": spec.block,
-            "position": spec.position,
-            "level": spec.system_names[-1] if spec.kind == "catch" else None,
-            "systems": systems,
-            "switch_time_s": spec.switch_time_s if spec.switch_tick is not None else None,
-            "duration_s": spec.duration_s,
-            "rate_hz": spec.rate_hz,
-            "feedback": spec.feedback,
-            "frequency_hz": done.frequency_hz,
-            "verdict": done.verdict,
-            "within": done.within,
-            "device": device,
-            "paced": paced,
-            "method": self.manifest.get("method", "exact"),
-            "protocol": self.protocol.name,
-            "protocol_sha256": self.protocol.sha256,
-            "software_version": __version__,
-            "started_utc": started_utc,
-            **(extra or {}),
-        }
+        )
+        return TrialMeta(
+            participant=spec.participant,
+            seating=spec.seating,
+            run=spec.run,
+            kind=spec.kind,
+            block=spec.block,
+            position=spec.position,
+            level=spec.system_names[-1] if spec.kind == "catch" else None,
+            systems=systems,
+            switch_time_s=spec.switch_time_s if spec.switch_tick is not None else None,
+            duration_s=spec.duration_s,
+            rate_hz=spec.rate_hz,
+            feedback=spec.feedback,
+            frequency_hz=done.frequency_hz,
+            verdict=done.verdict,
+            within=done.within,
+            device=device,
+            paced=paced,
+            method=self.manifest.get("method", "exact"),
+            protocol=self.protocol.name,
+            protocol_sha256=self.protocol.sha256,
+            software_version=__version__,
+            started_utc=started_utc,
+            extra=dict(extra or {}),
+        )
 
     def record(
         self,
@@ -280,7 +286,7 @@ class SessionRecorder:
             samples=data.samples,
             timing=data.timing,
             events=data.events,
-            metadata=meta,
+            metadata=trial_meta_to_dict(meta),
             attachments={
                 "protocol.yaml": self.protocol.source_text.encode("utf-8"),
                 "schedule.json": json.dumps(self.plan.to_dict(), indent=1).encode("utf-8"),
@@ -293,21 +299,21 @@ class SessionRecorder:
         return path
 
     def _entry(
-        self, path: Path, digest: str, meta: dict, ticks: int, *, adopted: bool = False
+        self, path: Path, digest: str, meta: TrialMeta, ticks: int, *, adopted: bool = False
     ) -> dict:
         entry = {
-            "run": meta["run"],
-            "kind": meta["kind"],
-            "block": meta.get("block"),
-            "position": meta.get("position"),
-            "systems": [s["name"] for s in meta["systems"]],
+            "run": meta.run,
+            "kind": meta.kind,
+            "block": meta.block,
+            "position": meta.position,
+            "systems": list(meta.system_names),
             "file": path.name,
             "sha256": digest,
             "ticks": ticks,
-            "frequency_hz": meta.get("frequency_hz"),
-            "verdict": meta.get("verdict"),
-            "within": meta.get("within"),
-            "started_utc": meta.get("started_utc"),
+            "frequency_hz": meta.frequency_hz,
+            "verdict": meta.verdict,
+            "within": meta.within,
+            "started_utc": meta.started_utc or None,
             "finished_utc": self.clock(),
         }
         if adopted:

@@ -15,14 +15,21 @@ import pytest
 
 from motorlab.analysis.synthetic import catch_trial, estimator_accuracy
 
+# The source's catch at 10 s of a 20 s trial, and two other protocols' timings: the catch at
+# 5 s of a 12 s trial and at 15 s of a 25 s trial (L0 is always the 2 s before the catch).
+TIMINGS = [(10.0, 20.0), (5.0, 12.0), (15.0, 25.0)]
 
-@pytest.fixture(scope="module")
-def accuracy():
+
+@pytest.fixture(scope="module", params=TIMINGS, ids=lambda p: f"catch{p[0]:g}of{p[1]:g}")
+def accuracy(request):
+    t_catch, duration = request.param
     return estimator_accuracy(
         rng=np.random.default_rng(2024),
         taus_per_s=(0.3, 1.0, 2.0, 4.0),
         n_sets=3,
         sensor_noise_m=2e-4,
+        t_catch_s=t_catch,
+        duration_s=duration,
     )
 
 
@@ -45,8 +52,8 @@ def test_spectrogram_shows_the_known_smearing(accuracy):
 
 
 def test_synthetic_trial_is_reproducible_and_follows_its_model():
-    a = catch_trial(rng=np.random.default_rng(1), tau_per_s=2.0)
-    b = catch_trial(rng=np.random.default_rng(1), tau_per_s=2.0)
+    a = catch_trial(rng=np.random.default_rng(1), tau_per_s=2.0, t_catch_s=10.0, duration_s=20.0)
+    b = catch_trial(rng=np.random.default_rng(1), tau_per_s=2.0, t_catch_s=10.0, duration_s=20.0)
     assert np.array_equal(a.x1_m, b.x1_m)
     assert a.t_s.size == 10000 and a.rate_hz == 500.0
     assert a.f_model_hz[a.t_s < 10].tolist() == pytest.approx([1.0] * 5000)

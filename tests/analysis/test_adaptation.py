@@ -18,6 +18,8 @@ from motorlab.analysis.adaptation import (
 from motorlab.errors import AnalysisError
 
 T = np.arange(1.28, 18.72, 0.02)
+# the source's timing: catch at 10 s, L0 over the 2 s before it
+CATCH = {"t_catch_s": 10.0, "l0_window_s": (8.0, 10.0)}
 
 
 def _ridge(tau=1.5, l0=1.0, linf=1.42, noise=0.0, rng=None):
@@ -29,7 +31,7 @@ def _ridge(tau=1.5, l0=1.0, linf=1.42, noise=0.0, rng=None):
 
 @pytest.mark.parametrize("tau", [0.05, 0.3, 1.0, 4.0, 20.0])
 def test_exact_model_is_recovered(tau):
-    fit = fit_adaptation(T, _ridge(tau))
+    fit = fit_adaptation(T, _ridge(tau), **CATCH)
     assert fit.converged
     assert fit.l0_hz == pytest.approx(1.0, abs=1e-12)
     assert fit.tau_per_s == pytest.approx(tau, rel=1e-6)
@@ -41,41 +43,41 @@ def test_exact_model_is_recovered(tau):
 
 def test_model_starts_at_l0_and_ends_at_linf():
     # The source prints the two swapped; the model here starts at L0 at the catch.
-    f = adaptation_curve([0.0, 10.0, 1e3], l0_hz=1.0, linf_hz=1.42, tau_per_s=2.0)
+    f = adaptation_curve([0.0, 10.0, 1e3], l0_hz=1.0, linf_hz=1.42, tau_per_s=2.0, t_catch_s=10.0)
     assert f.tolist() == pytest.approx([1.0, 1.0, 1.42])
 
 
 def test_l0_is_the_window_mean_not_fitted():
     f = _ridge(2.0)
     f[(T >= 8) & (T < 10)] += 0.05  # raise the L0 window only
-    fit = fit_adaptation(T, f)
+    fit = fit_adaptation(T, f, **CATCH)
     assert fit.l0_hz == pytest.approx(1.05, abs=1e-12)
-    fit2 = fit_adaptation(T, f, l0_window_s=(2.0, 8.0))
+    fit2 = fit_adaptation(T, f, t_catch_s=10.0, l0_window_s=(2.0, 8.0))
     assert fit2.l0_hz == pytest.approx(1.0, abs=1e-12)
 
 
 def test_fit_end_and_nan_points_are_honoured():
     f = _ridge(1.0)
     f[(T > 15)] = 3.0  # garbage after 15 s
-    assert fit_adaptation(T, f, fit_end_s=15.0).tau_per_s == pytest.approx(1.0, rel=1e-6)
+    assert fit_adaptation(T, f, fit_end_s=15.0, **CATCH).tau_per_s == pytest.approx(1.0, rel=1e-6)
     f[(T > 15)] = np.nan
-    fit = fit_adaptation(T, f)
+    fit = fit_adaptation(T, f, **CATCH)
     assert fit.tau_per_s == pytest.approx(1.0, rel=1e-6)
     assert fit.n_points == int(np.sum((T >= 10) & (T <= 15)))
 
 
 def test_bad_data_never_raises():
-    nan_fit = fit_adaptation(T, np.full(T.size, np.nan))
+    nan_fit = fit_adaptation(T, np.full(T.size, np.nan), **CATCH)
     assert not nan_fit.converged and math.isnan(nan_fit.tau_per_s) and math.isnan(nan_fit.l0_hz)
-    short = fit_adaptation(T[T < 10.03], _ridge()[T < 10.03])  # two points after the catch
+    short = fit_adaptation(T[T < 10.03], _ridge()[T < 10.03], **CATCH)  # two points after the catch
     assert not short.converged and math.isnan(short.linf_hz) and short.l0_hz == pytest.approx(1.0)
-    flat = fit_adaptation(T, np.ones(T.size))  # no adaptation: tau unidentified
+    flat = fit_adaptation(T, np.ones(T.size), **CATCH)  # no adaptation: tau unidentified
     assert not flat.converged or flat.linf_hz == pytest.approx(1.0)
 
 
 def test_tau_on_a_bound_is_flagged():
     f = np.where(T >= 10.0, 1.42, 1.0)  # a step: tau would be infinite
-    fit = fit_adaptation(T, f)
+    fit = fit_adaptation(T, f, **CATCH)
     assert not fit.converged
     assert fit.tau_per_s == pytest.approx(50.0)
     assert fit.linf_hz == pytest.approx(1.42, abs=1e-3)
@@ -83,9 +85,9 @@ def test_tau_on_a_bound_is_flagged():
 
 def test_fit_rejects_malformed_input():
     with pytest.raises(AnalysisError, match="equal length"):
-        fit_adaptation(T, T[:-1])
+        fit_adaptation(T, T[:-1], **CATCH)
     with pytest.raises(AnalysisError, match="l0_window_s"):
-        fit_adaptation(T, _ridge(), l0_window_s=(10.0, 8.0))
+        fit_adaptation(T, _ridge(), t_catch_s=10.0, l0_window_s=(10.0, 8.0))
 
 
 def test_average_repetitions_ignores_nan():
@@ -124,11 +126,13 @@ def test_average_on_a_common_grid_when_times_differ():
 def test_bootstrap_is_seeded_and_covers_the_truth():
     rng = np.random.default_rng(7)
     ridges = np.vstack([_ridge(1.5, noise=0.03, rng=rng) for _ in range(10)])
-    lo1, hi1 = bootstrap_fit_ci(T, ridges, rng=np.random.default_rng(3), n_boot=400)
-    lo2, hi2 = bootstrap_fit_ci(T, ridges, rng=np.random.default_rng(3), n_boot=400)
+    lo1, hi1 = bootstrap_fit_ci(T, ridges, rng=np.random.default_rng(3), n_boot=400, **CATCH)
+    lo2, hi2 = bootstrap_fit_ci(T, ridges, rng=np.random.default_rng(3), n_boot=400, **CATCH)
     assert (lo1, hi1) == (lo2, hi2)
     assert lo1 < 1.5 < hi1 and hi1 - lo1 < 1.0
-    lo, hi = bootstrap_fit_ci(T, ridges, rng=np.random.default_rng(3), n_boot=400, param="linf_hz")
+    lo, hi = bootstrap_fit_ci(
+        T, ridges, rng=np.random.default_rng(3), n_boot=400, param="linf_hz", **CATCH
+    )
     assert lo < 1.42 < hi
 
 
@@ -136,11 +140,11 @@ def test_vectorised_bootstrap_matches_one_fit_per_resample():
     rng = np.random.default_rng(11)
     ridges = np.vstack([_ridge(2.0, noise=0.05, rng=rng) for _ in range(6)])
     ridges[2, 600:610] = np.nan  # one resample path goes through the per-sample fallback
-    fits = bootstrap_fits(T, ridges, rng=np.random.default_rng(5), n_boot=30)
+    fits = bootstrap_fits(T, ridges, rng=np.random.default_rng(5), n_boot=30, **CATCH)
     idx = np.random.default_rng(5).integers(0, 6, size=(30, 6))
     for b in range(30):
         _, mean = average_repetitions([(T, ridges[i]) for i in idx[b]])
-        ref = fit_adaptation(T, mean)
+        ref = fit_adaptation(T, mean, **CATCH)
         assert fits.tau_per_s[b] == pytest.approx(ref.tau_per_s, rel=1e-6)
         assert fits.linf_hz[b] == pytest.approx(ref.linf_hz, abs=1e-5)
         assert fits.l0_hz[b] == pytest.approx(ref.l0_hz, abs=1e-12)
@@ -149,8 +153,12 @@ def test_vectorised_bootstrap_matches_one_fit_per_resample():
 
 def test_bootstrap_input_checks():
     with pytest.raises(AnalysisError, match="ridges_2d"):
-        bootstrap_fits(T, np.zeros((3, 5)), rng=np.random.default_rng(0))
+        bootstrap_fits(T, np.zeros((3, 5)), rng=np.random.default_rng(0), **CATCH)
     with pytest.raises(AnalysisError, match="did you mean 'tau_per_s'"):
-        bootstrap_fit_ci(T, np.zeros((3, T.size)), rng=np.random.default_rng(0), param="tau_pers")
-    lo, hi = bootstrap_fit_ci(T, np.full((3, T.size), np.nan), rng=np.random.default_rng(0))
+        bootstrap_fit_ci(
+            T, np.zeros((3, T.size)), rng=np.random.default_rng(0), param="tau_pers", **CATCH
+        )
+    lo, hi = bootstrap_fit_ci(
+        T, np.full((3, T.size), np.nan), rng=np.random.default_rng(0), **CATCH
+    )
     assert math.isnan(lo) and math.isnan(hi)

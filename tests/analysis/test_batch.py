@@ -256,14 +256,18 @@ def test_mixed_protocol_versions_are_a_clear_error(study, tmp_path):
 def test_bad_options_are_clear_errors():
     with pytest.raises(AnalysisError, match="did you mean 'hilbert'"):
         AnalysisOptions(estimators=("hilbrt",))
-    with pytest.raises(AnalysisError, match="--reference"):
+    # The library names its parameters; only the CLI speaks of flags (tests/cli).
+    with pytest.raises(AnalysisError, match="^reference: "):
         AnalysisOptions(reference="peak")
-    with pytest.raises(AnalysisError, match="--executor"):
+    with pytest.raises(AnalysisError, match="^bootstrap: "):
+        AnalysisOptions(bootstrap=-1)
+    with pytest.raises(AnalysisError, match="^executor: "):
         analyze_study(ROOT, executor="spark")
 
 
 def test_loop_quality_of_a_trial_and_a_session():
-    from motorlab.analysis.batch import TrialOutcome, _session_quality, loop_quality
+    from motorlab.analysis.batch import TrialOutcome
+    from motorlab.analysis.tables import _session_quality, loop_quality
     from motorlab.recording import empty_timing
 
     timing = empty_timing(1001)

@@ -75,14 +75,14 @@ def test_spectrogram_times_are_window_centres():
     assert t.size == 1000 - 128
     assert t[0] == pytest.approx(64 / 50.0)
     assert t[1] - t[0] == pytest.approx(1 / 50.0)
-    t3, _ = track_frequency(x, 50.0, hop=4)
+    t3, _ = track_frequency(x, 50.0, hop_s=4 / 50.0)
     assert t3[1] - t3[0] == pytest.approx(4 / 50.0)
 
 
 def test_spectrogram_interpolation_beats_raw_bins():
     _, x = _tone(1.4235, rate_hz=50.0)
-    _, raw = track_frequency(x, 50.0, nfft=129, interpolate=False)
-    _, coarse = track_frequency(x, 50.0, nfft=129)
+    _, raw = track_frequency(x, 50.0, bin_hz=50.0 / 129, interpolate=False)
+    _, coarse = track_frequency(x, 50.0, bin_hz=50.0 / 129)
     _, fine = track_frequency(x, 50.0)
     # Raw 0.39 Hz bins (the source's) are off by up to half a bin; the parabola is not.
     assert np.median(np.abs(raw - 1.4235)) > 0.05
@@ -152,12 +152,12 @@ def test_trial_frequency_window():
     ],
 )
 def test_learning_verdict(f, verdict):
-    assert learning_verdict(f, 1.0066) == verdict
+    assert learning_verdict(f, 1.0066, tolerance=0.05) == verdict
 
 
 def test_learning_verdict_checks_target():
     with pytest.raises(AnalysisError):
-        learning_verdict(1.0, 0.0)
+        learning_verdict(1.0, 0.0, tolerance=0.05)
 
 
 def test_fields_of_packed_record_arrays_are_handled():
@@ -171,3 +171,32 @@ def test_fields_of_packed_record_arrays_are_handled():
     assert np.all(np.isfinite(y)) and rate == 50.0
     _, f = track_frequency(y, rate, method="hilbert")
     assert abs(np.nanmedian(f) - 1.2) < 0.01
+
+
+@pytest.mark.parametrize("method", ["spectrogram", "hilbert"])
+def test_answer_does_not_depend_on_the_sampling_rate(method):
+    # A synthetic 1 -> 1.4 Hz hand (motorlab.analysis.synthetic) at the haptic 500 Hz and its
+    # 50 Hz decimation: lengths are in seconds, so both ridges agree within 1 % everywhere.
+    # (With the window counted in samples, 129 samples at 500 Hz were 0.26 s and the
+    # spectrogram answered ~3.3 Hz.)
+    from motorlab.analysis.synthetic import catch_trial
+
+    trial = catch_trial(
+        rng=np.random.default_rng(2),
+        l0_hz=1.0,
+        linf_hz=1.4,
+        tau_per_s=1.0,
+        t_catch_s=10.0,
+        duration_s=20.0,
+    )
+    y, rate = decimate(trial.x1_m, trial.rate_hz)
+    t_fast, f_fast = track_frequency(trial.x1_m, trial.rate_hz, method=method)
+    t_slow, f_slow = track_frequency(y, rate, method=method)
+    assert abs(t_fast[0] - t_slow[0]) < 0.02 and abs(t_fast[-1] - t_slow[-1]) < 0.02
+    on_slow = np.interp(t_slow, t_fast, f_fast)
+    inner = (t_slow > t_fast[0]) & (t_slow < t_fast[-1])
+    rel = np.abs(on_slow[inner] - f_slow[inner]) / f_slow[inner]
+    assert inner.sum() > 0.9 * t_slow.size
+    assert np.max(rel) < 0.01
+    # and the two recover the path itself, not just each other
+    assert np.median(np.abs(f_slow - np.interp(t_slow, trial.t_s, trial.f_model_hz))) < 0.05

@@ -23,10 +23,10 @@ def test_steady_state_error_sign_and_nan():
 
 def test_within_jnd_boundary_and_nan():
     ref = 1.4
-    assert within_jnd(ref * 1.04, ref) and within_jnd(ref * 0.96, ref)
-    assert not within_jnd(ref * 1.041, ref)
+    assert within_jnd(ref * 1.04, ref, jnd=0.04) and within_jnd(ref * 0.96, ref, jnd=0.04)
+    assert not within_jnd(ref * 1.041, ref, jnd=0.04)
     assert within_jnd(ref * 1.06, ref, jnd=0.1)
-    assert not within_jnd(math.nan, ref)
+    assert not within_jnd(math.nan, ref, jnd=0.04)
 
 
 def test_mechanical_power_of_a_known_product():

@@ -48,7 +48,9 @@ def extras():
     rng = np.random.default_rng(3)
     examples = {}
     for seating, system, tau in (("S1", "S1-G-lowest", 1.5), ("S5", "S5-lowest", 3.0)):
-        trial = catch_trial(rng=rng, l0_hz=1.0, linf_hz=1.40, tau_per_s=tau)
+        trial = catch_trial(
+            rng=rng, l0_hz=1.0, linf_hz=1.40, tau_per_s=tau, t_catch_s=10.0, duration_s=20.0
+        )
         examples[seating] = ExampleTrial("P01", seating, system, 41, trial.t_s, trial.x1_m, 500.0)
     sessions = tuple(
         SessionQuality(p, s, "complete", 31, day=d, criterion="met")

@@ -1,0 +1,293 @@
+"""The band-pass + Hilbert frequency tracker on rows of a 2-D array (the kernel behind
+``track_frequency(..., method="hilbert")``).
+
+Each row is continued at both ends by its best-fitting sinusoid (the Hilbert transform is not
+local: an abrupt end disturbs the phase for seconds), band-passed forwards and backwards, and
+its analytic signal's unwrapped phase differenced over a short centred span. The costly steps
+are done in closed form for all rows at once: the candidate sinusoid fits through geometric
+series and blocked polynomial sums, the analytic signal through one fixed convolution kernel.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["hilbert_rows"]
+
+#: Rows processed together: 64 rows keep the temporaries (the 4096-bin periodograms of both
+#: ends, the extended rows and their FFTs) within a core's L2 cache; 512 rows ran about a
+#: fifth slower.
+_ROW_BLOCK = 64
+
+
+def _power_sums(seg: NDArray, z: NDArray) -> NDArray:
+    """``sum_k seg[r, k] z[r, c] ** k`` for every row r and column c of ``z`` (complex).
+
+    The polynomial is evaluated in blocks: with k = b q + j (b about sqrt(n)), the inner sums
+    over j are one batched real matrix product with the powers z**j, and the outer sum over q a
+    Horner recurrence in z**b, so about 2 sqrt(n) array operations instead of the 2 n of a
+    plain Horner loop.  ``seg`` is (rows, n) real, ``z`` (rows, cols).
+    """
+    rows, n = seg.shape
+    b = max(1, math.isqrt(n))
+    q = -(-n // b)
+    blocks = np.zeros((rows, q * b))
+    blocks[:, :n] = seg
+    blocks = blocks.reshape(rows, q, b)
+    powers = np.empty((rows, b, z.shape[1]), dtype=complex)
+    powers[:, 0] = 1.0
+    for j in range(1, b):
+        np.multiply(powers[:, j - 1], z, out=powers[:, j])
+    z_b = powers[:, b - 1] * z
+    # A real matrix times complex columns is the real product with the interleaved real and
+    # imaginary parts: one matmul on the float64 view, no copies.
+    cols = z.shape[1]
+    inner = np.matmul(blocks, powers.view(np.float64)).view(complex).reshape(rows, q, cols)
+    poly = inner[:, q - 1].copy()
+    for k in range(q - 2, -1, -1):
+        poly *= z_b
+        poly += inner[:, k]
+    return poly
+
+
+def _sinusoid_extension_rows(seg: NDArray, rate: float, n_out: int) -> NDArray:
+    """Row-wise ``analysis.frequency._sinusoid_extension``: continue each row by its sinusoid.
+
+    The candidate least-squares fits use closed forms instead of design matrices: for
+    z = exp(i w), the sums of cos, sin, cos^2, sin^2, cos sin over n = 0..N-1 are geometric
+    series in z and z^2, and the projections of the segment on cos and sin are the real and
+    imaginary parts of the polynomial sum(seg_n z^n) (:func:`_power_sums`), so no
+    (rows x candidates x samples) trig array is ever built.
+    """
+    rows, n = seg.shape
+    centred = seg - seg.mean(axis=1, keepdims=True)
+    nfft = max(4096, 1 << (4 * n - 1).bit_length())
+    fx = np.fft.rfft(centred * np.hanning(n), nfft, axis=1)
+    freqs = np.fft.rfftfreq(nfft, 1.0 / rate)
+    lo = int(np.searchsorted(freqs, 0.2))
+    # The peak of |X| is that of the periodogram |X|^2 (the square is monotone), and |X| is
+    # cheaper; the three bins of the parabola are squared as analysis.frequency does.
+    mag = np.abs(fx[:, lo:])
+    r = np.arange(rows)
+    i = lo + np.argmax(mag, axis=1)
+    f0 = freqs[i]
+    n_bins = fx.shape[1]
+    inner = (i > 0) & (i < n_bins - 1)
+    ic = np.clip(i, 1, n_bins - 2)
+    s0, s1, s2 = (np.abs(fx[r, ic + d]) ** 2 for d in (-1, 0, 1))
+    ok = inner & (s0 > 0) & (s1 > 0) & (s2 > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a, b, c = np.log(s0), np.log(s1), np.log(s2)
+        den = a - 2 * b + c
+        shift = np.where(ok & (den < 0), 0.5 * (a - c) / den, 0.0)
+    f0 = f0 + np.nan_to_num(shift) * (freqs[1] - freqs[0])
+
+    rel = np.linspace(-0.25, 0.25, 41)
+    cands = f0[:, None] * (1.0 + rel[None, :])  # (rows, 41)
+    w = 2.0 * np.pi * cands / rate
+    z = np.exp(1j * w)
+    poly = _power_sums(seg, z)
+    seg_sum = seg.sum(axis=1)
+    normal, rhs = _normal_equations(z, n, poly, seg_sum)
+    coefs = _solve_sym3(normal, rhs, ridge=1e-12)
+    ss = np.einsum("rn,rn->r", seg, seg)[:, None]
+    sse = ss - 2.0 * sum(c * b for c, b in zip(coefs, rhs, strict=True))
+    sse = sse + _quadratic_form(normal, coefs)
+    best = np.clip(np.argmin(sse, axis=1), 1, cands.shape[1] - 2)
+    y0, y1, y2 = sse[r, best - 1], sse[r, best], sse[r, best + 1]
+    den = y0 - 2 * y1 + y2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        shift = np.where(den > 0, 0.5 * (y0 - y2) / den, 0.0)
+    step = cands[:, 1] - cands[:, 0]
+    f_best = cands[r, best] + np.clip(np.nan_to_num(shift), -1.0, 1.0) * step
+
+    wb = 2.0 * np.pi * f_best / rate
+    zb = np.exp(1j * wb)
+    poly = _power_sums(seg, zb[:, None])[:, 0]
+    normal, rhs = _normal_equations(zb, n, poly, seg_sum)
+    c_cos, c_sin, c_one = (c[:, None] for c in _solve_sym3(normal, rhs))
+    # c0 cos(wb m) + c1 sin(wb m) for m = n .. n + n_out - 1 as Re((c0 - i c1) exp(i wb m)),
+    # the exponentials built as products of about 2 sqrt(n_out) of them (trig is the costly
+    # part: ~10 ns a sample).
+    step = max(1, math.isqrt(n_out))
+    outer = np.exp(1j * wb[:, None] * (n + step * np.arange(-(-n_out // step)))[None, :])
+    fine = np.exp(1j * wb[:, None] * np.arange(step)[None, :])
+    rot = (outer[:, :, None] * fine[:, None, :]).reshape(rows, -1)[:, :n_out]
+    wave = c_cos * rot.real + c_sin * rot.imag
+    fade = np.ones(n_out)
+    half = n_out // 2
+    if half:
+        fade[n_out - half :] = 0.5 * (1 + np.cos(np.pi * np.arange(1, half + 1) / half))
+    return c_one + wave * fade
+
+
+def _geometric(z: NDArray, z_n: NDArray, n: int) -> NDArray:
+    # sum_{k<n} z**k = (1 - z**n) / (1 - z), with the limit n where z is (numerically) 1.
+    near = np.abs(1.0 - z) < 1e-9
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = (1.0 - z_n) / (1.0 - z)
+    return np.where(near, n + 0j, q)
+
+
+def _int_power(z: NDArray, n: int) -> NDArray:
+    # z ** n by repeated squaring: a dozen complex products instead of a complex exponential.
+    result = np.ones_like(z)
+    base = z.copy()
+    while n:
+        if n & 1:
+            result *= base
+        n >>= 1
+        if n:
+            base *= base
+    return result
+
+
+def _normal_equations(z: NDArray, n: int, poly: NDArray, seg_sum: NDArray):
+    """Normal equations of offset + cos + sin fitted over n samples at z = exp(i w).
+
+    Returns the six distinct entries of the symmetric normal matrix, (cos.cos, sin.sin,
+    cos.sin, cos.1, sin.1, 1.1), and the right-hand side (cos.seg, sin.seg, 1.seg), each an
+    array of z's shape: sums of cos, sin and their products over n samples are geometric
+    series in z and z^2.
+    """
+    z_n = _int_power(z, n)
+    q1 = _geometric(z, z_n, n)
+    q2 = _geometric(z * z, z_n * z_n, n)
+    n_full = np.full(z.shape, float(n))
+    normal = (0.5 * (n + q2.real), 0.5 * (n - q2.real), 0.5 * q2.imag, q1.real, q1.imag, n_full)
+    seg_sum = np.broadcast_to(seg_sum.reshape(seg_sum.shape + (1,) * (z.ndim - 1)), z.shape)
+    return normal, (poly.real, poly.imag, seg_sum)
+
+
+def _solve_sym3(normal, rhs, ridge: float = 0.0):
+    # Cramer's rule on stacks of symmetric 3 x 3 systems, elementwise (a batched LAPACK call
+    # costs ~1 us per system); ``ridge`` is added to the diagonal.
+    a, b, c, d, e, f = normal
+    a, b, f = a + ridge, b + ridge, f + ridge
+    r0, r1, r2 = rhs
+    m00 = b * f - e * e
+    m01 = d * e - c * f
+    m02 = c * e - b * d
+    m11 = a * f - d * d
+    m12 = c * d - a * e
+    m22 = a * b - c * c
+    det = a * m00 + c * m01 + d * m02
+    return (
+        (m00 * r0 + m01 * r1 + m02 * r2) / det,
+        (m01 * r0 + m11 * r1 + m12 * r2) / det,
+        (m02 * r0 + m12 * r1 + m22 * r2) / det,
+    )
+
+
+def _quadratic_form(normal, x):
+    # x' N x for the symmetric N of ``_normal_equations``.
+    a, b, c, d, e, f = normal
+    x0, x1, x2 = x
+    return a * x0 * x0 + b * x1 * x1 + f * x2 * x2 + 2.0 * (c * x0 * x1 + d * x0 * x2 + e * x1 * x2)
+
+
+def hilbert_rows(
+    arr: NDArray[np.float64],
+    rate: float,
+    *,
+    band_hz: tuple[float, float],
+    order: int,
+    smooth_s: float,
+    edge_s: float,
+    t_min_s: float | None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Band-pass + Hilbert frequency of every row of ``arr`` (checked by the caller).
+
+    ``arr`` is (trials, n), finite, at ``rate`` Hz; ``band_hz`` the Butterworth pass band,
+    ``order`` its order, ``smooth_s`` the phase-difference span and ``edge_s`` the seconds
+    dropped at each end (see :func:`motorlab.analysis.track_frequency`). Only times from
+    ``t_min_s`` on are returned when it is given. Returns (t_s (m,), f_hz (trials, m)).
+    """
+    from scipy import fft as sp_fft
+    from scipy.signal import butter, sosfiltfilt
+
+    lo, hi = band_hz
+    n_rows, n = arr.shape
+    half = max(1, round(smooth_s * rate / 2.0))
+    trim = max(round(edge_s * rate), half)
+    if n <= 2 * trim + 2:
+        return np.empty(0), np.empty((n_rows, 0))
+    fit_n = min(n, max(round(3.0 * rate), 8))
+    pad = round(max(6.0, 3.0 / max(lo, 0.2)) * rate)
+    nyq = 0.999 * rate / 2
+    if lo > 0:
+        sos = butter(order, [lo, min(hi, nyq)], btype="bandpass", fs=rate, output="sos")
+    else:
+        sos = butter(order, min(hi, nyq), btype="lowpass", fs=rate, output="sos")
+    first = trim if t_min_s is None else max(trim, math.ceil(float(t_min_s) * rate - 1e-9))
+    first = min(first, n - trim)
+    keep = slice(first, n - trim)
+    n_ext = n + 2 * pad
+    fft_n, kernel_f = _hilbert_kernel(n_ext, pad, n)
+    out = np.empty((n_rows, n - trim - first))
+    lo_z, hi_z = first - half, n - trim + half  # samples of z the kept frequencies need
+    for start in range(0, n_rows, _ROW_BLOCK):
+        block = arr[start : start + _ROW_BLOCK]
+        m = block.shape[0]
+        # Both ends of every row continued in one call: the head reversed, so that its
+        # continuation runs backwards in time.
+        ends = np.concatenate([block[:, fit_n - 1 :: -1], block[:, n - fit_n :]])
+        cont = _sinusoid_extension_rows(ends, rate, pad)
+        ext = np.empty((m, n_ext))
+        ext[:, :pad] = cont[:m, ::-1]
+        ext[:, pad : pad + n] = block
+        ext[:, pad + n :] = cont[m:]
+        ext -= ext.mean(axis=1, keepdims=True)
+        y = sosfiltfilt(sos, ext, axis=-1)
+        # The analytic signal z = y + i H(y), H the circular discrete Hilbert transform that
+        # scipy.signal.hilbert applies over the n_ext samples; only z[pad : pad + n] is used,
+        # and there H(y) is a convolution with a fixed kernel, computed by real FFTs of a fast
+        # length (n_ext is often prime, where the FFT is several times slower).
+        re = y[:, pad : pad + n]
+        im = sp_fft.irfft(sp_fft.rfft(y, fft_n, axis=-1) * kernel_f, fft_n, axis=-1)
+        im = im[:, n_ext - 1 : n_ext - 1 + n]
+        # The unwrapped phase difference over 2*half samples is the sum of the wrapped
+        # sample-to-sample increments (what numpy.unwrap accumulates), over the kept span only.
+        a0, b0 = re[:, lo_z : hi_z - 1], im[:, lo_z : hi_z - 1]
+        a1, b1 = re[:, lo_z + 1 : hi_z], im[:, lo_z + 1 : hi_z]
+        inc = np.arctan2(b1 * a0 - a1 * b0, a1 * a0 + b1 * b0)  # angle of z_(k+1) conj(z_k)
+        cum = np.empty((m, inc.shape[1] + 1))
+        cum[:, 0] = 0.0
+        np.cumsum(inc, axis=1, out=cum[:, 1:])
+        f = (cum[:, 2 * half :] - cum[:, : -2 * half]) * (rate / (2.0 * np.pi * 2 * half))
+        # |z| <= 1e-9 max |z|, compared as squares (np.hypot costs ~20 ns a sample).
+        amp2 = re * re
+        amp2 += im * im
+        floor = 1e-9 * np.maximum(np.sqrt(amp2.max(axis=1, keepdims=True)), 1e-300)
+        f[amp2[:, keep] <= floor * floor] = np.nan
+        out[start : start + m] = f
+    return np.arange(n)[keep] / rate, out
+
+
+@lru_cache(maxsize=8)
+def _hilbert_kernel(n_ext: int, first: int, count: int) -> tuple[int, NDArray]:
+    """FFT length and kernel spectrum giving Im(scipy.signal.hilbert(y))[first : first + count].
+
+    That imaginary part is the circular convolution of y (length n_ext) with g, the imaginary
+    part of the analytic signal of a unit impulse.  Output m needs g[(m - k) mod n_ext] for all
+    k, so the kernel is laid out as h[j] = g[(j + first - n_ext + 1) mod n_ext] over
+    j < n_ext + count - 1; a circular convolution of any length L >= n_ext + count - 1 then
+    wraps nothing for the outputs j = n_ext - 1 .. n_ext + count - 2, which are the wanted m.
+    """
+    from scipy import fft as sp_fft
+    from scipy.signal import hilbert
+
+    impulse = np.zeros(n_ext)
+    impulse[0] = 1.0
+    g = hilbert(impulse).imag
+    span = n_ext + count - 1
+    fft_n = sp_fft.next_fast_len(span, real=True)
+    h = np.zeros(fft_n)
+    h[:span] = g[(np.arange(span) + first - n_ext + 1) % n_ext]
+    kernel_f = sp_fft.rfft(h)
+    kernel_f.setflags(write=False)
+    return fft_n, kernel_f
