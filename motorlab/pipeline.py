@@ -55,6 +55,7 @@ def study_extras(study: str | Path, data):
         Never raises on damaged data: unreadable files are skipped (the analysis lists them).
     """
     from motorlab.recording import read_trial
+    from motorlab.recording.trialmeta import trial_meta_from_dict
     from motorlab.report.data import ExampleTrial, SessionQuality, StudyExtras
 
     study = Path(study)
@@ -101,19 +102,20 @@ def study_extras(study: str | Path, data):
         for path in study.glob(pattern):
             try:
                 record = read_trial(path)
+                meta = trial_meta_from_dict(record.metadata, where=path.name)
             except (MotorlabError, OSError):
                 continue
-            meta = record.metadata
-            level = str(meta.get("level", ""))
+            if meta.switch_time_s is None:
+                continue
             examples[seating] = ExampleTrial(
                 participant=pid,
                 seating=seating,
-                system=level,
+                system=meta.level or "",
                 run=int(run),
                 t_s=np.asarray(record.samples["t_s"], float),
                 x1_m=np.asarray(record.samples["x1_m"], float),
-                rate_hz=float(meta.get("rate_hz", 500.0)),
-                switch_time_s=float(meta.get("switch_time_s", 10.0) or 10.0),
+                rate_hz=meta.rate_hz,
+                switch_time_s=meta.switch_time_s,
             )
     return StudyExtras(
         study=str(study),
@@ -176,7 +178,9 @@ def resolve_protocol(results: str | Path, study: str | Path | None, protocol: st
 
     if protocol is not None:
         return load_protocol(protocol)
-    info = (_read_json(Path(results) / "analysis.json") or {}).get("protocol") or {}
+    from motorlab.analysis.results import read_record
+
+    record = read_record(Path(results) / "analysis.json")
     if study is not None and Path(study).is_dir():
         for path in sorted(Path(study).glob("sub-*/ses-*/*.mcap"))[:20]:
             try:
@@ -186,27 +190,21 @@ def resolve_protocol(results: str | Path, study: str | Path | None, protocol: st
             text = record.attachments.get("protocol.yaml")
             if text:
                 return loads_protocol(text, filename=f"{path.name}:protocol.yaml")
-    name = info.get("name") if isinstance(info, dict) else None
-    if name:
-        try:
-            shipped = load_protocol(shipped_protocol_path(str(name)))
-        except ProtocolError:
-            return None
-        if shipped.sha256 == info.get("sha256"):
-            return shipped
-    return None
+    try:
+        shipped = load_protocol(shipped_protocol_path(record.protocol_name))
+    except ProtocolError:
+        return None
+    return shipped if shipped.sha256 == record.protocol_sha256 else None
 
 
 def study_folder(results: str | Path, study: str | Path | None) -> Path | None:
     """The study folder: the one given, else the one ``analysis.json`` names (if it exists)."""
     if study is not None:
         return Path(study)
-    meta = _read_json(Path(results) / "analysis.json") or {}
-    for key in ("study", "study_path", "input"):
-        value = meta.get(key)
-        if isinstance(value, str) and Path(value).is_dir():
-            return Path(value)
-    return None
+    from motorlab.analysis.results import read_record
+
+    named = Path(read_record(Path(results) / "analysis.json").study)
+    return named if named.is_dir() else None
 
 
 def check_outputs(outputs: Sequence[str | Path]) -> list[Path]:

@@ -1,7 +1,8 @@
 """Load an analysis results folder (``motorlab analyze --out RESULTS``) for the report.
 
-The report relies only on the columns the analysis promises (``REQUIRED_COLUMNS``); a few
-optional columns and ``analysis.json`` keys are used when present and ignored otherwise.
+The report relies only on the columns the analysis promises (``REQUIRED_COLUMNS``) and on
+``analysis.json`` as :class:`~motorlab.analysis.results.AnalysisRecord` reads and checks it
+(its ``format``, options, per-seating settings and input checksums): nothing is guessed.
 Study-side material the results do not hold (one example catch trial per seating, loop timing
 and safety events per session) arrives as :class:`StudyExtras`, filled by the caller from the
 study folder, because this room does not read trial files.
@@ -9,8 +10,6 @@ study folder, because this room does not read trial files.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,18 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from motorlab.analysis.batch import REQUIRED_COLUMNS
+from motorlab.analysis.results import AnalysisRecord, read_record
+from motorlab.analysis.settings import SeatingSettings
+from motorlab.analysis.tables import REQUIRED_COLUMNS
 from motorlab.errors import AnalysisError, ProtocolError
-
-#: Metric names the statistics tables may use -> the fits.csv column they summarise.
-METRIC_COLUMNS = {
-    "tau": "tau_per_s",
-    "tau_per_s": "tau_per_s",
-    "linf": "linf_hz",
-    "linf_hz": "linf_hz",
-    "power": "power_w",
-    "power_w": "power_w",
-}
 
 
 @dataclass(frozen=True)
@@ -49,7 +40,7 @@ class ExampleTrial:
     rate_hz : float
         Haptic sampling rate in Hz.
     switch_time_s : float
-        Time of the catch in s.
+        Time of the catch in s, as the trial file records it.
     """
 
     participant: str
@@ -59,7 +50,7 @@ class ExampleTrial:
     t_s: np.ndarray
     x1_m: np.ndarray
     rate_hz: float
-    switch_time_s: float = 10.0
+    switch_time_s: float
 
 
 @dataclass(frozen=True)
@@ -107,8 +98,8 @@ class ResultsData:
         The results folder.
     trials, fits, anova, pairwise, learning, problems : pandas.DataFrame
         The CSV tables (``REQUIRED_COLUMNS`` checked; ``excluded`` and ``within_jnd`` as bool).
-    analysis : dict
-        ``analysis.json`` as read.
+    record : AnalysisRecord
+        ``analysis.json``, read and checked.
     protocol : motorlab.protocol.Protocol or None
         The protocol the study ran (None when it could not be found; systems tables and Bode
         plots are then left out).
@@ -121,7 +112,7 @@ class ResultsData:
     pairwise: Any
     learning: Any
     problems: Any
-    analysis: dict
+    record: AnalysisRecord
     protocol: Any = None
 
     @property
@@ -165,57 +156,33 @@ class ResultsData:
             return self.protocol.systems[system].label or system
         return system
 
+    def settings(self, seating: str) -> SeatingSettings | None:
+        """The protocol's numbers for a seating as the analysis used them (None if unknown)."""
+        return self.record.settings.get(seating)
+
+    @property
+    def options(self) -> dict:
+        """The analysis options (estimators, reference, bootstrap, jnd...)."""
+        return self.record.options
+
     @property
     def protocol_name(self) -> str:
-        info = self.analysis.get("protocol")
-        if isinstance(info, dict) and info.get("name"):
-            return str(info["name"])
-        if isinstance(info, str):
-            return info
-        return self.protocol.name if self.protocol is not None else "unknown"
+        return self.record.protocol_name
 
     @property
     def protocol_sha256(self) -> str:
-        info = self.analysis.get("protocol")
-        if isinstance(info, dict) and info.get("sha256"):
-            return str(info["sha256"])
-        if self.analysis.get("protocol_sha256"):
-            return str(self.analysis["protocol_sha256"])
-        return self.protocol.sha256 if self.protocol is not None else "unknown"
+        return self.record.protocol_sha256
 
     def input_checksums(self) -> dict[str, str]:
-        """file -> sha256 of the analysed inputs, from ``analysis.json`` (empty if absent)."""
-        inputs = self.analysis.get("inputs")
-        nested = inputs.get("files_sha256") if isinstance(inputs, dict) else None
-        for value in (
-            nested,
-            *(self.analysis.get(k) for k in ("input_checksums", "checksums", "inputs", "files")),
-        ):
-            if isinstance(value, dict):
-                if all(isinstance(v, str) for v in value.values()):
-                    return {str(k): v for k, v in value.items()}
-                if all(isinstance(v, dict) for v in value.values()):
-                    return {str(k): str(v.get("sha256", "")) for k, v in value.items()}
-            if isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
-                return {
-                    str(v.get("file", v.get("path", i))): str(v.get("sha256", ""))
-                    for i, v in enumerate(value)
-                }
-        return {}
+        """file -> sha256 of the analysed inputs."""
+        return dict(self.record.files_sha256)
 
     def checksum_digest(self) -> str:
-        """SHA-256 over the sorted ``file  sha256`` lines of the input checksums ('' if none).
+        """SHA-256 over the sorted ``sha256  file`` lines of the inputs, as the analysis made it.
 
         A single number that changes when any input file, or the set of files, changes.
         """
-        inputs = self.analysis.get("inputs")
-        if isinstance(inputs, dict) and inputs.get("digest_sha256"):
-            return str(inputs["digest_sha256"])  # the analysis's own digest, recorded as is
-        sums = self.input_checksums()
-        if not sums:
-            return str(self.analysis.get("checksums_digest", self.analysis.get("digest", "")))
-        lines = "".join(f"{name}  {sums[name]}\n" for name in sorted(sums))
-        return hashlib.sha256(lines.encode("utf-8")).hexdigest()
+        return self.record.digest_sha256
 
 
 def _read_csv(folder: Path, name: str):
@@ -269,9 +236,8 @@ def load_results(folder: str | Path, *, protocol=None) -> ResultsData:
         The folder with ``trials.csv``, ``fits.csv``, ``anova.csv``, ``pairwise.csv``,
         ``learning.csv``, ``problems.csv`` and ``analysis.json``.
     protocol : Protocol, keyword-only, optional
-        The study's protocol. Default: ``protocol.yaml`` in the folder, or the protocol text
-        in ``analysis.json`` (``protocol.text``/``protocol_yaml``) when present. Its SHA-256
-        must match the one ``analysis.json`` records.
+        The study's protocol. Default: ``protocol.yaml`` in the folder when present. Its
+        SHA-256 must match the one ``analysis.json`` records.
 
     Returns
     -------
@@ -280,48 +246,25 @@ def load_results(folder: str | Path, *, protocol=None) -> ResultsData:
     Raises
     ------
     AnalysisError
-        The folder is not a results folder, or a table lacks a required column.
+        The folder is not a results folder, ``analysis.json`` is missing or not this
+        version's (its ``format``), or a table lacks a required column.
     ProtocolError
         The protocol given does not match the one the analysis used.
     """
     folder = Path(folder)
     if not folder.is_dir():
         raise AnalysisError(f"{folder}: expected an analysis results folder, found no such folder")
-    meta_path = folder / "analysis.json"
-    if not meta_path.is_file():
-        raise AnalysisError(
-            f"{folder}: expected analysis.json (made by 'motorlab analyze'); it is missing"
-        )
-    try:
-        analysis = json.loads(meta_path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise AnalysisError(f"{meta_path}: not valid JSON ({exc})") from None
-    if not isinstance(analysis, dict):
-        raise AnalysisError(f"{meta_path}: expected a JSON object, found {type(analysis).__name__}")
+    record = read_record(folder / "analysis.json")
     tables = {name: _read_csv(folder, name) for name in REQUIRED_COLUMNS}
-    data = ResultsData(folder=folder, analysis=analysis, **tables)
-    if protocol is None:
-        protocol = _protocol_from_results(folder, analysis)
+    if protocol is None and (folder / "protocol.yaml").is_file():
+        from motorlab.protocol import load_protocol
+
+        protocol = load_protocol(folder / "protocol.yaml")
     if protocol is not None:
-        recorded = data.protocol_sha256
-        if recorded not in ("", "unknown") and protocol.sha256 != recorded:
+        recorded = record.protocol_sha256
+        if protocol.sha256 != recorded:
             raise ProtocolError(
                 f"protocol '{protocol.name}' has SHA-256 {protocol.sha256[:12]}..., but the "
                 f"analysis in {folder} used {recorded[:12]}...; pass the protocol the study ran"
             )
-    return ResultsData(folder=folder, analysis=analysis, protocol=protocol, **tables)
-
-
-def _protocol_from_results(folder: Path, analysis: dict):
-    from motorlab.protocol import load_protocol, loads_protocol
-
-    if (folder / "protocol.yaml").is_file():
-        return load_protocol(folder / "protocol.yaml")
-    info = analysis.get("protocol")
-    text = None
-    if isinstance(info, dict):
-        text = info.get("text") or info.get("yaml")
-    text = text or analysis.get("protocol_yaml")
-    if isinstance(text, str) and text.strip():
-        return loads_protocol(text)
-    return None
+    return ResultsData(folder=folder, record=record, protocol=protocol, **tables)

@@ -16,9 +16,11 @@ from typing import Any
 import numpy as np
 
 from motorlab import __version__
+from motorlab.analysis.frequency import SPECTROGRAM_WINDOW_S
+from motorlab.analysis.metrics import metric
+from motorlab.analysis.settings import L0_SPAN_S
 from motorlab.report import figures
 from motorlab.report.data import (
-    METRIC_COLUMNS,
     ResultsData,
     StudyExtras,
 )
@@ -200,23 +202,19 @@ def _flatten(options: Any, prefix: str = "") -> list[tuple[str, str]]:
 
 
 def _provenance(b: _Builder, data: ResultsData, extras: StudyExtras, created: str) -> None:
-    a = data.analysis
+    a = data.record
     b.heading(1, "Provenance")
     sums = data.input_checksums()
-    n_files = len(sums) if sums else a.get("n_files", a.get("files_count"))
     rows = [
         ("protocol", data.protocol_name),
         ("protocol SHA-256", data.protocol_sha256),
-        ("analysis software version", str(a.get("software_version", a.get("version", "unknown")))),
+        ("analysis software version", a.software_version),
         ("report software version", __version__),
-        (
-            "analysis date (UTC)",
-            str(a.get("created_utc", a.get("date", a.get("created", "unknown")))),
-        ),
+        ("analysis date (UTC)", a.created_utc),
         ("report date (UTC)", created),
-        ("input files", fmt(n_files) if n_files is not None else "unknown"),
+        ("input files", fmt(len(sums))),
         ("digest of the input checksums (SHA-256)", data.checksum_digest() or "unknown"),
-        ("study folder", str(a.get("study", extras.study or "unknown"))),
+        ("study folder", a.study or extras.study or "unknown"),
         ("results folder", data.folder.name),
     ]
     b.table(("item", "value"), rows, "What produced this report.", widths=(0.32, 0.68))
@@ -226,7 +224,7 @@ def _provenance(b: _Builder, data: ResultsData, extras: StudyExtras, created: st
             "in analysis.json: it changes when any input file, or the set of files, changes.",
             "note",
         )
-    options = a.get("options", {})
+    options = a.options
     b.heading(2, "Analysis options")
     if options:
         b.table(("option", "value"), _flatten(options), "Options the analysis ran with.")
@@ -426,20 +424,13 @@ def _reference_hz(data: ResultsData, system: str) -> float | None:
     """The catch system's reference frequency for the Linf plot: the analysis's choice."""
     if data.protocol is None or system not in data.protocol.systems:
         return None
-    sys = data.protocol.system(system)
-    options = data.analysis.get("options", {}) if isinstance(data.analysis, dict) else {}
-    choice = str(options.get("reference", options.get("ss_reference", "fd"))) if options else "fd"
-    value = {
-        "fn": sys.fn_hz,
-        "fd": sys.fd_hz,
-        "position_peak": sys.position_peak_hz,
-        "impedance_peak": sys.impedance_peak_hz,
-    }.get(choice, sys.fd_hz)
-    return None if value is None else float(value)
+    from motorlab.analysis.tables import reference_hz
+
+    return reference_hz(data.protocol.system(system), str(data.options["reference"]))
 
 
 def _metric_rows(frame, metric_col: str) -> Any:
-    return frame[frame["metric"].map(lambda m: METRIC_COLUMNS.get(str(m), str(m))) == metric_col]
+    return frame[frame["metric"] == metric_col]
 
 
 def _pairs(data: ResultsData, seating: str, metric_col: str, estimator: str | None, levels):
@@ -498,22 +489,38 @@ def _seating(b: _Builder, data: ResultsData, extras: StudyExtras, seating: str) 
 
     b.heading(2, "Example catch trial")
     example = extras.examples.get(seating)
-    if example is not None:
+    duration = example.x1_m.size / example.rate_hz if example is not None else 0.0
+    if example is not None and duration < SPECTROGRAM_WINDOW_S:
+        b.para(
+            f"Example catch trial: n/a. Its {duration:g} s are shorter than the "
+            f"{SPECTROGRAM_WINDOW_S:g} s spectrogram window, so no time-frequency picture can "
+            "be drawn (the spectrogram ridge is empty for such trials).",
+            "note",
+        )
+    elif example is not None:
+        s_set = data.settings(seating)
+        l0_window = (
+            s_set.l0_window_s
+            if s_set is not None
+            else (max(0.0, example.switch_time_s - L0_SPAN_S), example.switch_time_s)
+        )
         fig, _fits = figures.timefreq_figure(
             example.t_s,
             example.x1_m,
             example.rate_hz,
             switch_time_s=example.switch_time_s,
+            l0_window_s=l0_window,
             title=f"{example.participant}, seating {seating}, run {example.run}: catch to "
             f"{data.label(example.system)}",
         )
         b.figure(
             fig,
-            "Spectrogram of the hand position x1 (decimated to 50 Hz, 129-sample Hamming "
-            "window = 2.58 s, grey scale in dB below the maximum), the spectrogram ridge (the "
-            "source's estimator), the band-pass + Hilbert phase-derivative track, and each "
-            "estimator's exponential fit to this single trial (dashed). The orange dotted line "
-            "is the catch. The tables below fit the average of each system's repetitions.",
+            f"Spectrogram of the hand position x1 (decimated to 50 Hz, Hamming window "
+            f"{SPECTROGRAM_WINDOW_S:g} s, grey scale in dB below the maximum), the spectrogram "
+            "ridge (the source's estimator), the band-pass + Hilbert phase-derivative track, "
+            "and each estimator's exponential fit to this single trial (dashed; L0 over "
+            f"{l0_window[0]:g}-{l0_window[1]:g} s). The orange dotted line is the catch. The "
+            "tables below fit the average of each system's repetitions.",
             f"Time-frequency picture of a catch trial of seating {seating}",
         )
     else:
@@ -532,7 +539,7 @@ def _seating(b: _Builder, data: ResultsData, extras: StudyExtras, seating: str) 
                         "values": _values(sub, levels, col),
                         "color": figures.estimator_color(est, i),
                         "title": f"{unit_title}, {est or 'estimator'} estimator",
-                        "ylabel": figures.METRIC_LABELS[col],
+                        "ylabel": metric(col).axis_label,
                         "pairs": _pairs(data, seating, col, est or None, levels),
                         "references": refs if col == "linf_hz" else None,
                     }
@@ -562,8 +569,8 @@ def _seating(b: _Builder, data: ResultsData, extras: StudyExtras, seating: str) 
         panel = {
             "values": _values(sub, levels, "power_w"),
             "color": "#555555",
-            "title": "mechanical power after the catch (10-20 s)",
-            "ylabel": figures.METRIC_LABELS["power_w"],
+            "title": "mechanical power after the catch" + _catch_span(data, seating),
+            "ylabel": metric("power_w").axis_label,
             "pairs": _pairs(data, seating, "power_w", est0 or None, levels),
         }
         b.figure(
@@ -626,9 +633,28 @@ def _mean_sd(values, places: int) -> str:
     return f"{v.mean():.{places}f} ({v.std(ddof=1):.{places}f})"
 
 
-def _metric_name(metric: str) -> str:
-    col = METRIC_COLUMNS.get(str(metric), str(metric))
-    return {"tau_per_s": "tau (1/s)", "linf_hz": "Linf (Hz)", "power_w": "power (W)"}.get(col, col)
+def _metric_name(column: str) -> str:
+    return metric(str(column)).header
+
+
+def _catch_span(data: ResultsData, seating: str) -> str:
+    """`` (10-20 s)``: the span after the catch, from the seating's settings ('' if unknown)."""
+    s = data.settings(seating)
+    return "" if s is None else f" ({s.switch_time_s:g}-{s.catch_duration_s:g} s)"
+
+
+def _sphericity(r) -> str:
+    """Mauchly's p, or why it is not defined: n participants <= k - 1 (k levels, df1 = k - 1)."""
+    n, df1 = r.n_participants, r.df1
+    if (
+        isinstance(r.sphericity_p, float)
+        and math.isnan(r.sphericity_p)
+        and str(r.method) == "rm_anova"
+        and np.isfinite([n, df1]).all()
+        and n <= df1
+    ):
+        return "n/a (n <= k - 1)"
+    return _fixed(r.sphericity_p, 3)
 
 
 def _stats_tables(b: _Builder, data: ResultsData, seating: str, levels) -> None:
@@ -642,7 +668,7 @@ def _stats_tables(b: _Builder, data: ResultsData, seating: str, levels) -> None:
                 _fixed(r.F, 3),
                 f"{fmt(r.df1)}, {fmt(r.df2)}",
                 fmt_p(r.p_unc),
-                _fixed(r.sphericity_p, 3),
+                _sphericity(r),
                 _fixed(r.eps_gg, 3),
                 fmt_p(r.p_gg),
                 _fixed(r.np2, 3),
@@ -669,8 +695,10 @@ def _stats_tables(b: _Builder, data: ResultsData, seating: str, levels) -> None:
             rows,
             f"One-way repeated-measures ANOVA over the systems of seating {seating} "
             f"(alpha {ALPHA}): Mauchly's sphericity test, Greenhouse-Geisser corrected p, "
-            "partial and generalised eta squared. method 'mixedlm_lr' marks a linear mixed "
-            "model with a likelihood-ratio test, used where cells were missing.",
+            "partial and generalised eta squared. Mauchly's test is not defined with no more "
+            "participants than levels minus one (n <= k - 1): it reads n/a there, and the "
+            "Greenhouse-Geisser correction still applies. method 'mixedlm_lr' marks a linear "
+            "mixed model with a likelihood-ratio test, used where cells were missing.",
             numeric=(False, False, False) + (True,) * 9,
             small=True,
         )
@@ -712,20 +740,20 @@ def _learning(b: _Builder, data: ResultsData, extras: StudyExtras) -> None:
     if "kind" in lf.columns:
         learning_only = lf[lf["kind"].isin(["learning", ""])]
         lf = learning_only if len(learning_only) else lf
-    target = None
-    tolerance = 0.05
-    if data.protocol is not None:
-        settings = data.protocol.defaults.learning
-        sys = data.protocol.system(data.protocol.defaults.learning_system)
-        target = {"fn": sys.fn_hz, "fd": sys.fd_hz, "position_peak": sys.position_peak_hz}.get(
-            settings.criterion.target, sys.fn_hz
-        )
-        tolerance = settings.criterion.tolerance
     if len(lf):
         for seating in data.seatings:
             sub = lf[lf["seating"] == seating]
             if not len(sub):
                 continue
+            # The target and the tolerance band are the seating's own (its settings as the
+            # analysis recorded them); without them the band is left out.
+            seat = data.settings(seating)
+            tolerance = seat.tolerance if seat is not None else None
+            target = None
+            if seat is not None and data.protocol is not None:
+                from motorlab.analysis.learning import verdict_target_hz
+
+                target = verdict_target_hz(data.protocol, seating, seat.learning_system)
             # Number learning trials 1, 2, ... within each session (runs also count catches).
             series = {
                 pid: (np.arange(1, len(g) + 1, dtype=float), g[freq_col].to_numpy(float))

@@ -81,12 +81,6 @@ def save_bode(protocol, seating_id: str, out: str | Path) -> Path:
 #: One colour per estimator, used in every report figure.
 ESTIMATOR_COLORS = {"spectrogram": "#1f77b4", "hilbert": "#d62728"}
 _FALLBACK_COLORS = ("#2ca02c", "#9467bd", "#8c564b", "#e377c2")
-METRIC_LABELS = {
-    "tau_per_s": "adaptation rate tau (1/s)",
-    "linf_hz": "steady-state frequency Linf (Hz)",
-    "l0_hz": "pre-catch frequency L0 (Hz)",
-    "power_w": "mechanical power mean |F x1'| (W)",
-}
 
 
 def estimator_color(name: str, index: int = 0) -> str:
@@ -238,13 +232,29 @@ def _halo():
     return [patheffects.withStroke(linewidth=3.2, foreground="white", alpha=0.8)]
 
 
-def timefreq_figure(t_s, x1_m, rate_hz: float, *, switch_time_s: float = 10.0, title: str = ""):
+def timefreq_figure(
+    t_s,
+    x1_m,
+    rate_hz: float,
+    *,
+    switch_time_s: float,
+    l0_window_s: tuple[float, float],
+    window_s: float | None = None,
+    title: str = "",
+):
     """Time-frequency picture of one catch trial: spectrogram, ridge, Hilbert track, fits.
 
     The hand position is decimated to 50 Hz (:func:`motorlab.analysis.decimate`), its
-    spectrogram drawn with the source's 129-sample Hamming window, and both estimators'
-    tracks (:func:`motorlab.analysis.track_frequency`) overlaid with the exponential fitted to
-    this single trial (:func:`motorlab.analysis.fit_adaptation`).
+    spectrogram drawn with a Hamming window of ``window_s`` seconds (default the tracker's,
+    :data:`~motorlab.analysis.frequency.SPECTROGRAM_WINDOW_S`, the source's 2.58 s), and both
+    estimators' tracks (:func:`motorlab.analysis.track_frequency`) overlaid with the
+    exponential fitted to this single trial (:func:`motorlab.analysis.fit_adaptation`, catch
+    at ``switch_time_s``, L0 over ``l0_window_s``).
+
+    Raises
+    ------
+    AnalysisError
+        The trial is shorter than the window (there is no spectrogram to draw).
 
     Returns
     -------
@@ -254,12 +264,32 @@ def timefreq_figure(t_s, x1_m, rate_hz: float, *, switch_time_s: float = 10.0, t
     from scipy.signal import spectrogram
 
     from motorlab.analysis import adaptation_curve, decimate, fit_adaptation, track_frequency
+    from motorlab.analysis.frequency import (
+        SPECTROGRAM_BIN_HZ,
+        SPECTROGRAM_WINDOW_S,
+        spectrogram_window_samples,
+    )
+    from motorlab.errors import AnalysisError
 
     plt = _pyplot()
     t0 = float(np.asarray(t_s, float)[0]) if len(t_s) else 0.0
     x, rate = decimate(np.asarray(x1_m, float), rate_hz, target_hz=50.0)
+    window_s = SPECTROGRAM_WINDOW_S if window_s is None else float(window_s)
+    n_win = spectrogram_window_samples(window_s, rate)
+    if x.size < n_win:
+        raise AnalysisError(
+            f"x1_m: expected a trial of at least the {window_s:g} s spectrogram window, "
+            f"found {x.size / rate:g} s"
+        )
+    # The picture's frames every 0.1 s (the ridge itself is tracked every sample).
+    hop = max(1, round(0.1 * rate))
     f_bins, t_bins, sxx = spectrogram(
-        x, fs=rate, window=np.hamming(129), noverlap=124, nfft=1024, detrend="constant"
+        x,
+        fs=rate,
+        window=np.hamming(n_win),
+        noverlap=n_win - hop,
+        nfft=max(n_win, round(rate / SPECTROGRAM_BIN_HZ)),
+        detrend="constant",
     )
     keep = f_bins <= 3.0
     power_db = 10 * np.log10(np.maximum(sxx[keep], 1e-30))
@@ -284,10 +314,10 @@ def timefreq_figure(t_s, x1_m, rate_hz: float, *, switch_time_s: float = 10.0, t
         color = estimator_color(method, i)
         name = "spectrogram ridge" if method == "spectrogram" else "Hilbert track"
         ax.plot(t, f, color=color, lw=1.3, label=name, path_effects=_halo())
-        fit = fit_adaptation(t, f, t_catch_s=switch_time_s)
+        fit = fit_adaptation(t, f, t_catch_s=switch_time_s, l0_window_s=l0_window_s)
         fits[method] = fit
         if np.isfinite(fit.tau_per_s):
-            tt = np.linspace(switch_time_s - 2.0, float(t[-1]) if t.size else switch_time_s, 300)
+            tt = np.linspace(l0_window_s[0], float(t[-1]) if t.size else switch_time_s, 300)
             curve = adaptation_curve(
                 tt,
                 l0_hz=fit.l0_hz,
@@ -315,7 +345,7 @@ def timefreq_figure(t_s, x1_m, rate_hz: float, *, switch_time_s: float = 10.0, t
     return fig, fits
 
 
-def learning_figure(series, *, target_hz: float | None, tolerance: float = 0.05, title: str = ""):
+def learning_figure(series, *, target_hz: float | None, tolerance: float | None, title: str = ""):
     """Excitation frequency across learning trials, one line per participant.
 
     Parameters
@@ -324,10 +354,12 @@ def learning_figure(series, *, target_hz: float | None, tolerance: float = 0.05,
         participant -> (trial numbers, frequencies in Hz).
     target_hz : float, optional
         The learning system's target frequency; drawn with its +/- ``tolerance`` band.
+    tolerance : float, optional
+        The seating's criterion tolerance (a fraction); no band when either is None.
     """
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(9.5, 3.4), constrained_layout=True)
-    if target_hz is not None:
+    if target_hz is not None and tolerance is not None:
         ax.axhspan(
             target_hz * (1 - tolerance),
             target_hz * (1 + tolerance),

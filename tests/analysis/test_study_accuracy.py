@@ -1,4 +1,4 @@
-"""Accuracy of the batch against a simulated study's known truth.
+"""Accuracy of the batch against a simulated study's known truth, for three catch timings.
 
 The study: 4 phenomenological participants on seating S1 with the median tau of the five
 catch systems set to 0.3, 0.7, 1.5, 2.5 and 4 /s (the range docs/task.md §5 discusses) and the
@@ -7,6 +7,11 @@ model's default spreads, jitter and amplitude noise; 3 catch blocks. Targets: th
 <= 0.01 Hz, against the mean of each cell's true per-trial values (truth.csv). The larger
 table in docs/analysis.md comes from benchmarks/analysis_accuracy.py; df (4, 24) for seven
 participants of the shipped protocol is checked by benchmarks/analysis.py (a full study).
+
+Every test runs on the shipped protocol (catch at 10 s of 20 s trials) and on two variants of
+it, the catch at 5 s of 12 s trials and at 15 s of 25 s trials: the analysis takes the catch
+time and the L0 window [switch - 2 s, switch) from the protocol and records them in
+analysis.json, and the targets are the same.
 """
 
 from __future__ import annotations
@@ -30,18 +35,66 @@ TAUS_PER_S = {
 }
 
 
-@pytest.fixture(scope="module")
-def accuracy(tmp_path_factory):
+TIMINGS = [(10, 20), (5, 12), (15, 25)]
+
+
+def timed_protocol(folder: Path, switch_s: int, duration_s: int) -> Path:
+    """The shipped protocol with its catch at ``switch_s`` of ``duration_s`` s trials (and a
+    short learning session, which the accuracy does not depend on)."""
+    text = SHIPPED.read_text()
+    for old, new in (
+        ("trial_duration_s: 20\n    switch_time_s: 10",
+         f"trial_duration_s: {duration_s}\n    switch_time_s: {switch_s}"),
+        ("trials_first_day: 40", "trials_first_day: 10"),
+        ("trials_later_days: 20", "trials_later_days: 10"),
+        ("max_extensions: 3", "max_extensions: 0"),
+    ):  # fmt: skip
+        assert old in text
+        text = text.replace(old, new)
+    path = folder / f"catch-{switch_s}-of-{duration_s}.yaml"
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture(scope="module", params=TIMINGS, ids=lambda p: f"catch{p[0]}of{p[1]}")
+def analysed(request, tmp_path_factory):
     from motorlab.devices.phenomenological import PhenomenologicalParams
     from motorlab.session.simulate import simulate_study
 
-    out = tmp_path_factory.mktemp("accuracy") / "study"
+    switch, duration = request.param
+    folder = tmp_path_factory.mktemp("accuracy")
+    protocol = timed_protocol(folder, switch, duration)
+    out = folder / "study"
     params = PhenomenologicalParams(tau_by_label=TAUS_PER_S)
     simulate_study(
-        SHIPPED, out, participants=4, seatings=["S1"], blocks=3, seed=7, params=params, jobs=2
+        protocol, out, participants=4, seatings=["S1"], blocks=3, seed=7, params=params, jobs=2
     )
     res = analyze_study(out, options=AnalysisOptions(bootstrap=0), jobs=2)
+    return request.param, out, res
+
+
+@pytest.fixture(scope="module")
+def accuracy(analysed):
+    _, out, res = analysed
     return accuracy_vs_truth(res.fits, pd.read_csv(out / "truth.csv"), res.trials)
+
+
+def test_l0_window_follows_the_catch_and_is_recorded(analysed):
+    (switch, duration), _, res = analysed
+    s1 = res.info["settings"]["S1"]
+    assert s1["switch_time_s"] == switch and s1["catch_duration_s"] == duration
+    assert s1["l0_window_s"] == [switch - 2, switch]
+
+
+def test_mauchly_is_left_empty_with_four_participants_and_five_levels(analysed):
+    # n = 4 <= k - 1 = 4: Mauchly's test is undefined (the contrasts' covariance is singular,
+    # W would be 0 whatever the data); the Greenhouse-Geisser correction is still given.
+    _, _, res = analysed
+    rm = res.anova[res.anova["method"] == "rm_anova"]
+    assert len(rm) == 6 and (rm["n_participants"] == 4).all()
+    for col in ("sphericity_W", "sphericity_chi2", "sphericity_p"):
+        assert rm[col].isna().all(), col
+    assert rm["eps_gg"].between(0.25, 1.0).all() and rm["p_gg"].notna().all()
 
 
 def test_truth_covers_the_tau_range(accuracy):

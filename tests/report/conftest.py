@@ -16,6 +16,8 @@ import pandas as pd
 import pytest
 
 from motorlab.analysis import pairwise_ttests, rm_anova
+from motorlab.analysis.results import AnalysisRecord
+from motorlab.analysis.settings import study_settings
 from motorlab.protocol import load_protocol
 from motorlab.protocol.describe import shipped_protocol_path
 from motorlab.report.data import REQUIRED_COLUMNS
@@ -139,18 +141,18 @@ def make_results(
     for name, frame in tables.items():
         frame[list(REQUIRED_COLUMNS[name])]  # every required column is there
         frame.to_csv(folder / f"{name}.csv", index=False)
-    (folder / "analysis.json").write_text(
-        json.dumps(
-            {
-                "software_version": "0.1.0",
-                "created_utc": "2026-01-01T00:00:00Z",
-                "protocol": {"name": protocol.name, "sha256": protocol.sha256},
-                "options": {"estimators": list(ESTIMATORS), "jobs": 2, "reference": "fd"},
-                "input_checksums": {f"file{i:03d}.mcap": f"{i:064x}" for i in range(12)},
-            },
-            indent=2,
-        )
+    record = AnalysisRecord(
+        software_version="0.1.0",
+        created_utc="2026-01-01 00:00:00",
+        study="study",
+        options={"estimators": list(ESTIMATORS), "jobs": 2, "reference": "fd", "jnd": 0.04},
+        protocol_name=protocol.name,
+        protocol_sha256=protocol.sha256,
+        settings=study_settings(protocol),
+        files_sha256={f"file{i:03d}.mcap": f"{i:064x}" for i in range(12)},
+        digest_sha256="d" * 64,
     )
+    (folder / "analysis.json").write_text(json.dumps(record.to_dict(), indent=2))
     return folder
 
 

@@ -51,7 +51,9 @@ def extras():
         trial = catch_trial(
             rng=rng, l0_hz=1.0, linf_hz=1.40, tau_per_s=tau, t_catch_s=10.0, duration_s=20.0
         )
-        examples[seating] = ExampleTrial("P01", seating, system, 41, trial.t_s, trial.x1_m, 500.0)
+        examples[seating] = ExampleTrial(
+            "P01", seating, system, 41, trial.t_s, trial.x1_m, 500.0, switch_time_s=10.0
+        )
     sessions = tuple(
         SessionQuality(p, s, "complete", 31, day=d, criterion="met")
         for p in ("P01", "P02", "P03", "P04")
@@ -210,3 +212,57 @@ def test_report_without_study_or_protocol_says_what_is_missing(results_dir):
     assert "No example catch trial" in notes
     assert "<img" in render_html(report)
     assert all(isinstance(f, Figure) for f in report.figures)
+
+
+def test_mauchly_is_na_with_no_more_participants_than_levels_minus_one(report, results_dir):
+    # The fake results have 4 participants and 5 levels per seating: n <= k - 1, where
+    # Mauchly's test is undefined. The report says so; the GG epsilon and p are still shown.
+    import pandas as pd
+
+    anova = pd.read_csv(results_dir / "anova.csv")
+    rm = anova[anova["method"] == "rm_anova"]
+    assert len(rm) and rm["sphericity_p"].isna().all()
+    assert rm["eps_gg"].notna().all() and rm["p_gg"].notna().all()
+    tables = [b for b in report.blocks if isinstance(b, Table) and "Mauchly p" in b.columns]
+    col = tables[0].columns.index("Mauchly p")
+    gg = tables[0].columns.index("GG epsilon")
+    assert all(row[col] == "n/a (n <= k - 1)" for t in tables for row in t.rows)
+    assert all(row[gg] not in ("", "–", "n/a (n <= k - 1)") for t in tables for row in t.rows)
+
+
+def test_analysis_json_of_another_format_is_refused(results_dir, tmp_path):
+    import json
+
+    bad = tmp_path / "R"
+    shutil.copytree(results_dir, bad)
+    info = json.loads((bad / "analysis.json").read_text())
+    info["format"] = "motorlab-analysis/1"
+    (bad / "analysis.json").write_text(json.dumps(info))
+    with pytest.raises(AnalysisError, match="expected format 'motorlab-analysis/2'"):
+        load_results(bad)
+    del info["format"]
+    info["protocol_sha256"] = info.pop("protocol")["sha256"]  # an alias the reader once guessed
+    (bad / "analysis.json").write_text(json.dumps(info))
+    with pytest.raises(AnalysisError, match="format"):
+        load_results(bad)
+
+
+def test_catch_trial_shorter_than_the_spectrogram_window_is_na(results_dir, protocol):
+    # A 2 s catch trial (the suite's short protocol) is shorter than the 2.58 s window: the
+    # example picture is n/a with a note, not a ValueError from the spectrogram.
+    t = np.arange(1000) / 500.0
+    x1 = 0.03 * np.sin(2 * np.pi * 1.2 * t)
+    extras = StudyExtras(
+        "study", {"S1": ExampleTrial("P01", "S1", "S1-G-lowest", 5, t, x1, 500.0, 1.0)}
+    )
+    report = build_report(load_results(results_dir, protocol=protocol), extras)
+    notes = [b.text for b in report.blocks if getattr(b, "style", "") == "note"]
+    assert any("Example catch trial: n/a" in n and "2.58 s spectrogram window" in n for n in notes)
+
+
+def test_example_fit_uses_the_seating_l0_window(results_dir, protocol, extras):
+    # The caption names the L0 window the analysis recorded for the seating (8-10 s for the
+    # shipped protocol's catch at 10 s).
+    report = build_report(load_results(results_dir, protocol=protocol), extras)
+    captions = [f.caption for f in report.figures if "Time-frequency" in (f.alt or "")]
+    assert captions and all("L0 over 8-10 s" in c for c in captions)
