@@ -210,7 +210,7 @@ def study_folder(results: str | Path, study: str | Path | None) -> Path | None:
 def check_outputs(outputs: Sequence[str | Path]) -> list[Path]:
     """Validate report output names (.html or .pdf) before any work is done."""
     if not outputs:
-        raise UsageError("-o/--output: expected at least one report file (.html or .pdf)")
+        raise UsageError("outputs: expected at least one report file (.html or .pdf)")
     paths = [Path(p) for p in outputs]
     for p in paths:
         if p.suffix.lower() not in REPORT_SUFFIXES:

@@ -93,14 +93,14 @@ class _DaskExecutor(Executor):
         try:
             from distributed import Client, LocalCluster
         except ImportError as exc:  # pragma: no cover - dask is a dependency
-            raise AnalysisError(f"--executor dask needs dask.distributed ({exc})") from None
+            raise AnalysisError(f"executor: dask needs dask.distributed ({exc})") from None
         self._cluster = None
         if scheduler:
             try:
                 self._client = Client(scheduler, timeout="20s")
             except (OSError, TimeoutError) as exc:
                 raise AnalysisError(
-                    f"--scheduler {scheduler}: cannot connect to a dask scheduler there ({exc})"
+                    f"scheduler {scheduler}: cannot connect to a dask scheduler there ({exc})"
                 ) from None
         else:
             kwargs = {
@@ -183,13 +183,13 @@ def open_executor(
     """
     if executor not in EXECUTORS:
         raise AnalysisError(
-            f"--executor: expected one of {', '.join(EXECUTORS)}, found {executor!r}"
+            f"executor: expected one of {', '.join(EXECUTORS)}, found {executor!r}"
             + did_you_mean(executor, EXECUTORS)
         )
     if scheduler and executor != "dask":
-        raise AnalysisError("--scheduler: only meaningful with --executor dask")
+        raise AnalysisError("scheduler: only meaningful with executor 'dask'")
     if jobs is not None and jobs < 1:
-        raise AnalysisError(f"--jobs: expected at least 1, found {jobs}")
+        raise AnalysisError(f"jobs: expected at least 1, found {jobs}")
     n = jobs or os.cpu_count() or 1
     if executor == "dask":
         return _DaskExecutor(n, scheduler, cluster_kwargs)

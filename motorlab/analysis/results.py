@@ -149,6 +149,10 @@ def read_record(path: str | Path) -> AnalysisRecord:
         Missing, unreadable, not JSON, or not this version's record.
     """
     path = Path(path)
+    if not path.parent.is_dir():
+        raise AnalysisError(
+            f"{path.parent}: expected an analysis results folder, found no such folder"
+        )
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from contextlib import contextmanager
 
 import typer
@@ -37,3 +38,23 @@ def progress_bar():
             bar.update(tasks[stage], completed=done, total=total)
 
         yield update
+
+
+@contextmanager
+def flag_names(flags: dict[str, str]):
+    """Re-word library errors that name a parameter so that they name its command-line flag.
+
+    The library starts a message with the parameter's name (``n_sims: expected ...``); a
+    command knows which flag sets that parameter (``{"n_sims": "--sims"}``), and the user
+    reads ``--sims: expected ...``. Other errors pass unchanged.
+    """
+    from motorlab.errors import MotorlabError
+
+    try:
+        yield
+    except MotorlabError as exc:
+        text = str(exc)
+        match = re.match(r"([A-Za-z_][A-Za-z0-9_]*)(?=[: ])", text)
+        if match and match.group(1) in flags:
+            exc.args = (flags[match.group(1)] + text[match.end() :], *exc.args[1:])
+        raise

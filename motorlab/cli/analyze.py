@@ -6,7 +6,19 @@ from pathlib import Path
 
 import typer
 
-from motorlab.cli._common import progress_bar
+from motorlab.cli._common import flag_names, progress_bar
+
+#: Library parameter -> the flag that sets it (library errors name the parameter).
+FLAGS = {
+    "estimators": "--estimator",
+    "reference": "--reference",
+    "bootstrap": "--bootstrap",
+    "seed": "--seed",
+    "jobs": "--jobs",
+    "executor": "--executor",
+    "scheduler": "--scheduler",
+    "out": "--out",
+}
 
 
 def analyze(
@@ -31,24 +43,25 @@ def analyze(
     """Track, fit and test every catch trial of a study; write tidy CSV tables to --out."""
     from motorlab.analysis.batch import AnalysisOptions, analyze_study, write_results
 
-    options = AnalysisOptions(
-        estimators=tuple(estimator.split(",")),
-        reference=reference,
-        bootstrap=bootstrap,
-        seed=seed,
-    )
-    with progress_bar() as progress:
-        results = analyze_study(
-            study,
-            options=options,
-            jobs=jobs,
-            executor=executor,
-            scheduler=scheduler,
-            progress=progress,
+    with flag_names(FLAGS):
+        options = AnalysisOptions(
+            estimators=tuple(estimator.split(",")),
+            reference=reference,
+            bootstrap=bootstrap,
+            seed=seed,
         )
-    write_results(results, out)
-    counts = results.info["counts"]
-    wall = results.info["timings_s"]["total_s"]
+        with progress_bar() as progress:
+            results = analyze_study(
+                study,
+                options=options,
+                jobs=jobs,
+                executor=executor,
+                scheduler=scheduler,
+                progress=progress,
+            )
+        write_results(results, out)
+    counts = results.record.counts
+    wall = results.record.timings_s["total_s"]
     typer.echo(
         f"analysed {counts['catch_trials_analysed']} of {counts['catch_trials']} catch trials "
         f"and {counts['learning_trials'] + counts['washout_trials']} learning/wash-out trials "

@@ -6,7 +6,23 @@ from pathlib import Path
 
 import typer
 
-from motorlab.cli._common import progress_bar
+from motorlab.cli._common import flag_names, progress_bar
+
+#: Library parameter -> the flag that sets it (library errors name the parameter).
+FLAGS = {
+    "participants": "--participants",
+    "effect": "--effect",
+    "metric": "--metric",
+    "estimator": "--estimator",
+    "alpha": "--alpha",
+    "correction": "--correction",
+    "n_sims": "--sims",
+    "seed": "--seed",
+    "executor": "--executor",
+    "jobs": "--jobs",
+    "fits": "--calibrate",
+    "path": "--calibrate",
+}
 
 
 def power(
@@ -47,33 +63,40 @@ def power(
     )
     from motorlab.protocol import load_protocol
 
-    counts = parse_participants(participants)
-    proto = load_protocol(protocol)
-    params = None
-    if calibrate is not None:
-        params, summary = calibrate_from_file(calibrate, proto, seating, estimator=estimator)
-        typer.echo(
-            "calibrated from "
-            + str(calibrate)
-            + ": "
-            + ", ".join(f"{k} {v:.3g}" for k, v in summary.items()),
-            err=True,
+    with flag_names(FLAGS):
+        counts = parse_participants(participants)
+        proto = load_protocol(protocol)
+        params = None
+        if calibrate is not None:
+            params, summary = calibrate_from_file(calibrate, proto, seating, estimator=estimator)
+            typer.echo(
+                "calibrated from "
+                + str(calibrate)
+                + ": "
+                + ", ".join(f"{k} {v:.3g}" for k, v in summary.items()),
+                err=True,
+            )
+        design = seating_design(
+            proto,
+            seating,
+            metric=metric,
+            effect=parse_effect(effect),
+            params=params,
+            estimator=estimator,
+            alpha=alpha,
+            correction=correction,
         )
-    design = seating_design(
-        proto,
-        seating,
-        metric=metric,
-        effect=parse_effect(effect),
-        params=params,
-        estimator=estimator,
-        alpha=alpha,
-        correction=correction,
-    )
-    started = time.perf_counter()
-    with progress_bar() as progress:
-        table = power_table(
-            design, counts, n_sims=sims, seed=seed, executor=executor, jobs=jobs, progress=progress
-        )
+        started = time.perf_counter()
+        with progress_bar() as progress:
+            table = power_table(
+                design,
+                counts,
+                n_sims=sims,
+                seed=seed,
+                executor=executor,
+                jobs=jobs,
+                progress=progress,
+            )
     wall = time.perf_counter() - started
     if out is not None:
         table.to_csv(out, index=False)

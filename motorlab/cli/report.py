@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from motorlab.cli._common import flag_names
+
 
 def report(
     results: Path = typer.Argument(
@@ -31,6 +33,8 @@ def report(
     """Write a self-contained HTML report and/or a PDF report of an analysed study."""
     from motorlab.pipeline import check_outputs, write_report
 
-    check_outputs(output)
-    for path in write_report(results, output, study=study, protocol=protocol):
+    with flag_names({"outputs": "-o/--output"}):
+        check_outputs(output)
+        paths = write_report(results, output, study=study, protocol=protocol)
+    for path in paths:
         typer.echo(f"wrote {path}")

@@ -74,7 +74,7 @@ def variance_components(fits: Any, column: str) -> tuple[float, float, int]:
         people.update(str(p) for p in wide.index)
     if df_res == 0:
         raise UsageError(
-            f"--calibrate: expected at least 2 participants with every level of a seating and "
+            f"fits: expected at least 2 participants with every level of a seating and "
             f"positive {column!r}, found none"
         )
     ms_subj = ss_subj / df_subj
@@ -89,7 +89,7 @@ def calibrate_params(
     *,
     seating: str | None = None,
     estimator: str | None = None,
-    n_repetitions: int = 10,
+    n_repetitions: int,
 ) -> tuple[PhenomenologicalParams, dict[str, float]]:
     """Participant-model spreads (tau, Linf, L0) estimated from a study's fits table.
 
@@ -121,7 +121,7 @@ def calibrate_params(
     missing = [c for c in FITS_COLUMNS if c not in fits.columns]
     if missing:
         raise UsageError(
-            f"--calibrate: expected columns {', '.join(FITS_COLUMNS)}; missing {', '.join(missing)}"
+            f"fits: expected columns {', '.join(FITS_COLUMNS)}; missing {', '.join(missing)}"
         )
     rows = fits
     if estimator is not None and "estimator" in rows.columns:
@@ -167,7 +167,7 @@ def calibrate_from_file(path: Any, protocol: Any, seating: str, *, estimator: st
 
     path = Path(path)
     if not path.is_file():
-        raise UsageError(f"--calibrate: expected a fits.csv file, found no file {path}")
+        raise UsageError(f"path: expected a fits.csv file, found no file {path}")
     blocks = protocol.seating(seating).settings.catch.blocks
     return calibrate_params(
         pd.read_csv(path), seating=seating, estimator=estimator, n_repetitions=blocks

@@ -110,7 +110,7 @@ class Effect:
 
 
 def parse_effect(text: str | None) -> Effect:
-    """Parse ``--effect``: ``none``, ``model``, ``law:ALPHA`` or ``means:NAME=V,NAME=V,...``.
+    """Parse an effect: ``none``, ``model``, ``law:ALPHA`` or ``means:NAME=V,NAME=V,...``.
 
     Raises
     ------
@@ -129,7 +129,7 @@ def parse_effect(text: str | None) -> Effect:
         except ValueError:
             alpha = math.nan
         if not math.isfinite(alpha):
-            raise UsageError(f"--effect law:ALPHA: expected a finite number, found {rest!r}")
+            raise UsageError(f"effect law:ALPHA: expected a finite number, found {rest!r}")
         return Effect("law", alpha=alpha)
     if kind == "means" and sep:
         pairs = []
@@ -141,19 +141,18 @@ def parse_effect(text: str | None) -> Effect:
                 number = math.nan
             if not eq or not name.strip() or not (math.isfinite(number) and number > 0):
                 raise UsageError(
-                    f"--effect means: expected NAME=VALUE pairs with positive values, "
-                    f"found {item!r}"
+                    f"effect means: expected NAME=VALUE pairs with positive values, found {item!r}"
                 )
             pairs.append((name.strip(), number))
         return Effect("means", means=tuple(pairs))
     raise UsageError(
-        f"--effect: expected 'none', 'model', 'law:ALPHA' or 'means:NAME=V,...', found {text!r}"
+        f"effect: expected 'none', 'model', 'law:ALPHA' or 'means:NAME=V,...', found {text!r}"
         + did_you_mean(kind, ("none", "model", "law", "means"))
     )
 
 
 def parse_participants(text: str) -> list[int]:
-    """Parse ``--participants``: ``N``, ``A:B`` (inclusive), ``A:B:STEP`` or ``N,M,...``."""
+    """Parse participant counts: ``N``, ``A:B`` (inclusive), ``A:B:STEP`` or ``N,M,...``."""
     raw = str(text).strip()
     try:
         if re.fullmatch(r"\d+(,\d+)*", raw):
@@ -168,11 +167,11 @@ def parse_participants(text: str) -> list[int]:
             raise ValueError
     except ValueError:
         raise UsageError(
-            f"--participants: expected a count, A:B, A:B:STEP or a comma list, found {text!r}"
+            f"participants: expected a count, A:B, A:B:STEP or a comma list, found {text!r}"
         ) from None
     if counts[0] < 2:
         raise UsageError(
-            f"--participants: the ANOVA needs at least 2 participants, found {counts[0]}"
+            f"participants: the ANOVA needs at least 2 participants, found {counts[0]}"
         )
     return counts
 
@@ -260,7 +259,7 @@ def apply_effect(
     if effect.kind == "law":
         if metric != "tau":
             raise UsageError(
-                "--effect law:ALPHA is a law for tau; for --metric linf give per-level means "
+                "effect law:ALPHA is a law for tau; for metric 'linf' give per-level means "
                 "(means:NAME=HZ,...) or none"
             )
         return replace(params, tau_alpha=float(effect.alpha), tau_by_label=())
@@ -268,7 +267,7 @@ def apply_effect(
         unknown = [name for name, _ in effect.means if name not in levels]
         if unknown:
             raise UsageError(
-                f"--effect means: {unknown[0]!r} is not a level of this seating (levels: "
+                f"effect means: {unknown[0]!r} is not a level of this seating (levels: "
                 f"{', '.join(levels)})" + did_you_mean(unknown[0], levels)
             )
         if metric == "tau":
@@ -526,11 +525,11 @@ def power_table(
 
     _check_choice("executor", executor, EXECUTORS)
     if int(n_sims) < 1:
-        raise UsageError(f"--sims: expected a positive count, found {n_sims}")
+        raise UsageError(f"n_sims: expected a positive count, found {n_sims}")
     if int(jobs) < 1:
-        raise UsageError(f"--jobs: expected a positive count, found {jobs}")
+        raise UsageError(f"jobs: expected a positive count, found {jobs}")
     if isinstance(seed, bool) or int(seed) < 0:
-        raise UsageError(f"--seed: expected a non-negative integer, found {seed!r}")
+        raise UsageError(f"seed: expected a non-negative integer, found {seed!r}")
     counts = [int(p) for p in participants]
     if not counts or min(counts) < 2:
         raise UsageError(f"participants: expected counts of at least 2, found {counts}")

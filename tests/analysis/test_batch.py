@@ -257,12 +257,22 @@ def test_bad_options_are_clear_errors():
     with pytest.raises(AnalysisError, match="did you mean 'hilbert'"):
         AnalysisOptions(estimators=("hilbrt",))
     # The library names its parameters; only the CLI speaks of flags (tests/cli).
-    with pytest.raises(AnalysisError, match="^reference: "):
+    with pytest.raises(AnalysisError, match=r"^reference: "):
         AnalysisOptions(reference="peak")
-    with pytest.raises(AnalysisError, match="^bootstrap: "):
+    with pytest.raises(AnalysisError, match=r"^bootstrap: "):
         AnalysisOptions(bootstrap=-1)
-    with pytest.raises(AnalysisError, match="^executor: "):
+    with pytest.raises(AnalysisError, match=r"^executor: "):
         analyze_study(ROOT, executor="spark")
+
+
+def test_cli_names_the_flag_of_a_bad_option(study, tmp_path):
+    from _cli import motorlab
+
+    res = motorlab("analyze", study, "--out", tmp_path / "r", "--bootstrap", "-1")
+    assert res.returncode == 2 and res.stderr.startswith("error: --bootstrap: expected")
+    (tmp_path / "file").write_text("")
+    res = motorlab("analyze", study, "--out", tmp_path / "file", "--bootstrap", "0")
+    assert res.returncode == 2 and res.stderr.startswith("error: --out "), res.stderr
 
 
 def test_loop_quality_of_a_trial_and_a_session():

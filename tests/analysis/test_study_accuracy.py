@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from _protocols import TIMINGS, timed_protocol
 
 from motorlab.analysis.batch import AnalysisOptions, analyze_study
 from motorlab.analysis.validation import accuracy_vs_truth, bias_table
@@ -33,27 +34,6 @@ TAUS_PER_S = {
     "G higher": 2.5,
     "G highest": 4.0,
 }
-
-
-TIMINGS = [(10, 20), (5, 12), (15, 25)]
-
-
-def timed_protocol(folder: Path, switch_s: int, duration_s: int) -> Path:
-    """The shipped protocol with its catch at ``switch_s`` of ``duration_s`` s trials (and a
-    short learning session, which the accuracy does not depend on)."""
-    text = SHIPPED.read_text()
-    for old, new in (
-        ("trial_duration_s: 20\n    switch_time_s: 10",
-         f"trial_duration_s: {duration_s}\n    switch_time_s: {switch_s}"),
-        ("trials_first_day: 40", "trials_first_day: 10"),
-        ("trials_later_days: 20", "trials_later_days: 10"),
-        ("max_extensions: 3", "max_extensions: 0"),
-    ):  # fmt: skip
-        assert old in text
-        text = text.replace(old, new)
-    path = folder / f"catch-{switch_s}-of-{duration_s}.yaml"
-    path.write_text(text)
-    return path
 
 
 @pytest.fixture(scope="module", params=TIMINGS, ids=lambda p: f"catch{p[0]}of{p[1]}")

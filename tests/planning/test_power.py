@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from _protocols import TIMINGS, timed_protocol
 
 from motorlab.errors import UsageError
 from motorlab.planning.calibrate import calibrate_params
@@ -28,7 +29,8 @@ from motorlab.planning.power import (
 from motorlab.protocol import load_protocol
 
 ROOT = Path(__file__).resolve().parents[2]
-PROTOCOL = load_protocol(ROOT / "protocols" / "erdogan2014-resonance.yaml")
+PROTOCOL_PATH = ROOT / "protocols" / "erdogan2014-resonance.yaml"
+PROTOCOL = load_protocol(PROTOCOL_PATH)
 
 
 def small(effect, metric="tau", reps=2, **kw):
@@ -141,4 +143,36 @@ def test_calibrate_recovers_known_spreads():
     assert params.tau_sd_system == pytest.approx(math.sqrt(0.2**2 - 0.3**2 / 10), abs=0.01)
     assert summary["linf_bias_sd_between"] < 0.02
     with pytest.raises(UsageError, match="missing"):
-        calibrate_params(fits.drop(columns="tau_per_s"))
+        calibrate_params(fits.drop(columns="tau_per_s"), n_repetitions=10)
+
+
+@pytest.mark.parametrize("timing", TIMINGS[1:], ids=lambda p: f"catch{p[0]}of{p[1]}")
+def test_other_catch_times_keep_alpha_and_have_power(timing, tmp_path):
+    # With the catch at 5 s (12 s trials) or 15 s (25 s trials) the L0 window is the 2 s
+    # before it: with no effect the rejection rate is alpha, and the default effect gives a
+    # power that is neither 0 nor NaN (the fit used to keep L0 at 8-10 s: NaN at 15 s).
+    protocol = load_protocol(timed_protocol(tmp_path, *timing))
+    design = replace(seating_design(protocol, "S1", effect="none"), n_repetitions=2)
+    assert design.settings.l0_window_s == (timing[0] - 2, timing[0])
+    n = 300
+    null = power_table(design, [4], n_sims=n, seed=7)
+    rate = float(null["power"].iloc[0])
+    assert abs(rate - 0.05) < 3 * math.sqrt(0.05 * 0.95 / n), rate  # 3 binomial SDs
+    assert null["failed"].iloc[0] == 0
+    model = replace(seating_design(protocol, "S1"), n_repetitions=2)
+    table = power_table(model, [6], n_sims=40, seed=3)
+    power = float(table["power"].iloc[0])
+    assert table["failed"].iloc[0] == 0 and math.isfinite(power) and power > 0.2, power
+
+
+def test_library_errors_name_parameters_and_the_cli_names_flags():
+    from _cli import motorlab
+
+    with pytest.raises(UsageError, match=r"^n_sims: "):
+        power_table(small("none"), [3], n_sims=0)
+    with pytest.raises(UsageError, match=r"^participants: "):
+        parse_participants("1")
+    out = motorlab("power", PROTOCOL_PATH, "--seating", "S1", "--sims", "0")
+    assert out.returncode == 2 and out.stderr.startswith("error: --sims: expected"), out.stderr
+    out = motorlab("power", PROTOCOL_PATH, "--seating", "S1", "--participants", "1")
+    assert out.returncode == 2 and "error: --participants: " in out.stderr, out.stderr
