@@ -5,22 +5,62 @@ into a temporary folder, or reuses ``--study``, then analyses it with both estim
 prints JSON: trials per second, wall time, the stage breakdown (read, track, fit,
 statistics) and the omnibus df of every seating (docs/task.md §4: (4, 24) with 7 participants).
 
+The baseline, timed in the same run on the same files with the same executor and workers, is
+a read-only pass: every trial file read, checksummed and decoded as the analysis does, and
+nothing else. The machine may be shared, so each measurement is repeated (``--repeats``,
+alternating read-only and analysis) and the medians are reported, with the CPU time of this
+process and its workers beside the wall time; ``ratio`` is analysis / read-only.
+
     python benchmarks/analysis.py [--study STUDY] [--jobs 2] [--executor local|dask] [--keep DIR]
+                                  [--repeats 3]
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
+import resource
 import shutil
+import statistics
 import tempfile
 import time
 from pathlib import Path
 
 from motorlab.analysis.batch import AnalysisOptions, analyze_study
+from motorlab.analysis.executors import open_executor
+from motorlab.analysis.study import scan_study
 from motorlab.session.simulate import simulate_study
 
 PROTOCOL = Path(__file__).resolve().parents[1] / "protocols" / "erdogan2014-resonance.yaml"
+
+
+def read_one(path: str) -> int:
+    """What the analysis does to a file before any computing: read, checksum, decode."""
+    from motorlab.recording import read_trial
+
+    data = Path(path).read_bytes()
+    hashlib.sha256(data).hexdigest()
+    return read_trial(path).n_ticks
+
+
+def _cpu_s() -> float:
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def timed(fn):
+    """(result, wall s, CPU s of this process and of the workers it waited for)."""
+    cpu, t0 = _cpu_s(), time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0, _cpu_s() - cpu
+
+
+def read_only(study: Path, jobs, executor: str) -> int:
+    paths = [t.path for t in scan_study(study).tasks]
+    with open_executor(executor, jobs=jobs) as pool:
+        return sum(pool.map(read_one, paths))
 
 
 def main() -> None:
@@ -32,6 +72,7 @@ def main() -> None:
     parser.add_argument("--executor", default="local")
     parser.add_argument("--bootstrap", type=int, default=1000)
     parser.add_argument("--keep", type=Path, default=None, help="Simulate into this folder.")
+    parser.add_argument("--repeats", type=int, default=3, help="Timed runs of each pass.")
     args = parser.parse_args()
 
     tmp = None
@@ -50,16 +91,26 @@ def main() -> None:
         simulate_s = time.perf_counter() - t0
     try:
         size = sum(p.stat().st_size for p in study.rglob("*.mcap"))
-        t0 = time.perf_counter()
-        res = analyze_study(
-            study,
-            options=AnalysisOptions(bootstrap=args.bootstrap),
-            jobs=args.jobs,
-            executor=args.executor,
-        )
-        wall = time.perf_counter() - t0
-        tm = res.info["timings_s"]
-        counts = res.info["counts"]
+        read_only(study, args.jobs, args.executor)  # warm the page cache for both passes
+        base_wall, base_cpu, walls, cpus = [], [], [], []
+        for _ in range(max(1, args.repeats)):
+            _, w, c = timed(lambda: read_only(study, args.jobs, args.executor))
+            base_wall.append(w)
+            base_cpu.append(c)
+            res, w, c = timed(
+                lambda: analyze_study(
+                    study,
+                    options=AnalysisOptions(bootstrap=args.bootstrap),
+                    jobs=args.jobs,
+                    executor=args.executor,
+                )
+            )
+            walls.append(w)
+            cpus.append(c)
+        wall = statistics.median(walls)
+        baseline = statistics.median(base_wall)
+        tm = res.record.timings_s
+        counts = res.record.counts
         dfs = {
             s: sorted({(int(a), int(b)) for a, b in zip(g["df1"], g["df2"], strict=True)})
             for s, g in res.anova.groupby("seating")
@@ -67,14 +118,23 @@ def main() -> None:
         report = {
             "study_mb": round(size / 1e6),
             "simulate_s": None if simulate_s is None else round(simulate_s, 1),
-            "executor": res.info["options"]["executor"],
-            "workers": res.info["options"]["workers"],
-            "estimators": list(res.info["options"]["estimators"]),
+            "executor": res.record.options["executor"],
+            "workers": res.record.options["workers"],
+            "estimators": list(res.record.options["estimators"]),
             "bootstrap": args.bootstrap,
             "trials": counts["trials"],
             "catch_trials": counts["catch_trials"],
             "fits": counts["fits"],
             "wall_s": round(wall, 2),
+            "read_only_wall_s": round(baseline, 2),
+            "ratio": round(wall / baseline, 2),
+            "cpu_s": round(statistics.median(cpus), 1),
+            "read_only_cpu_s": round(statistics.median(base_cpu), 1),
+            "cpu_ratio": round(statistics.median(cpus) / statistics.median(base_cpu), 2),
+            "repeats": {
+                "wall_s": [round(w, 2) for w in walls],
+                "read_only_wall_s": [round(w, 2) for w in base_wall],
+            },
             "trials_per_s": round(counts["trials"] / wall, 1),
             "catch_trials_per_s": round(counts["catch_trials"] / wall, 1),
             "breakdown_s": {

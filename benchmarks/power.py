@@ -42,7 +42,7 @@ from motorlab.devices.phenomenological import (
     draw_system_effects,
     generate,
 )
-from motorlab.planning import batch as batch_module
+from motorlab.analysis import _hilbert as hilbert_module
 from motorlab.planning import power as power_module
 from motorlab.planning.power import (
     chunk_rng,
@@ -86,7 +86,9 @@ def baseline_seating(design, n_participants, rng):
                 track_frequency(x1[p, j, r], 50.0, method=design.estimator) for r in range(n_r)
             ]
             t, f = average_repetitions(ridges)
-            fit = fit_adaptation(t, f, t_catch_s=design.switch_time_s)
+            fit = fit_adaptation(
+                t, f, t_catch_s=design.switch_time_s, l0_window_s=design.settings.l0_window_s
+            )
             rows.append({"subject": p, "level": level, "y": fit.tau_per_s})
     data = pd.DataFrame(rows)
     pairwise_ttests(data, dv="y", within="level", subject="subject")
@@ -123,14 +125,14 @@ def stage_cpu(design, n_participants, repeats):
 
     wrap(phenomenological, "draw_noise", "draw_noise")
     wrap(phenomenological, "synthesise", "synthesise")
-    wrap(batch_module, "_sinusoid_extension_rows", "hilbert_end_continuation")
+    wrap(hilbert_module, "_sinusoid_extension_rows", "hilbert_end_continuation")
     wrap(scipy.signal, "sosfiltfilt", "hilbert_filter")
     wrap(scipy.fft, "rfft", "hilbert_analytic_signal")
     wrap(scipy.fft, "irfft", "hilbert_analytic_signal")
     wrap(power_module, "track_batch", "hilbert_total")
-    wrap(power_module, "fit_adaptation_batch", "fit")
-    wrap(power_module, "rm_anova_batch", "tests")
-    wrap(power_module, "paired_ttests_batch", "tests")
+    wrap(power_module, "fit_adaptation_rows", "fit")
+    wrap(power_module, "rm_anova_rows", "tests")
+    wrap(power_module, "paired_ttests_rows", "tests")
     per = studies_per_chunk(design, n_participants)
     trials = per * n_participants * design.trials_per_participant
     runs = []

@@ -12,8 +12,8 @@ is the mean of the averaged ridge over the 2 s before the catch (8-10 s in the s
 
 Only tau enters the model nonlinearly. For a fixed tau the best Linf is a linear least-squares
 solution in closed form, so the fit is a 1-D profile over tau: a log-spaced grid over the
-allowed range, a parabola through the best grid point and its neighbours, and successive
-local parabolas to polish it. That never needs a starting guess and cannot wander off, and
+allowed range, a parabola through the best grid point and its neighbours, and three Newton
+steps in log tau to polish it. That never needs a starting guess and cannot wander off, and
 :func:`fit_adaptation_rows` evaluates it for many curves (a thousand bootstrap resamples, or
 every cell of a simulated study) as one matrix product; :func:`fit_adaptation` is it on one
 curve.
@@ -46,7 +46,7 @@ __all__ = [
 
 _TAU_BOUNDS = (0.01, 50.0)
 _GRID_SIZE = 400
-_POLISH_ROUNDS = 4
+_POLISH_ROUNDS = 3
 BOOTSTRAP_COLUMNS = ("l0_hz", "linf_hz", "tau_per_s", "time_constant_s", "converged")
 
 
@@ -163,34 +163,73 @@ def _refine(
     return tau, interior
 
 
-def _rss(dt, g, w, gg, tau):
-    """Residual sum of squares of rows of ``g`` (weights ``w``) at taus (rows, k)."""
-    u = -np.expm1(-tau[:, :, None] * dt[None, None, :])  # (rows, k, p)
-    gu = np.einsum("rkp,rp->rk", u, g)  # g is 0 where w is
-    u *= u
-    uu = np.einsum("rkp,rp->rk", u, w)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return gg[:, None] - gu**2 / uu
+def _exp_decay(tau: NDArray[np.float64], dt: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``exp(-tau dt)`` for taus (rows,) and times ``dt`` (p,): (rows, p).
 
-
-def _polish(dt, g, w, gg, tau, step, rounds: int = _POLISH_ROUNDS):
-    """Per-row successive parabolas through (log tau - h, log tau, log tau + h), h shrinking.
-
-    Starting at the grid step and dividing by 6: after four rounds tau agrees with a bounded
-    Brent search to about 1e-7 relative, the precision to which the residual sum of squares
-    itself determines it (more rounds change the RSS by less than 1e-12).
+    On an evenly spaced ``dt`` (a ridge's grid) the exponentials are a geometric sequence,
+    built by a running product (one multiplication a point instead of an exponential; its
+    relative error stays below p * 2e-16, far under what the fit resolves).
     """
-    log_tau = np.log(tau)
-    h = step
-    offsets = np.array([-1.0, 0.0, 1.0])
+    steps = np.diff(dt)
+    if dt.size > 2 and np.ptp(steps) <= 1e-9 * max(abs(float(steps[0])), 1e-300):
+        e = np.empty((tau.size, dt.size))
+        e[:, 0] = np.exp(-tau * dt[0])
+        e[:, 1:] = np.exp(-tau * float(steps.mean()))[:, None]
+        return np.cumprod(e, axis=1, out=e)
+    return np.exp(-np.outer(tau, dt))
+
+
+def _polish(dt, g, w, tau, step, rounds: int = _POLISH_ROUNDS):
+    """Newton steps in log tau on the profile RSS(tau) = g.g - (g.u)^2 / (u.u), per row.
+
+    With u = 1 - exp(-tau dt), the first and second derivatives of g.u and u.u are sums over
+    the same exponentials, so a step costs one pass over the points. Steps are capped at one
+    grid step, and where the profile is not convex the step goes downhill by a quarter step.
+    """
+    x = np.log(tau)
     for _ in range(rounds):
-        r3 = _rss(dt, g, w, gg, np.exp(log_tau[:, None] + h * offsets[None, :]))
-        denom = r3[:, 0] - 2.0 * r3[:, 1] + r3[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            shift = np.where(denom > 0, 0.5 * (r3[:, 0] - r3[:, 2]) / denom, 0.0)
-        log_tau = log_tau + np.clip(np.nan_to_num(shift), -1.0, 1.0) * h
-        h /= 6.0
-    return np.exp(log_tau)
+        t = np.exp(x)
+        e = _exp_decay(t, dt)
+        de = e * dt  # du/dtau
+        d2e = de * dt  # -d2u/dtau2
+        u = 1.0 - e
+        wu = w * u
+        a = np.einsum("rp,rp->r", g, u)
+        a1 = np.einsum("rp,rp->r", g, de)
+        a2 = -np.einsum("rp,rp->r", g, d2e)
+        b = np.einsum("rp,rp->r", wu, u)
+        b1 = 2.0 * np.einsum("rp,rp->r", wu, de)
+        b2 = 2.0 * (np.einsum("rp,rp->r", w * de, de) - np.einsum("rp,rp->r", wu, d2e))
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            num = 2.0 * a * a1 * b - a * a * b1
+            f1 = -num / (b * b)
+            num1 = 2.0 * a1 * a1 * b + 2.0 * a * a2 * b - a * a * b2
+            f2 = -(num1 * b - 2.0 * num * b1) / (b * b * b)
+            gx = t * f1
+            hx = t * f1 + t * t * f2
+            dx = np.where(hx > 0, -gx / hx, -np.sign(gx) * step / 4.0)
+        x = x + np.clip(np.nan_to_num(dx), -step, step)
+    return np.exp(x)
+
+
+_BASIS_CACHE: dict = {}
+
+
+def _grid_basis(taus: NDArray[np.float64], dt: NDArray[np.float64]):
+    """``u = 1 - exp(-tau dt)`` over the tau grid, ``u**2`` and ``u.u``; cached, since every
+    trial and every cell of a seating shares its ridge's time grid."""
+    key = (taus[0], taus[-1], taus.size, dt.tobytes())
+    hit = _BASIS_CACHE.get(key)
+    if hit is None:
+        u = -np.expm1(-np.outer(taus, dt))
+        u2 = u * u
+        hit = (u, u2, u2.sum(axis=1))
+        for a in hit:
+            a.setflags(write=False)
+        if len(_BASIS_CACHE) >= 8:
+            _BASIS_CACHE.pop(next(iter(_BASIS_CACHE)))
+        _BASIS_CACHE[key] = hit
+    return hit
 
 
 def _windows(
@@ -225,7 +264,8 @@ def fit_adaptation_rows(
     For every row: L0 is the mean of its finite points in ``l0_window_s``; then, over its
     finite points from ``t_catch_s`` on, the residual sum of squares of the best Linf is
     profiled over a log grid of 400 taus (one matrix product for all rows), the grid minimum
-    refined by a parabola and polished by successive local parabolas in log tau.
+    refined by a parabola and polished by three Newton steps in log tau (tau then agrees with
+    a bounded Brent search to about 1e-7, the precision to which the RSS determines it).
 
     Parameters
     ----------
@@ -279,21 +319,19 @@ def fit_adaptation_rows(
         w = use[todo].astype(float)
         g = np.where(use[todo], f[todo][:, in_fit] - l0[todo, None], 0.0)
         gg = np.einsum("rp,rp->r", g, g)
-        u = -np.expm1(-np.outer(taus, dt))  # (taus, p)
+        u, u2, uu_all = _grid_basis(taus, dt)  # (taus, p), its square, u.u per tau
         gu = g @ u.T
-        if w.all():  # the usual case: no gaps, one u.u for every row
-            uu = np.einsum("tp,tp->t", u, u)[None, :]
-        else:
-            uu = w @ (u * u).T
+        # the usual case: no gaps, one u.u for every row
+        uu = uu_all[None, :] if w.all() else w @ u2.T
         with np.errstate(divide="ignore", invalid="ignore"):
             rss = np.maximum(gg[:, None] - gu**2 / uu, 0.0)
         tau, interior = _refine(rss, taus)
         step = math.log(taus[1] / taus[0])
         if interior.any():
-            tau[interior] = _polish(dt, g[interior], w[interior], gg[interior], tau[interior], step)
-        ub = -np.expm1(-np.outer(tau, dt))
+            tau[interior] = _polish(dt, g[interior], w[interior], tau[interior], step)
+        ub = 1.0 - _exp_decay(tau, dt)
         with np.errstate(invalid="ignore", divide="ignore"):
-            a = np.einsum("rp,rp->r", g, ub) / np.einsum("rp,rp,rp->r", ub, ub, w)
+            a = np.einsum("rp,rp->r", g, ub) / np.einsum("rp,rp->r", ub * w, ub)
             resid = (g - a[:, None] * ub) * w
             rmse = np.sqrt(np.einsum("rp,rp->r", resid, resid) / n[todo])
         linf = l0[todo] + a

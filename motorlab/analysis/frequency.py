@@ -201,7 +201,8 @@ def _spectrogram_rows(
     inside = (k * df >= lo) & (k * df <= hi)
     for row in range(n_rows):
         frames = np.lib.stride_tricks.sliding_window_view(x[row, first * hop :], n_win)[::hop]
-        frames = frames[: t.size]
+        # A contiguous copy: a product on the overlapping strided view skips BLAS (~10x).
+        frames = np.ascontiguousarray(frames[: t.size])
         spec = frames @ basis
         # Remove each frame's mean (its DC leaks through the Hamming main lobe up to ~0.8 Hz).
         spec -= frames.mean(axis=1)[:, None] * basis_sum[None, :]
