@@ -23,6 +23,7 @@ import json
 import resource
 import shutil
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -107,6 +108,12 @@ def main() -> None:
             )
             walls.append(w)
             cpus.append(c)
+            print(
+                f"read-only {base_wall[-1]:.1f} s wall, {base_cpu[-1]:.1f} s CPU; "
+                f"analysis {w:.1f} s wall, {c:.1f} s CPU",
+                file=sys.stderr,
+                flush=True,
+            )
         wall = statistics.median(walls)
         baseline = statistics.median(base_wall)
         tm = res.record.timings_s
