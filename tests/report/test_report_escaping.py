@@ -49,8 +49,17 @@ def hostile(tmp_path_factory, results_dir):
     meta = json.loads((results / "analysis.json").read_text())
     meta["protocol"]["sha256"] = protocol.sha256  # the fake results were made for this text
     (results / "analysis.json").write_text(json.dumps(meta))
-    trial = catch_trial(rng=np.random.default_rng(3), l0_hz=1.0, linf_hz=1.4, tau_per_s=1.5)
-    example = ExampleTrial("P01", "S1", "S1-G-lowest", 41, trial.t_s, trial.x1_m, 500.0)
+    trial = catch_trial(
+        rng=np.random.default_rng(3),
+        l0_hz=1.0,
+        linf_hz=1.4,
+        tau_per_s=1.5,
+        t_catch_s=10.0,
+        duration_s=20.0,
+    )
+    example = ExampleTrial(
+        "P01", "S1", "S1-G-lowest", 41, trial.t_s, trial.x1_m, 500.0, switch_time_s=10.0
+    )
     extras = StudyExtras("study", {"S1": example}, (), {}, "latin_square")
     report = build_report(load_results(results, protocol=protocol), extras)
     return protocol, report, folder
