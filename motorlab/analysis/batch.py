@@ -338,14 +338,10 @@ def fit_cell(job: CellJob) -> dict:
     the resamples that could be fitted, NaN with fewer than two repetitions or when fewer than
     half of the resamples could be fitted (as :func:`~motorlab.analysis.bootstrap_fit_ci`).
     All resamples of the cell are averaged and fitted in one array operation
-    (:func:`~motorlab.analysis.adaptation.bootstrap_fits`).
+    (:func:`~motorlab.analysis.bootstrap.bootstrap_fits`).
     """
-    from motorlab.analysis.adaptation import (
-        average_stacked,
-        bootstrap_fits,
-        fit_adaptation,
-        stack_repetitions,
-    )
+    from motorlab.analysis.adaptation import average_stacked, fit_adaptation, stack_repetitions
+    from motorlab.analysis.bootstrap import bootstrap_fits
 
     started = time.perf_counter()
     switch, window = job.switch_time_s, job.l0_window_s

@@ -10,11 +10,10 @@ import pytest
 from motorlab.analysis.adaptation import (
     adaptation_curve,
     average_repetitions,
-    bootstrap_fit_ci,
-    bootstrap_fits,
     fit_adaptation,
     stack_repetitions,
 )
+from motorlab.analysis.bootstrap import bootstrap_fit_ci, bootstrap_fits
 from motorlab.errors import AnalysisError
 
 T = np.arange(1.28, 18.72, 0.02)
