@@ -12,7 +12,7 @@ is the mean of the averaged ridge over the 2 s before the catch (8-10 s in the s
 
 Only tau enters the model nonlinearly. For a fixed tau the best Linf is a linear least-squares
 solution in closed form, so the fit is a 1-D profile over tau: a log-spaced grid over the
-allowed range, a parabola through the best grid point and its neighbours, and three Newton
+allowed range, a parabola through the best grid point and its neighbours, and two Newton
 steps in log tau to polish it. That never needs a starting guess and cannot wander off, and
 :func:`fit_adaptation_rows` evaluates it for many curves (a thousand bootstrap resamples, or
 every cell of a simulated study) as one matrix product; :func:`fit_adaptation` is it on one
@@ -43,7 +43,7 @@ __all__ = [
 
 _TAU_BOUNDS = (0.01, 50.0)
 _GRID_SIZE = 400
-_POLISH_ROUNDS = 3
+_POLISH_ROUNDS = 2
 
 
 def adaptation_curve(
@@ -260,7 +260,7 @@ def fit_adaptation_rows(
     For every row: L0 is the mean of its finite points in ``l0_window_s``; then, over its
     finite points from ``t_catch_s`` on, the residual sum of squares of the best Linf is
     profiled over a log grid of 400 taus (one matrix product for all rows), the grid minimum
-    refined by a parabola and polished by three Newton steps in log tau (tau then agrees with
+    refined by a parabola and polished by two Newton steps in log tau (tau then agrees with
     a bounded Brent search to about 1e-7, the precision to which the RSS determines it).
 
     Parameters

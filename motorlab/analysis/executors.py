@@ -149,7 +149,26 @@ def _chunks(items: Sequence[Any], size: int = 4) -> Iterable[tuple[int, list[Any
         yield start, list(items[start : start + size])
 
 
+_BLAS_LIMITED = False
+
+
+def _one_blas_thread() -> None:
+    """Limit this worker process to one BLAS thread (once per process).
+
+    The parallelism is across worker processes, one per core: a multi-threaded BLAS in each
+    of them oversubscribes the cores, and its spinning threads cost several times the CPU of
+    the product itself (measured: a spectrogram frame product 6x the CPU time, 4x the wall).
+    """
+    global _BLAS_LIMITED
+    if not _BLAS_LIMITED:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(limits=1, user_api="blas")
+        _BLAS_LIMITED = True
+
+
 def _run_chunk(fn: Callable[[Any], Any], chunk: list[Any]) -> list[Any]:
+    _one_blas_thread()
     return [fn(item) for item in chunk]
 
 
