@@ -39,6 +39,10 @@ class CorruptFileError(RecordingError):
         self.salvageable = salvageable
 
 
+class MissingFileError(RecordingError, FileNotFoundError):
+    """A file that should be there (a trial file, a manifest) is not."""
+
+
 class DataExistsError(RecordingError, FileExistsError):
     """Writing would overwrite a participant's existing data."""
 
@@ -65,3 +69,7 @@ def did_you_mean(word: str, choices: Iterable[str]) -> str:
 
 class UsageError(MotorlabError, ValueError):
     """A command was asked for something it cannot do (bad option value, wrong file type)."""
+
+
+class ExportError(MotorlabError, ValueError):
+    """A study cannot be exported as asked (bad format, an output folder in the way)."""

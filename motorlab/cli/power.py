@@ -43,6 +43,9 @@ def power(
     ),
     seed: int = typer.Option(0, "--seed", help="Seed; the same seed gives the same table."),
     executor: str = typer.Option("local", "--executor", help="local (process pool) or dask."),
+    scheduler: str | None = typer.Option(
+        None, "--scheduler", help="dask scheduler address (default: a LocalCluster)."
+    ),
     jobs: int = typer.Option(1, "--jobs", "-j", help="Worker processes."),
     calibrate: Path | None = typer.Option(
         None, "--calibrate", help="A study's fits.csv to estimate the noise spreads from."
@@ -95,6 +98,7 @@ def power(
                 seed=seed,
                 executor=executor,
                 jobs=jobs,
+                scheduler=scheduler,
                 progress=progress,
             )
     wall = time.perf_counter() - started

@@ -45,6 +45,12 @@ def run(
         "--attended/--unattended",
         help="Wait for SPACE between trials (default: yes for real devices with a window).",
     ),
+    lsl: bool = typer.Option(
+        False, "--lsl", help="Stream ticks and events to Lab Streaming Layer (docs/lsl.md)."
+    ),
+    lsl_wait: float = typer.Option(
+        30.0, "--lsl-wait", help="--lsl: seconds to wait for a consumer before the first trial."
+    ),
 ) -> None:
     """Run one seating live: instructions, learning with feedback, catch blocks, closing screen."""
     from motorlab.devices.registry import is_udp, parse_udp
@@ -53,6 +59,7 @@ def run(
     from motorlab.protocol import compile_schedule, load_protocol
     from motorlab.session.live import LiveOptions, check_options, run_live_session
     from motorlab.session.recorder import SessionRecorder
+    from motorlab.session.signals import Interrupted
 
     if resume and force:
         raise UsageError("--resume and --force exclude each other; choose one")
@@ -71,6 +78,8 @@ def run(
         headless=headless,
         attended=attended,
         connect_timeout_s=connect_timeout,
+        lsl=lsl,
+        lsl_wait_s=lsl_wait,
     )
     check_options(options)
     token_source = None
@@ -84,7 +93,9 @@ def run(
         options = dataclasses.replace(options, token=token_value)
     proto = load_protocol(protocol)
     plan = compile_schedule(proto, participant, seating, seed=seed, blocks=blocks)
-    recorder = SessionRecorder.open(data, proto, plan, device=device, resume=resume, force=force)
+    # Claimed (locked and checked) now, written once the device answers: a failed start
+    # leaves nothing behind, and the lock lasts until this process ends.
+    recorder = SessionRecorder.claim(data, proto, plan, device=device, resume=resume, force=force)
     if udp:
         # Never the token itself: the controller reads it from the same place.
         _, port = parse_udp(device)
@@ -96,7 +107,12 @@ def run(
             made = "a fresh " if token_source == "new file" else ""
             typer.echo(f"udp token in {made}token file {token_file}; start the controller with: "
                        f"{peer} --token-file {token_file}")  # fmt: skip
-    outcome = run_live_session(proto, recorder, options)
+    try:
+        with recorder:
+            outcome = run_live_session(proto, recorder, options)
+    except Interrupted as exc:
+        typer.echo(f"session {exc}: resume with the same command and --resume", err=True)
+        raise typer.Exit(130) from None
     if outcome.status != "complete":
         typer.echo(f"session {outcome.status}: resume with the same command and --resume", err=True)
         raise typer.Exit(1)
