@@ -38,12 +38,19 @@ class Executor:
         progress: Progress | None = None,
         chunk_size: int = 4,
     ) -> list[Any]:
-        """``[fn(item) for item in items]``, ``chunk_size`` items per task sent to a worker."""
+        """``[fn(item) for item in items]``, ``chunk_size`` items per task sent to a worker.
+
+        In process, with one BLAS thread for the duration, as in every worker: the numbers
+        must not depend on the executor, and a product's last bits depend on its threads.
+        """
+        from threadpoolctl import threadpool_limits
+
         out = []
-        for i, item in enumerate(items):
-            out.append(fn(item))
-            if progress is not None:
-                progress(i + 1, len(items))
+        with threadpool_limits(limits=1, user_api="blas"):
+            for i, item in enumerate(items):
+                out.append(fn(item))
+                if progress is not None:
+                    progress(i + 1, len(items))
         return out
 
     def close(self) -> None:
