@@ -140,6 +140,7 @@ class TrialOutcome:
 
     index: int
     problem: str | None = None
+    error_type: str | None = None
     sha256: str | None = None
     meta: TrialMeta | None = None
     aborted: bool = False
@@ -180,13 +181,13 @@ def analyze_trial(job: TrialJob) -> TrialOutcome:
     wash-out trials: :func:`~motorlab.analysis.learning.excitation_frequency`.
 
     Never raises: whatever goes wrong with one file, the reason it cannot be used is in
-    ``problem``, ending with the error type in brackets (``[CorruptFileError]``).
+    ``problem``, and the type of the error behind it in ``error_type``.
     """
     try:
         return _analyze_trial(job)
     except Exception as exc:  # one trial must never end the batch
-        problem = f"cannot be analysed ({_short(exc, job.task.path)}) [{type(exc).__name__}]"
-        return TrialOutcome(job.task.index, problem=problem)
+        problem = f"cannot be analysed ({_short(exc, job.task.path)})"
+        return TrialOutcome(job.task.index, problem=problem, error_type=type(exc).__name__)
 
 
 def _analyze_trial(job: TrialJob) -> TrialOutcome:
@@ -203,7 +204,8 @@ def _analyze_trial(job: TrialJob) -> TrialOutcome:
         out.problem = "missing: listed in session.json but not in the session folder"
         return out
     except OSError as exc:
-        out.problem = f"cannot read ({_short(exc, task.path)}) [{type(exc).__name__}]"
+        out.problem = f"cannot read ({_short(exc, task.path)})"
+        out.error_type = type(exc).__name__
         return out
     out.sha256 = hashlib.sha256(data).hexdigest()
     del data
@@ -217,8 +219,8 @@ def _analyze_trial(job: TrialJob) -> TrialOutcome:
         record = read_trial(task.path)
         meta = trial_meta_from_dict(record.metadata, where="trial metadata")
     except MotorlabError as exc:
-        reason = f"{_short(exc, task.path)} [{type(exc).__name__}]"
-        out.problem = "; ".join(filter(None, [mismatch, reason]))
+        out.problem = "; ".join(filter(None, [mismatch, _short(exc, task.path)]))
+        out.error_type = type(exc).__name__
         out.read_s = time.perf_counter() - started
         return out
     out.read_s = time.perf_counter() - started
@@ -544,6 +546,7 @@ def analyze_study(
                 {
                     "file": task.file,
                     "problem": o.problem,
+                    "error_type": o.error_type,
                     "stage": "read" if o.meta is None else "trial",
                     "participant": task.participant,
                     "seating": task.seating,

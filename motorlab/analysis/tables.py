@@ -111,6 +111,7 @@ SESSIONS_COLUMNS = (
 )
 PROBLEMS_COLUMNS = (
     *REQUIRED_COLUMNS["problems"],
+    "error_type",
     "stage",
     "participant",
     "seating",

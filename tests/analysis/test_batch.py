@@ -298,3 +298,26 @@ def test_loop_quality_of_a_trial_and_a_session():
 def test_simulated_sessions_have_no_loop_timing(results):
     sessions = results.sessions
     assert sessions["period_median_s"].isna().all() and (sessions["overruns"] == 0).all()
+
+
+def test_any_failure_inside_one_trial_becomes_its_problem_row(study, monkeypatch):
+    # A bug or an unforeseen exception while measuring one trial must not end the batch: that
+    # trial becomes a problems.csv row naming the error's type, the others are analysed.
+    import motorlab.analysis.batch as batch
+
+    real = batch._analyze_trial
+    broken = {}
+
+    def flaky(job):
+        if job.task.kind == "catch" and not broken:
+            broken["file"] = job.task.file
+            raise TypeError("unsupported operand type(s)")
+        return real(job)
+
+    monkeypatch.setattr(batch, "_analyze_trial", flaky)
+    out = analyze_study(study, options=OPTIONS, jobs=1)
+    rows = out.problems[out.problems["file"] == broken["file"]]
+    assert len(rows) == 1
+    assert rows.iloc[0]["problem"].startswith("cannot be analysed (unsupported operand")
+    assert rows.iloc[0]["error_type"] == "TypeError"
+    assert len(out.fits) > 0

@@ -183,9 +183,11 @@ def test_analyze_lists_every_hostile_trial_file_in_problems_and_finishes(tmp_pat
         assert real, f"{name}: no problem row, found {mine}"
         problem = real[0]["problem"]
         if name in corpus.TRIAL_FILES:
-            assert "[CorruptFileError]" in problem, (name, problem)
+            assert real[0]["error_type"] == "CorruptFileError", (name, real[0])
         elif name in corpus.ANALYSIS_BREAKERS:
-            assert problem.startswith("cannot be analysed") and "[TypeError]" in problem
+            # The typed trial metadata refuses it while the file is read, naming the field.
+            assert problem.startswith("trial metadata"), (name, problem)
+            assert real[0]["error_type"] == "RecordingError", (name, real[0])
         elif name == "outside-link":
             assert "leading outside the study folder" in problem and "follow_links" in problem
         else:
