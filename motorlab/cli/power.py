@@ -6,7 +6,25 @@ from pathlib import Path
 
 import typer
 
-from motorlab.cli._common import progress_bar
+from motorlab.cli._common import flag_names, progress_bar
+
+#: Library parameter -> the flag that sets it (library errors name the parameter).
+FLAGS = {
+    "participants": "--participants",
+    "effect": "--effect",
+    "metric": "--metric",
+    "estimator": "--estimator",
+    "alpha": "--alpha",
+    "correction": "--correction",
+    "n_sims": "--sims",
+    "seed": "--seed",
+    "executor": "--executor",
+    "jobs": "--jobs",
+    "precision": "--precision",
+    "scheduler": "--scheduler",
+    "fits": "--calibrate",
+    "path": "--calibrate",
+}
 
 
 def power(
@@ -92,60 +110,62 @@ def power(
     )
     from motorlab.protocol import load_protocol
 
-    counts = parse_participants(participants)
-    if precision is None:
-        precision = DEFAULT_PRECISION
-    proto = load_protocol(protocol)
-    params = None
-    if calibrate is not None:
-        params, summary = calibrate_from_file(calibrate, proto, seating, estimator=estimator)
-        typer.echo(
-            "calibrated from "
-            + str(calibrate)
-            + ": "
-            + ", ".join(f"{k} {v:.3g}" for k, v in summary.items()),
-            err=True,
-        )
-    design = seating_design(
-        proto,
-        seating,
-        metric=metric,
-        effect=parse_effect(effect),
-        params=params,
-        estimator=estimator,
-        alpha=alpha,
-        correction=correction,
-    )
-    started = time.perf_counter()
-    try:
-        with progress_bar() as progress:
-            table = power_table(
-                design,
-                counts,
-                n_sims=sims,
-                precision=precision,
-                seed=seed,
-                executor=executor,
-                jobs=jobs,
-                scheduler=scheduler,
-                progress=progress,
-            )
-    except PowerInterrupted as stop:
-        rows = stop.table
-        if not len(rows):
+    with flag_names(FLAGS):
+        counts = parse_participants(participants)
+        if precision is None:
+            precision = DEFAULT_PRECISION
+        proto = load_protocol(protocol)
+        params = None
+        if calibrate is not None:
+            params, summary = calibrate_from_file(calibrate, proto, seating, estimator=estimator)
             typer.echo(
-                "interrupted before the first seatings were gathered; nothing written", err=True
+                "calibrated from "
+                + str(calibrate)
+                + ": "
+                + ", ".join(f"{k} {v:.3g}" for k, v in summary.items()),
+                err=True,
+            )
+        design = seating_design(
+            proto,
+            seating,
+            metric=metric,
+            effect=parse_effect(effect),
+            params=params,
+            estimator=estimator,
+            alpha=alpha,
+            correction=correction,
+        )
+        started = time.perf_counter()
+        try:
+            with progress_bar() as progress:
+                table = power_table(
+                    design,
+                    counts,
+                    n_sims=sims,
+                    precision=precision,
+                    seed=seed,
+                    executor=executor,
+                    jobs=jobs,
+                    scheduler=scheduler,
+                    progress=progress,
+                )
+        except PowerInterrupted as stop:
+            rows = stop.table
+            if not len(rows):
+                typer.echo(
+                    "interrupted before the first seatings were gathered; nothing written",
+                    err=True,
+                )
+                raise typer.Exit(130) from None
+            _write(rows, out, plot, proto, seating, metric, design, alpha)
+            n_partial = int(rows["partial"].sum()) if len(rows) else 0
+            where = f" to {out}" if out is not None else ""
+            typer.echo(
+                f"interrupted: wrote the {len(rows) - n_partial} finished rows and {n_partial} "
+                f"partial ones (column partial = True){where}",
+                err=True,
             )
             raise typer.Exit(130) from None
-        _write(rows, out, plot, proto, seating, metric, design, alpha)
-        n_partial = int(rows["partial"].sum()) if len(rows) else 0
-        where = f" to {out}" if out is not None else ""
-        typer.echo(
-            f"interrupted: wrote the {len(rows) - n_partial} finished rows and {n_partial} "
-            f"partial ones (column partial = True){where}",
-            err=True,
-        )
-        raise typer.Exit(130) from None
     wall = time.perf_counter() - started
     _write(table, out, plot, proto, seating, metric, design, alpha)
     typer.echo(

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from motorlab.cli._common import flag_names
+
 
 def report(
     results: Path = typer.Argument(
@@ -46,9 +48,10 @@ def report(
     """Write a self-contained HTML report and/or a PDF report of an analysed study."""
     from motorlab.pipeline import check_outputs, parse_example, write_report
 
-    check_outputs(output)
-    chosen = parse_example(example) if example is not None else None
-    done = write_report(results, output, study=study, protocol=protocol, example=chosen)
+    with flag_names({"outputs": "-o/--output", "example": "--example"}):
+        check_outputs(output)
+        chosen = parse_example(example) if example is not None else None
+        done = write_report(results, output, study=study, protocol=protocol, example=chosen)
     for path in done.paths:
         typer.echo(f"{'replaced' if path in done.replaced else 'wrote'} {path}")
     for line in done.missing:

@@ -16,6 +16,8 @@ import pandas as pd
 import pytest
 
 from motorlab.analysis import pairwise_ttests, rm_anova
+from motorlab.analysis.results import AnalysisRecord
+from motorlab.analysis.settings import study_settings
 from motorlab.protocol import load_protocol
 from motorlab.protocol.describe import shipped_protocol_path
 from motorlab.report.data import REQUIRED_COLUMNS
@@ -36,7 +38,7 @@ def make_results(
     """Write trials/fits/anova/pairwise/learning/problems CSVs and analysis.json to ``folder``.
 
     ``protocol`` defaults to the shipped one; ``jnd`` (a fraction) is written into the
-    analysis options when given.
+    analysis options (0.04 when not given).
     """
     rng = np.random.default_rng(seed)
     protocol = protocol if protocol is not None else load_protocol(shipped_protocol_path())
@@ -149,23 +151,23 @@ def make_results(
     for name, frame in tables.items():
         frame[list(REQUIRED_COLUMNS[name])]  # every required column is there
         frame.to_csv(folder / f"{name}.csv", index=False)
-    (folder / "analysis.json").write_text(
-        json.dumps(
-            {
-                "software_version": "0.1.0",
-                "created_utc": "2026-01-01T00:00:00Z",
-                "protocol": {"name": protocol.name, "sha256": protocol.sha256},
-                "options": {
-                    "estimators": list(ESTIMATORS),
-                    "jobs": 2,
-                    "reference": "fd",
-                    **({"jnd": jnd} if jnd is not None else {}),
-                },
-                "input_checksums": {f"file{i:03d}.mcap": f"{i:064x}" for i in range(12)},
-            },
-            indent=2,
-        )
+    record = AnalysisRecord(
+        software_version="0.1.0",
+        created_utc="2026-01-01 00:00:00",
+        study="study",
+        options={
+            "estimators": list(ESTIMATORS),
+            "jobs": 2,
+            "reference": "fd",
+            "jnd": 0.04 if jnd is None else jnd,
+        },
+        protocol_name=protocol.name,
+        protocol_sha256=protocol.sha256,
+        settings=study_settings(protocol),
+        files_sha256={f"file{i:03d}.mcap": f"{i:064x}" for i in range(12)},
+        digest_sha256="d" * 64,
     )
+    (folder / "analysis.json").write_text(json.dumps(record.to_dict(), indent=2))
     return folder
 
 

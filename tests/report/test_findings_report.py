@@ -112,7 +112,7 @@ def test_learning_plots_count_trials_in_whole_numbers():
     from motorlab.report import figures
 
     series = {"P01": (np.arange(1, 8, dtype=float), np.linspace(1.2, 1.0, 7))}
-    fig = figures.learning_figure(series, target_hz=1.0066)
+    fig = figures.learning_figure(series, target_hz=1.0066, tolerance=0.05)  # the shipped criterion
     ticks = fig.axes[0].get_xticks()
     assert len(ticks) and np.allclose(ticks, np.round(ticks))
 
