@@ -369,7 +369,10 @@ class LiveSession:
             if not result.stop:
                 drops_in_a_row = 0
                 done = machine.complete(spec, result.data.samples["x1_m"])
-                extra = {**result.extra, "loop": timing_summary(result.data.timing, spec.rate_hz)}
+                loop_timing = timing_summary(
+                    result.data.timing, spec.rate_hz, clock_start_s=result.clock_start_s
+                )
+                extra = {**result.extra, "loop": loop_timing}
                 self.recorder.record(
                     spec, result.data, done, device=self.options.device, started_utc=started,
                     paced=True, extra=extra,
@@ -559,16 +562,21 @@ def _json_events(events: list[dict]) -> list[dict]:
     return out
 
 
-def timing_summary(timing: np.ndarray, rate_hz: float) -> dict:
+def timing_summary(timing: np.ndarray, rate_hz: float, *, clock_start_s: float = math.nan) -> dict:
     """Loop timing of one trial: median, p99 and max period (s), max busy time (s), overruns.
 
     The first tick has no previous tick and is left out of the period statistics.
+    ``clock_start_s`` (the monotonic clock at tick 0, see
+    :class:`~motorlab.session.rtloop.LoopResult`) is kept when finite, so the trial's ticks
+    can be placed next to other logs of the same machine.
     """
+    start = {"clock_start_s": clock_start_s} if math.isfinite(clock_start_s) else {}
     if timing.size < 2:
         return {"period_median_s": None, "period_p99_s": None, "period_max_s": None,
-                "busy_max_s": None, "overruns": int(timing["overrun"].sum())}  # fmt: skip
+                "busy_max_s": None, "overruns": int(timing["overrun"].sum()), **start}  # fmt: skip
     p = timing["period_s"][1:]
     return {
+        **start,
         "nominal_period_s": 1.0 / rate_hz,
         "period_median_s": float(np.median(p)),
         "period_p99_s": float(np.percentile(p, 99)),

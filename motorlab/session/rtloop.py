@@ -14,10 +14,16 @@ the display, the keys, the operator line and the disk; the two talk through
   to zero within ``ramp_down_s`` (<= 100 ms), then ends the trial as aborted.
 
 :func:`run_paced_trial` is the loop itself; it also runs in-process (the mouse device must live
-with the window, and the tests drive it directly).  Per tick it sleeps until about 1 ms before
-the deadline, spins to it, reads the stop flag, runs the tick, records the tick's actual period
-and busy time into the preallocated ``timing`` array, feeds the watchdog and pushes one ring
-row.  Garbage collection is off for the length of a trial.
+with the window, and the tests drive it directly).  Per tick it waits for the deadline
+(:func:`wait_until`: sleep to within :data:`SPIN_S` of it, spin the rest), reads the stop flag,
+runs the tick, records the tick's actual period and busy time into the preallocated ``timing``
+array, feeds the watchdog and pushes one ring row.  Garbage collection is off for the length of
+a trial.
+
+The loop never spins a whole period.  Under SCHED_FIFO the kernel's real-time throttling
+(``sched_rt_runtime_us``, 950 ms of every 1 s by default) suspends a task that never sleeps for
+the rest of each second: a loop spinning 1 ms at 1 kHz stalled ~50 ms once a second.  Sleeping
+to within 0.1 ms of each deadline keeps the loop's CPU share near its real work.
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ import gc
 import math
 import multiprocessing as mp
 import os
+import sys
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -64,8 +71,10 @@ STOP_ABORT = 1
 STOP_PAUSE = 2
 STOP_REASONS = {STOP_ABORT: "operator abort", STOP_PAUSE: "operator pause"}
 
-#: Sleep until this long before a deadline, then spin (sleep overshoots by ~0.1 ms on Linux).
-SPIN_S = 0.001
+#: Sleep until this long before a deadline, then spin.  A real-time task (SCHED_FIFO, no timer
+#: slack) wakes within a few tens of microseconds of a timer on Linux; an ordinary one is
+#: given a 1 ns timer slack by :func:`raise_priority` for the same reason.
+SPIN_S = 0.0001
 #: Real-time priority asked for the loop process (SCHED_FIFO, where the system allows it).
 RT_PRIORITY = 10
 
@@ -87,11 +96,28 @@ class LoopResult:
         ``"watchdog"``, ``"safety"``, ``"link_lost"``, ``"parent_gone"``.
     extra : dict
         Device information for the trial's metadata (udp counters, simulated truth).
+    clock_start_s : float
+        ``time.perf_counter()`` (CLOCK_MONOTONIC on Linux, shared by every process) at the
+        start of tick 0: tick ``i`` started ``sum(timing["period_s"][1 : i + 1])`` later.
     """
 
     data: TrialData
     stop: str = ""
     extra: dict = field(default_factory=dict)
+    clock_start_s: float = math.nan
+
+
+def wait_until(deadline: float, perf=time.perf_counter, sleep=time.sleep) -> None:
+    """Return at ``deadline`` (a ``perf`` time, s): sleep to within :data:`SPIN_S`, spin the rest.
+
+    Spinning is bounded by :data:`SPIN_S` plus the sleep's early wake-up, never a whole period
+    (see the module docstring); a deadline already past returns at once.
+    """
+    remaining = deadline - perf()
+    if remaining > SPIN_S:
+        sleep(remaining - SPIN_S)
+    while perf() < deadline:
+        pass
 
 
 def _frequency_reader(device):
@@ -169,16 +195,15 @@ def run_paced_trial(
         start = perf()
         deadline = start
         prev = start - period
+        clock_start = math.nan
         for i in range(n):
             if paced:
-                remaining = deadline - perf()
-                if remaining > SPIN_S:
-                    sleep(remaining - SPIN_S)
-                while perf() < deadline:
-                    pass
+                wait_until(deadline, perf, sleep)
             start = perf()
             actual = start - prev
             prev = start
+            if not i:
+                clock_start = start
             t = i * dt
             late = start - deadline
             overrun = 1 if (paced and late > period) else 0
@@ -243,7 +268,7 @@ def run_paced_trial(
             k: (None if isinstance(v, float) and not math.isfinite(v) else v)
             for k, v in truth.as_row().items()
         }
-    return LoopResult(data=data, stop=stop, extra=extra)
+    return LoopResult(data=data, stop=stop, extra=extra, clock_start_s=clock_start)
 
 
 # -- the loop process ---------------------------------------------------------------------------
@@ -291,11 +316,32 @@ def open_loop_device(config: LoopConfig):
     return open_device(spec, participant=config.participant, seed=config.seed)
 
 
-def raise_priority() -> str:
-    """Best effort: SCHED_FIFO for this process, else a lower nice value; returns which."""
+def _shortest_timer_slack() -> None:
+    # Linux delays an ordinary task's timer wake-ups by up to its timer slack (50 us by
+    # default) to batch them; the loop sleeps to within SPIN_S of a deadline and wants none.
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
-        return f"SCHED_FIFO {RT_PRIORITY}"
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
+_PR_SET_TIMERSLACK = 29
+
+
+def raise_priority(priority: int = RT_PRIORITY) -> str:
+    """Best effort: SCHED_FIFO ``priority`` for this process, else a lower nice value; returns which.
+
+    The timer slack is set to 1 ns as well (Linux), so the sleeps of :func:`wait_until` end
+    on time under ordinary scheduling too.
+    """
+    if sys.platform.startswith("linux"):
+        _shortest_timer_slack()
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return f"SCHED_FIFO {priority}"
     except (AttributeError, OSError):
         pass
     try:
