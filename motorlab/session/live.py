@@ -42,7 +42,6 @@ from motorlab.session.rtloop import (
     run_paced_trial,
 )
 
-SIMULATED = ("sim:phenomenological", "sim:adaptive")
 #: Consecutive dropped trials after which an unattended session gives up (status "aborted").
 MAX_UNATTENDED_DROPS = 3
 
@@ -74,6 +73,8 @@ class LiveOptions:
         udp session token (None: a random one).
     connect_timeout_s : float
         udp: how long to wait for the controller at the start, s.
+    device_config : Path or None
+        The device configuration file (``forcedimension``, ``openhaptics``).
     snapshot : Path or None
         Save one mid-trial frame of the participant's window as a PNG here.
     method : str
@@ -91,6 +92,7 @@ class LiveOptions:
     attended: bool | None = None
     token: int | None = None
     connect_timeout_s: float = 30.0
+    device_config: Path | None = None
     snapshot: Path | None = None
     method: str = "exact"
     lsl: bool = False
@@ -119,12 +121,15 @@ def check_options(options: LiveOptions) -> None:
     SessionError
         ``--fast`` with a device that needs real-time pacing.
     """
-    if options.fast and options.device not in SIMULATED:
+    from motorlab.devices.registry import SIMULATED, capabilities_of
+
+    caps = capabilities_of(options.device)  # a mistyped device is named as such, first
+    if options.fast and not caps.simulated:
         raise SessionError(
             f"--fast: expected a simulated device ({', '.join(SIMULATED)}), found "
             f"{options.device!r}; a person or a real device must run in real time"
         )
-    if options.lsl and (options.fast or options.device == "mouse"):
+    if options.lsl and (options.fast or caps.needs_window):
         raise SessionError(
             "lsl: streams come from the real-time loop process, which neither the mouse "
             "(its loop runs with the window) nor a fast run has; use another device"
@@ -256,7 +261,10 @@ class LiveSession:
         self.settings = self.machine.seating.settings
         self.rate_hz = self.machine.rate_hz
         self.display_hz = float(self.settings.rates.display_hz)
-        simulated = options.device in SIMULATED
+        from motorlab.devices.registry import capabilities_of
+
+        self.capabilities = capabilities_of(options.device)
+        simulated = self.capabilities.simulated
         attended = options.attended
         if attended is None:
             attended = not (simulated or options.headless)
@@ -283,7 +291,7 @@ class LiveSession:
                 return self._run_fast(screens)
             if self.options.lsl:
                 self.lsl = self._open_lsl()
-            if self.options.device != "mouse":
+            if not self.capabilities.needs_window:
                 loop = LoopProcess(
                     LoopConfig(
                         device=self.options.device,
@@ -296,6 +304,7 @@ class LiveSession:
                         token=self.options.token,
                         connect_timeout_s=self.options.connect_timeout_s,
                         ring_capacity=self._ring_capacity(),
+                        device_config=self.options.device_config,
                     )
                 )
                 self.line.say(f"real-time loop process: {loop.info.get('scheduling')}")
@@ -400,7 +409,7 @@ class LiveSession:
         if loop is None:
             from motorlab.devices.registry import open_device
 
-            mouse = open_device("mouse", participant="", display=self.settings.display)
+            mouse = open_device(self.options.device, participant="", display=self.settings.display)
         drops_in_a_row = 0
         while (spec := machine.next_trial()) is not None:
             started = utc_now()
@@ -456,6 +465,7 @@ class LiveSession:
                     "reason": result.stop,
                     "ticks": len(result.data.samples),
                     "events": _json_events(events),
+                    **({"error": error} if (error := _device_error(events)) else {}),
                 }
             )
             self.line.say(
@@ -471,6 +481,7 @@ class LiveSession:
                 "link_lost": "Connection to the device lost",
                 "watchdog": "Paused: the loop missed its deadline",
                 "safety": "Paused: a safety limit was reached",
+                "device_error": "Paused: the device reported an error",
             }.get(result.stop, "Paused")
             screens.wait_next(reason, ["The last trial will be repeated.",
                                        "Press SPACE to continue."])  # fmt: skip
@@ -609,6 +620,11 @@ class _Flag:
 
     def __init__(self) -> None:
         self.value = STOP_NONE
+
+
+def _device_error(events: list[dict]) -> str:
+    """The device's own error text of a trial that a vendor error stopped, else ''."""
+    return next((e["reason"] for e in events if e["type"] == "device_error"), "")
 
 
 def _json_events(events: list[dict]) -> list[dict]:

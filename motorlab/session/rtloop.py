@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from motorlab.devices.base import PACING_CALLBACK
 from motorlab.devices.registry import is_udp, parse_udp
 from motorlab.errors import DeviceError, SessionError
 from motorlab.session.constraint import YConstraint
@@ -75,7 +76,11 @@ RING_DTYPE = np.dtype(
 STOP_NONE = 0
 STOP_ABORT = 1
 STOP_PAUSE = 2
-STOP_REASONS = {STOP_ABORT: "operator abort", STOP_PAUSE: "operator pause"}
+#: Stop flag value -> (the trial's ``stop`` reason, the guard's abort reason).
+STOP_REASONS = {
+    STOP_ABORT: ("abort", "operator abort"),
+    STOP_PAUSE: ("pause", "operator pause"),
+}
 
 #: Sleep until this long before a deadline, then spin.  A real-time task (SCHED_FIFO, no timer
 #: slack) wakes within a few tens of microseconds of a timer on Linux; an ordinary one is
@@ -177,8 +182,14 @@ def run_paced_trial(
         and why it stopped.
     """
     guard.reset()
-    device.start_trial(spec.info())
     loop = TickLoop(spec, device, guard=guard, constraint=constraint, method=method)
+    try:
+        device.start_trial(spec.info())
+    except DeviceError as exc:
+        # A device that fails before the first tick (a fault still latched): a dropped trial.
+        data = loop.finish(aborted=True, paced=True)
+        data.events.append({"t_s": 0.0, "type": "device_error", "reason": str(exc)})
+        return LoopResult(data=data, stop="device_error")
     timing = loop.timing
     n = spec.n_ticks
     period = 1.0 / spec.rate_hz
@@ -192,76 +203,115 @@ def run_paced_trial(
     run = spec.run
     has_link = hasattr(device, "link_lost")
     getppid = os.getppid
-    stop = ""
-    stop_at = n
+    callback = (
+        paced
+        and getattr(device, "capabilities", None) is not None
+        and (device.capabilities.pacing == PACING_CALLBACK)
+    )
+    state = {"i": 0, "stop": "", "stop_at": n, "deadline": 0.0, "prev": 0.0, "error": ""}
+    clock = [math.nan]
+
+    def step(start: float) -> bool:
+        """One tick at time ``start`` (s, ``perf_counter``); False when the trial is over."""
+        i = state["i"]
+        stop = state["stop"]
+        if not i:
+            clock[0] = start
+            state["deadline"] = start
+            state["prev"] = start - period
+        actual = start - state["prev"]
+        state["prev"] = start
+        t = i * dt
+        late = start - state["deadline"]
+        overrun = 1 if (paced and late > period) else 0
+        if not stop:
+            code = stop_flag.value if stop_flag is not None else STOP_NONE
+            if code:
+                stop, why = STOP_REASONS.get(code, STOP_REASONS[STOP_ABORT])
+                guard.abort(why, t_s=t)
+            elif parent_pid is not None and i % PARENT_CHECK_TICKS == 0 and getppid() != parent_pid:
+                stop = "parent_gone"
+                guard.abort("session process gone", t_s=t)
+            elif paced and i and guard.watchdog(actual, t):
+                stop = "watchdog"
+            if stop:
+                # Run the ramp to its end (its last tick commands exactly zero), then stop.
+                state["stop_at"] = min(n, i + guard.ramp_ticks)
+        try:
+            fx, _fy = tick(i)
+        except DeviceError as exc:
+            # The device failed: it cannot be driven any further, so the trial ends here (the
+            # adapter zeroes and disables its force in end_trial) and is dropped.
+            state["stop"] = "device_error"
+            state["error"] = str(exc)
+            guard.abort("device error", t_s=t)
+            return False
+        if not stop:
+            if has_link and device.link_lost:
+                stop = "link_lost"
+                guard.abort("link lost", t_s=t)
+                state["stop_at"] = min(n, i + 2)
+            elif guard.tripped:
+                stop = "safety"
+                state["stop_at"] = min(n, i + guard.ramp_ticks + 1)
+        state["stop"] = stop
+        busy = perf() - start
+        timing[i] = (t, actual, busy, overrun)
+        if push is not None:
+            _, x1, v1, x2, _, _, f, _, y, _, system, _ = loop.last_row
+            push(run, i, t, x1, x2, fx, actual, busy, freq(), guard.phase_code, overrun,
+                 v1, y, f, system, start)  # fmt: skip
+        if on_tick is not None:
+            on_tick(i, samples)
+        state["i"] = i + 1
+        if i + 1 >= state["stop_at"]:
+            return False
+        state["deadline"] += period
+        if paced and late > 10 * period:
+            # A long stall (the watchdog has tripped): resynchronise instead of bursting.
+            state["deadline"] = perf() + period
+        return True
+
     gc_was_enabled = gc.isenabled()
     gc.collect()
     gc.disable()
     try:
-        start = perf()
-        deadline = start
-        prev = start - period
-        clock_start = math.nan
-        for i in range(n):
-            if paced:
-                wait_until(deadline, perf, sleep)
-            start = perf()
-            actual = start - prev
-            prev = start
-            if not i:
-                clock_start = start
-            t = i * dt
-            late = start - deadline
-            overrun = 1 if (paced and late > period) else 0
-            if not stop:
-                code = stop_flag.value if stop_flag is not None else STOP_NONE
-                if code:
-                    stop = "abort" if code == STOP_ABORT else "pause"
-                    guard.abort(STOP_REASONS.get(code, "operator abort"), t_s=t)
-                elif (
-                    parent_pid is not None
-                    and i % PARENT_CHECK_TICKS == 0
-                    and getppid() != parent_pid
-                ):
-                    stop = "parent_gone"
-                    guard.abort("session process gone", t_s=t)
-                elif paced and i and guard.watchdog(actual, t):
-                    stop = "watchdog"
-                if stop:
-                    # Run the ramp to its end (its last tick commands exactly zero), then stop.
-                    stop_at = min(n, i + guard.ramp_ticks)
-            fx, _fy = tick(i)
-            if not stop:
-                if has_link and device.link_lost:
-                    stop = "link_lost"
-                    guard.abort("link lost", t_s=t)
-                    stop_at = min(n, i + 2)
-                elif guard.tripped:
-                    stop = "safety"
-                    stop_at = min(n, i + guard.ramp_ticks + 1)
-            busy = perf() - start
-            timing[i] = (t, actual, busy, overrun)
-            if push is not None:
-                _, x1, v1, x2, _, _, f, _, y, _, system, _ = loop.last_row
-                push(run, i, t, x1, x2, fx, actual, busy, freq(), guard.phase_code, overrun,
-                     v1, y, f, system, start)  # fmt: skip
-            if on_tick is not None:
-                on_tick(i, samples)
-            if i + 1 >= stop_at:
-                break
-            deadline += period
-            if paced and late > 10 * period:
-                # A long stall (the watchdog has tripped): resynchronise instead of bursting.
-                deadline = perf() + period
+        if callback:
+            # The device's servo thread paces: it calls one tick per servo period.
+            try:
+                device.serve_ticks(step, spec.rate_hz)
+            except DeviceError as exc:
+                state["stop"] = state["stop"] or "device_error"
+                state["error"] = state["error"] or str(exc)
+        else:
+            state["deadline"] = perf()
+            while True:
+                if paced:
+                    wait_until(state["deadline"], perf, sleep)
+                if not step(perf()):
+                    break
     finally:
         if gc_was_enabled:
             gc.enable()
-        device.end_trial()
+        try:
+            device.end_trial()
+        except DeviceError as exc:
+            state["stop"] = state["stop"] or "device_error"
+            state["error"] = state["error"] or str(exc)
+    stop = state["stop"]
+    clock_start = clock[0]
     aborted = bool(stop)
     data = loop.finish(aborted=aborted, paced=True)
+    if state["error"]:
+        t_end = data.events[-1]["t_s"]
+        data.events.append({"t_s": t_end, "type": "device_error", "reason": state["error"]})
     if stop:
         data.events.append({"t_s": data.events[-1]["t_s"], "type": "stopped", "reason": stop})
     extra = {}
+    if guard.saturated_ticks:
+        # The force limit (the lower of the protocol's and the device's) cut the task's force.
+        extra["force_saturated_ticks"] = guard.saturated_ticks
+    extra["force_limit_n"] = guard.force_limit_n
     if hasattr(device, "drain_events"):
         dev_events = device.drain_events()
         if dev_events:
@@ -304,6 +354,7 @@ class LoopConfig:
     link_timeout_s: float = 0.05
     ring_capacity: int = 0
     realtime_priority: bool = True
+    device_config: object = None
 
 
 def open_loop_device(config: LoopConfig):
@@ -320,7 +371,26 @@ def open_loop_device(config: LoopConfig):
         return device
     from motorlab.devices.registry import open_device
 
-    return open_device(spec, participant=config.participant, seed=config.seed)
+    return open_device(
+        spec,
+        participant=config.participant,
+        seed=config.seed,
+        device_config=config.device_config,
+        rate_hz=config.rate_hz,
+    )
+
+
+def loop_guard(safety, rate_hz: float, device) -> SafetyGuard:
+    """The trial's guard: the protocol's limits, with the lower of its force limit and the device's."""
+    from dataclasses import replace
+
+    from motorlab.session.safety import SafetySettings
+
+    limit = getattr(getattr(device, "capabilities", None), "max_continuous_force_n", math.inf)
+    if limit < float(safety.force_limit_n):
+        fields = {f: getattr(safety, f) for f in SafetySettings.__dataclass_fields__}
+        safety = replace(SafetySettings(**fields), force_limit_n=float(limit))
+    return SafetyGuard(safety, rate_hz)
 
 
 def _shortest_timer_slack() -> None:
@@ -366,7 +436,7 @@ def _loop_main(conn, config: LoopConfig, ring_name: str, stop_flag, parent_pid: 
         ring = SharedRing.attach(ring_name)
         scheduling = raise_priority() if config.realtime_priority else "normal"
         device = open_loop_device(config)
-        guard = SafetyGuard(config.safety, config.rate_hz)
+        guard = loop_guard(config.safety, config.rate_hz, device)
         constraint = YConstraint(config.y_constraint)
         conn.send(
             (

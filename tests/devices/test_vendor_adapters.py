@@ -1,0 +1,261 @@
+"""The Force Dimension and OpenHaptics adapters in whole sessions, against simulated libraries.
+
+``motorlab run`` runs in a child process whose environment finds the simulated ``libdrd``
+(``FDSDK``) or ``libHD.so`` (``LD_LIBRARY_PATH``) built by the ``fd_sdk`` / ``openhaptics_lib``
+fixtures (tests/devices/vendor), behind the real, unmodified bindings.  The simulated library's
+force log (``MLSIM_FORCE_LOG``: every set-force call as the library received it) is the
+evidence of what reached the handle.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from motorlab.devices.config import AxisMapping, load_device_config
+from motorlab.recording import StudyLayout, read_trial
+
+from .._cli import motorlab
+
+ROOT = Path(__file__).resolve().parents[2]
+
+# 10 s of trials: one 4 s learning trial, one catch block of two 3 s trials.  The watchdog is
+# lenient (0.25 s): a stall of this shared machine must not drop the trials these tests check.
+PROTOCOL = """\
+format_version: 1
+name: devices-{rate}
+seed: 5
+systems:
+  low: {{m: 1.0, b: 2.4, k: 40, G: 0.272}}
+  high: {{m: 0.8, b: 2.4, k: 64, G: 0.32}}
+  high-g: {{m: 0.8, b: 2.4, k: 64, G: 0.5}}
+defaults:
+  learning:
+    system: low
+    trials_first_day: 1
+    trials_later_days: 1
+    trial_duration_s: 4
+    criterion: {{window: 1, required: 1, tolerance: 0.05}}
+    extension_trials: 1
+    max_extensions: 0
+  catch:
+    blocks: 1
+    trial_duration_s: 3
+    switch_time_s: 1.5
+    washout: {{trials: 1, duration_s: 3}}
+  rates: {{haptic_hz: {rate}, display_hz: 50}}
+  safety: {{watchdog_period_s: 0.25, force_limit_n: {limit}}}
+seating_order: {{mode: fixed, order: [A]}}
+seatings:
+  - id: A
+    title: Gain
+    nominal: high
+    levels: [high, high-g]
+"""
+
+CASES = {
+    # kind, device, shipped config, protocol rate, the simulated hand's amplitude per device axis
+    "forcedimension": ("forcedimension", "devices/omega3.yaml", 500, "0.0,0.03,0.004"),
+    "openhaptics": ("openhaptics", "devices/touch.yaml", 1000, "0.03,0.0,0.004"),
+}
+
+
+def write_protocol(tmp_path: Path, rate: int, limit: float = 10.0) -> Path:
+    path = tmp_path / f"devices-{rate}.yaml"
+    path.write_text(PROTOCOL.format(rate=rate, limit=limit))
+    return path
+
+
+def vendor_env(lib, tmp_path: Path, **extra) -> dict:
+    env = lib.child_env(
+        SDL_VIDEODRIVER="dummy", SDL_AUDIODRIVER="dummy", HOME=str(tmp_path), **extra
+    )
+    return env
+
+
+def run_session(lib, kind, tmp_path, *, config=None, limit=10.0, **env):
+    device, shipped, rate, amplitude = CASES[kind]
+    log = tmp_path / "force.csv"
+    study = tmp_path / "study"
+    done = motorlab(
+        "run", write_protocol(tmp_path, rate, limit), "-p", "P01", "-s", "A", "--device", device,
+        "--device-config", config or ROOT / shipped, "--data", study, "--headless",
+        env=vendor_env(lib, tmp_path, MLSIM_FORCE_LOG=str(log), MLSIM_HAND_AMPLITUDE_M=amplitude,
+                       **env),
+        timeout=240,
+    )  # fmt: skip
+    return done, study, log
+
+
+def force_log(path: Path) -> np.ndarray:
+    rows = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return rows  # t_s, fx, fy, fz, enabled, device
+
+
+def trials(study: Path):
+    return [read_trial(f.path) for f in StudyLayout(study).iter_trial_files()]
+
+
+def manifest(study: Path) -> dict:
+    return json.loads(next(study.glob("sub-*/ses-*/session.json")).read_text())
+
+
+def tick_rows(log: np.ndarray, records) -> list[np.ndarray]:
+    """The log rows of each trial's ticks: the adapter zeroes once before and once after."""
+    out, k = [], 0
+    for rec in records:
+        n = rec.n_ticks
+        assert not log[k, 1:4].any()  # start_trial: zero force
+        out.append(log[k + 1 : k + 1 + n])
+        k += n + 2
+        assert not log[k - 1, 1:4].any()  # end_trial: zero force
+    assert not log[k:, 1:4].any()  # closing the device: zero force only
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", sorted(CASES))
+def test_a_session_through_the_adapter_renders_exactly_the_recorded_force(
+    kind, fd_sdk, openhaptics_lib, tmp_path
+):
+    lib = fd_sdk if kind == "forcedimension" else openhaptics_lib
+    done, study, log_path = run_session(lib, kind, tmp_path)
+    assert done.returncode == 0, done.stderr
+    records = trials(study)
+    assert [r.metadata["kind"] for r in records] == ["learning", "catch", "catch"]
+    config = load_device_config(ROOT / CASES[kind][1])
+    mapping = AxisMapping.from_config(config)
+    log = force_log(log_path)
+    for rec, rows in zip(records, tick_rows(log, records), strict=True):
+        s = rec.samples
+        expected = np.array(
+            [mapping.force(fx, fy) for fx, fy in zip(s["force_cmd_n"], s["force_y_n"], strict=True)]
+        )
+        # what the library received is the recorded command, mapped, to 1e-9 N
+        np.testing.assert_allclose(rows[:, 1:4], expected, rtol=0, atol=1e-9)
+        assert rows[:, 4].all()  # force output enabled during every tick of the trial
+        # capped by the lower of the protocol's 10 N and the device's limit
+        limit = min(10.0, config.max_continuous_force_n)
+        assert np.hypot(s["force_cmd_n"], s["force_y_n"]).max() <= limit
+        assert rec.metadata["force_limit_n"] == limit
+        # the recorded motion is the simulated handle's: a 30 mm, 0.5 Hz target on task x
+        # (MLSIM_HAND_AMPLITUDE_M through the configuration's axes), 4 mm on task y
+        x = s["x1_m"]
+        assert 0.01 < x.max() - x.min() < 0.08
+        assert np.ptp(s["y_m"]) < 0.5 * np.ptp(x)
+        # the loop timing is recorded the same way for both pacing styles
+        t = rec.timing
+        assert t.size == s.size and rec.metadata["loop"]["nominal_period_s"] == 1 / CASES[kind][2]
+        assert abs(np.median(t["period_s"][1:]) * CASES[kind][2] - 1.0) < 0.05
+    for f in StudyLayout(study).iter_trial_files():
+        inspected = motorlab("inspect", f.path)
+        assert inspected.returncode == 0, inspected.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", sorted(CASES))
+def test_the_devices_own_limit_caps_the_force_when_the_protocol_allows_more(
+    kind, fd_sdk, openhaptics_lib, tmp_path
+):
+    lib = fd_sdk if kind == "forcedimension" else openhaptics_lib
+    config = tmp_path / "low-limit.yaml"
+    text = (ROOT / CASES[kind][1]).read_text()
+    # 0.05 N: far below what the task asks (about 1.5 N for the high-gain catch system)
+    import re
+
+    config.write_text(re.sub(r"max_continuous_force_n: .*", "max_continuous_force_n: 0.05", text))
+    done, study, log_path = run_session(lib, kind, tmp_path, config=config, limit=10.0)
+    assert done.returncode == 0, done.stderr
+    log = force_log(log_path)
+    assert np.linalg.norm(log[:, 1:4], axis=1).max() <= 0.05
+    records = trials(study)
+    saturated = [r.metadata.get("force_saturated_ticks", 0) for r in records]
+    assert all(n > 0 for n in saturated)  # every trial flagged
+    assert all(any(e["type"] == "saturation" for e in r.events) for r in records)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", sorted(CASES))
+def test_a_vendor_error_mid_trial_drops_the_trial_with_its_text_and_pauses(
+    kind, fd_sdk, openhaptics_lib, tmp_path
+):
+    lib = fd_sdk if kind == "forcedimension" else openhaptics_lib
+    done, study, log_path = run_session(lib, kind, tmp_path, MLSIM_FAULT_AFTER_S="1.0")
+    # unattended, the fault stays latched: three dropped trials in a row end the session
+    assert done.returncode == 1, done.stderr
+    events = manifest(study)["events"]
+    dropped = [e for e in events if e["type"] == "trial_dropped"]
+    assert dropped and all(e["reason"] == "device_error" for e in dropped)
+    assert "error" in dropped[0] and len(dropped[0]["error"]) > 10
+    assert "scripted fault" in dropped[0]["error"].lower() or "communication" in (
+        dropped[0]["error"].lower()
+    )
+    assert trials(study) == []  # a dropped trial is never written
+    log = force_log(log_path)
+    assert not log[-1, 1:4].any()  # the last force sent is zero
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", sorted(CASES))
+def test_a_nan_position_mid_trial_ramps_to_zero_drops_the_trial_and_pauses(
+    kind, fd_sdk, openhaptics_lib, tmp_path
+):
+    lib = fd_sdk if kind == "forcedimension" else openhaptics_lib
+    done, study, log_path = run_session(lib, kind, tmp_path, MLSIM_NAN_AFTER_S="1.0")
+    events = manifest(study)["events"]
+    dropped = [e for e in events if e["type"] == "trial_dropped"]
+    assert len(dropped) >= 1 and dropped[0]["reason"] == "safety"
+    assert any(e["reason"] == "nonfinite state" for e in dropped[0]["events"])
+    log = force_log(log_path)
+    # within the dropped trial the force falls to exactly zero through the ramp
+    zero = np.flatnonzero(~log[:, 1:4].any(axis=1))
+    assert len(zero) >= 2
+    assert np.isfinite(log[:, 1:4]).all()  # the NaN never reached the handle
+    assert done.returncode in (0, 1), done.stderr
+
+
+@pytest.mark.parametrize("kind", sorted(CASES))
+def test_without_the_library_the_run_exits_2_naming_the_variable(kind, tmp_path):
+    device, shipped, rate, _ = CASES[kind]
+    env = {**os.environ, "HOME": str(tmp_path), "SDL_VIDEODRIVER": "dummy"}
+    env.pop("FDSDK", None)
+    env["LD_LIBRARY_PATH"] = str(tmp_path)
+    done = motorlab(
+        "run", write_protocol(tmp_path, rate), "-p", "P01", "-s", "A", "--device", device,
+        "--device-config", ROOT / shipped, "--data", tmp_path / "study", "--headless", env=env,
+    )  # fmt: skip
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1, done.stderr
+    assert ("FDSDK" if kind == "forcedimension" else "LD_LIBRARY_PATH") in lines[0]
+    assert not (tmp_path / "study").exists()  # nothing left behind
+
+
+@pytest.mark.parametrize("kind", sorted(CASES))
+def test_without_the_binding_the_run_exits_2_naming_the_extra(kind, tmp_path):
+    device, shipped, rate, _ = CASES[kind]
+    # The child sees the bindings as not installed: find_spec answers None for them.
+    block = tmp_path / "block"
+    block.mkdir()
+    (block / "sitecustomize.py").write_text(
+        "import importlib.util\n"
+        "_real = importlib.util.find_spec\n"
+        "def find_spec(name, package=None):\n"
+        "    if name.split('.')[0] in ('forcedimension_core', 'pyOpenHaptics'):\n"
+        "        return None\n"
+        "    return _real(name, package)\n"
+        "importlib.util.find_spec = find_spec\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(block), "SDL_VIDEODRIVER": "dummy"}
+    done = motorlab(
+        "run", write_protocol(tmp_path, rate), "-p", "P01", "-s", "A", "--device", device,
+        "--device-config", ROOT / shipped, "--data", tmp_path / "study", "--headless", env=env,
+    )  # fmt: skip
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1, done.stderr
+    assert f'pip install "motorlab[{kind}]"' in lines[0]
