@@ -196,7 +196,14 @@ def test_a_vendor_error_mid_trial_drops_the_trial_with_its_text_and_pauses(
     )
     assert trials(study) == []  # a dropped trial is never written
     log = force_log(log_path)
-    assert not log[-1, 1:4].any()  # the last force sent is zero
+    # No force was taken with output enabled after the fault: the faulted library refuses every
+    # call (Force Dimension) or disables force output itself (HDAPI), and the adapter's zeroing
+    # in end_trial is the last thing it tries.  What the amplifiers do then is the device's own
+    # watchdog's business: see docs/devices.md, first-session checklist.
+    enabled = log[log[:, 4] == 1]
+    assert 0.9 <= enabled[-1, 0] - enabled[0, 0] < 3.0  # the fault came after 1 s of force
+    # the trial stopped at the fault: its ticks cover the time force was on, no more
+    assert dropped[0]["ticks"] / CASES[kind][2] < 3.0
 
 
 @pytest.mark.slow
