@@ -66,6 +66,7 @@ def run(
     from motorlab.protocol import compile_schedule, load_protocol
     from motorlab.session.live import LiveOptions, check_options, run_live_session
     from motorlab.session.recorder import SessionRecorder
+    from motorlab.session.signals import Interrupted
 
     def is_configured(spec: str) -> bool:
         return kind_of(spec) in CONFIGURED
@@ -111,7 +112,9 @@ def run(
         options = dataclasses.replace(options, token=token_value)
     proto = load_protocol(protocol)
     plan = compile_schedule(proto, participant, seating, seed=seed, blocks=blocks)
-    recorder = SessionRecorder.open(data, proto, plan, device=device, resume=resume, force=force)
+    # Claimed (locked and checked) now, written once the device answers: a failed start
+    # leaves nothing behind, and the lock lasts until this process ends.
+    recorder = SessionRecorder.claim(data, proto, plan, device=device, resume=resume, force=force)
     if udp:
         # Never the token itself: the controller reads it from the same place.
         _, port = parse_udp(device)
@@ -123,7 +126,12 @@ def run(
             made = "a fresh " if token_source == "new file" else ""
             typer.echo(f"udp token in {made}token file {token_file}; start the controller with: "
                        f"{peer} --token-file {token_file}")  # fmt: skip
-    outcome = run_live_session(proto, recorder, options)
+    try:
+        with recorder:
+            outcome = run_live_session(proto, recorder, options)
+    except Interrupted as exc:
+        typer.echo(f"session {exc}: resume with the same command and --resume", err=True)
+        raise typer.Exit(130) from None
     if outcome.status != "complete":
         typer.echo(f"session {outcome.status}: resume with the same command and --resume", err=True)
         raise typer.Exit(1)
