@@ -10,6 +10,7 @@ from motorlab.cli import (
     analyze,
     demo,
     design,
+    devices,
     export,
     inspect,
     power,
@@ -32,6 +33,7 @@ app.add_typer(design.app, name="design")
 app.command("simulate")(simulate.simulate)
 app.command("inspect")(inspect.inspect)
 app.command("run")(run.run)
+app.command("devices")(devices.devices)
 app.command("analyze")(analyze.analyze)
 app.command("report")(report.report)
 app.command("demo")(demo.demo)

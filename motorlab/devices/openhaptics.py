@@ -58,6 +58,23 @@ def _import_hd():
     return hd, hdd
 
 
+def probe_default_device() -> tuple[bool, str]:
+    """(True, model) if HDAPI opens its default device here, else (False, "no device connected")."""
+    hd, hdd = _import_hd()
+    lib = hd._lib_hd
+    lib.hdInitDevice.argtypes = [ctypes.c_char_p]
+    lib.hdInitDevice.restype = ctypes.c_uint
+    handle = lib.hdInitDevice(None)
+    failed = hd._get_error().errorCode != hdd.HD_SUCCESS
+    while hd._get_error().errorCode != hdd.HD_SUCCESS:
+        pass
+    if handle == HD_INVALID_HANDLE or failed:
+        return False, "no device connected"
+    model = hd.get_model()
+    lib.hdDisableDevice(ctypes.c_uint(handle))
+    return True, f"device connected: {model}"
+
+
 class OpenHapticsDevice:
     """One HDAPI device, mapped onto the task by a :class:`DeviceConfig`.
 

@@ -169,3 +169,36 @@ def require_binding(kind: str) -> None:
     ok, why = binding_status(kind)
     if not ok:
         raise DeviceError(f"{kind}: {why}")
+
+
+def device_report() -> list[tuple[str, bool, str]]:
+    """Every device kind with whether it can run here and why not: ``(kind, ok, note)``.
+
+    Vendor kinds are checked in order: the binding, the vendor library, a connected device (the
+    device is opened and closed again, without enabling force).
+    """
+    import os
+
+    rows: list[tuple[str, bool, str]] = []
+    for kind in SIMULATED:
+        rows.append((kind, True, "simulated participant"))
+    shown = any(os.environ.get(v) for v in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER"))
+    rows.append(("mouse", shown, "needs the participant's window" if shown else "no display found"))
+    rows.append(("udp", True, "needs a device controller answering (docs/udp.md)"))
+    for kind in CONFIGURED:
+        ok, why = binding_status(kind)
+        if ok:
+            ok, why = _connected(kind)
+        rows.append((kind, ok, why))
+    return rows
+
+
+def _connected(kind: str) -> tuple[bool, str]:
+    if kind == "forcedimension":
+        from motorlab.devices.forcedimension import connected_count
+
+        n = connected_count()
+        return (n > 0, f"{n} device(s) connected" if n else "no device connected")
+    from motorlab.devices.openhaptics import probe_default_device
+
+    return probe_default_device()

@@ -266,3 +266,73 @@ def test_without_the_binding_the_run_exits_2_naming_the_extra(kind, tmp_path):
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1, done.stderr
     assert f'pip install "motorlab[{kind}]"' in lines[0]
+    assert not (tmp_path / "study").exists()
+
+
+HIDE_BINDINGS = (
+    "import importlib.util\n"
+    "_real = importlib.util.find_spec\n"
+    "def find_spec(name, package=None):\n"
+    "    if name.split('.')[0] in ('forcedimension_core', 'pyOpenHaptics'):\n"
+    "        return None\n"
+    "    return _real(name, package)\n"
+    "importlib.util.find_spec = find_spec\n"
+)
+
+
+def devices_lines(env) -> dict[str, str]:
+    done = motorlab("devices", env=env)
+    assert done.returncode == 0, done.stderr
+    rows = {}
+    for line in done.stdout.splitlines():
+        status, kind, note = line.split(None, 2)
+        rows[kind] = f"{status} {note}"
+    assert set(rows) == {"sim:phenomenological", "sim:adaptive", "mouse", "udp",
+                         "forcedimension", "openhaptics"}  # fmt: skip
+    return rows
+
+
+def test_devices_with_nothing_installed_names_the_extras(tmp_path):
+    (tmp_path / "sitecustomize.py").write_text(HIDE_BINDINGS)
+    env = {**os.environ, "PYTHONPATH": str(tmp_path), "HOME": str(tmp_path)}
+    rows = devices_lines(env)
+    assert rows["sim:adaptive"].startswith("ok")
+    assert rows["forcedimension"] == 'no binding missing: pip install "motorlab[forcedimension]"'
+    assert rows["openhaptics"] == 'no binding missing: pip install "motorlab[openhaptics]"'
+
+
+def test_devices_with_the_binding_but_no_library_names_the_variable(tmp_path):
+    env = {**os.environ, "HOME": str(tmp_path), "LD_LIBRARY_PATH": str(tmp_path)}
+    env.pop("FDSDK", None)
+    rows = devices_lines(env)
+    assert (
+        rows["forcedimension"].startswith("no library not found")
+        and "FDSDK" in (rows["forcedimension"])
+    )
+    assert rows["openhaptics"].startswith("no library not found")
+    assert "LD_LIBRARY_PATH" in rows["openhaptics"]
+
+
+def test_devices_with_the_libraries_present_probe_for_a_connected_device(
+    fd_sdk, openhaptics_lib, tmp_path
+):
+    env = {**fd_sdk.child_env(HOME=str(tmp_path)), **openhaptics_lib.env}
+    rows = devices_lines(env)
+    assert rows["forcedimension"] == "ok 1 device(s) connected"
+    assert rows["openhaptics"].startswith("ok device connected: Touch")
+    rows = devices_lines({**env, "MLSIM_NO_DEVICE": "1"})
+    assert rows["forcedimension"] == "no no device connected"
+    assert rows["openhaptics"] == "no no device connected"
+
+
+def test_openhaptics_refuses_a_rate_its_scheduler_cannot_run(openhaptics_lib, tmp_path):
+    # The simulated scheduler runs 500, 1000 or 2000 Hz (as a Touch does); 400 Hz is refused.
+    done = motorlab(
+        "run", write_protocol(tmp_path, 400), "-p", "P01", "-s", "A", "--device", "openhaptics",
+        "--device-config", ROOT / "devices/touch.yaml", "--data", tmp_path / "study",
+        "--headless", env=vendor_env(openhaptics_lib, tmp_path),
+    )  # fmt: skip
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "400 Hz" in lines[0] and "1000 Hz" in lines[0], done.stderr
+    assert not (tmp_path / "study" / "sub-P01").exists()  # a failed start leaves nothing
