@@ -336,3 +336,45 @@ def test_openhaptics_refuses_a_rate_its_scheduler_cannot_run(openhaptics_lib, tm
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "400 Hz" in lines[0] and "1000 Hz" in lines[0], done.stderr
     assert not (tmp_path / "study" / "sub-P01").exists()  # a failed start leaves nothing
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", sorted(CASES))
+def test_ctrl_c_mid_trial_ramps_the_force_to_zero(kind, fd_sdk, openhaptics_lib, tmp_path):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    lib = fd_sdk if kind == "forcedimension" else openhaptics_lib
+    device, shipped, rate, amplitude = CASES[kind]
+    log = tmp_path / "force.csv"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "motorlab.cli.main", "run", write_protocol(tmp_path, rate),
+         "-p", "P01", "-s", "A", "--device", device, "--device-config", ROOT / shipped,
+         "--data", tmp_path / "study", "--headless"],
+        env=vendor_env(lib, tmp_path, MLSIM_FORCE_LOG=str(log), MLSIM_HAND_AMPLITUDE_M=amplitude),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:  # until force is on the handle mid-trial
+            if log.exists() and (rows := log.read_text().splitlines()) and len(rows) > 800:
+                last = rows[-1].split(",")
+                if last[4] == "1" and float(last[1] or 0) ** 2 + float(last[2] or 0) ** 2 > 0:
+                    break
+            time.sleep(0.05)
+        os.killpg(proc.pid, signal.SIGINT)  # as a terminal sends it: the whole group
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    rows = force_log(log)
+    on = rows[rows[:, 4] == 1]
+    norm = np.linalg.norm(on[:, 1:4], axis=1)
+    assert norm[-1] == 0.0  # the last force with output enabled is exactly zero
+    # ... reached through the guard's ramp: the last non-zero forces fall monotonically
+    k = int(np.flatnonzero(norm > 0)[-1])
+    ramp = norm[max(0, k - 10) : k + 1]
+    assert np.all(np.diff(ramp) <= 1e-12)
