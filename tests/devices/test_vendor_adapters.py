@@ -64,6 +64,22 @@ CASES = {
 }
 
 
+# The child sees the bindings as not installed: find_spec answers None for them.
+HIDE_BINDINGS = (
+    "import importlib.util\n"
+    "_real = importlib.util.find_spec\n"
+    "def find_spec(name, package=None):\n"
+    "    if name.split('.')[0] in ('forcedimension_core', 'pyOpenHaptics'):\n"
+    "        return None\n"
+    "    return _real(name, package)\n"
+    "importlib.util.find_spec = find_spec\n"
+)
+
+
+def library(kind: str, fd_sdk, openhaptics_lib):
+    return fd_sdk if kind == "forcedimension" else openhaptics_lib
+
+
 def write_protocol(tmp_path: Path, rate: int, limit: float = 10.0) -> Path:
     path = tmp_path / f"devices-{rate}.yaml"
     path.write_text(PROTOCOL.format(rate=rate, limit=limit))
@@ -122,7 +138,7 @@ def tick_rows(log: np.ndarray, records) -> list[np.ndarray]:
 def test_a_session_through_the_adapter_renders_exactly_the_recorded_force(
     kind, fd_sdk, openhaptics_lib, tmp_path
 ):
-    lib = fd_sdk if kind == "forcedimension" else openhaptics_lib
+    lib = library(kind, fd_sdk, openhaptics_lib)
     done, study, log_path = run_session(lib, kind, tmp_path)
     assert done.returncode == 0, done.stderr
     records = trials(study)
@@ -161,7 +177,7 @@ def test_a_session_through_the_adapter_renders_exactly_the_recorded_force(
 def test_the_devices_own_limit_caps_the_force_when_the_protocol_allows_more(
     kind, fd_sdk, openhaptics_lib, tmp_path
 ):
-    lib = fd_sdk if kind == "forcedimension" else openhaptics_lib
+    lib = library(kind, fd_sdk, openhaptics_lib)
     config = tmp_path / "low-limit.yaml"
     text = (ROOT / CASES[kind][1]).read_text()
     # 0.05 N: far below what the task asks (about 1.5 N for the high-gain catch system)
@@ -183,7 +199,7 @@ def test_the_devices_own_limit_caps_the_force_when_the_protocol_allows_more(
 def test_a_vendor_error_mid_trial_drops_the_trial_with_its_text_and_pauses(
     kind, fd_sdk, openhaptics_lib, tmp_path
 ):
-    lib = fd_sdk if kind == "forcedimension" else openhaptics_lib
+    lib = library(kind, fd_sdk, openhaptics_lib)
     done, study, log_path = run_session(lib, kind, tmp_path, MLSIM_FAULT_AFTER_S="1.0")
     # unattended, the fault stays latched: three dropped trials in a row end the session
     assert done.returncode == 1, done.stderr
@@ -211,7 +227,7 @@ def test_a_vendor_error_mid_trial_drops_the_trial_with_its_text_and_pauses(
 def test_a_nan_position_mid_trial_ramps_to_zero_drops_the_trial_and_pauses(
     kind, fd_sdk, openhaptics_lib, tmp_path
 ):
-    lib = fd_sdk if kind == "forcedimension" else openhaptics_lib
+    lib = library(kind, fd_sdk, openhaptics_lib)
     done, study, log_path = run_session(lib, kind, tmp_path, MLSIM_NAN_AFTER_S="1.0")
     events = manifest(study)["events"]
     dropped = [e for e in events if e["type"] == "trial_dropped"]
@@ -245,18 +261,9 @@ def test_without_the_library_the_run_exits_2_naming_the_variable(kind, tmp_path)
 @pytest.mark.parametrize("kind", sorted(CASES))
 def test_without_the_binding_the_run_exits_2_naming_the_extra(kind, tmp_path):
     device, shipped, rate, _ = CASES[kind]
-    # The child sees the bindings as not installed: find_spec answers None for them.
     block = tmp_path / "block"
     block.mkdir()
-    (block / "sitecustomize.py").write_text(
-        "import importlib.util\n"
-        "_real = importlib.util.find_spec\n"
-        "def find_spec(name, package=None):\n"
-        "    if name.split('.')[0] in ('forcedimension_core', 'pyOpenHaptics'):\n"
-        "        return None\n"
-        "    return _real(name, package)\n"
-        "importlib.util.find_spec = find_spec\n"
-    )
+    (block / "sitecustomize.py").write_text(HIDE_BINDINGS)
     env = {**os.environ, "PYTHONPATH": str(block), "SDL_VIDEODRIVER": "dummy"}
     done = motorlab(
         "run", write_protocol(tmp_path, rate), "-p", "P01", "-s", "A", "--device", device,
@@ -267,17 +274,6 @@ def test_without_the_binding_the_run_exits_2_naming_the_extra(kind, tmp_path):
     assert len(lines) == 1, done.stderr
     assert f'pip install "motorlab[{kind}]"' in lines[0]
     assert not (tmp_path / "study").exists()
-
-
-HIDE_BINDINGS = (
-    "import importlib.util\n"
-    "_real = importlib.util.find_spec\n"
-    "def find_spec(name, package=None):\n"
-    "    if name.split('.')[0] in ('forcedimension_core', 'pyOpenHaptics'):\n"
-    "        return None\n"
-    "    return _real(name, package)\n"
-    "importlib.util.find_spec = find_spec\n"
-)
 
 
 def devices_lines(env) -> dict[str, str]:
@@ -346,7 +342,7 @@ def test_ctrl_c_mid_trial_ramps_the_force_to_zero(kind, fd_sdk, openhaptics_lib,
     import sys
     import time
 
-    lib = fd_sdk if kind == "forcedimension" else openhaptics_lib
+    lib = library(kind, fd_sdk, openhaptics_lib)
     device, shipped, rate, amplitude = CASES[kind]
     log = tmp_path / "force.csv"
     proc = subprocess.Popen(
