@@ -38,12 +38,19 @@ class Executor:
         progress: Progress | None = None,
         chunk_size: int = 4,
     ) -> list[Any]:
-        """``[fn(item) for item in items]``, ``chunk_size`` items per task sent to a worker."""
+        """``[fn(item) for item in items]``, ``chunk_size`` items per task sent to a worker.
+
+        In process, with one BLAS thread for the duration, as in every worker: the numbers
+        must not depend on the executor, and a product's last bits depend on its threads.
+        """
+        from threadpoolctl import threadpool_limits
+
         out = []
-        for i, item in enumerate(items):
-            out.append(fn(item))
-            if progress is not None:
-                progress(i + 1, len(items))
+        with threadpool_limits(limits=1, user_api="blas"):
+            for i, item in enumerate(items):
+                out.append(fn(item))
+                if progress is not None:
+                    progress(i + 1, len(items))
         return out
 
     def close(self) -> None:
@@ -93,14 +100,14 @@ class _DaskExecutor(Executor):
         try:
             from distributed import Client, LocalCluster
         except ImportError as exc:  # pragma: no cover - dask is a dependency
-            raise AnalysisError(f"--executor dask needs dask.distributed ({exc})") from None
+            raise AnalysisError(f"executor: dask needs dask.distributed ({exc})") from None
         self._cluster = None
         if scheduler:
             try:
                 self._client = Client(scheduler, timeout="20s")
             except (OSError, TimeoutError) as exc:
                 raise AnalysisError(
-                    f"--scheduler {scheduler}: cannot connect to a dask scheduler there ({exc})"
+                    f"scheduler {scheduler}: cannot connect to a dask scheduler there ({exc})"
                 ) from None
         else:
             kwargs = {
@@ -149,7 +156,26 @@ def _chunks(items: Sequence[Any], size: int = 4) -> Iterable[tuple[int, list[Any
         yield start, list(items[start : start + size])
 
 
+_BLAS_LIMITED = False
+
+
+def _one_blas_thread() -> None:
+    """Limit this worker process to one BLAS thread (once per process).
+
+    The parallelism is across worker processes, one per core: a multi-threaded BLAS in each
+    of them oversubscribes the cores, and its spinning threads cost several times the CPU of
+    the product itself (measured: a spectrogram frame product 6x the CPU time, 4x the wall).
+    """
+    global _BLAS_LIMITED
+    if not _BLAS_LIMITED:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(limits=1, user_api="blas")
+        _BLAS_LIMITED = True
+
+
 def _run_chunk(fn: Callable[[Any], Any], chunk: list[Any]) -> list[Any]:
+    _one_blas_thread()
     return [fn(item) for item in chunk]
 
 
@@ -183,13 +209,13 @@ def open_executor(
     """
     if executor not in EXECUTORS:
         raise AnalysisError(
-            f"--executor: expected one of {', '.join(EXECUTORS)}, found {executor!r}"
+            f"executor: expected one of {', '.join(EXECUTORS)}, found {executor!r}"
             + did_you_mean(executor, EXECUTORS)
         )
     if scheduler and executor != "dask":
-        raise AnalysisError("--scheduler: only meaningful with --executor dask")
+        raise AnalysisError("scheduler: only meaningful with executor 'dask'")
     if jobs is not None and jobs < 1:
-        raise AnalysisError(f"--jobs: expected at least 1, found {jobs}")
+        raise AnalysisError(f"jobs: expected at least 1, found {jobs}")
     n = jobs or os.cpu_count() or 1
     if executor == "dask":
         return _DaskExecutor(n, scheduler, cluster_kwargs)

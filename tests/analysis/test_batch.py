@@ -256,14 +256,28 @@ def test_mixed_protocol_versions_are_a_clear_error(study, tmp_path):
 def test_bad_options_are_clear_errors():
     with pytest.raises(AnalysisError, match="did you mean 'hilbert'"):
         AnalysisOptions(estimators=("hilbrt",))
-    with pytest.raises(AnalysisError, match="--reference"):
+    # The library names its parameters; only the CLI speaks of flags (tests/cli).
+    with pytest.raises(AnalysisError, match=r"^reference: "):
         AnalysisOptions(reference="peak")
-    with pytest.raises(AnalysisError, match="--executor"):
+    with pytest.raises(AnalysisError, match=r"^bootstrap: "):
+        AnalysisOptions(bootstrap=-1)
+    with pytest.raises(AnalysisError, match=r"^executor: "):
         analyze_study(ROOT, executor="spark")
 
 
+def test_cli_names_the_flag_of_a_bad_option(study, tmp_path):
+    from _cli import motorlab
+
+    res = motorlab("analyze", study, "--out", tmp_path / "r", "--bootstrap", "-1")
+    assert res.returncode == 2 and res.stderr.startswith("error: --bootstrap: expected")
+    (tmp_path / "file").write_text("")
+    res = motorlab("analyze", study, "--out", tmp_path / "file", "--bootstrap", "0")
+    assert res.returncode == 2 and res.stderr.startswith("error: --out "), res.stderr
+
+
 def test_loop_quality_of_a_trial_and_a_session():
-    from motorlab.analysis.batch import TrialOutcome, _session_quality, loop_quality
+    from motorlab.analysis.batch import TrialOutcome
+    from motorlab.analysis.tables import _session_quality, loop_quality
     from motorlab.recording import empty_timing
 
     timing = empty_timing(1001)
@@ -284,3 +298,26 @@ def test_loop_quality_of_a_trial_and_a_session():
 def test_simulated_sessions_have_no_loop_timing(results):
     sessions = results.sessions
     assert sessions["period_median_s"].isna().all() and (sessions["overruns"] == 0).all()
+
+
+def test_any_failure_inside_one_trial_becomes_its_problem_row(study, monkeypatch):
+    # A bug or an unforeseen exception while measuring one trial must not end the batch: that
+    # trial becomes a problems.csv row naming the error's type, the others are analysed.
+    import motorlab.analysis.batch as batch
+
+    real = batch._analyze_trial
+    broken = {}
+
+    def flaky(job):
+        if job.task.kind == "catch" and not broken:
+            broken["file"] = job.task.file
+            raise TypeError("unsupported operand type(s)")
+        return real(job)
+
+    monkeypatch.setattr(batch, "_analyze_trial", flaky)
+    out = analyze_study(study, options=OPTIONS, jobs=1)
+    rows = out.problems[out.problems["file"] == broken["file"]]
+    assert len(rows) == 1
+    assert rows.iloc[0]["problem"].startswith("cannot be analysed (unsupported operand")
+    assert rows.iloc[0]["error_type"] == "TypeError"
+    assert len(out.fits) > 0
