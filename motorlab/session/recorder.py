@@ -82,7 +82,8 @@ def _check_shape(manifest: dict, where: Path) -> None:
     def check(obj: object, shape: dict, path: str) -> None:
         if not isinstance(obj, dict):
             raise SessionError(
-                f"{where}: {path or 'manifest'}: expected a JSON object, found {type(obj).__name__}"
+                f"{where}: {path or 'manifest'}: expected a JSON object, found "
+                f"{type(obj).__name__}"
             )
         for key, kind in shape.items():
             value = obj.get(key)
@@ -195,7 +196,9 @@ class SessionRecorder:
     def _claim(self, device: str, method: str, resume: bool, force: bool, extra) -> None:
         layout, plan, clock = self.layout, self.plan, self.clock
         session_dir, manifest_path = self.session_dir, self.manifest_path
-        exists = manifest_path.exists() or any(p.name != LOCK_NAME for p in session_dir.iterdir())
+        exists = manifest_path.exists() or any(
+            p.name != LOCK_NAME for p in session_dir.iterdir()
+        )
         if exists and not (resume or force):
             raise DataExistsError(
                 f"{session_dir}: participant {plan.participant} already has data for seating "
