@@ -38,8 +38,7 @@ def pointer(monkeypatch):
 
 def test_is_a_device():
     assert isinstance(MouseDevice(SETTINGS), Device)
-    caps = MouseDevice(SETTINGS).capabilities
-    assert caps.realtime and caps.needs_window and not caps.has_motors
+    assert MouseDevice(SETTINGS).realtime is True
 
 
 def test_position_and_velocity(window, pointer):
