@@ -7,7 +7,8 @@ waits for motorlab's hello, then at its own rate reads the commanded force, step
 handle, and streams the hand state back.  It is also the template for wiring a real device:
 replace :class:`SimulatedHandle` with the code that reads the encoders and drives the motors,
 keep the rest, and above all keep :class:`HostLink`, the controller's own safety rules (one host
-at a time, force norm limit, zero force on a non-finite or missing command).  See
+at a time, force norm limit, zero force on a non-finite command, and a ramp to zero force when
+commands stop coming).  See
 ``docs/udp.md``.
 
 The simulated handle is a mass driven by the commanded force and by a "hand": a spring-damper
@@ -44,6 +45,9 @@ from motorlab.errors import DeviceError
 #: The controller's own force limit by default, N: whatever motorlab commands, the norm of the
 #: rendered force vector never exceeds it.
 DEFAULT_FORCE_LIMIT_N = 10.0
+#: When commands stop (motorlab gone, cable pulled), the controller ramps the force it renders
+#: linearly to zero over this long, s: the same default as the session's own ``ramp_down_s``.
+DEFAULT_RAMP_S = 0.05
 # Scaling a vector onto the limit can land one rounding step above it; shrink by a few ulps.
 _NORM_SHRINK = 1.0 - 8.0 * 2.0**-52
 
@@ -70,23 +74,37 @@ class HostLink:
     the host's bye) or from the host already served (a reconnect).  Every later packet must
     come from that host's address, with a sequence number newer than the last one accepted and
     at most :data:`~motorlab.devices.udp.SEQ_WINDOW` ahead.  Every commanded force is rendered
-    through :func:`limit_force` with ``force_limit_n``; the zero-force flag, a command timeout
-    and a bye render zero.
+    through :func:`limit_force` with ``force_limit_n``; the zero-force flag and a bye render
+    zero.  When no valid command comes for the command timeout, the host is taken as gone (it
+    can no longer ramp the force down itself): :meth:`render` then ramps the force from the last
+    one rendered linearly to zero over ``ramp_s``, never a step.
 
     Parameters
     ----------
     force_limit_n : float
         The largest force norm this controller renders, N.
     command_timeout_s : float
-        Zero force after this long without a valid command, s, unless the hello gives its own.
+        Ramp the force to zero after this long without a valid command, s, unless the hello
+        gives its own.
+    ramp_s : float
+        Duration of that ramp, s.
     """
 
     def __init__(
-        self, *, force_limit_n: float = DEFAULT_FORCE_LIMIT_N, command_timeout_s: float = 0.05
+        self,
+        *,
+        force_limit_n: float = DEFAULT_FORCE_LIMIT_N,
+        command_timeout_s: float = 0.05,
+        ramp_s: float = DEFAULT_RAMP_S,
     ) -> None:
         if not (math.isfinite(force_limit_n) and force_limit_n > 0):
             raise DeviceError(f"force_limit_n: expected a positive number, found {force_limit_n}")
+        if not (math.isfinite(ramp_s) and 0 < ramp_s <= 0.1):
+            raise DeviceError(f"ramp_s: expected a duration in (0, 0.1] s, found {ramp_s}")
         self.force_limit_n = float(force_limit_n)
+        self.ramp_s = float(ramp_s)
+        self._ramp_from = (0.0, 0.0)
+        self._ramp_t0_s = 0.0
         self.default_command_timeout_s = float(command_timeout_s)
         self.command_timeout_s = float(command_timeout_s)
         self.host = None  # the one host served, learnt from an accepted hello
@@ -151,12 +169,22 @@ class HostLink:
         return True
 
     def check_timeout(self, now: float) -> bool:
-        """Zero the force when no valid command came for too long; True on the tick it does."""
+        """Start the ramp to zero when no valid command came for too long; True on the tick it
+        does."""
         if self.host is None or self.timed_out or now - self.last_cmd_s <= self.command_timeout_s:
             return False
         self.timed_out = True
-        self.fx_n = self.fy_n = 0.0
+        self._ramp_from = (self.fx_n, self.fy_n)
+        self._ramp_t0_s = now
         return True
+
+    def render(self, now: float) -> tuple[float, float]:
+        """The force to render at ``now``: as last commanded, or during a command timeout the
+        ramp from the force rendered when it began down to exactly zero."""
+        if self.timed_out:
+            scale = max(0.0, 1.0 - (now - self._ramp_t0_s) / self.ramp_s)
+            self.fx_n, self.fy_n = self._ramp_from[0] * scale, self._ramp_from[1] * scale
+        return self.fx_n, self.fy_n
 
 
 class SimulatedHandle:
@@ -235,6 +263,7 @@ def run_peer(
     handle: SimulatedHandle,
     command_timeout_s: float = 0.05,
     force_limit_n: float = DEFAULT_FORCE_LIMIT_N,
+    ramp_s: float = DEFAULT_RAMP_S,
     duration_s: float = 0.0,
     exit_on_bye: bool = True,
     status_every_s: float = 1.0,
@@ -250,7 +279,9 @@ def run_peer(
     controller's own rules (``fx_n``, ``fy_n``).  It is flushed at least every 0.1 s and on
     exit (SIGTERM and SIGINT stop the loop cleanly), so another process can follow it.
     """
-    link = HostLink(force_limit_n=force_limit_n, command_timeout_s=command_timeout_s)
+    link = HostLink(
+        force_limit_n=force_limit_n, command_timeout_s=command_timeout_s, ramp_s=ramp_s
+    )
     sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind((host, port))
     sock.setblocking(False)
@@ -315,11 +346,12 @@ def run_peer(
                             break
                 else:
                     counts["dropped"] += 1  # a state or hello-ack sent to a controller
-            # 2. Device-side link rule: no valid command for too long -> zero force at once.
+            # 2. Device-side link rule: no valid command for too long -> ramp the force to zero.
             if link.check_timeout(now):
-                _say(quiet, f"command timeout after {link.command_timeout_s:g} s: force zero")
+                _say(quiet, f"command timeout after {link.command_timeout_s:g} s: force ramps "
+                     f"to zero over {link.ramp_s:g} s")  # fmt: skip
             # 3. Render the force and sample the handle (a real device: write DACs, read encoders).
-            fx, fy = link.fx_n, link.fy_n
+            fx, fy = link.render(now)
             x, v, y, vy = handle.step(period_s, fx, fy)
             if log is not None:
                 log.row(now - t0, link.fx_cmd_n, link.fy_cmd_n, fx, fy)
@@ -381,6 +413,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--amplitude", type=float, default=0.05, help="hand amplitude, m")
     parser.add_argument("--frequency", type=float, default=1.0, help="hand frequency, Hz")
     parser.add_argument("--command-timeout", type=float, default=0.05, help="s")
+    parser.add_argument(
+        "--ramp",
+        type=float,
+        default=DEFAULT_RAMP_S,
+        help="after a command timeout, ramp the force to zero over this long, s (at most 0.1)",
+    )
     parser.add_argument("--duration", type=float, default=0.0, help="stop after, s (0: never)")
     parser.add_argument("--stay", action="store_true", help="keep serving after a bye")
     parser.add_argument("--allow-remote", action="store_true", help="listen off loopback")
@@ -407,6 +445,8 @@ def main(argv: list[str] | None = None) -> int:
     if not (args.force_limit > 0 and math.isfinite(args.force_limit)):
         parser.error(f"--force-limit: expected a positive number of newtons, found "
                      f"{args.force_limit}")  # fmt: skip
+    if not (math.isfinite(args.ramp) and 0 < args.ramp <= 0.1):
+        parser.error(f"--ramp: expected a duration in (0, 0.1] s, found {args.ramp}")
     handle = SimulatedHandle(amplitude_m=args.amplitude, frequency_hz=args.frequency)
     return run_peer(
         host=args.host,
@@ -416,6 +456,7 @@ def main(argv: list[str] | None = None) -> int:
         handle=handle,
         command_timeout_s=args.command_timeout,
         force_limit_n=args.force_limit,
+        ramp_s=args.ramp,
         duration_s=args.duration,
         exit_on_bye=not args.stay,
         quiet=args.quiet,

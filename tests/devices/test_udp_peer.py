@@ -237,3 +237,24 @@ def test_the_controller_reads_a_private_token_file_only(tmp_path):
     )  # fmt: skip
     assert out.returncode == 2 and "mode 600" in out.stderr and "chmod 600" in out.stderr
     assert f"{token:x}" not in out.stderr
+
+
+def test_a_command_timeout_ramps_the_rendered_force_to_zero_linearly():
+    from motorlab.devices.udp_peer import HostLink
+
+    link = HostLink(command_timeout_s=0.05, ramp_s=0.04)
+    host = ("127.0.0.1", 5000)
+    assert link.hello(host, 1, 0.05, now=0.0)
+    assert link.command(host, 2, 2.0, -1.0, 0, now=0.01)
+    assert link.render(0.03) == (2.0, -1.0)
+    assert not link.check_timeout(0.06)  # 50 ms after the command: not yet
+    assert link.check_timeout(0.0601)
+    forces = [link.render(0.0601 + k * 0.002) for k in range(25)]
+    fx = np.array([f[0] for f in forces])
+    assert fx[0] == 2.0 and np.all(np.diff(fx[:21]) < 0.0)  # 20 ticks = 40 ms
+    assert np.all(fx[21:] == 0.0)
+    np.testing.assert_allclose(fx[:21], 2.0 * (1.0 - np.arange(21) / 20), atol=1e-12)
+    np.testing.assert_allclose([f[1] for f in forces[:21]], -fx[:21] / 2.0, atol=1e-12)
+    # commands resuming end the ramp (the host reconnected and commands again)
+    assert link.command(host, 3, 0.5, 0.0, 0, now=0.2)
+    assert link.render(0.2) == (0.5, 0.0)

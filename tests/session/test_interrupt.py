@@ -246,3 +246,44 @@ def test_sigterm_mid_trial_with_a_simulated_participant(tmp_path, protocol_file)
     assert resumed.returncode == 0, err.decode()
     assert json.loads(manifest_path.read_text())["status"] == "complete"
     assert load_protocol(protocol_file).seating("A").settings.safety.ramp_down_s == RAMP_S
+
+
+def test_a_killed_session_leaves_the_controller_ramping_its_force_to_zero(tmp_path,
+                                                                           protocol_file):
+    """SIGKILL to the session and its loop: nothing on motorlab's side can ramp the force, so
+    the controller must, once its command timeout (50 ms) passes: linearly over its ``--ramp``
+    (50 ms by default), from the force it last rendered, never a step."""
+    port = free_port()
+    log = tmp_path / "force.csv"
+    controller = start_controller(port, log)
+    session = start_session(protocol_file, tmp_path / "study", f"udp:127.0.0.1:{port}",
+                            tmp_path / "out.txt")  # fmt: skip
+    try:
+        wait_for_strong_force(log, session, tmp_path / "out.txt")
+        os.killpg(session.pid, signal.SIGKILL)
+        session.wait(timeout=10)
+        time.sleep(0.5)  # timeout and ramp are long over; the controller serves on, at zero
+        controller.send_signal(signal.SIGTERM)
+        assert controller.wait(timeout=10) == 0
+    finally:
+        if session.poll() is None:
+            os.killpg(session.pid, signal.SIGKILL)
+        if controller.poll() is None:
+            controller.kill()
+    rows = read_log(log)
+    t, fx_cmd, fx = rows[:, 0], rows[:, 1], rows[:, 3]
+    # The ramp: every row after the last one that rendered the command as commanded.
+    held = int(np.flatnonzero(fx == fx_cmd)[-1])
+    ramp_t, ramp_fx = t[held:], np.abs(fx[held:])
+    f0 = ramp_fx[0]
+    assert f0 > 0.2, f"the ramp starts from {f0:.3f} N: the kill came too late in the swing"
+    assert np.all(np.diff(ramp_fx) <= 0.0) and ramp_fx[-1] == 0.0  # monotone, down to zero
+    zero = int(np.flatnonzero(ramp_fx == 0.0)[0])
+    duration = ramp_t[zero] - ramp_t[0]
+    assert 0.5 * 0.05 <= duration <= 3 * 0.05, duration
+    steps = -np.diff(ramp_fx[: zero + 1])
+    assert steps.max() <= 0.25 * f0, f"a jump of {steps.max() / f0:.0%} of the force"
+    assert len(np.unique(ramp_fx[1:zero])) >= 25 / 4  # 500 Hz x 50 ms: 25 ticks, not a step
+    # the force held at the last command no longer than the command timeout (plus a stall)
+    last_cmd = int(np.flatnonzero(np.diff(fx_cmd) != 0.0)[-1]) + 1
+    assert t[held] - t[last_cmd] <= 0.05 + 0.1
