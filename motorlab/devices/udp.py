@@ -360,10 +360,13 @@ class UdpDevice:
     since (:data:`SEQ_WINDOW`).
 
     :meth:`read` drains every waiting datagram and keeps the newest valid state.  Once the link
-    is lost, ``link_lost`` latches (an event ``{"type": "link_lost", ...}`` is queued), the very
-    next :meth:`write` and every later one sends zero force with ``FLAG_ZERO_FORCE |
-    FLAG_PAUSE | FLAG_LINK_LOST``, and :meth:`read` returns the last position with zero
-    velocity.  The session pauses; :meth:`start_trial` (or :meth:`connect`) shakes hands again.
+    is lost, ``link_lost`` latches (an event ``{"type": "link_lost", ...}`` is queued), every
+    later :meth:`write` carries ``FLAG_PAUSE | FLAG_LINK_LOST``, and :meth:`read` returns the
+    last position with zero velocity.  The loop trips its guard on the loss, so what is written
+    from then on is the guard's ramp to zero: if the commands still reach the controller (the
+    loss was on the way back) the hand feels the same ramp as after an abort, and if they do
+    not, the controller ramps by itself after its command timeout.  The session pauses;
+    :meth:`start_trial` (or :meth:`connect`) shakes hands again.
     """
 
     name = "udp"
@@ -538,11 +541,12 @@ class UdpDevice:
         return HandState(self._x, self._v, self._y, self._vy)
 
     def write(self, force_x_n: float, force_y_n: float = 0.0) -> None:
-        """Send the force to render; zero (with the zero-force flag) once the link is lost."""
+        """Send the force to render (once the link is lost: the guard's ramp, flagged)."""
         flags = 0
         if self.link_lost:
-            force_x_n = force_y_n = 0.0
-            flags = FLAG_ZERO_FORCE | FLAG_PAUSE | FLAG_LINK_LOST
+            flags = FLAG_PAUSE | FLAG_LINK_LOST
+            if force_x_n == 0.0 and force_y_n == 0.0:
+                flags |= FLAG_ZERO_FORCE
         elif self.zero_force or self.paused:
             force_x_n = force_y_n = 0.0
             flags = FLAG_ZERO_FORCE | (FLAG_PAUSE if self.paused else 0)

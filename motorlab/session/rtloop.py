@@ -223,7 +223,9 @@ def run_paced_trial(
                 if has_link and device.link_lost:
                     stop = "link_lost"
                     guard.abort("link lost", t_s=t)
-                    stop_at = min(n, i + 2)
+                    # The same ramp as every other end (the controller ramps by itself too
+                    # if the commands no longer reach it).
+                    stop_at = min(n, i + guard.ramp_ticks + 1)
                 elif guard.tripped:
                     stop = "safety"
                     stop_at = min(n, i + guard.ramp_ticks + 1)

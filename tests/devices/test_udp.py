@@ -15,6 +15,7 @@ from motorlab.devices.base import Device, TrialInfo
 from motorlab.devices.udp import (
     COMMAND,
     COMMAND_PACKET,
+    FLAG_LINK_LOST,
     FLAG_ZERO_FORCE,
     HELLO,
     STATE_PACKET,
@@ -124,7 +125,7 @@ def test_forged_packets_are_ignored_both_ways(peer):
     assert not dev.link_lost
 
 
-def test_killing_the_peer_gives_zero_force_within_two_ticks_of_detection(peer):
+def test_killing_the_peer_flags_every_later_command_link_lost(peer):
     dev, proc, port = peer
     _tick(dev, 50, fx=3.0)
     assert dev.sent_fx_n == 3.0
@@ -142,9 +143,12 @@ def test_killing_the_peer_gives_zero_force_within_two_ticks_of_detection(peer):
             break
         time.sleep(1.0 / RATE_HZ)
     assert detected_at is not None, "link loss was never reported"
-    # zero force on the very tick of detection (the bound asked for is two ticks)
+    # flagged from the very tick of detection; the force is the caller's (the loop's guard
+    # ramps it to zero), flagged zero-force once it is zero
     for lost, fx, flags in sent[detected_at:]:
-        assert lost and fx == 0.0 and flags & FLAG_ZERO_FORCE
+        assert lost and fx == 3.0 and flags & FLAG_LINK_LOST and not flags & FLAG_ZERO_FORCE
+    dev.write(0.0, 0.0)
+    assert dev.sent_flags & FLAG_ZERO_FORCE and dev.sent_flags & FLAG_LINK_LOST
     (event,) = dev.drain_events()
     assert event["type"] == "link_lost"
     # and on the wire: listen where the peer was and check what the host keeps sending
@@ -152,7 +156,7 @@ def test_killing_the_peer_gives_zero_force_within_two_ticks_of_detection(peer):
     sink.bind(("127.0.0.1", port))
     sink.settimeout(1.0)
     try:
-        _tick(dev, 5, fx=3.0)
+        _tick(dev, 5, fx=0.0)
         for _ in range(5):
             reason, ptype, f = decode_packet(sink.recv(512), dev.token)
             assert (reason, ptype) == ("", COMMAND)

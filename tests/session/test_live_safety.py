@@ -163,7 +163,7 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_udp_wrong_token_ignored_and_link_loss_zeroes_force_within_two_ticks():
+def test_udp_wrong_token_ignored_and_link_loss_ramps_the_force_to_zero():
     token = 0x5EED_0000_1234_ABCD
     port = free_port()
     peer = subprocess.Popen(
@@ -207,11 +207,16 @@ def test_udp_wrong_token_ignored_and_link_loss_zeroes_force_within_two_ticks():
     lost = [e for e in result.data.events if e["type"] == "link_lost"]
     assert len(lost) == 1
     detected = int(np.searchsorted(s["t_s"], lost[0]["t_s"] - 1e-9))
-    # zero from the detection tick on (within two ticks), and the trial ends there
-    assert np.all(s["force_cmd_n"][detected + 2 :] == 0.0)
-    assert np.all(s["force_cmd_n"][detected:] == 0.0)
-    assert len(s) - detected <= 2
     assert math.isclose(s["t_s"][detected], lost[0]["t_s"])
+    # From the detection tick the guard's ramp (the same as an abort's), never a step: linear
+    # from the last force to exactly zero over ramp_down_s, and the trial ends there.
+    # (the detection tick's own force was computed before the loss was seen)
+    assert np.all(s["phase"][detected + 1 :] == 2)
+    ramp = np.abs(s["force_cmd_n"][detected:])
+    n = SafetyGuard(SETTINGS.safety, spec.rate_hz).ramp_ticks
+    assert len(ramp) == n + 1 and ramp[-1] == 0.0
+    np.testing.assert_allclose(ramp, ramp[0] * (1.0 - np.arange(n + 1) / n), atol=1e-9)
+    assert ramp_duration_s(s) <= RAMP_LIMIT_S
 
 
 def test_a_missed_deadline_trips_the_watchdog_and_ramps_force_to_zero():
