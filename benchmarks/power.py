@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from motorlab.analysis import _hilbert as hilbert_module
 from motorlab.analysis import (
     average_repetitions,
     fit_adaptation,
@@ -44,7 +45,6 @@ from motorlab.devices.phenomenological import (
     draw_system_effects,
     generate,
 )
-from motorlab.analysis import _hilbert as hilbert_module
 from motorlab.planning import power as power_module
 from motorlab.planning.power import (
     chunk_rng,

@@ -181,21 +181,36 @@ def _polish(dt, g, w, tau, step, rounds: int = _POLISH_ROUNDS):
     With u = 1 - exp(-tau dt), the first and second derivatives of g.u and u.u are sums over
     the same exponentials, so a step costs one pass over the points. Steps are capped at one
     grid step, and where the profile is not convex the step goes downhill by a quarter step.
+    ``w`` is None when every row uses every point (the usual case): the sums over u then
+    follow from sums of e = exp(-tau dt) and e**2 against (1, dt, dt**2), two thin matrix
+    products instead of a pass per sum.
     """
     x = np.log(tau)
+    moments = np.stack([np.ones_like(dt), dt, dt * dt], axis=1)  # (p, 3)
+    g_sum = g.sum(axis=1) if w is None else None
     for _ in range(rounds):
         t = np.exp(x)
         e = _exp_decay(t, dt)
-        de = e * dt  # du/dtau
-        d2e = de * dt  # -d2u/dtau2
-        u = 1.0 - e
-        wu = w * u
-        a = np.einsum("rp,rp->r", g, u)
-        a1 = np.einsum("rp,rp->r", g, de)
-        a2 = -np.einsum("rp,rp->r", g, d2e)
-        b = np.einsum("rp,rp->r", wu, u)
-        b1 = 2.0 * np.einsum("rp,rp->r", wu, de)
-        b2 = 2.0 * (np.einsum("rp,rp->r", w * de, de) - np.einsum("rp,rp->r", wu, d2e))
+        if w is None:
+            ge = (g * e) @ moments  # g.e, g.(e dt), g.(e dt^2)
+            s1 = e @ moments
+            e *= e
+            s2 = e @ moments
+            a, a1, a2 = g_sum - ge[:, 0], ge[:, 1], -ge[:, 2]
+            b = dt.size - 2.0 * s1[:, 0] + s2[:, 0]
+            b1 = 2.0 * (s1[:, 1] - s2[:, 1])
+            b2 = 2.0 * (2.0 * s2[:, 2] - s1[:, 2])
+        else:
+            de = e * dt  # du/dtau
+            d2e = de * dt  # -d2u/dtau2
+            u = 1.0 - e
+            wu = w * u
+            a = np.einsum("rp,rp->r", g, u)
+            a1 = np.einsum("rp,rp->r", g, de)
+            a2 = -np.einsum("rp,rp->r", g, d2e)
+            b = np.einsum("rp,rp->r", wu, u)
+            b1 = 2.0 * np.einsum("rp,rp->r", wu, de)
+            b2 = 2.0 * (np.einsum("rp,rp->r", w * de, de) - np.einsum("rp,rp->r", wu, d2e))
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             num = 2.0 * a * a1 * b - a * a * b1
             f1 = -num / (b * b)
@@ -226,6 +241,21 @@ def _grid_basis(taus: NDArray[np.float64], dt: NDArray[np.float64]):
             _BASIS_CACHE.pop(next(iter(_BASIS_CACHE)))
         _BASIS_CACHE[key] = hit
     return hit
+
+
+def _as_slice(mask: NDArray[np.bool_]) -> slice | NDArray[np.bool_]:
+    """A boolean mask as the slice it is when its True entries are contiguous (a view, not a
+    copy, when indexing), else the mask itself."""
+    idx = np.flatnonzero(mask)
+    if idx.size and idx[-1] - idx[0] + 1 == idx.size:
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    return mask
+
+
+def _span(windows) -> slice:
+    """The columns from the first to the last one either window uses (nothing else is read)."""
+    idx = np.flatnonzero(windows[0] | windows[1])
+    return slice(int(idx[0]), int(idx[-1]) + 1) if idx.size else slice(0, 0)
 
 
 def _windows(
@@ -298,8 +328,19 @@ def fit_adaptation_rows(
         raise AnalysisError(
             f"f_hz: expected shape (curves, {t.size}) to match 1-D t_s, found {f.shape}"
         )
+    windows = _windows(t, t_catch_s, l0_window_s, fit_end_s)
+    span = _span(windows)
+    windows = (windows[0][span], windows[1][span])
+    return _fit_rows(t[span], f[:, span], windows, float(t_catch_s), tau_bounds)
+
+
+def _fit_rows(t, f, windows, t_catch_s, tau_bounds, grid_gu=None) -> AdaptationFits:
+    """:func:`fit_adaptation_rows` on checked arrays.  ``grid_gu``, if given, computes g.u
+    over the tau grid for all rows from the grid's u (taus, points after the catch), when
+    the rows are known combinations of fewer curves
+    (:func:`~motorlab.analysis.bootstrap.fit_adaptation_mixtures`)."""
     taus = _tau_grid(tau_bounds)
-    in_l0, in_fit = _windows(t, t_catch_s, l0_window_s, fit_end_s)
+    in_l0, in_fit = windows
     ok = np.isfinite(f) & np.isfinite(t)[None, :]
     rows = f.shape[0]
     l0_ok = ok[:, in_l0]
@@ -307,28 +348,36 @@ def fit_adaptation_rows(
         l0 = np.where(l0_ok, f[:, in_l0], 0.0).sum(axis=1) / l0_ok.sum(axis=1)
     use = ok[:, in_fit]
     n = use.sum(axis=1)
-    dt = t[in_fit] - float(t_catch_s)
+    dt = t[in_fit] - t_catch_s
     out = {k: np.full(rows, np.nan) for k in ("linf", "tau", "rmse")}
     conv = np.zeros(rows, dtype=bool)
     todo = np.isfinite(l0) & (n >= 3)
     if todo.any():
-        w = use[todo].astype(float)
-        g = np.where(use[todo], f[todo][:, in_fit] - l0[todo, None], 0.0)
+        gaps = not use[todo].all()
+        w = use[todo].astype(float) if gaps else None
+        if gaps or not todo.all():
+            g = np.where(use[todo], f[todo][:, in_fit] - l0[todo, None], 0.0)
+        else:  # every row, every point: no masked copies
+            g = f[:, _as_slice(in_fit)] - l0[:, None]
         gg = np.einsum("rp,rp->r", g, g)
         u, u2, uu_all = _grid_basis(taus, dt)  # (taus, p), its square, u.u per tau
-        gu = g @ u.T
+        gu = grid_gu(u) if grid_gu is not None and todo.all() else g @ u.T
         # the usual case: no gaps, one u.u for every row
-        uu = uu_all[None, :] if w.all() else w @ u2.T
+        uu = w @ u2.T if gaps else uu_all[None, :]
         with np.errstate(divide="ignore", invalid="ignore"):
             rss = np.maximum(gg[:, None] - gu**2 / uu, 0.0)
         tau, interior = _refine(rss, taus)
         step = math.log(taus[1] / taus[0])
         if interior.any():
-            tau[interior] = _polish(dt, g[interior], w[interior], tau[interior], step)
+            wi = w[interior] if gaps else None
+            tau[interior] = _polish(dt, g[interior], wi, tau[interior], step)
         ub = 1.0 - _exp_decay(tau, dt)
         with np.errstate(invalid="ignore", divide="ignore"):
-            a = np.einsum("rp,rp->r", g, ub) / np.einsum("rp,rp->r", ub * w, ub)
-            resid = (g - a[:, None] * ub) * w
+            ubw = ub * w if gaps else ub
+            a = np.einsum("rp,rp->r", g, ub) / np.einsum("rp,rp->r", ubw, ub)
+            resid = g - a[:, None] * ub
+            if gaps:
+                resid *= w
             rmse = np.sqrt(np.einsum("rp,rp->r", resid, resid) / n[todo])
         linf = l0[todo] + a
         good = np.isfinite(linf) & np.isfinite(tau)

@@ -1,9 +1,8 @@
 """Bootstrap over repetitions of the adaptation fit: all resamples of a cell at once.
 
 The ridge is autocorrelated, so the fit's own covariance understates the uncertainty;
-resampling whole repetitions keeps that correlation. :func:`bootstrap_fits` averages every
-resample with one matrix product and fits them all with one call of
-:func:`~motorlab.analysis.adaptation.fit_adaptation_rows`.
+resampling whole repetitions keeps that correlation. :func:`bootstrap_fits` fits every
+resample's mean with one call of :func:`~motorlab.analysis.adaptation.fit_adaptation_mixtures`.
 """
 
 from __future__ import annotations
@@ -13,12 +12,74 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from motorlab.analysis.adaptation import _TAU_BOUNDS, fit_adaptation_rows
+from motorlab.analysis.adaptation import _TAU_BOUNDS, AdaptationFits, _fit_rows, _span, _windows
 from motorlab.errors import AnalysisError
 
-__all__ = ["BOOTSTRAP_COLUMNS", "bootstrap_fit_ci", "bootstrap_fits"]
+__all__ = ["BOOTSTRAP_COLUMNS", "bootstrap_fit_ci", "bootstrap_fits", "fit_adaptation_mixtures"]
 
 BOOTSTRAP_COLUMNS = ("l0_hz", "linf_hz", "tau_per_s", "time_constant_s", "converged")
+
+
+def fit_adaptation_mixtures(
+    t_s: ArrayLike,
+    ridges_2d: ArrayLike,
+    counts: ArrayLike,
+    *,
+    t_catch_s: float,
+    l0_window_s: tuple[float, float],
+    fit_end_s: float | None = None,
+    tau_bounds: tuple[float, float] = _TAU_BOUNDS,
+) -> AdaptationFits:
+    """Fit the means of many draws of the same ridges (the bootstrap's resamples) at once.
+
+    Row i of the curves fitted is the mean of the ridges drawn ``counts[i, r]`` times each,
+    ignoring NaN as :func:`~motorlab.analysis.adaptation.average_stacked` does, and its fit is exactly
+    :func:`~motorlab.analysis.adaptation.fit_adaptation_rows` of that mean.  Where the ridges are finite over the L0 window
+    and the fit, a mean's g.u over the tau grid is the same combination of the ridges' own,
+    so the grid costs one product over the few ridges instead of one per row.
+
+    Parameters
+    ----------
+    t_s : array_like, shape (m,)
+        Common time grid in s.
+    ridges_2d : array_like, shape (n_rep, m)
+        One ridge per row.
+    counts : array_like, shape (curves, n_rep)
+        How often each ridge is drawn into each curve (non-negative, each row's sum > 0).
+    t_catch_s, l0_window_s, fit_end_s, tau_bounds
+        As in :func:`~motorlab.analysis.adaptation.fit_adaptation_rows`.
+    """
+    t = np.asarray(t_s, dtype=float)
+    r = np.asarray(ridges_2d, dtype=float)
+    c = np.asarray(counts, dtype=float)
+    if r.ndim != 2 or r.shape[1] != t.size or t.ndim != 1:
+        raise AnalysisError(
+            f"ridges_2d: expected shape (n_rep, {t.size}) to match 1-D t_s, found {r.shape}"
+        )
+    if c.ndim != 2 or c.shape[1] != r.shape[0]:
+        raise AnalysisError(
+            f"counts: expected shape (curves, {r.shape[0]}) to match ridges_2d, found {c.shape}"
+        )
+    windows = _windows(t, t_catch_s, l0_window_s, fit_end_s)
+    span = _span(windows)
+    windows = in_l0, in_fit = (windows[0][span], windows[1][span])
+    t, r = t[span], r[:, span]
+    finite = np.isfinite(r)
+    grid_gu = None
+    if finite.all() and np.isfinite(t).all() and in_l0.any():
+        draws = c.sum(axis=1, keepdims=True)
+        means = (c @ r) / draws
+        # g = mean - L0 is linear in the draws: per ridge, its points after the catch less
+        # its own L0
+        g_rep = r[:, in_fit] - r[:, in_l0].mean(axis=1, keepdims=True)
+
+        def grid_gu(u):
+            return (c @ (g_rep @ u.T)) / draws
+
+    else:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            means = (c @ np.where(finite, r, 0.0)) / (c @ finite.astype(float))
+    return _fit_rows(t, means, windows, float(t_catch_s), tau_bounds, grid_gu)
 
 
 def bootstrap_fits(
@@ -35,9 +96,9 @@ def bootstrap_fits(
     """Refit the adaptation on bootstrap resamples of the repetitions.
 
     Each resample draws ``n_rep`` rows of ``ridges_2d`` with replacement and averages them
-    (ignoring NaN, as :func:`average_repetitions` does); all resamples are averaged by one
-    matrix product and fitted by one call of :func:`fit_adaptation_rows`, so a resample's fit
-    is exactly :func:`fit_adaptation` of its mean.
+    (ignoring NaN, as :func:`average_repetitions` does); all resamples are averaged and fitted
+    by one call of :func:`fit_adaptation_mixtures`, so a resample's fit is exactly
+    :func:`fit_adaptation` of its mean.
 
     Parameters
     ----------
@@ -73,12 +134,10 @@ def bootstrap_fits(
     idx = rng.integers(0, n_rep, size=(n_boot, n_rep))
     counts = np.zeros((n_boot, n_rep))
     np.add.at(counts, (np.repeat(np.arange(n_boot), n_rep), idx.ravel()), 1.0)
-    finite = np.isfinite(r)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        means = (counts @ np.where(finite, r, 0.0)) / (counts @ finite.astype(float))
-    fits = fit_adaptation_rows(
+    fits = fit_adaptation_mixtures(
         t,
-        means,
+        r,
+        counts,
         t_catch_s=t_catch_s,
         l0_window_s=l0_window_s,
         fit_end_s=fit_end_s,

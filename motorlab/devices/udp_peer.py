@@ -279,9 +279,7 @@ def run_peer(
     controller's own rules (``fx_n``, ``fy_n``).  It is flushed at least every 0.1 s and on
     exit (SIGTERM and SIGINT stop the loop cleanly), so another process can follow it.
     """
-    link = HostLink(
-        force_limit_n=force_limit_n, command_timeout_s=command_timeout_s, ramp_s=ramp_s
-    )
+    link = HostLink(force_limit_n=force_limit_n, command_timeout_s=command_timeout_s, ramp_s=ramp_s)
     sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind((host, port))
     sock.setblocking(False)

@@ -35,15 +35,15 @@ from motorlab.export.common import (
     LoadedTrial,
     Problem,
     Progress,
-    System,
     TrialSource,
     column_texts,
     export_trials,
     scan_study,
     tsv_cell,
 )
-from motorlab.recording.layout import format_run
 from motorlab.recording import PHASES, SAMPLE_DTYPE, read_participants, read_trial
+from motorlab.recording.layout import format_run
+from motorlab.recording.trialmeta import SystemParams
 
 #: The BIDS version the dataset declares (the motion datatype arrived in 1.9).
 BIDS_VERSION = "1.9.0"
@@ -137,9 +137,7 @@ def bids_label(value: str) -> str:
 
 def motion_stem(participant: str, seating: str, task: str, kind: str, run: int) -> str:
     """The entities of one trial's motion files, without the suffix."""
-    return (
-        f"sub-{participant}_ses-{seating}_task-{task}_tracksys-{TRACKSYS}_acq-{kind}_run-{format_run(run)}"
-    )
+    return f"sub-{participant}_ses-{seating}_task-{task}_tracksys-{TRACKSYS}_acq-{kind}_run-{format_run(run)}"
 
 
 def events_stem(participant: str, seating: str, task: str, kind: str, run: int) -> str:
@@ -261,7 +259,7 @@ def channels_tsv() -> str:
     return "\n".join(lines) + "\n"
 
 
-def _system_json(system: System) -> dict[str, Any]:
+def _system_json(system: SystemParams) -> dict[str, Any]:
     return {"Name": system.name, "m": system.m, "b": system.b, "k": system.k, "G": system.G}
 
 

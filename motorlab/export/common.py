@@ -27,6 +27,7 @@ from motorlab.recording import (
     read_manifest,
     read_trial,
 )
+from motorlab.recording.trialmeta import TrialMeta, trial_meta_from_dict
 
 #: ``progress(stage, done, total)``, as the CLI's progress bar takes it.
 Progress = Callable[[str, int, int], None]
@@ -55,48 +56,14 @@ class Problem:
 
 
 @dataclass(frozen=True)
-class System:
-    """One virtual system of a trial, as its metadata records it."""
-
-    name: str
-    m: float
-    b: float
-    k: float
-    G: float
-
-
-@dataclass(frozen=True)
-class TrialInfo:
-    """What the exports need from a trial's metadata, checked once.
-
-    ``systems[0]`` is active from the trial start; a catch trial's ``systems[1]`` (the catch
-    system) from ``switch_time_s``.
-    """
-
-    rate_hz: float
-    systems: tuple[System, ...]
-    switch_time_s: float | None
-    duration_s: float | None
-    level: str | None
-    block: int | None
-    position: int | None
-    device: str | None
-    protocol: str | None
-    protocol_sha256: str | None
-
-    @property
-    def catch_system(self) -> System | None:
-        """The system after the switch (None for single-system trials)."""
-        return self.systems[1] if len(self.systems) > 1 else None
-
-
-@dataclass(frozen=True)
 class LoadedTrial:
-    """A trial read and checked: the record, its metadata as :class:`TrialInfo`, its SHA-256."""
+    """A trial read and checked: the record, its metadata (the recording room's
+    :class:`~motorlab.recording.trialmeta.TrialMeta`, checked by :func:`trial_info`), its
+    SHA-256."""
 
     source: TrialSource
     record: TrialRecord
-    info: TrialInfo
+    info: TrialMeta
     sha256: str
 
 
@@ -207,70 +174,38 @@ def load_trial(source: TrialSource) -> LoadedTrial:
     return LoadedTrial(source, record, trial_info(meta), sha256)
 
 
-def trial_info(meta: dict) -> TrialInfo:
-    """Check and type the metadata fields an export uses.
+def trial_info(meta: dict) -> TrialMeta:
+    """The trial's metadata as the recording room reads it (:func:`trial_meta_from_dict`),
+    checked for what an export needs: a positive rate, one or two named systems with finite
+    parameters, and a switch time for a two-system trial.
 
     Raises
     ------
-    ExportError
+    MotorlabError
         A field missing or of the wrong type, naming it.
     """
-    rate = meta.get("rate_hz")
-    if not _is_number(rate) or not float(rate) > 0:
-        raise ExportError(f"metadata 'rate_hz': expected a positive number, found {rate!r}")
-    raw = meta.get("systems")
-    if not isinstance(raw, list) or not 1 <= len(raw) <= 2:
-        raise ExportError(f"metadata 'systems': expected a list of 1 or 2 systems, found {raw!r}")
-    systems = []
-    for i, entry in enumerate(raw):
-        if not isinstance(entry, dict) or not isinstance(entry.get("name"), str):
-            raise ExportError(f"metadata 'systems[{i}]': expected a named system, found {entry!r}")
-        values = {}
+    info = trial_meta_from_dict(meta, where="metadata")
+    if not (math.isfinite(info.rate_hz) and info.rate_hz > 0):
+        raise ExportError(f"metadata 'rate_hz': expected a positive number, found {info.rate_hz!r}")
+    if not 1 <= len(info.systems) <= 2:
+        raise ExportError(
+            f"metadata 'systems': expected a list of 1 or 2 systems, found {meta.get('systems')!r}"
+        )
+    for i, system in enumerate(info.systems):
+        if not system.name:
+            raise ExportError(f"metadata 'systems[{i}]': expected a named system")
         for key in ("m", "b", "k", "G"):
-            if not _is_number(entry.get(key)):
+            if not math.isfinite(getattr(system, key)):
                 raise ExportError(
-                    f"metadata 'systems[{i}].{key}': expected a number, found {entry.get(key)!r}"
+                    f"metadata 'systems[{i}].{key}': expected a finite number, found "
+                    f"{getattr(system, key)!r}"
                 )
-            values[key] = float(entry[key])
-        systems.append(System(entry["name"], **values))
-    switch = _optional(meta, "switch_time_s", _is_number, "a number of seconds")
-    if len(systems) == 2 and switch is None:
+    if len(info.systems) == 2 and info.switch_time_s is None:
         raise ExportError("metadata 'switch_time_s': a two-system trial needs its switch time")
-    return TrialInfo(
-        rate_hz=float(rate),
-        systems=tuple(systems),
-        switch_time_s=None if switch is None else float(switch),
-        duration_s=_optional(meta, "duration_s", _is_number, "a number of seconds"),
-        level=_optional(meta, "level", _is_str, "a system name"),
-        block=_optional(meta, "block", _is_int, "an integer"),
-        position=_optional(meta, "position", _is_int, "an integer"),
-        device=_optional(meta, "device", _is_str, "a device name"),
-        protocol=_optional(meta, "protocol", _is_str, "a protocol name"),
-        protocol_sha256=_optional(meta, "protocol_sha256", _is_str, "a SHA-256"),
-    )
-
-
-def _is_number(value: Any) -> bool:
-    return (
-        isinstance(value, int | float)
-        and not isinstance(value, bool)
-        and math.isfinite(float(value))
-    )
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _is_str(value: Any) -> bool:
-    return isinstance(value, str)
-
-
-def _optional(meta: dict, key: str, check: Callable[[Any], bool], what: str) -> Any:
-    value = meta.get(key)
-    if value is not None and not check(value):
-        raise ExportError(f"metadata {key!r}: expected {what} or null, found {value!r}")
-    return value
+    if info.switch_time_s is not None and not math.isfinite(info.switch_time_s):
+        raise ExportError(f"metadata 'switch_time_s': expected a number of seconds, found "
+                          f"{info.switch_time_s!r}")  # fmt: skip
+    return info
 
 
 def _first_line(exc: BaseException) -> str:

@@ -39,8 +39,8 @@ from motorlab.export.common import (
     problem_text,
     scan_study,
 )
-from motorlab.recording.layout import format_run
 from motorlab.recording import SAMPLE_DTYPE, TIMING_DTYPE
+from motorlab.recording.layout import format_run
 
 #: Columns of ``trials.csv``, in order.
 INDEX_COLUMNS = (

@@ -90,6 +90,11 @@ class TrialMeta:
         """Names of the systems, in the order they were felt."""
         return tuple(s.name for s in self.systems)
 
+    @property
+    def catch_system(self) -> SystemParams | None:
+        """The system felt from ``switch_time_s`` on (None for single-system trials)."""
+        return self.systems[1] if len(self.systems) > 1 else None
+
 
 _SYSTEM_KEYS = ("m", "b", "k", "G")
 _FIELDS = tuple(f.name for f in fields(TrialMeta) if f.name != "extra")

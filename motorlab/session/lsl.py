@@ -45,6 +45,8 @@ HAPTIC_NAME = "motorlab haptic"
 MARKER_NAME = "motorlab markers"
 #: How long a closing session leaves its consumers to take the last samples, s.
 CLOSE_GRACE_S = 0.5
+#: Haptic samples go out in chunks at least this far apart, s (their stamps are their ticks').
+PUSH_EVERY_S = 0.1
 #: Trial events the markers carry live, from the ring; the others follow at the trial's end.
 LIVE_EVENTS = ("start", "switch")
 
@@ -147,12 +149,27 @@ class LslStreams:
         self._pushed = 0
         self._markers_pushed = 0
         self._switched = False
+        self._pending: list[np.ndarray] = []
+        self._last_push = time.monotonic()
 
     def push_rows(self, rows: np.ndarray) -> None:
-        """Push the ring rows of the current trial, each stamped with its tick's own time."""
+        """Take the ring rows of the current trial; they are pushed, each stamped with its
+        tick's own time, in chunks of at least :data:`PUSH_EVERY_S` (and at the trial's end):
+        fewer, larger pushes wake liblsl's sending threads less often beside the haptic loop.
+        """
         rows = rows[rows["run"] == self._run]
-        if not rows.size:
+        if rows.size:
+            self._pending.append(rows)
+        now = time.monotonic()
+        if now - self._last_push >= PUSH_EVERY_S:
+            self._flush()
+            self._last_push = now
+
+    def _flush(self) -> None:
+        if not self._pending:
             return
+        rows = self._pending[0] if len(self._pending) == 1 else np.concatenate(self._pending)
+        self._pending = []
         stamps = rows["clock_s"] + self._offset_s
         ticks = rows["tick"]
         self._tick_lsl[ticks] = stamps
@@ -184,6 +201,7 @@ class LslStreams:
         """Push the trial's other events as markers (in time order) and return what the
         trial's metadata records under ``lsl`` (check it with :func:`check_complete` once the
         trial is safely recorded)."""
+        self._flush()
         for event in sorted(events, key=lambda e: e["t_s"]):
             if event["type"] in LIVE_EVENTS:
                 continue

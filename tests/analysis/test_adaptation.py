@@ -135,15 +135,25 @@ def test_bootstrap_is_seeded_and_covers_the_truth():
     assert lo < 1.42 < hi
 
 
-def test_vectorised_bootstrap_matches_one_fit_per_resample():
+@pytest.mark.parametrize("gap", [False, True], ids=["finite", "with-nan"])
+@pytest.mark.parametrize("t_catch", [5.0, 10.0, 15.0])
+def test_vectorised_bootstrap_matches_one_fit_per_resample(gap, t_catch):
+    # finite ridges take the grid through the ridges' own projections (linear in the draws),
+    # a NaN stretch the per-resample means; catches other than the shipped 10 s move both
+    catch = {"t_catch_s": t_catch, "l0_window_s": (t_catch - 2.0, t_catch)}
     rng = np.random.default_rng(11)
-    ridges = np.vstack([_ridge(2.0, noise=0.05, rng=rng) for _ in range(6)])
-    ridges[2, 600:610] = np.nan  # one resample path goes through the per-sample fallback
-    fits = bootstrap_fits(T, ridges, rng=np.random.default_rng(5), n_boot=30, **CATCH)
+    ridges = np.vstack([
+        adaptation_curve(T, l0_hz=1.0, linf_hz=1.42, tau_per_s=2.0, t_catch_s=t_catch)
+        + rng.normal(0, 0.05, T.size)
+        for _ in range(6)
+    ])  # fmt: skip
+    if gap:
+        ridges[2, 600:610] = np.nan  # after every catch tried here
+    fits = bootstrap_fits(T, ridges, rng=np.random.default_rng(5), n_boot=30, **catch)
     idx = np.random.default_rng(5).integers(0, 6, size=(30, 6))
     for b in range(30):
         _, mean = average_repetitions([(T, ridges[i]) for i in idx[b]])
-        ref = fit_adaptation(T, mean, **CATCH)
+        ref = fit_adaptation(T, mean, **catch)
         assert fits.tau_per_s[b] == pytest.approx(ref.tau_per_s, rel=1e-6)
         assert fits.linf_hz[b] == pytest.approx(ref.linf_hz, abs=1e-5)
         assert fits.l0_hz[b] == pytest.approx(ref.l0_hz, abs=1e-12)
@@ -161,3 +171,21 @@ def test_bootstrap_input_checks():
         T, np.full((3, T.size), np.nan), rng=np.random.default_rng(0), **CATCH
     )
     assert math.isnan(lo) and math.isnan(hi)
+
+
+def test_rows_with_and_without_gaps_fit_alike():
+    """The gap-free Newton polish (sums of exp moments) and the masked one agree."""
+    from motorlab.analysis.adaptation import fit_adaptation_rows
+
+    rng = np.random.default_rng(2)
+    rows = np.vstack([_ridge(tau, noise=0.04, rng=rng) for tau in (0.2, 0.9, 3.0, 12.0)])
+    clean = fit_adaptation_rows(T, rows, **CATCH)
+    gapped = rows.copy()
+    gapped[0, 700:705] = np.nan  # one row with a gap: every row takes the masked path
+    mixed = fit_adaptation_rows(T, gapped, **CATCH)
+    np.testing.assert_allclose(clean.tau_per_s[1:], mixed.tau_per_s[1:], rtol=1e-9)
+    np.testing.assert_allclose(clean.linf_hz[1:], mixed.linf_hz[1:], rtol=1e-12)
+    np.testing.assert_allclose(clean.rmse_hz[1:], mixed.rmse_hz[1:], rtol=1e-9)
+    for i in range(4):
+        one = fit_adaptation(T, rows[i], **CATCH)
+        assert clean.tau_per_s[i] == pytest.approx(one.tau_per_s, rel=1e-12)

@@ -143,8 +143,7 @@ def ramp_of(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rows[start : last + 2, 0], fx[start : last + 2]
 
 
-def test_sigint_to_the_process_group_ramps_the_force_and_resume_completes(tmp_path,
-                                                                          protocol_file):
+def test_sigint_to_the_process_group_ramps_the_force_and_resume_completes(tmp_path, protocol_file):
     port = free_port()
     device = f"udp:127.0.0.1:{port}"
     study = tmp_path / "study"
@@ -238,9 +237,7 @@ def test_sigterm_mid_trial_with_a_simulated_participant(tmp_path, protocol_file)
     assert [d["reason"] for d in dropped] == ["interrupted"]
     # the guard's own record of the trip (the trial's closing "abort" event has no reason)
     trips = [e for e in dropped[0]["events"] if e["type"] == "abort" and "reason" in e]
-    assert [e["reason"] for e in trips] == [
-        "interrupted (SIGINT or SIGTERM)"
-    ]
+    assert [e["reason"] for e in trips] == ["interrupted (SIGINT or SIGTERM)"]
     resumed = start_session(protocol_file, study, "sim:adaptive", tmp_path / "o2.txt", "--resume")
     _, err = resumed.communicate(timeout=120)
     assert resumed.returncode == 0, err.decode()
@@ -248,8 +245,7 @@ def test_sigterm_mid_trial_with_a_simulated_participant(tmp_path, protocol_file)
     assert load_protocol(protocol_file).seating("A").settings.safety.ramp_down_s == RAMP_S
 
 
-def test_a_killed_session_leaves_the_controller_ramping_its_force_to_zero(tmp_path,
-                                                                           protocol_file):
+def test_a_killed_session_leaves_the_controller_ramping_its_force_to_zero(tmp_path, protocol_file):
     """SIGKILL to the session and its loop: nothing on motorlab's side can ramp the force, so
     the controller must, once its command timeout (50 ms) passes: linearly over its ``--ramp``
     (50 ms by default), from the force it last rendered, never a step."""

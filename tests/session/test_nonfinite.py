@@ -77,9 +77,7 @@ def test_the_trial_after_a_nonfinite_sample_starts_from_a_finite_state(value):
 def test_a_session_pauses_after_a_nonfinite_sample_and_completes(tmp_path, monkeypatch):
     pytest.importorskip("pygame")
     # short.yaml with a lenient watchdog: this in-process loop also draws, on a loaded machine
-    text = SHORT.read_text().replace(
-        "  rates: {", "  safety: {watchdog_period_s: 0.5}\n  rates: {"
-    )
+    text = SHORT.read_text().replace("  rates: {", "  safety: {watchdog_period_s: 0.5}\n  rates: {")
     protocol = loads_protocol(text, filename="short-lenient.yaml")
     device = BrokenEncoder(bad_from=500, bad_reads=36)
     # The in-process loop (the mouse's path) with this device in the mouse's place.
