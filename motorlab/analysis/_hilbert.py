@@ -208,7 +208,7 @@ def hilbert_rows(
     ``t_min_s`` on are returned when it is given. Returns (t_s (m,), f_hz (trials, m)).
     """
     from scipy import fft as sp_fft
-    from scipy.signal import butter, sosfiltfilt
+    from scipy.signal import sosfiltfilt
 
     lo, hi = band_hz
     n_rows, n = arr.shape
@@ -219,10 +219,7 @@ def hilbert_rows(
     fit_n = min(n, max(round(3.0 * rate), 8))
     pad = round(max(6.0, 3.0 / max(lo, 0.2)) * rate)
     nyq = 0.999 * rate / 2
-    if lo > 0:
-        sos = butter(order, [lo, min(hi, nyq)], btype="bandpass", fs=rate, output="sos")
-    else:
-        sos = butter(order, min(hi, nyq), btype="lowpass", fs=rate, output="sos")
+    sos = _band_filter(order, float(lo), float(min(hi, nyq)), float(rate))
     first = trim if t_min_s is None else max(trim, math.ceil(float(t_min_s) * rate - 1e-9))
     first = min(first, n - trim)
     keep = slice(first, n - trim)
@@ -266,6 +263,20 @@ def hilbert_rows(
         f[amp2[:, keep] <= floor * floor] = np.nan
         out[start : start + m] = f
     return np.arange(n)[keep] / rate, out
+
+
+@lru_cache(maxsize=16)
+def _band_filter(order: int, lo: float, hi: float, rate: float) -> NDArray:
+    """The Butterworth band-pass (low-pass when ``lo`` is 0) as second-order sections; the
+    design is the same for every trial of a study, so it is made once (scipy's filters need
+    the array writable; none of them writes to it)."""
+    from scipy.signal import butter
+
+    if lo > 0:
+        sos = butter(order, [lo, hi], btype="bandpass", fs=rate, output="sos")
+    else:
+        sos = butter(order, hi, btype="lowpass", fs=rate, output="sos")
+    return sos
 
 
 @lru_cache(maxsize=8)

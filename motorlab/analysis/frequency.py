@@ -22,6 +22,7 @@ on one row. All functions are pure: arrays in, arrays or floats out.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Literal
 
@@ -160,6 +161,19 @@ def spectrogram_window_samples(window_s: float, rate_hz: float) -> int:
     return max(3, round(float(window_s) * float(rate_hz)))
 
 
+@functools.lru_cache(maxsize=16)
+def _dft_basis(n_win: int, nfft: int, k_lo: int, k_hi: int) -> tuple[NDArray, NDArray]:
+    """Hamming-windowed cosines and sines of the zero-padded DFT bins ``k_lo..k_hi``
+    (n_win, 2 bins) and their column sums; the same for every trial of a study (read-only)."""
+    win = np.hamming(n_win)
+    arg = 2.0 * np.pi * np.outer(np.arange(n_win), np.arange(k_lo, k_hi + 1)) / nfft
+    basis = np.concatenate([win[:, None] * np.cos(arg), win[:, None] * np.sin(arg)], axis=1)
+    basis_sum = basis.sum(axis=0)
+    basis.setflags(write=False)
+    basis_sum.setflags(write=False)
+    return basis, basis_sum
+
+
 def _spectrogram_rows(
     x: NDArray[np.float64],
     rate: float,
@@ -172,7 +186,6 @@ def _spectrogram_rows(
     t_min_s: float | None,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     n_win = spectrogram_window_samples(window_s, rate)
-    win = np.hamming(n_win)
     hop = max(1, round(float(hop_s) * rate))
     if not (math.isfinite(bin_hz) and bin_hz > 0):
         raise AnalysisError(f"bin_hz: expected a positive bin width in Hz, found {bin_hz!r}")
@@ -194,9 +207,7 @@ def _spectrogram_rows(
     k_lo = max(0, math.ceil(lo / df) - 1)
     k_hi = min(nfft // 2, math.floor(hi / df) + 1)
     k = np.arange(k_lo, k_hi + 1)
-    arg = 2.0 * np.pi * np.outer(np.arange(n_win), k) / nfft
-    basis = np.concatenate([win[:, None] * np.cos(arg), win[:, None] * np.sin(arg)], axis=1)
-    basis_sum = basis.sum(axis=0)
+    basis, basis_sum = _dft_basis(n_win, nfft, k_lo, k_hi)
     n_k = k.size
     inside = (k * df >= lo) & (k * df <= hi)
     for row in range(n_rows):
