@@ -38,9 +38,12 @@ SESSION_TIMEOUT_S = 240.0
 
 
 def tiny_protocol(folder: Path) -> Path:
-    """short.yaml with one learning trial: three 2 s trials per session."""
+    """short.yaml with one learning trial: three 2 s trials per session, and a lenient
+    watchdog (0.25 s): these attacks load a small machine, and a missed deadline is not what
+    they test."""
     text = SHORT.read_text(encoding="utf-8")
     for old, new in (
+        ("  rates: {", "  safety: {watchdog_period_s: 0.25}\n  rates: {"),
         ("trials_first_day: 2", "trials_first_day: 1"),
         ("trials_later_days: 2", "trials_later_days: 1"),
         ("criterion: {window: 2, required: 2,", "criterion: {window: 1, required: 1,"),
