@@ -1,10 +1,24 @@
-"""Real-time loop timing: period error at 500 Hz and 1 kHz with recording on.
+"""Real-time loop timing: period error at 500 Hz and 1 kHz with recording on, and every stall.
 
 Runs a live headless session (``sim:adaptive`` in the loop process, the display drawn, every
 trial recorded to a temporary study) for ``--seconds`` at each rate, reads the recorded loop
 timing back from the trial files, and prints JSON: median, p99 and max of |period - 1/rate|,
-the number of overruns (ticks that started more than one period late), and the same figures
-for a bare ``time.sleep(period)`` loop measured in the same run, for comparison.
+the number of overruns (ticks that started more than one period late), the same figures per
+trial, and the same figures for a bare ``time.sleep(period)`` loop measured in the same run.
+
+Beside the loop runs a *stall detector*: a process one real-time priority above the loop
+(SCHED_FIFO where allowed, so the loop can never hold it back) that sleeps 0.2 ms at a time and
+notes every wake-up more than 1 ms late, and a second process that samples each CPU's *steal*
+time (``/proc/stat``: time a virtual machine's CPU was not run by its hypervisor) every 5 ms.
+A third process sleeps like the first at the loop's own priority: it is late when other
+real-time work of that priority (another program's loop, say) held the CPUs.  Every tick of the
+loop more than 1 ms late (period above nominal + 1 ms) is listed as a stall, with ``host`` true
+when the detector was stalled at the same moment or a CPU lost time to the hypervisor then (the
+machine held the loop back), ``competing_rt`` true when the same-priority sleeper was stalled
+then, and ``own`` true when neither: a stall of the loop's own making.  (A loop that sleeps every
+period cannot hold the same-priority sleeper back for more than its spin; one that spins whole
+periods can, so for such a loop ``competing_rt`` would hide its own stalls: compare with
+``host``.)  All use the monotonic clock the trial files stamp (``loop.clock_start_s``).
 
 With ``--lsl`` it also runs the same session with ``--lsl`` (both outlets, a pylsl inlet
 pulling them in another process) and reports both, alternating ``--repeats`` times, with the
@@ -19,6 +33,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import multiprocessing as mp
 import os
 import sys
 import tempfile
@@ -31,6 +46,15 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 ROOT = Path(__file__).resolve().parents[1]
 TRIAL_S = 10.0
+#: A tick (or a detector wake-up) this much later than due counts as a stall, s.
+STALL_S = 0.001
+#: The stall detector's sleep, s.
+DETECTOR_SLEEP_S = 0.0002
+#: How often the steal sampler reads /proc/stat, s.
+STEAL_SAMPLE_S = 0.005
+#: Steal time is accounted at the CPU's next scheduler tick: a sampled increase may describe
+#: time this much before the previous sample, s.
+STEAL_SLACK_S = 0.01
 
 PROTOCOL = """\
 format_version: 1
@@ -78,6 +102,149 @@ def error_stats(period_s: np.ndarray, rate_hz: float) -> dict:
         "error_max_us": float(err.max() * 1e6),
         "overruns": int(np.sum(period_s > 2.0 * nominal)),
     }
+
+
+def _detector_main(stop, conn, above: int = 1) -> None:
+    """Sleep DETECTOR_SLEEP_S at a time until ``stop`` is set; send back every late wake-up.
+
+    ``above``: real-time priority relative to the loop's.
+    """
+    from motorlab.session.rtloop import RT_PRIORITY, raise_priority
+
+    scheduling = raise_priority(RT_PRIORITY + above)
+    perf = time.perf_counter
+    sleep = time.sleep
+    stalls = []
+    wakeups = 0
+    while not stop.is_set():
+        before = perf()
+        sleep(DETECTOR_SLEEP_S)
+        after = perf()
+        wakeups += 1
+        if after - before - DETECTOR_SLEEP_S > STALL_S:
+            stalls.append((before, after))
+    conn.send({"scheduling": scheduling, "wakeups": wakeups, "stalls": stalls})
+    conn.close()
+
+
+def _cpu_steal() -> list[int]:
+    with open("/proc/stat") as f:
+        return [int(line.split()[8]) for line in f if line.startswith("cpu") and line[3] != " "]
+
+
+def _steal_main(stop, conn) -> None:
+    """Every STEAL_SAMPLE_S until ``stop``: note each CPU whose steal time grew, and when."""
+    from motorlab.session.rtloop import RT_PRIORITY, raise_priority
+
+    raise_priority(RT_PRIORITY + 1)
+    perf = time.perf_counter
+    events = []
+    try:
+        prev, t_prev = _cpu_steal(), perf()
+    except (OSError, IndexError, ValueError):
+        conn.send({"available": False, "events": []})
+        return
+    while not stop.is_set():
+        time.sleep(STEAL_SAMPLE_S)
+        now, t_now = _cpu_steal(), perf()
+        for cpu, (a, b) in enumerate(zip(prev, now, strict=True)):
+            if b > a:
+                events.append((t_prev - STEAL_SLACK_S, t_now, cpu))
+        prev, t_prev = now, t_now
+    conn.send({"available": True, "events": events})
+    conn.close()
+
+
+class StallDetector:
+    """The stall detector process, as a context manager.
+
+    The sleeper is one priority above the loop and not pinned to a CPU: the loop cannot hold it
+    back (a loop spinning on one CPU, or throttled there, leaves it the other CPUs), so it is
+    late only when the machine holds back real-time work.  A hypervisor that stops the loop's
+    virtual CPU alone is invisible to it: the steal sampler sees that one.  A second sleeper at
+    the loop's own priority tells, for information, when other real-time work of that priority
+    competed for the CPUs (it is not counted as the host's: a loop that spins could cause it).
+    """
+
+    def __enter__(self) -> StallDetector:
+        ctx = mp.get_context("spawn")
+        self._stop = ctx.Event()
+        self._procs = []
+        for target, args in ((_detector_main, (1,)), (_steal_main, ()), (_detector_main, (0,))):
+            conn, child = ctx.Pipe(duplex=False)
+            proc = ctx.Process(target=target, args=(self._stop, child, *args), daemon=True)
+            proc.start()
+            child.close()
+            self._procs.append((proc, conn))
+        self.result: dict = {}
+        self.steal: dict = {}
+        self.peer: dict = {}
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        for (proc, conn), name in zip(self._procs, ("result", "steal", "peer"), strict=True):
+            if conn.poll(10.0):
+                setattr(self, name, conn.recv())
+            proc.join(5.0)
+
+    @property
+    def stalls(self) -> list[tuple[float, float]]:
+        return self.result.get("stalls", [])
+
+    @property
+    def peer_stalls(self) -> list[tuple[float, float]]:
+        return self.peer.get("stalls", [])
+
+    @property
+    def steal_events(self) -> list[tuple[float, float, int]]:
+        return self.steal.get("events", [])
+
+    def summary(self) -> dict:
+        return {
+            "scheduling": self.result.get("scheduling"),
+            "wakeups": self.result.get("wakeups"),
+            "stalls_over_1ms": len(self.stalls),
+            "steal_sampled": self.steal.get("available", False),
+            "steal_events": len(self.steal_events),
+            "same_priority_stalls_over_1ms": len(self.peer_stalls),
+        }
+
+
+def loop_stalls(
+    timing: np.ndarray,
+    clock_start_s: float,
+    rate_hz: float,
+    host: list[tuple[float, float]],
+    steal: list[tuple[float, float, int]],
+    peer: list[tuple[float, float]] = (),
+) -> list[dict]:
+    """Ticks that started more than STALL_S late, each with whether the host stalled too."""
+    period = timing["period_s"].astype(float)
+    period[0] = 0.0
+    starts = clock_start_s + np.cumsum(period)
+    late = period - 1.0 / rate_hz
+    out = []
+    for i in np.flatnonzero(late > STALL_S):
+        i = int(i)
+        a, b = starts[i - 1], starts[i]
+        seen = [hb - ha for ha, hb in host if ha < b and hb > a]
+        stolen = sorted({cpu for sa, sb, cpu in steal if sa < b and sb > a})
+        competed = [pb - pa for pa, pb in peer if pa < b and pb > a]
+        out.append(
+            {
+                "tick": i,
+                "t_s": round(float(timing["t_s"][i]), 4),
+                "late_ms": round(float(late[i]) * 1e3, 3),
+                "host": bool(seen or stolen),
+                "competing_rt": bool(competed),
+                "own": not (seen or stolen or competed),
+                "detector_stall_ms": round(max(seen) * 1e3, 3) if seen else None,
+                "steal_cpus": stolen,
+                "same_priority_stall_ms": round(max(competed) * 1e3, 3) if competed else None,
+            }
+        )
+    return out
 
 
 def _inlet(prefix: str, seconds: float) -> int:
@@ -135,17 +302,39 @@ def live_loop(rate_hz: float, seconds: float, *, lsl: bool = False) -> dict:
         started = time.perf_counter()
         options = LiveOptions(device="sim:adaptive", headless=True, lsl=lsl, lsl_wait_s=60)
         try:
-            outcome = run_live_session(protocol, recorder, options, out=sys.stderr)
+            with StallDetector() as detector:
+                outcome = run_live_session(protocol, recorder, options, out=sys.stderr)
         finally:
             if inlet is not None:
                 pulled = int(inlet.communicate(timeout=60)[0].strip() or 0)
         wall = time.perf_counter() - started
-        periods, busy, overruns = [], [], 0
+        periods, busy, overruns, trials, stalls = [], [], 0, [], []
         for f in StudyLayout(study).iter_trial_files():
-            timing = read_trial(f.path).timing
+            record = read_trial(f.path)
+            timing = record.timing
             periods.append(timing["period_s"][1:])
             busy.append(timing["busy_s"])
             overruns += int(timing["overrun"].sum())
+            clock = record.metadata["loop"]["clock_start_s"]
+            found = loop_stalls(
+                timing, clock, rate_hz, detector.stalls, detector.steal_events,
+                detector.peer_stalls,
+            )  # fmt: skip
+            for stall in found:
+                stall["run"] = record.metadata["run"]
+            stalls += found
+            err = np.abs(timing["period_s"][1:] - 1.0 / rate_hz)
+            trials.append(
+                {
+                    "run": record.metadata["run"],
+                    "ticks": int(timing.size),
+                    "error_p99_us": round(float(np.percentile(err, 99)) * 1e6, 1),
+                    "error_max_us": round(float(err.max()) * 1e6, 1),
+                    "stalls_over_1ms": len(found),
+                    "host_stalls_over_1ms": sum(st["host"] for st in found),
+                    "own_stalls_over_1ms": sum(st["own"] for st in found),
+                }
+            )
     if not periods:
         raise SystemExit(f"{rate_hz:g} Hz: no trial was recorded ({outcome.status}); see above")
     period = np.concatenate(periods)
@@ -155,6 +344,15 @@ def live_loop(rate_hz: float, seconds: float, *, lsl: bool = False) -> dict:
     stats["busy_max_us"] = float(np.max(np.concatenate(busy)) * 1e6)
     stats["trials"] = outcome.trials_recorded
     stats["wall_s"] = round(wall, 2)
+    stats["stalls_over_1ms"] = len(stalls)
+    stats["host_stalls_over_1ms"] = sum(st["host"] for st in stalls)
+    stats["competing_rt_stalls_over_1ms"] = sum(
+        st["competing_rt"] and not st["host"] for st in stalls
+    )
+    stats["own_stalls_over_1ms"] = sum(st["own"] for st in stalls)
+    stats["detector"] = detector.summary()
+    stats["per_trial"] = trials
+    stats["stalls"] = stalls
     if lsl:
         stats["lsl_samples_pulled"] = pulled
     return stats
@@ -204,7 +402,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.inlet:
         return _inlet(args.inlet[0], float(args.inlet[1]))
     baseline_s = args.seconds if args.baseline_seconds is None else args.baseline_seconds
-    results = {"seconds": args.seconds, "python": sys.version.split()[0], "rates": {}}
+    results = {
+        "seconds": args.seconds,
+        "python": sys.version.split()[0],
+        "cpus": os.cpu_count(),
+        "load_average_before": [round(x, 2) for x in os.getloadavg()],
+        "rates": {},
+    }
     for rate in args.rates:
         if args.lsl:
             results["rates"][f"{rate:g}"] = lsl_comparison(rate, args.seconds, args.repeats)
@@ -213,6 +417,7 @@ def main(argv: list[str] | None = None) -> int:
             "live_loop_with_recording": live_loop(rate, args.seconds),
             "baseline_sleep_loop": sleep_baseline(rate, baseline_s),
         }
+    results["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
     print(json.dumps(results, indent=2))
     return 0
 

@@ -55,6 +55,10 @@ class DeviceError(MotorlabError, RuntimeError):
     """A device cannot be opened, or its link failed."""
 
 
+class DeviceConfigError(MotorlabError, ValueError):
+    """A device configuration file is malformed or asks for what the device cannot do."""
+
+
 class AnalysisError(MotorlabError, ValueError):
     """Input to the analysis is not a study, or not one this analysis can use."""
 

@@ -10,6 +10,7 @@ from motorlab.cli import (
     analyze,
     demo,
     design,
+    devices,
     export,
     inspect,
     power,
@@ -29,6 +30,7 @@ app.add_typer(design.app, name="design")
 app.command("simulate", cls=Command)(simulate.simulate)
 app.command("inspect", cls=Command)(inspect.inspect)
 app.command("run", cls=Command)(run.run)
+app.command("devices", cls=Command)(devices.devices)
 app.command("analyze", cls=Command)(analyze.analyze)
 app.command("report", cls=Command)(report.report)
 app.command("demo", cls=Command)(demo.demo)

@@ -1,5 +1,5 @@
 """Devices: the hand.  Simulated participants, mouse and network bridge share one interface."""
 
-from motorlab.devices.base import Device, HandState, TrialInfo
+from motorlab.devices.base import Capabilities, Device, HandState, TrialInfo
 
-__all__ = ["Device", "HandState", "TrialInfo"]
+__all__ = ["Capabilities", "Device", "HandState", "TrialInfo"]

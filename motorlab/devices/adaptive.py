@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from motorlab.devices.base import HandState, TrialInfo
+from motorlab.devices.base import Capabilities, HandState, TrialInfo
 from motorlab.devices.simbase import (
     LOW_NOMINAL_MBKG,
     ModelParameterError,
@@ -266,7 +266,7 @@ class AdaptiveParticipant:
     """
 
     name = "sim:adaptive"
-    realtime = False
+    capabilities = Capabilities(realtime=False, simulated=True, has_motors=True)
 
     def __init__(
         self, params: AdaptiveParams | None = None, *, participant: str, seed: int = 0

@@ -3,12 +3,56 @@
 A session calls, per trial, ``start_trial(info)``; then per tick ``read(t_s)`` for the hand
 state and ``write(force_x_n, force_y_n)`` with the force the loop commands after the safety
 limits; then ``end_trial()``.  ``close()`` releases the device and must be safe to call twice.
+
+Each device class declares its :class:`Capabilities`; the session decides how to run trials
+from them (paced or not, in which process, who paces, which force limit), never from a name.
+A *callback-paced* device (:data:`PACING_CALLBACK`) also implements
+``serve_ticks(step, rate_hz)``: its own thread calls ``step(now_s)`` once per servo tick, where
+``step`` runs one tick of motorlab's loop (it calls ``read`` and ``write`` itself) and returns
+False when the trial is over; ``serve_ticks`` returns then, or raises
+:class:`~motorlab.errors.DeviceError` if the device failed.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
+
+#: motorlab's loop paces the trial and calls ``read`` / ``write`` every tick.
+PACING_LOOP = "loop"
+#: The device's own servo thread paces the trial and calls one tick of motorlab's loop.
+PACING_CALLBACK = "callback"
+
+
+@dataclass(frozen=True)
+class Capabilities:
+    """What a kind of device is, as far as running a session goes.
+
+    Attributes
+    ----------
+    realtime : bool
+        A person or hardware at the handle: trials run paced in real time (never ``--fast``).
+    simulated : bool
+        A simulated participant: nobody at a window, trials may run back to back.
+    pacing : str
+        :data:`PACING_LOOP` or :data:`PACING_CALLBACK`.
+    has_motors : bool
+        The device renders force (False for the mouse).
+    max_continuous_force_n : float
+        The largest force the device renders continuously, N (``inf``: no limit of its own;
+        a device configuration may lower it).  The lower of this and the protocol's
+        ``force_limit_n`` caps every command.
+    needs_window : bool
+        The device lives with the participant's window, so the loop runs in that process.
+    """
+
+    realtime: bool
+    simulated: bool = False
+    pacing: str = PACING_LOOP
+    has_motors: bool = False
+    max_continuous_force_n: float = math.inf
+    needs_window: bool = False
 
 
 @dataclass(frozen=True)
@@ -46,8 +90,7 @@ class Device(Protocol):
     """A source of hand motion that can render a force."""
 
     name: str
-    #: True for devices that must be paced in real time (a person or hardware at the handle).
-    realtime: bool
+    capabilities: Capabilities
 
     def start_trial(self, info: TrialInfo) -> None: ...
 

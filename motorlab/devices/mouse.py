@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import os
 
-from motorlab.devices.base import HandState, TrialInfo
+from motorlab.devices.base import Capabilities, HandState, TrialInfo
 from motorlab.errors import DeviceError
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
@@ -37,7 +37,7 @@ class MouseDevice:
     """
 
     name = "mouse"
-    realtime = True
+    capabilities = Capabilities(realtime=True, needs_window=True)
 
     def __init__(
         self, settings: object, *, velocity_filter_s: float = 0.02, pump_events: bool = True

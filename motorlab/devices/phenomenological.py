@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 from scipy.signal import lfilter
 
-from motorlab.devices.base import HandState, TrialInfo
+from motorlab.devices.base import Capabilities, HandState, TrialInfo
 from motorlab.devices.simbase import (
     HIGH_NOMINAL_MBKG,
     ModelParameterError,
@@ -777,7 +777,7 @@ class PhenomenologicalParticipant:
     """
 
     name = "sim:phenomenological"
-    realtime = False
+    capabilities = Capabilities(realtime=False, simulated=True)
 
     def __init__(
         self, params: PhenomenologicalParams | None = None, *, participant: str, seed: int = 0

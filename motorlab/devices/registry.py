@@ -1,13 +1,39 @@
 """Open a device from its name on the command line: ``sim:phenomenological``, ``sim:adaptive``,
-``mouse``, ``udp`` or ``udp:HOST:PORT``."""
+``mouse``, ``udp`` or ``udp:HOST:PORT``, ``forcedimension[:INDEX]``, ``openhaptics[:NAME]``.
+
+:func:`capabilities_of` tells what a named device is without opening it (the session chooses
+how to run trials from that); :func:`open_device` opens it.
+"""
 
 from __future__ import annotations
 
-from motorlab.devices.base import Device
+from motorlab.devices.base import Capabilities, Device
 from motorlab.errors import DeviceError, did_you_mean
 
 SIMULATED = ("sim:phenomenological", "sim:adaptive")
-DEVICES = (*SIMULATED, "mouse", "udp")
+#: Every device kind, as ``motorlab devices`` lists them.
+KINDS = (*SIMULATED, "mouse", "udp", "forcedimension", "openhaptics")
+DEVICES = KINDS
+#: Kinds that need a device configuration file (``--device-config``).
+CONFIGURED = ("forcedimension", "openhaptics")
+
+
+def kind_of(spec: str) -> str:
+    """The kind named by ``spec`` (``udp:HOST:PORT`` -> ``udp``, ``forcedimension:1`` -> ...).
+
+    Raises
+    ------
+    DeviceError
+        Not a known device, with a near match where there is one.
+    """
+    if spec in SIMULATED or spec == "mouse":
+        return spec
+    head = spec.split(":", 1)[0]
+    if head in ("udp", "forcedimension", "openhaptics"):
+        return head
+    raise DeviceError(
+        f"unknown device {spec!r}: expected one of {', '.join(KINDS)}{did_you_mean(spec, KINDS)}"
+    )
 
 
 def is_simulated(spec: str) -> bool:
@@ -30,7 +56,38 @@ def parse_udp(spec: str) -> tuple[str, int]:
     return parts[1], int(parts[2])
 
 
-def open_device(spec: str, *, participant: str, seed: int = 0, display=None, params=None) -> Device:
+def capabilities_of(spec: str) -> Capabilities:
+    """What the device named by ``spec`` is, without opening it (nor importing a vendor binding)."""
+    kind = kind_of(spec)
+    if kind == "sim:phenomenological":
+        from motorlab.devices.phenomenological import PhenomenologicalParticipant as cls
+    elif kind == "sim:adaptive":
+        from motorlab.devices.adaptive import AdaptiveParticipant as cls
+    elif kind == "mouse":
+        from motorlab.devices.mouse import MouseDevice as cls
+    elif kind == "udp":
+        from motorlab.devices.udp import UdpDevice as cls
+    elif kind == "forcedimension":
+        from motorlab.devices.forcedimension import CAPABILITIES
+
+        return CAPABILITIES
+    else:
+        from motorlab.devices.openhaptics import CAPABILITIES
+
+        return CAPABILITIES
+    return cls.capabilities
+
+
+def open_device(
+    spec: str,
+    *,
+    participant: str,
+    seed: int = 0,
+    display=None,
+    params=None,
+    device_config=None,
+    rate_hz: float | None = None,
+) -> Device:
     """Create the device named by ``spec``.
 
     Parameters
@@ -38,31 +95,110 @@ def open_device(spec: str, *, participant: str, seed: int = 0, display=None, par
     spec
         ``sim:phenomenological`` / ``sim:adaptive`` (simulated participants), ``mouse`` (the
         pygame pointer, no force; needs ``display`` settings), ``udp`` or ``udp:HOST:PORT``
-        (the bridge to an external device controller).
+        (the bridge to an external device controller), ``forcedimension[:INDEX]`` or
+        ``openhaptics[:NAME]`` (need ``device_config``; OpenHaptics also ``rate_hz``).
     participant, seed
         Seed the simulated participants.
     params
         Model parameters for a simulated participant (its defaults otherwise).
+    device_config
+        A :class:`~motorlab.devices.config.DeviceConfig` or the path of one.
+    rate_hz
+        The protocol's haptic rate (the OpenHaptics scheduler is set to it).
     """
-    if spec == "sim:phenomenological":
+    kind = kind_of(spec)
+    if kind == "sim:phenomenological":
         from motorlab.devices.phenomenological import PhenomenologicalParticipant
 
         return PhenomenologicalParticipant(params, participant=participant, seed=seed)
-    if spec == "sim:adaptive":
+    if kind == "sim:adaptive":
         from motorlab.devices.adaptive import AdaptiveParticipant
 
         return AdaptiveParticipant(params, participant=participant, seed=seed)
-    if spec == "mouse":
+    if kind == "mouse":
         from motorlab.devices.mouse import MouseDevice
 
         if display is None:
             raise DeviceError("mouse: needs the protocol's display settings")
         return MouseDevice(display)
-    if is_udp(spec):
+    if kind == "udp":
         from motorlab.devices.udp import UdpDevice
 
         host, port = parse_udp(spec)
         return UdpDevice(host=host, port=port)
-    raise DeviceError(
-        f"unknown device {spec!r}: expected one of {', '.join(DEVICES)}{did_you_mean(spec, DEVICES)}"
-    )
+    config = _device_config(kind, device_config)
+    if kind == "forcedimension":
+        from motorlab.devices.forcedimension import ForceDimensionDevice, parse_index
+
+        return ForceDimensionDevice(config, index=parse_index(spec))
+    from motorlab.devices.openhaptics import OpenHapticsDevice, parse_name
+
+    if rate_hz is None:
+        raise DeviceError("openhaptics: needs the protocol's haptic rate (rate_hz)")
+    return OpenHapticsDevice(config, rate_hz=rate_hz, device_name=parse_name(spec))
+
+
+def _device_config(kind: str, device_config):
+    from motorlab.devices.config import DeviceConfig, load_device_config
+
+    if device_config is None:
+        raise DeviceError(
+            f"{kind}: needs a device configuration file (device_config), e.g. the shipped "
+            f"devices/{'omega3' if kind == 'forcedimension' else 'touch'}.yaml"
+        )
+    if isinstance(device_config, DeviceConfig):
+        if device_config.kind != kind:
+            raise DeviceError(f"{kind}: the device configuration is for {device_config.kind}")
+        return device_config
+    return load_device_config(device_config, kind=kind)
+
+
+def binding_status(kind: str) -> tuple[bool, str]:
+    """For a vendor kind: (True, "") if its binding and library load here, else (False, why)."""
+    if kind == "forcedimension":
+        from motorlab.devices.forcedimension import binding_status as status
+    elif kind == "openhaptics":
+        from motorlab.devices.openhaptics import binding_status as status
+    else:
+        return True, ""
+    return status()
+
+
+def require_binding(kind: str) -> None:
+    """Raise :class:`DeviceError` naming what to install or set when ``kind`` cannot load here."""
+    ok, why = binding_status(kind)
+    if not ok:
+        raise DeviceError(f"{kind}: {why}")
+
+
+def device_report() -> list[tuple[str, bool, str]]:
+    """Every device kind with whether it can run here and why not: ``(kind, ok, note)``.
+
+    Vendor kinds are checked in order: the binding, the vendor library, a connected device (the
+    device is opened and closed again, without enabling force).
+    """
+    import os
+
+    rows: list[tuple[str, bool, str]] = []
+    for kind in SIMULATED:
+        rows.append((kind, True, "simulated participant"))
+    shown = any(os.environ.get(v) for v in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER"))
+    rows.append(("mouse", shown, "needs the participant's window" if shown else "no display found"))
+    rows.append(("udp", True, "needs a device controller answering (docs/udp.md)"))
+    for kind in CONFIGURED:
+        ok, why = binding_status(kind)
+        if ok:
+            ok, why = _connected(kind)
+        rows.append((kind, ok, why))
+    return rows
+
+
+def _connected(kind: str) -> tuple[bool, str]:
+    if kind == "forcedimension":
+        from motorlab.devices.forcedimension import connected_count
+
+        n = connected_count()
+        return (n > 0, f"{n} device(s) connected" if n else "no device connected")
+    from motorlab.devices.openhaptics import probe_default_device
+
+    return probe_default_device()

@@ -31,7 +31,7 @@ import time
 from collections.abc import Mapping
 from pathlib import Path
 
-from motorlab.devices.base import HandState, TrialInfo
+from motorlab.devices.base import Capabilities, HandState, TrialInfo
 from motorlab.errors import DeviceError
 
 MAGIC = b"MLHP"
@@ -367,7 +367,7 @@ class UdpDevice:
     """
 
     name = "udp"
-    realtime = True
+    capabilities = Capabilities(realtime=True, has_motors=True)
 
     def __init__(
         self,

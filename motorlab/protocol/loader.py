@@ -395,11 +395,12 @@ def format_path(path: Path_) -> str:
 
 
 class _Context:
-    """Maps field paths to lines of the YAML source and raises one-line errors."""
+    """Maps field paths to lines of the YAML source and raises one-line errors (``error``)."""
 
-    def __init__(self, root: Any, filename: str) -> None:
+    def __init__(self, root: Any, filename: str, error: type[Exception] = ProtocolError) -> None:
         self.root = root
         self.filename = filename
+        self.error = error
 
     def line(self, path: Path_, *, value: bool = False) -> int | None:
         node, line = self.root, None
@@ -423,7 +424,7 @@ class _Context:
     def fail(self, path: Path_, message: str, *, value: bool = False) -> None:
         line = self.line(path, value=value)
         where = f"{self.filename}:{line}" if line else self.filename
-        raise ProtocolError(f"{where}: {format_path(path)}: {message}")
+        raise self.error(f"{where}: {format_path(path)}: {message}")
 
     def validate(self, model: type[BaseModel], data: Any, *, base: Path_ = ()) -> Any:
         try:
@@ -535,3 +536,31 @@ def _unwrap(annotation: Any) -> Any:
         if isinstance(found, type) and issubclass(found, BaseModel):
             return found
     return annotation
+
+
+def load_located(
+    path: str | Path, model: type[BaseModel], *, what: str, error: type[Exception] = ProtocolError
+) -> Any:
+    """Read a small YAML file other than a protocol into ``model``, with the protocol's errors.
+
+    Every problem raises ``error`` in one line naming ``FILE:LINE: field.path`` (the same
+    machinery as :func:`load_protocol`: safe YAML, unknown keys with a near match, types).
+    ``what`` names the kind of file in messages (``"device configuration"``).
+    """
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise error(f"{path}: cannot read {what} file ({exc.strerror or exc})") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    try:
+        root = _parse_yaml(text, str(path))
+    except ProtocolError as exc:
+        raise error(str(exc)) from None
+    ctx = _Context(root, str(path), error)
+    if not isinstance(root, Mapping):
+        ctx.fail((), f"expected a mapping of {what} fields, found {_kind(root)}")
+    return ctx.validate(model, _plain(root)), ctx

@@ -38,8 +38,8 @@ from typing import TextIO
 
 import numpy as np
 
-from motorlab.devices.registry import DEVICES, is_udp, parse_udp
-from motorlab.errors import DeviceError, SessionError, did_you_mean
+from motorlab.devices.registry import is_udp, kind_of, parse_udp
+from motorlab.errors import DeviceError, SessionError
 from motorlab.protocol import Protocol
 from motorlab.session.machine import SessionMachine, verdict_message
 from motorlab.session.recorder import SessionRecorder, utc_now
@@ -55,7 +55,6 @@ from motorlab.session.rtloop import (
 )
 from motorlab.session.signals import Interrupted, StopSignals
 
-SIMULATED = ("sim:phenomenological", "sim:adaptive")
 #: Consecutive dropped trials after which an unattended session gives up (status "aborted").
 MAX_UNATTENDED_DROPS = 3
 
@@ -87,6 +86,8 @@ class LiveOptions:
         udp session token (None: a random one).
     connect_timeout_s : float
         udp: how long to wait for the controller at the start, s.
+    device_config : Path or None
+        The device configuration file (``forcedimension``, ``openhaptics``).
     snapshot : Path or None
         Save one mid-trial frame of the participant's window as a PNG here.
     method : str
@@ -104,6 +105,7 @@ class LiveOptions:
     attended: bool | None = None
     token: int | None = None
     connect_timeout_s: float = 30.0
+    device_config: Path | None = None
     snapshot: Path | None = None
     method: str = "exact"
     lsl: bool = False
@@ -126,8 +128,9 @@ class _Abort(Exception):
 
 
 def check_device_name(name: str) -> None:
-    """Refuse a device name that is not one of :data:`~motorlab.devices.registry.DEVICES`
-    (``udp:HOST:PORT`` included), with the nearest name.
+    """Refuse a device name that is not one of :data:`~motorlab.devices.registry.KINDS`
+    (``udp:HOST:PORT``, ``forcedimension:INDEX``, ``openhaptics:NAME`` included), with the
+    nearest name.
 
     Raises
     ------
@@ -139,11 +142,11 @@ def check_device_name(name: str) -> None:
         if not 0 < port < 65536:
             raise DeviceError(f"device {name!r}: expected a port from 1 to 65535, found {port}")
         return
-    if name not in DEVICES:
-        raise DeviceError(
-            f"unknown device {name!r}: expected one of {', '.join(DEVICES)}"
-            f"{did_you_mean(name, DEVICES)}"
-        )
+    kind_of(name)  # an unknown kind, with the nearest name
+    if kind_of(name) == "forcedimension":
+        from motorlab.devices.forcedimension import parse_index
+
+        parse_index(name)
 
 
 def display_available(environ=os.environ, platform: str = sys.platform) -> bool:
@@ -167,19 +170,22 @@ def check_options(options: LiveOptions) -> None:
         ``--fast`` with a device that needs real-time pacing; a window is needed (not
         ``headless``) but there is no display to show it on.
     """
+    from motorlab.devices.registry import SIMULATED, capabilities_of
+
     check_device_name(options.device)
+    caps = capabilities_of(options.device)
     if not (options.fast or options.headless) and not display_available():
         raise SessionError(
             f"device {options.device!r}: the participant's window needs a display, found none "
             "(DISPLAY and WAYLAND_DISPLAY are unset); run it from the lab PC's desktop, or "
             "headless (no window)"
         )
-    if options.fast and options.device not in SIMULATED:
+    if options.fast and not caps.simulated:
         raise SessionError(
             f"--fast: expected a simulated device ({', '.join(SIMULATED)}), found "
             f"{options.device!r}; a person or a real device must run in real time"
         )
-    if options.lsl and (options.fast or options.device == "mouse"):
+    if options.lsl and (options.fast or caps.needs_window):
         raise SessionError(
             "lsl: streams come from the real-time loop process, which neither the mouse "
             "(its loop runs with the window) nor a fast run has; use another device"
@@ -357,7 +363,10 @@ class LiveSession:
         self.settings = self.machine.seating.settings
         self.rate_hz = self.machine.rate_hz
         self.display_hz = float(self.settings.rates.display_hz)
-        simulated = options.device in SIMULATED
+        from motorlab.devices.registry import capabilities_of
+
+        self.capabilities = capabilities_of(options.device)
+        simulated = self.capabilities.simulated
         attended = options.attended
         if attended is None:
             attended = not (simulated or options.headless)
@@ -396,7 +405,7 @@ class LiveSession:
                 self.line.say(screens.display.start_note)
             if self.options.lsl:
                 self.lsl = self._open_lsl()
-            if self.options.fast or self.options.device == "mouse":
+            if self.options.fast or self.capabilities.needs_window:
                 # Simulated participants back to back, or the mouse, which lives with the
                 # window: the device is opened in this process.
                 from motorlab.devices.registry import open_device
@@ -420,6 +429,7 @@ class LiveSession:
                         token=self.options.token,
                         connect_timeout_s=self.options.connect_timeout_s,
                         ring_capacity=self._ring_capacity(),
+                        device_config=self.options.device_config,
                     ),
                     signals=signals,
                 )
@@ -552,7 +562,10 @@ class LiveSession:
             if not result.stop:
                 drops_in_a_row = 0
                 done = machine.complete(spec, result.data.samples["x1_m"])
-                extra = {**result.extra, "loop": timing_summary(result.data.timing, spec.rate_hz)}
+                loop_timing = timing_summary(
+                    result.data.timing, spec.rate_hz, clock_start_s=result.clock_start_s
+                )
+                extra = {**result.extra, "loop": loop_timing}
                 if streamed is not None:
                     extra["lsl"] = streamed
                 self.recorder.record(
@@ -587,6 +600,7 @@ class LiveSession:
                     "reason": result.stop,
                     "ticks": len(result.data.samples),
                     "events": _json_events(events),
+                    **({"error": error} if (error := _device_error(events)) else {}),
                 }
             )
             self.line.say(
@@ -603,6 +617,7 @@ class LiveSession:
                 "link_lost": "Connection to the device lost",
                 "watchdog": "Paused: the loop missed its deadline",
                 "safety": "Paused: a safety limit was reached",
+                "device_error": "Paused: the device reported an error",
             }.get(result.stop, "Paused")
             screens.wait_next(reason, ["The last trial will be repeated.",
                                        "Press SPACE to continue."])  # fmt: skip
@@ -760,6 +775,11 @@ class _Flag:
         self.value = STOP_NONE
 
 
+def _device_error(events: list[dict]) -> str:
+    """The device's own error text of a trial that a vendor error stopped, else ''."""
+    return next((e["reason"] for e in events if e["type"] == "device_error"), "")
+
+
 def _json_events(events: list[dict]) -> list[dict]:
     out = []
     for e in events:
@@ -772,16 +792,21 @@ def _json_events(events: list[dict]) -> list[dict]:
     return out
 
 
-def timing_summary(timing: np.ndarray, rate_hz: float) -> dict:
+def timing_summary(timing: np.ndarray, rate_hz: float, *, clock_start_s: float = math.nan) -> dict:
     """Loop timing of one trial: median, p99 and max period (s), max busy time (s), overruns.
 
     The first tick has no previous tick and is left out of the period statistics.
+    ``clock_start_s`` (the monotonic clock at tick 0, see
+    :class:`~motorlab.session.rtloop.LoopResult`) is kept when finite, so the trial's ticks
+    can be placed next to other logs of the same machine.
     """
+    start = {"clock_start_s": clock_start_s} if math.isfinite(clock_start_s) else {}
     if timing.size < 2:
         return {"period_median_s": None, "period_p99_s": None, "period_max_s": None,
-                "busy_max_s": None, "overruns": int(timing["overrun"].sum())}  # fmt: skip
+                "busy_max_s": None, "overruns": int(timing["overrun"].sum()), **start}  # fmt: skip
     p = timing["period_s"][1:]
     return {
+        **start,
         "nominal_period_s": 1.0 / rate_hz,
         "period_median_s": float(np.median(p)),
         "period_p99_s": float(np.percentile(p, 99)),

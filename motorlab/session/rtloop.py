@@ -19,10 +19,16 @@ Ctrl-C reaches the whole process group, and it is the main process that answers 
 stop flag (see :mod:`motorlab.session.signals`).
 
 :func:`run_paced_trial` is the loop itself; it also runs in-process (the mouse device must live
-with the window, and the tests drive it directly).  Per tick it sleeps until about 1 ms before
-the deadline, spins to it, reads the stop flag, runs the tick, records the tick's actual period
-and busy time into the preallocated ``timing`` array, feeds the watchdog and pushes one ring
-row.  Garbage collection is off for the length of a trial.
+with the window, and the tests drive it directly).  Per tick it waits for the deadline
+(:func:`wait_until`: sleep to within :data:`SPIN_S` of it, spin the rest), reads the stop flag,
+runs the tick, records the tick's actual period and busy time into the preallocated ``timing``
+array, feeds the watchdog and pushes one ring row.  Garbage collection is off for the length of
+a trial.
+
+The loop never spins a whole period.  Under SCHED_FIFO the kernel's real-time throttling
+(``sched_rt_runtime_us``, 950 ms of every 1 s by default) suspends a task that never sleeps for
+the rest of each second: a loop spinning 1 ms at 1 kHz stalled ~50 ms once a second.  Sleeping
+to within 0.1 ms of each deadline keeps the loop's CPU share near its real work.
 """
 
 from __future__ import annotations
@@ -32,12 +38,14 @@ import math
 import multiprocessing as mp
 import os
 import signal
+import sys
 import time
 import traceback
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from motorlab.devices.base import PACING_CALLBACK
 from motorlab.devices.registry import is_udp, parse_udp
 from motorlab.errors import DeviceError, SessionError
 from motorlab.session.constraint import YConstraint
@@ -83,8 +91,10 @@ STOP_REASONS = {
     STOP_INTERRUPT: ("interrupted", "interrupted (SIGINT or SIGTERM)"),
 }
 
-#: Sleep until this long before a deadline, then spin (sleep overshoots by ~0.1 ms on Linux).
-SPIN_S = 0.001
+#: Sleep until this long before a deadline, then spin.  A real-time task (SCHED_FIFO, no timer
+#: slack) wakes within a few tens of microseconds of a timer on Linux; an ordinary one is
+#: given a 1 ns timer slack by :func:`raise_priority` for the same reason.
+SPIN_S = 0.0001
 #: Real-time priority asked for the loop process (SCHED_FIFO, where the system allows it).
 RT_PRIORITY = 10
 
@@ -106,11 +116,28 @@ class LoopResult:
         ``"interrupted"``, ``"watchdog"``, ``"safety"``, ``"link_lost"``, ``"parent_gone"``.
     extra : dict
         Device information for the trial's metadata (udp counters, simulated truth).
+    clock_start_s : float
+        ``time.perf_counter()`` (CLOCK_MONOTONIC on Linux, shared by every process) at the
+        start of tick 0: tick ``i`` started ``sum(timing["period_s"][1 : i + 1])`` later.
     """
 
     data: TrialData
     stop: str = ""
     extra: dict = field(default_factory=dict)
+    clock_start_s: float = math.nan
+
+
+def wait_until(deadline: float, perf=time.perf_counter, sleep=time.sleep) -> None:
+    """Return at ``deadline`` (a ``perf`` time, s): sleep to within :data:`SPIN_S`, spin the rest.
+
+    Spinning is bounded by :data:`SPIN_S` plus the sleep's early wake-up, never a whole period
+    (see the module docstring); a deadline already past returns at once.
+    """
+    remaining = deadline - perf()
+    if remaining > SPIN_S:
+        sleep(remaining - SPIN_S)
+    while perf() < deadline:
+        pass
 
 
 def _frequency_reader(device):
@@ -164,8 +191,14 @@ def run_paced_trial(
         and why it stopped.
     """
     guard.reset()
-    device.start_trial(spec.info())
     loop = TickLoop(spec, device, guard=guard, constraint=constraint, method=method)
+    try:
+        device.start_trial(spec.info())
+    except DeviceError as exc:
+        # A device that fails before the first tick (a fault still latched): a dropped trial.
+        data = loop.finish(aborted=True, paced=True)
+        data.events.append({"t_s": 0.0, "type": "device_error", "reason": str(exc)})
+        return LoopResult(data=data, stop="device_error")
     timing = loop.timing
     n = spec.n_ticks
     period = 1.0 / spec.rate_hz
@@ -179,77 +212,115 @@ def run_paced_trial(
     run = spec.run
     has_link = hasattr(device, "link_lost")
     getppid = os.getppid
-    stop = ""
-    stop_at = n
+    callback = (
+        paced
+        and getattr(device, "capabilities", None) is not None
+        and (device.capabilities.pacing == PACING_CALLBACK)
+    )
+    state = {"i": 0, "stop": "", "stop_at": n, "deadline": 0.0, "prev": 0.0, "error": ""}
+    clock = [math.nan]
+
+    def step(start: float) -> bool:
+        """One tick at time ``start`` (s, ``perf_counter``); False when the trial is over."""
+        i = state["i"]
+        stop = state["stop"]
+        if not i:
+            clock[0] = start
+            state["deadline"] = start
+            state["prev"] = start - period
+        actual = start - state["prev"]
+        state["prev"] = start
+        t = i * dt
+        late = start - state["deadline"]
+        overrun = 1 if (paced and late > period) else 0
+        if not stop:
+            code = stop_flag.value if stop_flag is not None else STOP_NONE
+            if code:
+                stop, why = STOP_REASONS.get(code, STOP_REASONS[STOP_ABORT])
+                guard.abort(why, t_s=t)
+            elif parent_pid is not None and i % PARENT_CHECK_TICKS == 0 and getppid() != parent_pid:
+                stop = "parent_gone"
+                guard.abort("session process gone", t_s=t)
+            elif paced and i and guard.watchdog(actual, t):
+                stop = "watchdog"
+            if stop:
+                # Run the ramp to its end (its last tick commands exactly zero), then stop.
+                state["stop_at"] = min(n, i + guard.ramp_ticks)
+        try:
+            fx, _fy = tick(i)
+        except DeviceError as exc:
+            # The device failed: it cannot be driven any further, so the trial ends here (the
+            # adapter zeroes and disables its force in end_trial) and is dropped.
+            state["stop"] = "device_error"
+            state["error"] = str(exc)
+            guard.abort("device error", t_s=t)
+            return False
+        if not stop:
+            if has_link and device.link_lost:
+                stop = "link_lost"
+                guard.abort("link lost", t_s=t)
+                state["stop_at"] = min(n, i + 2)
+            elif guard.tripped:
+                stop = "safety"
+                state["stop_at"] = min(n, i + guard.ramp_ticks + 1)
+        state["stop"] = stop
+        busy = perf() - start
+        timing[i] = (t, actual, busy, overrun)
+        if push is not None:
+            _, x1, v1, x2, _, _, f, _, y, _, system, _ = loop.last_row
+            push(run, i, t, x1, x2, fx, actual, busy, freq(), guard.phase_code, overrun,
+                 v1, y, f, system, start)  # fmt: skip
+        if on_tick is not None:
+            on_tick(i, samples)
+        state["i"] = i + 1
+        if i + 1 >= state["stop_at"]:
+            return False
+        state["deadline"] += period
+        if paced and late > 10 * period:
+            # A long stall (the watchdog has tripped): resynchronise instead of bursting.
+            state["deadline"] = perf() + period
+        return True
+
     gc_was_enabled = gc.isenabled()
     gc.collect()
     gc.disable()
     try:
-        start = perf()
-        deadline = start
-        prev = start - period
-        for i in range(n):
-            if paced:
-                remaining = deadline - perf()
-                if remaining > SPIN_S:
-                    sleep(remaining - SPIN_S)
-                while perf() < deadline:
-                    pass
-            start = perf()
-            actual = start - prev
-            prev = start
-            t = i * dt
-            late = start - deadline
-            overrun = 1 if (paced and late > period) else 0
-            if not stop:
-                code = stop_flag.value if stop_flag is not None else STOP_NONE
-                if code:
-                    stop, why = STOP_REASONS.get(code, STOP_REASONS[STOP_ABORT])
-                    guard.abort(why, t_s=t)
-                elif (
-                    parent_pid is not None
-                    and i % PARENT_CHECK_TICKS == 0
-                    and getppid() != parent_pid
-                ):
-                    stop = "parent_gone"
-                    guard.abort("session process gone", t_s=t)
-                elif paced and i and guard.watchdog(actual, t):
-                    stop = "watchdog"
-                if stop:
-                    # Run the ramp to its end (its last tick commands exactly zero), then stop.
-                    stop_at = min(n, i + guard.ramp_ticks)
-            fx, _fy = tick(i)
-            if not stop:
-                if has_link and device.link_lost:
-                    stop = "link_lost"
-                    guard.abort("link lost", t_s=t)
-                    stop_at = min(n, i + 2)
-                elif guard.tripped:
-                    stop = "safety"
-                    stop_at = min(n, i + guard.ramp_ticks + 1)
-            busy = perf() - start
-            timing[i] = (t, actual, busy, overrun)
-            if push is not None:
-                _, x1, v1, x2, _, _, f, _, y, _, system, _ = loop.last_row
-                push(run, i, t, x1, x2, fx, actual, busy, freq(), guard.phase_code, overrun,
-                     v1, y, f, system, start)  # fmt: skip
-            if on_tick is not None:
-                on_tick(i, samples)
-            if i + 1 >= stop_at:
-                break
-            deadline += period
-            if paced and late > 10 * period:
-                # A long stall (the watchdog has tripped): resynchronise instead of bursting.
-                deadline = perf() + period
+        if callback:
+            # The device's servo thread paces: it calls one tick per servo period.
+            try:
+                device.serve_ticks(step, spec.rate_hz)
+            except DeviceError as exc:
+                state["stop"] = state["stop"] or "device_error"
+                state["error"] = state["error"] or str(exc)
+        else:
+            state["deadline"] = perf()
+            while True:
+                if paced:
+                    wait_until(state["deadline"], perf, sleep)
+                if not step(perf()):
+                    break
     finally:
         if gc_was_enabled:
             gc.enable()
-        device.end_trial()
+        try:
+            device.end_trial()
+        except DeviceError as exc:
+            state["stop"] = state["stop"] or "device_error"
+            state["error"] = state["error"] or str(exc)
+    stop = state["stop"]
+    clock_start = clock[0]
     aborted = bool(stop)
     data = loop.finish(aborted=aborted, paced=True)
+    if state["error"]:
+        t_end = data.events[-1]["t_s"]
+        data.events.append({"t_s": t_end, "type": "device_error", "reason": state["error"]})
     if stop:
         data.events.append({"t_s": data.events[-1]["t_s"], "type": "stopped", "reason": stop})
     extra = {}
+    if guard.saturated_ticks:
+        # The force limit (the lower of the protocol's and the device's) cut the task's force.
+        extra["force_saturated_ticks"] = guard.saturated_ticks
+    extra["force_limit_n"] = guard.force_limit_n
     if hasattr(device, "drain_events"):
         dev_events = device.drain_events()
         if dev_events:
@@ -263,7 +334,7 @@ def run_paced_trial(
             k: (None if isinstance(v, float) and not math.isfinite(v) else v)
             for k, v in truth.as_row().items()
         }
-    return LoopResult(data=data, stop=stop, extra=extra)
+    return LoopResult(data=data, stop=stop, extra=extra, clock_start_s=clock_start)
 
 
 # -- the loop process ---------------------------------------------------------------------------
@@ -292,6 +363,7 @@ class LoopConfig:
     link_timeout_s: float = 0.05
     ring_capacity: int = 0
     realtime_priority: bool = True
+    device_config: object = None
 
 
 def open_loop_device(config: LoopConfig):
@@ -308,14 +380,54 @@ def open_loop_device(config: LoopConfig):
         return device
     from motorlab.devices.registry import open_device
 
-    return open_device(spec, participant=config.participant, seed=config.seed)
+    return open_device(
+        spec,
+        participant=config.participant,
+        seed=config.seed,
+        device_config=config.device_config,
+        rate_hz=config.rate_hz,
+    )
 
 
-def raise_priority() -> str:
-    """Best effort: SCHED_FIFO for this process, else a lower nice value; returns which."""
+def loop_guard(safety, rate_hz: float, device) -> SafetyGuard:
+    """The trial's guard: the protocol's limits, with the lower of its force limit and the device's."""
+    from dataclasses import replace
+
+    from motorlab.session.safety import SafetySettings
+
+    limit = getattr(getattr(device, "capabilities", None), "max_continuous_force_n", math.inf)
+    if limit < float(safety.force_limit_n):
+        fields = {f: getattr(safety, f) for f in SafetySettings.__dataclass_fields__}
+        safety = replace(SafetySettings(**fields), force_limit_n=float(limit))
+    return SafetyGuard(safety, rate_hz)
+
+
+def _shortest_timer_slack() -> None:
+    # Linux delays an ordinary task's timer wake-ups by up to its timer slack (50 us by
+    # default) to batch them; the loop sleeps to within SPIN_S of a deadline and wants none.
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(RT_PRIORITY))
-        return f"SCHED_FIFO {RT_PRIORITY}"
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
+_PR_SET_TIMERSLACK = 29
+
+
+def raise_priority(priority: int = RT_PRIORITY) -> str:
+    """Best effort: SCHED_FIFO ``priority`` for this process, else a lower nice value; returns which.
+
+    The timer slack is set to 1 ns as well (Linux), so the sleeps of :func:`wait_until` end
+    on time under ordinary scheduling too.
+    """
+    if sys.platform.startswith("linux"):
+        _shortest_timer_slack()
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        return f"SCHED_FIFO {priority}"
     except (AttributeError, OSError):
         pass
     try:
@@ -340,7 +452,7 @@ def _loop_main(conn, config: LoopConfig, ring_name: str, stop_flag, parent_pid: 
         ring = SharedRing.attach(ring_name)
         scheduling = raise_priority() if config.realtime_priority else "normal"
         device = open_loop_device(config)
-        guard = SafetyGuard(config.safety, config.rate_hz)
+        guard = loop_guard(config.safety, config.rate_hz, device)
         constraint = YConstraint(config.y_constraint)
         conn.send(
             (

@@ -138,7 +138,7 @@ def test_seeded_reproducible_and_participants_differ():
 
 def test_hand_starts_at_rest_and_velocity_is_consistent():
     dev = AdaptiveParticipant(participant="P01", seed=0)
-    assert isinstance(dev, Device) and dev.realtime is False and dev.name == "sim:adaptive"
+    assert isinstance(dev, Device) and dev.capabilities.simulated and not dev.capabilities.realtime and dev.name == "sim:adaptive"
     rec = closed_loop(dev, learning_info(), Simulator(LOW, RATE_HZ))
     x1, v1 = rec["x1_m"], rec["v1_m_s"]
     assert x1[0] == 0.0 and v1[0] == 0.0

@@ -38,7 +38,8 @@ def pointer(monkeypatch):
 
 def test_is_a_device():
     assert isinstance(MouseDevice(SETTINGS), Device)
-    assert MouseDevice(SETTINGS).realtime is True
+    caps = MouseDevice(SETTINGS).capabilities
+    assert caps.realtime and caps.needs_window and not caps.has_motors
 
 
 def test_position_and_velocity(window, pointer):

@@ -139,7 +139,7 @@ def test_device_face_reproduces_and_participants_differ():
     b = PhenomenologicalParticipant(participant="P01", seed=7)
     c = PhenomenologicalParticipant(participant="P02", seed=7)
     d = PhenomenologicalParticipant(participant="P01", seed=8)
-    assert isinstance(a, Device) and a.realtime is False and a.name == "sim:phenomenological"
+    assert isinstance(a, Device) and a.capabilities.simulated and not a.capabilities.realtime and a.name == "sim:phenomenological"
     signals = []
     for dev, pid in ((a, "P01"), (b, "P01"), (c, "P02"), (d, "P01")):
         dev.start_trial(catch_info(pid))

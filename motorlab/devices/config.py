@@ -1,0 +1,159 @@
+"""Device configuration files: how a haptic device's frame maps onto the task's x and y.
+
+A configuration is a small YAML file (``devices/omega3.yaml``, ``devices/touch.yaml`` are
+shipped), validated like a protocol: every error is one line naming ``FILE:LINE: field``.
+
+.. code-block:: yaml
+
+    format_version: 1
+    kind: forcedimension          # or openhaptics
+    axes: {x: "+y", y: "+z"}      # the device axis (and its sign) that is the task's x, y
+    centre_m: [0.0, 0.0, 0.0]     # the workspace centre in the device's frame, m
+    force_sign: 1                 # -1 if the device pushes against its own position axes
+    max_continuous_force_n: 12.0  # the device's own continuous limit, N
+    gravity_compensation: true    # the SDK's, where it has one (Force Dimension)
+    position_scale: 1.0           # must be 1 (see below)
+
+Positions are in metres here whatever the SDK reports (the adapter converts: HDAPI reports
+mm).  A position scale other than 1 is refused: scaling the hand's motion changes the
+impedance the hand feels (F/X1 scales with it), which is exactly what seatings S5 and S6
+manipulate, so a scale would silently change the experiment.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from motorlab.errors import DeviceConfigError
+
+AXIS_INDEX = {"x": 0, "y": 1, "z": 2}
+AxisRef = Literal["+x", "-x", "+y", "-y", "+z", "-z"]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+
+class AxisMap(BaseModel):
+    """Which signed device axis is the task's x (the shaking axis) and y (across it)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    x: AxisRef
+    y: AxisRef
+
+    @model_validator(mode="after")
+    def _distinct(self) -> AxisMap:
+        if self.x[1] == self.y[1]:
+            raise ValueError(f"x and y must be different device axes, found both on {self.x[1]}")
+        return self
+
+
+class DeviceConfig(BaseModel):
+    """A validated device configuration (see the module docstring for the fields)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    format_version: Literal[1]
+    kind: Literal["forcedimension", "openhaptics"]
+    description: str = ""
+    axes: AxisMap
+    centre_m: tuple[Finite, Finite, Finite] = (0.0, 0.0, 0.0)
+    force_sign: Literal[1, -1] = 1
+    max_continuous_force_n: Annotated[float, Field(gt=0, allow_inf_nan=False)]
+    gravity_compensation: bool = False
+    position_scale: Finite = 1.0
+
+    @field_validator("position_scale")
+    @classmethod
+    def _unit_scale(cls, value: float) -> float:
+        if value != 1.0:
+            raise ValueError(
+                f"expected 1 (a scaled position changes the impedance the hand feels, which "
+                f"the seatings manipulate on purpose), found {value}"
+            )
+        return value
+
+
+def load_device_config(path: str | Path, *, kind: str | None = None) -> DeviceConfig:
+    """Load and validate a device configuration file.
+
+    Parameters
+    ----------
+    path
+        The YAML file.
+    kind
+        The device kind it is used with (``forcedimension``, ``openhaptics``); a file written
+        for another kind is refused.
+
+    Raises
+    ------
+    DeviceConfigError
+        One line, ``FILE:LINE: field: what was expected, what was found``.
+    """
+    from motorlab.protocol.loader import load_located
+
+    config, ctx = load_located(
+        path, DeviceConfig, what="device configuration", error=DeviceConfigError
+    )
+    if kind is not None and config.kind != kind:
+        ctx.fail(("kind",), f"expected {kind!r} for this device, found {config.kind!r}")
+    if config.gravity_compensation and config.kind == "openhaptics":
+        ctx.fail(
+            ("gravity_compensation",),
+            "expected false: OpenHaptics (HDAPI) has no gravity compensation, found true",
+        )
+    return config
+
+
+@dataclass(frozen=True)
+class AxisMapping:
+    """The configuration's mapping, as the adapters use it per tick (floats only).
+
+    ``hand(p, v)`` turns a device position and velocity (3 floats each, m and m/s, the
+    device's frame) into the task's ``(x, vx, y, vy)``; ``force(fx, fy)`` turns the task's force
+    into the 3 device forces, N.  The two are exact inverses on the mapped axes: a sign flip
+    is exact in floating point, so the force a library receives equals the recorded commanded
+    force bit for bit (times ``force_sign``).
+    """
+
+    ix: int
+    sx: float
+    iy: int
+    sy: float
+    centre: tuple[float, float, float]
+    force_sign: float
+
+    @classmethod
+    def from_config(cls, config: DeviceConfig) -> AxisMapping:
+        return cls(
+            ix=AXIS_INDEX[config.axes.x[1]],
+            sx=-1.0 if config.axes.x[0] == "-" else 1.0,
+            iy=AXIS_INDEX[config.axes.y[1]],
+            sy=-1.0 if config.axes.y[0] == "-" else 1.0,
+            centre=tuple(float(c) for c in config.centre_m),
+            force_sign=float(config.force_sign),
+        )
+
+    def hand(self, p, v) -> tuple[float, float, float, float]:
+        ix, iy = self.ix, self.iy
+        return (
+            self.sx * (p[ix] - self.centre[ix]),
+            self.sx * v[ix],
+            self.sy * (p[iy] - self.centre[iy]),
+            self.sy * v[iy],
+        )
+
+    def force(self, fx_n: float, fy_n: float) -> list[float]:
+        out = [0.0, 0.0, 0.0]
+        out[self.ix] = self.force_sign * self.sx * fx_n
+        out[self.iy] = self.force_sign * self.sy * fy_n
+        return out
+
+
+def effective_force_limit_n(protocol_limit_n: float, device_limit_n: float) -> float:
+    """The lower of the protocol's and the device's force limits (the one the guard applies)."""
+    limit = min(float(protocol_limit_n), float(device_limit_n))
+    if not (math.isfinite(limit) and limit > 0):
+        raise DeviceConfigError(f"force limit: expected a positive number, found {limit}")
+    return limit

@@ -1,0 +1,247 @@
+"""3D Systems Touch / Phantom devices through ``pyOpenHaptics`` (OpenHaptics HDAPI, ``libHD.so``).
+
+Callback-paced: HDAPI's servo thread paces the trial.  :meth:`OpenHapticsDevice.serve_ticks`
+schedules one asynchronous callback that, each servo tick, opens a frame, runs one tick of
+motorlab's loop (which calls :meth:`read` and :meth:`write`), closes the frame and checks
+HDAPI's error stack.  The scheduler rate is set to the protocol's (``hdSetSchedulerRate``); a
+rate the device refuses is an error naming both rates.  HDAPI reports millimetres: positions
+and velocities are converted to metres here.  It has no gravity compensation.
+
+Quirks of the binding (1.0.1) handled here: its ``get_error`` raises ``KeyError`` for most codes
+and its callback decorator swallows exceptions, so errors are read with ``hd._get_error()`` and
+the callback is a plain ``CFUNCTYPE``; ``HapticDevice`` enables force at once, so this adapter
+calls ``hdInitDevice`` / ``hdEnable`` / ``hdDisable`` itself.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.util
+import os
+import threading
+import time
+
+from motorlab.devices.base import PACING_CALLBACK, Capabilities, HandState, TrialInfo
+from motorlab.devices.config import AxisMapping, DeviceConfig
+from motorlab.errors import DeviceError
+
+KIND = "openhaptics"
+EXTRA = 'pip install "motorlab[openhaptics]"'
+CAPABILITIES = Capabilities(realtime=True, has_motors=True, pacing=PACING_CALLBACK)
+#: HDAPI's HD_INVALID_HANDLE (hdDefines.h of OpenHaptics 3.30): a failed hdInitDevice.
+HD_INVALID_HANDLE = 0xFFFFFFFF
+MM = 1e-3
+
+
+def binding_status() -> tuple[bool, str]:
+    """(True, "") if the binding and ``libHD.so`` load here, else (False, why not)."""
+    if importlib.util.find_spec("pyOpenHaptics") is None:
+        return False, f"binding missing: {EXTRA}"
+    try:
+        import pyOpenHaptics.hd  # noqa: F401  (opens libHD.so)
+    except OSError:
+        path = os.environ.get("LD_LIBRARY_PATH") or "not set"
+        return False, (
+            f"library not found: libHD.so is not on the loader's path; add its folder to "
+            f"LD_LIBRARY_PATH (now {path})"
+        )
+    return True, ""
+
+
+def _import_hd():
+    ok, why = binding_status()
+    if not ok:
+        raise DeviceError(f"{KIND}: {why}")
+    import pyOpenHaptics.hd as hd
+    import pyOpenHaptics.hd_define as hdd
+
+    return hd, hdd
+
+
+def probe_default_device() -> tuple[bool, str]:
+    """(True, model) if HDAPI opens its default device here, else (False, "no device connected")."""
+    hd, hdd = _import_hd()
+    lib = hd._lib_hd
+    lib.hdInitDevice.argtypes = [ctypes.c_char_p]
+    lib.hdInitDevice.restype = ctypes.c_uint
+    handle = lib.hdInitDevice(None)
+    failed = hd._get_error().errorCode != hdd.HD_SUCCESS
+    while hd._get_error().errorCode != hdd.HD_SUCCESS:
+        pass
+    if handle == HD_INVALID_HANDLE or failed:
+        return False, "no device connected"
+    model = hd.get_model()
+    lib.hdDisableDevice(ctypes.c_uint(handle))
+    return True, f"device connected: {model}"
+
+
+class OpenHapticsDevice:
+    """One HDAPI device, mapped onto the task by a :class:`DeviceConfig`.
+
+    Parameters
+    ----------
+    config : DeviceConfig
+        Axis mapping (device axes in HDAPI's frame: y up), centre (m), force sign, the device's
+        continuous-force limit.
+    rate_hz : float
+        The protocol's haptic rate: the servo scheduler is set to it.
+    device_name : str, optional
+        The HDAPI device name (``--device openhaptics:NAME``); the default device otherwise.
+    """
+
+    name = KIND
+
+    def __init__(
+        self, config: DeviceConfig, *, rate_hz: float, device_name: str | None = None
+    ) -> None:
+        hd, hdd = _import_hd()
+        self._hd, self._d = hd, hdd
+        lib = hd._lib_hd
+        self._lib = lib
+        lib.hdGetErrorString.restype = ctypes.c_char_p
+        lib.hdScheduleAsynchronous.restype = ctypes.c_ulong
+        lib.hdInitDevice.argtypes = [ctypes.c_char_p]
+        lib.hdInitDevice.restype = ctypes.c_uint
+        self.config = config
+        self.mapping = AxisMapping.from_config(config)
+        self.capabilities = Capabilities(
+            realtime=True,
+            has_motors=True,
+            pacing=PACING_CALLBACK,
+            max_continuous_force_n=config.max_continuous_force_n,
+        )
+        self._drain_errors()
+        handle = lib.hdInitDevice(device_name.encode() if device_name else None)
+        problem = self._drain_errors()
+        if handle == HD_INVALID_HANDLE or problem:
+            raise DeviceError(
+                f"{KIND}: cannot open device {device_name or 'Default Device'}: "
+                f"{problem or 'no device connected'}"
+            )
+        self.handle = handle
+        self._closed = False
+        lib.hdMakeCurrentDevice(ctypes.c_uint(handle))
+        lib.hdDisable(hdd.HD_FORCE_OUTPUT)
+        self.rate_hz = float(rate_hz)
+        lib.hdSetSchedulerRate(ctypes.c_ulong(round(rate_hz)))
+        problem = self._drain_errors()
+        if problem:
+            lib.hdDisableDevice(ctypes.c_uint(handle))
+            self._closed = True
+            raise DeviceError(
+                f"{KIND}: the servo scheduler refused the protocol's rate {rate_hz:g} Hz "
+                f"({problem}); it keeps its own rate (1000 Hz by default): set "
+                "rates.haptic_hz to a rate the device supports (500, 1000 or 2000 Hz on a Touch)"
+            )
+        lib.hdStartScheduler()
+        problem = self._drain_errors()
+        if problem:
+            self.close()
+            raise DeviceError(f"{KIND}: cannot start the servo scheduler: {problem}")
+        self._servo = None  # the ctypes callback object, alive while scheduled
+        self._failure = ""
+
+    # -- errors ----------------------------------------------------------------------------
+
+    def _drain_errors(self) -> str:
+        """Pop HDAPI's error stack; the first error's text, or ''."""
+        first = ""
+        for _ in range(64):
+            info = self._hd._get_error()
+            if info.errorCode == self._d.HD_SUCCESS:
+                break
+            if not first:
+                text = self._lib.hdGetErrorString(info.errorCode)
+                text = text.decode(errors="replace") if text else "unknown error"
+                first = f"{text} (HDAPI error 0x{info.errorCode:04X})"
+        return first
+
+    # -- the Device interface ---------------------------------------------------------------
+
+    def start_trial(self, info: TrialInfo) -> None:
+        """Enable force output (zero until the first tick commands otherwise)."""
+        self._failure = ""
+        self._lib.hdBeginFrame(ctypes.c_uint(self.handle))
+        self._hd.set_force([0.0, 0.0, 0.0])
+        self._lib.hdEndFrame(ctypes.c_uint(self.handle))
+        self._lib.hdEnable(self._d.HD_FORCE_OUTPUT)
+        problem = self._drain_errors()
+        if problem:
+            raise DeviceError(f"{KIND}: cannot enable force output: {problem}")
+
+    def serve_ticks(self, step, rate_hz: float) -> None:
+        """Run ``step(now_s)`` from the servo thread once per tick until it returns False."""
+        lib, d = self._lib, self._d
+        done = threading.Event()
+        handle = ctypes.c_uint(self.handle)
+        perf = time.perf_counter
+        callback_type = ctypes.CFUNCTYPE(d.HDCallbackCode, ctypes.c_void_p)
+
+        def servo(_data):
+            if done.is_set():
+                return d.HD_CALLBACK_DONE
+            lib.hdBeginFrame(handle)
+            try:
+                more = step(perf())
+            except BaseException as exc:  # never let an exception die inside ctypes
+                self._failure = self._failure or f"{type(exc).__name__}: {exc}"
+                more = False
+            lib.hdEndFrame(handle)
+            if not more:
+                done.set()
+                return d.HD_CALLBACK_DONE
+            return d.HD_CALLBACK_CONTINUE
+
+        self._servo = callback_type(servo)
+        lib.hdScheduleAsynchronous(self._servo, None, d.HD_MAX_SCHEDULER_PRIORITY)
+        while not done.wait(0.05):
+            pass
+        if self._failure:
+            raise DeviceError(f"{KIND}: {self._failure}")
+
+    def read(self, t_s: float) -> HandState:
+        """The handle (HDAPI mm, mm/s) in metres, mapped onto the task's x and y."""
+        hd, d = self._hd, self._d
+        p = hd._get_doublev(d.HD_CURRENT_POSITION, hd.hduVector3Dd)
+        v = hd._get_doublev(d.HD_CURRENT_VELOCITY, hd.hduVector3Dd)
+        problem = self._drain_errors()
+        if problem:
+            raise DeviceError(f"{KIND}: reading the handle failed: {problem}")
+        return HandState(
+            *self.mapping.hand((p[0] * MM, p[1] * MM, p[2] * MM), (v[0] * MM, v[1] * MM, v[2] * MM))
+        )
+
+    def write(self, force_x_n: float, force_y_n: float = 0.0) -> None:
+        """Set the force for this frame (N, the device's axes)."""
+        self._hd.set_force(self.mapping.force(force_x_n, force_y_n))
+
+    def end_trial(self) -> None:
+        """Zero the force and disable force output."""
+        if self._closed:
+            return
+        lib = self._lib
+        lib.hdBeginFrame(ctypes.c_uint(self.handle))
+        self._hd.set_force([0.0, 0.0, 0.0])
+        lib.hdEndFrame(ctypes.c_uint(self.handle))
+        lib.hdDisable(self._d.HD_FORCE_OUTPUT)
+        self._drain_errors()
+
+    def close(self) -> None:
+        """Stop the scheduler and release the device (safe to call twice)."""
+        if self._closed:
+            return
+        self.end_trial()
+        self._lib.hdStopScheduler()
+        self._lib.hdDisableDevice(ctypes.c_uint(self.handle))
+        self._closed = True
+        self._servo = None
+
+    @property
+    def stats(self) -> dict:
+        return {"scheduler_rate_hz": self.rate_hz}
+
+
+def parse_name(spec: str) -> str | None:
+    """``openhaptics`` -> None (the default device); ``openhaptics:NAME`` -> NAME."""
+    _, _, rest = spec.partition(":")
+    return rest or None
