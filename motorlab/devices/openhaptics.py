@@ -31,6 +31,8 @@ CAPABILITIES = Capabilities(realtime=True, has_motors=True, pacing=PACING_CALLBA
 #: HDAPI's HD_INVALID_HANDLE (hdDefines.h of OpenHaptics 3.30): a failed hdInitDevice.
 HD_INVALID_HANDLE = 0xFFFFFFFF
 MM = 1e-3
+#: A servo scheduler that makes no call for this long has stopped: the trial ends with an error.
+SERVO_SILENCE_S = 1.0
 
 
 def binding_status() -> tuple[bool, str]:
@@ -177,9 +179,12 @@ class OpenHapticsDevice:
         perf = time.perf_counter
         callback_type = ctypes.CFUNCTYPE(d.HDCallbackCode, ctypes.c_void_p)
 
+        last_tick = [time.monotonic()]
+
         def servo(_data):
             if done.is_set():
                 return d.HD_CALLBACK_DONE
+            last_tick[0] = time.monotonic()
             lib.hdBeginFrame(handle)
             try:
                 more = step(perf())
@@ -193,9 +198,15 @@ class OpenHapticsDevice:
             return d.HD_CALLBACK_CONTINUE
 
         self._servo = callback_type(servo)
-        lib.hdScheduleAsynchronous(self._servo, None, d.HD_MAX_SCHEDULER_PRIORITY)
+        scheduled = lib.hdScheduleAsynchronous(self._servo, None, d.HD_MAX_SCHEDULER_PRIORITY)
         while not done.wait(0.05):
-            pass
+            if time.monotonic() - last_tick[0] > SERVO_SILENCE_S:
+                # The servo thread stopped calling: never wait for it without end.
+                done.set()
+                lib.hdUnschedule(ctypes.c_ulong(scheduled))
+                self._failure = self._failure or (
+                    f"the servo scheduler made no call for {SERVO_SILENCE_S:g} s"
+                )
         if self._failure:
             raise DeviceError(f"{KIND}: {self._failure}")
 

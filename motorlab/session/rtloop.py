@@ -29,10 +29,26 @@ The loop never spins a whole period.  Under SCHED_FIFO the kernel's real-time th
 (``sched_rt_runtime_us``, 950 ms of every 1 s by default) suspends a task that never sleeps for
 the rest of each second: a loop spinning 1 ms at 1 kHz stalled ~50 ms once a second.  Sleeping
 to within 0.1 ms of each deadline keeps the loop's CPU share near its real work.
+
+Nothing else in the loop process may busy-wait either.  A multi-threaded BLAS does: the
+discretisation of each trial's systems (``scipy.linalg.expm``) hands work to OpenBLAS worker
+threads and spins until they finish.  Under SCHED_FIFO that spinning thread keeps its CPU, and
+on a two-CPU machine with a second such loop (two sessions at once, or two test workers) the
+workers get no CPU but the 5 % that real-time throttling leaves: both loop processes sat at 95 %
+CPU for minutes, starving everything else.  The loop process therefore runs every BLAS and
+OpenMP pool single-threaded (the variables are set for the child when it starts, and
+threadpoolctl limits whatever was loaded before).
+
+The loop process ends when the session process does: between trials its pipe reports the end,
+and on Linux the kernel sends it SIGUSR1 when its parent dies (``PR_SET_PDEATHSIG``): during
+a trial that stops the trial through the guard's ramp (as :data:`STOP_ABORT` would), anywhere
+else it ends the process at once (its ``finally`` zeroes and closes the device).  Elsewhere the
+loop polls ``os.getppid()`` every :data:`PARENT_CHECK_TICKS` ticks.
 """
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import math
 import multiprocessing as mp
@@ -101,6 +117,65 @@ RT_PRIORITY = 10
 #: Check every this many ticks that the main process is still alive (a killed session must
 #: not leave the device commanding force).
 PARENT_CHECK_TICKS = 16
+
+#: Environment of the loop process: one thread for every BLAS / OpenMP pool (see the module
+#: docstring: a pool's spinning wait must never run under SCHED_FIFO).
+SINGLE_THREADED_ENV = {
+    "OPENBLAS_NUM_THREADS": "1",
+    "OMP_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "BLIS_NUM_THREADS": "1",
+}
+_PR_SET_PDEATHSIG = 1
+#: Set by the SIGUSR1 handler of the loop process when its parent has died.
+_parent_gone = [False]
+#: True while the loop process ticks a trial or closes its device: the handler then only
+#: sets the flag (the trial stops through the ramp; the close finishes).
+_defer_exit = [False]
+
+
+class ParentGone(BaseException):
+    """The session process died (raised by the loop process's SIGUSR1 handler outside ticking).
+
+    A BaseException, so that no ``except Exception`` on the way out holds it up.
+    """
+
+
+def _on_parent_death(signum, frame) -> None:
+    _parent_gone[0] = True
+    if not _defer_exit[0]:
+        raise ParentGone
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    # Linux: SIGUSR1 when the parent dies (however it dies), then a check for the race where
+    # it died before the request.  Elsewhere the getppid polls remain.
+    signal.signal(signal.SIGUSR1, _on_parent_death)
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGUSR1), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent_pid:
+        raise ParentGone
+
+
+@contextlib.contextmanager
+def _single_threaded_children():
+    """Start children in this block with :data:`SINGLE_THREADED_ENV` in their environment."""
+    saved = {key: os.environ.get(key) for key in SINGLE_THREADED_ENV}
+    os.environ.update(SINGLE_THREADED_ENV)
+    try:
+        yield
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
 
 
 @dataclass
@@ -212,6 +287,7 @@ def run_paced_trial(
     run = spec.run
     has_link = hasattr(device, "link_lost")
     getppid = os.getppid
+    gone = _parent_gone
     callback = (
         paced
         and getattr(device, "capabilities", None) is not None
@@ -238,7 +314,9 @@ def run_paced_trial(
             if code:
                 stop, why = STOP_REASONS.get(code, STOP_REASONS[STOP_ABORT])
                 guard.abort(why, t_s=t)
-            elif parent_pid is not None and i % PARENT_CHECK_TICKS == 0 and getppid() != parent_pid:
+            elif parent_pid is not None and (
+                gone[0] or (i % PARENT_CHECK_TICKS == 0 and getppid() != parent_pid)
+            ):
                 stop = "parent_gone"
                 guard.abort("session process gone", t_s=t)
             elif paced and i and guard.watchdog(actual, t):
@@ -284,6 +362,7 @@ def run_paced_trial(
     gc_was_enabled = gc.isenabled()
     gc.collect()
     gc.disable()
+    _defer_exit[0] = True
     try:
         if callback:
             # The device's servo thread paces: it calls one tick per servo period.
@@ -300,6 +379,7 @@ def run_paced_trial(
                 if not step(perf()):
                     break
     finally:
+        _defer_exit[0] = False
         if gc_was_enabled:
             gc.enable()
         try:
@@ -449,6 +529,10 @@ def _loop_main(conn, config: LoopConfig, ring_name: str, stop_flag, parent_pid: 
     ring = None
     device = None
     try:
+        _exit_with_parent(parent_pid)
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(limits=1)  # pools loaded before the environment could say so
         ring = SharedRing.attach(ring_name)
         scheduling = raise_priority() if config.realtime_priority else "normal"
         device = open_loop_device(config)
@@ -478,7 +562,7 @@ def _loop_main(conn, config: LoopConfig, ring_name: str, stop_flag, parent_pid: 
                     paced=paced, ring=ring, stop_flag=stop_flag, parent_pid=parent_pid,
                 )  # fmt: skip
                 conn.send(("done", result))
-    except (EOFError, BrokenPipeError):
+    except (EOFError, BrokenPipeError, ParentGone):
         return
     except Exception as exc:  # report anything to the session process, which decides
         try:
@@ -486,6 +570,7 @@ def _loop_main(conn, config: LoopConfig, ring_name: str, stop_flag, parent_pid: 
         except OSError:
             pass
     finally:
+        _defer_exit[0] = True
         if device is not None:
             device.close()
         if ring is not None:
@@ -525,7 +610,7 @@ class LoopProcess:
             name="motorlab-loop",
             daemon=True,
         )
-        with ignoring_signals():
+        with ignoring_signals(), _single_threaded_children():
             self.process.start()
         child.close()
         self.busy = False
