@@ -10,6 +10,7 @@ from motorlab.cli import (
     analyze,
     demo,
     design,
+    device,
     devices,
     export,
     inspect,
@@ -27,6 +28,7 @@ app = typer.Typer(
 )
 app.add_typer(protocol.app, name="protocol")
 app.add_typer(design.app, name="design")
+app.add_typer(device.app, name="device")
 app.command("simulate", cls=Command)(simulate.simulate)
 app.command("inspect", cls=Command)(inspect.inspect)
 app.command("run", cls=Command)(run.run)

@@ -1,0 +1,53 @@
+"""`motorlab device check`: the first-session hardware check with the operator."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import typer
+
+from motorlab.cli._common import TYPER_STYLE, Command
+
+app = typer.Typer(**TYPER_STYLE, help="Check a haptic device with the operator.")
+
+
+@app.command(cls=Command)
+def check(
+    device: str = typer.Option(
+        ..., "--device", metavar="DEVICE", help="forcedimension[:INDEX] or openhaptics[:NAME]."
+    ),
+    config: Path = typer.Option(
+        ..., "--config", metavar="FILE", help="The device configuration file (YAML)."
+    ),
+    report: Path | None = typer.Option(
+        None,
+        "--report",
+        metavar="FILE",
+        help="Where to write the report (JSON); default device-check-KIND.json here.",
+    ),
+    rate: float = typer.Option(1000.0, "--rate", metavar="HZ", help="Loop rate of the check."),
+    force: float = typer.Option(
+        0.3,
+        "--force",
+        metavar="N",
+        help="Peak force of the pulses, N (at most a quarter of the device's limit).",
+    ),
+) -> None:
+    """Force pulses along +x and +y, the workspace traced by hand, the abort key: pass/fail each."""
+    from motorlab.devices.registry import kind_of
+    from motorlab.errors import UsageError
+    from motorlab.session.devicecheck import CheckSettings, TerminalOperator, device_check
+
+    if not (rate > 0 and force > 0):
+        raise UsageError("--rate and --force: expected positive numbers")
+    path = report or Path(f"device-check-{kind_of(device)}.json")
+    operator = TerminalOperator(sys.stdin.fileno(), typer.echo)
+    try:
+        result = device_check(device, config, operator=operator, report_path=path,
+                              settings=CheckSettings(rate_hz=rate, pulse_force_n=force))  # fmt: skip
+    finally:
+        operator.close()
+    typer.echo(f"device check {'passed' if result.passed else 'FAILED'}; report: {path}")
+    if not result.passed:
+        raise typer.Exit(1)

@@ -1,0 +1,150 @@
+"""``motorlab device check`` against the simulated vendor libraries, with scripted operator answers.
+
+The check runs in a child process whose environment finds the simulated ``libdrd`` / ``libHD.so``
+(tests/devices/vendor) behind the real bindings.  ``MLSIM_HAND_WHEN_DISABLED=1`` makes the
+simulated hand hold still while force output is on (the pulses) and trace its 0.5 Hz target while
+it is off (the workspace step), so the outcome does not depend on this machine's timing.  The
+library's force log is the evidence of what reached the handle.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+CASES = {
+    # kind, shipped config, the simulated hand's target amplitude per device axis (task x, y
+    # through the configuration), the pulse force the check uses (a quarter of 0.88 N on a Touch)
+    "forcedimension": ("devices/omega3.yaml", "0.0,0.03,0.02", 0.3),
+    "openhaptics": ("devices/touch.yaml", "0.03,0.0,0.02", 0.22),
+}
+STEP_NAMES = ["pulse +x", "pulse +y", "workspace", "abort"]
+
+
+def run_check(lib, kind, tmp_path, answers: str, *, config=None, **extra_env):
+    shipped, amplitude, _ = CASES[kind]
+    log = tmp_path / "force.csv"
+    report = tmp_path / "check.json"
+    env = lib.child_env(HOME=str(tmp_path), MLSIM_HAND_WHEN_DISABLED="1",
+                        MLSIM_HAND_AMPLITUDE_M=amplitude, MLSIM_FORCE_LOG=str(log), **extra_env)  # fmt: skip
+    done = subprocess.run(
+        [sys.executable, "-m", "motorlab.cli.main", "device", "check", "--device", kind,
+         "--config", str(config or ROOT / shipped), "--report", str(report)],
+        input=answers, capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120,
+    )  # fmt: skip
+    return done, report, log
+
+
+def verdicts(stdout: str) -> dict[str, str]:
+    """{step: PASS / FAIL / SKIP} from the check's pass/fail lines."""
+    out = {}
+    for line in stdout.splitlines():
+        parts = line.split(None, 1)
+        if parts and parts[0] in ("PASS", "FAIL", "SKIP"):
+            name = next(n for n in STEP_NAMES if parts[1].startswith(n))
+            out[name] = parts[0]
+    return out
+
+
+def library(kind, fd_sdk, openhaptics_lib):
+    return fd_sdk if kind == "forcedimension" else openhaptics_lib
+
+
+def flipped(tmp_path: Path, kind: str) -> Path:
+    text = (ROOT / CASES[kind][0]).read_text()
+    assert "force_sign: 1\n" in text
+    path = tmp_path / "flipped.yaml"
+    path.write_text(text.replace("force_sign: 1\n", "force_sign: -1\n"))
+    return path
+
+
+@pytest.mark.parametrize("kind", sorted(CASES))
+def test_a_correct_configuration_passes_every_step(kind, fd_sdk, openhaptics_lib, tmp_path):
+    lib = library(kind, fd_sdk, openhaptics_lib)
+    done, report_path, log_path = run_check(lib, kind, tmp_path, "y\ny\nq\n")
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert verdicts(done.stdout) == dict.fromkeys(STEP_NAMES, "PASS")
+    report = json.loads(report_path.read_text())
+    assert report["format"] == "motorlab-device-check/1" and report["passed"] is True
+    assert [s["name"] for s in report["steps"]] == STEP_NAMES
+    assert report["config"]["kind"] == kind and len(report["config"]["sha256"]) == 64
+    pulse_n = CASES[kind][2]
+    assert report["pulse_force_n"] == pytest.approx(pulse_n)
+    x, y = report["steps"][0]["figures"], report["steps"][1]["figures"]
+    # the simulated hand's 50 N/m spring: F / k along the pulse's axis, little across it
+    assert x["displacement_m"] == pytest.approx(pulse_n / 50.0, rel=0.3)
+    assert abs(x["displacement_y_m"]) < 0.2 * x["displacement_m"]
+    assert y["displacement_m"] == pytest.approx(pulse_n / 50.0, rel=0.3)
+    rows = np.loadtxt(log_path, delimiter=",", skiprows=1, ndmin=2)  # t, fx, fy, fz, enabled
+    norm = np.linalg.norm(rows[:, 1:4], axis=1)
+    assert norm.max() <= pulse_n + 1e-12  # gentle: never above the pulse force
+    assert norm[rows[:, 4] == 1][-1] == 0.0  # the last force with output on is exactly zero
+    k = int(np.flatnonzero(norm > 0)[-1])  # the abort step's ramp: falling to zero
+    assert np.all(np.diff(norm[k - 10 : k + 2]) <= 1e-12)
+
+
+@pytest.mark.parametrize("kind", sorted(CASES))
+def test_a_flipped_force_sign_fails_the_check(kind, fd_sdk, openhaptics_lib, tmp_path):
+    lib = library(kind, fd_sdk, openhaptics_lib)
+    # a careless operator says yes: the device's own report of the motion still fails it
+    done, report_path, _ = run_check(
+        lib, kind, tmp_path, "y\ny\nq\n", config=flipped(tmp_path, kind)
+    )
+    assert done.returncode == 1, done.stdout + done.stderr
+    assert verdicts(done.stdout) == {"pulse +x": "FAIL", "pulse +y": "SKIP", "workspace": "SKIP",
+                                     "abort": "SKIP"}  # fmt: skip
+    assert "force_sign" in done.stdout and "FAILED" in done.stdout
+    report = json.loads(report_path.read_text())
+    assert report["passed"] is False and report["steps"][0]["figures"]["displacement_m"] < 0
+
+
+def test_the_operators_no_fails_a_pulse_the_device_reports_as_right(openhaptics_lib, tmp_path):
+    done, _, _ = run_check(openhaptics_lib, "openhaptics", tmp_path, "n\n")
+    assert done.returncode == 1
+    assert verdicts(done.stdout)["pulse +x"] == "FAIL" and "axes.x" in done.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--device", "sim:adaptive", "--config", "devices/touch.yaml"], "configuration file"),
+        (
+            ["--device", "openhaptics", "--config", "devices/omega3.yaml"],
+            "kind: expected 'openhaptics'",
+        ),
+        (["--device", "openhaptics", "--config", "nowhere.yaml"], "nowhere.yaml"),
+        (
+            ["--device", "openhapics", "--config", "devices/touch.yaml"],
+            "did you mean 'openhaptics'",
+        ),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(args, message):
+    done = subprocess.run(
+        [sys.executable, "-m", "motorlab.cli.main", "device", "check", *args],
+        capture_output=True, text=True, cwd=ROOT, timeout=60, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], done.stderr
+
+
+def test_without_the_library_the_check_exits_2_naming_the_variable(tmp_path):
+    env = {**os.environ, "HOME": str(tmp_path)}
+    env.pop("FDSDK", None)
+    done = subprocess.run(
+        [sys.executable, "-m", "motorlab.cli.main", "device", "check", "--device",
+         "forcedimension", "--config", "devices/omega3.yaml", "--report", str(tmp_path / "r.json")],
+        capture_output=True, text=True, cwd=ROOT, env=env, timeout=60, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "FDSDK" in lines[0], done.stderr
+    assert not (tmp_path / "r.json").exists()
