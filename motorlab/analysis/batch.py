@@ -229,7 +229,8 @@ def _analyze_trial(job: TrialJob) -> TrialOutcome:
         return out
     out.meta = meta
     out.aborted = any(e.get("type") == "abort" for e in record.events)
-    out.quality = loop_quality(record.timing, record.events)
+    saturated = meta.extra.get("force_saturated_ticks", 0)
+    out.quality = loop_quality(record.timing, record.events, saturated_ticks=int(saturated or 0))
     if job.protocol_sha256 and meta.protocol_sha256 != job.protocol_sha256:
         out.problem = (
             f"recorded under another protocol version (SHA-256 {meta.protocol_sha256[:12]}, "

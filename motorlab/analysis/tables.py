@@ -57,7 +57,8 @@ REQUIRED_COLUMNS: dict[str, tuple[str, ...]] = {
                  "target_hz", "rel_error", "verdict", "within"),
     "problems": ("file", "problem"),
 }  # fmt: skip
-TRIALS_COLUMNS = (*REQUIRED_COLUMNS["trials"], "block", "position", "converged", "rmse_hz", "file")
+TRIALS_COLUMNS = (*REQUIRED_COLUMNS["trials"], "block", "position", "converged", "rmse_hz",
+                  "force_saturated_ticks", "file")  # fmt: skip
 FITS_COLUMNS = (
     *REQUIRED_COLUMNS["fits"],
     "reference",
@@ -108,6 +109,7 @@ SESSIONS_COLUMNS = (
     "overruns",
     "safety_events",
     "aborts",
+    "saturated_trials",
 )
 PROBLEMS_COLUMNS = (
     *REQUIRED_COLUMNS["problems"],
@@ -122,15 +124,19 @@ PROBLEMS_COLUMNS = (
 )
 
 
-def loop_quality(timing: np.ndarray, events: list) -> dict:
+def loop_quality(timing: np.ndarray, events: list, *, saturated_ticks: int = 0) -> dict:
     """Loop timing and safety figures of one trial (what a session's data quality is made of).
+
+    ``saturated_ticks`` is the trial's recorded ``force_saturated_ticks``: ticks where the force
+    limit (the lower of the protocol's and the device's) cut the task's force.
 
     Returns
     -------
     dict
         ``timed_ticks`` (ticks with a measured period; 0 for unpaced, simulated runs),
         ``period_median_s``, ``period_p99_s``, ``period_max_s`` (NaN without timing),
-        ``overruns``, ``safety_events`` (safety, watchdog and link-loss events), ``aborts``.
+        ``overruns``, ``safety_events`` (safety, watchdog and link-loss events), ``aborts``,
+        ``force_saturated_ticks``.
     """
     kinds = [e.get("type") for e in events]
     period = np.asarray(timing["period_s"][1:], dtype=float) if len(timing) > 1 else np.empty(0)
@@ -148,6 +154,7 @@ def loop_quality(timing: np.ndarray, events: list) -> dict:
         "overruns": int(np.count_nonzero(timing["overrun"])) if len(timing) else 0,
         "safety_events": sum(k in ("safety", "watchdog", "link_lost") for k in kinds),
         "aborts": kinds.count("abort"),
+        "force_saturated_ticks": int(saturated_ticks),
     }
 
 
@@ -169,6 +176,7 @@ def _session_quality(outcomes: list[Any]) -> dict:
         "overruns": sum(x["overruns"] for x in q),
         "safety_events": sum(x["safety_events"] for x in q),
         "aborts": sum(x["aborts"] for x in q),
+        "saturated_trials": sum(x.get("force_saturated_ticks", 0) > 0 for x in q),
     }
 
 
@@ -228,6 +236,7 @@ def trial_table(scan: StudyScan, outcomes: list[Any], estimators: tuple[str, ...
                     "position": position,
                     "converged": bool(fit.get("converged", False)),
                     "rmse_hz": fit.get("rmse_hz", math.nan),
+                    "force_saturated_ticks": o.quality.get("force_saturated_ticks", 0),
                     "file": task.file,
                 }
             )

@@ -192,6 +192,15 @@ def test_the_devices_own_limit_caps_the_force_when_the_protocol_allows_more(
     saturated = [r.metadata.get("force_saturated_ticks", 0) for r in records]
     assert all(n > 0 for n in saturated)  # every trial flagged
     assert all(any(e["type"] == "saturation" for e in r.events) for r in records)
+    # ... and so does the analysis: its trial table and the session's count
+    import pandas as pd
+
+    results = tmp_path / "results"
+    analysed = motorlab("analyze", study, "-o", results, "-j", "1", "--bootstrap", "20")
+    assert analysed.returncode == 0, analysed.stderr
+    table = pd.read_csv(results / "trials.csv")
+    assert len(table) and (table["force_saturated_ticks"] > 0).all()
+    assert pd.read_csv(results / "sessions.csv")["saturated_trials"].tolist() == [len(records)]
 
 
 @pytest.mark.slow
