@@ -109,8 +109,12 @@ def _detector_main(stop, conn, above: int = 1) -> None:
 
     ``above``: real-time priority relative to the loop's.
     """
-    from motorlab.session.rtloop import RT_PRIORITY, raise_priority
+    from motorlab.session.rtloop import RT_PRIORITY, ParentGone, exit_with_parent, raise_priority
 
+    try:
+        exit_with_parent(os.getppid())  # a killed benchmark must not leave it sleeping at RT
+    except ParentGone:
+        return
     scheduling = raise_priority(RT_PRIORITY + above)
     perf = time.perf_counter
     sleep = time.sleep
@@ -134,8 +138,12 @@ def _cpu_steal() -> list[int]:
 
 def _steal_main(stop, conn) -> None:
     """Every STEAL_SAMPLE_S until ``stop``: note each CPU whose steal time grew, and when."""
-    from motorlab.session.rtloop import RT_PRIORITY, raise_priority
+    from motorlab.session.rtloop import RT_PRIORITY, ParentGone, exit_with_parent, raise_priority
 
+    try:
+        exit_with_parent(os.getppid())
+    except ParentGone:
+        return
     raise_priority(RT_PRIORITY + 1)
     perf = time.perf_counter
     events = []

@@ -147,9 +147,13 @@ def _on_parent_death(signum, frame) -> None:
         raise ParentGone
 
 
-def _exit_with_parent(parent_pid: int) -> None:
-    # Linux: SIGUSR1 when the parent dies (however it dies), then a check for the race where
-    # it died before the request.  Elsewhere the getppid polls remain.
+def exit_with_parent(parent_pid: int) -> None:
+    """End this process (:class:`ParentGone`) when ``parent_pid``, its parent, dies.
+
+    Linux: SIGUSR1 when the parent dies (however it dies), then a check for the race where it
+    died before the request; while :data:`_defer_exit` is set the handler only sets
+    :data:`_parent_gone`.  Elsewhere the callers' getppid polls remain.
+    """
     signal.signal(signal.SIGUSR1, _on_parent_death)
     if sys.platform.startswith("linux"):
         try:
@@ -529,7 +533,7 @@ def _loop_main(conn, config: LoopConfig, ring_name: str, stop_flag, parent_pid: 
     ring = None
     device = None
     try:
-        _exit_with_parent(parent_pid)
+        exit_with_parent(parent_pid)
         from threadpoolctl import threadpool_limits
 
         threadpool_limits(limits=1)  # pools loaded before the environment could say so
