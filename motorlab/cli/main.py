@@ -10,6 +10,8 @@ from motorlab.cli import (
     analyze,
     demo,
     design,
+    device,
+    devices,
     export,
     inspect,
     power,
@@ -26,9 +28,11 @@ app = typer.Typer(
 )
 app.add_typer(protocol.app, name="protocol")
 app.add_typer(design.app, name="design")
+app.add_typer(device.app, name="device")
 app.command("simulate", cls=Command)(simulate.simulate)
 app.command("inspect", cls=Command)(inspect.inspect)
 app.command("run", cls=Command)(run.run)
+app.command("devices", cls=Command)(devices.devices)
 app.command("analyze", cls=Command)(analyze.analyze)
 app.command("report", cls=Command)(report.report)
 app.command("demo", cls=Command)(demo.demo)
