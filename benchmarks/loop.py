@@ -22,7 +22,9 @@ periods can, so for such a loop ``competing_rt`` would hide its own stalls: comp
 
 With ``--lsl`` it also runs the same session with ``--lsl`` (both outlets, a pylsl inlet
 pulling them in another process) and reports both, alternating ``--repeats`` times, with the
-medians and the difference of the p99 period error.
+medians and the difference of the p99 period error: over whole runs, and over the trials the
+host never stalled (no host-attributed stall over 1 ms), the figure that isolates what
+``--lsl`` costs on a virtual machine whose hypervisor takes its CPUs away at times.
 
     python benchmarks/loop.py [--seconds 60] [--rates 500 1000] [--baseline-seconds S]
     python benchmarks/loop.py --lsl --seconds 20 --rates 500 --repeats 3
@@ -392,6 +394,23 @@ def lsl_comparison(rate_hz: float, seconds: float, repeats: int) -> dict:
         )
     out["p99_error_rise_us"] = (
         out["with_lsl_p99_error_us_median"] - out["without_lsl_p99_error_us_median"]
+    )
+    # A virtual machine's host takes its CPUs away now and then (the detector's "host" stalls,
+    # hundreds in a bad 10 s), which swamps a run's p99 whether or not --lsl is on.  So the
+    # comparison also takes every trial on its own and sets aside the trials the host held back
+    # (any host-attributed stall over 1 ms): what remains is what --lsl itself costs the loop.
+    for key, stats in runs.items():
+        trials = [t for s in stats for t in s["per_trial"]]
+        clean = [t["error_p99_us"] for t in trials if t["host_stalls_over_1ms"] == 0]
+        out[f"{key}_trials"] = len(trials)
+        out[f"{key}_trials_without_host_stalls"] = len(clean)
+        out[f"{key}_p99_error_us_median_of_trials_without_host_stalls"] = (
+            float(np.median(clean)) if clean else None
+        )
+    a = out["with_lsl_p99_error_us_median_of_trials_without_host_stalls"]
+    b = out["without_lsl_p99_error_us_median_of_trials_without_host_stalls"]
+    out["p99_error_rise_us_trials_without_host_stalls"] = (
+        None if a is None or b is None else a - b
     )
     return out
 
