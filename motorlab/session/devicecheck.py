@@ -35,6 +35,7 @@ from motorlab.devices.base import PACING_CALLBACK, TrialInfo
 from motorlab.errors import DeviceError
 from motorlab.session.rtloop import wait_until
 from motorlab.session.safety import SafetyGuard, SafetySettings
+from motorlab.session.signals import StopSignals
 
 #: Report format stamped in every report file.
 REPORT_FORMAT = "motorlab-device-check/1"
@@ -157,7 +158,8 @@ def run_device_check(
     """
     caps = device.capabilities
     force_n = pulse_force_n(settings, caps.max_continuous_force_n)
-    driver = _Driver(device, settings.rate_hz, callback=caps.pacing == PACING_CALLBACK)
+    driver = _Driver(device, settings.rate_hz, callback=caps.pacing == PACING_CALLBACK,
+                     ramp_down_s=settings.ramp_down_s)  # fmt: skip
     steps: list[StepResult] = []
     for axis in ("x", "y"):
         step = _pulse_step(driver, operator, settings, axis, force_n)
@@ -341,13 +343,17 @@ class _Driver:
     """Runs ``tick(i, t_s, hand) -> (fx, fy) or None`` at ``rate_hz`` until it returns None.
 
     Loop-paced devices are paced here; callback-paced ones call it from their servo thread.
-    The tick's force goes to the device as returned (the caller applies the guard).
+    The tick's force goes to the device as returned (the caller applies the guard).  Ctrl-C or
+    SIGTERM during a step ramps the last force linearly to zero over ``ramp_down_s`` (as every
+    end of a session's trial does), then raises
+    :class:`~motorlab.session.signals.Interrupted`.
     """
 
-    def __init__(self, device, rate_hz: float, *, callback: bool) -> None:
+    def __init__(self, device, rate_hz: float, *, callback: bool, ramp_down_s: float) -> None:
         self.device = device
         self.rate_hz = float(rate_hz)
         self.callback = callback
+        self.ramp_ticks = max(1, math.ceil(round(ramp_down_s * self.rate_hz, 9)))
 
     def run(self, tick: Callable, *, force: bool) -> None:
         device = self.device
@@ -356,30 +362,40 @@ class _Driver:
             info = TrialInfo(participant="device-check", seating="", run=0, kind="check",
                              duration_s=0.0, rate_hz=self.rate_hz)  # fmt: skip
             device.start_trial(info)
-        state = {"i": 0}
+        state = {"i": 0, "last": (0.0, 0.0), "ramp": None}
 
         def step(_now: float) -> bool:
             i = state["i"]
             t = i * period
             hand = device.read(t)
+            if signals.received is not None:  # ramp down from the last force, then stop
+                k = state["ramp"] = (state["ramp"] or 0) + 1
+                scale = max(0.0, 1.0 - k / self.ramp_ticks)
+                device.write(state["last"][0] * scale, state["last"][1] * scale)
+                state["i"] = i + 1
+                return scale > 0.0
             out = tick(i, t, hand)
             if out is None:
                 device.write(0.0, 0.0)
                 return False
-            device.write(*(out if force else (0.0, 0.0)))
+            out = out if force else (0.0, 0.0)
+            device.write(*out)
+            state["last"] = out
             state["i"] = i + 1
             return True
 
-        try:
-            if self.callback:
-                device.serve_ticks(step, self.rate_hz)
-            else:
-                deadline = time.perf_counter()
-                while step(deadline):
-                    deadline += period
-                    wait_until(deadline)
-        finally:
-            device.end_trial()
+        with StopSignals() as signals:
+            try:
+                if self.callback:
+                    device.serve_ticks(step, self.rate_hz)
+                else:
+                    deadline = time.perf_counter()
+                    while step(deadline):
+                        deadline += period
+                        wait_until(deadline)
+            finally:
+                device.end_trial()
+            signals.check()
 
 
 def _guard(settings: CheckSettings, force_n: float) -> SafetyGuard:

@@ -134,3 +134,30 @@ def test_the_pulse_is_a_quarter_of_a_weak_devices_limit_at_most(monkeypatch):
     result = run_device_check(device, operator=Script([True, True], abort_after=3), settings=FAST)
     assert result.pulse_force_n == pytest.approx(0.1)
     assert max(math.hypot(fx, fy) for fx, fy, _ in device.forces) <= 0.1 + 1e-12
+
+
+@pytest.mark.parametrize("callback", [False, True])
+def test_ctrl_c_mid_pulse_ramps_the_force_to_zero_then_stops(callback, monkeypatch):
+    import os
+    import signal
+
+    from motorlab.session.signals import Interrupted
+
+    monkeypatch.setattr("motorlab.session.devicecheck.wait_until", lambda deadline: None)
+
+    class Interruptible(StandIn):
+        def write(self, fx, fy=0.0):
+            super().write(fx, fy)
+            if len(self.forces) == 500:  # mid-pulse, at the hold (0.3 + 0.15 s of 1 kHz ticks)
+                os.kill(os.getpid(), signal.SIGINT)
+
+    device = Interruptible(callback=callback)
+    with pytest.raises(Interrupted):
+        run_device_check(device, operator=Script([True, True]), settings=FAST)
+    on = [abs(fx) for fx, _fy, enabled in device.forces if enabled]
+    f0 = on[499]
+    assert f0 > 0.1  # the signal came with force on
+    ramp = on[499:]
+    n = round(FAST.ramp_down_s * FAST.rate_hz)
+    assert len(ramp) == n + 1 and ramp[-1] == 0.0  # linear over ramp_down_s, then stopped
+    assert ramp == pytest.approx([f0 * (1 - k / n) for k in range(n + 1)], abs=1e-12)
