@@ -33,6 +33,7 @@ def check(
         metavar="N",
         help="Peak force of the pulses, N (at most a quarter of the device's limit).",
     ),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing report file."),
 ) -> None:
     """Force pulses along +x and +y, the workspace traced by hand, the abort key: pass/fail each."""
     from motorlab.devices.registry import kind_of
@@ -43,9 +44,14 @@ def check(
         raise UsageError("--rate and --force: expected positive numbers")
     path = report or Path(f"device-check-{kind_of(device)}.json")
     operator = TerminalOperator(sys.stdin.fileno(), typer.echo)
+    from motorlab.errors import DataExistsError
+
     try:
         result = device_check(device, config, operator=operator, report_path=path,
-                              settings=CheckSettings(rate_hz=rate, pulse_force_n=force))  # fmt: skip
+                              settings=CheckSettings(rate_hz=rate, pulse_force_n=force),
+                              overwrite=overwrite)  # fmt: skip
+    except DataExistsError as exc:
+        raise UsageError(str(exc).replace("overwrite=True", "--overwrite")) from None
     finally:
         operator.close()
     typer.echo(f"device check {'passed' if result.passed else 'FAILED'}; report: {path}")

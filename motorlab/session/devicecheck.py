@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Protocol
 
 from motorlab.devices.base import PACING_CALLBACK, TrialInfo
-from motorlab.errors import DeviceError
+from motorlab.errors import DataExistsError, DeviceError
 from motorlab.session.rtloop import wait_until
 from motorlab.session.safety import SafetyGuard, SafetySettings
 from motorlab.session.signals import StopSignals
@@ -189,6 +189,7 @@ def device_check(
     operator: Operator,
     report_path: Path,
     settings: CheckSettings = CheckSettings(),
+    overwrite: bool = False,
 ) -> CheckResult:
     """Open ``spec`` with the configuration at ``config_path``, run the check, write the report.
 
@@ -199,12 +200,18 @@ def device_check(
         (one line naming the extra or the variable), or the device failed.
     DeviceConfigError
         The configuration file is invalid (one line, ``FILE:LINE: field: ...``).
+    DataExistsError
+        ``report_path`` exists and ``overwrite`` is False (checked before anything moves).
     """
     import hashlib
 
     from motorlab.devices.config import load_device_config
     from motorlab.devices.registry import CONFIGURED, kind_of, open_device, require_binding
 
+    if Path(report_path).exists() and not overwrite:
+        raise DataExistsError(
+            f"{report_path}: a device check report is already there (overwrite=True replaces it)"
+        )
     kind = kind_of(spec)
     if kind not in CONFIGURED:
         raise DeviceError(

@@ -111,6 +111,17 @@ def test_the_operators_no_fails_a_pulse_the_device_reports_as_right(openhaptics_
     assert verdicts(done.stdout)["pulse +x"] == "FAIL" and "axes.x" in done.stdout
 
 
+def test_an_existing_report_is_never_overwritten_unless_asked(openhaptics_lib, tmp_path):
+    (tmp_path / "check.json").write_text("an earlier check\n")
+    done, report, log = run_check(openhaptics_lib, "openhaptics", tmp_path, "y\ny\nq\n")
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert done.stderr.strip().splitlines() == [
+        f"error: {report}: a device check report is already there (--overwrite replaces it)"
+    ]
+    assert report.read_text() == "an earlier check\n"
+    assert not log.exists() or not log.read_text().strip()  # refused before the device opened
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
