@@ -258,3 +258,20 @@ def test_a_command_timeout_ramps_the_rendered_force_to_zero_linearly():
     # commands resuming end the ramp (the host reconnected and commands again)
     assert link.command(host, 3, 0.5, 0.0, 0, now=0.2)
     assert link.render(0.2) == (0.5, 0.0)
+
+
+@pytest.mark.parametrize("ramp", ["0", "-0.05", "0.5", "nan", "inf"])
+def test_a_ramp_outside_zero_to_100_ms_is_refused(ramp):
+    out = subprocess.run(
+        [sys.executable, "-m", "motorlab.devices.udp_peer", "--port", str(_free_port()),
+         "--ramp", ramp],
+        env={**os.environ, "MOTORLAB_UDP_TOKEN": "0x1234"}, capture_output=True, text=True,
+        timeout=60,
+    )  # fmt: skip
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert "--ramp: expected a duration in (0, 0.1] s" in out.stderr
+    from motorlab.devices.udp_peer import HostLink
+    from motorlab.errors import DeviceError
+
+    with pytest.raises(DeviceError, match="ramp_s"):
+        HostLink(ramp_s=float(ramp))
