@@ -74,17 +74,14 @@ def run(
     ),
 ) -> None:
     """Run one seating live: instructions, learning with feedback, catch blocks, closing screen."""
-    from motorlab.devices.config import load_device_config
-    from motorlab.devices.registry import CONFIGURED, is_udp, kind_of, parse_udp, require_binding
+    from motorlab.cli._common import flag_names
+    from motorlab.devices.registry import is_udp, parse_udp
     from motorlab.devices.udp import TOKEN_ENV, resolve_token
     from motorlab.errors import UsageError
     from motorlab.protocol import compile_schedule, load_protocol
     from motorlab.session.live import LiveOptions, check_options, run_live_session
     from motorlab.session.recorder import SessionRecorder
     from motorlab.session.signals import Interrupted
-
-    def is_configured(spec: str) -> bool:
-        return kind_of(spec) in CONFIGURED
 
     if resume and force:
         raise UsageError("--resume and --force exclude each other; choose one")
@@ -107,15 +104,8 @@ def run(
         lsl_wait_s=lsl_wait,
         device_config=device_config,
     )
-    check_options(options)
-    if is_configured(device):
-        if device_config is None:
-            raise UsageError(
-                f"--device {device}: needs --device-config FILE (a shipped example: "
-                f"devices/{'omega3' if device.startswith('forcedimension') else 'touch'}.yaml)"
-            )
-        load_device_config(device_config, kind=kind_of(device))  # before any file is touched
-        require_binding(kind_of(device))
+    with flag_names({"device_config": "--device-config"}):
+        check_options(options)  # the device configuration and binding too, before any file
     token_source = None
     if udp:
         if token_file is None and TOKEN_ENV not in os.environ:

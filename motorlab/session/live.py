@@ -149,6 +149,24 @@ def check_device_name(name: str) -> None:
         parse_index(name)
 
 
+def _check_device_config(device: str, device_config) -> None:
+    """A device driven through a configuration file has one that is valid, and its binding."""
+    from motorlab.devices.config import load_device_config
+    from motorlab.devices.registry import CONFIGURED, kind_of, require_binding
+
+    kind = kind_of(device)
+    if kind not in CONFIGURED:
+        return
+    if device_config is None:
+        example = "omega3" if kind == "forcedimension" else "touch"
+        raise SessionError(
+            f"device_config: --device {device} needs a device configuration FILE (a shipped "
+            f"example: devices/{example}.yaml)"
+        )
+    load_device_config(device_config, kind=kind)
+    require_binding(kind)
+
+
 def display_available(environ=os.environ, platform: str = sys.platform) -> bool:
     """Whether a window can be shown: an X11 or Wayland display, or an SDL driver chosen.
 
@@ -174,6 +192,7 @@ def check_options(options: LiveOptions) -> None:
 
     check_device_name(options.device)
     caps = capabilities_of(options.device)
+    _check_device_config(options.device, options.device_config)
     if not (options.fast or options.headless) and not display_available():
         raise SessionError(
             f"device {options.device!r}: the participant's window needs a display, found none "
