@@ -11,3 +11,6 @@ force_sign: 1
 max_continuous_force_n: 0.88
 gravity_compensation: false
 position_scale: 1.0
+# The device's own physical damping, N s/m, for the passivity check of a reaching protocol's
+# force channels (b > K T / 2 + |B|); measure it on this device and set it before running one:
+# damping_n_s_per_m: 0.0

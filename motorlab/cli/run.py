@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 from pathlib import Path
 
@@ -16,7 +17,9 @@ def run(
     participant: str = typer.Option(
         ..., "--participant", "-p", metavar="ID", help="Participant id."
     ),
-    seating: str = typer.Option(..., "--seating", "-s", metavar="ID", help="Seating id."),
+    seating: str | None = typer.Option(
+        None, "--seating", "-s", metavar="ID", help="Seating id (resonance protocols)."
+    ),
     device: str = typer.Option(
         ...,
         "--device",
@@ -72,8 +75,16 @@ def run(
         metavar="SECONDS",
         help="--lsl: seconds to wait for a consumer before the first trial.",
     ),
+    device_damping: float | None = typer.Option(
+        None,
+        "--device-damping",
+        metavar="N_S_PER_M",
+        help="Reaching: the device's own damping, for the force channels' passivity check "
+        "(default: the device configuration's damping_n_s_per_m).",
+    ),
 ) -> None:
-    """Run one seating live: instructions, learning with feedback, catch blocks, closing screen."""
+    """Run one seating live (resonance: instructions, learning with feedback, catch blocks), or
+    one participant's reaches (reaching: hold, go cue, reach, speed feedback)."""
     from motorlab.cli._common import flag_names
     from motorlab.devices.registry import is_udp, parse_udp
     from motorlab.devices.udp import TOKEN_ENV, resolve_token
@@ -103,9 +114,30 @@ def run(
         lsl=lsl,
         lsl_wait_s=lsl_wait,
         device_config=device_config,
+        device_damping_n_s_per_m=device_damping,
     )
-    with flag_names({"device_config": "--device-config"}):
-        check_options(options)  # the device configuration and binding too, before any file
+    if device_damping is not None and not (math.isfinite(device_damping) and device_damping >= 0):
+        raise UsageError(f"--device-damping: expected N s/m >= 0, found {device_damping}")
+    proto = load_protocol(protocol, task=None)
+    reaching = proto.task == "reaching"
+    if reaching:
+        from motorlab.protocol import compile_reaching_schedule
+        from motorlab.session.live_reaching import check_reaching_options
+
+        for given, flag in ((seating, "--seating"), (blocks, "--blocks")):
+            if given is not None:
+                raise UsageError(f"{flag}: a reaching protocol has no seatings or catch blocks")
+        if fast:
+            raise UsageError("--fast: a reaching session runs in real time (simulate a reaching "
+                             "study with 'motorlab simulate')")  # fmt: skip
+        plan = compile_reaching_schedule(proto, participant, seed=seed)
+        with flag_names({"device_config": "--device-config"}):
+            notes = check_reaching_options(proto, plan, options)
+    else:
+        if seating is None:
+            raise UsageError("--seating: a resonance protocol needs the seating to run (e.g. S1)")
+        with flag_names({"device_config": "--device-config"}):
+            check_options(options)  # the device configuration and binding too, before any file
     token_source = None
     if udp:
         if token_file is None and TOKEN_ENV not in os.environ:
@@ -115,11 +147,18 @@ def run(
             )
         token_value, token_source = resolve_token(token_file, create=True)
         options = dataclasses.replace(options, token=token_value)
-    proto = load_protocol(protocol)
-    plan = compile_schedule(proto, participant, seating, seed=seed, blocks=blocks)
     # Claimed (locked and checked) now, written once the device answers: a failed start
     # leaves nothing behind, and the lock lasts until this process ends.
-    recorder = SessionRecorder.claim(data, proto, plan, device=device, resume=resume, force=force)
+    if reaching:
+        from motorlab.session.live_reaching import ReachRecorder, run_reaching_session
+
+        recorder = ReachRecorder.claim(data, proto, plan, device=device, resume=resume,
+                                       force=force)  # fmt: skip
+    else:
+        plan = compile_schedule(proto, participant, seating, seed=seed, blocks=blocks)
+        recorder = SessionRecorder.claim(
+            data, proto, plan, device=device, resume=resume, force=force
+        )
     if udp:
         # Never the token itself: the controller reads it from the same place.
         _, port = parse_udp(device)
@@ -133,7 +172,10 @@ def run(
                        f"{peer} --token-file {token_file}")  # fmt: skip
     try:
         with recorder:
-            outcome = run_live_session(proto, recorder, options)
+            if reaching:
+                outcome = run_reaching_session(proto, recorder, options, passivity_lines=notes)
+            else:
+                outcome = run_live_session(proto, recorder, options)
     except Interrupted as exc:
         typer.echo(f"session {exc}: resume with the same command and --resume", err=True)
         raise typer.Exit(130) from None

@@ -13,6 +13,12 @@ shipped), validated like a protocol: every error is one line naming ``FILE:LINE:
     max_continuous_force_n: 12.0  # the device's own continuous limit, N
     gravity_compensation: true    # the SDK's, where it has one (Force Dimension)
     position_scale: 1.0           # must be 1 (see below)
+    damping_n_s_per_m: 2.5        # optional: the device's own physical damping, N s/m
+
+The physical damping is what a stiff virtual wall's discrete-time passivity rests on (a
+reaching protocol's force channels are checked against it when a session starts, see
+:func:`motorlab.engine.reaching.channel_passivity`); it is measured on the device, not taken
+from a data sheet, so no shipped file states one.
 
 Positions are in metres here whatever the SDK reports (the adapter converts: HDAPI reports
 mm).  A position scale other than 1 is refused: scaling the hand's motion changes the
@@ -63,6 +69,7 @@ class DeviceConfig(BaseModel):
     max_continuous_force_n: Annotated[float, Field(gt=0, allow_inf_nan=False)]
     gravity_compensation: bool = False
     position_scale: Finite = 1.0
+    damping_n_s_per_m: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = None
 
     @field_validator("position_scale")
     @classmethod

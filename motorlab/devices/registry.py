@@ -87,6 +87,7 @@ def open_device(
     params=None,
     device_config=None,
     rate_hz: float | None = None,
+    planar: bool = False,
 ) -> Device:
     """Create the device named by ``spec``.
 
@@ -105,6 +106,8 @@ def open_device(
         A :class:`~motorlab.devices.config.DeviceConfig` or the path of one.
     rate_hz
         The protocol's haptic rate (the OpenHaptics scheduler is set to it).
+    planar
+        The mouse reports the pointer's vertical position as y too (the reaching task).
     """
     kind = kind_of(spec)
     if kind == "sim:phenomenological":
@@ -120,7 +123,7 @@ def open_device(
 
         if display is None:
             raise DeviceError("mouse: needs the protocol's display settings")
-        return MouseDevice(display)
+        return MouseDevice(display, planar=planar)
     if kind == "udp":
         from motorlab.devices.udp import UdpDevice
 

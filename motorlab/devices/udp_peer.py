@@ -227,6 +227,77 @@ class SimulatedHandle:
         return (self.x, self.v, self.y, self.vy)
 
 
+class ReachingHandle:
+    """A handle of mass ``mass_kg`` held by a hand making centre-out reaches in the plane.
+
+    The hand rests on the start (the origin) for ``rest_s``, reaches ``distance_m`` along a
+    minimum-jerk path in ``move_s``, holds for ``hold_s``, comes back in ``move_s`` and starts
+    again, each time in the next of ``directions`` evenly spaced directions.  It pulls the
+    handle towards that path through a spring-damper, so the commanded force deflects it as a
+    force field deflects a real hand.  ``step`` has :class:`SimulatedHandle`'s signature.
+    """
+
+    def __init__(
+        self,
+        *,
+        distance_m: float = 0.08,
+        directions: int = 8,
+        rest_s: float = 1.2,
+        move_s: float = 0.45,
+        hold_s: float = 0.4,
+        mass_kg: float = 1.0,
+        hand_stiffness_n_per_m: float = 400.0,
+        hand_damping_n_s_per_m: float = 40.0,
+    ) -> None:
+        self.distance_m = distance_m
+        self.directions = max(1, int(directions))
+        self.rest_s, self.move_s, self.hold_s = rest_s, move_s, hold_s
+        self.cycle_s = rest_s + 2.0 * move_s + hold_s
+        self.mass_kg = mass_kg
+        self.k = hand_stiffness_n_per_m
+        self.b = hand_damping_n_s_per_m
+        self.t_s = 0.0
+        self.x = self.v = self.y = self.vy = 0.0
+
+    def reference(self, t_s: float) -> tuple[float, float, float, float]:
+        """The hand's planned (x, y, vx, vy) at ``t_s``."""
+        n, t = divmod(t_s, self.cycle_s)
+        a = 2.0 * math.pi * (int(n) % self.directions) / self.directions
+        out = t - self.rest_s
+        back = out - self.move_s - self.hold_s
+        if out <= 0.0:
+            s = ds = 0.0
+        elif out < self.move_s:
+            s, ds = _minimum_jerk(out, self.move_s)
+        elif back <= 0.0:
+            s, ds = 1.0, 0.0
+        elif back < self.move_s:
+            s, ds = _minimum_jerk(back, self.move_s)
+            s, ds = 1.0 - s, -ds
+        else:
+            s = ds = 0.0
+        d = self.distance_m
+        return (d * s * math.cos(a), d * s * math.sin(a), d * ds * math.cos(a),
+                d * ds * math.sin(a))  # fmt: skip
+
+    def step(self, dt_s: float, fx_n: float, fy_n: float) -> tuple[float, float, float, float]:
+        self.t_s += dt_s
+        xr, yr, vxr, vyr = self.reference(self.t_s)
+        ax = (self.k * (xr - self.x) + self.b * (vxr - self.v) + fx_n) / self.mass_kg
+        ay = (self.k * (yr - self.y) + self.b * (vyr - self.vy) + fy_n) / self.mass_kg
+        self.v += ax * dt_s
+        self.x += self.v * dt_s
+        self.vy += ay * dt_s
+        self.y += self.vy * dt_s
+        return (self.x, self.v, self.y, self.vy)
+
+
+def _minimum_jerk(t_s: float, duration_s: float) -> tuple[float, float]:
+    """Progress 0 -> 1 of a minimum-jerk movement and its rate, 1/s (Flash & Hogan 1985)."""
+    u = min(max(t_s / duration_s, 0.0), 1.0)
+    return u**3 * (10.0 - 15.0 * u + 6.0 * u * u), 30.0 * u * u * (1.0 - u) ** 2 / duration_s
+
+
 class _ForceLog:
     """CSV of the commanded and rendered force, one row per tick, flushed every 0.1 s."""
 
@@ -260,7 +331,7 @@ def run_peer(
     port: int,
     token: int,
     rate_hz: float,
-    handle: SimulatedHandle,
+    handle: SimulatedHandle | ReachingHandle,
     command_timeout_s: float = 0.05,
     force_limit_n: float = DEFAULT_FORCE_LIMIT_N,
     ramp_s: float = DEFAULT_RAMP_S,
@@ -410,6 +481,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--amplitude", type=float, default=0.05, help="hand amplitude, m")
     parser.add_argument("--frequency", type=float, default=1.0, help="hand frequency, Hz")
+    parser.add_argument(
+        "--reach",
+        type=float,
+        metavar="DISTANCE",
+        default=0.0,
+        help="make centre-out reaches of this length (m) in 8 directions instead of shaking",
+    )
     parser.add_argument("--command-timeout", type=float, default=0.05, help="s")
     parser.add_argument(
         "--ramp",
@@ -445,7 +523,12 @@ def main(argv: list[str] | None = None) -> int:
                      f"{args.force_limit}")  # fmt: skip
     if not (math.isfinite(args.ramp) and 0 < args.ramp <= 0.1):
         parser.error(f"--ramp: expected a duration in (0, 0.1] s, found {args.ramp}")
-    handle = SimulatedHandle(amplitude_m=args.amplitude, frequency_hz=args.frequency)
+    if not (math.isfinite(args.reach) and 0.0 <= args.reach <= 0.5):
+        parser.error(f"--reach: expected a distance in [0, 0.5] m, found {args.reach}")
+    if args.reach:
+        handle = ReachingHandle(distance_m=args.reach)
+    else:
+        handle = SimulatedHandle(amplitude_m=args.amplitude, frequency_hz=args.frequency)
     return run_peer(
         host=args.host,
         port=args.port,

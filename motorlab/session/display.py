@@ -269,6 +269,76 @@ def render_screen(
         y += int(line_px * 1.4)
 
 
+#: Colours of the reaching frame: start circle, target before and after the go cue, cursor.
+_START_COLOUR = (120, 120, 126)
+_TARGET_COLOUR = (214, 110, 36)
+_GO_COLOUR = (28, 128, 64)
+_CURSOR_COLOUR = (38, 94, 176)
+
+
+def reach_to_px(point_m, settings: object) -> tuple[int, int]:
+    """A point of the reaching plane (m; the start at the origin, x right, y up) in pixels.
+
+    The origin is the window's centre; far-off points are clamped near the window so a wild
+    value draws at its edge instead of failing.
+    """
+    width = int(_get(settings, "width_px"))
+    height = int(_get(settings, "height_px"))
+    ppm = float(_get(settings, "pixels_per_m"))
+    x, y = (float(v) if v == v else 0.0 for v in point_m)
+    px = min(max(width / 2.0 + x * ppm, -width), 2.0 * width)
+    py = min(max(height / 2.0 - y * ppm, -height), 2.0 * height)
+    return round(px), round(py)
+
+
+def render_reach_frame(
+    surface: pygame.Surface,
+    *,
+    start_m,
+    target_m,
+    cursor_m,
+    start_radius_m: float,
+    target_radius_m: float,
+    settings: object,
+    go: bool = False,
+    message: str | None = None,
+    status: str | None = None,
+) -> None:
+    """Draw one reaching frame: the start circle, the target, the cursor, feedback, status.
+
+    ``target_m`` None hides the target (before its onset); ``go`` draws it in the go colour
+    (the go cue).  ``cursor_m`` None hides the cursor.  Sizes are in metres at the display's
+    ``pixels_per_m`` (at least 2 px); ``cursor_radius_m`` comes from the settings.
+    """
+    width = int(_get(settings, "width_px"))
+    height = int(_get(settings, "height_px"))
+    ppm = float(_get(settings, "pixels_per_m"))
+    surface.fill(tuple(_get(settings, "background")))
+
+    def radius(r_m: float) -> int:
+        return max(2, round(r_m * ppm))
+
+    pygame.draw.circle(surface, _START_COLOUR, reach_to_px(start_m, settings),
+                       radius(start_radius_m), 3)  # fmt: skip
+    if target_m is not None:
+        colour = _GO_COLOUR if go else _TARGET_COLOUR
+        pygame.draw.circle(
+            surface, colour, reach_to_px(target_m, settings), radius(target_radius_m)
+        )
+    if cursor_m is not None:
+        r_cursor = float(getattr(settings, "cursor_radius_m", None) or 0.003)
+        pygame.draw.circle(
+            surface, _CURSOR_COLOUR, reach_to_px(cursor_m, settings), radius(r_cursor)
+        )
+    ct = tuple(_get(settings, "text_colour"))
+    if message:
+        colour = _GOOD_COLOUR if message.lower().startswith("good") else ct
+        _text(surface, message, max(32, height // 11), colour, center=(width // 2, height // 8))
+    if status:
+        _text(surface, status, max(16, height // 34), _MUTED_COLOUR,
+              topleft=(16, height - max(16, height // 34) - 12))  # fmt: skip
+
+
 @contextmanager
 def _c_stderr_lines():
     """Collect what C libraries write to file descriptor 2 inside the block (a list of lines).
@@ -355,6 +425,11 @@ class Display:
                            message=message, status=status)  # fmt: skip
         pygame.display.flip()
         return lay
+
+    def reach_frame(self, **kwargs) -> None:
+        """Draw a reaching frame (:func:`render_reach_frame`'s keywords) and show it."""
+        render_reach_frame(self.surface, settings=self.settings, **kwargs)
+        pygame.display.flip()
 
     def screen(self, title: str, lines=()) -> None:
         """Draw a between-trial screen and show it."""

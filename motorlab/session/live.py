@@ -96,6 +96,9 @@ class LiveOptions:
         Stream every tick and every trial event to Lab Streaming Layer (``docs/lsl.md``).
     lsl_wait_s : float
         With ``lsl``: how long to wait for a consumer of both streams before the first trial.
+    device_damping_n_s_per_m : float or None
+        The device's own physical damping, N s/m, for a reaching protocol's channel passivity
+        check (otherwise the device configuration's ``damping_n_s_per_m``).
     """
 
     device: str
@@ -110,6 +113,7 @@ class LiveOptions:
     method: str = "exact"
     lsl: bool = False
     lsl_wait_s: float = 30.0
+    device_damping_n_s_per_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -684,7 +688,7 @@ class LiveSession:
         every = max(1, round(self.rate_hz / self.display_hz))
         state = _FollowState(spec)
 
-        def on_tick(i: int, samples: np.ndarray) -> None:
+        def on_tick(i: int, samples: np.ndarray, _tail: tuple) -> None:
             if i % every:
                 return
             rows = samples[max(0, i - every + 1) : i + 1]

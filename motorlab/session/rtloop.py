@@ -76,30 +76,51 @@ from motorlab.session.safety import SafetyGuard
 from motorlab.session.signals import StopSignals, ignoring_signals
 from motorlab.session.trial import TickLoop, TrialData, TrialSpec
 
-#: One row per tick for the display, the operator line and the LSL outlets (not the record:
-#: that is ``TickLoop.samples``).  ``frequency_hz`` is the device's own excitation frequency
-#: when it has one (the adaptive participant), NaN otherwise; ``clock_s`` is the tick's start
-#: on ``time.perf_counter`` (the system's monotonic clock, the same in every process).
+#: The fields every ring row starts with, whatever the task.  ``frequency_hz`` is the device's
+#: own excitation frequency when it has one (the adaptive participant), NaN otherwise;
+#: ``clock_s`` is the tick's start on ``time.perf_counter`` (the system's monotonic clock, the
+#: same in every process).
+_RING_HEAD = [
+    ("run", "<i8"),
+    ("tick", "<i8"),
+    ("t_s", "<f8"),
+    ("force_cmd_n", "<f8"),
+    ("period_s", "<f8"),
+    ("busy_s", "<f8"),
+    ("frequency_hz", "<f8"),
+    ("phase", "<i8"),
+    ("overrun", "<i8"),
+    ("clock_s", "<f8"),
+]
+#: One row per tick of a resonance trial for the display, the operator line and the LSL outlets
+#: (not the record: that is ``TickLoop.samples``): the head, then the loop's ``ring_tail``.
 RING_DTYPE = np.dtype(
     [
-        ("run", "<i8"),
-        ("tick", "<i8"),
-        ("t_s", "<f8"),
+        *_RING_HEAD,
         ("x1_m", "<f8"),
         ("x2_m", "<f8"),
-        ("force_cmd_n", "<f8"),
-        ("period_s", "<f8"),
-        ("busy_s", "<f8"),
-        ("frequency_hz", "<f8"),
-        ("phase", "<i8"),
-        ("overrun", "<i8"),
         ("v1_m_s", "<f8"),
         ("y_m", "<f8"),
         ("force_n", "<f8"),
         ("system", "<i8"),
-        ("clock_s", "<f8"),
     ]
 )
+#: The same for a reach (:class:`~motorlab.session.reach_trial.ReachTickLoop`): hand and cursor
+#: in the plane, the reach's state code and whether the target is shown.
+REACH_RING_DTYPE = np.dtype(
+    [
+        *_RING_HEAD,
+        ("x_m", "<f8"),
+        ("y_m", "<f8"),
+        ("cursor_x_m", "<f8"),
+        ("cursor_y_m", "<f8"),
+        ("force_y_cmd_n", "<f8"),
+        ("state", "<i8"),
+        ("target_shown", "<i8"),
+    ]
+)
+#: Task -> the ring's row type.
+RING_DTYPES = {"resonance": RING_DTYPE, "reaching": REACH_RING_DTYPE}
 
 #: Values of the stop flag.
 STOP_NONE = 0
@@ -266,7 +287,8 @@ def run_paced_trial(
     parent_pid : int, optional
         Stop (as for an abort) when this process is no longer our parent.
     on_tick : callable, optional
-        ``on_tick(i, samples)`` after every tick, with the trial's sample array (the in-process
+        ``on_tick(i, samples, tail)`` after every tick, with the trial's sample array and the
+        tick's task fields of a ring row (``loop.ring_tail``) (the in-process
         mouse loop draws its frames here).
 
     Returns
@@ -276,7 +298,11 @@ def run_paced_trial(
         and why it stopped.
     """
     guard.reset()
-    loop = TickLoop(spec, device, guard=guard, constraint=constraint, method=method)
+    make_loop = getattr(spec, "make_loop", None)
+    if make_loop is not None:
+        loop = make_loop(device, guard=guard, constraint=constraint, method=method)
+    else:
+        loop = TickLoop(spec, device, guard=guard, constraint=constraint, method=method)
     try:
         device.start_trial(spec.info())
     except DeviceError as exc:
@@ -367,12 +393,14 @@ def run_paced_trial(
         busy = perf() - start
         timing[i] = (t, actual, busy, overrun)
         if push is not None:
-            _, x1, v1, x2, _, _, f, _, y, _, system, _ = loop.last_row
-            push(run, i, t, x1, x2, fx, actual, busy, freq(), guard.phase_code, overrun,
-                 v1, y, f, system, start)  # fmt: skip
+            push(run, i, t, fx, actual, busy, freq(), guard.phase_code, overrun, start,
+                 *loop.ring_tail)  # fmt: skip
         if on_tick is not None:
-            on_tick(i, samples)
+            on_tick(i, samples, loop.ring_tail)
         state["i"] = i + 1
+        if loop.done:
+            # The trial ended itself (a reach: in the target, or timed out), its own ramp done.
+            return False
         if i + 1 >= state["stop_at"]:
             return False
         state["deadline"] += period
@@ -466,6 +494,7 @@ class LoopConfig:
     ring_capacity: int = 0
     realtime_priority: bool = True
     device_config: object = None
+    task: str = "resonance"
 
 
 def open_loop_device(config: LoopConfig):
@@ -589,7 +618,8 @@ def _loop_main(conn, config: LoopConfig, ring_name: str, stop_flag, parent_pid: 
             # After the device is open, so that its library's pages are locked as well.
             scheduling = f"{scheduling}, {lock_memory()}"
         guard = loop_guard(config.safety, config.rate_hz, device)
-        constraint = YConstraint(config.y_constraint)
+        # A reach has no y-axis field: the plane is the task.
+        constraint = None if config.y_constraint is None else YConstraint(config.y_constraint)
         conn.send(
             (
                 "ready",
@@ -653,7 +683,7 @@ class LoopProcess:
         self._signals = signals
         ctx = mp.get_context("spawn")
         capacity = config.ring_capacity or int(4 * config.rate_hz)
-        self.ring = SharedRing.create(RING_DTYPE, capacity)
+        self.ring = SharedRing.create(RING_DTYPES[config.task], capacity)
         self.stop_flag = ctx.RawValue("i", STOP_NONE)
         self._conn, child = ctx.Pipe()
         self.process = ctx.Process(

@@ -160,7 +160,7 @@ class ReachStudyPlan:
 # ------------------------------------------------------------------------------ one trial
 
 
-def _go_delay_s(protocol: ReachingProtocol, participant: str, seed: int, run: int) -> float:
+def go_delay_s(protocol: ReachingProtocol, participant: str, seed: int, run: int) -> float:
     low, high = protocol.timing.go_delay_bounds_s
     if low == high:
         return float(low)
@@ -239,12 +239,15 @@ def trial_metadata(
     protocol: ReachingProtocol,
     plan: ReachingPlan,
     trial: ReachTrial,
-    result: ReachResult,
     *,
+    start_m,
+    target_m,
     run: int,
     go_delay_s: float,
+    device: str = DEVICE,
 ) -> dict:
-    """The metadata of one simulated reaching trial file (keys: docs/reaching.md, "Simulated studies")."""
+    """The metadata of one reaching trial file, simulated or live (keys: docs/reaching.md,
+    "Simulated studies"); ``start_m`` and ``target_m`` are the reach's ends, m."""
     exposure = exposure_perturbation(plan.trials)
     channel = None
     if trial.channel is not None:
@@ -262,8 +265,8 @@ def trial_metadata(
         "phase_kind": trial.phase_kind,
         "index_in_phase": trial.index_in_phase,
         "direction_deg": trial.direction_deg,
-        "start_m": [float(v) for v in result.start_m],
-        "target_m": [float(v) for v in result.target_m],
+        "start_m": [float(v) for v in start_m],
+        "target_m": [float(v) for v in target_m],
         "perturbation": _perturbation_json(trial),
         "rendered": trial.rendered,
         "catch": trial.catch,
@@ -278,7 +281,7 @@ def trial_metadata(
         ),
         "go_delay_s": go_delay_s,
         "rate_hz": float(protocol.rates.haptic_hz),
-        "device": DEVICE,
+        "device": device,
         "seed": plan.seed,
         "protocol": protocol.name,
         "protocol_sha256": protocol.sha256,
@@ -305,20 +308,23 @@ def truth_row(trial: ReachTrial, result: ReachResult, *, run: int) -> dict:
 # -------------------------------------------------------------------------- one session
 
 
-def _new_manifest(protocol, plan: ReachingPlan, params: ReachingLearnerParams) -> dict:
+def new_manifest(
+    protocol, plan: ReachingPlan, params: ReachingLearnerParams | None, *, device: str = DEVICE
+) -> dict:
+    """A new reaching session's manifest (``params``: the simulated learner's, None live)."""
     now = utc_now()
     exposure = exposure_perturbation(plan.trials)
-    return {
+    manifest = {
         "format": MANIFEST_FORMAT,
         "software_version": __version__,
         "task": "reaching",
         "protocol": {"name": protocol.name, "sha256": protocol.sha256},
         "participant": plan.participant,
         "session": SESSION,
-        "device": DEVICE,
+        "device": device,
         "seed": plan.seed,
         "rate_hz": float(protocol.rates.haptic_hz),
-        "model_params": dataclasses.asdict(params),
+        "model_params": None if params is None else dataclasses.asdict(params),
         "exposure": None if exposure is None else dataclasses.asdict(exposure),
         "created_utc": now,
         "updated_utc": now,
@@ -327,9 +333,14 @@ def _new_manifest(protocol, plan: ReachingPlan, params: ReachingLearnerParams) -
         "trials": [],
         "events": [{"utc": now, "type": "created"}],
     }
+    if params is None:
+        del manifest["model_params"]
+    return manifest
 
 
-def _check_resumable(manifest: dict, protocol, plan: ReachingPlan, params, where: Path) -> None:
+def check_resumable(manifest: dict, protocol, plan: ReachingPlan, params, where: Path) -> None:
+    """Refuse to resume a reaching session recorded with another protocol file, participant,
+    seed, learner (``params``; None: a live session, no learner) or schedule."""
     if manifest.get("format") != MANIFEST_FORMAT:
         raise SessionError(
             f"{where}: expected a reaching session manifest ({MANIFEST_FORMAT}), found format "
@@ -348,10 +359,12 @@ def _check_resumable(manifest: dict, protocol, plan: ReachingPlan, params, where
         )
     if manifest.get("seed") != plan.seed:
         raise SessionError(
-            f"{where}: simulated with seed {manifest.get('seed')!r}, not {plan.seed}; resume with "
-            "the seed the simulation was started with"
+            f"{where}: recorded with seed {manifest.get('seed')!r}, not {plan.seed}; resume with "
+            "the seed the session was started with"
         )
-    if manifest.get("model_params") != json.loads(json.dumps(dataclasses.asdict(params))):
+    if params is not None and manifest.get("model_params") != json.loads(
+        json.dumps(dataclasses.asdict(params))
+    ):
         raise SessionError(
             f"{where}: simulated with other participant-model parameters; resume with the "
             "parameters the simulation was started with"
@@ -363,7 +376,7 @@ def _check_resumable(manifest: dict, protocol, plan: ReachingPlan, params, where
         )
     for i, (entry, trial) in enumerate(zip(trials, plan.trials, strict=False)):
         if not isinstance(entry, dict) or _planned_fields(entry) != _planned_fields(
-            _trial_entry(trial, i + 1)
+            trial_entry(trial, i + 1)
         ):
             raise SessionError(
                 f"{where}: trials[{i}]: not run {i + 1} of this schedule ({trial.phase} "
@@ -379,7 +392,7 @@ def _planned_fields(entry: dict) -> tuple:
     return tuple(entry.get(k) for k in _PLANNED)
 
 
-def _trial_entry(trial: ReachTrial, run: int, **recorded) -> dict:
+def trial_entry(trial: ReachTrial, run: int, **recorded) -> dict:
     """A manifest ``trials`` entry: the planned trial, then file, sha256 and ticks."""
     return {
         "run": run,
@@ -392,7 +405,8 @@ def _trial_entry(trial: ReachTrial, run: int, **recorded) -> dict:
     }
 
 
-def _verify_trials(manifest: dict, session_dir: Path, where: Path) -> None:
+def verify_trials(manifest: dict, session_dir: Path, where: Path) -> None:
+    """Every trial the manifest lists is on disk under its own name, with its SHA-256."""
     for i, entry in enumerate(manifest["trials"]):
         if not isinstance(entry, dict) or entry.get("run") != i + 1:
             raise SessionError(f"{where}: trials[{i}]: expected the entry of run {i + 1}")
@@ -437,8 +451,8 @@ def _simulate_session(args: tuple) -> ReachSessionResult | None:
     try:
         if manifest_path.exists():
             manifest = read_manifest(manifest_path)
-            _check_resumable(manifest, protocol, plan, params, manifest_path)
-            _verify_trials(manifest, session_dir, manifest_path)
+            check_resumable(manifest, protocol, plan, params, manifest_path)
+            verify_trials(manifest, session_dir, manifest_path)
             complete = manifest.get("status") == "complete"
             if not complete:
                 for path in session_dir.iterdir():
@@ -446,7 +460,7 @@ def _simulate_session(args: tuple) -> ReachSessionResult | None:
                         path.unlink()
                 manifest.setdefault("events", []).append({"utc": utc_now(), "type": "resume"})
         else:
-            manifest = _new_manifest(protocol, plan, params)
+            manifest = new_manifest(protocol, plan, params)
             complete = False
         if not complete:
             manifest["status"] = "in_progress"
@@ -464,7 +478,7 @@ def _run(protocol, plan, params, layout, manifest, manifest_path, complete, on_t
     rate = float(protocol.rates.haptic_hz)
     distance = protocol.targets.distance_m
     recorded = len(manifest["trials"])
-    attachments = _attachments(protocol, plan)
+    attached = attachments(protocol, plan)
     truth: list[dict] = []
     written = ticks = 0
     status = "complete"
@@ -481,13 +495,21 @@ def _run(protocol, plan, params, layout, manifest, manifest_path, complete, on_t
             on_trial()
         if run <= recorded or complete:
             continue
-        go_delay = _go_delay_s(protocol, participant, plan.seed, run)
+        go_delay = go_delay_s(protocol, participant, plan.seed, run)
         samples, events = reach_samples(protocol, result, go_delay_s=go_delay)
         record = TrialRecord(
             samples=samples,
             events=events,
-            metadata=trial_metadata(protocol, plan, trial, result, run=run, go_delay_s=go_delay),
-            attachments=attachments,
+            metadata=trial_metadata(
+                protocol,
+                plan,
+                trial,
+                start_m=result.start_m,
+                target_m=result.target_m,
+                run=run,
+                go_delay_s=go_delay,
+            ),
+            attachments=attached,
         )
         data = encode_trial(record)
         digest = hashlib.sha256(data).hexdigest()
@@ -503,7 +525,7 @@ def _run(protocol, plan, params, layout, manifest, manifest_path, complete, on_t
         else:
             write_new_file(path, data)
         manifest["trials"].append(
-            _trial_entry(trial, run, file=path.name, sha256=digest, ticks=len(samples))
+            trial_entry(trial, run, file=path.name, sha256=digest, ticks=len(samples))
         )
         manifest["updated_utc"] = utc_now()
         write_manifest_atomic(manifest_path, manifest)
@@ -536,9 +558,9 @@ def plan_reaching_study(
     trials = ticks = size = 0
     for pid in ids:
         plan = compile_reaching_schedule(protocol, pid, seed=seed)
-        attached = sum(len(v) for v in _attachments(protocol, plan).values())
+        attached = sum(len(v) for v in attachments(protocol, plan).values())
         for run in range(1, len(plan.trials) + 1):
-            resting = _hold_ticks(protocol, _go_delay_s(protocol, pid, seed, run))
+            resting = _hold_ticks(protocol, go_delay_s(protocol, pid, seed, run))
             ticks += resting + moving
             size += (
                 attached
@@ -550,7 +572,7 @@ def plan_reaching_study(
     return ReachStudyPlan(tuple(ids), trials, ticks, size)
 
 
-def _attachments(protocol: ReachingProtocol, plan: ReachingPlan) -> dict[str, bytes]:
+def attachments(protocol: ReachingProtocol, plan: ReachingPlan) -> dict[str, bytes]:
     return {
         "protocol.yaml": protocol.source_text.encode("utf-8"),
         # Compact: a reaching schedule lists every reach (hundreds), in every trial file.

@@ -77,8 +77,11 @@ class TickLoop:
     """The per-tick work of one trial, writing into preallocated arrays.
 
     Call :meth:`tick` with consecutive indices from 0; read ``samples[: ticks_done]``.  Nothing
-    here allocates numpy arrays per tick or touches a file.
+    here allocates numpy arrays per tick or touches a file.  A resonance trial always runs its
+    whole duration (``done`` stays False).
     """
+
+    done = False
 
     def __init__(
         self,
@@ -152,6 +155,12 @@ class TickLoop:
         self.samples[i] = self.last_row
         self.ticks_done = i + 1
         return fx_cmd, fy_cmd
+
+    @property
+    def ring_tail(self) -> tuple:
+        """The last tick's task fields of a ring row (``RING_DTYPE`` after its common head)."""
+        row = self.last_row
+        return (row[1], row[3], row[2], row[8], row[6], row[10])
 
     def ramp_tick(self, i: int) -> tuple[float, float]:
         """Tick ``i`` after the device failed to report the hand: the guard's ramp, written only.

@@ -1,0 +1,678 @@
+"""``motorlab run`` for a reaching protocol: one participant's reaches, live, one file per reach.
+
+The session has the same layout, manifest format and trial files as a simulated reaching
+study (:mod:`motorlab.session.simulate_reaching`), so ``motorlab analyze`` reads both alike::
+
+    STUDY/participants.tsv
+    STUDY/sub-<id>/ses-reach/session.json                   motorlab-reach-session/1
+    STUDY/sub-<id>/ses-reach/sub-<id>_ses-reach_run-<nnnn>_reach.mcap
+
+Each reach runs in the real-time loop (:func:`~motorlab.session.rtloop.run_paced_trial` with a
+:class:`~motorlab.session.reach_trial.ReachTickLoop`): in the loop process for devices with
+motors (udp, Force Dimension, OpenHaptics), in this process for the mouse, which belongs to the
+window.  The same guard, limits, stop flag and ramp as the resonance task apply; a reach that
+stops early (ESC, P, Ctrl-C, a safety limit, a lost link, a vendor error) is dropped, noted in
+the manifest and run again; a reach whose hand never held still in the start is dropped too.
+
+Before anything is written, the session refuses a protocol its device cannot render (a curl
+field or a force channel on a device without motors) and force channels that are not passive
+at the protocol's rate with the device's own damping (Colgate and Schenkel:
+``b_device > K T / 2 + |B|``, :func:`~motorlab.engine.reaching.channel_passivity`).
+
+Data safety is the resonance session's: the manifest is rewritten atomically after every
+reach, an existing session is refused unless resumed (``--resume``) or replaced (``--force``,
+the old one moved aside), and a start that fails leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TextIO
+
+import numpy as np
+
+from motorlab.errors import DataExistsError, SessionError
+from motorlab.protocol import ReachingPlan, ReachTrial
+from motorlab.protocol.reaching import ReachingProtocol
+from motorlab.recording import (
+    StudyLayout,
+    TrialRecord,
+    is_temp_name,
+    read_manifest,
+    update_participant,
+    write_manifest_atomic,
+)
+from motorlab.recording.atomic import ExclusiveLock, LockedError
+from motorlab.session.live import (
+    LiveOptions,
+    OperatorLine,
+    _device_error,
+    _Flag,
+    _json_events,
+    check_options,
+    timing_summary,
+)
+from motorlab.session.reach_trial import (
+    KIND,
+    SESSION,
+    ReachTrialSpec,
+    movement_time_s,
+    went,
+)
+from motorlab.session.recorder import LOCK_NAME, set_aside_session, utc_now
+from motorlab.session.rtloop import (
+    STOP_ABORT,
+    STOP_INTERRUPT,
+    STOP_PAUSE,
+    LoopConfig,
+    LoopProcess,
+    LoopResult,
+    loop_guard,
+    run_paced_trial,
+)
+from motorlab.session.signals import Interrupted, StopSignals
+from motorlab.session.simulate_reaching import (
+    attachments,
+    check_resumable,
+    go_delay_s,
+    new_manifest,
+    trial_entry,
+    trial_metadata,
+    verify_trials,
+)
+
+#: Consecutive dropped reaches after which an unattended session gives up (status "aborted").
+MAX_UNATTENDED_DROPS = 3
+
+INSTRUCTIONS = (
+    "Move the cursor into the grey circle and hold it still.",
+    "When the target turns green, move the cursor straight into it.",
+    "P pauses, ESC stops.  Press SPACE to start.",
+)
+
+
+# --------------------------------------------------------------------------- the checks
+
+
+def _force_trials(protocol: ReachingProtocol) -> str | None:
+    """What in the protocol renders a force (for the refusal line), or None."""
+    for phase in protocol.phases:
+        if phase.perturbation.kind == "curl":
+            return f"a curl field (phase '{phase.name}')"
+        if (phase.clamp is not None and phase.clamp.type == "channel") or any(
+            c.type == "channel" for c in phase.catch
+        ):
+            return f"force channels (phase '{phase.name}')"
+    return None
+
+
+def _channels(plan: ReachingPlan) -> list[tuple[float, float]]:
+    """The distinct (stiffness, damping) of the plan's force channels."""
+    seen = {
+        (t.channel.stiffness_n_per_m, t.channel.damping_n_s_per_m)
+        for t in plan.trials
+        if t.rendered == "channel" and t.channel is not None
+    }
+    return sorted(seen)
+
+
+def device_damping(options: LiveOptions) -> tuple[float | None, str]:
+    """The device's own damping, N s/m, and where it comes from (None: not known)."""
+    if options.device_damping_n_s_per_m is not None:
+        return float(options.device_damping_n_s_per_m), "--device-damping"
+    if options.device_config is not None:
+        from motorlab.devices.config import load_device_config
+
+        config = load_device_config(options.device_config)
+        if config.damping_n_s_per_m is not None:
+            return float(config.damping_n_s_per_m), str(options.device_config)
+    return None, ""
+
+
+def check_reaching_options(
+    protocol: ReachingProtocol, plan: ReachingPlan, options: LiveOptions
+) -> list[str]:
+    """Refuse what cannot run (before any file is touched); return lines for the operator.
+
+    Raises
+    ------
+    DeviceError, SessionError
+        As :func:`~motorlab.session.live.check_options`; a simulated resonance participant,
+        ``--fast`` or ``--lsl``; a force-rendering protocol on a device without motors; force
+        channels with the device's damping unknown or not passive.
+    """
+    from motorlab.devices.registry import capabilities_of
+    from motorlab.engine.reaching import channel_passivity
+
+    check_options(options)
+    caps = capabilities_of(options.device)
+    if caps.simulated:
+        raise SessionError(
+            f"device {options.device!r}: simulates a resonance-task participant, not a reach; "
+            f"simulate a reaching study with 'motorlab simulate {protocol.name}.yaml'"
+        )
+    if options.lsl:
+        raise SessionError("lsl: not available for reaching sessions yet; run without --lsl")
+    forces = _force_trials(protocol)
+    if forces is not None and not caps.has_motors:
+        raise SessionError(
+            f"device {options.device!r} renders no force and protocol '{protocol.name}' has "
+            f"{forces}; run it on a device with motors, or use a rotation protocol"
+        )
+    lines = []
+    channels = _channels(plan)
+    if channels:
+        damping, source = device_damping(options)
+        if damping is None:
+            raise SessionError(
+                f"protocol '{protocol.name}' has force channels, whose passivity depends on the "
+                f"device's own damping: set damping_n_s_per_m in the device configuration, or "
+                f"pass --device-damping N_S_PER_M (measured on the device)"
+            )
+        rate = float(protocol.rates.haptic_hz)
+        for k, b in channels:
+            ok, _margin, message = channel_passivity(k, rate, damping, b)
+            if not ok:
+                raise SessionError(f"{message} (device damping from {source})")
+            lines.append(f"{message} (device damping from {source})")
+    return lines
+
+
+# ------------------------------------------------------------------------ the recorder
+
+
+class ReachRecorder:
+    """One live reaching session's folder: claimed (locked, checked), begun, written per reach.
+
+    :meth:`claim` writes nothing but the lock; :meth:`begin` writes the manifest (once the
+    device answers); :meth:`record` writes a reach's file, then the manifest listing it.
+    """
+
+    def __init__(self, layout: StudyLayout, protocol, plan: ReachingPlan, manifest: dict) -> None:
+        self.layout = layout
+        self.protocol = protocol
+        self.plan = plan
+        self.manifest = manifest
+        self.session_dir = layout.session_dir(plan.participant, SESSION)
+        self.manifest_path = self.session_dir / "session.json"
+        self.resuming = False
+        self._lock: ExclusiveLock | None = None
+        self._created: list[Path] = []
+        self._begun = False
+        self._attachments = attachments(protocol, plan)
+
+    @classmethod
+    def claim(
+        cls, study, protocol, plan: ReachingPlan, *, device: str, resume=False, force=False
+    ) -> ReachRecorder:
+        """Lock the session and check it can start or resume (see the module docstring).
+
+        Raises
+        ------
+        DataExistsError
+            The session exists and neither ``resume`` nor ``force`` is given.
+        SessionError
+            Locked by another process; resuming a session recorded otherwise or with missing
+            or changed files.
+        """
+        if resume and force:
+            raise SessionError("resume and force exclude each other")
+        layout = StudyLayout(Path(study))
+        rec = cls(layout, protocol, plan, {})
+        session_dir = rec.session_dir
+        rec._created = [d for d in (session_dir, session_dir.parent, layout.root) if not d.exists()]
+        try:
+            rec._lock = _lock(session_dir)
+            exists = rec.manifest_path.exists() or any(
+                p.name != LOCK_NAME for p in session_dir.iterdir()
+            )
+            if exists and not (resume or force):
+                raise DataExistsError(
+                    f"{session_dir}: participant {plan.participant} already has a reaching "
+                    "session; use --resume to continue it or --force to replace it"
+                )
+            if exists and force:
+                old = rec._lock
+                set_aside_session(layout, plan.participant, SESSION)
+                rec._lock = _lock(session_dir)
+                old.release()
+                rec._created.insert(0, session_dir)
+                exists = False
+            if exists:
+                if not rec.manifest_path.exists():
+                    raise SessionError(
+                        f"{session_dir}: has files but no session.json; move them away to start "
+                        "again"
+                    )
+                rec.manifest = read_manifest(rec.manifest_path)
+                check_resumable(rec.manifest, protocol, plan, None, rec.manifest_path)
+                verify_trials(rec.manifest, session_dir, rec.manifest_path)
+                rec.resuming = True
+            else:
+                rec.manifest = new_manifest(protocol, plan, None, device=device)
+        except BaseException:
+            rec.close()
+            raise
+        return rec
+
+    @property
+    def recorded(self) -> int:
+        return len(self.manifest["trials"])
+
+    def begin(self) -> None:
+        """Write the manifest (and participants.tsv for a new session), or note the resume."""
+        if self.resuming:
+            for path in self.session_dir.iterdir():
+                if is_temp_name(path.name):
+                    path.unlink()
+            self.manifest["events"].append({"utc": utc_now(), "type": "resume"})
+        self.manifest["status"] = "in_progress"
+        self._save()
+        if not self.resuming:
+            update_participant(
+                self.layout.participants_path,
+                self.plan.participant,
+                {"session": SESSION, "device": self.manifest["device"],
+                 "protocol": self.protocol.name},
+            )  # fmt: skip
+        self._begun = True
+
+    def record(self, run: int, trial: ReachTrial, samples, timing, events, metadata) -> Path:
+        """Write one reach's file, then the manifest that lists it."""
+        from motorlab.recording import write_trial
+
+        path = self.layout.trial_path(self.plan.participant, SESSION, run, KIND)
+        record = TrialRecord(samples=samples, timing=timing, events=events, metadata=metadata,
+                             attachments=self._attachments)  # fmt: skip
+        digest = write_trial(path, record)
+        self.manifest["trials"].append(
+            trial_entry(trial, run, file=path.name, sha256=digest, ticks=len(samples))
+        )
+        self._save()
+        return path
+
+    def note(self, event: dict) -> None:
+        self.manifest.setdefault("events", []).append({"utc": utc_now(), **event})
+        self._save()
+
+    def finish(self, status: str = "complete") -> None:
+        self.manifest["status"] = status
+        self._save()
+
+    def _save(self) -> None:
+        self.manifest["updated_utc"] = utc_now()
+        write_manifest_atomic(self.manifest_path, self.manifest)
+
+    def close(self) -> None:
+        """Release the lock (safe twice); before :meth:`begin`, remove what :meth:`claim` made."""
+        lock, self._lock = self._lock, None
+        if lock is None:
+            return
+        discard = not self._begun and bool(self._created)
+        lock.release(remove=discard)
+        if discard:
+            for folder in self._created:
+                try:
+                    folder.rmdir()
+                except OSError:
+                    break
+
+    def __enter__(self) -> ReachRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _lock(session_dir: Path) -> ExclusiveLock:
+    try:
+        session_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SessionError(f"{session_dir}: cannot create ({exc.strerror or exc})") from exc
+    try:
+        return ExclusiveLock.acquire(session_dir / LOCK_NAME)
+    except LockedError as exc:
+        raise SessionError(
+            f"{session_dir}: in use by another process (pid {exc.holder_pid}); wait for it to end"
+        ) from None
+
+
+# ------------------------------------------------------------------------- the session
+
+
+@dataclass(frozen=True)
+class ReachOutcome:
+    """How a live reaching session ended: ``complete`` or ``aborted``."""
+
+    status: str
+    trials_recorded: int
+    trials_dropped: int
+
+
+class _Abort(Exception):
+    """The operator asked to stop the session."""
+
+
+def feedback_message(protocol: ReachingProtocol, samples: np.ndarray, rate_hz: float) -> str:
+    """The speed feedback after a reach: ``Good``, ``Too slow``, ``Too fast`` or ``Time out``."""
+    timing = protocol.timing
+    moving = samples[samples["phase"] == 1]
+    mt = movement_time_s(samples, rate_hz)
+    if not math.isfinite(mt):
+        return "Time out"
+    if timing.peak_speed_m_s is not None and moving.size:
+        peak = float(np.hypot(moving["vx_m_s"], moving["vy_m_s"]).max())
+        low, high = timing.peak_speed_m_s
+        return "Too slow" if peak < low else "Too fast" if peak > high else "Good"
+    if timing.too_slow_s is not None and mt > timing.too_slow_s:
+        return "Too slow"
+    if timing.too_fast_s is not None and mt < timing.too_fast_s:
+        return "Too fast"
+    return "Good"
+
+
+class ReachSession:
+    """Runs the remaining reaches of one claimed session; see :func:`run_reaching_session`."""
+
+    def __init__(self, protocol, recorder: ReachRecorder, options: LiveOptions, *, out=None):
+        from motorlab.devices.registry import capabilities_of
+
+        self.protocol = protocol
+        self.recorder = recorder
+        self.plan = recorder.plan
+        self.options = options
+        self.rate_hz = float(protocol.rates.haptic_hz)
+        self.display_hz = float(protocol.rates.display_hz)
+        self.capabilities = capabilities_of(options.device)
+        attended = options.attended
+        self.attended = (not options.headless) if attended is None else attended
+        self.line = OperatorLine(out if out is not None else sys.stdout)
+        self.recorded = 0
+        self.dropped = 0
+        self.signals = StopSignals()
+        self._snapshot_done = options.snapshot is None
+        self._snapshot = None
+        self._display = None
+
+    def spec(self, run: int, trial: ReachTrial) -> ReachTrialSpec:
+        from motorlab.devices.reaching_learner import target_position_m
+
+        p = self.protocol
+        target = target_position_m(trial.direction_deg, p.targets.distance_m)
+        return ReachTrialSpec(
+            participant=self.plan.participant, run=run, trial=trial, start_m=(0.0, 0.0),
+            target_m=(float(target[0]), float(target[1])), rate_hz=self.rate_hz,
+            hold_s=p.timing.hold_s, go_delay_s=go_delay_s(p, self.plan.participant,
+                                                          self.plan.seed, run),
+            max_movement_s=p.timing.max_movement_s, start_radius_m=p.targets.start_radius_m,
+            target_radius_m=p.targets.target_radius_m,
+        )  # fmt: skip
+
+    def run(self, passivity_lines=()) -> ReachOutcome:
+        with StopSignals() as signals:
+            self.signals = signals
+            return self._run(signals, passivity_lines)
+
+    def _run(self, signals: StopSignals, passivity_lines) -> ReachOutcome:
+        from motorlab.devices.registry import open_device
+        from motorlab.session.display import Display
+
+        loop = device = None
+        display = None
+        try:
+            display = self._display = Display(self.protocol.display, headless=self.options.headless,
+                                              title="motorlab")  # fmt: skip
+            if display.start_note:
+                self.line.say(display.start_note)
+            if self.capabilities.needs_window:
+                device = open_device(self.options.device, participant=self.plan.participant,
+                                     display=self.protocol.display, planar=True)  # fmt: skip
+            else:
+                loop = LoopProcess(
+                    LoopConfig(
+                        device=self.options.device, participant=self.plan.participant,
+                        seed=self.options.seed, rate_hz=self.rate_hz,
+                        safety=self.protocol.safety, y_constraint=None, token=self.options.token,
+                        connect_timeout_s=self.options.connect_timeout_s,
+                        device_config=self.options.device_config, task="reaching",
+                    ),
+                    signals=signals,
+                )  # fmt: skip
+            signals.check()
+            self.recorder.begin()
+            for text in passivity_lines:
+                self.line.say(text)
+            if loop is not None:
+                self.line.say(f"real-time loop process: {loop.info.get('scheduling')}")
+            try:
+                return self._run_reaches(display, loop, device)
+            except _Abort as exc:
+                self.line.say(f"session aborted ({exc}); continue it later with --resume")
+                self.recorder.note({"type": "session_aborted", "reason": str(exc)})
+                self.recorder.finish("aborted")
+                return ReachOutcome("aborted", self.recorded, self.dropped)
+            except Interrupted:
+                self.line.say(
+                    f"session interrupted ({signals.received}); continue it later with --resume"
+                )
+                self.recorder.note({"type": "interrupted", "signal": signals.received})
+                self.recorder.finish("interrupted")
+                raise
+        finally:
+            if loop is not None:
+                loop.close()
+            if device is not None:
+                device.close()
+            if display is not None:
+                display.close()
+
+    # -- between reaches ----------------------------------------------------------------------
+
+    def _wait_next(self, title: str, lines=()) -> None:
+        from motorlab.session.display import ABORT, NEXT
+
+        self._display.screen(title, lines)
+        while True:
+            self.signals.check()
+            keys = self._display.poll_keys()
+            if ABORT in keys:
+                raise _Abort("operator abort between trials")
+            if not self.attended or NEXT in keys:
+                return
+            time.sleep(1.0 / self.display_hz)
+
+    def _run_reaches(self, display, loop, mouse) -> ReachOutcome:
+        trials = self.plan.trials
+        total = len(trials)
+        first = self.recorder.recorded + 1
+        if first > total:
+            return self._finish()
+        self._wait_next(
+            "Instructions" if first == 1 else "Welcome back",
+            INSTRUCTIONS if first == 1 else ("The session continues where it stopped.",
+                                             "Press SPACE to start."),
+        )  # fmt: skip
+        drops = 0
+        run = first
+        message = None
+        while run <= total:
+            trial = trials[run - 1]
+            spec = self.spec(run, trial)
+            started = utc_now()
+            # The start circle (and the last feedback) before the loop runs: the frame's fonts
+            # are loaded now, not in the loop's first tick.
+            self._draw(spec, None, 0, False, 0.0, message)
+            if loop is not None:
+                loop.start_trial(spec, paced=True)
+                result = self._follow(spec, loop, message)
+            else:
+                result = self._in_process(spec, mouse, message)
+            data = result.data
+            self._save_snapshot()
+            if not result.stop and went(data):
+                drops = 0
+                message = feedback_message(self.protocol, data.samples, self.rate_hz)
+                meta = trial_metadata(
+                    self.protocol, self.plan, trial, start_m=spec.start_m, target_m=spec.target_m,
+                    run=run, go_delay_s=spec.go_delay_s, device=self.options.device,
+                )  # fmt: skip
+                meta.update(
+                    started_utc=started,
+                    feedback=message,
+                    loop=timing_summary(data.timing, self.rate_hz,
+                                        clock_start_s=result.clock_start_s),
+                    **result.extra,
+                )  # fmt: skip
+                self.recorder.record(run, trial, data.samples, data.timing, data.events, meta)
+                self.recorded += 1
+                self.line.say(
+                    f"run {run} of {total}: {trial.phase} {trial.rendered} "
+                    f"{trial.direction_deg:g} deg recorded ({len(data.samples)} ticks), {message}"
+                )
+                run += 1
+                continue
+            reason = result.stop or "no_start"
+            self.dropped += 1
+            drops += 1
+            events = [e for e in data.events if e["type"] not in ("start", "end")]
+            self.recorder.note(
+                {"type": "trial_dropped", "run": run, "reason": reason,
+                 "ticks": len(data.samples), "events": _json_events(events),
+                 **({"error": error} if (error := _device_error(events)) else {})}
+            )  # fmt: skip
+            self.line.say(
+                f"run {run}: dropped ({reason}) after {len(data.samples) / self.rate_hz:.2f} s; "
+                "force ramped to zero"
+            )
+            self.signals.check()
+            if reason == "abort":
+                raise _Abort("operator abort during a trial")
+            if not self.attended and drops >= MAX_UNATTENDED_DROPS:
+                raise _Abort(f"{drops} trials in a row stopped early ({reason})")
+            title = {
+                "no_start": "Hold the cursor still in the grey circle",
+                "pause": "Paused",
+                "link_lost": "Connection to the device lost",
+                "watchdog": "Paused: the loop missed its deadline",
+                "safety": "Paused: a safety limit was reached",
+                "device_error": "Paused: the device reported an error",
+            }.get(reason, "Paused")
+            self._wait_next(title, ["The last reach will be repeated.",
+                                    "Press SPACE to continue."])  # fmt: skip
+            message = None
+        return self._finish()
+
+    def _finish(self) -> ReachOutcome:
+        self.recorder.finish("complete")
+        self._display.screen("Thank you!", ["The session is complete."])
+        self.line.say(
+            f"session complete: {self.recorder.recorded} reaches ({self.recorded} this run, "
+            f"{self.dropped} dropped)"
+        )
+        return ReachOutcome("complete", self.recorded, self.dropped)
+
+    # -- during a reach -----------------------------------------------------------------------
+
+    def _draw(self, spec: ReachTrialSpec, cursor, state: int, shown: bool, t_s: float,
+              message) -> None:  # fmt: skip
+        from motorlab.recording.model import ReachState
+
+        go = state != ReachState.WAITING
+        self._display.reach_frame(
+            start_m=spec.start_m, target_m=spec.target_m if shown else None, cursor_m=cursor,
+            start_radius_m=spec.start_radius_m, target_radius_m=spec.target_radius_m, go=go,
+            message=message if not go else None,
+            status=f"reach {spec.run} of {len(self.plan.trials)}",
+        )  # fmt: skip
+        if not self._snapshot_done and go and self._snapshot is None:
+            # A copy now (about a millisecond), the PNG written after the reach: encoding it
+            # here would stall the in-process loop past its watchdog.
+            self._snapshot = self._display.surface.copy()
+        self.line.update(f"run {spec.run}/{len(self.plan.trials)} {t_s:6.2f} s")
+
+    def _save_snapshot(self) -> None:
+        if self._snapshot is not None and not self._snapshot_done:
+            import pygame
+
+            pygame.image.save(self._snapshot, str(self.options.snapshot))
+            self._snapshot_done = True
+
+    def _keys(self, flag) -> None:
+        from motorlab.session.display import ABORT, PAUSE
+
+        keys = self._display.poll_keys()
+        if self.signals.received is not None:
+            flag(STOP_INTERRUPT)
+        elif ABORT in keys:
+            flag(STOP_ABORT)
+        elif PAUSE in keys:
+            flag(STOP_PAUSE)
+
+    def _follow(self, spec: ReachTrialSpec, loop: LoopProcess, message) -> LoopResult:
+        """Draw the reach from the ring and poll keys until the loop hands it back."""
+        interrupt = self.signals.on_signal(lambda: loop.stop(STOP_INTERRUPT))
+        frame_s = 1.0 / self.display_hz
+        try:
+            while True:
+                result = loop.poll_result(frame_s)
+                rows = loop.ring.pop_available()
+                rows = rows[rows["run"] == spec.run]
+                if result is not None:
+                    return result
+                if rows.size:
+                    last = rows[-1]
+                    self._draw(spec, (float(last["cursor_x_m"]), float(last["cursor_y_m"])),
+                               int(last["state"]), bool(last["target_shown"]),
+                               float(last["t_s"]), message)  # fmt: skip
+                self._keys(loop.stop)
+        finally:
+            self.signals.forget(interrupt)
+
+    def _in_process(self, spec: ReachTrialSpec, mouse, message) -> LoopResult:
+        """The mouse lives with the window: the paced loop runs here and draws every frame."""
+        guard = loop_guard(self.protocol.safety, self.rate_hz, mouse)
+        flag = _Flag()
+        every = max(1, round(self.rate_hz / self.display_hz))
+
+        def stop(code: int) -> None:
+            flag.value = code
+
+        def on_tick(i: int, samples: np.ndarray, tail: tuple) -> None:
+            if i % every:
+                return
+            _x, _y, cx, cy, _fy, state, shown = tail
+            self._draw(spec, (cx, cy), state, bool(shown), i / self.rate_hz, message)
+            self._keys(stop)
+
+        return run_paced_trial(spec, mouse, guard=guard, constraint=None, paced=True,
+                               stop_flag=flag, on_tick=on_tick)  # fmt: skip
+
+
+def run_reaching_session(
+    protocol: ReachingProtocol,
+    recorder: ReachRecorder,
+    options: LiveOptions,
+    *,
+    passivity_lines=(),
+    out: TextIO | None = None,
+) -> ReachOutcome:
+    """Run the remaining reaches of ``recorder``'s session live.
+
+    Returns
+    -------
+    ReachOutcome
+        ``complete`` or ``aborted`` (resume it with ``--resume``).
+
+    Raises
+    ------
+    Interrupted
+        SIGINT or SIGTERM: the running reach was ramped down and dropped, the manifest says
+        ``interrupted``.
+    DeviceError, SessionError
+        The device, the loop process or the window could not be started.
+    """
+    return ReachSession(protocol, recorder, options, out=out).run(passivity_lines)
