@@ -622,8 +622,8 @@ class LiveSession:
                     "kind": spec.kind,
                     "reason": result.stop,
                     "ticks": len(result.data.samples),
-                    "events": _json_events(events),
-                    **({"error": error} if (error := _device_error(events)) else {}),
+                    "events": json_events(events),
+                    **({"error": error} if (error := device_error_text(events)) else {}),
                 }
             )
             self.line.say(
@@ -684,7 +684,7 @@ class LiveSession:
 
         guard = SafetyGuard(self.settings.safety, self.rate_hz)
         constraint = YConstraint(self.settings.y_constraint)
-        flag = _Flag()
+        flag = StopFlag()
         every = max(1, round(self.rate_hz / self.display_hz))
         state = _FollowState(spec)
 
@@ -791,19 +791,20 @@ class _FollowState:
         self.frequency_hz = math.nan
 
 
-class _Flag:
+class StopFlag:
     """A stop flag for the in-process loop (same interface as the shared ``RawValue``)."""
 
     def __init__(self) -> None:
         self.value = STOP_NONE
 
 
-def _device_error(events: list[dict]) -> str:
+def device_error_text(events: list[dict]) -> str:
     """The device's own error text of a trial that a vendor error stopped, else ''."""
     return next((e["reason"] for e in events if e["type"] == "device_error"), "")
 
 
-def _json_events(events: list[dict]) -> list[dict]:
+def json_events(events: list[dict]) -> list[dict]:
+    """Events with non-finite floats as None (the manifest is strict JSON)."""
     out = []
     for e in events:
         out.append(

@@ -50,10 +50,10 @@ from motorlab.recording.atomic import ExclusiveLock, LockedError
 from motorlab.session.live import (
     LiveOptions,
     OperatorLine,
-    _device_error,
-    _Flag,
-    _json_events,
+    StopFlag,
     check_options,
+    device_error_text,
+    json_events,
     timing_summary,
 )
 from motorlab.session.reach_trial import (
@@ -541,8 +541,8 @@ class ReachSession:
             events = [e for e in data.events if e["type"] not in ("start", "end")]
             self.recorder.note(
                 {"type": "trial_dropped", "run": run, "reason": reason,
-                 "ticks": len(data.samples), "events": _json_events(events),
-                 **({"error": error} if (error := _device_error(events)) else {})}
+                 "ticks": len(data.samples), "events": json_events(events),
+                 **({"error": error} if (error := device_error_text(events)) else {})}
             )  # fmt: skip
             self.line.say(
                 f"run {run}: dropped ({reason}) after {len(data.samples) / self.rate_hz:.2f} s; "
@@ -635,7 +635,7 @@ class ReachSession:
     def _in_process(self, spec: ReachTrialSpec, mouse, message) -> LoopResult:
         """The mouse lives with the window: the paced loop runs here and draws every frame."""
         guard = loop_guard(self.protocol.safety, self.rate_hz, mouse)
-        flag = _Flag()
+        flag = StopFlag()
         every = max(1, round(self.rate_hz / self.display_hz))
 
         def stop(code: int) -> None:

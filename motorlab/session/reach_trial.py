@@ -248,12 +248,12 @@ class ReachTickLoop:
             if not self._left and from_start > self._r_start:
                 self._left = True
             field_x, field_y = self._field_force(ex, ey, evx, evy)
-            if not self._left:
-                state = ReachState.GO
-            elif in_target:
+            if self._left and in_target:
                 state = ReachState.IN_TARGET
             elif i - go > self._move_ticks:
-                state = ReachState.TIMEOUT
+                state = ReachState.TIMEOUT  # a hand that never left the start times out too
+            elif not self._left:
+                state = ReachState.GO
             else:
                 state = ReachState.MOVING
             if self._end < 0:

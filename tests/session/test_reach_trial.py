@@ -235,6 +235,18 @@ def test_a_hand_that_never_holds_still_ends_the_trial_without_a_go_cue():
     assert len(s) == round((0.5 + spec.hold_s + spec.go_delay_s) * spec.rate_hz) + guard.ramp_ticks
 
 
+def test_a_hand_that_never_leaves_the_start_times_out():
+    spec = spec_for(trial("curl"), max_move=0.5)
+    result, guard = run(spec, PlanarHand((0.0, 0.0)))
+    assert events(result) == ["start", "target", "go", "timeout", "end"]
+    s = result.data.samples
+    go = int(np.argmax(movement(s)))
+    late = go + round(0.5 * spec.rate_hz) + 1
+    assert (s["state"][go:late] == ReachState.GO).all()
+    assert (s["state"][late:] == ReachState.TIMEOUT).all()
+    assert len(s) == late + guard.ramp_ticks
+
+
 @pytest.mark.parametrize("how", ["abort", "nan", "vendor"])
 def test_every_early_end_mid_reach_ramps_the_field_force_to_zero(how):
     spec = spec_for(trial("curl"), rate=500.0)
