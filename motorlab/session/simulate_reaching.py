@@ -330,6 +330,7 @@ def new_manifest(
         "updated_utc": now,
         "status": "in_progress",
         "n_trials": len(plan.trials),
+        "schedule": plan.to_dict(),
         "trials": [],
         "events": [{"utc": now, "type": "created"}],
     }
@@ -573,11 +574,13 @@ def plan_reaching_study(
 
 
 def attachments(protocol: ReachingProtocol, plan: ReachingPlan) -> dict[str, bytes]:
-    return {
-        "protocol.yaml": protocol.source_text.encode("utf-8"),
-        # Compact: a reaching schedule lists every reach (hundreds), in every trial file.
-        "schedule.json": json.dumps(plan.to_dict(), separators=(",", ":")).encode("utf-8"),
-    }
+    """The attachments of every trial file: the protocol as read.
+
+    Not the schedule: it lists every reach (hundreds), and it would be half of each file.  The
+    session's manifest holds it once (``schedule``), and the protocol with the trial's
+    ``participant`` and ``seed`` rebuilds it (``compile_reaching_schedule``).
+    """
+    return {"protocol.yaml": protocol.source_text.encode("utf-8")}
 
 
 def _has_content(study: Path) -> bool:

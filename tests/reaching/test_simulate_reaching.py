@@ -110,6 +110,8 @@ def test_each_shipped_protocol_simulates_to_a_study_that_reads_back(shipped_shor
         assert manifest["protocol"] == {"name": protocol.name, "sha256": protocol.sha256}
         assert (manifest["participant"], manifest["seed"]) == (pid, 3)
         assert len(manifest["trials"]) == len(plan.trials)
+        # the schedule, once per session (not in every trial file)
+        assert manifest["schedule"] == json.loads(json.dumps(plan.to_dict()))
         learner = ReachingLearner(
             participant=pid, seed=3, exposure=exposure_perturbation(plan.trials)
         )
@@ -133,7 +135,7 @@ def test_each_shipped_protocol_simulates_to_a_study_that_reads_back(shipped_shor
             assert (meta["participant"], meta["run"], meta["phase"], meta["catch"]) == (
                 pid, run, trial.phase, trial.catch
             )  # fmt: skip
-            assert set(record.attachments) == {"protocol.yaml", "schedule.json"}
+            assert set(record.attachments) == {"protocol.yaml"}
             assert [e["type"] for e in record.events] == ["start", "go", "end"]
 
             # The truth: an independent learner, same seed, same trials in order.
