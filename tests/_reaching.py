@@ -53,3 +53,29 @@ def shortened(source: Path, folder: Path, lengths: list[int]) -> Path:
     with path.open("w") as fh:
         yaml.dump(data, fh)
     return path
+
+
+def live_protocol(
+    source: Path,
+    folder: Path,
+    lengths: list[int],
+    *,
+    timing: dict,
+    catch: dict[int, list] | None = None,
+    rate_hz: int | None = None,
+) -> Path:
+    """:func:`shortened`, with ``timing`` replacing the protocol's, ``catch`` the catch lists
+    of the phases it names (index -> list), the haptic rate ``rate_hz``, and a lenient watchdog
+    (0.25 s): a stall of this shared machine must not drop the reaches a live test checks."""
+    path = shortened(source, folder, lengths)
+    yaml = YAML(typ="safe", pure=True)
+    data = yaml.load(path.read_text())
+    data["timing"] = dict(timing)
+    for index, entries in (catch or {}).items():
+        data["phases"][index]["catch"] = entries
+    if rate_hz is not None:
+        data["rates"]["haptic_hz"] = rate_hz
+    data.setdefault("safety", {})["watchdog_period_s"] = 0.25
+    with path.open("w") as fh:
+        yaml.dump(data, fh)
+    return path

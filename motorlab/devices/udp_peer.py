@@ -211,15 +211,21 @@ class SimulatedHandle:
         self.t_s = 0.0
         self.x = self.v = self.y = self.vy = 0.0
 
-    def step(self, dt_s: float, fx_n: float, fy_n: float) -> tuple[float, float, float, float]:
-        self.t_s += dt_s
+    def reference(self, t_s: float) -> tuple[float, float, float, float]:
+        """The hand's planned (x, y, vx, vy) at ``t_s``."""
         # The hand's target starts at rest (sin) so a trial starts from the centre.
-        x_ref = self.amplitude_m * math.sin(self.w_rad_s * self.t_s)
-        v_ref = self.amplitude_m * self.w_rad_s * math.cos(self.w_rad_s * self.t_s)
-        ax = (self.k * (x_ref - self.x) + self.b * (v_ref - self.v) + fx_n) / self.mass_kg
+        x_ref = self.amplitude_m * math.sin(self.w_rad_s * t_s)
+        v_ref = self.amplitude_m * self.w_rad_s * math.cos(self.w_rad_s * t_s)
         # Across the axis the hand drifts slowly (2 mm at 0.3 Hz) and the device's field holds it.
-        y_ref = 0.002 * math.sin(0.6 * math.pi * self.t_s)
-        ay = (self.k * (y_ref - self.y) - self.b * self.vy + fy_n) / self.mass_kg
+        return x_ref, 0.002 * math.sin(0.6 * math.pi * t_s), v_ref, 0.0
+
+    def step(self, dt_s: float, fx_n: float, fy_n: float) -> tuple[float, float, float, float]:
+        """Integrate one period of the handle pulled towards :meth:`reference` and pushed by the
+        commanded force; returns ``(x_m, v_m_s, y_m, vy_m_s)``."""
+        self.t_s += dt_s
+        xr, yr, vxr, vyr = self.reference(self.t_s)
+        ax = (self.k * (xr - self.x) + self.b * (vxr - self.v) + fx_n) / self.mass_kg
+        ay = (self.k * (yr - self.y) + self.b * (vyr - self.vy) + fy_n) / self.mass_kg
         self.v += ax * dt_s
         self.x += self.v * dt_s
         self.vy += ay * dt_s
@@ -227,14 +233,14 @@ class SimulatedHandle:
         return (self.x, self.v, self.y, self.vy)
 
 
-class ReachingHandle:
+class ReachingHandle(SimulatedHandle):
     """A handle of mass ``mass_kg`` held by a hand making centre-out reaches in the plane.
 
     The hand rests on the start (the origin) for ``rest_s``, reaches ``distance_m`` along a
     minimum-jerk path in ``move_s``, holds for ``hold_s``, comes back in ``move_s`` and starts
     again, each time in the next of ``directions`` evenly spaced directions.  It pulls the
     handle towards that path through a spring-damper, so the commanded force deflects it as a
-    force field deflects a real hand.  ``step`` has :class:`SimulatedHandle`'s signature.
+    force field deflects a real hand (:meth:`SimulatedHandle.step` integrates it).
     """
 
     def __init__(
@@ -279,17 +285,6 @@ class ReachingHandle:
         d = self.distance_m
         return (d * s * math.cos(a), d * s * math.sin(a), d * ds * math.cos(a),
                 d * ds * math.sin(a))  # fmt: skip
-
-    def step(self, dt_s: float, fx_n: float, fy_n: float) -> tuple[float, float, float, float]:
-        self.t_s += dt_s
-        xr, yr, vxr, vyr = self.reference(self.t_s)
-        ax = (self.k * (xr - self.x) + self.b * (vxr - self.v) + fx_n) / self.mass_kg
-        ay = (self.k * (yr - self.y) + self.b * (vyr - self.vy) + fy_n) / self.mass_kg
-        self.v += ax * dt_s
-        self.x += self.v * dt_s
-        self.vy += ay * dt_s
-        self.y += self.vy * dt_s
-        return (self.x, self.v, self.y, self.vy)
 
 
 def _minimum_jerk(t_s: float, duration_s: float) -> tuple[float, float]:

@@ -46,7 +46,7 @@ from motorlab.recording import (
     update_participant,
     write_manifest_atomic,
 )
-from motorlab.recording.atomic import ExclusiveLock, LockedError
+from motorlab.recording.atomic import ExclusiveLock
 from motorlab.session.live import (
     LiveOptions,
     OperatorLine,
@@ -63,7 +63,13 @@ from motorlab.session.reach_trial import (
     movement_time_s,
     went,
 )
-from motorlab.session.recorder import LOCK_NAME, set_aside_session, utc_now
+from motorlab.session.recorder import (
+    LOCK_NAME,
+    lock_session,
+    release_claim,
+    set_aside_session,
+    utc_now,
+)
 from motorlab.session.rtloop import (
     STOP_ABORT,
     STOP_INTERRUPT,
@@ -225,8 +231,9 @@ class ReachRecorder:
         rec = cls(layout, protocol, plan, {})
         session_dir = rec.session_dir
         rec._created = [d for d in (session_dir, session_dir.parent, layout.root) if not d.exists()]
+        what = f"participant {plan.participant}, reaching session"
         try:
-            rec._lock = _lock(session_dir)
+            rec._lock = lock_session(session_dir, what)
             exists = rec.manifest_path.exists() or any(
                 p.name != LOCK_NAME for p in session_dir.iterdir()
             )
@@ -238,7 +245,7 @@ class ReachRecorder:
             if exists and force:
                 old = rec._lock
                 set_aside_session(layout, plan.participant, SESSION)
-                rec._lock = _lock(session_dir)
+                rec._lock = lock_session(session_dir, what)
                 old.release()
                 rec._created.insert(0, session_dir)
                 exists = False
@@ -310,35 +317,13 @@ class ReachRecorder:
     def close(self) -> None:
         """Release the lock (safe twice); before :meth:`begin`, remove what :meth:`claim` made."""
         lock, self._lock = self._lock, None
-        if lock is None:
-            return
-        discard = not self._begun and bool(self._created)
-        lock.release(remove=discard)
-        if discard:
-            for folder in self._created:
-                try:
-                    folder.rmdir()
-                except OSError:
-                    break
+        release_claim(lock, begun=self._begun, created=self._created)
 
     def __enter__(self) -> ReachRecorder:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def _lock(session_dir: Path) -> ExclusiveLock:
-    try:
-        session_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise SessionError(f"{session_dir}: cannot create ({exc.strerror or exc})") from exc
-    try:
-        return ExclusiveLock.acquire(session_dir / LOCK_NAME)
-    except LockedError as exc:
-        raise SessionError(
-            f"{session_dir}: in use by another process (pid {exc.holder_pid}); wait for it to end"
-        ) from None
 
 
 # ------------------------------------------------------------------------- the session

@@ -71,7 +71,11 @@ def set_aside_session(layout: StudyLayout, participant: str, seating: str) -> Pa
     return target
 
 
-def _lock_session(session_dir: Path, plan: SessionPlan) -> ExclusiveLock:
+def lock_session(session_dir: Path, what: str) -> ExclusiveLock:
+    """Create ``session_dir`` and lock it (``flock`` on its lock file, not waited for).
+
+    ``what`` names the session in the refusal (``participant P01, seating S1``).
+    """
     try:
         session_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -81,10 +85,29 @@ def _lock_session(session_dir: Path, plan: SessionPlan) -> ExclusiveLock:
     except LockedError as exc:
         who = f"process {exc.holder_pid}" if exc.holder_pid else "another process"
         raise LockedError(
-            f"{session_dir}: participant {plan.participant}, seating {plan.seating} is being "
-            f"recorded by {who} (a run or --resume in progress); wait for it to end",
+            f"{session_dir}: {what} is being recorded by {who} (a run or --resume in "
+            "progress); wait for it to end",
             holder_pid=exc.holder_pid,
         ) from None
+
+
+def _lock_session(session_dir: Path, plan: SessionPlan) -> ExclusiveLock:
+    return lock_session(session_dir, f"participant {plan.participant}, seating {plan.seating}")
+
+
+def release_claim(lock: ExclusiveLock | None, *, begun: bool, created: list[Path]) -> None:
+    """Release a session's lock; before its start was written, also remove the lock file and
+    the folders the claim created (innermost first), when nothing else was put in them."""
+    if lock is None:
+        return
+    discard = not begun and bool(created)
+    lock.release(remove=discard)
+    if discard:
+        for folder in created:
+            try:
+                folder.rmdir()
+            except OSError:
+                break  # not empty (or gone): keep it and everything above it
 
 
 #: What a manifest must hold for a resume: key -> the JSON type(s) of its value.
@@ -283,16 +306,7 @@ class SessionRecorder:
         created, when nothing else was put in them.
         """
         lock, self._lock = self._lock, None
-        if lock is None:
-            return
-        discard = not self._begun and bool(self._created)
-        lock.release(remove=discard)
-        if discard:
-            for folder in self._created:
-                try:
-                    folder.rmdir()
-                except OSError:
-                    break  # not empty (or gone): keep it and everything above it
+        release_claim(lock, begun=self._begun, created=self._created)
 
     def __enter__(self) -> SessionRecorder:
         return self

@@ -13,13 +13,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ruamel.yaml import YAML
 
 from motorlab.devices.config import AxisMapping, load_device_config
 from motorlab.engine.reaching import channel_force, field_force
 
 from .._cli import motorlab
-from .._reaching import ROOT, shortened
+from .._reaching import ROOT, live_protocol
 from .test_vendor_adapters import CASES, force_log, library, tick_rows, trials, vendor_env
 
 CURL = ROOT / "protocols" / "reaching-curl-channel.yaml"
@@ -27,18 +26,11 @@ CURL = ROOT / "protocols" / "reaching-curl-channel.yaml"
 
 def protocol(tmp_path: Path, rate: int) -> Path:
     """1 baseline and 3 curl reaches (the second a channel), short times, at ``rate``."""
-    path = shortened(CURL, tmp_path, [1, 3])
-    yaml = YAML(typ="safe", pure=True)
-    data = yaml.load(path.read_text())
-    data["phases"][0]["catch"] = []
-    data["phases"][1]["catch"] = [{"type": "channel", "positions": [2], "stiffness_n_per_m": 500,
-                                   "damping_n_s_per_m": 5}]  # fmt: skip
-    data["timing"] = {"hold_s": 0.2, "go_delay_s": 0.1, "max_movement_s": 0.5}
-    data["rates"]["haptic_hz"] = rate
-    data["safety"]["watchdog_period_s"] = 0.25
-    with path.open("w") as fh:
-        yaml.dump(data, fh)
-    return path
+    channel = {"type": "channel", "positions": [2], "stiffness_n_per_m": 500,
+               "damping_n_s_per_m": 5}  # fmt: skip
+    timing = {"hold_s": 0.2, "go_delay_s": 0.1, "max_movement_s": 0.5}
+    return live_protocol(CURL, tmp_path, [1, 3], timing=timing, catch={0: [], 1: [channel]},
+                         rate_hz=rate)  # fmt: skip
 
 
 def config_with_damping(tmp_path: Path, shipped: str, damping: float) -> Path:

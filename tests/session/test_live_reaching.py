@@ -9,8 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _reaching import ROOT, shortened
-from ruamel.yaml import YAML
+from _reaching import ROOT, live_protocol
 
 from motorlab.engine.reaching import clamp_cursor, rotate_cursor
 from motorlab.errors import DataExistsError, SessionError
@@ -31,18 +30,11 @@ CURL = ROOT / "protocols" / "reaching-curl-channel.yaml"
 
 
 def quick(source: Path, folder: Path, lengths, **timing) -> Path:
-    """``source`` cut to ``lengths`` trials per phase, with a short hold and go delay, and a
-    lenient watchdog (0.25 s): a stall of this shared machine must not drop the reaches these
-    tests check (the in-process mouse loop runs without real-time priority)."""
-    path = shortened(source, folder, lengths)
-    yaml = YAML(typ="safe", pure=True)
-    data = yaml.load(path.read_text())
-    data["timing"].pop("go_delay_range_s", None)
-    data["timing"].update({"hold_s": 0.1, "go_delay_s": 0.05, **timing})
-    data.setdefault("safety", {})["watchdog_period_s"] = 0.25
-    with path.open("w") as fh:
-        yaml.dump(data, fh)
-    return path
+    """``source`` cut to ``lengths`` trials per phase, with a short hold and go delay (the in-
+    process mouse loop runs without real-time priority: the watchdog is lenient)."""
+    timing = {"hold_s": 0.1, "go_delay_s": 0.05, "max_movement_s": 2.0,
+              "peak_speed_m_s": [0.15, 0.6], **timing}  # fmt: skip
+    return live_protocol(source, folder, lengths, timing=timing)
 
 
 class Pointer:
