@@ -13,13 +13,14 @@ the sessions that are not complete and leaves complete ones untouched.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import math
 import os
 import shutil
 import signal
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -86,6 +87,41 @@ class _SignalsStop:
 
     def is_set(self) -> bool:
         return self.signals.received is not None
+
+
+@contextlib.contextmanager
+def session_results(worker: Callable, tasks: Sequence, jobs: int) -> Iterator[tuple]:
+    """``(results, signals)``: ``worker`` over ``tasks``, in order, while SIGINT and SIGTERM
+    only ask it to stop.
+
+    One job (or one task) runs in this process; more run in a process pool whose workers ignore
+    both signals and see the parent's stop event (:func:`stopping`).  A worker that stopped
+    before it began yields None.  The pool is shut down when the block ends; the caller reads
+    ``signals.received`` and raises :class:`~motorlab.session.signals.Interrupted` after it.
+    """
+    pool = None
+    with StopSignals() as signals:
+        if jobs == 1 or len(tasks) <= 1:
+            _init_worker(_SignalsStop(signals))
+            mapped = map(worker, tasks)
+        else:
+            import multiprocessing as mp
+
+            ctx = mp.get_context()
+            stop = ctx.Event()
+            signals.on_signal(stop.set)
+            with ignoring_signals():  # the workers leave signals to this process
+                pool = ProcessPoolExecutor(
+                    max_workers=min(jobs, len(tasks)), mp_context=ctx,
+                    initializer=_init_pool_worker, initargs=(stop,),
+                )  # fmt: skip
+                mapped = pool.map(worker, tasks)
+        try:
+            yield mapped, signals
+        finally:
+            _init_worker(None)
+            if pool is not None:
+                pool.shutdown(cancel_futures=True)
 
 
 def run_session(
@@ -353,46 +389,25 @@ def simulate_study(
     todo = [t for i, t in enumerate(tasks) if i not in skipped]
     results: list[SessionResult] = []
     jobs = max(1, jobs or os.cpu_count() or 1)
-    pool = None
-    with StopSignals() as signals:
-        if jobs == 1 or len(todo) <= 1:
-            _init_worker(_SignalsStop(signals))
-            mapped = map(_simulate_session, todo)
-        else:
-            import multiprocessing as mp
-
-            ctx = mp.get_context()
-            stop = ctx.Event()
-            signals.on_signal(stop.set)
-            with ignoring_signals():  # the workers leave signals to this process
-                pool = ProcessPoolExecutor(
-                    max_workers=min(jobs, len(todo)), mp_context=ctx,
-                    initializer=_init_pool_worker, initargs=(stop,),
-                )  # fmt: skip
-                mapped = pool.map(_simulate_session, todo)
-        try:
-            ran = iter(mapped)
-            for i, _task in enumerate(tasks):
-                result = skipped.get(i) or next(ran)
-                if result is None:  # stopped before it began: nothing of it on disk
-                    continue
-                results.append(result)
-                _register(layout, protocol, result, seed=seed, blocks=blocks, model=model)
-                if model == "phenomenological" and result.status != "skipped":
-                    for row in result.truth:
-                        truth[(row["participant"], row["seating"], int(row["run"]))] = row
-                    write_truth(truth_path, _ordered_truth(truth, tasks))
-                if progress is not None:
-                    progress(result, len(results), len(tasks))
-        finally:
-            _init_worker(None)
-            if pool is not None:
-                pool.shutdown(cancel_futures=True)
-        if signals.received is not None:
-            done = sum(r.status in ("complete", "skipped") for r in results)
-            raise Interrupted(
-                f"interrupted by {signals.received}: {done} of {len(tasks)} sessions complete"
-            )
+    with session_results(_simulate_session, todo, jobs) as (mapped, signals):
+        ran = iter(mapped)
+        for i, _task in enumerate(tasks):
+            result = skipped.get(i) or next(ran)
+            if result is None:  # stopped before it began: nothing of it on disk
+                continue
+            results.append(result)
+            _register(layout, protocol, result, seed=seed, blocks=blocks, model=model)
+            if model == "phenomenological" and result.status != "skipped":
+                for row in result.truth:
+                    truth[(row["participant"], row["seating"], int(row["run"]))] = row
+                write_truth(truth_path, _ordered_truth(truth, tasks))
+            if progress is not None:
+                progress(result, len(results), len(tasks))
+    if signals.received is not None:
+        done = sum(r.status in ("complete", "skipped") for r in results)
+        raise Interrupted(
+            f"interrupted by {signals.received}: {done} of {len(tasks)} sessions complete"
+        )
     return results
 
 
@@ -427,12 +442,10 @@ def _ordered_truth(truth: dict[tuple, dict], tasks: list[tuple]) -> list[dict]:
     ]
 
 
-def write_truth(path: Path, rows: Sequence[dict]) -> None:
+def write_truth(path: Path, rows: Sequence[dict], columns: Sequence[str] = TRUTH_COLUMNS) -> None:
     """``truth.csv``: one row per simulated trial (replaced atomically as sessions finish)."""
     buf = io.StringIO()
-    writer = csv.DictWriter(
-        buf, fieldnames=TRUTH_COLUMNS, extrasaction="ignore", lineterminator="\n"
-    )
+    writer = csv.DictWriter(buf, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
     writer.writeheader()
     for row in rows:
         writer.writerow(row)

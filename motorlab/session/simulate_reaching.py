@@ -31,12 +31,9 @@ from __future__ import annotations
 import csv
 import dataclasses
 import hashlib
-import io
 import json
-import math
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -70,22 +67,17 @@ from motorlab.recording import (
 from motorlab.recording.atomic import (
     ExclusiveLock,
     LockedError,
-    replace_file_atomic,
     write_new_file,
 )
 from motorlab.recording.size import human_bytes
 from motorlab.session.recorder import LOCK_NAME, set_aside_session, utc_now
-from motorlab.session.signals import Interrupted, StopSignals, ignoring_signals
+from motorlab.session.signals import Interrupted
 
-# The worker plumbing of the resonance simulation: its shared stop event, how a worker
-# ignores the signals the parent answers, and the in-process stand-in.
-from motorlab.session.simulate import (
-    _init_pool_worker,
-    _init_worker,
-    _SignalsStop,
-    participant_ids,
-)
+# The worker plumbing of the resonance simulation: its pool, whose workers ignore the
+# signals the parent answers and see its stop event, and the in-process stand-in.
+from motorlab.session.simulate import participant_ids, session_results
 from motorlab.session.simulate import stopping as _stopping
+from motorlab.session.simulate import write_truth as _write_truth
 
 MANIFEST_FORMAT = "motorlab-reach-session/1"
 #: The session label of every reaching session (``ses-reach``) and the trial files' kind.
@@ -697,49 +689,31 @@ def simulate_reaching_study(
         for pid in ids
     ]
     results: list[ReachSessionResult] = []
-    pool = None
-    with StopSignals() as signals:
-        if in_process:
-            _init_worker(_SignalsStop(signals))
-            mapped = map(_simulate_session, tasks)
-        else:
-            import multiprocessing as mp
-
-            ctx = mp.get_context()
-            stop = ctx.Event()
-            signals.on_signal(stop.set)
-            with ignoring_signals():
-                pool = ProcessPoolExecutor(
-                    max_workers=min(jobs, len(ids)), mp_context=ctx,
-                    initializer=_init_pool_worker, initargs=(stop,),
-                )  # fmt: skip
-                mapped = pool.map(_simulate_session, tasks)
-        try:
-            for result in mapped:
-                if result is None:
-                    continue
-                results.append(result)
-                update_participant(
-                    layout.participants_path,
-                    result.participant,
-                    {"session": SESSION, "device": DEVICE, "protocol": protocol.name},
-                )
-                for row in result.truth:
-                    truth[(row["participant"], int(row["run"]))] = row
-                write_truth(truth_path, [truth[k] for k in sorted(truth)])
-                if not in_process:
-                    done_trials += len(result.truth)
-                    if progress is not None:
-                        progress(min(done_trials, planned.trials), planned.trials)
-        finally:
-            _init_worker(None)
-            if pool is not None:
-                pool.shutdown(cancel_futures=True)
-        if signals.received is not None:
-            done = sum(r.status in ("complete", "skipped") for r in results)
-            raise Interrupted(
-                f"interrupted by {signals.received}: {done} of {len(ids)} sessions complete"
+    with session_results(_simulate_session, tasks, 1 if in_process else jobs) as (
+        mapped,
+        signals,
+    ):
+        for result in mapped:
+            if result is None:
+                continue
+            results.append(result)
+            update_participant(
+                layout.participants_path,
+                result.participant,
+                {"session": SESSION, "device": DEVICE, "protocol": protocol.name},
             )
+            for row in result.truth:
+                truth[(row["participant"], int(row["run"]))] = row
+            write_truth(truth_path, [truth[k] for k in sorted(truth)])
+            if not in_process:
+                done_trials += len(result.truth)
+                if progress is not None:
+                    progress(min(done_trials, planned.trials), planned.trials)
+    if signals.received is not None:
+        done = sum(r.status in ("complete", "skipped") for r in results)
+        raise Interrupted(
+            f"interrupted by {signals.received}: {done} of {len(ids)} sessions complete"
+        )
     return results
 
 
@@ -752,16 +726,4 @@ def _read_truth(path: Path) -> dict[tuple, dict]:
 
 def write_truth(path: Path, rows: Sequence[dict]) -> None:
     """``truth.csv`` (:data:`TRUTH_COLUMNS`), replaced atomically as sessions finish."""
-    buf = io.StringIO()
-    writer = csv.DictWriter(
-        buf, fieldnames=TRUTH_COLUMNS, extrasaction="ignore", lineterminator="\n"
-    )
-    writer.writeheader()
-    for row in rows:
-        writer.writerow(
-            {
-                k: (repr(v) if isinstance(v, float) and math.isfinite(v) else v)
-                for k, v in row.items()
-            }
-        )
-    replace_file_atomic(path, buf.getvalue().encode("utf-8"))
+    _write_truth(path, rows, TRUTH_COLUMNS)
