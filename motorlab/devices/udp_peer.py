@@ -255,15 +255,16 @@ class ReachingHandle(SimulatedHandle):
         hand_stiffness_n_per_m: float = 400.0,
         hand_damping_n_s_per_m: float = 40.0,
     ) -> None:
+        super().__init__(
+            amplitude_m=0.0,
+            mass_kg=mass_kg,
+            hand_stiffness_n_per_m=hand_stiffness_n_per_m,
+            hand_damping_n_s_per_m=hand_damping_n_s_per_m,
+        )
         self.distance_m = distance_m
         self.directions = max(1, int(directions))
         self.rest_s, self.move_s, self.hold_s = rest_s, move_s, hold_s
         self.cycle_s = rest_s + 2.0 * move_s + hold_s
-        self.mass_kg = mass_kg
-        self.k = hand_stiffness_n_per_m
-        self.b = hand_damping_n_s_per_m
-        self.t_s = 0.0
-        self.x = self.v = self.y = self.vy = 0.0
 
     def reference(self, t_s: float) -> tuple[float, float, float, float]:
         """The hand's planned (x, y, vx, vy) at ``t_s``."""
