@@ -614,34 +614,14 @@ class LiveSession:
             # The trial stopped early: it is dropped (never written) and noted.
             self.dropped += 1
             drops_in_a_row += 1
-            events = [e for e in result.data.events if e["type"] not in ("start", "end")]
-            self.recorder.note(
-                {
-                    "type": "trial_dropped",
-                    "run": spec.run,
-                    "kind": spec.kind,
-                    "reason": result.stop,
-                    "ticks": len(result.data.samples),
-                    "events": json_events(events),
-                    **({"error": error} if (error := device_error_text(events)) else {}),
-                }
-            )
-            self.line.say(
-                f"run {spec.run}: dropped ({result.stop}) after "
-                f"{len(result.data.samples) / spec.rate_hz:.2f} s; force ramped to zero"
-            )
+            self.recorder.note(dropped_event(spec.run, result.stop, result.data, kind=spec.kind))
+            self.line.say(dropped_line(spec.run, result.stop, result.data, spec.rate_hz))
             self.signals.check()
             if result.stop == "abort":
                 raise _Abort("operator abort during a trial")
             if not self.attended and drops_in_a_row >= MAX_UNATTENDED_DROPS:
                 raise _Abort(f"{drops_in_a_row} trials in a row stopped early ({result.stop})")
-            reason = {
-                "pause": "Paused",
-                "link_lost": "Connection to the device lost",
-                "watchdog": "Paused: the loop missed its deadline",
-                "safety": "Paused: a safety limit was reached",
-                "device_error": "Paused: the device reported an error",
-            }.get(result.stop, "Paused")
+            reason = PAUSE_TITLES.get(result.stop, "Paused")
             screens.wait_next(reason, ["The last trial will be repeated.",
                                        "Press SPACE to continue."])  # fmt: skip
         return self._finish(screens)
@@ -796,6 +776,33 @@ class StopFlag:
 
     def __init__(self) -> None:
         self.value = STOP_NONE
+
+
+#: The pause screen's title after a trial that stopped early, by why it stopped.
+PAUSE_TITLES = {
+    "pause": "Paused",
+    "link_lost": "Connection to the device lost",
+    "watchdog": "Paused: the loop missed its deadline",
+    "safety": "Paused: a safety limit was reached",
+    "device_error": "Paused: the device reported an error",
+}
+
+
+def dropped_event(run: int, reason: str, data, **extra) -> dict:
+    """The manifest's ``trial_dropped`` event of a trial that stopped early (never written)."""
+    events = [e for e in data.events if e["type"] not in ("start", "end")]
+    error = device_error_text(events)
+    return {"type": "trial_dropped", "run": run, **extra, "reason": reason,
+            "ticks": len(data.samples), "events": json_events(events),
+            **({"error": error} if error else {})}  # fmt: skip
+
+
+def dropped_line(run: int, reason: str, data, rate_hz: float) -> str:
+    """The operator's line for a dropped trial."""
+    return (
+        f"run {run}: dropped ({reason}) after {len(data.samples) / rate_hz:.2f} s; force ramped "
+        "to zero"
+    )
 
 
 def device_error_text(events: list[dict]) -> str:

@@ -48,12 +48,13 @@ from motorlab.recording import (
 )
 from motorlab.recording.atomic import ExclusiveLock
 from motorlab.session.live import (
+    PAUSE_TITLES,
     LiveOptions,
     OperatorLine,
     StopFlag,
     check_options,
-    device_error_text,
-    json_events,
+    dropped_event,
+    dropped_line,
     timing_summary,
 )
 from motorlab.session.reach_trial import (
@@ -523,29 +524,16 @@ class ReachSession:
             reason = result.stop or "no_start"
             self.dropped += 1
             drops += 1
-            events = [e for e in data.events if e["type"] not in ("start", "end")]
-            self.recorder.note(
-                {"type": "trial_dropped", "run": run, "reason": reason,
-                 "ticks": len(data.samples), "events": json_events(events),
-                 **({"error": error} if (error := device_error_text(events)) else {})}
-            )  # fmt: skip
-            self.line.say(
-                f"run {run}: dropped ({reason}) after {len(data.samples) / self.rate_hz:.2f} s; "
-                "force ramped to zero"
-            )
+            self.recorder.note(dropped_event(run, reason, data))
+            self.line.say(dropped_line(run, reason, data, self.rate_hz))
             self.signals.check()
             if reason == "abort":
                 raise _Abort("operator abort during a trial")
             if not self.attended and drops >= MAX_UNATTENDED_DROPS:
                 raise _Abort(f"{drops} trials in a row stopped early ({reason})")
-            title = {
-                "no_start": "Hold the cursor still in the grey circle",
-                "pause": "Paused",
-                "link_lost": "Connection to the device lost",
-                "watchdog": "Paused: the loop missed its deadline",
-                "safety": "Paused: a safety limit was reached",
-                "device_error": "Paused: the device reported an error",
-            }.get(reason, "Paused")
+            title = {**PAUSE_TITLES, "no_start": "Hold the cursor still in the grey circle"}.get(
+                reason, "Paused"
+            )
             self._wait_next(title, ["The last reach will be repeated.",
                                     "Press SPACE to continue."])  # fmt: skip
             message = None

@@ -220,8 +220,9 @@ def test_udp_wrong_token_ignored_and_link_loss_ramps_the_force_to_zero():
 
 
 def test_a_missed_deadline_trips_the_watchdog_and_ramps_force_to_zero():
-    # The paced loop itself (in this process): one tick stalls for 60 ms, three times the
-    # protocol's 20 ms watchdog period.
+    # The paced loop itself (in this process): one tick stalls for 300 ms, three times a
+    # 100 ms watchdog period (not the protocol's 20 ms: an ordinary stall of this shared
+    # machine would trip that first, before the stall this test makes).
     from motorlab.devices.registry import open_device
     from motorlab.session.constraint import YConstraint
     from motorlab.session.rtloop import run_paced_trial
@@ -232,13 +233,14 @@ def test_a_missed_deadline_trips_the_watchdog_and_ramps_force_to_zero():
 
     def on_tick(i, samples, _tail):
         if i == stall_at:
-            time.sleep(0.06)
+            time.sleep(0.3)
 
+    safety = SETTINGS.safety.model_copy(update={"watchdog_period_s": 0.1})
     device = open_device("sim:adaptive", participant="P01")
     result = run_paced_trial(
         spec,
         device,
-        guard=SafetyGuard(SETTINGS.safety, spec.rate_hz),
+        guard=SafetyGuard(safety, spec.rate_hz),
         constraint=YConstraint(SETTINGS.y_constraint),
         paced=True,
         on_tick=on_tick,
@@ -246,10 +248,11 @@ def test_a_missed_deadline_trips_the_watchdog_and_ramps_force_to_zero():
     s = result.data.samples
     assert result.stop == "watchdog"
     events = [e for e in result.data.events if e["type"] == "watchdog"]
-    assert len(events) == 1 and events[0]["value"] > SETTINGS.safety.watchdog_period_s
+    assert len(events) == 1 and events[0]["value"] > 0.1
+    assert abs(events[0]["t_s"] - (stall_at + 1) / spec.rate_hz) < 1e-9  # the tick after it
     assert abs(s["force_cmd_n"][stall_at]) > 0.0  # force was on when the stall hit
     assert ramp_duration_s(s) <= RAMP_LIMIT_S
-    assert np.max(result.data.timing["period_s"]) > 0.05  # the stall is in the timing record
+    assert np.max(result.data.timing["period_s"]) > 0.25  # the stall is in the timing record
 
 
 class FailingHand(ScriptedHand):
