@@ -127,7 +127,7 @@ class LiveOutcome:
     criterion: dict
 
 
-class _Abort(Exception):
+class SessionAbort(Exception):
     """The operator asked to stop the session."""
 
 
@@ -330,7 +330,7 @@ def _phase_name(kind: str, phase: int) -> str:
     return "wash-out" if kind == "washout" else kind
 
 
-class _Screens:
+class Screens:
     """The participant's window and the keys, for the session flow."""
 
     def __init__(
@@ -356,7 +356,7 @@ class _Screens:
             self.signals.check()
             keys = self.keys()
             if ABORT in keys:
-                raise _Abort("operator abort between trials")
+                raise SessionAbort("operator abort between trials")
             if not self.attended or NEXT in keys:
                 return
             time.sleep(self.frame_s)
@@ -417,7 +417,7 @@ class LiveSession:
         loop = None
         device = None
         try:
-            screens = _Screens(
+            screens = Screens(
                 self.settings.display,
                 headless=self.options.headless,
                 attended=self.attended,
@@ -464,7 +464,7 @@ class LiveSession:
                 if self.options.fast:
                     return self._run_fast(screens, device)
                 return self._run_paced(screens, loop, device)
-            except _Abort as exc:
+            except SessionAbort as exc:
                 self.line.say(f"session aborted ({exc}); continue it later with --resume")
                 self._session_event({"type": "session_aborted", "reason": str(exc)})
                 self.recorder.finish(self.machine.criterion_outcome, status="aborted")
@@ -516,7 +516,7 @@ class LiveSession:
     def _outcome(self, status: str) -> LiveOutcome:
         return LiveOutcome(status, self.recorded, self.dropped, self.machine.criterion_outcome)
 
-    def _finish(self, screens: _Screens) -> LiveOutcome:
+    def _finish(self, screens: Screens) -> LiveOutcome:
         self.recorder.finish(self.machine.criterion_outcome)
         screens.display.screen("Thank you!", ["The session is complete."])
         self.line.say(
@@ -527,7 +527,7 @@ class LiveSession:
 
     # -- --fast: simulated participants back to back -----------------------------------------
 
-    def _run_fast(self, screens: _Screens, device) -> LiveOutcome:
+    def _run_fast(self, screens: Screens, device) -> LiveOutcome:
         from motorlab.session.display import ABORT
         from motorlab.session.simulate import run_session
 
@@ -541,7 +541,7 @@ class LiveSession:
             )
             self.signals.check()
             if ABORT in screens.keys():
-                raise _Abort("operator abort")
+                raise SessionAbort("operator abort")
 
         self.machine = run_session(
             self.protocol,
@@ -558,7 +558,7 @@ class LiveSession:
 
     # -- real time ------------------------------------------------------------------------------
 
-    def _run_paced(self, screens: _Screens, loop: LoopProcess | None, mouse) -> LiveOutcome:
+    def _run_paced(self, screens: Screens, loop: LoopProcess | None, mouse) -> LiveOutcome:
         machine = self.machine
         if machine.next_trial() is None:
             return self._finish(screens)
@@ -618,15 +618,17 @@ class LiveSession:
             self.line.say(dropped_line(spec.run, result.stop, result.data, spec.rate_hz))
             self.signals.check()
             if result.stop == "abort":
-                raise _Abort("operator abort during a trial")
+                raise SessionAbort("operator abort during a trial")
             if not self.attended and drops_in_a_row >= MAX_UNATTENDED_DROPS:
-                raise _Abort(f"{drops_in_a_row} trials in a row stopped early ({result.stop})")
+                raise SessionAbort(
+                    f"{drops_in_a_row} trials in a row stopped early ({result.stop})"
+                )
             reason = PAUSE_TITLES.get(result.stop, "Paused")
             screens.wait_next(reason, ["The last trial will be repeated.",
                                        "Press SPACE to continue."])  # fmt: skip
         return self._finish(screens)
 
-    def _follow(self, spec, loop: LoopProcess, screens: _Screens) -> LoopResult:
+    def _follow(self, spec, loop: LoopProcess, screens: Screens) -> LoopResult:
         """Draw the trial from the ring and poll keys until the loop hands the trial back."""
         state = _FollowState(spec)
         # A signal stops the trial from the handler itself: the ramp starts at once.
@@ -647,7 +649,7 @@ class LiveSession:
             self.signals.forget(interrupt)
 
     @staticmethod
-    def _keys_to_loop(screens: _Screens, loop: LoopProcess) -> None:
+    def _keys_to_loop(screens: Screens, loop: LoopProcess) -> None:
         from motorlab.session.display import ABORT, PAUSE
 
         keys = screens.keys()
@@ -656,7 +658,7 @@ class LiveSession:
         elif PAUSE in keys:
             loop.stop(STOP_PAUSE)
 
-    def _run_in_process(self, spec, mouse, screens: _Screens) -> LoopResult:
+    def _run_in_process(self, spec, mouse, screens: Screens) -> LoopResult:
         """The mouse lives with the window: the paced loop runs here and draws every frame."""
         from motorlab.session.constraint import YConstraint
         from motorlab.session.display import ABORT, PAUSE
@@ -723,7 +725,7 @@ class LiveSession:
             )
         )
 
-    def _draw(self, state, spec, screens: _Screens, lost: int) -> None:
+    def _draw(self, state, spec, screens: Screens, lost: int) -> None:
         status = f"trial {spec.run} of {self.machine.total_planned}"
         screens.display.frame(x1_m=state.x1, x2_m=state.x2, status=status)
         if not self._snapshot_done and state.t / spec.rate_hz >= 0.5 * spec.duration_s:

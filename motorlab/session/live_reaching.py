@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import math
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
@@ -51,6 +50,8 @@ from motorlab.session.live import (
     PAUSE_TITLES,
     LiveOptions,
     OperatorLine,
+    Screens,
+    SessionAbort,
     StopFlag,
     check_options,
     dropped_event,
@@ -339,10 +340,6 @@ class ReachOutcome:
     trials_dropped: int
 
 
-class _Abort(Exception):
-    """The operator asked to stop the session."""
-
-
 def feedback_message(protocol: ReachingProtocol, samples: np.ndarray, rate_hz: float) -> str:
     """The speed feedback after a reach: ``Good``, ``Too slow``, ``Too fast`` or ``Time out``."""
     timing = protocol.timing
@@ -382,6 +379,7 @@ class ReachSession:
         self.signals = StopSignals()
         self._snapshot_done = options.snapshot is None
         self._snapshot = None
+        self._screens = None
         self._display = None
 
     def spec(self, run: int, trial: ReachTrial) -> ReachTrialSpec:
@@ -405,13 +403,14 @@ class ReachSession:
 
     def _run(self, signals: StopSignals, passivity_lines) -> ReachOutcome:
         from motorlab.devices.registry import open_device
-        from motorlab.session.display import Display
 
         loop = device = None
-        display = None
+        screens = None
         try:
-            display = self._display = Display(self.protocol.display, headless=self.options.headless,
-                                              title="motorlab")  # fmt: skip
+            screens = self._screens = Screens(self.protocol.display, headless=self.options.headless,
+                                              attended=self.attended, display_hz=self.display_hz,
+                                              signals=signals)  # fmt: skip
+            display = self._display = screens.display
             if display.start_note:
                 self.line.say(display.start_note)
             if self.capabilities.needs_window:
@@ -436,7 +435,7 @@ class ReachSession:
                 self.line.say(f"real-time loop process: {loop.info.get('scheduling')}")
             try:
                 return self._run_reaches(display, loop, device)
-            except _Abort as exc:
+            except SessionAbort as exc:
                 self.line.say(f"session aborted ({exc}); continue it later with --resume")
                 self.recorder.note({"type": "session_aborted", "reason": str(exc)})
                 self.recorder.finish("aborted")
@@ -453,23 +452,10 @@ class ReachSession:
                 loop.close()
             if device is not None:
                 device.close()
-            if display is not None:
-                display.close()
+            if screens is not None:
+                screens.close()
 
     # -- between reaches ----------------------------------------------------------------------
-
-    def _wait_next(self, title: str, lines=()) -> None:
-        from motorlab.session.display import ABORT, NEXT
-
-        self._display.screen(title, lines)
-        while True:
-            self.signals.check()
-            keys = self._display.poll_keys()
-            if ABORT in keys:
-                raise _Abort("operator abort between trials")
-            if not self.attended or NEXT in keys:
-                return
-            time.sleep(1.0 / self.display_hz)
 
     def _run_reaches(self, display, loop, mouse) -> ReachOutcome:
         trials = self.plan.trials
@@ -477,7 +463,7 @@ class ReachSession:
         first = self.recorder.recorded + 1
         if first > total:
             return self._finish()
-        self._wait_next(
+        self._screens.wait_next(
             "Instructions" if first == 1 else "Welcome back",
             INSTRUCTIONS if first == 1 else ("The session continues where it stopped.",
                                              "Press SPACE to start."),
@@ -486,6 +472,7 @@ class ReachSession:
         run = first
         message = None
         while run <= total:
+            self.signals.check()  # a signal between reaches: stop before the next one
             trial = trials[run - 1]
             spec = self.spec(run, trial)
             started = utc_now()
@@ -528,13 +515,13 @@ class ReachSession:
             self.line.say(dropped_line(run, reason, data, self.rate_hz))
             self.signals.check()
             if reason == "abort":
-                raise _Abort("operator abort during a trial")
+                raise SessionAbort("operator abort during a trial")
             if not self.attended and drops >= MAX_UNATTENDED_DROPS:
-                raise _Abort(f"{drops} trials in a row stopped early ({reason})")
+                raise SessionAbort(f"{drops} trials in a row stopped early ({reason})")
             title = {**PAUSE_TITLES, "no_start": "Hold the cursor still in the grey circle"}.get(
                 reason, "Paused"
             )
-            self._wait_next(title, ["The last reach will be repeated.",
+            self._screens.wait_next(title, ["The last reach will be repeated.",
                                     "Press SPACE to continue."])  # fmt: skip
             message = None
         return self._finish()
