@@ -670,7 +670,7 @@ class LiveSession:
         every = max(1, round(self.rate_hz / self.display_hz))
         state = _FollowState(spec)
 
-        def on_tick(i: int, samples: np.ndarray, _tail: tuple) -> None:
+        def on_tick(i: int, samples: np.ndarray) -> None:
             if i % every:
                 return
             rows = samples[max(0, i - every + 1) : i + 1]

@@ -601,15 +601,17 @@ class ReachSession:
         def stop(code: int) -> None:
             flag.value = code
 
-        def on_tick(i: int, samples: np.ndarray, tail: tuple) -> None:
+        loops = []
+
+        def on_tick(i: int, samples: np.ndarray) -> None:
             if i % every:
                 return
-            _x, _y, cx, cy, _fy, state, shown = tail
+            _x, _y, cx, cy, _fy, state, shown = loops[0].ring_tail
             self._draw(spec, (cx, cy), state, bool(shown), i / self.rate_hz, message)
             self._keys(stop)
 
         return run_paced_trial(spec, mouse, guard=guard, constraint=None, paced=True,
-                               stop_flag=flag, on_tick=on_tick)  # fmt: skip
+                               stop_flag=flag, on_tick=on_tick, on_start=loops.append)  # fmt: skip
 
 
 def run_reaching_session(

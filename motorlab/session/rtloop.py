@@ -266,6 +266,7 @@ def run_paced_trial(
     stop_flag=None,
     parent_pid: int | None = None,
     on_tick=None,
+    on_start=None,
 ) -> LoopResult:
     """Run one trial tick by tick, paced by deadline at ``spec.rate_hz`` (or as fast as possible).
 
@@ -287,9 +288,11 @@ def run_paced_trial(
     parent_pid : int, optional
         Stop (as for an abort) when this process is no longer our parent.
     on_tick : callable, optional
-        ``on_tick(i, samples, tail)`` after every tick, with the trial's sample array and the
-        tick's task fields of a ring row (``loop.ring_tail``) (the in-process
+        ``on_tick(i, samples)`` after every tick, with the trial's sample array (the in-process
         mouse loop draws its frames here).
+    on_start : callable, optional
+        ``on_start(loop)`` once, with the trial's tick loop, before its first tick (the
+        in-process reaching loop reads the tick's display fields, ``loop.ring_tail``).
 
     Returns
     -------
@@ -303,6 +306,8 @@ def run_paced_trial(
         loop = make_loop(device, guard=guard, constraint=constraint, method=method)
     else:
         loop = TickLoop(spec, device, guard=guard, constraint=constraint, method=method)
+    if on_start is not None:
+        on_start(loop)
     try:
         device.start_trial(spec.info())
     except DeviceError as exc:
@@ -396,7 +401,7 @@ def run_paced_trial(
             push(run, i, t, fx, actual, busy, freq(), guard.phase_code, overrun, start,
                  *loop.ring_tail)  # fmt: skip
         if on_tick is not None:
-            on_tick(i, samples, loop.ring_tail)
+            on_tick(i, samples)
         state["i"] = i + 1
         if loop.done:
             # The trial ended itself (a reach: in the target, or timed out), its own ramp done.

@@ -231,7 +231,7 @@ def test_a_missed_deadline_trips_the_watchdog_and_ramps_force_to_zero():
     spec = first_spec()
     stall_at = 400
 
-    def on_tick(i, samples, _tail):
+    def on_tick(i, samples):
         if i == stall_at:
             time.sleep(0.3)
 

@@ -100,7 +100,7 @@ def run(spec, hand, stop_at=None):
     guard = SafetyGuard(SAFETY, spec.rate_hz)
     flag = type("Flag", (), {"value": 0})()
 
-    def on_tick(i, samples, tail):
+    def on_tick(i, samples):
         if stop_at is not None and i == stop_at:
             flag.value = STOP_ABORT
 
