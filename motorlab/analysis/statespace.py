@@ -18,12 +18,34 @@ retains less), ``0 < A < 1`` and ``0 < B < 1`` for one state.  The fit enforces 
 reparametrisation, ``(A_s, A_f / A_s, B_f, B_s / B_f)``, each in a box inside (0, 1), and
 starts from a few points across the plausible range, keeping the best.  Time constants are
 ``1 / (1 - A)`` in trials.
+
+Output gain: what a study measures may be a fixed multiple of the adaptation that drives the
+error, ``measured(n) = g x(n)`` (a channel wall shares the hand's push with the limb's own
+stiffness; an index normalised by a force the hand never quite makes).  The error the learner
+corrects is still ``f - x`` in units of the perturbation, so ``g`` is not absorbed by rescaling
+the states: fitting with ``g`` fixed at 1 pushes its effect into the learning rates.
+``gain="fit"`` estimates it.  From the measured adaptation alone ``g`` is pinned only by how
+close the adaptation comes to its asymptote, and when the exposure is shorter than the slow
+time constant it trades almost one for one with ``B_s``.  A second measure fixes the scale:
+``error``, a kinematic error on the trials that have one (not clamped), taken to be
+``error_scale (f - x) + error_offset`` as the model's own ``e = f - x`` says.  Where ``f``
+steps (the exposure's start, the switch to the opposite field) ``x`` is continuous, so the
+errors measure ``error_scale`` and through it ``x`` on the perturbation's own scale.  The two
+measures are weighted by their residual sds (re-estimated a few times: feasible weighted
+least squares, the Gaussian likelihood with one variance per measure).
+
+Groups: participants whose random catch trials differ are fitted through their mean.  The
+model is linear and a trial's catch draw does not depend on the state, so the mean state
+follows the same recursion with the error ``u(n) - w(n) x(n)``: ``w(n)`` the fraction of
+participants who had an error on trial n (not clamped) and ``u(n)`` the mean of ``f`` over
+those trials (0 for a clamped one).  One participant's schedule is the case ``w`` 0 or 1.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -38,11 +60,14 @@ __all__ = [
     "StateSpaceFit",
     "bootstrap_group_state_space",
     "bootstrap_state_space",
+    "fit_group_state_space",
     "fit_state_space",
     "simulate_state_space",
 ]
 
 Model = Literal["two-state", "one-state"]
+#: ``gain=`` of the fits: None (fixed at 1), a positive number (fixed at it) or "fit".
+Gain = float | Literal["fit"] | None
 
 #: The models and their parameters, in the order the fit and the bootstrap report them.
 MODELS: dict[str, tuple[str, ...]] = {
@@ -65,6 +90,12 @@ _STARTS_TWO = (
 )
 _STARTS_ONE = ((0.95, 0.1), (0.99, 0.02), (0.8, 0.3))
 _LSQ = {"method": "trf", "x_scale": "jac", "ftol": 1e-12, "xtol": 1e-12, "gtol": 1e-12}
+# A fitted gain starts at 1 (the measure is meant to be in units of the perturbation) and is
+# bounded only below: its scale is pinned by the data, not by a box.
+_GAIN_START = 1.0
+# Re-estimations of the two measures' residual sds in a fit with an error measure; the change
+# after the second is far below the sds' own sampling error.
+_REWEIGHT = 3
 
 
 def _model(model: str) -> str:
@@ -73,6 +104,28 @@ def _model(model: str) -> str:
             f"model: expected one of {tuple(MODELS)}, found {model!r}" + did_you_mean(model, MODELS)
         )
     return model
+
+
+def _gain(gain: Gain) -> float | None:
+    """The fixed gain, or None when it is to be fitted."""
+    if gain is None:
+        return 1.0
+    if isinstance(gain, str):
+        if gain != "fit":
+            raise AnalysisError(
+                f"gain: expected None (fixed at 1), a positive number or 'fit', found {gain!r}"
+                + did_you_mean(gain, ("fit",))
+            )
+        return None
+    if (
+        isinstance(gain, bool)
+        or not isinstance(gain, int | float)
+        or not (math.isfinite(gain) and gain > 0)
+    ):
+        raise AnalysisError(
+            f"gain: expected None (fixed at 1), a positive number or 'fit', found {gain!r}"
+        )
+    return float(gain)
 
 
 def _perturbation(perturbation: ArrayLike) -> NDArray[np.float64]:
@@ -116,31 +169,44 @@ def _measured(measured: ArrayLike, n: int, name: str = "measured") -> NDArray[np
     return y
 
 
+def _inputs(
+    f: NDArray[np.float64], clamp: NDArray[np.bool_]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``(u, w)`` of one schedule: the error on trial n is ``u(n) - w(n) x(n)``.
+
+    ``w`` is 1 where the trial shows an error and 0 on clamp trials, ``u = w f``: on a clamp
+    trial the error is exactly zero, on any other ``f - 1.0 x``, the same float as ``f - x``.
+    """
+    w = (~clamp).astype(float)
+    return f * w, w
+
+
 def _run(
-    f: NDArray[np.float64],
-    clamp: NDArray[np.bool_],
+    u: NDArray[np.float64],
+    w: NDArray[np.float64],
     p: tuple[float, float, float, float],
     x0: tuple[float, float],
     sensitivities: bool,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
     """The two-state recursion; the one-state model is it with the fast process off.
 
-    Returns ``x`` per trial and, when asked, ``dx/d(A_f, B_f, A_s, B_s)`` per trial (N, 4),
-    carried forward by differentiating the recursion (exact, no finite differences).  Plain
-    floats in a Python loop: with a few hundred trials this is faster than numpy on
-    scalars, and the fit calls it for every step.
+    The error on trial n is ``u(n) - w(n) x(n)`` (:func:`_inputs`; a group's mean has ``w``
+    between 0 and 1).  Returns ``x`` per trial and, when asked, ``dx/d(A_f, B_f, A_s, B_s)``
+    per trial (N, 4), carried forward by differentiating the recursion (exact, no finite
+    differences).  Plain floats in a Python loop: with a few hundred trials this is faster
+    than numpy on scalars, and the fit calls it for every step.
     """
     af, bf, as_, bs = (float(v) for v in p)
     xf, xs = float(x0[0]), float(x0[1])
-    ff = f.tolist()
-    learn = (~clamp).tolist()
-    n = len(ff)
+    uu = u.tolist()
+    ww = w.tolist()
+    n = len(uu)
     out = [0.0] * n
     if not sensitivities:
         for i in range(n):
             x = xf + xs
             out[i] = x
-            e = ff[i] - x if learn[i] else 0.0
+            e = uu[i] - ww[i] * x
             xf = af * xf + bf * e
             xs = as_ * xs + bs * e
         return np.array(out), None
@@ -153,11 +219,9 @@ def _run(
         out[i] = x
         d1, d2, d3, d4 = f1 + s1, f2 + s2, f3 + s3, f4 + s4
         jac[i] = (d1, d2, d3, d4)
-        if learn[i]:
-            e = ff[i] - x
-            e1, e2, e3, e4 = -d1, -d2, -d3, -d4
-        else:
-            e = e1 = e2 = e3 = e4 = 0.0
+        wi = ww[i]
+        e = uu[i] - wi * x
+        e1, e2, e3, e4 = -wi * d1, -wi * d2, -wi * d3, -wi * d4
         f1, f2, f3, f4 = (
             af * f1 + bf * e1 + xf,
             af * f2 + bf * e2 + e,
@@ -183,7 +247,7 @@ def _as_two_state(model: str, values: Mapping[str, float]) -> tuple[float, float
 
 @dataclass(frozen=True, eq=False)
 class StateSpaceFit:
-    """Result of :func:`fit_state_space`.
+    """Result of :func:`fit_state_space` (and :func:`fit_group_state_space`).
 
     Attributes
     ----------
@@ -194,18 +258,35 @@ class StateSpaceFit:
     a, b : float
         Retention and learning rate of the single process (one-state; NaN for two-state).
     curve : ndarray, shape (trials,)
-        The fitted model's adaptation on every trial, measured or not.
+        The fitted model's measurement on every trial, measured or not: ``gain`` times the
+        adaptation :func:`simulate_state_space` gives for the fitted parameters.
     residual_sd : float
-        ``sqrt(RSS / (n - k))`` over the measured trials (k parameters); NaN when n == k.
+        Residual sd of the measured trials: ``sqrt(RSS / (n - k))`` (k parameters, the gain
+        among them when fitted); with an error measure ``sqrt(RSS / n)`` scaled by
+        ``sqrt(N / (N - k))``, N the values of both measures.  NaN when nothing is left over.
     n : int
         Number of measured (finite) trials fitted.
     rss : float
-        Residual sum of squares.
+        Residual sum of squares of the measured trials.
     aic, bic : float
-        ``n ln(RSS / n) + 2 k`` and ``n ln(RSS / n) + k ln n`` (Gaussian errors, constants
-        dropped: compare them only between fits of the same data).  -inf for a perfect fit.
+        ``-2 ln L + 2 k`` and ``-2 ln L + k ln N`` with the Gaussian ``-2 ln L`` up to
+        constants, ``n ln(RSS / n)`` (plus ``n_error ln(rss_error / n_error)`` with an error
+        measure): compare them only between fits of the same data.  -inf for a perfect fit.
     success : bool
         Whether the optimiser reported convergence.
+    gain : float
+        The output gain ``g`` of ``measured = g x``: 1.0 unless fixed otherwise or fitted.
+    gain_fitted : bool
+        Whether ``gain`` was estimated (``gain="fit"``) rather than fixed.
+    error_scale, error_offset : float
+        The error measure's ``error_scale (f - x) + error_offset`` (NaN without one).
+    error_curve : ndarray or None
+        That line on every trial (None without an error measure).
+    n_error : int
+        Number of error values fitted (0 without an error measure).
+    rss_error, error_residual_sd : float
+        Residual sum of squares and sd (``sqrt(rss_error / n_error)`` scaled as
+        ``residual_sd``) of the error measure; NaN without one.
     """
 
     model: str
@@ -222,10 +303,18 @@ class StateSpaceFit:
     aic: float
     bic: float
     success: bool
+    gain: float = 1.0
+    gain_fitted: bool = False
+    error_scale: float = math.nan
+    error_offset: float = math.nan
+    error_curve: NDArray[np.float64] | None = field(default=None, repr=False)
+    n_error: int = 0
+    rss_error: float = math.nan
+    error_residual_sd: float = math.nan
 
     @property
     def params(self) -> dict[str, float]:
-        """The model's own parameters, by name (``MODELS[model]``)."""
+        """The model's own parameters, by name (``MODELS[model]``; not the gain)."""
         return {k: getattr(self, k) for k in MODELS[self.model]}
 
     @property
@@ -233,12 +322,20 @@ class StateSpaceFit:
         """``1 / (1 - A)`` of each process, in trials."""
         return {name: 1.0 / (1.0 - getattr(self, a)) for name, a in _TIME_CONSTANTS[self.model]}
 
+    @property
+    def k(self) -> int:
+        """Number of fitted parameters: the model's, the gain when fitted, and the error
+        measure's scale and offset when there is one."""
+        return len(MODELS[self.model]) + int(self.gain_fitted) + 2 * int(self.n_error > 0)
+
     def to_dict(self) -> dict[str, Any]:
-        """Plain values for JSON: the model, its parameters, time constants, fit statistics
-        and the curve as a list."""
+        """Plain values for JSON: the model, its parameters, the gain, time constants, fit
+        statistics, the error measure's line and the curves as lists."""
         return {
             "model": self.model,
             **self.params,
+            "gain": self.gain,
+            "gain_fitted": self.gain_fitted,
             **self.time_constants,
             "residual_sd": self.residual_sd,
             "n": self.n,
@@ -246,7 +343,13 @@ class StateSpaceFit:
             "aic": self.aic,
             "bic": self.bic,
             "success": self.success,
+            "error_scale": self.error_scale,
+            "error_offset": self.error_offset,
+            "n_error": self.n_error,
+            "rss_error": self.rss_error,
+            "error_residual_sd": self.error_residual_sd,
             "curve": self.curve.tolist(),
+            "error_curve": None if self.error_curve is None else self.error_curve.tolist(),
         }
 
 
@@ -280,7 +383,8 @@ def simulate_state_space(
     Returns
     -------
     ndarray, shape (trials,)
-        ``x(n)``, the adaptation the participant brings to each trial.
+        ``x(n)``, the adaptation the participant brings to each trial (a fit's output gain
+        is not applied: its curve is ``gain`` times this).
     """
     model = _model(model)
     f = _perturbation(perturbation)
@@ -310,8 +414,69 @@ def simulate_state_space(
         start = (float(x0[0]), float(x0[1]))
     else:
         start = (0.0, float(x0))
-    x, _ = _run(f, c, _as_two_state(model, values), start, sensitivities=False)
+    x, _ = _run(*_inputs(f, c), _as_two_state(model, values), start, sensitivities=False)
     return x
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """One fit's data.
+
+    ``u, w``: the schedule (:func:`_inputs`); ``y, mask``: the measured curve; ``gain``: fixed
+    value, or None when fitted; ``z, zmask, fe``: the error measure (None without one), the
+    trials it is fitted on and the perturbation those trials had (a group's mean ``f``).
+    The optimiser's vector is the model's q, then the gain when fitted, then the error
+    measure's scale and offset.
+    """
+
+    model: str
+    u: NDArray[np.float64]
+    w: NDArray[np.float64]
+    y: NDArray[np.float64]
+    mask: NDArray[np.bool_]
+    gain: float | None
+    z: NDArray[np.float64] | None = None
+    zmask: NDArray[np.bool_] | None = None
+    fe: NDArray[np.float64] | None = None
+
+    @property
+    def has_error(self) -> bool:
+        return self.z is not None
+
+    @property
+    def k(self) -> int:
+        return len(MODELS[self.model]) + int(self.gain is None) + 2 * int(self.has_error)
+
+    @property
+    def n_values(self) -> int:
+        return int(self.mask.sum()) + (int(self.zmask.sum()) if self.has_error else 0)
+
+    def split(self, q: NDArray[np.float64]) -> tuple[dict[str, float], float, float, float]:
+        """Model parameters, gain, error scale and error offset from the optimiser's vector."""
+        m = len(MODELS[self.model])
+        values = _from_q(self.model, q[:m])
+        g = float(q[m]) if self.gain is None else self.gain
+        if not self.has_error:
+            return values, g, math.nan, math.nan
+        return values, g, float(q[-2]), float(q[-1])
+
+    def start(
+        self, q_model: Sequence[float], gain: float = _GAIN_START, line=None
+    ) -> NDArray[np.float64]:
+        q = [float(v) for v in q_model]
+        if self.gain is None:
+            q.append(float(gain))
+        if self.has_error:
+            q.extend(self._line_start() if line is None else (float(line[0]), float(line[1])))
+        return np.array(q)
+
+    def _line_start(self) -> tuple[float, float]:
+        """Error scale and offset of ``z = scale f + offset`` (the line with no adaptation)."""
+        fe, z = self.fe[self.zmask], self.z[self.zmask]
+        if np.ptp(fe) > 0:
+            scale, offset = np.polyfit(fe, z, 1)
+            return float(scale), float(offset)
+        return 1.0, float(np.mean(z))
 
 
 def _from_q(model: str, q: NDArray[np.float64]) -> dict[str, float]:
@@ -334,22 +499,37 @@ def _to_q(model: str, values: Mapping[str, float]) -> NDArray[np.float64]:
     return np.clip(np.array(q, dtype=float), _EDGE, 1.0 - _EDGE)
 
 
-def _fit_once(model, f, c, y, mask, starts):
-    """Least squares from each start in q; the best solution (scipy's OptimizeResult)."""
+def _residuals(prob: _Problem, q) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+    """Unweighted residuals of the measured trials and of the error measure (or None)."""
+    values, g, scale, offset = prob.split(q)
+    x, _ = _run(prob.u, prob.w, _as_two_state(prob.model, values), (0.0, 0.0), False)
+    r = g * x[prob.mask] - prob.y[prob.mask]
+    if not prob.has_error:
+        return r, None
+    zm = prob.zmask
+    return r, scale * (prob.fe[zm] - x[zm]) + offset - prob.z[zm]
+
+
+def _fit_once(prob: _Problem, starts, sd: tuple[float, float] = (1.0, 1.0)):
+    """Least squares from each start (full optimiser vectors), the measured trials' residuals
+    over ``sd[0]`` and the error measure's over ``sd[1]``; the best solution (scipy's
+    OptimizeResult)."""
     from scipy.optimize import least_squares
 
-    y_m = y[mask]
-    k = len(MODELS[model])
+    model, mask = prob.model, prob.mask
+    zm = prob.zmask
+    m = len(MODELS[model])
+    fit_gain = prob.gain is None
 
     def residuals(q):
-        x, _ = _run(f, c, _as_two_state(model, _from_q(model, q)), (0.0, 0.0), False)
-        return x[mask] - y_m
+        r, rz = _residuals(prob, q)
+        return r / sd[0] if rz is None else np.concatenate([r / sd[0], rz / sd[1]])
 
     def jacobian(q):
-        _, jp = _run(f, c, _as_two_state(model, _from_q(model, q)), (0.0, 0.0), True)
-        jp = jp[mask]
+        values, g, scale, _ = prob.split(q)
+        x, jp = _run(prob.u, prob.w, _as_two_state(model, values), (0.0, 0.0), True)
         if model == "two-state":
-            a_s, r_a, b_f, r_b = q
+            a_s, r_a, b_f, r_b = q[:m]
             # Rows d(A_f, B_f, A_s, B_s), columns d(A_s, A_f/A_s, B_f, B_s/B_f).
             dp_dq = np.array(
                 [
@@ -359,32 +539,91 @@ def _fit_once(model, f, c, y, mask, starts):
                     [0.0, 0.0, r_b, b_f],
                 ]
             )
-            return jp @ dp_dq
-        return jp[:, 2:4]
+            dx = jp @ dp_dq
+        else:
+            dx = jp[:, 2:4]
+        cols = [g * dx[mask]]
+        if fit_gain:
+            cols.append(x[mask][:, None])
+        if not prob.has_error:
+            return np.column_stack(cols) / sd[0]
+        top = np.column_stack([*cols, np.zeros((int(mask.sum()), 2))]) / sd[0]
+        ez = [-scale * dx[zm]]
+        if fit_gain:
+            ez.append(np.zeros((int(zm.sum()), 1)))
+        ez += [(prob.fe[zm] - x[zm])[:, None], np.ones((int(zm.sum()), 1))]
+        return np.vstack([top, np.column_stack(ez) / sd[1]])
 
+    low = np.full(prob.k, _EDGE)
+    high = np.full(prob.k, 1.0 - _EDGE)
+    if fit_gain:
+        high[m] = np.inf
+    if prob.has_error:
+        low[-2:], high[-2:] = -np.inf, np.inf
     best = None
     for q0 in starts:
         res = least_squares(
-            residuals,
-            np.asarray(q0, dtype=float),
-            jac=jacobian,
-            bounds=(np.full(k, _EDGE), np.full(k, 1.0 - _EDGE)),
-            **_LSQ,
+            residuals, np.asarray(q0, dtype=float), jac=jacobian, bounds=(low, high), **_LSQ
         )
         if best is None or res.cost < best.cost:
             best = res
     return best
 
 
-def _result(model, f, c, y, mask, res) -> StateSpaceFit:
-    values = _from_q(model, res.x)
-    curve, _ = _run(f, c, _as_two_state(model, values), (0.0, 0.0), False)
+def _rms(r: NDArray[np.float64]) -> float:
+    value = float(np.sqrt(np.mean(r**2))) if r.size else 0.0
+    return value if value > 0 else 1.0
+
+
+def _fit(prob: _Problem, starts, sd: tuple[float, float] | None = None):
+    """The fit, with the two measures' weights re-estimated from their residuals when there is
+    an error measure (``sd`` given: those weights, no re-estimation).  Returns the solution
+    and the weights used."""
+    if not prob.has_error:
+        return _fit_once(prob, starts), (1.0, 1.0)
+    if sd is not None:
+        return _fit_once(prob, starts, sd), sd
+    sd = (_rms(prob.y[prob.mask] - np.mean(prob.y[prob.mask])), _rms(prob.z[prob.zmask]))
+    res = _fit_once(prob, starts, sd)
+    for _ in range(_REWEIGHT):
+        r, rz = _residuals(prob, res.x)
+        sd = (_rms(r), _rms(rz))
+        res = _fit_once(prob, [res.x], sd)
+    return res, sd
+
+
+def _starts(prob: _Problem) -> list[NDArray[np.float64]]:
+    return [prob.start(q) for q in (_STARTS_TWO if prob.model == "two-state" else _STARTS_ONE)]
+
+
+def _result(prob: _Problem, res) -> StateSpaceFit:
+    model, mask, y = prob.model, prob.mask, prob.y
+    values, g, scale, offset = prob.split(res.x)
+    x, _ = _run(prob.u, prob.w, _as_two_state(model, values), (0.0, 0.0), False)
+    curve = g * x
     n = int(mask.sum())
-    k = len(MODELS[model])
+    k = prob.k
+    total = prob.n_values
     rss = float(np.sum((curve[mask] - y[mask]) ** 2))
+    nan = math.nan
+    dof = math.sqrt(total / (total - k)) if total > k else nan
+    extra: dict[str, Any] = {}
     with np.errstate(divide="ignore"):
         log_term = n * float(np.log(rss / n)) if rss > 0 else -math.inf
-    nan = math.nan
+        if prob.has_error:
+            zm = prob.zmask
+            error_curve = scale * (prob.fe - x) + offset
+            n_e = int(zm.sum())
+            rss_e = float(np.sum((error_curve[zm] - prob.z[zm]) ** 2))
+            log_term += n_e * float(np.log(rss_e / n_e)) if rss_e > 0 else -math.inf
+            extra = {
+                "error_scale": scale,
+                "error_offset": offset,
+                "error_curve": error_curve,
+                "n_error": n_e,
+                "rss_error": rss_e,
+                "error_residual_sd": math.sqrt(rss_e / n_e) * dof,
+            }
     two = model == "two-state"
     return StateSpaceFit(
         model=model,
@@ -395,28 +634,56 @@ def _result(model, f, c, y, mask, res) -> StateSpaceFit:
         a=nan if two else values["a"],
         b=nan if two else values["b"],
         curve=curve,
-        residual_sd=math.sqrt(rss / (n - k)) if n > k else nan,
+        residual_sd=math.sqrt(rss / n) * dof,
         n=n,
         rss=rss,
         aic=log_term + 2 * k,
-        bic=log_term + k * math.log(n),
+        bic=log_term + k * math.log(total),
         success=bool(res.success),
+        gain=g,
+        gain_fitted=prob.gain is None,
+        **extra,
     )
 
 
-def _prepare(perturbation, measured, clamp, model):
+def _problem(model, u, w, y, gain, z=None, fe=None) -> _Problem:
+    """A checked problem; ``z`` and ``fe`` (error measure and its trials' f), when given, are
+    kept on the trials where both are finite and the trial is not wholly clamped."""
+    mask = np.isfinite(y)
+    zmask = None
+    if z is not None:
+        zmask = np.isfinite(z) & np.isfinite(fe) & (w > 0)
+        if not zmask.any():
+            z = fe = zmask = None
+    prob = _Problem(model, u, w, y, mask, _gain(gain), z, zmask, fe)
+    if prob.has_error and prob.zmask.sum() < 2:
+        raise AnalysisError(
+            f"error: {int(prob.zmask.sum())} error value(s) on trials with an error; its scale"
+            " and offset need at least 2"
+        )
+    if mask.sum() < prob.k - 2 * int(prob.has_error):
+        what = f"the {model} model" + (" with a fitted gain" if prob.gain is None else "")
+        need = prob.k - 2 * int(prob.has_error)
+        raise AnalysisError(
+            f"measured: {int(mask.sum())} measured (finite) trials, fewer than the {need}"
+            f" parameters of {what}"
+        )
+    return prob
+
+
+def _error(error: ArrayLike | None, n: int) -> NDArray[np.float64] | None:
+    if error is None:
+        return None
+    return _measured(error, n, name="error")
+
+
+def _prepare(perturbation, measured, clamp, model, gain, error=None) -> _Problem:
     model = _model(model)
     f = _perturbation(perturbation)
     c = _clamp(clamp, f.size)
     y = _measured(measured, f.size)
-    mask = np.isfinite(y)
-    k = len(MODELS[model])
-    if mask.sum() < k:
-        raise AnalysisError(
-            f"measured: {int(mask.sum())} measured (finite) trials, fewer than the {k}"
-            f" parameters of the {model} model"
-        )
-    return model, f, c, y, mask
+    z = _error(error, f.size)
+    return _problem(model, *_inputs(f, c), y, gain, z, None if z is None else f)
 
 
 def fit_state_space(
@@ -425,13 +692,16 @@ def fit_state_space(
     *,
     model: Model = "two-state",
     clamp: ArrayLike | None = None,
+    gain: Gain = None,
+    error: ArrayLike | None = None,
 ) -> StateSpaceFit:
     """Least-squares fit of the two-state (or one-state) model to one adaptation curve.
 
-    The model starts from zero adaptation and is compared with ``measured`` on the trials
-    where that is finite (``scipy.optimize.least_squares``, exact Jacobian).  The
-    constraints ``0 < A_f < A_s < 1``, ``0 < B_s < B_f < 1`` (or ``0 < A, B < 1``) hold by the
-    reparametrisation described in the module docstring; the best of several starts is kept.
+    The model starts from zero adaptation and ``gain`` times its adaptation is compared with
+    ``measured`` on the trials where that is finite (``scipy.optimize.least_squares``, exact
+    Jacobian).  The constraints ``0 < A_f < A_s < 1``, ``0 < B_s < B_f < 1`` (or
+    ``0 < A, B < 1``) hold by the reparametrisation described in the module docstring; the
+    best of several starts is kept.
 
     Parameters
     ----------
@@ -443,6 +713,17 @@ def fit_state_space(
     model : {"two-state", "one-state"}
     clamp : array_like of bool, shape (trials,), optional
         True on error-clamp trials.
+    gain : None, float or "fit"
+        Output gain ``g`` of ``measured = g x``, where the error the learner corrects is
+        ``f - x``: None fixes it at 1 (the measure is in units of the perturbation), a
+        positive number fixes it there, ``"fit"`` estimates it (``g > 0``) with the other
+        parameters.  Without ``error`` a fitted gain is pinned only by the approach to the
+        asymptote (module docstring): check its interval.
+    error : array_like, shape (trials,), optional
+        A kinematic error per trial in any unit (e.g. the tangent of the initial direction
+        error), NaN where not measured; used on trials that are not clamped, modelled as
+        ``error_scale (f - x) + error_offset`` and fitted with ``measured``, each weighted by
+        its residual sd.  It sets ``x`` on the perturbation's scale, so it identifies the gain.
 
     Returns
     -------
@@ -451,12 +732,143 @@ def fit_state_space(
     Raises
     ------
     motorlab.errors.AnalysisError
-        On a length mismatch, a non-finite perturbation, an unknown model, or fewer measured
-        trials than the model has parameters.
+        On a length mismatch, a non-finite perturbation, an unknown model or gain, fewer
+        measured trials than the model has parameters, or an error measure with fewer than
+        2 values.
     """
-    model, f, c, y, mask = _prepare(perturbation, measured, clamp, model)
-    starts = _STARTS_TWO if model == "two-state" else _STARTS_ONE
-    return _result(model, f, c, y, mask, _fit_once(model, f, c, y, mask, starts))
+    prob = _prepare(perturbation, measured, clamp, model, gain, error)
+    return _result(prob, _fit(prob, _starts(prob))[0])
+
+
+def _schedules(perturbation, clamp, shape, name="measured_by_participant"):
+    """Per-participant ``f`` and clamp, shape (participants, trials): 1-D inputs are shared."""
+    p_count, n = shape
+    f = np.asarray(perturbation, dtype=float)
+    if f.ndim == 1:
+        f = np.broadcast_to(_perturbation(f), (p_count, f.size))
+    elif f.ndim == 2 and f.shape[0] == p_count:
+        for row in f:
+            _perturbation(row)
+    else:
+        raise AnalysisError(
+            f"perturbation: expected shape (trials,) or ({p_count}, trials) to match"
+            f" {name}, found {f.shape}"
+        )
+    if f.shape[1] != n:
+        raise AnalysisError(
+            f"{name}: expected shape ({p_count}, {f.shape[1]}) to match perturbation, found {shape}"
+        )
+    if clamp is None:
+        c = np.zeros((p_count, n), dtype=bool)
+    else:
+        c = np.asarray(clamp)
+        if c.ndim == 1:
+            c = np.broadcast_to(_clamp(c, n), (p_count, n))
+        elif c.shape == (p_count, n):
+            c = np.array([_clamp(row, n) for row in c])
+        else:
+            raise AnalysisError(
+                f"clamp: expected shape ({n},) or ({p_count}, {n}) to match perturbation,"
+                f" found {c.shape}"
+            )
+    return f, c
+
+
+def _mean_rows(values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """NaN-ignoring mean per trial (column); NaN where no row has a value."""
+    counts = np.sum(np.isfinite(values), axis=0)
+    with np.errstate(invalid="ignore"):
+        return np.where(counts > 0, np.nansum(values, axis=0) / np.maximum(counts, 1), np.nan)
+
+
+def _group_problem(model, f, c, ys, zs, rows, gain) -> _Problem:
+    """The fit of the mean of participants ``rows`` (indices, repeats allowed)."""
+    learn = ~c[rows]
+    w = learn.mean(axis=0)
+    u = np.where(learn, f[rows], 0.0).mean(axis=0)
+    y = _mean_rows(ys[rows])
+    if zs is None:
+        return _problem(model, u, w, y, gain)
+    # The mean error over those who have one on the trial, and the mean f they had.
+    z_rows = np.where(learn, zs[rows], np.nan)
+    fe = _mean_rows(np.where(np.isfinite(z_rows), f[rows], np.nan))
+    return _problem(model, u, w, y, gain, _mean_rows(z_rows), fe)
+
+
+def _group_inputs(perturbation, measured_by_participant, clamp, error, model, min_participants):
+    model = _model(model)
+    ys = np.asarray(measured_by_participant, dtype=float)
+    if ys.ndim != 2:
+        raise AnalysisError(
+            f"measured_by_participant: expected shape (participants, trials), found {ys.shape}"
+        )
+    if ys.shape[0] < min_participants:
+        raise AnalysisError(
+            f"measured_by_participant: {ys.shape[0]} participant; resampling participants"
+            " needs at least 2 (use bootstrap_state_space for one)"
+        )
+    if np.any(np.isinf(ys)):
+        raise AnalysisError(
+            "measured_by_participant: infinite values; mark unmeasured trials with NaN"
+        )
+    f, c = _schedules(perturbation, clamp, ys.shape)
+    zs = None
+    if error is not None:
+        zs = np.asarray(error, dtype=float)
+        if zs.shape != ys.shape:
+            raise AnalysisError(
+                f"error: expected shape {ys.shape} to match measured_by_participant,"
+                f" found {zs.shape}"
+            )
+        if np.any(np.isinf(zs)):
+            raise AnalysisError("error: infinite values; mark unmeasured trials with NaN")
+    return model, f, c, ys, zs
+
+
+def fit_group_state_space(
+    perturbation: ArrayLike,
+    measured_by_participant: ArrayLike,
+    *,
+    model: Model = "two-state",
+    clamp: ArrayLike | None = None,
+    gain: Gain = None,
+    error: ArrayLike | None = None,
+) -> StateSpaceFit:
+    """Fit of a group's mean curve, each participant on their own schedule.
+
+    The measured curve is the mean per trial over the participants who measured it (NaN
+    where none did).  The model curve is the mean state of the participants: the two-state
+    model is linear and a trial's catch draw does not depend on the state before it, so the
+    mean state follows the model's recursion with the error ``u(n) - w(n) x(n)``, ``w(n)``
+    the fraction of participants not clamped on trial n and ``u(n)`` the mean over them of
+    ``f(n)`` (clamped trials counting 0).  With one schedule for all it is
+    :func:`fit_state_space` of the mean curve.
+
+    Parameters
+    ----------
+    perturbation : array_like, shape (trials,) or (participants, trials)
+        ``f`` per trial, shared or per participant.
+    measured_by_participant : array_like, shape (participants, trials)
+        Each participant's measured adaptation, NaN where not measured.
+    model : {"two-state", "one-state"}
+    clamp : array_like of bool, shape (trials,) or (participants, trials), optional
+        True on error-clamp trials, shared or per participant.
+    gain : None, float or "fit"
+        As in :func:`fit_state_space`; one gain for the group.
+    error : array_like, shape (participants, trials), optional
+        Each participant's error measure (:func:`fit_state_space`); the group's is the mean
+        per trial over the participants not clamped on it, against the mean ``f`` they had.
+
+    Returns
+    -------
+    StateSpaceFit
+        ``curve`` is the fitted mean measurement; ``n`` the trials someone measured.
+    """
+    model, f, c, ys, zs = _group_inputs(
+        perturbation, measured_by_participant, clamp, error, model, 1
+    )
+    prob = _group_problem(model, f, c, ys, zs, np.arange(ys.shape[0]), gain)
+    return _result(prob, _fit(prob, _starts(prob))[0])
 
 
 @dataclass(frozen=True, eq=False)
@@ -468,8 +880,9 @@ class StateSpaceBootstrap:
     fit : StateSpaceFit
         The fit of the data itself (for the group bootstrap, of the mean curve).
     names : tuple of str
-        The columns of ``samples``: the model's parameters, then its time constants in trials
-        (``tau_fast_trials``, ``tau_slow_trials``, or ``tau_trials``).
+        The columns of ``samples``: the model's parameters, ``gain`` when it was fitted, then
+        the time constants in trials (``tau_fast_trials``, ``tau_slow_trials``, or
+        ``tau_trials``).
     samples : ndarray, shape (n_boot, len(names))
         One row per resample.
     level : float
@@ -494,7 +907,7 @@ class StateSpaceBootstrap:
     @property
     def estimates(self) -> dict[str, float]:
         """The point estimates (from :attr:`fit`) of each column."""
-        return {**self.fit.params, **self.fit.time_constants}
+        return dict(zip(self.names, _row(self.fit), strict=True))
 
     def to_dict(self) -> dict[str, Any]:
         """Plain values for JSON: kind, level, n_boot, and per column estimate, low, high."""
@@ -511,11 +924,18 @@ class StateSpaceBootstrap:
 
 
 def _row(fit: StateSpaceFit) -> list[float]:
-    return [*fit.params.values(), *fit.time_constants.values()]
+    gain = [fit.gain] if fit.gain_fitted else []
+    return [*fit.params.values(), *gain, *fit.time_constants.values()]
 
 
-def _names(model: str) -> tuple[str, ...]:
-    return (*MODELS[model], *(name for name, _ in _TIME_CONSTANTS[model]))
+def _names(model: str, gain_fitted: bool) -> tuple[str, ...]:
+    gain = ("gain",) if gain_fitted else ()
+    return (*MODELS[model], *gain, *(name for name, _ in _TIME_CONSTANTS[model]))
+
+
+def _refit_start(prob: _Problem, fit: StateSpaceFit) -> tuple[NDArray[np.float64], ...]:
+    line = (fit.error_scale, fit.error_offset) if prob.has_error else None
+    return (prob.start(_to_q(prob.model, fit.params), fit.gain, line),)
 
 
 def _rng(seed: int | np.random.Generator) -> np.random.Generator:
@@ -529,6 +949,14 @@ def _check_boot(n_boot: int, level: float) -> None:
         raise AnalysisError(f"level: expected a coverage in (0, 1), found {level!r}")
 
 
+def _resample_noise(rng, kind, residuals, sd, k_share):
+    """Noise for one measure of a model-based resample (see :func:`bootstrap_state_space`)."""
+    if kind == "parametric":
+        return rng.normal(0.0, sd, size=residuals.size)
+    centred = (residuals - residuals.mean()) * k_share
+    return rng.choice(centred, size=residuals.size, replace=True)
+
+
 def bootstrap_state_space(
     perturbation: ArrayLike,
     measured: ArrayLike,
@@ -539,6 +967,8 @@ def bootstrap_state_space(
     model: Model = "two-state",
     kind: Literal["parametric", "residual"] = "parametric",
     level: float = 0.95,
+    gain: Gain = None,
+    error: ArrayLike | None = None,
 ) -> StateSpaceBootstrap:
     """Percentile intervals for one participant's state-space fit, by a model-based bootstrap.
 
@@ -548,14 +978,15 @@ def bootstrap_state_space(
 
     - ``"parametric"``: the fitted curve plus Gaussian noise of sd ``residual_sd``;
     - ``"residual"``: the fitted curve plus the fit's residuals drawn with replacement,
-      centred and scaled by ``sqrt(n / (n - k))`` so their variance is ``residual_sd**2``
+      centred and scaled by ``sqrt(N / (N - k))`` so their variance is ``residual_sd**2``
       (keeps the residuals' distribution, assumes they are exchangeable).
 
-    Each resample is refitted starting from the fit of the data.
+    An error measure is resampled the same way about its fitted line, with its own sd.  Each
+    resample is refitted starting from the fit of the data (and with its weights).
 
     Parameters
     ----------
-    perturbation, measured, clamp, model
+    perturbation, measured, clamp, model, gain, error
         As in :func:`fit_state_space`.
     n_boot : int
         Number of resamples.
@@ -568,7 +999,8 @@ def bootstrap_state_space(
     Returns
     -------
     StateSpaceBootstrap
-        Intervals for every parameter and the time constants ``1 / (1 - A)`` in trials.
+        Intervals for every parameter (the gain among them when fitted) and the time
+        constants ``1 / (1 - A)`` in trials.
     """
     kinds = ("parametric", "residual")
     if kind not in kinds:
@@ -576,30 +1008,38 @@ def bootstrap_state_space(
             f"kind: expected one of {kinds}, found {kind!r}" + did_you_mean(kind, kinds)
         )
     _check_boot(n_boot, level)
-    model, f, c, y, mask = _prepare(perturbation, measured, clamp, model)
-    k = len(MODELS[model])
-    if mask.sum() <= k:
+    prob = _prepare(perturbation, measured, clamp, model, gain, error)
+    k, mask = prob.k, prob.mask
+    if prob.n_values <= k:
         raise AnalysisError(
             f"measured: {int(mask.sum())} measured trials leave no residual to resample;"
-            f" the {model} model needs more than {k}"
+            f" the {prob.model} model needs more than {k}"
         )
-    starts = _STARTS_TWO if model == "two-state" else _STARTS_ONE
-    fit = _result(model, f, c, y, mask, _fit_once(model, f, c, y, mask, starts))
+    res, sd = _fit(prob, _starts(prob))
+    fit = _result(prob, res)
     rng = _rng(seed)
-    q0 = (_to_q(model, fit.params),)
+    q0 = _refit_start(prob, fit)
+    share = math.sqrt(prob.n_values / (prob.n_values - k))
     base = fit.curve[mask]
-    resid = y[mask] - base
-    resid = (resid - resid.mean()) * math.sqrt(fit.n / (fit.n - k))
+    resid = prob.y[mask] - base
+    if prob.has_error:
+        zm = prob.zmask
+        z_base = fit.error_curve[zm]
+        z_resid = prob.z[zm] - z_base
     rows = []
     for _ in range(n_boot):
-        if kind == "parametric":
-            noise = rng.normal(0.0, fit.residual_sd, size=base.size)
-        else:
-            noise = rng.choice(resid, size=base.size, replace=True)
-        y_b = np.full(f.size, np.nan)
-        y_b[mask] = base + noise
-        rows.append(_row(_result(model, f, c, y_b, mask, _fit_once(model, f, c, y_b, mask, q0))))
-    return StateSpaceBootstrap(fit, _names(model), np.array(rows), float(level), kind)
+        y_b = np.full(prob.y.size, np.nan)
+        y_b[mask] = base + _resample_noise(rng, kind, resid, fit.residual_sd, share)
+        changes: dict[str, Any] = {"y": y_b}
+        if prob.has_error:
+            z_b = np.full(prob.z.size, np.nan)
+            z_b[zm] = z_base + _resample_noise(rng, kind, z_resid, fit.error_residual_sd, share)
+            changes["z"] = z_b
+        resample = dataclasses.replace(prob, **changes)
+        rows.append(_row(_result(resample, _fit(resample, q0, sd)[0])))
+    return StateSpaceBootstrap(
+        fit, _names(prob.model, fit.gain_fitted), np.array(rows), float(level), kind
+    )
 
 
 def bootstrap_group_state_space(
@@ -611,18 +1051,21 @@ def bootstrap_group_state_space(
     seed: int | np.random.Generator = 0,
     model: Model = "two-state",
     level: float = 0.95,
+    gain: Gain = None,
+    error: ArrayLike | None = None,
 ) -> StateSpaceBootstrap:
     """Percentile intervals for the fit of a group's mean curve, resampling participants.
 
     Participants are independent, so they (not trials) are drawn with replacement; each
     resample's mean curve (NaN-ignoring mean per trial; a trial no drawn participant measured
-    is left out) is fitted with :func:`fit_state_space`, starting from the fit of the mean of
-    all participants.
+    is left out) is fitted as :func:`fit_group_state_space` does, on the drawn participants'
+    own schedules, starting from the fit of all participants (and with its weights).
 
     Parameters
     ----------
-    perturbation, clamp, model
-        As in :func:`fit_state_space`; one schedule shared by all participants.
+    perturbation, clamp, model, gain, error
+        As in :func:`fit_group_state_space`: one schedule shared by all participants, or one
+        per participant (rows as in ``measured_by_participant``).
     measured_by_participant : array_like, shape (participants, trials)
         Each participant's measured adaptation, NaN where not measured.
     n_boot, seed, level
@@ -634,39 +1077,27 @@ def bootstrap_group_state_space(
         ``kind == "participants"``; ``fit`` is the fit of the mean of all participants.
     """
     _check_boot(n_boot, level)
-    model = _model(model)
-    f = _perturbation(perturbation)
-    ys = np.asarray(measured_by_participant, dtype=float)
-    if ys.ndim != 2 or ys.shape[1] != f.size:
-        raise AnalysisError(
-            f"measured_by_participant: expected shape (participants, {f.size}) to match"
-            f" perturbation, found {ys.shape}"
-        )
-    if ys.shape[0] < 2:
-        raise AnalysisError(
-            f"measured_by_participant: {ys.shape[0]} participant; resampling participants"
-            " needs at least 2 (use bootstrap_state_space for one)"
-        )
-
-    def mean_curve(rows):
-        counts = np.sum(np.isfinite(rows), axis=0)
-        total = np.nansum(rows, axis=0)
-        return np.where(counts > 0, total / np.maximum(counts, 1), np.nan)
-
-    model, f, c, y, mask = _prepare(f, mean_curve(ys), clamp, model)
-    starts = _STARTS_TWO if model == "two-state" else _STARTS_ONE
-    fit = _result(model, f, c, y, mask, _fit_once(model, f, c, y, mask, starts))
+    model, f, c, ys, zs = _group_inputs(
+        perturbation, measured_by_participant, clamp, error, model, 2
+    )
+    prob = _group_problem(model, f, c, ys, zs, np.arange(ys.shape[0]), gain)
+    res, sd = _fit(prob, _starts(prob))
+    fit = _result(prob, res)
     rng = _rng(seed)
-    q0 = (_to_q(model, fit.params),)
-    k = len(MODELS[model])
+    q0 = _refit_start(prob, fit)
     rows = []
     for _ in range(n_boot):
-        y_b = mean_curve(ys[rng.integers(0, ys.shape[0], size=ys.shape[0])])
-        m_b = np.isfinite(y_b)
-        if m_b.sum() < k:
+        drawn = rng.integers(0, ys.shape[0], size=ys.shape[0])
+        try:
+            resample = _group_problem(model, f, c, ys, zs, drawn, gain)
+        except AnalysisError:
+            measured = int(np.isfinite(_mean_rows(ys[drawn])).sum())
             raise AnalysisError(
-                f"measured_by_participant: a resample has {int(m_b.sum())} measured trials,"
-                f" fewer than the {k} parameters; too few participants measured enough trials"
-            )
-        rows.append(_row(_result(model, f, c, y_b, m_b, _fit_once(model, f, c, y_b, m_b, q0))))
-    return StateSpaceBootstrap(fit, _names(model), np.array(rows), float(level), "participants")
+                f"measured_by_participant: a resample has {measured} measured trials,"
+                f" fewer than the {prob.k} parameters; too few participants measured enough"
+                " trials"
+            ) from None
+        rows.append(_row(_result(resample, _fit(resample, q0, sd)[0])))
+    return StateSpaceBootstrap(
+        fit, _names(model, fit.gain_fitted), np.array(rows), float(level), "participants"
+    )
