@@ -75,13 +75,17 @@ class ReachingOptions:
 
     ``bootstrap``: parametric resamples per fit (200); ``block_trials``: trials per block of
     ``blocks.csv`` (None: the number of target directions); ``seed`` of the bootstraps;
-    ``onset_speed_m_s``: speed threshold of movement onset and end (0.02).
+    ``onset_speed_m_s``: speed threshold of movement onset and end (0.02); ``gain``: the
+    state-space fits' output gain, ``"fit"`` (estimated with the direction errors of the
+    trials with an error, where the adaptation is measured on channel trials) or None (fixed
+    at 1, the adaptation alone; :func:`~motorlab.analysis.reaching_study.participant_fits`).
     """
 
     bootstrap: int = 200
     block_trials: int | None = None
     seed: int = 0
     onset_speed_m_s: float = 0.02
+    gain: str | None = "fit"
 
     def __post_init__(self) -> None:
         if isinstance(self.bootstrap, bool) or int(self.bootstrap) < 1:
@@ -94,6 +98,8 @@ class ReachingOptions:
             raise AnalysisError(
                 f"onset_speed_m_s: expected a positive speed, found {self.onset_speed_m_s}"
             )
+        if self.gain not in (None, "fit"):
+            raise AnalysisError(f"gain: expected None (fixed at 1) or 'fit', found {self.gain!r}")
 
 
 @dataclass
@@ -119,6 +125,7 @@ class _Job:
     onset_speed_m_s: float
     n_boot: int
     seed: int
+    gain: str | None
 
 
 def _participant(job: _Job) -> dict:
@@ -163,7 +170,7 @@ def _participant(job: _Job) -> dict:
     fits, curve, fit_problems = [], pd.DataFrame(), []
     if len(trials):
         fits, curve, fit_problems = participant_fits(
-            trials, runs=list(job.entries), n_boot=job.n_boot, seed=job.seed
+            trials, runs=list(job.entries), n_boot=job.n_boot, seed=job.seed, gain=job.gain
         )
     problems += [{"file": "", "problem": p} for p in fit_problems]
     return {"trials": trials, "fits": fits, "curve": curve, "problems": problems}
@@ -229,7 +236,7 @@ def analyze_reaching_study(
         entries = tuple(e for e in manifest.get("trials") or [] if isinstance(e, dict))
         jobs_list.append(_Job(ref.participant, str(ref.path), str(root), entries,
                               float(options.onset_speed_m_s), int(options.bootstrap),
-                              int(options.seed)))  # fmt: skip
+                              int(options.seed), options.gain))  # fmt: skip
     if len(protocols) > 1:
         raise AnalysisError(
             f"{root}: the sessions were recorded under {len(protocols)} protocol versions; "
@@ -255,7 +262,9 @@ def analyze_reaching_study(
     from motorlab.analysis.reaching_study import CURVES_COLUMNS, FITS_COLUMNS
 
     if len(curves) and curves["participant"].nunique() >= 2:
-        rows, group_curve, p = group_fits(curves, n_boot=options.bootstrap, seed=options.seed)
+        rows, group_curve, p = group_fits(
+            curves, n_boot=options.bootstrap, seed=options.seed, gain=options.gain
+        )
         fit_rows += rows
         curves = pd.concat([curves, group_curve], ignore_index=True)
         problems += [{"file": "", "problem": x} for x in p]
@@ -281,6 +290,7 @@ def analyze_reaching_study(
             "block_trials": int(block_trials),
             "seed": int(options.seed),
             "onset_speed_m_s": float(options.onset_speed_m_s),
+            "gain": "fit" if options.gain == "fit" else "fixed at 1",
         },
         "problems": len(problems_df),
     }

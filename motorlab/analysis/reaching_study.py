@@ -30,12 +30,14 @@ import numpy as np
 from motorlab.errors import AnalysisError
 
 __all__ = [
+    "ADDED_COLUMNS",
     "BLOCKS_COLUMNS",
     "CURVES_COLUMNS",
     "FITS_COLUMNS",
     "TRIALS_COLUMNS",
     "blocks_table",
     "fits_and_curves",
+    "model_error",
     "perturbation_size",
     "phase_statistics",
     "trial_row",
@@ -48,17 +50,22 @@ TRIALS_COLUMNS = (
     "max_perpendicular_error_m", "initial_direction_error_deg", "adaptation_index",
     "adaptation", "file",
 )  # fmt: skip
-_PARAMS = ("a_fast", "b_fast", "a_slow", "b_slow", "a", "b")
+_PARAMS = ("a_fast", "b_fast", "a_slow", "b_slow", "a", "b", "gain")
 _TAUS = ("tau_fast_trials", "tau_slow_trials", "tau_trials")
 FITS_COLUMNS = (
     "participant", "model", *_PARAMS, *_TAUS,
     *(f"{n}_{end}" for n in (*_PARAMS, *_TAUS) for end in ("ci_low", "ci_high")),
-    "aic", "bic", "n", "residual_sd",
+    "aic", "bic", "n", "residual_sd", "n_error", "error_residual_sd",
 )  # fmt: skip
 CURVES_COLUMNS = (
-    "participant", "run", "phase", "perturbation", "clamped", "measured",
+    "participant", "run", "phase", "perturbation", "clamped", "measured", "error",
     "fitted_two_state", "fitted_one_state",
 )  # fmt: skip
+#: Columns that tables written before the output gain existed lack; a reader can do without.
+ADDED_COLUMNS = {
+    "fits": ("gain", "gain_ci_low", "gain_ci_high", "n_error", "error_residual_sd"),
+    "curves": ("error",),
+}
 BLOCKS_COLUMNS = (
     "participant", "phase", "block", "n", "lateral_error_m", "direction_error_deg",
     "adaptation",
@@ -184,16 +191,18 @@ def trials_table(rows: Sequence[Mapping[str, Any]]):
 
 
 def _schedule(trials, runs: Sequence[Mapping[str, Any]] | None):
-    """One participant's (run, phase, perturbation, clamped, measured) over every run.
+    """One participant's (run, phase, perturbation, clamped, measured, error) over every run.
 
-    ``runs`` (manifest entries: run, phase, catch) fills runs whose file could not be read:
-    their ``f`` and clamp come from a read trial of the same phase and catch (a phase has one
-    perturbation; the catch decides what is rendered), their measure is NaN.
+    ``error`` is the model's error measure (:func:`model_error`).  ``runs`` (manifest
+    entries: run, phase, catch) fills runs whose file could not be read: their ``f`` and
+    clamp come from a read trial of the same phase and catch (a phase has one perturbation;
+    the catch decides what is rendered), their measures are NaN.
     """
     import pandas as pd
 
     have = trials[["run", "phase", "catch", "perturbation", "clamped", "adaptation"]].copy()
     have = have.rename(columns={"adaptation": "measured"})
+    have["error"] = model_error(trials)
     if runs:
         known = {
             (r.phase, r.catch if isinstance(r.catch, str) else None): (r.perturbation, r.clamped)
@@ -209,21 +218,43 @@ def _schedule(trials, runs: Sequence[Mapping[str, Any]] | None):
                 continue  # nothing read in that phase and catch: the run is left out
             f, c = known[key]
             extra.append({"run": int(entry["run"]), "phase": key[0], "catch": key[1],
-                          "perturbation": f, "clamped": c, "measured": math.nan})  # fmt: skip
+                          "perturbation": f, "clamped": c, "measured": math.nan,
+                          "error": math.nan})  # fmt: skip
         if extra:
             have = pd.concat([have, pd.DataFrame(extra)], ignore_index=True)
     return have.sort_values("run", kind="mergesort").reset_index(drop=True)
+
+
+def model_error(trials) -> np.ndarray:
+    """The error measure the state-space fits take with the adaptation, per row of ``trials``.
+
+    ``tan(initial_direction_error_deg)`` on trials that are not clamped, NaN elsewhere: the
+    hand's lateral over its along-line displacement at peak speed, linear in the lateral
+    force the hand failed to predict as long as the limb is (the angle itself bends by 4 %
+    at 20 degrees).  Only when the adaptation is measured on clamped trials alone (channel
+    trials of curl protocols): where it is measured on the trials with an error (rotation
+    protocols: the hand direction), the direction error is the same measurement again, so
+    the column is all NaN.
+    """
+    clamped = trials["clamped"].to_numpy(bool)
+    measured = np.isfinite(trials["adaptation"].to_numpy(float))
+    if measured[~clamped].any():
+        return np.full(len(trials), math.nan)
+    angle = np.radians(trials["initial_direction_error_deg"].to_numpy(float))
+    return np.where(clamped, math.nan, np.tan(angle))
 
 
 def _fit_row(participant: str, boot) -> dict[str, Any]:
     fit = boot.fit
     row = {"participant": participant, "model": fit.model}
     row.update(dict.fromkeys(FITS_COLUMNS[2:], math.nan))
+    row["gain"] = fit.gain  # the gain used; its interval only when it was fitted
     for name, value in boot.estimates.items():
         row[name] = value
     for name, (lo, hi) in boot.ci.items():
         row[f"{name}_ci_low"], row[f"{name}_ci_high"] = lo, hi
-    row.update(aic=fit.aic, bic=fit.bic, n=fit.n, residual_sd=fit.residual_sd)
+    row.update(aic=fit.aic, bic=fit.bic, n=fit.n, residual_sd=fit.residual_sd,
+               n_error=fit.n_error, error_residual_sd=fit.error_residual_sd)  # fmt: skip
     return row
 
 
@@ -235,9 +266,21 @@ def _rng(seed: int, label: str, model: str) -> np.random.Generator:
 
 
 def participant_fits(
-    trials, *, runs: Sequence[Mapping[str, Any]] | None = None, n_boot: int = 200, seed: int = 0
+    trials,
+    *,
+    runs: Sequence[Mapping[str, Any]] | None = None,
+    n_boot: int = 200,
+    seed: int = 0,
+    gain: str | None = None,
 ):
     """Fits and curve of one participant (``trials``: that participant's rows of ``trials.csv``).
+
+    ``gain``: None fixes the models' output gain at 1 and fits the adaptation alone (as
+    before the gain existed); ``"fit"`` fits both models to the adaptation and the error
+    measure (:func:`model_error`) with the gain estimated
+    (:func:`~motorlab.analysis.statespace.fit_state_space`).  A participant without an error
+    measure (rotation protocols, whose hand direction is on the rotation's scale by
+    construction) keeps the gain at 1.
 
     Returns ``(fit_rows, curve)``: a list of :data:`FITS_COLUMNS` dicts (one per model that
     could be fitted) and the :data:`CURVES_COLUMNS` DataFrame; a model that cannot be fitted
@@ -253,12 +296,14 @@ def participant_fits(
     f = curve["perturbation"].to_numpy(float)
     c = curve["clamped"].to_numpy(bool)
     y = curve["measured"].to_numpy(float)
+    error, gain = _error_and_gain(curve["error"].to_numpy(float), gain)
     for model, column in _MODELS:
         curve[column] = math.nan
         try:
             boot = bootstrap_state_space(
-                f, y, clamp=c, n_boot=n_boot, seed=_rng(seed, participant, model), model=model
-            )
+                f, y, clamp=c, n_boot=n_boot, seed=_rng(seed, participant, model), model=model,
+                gain=gain, error=error,
+            )  # fmt: skip
         except AnalysisError as exc:
             problems.append(f"{model} fit of {participant} not made: {exc}")
             continue
@@ -267,19 +312,32 @@ def participant_fits(
     return rows, curve[list(CURVES_COLUMNS)], problems
 
 
+def _error_and_gain(error: np.ndarray, gain: str | None):
+    """The fits' ``error`` and ``gain``: the error measure only with a fitted gain, and no
+    fitted gain without an error measure to pin it."""
+    if gain is None or not np.isfinite(error).any():
+        return None, None
+    return error, gain
+
+
 def _mode(values):
     vals, counts = np.unique(np.asarray(values), return_counts=True)
     return vals[np.argmax(counts)]
 
 
-def group_fits(curves, *, n_boot: int = 200, seed: int = 0):
+def group_fits(curves, *, n_boot: int = 200, seed: int = 0, gain: str | None = None):
     """The group's fits (participants resampled) and curve from the participants' curves.
 
-    Participants' schedules differ in their random catch trials; the group's schedule takes,
-    per run, the most common ``(perturbation, clamped)`` among participants, and the measured
-    curve is the mean over the participants who measured that run
-    (:func:`~motorlab.analysis.statespace.bootstrap_group_state_space`).  Runs are aligned by
-    number; runs some participant lacks are left out.
+    The measured curve is, per run, the mean over the participants who measured it; the model
+    runs each participant's own schedule (their random catch trials differ):
+    :func:`~motorlab.analysis.statespace.bootstrap_group_state_space` with per-participant
+    ``perturbation`` and ``clamped``, whose mean-state recursion weights each trial's error by
+    the fraction of participants who were not clamped on it.  Runs are aligned by number; runs
+    some participant lacks are left out.  The group curve's ``phase``, ``perturbation`` and
+    ``clamped`` columns show the most common value per run (for figures; the fit does not
+    use them), ``error`` the mean error measure of the participants who have one.  ``gain``
+    as in :func:`participant_fits`; the group's error measure is the participants' (per run,
+    the mean over those not clamped, against the mean ``f`` they had).
 
     Returns ``(fit_rows, curve, problems)`` as :func:`participant_fits`.
     """
@@ -288,8 +346,6 @@ def group_fits(curves, *, n_boot: int = 200, seed: int = 0):
     from motorlab.analysis.statespace import bootstrap_group_state_space
 
     people = sorted(set(curves["participant"]))
-    wide = curves.pivot_table(index="run", columns="participant", values="measured",
-                              aggfunc="first", dropna=False)  # fmt: skip
     present = curves.groupby("run")["participant"].nunique()
     runs = present.index[present == len(people)]
     sub = curves[curves["run"].isin(runs)]
@@ -300,19 +356,32 @@ def group_fits(curves, *, n_boot: int = 200, seed: int = 0):
     )
     curve = sched.reset_index()
     curve.insert(0, "participant", GROUP)
-    ys = wide.reindex(index=runs, columns=people).to_numpy(float).T
+
+    def wide(column, kind):
+        table = sub.pivot_table(index="run", columns="participant", values=column,
+                                aggfunc="first", dropna=False)  # fmt: skip
+        return table.reindex(index=runs, columns=people).to_numpy(kind).T
+
+    ys = wide("measured", float)
+    fs = wide("perturbation", float)
+    cs = wide("clamped", bool)
+    errs = wide("error", float)
+    error, gain = _error_and_gain(errs, gain)
     with np.errstate(all="ignore"):
         counts = np.isfinite(ys).sum(axis=0)
         curve["measured"] = np.where(counts > 0, np.nansum(ys, axis=0) / np.maximum(counts, 1),
                                      np.nan)  # fmt: skip
+        # The group's error measure: the mean over those not clamped (NaN-valued elsewhere).
+        n_err = np.isfinite(errs).sum(axis=0)
+        curve["error"] = np.where(n_err > 0, np.nansum(errs, axis=0) / np.maximum(n_err, 1),
+                                  np.nan)  # fmt: skip
     rows, problems = [], []
     for model, column in _MODELS:
         curve[column] = math.nan
         try:
             boot = bootstrap_group_state_space(
-                curve["perturbation"].to_numpy(float), ys,
-                clamp=curve["clamped"].to_numpy(bool), n_boot=n_boot,
-                seed=_rng(seed, GROUP, model), model=model,
+                fs, ys, clamp=cs, n_boot=n_boot, seed=_rng(seed, GROUP, model), model=model,
+                gain=gain, error=error,
             )  # fmt: skip
         except AnalysisError as exc:
             problems.append(f"{model} group fit not made: {exc}")
@@ -328,6 +397,7 @@ def fits_and_curves(
     runs: Mapping[str, Sequence[Mapping[str, Any]]] | None = None,
     n_boot: int = 200,
     seed: int = 0,
+    gain: str | None = None,
 ):
     """``fits.csv`` and ``curves.csv`` of a study from ``trials.csv``.
 
@@ -341,6 +411,8 @@ def fits_and_curves(
     n_boot, seed : int, keyword-only
         Parametric bootstrap resamples per fit, and the seed (each participant and model has
         its own generator from it).
+    gain : None or "fit", keyword-only
+        The models' output gain (:func:`participant_fits`), for every fit.
 
     Returns
     -------
@@ -353,7 +425,7 @@ def fits_and_curves(
     fit_rows, curves, problems = [], [], []
     for participant, sub in trials.groupby("participant", sort=True):
         r, c, p = participant_fits(
-            sub, runs=(runs or {}).get(participant), n_boot=n_boot, seed=seed
+            sub, runs=(runs or {}).get(participant), n_boot=n_boot, seed=seed, gain=gain
         )
         fit_rows += r
         curves.append(c)
@@ -361,7 +433,7 @@ def fits_and_curves(
     curves_df = pd.concat(curves, ignore_index=True) if curves else pd.DataFrame(
         columns=list(CURVES_COLUMNS))  # fmt: skip
     if curves_df["participant"].nunique() >= 2:
-        r, c, p = group_fits(curves_df, n_boot=n_boot, seed=seed)
+        r, c, p = group_fits(curves_df, n_boot=n_boot, seed=seed, gain=gain)
         fit_rows += r
         curves_df = pd.concat([curves_df, c], ignore_index=True)
         problems += p

@@ -20,6 +20,7 @@ FLAGS = {
     "out": "--out",
     "block_trials": "--block-trials",
     "onset_speed_m_s": "--onset-speed",
+    "gain": "--gain",
 }
 
 
@@ -74,6 +75,13 @@ def analyze(
     onset_speed: float = typer.Option(
         0.02, "--onset-speed", metavar="M_S", help="Reaching: movement onset speed, m/s."
     ),
+    gain: str = typer.Option(
+        "fit",
+        "--gain",
+        metavar="fit|fixed",
+        help="Reaching: the state-space fits' output gain, fit (with the direction errors of "
+        "the trials with an error) or fixed at 1.",
+    ),
     overwrite: bool = typer.Option(
         False, "--overwrite", help="Reaching: replace the files of a non-empty --out folder."
     ),
@@ -88,7 +96,7 @@ def analyze(
     with flag_names(FLAGS):
         if study_task(study) == "reaching":
             _analyze_reaching(study, out, jobs, bootstrap, seed, block_trials, onset_speed,
-                              overwrite)  # fmt: skip
+                              gain, overwrite)  # fmt: skip
             return
     from motorlab.analysis.batch import AnalysisOptions, analyze_study, write_results
 
@@ -123,7 +131,9 @@ def analyze(
     typer.echo(f"results: {out}")
 
 
-def _analyze_reaching(study, out, jobs, bootstrap, seed, block_trials, onset_speed, overwrite):
+def _analyze_reaching(
+    study, out, jobs, bootstrap, seed, block_trials, onset_speed, gain, overwrite
+):
     """The reaching branch (motorlab.analysis.reaching_batch)."""
     from motorlab.analysis.reaching_batch import (
         ReachingOptions,
@@ -132,11 +142,14 @@ def _analyze_reaching(study, out, jobs, bootstrap, seed, block_trials, onset_spe
     )
     from motorlab.errors import DataExistsError, UsageError
 
+    if gain not in ("fit", "fixed"):
+        raise UsageError(f"--gain: expected fit or fixed, found {gain!r}")
     options = ReachingOptions(
         bootstrap=200 if bootstrap is None else bootstrap,
         block_trials=block_trials,
         seed=seed,
         onset_speed_m_s=onset_speed,
+        gain="fit" if gain == "fit" else None,
     )
     if Path(out).is_dir() and any(Path(out).iterdir()) and not overwrite:
         raise UsageError(f"--out {out}: exists and is not empty; --overwrite replaces its files")

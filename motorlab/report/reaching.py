@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from motorlab.analysis.reaching_study import (
+    ADDED_COLUMNS,
     BLOCKS_COLUMNS,
     CURVES_COLUMNS,
     FITS_COLUMNS,
@@ -42,10 +43,11 @@ from motorlab.report.document import (
 
 #: The columns the report reads from each table of the reaching analysis (extra ones ignored).
 REACHING_COLUMNS: dict[str, tuple[str, ...]] = {
-    # The analysis's own column lists: the report reads exactly what it writes.
+    # The analysis's own column lists: the report reads what it writes, less the columns
+    # tables written before the output gain lack (shown when there).
     "trials": TRIALS_COLUMNS,
-    "fits": FITS_COLUMNS,
-    "curves": CURVES_COLUMNS,
+    "fits": tuple(c for c in FITS_COLUMNS if c not in ADDED_COLUMNS["fits"]),
+    "curves": tuple(c for c in CURVES_COLUMNS if c not in ADDED_COLUMNS["curves"]),
     "blocks": BLOCKS_COLUMNS,
     "anova": ("metric", "F", "df1", "df2", "p_unc"),
     "pairwise": ("metric", "a", "b", "t", "df", "p_unc", "p_bonf"),
@@ -680,13 +682,18 @@ def _fits(b: Builder, data: ReachingResults) -> None:
     two = [(p, r) for p in people if (r := _row(fits, p, "two-state")) is not None]
     b.heading(2, "Two-state model")
     if two:
+        # The output gain (fits.csv of analyses before it existed has no gain column).
+        gains = [_num(r, "gain") for _, r in two]
+        gain = ("gain",) if any(math.isfinite(g) for g in gains) else ()
+        fitted = sum(math.isfinite(_num(r, "gain_ci_low")) for _, r in two)
         b.table(
-            ("participant", *[h for _, h in TWO_STATE], "n", "residual sd"),
+            ("participant", *[h for _, h in TWO_STATE], *gain, "n", "residual sd"),
             [
                 # Retentions sit close to 1, where a third decimal hides the difference.
                 (
                     p,
                     *[_with_ci(r, c, 4 if c.startswith("a_") else 3) for c, _ in TWO_STATE],
+                    *[_with_ci(r, c) for c in gain],
                     fmt(_num(r, "n")),
                     fmt(_num(r, "residual_sd")),
                 )
@@ -695,9 +702,20 @@ def _fits(b: Builder, data: ReachingResults) -> None:
             "Two-state model (Smith et al. 2006): retention A and learning rate B of the fast "
             "and slow processes per trial, time constants 1 / (1 - A) in trials; bootstrap "
             "intervals in brackets, as fits.csv gives them. "
-            f"{len(two) - 1} participant(s) and the group mean curve.",
-            numeric=(False,) + (True,) * 8,
-            widths=(0.1,) + (0.13,) * 4 + (0.12, 0.12) + (0.05, 0.09),
+            + (
+                "gain: the output gain g of measured = g x (the error the model learns from is "
+                f"f - x), fitted in {fitted} of {len(two)} fits with the direction errors of "
+                "the trials with an error, fixed at the value shown in the others. "
+                if gain
+                else ""
+            )
+            + f"{len(two) - 1} participant(s) and the group mean curve.",
+            numeric=(False,) + (True,) * (8 + len(gain)),
+            widths=(
+                (0.1,) + (0.13,) * 4 + (0.12, 0.12) + (0.05, 0.09)
+                if not gain
+                else (0.09,) + (0.115,) * 4 + (0.105, 0.105) + (0.095, 0.05, 0.08)
+            ),
             small=True,
         )
     else:

@@ -11,6 +11,7 @@ adaptation.
 from __future__ import annotations
 
 import json
+import math
 import shutil
 from pathlib import Path
 
@@ -103,8 +104,15 @@ def test_every_output_file_has_its_columns(recovery):
     assert record["protocol"]["name"] == "reaching-spontaneous-recovery"
     assert record["participants"] == ["P01", "P02", "P03"]
     assert record["settings"] == {
-        "bootstrap": BOOT, "block_trials": 8, "seed": 0, "onset_speed_m_s": 0.02
+        "bootstrap": BOOT, "block_trials": 8, "seed": 0, "onset_speed_m_s": 0.02, "gain": "fit",
     }  # fmt: skip
+    # Curl protocol: the gain is fitted with the direction errors of the non-channel trials.
+    two = fits[fits["model"] == "two-state"]
+    assert two["gain_ci_low"].notna().all() and (two["n_error"] > 0).all()
+    curves = read(out, "curves")
+    person = curves[curves["participant"] == "P01"]
+    assert person.loc[person["clamped"], "error"].isna().all()
+    assert person.loc[~person["clamped"], "error"].notna().all()
     assert record["study"] == str(study)
     assert record["problems"] == 0
     import hashlib
@@ -209,6 +217,10 @@ def test_rotation_adaptation_from_hand_direction_tracks_truth(tmp_path):
     means = m.groupby("phase")[["adaptation", "x"]].mean()
     np.testing.assert_allclose(means["adaptation"], means["x"], atol=0.05)
     assert res.anova["estimator"].iloc[0] == "hand_direction"
+    # The hand direction is on the rotation's scale by construction and is the only measure
+    # (the cursor's error is the same measurement again): the gain stays 1, no error measure.
+    assert (res.fits["gain"] == 1.0).all() and res.fits["gain_ci_low"].isna().all()
+    assert (res.fits["n_error"] == 0).all() and res.curves["error"].isna().all()
 
 
 def test_cli_refuses_to_overwrite_and_bad_input(recovery, tmp_path):
@@ -230,6 +242,109 @@ def test_cli_refuses_to_overwrite_and_bad_input(recovery, tmp_path):
     done = motorlab("analyze", mixed, "--out", tmp_path / "o")
     assert done.returncode == 2 and "mixed tasks" in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
+
+
+def test_cli_refuses_an_unknown_gain(recovery, tmp_path):
+    study, _ = recovery
+    done = motorlab("analyze", study, "--out", tmp_path / "o", "--gain", "free")
+    assert done.returncode == 2
+    assert "--gain: expected fit or fixed, found 'free'" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1 and not (tmp_path / "o").exists()
+
+
+def _loop(f, clamp, af, bf, as_, bs):
+    """Smith et al. (2006)'s two-state equations as a plain loop (the reference)."""
+    xf = xs = 0.0
+    out = []
+    for n in range(len(f)):
+        out.append(xf + xs)
+        e = 0.0 if clamp[n] else f[n] - (xf + xs)
+        xf, xs = af * xf + bf * e, as_ * xs + bs * e
+    return np.array(out)
+
+
+SMITH = (0.92, 0.03, 0.996, 0.004)
+
+
+def _trials(participant, rng, *, gain=0.9, lengths=(30, 240, 12, 60)):
+    """Rows of trials.csv for one noiseless curl-protocol participant: channel trials at
+    20 % of the baseline and exposure and on every clamp-phase trial measure ``gain x``,
+    the other trials' initial direction error is ``atan(0.35 (f - x))``."""
+    base, expo, counter, clamp_n = lengths
+    f = np.r_[np.zeros(base), np.ones(expo), -np.ones(counter), np.zeros(clamp_n)]
+    phase = np.repeat(["baseline", "adaptation", "de-adaptation", "error-clamp"], lengths)
+    channel = rng.random(f.size) < 0.2
+    channel[base + expo + counter :] = True
+    channel[base + expo : base + expo + counter] = False
+    x = _loop(f, channel, *SMITH)
+    return pd.DataFrame(
+        {
+            "participant": participant,
+            "run": np.arange(1, f.size + 1),
+            "phase": phase,
+            "catch": np.where(channel & (phase != "error-clamp"), "channel", None),
+            "perturbation": np.where(channel, 0.0, f),
+            "clamped": channel,
+            "initial_direction_error_deg": np.degrees(np.arctan(0.35 * (f - x))),
+            "adaptation": np.where(channel, gain * x, np.nan),
+        }
+    )
+
+
+def test_model_error_is_the_direction_errors_tangent_where_adaptation_is_read_on_channels():
+    from motorlab.analysis.reaching_study import model_error
+
+    t = _trials("P01", np.random.default_rng(1))
+    z = model_error(t)
+    assert np.isnan(z[t["clamped"]]).all()
+    np.testing.assert_allclose(
+        z[~t["clamped"]], np.tan(np.radians(t.loc[~t["clamped"], "initial_direction_error_deg"]))
+    )
+    # Adaptation read on trials with an error (a rotation protocol's hand direction): none.
+    t["adaptation"] = 0.1
+    assert np.isnan(model_error(t)).all()
+
+
+def test_participant_fits_with_the_gain_fixed_are_the_fits_before_the_gain():
+    from motorlab.analysis.reaching_study import participant_fits
+    from motorlab.analysis.statespace import fit_state_space
+
+    t = _trials("P01", np.random.default_rng(2))
+    rows, _, problems = participant_fits(t, n_boot=1, gain=None)
+    assert problems == []
+    two = next(r for r in rows if r["model"] == "two-state")
+    assert two["gain"] == 1.0 and math.isnan(two["gain_ci_low"]) and two["n_error"] == 0
+    before = fit_state_space(t["perturbation"], t["adaptation"], clamp=t["clamped"].to_numpy(bool))
+    for name, value in before.params.items():
+        assert two[name] == value, name
+    # With the gain fitted, the noiseless participant's own gain and parameters come back.
+    rows, _, _ = participant_fits(t, n_boot=1, gain="fit")
+    two = next(r for r in rows if r["model"] == "two-state")
+    assert two["gain"] == pytest.approx(0.9, rel=1e-4)
+    for name, value in zip(("a_fast", "b_fast", "a_slow", "b_slow"), SMITH, strict=True):
+        assert two[name] == pytest.approx(value, rel=1e-4), name
+
+
+def test_group_fit_runs_every_participant_on_their_own_schedule():
+    # 24 noiseless participants, channel trials on different exposure trials.  The mean of
+    # their curves is the model on each one's own schedule (the error weighted per trial by
+    # the fraction not clamped), not on the most common one: the learning rates come back
+    # (seen at writing: within 0.3 %; on the most common schedule, even with the gain fixed at
+    # the truth, B_s came out 28 % and B_f 12 % low).
+    from motorlab.analysis.reaching_study import GROUP, group_fits, model_error
+
+    rng = np.random.default_rng(3)
+    curves = []
+    for i in range(24):
+        t = _trials(f"P{i:02d}", rng)
+        curves.append(t.rename(columns={"adaptation": "measured"}).assign(error=model_error(t)))
+    rows, group, problems = group_fits(pd.concat(curves), n_boot=1, gain="fit")
+    assert problems == []
+    two = next(r for r in rows if r["model"] == "two-state" and r["participant"] == GROUP)
+    assert two["gain"] == pytest.approx(0.9, rel=0.01)
+    for name, value in zip(("a_fast", "b_fast", "a_slow", "b_slow"), SMITH, strict=True):
+        assert two[name] == pytest.approx(value, rel=0.02), name
+    assert group["error"].notna().sum() > 0 and len(group) == 342
 
 
 def test_overwrite_replaces_the_files(recovery, tmp_path):

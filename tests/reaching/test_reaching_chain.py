@@ -50,3 +50,8 @@ def test_the_report_reads_what_the_analysis_wrote(name, lengths, tmp_path):
         assert phase in text
     n_trials = sum(lengths)
     assert f"{n_trials}" in text
+    # The output gain: fitted for the curl protocol (with the direction errors), 1 for the
+    # rotation; the fits table shows it either way.
+    assert "gain: the output gain g" in text
+    fitted = "reaching-rotation" not in name
+    assert fits["gain_ci_low"].notna().any() == fitted
