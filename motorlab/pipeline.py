@@ -2,15 +2,16 @@
 
 The report room does not read trial files; :func:`study_extras` does (example catch trials,
 loop timing and safety events, seating orders) and hands the report plain arrays.
-:func:`run_demo` chains :func:`motorlab.session.simulate.simulate_study`, the batch analysis
-and :func:`write_report`.  Only :mod:`motorlab.cli` imports this module.
+:func:`run_demo` chains a simulated study (:func:`motorlab.session.simulate.simulate_study`, or
+:func:`motorlab.session.simulate_reaching.simulate_reaching_study`), its batch analysis and
+:func:`write_report`.  Only :mod:`motorlab.cli` imports this module.
 """
 
 from __future__ import annotations
 
 import json
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -429,6 +430,17 @@ class ReportWritten:
     missing: tuple[str, ...]
 
 
+#: The tasks ``motorlab demo`` can show.
+DEMO_TASKS = ("resonance", "reaching")
+#: The reaching demo's protocol: the smallest shipped one (280 reaches at 500 Hz: baseline, a
+#: 30 deg rotation, clamp trials, wash-out).  The spontaneous-recovery design (740 reaches at
+#: 1 kHz a participant) takes over 2 minutes for 3 participants on two cores, too long for a
+#: demo; ``motorlab simulate`` runs it.
+REACHING_DEMO_PROTOCOL = "reaching-rotation"
+#: Participants of the reaching demo (at least 2, for the group fit).
+REACHING_DEMO_PARTICIPANTS = 3
+
+
 @dataclass(frozen=True)
 class DemoResult:
     """Where :func:`run_demo` wrote things, and how long each stage took (s)."""
@@ -445,65 +457,121 @@ class DemoResult:
 def run_demo(
     out: str | Path,
     *,
-    participants: int = 4,
-    seatings: Sequence[str] = ("S1", "S5"),
-    blocks: int = 3,
+    task: str = "resonance",
+    participants: int | None = None,
+    seatings: Sequence[str] | None = None,
+    blocks: int | None = None,
+    protocol: str | Path | None = None,
     seed: int = 0,
+    bootstrap: int | None = None,
     force: bool = False,
     jobs: int | None = None,
+    on_start: Callable[[], None] | None = None,
 ) -> DemoResult:
-    """Simulate a small study with the shipped protocol, analyse it, write both reports.
+    """Simulate a small study with a shipped protocol, analyse it, write both reports.
 
     Parameters
     ----------
     out : path-like
         Demo folder; gets ``study/``, ``results/``, ``report.html`` and ``report.pdf``.
+    task : str
+        ``"resonance"``: phenomenological participants (default 4) in seatings S1 and S5
+        (default) of the shipped resonance protocol, 3 catch blocks (default).
+        ``"reaching"``: reaching learners (default :data:`REACHING_DEMO_PARTICIPANTS`) through
+        the shipped :data:`REACHING_DEMO_PROTOCOL`, analysed and reported as ``motorlab
+        analyze`` and ``motorlab report`` do; ``seatings`` and ``blocks`` are refused.
     participants, seatings, blocks, seed
-        Size of the simulated study (phenomenological participants).
+        Size of the simulated study, and the seed of schedules and participants.
+    protocol : path-like, optional
+        Another protocol file of the task (default: the shipped one).
+    bootstrap : int, optional
+        Bootstrap resamples per fit (default: the analysis's own, as ``motorlab analyze``).
     force : bool
         Replace an existing non-empty ``out`` (otherwise a :class:`UsageError`).
     jobs : int, optional
         Worker processes for simulation and analysis.
+    on_start : callable, optional
+        Called once the arguments are checked, before anything is written.
+
+    Raises
+    ------
+    UsageError
+        An unknown ``task``, options the task does not have, or a non-empty ``out`` without
+        ``force``.
     """
     import shutil
 
+    from motorlab.errors import did_you_mean
+    from motorlab.protocol import load_protocol
     from motorlab.protocol.describe import shipped_protocol_path
-    from motorlab.session.simulate import simulate_study
 
+    if task not in DEMO_TASKS:
+        raise UsageError(
+            f"task: expected one of {', '.join(DEMO_TASKS)}, found {task!r}"
+            + did_you_mean(task, DEMO_TASKS)
+        )
+    if participants is not None and (isinstance(participants, bool) or participants < 1):
+        raise UsageError(f"participants: expected at least 1, found {participants!r}")
+    if task == "reaching" and seatings:
+        raise UsageError("seatings: a reaching study has no seatings")
+    if task == "reaching" and blocks is not None:
+        raise UsageError("blocks: a reaching study has no catch blocks")
+    if protocol is not None:
+        protocol_path = Path(protocol)
+    elif task == "reaching":
+        protocol_path = shipped_protocol_path(REACHING_DEMO_PROTOCOL)
+    else:
+        protocol_path = shipped_protocol_path()
+    # a wrong protocol or option is refused before anything is replaced
+    load_protocol(protocol_path, task=task)
+    if task == "reaching":
+        from motorlab.analysis.reaching_batch import ReachingOptions as Options
+    else:
+        from motorlab.analysis.batch import AnalysisOptions as Options
+    # None: the defaults of `motorlab analyze` for the task
+    options = Options() if bootstrap is None else Options(bootstrap=bootstrap)
     out = Path(out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        if not force:
-            raise UsageError(
-                f"{out}: expected a new or empty folder, found existing content; "
-                "pass --force to replace it or choose another --out"
-            )
+    occupied = out.exists() and (not out.is_dir() or any(out.iterdir()))
+    if occupied and not force:
+        raise UsageError(
+            f"{out}: expected a new or empty folder, found existing content; "
+            "pass --force to replace it or choose another --out"
+        )
+    if on_start is not None:
+        on_start()
+    if occupied:
         if out.is_dir():
             shutil.rmtree(out)
         else:
             out.unlink()
     out.mkdir(parents=True, exist_ok=True)
-    protocol_path = shipped_protocol_path()
     study, results = out / "study", out / "results"
     t0 = time.perf_counter()
-    simulate_study(
-        protocol_path,
-        study,
-        participants=participants,
-        seatings=list(seatings),
-        blocks=blocks,
-        seed=seed,
-        jobs=jobs,
-    )
-    t1 = time.perf_counter()
-    _analyze(study, results, jobs=jobs)
+    if task == "reaching":
+        from motorlab.analysis.reaching_batch import analyze_reaching_study, write_reaching_results
+        from motorlab.session.simulate_reaching import simulate_reaching_study
+
+        n = REACHING_DEMO_PARTICIPANTS if participants is None else participants
+        simulate_reaching_study(protocol_path, study, participants=n, seed=seed, jobs=jobs)
+        t1 = time.perf_counter()
+        write_reaching_results(analyze_reaching_study(study, options=options, jobs=jobs), results)
+    else:
+        from motorlab.analysis.batch import analyze_study, write_results
+        from motorlab.session.simulate import simulate_study
+
+        simulate_study(
+            protocol_path,
+            study,
+            participants=4 if participants is None else participants,
+            seatings=list(seatings or ("S1", "S5")),
+            blocks=3 if blocks is None else blocks,
+            seed=seed,
+            jobs=jobs,
+        )
+        t1 = time.perf_counter()
+        write_results(analyze_study(study, options=options, jobs=jobs), results)
     t2 = time.perf_counter()
     html, pdf = out / "report.html", out / "report.pdf"
-    write_report(results, [html, pdf], study=study, protocol=protocol_path)
+    write_report(results, [html, pdf], study=study, protocol=protocol_path)  # either task's report
     t3 = time.perf_counter()
     return DemoResult(study, results, html, pdf, t1 - t0, t2 - t1, t3 - t2)
-
-
-def _analyze(study: Path, results: Path, *, jobs: int | None) -> None:
-    from motorlab.analysis.batch import analyze_study, write_results
-
-    write_results(analyze_study(study, jobs=jobs), results)

@@ -6,31 +6,56 @@ from pathlib import Path
 
 import typer
 
+from motorlab.cli._common import flag_names
+
+#: Library parameter -> the flag that sets it (library errors name the parameter).
+FLAGS = {
+    "task": "--task",
+    "participants": "--participants",
+    "seatings": "--seating",
+    "blocks": "--blocks",
+    "bootstrap": "--bootstrap",
+    "jobs": "--jobs",
+}
+
 
 def demo(
     out: Path = typer.Option(
         Path("motorlab-demo"), "--out", "-o", metavar="FOLDER", help="Folder to create."
     ),
+    task: str = typer.Option(
+        "resonance",
+        "--task",
+        metavar="NAME",
+        help="resonance (4 participants in seatings S1 and S5 of the shipped protocol) or "
+        "reaching (3 participants of the shipped visuomotor-rotation protocol).",
+    ),
     force: bool = typer.Option(False, "--force", help="Replace the folder if it is not empty."),
     seed: int = typer.Option(0, "--seed", metavar="N", help="Seed for schedules and participants."),
-    participants: int = typer.Option(4, "--participants", metavar="N", hidden=True),
-    blocks: int = typer.Option(3, "--blocks", metavar="N", hidden=True),
+    participants: int | None = typer.Option(None, "--participants", metavar="N", hidden=True),
+    blocks: int | None = typer.Option(None, "--blocks", metavar="N", hidden=True),
     seating: list[str] = typer.Option(None, "--seating", metavar="ID", hidden=True),
+    protocol: Path | None = typer.Option(None, "--protocol", metavar="FILE", hidden=True),
+    bootstrap: int | None = typer.Option(None, "--bootstrap", metavar="N", hidden=True),
     jobs: int | None = typer.Option(None, "--jobs", "-j", metavar="N", hidden=True),
 ) -> None:
-    """Simulate 4 participants in seatings S1 and S5 of the shipped protocol, analyse, report."""
+    """Simulate a small study, analyse it and write an HTML and a PDF report."""
     from motorlab.pipeline import run_demo
 
-    typer.echo(f"simulating, analysing and reporting into {out} ...")
-    result = run_demo(
-        out,
-        participants=participants,
-        seatings=seating or ("S1", "S5"),
-        blocks=blocks,
-        seed=seed,
-        force=force,
-        jobs=jobs,
-    )
+    with flag_names(FLAGS):
+        result = run_demo(
+            out,
+            task=task,
+            participants=participants,
+            seatings=seating or None,
+            blocks=blocks,
+            protocol=protocol,
+            seed=seed,
+            bootstrap=bootstrap,
+            force=force,
+            jobs=jobs,
+            on_start=lambda: typer.echo(f"simulating, analysing and reporting into {out} ..."),
+        )
     total = result.simulate_s + result.analyze_s + result.report_s
     typer.echo(
         f"simulated in {result.simulate_s:.1f} s, analysed in {result.analyze_s:.1f} s, "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from _cli import motorlab
@@ -27,3 +28,70 @@ def test_demo_writes_both_reports_and_refuses_to_overwrite(tmp_path):
     again = motorlab(*args)
     assert again.returncode == 2 and "--force" in again.stderr
     assert (out_dir / "study").is_dir() and (out_dir / "results" / "fits.csv").is_file()
+
+
+def test_reaching_demo_simulates_analyses_and_reports_a_reaching_study(tmp_path):
+    from _reaching import shortened
+
+    from motorlab.pipeline import REACHING_DEMO_PROTOCOL
+
+    # The demo's own protocol with its phases shortened (baseline 8, rotation 40, clamp 16,
+    # wash-out 8), 2 participants and 20 resamples instead of 200, so that the test takes
+    # seconds; the defaults are what `demo --task reaching` runs.
+    shipped = ROOT / "protocols" / f"{REACHING_DEMO_PROTOCOL}.yaml"
+    protocol = shortened(shipped, tmp_path, [8, 40, 16, 8])
+    out_dir = tmp_path / "demo"
+    args = ("demo", "--task", "reaching", "--out", out_dir, "--participants", 2,
+            "--protocol", protocol, "--bootstrap", 20)  # fmt: skip
+    out = motorlab(*args)
+    assert out.returncode == 0, out.stderr
+    assert "Traceback" not in out.stderr and "Warning" not in out.stderr, out.stderr
+    html, pdf = out_dir / "report.html", out_dir / "report.pdf"
+    lines = out.stdout.splitlines()
+    assert lines[0] == f"simulating, analysing and reporting into {out_dir} ..."
+    assert lines[1].startswith("simulated in ") and " s in all)" in lines[1]
+    assert lines[2:] == [
+        f"study:   {out_dir / 'study'}",
+        f"results: {out_dir / 'results'}",
+        f"HTML report: {html}",
+        f"PDF report:  {pdf}",
+    ]
+    # the reaching chain: the simulation's sessions, the reaching analysis, the reaching report
+    assert len(list((out_dir / "study").glob("sub-P0[12]/ses-reach/session.json"))) == 2
+    analysis = json.loads((out_dir / "results" / "analysis.json").read_text())
+    assert analysis["task"] == "reaching" and analysis["protocol"]["name"] == "reaching-rotation"
+    assert analysis["settings"]["bootstrap"] == 20
+    text = html.read_text(encoding="utf-8")
+    assert "Reaching study report" in text and "Learning curves" in text
+    assert text.count("<img") >= 3  # learning curves, lateral error, hand paths
+    assert "hand paths are left out" not in text and "is missing" not in text
+    toc = PdfReader(pdf).pages[0].extract_text()
+    assert "Learning curves" in toc and "Trajectories" in toc
+    # an existing demo is never overwritten without --force
+    again = motorlab(*args)
+    assert again.returncode == 2 and "--force" in again.stderr
+    assert (out_dir / "results" / "fits.csv").is_file()
+
+
+def test_demo_refuses_an_unknown_task_or_options_the_task_lacks_in_one_line(tmp_path):
+    out_dir = tmp_path / "demo"
+    for extra, message in (
+        (("--task", "foo"), "error: --task: expected one of resonance, reaching, found 'foo'"),
+        (("--task", "Reaching"), "did you mean 'reaching'?"),
+        (("--task", "reaching", "--seating", "S1"), "error: --seating: a reaching study has"),
+        (("--task", "reaching", "--blocks", "2"), "error: --blocks: a reaching study has"),
+    ):
+        out = motorlab("demo", "--out", out_dir, *extra)
+        assert out.returncode == 2, out.stderr
+        assert len(out.stderr.strip().splitlines()) == 1 and message in out.stderr, out.stderr
+        assert out.stdout == "" and not out_dir.exists()
+
+
+def test_the_reaching_demo_runs_a_shipped_reaching_protocol():
+    from motorlab.pipeline import REACHING_DEMO_PROTOCOL
+    from motorlab.protocol import load_protocol
+    from motorlab.protocol.describe import shipped_protocol_path
+
+    protocol = load_protocol(shipped_protocol_path(REACHING_DEMO_PROTOCOL), task="reaching")
+    kinds = [phase.kind for phase in protocol.phases]
+    assert kinds[0] == "baseline" and "exposure" in kinds  # a learning curve to show
