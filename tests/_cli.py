@@ -19,3 +19,27 @@ def motorlab(*args, cwd=ROOT, env=None, timeout: float = 300) -> subprocess.Comp
         env=env,
         timeout=timeout,
     )
+
+
+def motorlab_here(*args, capsys) -> tuple[int, str, str]:
+    """``motorlab ARGS`` run by ``main()`` in this process: (exit code, stdout, stderr).
+
+    The code path of :func:`motorlab` without the interpreter's start-up and imports (seconds
+    a run), for commands that stop before they start other processes: refused starts and
+    errors a person can act on.  ``capsys`` is the test's fixture; what was captured before is
+    dropped.
+    """
+    from motorlab.cli.main import main
+
+    capsys.readouterr()
+    argv = sys.argv
+    sys.argv = ["motorlab", *map(str, args)]
+    try:
+        main()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+    finally:
+        sys.argv = argv
+    out, err = capsys.readouterr()
+    return code, out, err

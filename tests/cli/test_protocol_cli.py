@@ -7,7 +7,7 @@ import re
 from pathlib import Path
 
 import pytest
-from _cli import motorlab
+from _cli import motorlab, motorlab_here
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "protocols" / "erdogan2014-resonance.yaml"
@@ -60,12 +60,23 @@ def test_validate_ok():
 
 
 @pytest.mark.parametrize("path", BAD, ids=[p.stem for p in BAD])
-def test_validate_rejects_malformed_protocols(path):
+def test_validate_rejects_malformed_protocols(path, capsys):
+    # main() in this process: the command's code path without an interpreter start-up per
+    # file (a minute for the lot on two loaded cores); an error that is not a motorlab error
+    # propagates and fails the test as its traceback would.  The next test runs one as a user.
+    code, out, err = motorlab_here("protocol", "validate", path, capsys=capsys)
+    assert code == 2, (out, err)
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    assert "Traceback" not in err
+
+
+def test_validate_rejects_a_malformed_protocol_in_one_line_as_a_user_runs_it():
+    path = ROOT / "tests/data/protocols/bad/unknown-level.yaml"
     out = motorlab("protocol", "validate", path)
     assert out.returncode == 2, (out.stdout, out.stderr)
     lines = out.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), out.stderr
-    assert "Traceback" not in out.stderr
+    assert len(lines) == 1 and lines[0].startswith(f"error: {path}:"), out.stderr
 
 
 def test_schedule_json_and_text():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -12,7 +13,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from _cli import motorlab
+import pytest
+from _cli import motorlab, motorlab_here
 
 from motorlab.protocol import load_protocol, seating_order
 from motorlab.recording import StudyLayout, read_participants, read_trial
@@ -22,7 +24,8 @@ SHIPPED = ROOT / "protocols" / "erdogan2014-resonance.yaml"
 SHORT = ROOT / "tests" / "data" / "protocols" / "short.yaml"
 
 
-def test_fast_headless_first_seating_of_the_shipped_protocol(tmp_path):
+def test_fast_headless_first_seating_of_the_shipped_protocol(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # what --headless sets, for the run in here
     seating = seating_order(load_protocol(SHIPPED), "P01")[0]
     args = ["run", SHIPPED, "--participant", "P01", "--seating", seating, "--device",
             "sim:phenomenological", "--data", tmp_path, "--fast", "--headless"]  # fmt: skip
@@ -36,9 +39,9 @@ def test_fast_headless_first_seating_of_the_shipped_protocol(tmp_path):
     assert kinds.count("learning") >= 40  # 40 on the first day, more if the criterion extends
     assert "session complete" in out.stdout
 
-    # an existing session is never overwritten ...
-    again = motorlab(*args)
-    assert again.returncode == 2 and "--resume" in again.stderr
+    # an existing session is never overwritten (refused before it starts: run in this process) ...
+    code, _, err = motorlab_here(*args, capsys=capsys)
+    assert code == 2 and "--resume" in err
     # ... resuming a complete session changes nothing ...
     hashes = {t["file"]: t["sha256"] for t in manifest["trials"]}
     resumed = motorlab(*args, "--resume")
@@ -104,28 +107,40 @@ def run_short(study, device, *extra, env=None, participant="P05"):
                     study, "--blocks", "1", *extra, env=env)  # fmt: skip
 
 
+def run_short_here(study, device, *extra, capsys, participant="P05"):
+    """:func:`run_short` in this process (:func:`motorlab_here`), for starts that are refused."""
+    return motorlab_here("run", SHORT, "-p", participant, "-s", "A", "--device", device,
+                         "--data", study, "--blocks", "1", *extra, capsys=capsys)  # fmt: skip
+
+
 def assert_nothing_left(study: Path) -> None:
     # no session folder, no manifest, no participants.tsv row: not even the study folder
     assert not study.exists(), sorted(p.name for p in study.rglob("*"))
 
 
-def test_failed_starts_leave_nothing_and_the_corrected_retry_works(tmp_path):
+def test_failed_starts_leave_nothing_and_the_corrected_retry_works(tmp_path, capsys, monkeypatch):
     study = tmp_path / "study"
     env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "MOTORLAB_UDP_TOKEN": "0x1234"}
+    for name in ("SDL_VIDEODRIVER", "MOTORLAB_UDP_TOKEN"):
+        monkeypatch.setenv(name, env[name])
     failures = {
         # mistyped device, with and without --fast: a device problem, with the near name
         ("sim:adaptiv", "--headless"): "did you mean 'sim:adaptive'?",
         ("sim:adaptiv", "--fast", "--headless"): "did you mean 'sim:adaptive'?",
         ("udp:127.0.0.1:70000", "--headless"): "expected a port from 1 to 65535",
-        # no controller answering
+        # no controller answering (a start that opens the device: its own process)
         (f"udp:127.0.0.1:{free_port()}", "--headless", "--connect-timeout", "0.5"):
             "expected an answer to its hello",
     }  # fmt: skip
     for (device, *extra), message in failures.items():
-        out = run_short(study, device, *extra, env=env)
-        assert out.returncode == 2, out.stderr
-        assert len(out.stderr.strip().splitlines()) == 1 and message in out.stderr, out.stderr
-        assert "--fast" not in out.stderr
+        if device.startswith("sim:") or device.endswith(":70000"):  # refused before it starts
+            code, _, err = run_short_here(study, device, *extra, capsys=capsys)
+        else:
+            out = run_short(study, device, *extra, env=env)
+            code, err = out.returncode, out.stderr
+        assert code == 2, err
+        assert len(err.strip().splitlines()) == 1 and message in err, err
+        assert "--fast" not in err
         assert_nothing_left(study)
     retry = run_short(study, "sim:adaptive", "--fast", "--headless", env=env)
     assert retry.returncode == 0, retry.stderr
@@ -150,9 +165,18 @@ def test_the_mouse_without_a_display_fails_at_once(tmp_path):
 # -- resume verifies the recorded trials; one session, one process ----------------------------
 
 
-def complete_session(study: Path) -> tuple[Path, dict]:
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory) -> Path:
+    """A study with one complete session (P05, seating A), recorded once for the module."""
+    study = tmp_path_factory.mktemp("recorded") / "study"
     out = run_short(study, "sim:phenomenological", "--fast", "--headless")
     assert out.returncode == 0, out.stderr
+    return study
+
+
+def complete_session(recorded: Path, study: Path) -> tuple[Path, dict]:
+    """A copy of the ``recorded`` study at ``study``: its session folder and manifest."""
+    shutil.copytree(recorded, study)
     session = study / "sub-P05" / "ses-A"
     return session, json.loads((session / "session.json").read_text())
 
@@ -162,24 +186,28 @@ def reopen(session: Path, manifest: dict) -> None:
     (session / "session.json").write_text(json.dumps({**manifest, "status": "in_progress"}))
 
 
-def test_resume_stops_on_a_missing_or_changed_trial_file(tmp_path):
+def test_resume_stops_on_a_missing_or_changed_trial_file(recorded, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # what --headless sets, for the runs in here
     study = tmp_path / "study"
-    session, manifest = complete_session(study)
+    session, manifest = complete_session(recorded, study)
     second = session / manifest["trials"][1]["file"]
     kept = second.read_bytes()
     second.unlink()
     reopen(session, manifest)
-    out = run_short(study, "sim:phenomenological", "--fast", "--headless", "--resume")
-    assert out.returncode == 2
-    assert out.stderr.strip().splitlines() == [
+    # refused before the session starts: in this process; the last resume is a real run
+    code, _, err = run_short_here(study, "sim:phenomenological", "--fast", "--headless",
+                                  "--resume", capsys=capsys)  # fmt: skip
+    assert code == 2
+    assert err.strip().splitlines() == [
         f"error: {second}: recorded trial 2 is missing (session.json lists it with its "
         "SHA-256); restore the file before resuming"
     ]
     assert json.loads((session / "session.json").read_text())["status"] == "in_progress"
 
     second.write_bytes(kept[:-1] + bytes([kept[-1] ^ 1]))  # one bit changed
-    out = run_short(study, "sim:phenomenological", "--fast", "--headless", "--resume")
-    assert out.returncode == 2 and str(second) in out.stderr and "changed since" in out.stderr
+    code, _, err = run_short_here(study, "sim:phenomenological", "--fast", "--headless",
+                                  "--resume", capsys=capsys)  # fmt: skip
+    assert code == 2 and str(second) in err and "changed since" in err
     assert json.loads((session / "session.json").read_text())["status"] == "in_progress"
 
     second.write_bytes(kept)  # restored: the resume goes through
@@ -188,9 +216,10 @@ def test_resume_stops_on_a_missing_or_changed_trial_file(tmp_path):
     assert json.loads((session / "session.json").read_text())["status"] == "complete"
 
 
-def test_a_manifest_of_the_wrong_shape_is_one_line(tmp_path):
+def test_a_manifest_of_the_wrong_shape_is_one_line(recorded, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # what --headless sets, for the runs in here
     study = tmp_path / "study"
-    session, manifest = complete_session(study)
+    session, manifest = complete_session(recorded, study)
     wrong = {
         "protocol": ({**manifest, "protocol": "short"}, "protocol: expected an object"),
         "trials": ({**manifest, "trials": {"1": "x"}}, "trials: expected a list"),
@@ -200,14 +229,21 @@ def test_a_manifest_of_the_wrong_shape_is_one_line(tmp_path):
     }
     for name, (content, message) in wrong.items():
         (session / "session.json").write_text(json.dumps(content))
-        out = run_short(study, "sim:phenomenological", "--fast", "--headless", "--resume")
-        assert out.returncode == 2, (name, out.stderr)
-        assert len(out.stderr.strip().splitlines()) == 1 and message in out.stderr, out.stderr
+        args = (study, "sim:phenomenological", "--fast", "--headless", "--resume")
+        if name == "protocol":  # one as the user runs it, the others in this process
+            out = run_short(*args)
+            code, err = out.returncode, out.stderr
+        else:
+            code, _, err = run_short_here(*args, capsys=capsys)
+        assert code == 2, (name, err)
+        assert len(err.strip().splitlines()) == 1 and message in err, err
 
 
-def test_a_second_run_or_resume_of_a_session_in_use_exits_at_once(tmp_path):
+def test_a_second_run_or_resume_of_a_session_in_use_exits_at_once(tmp_path, capsys, monkeypatch):
     study = tmp_path / "study"
     env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "MOTORLAB_UDP_TOKEN": "0x1234"}
+    for name in ("SDL_VIDEODRIVER", "MOTORLAB_UDP_TOKEN"):
+        monkeypatch.setenv(name, env[name])
     # The first run waits for a controller that is not there: it holds the session meanwhile.
     first = subprocess.Popen(
         [sys.executable, "-m", "motorlab.cli.main", "run", str(SHORT), "-p", "P05", "-s", "A",
@@ -222,11 +258,13 @@ def test_a_second_run_or_resume_of_a_session_in_use_exits_at_once(tmp_path):
             assert time.monotonic() < deadline and first.poll() is None
             time.sleep(0.02)
         for extra in ((), ("--resume",), ("--force",)):
+            # refused at the lock, before the session starts: in this process
             started = time.monotonic()
-            out = run_short(study, "sim:adaptive", "--fast", "--headless", *extra, env=env)
+            code, _, err = run_short_here(study, "sim:adaptive", "--fast", "--headless", *extra,
+                                          capsys=capsys)  # fmt: skip
             assert time.monotonic() - started < 20
-            assert out.returncode == 2
-            assert f"is being recorded by process {first.pid}" in out.stderr, out.stderr
+            assert code == 2
+            assert f"is being recorded by process {first.pid}" in err, err
         assert not (study / "sub-P05" / "ses-A" / "session.json").exists()
         assert not (study / "sub-P05" / ".replaced").exists()
     finally:
