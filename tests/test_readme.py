@@ -40,23 +40,26 @@ def study_block() -> str:
     return bash_fences(README.split(STUDY_HEADING, 1)[1])[0]
 
 
-def small_protocol(path: Path) -> None:
+def small_protocol(path: Path, *, live: bool = False) -> None:
     """The shipped protocol with short trials and sessions, same systems and seatings.
 
     2 learning trials of 2 s (criterion over those 2, no extension), 2 catch blocks of 6 s
     trials switching at 3 s, 2 s wash-outs: a live seating takes seconds, not 25 minutes.
+    ``live``: 1 s learning trials and 2 s catch trials switching at 1 s, for the live session
+    only (it runs in real time and nothing analyses it; the simulated study keeps 6 s trials,
+    long enough for the estimators' windows after the switch).
     """
     from ruamel.yaml import YAML
 
     yaml = YAML()
     doc = yaml.load(SHIPPED.read_text(encoding="utf-8"))
     learning, catch = doc["defaults"]["learning"], doc["defaults"]["catch"]
-    learning.update(trials_first_day=2, trials_later_days=2, trial_duration_s=2,
+    learning.update(trials_first_day=2, trials_later_days=2, trial_duration_s=1 if live else 2,
                     extension_trials=1, max_extensions=0)  # fmt: skip
     learning["criterion"].update(window=2, required=2)
-    catch.update(blocks=2, trial_duration_s=6, switch_time_s=3)
+    catch.update(blocks=2, trial_duration_s=2 if live else 6, switch_time_s=1 if live else 3)
     catch["washout"]["duration_s"] = 2
-    path.parent.mkdir(parents=True)
+    path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", encoding="utf-8") as f:
         yaml.dump(doc, f)
 
@@ -72,19 +75,30 @@ def test_study_block_runs_top_to_bottom(tmp_path):
     import sys
 
     block = study_block()
-    # The sizes a test can afford: 2 simulated participants instead of 7, the first catch
-    # trial of the short protocol (run 3, after its 2 learning trials; in the shipped protocol
-    # it is run 41 on P01's first day, and run 45 the fifth catch trial), fewer resamples, 20
-    # simulated seatings per power row; no window (the live session is unattended then) and
-    # one catch block in the live session (about 35 s in real time).
-    block = substitute(block, "--participants 7 ", "--participants 2 ")
+    # The sizes a test can afford: 2 simulated participants instead of 7 in three of the six
+    # seatings (S1, which the block inspects, and one of each equivalence kind: S5 position,
+    # S6 impedance; S2-S4 change levels as S1 does, and each seating costs the report five
+    # figures), the first catch trial of the short protocol (run 3, after its 2 learning
+    # trials; in the shipped protocol it is run 41 on P01's first day, and run 45 the fifth
+    # catch trial), fewer resamples, 20 simulated seatings per power row; no window (the live
+    # session is unattended then), and a live session of one catch block of 2 s trials after
+    # two of 1 s (its own copy of the protocol: about 12 s in real time instead of 34 s).
+    block = substitute(
+        block, "--participants 7 ", "--participants 2 --seating S1 --seating S5 --seating S6 "
+    )
     block = substitute(block, "run-0045_catch", "run-0003_catch")
     block = substitute(block, "--data study-lab/", "--data study-lab/ --headless --blocks 1")
+    block = substitute(
+        block,
+        "motorlab run protocols/erdogan2014-resonance.yaml ",
+        "motorlab run protocols/live.yaml ",
+    )
     block = substitute(
         block, "--estimator spectrogram,hilbert", "--estimator spectrogram,hilbert --bootstrap 50"
     )
     block = substitute(block, "--participants 2:8:2", "--participants 2:8:2 --sims 20")
     small_protocol(tmp_path / "protocols" / "erdogan2014-resonance.yaml")
+    small_protocol(tmp_path / "protocols" / "live.yaml", live=True)
     script = tmp_path / "block.sh"
     script.write_text(
         "set -euo pipefail\nPS4='+ $(date +%T) '\nset -x\n"
