@@ -143,17 +143,20 @@ def test_example_trial_is_the_one_closest_to_the_median_tau(results_dir, protoco
 
 
 def test_terminal_says_what_is_missing_and_what_was_replaced(results_dir, tmp_path):
-    html = tmp_path / "report.html"
-    args = ("report", results_dir, "-o", html, "--study", tmp_path / "moved-away")
+    # One run, two outputs: a new file and one that exists (a second run of the command would
+    # only draw the same figures again to replace its own file).
+    html, earlier = tmp_path / "report.html", tmp_path / "earlier" / "report.html"
+    earlier.parent.mkdir()
+    earlier.write_text("an earlier report", encoding="utf-8")
+    args = ("report", results_dir, "-o", html, "-o", earlier, "--study", tmp_path / "moved-away")
     first = motorlab(*args)
     assert first.returncode == 0, first.stderr
-    assert first.stdout.strip() == f"wrote {html}"
+    assert first.stdout.strip().splitlines() == [f"wrote {html}", f"replaced {earlier}"]
+    assert earlier.read_bytes() == html.read_bytes()  # replaced by the same report
     lines = first.stderr.strip().splitlines()
     assert any("No example catch trial for seating S1" in ln for ln in lines), lines
     assert any("data quality" in ln for ln in lines), lines
     assert all(ln.startswith("left out: ") and "moved-away" in ln for ln in lines[1:]), lines
-    second = motorlab(*args)
-    assert second.returncode == 0 and second.stdout.strip() == f"replaced {html}"
     bad = motorlab("report", results_dir, "-o", tmp_path / "x.html", "--example", "P01-S1-3")
     assert bad.returncode == 2 and "PARTICIPANT:SEATING:RUN" in bad.stderr
     assert not (tmp_path / "x.html").exists()
