@@ -96,7 +96,13 @@ class _PoolExecutor(Executor):
 class _DaskExecutor(Executor):
     name = "dask"
 
-    def __init__(self, jobs: int, scheduler: str | None, cluster_kwargs: dict | None) -> None:
+    def __init__(
+        self,
+        jobs: int,
+        scheduler: str | None,
+        cluster_kwargs: dict | None,
+        connect_timeout_s: float = 20.0,
+    ) -> None:
         try:
             from distributed import Client, LocalCluster
         except ImportError as exc:  # pragma: no cover - dask is a dependency
@@ -104,7 +110,7 @@ class _DaskExecutor(Executor):
         self._cluster = None
         if scheduler:
             try:
-                self._client = Client(scheduler, timeout="20s")
+                self._client = Client(scheduler, timeout=connect_timeout_s)
             except (OSError, TimeoutError) as exc:
                 raise AnalysisError(
                     f"scheduler {scheduler}: cannot connect to a dask scheduler there ({exc})"
@@ -185,6 +191,7 @@ def open_executor(
     jobs: int | None = None,
     scheduler: str | None = None,
     cluster_kwargs: dict | None = None,
+    connect_timeout_s: float = 20.0,
 ) -> Executor:
     """Open the executor the batch runs on.
 
@@ -200,6 +207,8 @@ def open_executor(
         Address of a running dask scheduler (``tcp://host:8786``); only with ``dask``.
     cluster_kwargs : dict, optional
         Extra ``LocalCluster`` arguments (e.g. ``processes=False`` in tests).
+    connect_timeout_s : float
+        How long to keep trying to reach ``scheduler`` (20 s).
 
     Raises
     ------
@@ -216,9 +225,13 @@ def open_executor(
         raise AnalysisError("scheduler: only meaningful with executor 'dask'")
     if jobs is not None and jobs < 1:
         raise AnalysisError(f"jobs: expected at least 1, found {jobs}")
+    if not connect_timeout_s > 0:
+        raise AnalysisError(
+            f"connect_timeout_s: expected a positive time, found {connect_timeout_s!r}"
+        )
     n = jobs or os.cpu_count() or 1
     if executor == "dask":
-        return _DaskExecutor(n, scheduler, cluster_kwargs)
+        return _DaskExecutor(n, scheduler, cluster_kwargs, connect_timeout_s)
     if n == 1:
         return Executor()
     return _PoolExecutor(n)

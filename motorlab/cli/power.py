@@ -22,6 +22,7 @@ FLAGS = {
     "jobs": "--jobs",
     "precision": "--precision",
     "scheduler": "--scheduler",
+    "connect_timeout_s": "--scheduler-timeout",
     "fits": "--calibrate",
     "path": "--calibrate",
 }
@@ -85,6 +86,8 @@ def power(
         metavar="ADDRESS",
         help="dask scheduler address (default: a LocalCluster).",
     ),
+    # Hidden: how long to keep trying an unreachable --scheduler (its test need not wait 20 s).
+    scheduler_timeout: float = typer.Option(20.0, "--scheduler-timeout", metavar="S", hidden=True),
     calibrate: Path | None = typer.Option(
         None,
         "--calibrate",
@@ -147,6 +150,7 @@ def power(
                     executor=executor,
                     jobs=jobs,
                     scheduler=scheduler,
+                    scheduler_timeout_s=scheduler_timeout,
                     progress=progress,
                 )
         except PowerInterrupted as stop:

@@ -588,6 +588,7 @@ def power_table(
     jobs: int | None = None,
     dask_processes: bool = True,
     scheduler: str | None = None,
+    scheduler_timeout_s: float = 20.0,
     progress: Any = None,
 ) -> Any:
     """Power of the omnibus test and of each pairwise comparison per participant count.
@@ -618,6 +619,8 @@ def power_table(
     scheduler : str, optional
         Address of a running dask scheduler (``tcp://host:8786``), whose workers run the
         chunks instead of a ``LocalCluster``; only with ``dask``.
+    scheduler_timeout_s : float
+        How long to keep trying to reach ``scheduler`` (20 s).
     progress : callable, optional
         ``progress(stage, done, total)`` in simulated seatings; ``total`` is an estimate that
         is revised as the rows' powers become known.
@@ -657,7 +660,11 @@ def power_table(
     cluster = {"processes": dask_processes} if executor == "dask" else None
     try:
         with open_executor(
-            executor, jobs=jobs, scheduler=scheduler, cluster_kwargs=cluster
+            executor,
+            jobs=jobs,
+            scheduler=scheduler,
+            cluster_kwargs=cluster,
+            connect_timeout_s=scheduler_timeout_s,
         ) as pool:
             most = max(2, ROUND_CHUNKS * pool.workers) if precision > 0 else int(n_sims)
             while not all(r.done for r in rows):

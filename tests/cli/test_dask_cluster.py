@@ -141,7 +141,8 @@ def test_power_on_the_cluster_matches_the_local_executor(scheduler, tmp_path):
 
 @pytest.mark.slow
 def test_an_unreachable_scheduler_is_one_line(tmp_path):
-    # A port nothing listens on (the scheduler fixture is not needed).
+    # A port nothing listens on (the scheduler fixture is not needed); the client keeps trying
+    # for --scheduler-timeout (hidden; 20 s by default), then gives up the same way.
     import socket
 
     with socket.socket() as s:
@@ -149,7 +150,8 @@ def test_an_unreachable_scheduler_is_one_line(tmp_path):
         port = s.getsockname()[1]
     res = motorlab(
         "power", SHORT, "--seating", "A", "--participants", "3", "--sims", "2",
-        "--executor", "dask", "--scheduler", f"tcp://127.0.0.1:{port}", timeout=120,
+        "--executor", "dask", "--scheduler", f"tcp://127.0.0.1:{port}",
+        "--scheduler-timeout", "2", timeout=120,
     )  # fmt: skip
     assert res.returncode == 2, res.stderr
     assert "cannot connect to a dask scheduler" in res.stderr
