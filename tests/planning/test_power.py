@@ -165,17 +165,20 @@ def test_other_catch_times_keep_alpha_and_have_power(timing, tmp_path):
     assert table["failed"].iloc[0] == 0 and math.isfinite(power) and power > 0.2, power
 
 
-def test_library_errors_name_parameters_and_the_cli_names_flags():
-    from _cli import motorlab
+def test_library_errors_name_parameters_and_the_cli_names_flags(capsys):
+    from _cli import motorlab_here
 
     with pytest.raises(UsageError, match=r"^n_sims: "):
         power_table(small("none"), [3], n_sims=0)
     with pytest.raises(UsageError, match=r"^participants: "):
         parse_participants("1")
-    out = motorlab("power", PROTOCOL_PATH, "--seating", "S1", "--sims", "0")
-    assert out.returncode == 2 and out.stderr.startswith("error: --sims: expected"), out.stderr
-    out = motorlab("power", PROTOCOL_PATH, "--seating", "S1", "--participants", "1")
-    assert out.returncode == 2 and "error: --participants: " in out.stderr, out.stderr
+    # the command's main() in this process (both are refused before any simulation)
+    code, _, err = motorlab_here("power", PROTOCOL_PATH, "--seating", "S1", "--sims", "0",
+                                 capsys=capsys)  # fmt: skip
+    assert code == 2 and err.startswith("error: --sims: expected"), err
+    code, _, err = motorlab_here("power", PROTOCOL_PATH, "--seating", "S1", "--participants", "1",
+                                 capsys=capsys)  # fmt: skip
+    assert code == 2 and "error: --participants: " in err, err
 
 
 def test_precision_stops_each_row_at_its_interval_and_keeps_the_table_seeded():
