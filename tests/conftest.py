@@ -1,8 +1,53 @@
-"""Test-wide setup: the tests folder is importable, for the small shared helpers in it."""
+"""Test-wide setup: the tests folder is importable, for the small shared helpers in it; the
+modules with the longest tests are collected first."""
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+import pytest
+
+TESTS = Path(__file__).resolve().parent
+sys.path.insert(0, str(TESTS))
+
+#: Modules holding the suite's longest tests (20-70 s each under ``pytest -n 2`` on two
+#: cores), longest first.  pytest-xdist hands tests to the workers in collection order, so a
+#: long test collected last runs alone while the other worker has nothing left: the README's
+#: study block, collected last of all, kept one worker idle for its whole minute.  Collected
+#: first, the long tests overlap each other and the short ones fill in at the end.
+LONG_FIRST = (
+    "test_readme.py",
+    "session/test_crash_resume.py",
+    "reaching/test_report_reaching.py",
+    "reaching/test_reaching_chain.py",
+    "session/test_simulate.py",
+    "session/test_lsl.py",
+    "cli/test_dask_cluster.py",
+    "cli/test_power_cli.py",
+    "planning/test_power.py",
+    "devices/test_vendor_adapters.py",
+    "reaching/test_analyze_reaching.py",
+    "analysis/test_seven_participants.py",
+    "session/test_interrupt.py",
+    "session/test_simulate_interrupt.py",
+    "reaching/test_simulate_reaching.py",
+)
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    """Move the :data:`LONG_FIRST` modules to the front, keeping every module's own order
+    (so a module's fixtures are still set up once per worker)."""
+    missing = [name for name in LONG_FIRST if not (TESTS / name).is_file()]
+    if missing:  # a renamed module would silently go back to the end
+        raise pytest.UsageError(f"tests/conftest.py: LONG_FIRST names no such module: {missing}")
+    rank = {name: i for i, name in enumerate(LONG_FIRST)}
+
+    def key(item) -> int:
+        try:
+            name = Path(str(item.path)).resolve().relative_to(TESTS).as_posix()
+        except ValueError:
+            return len(rank)
+        return rank.get(name, len(rank))
+
+    items.sort(key=key)  # stable: the rest keep pytest's order
