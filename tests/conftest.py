@@ -27,6 +27,7 @@ LONG_FIRST = (
     "cli/test_power_cli.py",
     "planning/test_power.py",
     "devices/test_vendor_adapters.py",
+    "cli/test_run_reaching.py",
     "reaching/test_analyze_reaching.py",
     "analysis/test_seven_participants.py",
     "session/test_interrupt.py",
