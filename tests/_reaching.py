@@ -63,10 +63,12 @@ def live_protocol(
     timing: dict,
     catch: dict[int, list] | None = None,
     rate_hz: int | None = None,
+    watchdog_s: float = 0.25,
 ) -> Path:
     """:func:`shortened`, with ``timing`` replacing the protocol's, ``catch`` the catch lists
     of the phases it names (index -> list), the haptic rate ``rate_hz``, and a lenient watchdog
-    (0.25 s): a stall of this shared machine must not drop the reaches a live test checks."""
+    (``watchdog_s``): a stall of this shared machine must not drop the reaches a live test
+    checks."""
     path = shortened(source, folder, lengths)
     yaml = YAML(typ="safe", pure=True)
     data = yaml.load(path.read_text())
@@ -75,7 +77,7 @@ def live_protocol(
         data["phases"][index]["catch"] = entries
     if rate_hz is not None:
         data["rates"]["haptic_hz"] = rate_hz
-    data.setdefault("safety", {})["watchdog_period_s"] = 0.25
+    data.setdefault("safety", {})["watchdog_period_s"] = watchdog_s
     with path.open("w") as fh:
         yaml.dump(data, fh)
     return path

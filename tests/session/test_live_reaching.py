@@ -30,11 +30,13 @@ CURL = ROOT / "protocols" / "reaching-curl-channel.yaml"
 
 
 def quick(source: Path, folder: Path, lengths, **timing) -> Path:
-    """``source`` cut to ``lengths`` trials per phase, with a short hold and go delay (the in-
-    process mouse loop runs without real-time priority: the watchdog is lenient)."""
+    """``source`` cut to ``lengths`` trials per phase, with a short hold and go delay.  The
+    in-process mouse loop runs without real-time priority, so the watchdog is the most lenient
+    a protocol allows (1 s): these tests check the cursor and the session's flow, and a loaded
+    test machine stalls a loop by more than 0.25 s now and then."""
     timing = {"hold_s": 0.1, "go_delay_s": 0.05, "max_movement_s": 2.0,
               "peak_speed_m_s": [0.15, 0.6], **timing}  # fmt: skip
-    return live_protocol(source, folder, lengths, timing=timing)
+    return live_protocol(source, folder, lengths, timing=timing, watchdog_s=1.0)
 
 
 class Pointer:
