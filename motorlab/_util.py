@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import os
 from collections.abc import Callable
 from typing import Any
 
@@ -91,3 +92,29 @@ def read_regular_file(path, *, max_bytes: int, what: str = "file") -> bytes:
         return b"".join(parts)
     finally:
         os.close(fd)
+
+
+#: How often a pool worker checks that the process that started it is still alive, s.
+PARENT_CHECK_S = 0.5
+
+
+def exit_with_parent(parent_pid: int) -> None:
+    """Pool-worker initializer: end this worker within :data:`PARENT_CHECK_S` of the death of
+    ``parent_pid``, the process that started it.
+
+    A worker of a killed parent (SIGKILL, an out-of-memory kill) is adopted by init; it would
+    otherwise finish its task and wait forever for the next, holding a core meanwhile.  A
+    daemon thread polls ``os.getppid()``, which changes once the parent is gone, and ends the
+    worker at once: whatever it was computing could only have gone to the parent.
+    """
+    import threading
+    import time
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(PARENT_CHECK_S)
+        os._exit(1)
+
+    if os.getppid() != parent_pid:  # the parent died before this worker got here
+        os._exit(1)
+    threading.Thread(target=watch, name="motorlab-parent-watch", daemon=True).start()

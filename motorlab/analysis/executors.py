@@ -12,6 +12,7 @@ from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
+from motorlab._util import exit_with_parent
 from motorlab.errors import AnalysisError, did_you_mean
 
 __all__ = ["EXECUTORS", "Executor", "open_executor"]
@@ -68,7 +69,9 @@ class _PoolExecutor(Executor):
 
     def __init__(self, jobs: int) -> None:
         self.workers = jobs
-        self._pool = ProcessPoolExecutor(max_workers=jobs)
+        self._pool = ProcessPoolExecutor(
+            max_workers=jobs, initializer=exit_with_parent, initargs=(os.getpid(),)
+        )
 
     def map(self, fn, items, *, progress=None, chunk_size=4):
         if not items:

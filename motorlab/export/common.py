@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from motorlab._util import exit_with_parent
 from motorlab.errors import ExportError, MotorlabError, RecordingError
 from motorlab.recording import (
     StudyLayout,
@@ -276,7 +277,10 @@ def parallel_map(
                 progress(stage, i + 1, total)
         return out
     results: list[Any] = [None] * total
-    with ProcessPoolExecutor(max_workers=min(n, total)) as pool:
+    pool = ProcessPoolExecutor(
+        max_workers=min(n, total), initializer=exit_with_parent, initargs=(os.getpid(),)
+    )
+    with pool:
         futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
         for done, future in enumerate(as_completed(futures), start=1):
             results[futures[future]] = future.result()

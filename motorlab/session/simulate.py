@@ -25,6 +25,7 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+from motorlab._util import exit_with_parent
 from motorlab.devices.registry import open_device
 from motorlab.errors import SessionError
 from motorlab.protocol import Protocol, compile_schedule, load_protocol, seating_order
@@ -70,7 +71,8 @@ def _init_worker(stop, *, worker: bool = False) -> None:
             signal.signal(sig, signal.SIG_IGN)
 
 
-def _init_pool_worker(stop) -> None:
+def _init_pool_worker(stop, parent_pid: int) -> None:
+    exit_with_parent(parent_pid)
     _init_worker(stop, worker=True)
 
 
@@ -113,7 +115,7 @@ def session_results(worker: Callable, tasks: Sequence, jobs: int) -> Iterator[tu
             with ignoring_signals():  # the workers leave signals to this process
                 pool = ProcessPoolExecutor(
                     max_workers=min(jobs, len(tasks)), mp_context=ctx,
-                    initializer=_init_pool_worker, initargs=(stop,),
+                    initializer=_init_pool_worker, initargs=(stop, os.getpid()),
                 )  # fmt: skip
                 mapped = pool.map(worker, tasks)
         try:
