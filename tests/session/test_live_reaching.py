@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import time
 from pathlib import Path
 
 import numpy as np
@@ -40,24 +39,33 @@ def quick(source: Path, folder: Path, lengths, **timing) -> Path:
 
 
 class Pointer:
-    """Stands in for ``pygame.mouse.get_pos``: the hand rests on the start until the current
-    reach's go cue could have come, then reaches ``aim(spec)`` along a minimum-jerk path."""
+    """Stands in for ``pygame.mouse.get_pos``: the hand rests on the start for ``rest_s``, then
+    reaches ``aim(spec)`` along a minimum-jerk path over ``move_s``.
 
-    def __init__(self, display, aim, *, rest_s=0.35, move_s=0.25):
+    Its clock is the loop's: the mouse device reads the pointer once per tick, so the n-th read
+    since :meth:`begin` is at n / ``rate_hz``.  A wall clock would start at ``begin``, before
+    the loop's set-up, and a loaded machine's slow set-up (or a stall in the hold) would move
+    the hand out of the start before the hold was done.
+    """
+
+    def __init__(self, display, aim, rate_hz, *, rest_s=0.35, move_s=0.25):
         self.display = display
         self.aim = aim
+        self.rate_hz = float(rate_hz)
         self.rest_s, self.move_s = rest_s, move_s
         self.spec = None
-        self.t0 = 0.0
+        self.reads = 0
 
     def begin(self, spec) -> None:
-        self.spec, self.t0 = spec, time.perf_counter()
+        self.spec, self.reads = spec, 0
 
     def __call__(self):
         d = self.display
         if self.spec is None:
             return (d.width_px // 2, d.height_px // 2)
-        u = min(max((time.perf_counter() - self.t0 - self.rest_s) / self.move_s, 0.0), 1.0)
+        t = self.reads / self.rate_hz
+        self.reads += 1
+        u = min(max((t - self.rest_s) / self.move_s, 0.0), 1.0)
         s = u**3 * (10 - 15 * u + 6 * u * u)
         x, y = s * np.asarray(self.aim(self.spec))
         return (
@@ -72,7 +80,7 @@ def mouse_session(tmp_path, monkeypatch, protocol_path, aim, *, resume=False, st
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     proto = load_protocol(protocol_path, task="reaching")
     plan = compile_reaching_schedule(proto, "P01", seed=0)
-    pointer = Pointer(proto.display, aim)
+    pointer = Pointer(proto.display, aim, proto.rates.haptic_hz)
     monkeypatch.setattr(pygame.mouse, "get_pos", pointer)
 
     def spec(self, run, trial):
@@ -99,11 +107,6 @@ def counter_rotated(spec):
     return (0.08 * math.cos(a), 0.08 * math.sin(a))
 
 
-@pytest.mark.xfail(
-    reason="in a fresh-clone CI run the scripted pointer never holds in the start (no_start); "
-    "passes when run in the working tree; cause not found yet",
-    strict=False,
-)
 def test_a_headless_mouse_rotation_session_records_the_rotated_cursor(tmp_path, monkeypatch):
     # 3 baseline trials (one a clamp catch), 4 rotation trials, 2 clamp-block trials
     path = quick(ROTATION, tmp_path, [3, 4, 2], max_movement_s=0.8)
@@ -140,11 +143,6 @@ def test_a_headless_mouse_rotation_session_records_the_rotated_cursor(tmp_path, 
     assert "session complete: 9 reaches" in said
 
 
-@pytest.mark.xfail(
-    reason="in a fresh-clone CI run the scripted pointer never holds in the start (no_start); "
-    "passes when run in the working tree; cause not found yet",
-    strict=False,
-)
 def test_an_interrupted_session_resumes_at_the_next_reach_and_is_never_overwritten(
     tmp_path, monkeypatch
 ):
