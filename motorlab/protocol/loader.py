@@ -711,7 +711,9 @@ def _parse_yaml(text: str, filename: str) -> Any:
     yaml = YAML(typ="rt", pure=True)
     yaml.allow_duplicate_keys = False
     try:
-        _check_structure(yaml, text, filename)
+        # The check reads the events of the plain (safe) parser: the same events, without the
+        # round-trip scanner's comment bookkeeping, which doubles the cost of a refused file.
+        _check_structure(YAML(typ="safe", pure=True), text, filename)
         return yaml.load(text)
     except MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
