@@ -118,8 +118,15 @@ def test_markers_agree_with_the_trial_files_within_2_ms(streamed):
         mine = mine[: len(record.events)]
         assert [m["type"] for m, _ in mine] == [e["type"] for e in record.events]
         assert all(m["run"] == run for m, _ in mine)
+        # A marker carries the time its event's tick really ran, which the file records too:
+        # tick k started sum(period_s[1..k]) after tick 0.  (Not t_s itself: after a stall the
+        # paced loop resynchronises, so on a loaded machine late ticks run a few ms after
+        # their nominal t_s.)
+        ran = np.concatenate([[0.0], np.cumsum(record.timing["period_s"][1:])])
+        rate = 1.0 / record.metadata["loop"]["nominal_period_s"]
         for (marker, stamp), event in zip(mine, record.events, strict=True):
-            assert abs(stamp - (offset + event["t_s"])) < MARKER_TOLERANCE_S, (marker, event)
+            tick = min(round(event["t_s"] * rate), len(ran) - 1)
+            assert abs(stamp - (offset + ran[tick])) < MARKER_TOLERANCE_S, (marker, event)
         start = mine[0][0]
         assert (start["kind"], start["system"]) == (
             record.metadata["kind"], record.metadata["systems"][0]["name"],
