@@ -95,6 +95,20 @@ class _PoolExecutor(Executor):
     def close(self) -> None:
         self._pool.shutdown(cancel_futures=True)
 
+    def __exit__(self, exc_type, *exc: object) -> None:
+        if exc_type is None:
+            self.close()
+            return
+        # Ctrl-C or an error: the running tasks' results would only be thrown away, so the
+        # workers are ended now instead of waited for (a stuck worker would hang the exit).
+        workers = list((getattr(self._pool, "_processes", None) or {}).values())
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        for process in workers:
+            if process.is_alive():
+                process.terminate()
+        for process in workers:
+            process.join(timeout=5.0)
+
 
 class _DaskExecutor(Executor):
     name = "dask"

@@ -27,6 +27,24 @@ def test_the_pool_keeps_the_input_order_and_reports_progress():
     assert seen[-1] == (11, 11) and [d for d, _ in seen] == sorted(d for d, _ in seen)
 
 
+def nap(seconds: float) -> None:
+    time.sleep(seconds)
+
+
+def test_an_error_in_the_parent_ends_the_workers_instead_of_waiting_for_them():
+    started = None
+    with pytest.raises(KeyboardInterrupt):
+        with open_executor("local", jobs=2) as pool:
+            futures = [pool._pool.submit(nap, 60.0) for _ in range(2)]
+            workers = list(pool._pool._processes.values())
+            time.sleep(0.5)
+            assert not any(f.done() for f in futures)
+            started = time.monotonic()
+            raise KeyboardInterrupt  # Ctrl-C while both workers are 60 s from done
+    assert time.monotonic() - started < 30  # about 0.1 s: not the 60 s of the tasks
+    assert not [w for w in workers if w.is_alive()]
+
+
 def _alive(pid: int) -> bool:
     """True while ``pid`` runs (a zombie waiting for init to reap it counts as gone)."""
     try:

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import pytest
-
 from pathlib import Path
 
 import pandas as pd
@@ -84,11 +82,6 @@ def test_calibrate_from_fits_csv(tmp_path):
     assert "tau_sd_between" in out.stderr
 
 
-@pytest.mark.xfail(
-    reason="timed out (120 s) in two fresh-clone CI runs of this stop on a loaded machine; "
-    "cause not found yet",
-    strict=False,
-)
 def test_ctrl_c_writes_the_rows_so_far_marked_partial(tmp_path):
     import os
     import signal
@@ -103,9 +96,17 @@ def test_ctrl_c_writes_the_rows_so_far_marked_partial(tmp_path):
          "-o", str(csv)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
     )  # fmt: skip
-    time.sleep(20)  # a round of 2 chunks (40 seatings each at 2 participants) takes a few s
-    os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does: the whole group
-    _, err = proc.communicate(timeout=120)
+    try:
+        time.sleep(20)  # a round of 2 chunks (40 seatings each at 2 participants) takes ~6 s
+        os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does: the whole group
+        waited = time.monotonic()
+        _, err = proc.communicate(timeout=120)
+        # The workers are ended, not waited for: their chunks' results would be discarded.
+        assert time.monotonic() - waited < 60, err
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
     assert proc.returncode == 130, err
     assert "interrupted: wrote the 0 finished rows and 1 partial ones" in err, err
     assert "Traceback" not in err, err
