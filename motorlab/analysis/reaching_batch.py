@@ -14,6 +14,7 @@ import hashlib
 import json
 from collections.abc import Callable
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -282,6 +283,7 @@ def analyze_reaching_study(
     record = {
         "task": "reaching",
         "software_version": __version__,
+        "created_utc": datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S"),
         "protocol": {"name": proto.get("name"), "sha256": proto.get("sha256")},
         "study": str(study),
         "participants": sorted({j.participant for j in jobs_list}),

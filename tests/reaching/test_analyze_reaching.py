@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -103,6 +104,9 @@ def test_every_output_file_has_its_columns(recovery):
     assert record["task"] == "reaching"
     assert record["protocol"]["name"] == "reaching-spontaneous-recovery"
     assert record["participants"] == ["P01", "P02", "P03"]
+    # when it was made, for the report's provenance (it said "unknown" before)
+    made = datetime.strptime(record["created_utc"], "%Y-%m-%d %H:%M:%S").replace(tzinfo=UTC)
+    assert abs((datetime.now(UTC) - made).total_seconds()) < 3600
     assert record["settings"] == {
         "bootstrap": BOOT, "block_trials": 8, "seed": 0, "onset_speed_m_s": 0.02, "gain": "fit",
     }  # fmt: skip
