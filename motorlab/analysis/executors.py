@@ -101,11 +101,13 @@ class _PoolExecutor(Executor):
             return
         # Ctrl-C or an error: the running tasks' results would only be thrown away, so the
         # workers are ended now instead of waited for (a stuck worker would hang the exit).
+        # SIGKILL, not SIGTERM: a worker inherits its parent's signal handlers, and one that
+        # turns SIGTERM into a flag (a session's) would keep the worker running.
         workers = list((getattr(self._pool, "_processes", None) or {}).values())
         self._pool.shutdown(wait=False, cancel_futures=True)
         for process in workers:
             if process.is_alive():
-                process.terminate()
+                process.kill()
         for process in workers:
             process.join(timeout=5.0)
 

@@ -32,6 +32,16 @@ def nap(seconds: float) -> None:
 
 
 def test_an_error_in_the_parent_ends_the_workers_instead_of_waiting_for_them():
+    # The workers inherit a SIGTERM handler that only takes note (as a session's does): they
+    # must end all the same.
+    previous = signal.signal(signal.SIGTERM, lambda *_: None)
+    try:
+        _interrupt_busy_pool()
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _interrupt_busy_pool() -> None:
     started = None
     with pytest.raises(KeyboardInterrupt):
         with open_executor("local", jobs=2) as pool:
