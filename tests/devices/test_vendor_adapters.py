@@ -38,15 +38,15 @@ defaults:
     system: low
     trials_first_day: 1
     trials_later_days: 1
-    trial_duration_s: 4
+    trial_duration_s: 2.5
     criterion: {{window: 1, required: 1, tolerance: 0.05}}
     extension_trials: 1
     max_extensions: 0
   catch:
     blocks: 1
-    trial_duration_s: 3
-    switch_time_s: 1.5
-    washout: {{trials: 1, duration_s: 3}}
+    trial_duration_s: 2.5
+    switch_time_s: 1.25
+    washout: {{trials: 1, duration_s: 2}}
   rates: {{haptic_hz: {rate}, display_hz: 50}}
   safety: {{watchdog_period_s: 0.25, force_limit_n: {limit}}}
 seating_order: {{mode: fixed, order: [A]}}
