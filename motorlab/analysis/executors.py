@@ -70,7 +70,7 @@ class _PoolExecutor(Executor):
     def __init__(self, jobs: int) -> None:
         self.workers = jobs
         self._pool = ProcessPoolExecutor(
-            max_workers=jobs, initializer=exit_with_parent, initargs=(os.getpid(),)
+            max_workers=jobs, initializer=_init_worker, initargs=(os.getpid(),)
         )
 
     def map(self, fn, items, *, progress=None, chunk_size=4):
@@ -179,6 +179,18 @@ class _DaskExecutor(Executor):
 def _chunks(items: Sequence[Any], size: int = 4) -> Iterable[tuple[int, list[Any]]]:
     for start in range(0, len(items), size):
         yield start, list(items[start : start + size])
+
+
+def _init_worker(parent_pid: int) -> None:
+    """Pool-worker initializer: SIGINT and SIGTERM are left to the parent, which decides what
+    happens to the finished work and ends the workers (Ctrl-C reaches the whole process group,
+    and a worker's own KeyboardInterrupt would only add a traceback); and the worker ends with
+    its parent."""
+    import signal
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
+    exit_with_parent(parent_pid)
 
 
 _BLAS_LIMITED = False

@@ -97,6 +97,49 @@ def progress_bar():
         yield update
 
 
+class Stopped:
+    """Which signal :func:`signals_interrupt` turned into a KeyboardInterrupt (None: none)."""
+
+    name: str | None = None
+
+    @property
+    def exit_code(self) -> int:
+        """128 + the signal's number, as a shell reports it (130 for SIGINT, 143 SIGTERM)."""
+        import signal
+
+        return 128 + int(getattr(signal, self.name or "SIGINT"))
+
+
+@contextmanager
+def signals_interrupt():
+    """Within the block, SIGINT and SIGTERM raise KeyboardInterrupt; yields a :class:`Stopped`.
+
+    Set explicitly, not left to Python's default: a command started from a script in the
+    background inherits SIGINT ignored, and SIGTERM (what a batch scheduler sends at its time
+    limit) would otherwise end the process before it writes what it has.  Outside the main
+    thread this does nothing.
+    """
+    import signal
+    import threading
+
+    stopped = Stopped()
+    if threading.current_thread() is not threading.main_thread():
+        yield stopped
+        return
+
+    def handle(signum, _frame) -> None:
+        if stopped.name is None:
+            stopped.name = signal.Signals(signum).name
+            raise KeyboardInterrupt
+
+    old = {sig: signal.signal(sig, handle) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stopped
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
 @contextmanager
 def flag_names(flags: dict[str, str]):
     """Re-word library errors that name a parameter so that they name its command-line flag.

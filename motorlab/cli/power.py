@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from motorlab.cli._common import flag_names, progress_bar
+from motorlab.cli._common import flag_names, progress_bar, signals_interrupt
 
 #: Library parameter -> the flag that sets it (library errors name the parameter).
 FLAGS = {
@@ -140,7 +140,7 @@ def power(
         )
         started = time.perf_counter()
         try:
-            with progress_bar() as progress:
+            with signals_interrupt() as stopped, progress_bar() as progress:
                 table = power_table(
                     design,
                     counts,
@@ -160,7 +160,7 @@ def power(
                     "interrupted before the first seatings were gathered; nothing written",
                     err=True,
                 )
-                raise typer.Exit(130) from None
+                raise typer.Exit(stopped.exit_code) from None
             _write(rows, out, plot, proto, seating, metric, design, alpha)
             n_partial = int(rows["partial"].sum()) if len(rows) else 0
             where = f" to {out}" if out is not None else ""
@@ -169,7 +169,7 @@ def power(
                 f"partial ones (column partial = True){where}",
                 err=True,
             )
-            raise typer.Exit(130) from None
+            raise typer.Exit(stopped.exit_code) from None
     wall = time.perf_counter() - started
     _write(table, out, plot, proto, seating, metric, design, alpha)
     typer.echo(

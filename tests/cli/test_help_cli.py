@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import os
 import re
+import subprocess
+import sys
 from importlib.metadata import version
 
 import pytest
 import typer
-from _cli import motorlab
+from _cli import ROOT, motorlab
 
 from motorlab.cli._common import Command
 from motorlab.cli.main import app
@@ -64,6 +66,11 @@ def test_every_command_uses_the_one_command_style():
 def test_shell_completion_is_available():
     out = motorlab("--help", env=ENV)
     assert "--install-completion" in out.stdout
-    script = motorlab("--show-completion", "bash", env=ENV)
+    # typer finds the shell among the command's ancestors, so run it from bash as a user
+    # would (under a test runner started in the background there may be no shell at all).
+    script = subprocess.run(
+        ["bash", "-c", '"$0" -m motorlab.cli.main --show-completion; exit $?', sys.executable],
+        capture_output=True, text=True, env=ENV, cwd=ROOT, timeout=120,
+    )  # fmt: skip
     assert script.returncode == 0, script.stderr
     assert "complete" in script.stdout and "motorlab" in script.stdout

@@ -5,7 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import pandas as pd
-from _cli import motorlab
+import pytest
+from _cli import motorlab, motorlab_here
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "protocols" / "erdogan2014-resonance.yaml"
@@ -39,14 +40,17 @@ def test_power_writes_csv_and_plot(tmp_path):
     assert "participants" in out.stdout
 
 
-def test_power_bad_input_exits_2(tmp_path):
-    out = motorlab("power", SHIPPED, "--seating", "S1", "--effect", "means:S1-G-lowst=2")
-    assert out.returncode == 2
-    assert "did you mean 'S1-G-lowest'" in out.stderr
-    out = motorlab("power", SHIPPED, "--seating", "S9")
-    assert out.returncode == 2 and "no seating" in out.stderr
-    out = motorlab("power", SHIPPED, "--seating", "S1", "--calibrate", tmp_path / "none.csv")
-    assert out.returncode == 2 and "--calibrate" in out.stderr
+def test_power_bad_input_exits_2(tmp_path, capsys):
+    code, _, err = motorlab_here(
+        "power", SHIPPED, "--seating", "S1", "--effect", "means:S1-G-lowst=2", capsys=capsys
+    )
+    assert code == 2 and "did you mean 'S1-G-lowest'" in err
+    code, _, err = motorlab_here("power", SHIPPED, "--seating", "S9", capsys=capsys)
+    assert code == 2 and "no seating" in err
+    code, _, err = motorlab_here(
+        "power", SHIPPED, "--seating", "S1", "--calibrate", tmp_path / "none.csv", capsys=capsys
+    )
+    assert code == 2 and "--calibrate" in err
 
 
 def test_calibrate_from_fits_csv(tmp_path):
@@ -82,7 +86,18 @@ def test_calibrate_from_fits_csv(tmp_path):
     assert "tau_sd_between" in out.stderr
 
 
-def test_ctrl_c_writes_the_rows_so_far_marked_partial(tmp_path):
+def _ignore_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])
+def test_ctrl_c_writes_the_rows_so_far_marked_partial(tmp_path, sig, code):
+    # SIGINT: Ctrl-C in a terminal, to the whole process group.  The run starts with SIGINT
+    # ignored, as a command started in the background from a script does: Python's default
+    # KeyboardInterrupt is then never armed, and only motorlab's own handler stops the run.
+    # SIGTERM: what a batch scheduler sends at its time limit.
     import os
     import signal
     import subprocess
@@ -95,10 +110,11 @@ def test_ctrl_c_writes_the_rows_so_far_marked_partial(tmp_path):
          "--participants", "2", "--sims", "100000", "--precision", "0.0001", "--jobs", "2",
          "-o", str(csv)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        preexec_fn=_ignore_sigint,
     )  # fmt: skip
     try:
         time.sleep(20)  # a round of 2 chunks (40 seatings each at 2 participants) takes ~6 s
-        os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does: the whole group
+        os.killpg(proc.pid, getattr(signal, sig))
         waited = time.monotonic()
         _, err = proc.communicate(timeout=120)
         # The workers are ended, not waited for: their chunks' results would be discarded.
@@ -107,7 +123,7 @@ def test_ctrl_c_writes_the_rows_so_far_marked_partial(tmp_path):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.communicate()
-    assert proc.returncode == 130, err
+    assert proc.returncode == code, err
     assert "interrupted: wrote the 0 finished rows and 1 partial ones" in err, err
     assert "Traceback" not in err, err
     table = pd.read_csv(csv)
