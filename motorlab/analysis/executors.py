@@ -101,8 +101,7 @@ class _PoolExecutor(Executor):
             return
         # Ctrl-C or an error: the running tasks' results would only be thrown away, so the
         # workers are ended now instead of waited for (a stuck worker would hang the exit).
-        # SIGKILL, not SIGTERM: a worker inherits its parent's signal handlers, and one that
-        # turns SIGTERM into a flag (a session's) would keep the worker running.
+        # SIGKILL: the workers ignore SIGTERM (see _init_worker).
         workers = list((getattr(self._pool, "_processes", None) or {}).values())
         self._pool.shutdown(wait=False, cancel_futures=True)
         for process in workers:
