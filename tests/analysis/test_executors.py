@@ -31,6 +31,7 @@ def nap(seconds: float) -> None:
     time.sleep(seconds)
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_an_error_in_the_parent_ends_the_workers_instead_of_waiting_for_them():
     # The workers inherit a SIGTERM handler that only takes note (as a session's does): they
     # must end all the same.
@@ -46,13 +47,16 @@ def _interrupt_busy_pool() -> None:
     with pytest.raises(KeyboardInterrupt):
         with open_executor("local", jobs=2) as pool:
             futures = [pool._pool.submit(nap, 60.0) for _ in range(2)]
-            workers = list(pool._pool._processes.values())
+            workers = list(pool._pool._processes)  # pids
             time.sleep(0.5)
             assert not any(f.done() for f in futures)
             started = time.monotonic()
             raise KeyboardInterrupt  # Ctrl-C while both workers are 60 s from done
     assert time.monotonic() - started < 30  # about 0.1 s: not the 60 s of the tasks
-    assert not [w for w in workers if w.is_alive()]
+    # From /proc, not Process.is_alive(): the pool's own thread waits for its workers too,
+    # and when it reaps one first, is_alive() in this thread can still answer True (1 run in
+    # 12 here).
+    assert not [pid for pid in workers if _alive(pid)]
 
 
 def _alive(pid: int) -> bool:
