@@ -180,8 +180,8 @@ def _declared_task(plain: dict, ctx: _Context, wanted: str | None) -> str:
     if wanted is not None and declared != wanted:
         if declared == "reaching":
             why = (
-                " (reaching protocols can be validated and shown; sessions, simulation and "
-                "analysis of them are not available yet)"
+                " (this reads resonance protocols only; reaching ones are run, simulated and "
+                "analysed by motorlab run, simulate, analyze and demo --task reaching)"
             )
         else:
             why = " (task: reaching)"

@@ -80,7 +80,15 @@ def test_demo_refuses_an_unknown_task_or_options_the_task_lacks_in_one_line(tmp_
         (("--task", "Reaching"), "did you mean 'reaching'?"),
         (("--task", "reaching", "--seating", "S1"), "error: --seating: a reaching study has"),
         (("--task", "reaching", "--blocks", "2"), "error: --blocks: a reaching study has"),
-    ):
+        # the hidden options are checked before anything is written, too
+        (("--task", "reaching", "--protocol", ROOT / "protocols" / "erdogan2014-resonance.yaml"),
+         "expected a reaching protocol here"),
+        (("--protocol", ROOT / "protocols" / "reaching-rotation.yaml"),
+         "expected a resonance protocol here"),
+        (("--task", "reaching", "--protocol", tmp_path / "none.yaml"), "cannot read protocol"),
+        (("--participants", "0"), "error: --participants: expected at least 1, found 0"),
+        (("--task", "reaching", "--bootstrap", "-3"), "error: --bootstrap: expected at least 1"),
+    ):  # fmt: skip
         out = motorlab("demo", "--out", out_dir, *extra)
         assert out.returncode == 2, out.stderr
         assert len(out.stderr.strip().splitlines()) == 1 and message in out.stderr, out.stderr

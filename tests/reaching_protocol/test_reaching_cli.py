@@ -50,8 +50,10 @@ def test_bad_reaching_protocol_exits_2_with_one_line(tmp_path):
 
 
 def test_schedule_refuses_a_reaching_protocol_cleanly():
-    # Only validate and show know reaching protocols so far; the others say so.
+    # Resonance-only commands say so, and name the commands that take reaching protocols
+    # (an earlier message still said that none did).
     result = motorlab("protocol", "schedule", SHIPPED_REACHING[0], "--participant", "P01",
                       "--seating", "A")  # fmt: skip
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert "expected a resonance protocol" in result.stderr
+    assert "demo --task reaching" in result.stderr and "not available" not in result.stderr
