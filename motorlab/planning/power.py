@@ -462,21 +462,8 @@ def clopper_pearson(k: Any, n: Any, level: float = 0.95) -> tuple[np.ndarray, np
 
 
 def _run_task(task: tuple) -> tuple[np.ndarray, np.ndarray]:
-    _leave_ctrl_c_to_the_parent()
+    # One picklable argument per task; signals are the parent's (see executors._init_worker).
     return _run_chunk(*task)
-
-
-def _leave_ctrl_c_to_the_parent() -> None:
-    """In a pool worker, ignore SIGINT: Ctrl-C reaches the whole process group, and the parent
-    (not each worker, with its own traceback) decides what happens to the finished work."""
-    import multiprocessing
-    import signal
-    import threading
-
-    if multiprocessing.parent_process() is not None and (
-        threading.current_thread() is threading.main_thread()
-    ):
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 #: The default ``precision`` of ``motorlab power``: the 95 % interval's half-width at which a
