@@ -21,14 +21,14 @@ from pathlib import Path
 import numpy as np
 
 from motorlab.devices.base import HandState
-from motorlab.engine.reaching import curl_matrix
 from motorlab.protocol import compile_schedule, load_protocol
-from motorlab.protocol.reaching_schedule import PlannedChannel, PlannedPerturbation, ReachTrial
 from motorlab.session.constraint import YConstraint
 from motorlab.session.machine import SessionMachine
-from motorlab.session.reach_trial import ReachTrialSpec
 from motorlab.session.rtloop import run_paced_trial
 from motorlab.session.safety import SafetyGuard, SafetySettings
+from motorlab.tasks.reaching.engine import curl_matrix
+from motorlab.tasks.reaching.schedule import PlannedChannel, PlannedPerturbation, ReachTrial
+from motorlab.tasks.reaching.trial import ReachTrialSpec
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -26,9 +26,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from analysis import read_one, timed  # the resonance benchmark's read-only pass and timer
 
-from motorlab.analysis.reaching_batch import ReachingOptions, analyze_reaching_study
 from motorlab.recording import StudyLayout
-from motorlab.session.simulate_reaching import simulate_reaching_study
+from motorlab.tasks.reaching.batch import ReachingOptions, analyze_reaching_study
+from motorlab.tasks.reaching.simulate import simulate_reaching_study
 
 PROTOCOL = Path(__file__).resolve().parents[1] / "protocols" / "reaching-spontaneous-recovery.yaml"
 

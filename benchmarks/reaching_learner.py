@@ -16,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from motorlab.devices.reaching_learner import (
+from motorlab.protocol.loader import load_protocol
+from motorlab.tasks.reaching.learner import (
     ReachingLearner,
     exposure_perturbation,
     target_position_m,
 )
-from motorlab.protocol.loader import load_protocol
-from motorlab.protocol.reaching_schedule import compile_reaching_schedule
+from motorlab.tasks.reaching.schedule import compile_reaching_schedule
 
 ROOT = Path(__file__).resolve().parents[1]
 REPEATS = 7

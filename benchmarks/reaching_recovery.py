@@ -27,10 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from motorlab.analysis.reaching_batch import ReachingOptions, analyze_reaching_study
 from motorlab.analysis.statespace import fit_group_state_space, fit_state_space
 from motorlab.recording import StudyLayout, read_manifest
-from motorlab.session.simulate_reaching import simulate_reaching_study
+from motorlab.tasks.reaching.batch import ReachingOptions, analyze_reaching_study
+from motorlab.tasks.reaching.simulate import simulate_reaching_study
 
 PROTOCOL = Path(__file__).resolve().parents[1] / "protocols" / "reaching-spontaneous-recovery.yaml"
 #: Reported quantity -> its truth from the learner's parameters.

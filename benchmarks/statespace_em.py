@@ -41,13 +41,13 @@ import numpy as np
 from motorlab.analysis.statespace import fit_state_space
 from motorlab.analysis.statespace_checks import compare_state_space_models
 from motorlab.analysis.statespace_em import simulate_noisy_state_space
-from motorlab.devices.reaching_learner import (
+from motorlab.protocol import load_protocol
+from motorlab.tasks.reaching.learner import (
     error_clamped,
     exposure_perturbation,
     perturbation_size,
 )
-from motorlab.protocol import load_protocol
-from motorlab.protocol.reaching_schedule import compile_reaching_schedule
+from motorlab.tasks.reaching.schedule import compile_reaching_schedule
 
 PROTOCOLS = Path(__file__).resolve().parents[1] / "protocols"
 DESIGNS = ("reaching-spontaneous-recovery", "reaching-curl-channel")
@@ -179,9 +179,7 @@ def main() -> None:
                     out["selection"][f"{design}/{case}/{truth}-state"] = {
                         "participants": len(rows),
                         "correct_em_bic": round(float(np.mean([r["em_bic"] for r in rows])), 3),
-                        "correct_lsq_bic": round(
-                            float(np.mean([r["lsq_bic"] for r in rows])), 3
-                        ),
+                        "correct_lsq_bic": round(float(np.mean([r["lsq_bic"] for r in rows])), 3),
                         "cv_participants": len(cv),
                         "correct_em_cv": round(float(np.mean(cv)), 3) if cv else None,
                     }

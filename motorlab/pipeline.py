@@ -3,7 +3,7 @@
 The report room does not read trial files; :func:`study_extras` does (example catch trials,
 loop timing and safety events, seating orders) and hands the report plain arrays.
 :func:`run_demo` chains a simulated study (:func:`motorlab.session.simulate.simulate_study`, or
-:func:`motorlab.session.simulate_reaching.simulate_reaching_study`), its batch analysis and
+:func:`motorlab.tasks.reaching.simulate.simulate_reaching_study`), its batch analysis and
 :func:`write_report`.  Only :mod:`motorlab.cli` imports this module.
 """
 
@@ -298,7 +298,7 @@ def write_report(
     """
     from motorlab.report import build_report, load_results, write_html, write_pdf
     from motorlab.report.data import StudyExtras
-    from motorlab.report.reaching import read_task
+    from motorlab.tasks.reaching.report import read_task
 
     paths = check_outputs(outputs)
     if read_task(results) == "reaching":
@@ -325,7 +325,7 @@ def write_report(
 def reaching_extras(study: str | Path, data, *, protocol: str | Path | None = None):
     """Hand paths of a reaching study for the report (:class:`ReachingExtras`).
 
-    The trials :func:`~motorlab.report.reaching.choose_paths` picks from ``data.trials`` are
+    The trials :func:`~motorlab.tasks.reaching.report.choose_paths` picks from ``data.trials`` are
     read from ``study`` (their ``file`` column, relative to the study folder): ``x_m``/``y_m``
     from the samples, ``start_m``/``target_m`` from the metadata, the circles' radii from the
     protocol (given, else the one attached to the first file read).  A file that cannot be
@@ -333,7 +333,7 @@ def reaching_extras(study: str | Path, data, *, protocol: str | Path | None = No
     """
     from motorlab.protocol import load_protocol, loads_protocol
     from motorlab.recording import read_trial
-    from motorlab.report.reaching import ReachingExtras, ReachPath, choose_paths
+    from motorlab.tasks.reaching.report import ReachingExtras, ReachPath, choose_paths
 
     study = Path(study)
     proto = load_protocol(protocol, task="reaching") if protocol is not None else None
@@ -391,7 +391,7 @@ def write_reaching_report(
 ) -> ReportWritten:
     """:func:`write_report` for a results folder whose ``analysis.json`` has task reaching."""
     from motorlab.report import write_html, write_pdf
-    from motorlab.report.reaching import (
+    from motorlab.tasks.reaching.report import (
         ReachingExtras,
         build_reaching_report,
         load_reaching_results,
@@ -525,7 +525,7 @@ def run_demo(
     # a wrong protocol or option is refused before anything is replaced
     load_protocol(protocol_path, task=task)
     if task == "reaching":
-        from motorlab.analysis.reaching_batch import ReachingOptions as Options
+        from motorlab.tasks.reaching.batch import ReachingOptions as Options
     else:
         from motorlab.analysis.batch import AnalysisOptions as Options
     # None: the defaults of `motorlab analyze` for the task
@@ -548,8 +548,8 @@ def run_demo(
     study, results = out / "study", out / "results"
     t0 = time.perf_counter()
     if task == "reaching":
-        from motorlab.analysis.reaching_batch import analyze_reaching_study, write_reaching_results
-        from motorlab.session.simulate_reaching import simulate_reaching_study
+        from motorlab.tasks.reaching.batch import analyze_reaching_study, write_reaching_results
+        from motorlab.tasks.reaching.simulate import simulate_reaching_study
 
         n = REACHING_DEMO_PARTICIPANTS if participants is None else participants
         simulate_reaching_study(protocol_path, study, participants=n, seed=seed, jobs=jobs)

@@ -15,6 +15,8 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "motorlab"
 
+#: The shared rooms and what each may import (the table in docs/architecture.md).  No shared
+#: room imports ``motorlab.tasks`` or a task.
 ALLOWED = {
     "engine": set(),
     "protocol": {"engine"},
@@ -26,36 +28,164 @@ ALLOWED = {
     "report": {"engine", "protocol", "analysis"},
     "export": {"protocol", "recording"},
 }
-SHARED = {"errors", "limits", "__init__", "_version", "_util"}
+#: Modules every room may import.
+SHARED = {"errors", "limits", "_util", "__version__"}
+#: The registry (``motorlab/tasks/*.py``) and every task (``motorlab/tasks/<name>/``) may import
+#: every shared room; a task may import the registry, but never another task.
+TASK_MAY_IMPORT = set(ALLOWED) | {"tasks"}
+#: The top: the pipeline chains the rooms and tasks below the CLI; the CLI may import anything.
+TOP = {"pipeline": set(ALLOWED) | {"tasks"}, "cli": set(ALLOWED) | {"tasks", "pipeline"}}
+#: Files at the package's top level that are not rooms.
+TOP_FILES = {"__init__.py", "errors.py", "limits.py", "_util.py", "pipeline.py"}
+
+#: Imports of a task from a shared room still to be removed (the task interface is being cut
+#: out of the rooms): each entry is ``"room/module.py"``.  The list only shrinks.
+PENDING = {
+    "protocol/loader.py",
+    "protocol/schema.py",
+    "devices/params.py",
+}
 
 
 def _imports(path: Path) -> list[tuple[str, int]]:
+    """Every motorlab module ``path`` imports, as dotted names below ``motorlab``, with lines.
+
+    ``from motorlab import X`` counts as an import of ``motorlab.X``, and relative imports are
+    resolved against the file's package.
+    """
     tree = ast.parse(path.read_text(), filename=str(path))
+    package = list(path.relative_to(PACKAGE.parent).with_suffix("").parts[:-1])
     found = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             found += [(alias.name, node.lineno) for alias in node.names]
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            found.append((node.module, node.lineno))
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - node.level + 1]
+                module = ".".join(base + ([node.module] if node.module else []))
+            else:
+                module = node.module or ""
+            if module == "motorlab":
+                found += [(f"motorlab.{alias.name}", node.lineno) for alias in node.names]
+            else:
+                found.append((module, node.lineno))
+    return [(name, line) for name, line in found if name.startswith("motorlab.")]
+
+
+def _room_of(path: Path) -> str:
+    """``"engine"``, ``"tasks"`` (the registry), ``"task:<name>"``, ``"pipeline"``, ..."""
+    parts = path.relative_to(PACKAGE).parts
+    if len(parts) == 1:
+        return parts[0].removesuffix(".py")
+    if parts[0] == "tasks" and len(parts) > 2:
+        return f"task:{parts[1]}"
+    return parts[0]
+
+
+def _target(name: str) -> str:
+    parts = name.split(".")
+    if (
+        parts[1] == "tasks"
+        and len(parts) > 2
+        and not (PACKAGE / "tasks" / f"{parts[2]}.py").exists()
+    ):
+        return f"task:{parts[2]}"
+    return parts[1]
+
+
+def _violations(path: Path) -> list[str]:
+    room = _room_of(path)
+    where = path.relative_to(PACKAGE)
+    bad = []
+    if room in ALLOWED:
+        allowed = ALLOWED[room]
+    elif room.startswith("task:") or room == "tasks":
+        allowed = TASK_MAY_IMPORT
+    else:
+        allowed = TOP.get(room, set())
+    for name, line in _imports(path):
+        target = _target(name)
+        if target in SHARED or target == room or target == "__init__":
+            continue
+        if room.startswith("task:") and target.startswith("task:"):
+            bad.append(f"{where}:{line} imports {name} (a task never imports another task)")
+        elif target.startswith("task:") and room in TOP:
+            continue
+        elif target not in allowed:
+            bad.append(f"{where}:{line} imports {name}")
+    return bad
+
+
+def _modules() -> list[Path]:
+    return sorted(PACKAGE.rglob("*.py"))
+
+
+def test_every_module_belongs_to_a_room_in_the_table():
+    unlisted = []
+    for path in _modules():
+        parts = path.relative_to(PACKAGE).parts
+        if len(parts) == 1:
+            if parts[0] not in TOP_FILES:
+                unlisted.append(str(path.relative_to(PACKAGE)))
+        elif parts[0] not in ALLOWED and parts[0] not in TOP and parts[0] != "tasks":
+            unlisted.append(str(path.relative_to(PACKAGE)))
+    assert not unlisted, "modules outside every room of the table: " + ", ".join(unlisted)
+
+
+@pytest.mark.parametrize("room", sorted(ALLOWED) + ["tasks", "pipeline", "cli"])
+def test_room_imports_only_allowed_rooms(room):
+    bad = []
+    for path in _modules():
+        here = _room_of(path)
+        if here != room and not (room == "tasks" and here.startswith("task:")):
+            continue
+        if str(path.relative_to(PACKAGE)) in PENDING:
+            continue
+        bad += _violations(path)
+        if room != "cli":
+            for name, line in _imports_of_typer(path):
+                bad.append(f"{path.relative_to(PACKAGE)}:{line} imports {name} (only the CLI may)")
+    assert not bad, "layering broken:\n" + "\n".join(bad)
+
+
+def _imports_of_typer(path: Path) -> list[tuple[str, int]]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    found = []
+    for node in ast.walk(tree):
+        names = []
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            names = [node.module]
+        found += [(n, node.lineno) for n in names if n.split(".")[0] == "typer"]
     return found
 
 
-@pytest.mark.parametrize("room", sorted(ALLOWED))
-def test_room_imports_only_allowed_rooms(room):
-    bad = []
-    for path in sorted((PACKAGE / room).rglob("*.py")):
-        for name, line in _imports(path):
-            parts = name.split(".")
-            if parts[0] == "typer":
-                bad.append(f"{path.relative_to(PACKAGE)}:{line} imports typer (only the CLI may)")
-            if parts[0] != "motorlab" or len(parts) < 2:
-                continue
-            target = parts[1]
-            if target in SHARED or target == room:
-                continue
-            if target not in ALLOWED[room]:
-                bad.append(f"{path.relative_to(PACKAGE)}:{line} imports motorlab.{target}")
-    assert not bad, "layering broken:\n" + "\n".join(bad)
+def test_pending_exceptions_are_still_needed():
+    """An entry of PENDING whose file no longer imports a task must leave the list."""
+    stale = [
+        f for f in sorted(PENDING) if not (PACKAGE / f).exists() or not _violations(PACKAGE / f)
+    ]
+    assert not stale, "no longer import a task, drop from PENDING: " + ", ".join(stale)
+
+
+def test_the_checker_sees_a_task_imported_from_a_shared_room(tmp_path, monkeypatch):
+    """The rules catch what they are for (a check that cannot fail checks nothing)."""
+    fake = tmp_path / "motorlab"
+    for rel, text in {
+        "analysis/x.py": "from motorlab.tasks.reaching import measures\n",
+        "tasks/reaching/y.py": "from motorlab.tasks.resonance.z import w\n",
+        "tasks/resonance/z.py": "from motorlab import analysis\nfrom motorlab.tasks import registry\n",
+        "protocol/p.py": "from motorlab import tasks\n",
+        "tasks/registry.py": "",
+    }.items():
+        (fake / rel).parent.mkdir(parents=True, exist_ok=True)
+        (fake / rel).write_text(text)
+    monkeypatch.setattr(sys.modules[__name__], "PACKAGE", fake)
+    assert _violations(fake / "analysis/x.py")
+    assert "another task" in _violations(fake / "tasks/reaching/y.py")[0]
+    assert not _violations(fake / "tasks/resonance/z.py")
+    assert _violations(fake / "protocol/p.py")
 
 
 def test_help_imports_no_scipy_or_statsmodels():

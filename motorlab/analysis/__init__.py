@@ -65,11 +65,6 @@ _EXPORTS = {
     "compare_group_state_space_models": "statespace_checks",
     "diagnose_state_space_fit": "statespace_checks",
     "diagnose_group_state_space_fit": "statespace_checks",
-    "reach_measures": "reaching",
-    "ReachMeasures": "reaching",
-    "measures_table": "reaching",
-    "adaptation_index": "reaching",
-    "AdaptationIndex": "reaching",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -91,7 +91,7 @@ def analyze(
     A reaching study (manifests motorlab-reach-session/1) gets per-trial measures, state-space
     fits, curves, blocks and an RM-ANOVA over phases instead (docs/reaching.md).
     """
-    from motorlab.analysis.reaching_batch import study_task
+    from motorlab.tasks.reaching.batch import study_task
 
     with flag_names(FLAGS):
         if study_task(study) == "reaching":
@@ -134,13 +134,13 @@ def analyze(
 def _analyze_reaching(
     study, out, jobs, bootstrap, seed, block_trials, onset_speed, gain, overwrite
 ):
-    """The reaching branch (motorlab.analysis.reaching_batch)."""
-    from motorlab.analysis.reaching_batch import (
+    """The reaching branch (motorlab.tasks.reaching.batch)."""
+    from motorlab.errors import DataExistsError, UsageError
+    from motorlab.tasks.reaching.batch import (
         ReachingOptions,
         analyze_reaching_study,
         write_reaching_results,
     )
-    from motorlab.errors import DataExistsError, UsageError
 
     if gain not in ("fit", "fixed"):
         raise UsageError(f"--gain: expected fit or fixed, found {gain!r}")

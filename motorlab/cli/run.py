@@ -129,8 +129,8 @@ def run(
     proto = load_protocol(protocol, task=None)
     reaching = proto.task == "reaching"
     if reaching:
-        from motorlab.protocol import compile_reaching_schedule
-        from motorlab.session.live_reaching import check_reaching_options
+        from motorlab.tasks.reaching.live import check_reaching_options
+        from motorlab.tasks.reaching.schedule import compile_reaching_schedule
 
         for given, flag in ((seating, "--seating"), (blocks, "--blocks")):
             if given is not None:
@@ -158,7 +158,7 @@ def run(
     # Claimed (locked and checked) now, written once the device answers: a failed start
     # leaves nothing behind, and the lock lasts until this process ends.
     if reaching:
-        from motorlab.session.live_reaching import ReachRecorder, run_reaching_session
+        from motorlab.tasks.reaching.live import ReachRecorder, run_reaching_session
 
         recorder = ReachRecorder.claim(data, proto, plan, device=device, resume=resume,
                                        force=force)  # fmt: skip

@@ -126,11 +126,11 @@ def _usage(message: str) -> None:
 def _simulate_reaching(
     protocol: Path, *, participants, out, seating, model, seed, blocks, params, jobs, resume, force
 ) -> None:
-    """The reaching branch: one session per participant (see motorlab.session.simulate_reaching)."""
+    """The reaching branch: one session per participant (see motorlab.tasks.reaching.simulate)."""
     import time
 
     from motorlab.session.signals import Interrupted
-    from motorlab.session.simulate_reaching import simulate_reaching_study
+    from motorlab.tasks.reaching.simulate import simulate_reaching_study
 
     if seating:
         _usage("--seating: a reaching protocol has no seatings (one session per participant)")

@@ -18,7 +18,7 @@ shipped), validated like a protocol: every error is one line naming ``FILE:LINE:
 
 The physical damping is what a stiff virtual wall's discrete-time passivity rests on (a
 reaching protocol's force channels are checked against it when a session starts, see
-:func:`motorlab.engine.reaching.channel_passivity`); it is measured on the device, not taken
+:func:`motorlab.tasks.reaching.engine.channel_passivity`); it is measured on the device, not taken
 from a data sheet, so no shipped file states one.
 
 Every number is typed strictly (``true`` is not a force limit, ``"12"`` is not a number),

@@ -66,7 +66,7 @@ def _model_class(model: str):
 
         return AdaptiveParams
     if model == "reaching":
-        from motorlab.devices.reaching_learner import ReachingLearnerParams
+        from motorlab.tasks.reaching.learner import ReachingLearnerParams
 
         return ReachingLearnerParams
     raise DeviceError(f"model: expected phenomenological, adaptive or reaching, found {model!r}")

@@ -8,12 +8,6 @@ returns a :class:`Protocol` or (with ``task="reaching"`` or ``None``) a
 
 from motorlab.protocol.loader import TASKS, load_protocol, loads_protocol
 from motorlab.protocol.models import FORMAT_VERSION, Protocol, ProtocolFile, Seating, SystemSpec
-from motorlab.protocol.reaching import ReachingProtocol, ReachingProtocolFile
-from motorlab.protocol.reaching_schedule import (
-    ReachingPlan,
-    ReachTrial,
-    compile_reaching_schedule,
-)
 from motorlab.protocol.schedule import (
     CriterionDecision,
     LearningTracker,
@@ -36,14 +30,9 @@ __all__ = [
     "PlannedTrial",
     "Protocol",
     "ProtocolFile",
-    "ReachTrial",
-    "ReachingPlan",
-    "ReachingProtocol",
-    "ReachingProtocolFile",
     "Seating",
     "SessionPlan",
     "SystemSpec",
-    "compile_reaching_schedule",
     "compile_schedule",
     "evaluate_criterion",
     "load_protocol",

@@ -116,7 +116,7 @@ def describe_reaching(protocol) -> dict:
     dict
         Keys ``name, title, sha256, n_trials, needs_motors, targets, timing, rates_hz,
         phases``.  ``targets`` and ``timing`` hold the section's fields (units in
-        :data:`motorlab.protocol.reaching.UNITS`) plus ``directions_deg``; every phase holds
+        :data:`motorlab.tasks.reaching.protocol.UNITS`) plus ``directions_deg``; every phase holds
         ``name, kind, trials, perturbation`` (its fields), ``perturbation_text``, ``catch``
         (each entry's fields and ``text``) and ``clamp`` (error-clamp phases, else None).
     """

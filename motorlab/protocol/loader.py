@@ -38,7 +38,7 @@ from motorlab.protocol.models import (
     Seating,
     SessionSettings,
 )
-from motorlab.protocol.reaching import ReachingProtocol, ReachingProtocolFile
+from motorlab.tasks.reaching.protocol import ReachingProtocol, ReachingProtocolFile
 
 Path_ = tuple[Any, ...]
 

@@ -9,7 +9,7 @@ from typing import Union
 from pydantic import TypeAdapter
 
 from motorlab.protocol.models import FORMAT_VERSION, ProtocolFile
-from motorlab.protocol.reaching import ReachingProtocolFile
+from motorlab.tasks.reaching.protocol import ReachingProtocolFile
 
 SCHEMA_PATH = Path(__file__).resolve().parents[2] / "data_schema" / "protocol.schema.json"
 

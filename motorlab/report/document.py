@@ -227,7 +227,7 @@ class _Builder:
         self.blocks.append(Figure(figures.figure_png(fig, dpi=dpi), caption, alt, width))
 
 
-#: The block collector, shared with the other tasks' reports (motorlab.report.reaching).
+#: The block collector, shared with the other tasks' reports (motorlab.tasks.reaching.report).
 Builder = _Builder
 
 

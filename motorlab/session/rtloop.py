@@ -113,7 +113,7 @@ RING_DTYPE = np.dtype(
         ("system", "<i8"),
     ]
 )
-#: The same for a reach (:class:`~motorlab.session.reach_trial.ReachTickLoop`): hand and cursor
+#: The same for a reach (:class:`~motorlab.tasks.reaching.trial.ReachTickLoop`): hand and cursor
 #: in the plane, the reach's state code and whether the target is shown.
 REACH_RING_DTYPE = np.dtype(
     [

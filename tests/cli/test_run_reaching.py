@@ -13,8 +13,8 @@ import numpy as np
 from _cli import motorlab
 from _reaching import ROOT, live_protocol
 
-from motorlab.engine.reaching import channel_force, field_force
 from motorlab.recording import StudyLayout, read_trial
+from motorlab.tasks.reaching.engine import channel_force, field_force
 
 from .test_run_cli import free_port
 

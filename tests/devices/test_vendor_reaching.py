@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from motorlab.devices.config import AxisMapping, load_device_config
-from motorlab.engine.reaching import channel_force, field_force
+from motorlab.tasks.reaching.engine import channel_force, field_force
 
 from .._cli import motorlab
 from .._reaching import ROOT, live_protocol

@@ -36,7 +36,7 @@ def reaching_study(tmp_path_factory) -> Path:
     of the test protocol (tests/data/protocols/reaching-small.yaml, cut short)."""
     from _reaching import SMALL, shortened
 
-    from motorlab.session.simulate_reaching import simulate_reaching_study
+    from motorlab.tasks.reaching.simulate import simulate_reaching_study
 
     folder = tmp_path_factory.mktemp("reaching")
     protocol = shortened(SMALL, folder, [2, 2, 1, 1, 1])

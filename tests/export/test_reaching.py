@@ -47,7 +47,9 @@ def test_reaching_csv_gives_back_every_sample(reaching_study, reaches, tmp_path)
         table = pd.read_csv(out / row["file"])
         assert list(table.columns) == list(REACH_SAMPLE_DTYPE.names)
         for name in REACH_SAMPLE_DTYPE.names:
-            assert np.array_equal(table[name].to_numpy(), record.samples[name], equal_nan=True), name
+            assert np.array_equal(table[name].to_numpy(), record.samples[name], equal_nan=True), (
+                name
+            )
         mine = events[events["run"] == f.run]
         assert list(mine["type"]) == [e["type"] for e in record.events]
 
@@ -93,7 +95,9 @@ def test_reaching_bids_has_the_reaching_channels(reach_bids, reaches):
             if name == "t_s":
                 np.testing.assert_allclose(motion[i], record.samples[name], rtol=0, atol=5e-7)
             else:
-                assert np.array_equal(motion[i].to_numpy(), record.samples[name], equal_nan=True), name
+                assert np.array_equal(motion[i].to_numpy(), record.samples[name], equal_nan=True), (
+                    name
+                )
         sidecar = json.loads(open(f"{stem}_motion.json").read())
         assert sidecar["POSChannelCount"] == 2 and sidecar["VELChannelCount"] == 2
         assert sidecar["Phase"] == record.metadata["phase"]

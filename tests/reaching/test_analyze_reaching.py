@@ -2,7 +2,7 @@
 with the learner's truth, bad files, and the command's behaviour.
 
 Studies are simulated (``motorlab simulate``) from shortened copies of the shipped protocols.
-References: :func:`motorlab.analysis.reaching.reach_measures` on the raw trial files (read with
+References: :func:`motorlab.tasks.reaching.measures.reach_measures` on the raw trial files (read with
 :func:`motorlab.recording.read_trial`) for the per-trial measures, and the simulated learner's
 own state ``x`` (``truth.csv``, written by the simulation, not by the analysis) for the
 adaptation.
@@ -22,22 +22,22 @@ import pytest
 from _cli import motorlab
 from _reaching import SHIPPED_REACHING, shortened
 
-from motorlab.analysis.reaching import reach_measures
-from motorlab.analysis.reaching_batch import (
+from motorlab.analysis.tables import ANOVA_COLUMNS, PAIRWISE_COLUMNS
+from motorlab.errors import AnalysisError
+from motorlab.recording import ReachPhase, read_trial
+from motorlab.tasks.reaching.batch import (
     ReachingOptions,
     analyze_reaching_study,
     study_task,
     write_reaching_results,
 )
-from motorlab.analysis.reaching_study import (
+from motorlab.tasks.reaching.measures import reach_measures
+from motorlab.tasks.reaching.study import (
     BLOCKS_COLUMNS,
     CURVES_COLUMNS,
     FITS_COLUMNS,
     TRIALS_COLUMNS,
 )
-from motorlab.analysis.tables import ANOVA_COLUMNS, PAIRWISE_COLUMNS
-from motorlab.errors import AnalysisError
-from motorlab.recording import ReachPhase, read_trial
 
 PROTOCOLS = {p.stem: p for p in SHIPPED_REACHING}
 BOOT = 10
@@ -296,7 +296,7 @@ def _trials(participant, rng, *, gain=0.9, lengths=(30, 240, 12, 60)):
 
 
 def test_model_error_is_the_direction_errors_tangent_where_adaptation_is_read_on_channels():
-    from motorlab.analysis.reaching_study import model_error
+    from motorlab.tasks.reaching.study import model_error
 
     t = _trials("P01", np.random.default_rng(1))
     z = model_error(t)
@@ -310,8 +310,8 @@ def test_model_error_is_the_direction_errors_tangent_where_adaptation_is_read_on
 
 
 def test_participant_fits_with_the_gain_fixed_are_the_fits_before_the_gain():
-    from motorlab.analysis.reaching_study import participant_fits
     from motorlab.analysis.statespace import fit_state_space
+    from motorlab.tasks.reaching.study import participant_fits
 
     t = _trials("P01", np.random.default_rng(2))
     rows, _, problems = participant_fits(t, n_boot=1, gain=None)
@@ -335,7 +335,7 @@ def test_group_fit_runs_every_participant_on_their_own_schedule():
     # the fraction not clamped), not on the most common one: the learning rates come back
     # (seen at writing: within 0.3 %; on the most common schedule, even with the gain fixed at
     # the truth, B_s came out 28 % and B_f 12 % low).
-    from motorlab.analysis.reaching_study import GROUP, group_fits, model_error
+    from motorlab.tasks.reaching.study import GROUP, group_fits, model_error
 
     rng = np.random.default_rng(3)
     curves = []

@@ -1,6 +1,6 @@
 """Curl fields, the error-clamp channel, cursor transforms and the channel's passivity check.
 
-Reference values are computed here independently of motorlab.engine.reaching: the channel
+Reference values are computed here independently of motorlab.tasks.reaching.engine: the channel
 through a rotation into the line's own frame and numpy.cross, the passivity numbers by hand
 from Colgate & Schenkel (1997, J. Robotic Systems 14(1): 37-47), b > K T / 2 + |B|.
 """
@@ -12,7 +12,8 @@ import math
 import numpy as np
 import pytest
 
-from motorlab.engine.reaching import (
+from motorlab.errors import EngineError
+from motorlab.tasks.reaching.engine import (
     channel_force,
     channel_passivity,
     clamp_cursor,
@@ -21,7 +22,6 @@ from motorlab.engine.reaching import (
     perpendicular_error,
     rotate_cursor,
 )
-from motorlab.errors import EngineError
 
 RNG_SEED = 20061
 

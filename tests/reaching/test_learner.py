@@ -1,4 +1,4 @@
-"""The simulated reaching participant (motorlab.devices.reaching_learner).
+"""The simulated reaching participant (motorlab.tasks.reaching.learner).
 
 Reference values and where they come from:
 
@@ -7,7 +7,7 @@ Reference values and where they come from:
   of Smith, Ghazizadeh & Shadmehr 2006 in ``test_statespace.py``) over whole compiled shipped
   schedules;
 - recorded forces are checked against the engine's formulas
-  (``motorlab.engine.reaching.field_force`` / ``channel_force``, checked in ``test_fields.py``)
+  (``motorlab.tasks.reaching.engine.field_force`` / ``channel_force``, checked in ``test_fields.py``)
   on the recorded motion;
 - the lateral limb's response to a curl field is checked against ``scipy.integrate.solve_ivp``
   of ``m y'' + b y' + k y = F(t)`` written out here, and the no-field path against the
@@ -28,7 +28,17 @@ import pytest
 
 from motorlab.analysis.statespace import simulate_state_space
 from motorlab.devices.params import load_model_params
-from motorlab.devices.reaching_learner import (
+from motorlab.devices.simbase import ModelParameterError
+from motorlab.errors import DeviceError
+from motorlab.protocol.loader import load_protocol
+from motorlab.tasks.reaching.engine import (
+    channel_force,
+    clamp_cursor,
+    field_force,
+    perpendicular_error,
+    rotate_cursor,
+)
+from motorlab.tasks.reaching.learner import (
     TRUTH_COLUMNS,
     ReachingLearner,
     ReachingLearnerParams,
@@ -37,17 +47,7 @@ from motorlab.devices.reaching_learner import (
     perturbation_size,
     target_position_m,
 )
-from motorlab.devices.simbase import ModelParameterError
-from motorlab.engine.reaching import (
-    channel_force,
-    clamp_cursor,
-    field_force,
-    perpendicular_error,
-    rotate_cursor,
-)
-from motorlab.errors import DeviceError
-from motorlab.protocol.loader import load_protocol
-from motorlab.protocol.reaching_schedule import compile_reaching_schedule
+from motorlab.tasks.reaching.schedule import compile_reaching_schedule
 
 ROOT = Path(__file__).resolve().parents[2]
 RECOVERY = ROOT / "protocols" / "reaching-spontaneous-recovery.yaml"

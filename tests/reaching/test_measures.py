@@ -24,15 +24,15 @@ import math
 import numpy as np
 import pytest
 
-from motorlab.analysis.reaching import (
+from motorlab.errors import AnalysisError
+from motorlab.tasks.reaching.engine import curl_matrix
+from motorlab.tasks.reaching.measures import (
     AdaptationIndex,
     ReachMeasures,
     adaptation_index,
     measures_table,
     reach_measures,
 )
-from motorlab.engine.reaching import curl_matrix
-from motorlab.errors import AnalysisError
 
 RNG_SEED = 2008
 D_M = 0.1  # reach distance

@@ -21,7 +21,7 @@ from _reach_results import short_protocol, simulate, write_results
 
 from motorlab.recording import read_trial
 from motorlab.report.html import render_html
-from motorlab.report.reaching import (
+from motorlab.tasks.reaching.report import (
     PATH_GROUPS,
     build_reaching_report,
     load_reaching_results,
@@ -208,7 +208,7 @@ def test_hand_paths_are_the_trial_files_samples(four):
 
 
 def test_resonance_results_still_get_the_resonance_report(tmp_path):
-    from motorlab.report.reaching import read_task
+    from motorlab.tasks.reaching.report import read_task
 
     (tmp_path / "analysis.json").write_text('{"format": "motorlab-analysis/2"}')
     assert read_task(tmp_path) == "resonance"

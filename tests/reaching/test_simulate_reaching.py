@@ -2,7 +2,7 @@
 
 The shipped reaching protocols are shortened (at most TRIALS trials per phase) so that a test
 stays well under 20 s.  References: the learner's own :class:`ReachingLearner` for the truth
-(an independent replay, same seed), :mod:`motorlab.engine.reaching` for the forces and cursors
+(an independent replay, same seed), :mod:`motorlab.tasks.reaching.engine` for the forces and cursors
 (the formulas the protocol declares), the file's own bytes for the manifest's SHA-256.
 """
 
@@ -21,14 +21,8 @@ from _cli import motorlab
 from _reaching import SHIPPED_REACHING
 from ruamel.yaml import YAML
 
-from motorlab.devices.reaching_learner import (
-    ReachingLearner,
-    exposure_perturbation,
-    target_position_m,
-)
-from motorlab.engine.reaching import channel_force, clamp_cursor, field_force, rotate_cursor
 from motorlab.errors import DataExistsError, SessionError
-from motorlab.protocol import compile_reaching_schedule, load_protocol
+from motorlab.protocol import load_protocol
 from motorlab.recording import (
     REACH_SAMPLE_DTYPE,
     ReachPhase,
@@ -39,7 +33,14 @@ from motorlab.recording import (
     read_trial,
 )
 from motorlab.session.signals import Interrupted
-from motorlab.session.simulate_reaching import (
+from motorlab.tasks.reaching.engine import channel_force, clamp_cursor, field_force, rotate_cursor
+from motorlab.tasks.reaching.learner import (
+    ReachingLearner,
+    exposure_perturbation,
+    target_position_m,
+)
+from motorlab.tasks.reaching.schedule import compile_reaching_schedule
+from motorlab.tasks.reaching.simulate import (
     MANIFEST_FORMAT,
     TRUTH_COLUMNS,
     plan_reaching_study,

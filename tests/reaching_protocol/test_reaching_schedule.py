@@ -12,8 +12,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from motorlab.errors import ProtocolError
-from motorlab.protocol import ReachingPlan, compile_reaching_schedule, load_protocol, loads_protocol
-from motorlab.protocol.reaching_schedule import balanced_directions
+from motorlab.protocol import load_protocol, loads_protocol
+from motorlab.tasks.reaching.schedule import (
+    ReachingPlan,
+    balanced_directions,
+    compile_reaching_schedule,
+)
 
 
 def _protocol(n_directions, lengths, catch=None, extra=None):

@@ -11,8 +11,10 @@ from _reaching import ROOT, SHIPPED_REACHING, SMALL
 from ruamel.yaml import YAML
 
 from motorlab.errors import ProtocolError
-from motorlab.protocol import ReachingProtocol, compile_reaching_schedule, load_protocol
+from motorlab.protocol import load_protocol
 from motorlab.protocol.schema import SCHEMA_PATH
+from motorlab.tasks.reaching.protocol import ReachingProtocol
+from motorlab.tasks.reaching.schedule import compile_reaching_schedule
 
 NAMES = ["reaching-curl-channel", "reaching-rotation", "reaching-spontaneous-recovery"]
 

@@ -27,13 +27,13 @@ from motorlab.devices.base import HandState
 from motorlab.engine import VirtualSystem
 from motorlab.errors import ProtocolError
 from motorlab.protocol.models import DEFAULT_MAX_FORCE_RATE_N_PER_S
-from motorlab.protocol.reaching_schedule import PlannedChannel, PlannedPerturbation, ReachTrial
 from motorlab.recording import StudyLayout, read_trial
 from motorlab.session.constraint import YConstraint
-from motorlab.session.reach_trial import ReachTrialSpec
 from motorlab.session.rtloop import STOP_ABORT, run_paced_trial
 from motorlab.session.safety import SafetyGuard, SafetySettings
 from motorlab.session.trial import TrialSpec, run_trial
+from motorlab.tasks.reaching.schedule import PlannedChannel, PlannedPerturbation, ReachTrial
+from motorlab.tasks.reaching.trial import ReachTrialSpec
 
 #: The default bound, N/s (docs/run.md; the default's data are in motorlab/protocol/models.py).
 RATE_BOUND_N_PER_S = 200.0

@@ -10,18 +10,19 @@ import numpy as np
 import pytest
 from _reaching import ROOT, live_protocol
 
-from motorlab.engine.reaching import clamp_cursor, rotate_cursor
 from motorlab.errors import DataExistsError, SessionError
-from motorlab.protocol import compile_reaching_schedule, load_protocol
+from motorlab.protocol import load_protocol
 from motorlab.recording import StudyLayout, read_trial
 from motorlab.session.live import LiveOptions
-from motorlab.session.live_reaching import (
+from motorlab.tasks.reaching.engine import clamp_cursor, rotate_cursor
+from motorlab.tasks.reaching.live import (
     ReachRecorder,
     ReachSession,
     check_reaching_options,
     feedback_message,
     run_reaching_session,
 )
+from motorlab.tasks.reaching.schedule import compile_reaching_schedule
 
 ROTATION = ROOT / "protocols" / "reaching-rotation.yaml"
 SPEC = ReachSession.spec  # before any test wraps it

@@ -1,6 +1,6 @@
 """One live reach in the real-time loop: timeline, cursor, fields, and every end through a ramp.
 
-The reference values are the engine's vectorised formulas (motorlab.engine.reaching), applied
+The reference values are the engine's vectorised formulas (motorlab.tasks.reaching.engine), applied
 to the recorded motion; the loop computes the same things per tick in plain floats.
 """
 
@@ -12,19 +12,19 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from motorlab.engine.reaching import (
+from motorlab.errors import DeviceError
+from motorlab.recording.model import ReachPhase, ReachState
+from motorlab.session.rtloop import STOP_ABORT, run_paced_trial
+from motorlab.session.safety import SafetyGuard, SafetySettings
+from motorlab.tasks.reaching.engine import (
     channel_force,
     clamp_cursor,
     curl_matrix,
     field_force,
     rotate_cursor,
 )
-from motorlab.errors import DeviceError
-from motorlab.protocol.reaching_schedule import PlannedChannel, PlannedPerturbation, ReachTrial
-from motorlab.recording.model import ReachPhase, ReachState
-from motorlab.session.reach_trial import ReachTrialSpec, movement_time_s, went
-from motorlab.session.rtloop import STOP_ABORT, run_paced_trial
-from motorlab.session.safety import SafetyGuard, SafetySettings
+from motorlab.tasks.reaching.schedule import PlannedChannel, PlannedPerturbation, ReachTrial
+from motorlab.tasks.reaching.trial import ReachTrialSpec, movement_time_s, went
 
 SAFETY = SafetySettings(force_limit_n=15.0, workspace_limit_m=0.15, velocity_limit_m_s=2.0)
 CURL = PlannedPerturbation("curl", B_n_s_per_m=tuple(map(tuple, curl_matrix(15.0, "cw"))))

@@ -4,7 +4,7 @@ Pure functions (no file access): :func:`trial_row` turns one trial's samples and
 (the arrays and dict of a :class:`~motorlab.recording.TrialRecord`) into one row;
 :func:`trials_table`, :func:`fits_and_curves`, :func:`blocks_table` and
 :func:`phase_statistics` build the tidy tables ``motorlab analyze`` writes for a reaching study
-(``docs/reaching.md``, "Analysis").  Reading the files is :mod:`motorlab.analysis.reaching_batch`.
+(``docs/reaching.md``, "Analysis").  Reading the files is :mod:`motorlab.tasks.reaching.batch`.
 
 The adaptation fed to the model, per trial, in units of the exposure:
 
@@ -110,7 +110,7 @@ def trial_row(
     metadata : mapping
         The trial's metadata (``docs/reaching.md``, "Trial metadata").
     onset_speed_m_s : float, keyword-only
-        Speed threshold of :func:`~motorlab.analysis.reaching.reach_measures`.
+        Speed threshold of :func:`~motorlab.tasks.reaching.measures.reach_measures`.
 
     Returns
     -------
@@ -123,8 +123,8 @@ def trial_row(
     AnalysisError
         Metadata that lack a key, or malformed samples.
     """
-    from motorlab.analysis.reaching import adaptation_index, reach_measures
     from motorlab.recording import ReachPhase
+    from motorlab.tasks.reaching.measures import adaptation_index, reach_measures
 
     missing = [
         k for k in ("participant", "run", "phase", "start_m", "target_m") if k not in metadata

@@ -1,7 +1,7 @@
 """Figures of the reaching report: learning curves, lateral error per block, hand paths.
 
 Every function takes plain arrays and returns a matplotlib figure; the content (which trials,
-which participants) is decided in :mod:`motorlab.report.reaching`.
+which participants) is decided in :mod:`motorlab.tasks.reaching.report`.
 """
 
 from __future__ import annotations

@@ -21,8 +21,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from motorlab.errors import ProtocolError
-from motorlab.protocol.reaching import Perturbation, Phase, ReachingProtocol
 from motorlab.protocol.schedule import check_participant_id, session_rng
+from motorlab.tasks.reaching.protocol import Perturbation, Phase, ReachingProtocol
 
 Matrix2 = tuple[tuple[float, float], tuple[float, float]]
 

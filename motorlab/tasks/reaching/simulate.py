@@ -7,7 +7,7 @@ The files are those a real reaching study would hold, plus ``truth.csv``::
     STUDY/sub-<id>/ses-reach/session.json             MANIFEST_FORMAT
     STUDY/sub-<id>/ses-reach/sub-<id>_ses-reach_run-<nnnn>_reach.mcap
 
-Each participant is a :class:`~motorlab.devices.reaching_learner.ReachingLearner` seeded by
+Each participant is a :class:`~motorlab.tasks.reaching.learner.ReachingLearner` seeded by
 the user's seed and the participant id; its schedule is
 :func:`~motorlab.protocol.compile_reaching_schedule` with the same seed.  Every random draw
 depends only on (seed, participant, trial), so the files do not depend on how many workers
@@ -40,17 +40,9 @@ from pathlib import Path
 import numpy as np
 
 from motorlab import __version__
-from motorlab.devices.reaching_learner import (
-    ReachingLearner,
-    ReachingLearnerParams,
-    ReachResult,
-    exposure_perturbation,
-    target_position_m,
-)
 from motorlab.devices.simbase import stream_rng
 from motorlab.errors import DataExistsError, SessionError
-from motorlab.protocol import ReachingPlan, ReachTrial, compile_reaching_schedule, load_protocol
-from motorlab.protocol.reaching import ReachingProtocol
+from motorlab.protocol import load_protocol
 from motorlab.recording import (
     REACH_SAMPLE_DTYPE,
     ReachPhase,
@@ -78,6 +70,15 @@ from motorlab.session.signals import Interrupted
 from motorlab.session.simulate import participant_ids, session_results
 from motorlab.session.simulate import stopping as _stopping
 from motorlab.session.simulate import write_truth as _write_truth
+from motorlab.tasks.reaching.learner import (
+    ReachingLearner,
+    ReachingLearnerParams,
+    ReachResult,
+    exposure_perturbation,
+    target_position_m,
+)
+from motorlab.tasks.reaching.protocol import ReachingProtocol
+from motorlab.tasks.reaching.schedule import ReachingPlan, ReachTrial, compile_reaching_schedule
 
 MANIFEST_FORMAT = "motorlab-reach-session/1"
 #: The session label of every reaching session (``ses-reach``) and the trial files' kind.

@@ -5,7 +5,7 @@ real-time loop (:func:`~motorlab.session.rtloop.run_paced_trial`) drives either,
 same safety guard, stop flag, watchdog and ramp.  Per tick it reads the hand (x, y and their
 velocities in the task plane), computes the cursor (the hand; rotated about the start; or
 clamped onto the line to the target), the field the trial renders (a viscous field ``F = B v``
-or a channel ``-(k d + b d_dot) n``, the formulas of :mod:`motorlab.engine.reaching` in plain
+or a channel ``-(k d + b d_dot) n``, the formulas of :mod:`motorlab.tasks.reaching.engine` in plain
 float arithmetic), passes it through the guard and commands it.
 
 A trial's timeline, driven by the hand:
@@ -36,10 +36,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from motorlab.devices.base import Device, TrialInfo
-from motorlab.protocol import ReachTrial
 from motorlab.recording.model import ReachPhase, ReachState, empty_reach_samples, empty_timing
 from motorlab.session.safety import SafetyGuard
 from motorlab.session.trial import TrialData
+from motorlab.tasks.reaching.schedule import ReachTrial
 
 #: The cursor must stay this long inside the target for the reach to count as finished, s.
 END_HOLD_S = 0.1

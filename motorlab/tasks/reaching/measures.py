@@ -1,6 +1,6 @@
 """Per-trial measures of a planar centre-out reach, and the adaptation index of a channel trial.
 
-Conventions are those of :mod:`motorlab.engine.reaching`: x to the right, y forward, points
+Conventions are those of :mod:`motorlab.tasks.reaching.engine`: x to the right, y forward, points
 and vectors as arrays of shape (2,) or (N, 2) (one row a sample), positions in m, velocities
 in m/s, forces in N, viscous gains in N s/m.  A line ``start -> target`` has the unit
 direction ``u`` and the left normal ``n`` (``u`` turned 90 degrees counter-clockwise), so a
@@ -23,8 +23,8 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from motorlab.engine.reaching import perpendicular_error
 from motorlab.errors import AnalysisError, did_you_mean
+from motorlab.tasks.reaching.engine import perpendicular_error
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -439,7 +439,7 @@ def adaptation_index(
 
     - measured: ``y = -force_n . n``, the lateral force the hand pushes into the walls;
       ``force_n`` is the force the channel applies to the hand (what the device renders and
-      records, :func:`motorlab.engine.reaching.channel_force`), so the hand pushes its
+      records, :func:`motorlab.tasks.reaching.engine.channel_force`), so the hand pushes its
       opposite (the hand is held still across the channel, so the two balance).
     - ideal: ``x = (-B v) . n``, the lateral force that would exactly cancel the field
       ``F = B v`` at the hand's velocity on this trial.
@@ -461,7 +461,7 @@ def adaptation_index(
         Hand velocity, m/s.
     B_n_s_per_m : array_like, shape (2, 2)
         Viscous gain of the field being learned, N s/m (e.g.
-        :func:`motorlab.engine.reaching.curl_matrix`), not of the channel.
+        :func:`motorlab.tasks.reaching.engine.curl_matrix`), not of the channel.
     start_m, target_m : array_like, shape (2,)
         Ends of the channel's line, m; they must differ.
     window : array_like of bool, shape (N,), optional

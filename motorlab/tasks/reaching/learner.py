@@ -2,7 +2,7 @@
 
 Pure and seeded: no device I/O, no files.  One :class:`ReachingLearner` is one participant;
 :meth:`ReachingLearner.reach` makes one trial of a compiled reaching schedule
-(:class:`motorlab.protocol.reaching_schedule.ReachTrial`) at the haptic rate and then learns
+(:class:`motorlab.tasks.reaching.schedule.ReachTrial`) at the haptic rate and then learns
 from it.
 
 What the learner carries between trials is the two-state model of Smith, Ghazizadeh &
@@ -19,7 +19,7 @@ opposite one (the counter-exposure), 0 without a field (baseline, washout, null 
 Motor noise changes the movement, not the error the learner learns from, so the truth ``x`` of
 a noisy learner is still exactly the model's.
 
-How ``x`` shows in a movement (frame and signs as in :mod:`motorlab.engine.reaching`: x right,
+How ``x`` shows in a movement (frame and signs as in :mod:`motorlab.tasks.reaching.engine`: x right,
 y forward, ``u`` the unit direction start -> target, ``n`` its left normal):
 
 - planned path: a straight minimum-jerk reach (Flash & Hogan 1985, J Neurosci 5: 1688) from
@@ -43,7 +43,7 @@ extra damping); on null / no-field trials nothing, so the push shows as an after
 opposite to the field; on channel trials the channel's wall, modelled as the stiff spring and
 damper the engine renders (``F = -(k d + b d_dot) n``): the hand keeps the small lateral
 motion the wall allows (about a millimetre), and the recorded force is
-:func:`motorlab.engine.reaching.channel_force` on the recorded motion.  The linear lateral
+:func:`motorlab.tasks.reaching.engine.channel_force` on the recorded motion.  The linear lateral
 system is discretised exactly (zero-order hold on the force at ``rate_hz``, as a device
 holds a command over one period) and run by ``scipy.signal.lfilter``: one trial is a few
 array operations, not a Python loop over samples.
@@ -63,14 +63,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from motorlab.devices.simbase import ModelParameterError, check_positive, stream_rng
-from motorlab.engine.reaching import (
+from motorlab.errors import DeviceError
+from motorlab.tasks.reaching.engine import (
     channel_force,
     clamp_cursor,
     field_force,
     rotate_cursor,
 )
-from motorlab.errors import DeviceError
-from motorlab.protocol.reaching_schedule import PlannedPerturbation, ReachTrial
+from motorlab.tasks.reaching.schedule import PlannedPerturbation, ReachTrial
 
 __all__ = [
     "TRUTH_COLUMNS",
@@ -254,7 +254,7 @@ class ReachResult:
     def lateral_error_m(self) -> NDArray[np.float64]:
         """Signed perpendicular distance of the hand from the line start -> target, m (N,).
 
-        Positive to the left seen from the start (``motorlab.engine.reaching`` convention).
+        Positive to the left seen from the start (``motorlab.tasks.reaching.engine`` convention).
         """
         d = self.target_m - self.start_m
         n = np.array([-d[1], d[0]]) / math.hypot(d[0], d[1])

@@ -2,7 +2,7 @@
 
 ``motorlab analyze STUDY --out OUT`` on a study whose manifests say
 ``motorlab-reach-session/1`` comes here (:func:`study_task` decides); the tables are built by
-the pure functions of :mod:`motorlab.analysis.reaching_study`.  One participant is the unit
+the pure functions of :mod:`motorlab.tasks.reaching.study`.  One participant is the unit
 of parallel work (read every trial, fit the participant's curve); the group fit and the
 statistics follow in this process.  Nothing here raises on bad data: an unreadable, damaged
 or changed trial file is a row of ``problems.csv`` and the rest is analysed.
@@ -79,7 +79,7 @@ class ReachingOptions:
     ``onset_speed_m_s``: speed threshold of movement onset and end (0.02); ``gain``: the
     state-space fits' output gain, ``"fit"`` (estimated with the direction errors of the
     trials with an error, where the adaptation is measured on channel trials) or None (fixed
-    at 1, the adaptation alone; :func:`~motorlab.analysis.reaching_study.participant_fits`).
+    at 1, the adaptation alone; :func:`~motorlab.tasks.reaching.study.participant_fits`).
     """
 
     bootstrap: int = 200
@@ -133,8 +133,8 @@ def _participant(job: _Job) -> dict:
     """Read, measure and fit one participant (the unit of parallel work; never raises)."""
     import pandas as pd
 
-    from motorlab.analysis.reaching_study import participant_fits, trial_row, trials_table
     from motorlab.recording import read_trial, read_trial_bytes
+    from motorlab.tasks.reaching.study import participant_fits, trial_row, trials_table
 
     rows, problems = [], []
     for entry in job.entries:
@@ -211,13 +211,13 @@ def analyze_reaching_study(
 
     from motorlab import __version__
     from motorlab.analysis.executors import open_executor
-    from motorlab.analysis.reaching_study import (
+    from motorlab.recording import StudyLayout, read_manifest
+    from motorlab.tasks.reaching.study import (
         TRIALS_COLUMNS,
         blocks_table,
         group_fits,
         phase_statistics,
     )
-    from motorlab.recording import StudyLayout, read_manifest
 
     options = options or ReachingOptions()
     root = Path(study)
@@ -260,7 +260,7 @@ def analyze_reaching_study(
     fit_rows = [r for o in outs for r in o["fits"]]
     curves = [o["curve"] for o in outs if len(o["curve"])]
     curves = pd.concat(curves, ignore_index=True) if curves else pd.DataFrame()
-    from motorlab.analysis.reaching_study import CURVES_COLUMNS, FITS_COLUMNS
+    from motorlab.tasks.reaching.study import CURVES_COLUMNS, FITS_COLUMNS
 
     if len(curves) and curves["participant"].nunique() >= 2:
         rows, group_curve, p = group_fits(

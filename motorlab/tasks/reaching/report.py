@@ -22,15 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from motorlab.analysis.reaching_study import (
-    ADDED_COLUMNS,
-    BLOCKS_COLUMNS,
-    CURVES_COLUMNS,
-    FITS_COLUMNS,
-    TRIALS_COLUMNS,
-)
 from motorlab.errors import AnalysisError
-from motorlab.report import reaching_figures as rfig
 from motorlab.report.document import (
     ALPHA,
     Builder,
@@ -39,6 +31,14 @@ from motorlab.report.document import (
     fmt,
     fmt_p,
     provenance_section,
+)
+from motorlab.tasks.reaching import figures as rfig
+from motorlab.tasks.reaching.study import (
+    ADDED_COLUMNS,
+    BLOCKS_COLUMNS,
+    CURVES_COLUMNS,
+    FITS_COLUMNS,
+    TRIALS_COLUMNS,
 )
 
 #: The columns the report reads from each table of the reaching analysis (extra ones ignored).

@@ -1,14 +1,14 @@
 """``motorlab run`` for a reaching protocol: one participant's reaches, live, one file per reach.
 
 The session has the same layout, manifest format and trial files as a simulated reaching
-study (:mod:`motorlab.session.simulate_reaching`), so ``motorlab analyze`` reads both alike::
+study (:mod:`motorlab.tasks.reaching.simulate`), so ``motorlab analyze`` reads both alike::
 
     STUDY/participants.tsv
     STUDY/sub-<id>/ses-reach/session.json                   motorlab-reach-session/1
     STUDY/sub-<id>/ses-reach/sub-<id>_ses-reach_run-<nnnn>_reach.mcap
 
 Each reach runs in the real-time loop (:func:`~motorlab.session.rtloop.run_paced_trial` with a
-:class:`~motorlab.session.reach_trial.ReachTickLoop`): in the loop process for devices with
+:class:`~motorlab.tasks.reaching.trial.ReachTickLoop`): in the loop process for devices with
 motors (udp, Force Dimension, OpenHaptics), in this process for the mouse, which belongs to the
 window.  The same guard, limits, stop flag and ramp as the resonance task apply; a reach that
 stops early (ESC, P, Ctrl-C, a safety limit, a lost link, a vendor error) is dropped, noted in
@@ -17,7 +17,7 @@ the manifest and run again; a reach whose hand never held still in the start is 
 Before anything is written, the session refuses a protocol its device cannot render (a curl
 field or a force channel on a device without motors) and force channels that are not passive
 at the protocol's rate with the device's own damping (Colgate and Schenkel:
-``b_device > K T / 2 + |B|``, :func:`~motorlab.engine.reaching.channel_passivity`).
+``b_device > K T / 2 + |B|``, :func:`~motorlab.tasks.reaching.engine.channel_passivity`).
 
 Data safety is the resonance session's: the manifest is rewritten atomically after every
 reach, an existing session is refused unless resumed (``--resume``) or replaced (``--force``,
@@ -35,8 +35,6 @@ from typing import TextIO
 import numpy as np
 
 from motorlab.errors import DataExistsError, SessionError
-from motorlab.protocol import ReachingPlan, ReachTrial
-from motorlab.protocol.reaching import ReachingProtocol
 from motorlab.recording import (
     StudyLayout,
     TrialRecord,
@@ -61,13 +59,6 @@ from motorlab.session.live import (
     loop_ready_line,
     timing_summary,
 )
-from motorlab.session.reach_trial import (
-    KIND,
-    SESSION,
-    ReachTrialSpec,
-    movement_time_s,
-    went,
-)
 from motorlab.session.recorder import (
     LOCK_NAME,
     lock_session,
@@ -87,7 +78,9 @@ from motorlab.session.rtloop import (
     run_paced_trial,
 )
 from motorlab.session.signals import Interrupted, StopSignals
-from motorlab.session.simulate_reaching import (
+from motorlab.tasks.reaching.protocol import ReachingProtocol
+from motorlab.tasks.reaching.schedule import ReachingPlan, ReachTrial
+from motorlab.tasks.reaching.simulate import (
     attachments,
     check_resumable,
     go_delay_s,
@@ -95,6 +88,13 @@ from motorlab.session.simulate_reaching import (
     trial_entry,
     trial_metadata,
     verify_trials,
+)
+from motorlab.tasks.reaching.trial import (
+    KIND,
+    SESSION,
+    ReachTrialSpec,
+    movement_time_s,
+    went,
 )
 
 #: Consecutive dropped reaches after which an unattended session gives up (status "aborted").
@@ -158,7 +158,7 @@ def check_reaching_options(
         channels with the device's damping unknown or not passive.
     """
     from motorlab.devices.registry import capabilities_of
-    from motorlab.engine.reaching import channel_passivity
+    from motorlab.tasks.reaching.engine import channel_passivity
 
     check_options(options)
     caps = capabilities_of(options.device)
@@ -388,7 +388,7 @@ class ReachSession:
         self._display = None
 
     def spec(self, run: int, trial: ReachTrial) -> ReachTrialSpec:
-        from motorlab.devices.reaching_learner import target_position_m
+        from motorlab.tasks.reaching.learner import target_position_m
 
         p = self.protocol
         target = target_position_m(trial.direction_deg, p.targets.distance_m)

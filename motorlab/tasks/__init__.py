@@ -1,0 +1,1 @@
+"""Tasks: one subpackage per paradigm, found through a registry."""

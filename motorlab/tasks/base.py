@@ -1,0 +1,152 @@
+"""The task interface: what a paradigm declares so that every stage can run it.
+
+A task is one object, a subclass of :class:`Task`, exported as ``TASK`` by its package
+(``motorlab.tasks.resonance``, ``motorlab.tasks.reaching``, or a lab's own package registered
+through the ``motorlab.tasks`` entry point group).  The shared rooms never import a task: the
+command line and :mod:`motorlab.pipeline` resolve the task through
+:mod:`motorlab.tasks.registry` and call its hooks, which import the task's own modules when
+first called (so ``motorlab --help`` imports no task's heavy dependencies).
+
+Every hook is declared here, abstract where every task must have it.  A task that has no use
+for a generic command-line option (``--seating``, ``--blocks``, ``--fast`` ...) leaves it out of
+:attr:`Task.run_options` / :attr:`Task.simulate_options`, and the command refuses it in one
+line naming the task.  Analysis options are the fields of :attr:`Task.analysis_options`.
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any, ClassVar
+
+from motorlab.errors import UsageError
+
+
+@dataclass(frozen=True)
+class OptionNote:
+    """Why a task refuses a generic option: ``flag`` and a short reason (the rest of the line)."""
+
+    flag: str
+    why: str
+
+
+class Task(abc.ABC):
+    """One paradigm, declared in one place.
+
+    Class attributes
+    ----------------
+    name : str
+        The value of ``task:`` in its protocols and of ``task`` in its manifests and results.
+    title : str
+        A few words for listings (``motorlab protocol tasks``, error messages).
+    trial_kinds : tuple of str
+        The kinds its trial files carry in their names (``learning``, ``catch``, ``reach``...).
+    session_word : str
+        What one ``ses-`` folder of this task is called in messages ("seating", "session").
+    shipped_protocol : str
+        File name of the protocol shipped in ``motorlab/data`` (``demo`` and ``protocol init``).
+    models : tuple of str
+        Simulated-participant models; the first is the default of ``simulate --model``.
+    run_options, simulate_options : frozenset of str
+        The generic options of ``motorlab run`` / ``simulate`` this task takes, by parameter name
+        (``seating``, ``blocks``, ``fast``, ``force``, ``model``, ``params``).  Others given are
+        refused by :meth:`refuse_options`.
+    """
+
+    name: ClassVar[str]
+    title: ClassVar[str]
+    trial_kinds: ClassVar[tuple[str, ...]]
+    session_word: ClassVar[str] = "session"
+    shipped_protocol: ClassVar[str]
+    models: ClassVar[tuple[str, ...]]
+    run_options: ClassVar[frozenset[str]] = frozenset()
+    simulate_options: ClassVar[frozenset[str]] = frozenset()
+    #: Why an option is refused, by parameter name (the default line says the task lacks it).
+    option_notes: ClassVar[Mapping[str, str]] = {}
+
+    # -- protocol ----------------------------------------------------------------------------
+
+    @abc.abstractmethod
+    def load_protocol(self, document) -> Any:
+        """The frozen, validated protocol from a parsed document.
+
+        ``document`` is a :class:`motorlab.protocol.document.ProtocolDocument`; errors are
+        raised through its ``fail`` so they point at the file's line.
+        """
+
+    @abc.abstractmethod
+    def describe_protocol(self, protocol) -> tuple[dict, list[str]]:
+        """The protocol as plain data (``protocol show --json``) and the lines it prints."""
+
+    def protocol_json_schema(self) -> dict:
+        """The JSON schema of this task's protocol files (``protocol schema``)."""
+        raise UsageError(f"task {self.name}: no JSON schema of its protocols is published")
+
+    # -- simulate and run ----------------------------------------------------------------------
+
+    @abc.abstractmethod
+    def simulate_study(self, protocol_path: Path, out: Path, **options) -> list:
+        """Simulate a study into ``out``; return one result per session (``trials``,
+        ``simulated_s``, ``status``)."""
+
+    @abc.abstractmethod
+    def run_session(self, protocol, data: Path, **options):
+        """Run one live session of ``protocol`` into the study folder ``data``."""
+
+    # -- analysis and report -------------------------------------------------------------------
+
+    #: The options of ``motorlab analyze`` for this task: a frozen dataclass whose fields are
+    #: the option names (``bootstrap``, ``seed``, ...).
+    analysis_options: ClassVar[type]
+
+    @abc.abstractmethod
+    def analyze_study(self, study: Path, *, options, jobs: int | None = None, progress=None):
+        """Analyse a whole study folder; return the task's results record."""
+
+    @abc.abstractmethod
+    def write_results(self, results, out: Path) -> list[Path]:
+        """Write a results record into the (new or emptied) folder ``out``."""
+
+    @abc.abstractmethod
+    def write_report(self, results: Path, outputs: list[Path], *, study, protocol) -> list[Path]:
+        """Write the HTML and/or PDF report of a results folder."""
+
+    # -- shared behaviour ----------------------------------------------------------------------
+
+    def refuse_options(self, given: Mapping[str, object], *, command: str) -> None:
+        """Refuse, in one line, a generic option this task does not take.
+
+        ``given`` maps a parameter name to (flag, value); a value of None or False was not
+        given.
+        """
+        accepted = self.run_options if command == "run" else self.simulate_options
+        for name, (flag, value) in given.items():
+            if value in (None, False, (), []) or name in accepted:
+                continue
+            why = self.option_notes.get(name, f"the {self.name} task has no such option")
+            raise UsageError(f"{flag}: {why}")
+
+    def make_analysis_options(self, values: Mapping[str, object], flags: Mapping[str, str]):
+        """The task's analysis options from those given; refuse one the task does not have.
+
+        ``values`` maps an option name to its value (None: not given, the task's default
+        holds); ``flags`` maps it to the command-line flag for the message.
+        """
+        known = {f.name for f in fields(self.analysis_options)}
+        chosen = {}
+        for name, value in values.items():
+            if value is None:
+                continue
+            if name not in known:
+                raise UsageError(
+                    f"{flags.get(name, name)}: does not apply to a {self.name} study "
+                    f"(its options: {', '.join(flags.get(k, k) for k in sorted(known) if k in flags)})"
+                )
+            chosen[name] = value
+        return self.analysis_options(**chosen)
+
+
+#: A hook of a task that takes no arguments and returns the task (the entry point's target).
+TaskFactory = Callable[[], Task]
