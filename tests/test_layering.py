@@ -132,7 +132,7 @@ def test_every_module_belongs_to_a_room_in_the_table():
     assert not unlisted, "modules outside every room of the table: " + ", ".join(unlisted)
 
 
-@pytest.mark.parametrize("room", sorted(ALLOWED) + ["tasks", "pipeline", "cli"])
+@pytest.mark.parametrize("room", [*sorted(ALLOWED), "tasks", "pipeline", "cli"])
 def test_room_imports_only_allowed_rooms(room):
     bad = []
     for path in _modules():

@@ -79,9 +79,7 @@ class ResonanceTask(Task):
         return write_results(results, out)
 
     def write_report(self, results: Path, outputs, *, study, protocol, example=None):
-        from motorlab.pipeline import write_report
-
-        return write_report(results, outputs, study=study, protocol=protocol, example=example)
+        raise NotImplementedError  # moves here from motorlab.pipeline
 
 
 TASK = ResonanceTask()
