@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from motorlab.protocol.loader import load_protocol
+from motorlab.tasks import load_protocol
 from motorlab.tasks.reaching.learner import (
     ReachingLearner,
     exposure_perturbation,

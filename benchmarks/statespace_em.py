@@ -41,7 +41,7 @@ import numpy as np
 from motorlab.analysis.statespace import fit_state_space
 from motorlab.analysis.statespace_checks import compare_state_space_models
 from motorlab.analysis.statespace_em import simulate_noisy_state_space
-from motorlab.protocol import load_protocol
+from motorlab.tasks import load_protocol
 from motorlab.tasks.reaching.learner import (
     error_clamped,
     exposure_perturbation,

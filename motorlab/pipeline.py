@@ -218,9 +218,9 @@ def resolve_protocol(results: str | Path, study: str | Path | None, protocol: st
     Falls back to the shipped protocol of the same name when its SHA-256 matches the
     analysis's; returns None when none can be found (the report then leaves the systems out).
     """
-    from motorlab.protocol import load_protocol, loads_protocol
     from motorlab.protocol.describe import shipped_protocol_path
     from motorlab.recording import read_trial
+    from motorlab.tasks import load_protocol, loads_protocol
 
     if protocol is not None:
         return load_protocol(protocol)
@@ -331,8 +331,8 @@ def reaching_extras(study: str | Path, data, *, protocol: str | Path | None = No
     protocol (given, else the one attached to the first file read).  A file that cannot be
     read is named in ``notes``; it never stops the report.
     """
-    from motorlab.protocol import load_protocol, loads_protocol
     from motorlab.recording import read_trial
+    from motorlab.tasks import load_protocol, loads_protocol
     from motorlab.tasks.reaching.report import ReachingExtras, ReachPath, choose_paths
 
     study = Path(study)
@@ -502,8 +502,8 @@ def run_demo(
     import shutil
 
     from motorlab.errors import did_you_mean
-    from motorlab.protocol import load_protocol
     from motorlab.protocol.describe import shipped_protocol_path
+    from motorlab.tasks import load_protocol
 
     if task not in DEMO_TASKS:
         raise UsageError(

@@ -40,11 +40,7 @@ TOP_FILES = {"__init__.py", "errors.py", "limits.py", "_util.py", "pipeline.py"}
 
 #: Imports of a task from a shared room still to be removed (the task interface is being cut
 #: out of the rooms): each entry is ``"room/module.py"``.  The list only shrinks.
-PENDING = {
-    "protocol/loader.py",
-    "protocol/schema.py",
-    "devices/params.py",
-}
+PENDING: set[str] = set()
 
 
 def _imports(path: Path) -> list[tuple[str, int]]:
@@ -202,3 +198,73 @@ def test_help_imports_no_scipy_or_statsmodels():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip().splitlines()[-1] == "HEAVY="
+
+
+#: Files that still compare a task's name (being cut out as the rooms lose their task code).
+PENDING_COMPARISONS = {
+    "tasks/reaching/batch.py",
+    "export/common.py",
+    "export/nwb.py",
+    "export/tabular.py",
+    "export/bids.py",
+    "recording/summary.py",
+    "cli/run.py",
+    "pipeline.py",
+}
+
+
+def _name_comparisons(path: Path) -> list[str]:
+    """Comparisons of something called ``task`` (or ``*.task``) with a literal, e.g.
+    ``trial.task == "reaching"`` or ``task in ("resonance", ...)``."""
+
+    def is_task(node: ast.AST) -> bool:
+        name = node.attr if isinstance(node, ast.Attribute) else getattr(node, "id", "")
+        return name == "task"
+
+    def literal(node: ast.AST) -> bool:
+        if isinstance(node, ast.Constant):
+            return isinstance(node.value, str)
+        return isinstance(node, ast.Tuple | ast.List | ast.Set) and all(map(literal, node.elts))
+
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+        if isinstance(node, ast.Compare):
+            sides = [node.left, *node.comparators]
+            if any(map(is_task, sides)) and any(map(literal, sides)):
+                found.append(f"{path.relative_to(PACKAGE)}:{node.lineno}")
+    return found
+
+
+def test_no_task_name_is_compared_outside_the_registry():
+    found = []
+    for path in _modules():
+        rel = str(path.relative_to(PACKAGE))
+        if rel == "tasks/registry.py" or rel in PENDING_COMPARISONS:
+            continue
+        found += _name_comparisons(path)
+    # the plain-text form the issue names, on the same files
+    grep = subprocess.run(
+        ["grep", "-rn", "--include=*.py", "task ==", str(PACKAGE)], capture_output=True, text=True
+    ).stdout.splitlines()
+    found += [
+        line
+        for line in grep
+        if not line.startswith(str(PACKAGE / "tasks" / "registry.py"))
+        and str(Path(line.split(":", 1)[0]).relative_to(PACKAGE)) not in PENDING_COMPARISONS
+    ]
+    assert not found, "task names compared outside motorlab/tasks/registry.py:\n" + "\n".join(found)
+
+
+def test_the_comparison_check_sees_one(tmp_path, monkeypatch):
+    fake = tmp_path / "motorlab" / "export" / "x.py"
+    fake.parent.mkdir(parents=True)
+    fake.write_text('def f(trial):\n    return trial.task == "reaching" or task in ("a", "b")\n')
+    monkeypatch.setattr(sys.modules[__name__], "PACKAGE", tmp_path / "motorlab")
+    assert len(_name_comparisons(fake)) == 2
+
+
+def test_pending_comparisons_are_still_there():
+    stale = [f for f in sorted(PENDING_COMPARISONS) if not _name_comparisons(PACKAGE / f)]
+    assert not stale, "no longer compare task names, drop from PENDING_COMPARISONS: " + ", ".join(
+        stale
+    )

@@ -91,11 +91,12 @@ def run(
     from motorlab.devices.udp import TOKEN_ENV, resolve_token
     from motorlab.errors import UsageError
     from motorlab.limits import OUTPUT_DEPTH_BYTES
-    from motorlab.protocol import compile_schedule, load_protocol
+    from motorlab.protocol import compile_schedule
     from motorlab.session.live import LiveOptions, check_options, run_live_session
     from motorlab.session.lsl import check_wait_s
     from motorlab.session.recorder import SessionRecorder
     from motorlab.session.signals import Interrupted
+    from motorlab.tasks import load_protocol
 
     if resume and force:
         raise UsageError("--resume and --force exclude each other; choose one")

@@ -24,8 +24,8 @@ def simulate(
         None,
         "--model",
         metavar="NAME",
-        help="phenomenological or adaptive (resonance; default phenomenological); "
-        "reaching protocols have one model, reaching.",
+        help="Simulated-participant model (resonance: phenomenological or adaptive, default "
+        "phenomenological; reaching: reaching).",
     ),
     seed: int = typer.Option(0, "--seed", metavar="N", help="Seed for schedules and participants."),
     blocks: int | None = typer.Option(
@@ -53,37 +53,30 @@ def simulate(
     import time
 
     from motorlab.limits import OUTPUT_DEPTH_BYTES
-    from motorlab.protocol import load_protocol
     from motorlab.session.signals import Interrupted
+    from motorlab.tasks import load_protocol, task_of
 
     check_participant_count(participants, "--participants")
     check_output_path(out, "--out", below_bytes=OUTPUT_DEPTH_BYTES)
-    if load_protocol(protocol, task=None).task == "reaching":
-        _simulate_reaching(
-            protocol, participants=participants, out=out, seating=seating, model=model,
-            seed=seed, blocks=blocks, params=params, jobs=jobs, resume=resume, force=force,
-        )  # fmt: skip
-        return
-    if force:
-        _usage("--force: resonance simulations never replace a study; simulate into a new folder")
-    model = model or "phenomenological"
-
-    from motorlab.session.simulate import simulate_study
-
-    model_params = None
-    if params is not None:
-        from motorlab.devices.params import load_model_params
-
-        model_params = load_model_params(params, model)
-
+    task = task_of(load_protocol(protocol))
+    task.refuse_options(
+        {
+            "seating": ("--seating", seating),
+            "blocks": ("--blocks", blocks),
+            "force": ("--force", force),
+        },
+        command="simulate",
+    )
+    if model is not None and model not in task.models:
+        _usage(f"--model: a {task.name} protocol is simulated by {task.model_words}, not {model!r}")
+    if resume and force:
+        _usage("--resume and --force exclude each other")
+    model = model or task.models[0]
+    model_params = None if params is None else task.load_model_params(params, model)
     started = time.perf_counter()
     try:
         with progress_bar() as update:
-
-            def progress(result, done, total):
-                update("simulating sessions", done, total)
-
-            results = simulate_study(
+            results = task.simulate_study(
                 protocol,
                 out,
                 participants=participants,
@@ -94,14 +87,15 @@ def simulate(
                 jobs=jobs,
                 params=model_params,
                 resume=resume,
-                progress=progress,
+                force=force,
+                progress=lambda done, total: update(task.simulate_progress_label, done, total),
                 on_plan=lambda plan: typer.echo(f"simulating {plan.describe()} into {out}"),
             )
     except Interrupted as exc:
         typer.echo(f"simulate {exc}; finish with the same command and --resume", err=True)
         raise typer.Exit(130) from None
     _say_written(results, out, time.perf_counter() - started,
-                 truth=model == "phenomenological")  # fmt: skip
+                 truth=task.writes_truth(model))  # fmt: skip
 
 
 def _say_written(results, out, wall: float, *, truth: bool) -> None:
@@ -121,46 +115,3 @@ def _say_written(results, out, wall: float, *, truth: bool) -> None:
 def _usage(message: str) -> None:
     typer.echo(f"error: {message}", err=True)
     raise typer.Exit(2)
-
-
-def _simulate_reaching(
-    protocol: Path, *, participants, out, seating, model, seed, blocks, params, jobs, resume, force
-) -> None:
-    """The reaching branch: one session per participant (see motorlab.tasks.reaching.simulate)."""
-    import time
-
-    from motorlab.session.signals import Interrupted
-    from motorlab.tasks.reaching.simulate import simulate_reaching_study
-
-    if seating:
-        _usage("--seating: a reaching protocol has no seatings (one session per participant)")
-    if blocks is not None:
-        _usage("--blocks: a reaching protocol has no catch blocks (shorten its phases instead)")
-    if model not in (None, "reaching"):
-        _usage(f"--model: a reaching protocol is simulated by the reaching learner, not {model!r}")
-    if resume and force:
-        _usage("--resume and --force exclude each other")
-    model_params = None
-    if params is not None:
-        from motorlab.devices.params import load_model_params
-
-        model_params = load_model_params(params, "reaching")
-    started = time.perf_counter()
-    try:
-        with progress_bar() as update:
-            results = simulate_reaching_study(
-                protocol,
-                out,
-                participants=participants,
-                seed=seed,
-                params=model_params,
-                jobs=jobs,
-                resume=resume,
-                force=force,
-                progress=lambda done, total: update("simulating reaches", done, total),
-                on_plan=lambda plan: typer.echo(f"simulating {plan.describe()} into {out}"),
-            )
-    except Interrupted as exc:
-        typer.echo(f"simulate {exc}; finish with the same command and --resume", err=True)
-        raise typer.Exit(130) from None
-    _say_written(results, out, time.perf_counter() - started, truth=True)

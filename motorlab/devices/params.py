@@ -56,7 +56,8 @@ MAGNITUDE_BY_NAME = {
 MAX_TEXT = 64
 
 
-def _model_class(model: str):
+def model_params_class(model: str) -> type:
+    """The parameter dataclass of this room's simulated participant ``model``."""
     if model == "phenomenological":
         from motorlab.devices.phenomenological import PhenomenologicalParams
 
@@ -65,11 +66,7 @@ def _model_class(model: str):
         from motorlab.devices.adaptive import AdaptiveParams
 
         return AdaptiveParams
-    if model == "reaching":
-        from motorlab.tasks.reaching.learner import ReachingLearnerParams
-
-        return ReachingLearnerParams
-    raise DeviceError(f"model: expected phenomenological, adaptive or reaching, found {model!r}")
+    raise DeviceError(f"model: expected phenomenological or adaptive, found {model!r}")
 
 
 def magnitude_bound(name: str) -> float:
@@ -107,8 +104,11 @@ def file_model(cls) -> type[BaseModel]:
     return create_model(f"{cls.__name__}File", __config__=config, **fields)
 
 
-def load_model_params(path: str | Path, model: str):
+def load_model_params(path: str | Path, model: str, *, cls: type | None = None):
     """The parameters of ``model`` with the values of the YAML file at ``path`` applied.
+
+    ``cls`` is the model's parameter dataclass when it is not one of this room's simulated
+    participants (``phenomenological``, ``adaptive``): a task's own model passes its class.
 
     Raises
     ------
@@ -120,7 +120,7 @@ def load_model_params(path: str | Path, model: str):
     """
     from motorlab.protocol.loader import loads_located, read_small_file
 
-    cls = _model_class(model)
+    cls = model_params_class(model) if cls is None else cls
     what = f"{model} parameter"
     data = read_small_file(path, what=what, error=DeviceError,
                            max_bytes=limits.MAX_DEVICE_FILE_BYTES)  # fmt: skip

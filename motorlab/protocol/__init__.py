@@ -1,12 +1,13 @@
 """Protocols: YAML -> frozen, validated models; the schedule compilers and learning criterion.
 
-A protocol's ``task:`` is ``resonance`` (the default) or ``reaching``; :func:`load_protocol`
-returns a :class:`Protocol` or (with ``task="reaching"`` or ``None``) a
-:class:`ReachingProtocol`, compiled by :func:`compile_schedule` and
-:func:`compile_reaching_schedule` respectively.
+:func:`load_protocol` reads a resonance protocol (the task whose models live here) into a
+:class:`Protocol`, compiled by :func:`compile_schedule`.  A protocol of any installed task is
+read by :func:`motorlab.tasks.load_protocol`; the parsing, bounds and located errors every task
+shares are in :mod:`motorlab.protocol.document`, the checks they share in
+:mod:`motorlab.protocol.checks`.
 """
 
-from motorlab.protocol.loader import TASKS, load_protocol, loads_protocol
+from motorlab.protocol.loader import load_protocol, loads_protocol
 from motorlab.protocol.models import FORMAT_VERSION, Protocol, ProtocolFile, Seating, SystemSpec
 from motorlab.protocol.schedule import (
     CriterionDecision,
@@ -24,7 +25,6 @@ from motorlab.protocol.schedule import (
 
 __all__ = [
     "FORMAT_VERSION",
-    "TASKS",
     "CriterionDecision",
     "LearningTracker",
     "PlannedTrial",

@@ -197,10 +197,10 @@ def compile_schedule(
         protocol), then the catch blocks, each a random permutation of the seating's levels,
         with wash-out trials between blocks.
     """
-    if protocol.task != "resonance":
+    if not isinstance(protocol, Protocol):
         raise ProtocolError(
-            f"protocol '{protocol.name}' is a {protocol.task} protocol; "
-            "compile_reaching_schedule plans it"
+            f"protocol '{getattr(protocol, 'name', '?')}' is a "
+            f"{getattr(protocol, 'task', 'non-resonance')} protocol; its own task plans it"
         )
     check_participant_id(participant)
     seat: Seating = protocol.seating(seating)

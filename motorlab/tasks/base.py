@@ -49,6 +49,10 @@ class Task(abc.ABC):
         File name of the protocol shipped in ``motorlab/data`` (``demo`` and ``protocol init``).
     models : tuple of str
         Simulated-participant models; the first is the default of ``simulate --model``.
+    model_words : str
+        The models in words, for the message refusing another (``"the reaching learner"``).
+    simulate_progress_label : str
+        What ``simulate``'s progress bar counts (``"simulating sessions"``).
     run_options, simulate_options : frozenset of str
         The generic options of ``motorlab run`` / ``simulate`` this task takes, by parameter name
         (``seating``, ``blocks``, ``fast``, ``force``, ``model``, ``params``).  Others given are
@@ -61,6 +65,8 @@ class Task(abc.ABC):
     session_word: ClassVar[str] = "session"
     shipped_protocol: ClassVar[str]
     models: ClassVar[tuple[str, ...]]
+    model_words: ClassVar[str]
+    simulate_progress_label: ClassVar[str] = "simulating sessions"
     run_options: ClassVar[frozenset[str]] = frozenset()
     simulate_options: ClassVar[frozenset[str]] = frozenset()
     #: Why an option is refused, by parameter name (the default line says the task lacks it).
@@ -77,19 +83,52 @@ class Task(abc.ABC):
         """
 
     @abc.abstractmethod
-    def describe_protocol(self, protocol) -> tuple[dict, list[str]]:
-        """The protocol as plain data (``protocol show --json``) and the lines it prints."""
+    def protocol_file_model(self) -> type:
+        """The pydantic model of this task's protocol files (their JSON schema)."""
 
-    def protocol_json_schema(self) -> dict:
-        """The JSON schema of this task's protocol files (``protocol schema``)."""
-        raise UsageError(f"task {self.name}: no JSON schema of its protocols is published")
+    @abc.abstractmethod
+    def protocol_summary(self, protocol) -> str:
+        """A few words on a valid protocol (``protocol validate`` prints them after "ok")."""
+
+    @abc.abstractmethod
+    def show_protocol(self, protocol, *, seating: str | None = None, as_json: bool = False) -> str:
+        """What ``motorlab protocol show`` prints (a table, or JSON)."""
+
+    def show_schedule(
+        self, protocol, participant: str, *, seating: str | None, seed: int, as_json: bool
+    ) -> str:
+        """What ``motorlab protocol schedule`` prints: one participant's deterministic plan."""
+        raise UsageError(f"protocol schedule: not available for {self.name} protocols")
+
+    def save_bode(self, protocol, seating: str, out: Path) -> None:
+        """Write ``protocol bode``'s figure of the task's transfer functions to ``out``."""
+        raise UsageError(f"protocol bode: {self.name} protocols have no virtual systems to plot")
 
     # -- simulate and run ----------------------------------------------------------------------
 
     @abc.abstractmethod
     def simulate_study(self, protocol_path: Path, out: Path, **options) -> list:
         """Simulate a study into ``out``; return one result per session (``trials``,
-        ``simulated_s``, ``status``)."""
+        ``simulated_s``, ``status``).
+
+        ``options`` are those of ``motorlab simulate`` (``participants, seatings, model, seed,
+        blocks, jobs, params, resume, force``; the ones the task does not take are None or
+        False), ``progress(done, total)`` and ``on_plan(plan)`` (``plan.describe()`` is printed).
+        """
+
+    @abc.abstractmethod
+    def model_params_class(self, model: str) -> type:
+        """The parameter dataclass of simulated-participant ``model`` (one of :attr:`models`)."""
+
+    def load_model_params(self, path: Path, model: str):
+        """The parameters of simulated-participant ``model`` from a YAML file (``--params``)."""
+        from motorlab.devices.params import load_model_params
+
+        return load_model_params(path, model, cls=self.model_params_class(model))
+
+    def writes_truth(self, model: str) -> bool:
+        """Whether a study simulated with ``model`` has a ``truth.csv`` of the true values."""
+        return True
 
     @abc.abstractmethod
     def run_session(self, protocol, data: Path, **options):

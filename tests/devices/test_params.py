@@ -86,19 +86,32 @@ def test_loosely_typed_or_implausible_values_are_refused_in_one_located_line(tmp
     path = tmp_path / "p.yaml"
     path.write_text(text)
     with pytest.raises(DeviceError) as caught:
-        load_model_params(path, model)
+        _load(path, model)
     message = str(caught.value)
     assert "\n" not in message and message.startswith(str(path)), message
     assert words in message, message
 
 
+def _every_model():
+    """Every simulated-participant model of every installed task, with its task."""
+    from motorlab.tasks import get_task, installed
+
+    return [(get_task(name), model) for name in installed() for model in get_task(name).models]
+
+
+def _load(path, model):
+    """``--params`` as ``motorlab simulate`` reads it: through the task whose model it is."""
+    task = next(task for task, name in _every_model() if name == model)
+    return task.load_model_params(path, model)
+
+
 def test_every_parameter_of_every_model_has_a_strict_type_and_a_bound():
     import dataclasses
 
-    from motorlab.devices.params import _model_class, file_model, magnitude_bound
+    from motorlab.devices.params import file_model, magnitude_bound
 
-    for model in ("phenomenological", "adaptive", "reaching"):
-        cls = _model_class(model)
+    for task, model in _every_model():
+        cls = task.model_params_class(model)
         file_model(cls)  # raises TypeError for an annotation without a strict type
         defaults = cls()
         for item in dataclasses.fields(cls):

@@ -8,7 +8,7 @@ from pathlib import Path
 import jsonschema
 from ruamel.yaml import YAML
 
-from motorlab.protocol.schema import SCHEMA_PATH, schema_text
+from motorlab.tasks.schema import SCHEMA_PATH, schema_text
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -27,10 +27,9 @@ import numpy as np
 import pytest
 
 from motorlab.analysis.statespace import simulate_state_space
-from motorlab.devices.params import load_model_params
 from motorlab.devices.simbase import ModelParameterError
 from motorlab.errors import DeviceError
-from motorlab.protocol.loader import load_protocol
+from motorlab.tasks import load_protocol
 from motorlab.tasks.reaching.engine import (
     channel_force,
     clamp_cursor,
@@ -44,6 +43,7 @@ from motorlab.tasks.reaching.learner import (
     ReachingLearnerParams,
     error_clamped,
     exposure_perturbation,
+    load_learner_params,
     perturbation_size,
     target_position_m,
 )
@@ -428,12 +428,12 @@ def test_bad_parameters_are_refused(change, message):
 def test_parameters_load_from_a_file(tmp_path):
     path = tmp_path / "reaching.yaml"
     path.write_text("b_fast: 0.1\nlimb_stiffness_n_per_m: 500\n")
-    params = load_model_params(path, "reaching")
+    params = load_learner_params(path)
     assert params.b_fast == 0.1 and params.limb_stiffness_n_per_m == 500
     assert params.a_slow == 0.996  # untouched default
     path.write_text("b_fats: 0.1\n")
     with pytest.raises(DeviceError, match="did you mean 'b_fast'"):
-        load_model_params(path, "reaching")
+        load_learner_params(path)
 
 
 def test_bad_reach_arguments_are_refused():

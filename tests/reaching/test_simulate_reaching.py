@@ -22,7 +22,7 @@ from _reaching import SHIPPED_REACHING
 from ruamel.yaml import YAML
 
 from motorlab.errors import DataExistsError, SessionError
-from motorlab.protocol import load_protocol
+from motorlab.tasks import load_protocol
 from motorlab.recording import (
     REACH_SAMPLE_DTYPE,
     ReachPhase,

@@ -8,6 +8,8 @@ import pytest
 from _cli import motorlab
 from _reaching import SHIPPED_REACHING, reaching_text
 
+from motorlab.tasks import load_protocol
+
 
 @pytest.mark.parametrize("path", SHIPPED_REACHING, ids=lambda p: p.stem)
 def test_validate_reaching_protocol(path):
@@ -49,11 +51,19 @@ def test_bad_reaching_protocol_exits_2_with_one_line(tmp_path):
     assert "Traceback" not in result.stderr
 
 
-def test_schedule_refuses_a_reaching_protocol_cleanly():
-    # Resonance-only commands say so, and name the commands that take reaching protocols
-    # (an earlier message still said that none did).
+def test_schedule_of_a_reaching_protocol_is_its_plan_and_refuses_a_seating():
+    # protocol schedule goes through the protocol's task: a reaching plan has no seatings, so
+    # --seating is refused in one line; without it the plan's phases are listed.
     result = motorlab("protocol", "schedule", SHIPPED_REACHING[0], "--participant", "P01",
                       "--seating", "A")  # fmt: skip
     assert result.returncode == 2 and "Traceback" not in result.stderr
-    assert "expected a resonance protocol" in result.stderr
-    assert "demo --task reaching" in result.stderr and "not available" not in result.stderr
+    assert result.stderr.strip().splitlines() == [
+        "error: --seating: a reaching protocol has no seatings (one session per participant)"
+    ]
+    plan = motorlab("protocol", "schedule", SHIPPED_REACHING[0], "--participant", "P01")
+    assert plan.returncode == 0, plan.stderr
+    protocol = load_protocol(SHIPPED_REACHING[0])
+    assert plan.stdout.splitlines()[0] == f"participant P01: {protocol.n_trials} reaches"
+    for phase in protocol.phases:
+        assert any(line.split()[:2] == [phase.name, str(phase.trials)]
+                   for line in plan.stdout.splitlines())  # fmt: skip

@@ -8,7 +8,7 @@ import pytest
 from _reaching import DELETE, SMALL, reaching_text
 
 from motorlab.errors import ProtocolError
-from motorlab.protocol import loads_protocol
+from motorlab.tasks import loads_protocol
 
 CHANNEL = {"type": "channel", "probability": 0.2, "stiffness_n_per_m": 2000,
            "damping_n_s_per_m": 50}  # fmt: skip
@@ -145,7 +145,7 @@ def test_wrong_task_for_the_caller_names_the_task_line():
     text = SMALL.read_text()
     line = next(i for i, row in enumerate(text.splitlines(), 1) if row.startswith("task:"))
     with pytest.raises(ProtocolError) as info:
-        loads_protocol(text, filename="p.yaml")  # the default: resonance only
+        loads_protocol(text, filename="p.yaml", task="resonance")
     assert str(info.value).startswith(f"p.yaml:{line}: task: expected a resonance protocol")
 
 
@@ -153,6 +153,6 @@ def test_a_resonance_file_where_a_reaching_one_is_needed():
     text = (SMALL.parent / "minimal.yaml").read_text()
     with pytest.raises(ProtocolError) as info:
         loads_protocol(text, filename="p.yaml", task="reaching")
-    assert "expected a reaching protocol here (task: reaching), found task 'resonance' " in str(
+    assert "expected a reaching protocol here, found task 'resonance' (the default" in str(
         info.value
     )

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from ruamel.yaml import YAML
 
 from motorlab.errors import ProtocolError
-from motorlab.protocol import loads_protocol
+from motorlab.tasks import loads_protocol
 from motorlab.tasks.reaching.schedule import compile_reaching_schedule
 
 DATA = YAML(typ="safe", pure=True).load(SMALL.read_text())

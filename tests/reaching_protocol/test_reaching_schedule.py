@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from motorlab.errors import ProtocolError
-from motorlab.protocol import load_protocol, loads_protocol
+from motorlab.tasks import load_protocol, loads_protocol
 from motorlab.tasks.reaching.schedule import (
     ReachingPlan,
     balanced_directions,
@@ -196,7 +196,7 @@ def test_each_compiler_refuses_the_other_task():
 
     reaching = load_protocol(SMALL, task="reaching")
     resonance = load_protocol(SMALL.parent / "minimal.yaml")
-    with pytest.raises(ProtocolError, match="compile_reaching_schedule plans it"):
+    with pytest.raises(ProtocolError, match="is a reaching protocol; its own task plans it"):
         compile_schedule(reaching, "P01", "A")
-    with pytest.raises(ProtocolError, match="compile_schedule plans it"):
+    with pytest.raises(ProtocolError, match="is a resonance protocol; its own task plans it"):
         compile_reaching_schedule(resonance, "P01")

@@ -11,8 +11,8 @@ from _reaching import ROOT, SHIPPED_REACHING, SMALL
 from ruamel.yaml import YAML
 
 from motorlab.errors import ProtocolError
-from motorlab.protocol import load_protocol
-from motorlab.protocol.schema import SCHEMA_PATH
+from motorlab.tasks import load_protocol
+from motorlab.tasks.schema import SCHEMA_PATH
 from motorlab.tasks.reaching.protocol import ReachingProtocol
 from motorlab.tasks.reaching.schedule import compile_reaching_schedule
 
@@ -51,7 +51,7 @@ def test_resonance_loading_refuses_a_reaching_file_in_one_located_line(path):
     # Sessions, simulation and analysis load with the default task and must not get a
     # reaching protocol they cannot run.
     with pytest.raises(ProtocolError) as info:
-        load_protocol(path)
+        load_protocol(path, task="resonance")
     line = next(
         i for i, row in enumerate(path.read_text().splitlines(), 1) if row.startswith("task:")
     )

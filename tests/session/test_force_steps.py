@@ -369,7 +369,7 @@ def test_at_the_library_no_set_force_call_steps_above_the_bound(
     ],
 )  # fmt: skip
 def test_bad_fade_and_bound_values_are_refused_in_one_located_line(safety, message, tmp_path):
-    from motorlab.protocol import loads_protocol
+    from motorlab.tasks import loads_protocol
 
     text = MINIMAL.read_text().replace("seating_order:", f"  safety: {safety}\nseating_order:")
     if message is None:
@@ -384,7 +384,7 @@ def test_bad_fade_and_bound_values_are_refused_in_one_located_line(safety, messa
 
 
 def test_a_reaching_protocol_takes_the_same_fields(tmp_path):
-    from motorlab.protocol import loads_protocol
+    from motorlab.tasks import loads_protocol
 
     text = REACHING.read_text()
     assert loads_protocol(text, filename="r.yaml", task="reaching").safety.ramp_up_s == 0.1

@@ -22,6 +22,8 @@ class ReachingTask(Task):
     session_word = "session"
     shipped_protocol = "reaching-rotation"
     models = ("reaching",)
+    model_words = "the reaching learner"
+    simulate_progress_label = "simulating reaches"
     run_options = frozenset()
     simulate_options = frozenset({"model", "params", "force"})
     option_notes: ClassVar[dict[str, str]] = {
@@ -38,28 +40,63 @@ class ReachingTask(Task):
         return ReachingOptions
 
     def load_protocol(self, document):
-        from motorlab.tasks.reaching.protocol import load_reaching_document
+        from motorlab.tasks.reaching.checks import load_reaching_document
 
         return load_reaching_document(document)
 
-    def describe_protocol(self, protocol):
-        from motorlab.tasks.reaching.protocol import describe_reaching, reaching_lines
-
-        info = describe_reaching(protocol)
-        return info, reaching_lines(info)
-
-    def protocol_json_schema(self) -> dict:
+    def protocol_file_model(self) -> type:
         from motorlab.tasks.reaching.protocol import ReachingProtocolFile
 
-        return ReachingProtocolFile.model_json_schema()
+        return ReachingProtocolFile
+
+    def protocol_summary(self, protocol) -> str:
+        return (
+            f"reaching protocol '{protocol.name}', {len(protocol.targets.angles_deg)} directions, "
+            f"{len(protocol.phases)} phases, {protocol.n_trials} trials"
+        )
+
+    def show_protocol(self, protocol, *, seating=None, as_json=False) -> str:
+        import json
+
+        from motorlab.errors import ProtocolError
+        from motorlab.tasks.reaching.describe import describe_reaching, reaching_lines
+
+        if seating is not None:
+            raise ProtocolError(f"--seating: reaching protocol '{protocol.name}' has no seatings")
+        info = describe_reaching(protocol)
+        return json.dumps(info, indent=2) if as_json else "\n".join(reaching_lines(info))
+
+    def show_schedule(self, protocol, participant, *, seating, seed, as_json) -> str:
+        import json
+        from collections import Counter
+
+        from motorlab.errors import UsageError
+        from motorlab.tasks.reaching.schedule import compile_reaching_schedule
+
+        if seating is not None:
+            raise UsageError(f"--seating: {self.option_notes['seating']}")
+        plan = compile_reaching_schedule(protocol, participant, seed=seed)
+        if as_json:
+            return json.dumps(plan.to_dict(), indent=2)
+        lines = [f"participant {plan.participant}: {len(plan.trials)} reaches"]
+        for phase in protocol.phases:
+            trials = plan.phase_trials(phase.name)
+            kinds = Counter(t.rendered for t in trials)
+            what = ", ".join(f"{n} {k}" for k, n in sorted(kinds.items()))
+            lines.append(f"{phase.name:<16} {len(trials):>4} trials: {what}")
+        return "\n".join(lines)
 
     def simulate_study(self, protocol_path: Path, out: Path, **options) -> list:
         from motorlab.tasks.reaching.simulate import simulate_reaching_study
 
-        options.pop("model", None)
-        options.pop("seatings", None)
-        options.pop("blocks", None)
+        for unused in ("model", "seatings", "blocks"):
+            options.pop(unused, None)
         return simulate_reaching_study(protocol_path, out, **options)
+
+    def model_params_class(self, model: str) -> type:
+        from motorlab.tasks.reaching.learner import ReachingLearnerParams
+
+        return ReachingLearnerParams
 
     def run_session(self, protocol, data: Path, **options):
         raise NotImplementedError  # filled by the one live runner

@@ -570,3 +570,10 @@ class ReachingLearner:
             clamped=clamped,
             error=e,
         )
+
+
+def load_learner_params(path) -> ReachingLearnerParams:
+    """The reaching learner's parameters with a YAML file's values applied (``--params``)."""
+    from motorlab.devices.params import load_model_params
+
+    return load_model_params(path, "reaching", cls=ReachingLearnerParams)

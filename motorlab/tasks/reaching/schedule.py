@@ -178,9 +178,9 @@ def compile_reaching_schedule(
         The phases' trials in order, each with its phase, 1-based index in the phase, target
         direction (deg), perturbation and catch type.  Same inputs, same plan.
     """
-    if protocol.task != "reaching":
+    if not isinstance(protocol, ReachingProtocol):
         raise ProtocolError(
-            f"protocol '{protocol.name}' is a {protocol.task} protocol; compile_schedule plans it"
+            f"protocol '{protocol.name}' is a {protocol.task} protocol; its own task plans it"
         )
     check_participant_id(participant)
     angles = protocol.targets.angles_deg

@@ -42,7 +42,6 @@ import numpy as np
 from motorlab import __version__
 from motorlab.devices.simbase import stream_rng
 from motorlab.errors import DataExistsError, SessionError
-from motorlab.protocol import load_protocol
 from motorlab.recording import (
     REACH_SAMPLE_DTYPE,
     ReachPhase,
@@ -70,6 +69,7 @@ from motorlab.session.signals import Interrupted
 from motorlab.session.simulate import participant_ids, session_results
 from motorlab.session.simulate import stopping as _stopping
 from motorlab.session.simulate import write_truth as _write_truth
+from motorlab.tasks import load_protocol
 from motorlab.tasks.reaching.learner import (
     ReachingLearner,
     ReachingLearnerParams,

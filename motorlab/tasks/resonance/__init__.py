@@ -26,6 +26,7 @@ class ResonanceTask(Task):
     session_word = "seating"
     shipped_protocol = "resonance-catch"
     models = ("phenomenological", "adaptive")
+    model_words = "phenomenological or adaptive participants"
     run_options = frozenset({"seating", "blocks", "fast"})
     simulate_options = frozenset({"seating", "blocks", "model", "params"})
     option_notes: ClassVar[dict[str, str]] = {
@@ -41,16 +42,34 @@ class ResonanceTask(Task):
 
         return load_resonance_document(document)
 
-    def describe_protocol(self, protocol):
-        from motorlab.protocol.describe import describe, describe_lines
+    def protocol_file_model(self) -> type:
+        from motorlab.protocol.models import ProtocolFile
 
-        info = describe(protocol)
-        return info, describe_lines(info)
+        return ProtocolFile
 
-    def protocol_json_schema(self) -> dict:
-        from motorlab.protocol.schema import resonance_json_schema
+    def protocol_summary(self, protocol) -> str:
+        return (
+            f"protocol '{protocol.name}', {len(protocol.systems)} systems, "
+            f"{len(protocol.seatings)} seatings"
+        )
 
-        return resonance_json_schema()
+    def show_protocol(self, protocol, *, seating=None, as_json=False) -> str:
+        from motorlab.tasks.resonance.describe import show_lines
+
+        return show_lines(protocol, seating, as_json=as_json)
+
+    def show_schedule(self, protocol, participant, *, seating, seed, as_json) -> str:
+        from motorlab.errors import UsageError
+        from motorlab.tasks.resonance.describe import schedule_lines
+
+        if seating is None:
+            raise UsageError("--seating: a resonance protocol needs the seating (e.g. S1)")
+        return schedule_lines(protocol, participant, seating=seating, seed=seed, as_json=as_json)
+
+    def save_bode(self, protocol, seating, out) -> None:
+        from motorlab.report.figures import save_bode
+
+        save_bode(protocol, seating, out)
 
     def simulate_study(self, protocol_path: Path, out: Path, **options) -> list:
         from motorlab.session.simulate import simulate_study
@@ -64,6 +83,14 @@ class ResonanceTask(Task):
             progress=None if progress is None else (lambda _r, done, total: progress(done, total)),
             **options,
         )
+
+    def model_params_class(self, model: str) -> type:
+        from motorlab.devices.params import model_params_class
+
+        return model_params_class(model)
+
+    def writes_truth(self, model: str) -> bool:
+        return model == "phenomenological"  # the adaptive participant has no closed-form truth
 
     def run_session(self, protocol, data: Path, **options):
         raise NotImplementedError  # filled by the one live runner

@@ -1,4 +1,4 @@
-"""The protocol file's JSON Schema, generated from the models (``data_schema/protocol.schema.json``)."""
+"""The protocol files' JSON Schema, generated from the models (``data_schema/protocol.schema.json``)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ from typing import Union
 
 from pydantic import TypeAdapter
 
-from motorlab.protocol.models import FORMAT_VERSION, ProtocolFile
-from motorlab.tasks.reaching.protocol import ReachingProtocolFile
+from motorlab.protocol.models import FORMAT_VERSION
+from motorlab.tasks.registry import BUILTIN, get_task
 
 SCHEMA_PATH = Path(__file__).resolve().parents[2] / "data_schema" / "protocol.schema.json"
 
@@ -17,11 +17,12 @@ SCHEMA_PATH = Path(__file__).resolve().parents[2] / "data_schema" / "protocol.sc
 def protocol_json_schema() -> dict:
     """JSON Schema (draft 2020-12) of protocol format version 1.
 
-    A protocol is one of two documents, told apart by ``task``: a resonance protocol (no
-    ``task``, or ``task: resonance``) or a reaching protocol (``task: reaching``).  Each refuses
-    the other's keys, so exactly one of them matches a valid file.
+    A protocol is one document per task shipped with motorlab (:data:`BUILTIN`, in that order),
+    told apart by ``task`` (none: ``resonance``).  Each refuses the others' keys, so exactly one
+    of them matches a valid file.  Tasks installed from other packages publish their own.
     """
-    schema = TypeAdapter(Union[ProtocolFile, ReachingProtocolFile]).json_schema()  # noqa: UP007
+    models = tuple(get_task(name).protocol_file_model() for name in BUILTIN)
+    schema = TypeAdapter(Union[models]).json_schema()  # noqa: UP007
     one_of = schema.pop("anyOf")
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
@@ -37,6 +38,6 @@ def schema_text() -> str:
     return json.dumps(protocol_json_schema(), indent=2, sort_keys=False) + "\n"
 
 
-if __name__ == "__main__":  # python -m motorlab.protocol.schema  regenerates the committed file
+if __name__ == "__main__":  # python -m motorlab.tasks.schema  regenerates the committed file
     SCHEMA_PATH.write_text(schema_text())
     print(f"wrote {SCHEMA_PATH.name}")
