@@ -97,8 +97,8 @@ def test_demo_refuses_an_unknown_task_or_options_the_task_lacks_in_one_line(tmp_
 
 def test_the_reaching_demo_runs_a_shipped_reaching_protocol():
     from motorlab.pipeline import REACHING_DEMO_PROTOCOL
-    from motorlab.tasks import load_protocol
     from motorlab.protocol.describe import shipped_protocol_path
+    from motorlab.tasks import load_protocol
 
     protocol = load_protocol(shipped_protocol_path(REACHING_DEMO_PROTOCOL), task="reaching")
     kinds = [phase.kind for phase in protocol.phases]

@@ -22,7 +22,6 @@ from _reaching import SHIPPED_REACHING
 from ruamel.yaml import YAML
 
 from motorlab.errors import DataExistsError, SessionError
-from motorlab.tasks import load_protocol
 from motorlab.recording import (
     REACH_SAMPLE_DTYPE,
     ReachPhase,
@@ -33,6 +32,7 @@ from motorlab.recording import (
     read_trial,
 )
 from motorlab.session.signals import Interrupted
+from motorlab.tasks import load_protocol
 from motorlab.tasks.reaching.engine import channel_force, clamp_cursor, field_force, rotate_cursor
 from motorlab.tasks.reaching.learner import (
     ReachingLearner,

@@ -12,9 +12,9 @@ from ruamel.yaml import YAML
 
 from motorlab.errors import ProtocolError
 from motorlab.tasks import load_protocol
-from motorlab.tasks.schema import SCHEMA_PATH
 from motorlab.tasks.reaching.protocol import ReachingProtocol
 from motorlab.tasks.reaching.schedule import compile_reaching_schedule
+from motorlab.tasks.schema import SCHEMA_PATH
 
 NAMES = ["reaching-curl-channel", "reaching-rotation", "reaching-spontaneous-recovery"]
 

@@ -11,9 +11,9 @@ import pytest
 from _reaching import ROOT, live_protocol
 
 from motorlab.errors import DataExistsError, SessionError
-from motorlab.tasks import load_protocol
 from motorlab.recording import StudyLayout, read_trial
 from motorlab.session.live import LiveOptions
+from motorlab.tasks import load_protocol
 from motorlab.tasks.reaching.engine import clamp_cursor, rotate_cursor
 from motorlab.tasks.reaching.live import (
     ReachRecorder,
