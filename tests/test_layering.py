@@ -208,7 +208,6 @@ PENDING_COMPARISONS = {
     "export/tabular.py",
     "export/bids.py",
     "recording/summary.py",
-    "cli/run.py",
     "pipeline.py",
 }
 

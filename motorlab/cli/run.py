@@ -91,12 +91,10 @@ def run(
     from motorlab.devices.udp import TOKEN_ENV, resolve_token
     from motorlab.errors import UsageError
     from motorlab.limits import OUTPUT_DEPTH_BYTES
-    from motorlab.protocol import compile_schedule
-    from motorlab.session.live import LiveOptions, check_options, run_live_session
+    from motorlab.session.live import LiveOptions
     from motorlab.session.lsl import check_wait_s
-    from motorlab.session.recorder import SessionRecorder
     from motorlab.session.signals import Interrupted
-    from motorlab.tasks import load_protocol
+    from motorlab.tasks import load_protocol, task_of
 
     if resume and force:
         raise UsageError("--resume and --force exclude each other; choose one")
@@ -127,26 +125,21 @@ def run(
     )
     if device_damping is not None and not (math.isfinite(device_damping) and device_damping >= 0):
         raise UsageError(f"--device-damping: expected N s/m >= 0, found {device_damping}")
-    proto = load_protocol(protocol, task=None)
-    reaching = proto.task == "reaching"
-    if reaching:
-        from motorlab.tasks.reaching.live import check_reaching_options
-        from motorlab.tasks.reaching.schedule import compile_reaching_schedule
-
-        for given, flag in ((seating, "--seating"), (blocks, "--blocks")):
-            if given is not None:
-                raise UsageError(f"{flag}: a reaching protocol has no seatings or catch blocks")
-        if fast:
-            raise UsageError("--fast: a reaching session runs in real time (simulate a reaching "
-                             "study with 'motorlab simulate')")  # fmt: skip
-        plan = compile_reaching_schedule(proto, participant, seed=seed)
-        with flag_names({"device_config": "--device-config"}):
-            notes = check_reaching_options(proto, plan, options)
-    else:
-        if seating is None:
-            raise UsageError("--seating: a resonance protocol needs the seating to run (e.g. S1)")
-        with flag_names({"device_config": "--device-config"}):
-            check_options(options)  # the device configuration and binding too, before any file
+    proto = load_protocol(protocol)
+    task = task_of(proto)
+    task.refuse_options(
+        {
+            "seating": ("--seating", seating),
+            "blocks": ("--blocks", blocks),
+            "fast": ("--fast", fast),
+        },
+        command="run",
+    )
+    with flag_names({"device_config": "--device-config"}):
+        # the device configuration and binding too, before any file is touched
+        plan, notes = task.plan_live_session(
+            proto, participant, seating=seating, seed=seed, blocks=blocks, options=options
+        )
     token_source = None
     if udp:
         if token_file is None and TOKEN_ENV not in os.environ:
@@ -158,16 +151,7 @@ def run(
         options = dataclasses.replace(options, token=token_value)
     # Claimed (locked and checked) now, written once the device answers: a failed start
     # leaves nothing behind, and the lock lasts until this process ends.
-    if reaching:
-        from motorlab.tasks.reaching.live import ReachRecorder, run_reaching_session
-
-        recorder = ReachRecorder.claim(data, proto, plan, device=device, resume=resume,
-                                       force=force)  # fmt: skip
-    else:
-        plan = compile_schedule(proto, participant, seating, seed=seed, blocks=blocks)
-        recorder = SessionRecorder.claim(
-            data, proto, plan, device=device, resume=resume, force=force
-        )
+    recorder = task.claim_session(data, proto, plan, device=device, resume=resume, force=force)
     if udp:
         # Never the token itself: the controller reads it from the same place.
         _, port = parse_udp(device)
@@ -181,12 +165,9 @@ def run(
                        f"{peer} --token-file {token_file}")  # fmt: skip
     try:
         with recorder:
-            if reaching:
-                outcome = run_reaching_session(proto, recorder, options, passivity_lines=notes)
-            else:
-                outcome = run_live_session(proto, recorder, options)
+            outcome = task.run_live_session(proto, recorder, options, notes=notes)
     except Interrupted as exc:
-        if not reaching and not recorder.manifest_path.exists():
+        if not recorder.manifest_path.exists():
             # Stopped while starting (waiting for an LSL consumer, the device...): the claim
             # was given back and there is nothing to resume.
             typer.echo(f"session {exc} before it started; nothing was written", err=True)

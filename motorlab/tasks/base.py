@@ -130,9 +130,23 @@ class Task(abc.ABC):
         """Whether a study simulated with ``model`` has a ``truth.csv`` of the true values."""
         return True
 
-    @abc.abstractmethod
-    def run_session(self, protocol, data: Path, **options):
-        """Run one live session of ``protocol`` into the study folder ``data``."""
+    def plan_live_session(
+        self, protocol, participant: str, *, seating: str | None, seed: int, blocks, options
+    ) -> tuple[object, tuple[str, ...]]:
+        """Check a live session's options and plan it, before any file is touched.
+
+        ``options`` is the :class:`motorlab.session.live.LiveOptions` of ``motorlab run``.
+        Returns the session's plan and the lines to print before it starts.
+        """
+        raise UsageError(f"motorlab run: the {self.name} task has no live session")
+
+    def claim_session(self, data: Path, protocol, plan, *, device: str, resume: bool, force: bool):
+        """Lock and check the session's folder in the study ``data`` (its recorder, unwritten)."""
+        raise UsageError(f"motorlab run: the {self.name} task has no live session")
+
+    def run_live_session(self, protocol, recorder, options, *, notes: tuple[str, ...] = ()):
+        """Run the claimed session live; the outcome's ``status`` is ``"complete"`` or why not."""
+        raise UsageError(f"motorlab run: the {self.name} task has no live session")
 
     # -- analysis and report -------------------------------------------------------------------
 

@@ -98,8 +98,22 @@ class ReachingTask(Task):
 
         return ReachingLearnerParams
 
-    def run_session(self, protocol, data: Path, **options):
-        raise NotImplementedError  # filled by the one live runner
+    def plan_live_session(self, protocol, participant, *, seating, seed, blocks, options):
+        from motorlab.tasks.reaching.live import check_reaching_options
+        from motorlab.tasks.reaching.schedule import compile_reaching_schedule
+
+        plan = compile_reaching_schedule(protocol, participant, seed=seed)
+        return plan, tuple(check_reaching_options(protocol, plan, options))
+
+    def claim_session(self, data, protocol, plan, *, device, resume, force):
+        from motorlab.tasks.reaching.live import ReachRecorder
+
+        return ReachRecorder.claim(data, protocol, plan, device=device, resume=resume, force=force)
+
+    def run_live_session(self, protocol, recorder, options, *, notes=()):
+        from motorlab.tasks.reaching.live import run_reaching_session
+
+        return run_reaching_session(protocol, recorder, options, passivity_lines=notes)
 
     def analyze_study(self, study: Path, *, options, jobs=None, progress=None, **more):
         from motorlab.tasks.reaching.batch import analyze_reaching_study

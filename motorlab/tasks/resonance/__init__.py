@@ -92,8 +92,27 @@ class ResonanceTask(Task):
     def writes_truth(self, model: str) -> bool:
         return model == "phenomenological"  # the adaptive participant has no closed-form truth
 
-    def run_session(self, protocol, data: Path, **options):
-        raise NotImplementedError  # filled by the one live runner
+    def plan_live_session(self, protocol, participant, *, seating, seed, blocks, options):
+        from motorlab.errors import UsageError
+        from motorlab.protocol import compile_schedule
+        from motorlab.session.live import check_options
+
+        if seating is None:
+            raise UsageError("--seating: a resonance protocol needs the seating to run (e.g. S1)")
+        check_options(options)
+        return compile_schedule(protocol, participant, seating, seed=seed, blocks=blocks), ()
+
+    def claim_session(self, data, protocol, plan, *, device, resume, force):
+        from motorlab.session.recorder import SessionRecorder
+
+        return SessionRecorder.claim(
+            data, protocol, plan, device=device, resume=resume, force=force
+        )
+
+    def run_live_session(self, protocol, recorder, options, *, notes=()):
+        from motorlab.session.live import run_live_session
+
+        return run_live_session(protocol, recorder, options)
 
     def analyze_study(self, study: Path, *, options, jobs=None, progress=None, **more):
         from motorlab.analysis.batch import analyze_study
