@@ -46,12 +46,11 @@ def report(
     ),
 ) -> None:
     """Write a self-contained HTML report and/or a PDF report of an analysed study."""
-    from motorlab.pipeline import check_outputs, parse_example, write_report
+    from motorlab.pipeline import write_report
 
     with flag_names({"outputs": "-o/--output", "example": "--example"}):
-        check_outputs(output)
-        chosen = parse_example(example) if example is not None else None
-        done = write_report(results, output, study=study, protocol=protocol, example=chosen)
+        # The results folder's task writes it, and checks --example as its report takes it.
+        done = write_report(results, output, study=study, protocol=protocol, example=example)
     for path in done.paths:
         typer.echo(f"{'replaced' if path in done.replaced else 'wrote'} {path}")
     for line in done.missing:

@@ -11,7 +11,8 @@ from motorlab.errors import UsageError
 FIG_FORMATS = (".png", ".svg", ".pdf")
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (imported on first use: no display needed)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -46,7 +47,7 @@ def bode_figure(systems, *, title: str = "", f_hz=None):
     -------
     matplotlib.figure.Figure
     """
-    plt = _pyplot()
+    plt = pyplot()
     f = np.logspace(-1, 1, 600) if f_hz is None else np.asarray(f_hz, float)
     fig, (ax_pos, ax_imp) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
     for system in systems:
@@ -85,7 +86,7 @@ def save_bode(protocol, seating_id: str, out: str | Path) -> Path:
     fig = bode_figure(systems, title=f"{seating.id}: {seating.title}")
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=130)
-    _pyplot().close(fig)
+    pyplot().close(fig)
     return out
 
 
@@ -107,7 +108,7 @@ def figure_png(fig, *, dpi: int = 110) -> bytes:
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
-    _pyplot().close(fig)
+    pyplot().close(fig)
     return buf.getvalue()
 
 
@@ -214,7 +215,7 @@ def boxplot_figure(panels, *, labels, title: str = "", ncols: int = 2, height: f
     labels : list of str
         Level labels shared by every panel.
     """
-    plt = _pyplot()
+    plt = pyplot()
     n = len(panels)
     ncols = max(1, min(ncols, n))
     nrows = int(np.ceil(n / ncols))
@@ -284,7 +285,7 @@ def timefreq_figure(
     )
     from motorlab.errors import AnalysisError
 
-    plt = _pyplot()
+    plt = pyplot()
     t0 = float(np.asarray(t_s, float)[0]) if len(t_s) else 0.0
     x, rate = decimate(np.asarray(x1_m, float), rate_hz, target_hz=50.0)
     window_s = SPECTROGRAM_WINDOW_S if window_s is None else float(window_s)
@@ -370,7 +371,7 @@ def learning_figure(series, *, target_hz: float | None, tolerance: float | None,
     tolerance : float, optional
         The seating's criterion tolerance (a fraction); no band when either is None.
     """
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(9.5, 3.4), constrained_layout=True)
     if target_hz is not None and tolerance is not None:
         ax.axhspan(

@@ -33,12 +33,12 @@ def test_demo_writes_both_reports_and_refuses_to_overwrite(tmp_path):
 def test_reaching_demo_simulates_analyses_and_reports_a_reaching_study(tmp_path):
     from _reaching import shortened
 
-    from motorlab.pipeline import REACHING_DEMO_PROTOCOL
+    from motorlab.tasks.registry import get_task
 
     # The demo's own protocol with its phases shortened (baseline 8, rotation 40, clamp 16,
     # wash-out 8), 2 participants and 20 resamples instead of 200, so that the test takes
     # seconds; the defaults are what `demo --task reaching` runs.
-    shipped = ROOT / "protocols" / f"{REACHING_DEMO_PROTOCOL}.yaml"
+    shipped = ROOT / "protocols" / f"{get_task('reaching').shipped_protocol}.yaml"
     protocol = shortened(shipped, tmp_path, [8, 40, 16, 8])
     out_dir = tmp_path / "demo"
     args = ("demo", "--task", "reaching", "--out", out_dir, "--participants", 2,
@@ -96,10 +96,12 @@ def test_demo_refuses_an_unknown_task_or_options_the_task_lacks_in_one_line(tmp_
 
 
 def test_the_reaching_demo_runs_a_shipped_reaching_protocol():
-    from motorlab.pipeline import REACHING_DEMO_PROTOCOL
     from motorlab.protocol import load_protocol
     from motorlab.protocol.describe import shipped_protocol_path
+    from motorlab.tasks.registry import get_task
 
-    protocol = load_protocol(shipped_protocol_path(REACHING_DEMO_PROTOCOL), task="reaching")
+    protocol = load_protocol(
+        shipped_protocol_path(get_task("reaching").shipped_protocol), task="reaching"
+    )
     kinds = [phase.kind for phase in protocol.phases]
     assert kinds[0] == "baseline" and "exposure" in kinds  # a learning curve to show

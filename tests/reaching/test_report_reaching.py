@@ -186,7 +186,7 @@ def test_without_the_study_the_paths_are_left_out(four, tmp_path):
 
 
 def test_hand_paths_are_the_trial_files_samples(four):
-    from motorlab.pipeline import reaching_extras
+    from motorlab.tasks.reaching.report import reaching_extras
 
     study, results = four
     data = load_reaching_results(results)

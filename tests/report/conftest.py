@@ -20,7 +20,7 @@ from motorlab.analysis.results import AnalysisRecord
 from motorlab.analysis.settings import study_settings
 from motorlab.protocol import load_protocol
 from motorlab.protocol.describe import shipped_protocol_path
-from motorlab.report.data import REQUIRED_COLUMNS
+from motorlab.tasks.resonance.report_data import REQUIRED_COLUMNS
 
 ESTIMATORS = ("spectrogram", "hilbert")
 METRICS = ("tau_per_s", "linf_hz", "power_w")

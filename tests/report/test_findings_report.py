@@ -18,11 +18,13 @@ from _cli import motorlab
 from ruamel.yaml import YAML
 
 from motorlab.errors import UsageError
-from motorlab.pipeline import example_choices, parse_example
 from motorlab.protocol import load_protocol
 from motorlab.protocol.describe import shipped_protocol_path
-from motorlab.report import build_report, load_results, render_html
+from motorlab.report import render_html
 from motorlab.report.document import Figure, Heading, Paragraph, Table
+from motorlab.tasks.resonance.report import build_report
+from motorlab.tasks.resonance.report_data import load_results
+from motorlab.tasks.resonance.report_study import example_choices, parse_example
 
 ALPHA = 0.05
 
@@ -166,7 +168,7 @@ def test_wide_tables_fit_the_page_at_1100_px(results_dir, protocol, tmp_path):
     chromium = shutil.which("chromium")
     if chromium is None:
         pytest.skip("chromium not installed")
-    from motorlab.report.data import SessionQuality, StudyExtras
+    from motorlab.tasks.resonance.report_data import SessionQuality, StudyExtras
 
     sessions = tuple(
         SessionQuality(p, s, "complete", 131, day=1, criterion="met", period_median_s=0.002,

@@ -22,9 +22,15 @@ from motorlab.analysis import catch_trial
 from motorlab.errors import AnalysisError, ProtocolError
 from motorlab.protocol import load_protocol
 from motorlab.protocol.describe import shipped_protocol_path
-from motorlab.report import build_report, load_results, render_html, write_html, write_pdf
-from motorlab.report.data import ExampleTrial, SessionQuality, StudyExtras
+from motorlab.report import render_html, write_html, write_pdf
 from motorlab.report.document import Figure, Heading, Table
+from motorlab.tasks.resonance.report import build_report
+from motorlab.tasks.resonance.report_data import (
+    ExampleTrial,
+    SessionQuality,
+    StudyExtras,
+    load_results,
+)
 
 ON_CI = os.environ.get("CI", "").lower() == "true"
 

@@ -18,9 +18,10 @@ import pytest
 from motorlab.analysis import catch_trial
 from motorlab.protocol import load_protocol
 from motorlab.protocol.describe import shipped_protocol_path
-from motorlab.report import build_report, load_results, render_html, write_pdf
-from motorlab.report.data import ExampleTrial, StudyExtras
+from motorlab.report import render_html, write_pdf
 from motorlab.report.figures import save_bode
+from motorlab.tasks.resonance.report import build_report
+from motorlab.tasks.resonance.report_data import ExampleTrial, StudyExtras, load_results
 
 TITLE = "Study <b>bold</b> & x<y"
 SEATING_TITLE = '<a href="https://example.org/">click</a> x<y & <b>'

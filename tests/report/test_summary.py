@@ -7,7 +7,7 @@ import math
 import pandas as pd
 import pytest
 
-from motorlab.report.summary import omnibus_p, summarize_findings
+from motorlab.tasks.resonance.report_summary import omnibus_p, summarize_findings
 
 ALPHA, JND = 0.05, 0.04
 NAMES = {"tau_per_s": "Tau", "linf_hz": "Linf", "power_w": "Mechanical power"}

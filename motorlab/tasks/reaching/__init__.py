@@ -30,6 +30,14 @@ class ReachingTask(Task):
         "fast": "a reaching session runs in real time (simulate a reaching study with "
         "'motorlab simulate')",
     }
+    #: ``motorlab demo``: three reaching learners (at least 2, for the group fit) through the
+    #: shipped protocol, the smallest one (280 reaches at 500 Hz: baseline, a 30 deg rotation,
+    #: clamp trials, wash-out).  The spontaneous-recovery design (740 reaches at 1 kHz a
+    #: participant) takes over 2 minutes for 3 participants on two cores, too long for a demo;
+    #: ``motorlab simulate`` runs it.  No seatings or catch blocks (see ``simulate_options``).
+    demo_participants: ClassVar[int] = 3
+    demo_seatings: ClassVar[tuple[str, ...]] = ()
+    demo_blocks: ClassVar[int | None] = None
 
     @property
     def analysis_options(self):  # type: ignore[override]
@@ -75,7 +83,16 @@ class ReachingTask(Task):
         return write_reaching_results(results, out)
 
     def write_report(self, results: Path, outputs, *, study, protocol, example=None):
-        raise NotImplementedError  # moves here from motorlab.pipeline
+        """Write the reaching report (:mod:`.report`) of ``results`` to each output file.
+
+        A reaching report has no example catch trial: ``example`` must be None.  Returns a
+        :class:`motorlab.report.output.ReportWritten`.
+        """
+        from motorlab.tasks.reaching.report import write_reaching_report
+
+        return write_reaching_report(
+            results, outputs, study=study, protocol=protocol, example=example
+        )
 
 
 TASK = ReachingTask()

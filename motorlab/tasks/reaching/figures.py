@@ -10,7 +10,7 @@ import warnings
 
 import numpy as np
 
-from motorlab.report.figures import _pyplot, plain_text
+from motorlab.report.figures import plain_text, pyplot
 
 #: Background of each phase kind on the learning-curve panels.
 PHASE_COLORS = {
@@ -132,7 +132,7 @@ def learning_curves_figure(group, participants, *, phases, title: str = ""):
         participant -> the same dict.
     phases : list of (name, kind, first trial, last trial)
     """
-    plt = _pyplot()
+    plt = pyplot()
     n = len(participants)
     ncols = 2 if n > 1 else 1
     nrows = (n + ncols - 1) // ncols
@@ -182,7 +182,7 @@ def block_error_figure(series, *, phases, title: str = ""):
     ``series``: participant -> (block numbers, lateral errors in m); ``phases``: (name, kind,
     first block, last block) on the same numbering.
     """
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(9.5, 3.4), constrained_layout=True)
     _shade_phases(ax, phases)
     cmap = plt.get_cmap("tab10")
@@ -230,7 +230,7 @@ def trajectories_figure(panels, *, title: str = ""):
     ``panels``: list of (panel title, list of paths); each path a dict with ``x_m``, ``y_m``,
     ``start_m``, ``target_m``, ``start_radius_m`` and ``target_radius_m`` (None: a dot).
     """
-    plt = _pyplot()
+    plt = pyplot()
     from matplotlib.patches import Circle
 
     n = len(panels)

@@ -4,25 +4,26 @@
     report = build_reaching_report(data, extras)       # a document.Report, as for resonance
     write_html(report, "report.html"); write_pdf(report, "report.pdf")
 
-The provenance section, the block model and both renderers are the resonance report's own
+The provenance section, the block model and both renderers are the shared report room's
 (:mod:`motorlab.report.document`, ``html``, ``pdf``).  A missing table leaves its part out with
 a note that names the file, never an error.  Hand paths arrive as :class:`ReachingExtras`, read
-from the study folder by the caller (this room does not read trial files).
+from the study folder by :func:`reaching_extras`; :func:`write_reaching_report` is the task's
+``write_report`` hook.
 """
 
 from __future__ import annotations
 
-import datetime as _dt
 import hashlib
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from motorlab.errors import AnalysisError
+from motorlab.errors import AnalysisError, MotorlabError, ProtocolError, UsageError
 from motorlab.report.document import (
     ALPHA,
     Builder,
@@ -31,7 +32,9 @@ from motorlab.report.document import (
     fmt,
     fmt_p,
     provenance_section,
+    utc_now,
 )
+from motorlab.report.output import ReportWritten, check_outputs, write_documents
 from motorlab.tasks.reaching import figures as rfig
 from motorlab.tasks.reaching.study import (
     ADDED_COLUMNS,
@@ -838,7 +841,7 @@ def build_reaching_report(
         The same block model the resonance report renders with ``write_html``/``write_pdf``.
     """
     extras = extras or ReachingExtras()
-    created = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M:%S")
+    created = utc_now()
     b = Builder()
     _findings(b, data)
     r = data.record
@@ -866,13 +869,123 @@ def build_reaching_report(
     for line in data.missing:
         if line not in b.missing:
             b.missing.append(line)
-    return Report(
-        title or "Reaching study report",
-        r.protocol_name,
-        created,
-        tuple(b.blocks),
-        tuple(b.missing),
-    )
+    return b.report(title or "Reaching study report", r.protocol_name, created)
+
+
+# ------------------------------------------------------------------------------ writing
+
+
+def reaching_extras(study: str | Path, data, *, protocol: str | Path | None = None):
+    """Hand paths of a reaching study for the report (:class:`ReachingExtras`).
+
+    The trials :func:`choose_paths` picks from ``data.trials`` are read from ``study`` (their
+    ``file`` column, relative to the study folder): ``x_m``/``y_m``
+    from the samples, ``start_m``/``target_m`` from the metadata, the circles' radii from the
+    protocol (given, else the one attached to the first file read).  A file that cannot be
+    read is named in ``notes``; it never stops the report.
+    """
+    from motorlab.protocol import load_protocol, loads_protocol
+    from motorlab.recording import read_trial
+
+    study = Path(study)
+    proto = load_protocol(protocol, task="reaching") if protocol is not None else None
+    paths, failed = [], []
+    for row in choose_paths(data.trials):
+        path = study / str(row["file"])
+        if not path.exists() and "/" not in str(row["file"]):  # a bare name: the layout's folder
+            path = study / f"sub-{row['participant']}" / "ses-reach" / str(row["file"])
+        try:
+            record = read_trial(path)
+        except (MotorlabError, OSError) as exc:
+            failed.append(f"{row['file']}: {str(exc).splitlines()[0]}")
+            continue
+        if proto is None and record.attachments.get("protocol.yaml"):
+            try:
+                proto = loads_protocol(
+                    record.attachments["protocol.yaml"],
+                    filename=f"{path.name}:protocol.yaml",
+                    task="reaching",
+                )
+            except ProtocolError:
+                pass
+        meta = record.metadata
+        paths.append(
+            ReachPath(
+                participant=row["participant"],
+                run=row["run"],
+                group=row["group"],
+                x_m=np.asarray(record.samples["x_m"], float),
+                y_m=np.asarray(record.samples["y_m"], float),
+                start_m=tuple(float(v) for v in meta["start_m"]),
+                target_m=tuple(float(v) for v in meta["target_m"]),
+                start_radius_m=proto.targets.start_radius_m if proto is not None else None,
+                target_radius_m=proto.targets.target_radius_m if proto is not None else None,
+            )
+        )
+    notes = []
+    if failed:
+        notes.append(
+            f"{len(failed)} trial file(s) for the hand paths could not be read: "
+            + "; ".join(failed[:3])
+            + ("; ..." if len(failed) > 3 else "")
+        )
+    if data.trials is not None and not paths and not failed:
+        notes.append("No trials to draw hand paths of (trials.csv has none).")
+    return ReachingExtras(study=str(study), paths=tuple(paths), notes=tuple(notes))
+
+
+def write_reaching_report(
+    results: str | Path,
+    outputs: Sequence[str | Path],
+    *,
+    study: str | Path | None = None,
+    protocol: str | Path | None = None,
+    example: object = None,
+) -> ReportWritten:
+    """Load a reaching results folder, read the hand paths, and write each output.
+
+    Parameters
+    ----------
+    results : path-like
+        Folder written by ``motorlab analyze`` of a reaching study.
+    outputs : sequence of path-like
+        Report files; the suffix picks the format (``.html`` or ``.pdf``).
+    study : path-like, optional
+        The study folder, for the hand paths (default: the one ``analysis.json`` names, when
+        it exists; without one the trajectories are left out with a note).
+    protocol : path-like, optional
+        The protocol file, for the circles' radii (default: attached to the trial files).
+    example : None
+        A resonance report's example catch trial: refused, a reaching report has none.
+
+    Returns
+    -------
+    ReportWritten
+        The files written in the order given, those that replaced an existing file, and what
+        the report had to leave out.
+    """
+    paths = check_outputs(outputs)
+    if example is not None:
+        raise UsageError(
+            "example: a reaching report has no example catch trial (it draws hand paths of "
+            "trials it chooses itself)"
+        )
+    data = load_reaching_results(results)
+    folder = Path(study) if study is not None else None
+    if folder is None and data.record.study and Path(data.record.study).is_dir():
+        folder = Path(data.record.study)
+    if folder is not None and folder.is_dir():
+        extras = reaching_extras(folder, data, protocol=protocol)
+    else:
+        named = str(folder) if folder is not None else data.record.study
+        extras = ReachingExtras(
+            notes=(
+                f"The study folder {named} was not found, so the hand paths are left out."
+                if named
+                else "No study folder given (--study), so the hand paths are left out.",
+            )
+        )
+    return write_documents(build_reaching_report(data, extras), paths)
 
 
 __all__ = [
@@ -886,6 +999,8 @@ __all__ = [
     "build_reaching_report",
     "choose_paths",
     "load_reaching_results",
+    "reaching_extras",
     "read_task",
     "spontaneous_recovery",
+    "write_reaching_report",
 ]

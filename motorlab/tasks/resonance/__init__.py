@@ -24,13 +24,18 @@ class ResonanceTask(Task):
     title = "resonance with catch trials and equivalent systems"
     trial_kinds = ("learning", "catch", "washout")
     session_word = "seating"
-    shipped_protocol = "resonance-catch"
+    shipped_protocol = "erdogan2014-resonance"
     models = ("phenomenological", "adaptive")
     run_options = frozenset({"seating", "blocks", "fast"})
     simulate_options = frozenset({"seating", "blocks", "model", "params"})
     option_notes: ClassVar[dict[str, str]] = {
         "force": "resonance simulations never replace a study; simulate into a new folder",
     }
+    #: ``motorlab demo``: four phenomenological participants in seatings S1 and S5 of the
+    #: shipped protocol, three catch blocks each (a study small enough for a demo).
+    demo_participants: ClassVar[int] = 4
+    demo_seatings: ClassVar[tuple[str, ...]] = ("S1", "S5")
+    demo_blocks: ClassVar[int | None] = 3
 
     @property
     def analysis_options(self):  # type: ignore[override]
@@ -79,7 +84,16 @@ class ResonanceTask(Task):
         return write_results(results, out)
 
     def write_report(self, results: Path, outputs, *, study, protocol, example=None):
-        raise NotImplementedError  # moves here from motorlab.pipeline
+        """Write the resonance report (:mod:`.report`) of ``results`` to each output file.
+
+        ``example`` is ``PARTICIPANT:SEATING:RUN`` (text or parsed): the catch trial shown for
+        that seating.  Returns a :class:`motorlab.report.output.ReportWritten`.
+        """
+        from motorlab.tasks.resonance.report_study import write_resonance_report
+
+        return write_resonance_report(
+            results, outputs, study=study, protocol=protocol, example=example
+        )
 
 
 TASK = ResonanceTask()

@@ -1,11 +1,11 @@
-"""Load an analysis results folder (``motorlab analyze --out RESULTS``) for the report.
+"""Load a resonance results folder (``motorlab analyze --out RESULTS``) for the report.
 
 The report relies only on the columns the analysis promises (``REQUIRED_COLUMNS``) and on
 ``analysis.json`` as :class:`~motorlab.analysis.results.AnalysisRecord` reads and checks it
 (its ``format``, options, per-seating settings and input checksums): nothing is guessed.
 Study-side material the results do not hold (one example catch trial per seating, loop timing
-and safety events per session) arrives as :class:`StudyExtras`, filled by the caller from the
-study folder, because this room does not read trial files.
+and safety events per session) arrives as :class:`StudyExtras`, filled from the study folder by
+:func:`motorlab.tasks.resonance.report_study.study_extras`.
 """
 
 from __future__ import annotations
