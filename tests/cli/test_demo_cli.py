@@ -5,8 +5,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
 from _cli import motorlab
 from pypdf import PdfReader
+
+from motorlab.tasks.registry import get_task, installed
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -32,8 +35,6 @@ def test_demo_writes_both_reports_and_refuses_to_overwrite(tmp_path):
 
 def test_reaching_demo_simulates_analyses_and_reports_a_reaching_study(tmp_path):
     from _reaching import shortened
-
-    from motorlab.tasks.registry import get_task
 
     # The demo's own protocol with its phases shortened (baseline 8, rotation 40, clamp 16,
     # wash-out 8), 2 participants and 20 resamples instead of 200, so that the test takes
@@ -105,3 +106,44 @@ def test_the_reaching_demo_runs_a_shipped_reaching_protocol():
     )
     kinds = [phase.kind for phase in protocol.phases]
     assert kinds[0] == "baseline" and "exposure" in kinds  # a learning curve to show
+
+
+class _Stop(Exception):
+    """Raised by a stand-in simulation: the demo stops there, before any analysis."""
+
+
+@pytest.mark.parametrize("name", sorted(installed()))
+def test_the_demo_takes_its_size_and_protocol_from_the_task(tmp_path, monkeypatch, name):
+    # Before the task interface the demo's sizes were constants of the pipeline, one branch
+    # per task name; a task's declaration changed nothing.
+    from motorlab.pipeline import run_demo
+
+    task = get_task(name)
+    seen = {}
+
+    def simulate(protocol_path, out, **options):
+        seen.update(options, protocol=Path(protocol_path))
+        raise _Stop
+
+    monkeypatch.setattr(type(task), "demo_participants", 7)
+    monkeypatch.setattr(task, "simulate_study", simulate)
+    with pytest.raises(_Stop):
+        run_demo(tmp_path / "demo", task=name, seed=5)
+    assert seen.pop("protocol").name == f"{task.shipped_protocol}.yaml"
+    expected = {"participants": 7, "seed": 5, "jobs": None}
+    if "seating" in task.simulate_options:
+        expected["seatings"] = list(task.demo_seatings)
+    if "blocks" in task.simulate_options:
+        expected["blocks"] = task.demo_blocks
+    assert seen == expected
+
+
+def test_every_task_ships_the_protocol_it_declares():
+    # The resonance task declared 'resonance-catch', a file that never shipped.
+    from motorlab.protocol import load_protocol
+    from motorlab.protocol.describe import shipped_protocol_path
+
+    for name in installed():
+        task = get_task(name)
+        protocol = load_protocol(shipped_protocol_path(task.shipped_protocol), task=name)
+        assert protocol.name == task.shipped_protocol
