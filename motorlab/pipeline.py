@@ -74,19 +74,11 @@ def write_report(
 ) -> ReportWritten:
     """Write the report of a results folder, each output in its format (.html/.pdf).
 
-    Parameters
-    ----------
-    results : path-like
-        Folder written by ``motorlab analyze``; its task (:func:`results_task`) writes it.
-    outputs : sequence of path-like
-        Report files; the suffix picks the format (``.html`` or ``.pdf``).
-    study : path-like, optional
-        The study folder (default: the one ``analysis.json`` names, when it exists).
-    protocol : path-like, optional
-        The protocol file (default: attached to the trial files, else the shipped one).
-    example : optional
-        A task's choice of example trial, as its hook takes it (a resonance report's
-        ``PARTICIPANT:SEATING:RUN``); a task without examples refuses one.
+    The task the folder was analysed as (:func:`results_task`) writes it with its
+    ``write_report`` hook, which takes the other arguments as its report needs them: the
+    ``study`` folder and ``protocol`` file (default: found from ``analysis.json`` and the trial
+    files), and ``example``, the example trial of a report that shows one (a resonance
+    report's ``PARTICIPANT:SEATING:RUN``; a task whose report shows none refuses one).
 
     Returns
     -------
