@@ -5,8 +5,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
 from _cli import motorlab
 from pypdf import PdfReader
+
+from motorlab.tasks.registry import get_task, installed
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -33,12 +36,10 @@ def test_demo_writes_both_reports_and_refuses_to_overwrite(tmp_path):
 def test_reaching_demo_simulates_analyses_and_reports_a_reaching_study(tmp_path):
     from _reaching import shortened
 
-    from motorlab.pipeline import REACHING_DEMO_PROTOCOL
-
     # The demo's own protocol with its phases shortened (baseline 8, rotation 40, clamp 16,
     # wash-out 8), 2 participants and 20 resamples instead of 200, so that the test takes
     # seconds; the defaults are what `demo --task reaching` runs.
-    shipped = ROOT / "protocols" / f"{REACHING_DEMO_PROTOCOL}.yaml"
+    shipped = ROOT / "protocols" / f"{get_task('reaching').shipped_protocol}.yaml"
     protocol = shortened(shipped, tmp_path, [8, 40, 16, 8])
     out_dir = tmp_path / "demo"
     args = ("demo", "--task", "reaching", "--out", out_dir, "--participants", 2,
@@ -96,10 +97,53 @@ def test_demo_refuses_an_unknown_task_or_options_the_task_lacks_in_one_line(tmp_
 
 
 def test_the_reaching_demo_runs_a_shipped_reaching_protocol():
-    from motorlab.pipeline import REACHING_DEMO_PROTOCOL
+    from motorlab.protocol.describe import shipped_protocol_path
+    from motorlab.tasks import load_protocol
+    from motorlab.tasks.registry import get_task
+
+    protocol = load_protocol(
+        shipped_protocol_path(get_task("reaching").shipped_protocol), task="reaching"
+    )
+    kinds = [phase.kind for phase in protocol.phases]
+    assert kinds[0] == "baseline" and "exposure" in kinds  # a learning curve to show
+
+
+class _Stop(Exception):
+    """Raised by a stand-in simulation: the demo stops there, before any analysis."""
+
+
+@pytest.mark.parametrize("name", sorted(installed()))
+def test_the_demo_takes_its_size_and_protocol_from_the_task(tmp_path, monkeypatch, name):
+    # Before the task interface the demo's sizes were constants of the pipeline, one branch
+    # per task name; a task's declaration changed nothing.
+    from motorlab.pipeline import run_demo
+
+    task = get_task(name)
+    seen = {}
+
+    def simulate(protocol_path, out, **options):
+        seen.update(options, protocol=Path(protocol_path))
+        raise _Stop
+
+    monkeypatch.setattr(type(task), "demo_participants", 7)
+    monkeypatch.setattr(task, "simulate_study", simulate)
+    with pytest.raises(_Stop):
+        run_demo(tmp_path / "demo", task=name, seed=5)
+    assert seen.pop("protocol").name == f"{task.shipped_protocol}.yaml"
+    expected = {"participants": 7, "seed": 5, "jobs": None}
+    if "seating" in task.simulate_options:
+        expected["seatings"] = list(task.demo_seatings)
+    if "blocks" in task.simulate_options:
+        expected["blocks"] = task.demo_blocks
+    assert seen == expected
+
+
+def test_every_task_ships_the_protocol_it_declares():
+    # The resonance task declared 'resonance-catch', a file that never shipped.
     from motorlab.protocol.describe import shipped_protocol_path
     from motorlab.tasks import load_protocol
 
-    protocol = load_protocol(shipped_protocol_path(REACHING_DEMO_PROTOCOL), task="reaching")
-    kinds = [phase.kind for phase in protocol.phases]
-    assert kinds[0] == "baseline" and "exposure" in kinds  # a learning curve to show
+    for name in installed():
+        task = get_task(name)
+        protocol = load_protocol(shipped_protocol_path(task.shipped_protocol), task=name)
+        assert protocol.name == task.shipped_protocol
