@@ -120,16 +120,13 @@ class DemoDefaults:
 
 
 def demo_defaults(task) -> DemoDefaults:
-    """The demo the task declares (``demo_participants``, ``demo_seatings``, ``demo_blocks``).
-
-    A task that declares none (a lab's own, written before these attributes) gets two
-    participants, the fewest the group statistics can use, and no seatings or blocks.
-    """
-    # Not declared by motorlab.tasks.base.Task yet: a task of a lab's own may lack them.
+    """The demo the task declares (``demo_participants``, ``demo_seatings``, ``demo_blocks``;
+    :class:`motorlab.tasks.base.Task` gives two participants, the fewest the group statistics
+    can use, and no seatings or blocks)."""
     return DemoDefaults(
-        participants=int(getattr(task, "demo_participants", 2)),
-        seatings=tuple(getattr(task, "demo_seatings", ())),
-        blocks=getattr(task, "demo_blocks", None),
+        participants=int(task.demo_participants),
+        seatings=tuple(task.demo_seatings),
+        blocks=task.demo_blocks,
     )
 
 

@@ -69,6 +69,10 @@ class Task(abc.ABC):
     simulate_progress_label: ClassVar[str] = "simulating sessions"
     run_options: ClassVar[frozenset[str]] = frozenset()
     simulate_options: ClassVar[frozenset[str]] = frozenset()
+    #: ``motorlab demo``: participants, seatings and catch blocks of its simulated study.
+    demo_participants: ClassVar[int] = 2
+    demo_seatings: ClassVar[tuple[str, ...]] = ()
+    demo_blocks: ClassVar[int | None] = None
     #: Why an option is refused, by parameter name (the default line says the task lacks it).
     option_notes: ClassVar[Mapping[str, str]] = {}
 
@@ -163,8 +167,13 @@ class Task(abc.ABC):
         """Write a results record into the (new or emptied) folder ``out``."""
 
     @abc.abstractmethod
-    def write_report(self, results: Path, outputs: list[Path], *, study, protocol) -> list[Path]:
-        """Write the HTML and/or PDF report of a results folder."""
+    def write_report(self, results: Path, outputs: list[Path], *, study, protocol, example=None):
+        """Write the HTML and/or PDF report of a results folder.
+
+        ``outputs`` are checked report paths (the suffix picks the format); ``study`` and
+        ``protocol`` may be None (the task finds them from the results); ``example`` is the
+        ``--example`` text, or None.  Returns a :class:`motorlab.report.output.ReportWritten`.
+        """
 
     # -- shared behaviour ----------------------------------------------------------------------
 
