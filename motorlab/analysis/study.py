@@ -3,7 +3,10 @@
 :func:`scan_study` reads only the manifests (``session.json``) and the folder listing; the
 trial files are read later, in parallel, by :mod:`motorlab.analysis.batch`. It checks that the
 folder is a study, that it is not empty and that every manifest names the same protocol
-version, and writes down (rather than raising) anything wrong with a single session or file.
+version and the same task, and writes down (rather than raising) anything wrong with a single
+session or file.  It is the one scanner of every task: the task a study belongs to is the
+``task`` its manifests name (:func:`study_task`; the caller resolves the name through the
+task registry, which this room does not import).
 
 Only regular files inside the study folder become trials: a FIFO, a device node, a folder or a
 socket with a trial file's name is listed as a problem and never opened (a FIFO would block
@@ -25,7 +28,7 @@ from motorlab.recording import StudyLayout, parse_trial_name, read_manifest
 #: A session.json larger than this is not read (a full manifest of 9999 trials is ~5 MB).
 MAX_MANIFEST_BYTES = 64 << 20
 
-__all__ = ["SessionInfo", "StudyScan", "TrialTask", "scan_study"]
+__all__ = ["SessionInfo", "StudyScan", "TrialTask", "scan_study", "study_task"]
 
 
 @dataclass(frozen=True)
@@ -77,6 +80,9 @@ class StudyScan:
         Sorted by participant, seating, run, kind; ``index`` is the position in this list.
     problems : list of dict
         ``{"file", "problem", "stage", "participant", "seating", "run"}`` rows.
+    task : object
+        The task the readable manifests name (``default`` where a manifest names none, see
+        :func:`study_task`).
     """
 
     root: Path
@@ -85,6 +91,7 @@ class StudyScan:
     sessions: list[SessionInfo]
     tasks: list[TrialTask]
     problems: list[dict] = field(default_factory=list)
+    task: object = None
 
 
 def _rel(root: Path, path: Path) -> str:
@@ -146,7 +153,9 @@ def _problem(file: str, problem: str, *, participant=None, seating=None, run=Non
     }
 
 
-def scan_study(root: str | Path, *, follow_links: bool = False) -> StudyScan:
+def scan_study(
+    root: str | Path, *, follow_links: bool = False, default_task: str | None = None
+) -> StudyScan:
     """List a study's sessions and trials from its manifests and folders.
 
     Parameters
@@ -158,6 +167,8 @@ def scan_study(root: str | Path, *, follow_links: bool = False) -> StudyScan:
         folder.  By default they are listed in ``problems`` and not read.  Links inside the
         study folder are always followed; a path that is not a regular file (FIFO, device,
         folder) is never opened either way.
+    default_task : str, optional
+        The task of a manifest that names none (written before manifests named their task).
 
     Returns
     -------
@@ -173,7 +184,7 @@ def scan_study(root: str | Path, *, follow_links: bool = False) -> StudyScan:
     AnalysisError
         The folder does not exist, is not a study (no ``sub-*/ses-*`` folders and no
         ``participants.tsv``), is an empty study (no trials at all), or its manifests name
-        more than one protocol version (different SHA-256).
+        more than one protocol version (different SHA-256) or more than one task.
     """
     root = Path(root)
     if not root.is_dir():
@@ -195,10 +206,12 @@ def scan_study(root: str | Path, *, follow_links: bool = False) -> StudyScan:
     raw_tasks: list[dict] = []
     by_sha: dict[str, list[str]] = {}
     names: set[str] = set()
+    by_task: dict[object, list[str]] = {}
     for ref in refs:
         where = _rel(root, ref.manifest_path)
         manifest = _scan_manifest(ref, where, root_real, problems, follow_links=follow_links)
         if manifest is not None:
+            _note_task(by_task, manifest, ref, default_task)
             proto = manifest.get("protocol")
             proto = proto if isinstance(proto, dict) else {}
             sha = proto.get("sha256")
@@ -317,6 +330,7 @@ def scan_study(root: str | Path, *, follow_links: bool = False) -> StudyScan:
                     "listed": False,
                 }
             )
+    task = _one_task(root, by_task)
     if len(by_sha) > 1:
         detail = "; ".join(
             f"{sha[:12]}: {', '.join(where[:3])}{' ...' if len(where) > 3 else ''}"
@@ -334,7 +348,62 @@ def scan_study(root: str | Path, *, follow_links: bool = False) -> StudyScan:
     tasks = [TrialTask(index=i, **t) for i, t in enumerate(raw_tasks)]
     sha = next(iter(by_sha)) if by_sha else None
     name = next(iter(names)) if len(names) == 1 else None
-    return StudyScan(root, name, sha, sessions, tasks, problems)
+    return StudyScan(root, name, sha, sessions, tasks, problems, task)
+
+
+def study_task(
+    root: str | Path, *, follow_links: bool = False, default_task: str | None = None
+) -> object:
+    """The task a study's manifests name: what :attr:`StudyScan.task` will be, from the
+    manifests alone (read with :func:`scan_study`'s rules: a manifest reached through a link
+    leaving the study is not read unless ``follow_links``; an unreadable one names nothing).
+
+    Returns
+    -------
+    object
+        The ``task`` of the readable manifests as written (``default_task`` for a manifest
+        that names none); ``default_task`` when no manifest can be read.  The caller resolves
+        it through the task registry, which refuses a name it does not know.
+
+    Raises
+    ------
+    AnalysisError
+        The folder is not a study (as :func:`scan_study`), or its manifests name more than
+        one task.
+    """
+    root = Path(root)
+    if not root.is_dir():
+        raise AnalysisError(f"{root}: expected a study folder, found {_what(root)}")
+    root_real = Path(os.path.realpath(root))
+    by_task: dict[object, list[str]] = {}
+    for ref in StudyLayout(root).find_sessions():
+        manifest = _scan_manifest(
+            ref, _rel(root, ref.manifest_path), root_real, [], follow_links=follow_links
+        )
+        if manifest is not None:
+            _note_task(by_task, manifest, ref, default_task)
+    return _one_task(root, by_task) if by_task else default_task
+
+
+def _note_task(by_task: dict, manifest: dict, ref, default_task: str | None) -> None:
+    task = manifest.get("task", default_task)
+    key = task if isinstance(task, str) or task is None else repr(task)[:40]
+    by_task.setdefault(key, []).append(f"sub-{ref.participant}/ses-{ref.seating}")
+
+
+def _one_task(root: Path, by_task: dict[object, list[str]]) -> object:
+    """The one task of ``by_task`` (task -> sessions); mixed tasks are refused in one line."""
+    if len(by_task) <= 1:
+        return next(iter(by_task), None)
+    detail = " and ".join(
+        f"{'no task named' if task is None else task} "
+        f"({', '.join(where[:3])}{' ...' if len(where) > 3 else ''})"
+        for task, where in sorted(by_task.items(), key=lambda kv: str(kv[0]))
+    )
+    raise AnalysisError(
+        f"{root}: mixed tasks: the sessions are of {len(by_task)} tasks, {detail}; "
+        "analyse each task's sessions separately"
+    )
 
 
 def _scan_manifest(

@@ -29,11 +29,11 @@ def analyze(
     out: Path = typer.Option(
         ..., "--out", "-o", metavar="FOLDER", help="Results folder (created)."
     ),
-    estimator: str = typer.Option(
-        "spectrogram,hilbert",
+    estimator: str | None = typer.Option(
+        None,
         "--estimator",
         metavar="LIST",
-        help="Frequency trackers, comma separated.",
+        help="Resonance: frequency trackers, comma separated (default spectrogram,hilbert).",
     ),
     jobs: int | None = typer.Option(
         None, "--jobs", "-j", metavar="N", help="Worker processes (default: one per core)."
@@ -47,11 +47,11 @@ def analyze(
         metavar="ADDRESS",
         help="dask scheduler address (default: a LocalCluster).",
     ),
-    reference: str = typer.Option(
-        "fd",
+    reference: str | None = typer.Option(
+        None,
         "--reference",
         metavar="NAME",
-        help="Steady-state reference: fd, fn, position_peak, impedance_peak.",
+        help="Resonance: steady-state reference, fd (default), fn, position_peak, impedance_peak.",
     ),
     bootstrap: int | None = typer.Option(
         None,
@@ -59,12 +59,14 @@ def analyze(
         metavar="N",
         help="Bootstrap resamples per fit (default 1000; reaching studies 200).",
     ),
-    seed: int = typer.Option(0, "--seed", metavar="N", help="Seed of the bootstrap."),
+    seed: int | None = typer.Option(
+        None, "--seed", metavar="N", help="Seed of the bootstrap (default 0)."
+    ),
     follow_links: bool = typer.Option(
         False,
         "--follow-links",
-        help="Read trial files reached through symbolic links that leave the study folder "
-        "(by default they are listed in problems.csv and not read).",
+        help="Read manifests and trial files reached through symbolic links that leave the "
+        "study folder (by default they are listed in problems.csv and not read).",
     ),
     block_trials: int | None = typer.Option(
         None,
@@ -72,43 +74,56 @@ def analyze(
         metavar="N",
         help="Reaching: trials per block of blocks.csv (default: the number of targets).",
     ),
-    onset_speed: float = typer.Option(
-        0.02, "--onset-speed", metavar="M_S", help="Reaching: movement onset speed, m/s."
+    onset_speed: float | None = typer.Option(
+        None,
+        "--onset-speed",
+        metavar="M_S",
+        help="Reaching: movement onset speed, m/s (default 0.02).",
     ),
-    gain: str = typer.Option(
-        "fit",
+    gain: str | None = typer.Option(
+        None,
         "--gain",
         metavar="fit|fixed",
-        help="Reaching: the state-space fits' output gain, fit (with the direction errors of "
-        "the trials with an error) or fixed at 1.",
+        help="Reaching: the state-space fits' output gain, fit (default; with the direction "
+        "errors of the trials with an error) or fixed at 1.",
+    ),
+    force: bool = typer.Option(
+        False, "--force", help="Replace the files of a non-empty --out folder."
     ),
     overwrite: bool = typer.Option(
-        False, "--overwrite", help="Reaching: replace the files of a non-empty --out folder."
+        False, "--overwrite", hidden=True, help="Deprecated spelling of --force."
     ),
 ) -> None:
-    """Track, fit and test every catch trial of a study; write tidy CSV tables to --out.
+    """Track, fit and test every trial of a study; write tidy CSV tables to --out.
 
-    A reaching study (manifests motorlab-reach-session/1) gets per-trial measures, state-space
-    fits, curves, blocks and an RM-ANOVA over phases instead (docs/reaching.md).
+    The study's task is the one its manifests name (docs/analysis.md, docs/reaching.md); an
+    option of another task is refused.
     """
-    from motorlab.tasks.reaching.batch import study_task
+    from motorlab.analysis.results import check_results_folder
+    from motorlab.analysis.study import study_task
+    from motorlab.errors import DataExistsError, UsageError
+    from motorlab.tasks.registry import DEFAULT_TASK, task_named
 
+    force = force or overwrite
+    given = {
+        "estimators": None if estimator is None else tuple(estimator.split(",")),
+        "reference": reference,
+        "bootstrap": bootstrap,
+        "seed": seed,
+        "block_trials": block_trials,
+        "onset_speed_m_s": onset_speed,
+        "gain": gain,
+    }
     with flag_names(FLAGS):
-        if study_task(study) == "reaching":
-            _analyze_reaching(study, out, jobs, bootstrap, seed, block_trials, onset_speed,
-                              gain, overwrite)  # fmt: skip
-            return
-    from motorlab.analysis.batch import AnalysisOptions, analyze_study, write_results
-
-    with flag_names(FLAGS):
-        options = AnalysisOptions(
-            estimators=tuple(estimator.split(",")),
-            reference=reference,
-            bootstrap=1000 if bootstrap is None else bootstrap,
-            seed=seed,
-        )
+        name = study_task(study, follow_links=follow_links, default_task=DEFAULT_TASK)
+        task = task_named(name, what=f"{study}: manifests")
+        options = task.make_analysis_options(given, FLAGS)
+        try:
+            check_results_folder(out, force=force)
+        except DataExistsError as exc:
+            raise UsageError(str(exc).replace("force=True", "--force")) from None
         with progress_bar() as progress:
-            results = analyze_study(
+            results = task.analyze_study(
                 study,
                 options=options,
                 jobs=jobs,
@@ -117,54 +132,8 @@ def analyze(
                 progress=progress,
                 follow_links=follow_links,
             )
-        write_results(results, out)
-    counts = results.record.counts
-    wall = results.record.timings_s["total_s"]
-    typer.echo(
-        f"analysed {counts['catch_trials_analysed']} of {counts['catch_trials']} catch trials "
-        f"and {counts['learning_trials'] + counts['washout_trials']} learning/wash-out trials "
-        f"of {counts['participants']} participants in {wall:.1f} s; "
-        f"{counts['fits']} fits, {len(results.anova)} omnibus tests"
-    )
-    if counts["problems"]:
-        typer.echo(f"{counts['problems']} problems listed in {Path(out) / 'problems.csv'}")
-    typer.echo(f"results: {out}")
-
-
-def _analyze_reaching(
-    study, out, jobs, bootstrap, seed, block_trials, onset_speed, gain, overwrite
-):
-    """The reaching branch (motorlab.tasks.reaching.batch)."""
-    from motorlab.errors import DataExistsError, UsageError
-    from motorlab.tasks.reaching.batch import (
-        ReachingOptions,
-        analyze_reaching_study,
-        write_reaching_results,
-    )
-
-    if gain not in ("fit", "fixed"):
-        raise UsageError(f"--gain: expected fit or fixed, found {gain!r}")
-    options = ReachingOptions(
-        bootstrap=200 if bootstrap is None else bootstrap,
-        block_trials=block_trials,
-        seed=seed,
-        onset_speed_m_s=onset_speed,
-        gain="fit" if gain == "fit" else None,
-    )
-    if Path(out).is_dir() and any(Path(out).iterdir()) and not overwrite:
-        raise UsageError(f"--out {out}: exists and is not empty; --overwrite replaces its files")
-    with progress_bar() as progress:
-        results = analyze_reaching_study(study, options=options, jobs=jobs, progress=progress)
-    try:
-        write_reaching_results(results, out, overwrite=overwrite)
-    except DataExistsError as exc:
-        raise UsageError(str(exc).replace("overwrite=True", "--overwrite")) from None
-    rec = results.record
-    n_fits = len(results.fits)
-    typer.echo(
-        f"analysed {len(results.trials)} reaching trials of {len(rec['participants'])} "
-        f"participants; {n_fits} fits, {len(results.anova)} omnibus tests"
-    )
-    if rec["problems"]:
-        typer.echo(f"{rec['problems']} problems listed in {Path(out) / 'problems.csv'}")
+        task.write_results(results, out, force=force)
+    typer.echo(results.summary())
+    if len(results.problems):
+        typer.echo(f"{len(results.problems)} problems listed in {Path(out) / 'problems.csv'}")
     typer.echo(f"results: {out}")

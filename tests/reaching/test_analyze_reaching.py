@@ -25,10 +25,10 @@ from _reaching import SHIPPED_REACHING, shortened
 from motorlab.analysis.tables import ANOVA_COLUMNS, PAIRWISE_COLUMNS
 from motorlab.errors import AnalysisError
 from motorlab.recording import ReachPhase, read_trial
+from motorlab.analysis.study import study_task
 from motorlab.tasks.reaching.batch import (
     ReachingOptions,
     analyze_reaching_study,
-    study_task,
     write_reaching_results,
 )
 from motorlab.tasks.reaching.measures import reach_measures
@@ -119,10 +119,21 @@ def test_every_output_file_has_its_columns(recovery):
     assert person.loc[~person["clamped"], "error"].notna().all()
     assert record["study"] == str(study)
     assert record["problems"] == 0
+    # The stamp every task's record carries (motorlab.analysis.results.HEADER_KEYS).
+    assert record["format"] == "motorlab-analysis/2"
+    assert record["options"]["bootstrap"] == BOOT and record["options"]["gain"] == "fit"
+    assert record["counts"] == {
+        "participants": 3, "sessions": 3, "trials": 462, "trials_analysed": 462,
+        "fits": len(fits), "problems": 0,
+    }  # fmt: skip
     import hashlib
 
+    # "files": the SHA-256 of every trial file read (the report's input digest), checked
+    # against the files themselves.
+    trial_files = sorted(study.glob("sub-*/ses-reach/*.mcap"))
+    assert sorted(record["files"]) == [p.relative_to(study).as_posix() for p in trial_files]
     for name, sha in record["files"].items():
-        assert hashlib.sha256((out / name).read_bytes()).hexdigest() == sha
+        assert hashlib.sha256((study / name).read_bytes()).hexdigest() == sha
 
 
 def test_trial_measures_equal_reach_measures_on_the_raw_files(recovery):
@@ -232,7 +243,7 @@ def test_cli_refuses_to_overwrite_and_bad_input(recovery, tmp_path):
     before = (out / "trials.csv").read_bytes()
     done = motorlab("analyze", study, "--out", out, "--bootstrap", 2)
     assert done.returncode == 2
-    assert "--overwrite" in done.stderr and len(done.stderr.strip().splitlines()) == 1
+    assert "--force" in done.stderr and len(done.stderr.strip().splitlines()) == 1
     assert (out / "trials.csv").read_bytes() == before
     # A study holding a resonance session too: one line, exit 2.
     mixed = tmp_path / "mixed"
@@ -351,7 +362,7 @@ def test_group_fit_runs_every_participant_on_their_own_schedule():
     assert group["error"].notna().sum() > 0 and len(group) == 342
 
 
-def test_overwrite_replaces_the_files(recovery, tmp_path):
+def test_force_replaces_the_files(recovery, tmp_path):
     study, out = recovery
     target = tmp_path / "o"
     shutil.copytree(out, target)
@@ -360,6 +371,6 @@ def test_overwrite_replaces_the_files(recovery, tmp_path):
     )
     with pytest.raises(FileExistsError):
         write_reaching_results(res, target)
-    write_reaching_results(res, target, overwrite=True)
+    write_reaching_results(res, target, force=True)
     assert json.loads((target / "analysis.json").read_text())["settings"]["block_trials"] == 5
     assert read(target, "blocks")["n"].max() == 5

@@ -64,15 +64,21 @@ class ReachingTask(Task):
     def run_session(self, protocol, data: Path, **options):
         raise NotImplementedError  # filled by the one live runner
 
-    def analyze_study(self, study: Path, *, options, jobs=None, progress=None, **more):
+    def analyze_study(
+        self, study: Path, *, options, jobs=None, progress=None, executor="local",
+        scheduler=None, follow_links=False,
+    ):  # fmt: skip
         from motorlab.tasks.reaching.batch import analyze_reaching_study
 
-        return analyze_reaching_study(study, options=options, jobs=jobs, progress=progress)
+        return analyze_reaching_study(
+            study, options=options, jobs=jobs, progress=progress, executor=executor,
+            scheduler=scheduler, follow_links=follow_links,
+        )  # fmt: skip
 
-    def write_results(self, results, out: Path) -> list[Path]:
+    def write_results(self, results, out: Path, *, force: bool = False) -> list[Path]:
         from motorlab.tasks.reaching.batch import write_reaching_results
 
-        return write_reaching_results(results, out)
+        return write_reaching_results(results, out, force=force)
 
     def write_report(self, results: Path, outputs, *, study, protocol, example=None):
         raise NotImplementedError  # moves here from motorlab.pipeline

@@ -1,73 +1,41 @@
 """The batch analysis of a reaching study: read the trial files, build the tables, write them.
 
-``motorlab analyze STUDY --out OUT`` on a study whose manifests say
-``motorlab-reach-session/1`` comes here (:func:`study_task` decides); the tables are built by
-the pure functions of :mod:`motorlab.tasks.reaching.study`.  One participant is the unit
-of parallel work (read every trial, fit the participant's curve); the group fit and the
+``motorlab analyze STUDY --out OUT`` on a study whose manifests name the reaching task comes
+here (the command resolves the task the study's manifests name); the tables are built by the
+pure functions of :mod:`motorlab.tasks.reaching.study`.  The study is listed by the one study
+scanner (:func:`motorlab.analysis.study.scan_study`: trial files reached through a symbolic
+link leaving the study are not read unless ``follow_links``).  One participant is the unit of
+parallel work (read every trial, fit the participant's curve); the group fit and the
 statistics follow in this process.  Nothing here raises on bad data: an unreadable, damaged
-or changed trial file is a row of ``problems.csv`` and the rest is analysed.
+or changed trial file is a row of ``problems.csv`` and the rest is analysed.  The results
+folder is written by the one writer of every task
+(:func:`motorlab.analysis.results.write_results_folder`).
 """
 
 from __future__ import annotations
 
 import hashlib
-import json
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from motorlab.analysis.results import _json_clean
-from motorlab.errors import AnalysisError, DataExistsError
+from motorlab.errors import AnalysisError
 
 __all__ = [
     "REACH_MANIFEST_FORMAT",
     "ReachingOptions",
-    "ReachingResults",
+    "ReachingStudyResults",
     "analyze_reaching_study",
-    "study_task",
     "write_reaching_results",
 ]
 
 #: The ``format`` of a reaching session's manifest (written by the reaching simulation/session).
 REACH_MANIFEST_FORMAT = "motorlab-reach-session/1"
-TABLES = ("trials", "fits", "curves", "blocks", "anova", "pairwise", "problems")
+TABLES = ("trials", "fits", "curves", "blocks", "recovery", "anova", "pairwise", "problems")
 
 Progress = Callable[[str, int, int], None]
-
-
-def study_task(study: str | Path) -> str | None:
-    """``"reaching"`` when every readable session manifest says ``motorlab-reach-session/1``.
-
-    ``"resonance"`` when none does; None when no manifest can be read (not a study, or one
-    without manifests: the resonance analysis reports it as it always did).
-
-    Raises
-    ------
-    AnalysisError
-        Some sessions are reaching sessions and others are not (mixed tasks).
-    """
-    from motorlab.recording import StudyLayout, read_manifest
-
-    root = Path(study)
-    if not root.is_dir():
-        return None
-    kinds: dict[str, list[str]] = {}
-    for ref in StudyLayout(root).find_sessions():
-        try:
-            manifest = read_manifest(ref.manifest_path)
-        except Exception:  # unreadable manifests are the analysis' problems, not the dispatch's
-            continue
-        fmt = manifest.get("format") if isinstance(manifest, dict) else None
-        task = "reaching" if fmt == REACH_MANIFEST_FORMAT else "resonance"
-        kinds.setdefault(task, []).append(f"sub-{ref.participant}/ses-{ref.seating}")
-    if len(kinds) > 1:
-        raise AnalysisError(
-            f"{root}: mixed tasks: reaching sessions ({', '.join(kinds['reaching'][:3])}) and "
-            f"resonance sessions ({', '.join(kinds['resonance'][:3])}); analyse each separately"
-        )
-    return next(iter(kinds), None)
 
 
 @dataclass(frozen=True)
@@ -78,8 +46,9 @@ class ReachingOptions:
     ``blocks.csv`` (None: the number of target directions); ``seed`` of the bootstraps;
     ``onset_speed_m_s``: speed threshold of movement onset and end (0.02); ``gain``: the
     state-space fits' output gain, ``"fit"`` (estimated with the direction errors of the
-    trials with an error, where the adaptation is measured on channel trials) or None (fixed
-    at 1, the adaptation alone; :func:`~motorlab.tasks.reaching.study.participant_fits`).
+    trials with an error, where the adaptation is measured on channel trials) or ``"fixed"``
+    (None means the same: fixed at 1, the adaptation alone;
+    :func:`~motorlab.tasks.reaching.study.participant_fits`).
     """
 
     bootstrap: int = 200
@@ -99,22 +68,35 @@ class ReachingOptions:
             raise AnalysisError(
                 f"onset_speed_m_s: expected a positive speed, found {self.onset_speed_m_s}"
             )
-        if self.gain not in (None, "fit"):
-            raise AnalysisError(f"gain: expected None (fixed at 1) or 'fit', found {self.gain!r}")
+        if self.gain not in (None, "fit", "fixed"):
+            raise AnalysisError(f"gain: expected fit or fixed, found {self.gain!r}")
+        if self.gain == "fixed":
+            object.__setattr__(self, "gain", None)
 
 
 @dataclass
-class ReachingResults:
-    """The tables (DataFrames, :data:`TABLES`) and the record of one reaching analysis."""
+class ReachingStudyResults:
+    """What :func:`analyze_reaching_study` computed: the tables (DataFrames, :data:`TABLES`)
+    and the record written to ``analysis.json``.  (The report's view of a results folder
+    read back is :class:`motorlab.tasks.reaching.report.ReachingResults`.)"""
 
     trials: Any
     fits: Any
     curves: Any
     blocks: Any
+    recovery: Any
     anova: Any
     pairwise: Any
     problems: Any
     record: dict
+
+    def summary(self) -> str:
+        """One line saying what was analysed (``motorlab analyze`` prints it)."""
+        return (
+            f"analysed {len(self.trials)} reaching trials of "
+            f"{len(self.record['participants'])} participants; {len(self.fits)} fits, "
+            f"{len(self.anova)} omnibus tests"
+        )
 
 
 @dataclass(frozen=True)
@@ -122,7 +104,7 @@ class _Job:
     participant: str
     session_dir: str
     root: str
-    entries: tuple  # manifest trial entries (dicts)
+    entries: tuple  # manifest trial entries (dicts) of the files the scan passed
     onset_speed_m_s: float
     n_boot: int
     seed: int
@@ -134,9 +116,10 @@ def _participant(job: _Job) -> dict:
     import pandas as pd
 
     from motorlab.recording import read_trial, read_trial_bytes
+    from motorlab.tasks.reaching import TASK
     from motorlab.tasks.reaching.study import participant_fits, trial_row, trials_table
 
-    rows, problems = [], []
+    rows, problems, sums = [], [], {}
     for entry in job.entries:
         path = Path(job.session_dir) / str(entry.get("file"))
         rel = path.relative_to(job.root).as_posix()
@@ -149,6 +132,7 @@ def _participant(job: _Job) -> dict:
             problems.append({"file": rel, "problem": f"cannot read ({exc.strerror or exc})"})
             continue
         sha = hashlib.sha256(data).hexdigest()
+        sums[rel] = sha
         expected = entry.get("sha256")
         if expected and sha != expected:
             problems.append({"file": rel, "problem": f"SHA-256 {sha[:12]} differs from the "
@@ -157,8 +141,8 @@ def _participant(job: _Job) -> dict:
             continue
         try:
             record = read_trial(path)
-            if record.task != "reaching":
-                raise AnalysisError(f"a {record.task} trial in a reaching session")
+            if record.task != TASK.name:
+                raise AnalysisError(f"a {record.task} trial in a {TASK.name} session")
             row = trial_row(record.samples, record.metadata, onset_speed_m_s=job.onset_speed_m_s)
         except Exception as exc:  # one file must never end the batch
             text = str(exc)
@@ -174,7 +158,34 @@ def _participant(job: _Job) -> dict:
             trials, runs=list(job.entries), n_boot=job.n_boot, seed=job.seed, gain=job.gain
         )
     problems += [{"file": "", "problem": p} for p in fit_problems]
-    return {"trials": trials, "fits": fits, "curve": curve, "problems": problems}
+    return {"trials": trials, "fits": fits, "curve": curve, "problems": problems, "sums": sums}
+
+
+def _jobs(scan, options: ReachingOptions) -> list[_Job]:
+    """One job per session: the manifest entries of the trial files the scan passed on (a
+    file no manifest lists gets an entry of its name and run, and is read from its own
+    metadata, unchecked, as the scan's problem row says)."""
+    by_session: dict[tuple[str, str], list] = {}
+    for t in scan.tasks:
+        by_session.setdefault((t.participant, t.seating), []).append(t)
+    jobs = []
+    for info in scan.sessions:
+        listed = {
+            e["file"]: e
+            for e in (info.manifest or {}).get("trials") or []
+            if isinstance(e, dict) and isinstance(e.get("file"), str)
+        }
+        tasks = by_session.get((info.participant, info.seating), [])
+        if not tasks:
+            continue
+        entries = tuple(
+            listed.get(Path(t.path).name) or {"file": Path(t.path).name, "run": t.run}
+            for t in tasks
+        )
+        jobs.append(_Job(info.participant, info.path, str(scan.root), entries,
+                         float(options.onset_speed_m_s), int(options.bootstrap),
+                         int(options.seed), options.gain))  # fmt: skip
+    return jobs
 
 
 def analyze_reaching_study(
@@ -182,77 +193,84 @@ def analyze_reaching_study(
     *,
     options: ReachingOptions | None = None,
     jobs: int | None = None,
+    executor: str = "local",
+    scheduler: str | None = None,
     progress: Progress | None = None,
-) -> ReachingResults:
+    follow_links: bool = False,
+) -> ReachingStudyResults:
     """Analyse every trial of a reaching study folder.
 
     Parameters
     ----------
     study : path-like
         A study ``motorlab simulate`` (or a reaching session) wrote: ``sub-<id>/ses-reach``
-        folders with a ``motorlab-reach-session/1`` manifest.
+        folders with a ``motorlab-reach-session/1`` manifest naming the reaching task.
     options : ReachingOptions, optional
     jobs : int, optional
         Worker processes across participants (default one per core; 1: this process).
+    executor, scheduler : str, optional
+        Where the participants run (:func:`~motorlab.analysis.executors.open_executor`: a
+        local process pool, or dask).
     progress : callable, optional
         ``progress(stage, done, total)``, stage ``"participants"``.
+    follow_links : bool
+        Read trial files and manifests reached through symbolic links that leave the study
+        folder (:func:`~motorlab.analysis.study.scan_study`); by default they are problems.
 
     Returns
     -------
-    ReachingResults
-        The same tables for any ``jobs``.
+    ReachingStudyResults
+        The same tables for any ``jobs`` and executor.
 
     Raises
     ------
     AnalysisError
-        Not a reaching study, no participants, manifests of more than one protocol version.
+        Not a study, a study of another task, mixed tasks, no trials, manifests of more than
+        one protocol version.
     """
     import pandas as pd
 
     from motorlab import __version__
     from motorlab.analysis.executors import open_executor
-    from motorlab.recording import StudyLayout, read_manifest
+    from motorlab.analysis.study import scan_study
+    from motorlab.tasks.reaching import TASK
     from motorlab.tasks.reaching.study import (
+        CURVES_COLUMNS,
+        FITS_COLUMNS,
         TRIALS_COLUMNS,
         blocks_table,
         group_fits,
         phase_statistics,
+        recovery_table,
     )
+    from motorlab.tasks.registry import task_named
 
     options = options or ReachingOptions()
     root = Path(study)
-    if study_task(root) != "reaching":
-        raise AnalysisError(f"{root}: not a reaching study (no {REACH_MANIFEST_FORMAT} manifest)")
-    problems: list[dict] = []
-    jobs_list, protocols = [], {}
-    for ref in StudyLayout(root).find_sessions():
-        rel = ref.manifest_path.relative_to(root).as_posix()
-        try:
-            manifest = read_manifest(ref.manifest_path)
-        except Exception as exc:
-            problems.append({"file": rel, "problem": f"session manifest unreadable ({exc})"})
-            continue
-        proto = manifest.get("protocol") or {}
-        protocols.setdefault(proto.get("sha256"), proto)
-        entries = tuple(e for e in manifest.get("trials") or [] if isinstance(e, dict))
-        jobs_list.append(_Job(ref.participant, str(ref.path), str(root), entries,
-                              float(options.onset_speed_m_s), int(options.bootstrap),
-                              int(options.seed), options.gain))  # fmt: skip
-    if len(protocols) > 1:
+    scan = scan_study(root, follow_links=follow_links)
+    if task_named(scan.task, what=f"{root}: the study's manifests") is not TASK:
         raise AnalysisError(
-            f"{root}: the sessions were recorded under {len(protocols)} protocol versions; "
-            "analyse each version separately"
+            f"{root}: not a reaching study (its manifests name task {scan.task or 'none'})"
         )
+    problems: list[dict] = list(scan.problems)
+    scanned = {p["file"] for p in problems}
+    jobs_list = _jobs(scan, options)
     if not jobs_list:
         raise AnalysisError(f"{root}: no reaching session could be read")
-    with open_executor("local", jobs=min(jobs or 99, len(jobs_list)) if jobs else None) as pool:
+    workers = min(jobs, len(jobs_list)) if jobs else None
+    with open_executor(executor, jobs=workers, scheduler=scheduler) as pool:
         outs = pool.map(
             _participant,
             jobs_list,
             progress=None if progress is None else lambda d, n: progress("participants", d, n),
         )
+        n_workers, executor_name = pool.workers, pool.name
     for o in outs:
-        problems += o["problems"]
+        # a listed file that is not there is the scan's problem row already
+        problems += [
+            p for p in o["problems"]
+            if not (p["problem"].startswith("missing:") and p["file"] in scanned)
+        ]  # fmt: skip
     frames = [o["trials"] for o in outs if len(o["trials"])]
     trials = (
         pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=TRIALS_COLUMNS)
@@ -260,8 +278,6 @@ def analyze_reaching_study(
     fit_rows = [r for o in outs for r in o["fits"]]
     curves = [o["curve"] for o in outs if len(o["curve"])]
     curves = pd.concat(curves, ignore_index=True) if curves else pd.DataFrame()
-    from motorlab.tasks.reaching.study import CURVES_COLUMNS, FITS_COLUMNS
-
     if len(curves) and curves["participant"].nunique() >= 2:
         rows, group_curve, p = group_fits(
             curves, n_boot=options.bootstrap, seed=options.seed, gain=options.gain
@@ -276,17 +292,26 @@ def analyze_reaching_study(
     fits = pd.DataFrame(fit_rows, columns=list(FITS_COLUMNS))
     block_trials = options.block_trials or max(1, trials["direction_deg"].nunique())
     blocks = blocks_table(trials, block_trials=int(block_trials))
+    recovery = recovery_table(trials, curves, fits)
     anova, pairwise, p = phase_statistics(trials)
     problems += [{"file": "", "problem": x} for x in p]
     problems_df = pd.DataFrame(problems, columns=["file", "problem"])
-    proto = next(iter(protocols.values()))
+    files = dict(sorted((k, v) for o in outs for k, v in o["sums"].items()))
+    participants = sorted({j.participant for j in jobs_list})
     record = {
-        "task": "reaching",
         "software_version": __version__,
         "created_utc": datetime.now(UTC).strftime("%Y-%m-%d %H:%M:%S"),
-        "protocol": {"name": proto.get("name"), "sha256": proto.get("sha256")},
         "study": str(study),
-        "participants": sorted({j.participant for j in jobs_list}),
+        "options": {
+            **asdict(options),
+            "gain": "fit" if options.gain == "fit" else "fixed",
+            "jobs": jobs,
+            "workers": n_workers,
+            "executor": executor_name,
+            "follow_links": follow_links,
+        },
+        "protocol": {"name": scan.protocol_name, "sha256": scan.protocol_sha256},
+        "participants": participants,
         "settings": {
             "bootstrap": int(options.bootstrap),
             "block_trials": int(block_trials),
@@ -294,42 +319,38 @@ def analyze_reaching_study(
             "onset_speed_m_s": float(options.onset_speed_m_s),
             "gain": "fit" if options.gain == "fit" else "fixed at 1",
         },
+        "counts": {
+            "participants": len(participants),
+            "sessions": len(scan.sessions),
+            "trials": len(scan.tasks),
+            "trials_analysed": len(trials),
+            "fits": len(fits),
+            "problems": len(problems_df),
+        },
+        # the SHA-256 of every trial file read, by path in the study (the report's provenance)
+        "files": files,
         "problems": len(problems_df),
     }
-    return ReachingResults(trials, fits, curves, blocks, anova, pairwise, problems_df, record)
+    return ReachingStudyResults(
+        trials, fits, curves, blocks, recovery, anova, pairwise, problems_df, record
+    )
 
 
 def write_reaching_results(
-    results: ReachingResults, out: str | Path, *, overwrite: bool = False
+    results: ReachingStudyResults, out: str | Path, *, force: bool = False
 ) -> dict[str, Path]:
-    """Write the tables as CSV and ``analysis.json`` (with each file's SHA-256) into ``out``.
+    """Write the tables as CSV and ``analysis.json`` into ``out``, through the one writer of
+    every task (:func:`~motorlab.analysis.results.write_results_folder`).
 
     Raises
     ------
     DataExistsError
-        ``out`` exists and is not empty, and ``overwrite`` is False.
+        ``out`` exists and is not empty, and ``force`` is False.
     AnalysisError
         ``out`` is a file, or cannot be written.
     """
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        raise AnalysisError(f"out {out}: expected a folder, found a file")
-    if out.is_dir() and any(out.iterdir()) and not overwrite:
-        raise DataExistsError(f"out {out}: exists and is not empty; overwrite=True replaces it")
-    written: dict[str, Path] = {}
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        for name in TABLES:
-            path = out / f"{name}.csv"
-            getattr(results, name).to_csv(path, index=False, lineterminator="\n")
-            written[name] = path
-        record = dict(results.record)
-        record["files"] = {
-            p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in written.values()
-        }
-        path = out / "analysis.json"
-        path.write_text(json.dumps(_json_clean(record), indent=1) + "\n", encoding="utf-8")
-        written["analysis"] = path
-    except OSError as exc:
-        raise AnalysisError(f"out {out}: cannot write results ({exc.strerror or exc})") from None
-    return written
+    from motorlab.analysis.results import write_results_folder
+    from motorlab.tasks.reaching import TASK
+
+    tables = {name: getattr(results, name) for name in TABLES}
+    return write_results_folder(out, tables, results.record, task=TASK.name, force=force)

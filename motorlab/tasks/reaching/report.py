@@ -38,6 +38,7 @@ from motorlab.tasks.reaching.study import (
     BLOCKS_COLUMNS,
     CURVES_COLUMNS,
     FITS_COLUMNS,
+    RECOVERY_WINDOW,
     TRIALS_COLUMNS,
 )
 
@@ -75,9 +76,6 @@ TWO_STATE = (
     ("tau_slow_trials", "tau slow (trials)"),
 )
 ONE_STATE = (("a", "A"), ("b", "B"), ("tau_trials", "tau (trials)"))
-
-#: Trials of a running mean when looking for spontaneous recovery in the error clamp.
-RECOVERY_WINDOW = 5
 
 
 @dataclass(frozen=True)
@@ -176,13 +174,25 @@ class ReachingResults:
 
 
 def read_task(folder: str | Path) -> str:
-    """The ``task`` that ``analysis.json`` in ``folder`` names (``resonance`` when none)."""
-    path = Path(folder) / "analysis.json"
-    try:
-        d = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        return "resonance"  # the resonance reader says what is wrong with the file
-    return str(d.get("task", "resonance")) if isinstance(d, dict) else "resonance"
+    """The name of the task whose results ``folder/analysis.json`` holds.
+
+    The record's stamp is read and checked by the one reader of every task's record
+    (:func:`motorlab.analysis.results.results_header`); a record that names no task is the
+    default task's (written before records named their task).
+
+    Raises
+    ------
+    AnalysisError
+        No such folder, no readable ``analysis.json``, or another format.
+    UnknownTaskError
+        The record names a task that is not installed (one line naming it and the installed
+        tasks).
+    """
+    from motorlab.analysis.results import results_header
+    from motorlab.tasks.registry import task_named
+
+    header = results_header(folder)
+    return task_named(header.task, what=f"{Path(folder) / 'analysis.json'}").name
 
 
 def _bool(value: Any) -> bool:
@@ -391,33 +401,34 @@ class Recovery:
 
 
 def spontaneous_recovery(data: ReachingResults) -> Recovery | None:
-    """The group's rebound in the first error-clamp phase after a counter-exposure (None: no
-    such phase or no group curve)."""
-    if data.curves is None:
+    """The group's rebound in the first error-clamp phase after a counter-exposure, as the
+    analysis wrote it in ``recovery.csv`` (None: no such phase, no group curve, too few
+    measured trials, or an unreadable table).  A results folder written before the analysis
+    wrote ``recovery.csv`` gets the row from its curves by the analysis's own function
+    (:func:`motorlab.tasks.reaching.study.recovery_table`)."""
+    import pandas as pd
+
+    from motorlab.tasks.reaching.study import RECOVERY_COLUMNS, recovery_table
+
+    path = data.folder / "recovery.csv"
+    if path.is_file():
+        try:
+            table = pd.read_csv(path, keep_default_na=True)
+        except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError, OSError):
+            return None
+        if any(c not in table.columns for c in RECOVERY_COLUMNS):
+            return None
+    else:
+        table = recovery_table(data.trials, data.curves, data.fits)
+    rows = table[table["participant"].astype(str) == "group"]
+    if not len(rows):
         return None
-    phases = data.phases()
-    kinds = [k for _, k, _, _ in phases]
-    if "error_clamp" not in kinds:
+    r = rows.iloc[0]
+    try:
+        return Recovery(str(r["phase"]), int(r["trials"]), float(r["start"]), float(r["peak"]),
+                        float(r["margin"]), float(r["predicted_rise"]))  # fmt: skip
+    except (TypeError, ValueError):
         return None
-    i = kinds.index("error_clamp")
-    name, _, first, last = phases[i]
-    c = _series(data.curves, "group")
-    c = c[(c["run"] >= first) & (c["run"] <= last)]
-    y = c["measured"].to_numpy(float)
-    y = y[np.isfinite(y)]
-    w = RECOVERY_WINDOW
-    if y.size < 2 * w:
-        return None
-    running = np.convolve(y, np.ones(w) / w, mode="valid")
-    fit = _row(data.fits, "group", "two-state")
-    sd = _num(fit, "residual_sd") if fit is not None else math.nan
-    margin = 2 * sd / math.sqrt(w) if math.isfinite(sd) else 0.0
-    two = c["fitted_two_state"].to_numpy(float)
-    two = two[np.isfinite(two)]
-    predicted = float(two.max() - two[0]) if two.size else math.nan
-    return Recovery(
-        name, int(last - first + 1), float(running[0]), float(running[w:].max()), margin, predicted
-    )
 
 
 def _findings(b: Builder, data: ReachingResults) -> None:

@@ -2,7 +2,7 @@
 
 Pure functions (no file access): :func:`trial_row` turns one trial's samples and metadata
 (the arrays and dict of a :class:`~motorlab.recording.TrialRecord`) into one row;
-:func:`trials_table`, :func:`fits_and_curves`, :func:`blocks_table` and
+:func:`trials_table`, :func:`fits_and_curves`, :func:`blocks_table`, :func:`recovery_table` and
 :func:`phase_statistics` build the tidy tables ``motorlab analyze`` writes for a reaching study
 (``docs/reaching.md``, "Analysis").  Reading the files is :mod:`motorlab.tasks.reaching.batch`.
 
@@ -34,12 +34,16 @@ __all__ = [
     "BLOCKS_COLUMNS",
     "CURVES_COLUMNS",
     "FITS_COLUMNS",
+    "RECOVERY_COLUMNS",
+    "RECOVERY_WINDOW",
     "TRIALS_COLUMNS",
     "blocks_table",
     "fits_and_curves",
     "model_error",
     "perturbation_size",
+    "phase_spans",
     "phase_statistics",
+    "recovery_table",
     "trial_row",
     "trials_table",
 ]
@@ -70,6 +74,11 @@ BLOCKS_COLUMNS = (
     "participant", "phase", "block", "n", "lateral_error_m", "direction_error_deg",
     "adaptation",
 )  # fmt: skip
+RECOVERY_COLUMNS = (
+    "participant", "phase", "trials", "start", "peak", "margin", "predicted_rise", "appears",
+)  # fmt: skip
+#: Trials of a running mean when looking for spontaneous recovery in the error clamp.
+RECOVERY_WINDOW = 5
 GROUP = "group"
 _MODELS = (("two-state", "fitted_two_state"), ("one-state", "fitted_one_state"))
 
@@ -481,6 +490,70 @@ def blocks_table(trials, *, block_trials: int):
 def _mean(values: np.ndarray) -> float:
     values = values[np.isfinite(values)]
     return float(values.mean()) if values.size else math.nan
+
+
+def phase_spans(curves, trials=None) -> list[tuple[str, str, int, int]]:
+    """(name, kind, first run, last run) of each phase in session order.
+
+    From the first participant of ``curves`` (else of ``trials``); the kind is the
+    ``phase_kind`` of ``trials`` ("" without them).  Empty without rows.
+    """
+    source = curves if curves is not None else trials
+    if source is None or not len(source):
+        return []
+    kinds = {}
+    if trials is not None and len(trials):
+        kinds = dict(zip(trials["phase"], trials["phase_kind"], strict=True))
+    first = source[source["participant"] == source["participant"].iloc[0]]
+    out: list[tuple[str, str, int, int]] = []
+    for phase, g in first.sort_values("run").groupby("phase", sort=False):
+        out.append((str(phase), str(kinds.get(phase, "")), int(g.run.min()), int(g.run.max())))
+    return sorted(out, key=lambda p: p[2])
+
+
+def recovery_table(trials, curves, fits, *, window: int = RECOVERY_WINDOW):
+    """``recovery.csv``: the rebound of adaptation in the first error-clamp phase.
+
+    One row per curve of ``curves`` (each participant, and the group) when the design has an
+    error-clamp phase (``phase_kind`` "error_clamp", :func:`phase_spans`) and that curve
+    measured at least ``2 window`` of its trials: ``start`` is the mean measured adaptation
+    of its first ``window`` measured trials, ``peak`` the largest ``window``-trial running
+    mean after them, ``margin`` twice the standard error of such a mean (the curve's
+    two-state fit's residual sd over sqrt(window); 0 without that fit), ``predicted_rise``
+    the two-state fit's largest value in the phase minus its first (NaN without it), and
+    ``appears`` whether ``peak - start`` exceeds ``margin``.  ``trials`` is the phase's
+    length.  No rows otherwise (the report says why).
+    """
+    import pandas as pd
+
+    rows: list[dict[str, Any]] = []
+    phases = phase_spans(curves, trials)
+    kinds = [k for _, k, _, _ in phases]
+    if curves is not None and "error_clamp" in kinds:
+        name, _, first, last = phases[kinds.index("error_clamp")]
+        for participant in dict.fromkeys(curves["participant"]):
+            c = curves[curves["participant"] == participant].sort_values("run")
+            c = c[(c["run"] >= first) & (c["run"] <= last)]
+            y = c["measured"].to_numpy(float)
+            y = y[np.isfinite(y)]
+            if y.size < 2 * window:
+                continue
+            running = np.convolve(y, np.ones(window) / window, mode="valid")
+            sd = math.nan
+            if fits is not None:
+                fit = fits[(fits["participant"] == participant) & (fits["model"] == "two-state")]
+                sd = float(fit["residual_sd"].iloc[0]) if len(fit) else math.nan
+            margin = 2 * sd / math.sqrt(window) if math.isfinite(sd) else 0.0
+            two = c["fitted_two_state"].to_numpy(float)
+            two = two[np.isfinite(two)]
+            start, peak = float(running[0]), float(running[window:].max())
+            rows.append({
+                "participant": str(participant), "phase": name, "trials": int(last - first + 1),
+                "start": start, "peak": peak, "margin": margin,
+                "predicted_rise": float(two.max() - two[0]) if two.size else math.nan,
+                "appears": bool(math.isfinite(peak - start) and peak - start > margin),
+            })  # fmt: skip
+    return pd.DataFrame(rows, columns=list(RECOVERY_COLUMNS))
 
 
 def phase_statistics(trials):

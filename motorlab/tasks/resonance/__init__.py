@@ -68,15 +68,21 @@ class ResonanceTask(Task):
     def run_session(self, protocol, data: Path, **options):
         raise NotImplementedError  # filled by the one live runner
 
-    def analyze_study(self, study: Path, *, options, jobs=None, progress=None, **more):
+    def analyze_study(
+        self, study: Path, *, options, jobs=None, progress=None, executor="local",
+        scheduler=None, follow_links=False,
+    ):  # fmt: skip
         from motorlab.analysis.batch import analyze_study
 
-        return analyze_study(study, options=options, jobs=jobs, progress=progress, **more)
+        return analyze_study(
+            study, options=options, jobs=jobs, progress=progress, executor=executor,
+            scheduler=scheduler, follow_links=follow_links,
+        )  # fmt: skip
 
-    def write_results(self, results, out: Path) -> list[Path]:
+    def write_results(self, results, out: Path, *, force: bool = False) -> list[Path]:
         from motorlab.analysis.batch import write_results
 
-        return write_results(results, out)
+        return write_results(results, out, task=self.name, force=force)
 
     def write_report(self, results: Path, outputs, *, study, protocol, example=None):
         raise NotImplementedError  # moves here from motorlab.pipeline
