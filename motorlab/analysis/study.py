@@ -396,7 +396,7 @@ def _one_task(root: Path, by_task: dict[object, list[str]]) -> object:
     if len(by_task) <= 1:
         return next(iter(by_task), None)
     detail = " and ".join(
-        f"{'no task named' if task is None else task} "
+        f"{'no task named' if task is None else f'{task:.40}'} "
         f"({', '.join(where[:3])}{' ...' if len(where) > 3 else ''})"
         for task, where in sorted(by_task.items(), key=lambda kv: str(kv[0]))
     )

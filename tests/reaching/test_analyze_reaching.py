@@ -22,10 +22,10 @@ import pytest
 from _cli import motorlab
 from _reaching import SHIPPED_REACHING, shortened
 
+from motorlab.analysis.study import study_task
 from motorlab.analysis.tables import ANOVA_COLUMNS, PAIRWISE_COLUMNS
 from motorlab.errors import AnalysisError
 from motorlab.recording import ReachPhase, read_trial
-from motorlab.analysis.study import study_task
 from motorlab.tasks.reaching.batch import (
     ReachingOptions,
     analyze_reaching_study,
@@ -374,3 +374,149 @@ def test_force_replaces_the_files(recovery, tmp_path):
     write_reaching_results(res, target, force=True)
     assert json.loads((target / "analysis.json").read_text())["settings"]["block_trials"] == 5
     assert read(target, "blocks")["n"].max() == 5
+
+
+def _one_line_error(res) -> str:
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert "Traceback" not in res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+    return lines[0]
+
+
+@pytest.mark.parametrize(("flag", "value"), [("--estimator", "hilbert"), ("--reference", "fn")])
+def test_a_resonance_option_on_a_reaching_study_is_refused_not_ignored(
+    recovery, tmp_path, flag, value
+):
+    study, _ = recovery
+    # Before: accepted and silently ignored (exit 0).
+    line = _one_line_error(motorlab("analyze", study, "--out", tmp_path / "o", flag, value))
+    assert line.startswith(f"error: {flag}: does not apply to a reaching study")
+    assert "--gain" in line and not (tmp_path / "o").exists()
+
+
+def _two_participants(study: Path, copy: Path) -> Path:
+    for sub in ("sub-P01", "sub-P02"):
+        shutil.copytree(study / sub, copy / sub)
+    shutil.copy(study / "participants.tsv", copy / "participants.tsv")
+    return copy
+
+
+def test_a_trial_file_linked_from_outside_the_study_is_not_read_unless_follow_links(
+    recovery, tmp_path
+):
+    study, _ = recovery
+    copy = _two_participants(study, tmp_path / "study")
+    target = sorted((copy / "sub-P02" / "ses-reach").glob("*.mcap"))[10]
+    outside = tmp_path / "elsewhere" / target.name
+    outside.parent.mkdir()
+    target.rename(outside)
+    target.symlink_to(outside)
+    rel = target.relative_to(copy).as_posix()
+    options = ReachingOptions(bootstrap=2)
+    res = analyze_reaching_study(copy, options=options, jobs=1)
+    # Before: the reaching scan read it (308 trials, no problem row).
+    assert len(res.trials) == 308 - 1 and rel not in set(res.trials["file"])
+    row = res.problems[res.problems["file"] == rel]
+    assert len(row) == 1 and "leading outside the study folder" in row["problem"].iloc[0]
+    followed = analyze_reaching_study(copy, options=options, jobs=1, follow_links=True)
+    assert len(followed.trials) == 308 and rel not in set(followed.problems["file"])
+    out = tmp_path / "o"
+    done = motorlab("analyze", copy, "--out", out, "--bootstrap", 2, "-j", 1, "--follow-links")
+    assert done.returncode == 0, done.stderr
+    assert json.loads((out / "analysis.json").read_text())["options"]["follow_links"] is True
+    assert len(read(out, "trials")) == 308
+
+
+def test_recovery_table_holds_the_finding_and_the_report_reads_it(recovery, tmp_path):
+    from motorlab.tasks.reaching.report import load_reaching_results, spontaneous_recovery
+    from motorlab.tasks.reaching.study import RECOVERY_COLUMNS
+
+    _, out = recovery
+    table = read(out, "recovery")
+    assert tuple(table.columns) == RECOVERY_COLUMNS
+    assert sorted(table["participant"]) == ["P01", "P02", "P03", "group"]
+    # Reference: the group's curve as written in curves.csv, the running mean by hand.
+    curves = read(out, "curves")
+    trials = read(out, "trials")
+    clamp_runs = trials.loc[trials["phase_kind"] == "error_clamp", "run"]
+    group = curves[(curves["participant"] == "group") & curves["run"].isin(clamp_runs)]
+    y = group.sort_values("run")["measured"].to_numpy(float)
+    y = y[np.isfinite(y)]
+    means = [y[i : i + 5].mean() for i in range(len(y) - 4)]
+    row = table[table["participant"] == "group"].iloc[0]
+    assert row["phase"] == "error-clamp" and row["trials"] == clamp_runs.nunique()
+    assert row["start"] == pytest.approx(means[0], rel=1e-12)
+    assert row["peak"] == pytest.approx(max(means[5:]), rel=1e-12)
+    fits = read(out, "fits")
+    sd = fits[(fits["participant"] == "group") & (fits["model"] == "two-state")]["residual_sd"]
+    assert row["margin"] == pytest.approx(2 * sd.iloc[0] / math.sqrt(5), rel=1e-12)
+    assert bool(row["appears"]) is True  # the shortened protocol shows the rebound
+    # The report's finding is the table's row: change the row, the report changes.
+    copy = tmp_path / "res"
+    shutil.copytree(out, copy)
+    table.loc[table["participant"] == "group", "peak"] = 123.0
+    table.to_csv(copy / "recovery.csv", index=False)
+    found = spontaneous_recovery(load_reaching_results(copy))
+    assert found is not None and found.peak == 123.0 and found.start == row["start"]
+
+
+def _legacy(out: Path, folder: Path) -> Path:
+    """``out`` as the reaching analysis wrote it before the stamp: no format, options, counts
+    or recovery.csv; ``files`` the output tables' checksums."""
+    shutil.copytree(out, folder)
+    (folder / "recovery.csv").unlink()
+    record = json.loads((folder / "analysis.json").read_text())
+    for key in ("format", "options", "counts"):
+        record.pop(key)
+    record["files"] = {"trials.csv": "0" * 64}
+    (folder / "analysis.json").write_text(json.dumps(record))
+    return folder
+
+
+def test_an_old_reaching_results_folder_still_loads_for_the_report(recovery, tmp_path):
+    from motorlab.tasks.reaching.report import (
+        load_reaching_results,
+        read_task,
+        spontaneous_recovery,
+    )
+
+    study, out = recovery
+    old = _legacy(out, tmp_path / "old")
+    assert read_task(old) == "reaching"
+    data = load_reaching_results(old)
+    assert data.missing == () and data.record.participants == ("P01", "P02", "P03")
+    # Its finding comes from its curves, by the analysis's own function: the same row.
+    new = spontaneous_recovery(load_reaching_results(out))
+    assert spontaneous_recovery(data) == new and new is not None
+    done = motorlab("report", old, "--study", study, "-o", tmp_path / "r.html")
+    assert done.returncode == 0, done.stderr
+    assert "Spontaneous recovery appears" in (tmp_path / "r.html").read_text()
+
+
+@pytest.mark.parametrize("task", ["hold", 12345, "x" * 5000])
+def test_a_results_folder_naming_an_unknown_task_is_refused_in_one_line(recovery, tmp_path, task):
+    _, out = recovery
+    copy = tmp_path / "res"
+    shutil.copytree(out, copy)
+    record = json.loads((copy / "analysis.json").read_text())
+    (copy / "analysis.json").write_text(json.dumps({**record, "task": task}))
+    # Before: any task but reaching was read as a resonance record (and failed on its keys).
+    line = _one_line_error(motorlab("report", copy, "-o", tmp_path / "r.html"))
+    assert str(copy / "analysis.json") in line and "installed tasks: reaching, resonance" in line
+    assert len(line) < 400 and not (tmp_path / "r.html").exists()
+
+
+def test_a_reaching_study_naming_an_unknown_task_is_refused_in_one_line(recovery, tmp_path):
+    study, _ = recovery
+    copy = _two_participants(study, tmp_path / "study")
+    for manifest in copy.glob("sub-*/ses-*/session.json"):
+        data = json.loads(manifest.read_text())
+        manifest.write_text(json.dumps({**data, "task": "hold"}))
+    # Before: any manifest of format motorlab-reach-session/1 was a reaching one (exit 0).
+    line = _one_line_error(motorlab("analyze", copy, "--out", tmp_path / "o"))
+    assert "task 'hold' is not installed; installed tasks: reaching, resonance" in line
+    from motorlab.tasks.registry import UnknownTaskError
+
+    with pytest.raises(UnknownTaskError, match="task 'hold' is not installed"):
+        analyze_reaching_study(copy, options=ReachingOptions(bootstrap=2), jobs=1)
