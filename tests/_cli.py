@@ -43,3 +43,12 @@ def motorlab_here(*args, capsys) -> tuple[int, str, str]:
         sys.argv = argv
     out, err = capsys.readouterr()
     return code, out, err
+
+
+def one_line_error(done: subprocess.CompletedProcess) -> str:
+    """The one ``error: ...`` line of a refused command (exit 2, no traceback), or fail."""
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert "Traceback" not in done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), done.stderr
+    return lines[0]

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from _cli import motorlab
+from _cli import motorlab, one_line_error
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "protocols" / "erdogan2014-resonance.yaml"
@@ -50,14 +50,6 @@ def test_bad_estimator_exits_2(study, tmp_path):
     assert res.returncode == 2 and "did you mean 'spectrogram'" in res.stderr
 
 
-def _one_line_error(res) -> str:
-    assert res.returncode == 2, res.stdout + res.stderr
-    assert "Traceback" not in res.stderr
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
-    return lines[0]
-
-
 @pytest.mark.parametrize(
     ("flag", "value"),
     [("--gain", "fixed"), ("--block-trials", "4"), ("--onset-speed", "0.05")],
@@ -67,7 +59,7 @@ def test_a_reaching_option_on_a_resonance_study_is_refused_not_ignored(
 ):
     # Before: the three were accepted and silently ignored (exit 0).
     res = motorlab("analyze", study, "--out", tmp_path / "o", flag, value)
-    line = _one_line_error(res)
+    line = one_line_error(res)
     assert line.startswith(f"error: {flag}: does not apply to a resonance study")
     assert "--estimator" in line and "--gain" not in line.split("(", 1)[1]
     assert not (tmp_path / "o").exists()
@@ -81,7 +73,7 @@ def test_a_second_analysis_into_a_full_folder_needs_force(study, tmp_path):
     assert info["format"] == "motorlab-analysis/2" and info["task"] == "resonance"
     (out / "fits.csv").write_text("kept\n")
     # Before: the resonance analysis replaced the files silently (exit 0).
-    line = _one_line_error(motorlab(*args, "--reference", "fn", "-j", "1"))
+    line = one_line_error(motorlab(*args, "--reference", "fn", "-j", "1"))
     assert f"--out {out}: exists and is not empty; --force replaces its files" in line
     assert (out / "fits.csv").read_text() == "kept\n"
     res = motorlab(*args, "--reference", "fn", "-j", "1", "--force")
@@ -98,6 +90,6 @@ def test_a_study_naming_an_unknown_task_is_refused_in_one_line(study, tmp_path):
         data = json.loads(manifest.read_text())
         manifest.write_text(json.dumps({**data, "task": "hold"}))
     # Before: a manifest that was not a reaching one was read as resonance (exit 0).
-    line = _one_line_error(motorlab("analyze", copy, "--out", tmp_path / "o"))
+    line = one_line_error(motorlab("analyze", copy, "--out", tmp_path / "o"))
     assert "task 'hold' is not installed; installed tasks: reaching, resonance" in line
     assert not (tmp_path / "o").exists()

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from _cli import motorlab
+from _cli import motorlab, one_line_error
 from _reaching import SHIPPED_REACHING, shortened
 
 from motorlab.analysis.study import study_task
@@ -376,21 +376,13 @@ def test_force_replaces_the_files(recovery, tmp_path):
     assert read(target, "blocks")["n"].max() == 5
 
 
-def _one_line_error(res) -> str:
-    assert res.returncode == 2, res.stdout + res.stderr
-    assert "Traceback" not in res.stderr
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
-    return lines[0]
-
-
 @pytest.mark.parametrize(("flag", "value"), [("--estimator", "hilbert"), ("--reference", "fn")])
 def test_a_resonance_option_on_a_reaching_study_is_refused_not_ignored(
     recovery, tmp_path, flag, value
 ):
     study, _ = recovery
     # Before: accepted and silently ignored (exit 0).
-    line = _one_line_error(motorlab("analyze", study, "--out", tmp_path / "o", flag, value))
+    line = one_line_error(motorlab("analyze", study, "--out", tmp_path / "o", flag, value))
     assert line.startswith(f"error: {flag}: does not apply to a reaching study")
     assert "--gain" in line and not (tmp_path / "o").exists()
 
@@ -502,7 +494,7 @@ def test_a_results_folder_naming_an_unknown_task_is_refused_in_one_line(recovery
     record = json.loads((copy / "analysis.json").read_text())
     (copy / "analysis.json").write_text(json.dumps({**record, "task": task}))
     # Before: any task but reaching was read as a resonance record (and failed on its keys).
-    line = _one_line_error(motorlab("report", copy, "-o", tmp_path / "r.html"))
+    line = one_line_error(motorlab("report", copy, "-o", tmp_path / "r.html"))
     assert str(copy / "analysis.json") in line and "installed tasks: reaching, resonance" in line
     assert len(line) < 400 and not (tmp_path / "r.html").exists()
 
@@ -514,7 +506,7 @@ def test_a_reaching_study_naming_an_unknown_task_is_refused_in_one_line(recovery
         data = json.loads(manifest.read_text())
         manifest.write_text(json.dumps({**data, "task": "hold"}))
     # Before: any manifest of format motorlab-reach-session/1 was a reaching one (exit 0).
-    line = _one_line_error(motorlab("analyze", copy, "--out", tmp_path / "o"))
+    line = one_line_error(motorlab("analyze", copy, "--out", tmp_path / "o"))
     assert "task 'hold' is not installed; installed tasks: reaching, resonance" in line
     from motorlab.tasks.registry import UnknownTaskError
 
