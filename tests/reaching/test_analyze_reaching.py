@@ -512,3 +512,27 @@ def test_a_reaching_study_naming_an_unknown_task_is_refused_in_one_line(recovery
 
     with pytest.raises(UnknownTaskError, match="task 'hold' is not installed"):
         analyze_reaching_study(copy, options=ReachingOptions(bootstrap=2), jobs=1)
+
+
+def test_each_results_class_name_means_one_thing():
+    """Before: two different classes were called ReachingResults (the analysis's output and
+    the report's view of a folder)."""
+    import ast
+    from collections import Counter
+
+    package = Path(__file__).resolve().parents[2] / "motorlab"
+    names = Counter(
+        node.name
+        for path in package.rglob("*.py")
+        for node in ast.walk(ast.parse(path.read_text()))
+        if isinstance(node, ast.ClassDef) and node.name.endswith(("Results", "Record"))
+    )
+    assert names["ReachingResults"] == 1 and names["ReachingStudyResults"] == 1
+    assert [n for n, c in names.items() if c > 1] == []
+
+
+def test_gain_fixed_is_the_gain_fixed_at_1():
+    assert ReachingOptions(gain="fixed").gain is None
+    assert ReachingOptions(gain="fixed") == ReachingOptions(gain=None)
+    with pytest.raises(AnalysisError, match="gain: expected fit or fixed, found 'free'"):
+        ReachingOptions(gain="free")
