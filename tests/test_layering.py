@@ -202,7 +202,6 @@ def test_help_imports_no_scipy_or_statsmodels():
 
 #: Files that still compare a task's name (being cut out as the rooms lose their task code).
 PENDING_COMPARISONS = {
-    "tasks/reaching/batch.py",
     "export/common.py",
     "export/nwb.py",
     "export/tabular.py",

@@ -159,12 +159,24 @@ class Task(abc.ABC):
     analysis_options: ClassVar[type]
 
     @abc.abstractmethod
-    def analyze_study(self, study: Path, *, options, jobs: int | None = None, progress=None):
-        """Analyse a whole study folder; return the task's results record."""
+    def analyze_study(
+        self, study: Path, *, options, jobs: int | None = None, progress=None,
+        executor: str = "local", scheduler: str | None = None, follow_links: bool = False,
+    ):  # fmt: skip
+        """Analyse a whole study folder; return the task's results.
+
+        The study is listed by :func:`motorlab.analysis.study.scan_study` (links that leave it
+        are refused unless ``follow_links``); ``executor``/``scheduler`` pick the workers
+        (:mod:`motorlab.analysis.executors`); ``progress(stage, done, total)`` is called as
+        trials finish.  The results have ``summary()`` (the line ``analyze`` prints) and
+        ``problems`` (a table).
+        """
 
     @abc.abstractmethod
-    def write_results(self, results, out: Path) -> list[Path]:
-        """Write a results record into the (new or emptied) folder ``out``."""
+    def write_results(self, results, out: Path, *, force: bool = False) -> list[Path]:
+        """Write results into ``out`` through
+        :func:`motorlab.analysis.results.write_results_folder` (format-stamped
+        ``analysis.json`` with this task's name; a non-empty folder only with ``force``)."""
 
     @abc.abstractmethod
     def write_report(self, results: Path, outputs: list[Path], *, study, protocol, example=None):
