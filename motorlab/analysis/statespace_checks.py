@@ -37,8 +37,19 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike
 
-from motorlab.analysis import statespace as ss
 from motorlab.analysis import statespace_em as em
+from motorlab.analysis.statespace_bootstrap import as_rng
+from motorlab.analysis.statespace_fit import Problem, group_inputs, group_problem, prepare, solve
+from motorlab.analysis.statespace_kalman import EMParams, filter_smooth, simulate_data
+from motorlab.analysis.statespace_model import (
+    METHODS,
+    MODELS,
+    Gain,
+    Method,
+    Model,
+    StateSpaceFit,
+    as_two_state,
+)
 from motorlab.errors import AnalysisError
 
 __all__ = [
@@ -82,29 +93,29 @@ _WIDTH = 0.5
 _BIAS = 0.2
 
 
-def _params_of(prob: ss._Problem, fit: ss.StateSpaceFit) -> em._Params:
+def _params_of(prob: Problem, fit: StateSpaceFit) -> EMParams:
     """The state-noise model's parameters of a fit (q = 0 and the residual variances for a
     least-squares fit: the Gaussian it maximises)."""
-    rates = ss._as_two_state(prob.model, fit.params)
+    rates = as_two_state(prob.model, fit.params)
     if isinstance(fit, em.StateSpaceEMFit):
-        return em._Params(
+        return EMParams(
             rates, fit.q, fit.r, fit.gain, fit.error_scale, fit.error_offset, fit.r_error
         )
     r = max(fit.rss / fit.n, em._floor(prob))
     r_e = max(fit.rss_error / fit.n_error, em._floor(prob, True)) if fit.n_error else math.nan
-    return em._Params(rates, 0.0, r, fit.gain, fit.error_scale, fit.error_offset, r_e)
+    return EMParams(rates, 0.0, r, fit.gain, fit.error_scale, fit.error_offset, r_e)
 
 
-def _n_params(prob: ss._Problem, method: str) -> int:
+def _n_params(prob: Problem, method: str) -> int:
     """Parameters of a fit: rates, gain, error line, the measures' variances, q for EM."""
     return prob.k + 1 + int(prob.has_error) + int(method == "em")
 
 
-def _log_likelihood(prob: ss._Problem, fit: ss.StateSpaceFit) -> float:
-    return em._filter_smooth(prob, _params_of(prob, fit), smooth=False).log_likelihood
+def _log_likelihood(prob: Problem, fit: StateSpaceFit) -> float:
+    return filter_smooth(prob, _params_of(prob, fit), smooth=False).log_likelihood
 
 
-def _blocks(prob: ss._Problem, n_blocks: int) -> list[np.ndarray]:
+def _blocks(prob: Problem, n_blocks: int) -> list[np.ndarray]:
     measured = prob.mask | (prob.zmask if prob.has_error else False)
     trials = np.flatnonzero(measured)
     if isinstance(n_blocks, bool) or not isinstance(n_blocks, int) or n_blocks < 2:
@@ -117,7 +128,7 @@ def _blocks(prob: ss._Problem, n_blocks: int) -> list[np.ndarray]:
     return np.array_split(trials, n_blocks)
 
 
-def _without(prob: ss._Problem, block: np.ndarray) -> ss._Problem:
+def _without(prob: Problem, block: np.ndarray) -> Problem:
     """``prob`` with the measurements of ``block``'s trials set missing."""
     mask = prob.mask.copy()
     mask[block] = False
@@ -130,12 +141,12 @@ def _without(prob: ss._Problem, block: np.ndarray) -> ss._Problem:
     return dataclasses.replace(prob, **changes)
 
 
-def _cv(prob: ss._Problem, method: str, n_blocks: int) -> float:
+def _cv(prob: Problem, method: str, n_blocks: int) -> float:
     total = 0.0
     for block in _blocks(prob, n_blocks):
         train = _without(prob, block)
         try:
-            fit = ss._solve(train, method)
+            fit = solve(train, method)
         except AnalysisError as exc:
             raise AnalysisError(
                 f"n_blocks: leaving out trials {int(block[0])}-{int(block[-1])} leaves too"
@@ -143,30 +154,30 @@ def _cv(prob: ss._Problem, method: str, n_blocks: int) -> float:
             ) from None
         p = _params_of(train, fit)
         total += (
-            em._filter_smooth(prob, p, smooth=False).log_likelihood
-            - em._filter_smooth(train, p, smooth=False).log_likelihood
+            filter_smooth(prob, p, smooth=False).log_likelihood
+            - filter_smooth(train, p, smooth=False).log_likelihood
         )
     return total
 
 
-def _as(prob: ss._Problem, model: str) -> ss._Problem:
+def _as(prob: Problem, model: str) -> Problem:
     return dataclasses.replace(prob, model=model)
 
 
-def _lrt(prob: ss._Problem, one: ss.StateSpaceFit, observed: float, n_boot: int, rng):
+def _lrt(prob: Problem, one: StateSpaceFit, observed: float, n_boot: int, rng):
     p_one = _params_of(_as(prob, "one-state"), one)
     stats = []
     for _ in range(n_boot):
-        _, y, z = em._simulate(_as(prob, "one-state"), p_one, rng)
+        _, y, z = simulate_data(_as(prob, "one-state"), p_one, rng)
         sim = dataclasses.replace(prob, y=y, z=z)
-        ll = {m: _solve_ll(_as(sim, m)) for m in ss.MODELS}
+        ll = {m: _solve_ll(_as(sim, m)) for m in MODELS}
         stats.append(2.0 * (ll["two-state"] - ll["one-state"]))
     stats = np.array(stats)
     return float((1 + np.sum(stats >= observed - 1e-9)) / (1 + n_boot))
 
 
-def _solve_ll(prob: ss._Problem) -> float:
-    return ss._solve(prob, "em").log_likelihood
+def _solve_ll(prob: Problem) -> float:
+    return solve(prob, "em").log_likelihood
 
 
 @dataclass(frozen=True, eq=False)
@@ -204,17 +215,17 @@ class ModelComparison:
         return float(self.table["lrt_p"].max())
 
 
-def _compare(prob: ss._Problem, method, n_blocks, n_boot, rng, participant) -> ModelComparison:
-    if method not in ss.METHODS:
-        ss._solve(prob, method)  # the method's one-line error
+def _compare(prob: Problem, method, n_blocks, n_boot, rng, participant) -> ModelComparison:
+    if method not in METHODS:
+        solve(prob, method)  # the method's one-line error
     if isinstance(n_boot, bool) or not isinstance(n_boot, int) or n_boot < 0:
         raise AnalysisError(f"n_boot: expected an integer >= 0, found {n_boot!r}")
     if n_boot and method != "em":
         raise AnalysisError("n_boot: the likelihood-ratio bootstrap is for method='em'")
     fits, rows = {}, []
-    for model in ss.MODELS:
+    for model in MODELS:
         p = _as(prob, model)
-        fits[model] = ss._solve(p, method)
+        fits[model] = solve(p, method)
         ll = _log_likelihood(p, fits[model])
         k = _n_params(p, method)
         rows.append(
@@ -246,9 +257,9 @@ def compare_state_space_models(
     measured: ArrayLike,
     *,
     clamp: ArrayLike | None = None,
-    gain: ss.Gain = None,
+    gain: Gain = None,
     error: ArrayLike | None = None,
-    method: ss.Method = "em",
+    method: Method = "em",
     n_blocks: int = 5,
     n_boot: int = 0,
     seed: int | np.random.Generator = 0,
@@ -272,12 +283,12 @@ def compare_state_space_models(
     ModelComparison
         ``participant`` is ``""`` in its table.
     """
-    prob = ss._prepare(perturbation, measured, clamp, "two-state", gain, error)
-    return _compare(prob, method, n_blocks, n_boot, ss._rng(seed), "")
+    prob = prepare(perturbation, measured, clamp, "two-state", gain, error)
+    return _compare(prob, method, n_blocks, n_boot, as_rng(seed), "")
 
 
 def _group_rows(perturbation, measured_by_participant, clamp, gain, error, participants):
-    model, f, c, ys, zs = ss._group_inputs(
+    model, f, c, ys, zs = group_inputs(
         perturbation, measured_by_participant, clamp, error, "two-state", 1
     )
     names = [str(i) for i in range(ys.shape[0])] if participants is None else list(participants)
@@ -288,10 +299,10 @@ def _group_rows(perturbation, measured_by_participant, clamp, gain, error, parti
     if "group" in names:
         raise AnalysisError("participants: 'group' names the group's own rows; rename it")
     probs = [
-        (name, ss._group_problem(model, f, c, ys, zs, np.array([i]), gain))
+        (name, group_problem(model, f, c, ys, zs, np.array([i]), gain))
         for i, name in enumerate(names)
     ]
-    probs.append(("group", ss._group_problem(model, f, c, ys, zs, np.arange(ys.shape[0]), gain)))
+    probs.append(("group", group_problem(model, f, c, ys, zs, np.arange(ys.shape[0]), gain)))
     return probs
 
 
@@ -301,9 +312,9 @@ def compare_group_state_space_models(
     *,
     participants: Sequence[str] | None = None,
     clamp: ArrayLike | None = None,
-    gain: ss.Gain = None,
+    gain: Gain = None,
     error: ArrayLike | None = None,
-    method: ss.Method = "em",
+    method: Method = "em",
     n_blocks: int = 5,
     n_boot: int = 0,
     seed: int | np.random.Generator = 0,
@@ -326,13 +337,13 @@ def compare_group_state_space_models(
         Columns ``COMPARISON_COLUMNS``, two rows (one per model) per participant, then the
         group's two.
     """
-    rng = ss._rng(seed)
+    rng = as_rng(seed)
     probs = _group_rows(perturbation, measured_by_participant, clamp, gain, error, participants)
     tables = [_compare(p, method, n_blocks, n_boot, rng, name).table for name, p in probs]
     return pd.concat(tables, ignore_index=True)
 
 
-def _values(fit: ss.StateSpaceFit) -> dict[str, float]:
+def _values(fit: StateSpaceFit) -> dict[str, float]:
     out = {**fit.params, **fit.time_constants}
     if fit.gain_fitted:
         out["gain"] = fit.gain
@@ -341,7 +352,7 @@ def _values(fit: ss.StateSpaceFit) -> dict[str, float]:
     return out
 
 
-def _exposure(prob: ss._Problem) -> int:
+def _exposure(prob: Problem) -> int:
     """Trials with an error to learn from (not clamped, a non-zero perturbation)."""
     return int(np.count_nonzero(prob.u))
 
@@ -351,13 +362,13 @@ def _diagnose(prob, method, n_sim, rng, level) -> pd.DataFrame:
         raise AnalysisError(f"n_sim: expected an integer >= 2, found {n_sim!r}")
     if not 0.0 < float(level) < 1.0:
         raise AnalysisError(f"level: expected a coverage in (0, 1), found {level!r}")
-    fit = ss._solve(prob, method)
+    fit = solve(prob, method)
     p = _params_of(prob, fit)
     truth = _values(fit)
     draws = []
     for _ in range(n_sim):
-        _, y, z = em._simulate(prob, p, rng)
-        draws.append(_values(ss._solve(dataclasses.replace(prob, y=y, z=z), method)))
+        _, y, z = simulate_data(prob, p, rng)
+        draws.append(_values(solve(dataclasses.replace(prob, y=y, z=z), method)))
     tail = 50.0 * (1.0 - float(level))
     exposure = _exposure(prob)
     tau_slow = truth.get("tau_slow_trials", truth.get("tau_trials", math.nan))
@@ -400,11 +411,11 @@ def diagnose_state_space_fit(
     perturbation: ArrayLike,
     measured: ArrayLike,
     *,
-    model: ss.Model = "two-state",
+    model: Model = "two-state",
     clamp: ArrayLike | None = None,
-    gain: ss.Gain = None,
+    gain: Gain = None,
     error: ArrayLike | None = None,
-    method: ss.Method = "lsq",
+    method: Method = "lsq",
     n_sim: int = 100,
     seed: int | np.random.Generator = 0,
     level: float = 0.95,
@@ -434,26 +445,24 @@ def diagnose_state_space_fit(
         ``low``-``high``, ``pinned`` False with the ``reason`` when the quantity should not be
         reported as a finding.
     """
-    prob = ss._prepare(perturbation, measured, clamp, model, gain, error)
-    return _diagnose(prob, method, n_sim, ss._rng(seed), level)
+    prob = prepare(perturbation, measured, clamp, model, gain, error)
+    return _diagnose(prob, method, n_sim, as_rng(seed), level)
 
 
 def diagnose_group_state_space_fit(
     perturbation: ArrayLike,
     measured_by_participant: ArrayLike,
     *,
-    model: ss.Model = "two-state",
+    model: Model = "two-state",
     clamp: ArrayLike | None = None,
-    gain: ss.Gain = None,
+    gain: Gain = None,
     error: ArrayLike | None = None,
-    method: ss.Method = "lsq",
+    method: Method = "lsq",
     n_sim: int = 100,
     seed: int | np.random.Generator = 0,
     level: float = 0.95,
 ) -> pd.DataFrame:
     """:func:`diagnose_state_space_fit` of the group's mean-curve fit (own schedules)."""
-    m, f, c, ys, zs = ss._group_inputs(
-        perturbation, measured_by_participant, clamp, error, model, 1
-    )
-    prob = ss._group_problem(m, f, c, ys, zs, np.arange(ys.shape[0]), gain)
-    return _diagnose(prob, method, n_sim, ss._rng(seed), level)
+    m, f, c, ys, zs = group_inputs(perturbation, measured_by_participant, clamp, error, model, 1)
+    prob = group_problem(m, f, c, ys, zs, np.arange(ys.shape[0]), gain)
+    return _diagnose(prob, method, n_sim, as_rng(seed), level)

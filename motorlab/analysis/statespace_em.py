@@ -9,7 +9,7 @@ clamp handling, the same constraints and the same measures as the least-squares 
 
 The model, with ``s(n) = x_f(n) + x_s(n)`` the adaptation on trial n (one state: ``x(n)``):
 
-    e(n) = u(n) - w(n) s(n)                       (the error; :func:`statespace._inputs`)
+    e(n) = u(n) - w(n) s(n)                       (the error; :func:`.statespace_model.error_inputs`)
     x(n+1) = A x(n) + b e(n) + eps(n),            eps(n) ~ N(0, q I)
            = (A - w(n) b 1') x(n) + b u(n) + eps(n)
     y(n) = g s(n) + v(n),                         v(n) ~ N(0, r)            (measured trials)
@@ -49,6 +49,9 @@ fit itself (``q = 0``, the boundary EM can only creep towards), the answer is th
 no state noise.  AIC and BIC
 count the noise variances among the parameters and are ``-2 ln L + ...`` with the full
 Gaussian likelihood: comparable between EM fits of the same data, not with least-squares AIC.
+
+The Kalman filter and smoother (the E-step) and the draws of data from the model are in
+:mod:`.statespace_kalman`.
 """
 
 from __future__ import annotations
@@ -62,10 +65,26 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from motorlab.analysis import statespace as ss
+from motorlab.analysis.statespace_fit import (
+    Problem,
+    fit_lsq,
+    from_q,
+    lsq_result,
+    lsq_starts,
+    measure_residuals,
+    to_q,
+)
+from motorlab.analysis.statespace_kalman import (
+    EMParams,
+    KalmanResult,
+    filter_smooth,
+    kalman_smoother,
+    simulate_noisy_state_space,
+)
+from motorlab.analysis.statespace_model import MODELS, StateSpaceFit, as_two_state
 from motorlab.errors import AnalysisError
 
-__all__ = ["KalmanResult", "StateSpaceEMFit", "kalman_smoother"]
+__all__ = ["KalmanResult", "StateSpaceEMFit", "kalman_smoother", "simulate_noisy_state_space"]
 
 _TOL = 1e-8
 _MAX_ITER = 1000
@@ -79,203 +98,11 @@ _Q_STARTS = (0.01, 0.1)
 # Floors of the variances, as shares of the measure's variance (0 would make the smoother's
 # covariances singular; the floors are far below any noise a study can resolve).
 _FLOOR = 1e-10
-_LOG_2PI = math.log(2.0 * math.pi)
 # The constrained M-step keeps the inequalities strict by this margin.
 _MARGIN = 1e-9
 
 
-@dataclass(frozen=True)
-class _Params:
-    """One point of EM: the rates (two-state order, the one-state model's in the slow slot
-    with the fast process off), the noise variances, the gain and the error measure's line."""
-
-    rates: tuple[float, float, float, float]
-    q: float
-    r: float
-    g: float
-    scale: float = math.nan
-    offset: float = math.nan
-    r_error: float = math.nan
-
-
-@dataclass(frozen=True, eq=False)
-class KalmanResult:
-    """The Kalman filter's log-likelihood and the smoother's moments.
-
-    Attributes
-    ----------
-    log_likelihood : float
-        ``ln p(measurements)``, the full Gaussian log-likelihood (constants included).
-    mean : ndarray, shape (trials, states)
-        ``E[x(n) | all measurements]``; states are (fast, slow), or one column for one state.
-    cov : ndarray, shape (trials, states, states)
-        ``Cov x(n)`` given all measurements.
-    lag_cov : ndarray, shape (trials - 1, states, states)
-        ``Cov(x(n+1), x(n))`` given all measurements.
-    """
-
-    log_likelihood: float
-    mean: NDArray[np.float64] = field(repr=False)
-    cov: NDArray[np.float64] = field(repr=False)
-    lag_cov: NDArray[np.float64] = field(repr=False)
-
-
-def _observations(prob: ss._Problem, p: _Params):
-    """Per trial, the scalar measurements of ``s(n)``: ``(value, coefficient, offset, var)``."""
-    n = prob.u.size
-    obs: list[list[tuple[float, float, float, float]]] = [[] for _ in range(n)]
-    for i in np.flatnonzero(prob.mask).tolist():
-        obs[i].append((float(prob.y[i]), p.g, 0.0, p.r))
-    if prob.has_error:
-        for i in np.flatnonzero(prob.zmask).tolist():
-            obs[i].append(
-                (float(prob.z[i]), -p.scale, p.scale * float(prob.fe[i]) + p.offset, p.r_error)
-            )
-    return obs
-
-
-def _filter_smooth(prob: ss._Problem, p: _Params, smooth: bool = True) -> KalmanResult:
-    """Kalman filter and RTS smoother of the two-state model (the one-state model runs with
-    the fast process off and is reduced to its slow column).  Plain floats, as in
-    :func:`statespace._run`: with 2x2 matrices this is several times faster than numpy."""
-    af, bf, as_, bs = p.rates
-    one = prob.model == "one-state"
-    q = p.q
-    qf = 0.0 if one else q
-    uu, ww = prob.u.tolist(), prob.w.tolist()
-    obs = _observations(prob, p)
-    n = len(uu)
-    m1 = m2 = 0.0
-    p11 = p12 = p22 = 0.0
-    ll = 0.0
-    pred = [None] * n  # (m1, m2, p11, p12, p22) before trial n's measurements
-    filt = [None] * n
-    for i in range(n):
-        pred[i] = (m1, m2, p11, p12, p22)
-        for value, c, d, var in obs[i]:
-            h1 = c * (p11 + p12)
-            h2 = c * (p12 + p22)
-            s = c * (h1 + h2) + var
-            innov = value - c * (m1 + m2) - d
-            k1, k2 = h1 / s, h2 / s
-            m1 += k1 * innov
-            m2 += k2 * innov
-            p11 -= k1 * h1
-            p12 -= k1 * h2
-            p22 -= k2 * h2
-            ll -= 0.5 * (_LOG_2PI + math.log(s) + innov * innov / s)
-        filt[i] = (m1, m2, p11, p12, p22)
-        wi = ww[i]
-        f11, f12, f21, f22 = af - wi * bf, -wi * bf, -wi * bs, as_ - wi * bs
-        m1, m2 = f11 * m1 + f12 * m2 + bf * uu[i], f21 * m1 + f22 * m2 + bs * uu[i]
-        t11, t12 = f11 * p11 + f12 * p12, f11 * p12 + f12 * p22
-        t21, t22 = f21 * p11 + f22 * p12, f21 * p12 + f22 * p22
-        p11, p12, p22 = t11 * f11 + t12 * f12 + qf, t11 * f21 + t12 * f22, t21 * f21 + t22 * f22 + q
-    if not smooth:
-        empty = np.empty((0, 1 if one else 2))
-        return KalmanResult(ll, empty, empty, empty)
-    mean = np.empty((n, 2))
-    cov = np.empty((n, 2, 2))
-    lag = np.empty((max(n - 1, 0), 2, 2))
-    s1, s2, c11, c12, c22 = filt[-1]
-    mean[-1] = (s1, s2)
-    cov[-1] = ((c11, c12), (c12, c22))
-    for i in range(n - 2, -1, -1):
-        fm1, fm2, f11_, f12_, f22_ = filt[i]
-        pm1, pm2, q11, q12, q22 = pred[i + 1]
-        wi = ww[i]
-        a11, a12, a21, a22 = af - wi * bf, -wi * bf, -wi * bs, as_ - wi * bs
-        # G = P_f F' (2x2), then J = G P_pred^-1.
-        g11, g12 = f11_ * a11 + f12_ * a12, f11_ * a21 + f12_ * a22
-        g21, g22 = f12_ * a11 + f22_ * a12, f12_ * a21 + f22_ * a22
-        if one:
-            # The fast process is off: its predicted variance is 0; only the slow column.
-            j11 = j12 = j21 = 0.0
-            j22 = g22 / q22 if q22 > 0 else 0.0
-        else:
-            det = q11 * q22 - q12 * q12
-            if det > 0:
-                i11, i12, i22 = q22 / det, -q12 / det, q11 / det
-                j11, j12 = g11 * i11 + g12 * i12, g11 * i12 + g12 * i22
-                j21, j22 = g21 * i11 + g22 * i12, g21 * i12 + g22 * i22
-            else:
-                # No state noise (q = 0): the state is known from the parameters alone.
-                j11 = j12 = j21 = j22 = 0.0
-        d1, d2 = s1 - pm1, s2 - pm2
-        s1n, s2n = fm1 + j11 * d1 + j12 * d2, fm2 + j21 * d1 + j22 * d2
-        # D = P_s(n+1) - P_pred(n+1); P_s(n) = P_f + J D J'; Cov(x(n+1), x(n)) = P_s(n+1) J'.
-        e11, e12, e22 = c11 - q11, c12 - q12, c22 - q22
-        u11, u12 = j11 * e11 + j12 * e12, j11 * e12 + j12 * e22
-        u21, u22 = j21 * e11 + j22 * e12, j21 * e12 + j22 * e22
-        lag[i] = (
-            (c11 * j11 + c12 * j12, c11 * j21 + c12 * j22),
-            (c12 * j11 + c22 * j12, c12 * j21 + c22 * j22),
-        )
-        c11, c12, c22 = (
-            f11_ + u11 * j11 + u12 * j12,
-            f12_ + u11 * j21 + u12 * j22,
-            f22_ + u21 * j21 + u22 * j22,
-        )
-        s1, s2 = s1n, s2n
-        mean[i] = (s1, s2)
-        cov[i] = ((c11, c12), (c12, c22))
-    if one:
-        return KalmanResult(ll, mean[:, 1:], cov[:, 1:, 1:], lag[:, 1:, 1:])
-    return KalmanResult(ll, mean, cov, lag)
-
-
-def kalman_smoother(
-    perturbation,
-    measured,
-    params,
-    *,
-    q: float,
-    r: float,
-    model: ss.Model = "two-state",
-    clamp=None,
-    gain: float = 1.0,
-    error=None,
-    error_line: tuple[float, float] = (1.0, 0.0),
-    r_error: float | None = None,
-) -> KalmanResult:
-    """Log-likelihood and smoothed states of the state-noise model at given parameters.
-
-    Parameters
-    ----------
-    perturbation, measured, model, clamp, error
-        As in :func:`motorlab.analysis.statespace.fit_state_space` (NaN: not measured).
-    params : mapping
-        The model's rates (``MODELS[model]``).
-    q, r : float
-        State-noise variance (each process, >= 0) and measurement-noise variance (> 0).
-    gain : float
-        Output gain ``g`` of ``y = g s``.
-    error_line : (float, float)
-        ``(c, d)`` of the error measure ``z = c (f - s) + d``.
-    r_error : float
-        The error measure's noise variance (> 0), required with ``error``.
-
-    Returns
-    -------
-    KalmanResult
-    """
-    checks = [("q", q, True), ("r", r, False), ("gain", gain, False)]
-    if error is not None:
-        checks.append(("r_error", r_error, False))
-    for name, v, zero_ok in checks:
-        ok = isinstance(v, int | float) and math.isfinite(v) and (v >= 0 if zero_ok else v > 0)
-        if not ok:
-            want = "a variance >= 0" if zero_ok else "a positive number"
-            raise AnalysisError(f"{name}: expected {want}, found {v!r}")
-    prob = ss._prepare(perturbation, measured, clamp, model, float(gain), error)
-    values = {k: float(params[k]) for k in ss.MODELS[prob.model]}
-    rates = ss._as_two_state(prob.model, values)
-    line = (float(error_line[0]), float(error_line[1]))
-    rz = math.nan if r_error is None else float(r_error)
-    return _filter_smooth(prob, _Params(rates, q, r, float(gain), *line, rz))
-
-
-def _moments(k: KalmanResult, prob: ss._Problem):
+def _moments(k: KalmanResult, prob: Problem):
     """Smoothed first and second moments of the states, of ``s`` and of the error."""
     m, c, lag = k.mean, k.cov, k.lag_cov
     second = c + m[:, :, None] * m[:, None, :]  # E[x(n) x(n)']
@@ -285,7 +112,7 @@ def _moments(k: KalmanResult, prob: ss._Problem):
     return m, second, cross, es, ess
 
 
-def _m_step(prob: ss._Problem, k: KalmanResult, p: _Params) -> _Params:
+def _m_step(prob: Problem, k: KalmanResult, p: EMParams) -> EMParams:
     """The maximiser of the expected complete-data log-likelihood (module docstring)."""
     m, second, cross, es, ess = _moments(k, prob)
     u, w = prob.u[:-1], prob.w[:-1]
@@ -336,10 +163,10 @@ def _m_step(prob: ss._Problem, k: KalmanResult, p: _Params) -> _Params:
             + 2.0 * scale * offset * d1
         )
         r_error = max(float(np.mean(resid)), _floor(prob, error=True))
-    return _Params(rates, q, r, g, scale, offset, r_error)
+    return EMParams(rates, q, r, g, scale, offset, r_error)
 
 
-def _floor(prob: ss._Problem, error: bool = False) -> float:
+def _floor(prob: Problem, error: bool = False) -> float:
     values = prob.z[prob.zmask] if error else prob.y[prob.mask]
     spread = float(np.var(values)) if values.size > 1 else 0.0
     return _FLOOR * (spread if spread > 0 else 1.0)
@@ -405,8 +232,8 @@ def _qp_fallback(hess, grad, start, model):
             {"type": "ineq", "fun": lambda t, c=c: c @ t - _MARGIN, "jac": lambda t, c=c: c}
             for c in rows
         ]
-        inside = ss._from_q(model, ss._to_q(model, dict(zip(ss.MODELS[model], x0, strict=True))))
-        x0 = np.array(ss._as_two_state(model, inside))
+        inside = from_q(model, to_q(model, dict(zip(MODELS[model], x0, strict=True))))
+        x0 = np.array(as_two_state(model, inside))
     res = minimize(
         lambda t: t @ h @ t - 2.0 * t @ gvec,
         x0,
@@ -420,7 +247,7 @@ def _qp_fallback(hess, grad, start, model):
 
 
 @dataclass(frozen=True, eq=False)
-class StateSpaceEMFit(ss.StateSpaceFit):
+class StateSpaceEMFit(StateSpaceFit):
     """Result of ``fit_state_space(..., method="em")``: a :class:`StateSpaceFit` and more.
 
     The inherited fields keep their meaning (``curve``, ``rss`` and ``residual_sd`` are those
@@ -491,19 +318,19 @@ class StateSpaceEMFit(ss.StateSpaceFit):
         }
 
 
-def _starts(prob: ss._Problem) -> list[_Params]:
+def _starts(prob: Problem) -> list[EMParams]:
     """EM's starts: the least-squares fit's rates, gain and line, its residual variance split
     each of ``_Q_STARTS`` to the state noise and the rest to the measurement."""
-    lsq, _ = ss._fit(prob, ss._starts(prob))
+    lsq, _ = fit_lsq(prob, lsq_starts(prob))
     values, g, scale, offset = prob.split(lsq.x)
-    r_y, r_z = ss._residuals(prob, lsq.x)
+    r_y, r_z = measure_residuals(prob, lsq.x)
     var = max(float(np.mean(r_y**2)), _floor(prob))
     r_error = math.nan
     if r_z is not None:
         r_error = max(float(np.mean(r_z**2)), _floor(prob, True))
-    rates = ss._as_two_state(prob.model, values)
+    rates = as_two_state(prob.model, values)
     return [
-        _Params(rates, share * var, (1.0 - share) * var, g, scale, offset, r_error)
+        EMParams(rates, share * var, (1.0 - share) * var, g, scale, offset, r_error)
         for share in _Q_STARTS
     ]
 
@@ -517,45 +344,45 @@ def _expit(v: float) -> float:
     return 1.0 / (1.0 + math.exp(-v)) if v >= 0 else math.exp(v) / (1.0 + math.exp(v))
 
 
-def _to_vec(prob: ss._Problem, p: _Params) -> NDArray[np.float64]:
+def _to_vec(prob: Problem, p: EMParams) -> NDArray[np.float64]:
     """``p`` as an unconstrained vector: logits of the reparametrised rates (module docstring
     of :mod:`.statespace`), logs of the variances and the gain, the error line as is."""
     two = prob.model == "two-state"
-    names = ss.MODELS[prob.model]
+    names = MODELS[prob.model]
     values = dict(zip(names, p.rates if two else p.rates[2:], strict=True))
-    v = [_logit(float(x)) for x in ss._to_q(prob.model, values)]
+    v = [_logit(float(x)) for x in to_q(prob.model, values)]
     v += [math.log(p.q), math.log(p.r), math.log(p.g)]
     if prob.has_error:
         v += [p.scale, p.offset, math.log(p.r_error)]
     return np.array(v)
 
 
-def _from_vec(prob: ss._Problem, v: NDArray[np.float64]) -> _Params:
-    m = len(ss.MODELS[prob.model])
-    values = ss._from_q(prob.model, np.array([_expit(float(x)) for x in v[:m]]))
-    rates = ss._as_two_state(prob.model, values)
+def _from_vec(prob: Problem, v: NDArray[np.float64]) -> EMParams:
+    m = len(MODELS[prob.model])
+    values = from_q(prob.model, np.array([_expit(float(x)) for x in v[:m]]))
+    rates = as_two_state(prob.model, values)
     q, r, g = (math.exp(min(float(x), 700.0)) for x in v[m : m + 3])
     if prob.has_error:
-        return _Params(rates, q, r, g, float(v[m + 3]), float(v[m + 4]), math.exp(float(v[m + 5])))
-    return _Params(rates, q, r, g)
+        return EMParams(rates, q, r, g, float(v[m + 3]), float(v[m + 4]), math.exp(float(v[m + 5])))
+    return EMParams(rates, q, r, g)
 
 
-def _em(prob: ss._Problem, p: _Params, max_iter: int = _MAX_ITER, boundary: float = math.inf):
+def _em(prob: Problem, p: EMParams, max_iter: int = _MAX_ITER, boundary: float = math.inf):
     """EM from ``p``, accelerated by SQUAREM (Varadhan & Roland 2008, Scand J Stat 35: 335):
     two EM steps give a direction, the step along it is extrapolated and then stabilised by
     one more EM step, and kept only if the likelihood did not fall (else the plain EM steps
     are kept), so the likelihood still never falls.  Returns the last parameters, their
     smoother, the EM steps run and whether the likelihood converged (None: stopped on the
     way to ``q = 0`` while below ``boundary``, the likelihood there)."""
-    k = _filter_smooth(prob, p)
+    k = filter_smooth(prob, p)
     ll = k.log_likelihood
     steps = 0
     falling = 0
     while steps < max_iter:
         p1 = _m_step(prob, k, p)
-        k1 = _filter_smooth(prob, p1)
+        k1 = filter_smooth(prob, p1)
         p2 = _m_step(prob, k1, p1)
-        k2 = _filter_smooth(prob, p2)
+        k2 = filter_smooth(prob, p2)
         steps += 2
         best_p, best_k = p2, k2
         v0, v1, v2 = _to_vec(prob, p), _to_vec(prob, p1), _to_vec(prob, p2)
@@ -566,8 +393,8 @@ def _em(prob: ss._Problem, p: _Params, max_iter: int = _MAX_ITER, boundary: floa
             alpha = min(-nr / nv, -1.0)
             try:
                 p3 = _from_vec(prob, v0 - 2.0 * alpha * r + alpha * alpha * dv)
-                p3 = _m_step(prob, _filter_smooth(prob, p3), p3)
-                k3 = _filter_smooth(prob, p3)
+                p3 = _m_step(prob, filter_smooth(prob, p3), p3)
+                k3 = filter_smooth(prob, p3)
                 steps += 1
                 if math.isfinite(k3.log_likelihood) and k3.log_likelihood >= k2.log_likelihood:
                     best_p, best_k = p3, k3
@@ -583,7 +410,7 @@ def _em(prob: ss._Problem, p: _Params, max_iter: int = _MAX_ITER, boundary: floa
     return p, k, steps, False
 
 
-def fit_em(prob: ss._Problem) -> StateSpaceEMFit:
+def fit_em(prob: Problem) -> StateSpaceEMFit:
     """The EM fit of one problem (a participant or a group's mean; module docstring)."""
     if prob.u.size < 2:
         raise AnalysisError(
@@ -597,7 +424,7 @@ def fit_em(prob: ss._Problem) -> StateSpaceEMFit:
     starts = _starts(prob)
     # The maximum with no state noise: the least-squares fit, r its mean squared residual.
     p_zero = dataclasses.replace(starts[0], q=0.0, r=starts[0].r / (1.0 - _Q_STARTS[0]))
-    ll_zero = _filter_smooth(prob, p_zero, smooth=False).log_likelihood
+    ll_zero = filter_smooth(prob, p_zero, smooth=False).log_likelihood
     best = None
     iterations = 0
     for p0 in starts:
@@ -607,16 +434,16 @@ def fit_em(prob: ss._Problem) -> StateSpaceEMFit:
             best = (p, k, converged)
     p, k, converged = best
     if k.log_likelihood < ll_zero:
-        return _result(prob, p_zero, _filter_smooth(prob, p_zero), iterations, True)
+        return _result(prob, p_zero, filter_smooth(prob, p_zero), iterations, True)
     return _result(prob, p, k, iterations, bool(converged))
 
 
-def _result(prob, p: _Params, k: KalmanResult, iterations: int, converged: bool):
+def _result(prob, p: EMParams, k: KalmanResult, iterations: int, converged: bool):
     """A :class:`StateSpaceEMFit` from EM's last point."""
     two = prob.model == "two-state"
-    names = ss.MODELS[prob.model]
+    names = MODELS[prob.model]
     values = dict(zip(names, p.rates if two else p.rates[2:], strict=True))
-    q_vec = ss._to_q(prob.model, values)
+    q_vec = to_q(prob.model, values)
     extra = []
     if prob.gain is None:
         extra.append(p.g)
@@ -625,8 +452,8 @@ def _result(prob, p: _Params, k: KalmanResult, iterations: int, converged: bool)
     # The least-squares result's curves and sums, at EM's rates, gain and line; the rates
     # themselves exactly (the reparametrisation's clip can move them by 1e-9).
     x = np.concatenate([q_vec, extra]) if extra else q_vec
-    base = ss._result(prob, SimpleNamespace(x=x, success=converged))
-    fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(ss.StateSpaceFit)}
+    base = lsq_result(prob, SimpleNamespace(x=x, success=converged))
+    fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(StateSpaceFit)}
     fields.update(values)
     s_var = k.cov.sum(axis=(1, 2))
     fit = StateSpaceEMFit(
@@ -645,80 +472,3 @@ def _result(prob, p: _Params, k: KalmanResult, iterations: int, converged: bool)
     return dataclasses.replace(
         fit, aic=minus2ll + 2 * fit.k, bic=minus2ll + fit.k * math.log(prob.n_values)
     )
-
-
-def _simulate(prob: ss._Problem, p: _Params, rng: np.random.Generator):
-    """A new data set from the state-noise model at ``p``, on ``prob``'s schedule and at its
-    measured trials: ``(adaptation s, y, z)`` (z None without an error measure)."""
-    af, bf, as_, bs = p.rates
-    n = prob.u.size
-    sd = math.sqrt(p.q)
-    noise = rng.normal(0.0, sd, size=(n, 2))
-    if prob.model == "one-state":
-        noise[:, 0] = 0.0
-    xf = xs = 0.0
-    s = np.empty(n)
-    uu, ww = prob.u.tolist(), prob.w.tolist()
-    nf, ns = noise[:, 0].tolist(), noise[:, 1].tolist()
-    for i in range(n):
-        x = xf + xs
-        s[i] = x
-        e = uu[i] - ww[i] * x
-        xf, xs = af * xf + bf * e + nf[i], as_ * xs + bs * e + ns[i]
-    y = np.full(n, np.nan)
-    y[prob.mask] = p.g * s[prob.mask] + rng.normal(0.0, math.sqrt(p.r), int(prob.mask.sum()))
-    z = None
-    if prob.has_error:
-        zm = prob.zmask
-        z = np.full(n, np.nan)
-        z[zm] = (
-            p.scale * (prob.fe[zm] - s[zm])
-            + p.offset
-            + rng.normal(0.0, math.sqrt(p.r_error), int(zm.sum()))
-        )
-    return s, y, z
-
-
-def simulate_noisy_state_space(
-    perturbation,
-    params,
-    *,
-    q: float,
-    r: float,
-    seed: int | np.random.Generator = 0,
-    model: ss.Model = "two-state",
-    clamp=None,
-    gain: float = 1.0,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """One learner of the state-noise model (module docstring), from zero adaptation.
-
-    Parameters
-    ----------
-    perturbation, model, clamp
-        As in :func:`motorlab.analysis.statespace.simulate_state_space`.
-    params : mapping
-        The model's rates (``MODELS[model]``).
-    q, r : float
-        State-noise variance of each process and measurement-noise variance, >= 0.
-    seed : int or numpy.random.Generator
-        The noise's seed (or generator).
-    gain : float
-        Output gain of the measurement.
-
-    Returns
-    -------
-    (adaptation, measured) : ndarrays, shape (trials,)
-        ``s(n)`` with its state noise, and ``gain s(n) + v(n)`` on every trial (mask the
-        trials a design does not measure).
-    """
-    for name, v in (("q", q), ("r", r)):
-        if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
-            raise AnalysisError(f"{name}: expected a variance >= 0, found {v!r}")
-    f = ss._perturbation(perturbation)
-    ss.simulate_state_space(f, params, model=model, clamp=clamp)  # checks the rest
-    u, w = ss._inputs(f, ss._clamp(clamp, f.size))
-    prob = ss._problem(ss._model(model), u, w, np.zeros(f.size), float(gain))
-    values = {k: float(params[k]) for k in ss.MODELS[prob.model]}
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    s, y, _ = _simulate(prob, _Params(ss._as_two_state(prob.model, values), q, r, float(gain)), rng)
-    return s, y

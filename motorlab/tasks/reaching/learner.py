@@ -545,7 +545,8 @@ class ReachingLearner:
             cursor = hand.copy()
 
         # The learning update: the same operations, in the same order, as
-        # motorlab.analysis.statespace._run, so x agrees with simulate_state_space exactly.
+        # motorlab.analysis.statespace_model.run_states, so x agrees with simulate_state_space
+        # exactly.
         e = 0.0 if clamped else f - x
         self.x_fast = p.a_fast * xf + p.b_fast * e
         self.x_slow = p.a_slow * xs + p.b_slow * e

@@ -1,0 +1,265 @@
+"""Bootstraps of the state-space fits: model-based for one participant, participants for a
+group (:mod:`.statespace_fit` makes the fits)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from motorlab.analysis.statespace_fit import (
+    Problem,
+    fit_lsq,
+    group_inputs,
+    group_problem,
+    lsq_result,
+    lsq_starts,
+    mean_rows,
+    prepare,
+    to_q,
+)
+from motorlab.analysis.statespace_model import MODELS, TIME_CONSTANTS, Gain, Model, StateSpaceFit
+from motorlab.errors import AnalysisError, did_you_mean
+
+__all__ = [
+    "StateSpaceBootstrap",
+    "as_rng",
+    "bootstrap_group_state_space",
+    "bootstrap_state_space",
+]
+
+
+@dataclass(frozen=True, eq=False)
+class StateSpaceBootstrap:
+    """Result of :func:`bootstrap_state_space` and :func:`bootstrap_group_state_space`.
+
+    Attributes
+    ----------
+    fit : StateSpaceFit
+        The fit of the data itself (for the group bootstrap, of the mean curve).
+    names : tuple of str
+        The columns of ``samples``: the model's parameters, ``gain`` when it was fitted, then
+        the time constants in trials (``tau_fast_trials``, ``tau_slow_trials``, or
+        ``tau_trials``).
+    samples : ndarray, shape (n_boot, len(names))
+        One row per resample.
+    level : float
+        Coverage of the percentile intervals.
+    kind : str
+        ``"parametric"``, ``"residual"`` or ``"participants"``.
+    """
+
+    fit: StateSpaceFit
+    names: tuple[str, ...]
+    samples: NDArray[np.float64] = field(repr=False)
+    level: float
+    kind: str
+
+    @property
+    def ci(self) -> dict[str, tuple[float, float]]:
+        """Percentile interval of each column, ``{name: (low, high)}``."""
+        tail = 50.0 * (1.0 - self.level)
+        lo, hi = np.percentile(self.samples, [tail, 100.0 - tail], axis=0)
+        return {k: (float(a), float(b)) for k, a, b in zip(self.names, lo, hi, strict=True)}
+
+    @property
+    def estimates(self) -> dict[str, float]:
+        """The point estimates (from :attr:`fit`) of each column."""
+        return dict(zip(self.names, _row(self.fit), strict=True))
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain values for JSON: kind, level, n_boot, and per column estimate, low, high."""
+        est, ci = self.estimates, self.ci
+        return {
+            "kind": self.kind,
+            "level": self.level,
+            "n_boot": int(self.samples.shape[0]),
+            "model": self.fit.model,
+            "columns": {
+                k: {"estimate": est[k], "low": ci[k][0], "high": ci[k][1]} for k in self.names
+            },
+        }
+
+
+def _row(fit: StateSpaceFit) -> list[float]:
+    gain = [fit.gain] if fit.gain_fitted else []
+    return [*fit.params.values(), *gain, *fit.time_constants.values()]
+
+
+def _names(model: str, gain_fitted: bool) -> tuple[str, ...]:
+    gain = ("gain",) if gain_fitted else ()
+    return (*MODELS[model], *gain, *(name for name, _ in TIME_CONSTANTS[model]))
+
+
+def _refit_start(prob: Problem, fit: StateSpaceFit) -> tuple[NDArray[np.float64], ...]:
+    line = (fit.error_scale, fit.error_offset) if prob.has_error else None
+    return (prob.start(to_q(prob.model, fit.params), fit.gain, line),)
+
+
+def as_rng(seed: int | np.random.Generator) -> np.random.Generator:
+    return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+
+
+def _check_boot(n_boot: int, level: float) -> None:
+    if isinstance(n_boot, bool) or not isinstance(n_boot, int) or n_boot < 1:
+        raise AnalysisError(f"n_boot: expected a positive integer, found {n_boot!r}")
+    if not 0.0 < float(level) < 1.0:
+        raise AnalysisError(f"level: expected a coverage in (0, 1), found {level!r}")
+
+
+def _resample_noise(rng, kind, residuals, sd, k_share):
+    """Noise for one measure of a model-based resample (see :func:`bootstrap_state_space`)."""
+    if kind == "parametric":
+        return rng.normal(0.0, sd, size=residuals.size)
+    centred = (residuals - residuals.mean()) * k_share
+    return rng.choice(centred, size=residuals.size, replace=True)
+
+
+def bootstrap_state_space(
+    perturbation: ArrayLike,
+    measured: ArrayLike,
+    *,
+    clamp: ArrayLike | None = None,
+    n_boot: int = 200,
+    seed: int | np.random.Generator = 0,
+    model: Model = "two-state",
+    kind: Literal["parametric", "residual"] = "parametric",
+    level: float = 0.95,
+    gain: Gain = None,
+    error: ArrayLike | None = None,
+) -> StateSpaceBootstrap:
+    """Percentile intervals for one participant's state-space fit, by a model-based bootstrap.
+
+    Trials are never resampled: each trial's adaptation depends on every earlier trial
+    through the state, so a resample of trials would break the very dynamics being fitted.
+    Instead new curves are made from the fitted one, at the same measured trials:
+
+    - ``"parametric"``: the fitted curve plus Gaussian noise of sd ``residual_sd``;
+    - ``"residual"``: the fitted curve plus the fit's residuals drawn with replacement,
+      centred and scaled by ``sqrt(N / (N - k))`` so their variance is ``residual_sd**2``
+      (keeps the residuals' distribution, assumes they are exchangeable).
+
+    An error measure is resampled the same way about its fitted line, with its own sd.  Each
+    resample is refitted starting from the fit of the data (and with its weights).
+
+    Parameters
+    ----------
+    perturbation, measured, clamp, model, gain, error
+        As in :func:`fit_state_space`.
+    n_boot : int
+        Number of resamples.
+    seed : int or numpy.random.Generator
+        Seed of the resampling (or the generator itself).
+    kind : {"parametric", "residual"}
+    level : float
+        Coverage of the intervals (0.95: the 2.5 and 97.5 percentiles).
+
+    Returns
+    -------
+    StateSpaceBootstrap
+        Intervals for every parameter (the gain among them when fitted) and the time
+        constants ``1 / (1 - A)`` in trials.
+    """
+    kinds = ("parametric", "residual")
+    if kind not in kinds:
+        raise AnalysisError(
+            f"kind: expected one of {kinds}, found {kind!r}" + did_you_mean(kind, kinds)
+        )
+    _check_boot(n_boot, level)
+    prob = prepare(perturbation, measured, clamp, model, gain, error)
+    k, mask = prob.k, prob.mask
+    if prob.n_values <= k:
+        raise AnalysisError(
+            f"measured: {int(mask.sum())} measured trials leave no residual to resample;"
+            f" the {prob.model} model needs more than {k}"
+        )
+    res, sd = fit_lsq(prob, lsq_starts(prob))
+    fit = lsq_result(prob, res)
+    rng = as_rng(seed)
+    q0 = _refit_start(prob, fit)
+    share = math.sqrt(prob.n_values / (prob.n_values - k))
+    base = fit.curve[mask]
+    resid = prob.y[mask] - base
+    if prob.has_error:
+        zm = prob.zmask
+        z_base = fit.error_curve[zm]
+        z_resid = prob.z[zm] - z_base
+    rows = []
+    for _ in range(n_boot):
+        y_b = np.full(prob.y.size, np.nan)
+        y_b[mask] = base + _resample_noise(rng, kind, resid, fit.residual_sd, share)
+        changes: dict[str, Any] = {"y": y_b}
+        if prob.has_error:
+            z_b = np.full(prob.z.size, np.nan)
+            z_b[zm] = z_base + _resample_noise(rng, kind, z_resid, fit.error_residual_sd, share)
+            changes["z"] = z_b
+        resample = dataclasses.replace(prob, **changes)
+        rows.append(_row(lsq_result(resample, fit_lsq(resample, q0, sd)[0])))
+    return StateSpaceBootstrap(
+        fit, _names(prob.model, fit.gain_fitted), np.array(rows), float(level), kind
+    )
+
+
+def bootstrap_group_state_space(
+    perturbation: ArrayLike,
+    measured_by_participant: ArrayLike,
+    *,
+    clamp: ArrayLike | None = None,
+    n_boot: int = 200,
+    seed: int | np.random.Generator = 0,
+    model: Model = "two-state",
+    level: float = 0.95,
+    gain: Gain = None,
+    error: ArrayLike | None = None,
+) -> StateSpaceBootstrap:
+    """Percentile intervals for the fit of a group's mean curve, resampling participants.
+
+    Participants are independent, so they (not trials) are drawn with replacement; each
+    resample's mean curve (NaN-ignoring mean per trial; a trial no drawn participant measured
+    is left out) is fitted as :func:`fit_group_state_space` does, on the drawn participants'
+    own schedules, starting from the fit of all participants (and with its weights).
+
+    Parameters
+    ----------
+    perturbation, clamp, model, gain, error
+        As in :func:`fit_group_state_space`: one schedule shared by all participants, or one
+        per participant (rows as in ``measured_by_participant``).
+    measured_by_participant : array_like, shape (participants, trials)
+        Each participant's measured adaptation, NaN where not measured.
+    n_boot, seed, level
+        As in :func:`bootstrap_state_space`.
+
+    Returns
+    -------
+    StateSpaceBootstrap
+        ``kind == "participants"``; ``fit`` is the fit of the mean of all participants.
+    """
+    _check_boot(n_boot, level)
+    model, f, c, ys, zs = group_inputs(
+        perturbation, measured_by_participant, clamp, error, model, 2
+    )
+    prob = group_problem(model, f, c, ys, zs, np.arange(ys.shape[0]), gain)
+    res, sd = fit_lsq(prob, lsq_starts(prob))
+    fit = lsq_result(prob, res)
+    rng = as_rng(seed)
+    q0 = _refit_start(prob, fit)
+    rows = []
+    for _ in range(n_boot):
+        drawn = rng.integers(0, ys.shape[0], size=ys.shape[0])
+        try:
+            resample = group_problem(model, f, c, ys, zs, drawn, gain)
+        except AnalysisError:
+            measured = int(np.isfinite(mean_rows(ys[drawn])).sum())
+            raise AnalysisError(
+                f"measured_by_participant: a resample has {measured} measured trials,"
+                f" fewer than the {prob.k} parameters; too few participants measured enough"
+                " trials"
+            ) from None
+        rows.append(_row(lsq_result(resample, fit_lsq(resample, q0, sd)[0])))
+    return StateSpaceBootstrap(
+        fit, _names(model, fit.gain_fitted), np.array(rows), float(level), "participants"
+    )

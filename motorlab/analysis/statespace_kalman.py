@@ -1,0 +1,309 @@
+"""The state-noise model's Kalman filter and smoother, and draws of data from it.
+
+The model is that of :mod:`.statespace_em` (its module docstring): the two-state recursion
+with state noise ``q`` on each process, the measured adaptation with noise ``r`` and the error
+measure with noise ``r_error``.  :func:`filter_smooth` is EM's E-step; :func:`simulate_data`
+makes the data sets the model checks of :mod:`.statespace_checks` refit.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from motorlab.analysis.statespace_fit import Problem, make_problem, prepare
+from motorlab.analysis.statespace_model import (
+    MODELS,
+    Model,
+    as_two_state,
+    check_clamp,
+    check_model,
+    check_perturbation,
+    error_inputs,
+    simulate_state_space,
+)
+from motorlab.errors import AnalysisError
+
+__all__ = [
+    "EMParams",
+    "KalmanResult",
+    "filter_smooth",
+    "kalman_smoother",
+    "simulate_data",
+    "simulate_noisy_state_space",
+]
+
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+@dataclass(frozen=True)
+class EMParams:
+    """One point of EM: the rates (two-state order, the one-state model's in the slow slot
+    with the fast process off), the noise variances, the gain and the error measure's line."""
+
+    rates: tuple[float, float, float, float]
+    q: float
+    r: float
+    g: float
+    scale: float = math.nan
+    offset: float = math.nan
+    r_error: float = math.nan
+
+
+@dataclass(frozen=True, eq=False)
+class KalmanResult:
+    """The Kalman filter's log-likelihood and the smoother's moments.
+
+    Attributes
+    ----------
+    log_likelihood : float
+        ``ln p(measurements)``, the full Gaussian log-likelihood (constants included).
+    mean : ndarray, shape (trials, states)
+        ``E[x(n) | all measurements]``; states are (fast, slow), or one column for one state.
+    cov : ndarray, shape (trials, states, states)
+        ``Cov x(n)`` given all measurements.
+    lag_cov : ndarray, shape (trials - 1, states, states)
+        ``Cov(x(n+1), x(n))`` given all measurements.
+    """
+
+    log_likelihood: float
+    mean: NDArray[np.float64] = field(repr=False)
+    cov: NDArray[np.float64] = field(repr=False)
+    lag_cov: NDArray[np.float64] = field(repr=False)
+
+
+def _observations(prob: Problem, p: EMParams):
+    """Per trial, the scalar measurements of ``s(n)``: ``(value, coefficient, offset, var)``."""
+    n = prob.u.size
+    obs: list[list[tuple[float, float, float, float]]] = [[] for _ in range(n)]
+    for i in np.flatnonzero(prob.mask).tolist():
+        obs[i].append((float(prob.y[i]), p.g, 0.0, p.r))
+    if prob.has_error:
+        for i in np.flatnonzero(prob.zmask).tolist():
+            obs[i].append(
+                (float(prob.z[i]), -p.scale, p.scale * float(prob.fe[i]) + p.offset, p.r_error)
+            )
+    return obs
+
+
+def filter_smooth(prob: Problem, p: EMParams, smooth: bool = True) -> KalmanResult:
+    """Kalman filter and RTS smoother of the two-state model (the one-state model runs with
+    the fast process off and is reduced to its slow column).  Plain floats, as in
+    :func:`.statespace_model.run_states`: with 2x2 matrices this is several times faster than numpy."""
+    af, bf, as_, bs = p.rates
+    one = prob.model == "one-state"
+    q = p.q
+    qf = 0.0 if one else q
+    uu, ww = prob.u.tolist(), prob.w.tolist()
+    obs = _observations(prob, p)
+    n = len(uu)
+    m1 = m2 = 0.0
+    p11 = p12 = p22 = 0.0
+    ll = 0.0
+    pred = [None] * n  # (m1, m2, p11, p12, p22) before trial n's measurements
+    filt = [None] * n
+    for i in range(n):
+        pred[i] = (m1, m2, p11, p12, p22)
+        for value, c, d, var in obs[i]:
+            h1 = c * (p11 + p12)
+            h2 = c * (p12 + p22)
+            s = c * (h1 + h2) + var
+            innov = value - c * (m1 + m2) - d
+            k1, k2 = h1 / s, h2 / s
+            m1 += k1 * innov
+            m2 += k2 * innov
+            p11 -= k1 * h1
+            p12 -= k1 * h2
+            p22 -= k2 * h2
+            ll -= 0.5 * (_LOG_2PI + math.log(s) + innov * innov / s)
+        filt[i] = (m1, m2, p11, p12, p22)
+        wi = ww[i]
+        f11, f12, f21, f22 = af - wi * bf, -wi * bf, -wi * bs, as_ - wi * bs
+        m1, m2 = f11 * m1 + f12 * m2 + bf * uu[i], f21 * m1 + f22 * m2 + bs * uu[i]
+        t11, t12 = f11 * p11 + f12 * p12, f11 * p12 + f12 * p22
+        t21, t22 = f21 * p11 + f22 * p12, f21 * p12 + f22 * p22
+        p11, p12, p22 = t11 * f11 + t12 * f12 + qf, t11 * f21 + t12 * f22, t21 * f21 + t22 * f22 + q
+    if not smooth:
+        empty = np.empty((0, 1 if one else 2))
+        return KalmanResult(ll, empty, empty, empty)
+    mean = np.empty((n, 2))
+    cov = np.empty((n, 2, 2))
+    lag = np.empty((max(n - 1, 0), 2, 2))
+    s1, s2, c11, c12, c22 = filt[-1]
+    mean[-1] = (s1, s2)
+    cov[-1] = ((c11, c12), (c12, c22))
+    for i in range(n - 2, -1, -1):
+        fm1, fm2, f11_, f12_, f22_ = filt[i]
+        pm1, pm2, q11, q12, q22 = pred[i + 1]
+        wi = ww[i]
+        a11, a12, a21, a22 = af - wi * bf, -wi * bf, -wi * bs, as_ - wi * bs
+        # G = P_f F' (2x2), then J = G P_pred^-1.
+        g11, g12 = f11_ * a11 + f12_ * a12, f11_ * a21 + f12_ * a22
+        g21, g22 = f12_ * a11 + f22_ * a12, f12_ * a21 + f22_ * a22
+        if one:
+            # The fast process is off: its predicted variance is 0; only the slow column.
+            j11 = j12 = j21 = 0.0
+            j22 = g22 / q22 if q22 > 0 else 0.0
+        else:
+            det = q11 * q22 - q12 * q12
+            if det > 0:
+                i11, i12, i22 = q22 / det, -q12 / det, q11 / det
+                j11, j12 = g11 * i11 + g12 * i12, g11 * i12 + g12 * i22
+                j21, j22 = g21 * i11 + g22 * i12, g21 * i12 + g22 * i22
+            else:
+                # No state noise (q = 0): the state is known from the parameters alone.
+                j11 = j12 = j21 = j22 = 0.0
+        d1, d2 = s1 - pm1, s2 - pm2
+        s1n, s2n = fm1 + j11 * d1 + j12 * d2, fm2 + j21 * d1 + j22 * d2
+        # D = P_s(n+1) - P_pred(n+1); P_s(n) = P_f + J D J'; Cov(x(n+1), x(n)) = P_s(n+1) J'.
+        e11, e12, e22 = c11 - q11, c12 - q12, c22 - q22
+        u11, u12 = j11 * e11 + j12 * e12, j11 * e12 + j12 * e22
+        u21, u22 = j21 * e11 + j22 * e12, j21 * e12 + j22 * e22
+        lag[i] = (
+            (c11 * j11 + c12 * j12, c11 * j21 + c12 * j22),
+            (c12 * j11 + c22 * j12, c12 * j21 + c22 * j22),
+        )
+        c11, c12, c22 = (
+            f11_ + u11 * j11 + u12 * j12,
+            f12_ + u11 * j21 + u12 * j22,
+            f22_ + u21 * j21 + u22 * j22,
+        )
+        s1, s2 = s1n, s2n
+        mean[i] = (s1, s2)
+        cov[i] = ((c11, c12), (c12, c22))
+    if one:
+        return KalmanResult(ll, mean[:, 1:], cov[:, 1:, 1:], lag[:, 1:, 1:])
+    return KalmanResult(ll, mean, cov, lag)
+
+
+def kalman_smoother(
+    perturbation,
+    measured,
+    params,
+    *,
+    q: float,
+    r: float,
+    model: Model = "two-state",
+    clamp=None,
+    gain: float = 1.0,
+    error=None,
+    error_line: tuple[float, float] = (1.0, 0.0),
+    r_error: float | None = None,
+) -> KalmanResult:
+    """Log-likelihood and smoothed states of the state-noise model at given parameters.
+
+    Parameters
+    ----------
+    perturbation, measured, model, clamp, error
+        As in :func:`motorlab.analysis.statespace.fit_state_space` (NaN: not measured).
+    params : mapping
+        The model's rates (``MODELS[model]``).
+    q, r : float
+        State-noise variance (each process, >= 0) and measurement-noise variance (> 0).
+    gain : float
+        Output gain ``g`` of ``y = g s``.
+    error_line : (float, float)
+        ``(c, d)`` of the error measure ``z = c (f - s) + d``.
+    r_error : float
+        The error measure's noise variance (> 0), required with ``error``.
+
+    Returns
+    -------
+    KalmanResult
+    """
+    checks = [("q", q, True), ("r", r, False), ("gain", gain, False)]
+    if error is not None:
+        checks.append(("r_error", r_error, False))
+    for name, v, zero_ok in checks:
+        ok = isinstance(v, int | float) and math.isfinite(v) and (v >= 0 if zero_ok else v > 0)
+        if not ok:
+            want = "a variance >= 0" if zero_ok else "a positive number"
+            raise AnalysisError(f"{name}: expected {want}, found {v!r}")
+    prob = prepare(perturbation, measured, clamp, model, float(gain), error)
+    values = {k: float(params[k]) for k in MODELS[prob.model]}
+    rates = as_two_state(prob.model, values)
+    line = (float(error_line[0]), float(error_line[1]))
+    rz = math.nan if r_error is None else float(r_error)
+    return filter_smooth(prob, EMParams(rates, q, r, float(gain), *line, rz))
+
+
+def simulate_data(prob: Problem, p: EMParams, rng: np.random.Generator):
+    """A new data set from the state-noise model at ``p``, on ``prob``'s schedule and at its
+    measured trials: ``(adaptation s, y, z)`` (z None without an error measure)."""
+    af, bf, as_, bs = p.rates
+    n = prob.u.size
+    sd = math.sqrt(p.q)
+    noise = rng.normal(0.0, sd, size=(n, 2))
+    if prob.model == "one-state":
+        noise[:, 0] = 0.0
+    xf = xs = 0.0
+    s = np.empty(n)
+    uu, ww = prob.u.tolist(), prob.w.tolist()
+    nf, ns = noise[:, 0].tolist(), noise[:, 1].tolist()
+    for i in range(n):
+        x = xf + xs
+        s[i] = x
+        e = uu[i] - ww[i] * x
+        xf, xs = af * xf + bf * e + nf[i], as_ * xs + bs * e + ns[i]
+    y = np.full(n, np.nan)
+    y[prob.mask] = p.g * s[prob.mask] + rng.normal(0.0, math.sqrt(p.r), int(prob.mask.sum()))
+    z = None
+    if prob.has_error:
+        zm = prob.zmask
+        z = np.full(n, np.nan)
+        z[zm] = (
+            p.scale * (prob.fe[zm] - s[zm])
+            + p.offset
+            + rng.normal(0.0, math.sqrt(p.r_error), int(zm.sum()))
+        )
+    return s, y, z
+
+
+def simulate_noisy_state_space(
+    perturbation,
+    params,
+    *,
+    q: float,
+    r: float,
+    seed: int | np.random.Generator = 0,
+    model: Model = "two-state",
+    clamp=None,
+    gain: float = 1.0,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """One learner of the state-noise model (module docstring), from zero adaptation.
+
+    Parameters
+    ----------
+    perturbation, model, clamp
+        As in :func:`motorlab.analysis.statespace.simulate_state_space`.
+    params : mapping
+        The model's rates (``MODELS[model]``).
+    q, r : float
+        State-noise variance of each process and measurement-noise variance, >= 0.
+    seed : int or numpy.random.Generator
+        The noise's seed (or generator).
+    gain : float
+        Output gain of the measurement.
+
+    Returns
+    -------
+    (adaptation, measured) : ndarrays, shape (trials,)
+        ``s(n)`` with its state noise, and ``gain s(n) + v(n)`` on every trial (mask the
+        trials a design does not measure).
+    """
+    for name, v in (("q", q), ("r", r)):
+        if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+            raise AnalysisError(f"{name}: expected a variance >= 0, found {v!r}")
+    f = check_perturbation(perturbation)
+    simulate_state_space(f, params, model=model, clamp=clamp)  # checks the rest
+    u, w = error_inputs(f, check_clamp(clamp, f.size))
+    prob = make_problem(check_model(model), u, w, np.zeros(f.size), float(gain))
+    values = {k: float(params[k]) for k in MODELS[prob.model]}
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    s, y, _ = simulate_data(
+        prob, EMParams(as_two_state(prob.model, values), q, r, float(gain)), rng
+    )
+    return s, y
