@@ -107,7 +107,7 @@ def stage_cpu(design, n_participants, repeats):
     import scipy.fft
     import scipy.signal
 
-    from motorlab.devices import phenomenological
+    from motorlab.devices import phenomenological_batch
 
     spent = defaultdict(float)
     originals = []
@@ -125,8 +125,8 @@ def stage_cpu(design, n_participants, repeats):
         originals.append((module, name, original))
         setattr(module, name, timed)
 
-    wrap(phenomenological, "draw_noise", "draw_noise")
-    wrap(phenomenological, "synthesise", "synthesise")
+    wrap(phenomenological_batch, "draw_noise", "draw_noise")
+    wrap(phenomenological_batch, "synthesise", "synthesise")
     wrap(hilbert_module, "_sinusoid_extension_rows", "hilbert_end_continuation")
     wrap(scipy.signal, "sosfiltfilt", "hilbert_filter")
     wrap(scipy.fft, "rfft", "hilbert_analytic_signal")
