@@ -45,14 +45,9 @@ from motorlab.devices.phenomenological import (
     draw_system_effects,
     generate,
 )
-from motorlab.planning import power as power_module
-from motorlab.planning.power import (
-    chunk_rng,
-    power_table,
-    seating_design,
-    simulate_chunk,
-    studies_per_chunk,
-)
+from motorlab.planning import power_simulation as power_module
+from motorlab.planning.power import power_table, seating_design
+from motorlab.planning.power_simulation import chunk_rng, simulate_chunk, studies_per_chunk
 from motorlab.protocol import load_protocol
 
 PROTOCOL = Path(__file__).resolve().parents[1] / "protocols" / "erdogan2014-resonance.yaml"
