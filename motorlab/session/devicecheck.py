@@ -26,46 +26,37 @@ The check runs in the calling process at ``rate_hz``: loop-paced devices are pac
 (sleeping to each deadline), callback-paced ones by their servo thread.  It knows nothing of
 terminals or files: the operator is an object with ``say``, ``confirm`` and ``abort_pressed``
 (:class:`Operator`), and :func:`write_check_report` writes the result.
+
+The operator's interface and the terminal operator are in :mod:`.devicecheck_operator`, the
+report's path check and writer in :mod:`.devicecheck_report`.
 """
 
 from __future__ import annotations
 
-import contextlib
-import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
 
 from motorlab import limits
 from motorlab.devices.base import PACING_CALLBACK, TrialInfo
-from motorlab.errors import DataExistsError, DeviceError, SessionError, UsageError
+from motorlab.errors import DeviceError, UsageError
+from motorlab.session.devicecheck_operator import Operator, TerminalOperator
+from motorlab.session.devicecheck_report import (
+    REPORT_FORMAT,
+    check_report_path,
+    write_check_report,
+)
 from motorlab.session.rtloop import wait_until
 from motorlab.session.safety import SafetyGuard, SafetySettings
 from motorlab.session.signals import StopSignals
 
-#: Report format stamped in every report file.
-REPORT_FORMAT = "motorlab-device-check/1"
 STEPS = ("pulse +x", "pulse +y", "workspace", "abort")
 #: The longest the operator is given for a step, s.
 MAX_STEP_TIMEOUT_S = 600.0
 #: The longest a pulse's phases (settle, rise, hold) may last, s.
 MAX_PHASE_S = 5.0
-
-
-class Operator(Protocol):
-    """The person at the device, as the check talks to them."""
-
-    def say(self, text: str) -> None:
-        """Tell the operator something (an instruction, a step's verdict)."""
-
-    def confirm(self, question: str) -> bool:
-        """Ask a yes/no question; True for yes."""
-
-    def abort_pressed(self) -> bool:
-        """True once the abort key was pressed (never blocks)."""
 
 
 @dataclass(frozen=True)
@@ -287,210 +278,6 @@ def device_check(
     }
     write_check_report(result, report_path, context=context, overwrite=overwrite)
     return result
-
-
-def check_report_path(path: Path, *, overwrite: bool = False) -> None:
-    """Refuse a report path the check could not write to, before the check runs.
-
-    The name must fit the file system (``NAME_MAX``), its folder must exist and take a new
-    file, and an existing report is replaced only with ``overwrite`` (and only if it is a
-    regular file).
-
-    Raises
-    ------
-    DataExistsError
-        A report is already there and ``overwrite`` is False.
-    UsageError
-        Anything else, in one line naming the path.
-    """
-    import errno
-    import os
-    import stat
-    import tempfile
-
-    from motorlab._util import describe_file_type
-
-    path = Path(path)
-    name = path.name
-    if name in ("", ".", ".."):
-        raise UsageError(f"{path}: expected a file name for the report, found a folder")
-    folder = path.parent
-    try:
-        name_max = os.pathconf(folder if folder.is_dir() else ".", "PC_NAME_MAX")
-    except (OSError, ValueError):
-        name_max = 255
-    size = len(os.fsencode(name))
-    if size > name_max:
-        raise UsageError(f"{path}: expected a file name of at most {name_max} bytes, found {size}")
-    try:
-        st = os.stat(folder)
-    except OSError as exc:
-        raise UsageError(f"{path}: the folder {folder} cannot be used ({exc.strerror})") from None
-    if not stat.S_ISDIR(st.st_mode):
-        raise UsageError(f"{path}: expected {folder} to be a folder, found "
-                         f"{describe_file_type(st.st_mode)}")  # fmt: skip
-    try:
-        existing = os.lstat(path)
-    except FileNotFoundError:
-        existing = None
-    except OSError as exc:
-        raise UsageError(f"{path}: cannot be used for the report ({exc.strerror})") from None
-    if existing is not None:
-        if not stat.S_ISREG(existing.st_mode):
-            raise UsageError(f"{path}: expected a report file, found "
-                             f"{describe_file_type(existing.st_mode)}")  # fmt: skip
-        if not overwrite:
-            raise DataExistsError(
-                f"{path}: a device check report is already there (overwrite=True replaces it)"
-            )
-    try:  # the folder takes a new file (not read-only, permissions, ...)
-        fd, probe = tempfile.mkstemp(prefix=".device-check-", suffix=".tmp", dir=folder)
-    except OSError as exc:
-        why = exc.strerror or errno.errorcode.get(exc.errno or 0, str(exc))
-        raise UsageError(f"{path}: cannot write a report in {folder} ({why})") from None
-    os.close(fd)
-    os.unlink(probe)
-
-
-class TerminalOperator:
-    """The operator at a terminal: questions answered with y/n lines, q or ESC as the abort key.
-
-    Reads the file descriptor directly (no Python buffering), so the abort key can be polled
-    without blocking while the check drives the device; on a terminal the abort step reads
-    single keys (no Enter needed).  Input that is not a terminal (a script) is read line by line.
-    """
-
-    ABORT_KEYS = ("q", "\x1b", "esc")
-
-    def __init__(self, fd_in: int, write: Callable[[str], None]) -> None:
-        import os
-
-        self._fd = fd_in
-        self._write = write
-        self._buffer = ""
-        self._eof = False
-        self._tty = os.isatty(fd_in)
-        self._saved = None
-
-    def say(self, text: str) -> None:
-        self._write(text)
-
-    def confirm(self, question: str) -> bool:
-        self.close()  # whole lines again
-        while True:
-            self._write(f"{question} [y/n]")
-            line = self._line(block=True)
-            if line is None:
-                return False  # no answer is no confirmation
-            answer = line.strip().lower()
-            if answer in ("y", "yes"):
-                return True
-            if answer in ("n", "no"):
-                return False
-
-    def abort_pressed(self) -> bool:
-        if self._tty and not self._buffer:
-            return self._key_waiting()
-        line = self._line(block=False)
-        return line is not None and line.strip().lower() in self.ABORT_KEYS
-
-    def close(self) -> None:
-        """Give the terminal its line mode back (safe to call twice)."""
-        if self._saved is not None:
-            import termios
-
-            termios.tcsetattr(self._fd, termios.TCSANOW, self._saved)
-            self._saved = None
-
-    def _key_waiting(self) -> bool:
-        import os
-        import select
-
-        if self._saved is None:
-            import termios
-            import tty
-
-            self._saved = termios.tcgetattr(self._fd)
-            tty.setcbreak(self._fd)  # single keys, no Enter
-        while select.select([self._fd], [], [], 0)[0]:
-            key = os.read(self._fd, 1).decode(errors="replace").lower()
-            if key in ("q", "\x1b"):
-                return True
-        return False
-
-    def _line(self, *, block: bool) -> str | None:
-        import os
-        import select
-
-        while "\n" not in self._buffer:
-            if self._eof:
-                if self._buffer:
-                    line, self._buffer = self._buffer, ""
-                    return line
-                return None
-            if not block and not select.select([self._fd], [], [], 0)[0]:
-                return None
-            chunk = os.read(self._fd, 4096)
-            if not chunk:
-                self._eof = True
-            self._buffer += chunk.decode(errors="replace")
-        line, self._buffer = self._buffer.split("\n", 1)
-        return line
-
-
-def write_check_report(
-    result: CheckResult, path: Path, *, context: dict | None = None, overwrite: bool = False
-) -> None:
-    """Write ``result`` as JSON (format :data:`REPORT_FORMAT`), with ``context`` (config, time).
-
-    The file is written under a temporary name in the same folder, flushed to disk and then
-    linked into place (replacing an existing report only with ``overwrite``), so a full disk
-    or a crash never leaves a truncated report under its name.
-
-    Raises
-    ------
-    DataExistsError
-        A report appeared at ``path`` meanwhile and ``overwrite`` is False.
-    SessionError
-        The report could not be written (one line with the reason).
-    """
-    import os
-    import tempfile
-
-    from motorlab import __version__
-
-    record = {
-        "format": REPORT_FORMAT,
-        "software_version": __version__,
-        **(context or {}),
-        "device": result.device,
-        "pulse_force_n": result.pulse_force_n,
-        "passed": result.passed,
-        "steps": [asdict(s) for s in result.steps],
-    }
-    text = json.dumps(record, indent=2, allow_nan=False) + "\n"
-    path = Path(path)
-    tmp = None
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=".device-check-", suffix=".tmp", dir=path.parent)
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        if overwrite:
-            os.replace(tmp, path)
-        else:
-            os.link(tmp, path)  # never replaces a file that appeared meanwhile
-            os.unlink(tmp)
-        tmp = None
-    except FileExistsError:
-        raise DataExistsError(f"{path}: a device check report is already there") from None
-    except OSError as exc:
-        raise SessionError(f"{path}: cannot write the report ({exc.strerror or exc})") from None
-    finally:
-        if tmp is not None:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
 
 
 # -- driving the device ------------------------------------------------------------------------
@@ -765,12 +552,14 @@ def _mm(value: float) -> str:
 
 
 __all__ = [
+    "REPORT_FORMAT",
     "STEPS",
     "CheckResult",
     "CheckSettings",
     "Operator",
     "StepResult",
     "TerminalOperator",
+    "check_report_path",
     "device_check",
     "run_device_check",
     "write_check_report",
