@@ -3,8 +3,10 @@
 The controller (for a real device: the program that talks to its amplifiers and encoders; in
 the tests: :mod:`motorlab.devices.udp_peer`) streams the hand state to motorlab and renders the
 force motorlab sends back.  ``docs/udp.md`` documents the packets, the handshake, the timing and
-the link-loss rules; the constants and ``pack_*`` / :func:`decode_packet` helpers below are the
-single definition of the format, shared with the reference peer.
+the link-loss rules; the constants and ``pack_*`` / :func:`decode_packet` helpers of
+:mod:`.udp_wire` are the single definition of the format, shared with the reference peer, and
+the session token is read by :mod:`.udp_token`; this module is the host's side and gathers the
+public names of the three.
 
 Every packet is little-endian, fixed size, and starts with a 32-byte header::
 
@@ -21,289 +23,101 @@ from __future__ import annotations
 
 import ipaddress
 import math
-import os
-import secrets
 import select
 import socket
-import stat
-import struct
 import time
-from collections.abc import Mapping
-from pathlib import Path
 
 from motorlab.devices.base import Capabilities, HandState, TrialInfo
+from motorlab.devices.udp_token import (
+    TOKEN_ENV,
+    create_token_file,
+    new_token,
+    parse_token,
+    read_token_file,
+    resolve_token,
+)
+from motorlab.devices.udp_wire import (
+    BYE,
+    BYE_PACKET,
+    COMMAND,
+    COMMAND_PACKET,
+    DEFAULT_PORT,
+    DROP_REASONS,
+    FLAG_LINK_LOST,
+    FLAG_PAUSE,
+    FLAG_ZERO_FORCE,
+    HEADER,
+    HELLO,
+    HELLO_ACK,
+    HELLO_ACK_PACKET,
+    HELLO_PACKET,
+    MAGIC,
+    MAX_DEVICE_RATE_HZ,
+    MAX_PACKET,
+    PACKETS,
+    SEQ_WINDOW,
+    STATE,
+    STATE_PACKET,
+    STATUS_COMMAND_TIMEOUT,
+    STATUS_ESTOP,
+    STATUS_FAULT,
+    STATUS_FORCE_ENABLED,
+    TYPE_NAMES,
+    VERSION,
+    decode_packet,
+    pack_bye,
+    pack_command,
+    pack_hello,
+    pack_hello_ack,
+    pack_state,
+    seq_is_next,
+)
 from motorlab.errors import DeviceError
 
-MAGIC = b"MLHP"
-VERSION = 1
-DEFAULT_PORT = 47810
-
-# packet types
-HELLO = 1
-HELLO_ACK = 2
-STATE = 3
-COMMAND = 4
-BYE = 5
-TYPE_NAMES = {
-    HELLO: "hello",
-    HELLO_ACK: "hello_ack",
-    STATE: "state",
-    COMMAND: "command",
-    BYE: "bye",
-}
-
-# host -> device command flags
-FLAG_ZERO_FORCE = 0x1  # render zero force whatever fx, fy say (they are zero too)
-FLAG_PAUSE = 0x2  # the session is paused (between trials, operator pause, link trouble)
-FLAG_LINK_LOST = 0x4  # the host has declared the link lost (informative)
-
-# device -> host status bits
-STATUS_FORCE_ENABLED = 0x1  # the device renders the commanded force
-STATUS_COMMAND_TIMEOUT = 0x2  # the device zeroed its force: no valid command for too long
-STATUS_ESTOP = 0x4  # a hardware emergency stop is engaged
-STATUS_FAULT = 0x8  # the device controller reports a fault
-
-_HEADER_FMT = "<4sHHQQd"
-HEADER = struct.Struct(_HEADER_FMT)  # 32 bytes
-HELLO_PACKET = struct.Struct(_HEADER_FMT + "dd")  # + host_rate_hz, device_timeout_s: 48
-HELLO_ACK_PACKET = struct.Struct(_HEADER_FMT + "dQ")  # + device_rate_hz, hello_seq: 48
-# + t_sample_s, x, v, y, vy, fx_applied, fy_applied, status, reserved, last_command_seq: 104
-STATE_PACKET = struct.Struct(_HEADER_FMT + "dddddddIIQ")
-# + fx, fy, flags, reserved, last_state_seq: 64
-COMMAND_PACKET = struct.Struct(_HEADER_FMT + "ddIIQ")
-BYE_PACKET = HEADER  # header only: 32
-PACKETS = {
-    HELLO: HELLO_PACKET,
-    HELLO_ACK: HELLO_ACK_PACKET,
-    STATE: STATE_PACKET,
-    COMMAND: COMMAND_PACKET,
-    BYE: BYE_PACKET,
-}
-MAX_PACKET = 512  # receive buffer; anything longer than a known packet is dropped as "size"
-
-#: Why a packet was dropped (the keys of the drop counters): the first five from
-#: :func:`decode_packet`; ``source``: not from the pinned controller address; ``stale``: a
-#: sequence number not newer than the last accepted one; ``seq_jump``: one further ahead of it
-#: than the sender can have counted (:data:`SEQ_WINDOW`).
-DROP_REASONS = ("size", "magic", "version", "token", "type", "source", "stale", "seq_jump")
-
-#: How far a sequence number may run ahead of the last accepted one.  A packet beyond it is
-#: dropped, so one forged (or corrupted) packet with a huge ``seq`` cannot make every later
-#: real packet look stale.  The controller reads every command as it arrives, so a fixed window
-#: suffices there: 4096 lost packets is 0.4 s at 10 kHz, long past any link timeout.  motorlab
-#: does not read between trials, when the socket buffer overflows and a real gap grows with
-#: the time: its window adds twice the packets the controller can have sent since the last
-#: accepted one, at the rate its hello-ack declared (:data:`MAX_DEVICE_RATE_HZ` at most).
-SEQ_WINDOW = 4096
-#: The highest controller rate the sequence window believes (a hello-ack may say anything).
-MAX_DEVICE_RATE_HZ = 100_000.0
-
-#: The environment variable both sides read the session token from.
-TOKEN_ENV = "MOTORLAB_UDP_TOKEN"
-#: Largest token file read (a token is at most 20 decimal digits; comments are not allowed).
-_TOKEN_FILE_MAX = 128
-
-
-def new_token() -> int:
-    """A fresh random 64-bit session token (never 0, which peers may treat as unset)."""
-    return secrets.randbits(64) or 1
-
-
-def seq_is_next(seq: int, last: int, window: int = SEQ_WINDOW) -> bool:
-    """True if ``seq`` is newer than ``last`` and at most ``window`` ahead of it."""
-    return last < seq <= last + window
-
-
-def parse_token(text: str, *, where: str = "token") -> int:
-    """A session token written as text: decimal or ``0x`` hex, 1 .. 2**64 - 1.
-
-    Raises
-    ------
-    DeviceError
-        Not a number, or out of range; the message starts with ``where`` and never repeats
-        the text itself (it may be a token).
-    """
-    try:
-        value = int(text.strip(), 0)
-    except ValueError:
-        raise DeviceError(
-            f"{where}: expected a 64-bit number (decimal or 0x hex), found something else"
-        ) from None
-    if not 0 < value < 2**64:
-        raise DeviceError(f"{where}: expected a 64-bit token (1 .. 2**64 - 1), found {value}")
-    return value
-
-
-def read_token_file(path: str | Path) -> int:
-    """The token held in a token file, which only its owner may read.
-
-    Raises
-    ------
-    DeviceError
-        The file is missing, not a regular file, readable or writable by group or others
-        (``chmod 600`` it), or does not hold one token.
-    """
-    path = Path(path)
-    try:
-        # O_NONBLOCK: a FIFO put where the token file should be must not hang the start.
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
-    except OSError as exc:
-        raise DeviceError(f"token file {path}: cannot open ({exc.strerror})") from None
-    try:
-        info = os.fstat(fd)
-        if not stat.S_ISREG(info.st_mode):
-            raise DeviceError(f"token file {path}: expected a regular file, found something else")
-        if info.st_mode & 0o077:
-            raise DeviceError(
-                f"token file {path}: expected access for its owner only (mode 600), found mode "
-                f"{stat.S_IMODE(info.st_mode):o}; run: chmod 600 {path}"
-            )
-        data = os.read(fd, _TOKEN_FILE_MAX + 1)
-    finally:
-        os.close(fd)
-    if len(data) > _TOKEN_FILE_MAX:
-        raise DeviceError(f"token file {path}: expected one token, found {len(data)}+ bytes")
-    return parse_token(data.decode("ascii", "replace"), where=f"token file {path}")
-
-
-def create_token_file(path: str | Path) -> int:
-    """Write a fresh token to a new file readable by its owner only (mode 600); return it.
-
-    Raises
-    ------
-    DeviceError
-        The file exists already (never overwritten) or cannot be created.
-    """
-    path = Path(path)
-    token = new_token()
-    try:
-        fd = os.open(
-            path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), 0o600
-        )
-    except OSError as exc:
-        raise DeviceError(f"token file {path}: cannot create ({exc.strerror})") from None
-    try:
-        os.write(fd, f"0x{token:016x}\n".encode("ascii"))
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-    return token
-
-
-def resolve_token(
-    token_file: str | Path | None = None,
-    *,
-    environ: Mapping[str, str] | None = None,
-    create: bool = False,
-) -> tuple[int, str]:
-    """The session token and where it came from: the token file, else ``$MOTORLAB_UDP_TOKEN``.
-
-    Parameters
-    ----------
-    token_file : path-like, optional
-        A file holding the token (mode 600, see :func:`read_token_file`).
-    environ : mapping, optional
-        The environment to read :data:`TOKEN_ENV` from (default ``os.environ``).
-    create : bool
-        Create ``token_file`` with a fresh token when it does not exist (motorlab's side;
-        the controller only reads it).
-
-    Returns
-    -------
-    (token, source)
-        ``source`` is ``"file"``, ``"new file"`` or ``"environment"``.
-
-    Raises
-    ------
-    DeviceError
-        No token anywhere, or an unusable one.  A token is never taken from a command line:
-        every user of the machine can read those.
-    """
-    if token_file is not None:
-        if create and not os.path.lexists(token_file):
-            return create_token_file(token_file), "new file"
-        return read_token_file(token_file), "file"
-    text = (os.environ if environ is None else environ).get(TOKEN_ENV)
-    if text is None:
-        raise DeviceError(
-            f"udp session token: expected a token file (token_file) or ${TOKEN_ENV} in the "
-            "environment, found neither"
-        )
-    return parse_token(text, where=f"${TOKEN_ENV}"), "environment"
-
-
-def pack_hello(token, seq, t_send_s, host_rate_hz, device_timeout_s) -> bytes:
-    """Host -> device: open (or reopen) a session."""
-    return HELLO_PACKET.pack(
-        MAGIC, VERSION, HELLO, token, seq, t_send_s, host_rate_hz, device_timeout_s
-    )
-
-
-def pack_hello_ack(token, seq, t_send_s, device_rate_hz, hello_seq) -> bytes:
-    """Device -> host: accept the hello whose sequence number is ``hello_seq``."""
-    return HELLO_ACK_PACKET.pack(
-        MAGIC, VERSION, HELLO_ACK, token, seq, t_send_s, device_rate_hz, hello_seq
-    )
-
-
-def pack_state(
-    token, seq, t_send_s, t_sample_s, x_m, v_m_s, y_m, vy_m_s, fx_n, fy_n, status, last_cmd_seq
-) -> bytes:
-    """Device -> host: one hand-state sample and the force the device is rendering."""
-    return STATE_PACKET.pack(
-        MAGIC, VERSION, STATE, token, seq, t_send_s, t_sample_s,
-        x_m, v_m_s, y_m, vy_m_s, fx_n, fy_n, status, 0, last_cmd_seq,
-    )  # fmt: skip
-
-
-def pack_command(token, seq, t_send_s, fx_n, fy_n, flags, last_state_seq) -> bytes:
-    """Host -> device: the force to render now."""
-    return COMMAND_PACKET.pack(
-        MAGIC, VERSION, COMMAND, token, seq, t_send_s, fx_n, fy_n, flags, 0, last_state_seq
-    )
-
-
-def pack_bye(token, seq, t_send_s) -> bytes:
-    """Either side: the session is over."""
-    return BYE_PACKET.pack(MAGIC, VERSION, BYE, token, seq, t_send_s)
-
-
-def decode_packet(data, token: int, nbytes: int | None = None) -> tuple[str, int, tuple]:
-    """Validate and unpack one datagram.
-
-    Parameters
-    ----------
-    data : bytes-like
-        The datagram (or a receive buffer holding it).
-    token : int
-        The session token every valid packet must carry.
-    nbytes : int, optional
-        Length of the datagram in ``data`` (default: all of it).
-
-    Returns
-    -------
-    (reason, type, fields)
-        ``reason`` is ``""`` for a valid packet, else one of ``"size"``, ``"magic"``,
-        ``"version"``, ``"token"``, ``"type"``; ``fields`` is the whole unpacked packet (header
-        fields first: magic, version, type, token, seq, t_send_s, then the body) or ``()``.
-        Sequence numbers are the caller's business (``"stale"``).
-    """
-    n = len(data) if nbytes is None else nbytes
-    if n < HEADER.size:
-        return ("size", 0, ())
-    magic, version, ptype, ptoken, _seq, _t = HEADER.unpack_from(data, 0)
-    if magic != MAGIC:
-        return ("magic", ptype, ())
-    if version != VERSION:
-        return ("version", ptype, ())
-    if ptoken != token:
-        return ("token", ptype, ())
-    layout = PACKETS.get(ptype)
-    if layout is None:
-        return ("type", ptype, ())
-    if n != layout.size:
-        return ("size", ptype, ())
-    return ("", ptype, layout.unpack_from(data, 0))
+__all__ = [
+    "BYE",
+    "BYE_PACKET",
+    "COMMAND",
+    "COMMAND_PACKET",
+    "DEFAULT_PORT",
+    "DROP_REASONS",
+    "FLAG_LINK_LOST",
+    "FLAG_PAUSE",
+    "FLAG_ZERO_FORCE",
+    "HEADER",
+    "HELLO",
+    "HELLO_ACK",
+    "HELLO_ACK_PACKET",
+    "HELLO_PACKET",
+    "MAGIC",
+    "MAX_DEVICE_RATE_HZ",
+    "MAX_PACKET",
+    "PACKETS",
+    "SEQ_WINDOW",
+    "STATE",
+    "STATE_PACKET",
+    "STATUS_COMMAND_TIMEOUT",
+    "STATUS_ESTOP",
+    "STATUS_FAULT",
+    "STATUS_FORCE_ENABLED",
+    "TOKEN_ENV",
+    "TYPE_NAMES",
+    "VERSION",
+    "UdpDevice",
+    "create_token_file",
+    "decode_packet",
+    "is_loopback",
+    "new_token",
+    "pack_bye",
+    "pack_command",
+    "pack_hello",
+    "pack_hello_ack",
+    "pack_state",
+    "parse_token",
+    "read_token_file",
+    "resolve_token",
+    "seq_is_next",
+]
 
 
 def is_loopback(host: str) -> bool:
