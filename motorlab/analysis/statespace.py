@@ -54,15 +54,23 @@ from motorlab.analysis.statespace_bootstrap import (
 )
 from motorlab.analysis.statespace_fit import fit_group_state_space, fit_state_space
 from motorlab.analysis.statespace_model import (
+    MAX_TRIALS,
     METHODS,
     MODELS,
+    Gain,
+    Method,
+    Model,
     StateSpaceFit,
     simulate_state_space,
 )
 
 __all__ = [
+    "MAX_TRIALS",
     "METHODS",
     "MODELS",
+    "Gain",
+    "Method",
+    "Model",
     "StateSpaceBootstrap",
     "StateSpaceFit",
     "bootstrap_group_state_space",

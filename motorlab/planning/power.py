@@ -41,24 +41,32 @@ import numpy as np
 
 from motorlab.errors import UsageError
 from motorlab.planning.power_design import (
+    ANALYSIS_RATE_HZ,
     CORRECTIONS,
     ESTIMATORS,
     METRICS,
     Effect,
     SeatingDesign,
+    apply_effect,
     check_choice,
     parse_effect,
     parse_participants,
     seating_design,
 )
 from motorlab.planning.power_simulation import (
+    BLOCK_TRIALS,
+    CHUNK_TRIALS,
     ChunkResult,
     chunk_rng,
     simulate_chunk,
     studies_per_chunk,
+    track_batch,
 )
 
 __all__ = [
+    "ANALYSIS_RATE_HZ",
+    "BLOCK_TRIALS",
+    "CHUNK_TRIALS",
     "CORRECTIONS",
     "DEFAULT_PRECISION",
     "ESTIMATORS",
@@ -68,6 +76,7 @@ __all__ = [
     "Effect",
     "PowerInterrupted",
     "SeatingDesign",
+    "apply_effect",
     "clopper_pearson",
     "half_width",
     "parse_effect",
@@ -76,6 +85,7 @@ __all__ = [
     "power_table",
     "seating_design",
     "simulate_chunk",
+    "track_batch",
 ]
 
 EXECUTORS = ("local", "dask")
