@@ -9,7 +9,7 @@ clamp handling, the same constraints and the same measures as the least-squares 
 
 The model, with ``s(n) = x_f(n) + x_s(n)`` the adaptation on trial n (one state: ``x(n)``):
 
-    e(n) = u(n) - w(n) s(n)                       (the error; :func:`.statespace_model.error_inputs`)
+    e(n) = u(n) - w(n) s(n)                       (the error; statespace_model.error_inputs)
     x(n+1) = A x(n) + b e(n) + eps(n),            eps(n) ~ N(0, q I)
            = (A - w(n) b 1') x(n) + b u(n) + eps(n)
     y(n) = g s(n) + v(n),                         v(n) ~ N(0, r)            (measured trials)

@@ -411,8 +411,8 @@ def fit_state_space(
     The model starts from zero adaptation and ``gain`` times its adaptation is compared with
     ``measured`` on the trials where that is finite (``scipy.optimize.least_squares``, exact
     Jacobian).  The constraints ``0 < A_f < A_s < 1``, ``0 < B_s < B_f < 1`` (or
-    ``0 < A, B < 1``) hold by the reparametrisation described in the module docstring; the
-    best of several starts is kept.
+    ``0 < A, B < 1``) hold by the reparametrisation described in
+    :mod:`motorlab.analysis.statespace`; the best of several starts is kept.
 
     Parameters
     ----------
@@ -429,7 +429,7 @@ def fit_state_space(
         ``f - x``: None fixes it at 1 (the measure is in units of the perturbation), a
         positive number fixes it there, ``"fit"`` estimates it (``g > 0``) with the other
         parameters.  Without ``error`` a fitted gain is pinned only by the approach to the
-        asymptote (module docstring): check its interval.
+        asymptote (:mod:`motorlab.analysis.statespace`): check its interval.
     error : array_like, shape (trials,), optional
         A kinematic error per trial in any unit (e.g. the tangent of the initial direction
         error), NaN where not measured; used on trials that are not clamped, modelled as

@@ -92,7 +92,8 @@ def _observations(prob: Problem, p: EMParams):
 def filter_smooth(prob: Problem, p: EMParams, smooth: bool = True) -> KalmanResult:
     """Kalman filter and RTS smoother of the two-state model (the one-state model runs with
     the fast process off and is reduced to its slow column).  Plain floats, as in
-    :func:`.statespace_model.run_states`: with 2x2 matrices this is several times faster than numpy."""
+    :func:`.statespace_model.run_states`: with 2x2 matrices this is several times faster than
+    numpy."""
     af, bf, as_, bs = p.rates
     one = prob.model == "one-state"
     q = p.q
@@ -273,7 +274,7 @@ def simulate_noisy_state_space(
     clamp=None,
     gain: float = 1.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """One learner of the state-noise model (module docstring), from zero adaptation.
+    """One learner of the state-noise model (:mod:`.statespace_em`), from zero adaptation.
 
     Parameters
     ----------

@@ -1,8 +1,8 @@
 """What a simulated seating is: the effect between its levels and its design.
 
 :func:`seating_design` builds a :class:`SeatingDesign` from a protocol's seating, with the
-participant parameters carrying the :class:`Effect`; :mod:`.power_simulation` simulates it and
-:mod:`.power` tabulates the power.
+participant parameters carrying the :class:`Effect`; :mod:`.power_simulation` simulates
+it and :mod:`.power` tabulates the power.
 """
 
 from __future__ import annotations
