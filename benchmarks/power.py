@@ -45,14 +45,9 @@ from motorlab.devices.phenomenological import (
     draw_system_effects,
     generate,
 )
-from motorlab.planning import power as power_module
-from motorlab.planning.power import (
-    chunk_rng,
-    power_table,
-    seating_design,
-    simulate_chunk,
-    studies_per_chunk,
-)
+from motorlab.planning import power_simulation as power_module
+from motorlab.planning.power import power_table, seating_design
+from motorlab.planning.power_simulation import chunk_rng, simulate_chunk, studies_per_chunk
 from motorlab.protocol import load_protocol
 
 PROTOCOL = Path(__file__).resolve().parents[1] / "protocols" / "erdogan2014-resonance.yaml"
@@ -107,7 +102,7 @@ def stage_cpu(design, n_participants, repeats):
     import scipy.fft
     import scipy.signal
 
-    from motorlab.devices import phenomenological
+    from motorlab.devices import phenomenological_batch
 
     spent = defaultdict(float)
     originals = []
@@ -125,8 +120,8 @@ def stage_cpu(design, n_participants, repeats):
         originals.append((module, name, original))
         setattr(module, name, timed)
 
-    wrap(phenomenological, "draw_noise", "draw_noise")
-    wrap(phenomenological, "synthesise", "synthesise")
+    wrap(phenomenological_batch, "draw_noise", "draw_noise")
+    wrap(phenomenological_batch, "synthesise", "synthesise")
     wrap(hilbert_module, "_sinusoid_extension_rows", "hilbert_end_continuation")
     wrap(scipy.signal, "sosfiltfilt", "hilbert_filter")
     wrap(scipy.fft, "rfft", "hilbert_analytic_signal")
