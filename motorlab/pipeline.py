@@ -195,7 +195,6 @@ def run_demo(
     """
     import shutil
 
-    from motorlab.protocol.describe import shipped_protocol_path
     from motorlab.tasks import load_protocol
 
     chosen = _demo_task(task)
@@ -208,7 +207,7 @@ def run_demo(
     if blocks is not None and "blocks" not in takes:
         raise UsageError(f"blocks: a {chosen.name} study has no catch blocks")
     protocol_path = (
-        Path(protocol) if protocol is not None else shipped_protocol_path(chosen.shipped_protocol)
+        Path(protocol) if protocol is not None else chosen.shipped_protocol_path()
     )
     # a wrong protocol or option is refused before anything is replaced
     load_protocol(protocol_path, task=chosen.name)

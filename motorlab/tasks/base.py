@@ -78,6 +78,13 @@ class Task(abc.ABC):
 
     # -- protocol ----------------------------------------------------------------------------
 
+    def shipped_protocol_path(self) -> Path:
+        """The file of :attr:`shipped_protocol` (motorlab's ``protocols/`` folder for its own
+        tasks; a task from another package ships it in that package and says where)."""
+        from motorlab.protocol.describe import shipped_protocol_path
+
+        return shipped_protocol_path(self.shipped_protocol)
+
     @abc.abstractmethod
     def load_protocol(self, document) -> Any:
         """The frozen, validated protocol from a parsed document.

@@ -140,10 +140,9 @@ def test_the_demo_takes_its_size_and_protocol_from_the_task(tmp_path, monkeypatc
 
 def test_every_task_ships_the_protocol_it_declares():
     # The resonance task declared 'resonance-catch', a file that never shipped.
-    from motorlab.protocol.describe import shipped_protocol_path
     from motorlab.tasks import load_protocol
 
     for name in installed():
         task = get_task(name)
-        protocol = load_protocol(shipped_protocol_path(task.shipped_protocol), task=name)
+        protocol = load_protocol(task.shipped_protocol_path(), task=name)
         assert protocol.name == task.shipped_protocol

@@ -15,23 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from motorlab.session.safety import SafetyGuard
-
-#: One row per haptic tick (the trial file's sample layout, see :mod:`motorlab_hold.layout`).
-SAMPLE_DTYPE = np.dtype(
-    [
-        ("t_s", "<f8"),
-        ("x_m", "<f8"),
-        ("v_m_s", "<f8"),
-        ("bias_n", "<f8"),
-        ("force_cmd_n", "<f8"),
-        ("force_y_n", "<f8"),
-        ("envelope", "<f8"),
-        ("phase", "u1"),
-    ]
-)
-PHASE_HOLD = 0
-PHASE_RAMP_DOWN = 1
-
+from motorlab_hold.layout import LAYOUT, PHASE_HOLD, PHASE_RAMP_DOWN
 
 @dataclass(frozen=True)
 class HandParams:
@@ -54,7 +38,7 @@ def participant_rate(params: HandParams, rng: np.random.Generator) -> float:
 def hold_trial(
     protocol, bias_n: float, compensation_n: float, params: HandParams, rng: np.random.Generator
 ) -> np.ndarray:
-    """Simulate one trial: the rows of :data:`SAMPLE_DTYPE`, one per tick.
+    """Simulate one trial: the rows of the task's sample layout, one per tick.
 
     The device's force is the bias through the guard (its envelope fades it in from the start
     and out to zero on the last tick); the hand adds its learned compensation, faded the same
@@ -66,14 +50,15 @@ def hold_trial(
     guard = SafetyGuard(protocol.safety, rate)
     guard.reset()
     guard.schedule(onset_tick=0, end_tick=n - 1)
-    rows = np.zeros(n, dtype=SAMPLE_DTYPE)
+    rows = np.zeros(n, dtype=LAYOUT.dtype)
     x, v = protocol.target.x_m, 0.0
     noise = params.tremor_n * rng.standard_normal(n)
     for i in range(n):
         t = i * dt
         fx, fy = guard.apply(t, x, v, bias_n)
         env = guard.envelope
-        rows[i] = (t, x, v, bias_n, fx, fy, env, PHASE_HOLD if i < n - guard.ramp_ticks else PHASE_RAMP_DOWN)
+        phase = PHASE_HOLD if i < n - guard.ramp_ticks else PHASE_RAMP_DOWN
+        rows[i] = (t, x, v, bias_n, fx, fy, env, phase)
         own = -params.stiffness_n_per_m * (x - protocol.target.x_m) - params.damping_n_s_per_m * v
         a = (fx - compensation_n * env + own + noise[i]) / params.mass_kg
         v += a * dt
