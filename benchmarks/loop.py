@@ -345,7 +345,7 @@ def live_loop(rate_hz: float, seconds: float, *, lsl: bool = False) -> dict:
     from motorlab.protocol import compile_schedule, load_protocol
     from motorlab.recording import StudyLayout, read_trial
     from motorlab.session.live import LiveOptions, run_live_session
-    from motorlab.session.recorder import SessionRecorder
+    from motorlab.session.seating import SeatingRecorder
 
     trial_s = min(TRIAL_S, seconds)
     n_trials = max(3, math.ceil(seconds / trial_s))  # learning trials, then 2 catch trials
@@ -359,7 +359,7 @@ def live_loop(rate_hz: float, seconds: float, *, lsl: bool = False) -> dict:
         protocol = load_protocol(path)
         plan = compile_schedule(protocol, "B01", "A")
         study = Path(tmp) / "study"
-        recorder = SessionRecorder.open(study, protocol, plan, device="sim:adaptive")
+        recorder = SeatingRecorder.open(study, protocol, plan, device="sim:adaptive")
         inlet = None
         if lsl:
             import subprocess

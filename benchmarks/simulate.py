@@ -9,7 +9,7 @@ Two measurements, printed as one JSON object:
     peak of the summed resident memory of this process and its workers.
 ``session_split``
     One session (``--seating``) run in this process with the CPU time of each part measured
-    around it: the per-tick loop (``run_trial``), the writer side (``SessionRecorder.record``:
+    around it: the per-tick loop (``run_trial``), the writer side (``SeatingRecorder.record``:
     encoding the MCAP file, writing and fsyncing it, the manifest), the learning verdicts, and
     the rest.  Per simulated second, the loop's and the writer's CPU say which bounds the
     throughput on a fixed number of cores: ``bound`` names the larger, and
@@ -65,6 +65,7 @@ def study_run(participants: int, jobs: int) -> dict:
 
 def session_split(seating: str) -> dict:
     import motorlab.session.recorder as recorder
+    import motorlab.session.seating as seating_room
     import motorlab.session.simulate as simulate
 
     spent: dict[str, float] = defaultdict(float)
@@ -82,7 +83,7 @@ def session_split(seating: str) -> dict:
         setattr(owner, name, wrapper)
 
     timed(simulate, "run_trial", "loop")
-    timed(recorder.SessionRecorder, "record", "writer")
+    timed(seating_room.SeatingRecorder, "record", "writer")
     timed(recorder, "write_trial", "writer_trial_file")
     timed(recorder, "write_manifest_atomic", "writer_manifest")
     timed(simulate.SessionMachine, "complete", "verdicts")

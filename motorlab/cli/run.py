@@ -94,7 +94,7 @@ def run(
     from motorlab.protocol import compile_schedule, load_protocol
     from motorlab.session.live import LiveOptions, check_options, run_live_session
     from motorlab.session.lsl import check_wait_s
-    from motorlab.session.recorder import SessionRecorder
+    from motorlab.session.seating import SeatingRecorder
     from motorlab.session.signals import Interrupted
 
     if resume and force:
@@ -158,13 +158,12 @@ def run(
     # Claimed (locked and checked) now, written once the device answers: a failed start
     # leaves nothing behind, and the lock lasts until this process ends.
     if reaching:
-        from motorlab.tasks.reaching.live import ReachRecorder, run_reaching_session
+        from motorlab.tasks.reaching.live import claim_session, run_reaching_session
 
-        recorder = ReachRecorder.claim(data, proto, plan, device=device, resume=resume,
-                                       force=force)  # fmt: skip
+        recorder = claim_session(data, proto, plan, device=device, resume=resume, force=force)
     else:
         plan = compile_schedule(proto, participant, seating, seed=seed, blocks=blocks)
-        recorder = SessionRecorder.claim(
+        recorder = SeatingRecorder.claim(
             data, proto, plan, device=device, resume=resume, force=force
         )
     if udp:

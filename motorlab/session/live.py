@@ -1,7 +1,7 @@
 """``motorlab run``: one seating, live, with a paced real-time loop, a display and an operator line.
 
 :func:`run_live_session` walks the :class:`~motorlab.session.machine.SessionMachine` of an opened
-:class:`~motorlab.session.recorder.SessionRecorder`: instructions, learning trials with feedback,
+:class:`~motorlab.session.seating.SeatingRecorder`: instructions, learning trials with feedback,
 catch blocks with wash-outs, a closing screen.  Each trial runs in the real-time loop
 (:class:`~motorlab.session.rtloop.LoopProcess`, a separate process owning the device; for the
 mouse, which belongs to the window, the same loop runs in this process).  This process draws the
@@ -22,7 +22,7 @@ the force ramps to zero through the guard and the trial is dropped; the manifest
 (exit code 130 on the command line).
 
 Nothing of a new session is written before its device answers: the recorder is claimed (locked
-and checked) by the caller, and :meth:`SessionRecorder.begin` runs here once the device, the
+and checked) by the caller, and :meth:`SeatingRecorder.begin` runs here once the device, the
 loop and the window are up, so a start that fails leaves no trace.
 """
 
@@ -42,7 +42,7 @@ from motorlab.devices.registry import is_udp, kind_of, parse_udp
 from motorlab.errors import DeviceError, SessionError
 from motorlab.protocol import Protocol
 from motorlab.session.machine import SessionMachine, verdict_message
-from motorlab.session.recorder import SessionRecorder, utc_now
+from motorlab.session.recorder import utc_now
 from motorlab.session.rtloop import (
     STOP_ABORT,
     STOP_INTERRUPT,
@@ -54,6 +54,7 @@ from motorlab.session.rtloop import (
     LoopResult,
     run_paced_trial,
 )
+from motorlab.session.seating import SeatingRecorder
 from motorlab.session.signals import Interrupted, StopSignals
 
 #: Consecutive dropped trials after which an unattended session gives up (status "aborted").
@@ -373,7 +374,7 @@ class LiveSession:
     def __init__(
         self,
         protocol: Protocol,
-        recorder: SessionRecorder,
+        recorder: SeatingRecorder,
         options: LiveOptions,
         *,
         out: TextIO | None = None,
@@ -887,7 +888,7 @@ def timing_summary(timing: np.ndarray, rate_hz: float, *, clock_start_s: float =
 
 def run_live_session(
     protocol: Protocol,
-    recorder: SessionRecorder,
+    recorder: SeatingRecorder,
     options: LiveOptions,
     *,
     out: TextIO | None = None,
@@ -898,8 +899,8 @@ def run_live_session(
     ----------
     protocol : Protocol
         The loaded protocol.
-    recorder : SessionRecorder
-        The claimed (:meth:`SessionRecorder.claim`) or opened session, new or resumed; it is
+    recorder : SeatingRecorder
+        The claimed (:meth:`SeatingRecorder.claim`) or opened session, new or resumed; it is
         begun here once the device answers.
     options : LiveOptions
         Device, pacing, window.

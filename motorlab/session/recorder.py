@@ -1,31 +1,36 @@
 """Where a session's trials go: one MCAP file each, and a manifest replaced after every trial.
 
-The manifest (``session.json``) is written before the first trial with the full schedule, and
-replaced atomically after each completed trial with that trial's file name and SHA-256.  A
-crash therefore loses at most the trial in progress; :meth:`SessionRecorder.open` with
-``resume=True`` picks the session up where it stopped, checking that the protocol and the
-schedule are the same and that every recorded trial file is there with its SHA-256, and
-adopting a trial whose file was linked into place just before the crash (its manifest entry is
-rebuilt from the file's own metadata).
+One recorder for every task.  The manifest (``session.json``) is written before the first trial
+with the full schedule, and replaced atomically after each completed trial with that trial's
+file name and SHA-256.  A crash therefore loses at most the trial in progress;
+:meth:`SessionRecorder.claim` with ``resume=True`` picks the session up where it stopped,
+checking that the protocol and the schedule are the same and that every recorded trial file is
+there with its SHA-256, and adopting a trial whose file was linked into place just before the
+crash (its manifest entry is rebuilt from the file's own metadata).
 
 A session is locked (``flock`` on ``.session.lock`` in its folder) from :meth:`claim` to
 :meth:`close` or the end of the process, so two processes never record the same session.
+
+What differs between tasks (the manifest's format and fields, the session's folder label, the
+check that a recorded schedule is this one, the fields of a trial's manifest entry) comes in
+through a :class:`SessionKind` the task passes to :meth:`SessionRecorder.claim`; this module
+knows no task.
 """
 
 from __future__ import annotations
 
-import json
 import shutil
 import time
+from collections.abc import Mapping
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any, Protocol
 
-from motorlab import __version__
 from motorlab.errors import DataExistsError, SessionError
-from motorlab.protocol import Protocol, SessionPlan
 from motorlab.recording import (
     StudyLayout,
     TrialRecord,
+    is_temp_name,
     parse_trial_name,
     read_manifest,
     read_trial,
@@ -35,22 +40,70 @@ from motorlab.recording import (
     write_trial,
 )
 from motorlab.recording.atomic import ExclusiveLock, LockedError
-from motorlab.recording.trialmeta import (
-    SystemParams,
-    TrialMeta,
-    trial_meta_from_dict,
-    trial_meta_to_dict,
-)
-from motorlab.session.machine import CompletedTrial
-from motorlab.session.trial import TrialData, TrialSpec
+from motorlab.recording.layout import run_files
 
-MANIFEST_FORMAT = "motorlab-session/1"
 #: The session's lock file (in the session folder; holds the PID of the process recording it).
 LOCK_NAME = ".session.lock"
 
 
 def utc_now() -> str:
     return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
+
+
+class SessionKind(Protocol):
+    """What a task declares about its sessions to :class:`SessionRecorder`.
+
+    A frozen dataclass usually; an instance may carry the session's own options (the
+    integration method, a simulated participant's parameters) that its manifest records.
+
+    Attributes
+    ----------
+    manifest_format : str
+        The manifest's ``format`` stamp (``motorlab-session/1``); a resume refuses any other.
+    manifest_title : str
+        What the manifest is called in that refusal ("motorlab session manifest").
+    entry_shape : Mapping of str to type
+        JSON types a ``trials`` entry must hold besides ``run``, ``file`` and ``sha256``,
+        checked in this order before a resume.
+    """
+
+    manifest_format: str
+    manifest_title: str
+    entry_shape: Mapping[str, type]
+
+    def session_label(self, plan: Any) -> str:
+        """The ``ses-`` label of ``plan``'s session folder."""
+        ...
+
+    def describe(self, plan: Any) -> str:
+        """The session in messages: ``participant P01, seating S1``."""
+        ...
+
+    def new_manifest(self, protocol: Any, plan: Any, *, device: str, now: str) -> dict:
+        """A new session's manifest: the format stamp, ``protocol`` (name, sha256),
+        ``participant``, ``device``, ``status``, ``schedule``, empty ``trials`` and the
+        ``created`` event, with the task's own fields."""
+        ...
+
+    def check_plan(self, manifest: dict, protocol: Any, plan: Any, where: Path) -> None:
+        """Refuse (:class:`SessionError`) a manifest whose schedule or recorded trials are not
+        ``plan``'s.  The format, shape, protocol SHA-256 and files are checked already."""
+        ...
+
+    def trial_kind(self, entry: Mapping) -> str:
+        """The trial kind a ``trials`` entry's file name carries (``learning``, ``reach``...)."""
+        ...
+
+    def entry(
+        self, metadata: Mapping, *, file: str, sha256: str, ticks: int, finished_utc: str
+    ) -> dict:
+        """The ``trials`` entry of a trial file, from the metadata written in it (for a trial
+        just recorded and for one adopted after a crash alike)."""
+        ...
+
+    def participant_columns(self, protocol: Any, plan: Any, manifest: dict) -> dict:
+        """The ``participants.tsv`` columns a new session writes for its participant."""
+        ...
 
 
 def set_aside_session(layout: StudyLayout, participant: str, seating: str) -> Path:
@@ -91,10 +144,6 @@ def lock_session(session_dir: Path, what: str) -> ExclusiveLock:
         ) from None
 
 
-def _lock_session(session_dir: Path, plan: SessionPlan) -> ExclusiveLock:
-    return lock_session(session_dir, f"participant {plan.participant}, seating {plan.seating}")
-
-
 def release_claim(lock: ExclusiveLock | None, *, begun: bool, created: list[Path]) -> None:
     """Release a session's lock; before its start was written, also remove the lock file and
     the folders the claim created (innermost first), when nothing else was put in them."""
@@ -113,14 +162,13 @@ def release_claim(lock: ExclusiveLock | None, *, begun: bool, created: list[Path
 #: What a manifest must hold for a resume: key -> the JSON type(s) of its value.
 _MANIFEST_SHAPE = {"protocol": dict, "schedule": dict, "trials": list, "events": list}
 _PROTOCOL_SHAPE = {"name": str, "sha256": str}
-_TRIAL_SHAPE = {"run": int, "kind": str, "file": str, "sha256": str, "systems": list}
 _JSON_NAMES = {dict: "an object", list: "a list", str: "a string", int: "an integer"}
 
 
-def _check_shape(manifest: dict, where: Path) -> None:
+def _check_shape(manifest: dict, where: Path, entry_shape: Mapping[str, type]) -> None:
     """One clear line for a manifest that is JSON but not of the shape this version writes."""
 
-    def check(obj: object, shape: dict, path: str) -> None:
+    def check(obj: object, shape: Mapping[str, type], path: str) -> None:
         if not isinstance(obj, dict):
             raise SessionError(
                 f"{where}: {path or 'manifest'}: expected a JSON object, found {type(obj).__name__}"
@@ -135,30 +183,41 @@ def _check_shape(manifest: dict, where: Path) -> None:
 
     check(manifest, _MANIFEST_SHAPE, "")
     check(manifest["protocol"], _PROTOCOL_SHAPE, "protocol.")
+    entry = {"run": int, **entry_shape, "file": str, "sha256": str}
     for i, trial in enumerate(manifest["trials"]):
-        check(trial, _TRIAL_SHAPE, f"trials[{i}].")
+        check(trial, entry, f"trials[{i}].")
 
 
 class SessionRecorder:
-    """Writes one participant's seating into a study folder."""
+    """Writes one participant's session of any task into a study folder.
+
+    :meth:`claim` locks and checks the session and writes nothing but the lock; :meth:`begin`
+    writes the manifest (once the device answers); :meth:`record_trial` writes a trial's file,
+    then the manifest listing it; :meth:`end` writes the final status.
+    """
 
     def __init__(
         self,
         layout: StudyLayout,
-        protocol: Protocol,
-        plan: SessionPlan,
+        protocol: Any,
+        plan: Any,
         manifest: dict,
         *,
+        kind: SessionKind,
         clock=utc_now,
     ) -> None:
         self.layout = layout
         self.protocol = protocol
         self.plan = plan
         self.manifest = manifest
+        self.kind = kind
         self.clock = clock
-        self.session_dir = layout.session_dir(plan.participant, plan.seating)
-        self.manifest_path = layout.manifest_path(plan.participant, plan.seating)
+        self.label = kind.session_label(plan)
+        self.session_dir = layout.session_dir(plan.participant, self.label)
+        self.manifest_path = layout.manifest_path(plan.participant, self.label)
         self.resuming = False
+        #: The runs a resume adopted (files linked just before a crash, not in the manifest).
+        self.adopted: list[int] = []
         self._lock: ExclusiveLock | None = None
         self._created: list[Path] = []
         self._register = False
@@ -167,9 +226,7 @@ class SessionRecorder:
     # -- opening -------------------------------------------------------------------------
 
     @classmethod
-    def open(
-        cls, study: str | Path, protocol: Protocol, plan: SessionPlan, **options
-    ) -> SessionRecorder:
+    def open(cls, study: str | Path, protocol: Any, plan: Any, **options) -> SessionRecorder:
         """Create the session folder, or resume / replace an existing one: :meth:`claim` (same
         parameters), then :meth:`begin`.  The session stays locked until :meth:`close` or the
         end of the process."""
@@ -185,14 +242,13 @@ class SessionRecorder:
     def claim(
         cls,
         study: str | Path,
-        protocol: Protocol,
-        plan: SessionPlan,
+        protocol: Any,
+        plan: Any,
         *,
+        kind: SessionKind,
         device: str,
-        method: str = "exact",
         resume: bool = False,
         force: bool = False,
-        extra: dict | None = None,
         register_participant: bool = True,
         clock=utc_now,
     ) -> SessionRecorder:
@@ -200,10 +256,11 @@ class SessionRecorder:
 
         The lock (``flock`` on ``.session.lock`` in the session folder, not waited for) is held
         until :meth:`close` or the end of the process.  A resumed session's manifest must have
-        the expected shape, the same protocol and schedule, and every trial it lists must be
-        present with its recorded SHA-256.  Nothing is written but the lock file (and the
-        folders holding it) until :meth:`begin`; :meth:`close` before :meth:`begin` removes
-        them again, so a start that fails leaves nothing behind.
+        ``kind``'s format and shape, the same protocol and schedule, and every trial it lists
+        must be present with its recorded SHA-256; a trial file it does not list yet, of the
+        next run (linked into place just before a crash), is adopted.  Nothing is written but
+        the lock file (and the folders holding it) until :meth:`begin`; :meth:`close` before
+        :meth:`begin` removes them again, so a start that fails leaves nothing behind.
 
         Raises
         ------
@@ -218,34 +275,34 @@ class SessionRecorder:
         if resume and force:
             raise SessionError("resume and force exclude each other")
         layout = StudyLayout(Path(study))
-        session_dir = layout.session_dir(plan.participant, plan.seating)
-        created = [d for d in (session_dir, session_dir.parent, layout.root) if not d.exists()]
-        lock = _lock_session(session_dir, plan)
-        recorder = cls(layout, protocol, plan, {}, clock=clock)
-        recorder._lock = lock
-        recorder._created = created
+        recorder = cls(layout, protocol, plan, {}, kind=kind, clock=clock)
+        session_dir = recorder.session_dir
+        recorder._created = [
+            d for d in (session_dir, session_dir.parent, layout.root) if not d.exists()
+        ]
         recorder._register = register_participant
         recorder._begun = False
         try:
-            recorder._claim(device, method, resume, force, extra)
+            recorder._lock = lock_session(session_dir, kind.describe(plan))
+            recorder._claim(device, resume, force)
         except BaseException:
             recorder.close()
             raise
         return recorder
 
-    def _claim(self, device: str, method: str, resume: bool, force: bool, extra) -> None:
-        layout, plan, clock = self.layout, self.plan, self.clock
+    def _claim(self, device: str, resume: bool, force: bool) -> None:
         session_dir, manifest_path = self.session_dir, self.manifest_path
+        what = self.kind.describe(self.plan)
         exists = manifest_path.exists() or any(p.name != LOCK_NAME for p in session_dir.iterdir())
         if exists and not (resume or force):
             raise DataExistsError(
-                f"{session_dir}: participant {plan.participant} already has data for seating "
-                f"{plan.seating}; use --resume to continue it or --force to replace it"
+                f"{session_dir}: {what} already has data; use --resume to continue it or "
+                "--force to replace it"
             )
         if exists and force:
             old = self._lock
-            self._set_aside(layout, plan)
-            self._lock = _lock_session(session_dir, plan)
+            set_aside_session(self.layout, self.plan.participant, self.label)
+            self._lock = lock_session(session_dir, what)
             old.release()
             self._created.insert(0, session_dir)  # the new one goes again if the start fails
             exists = False
@@ -258,46 +315,35 @@ class SessionRecorder:
             self._check_resumable()
             self._verify_trials()
             self._adopt_orphans()
+            self.kind.check_plan(self.manifest, self.protocol, self.plan, manifest_path)
             self.resuming = True
             return
-        self.manifest = {
-            "format": MANIFEST_FORMAT,
-            "software_version": __version__,
-            "protocol": {"name": self.protocol.name, "sha256": self.protocol.sha256},
-            "participant": plan.participant,
-            "seating": plan.seating,
-            "device": device,
-            "method": method,
-            "created_utc": clock(),
-            "updated_utc": clock(),
-            "status": "in_progress",
-            "schedule": plan.to_dict(),
-            "criterion": None,
-            "trials": [],
-            "events": [{"utc": clock(), "type": "created"}],
-            **({"extra": extra} if extra else {}),
-        }
+        self.manifest = self.kind.new_manifest(
+            self.protocol, self.plan, device=device, now=self.clock()
+        )
 
     def begin(self) -> None:
         """Write the new session's manifest and participants.tsv row, or note the resume."""
         if self.resuming:
             self._clean_temp_files()
             self.manifest["events"].append({"utc": self.clock(), "type": "resume"})
+            self.manifest["status"] = "in_progress"
             self._save()
         else:
             self._save()
             if self._register:
-                plan = self.plan
                 update_participant(
                     self.layout.participants_path,
-                    plan.participant,
-                    {
-                        "seating_order": " ".join(plan.seating_order),
-                        "order_mode": plan.order_mode,
-                        "device": self.manifest["device"],
-                    },
+                    self.plan.participant,
+                    self.kind.participant_columns(self.protocol, self.plan, self.manifest),
                 )
         self._begun = True
+
+    @property
+    def begun(self) -> bool:
+        """Whether :meth:`begin` has written the session's start (or the recorder was built
+        directly, not claimed)."""
+        return self._begun
 
     def close(self) -> None:
         """Release the session lock (safe to call twice).
@@ -314,51 +360,56 @@ class SessionRecorder:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    @staticmethod
-    def _set_aside(layout: StudyLayout, plan: SessionPlan) -> None:
-        set_aside_session(layout, plan.participant, plan.seating)
+    # -- the checks of a resume --------------------------------------------------------------
 
     def _check_resumable(self) -> None:
         m = self.manifest
         where = self.manifest_path
-        if m.get("format") != MANIFEST_FORMAT:
+        fmt = self.kind.manifest_format
+        if m.get("format") != fmt:
             raise SessionError(
-                f"{where}: expected a motorlab session manifest ({MANIFEST_FORMAT}), found "
-                f"format {m.get('format')!r}"
+                f"{where}: expected a {self.kind.manifest_title} ({fmt}), found format "
+                f"{m.get('format')!r}"
             )
-        _check_shape(m, where)
+        _check_shape(m, where, self.kind.entry_shape)
         if m["protocol"]["sha256"] != self.protocol.sha256:
             raise SessionError(
                 f"{where}: recorded with another version of protocol '{m['protocol']['name']}' "
                 f"(sha256 {m['protocol']['sha256'][:12]}, this file {self.protocol.sha256[:12]}); "
                 "resume with the protocol file it was started with"
             )
-        try:
-            recorded = SessionPlan.from_dict(m["schedule"])
-        except (KeyError, TypeError, ValueError, AttributeError) as exc:
-            raise SessionError(
-                f"{where}: schedule: expected the schedule motorlab compiled, found a malformed "
-                f"one ({type(exc).__name__}: {exc})"
-            ) from None
-        if recorded != self.plan:
-            raise SessionError(
-                f"{where}: the recorded schedule differs from this one (another --seed or "
-                "participant?); resume with the same options the session was started with"
-            )
+
+    def _expected_name(self, run: int, entry: Mapping) -> str:
+        return self.layout.trial_name(
+            self.plan.participant, self.label, run, self.kind.trial_kind(entry)
+        )
+
+    def _is_trial_file(self, name: str, run: int, entry: Mapping) -> bool:
+        """``name`` is the file of ``run`` of this session (three- or four-digit run), as the
+        entry's kind says: never follow a path a manifest (or a stray file) makes up."""
+        parsed = parse_trial_name(name)
+        ours = (self.plan.participant, self.label, run, self.kind.trial_kind(entry))
+        return parsed is not None and parsed == ours
 
     def _verify_trials(self) -> None:
-        """Every trial the manifest lists is there, with the SHA-256 it was recorded with."""
+        """Every trial the manifest lists is its run's file, there, with the SHA-256 it was
+        recorded with."""
         for i, entry in enumerate(self.manifest["trials"]):
-            name = entry["file"]
-            if parse_trial_name(name) is None:
+            run = i + 1
+            if entry["run"] != run:
                 raise SessionError(
-                    f"{self.manifest_path}: trials[{i}].file: expected a trial file name, "
-                    f"found {name!r}"
+                    f"{self.manifest_path}: trials[{i}].run: expected {run}, found {entry['run']}"
+                )
+            name = entry["file"]
+            if not self._is_trial_file(name, run, entry):
+                raise SessionError(
+                    f"{self.manifest_path}: trials[{i}].file: expected "
+                    f"{self._expected_name(run, entry)!r}, found {name!r}"
                 )
             path = self.session_dir / name
             if not path.is_file():
                 raise SessionError(
-                    f"{path}: recorded trial {entry['run']} is missing (session.json lists it "
+                    f"{path}: recorded trial {run} is missing (session.json lists it "
                     "with its SHA-256); restore the file before resuming"
                 )
             digest = sha256_file(path)
@@ -370,16 +421,19 @@ class SessionRecorder:
                 )
 
     def _clean_temp_files(self) -> None:
-        from motorlab.recording.atomic import is_temp_name
-
         for path in self.session_dir.iterdir():
             if is_temp_name(path.name):
                 path.unlink()
 
     def _adopt_orphans(self) -> None:
-        """Register trial files that were written just before a crash but not in the manifest."""
-        from motorlab.recording.layout import run_files
+        """Register the trial files linked just before a crash but not in the manifest.
 
+        A trial's file is linked into place complete (written under a temporary name and
+        fsynced first), then the manifest is replaced: a crash between the two leaves the file
+        of the next run unlisted.  Its entry is rebuilt from its own metadata, which must be
+        this session's and this protocol's; the task's plan check then holds it against the
+        schedule like every other entry.
+        """
         known = {t["file"] for t in self.manifest["trials"]}
         run = len(self.manifest["trials"])
         while True:
@@ -389,136 +443,65 @@ class SessionRecorder:
                 return
             path = found[0]
             record = read_trial(path)
-            meta = trial_meta_from_dict(record.metadata, where=path.name)
-            self.manifest["trials"].append(
-                self._entry(path, sha256_file(path), meta, record.n_ticks, adopted=True)
-            )
+            meta = record.metadata
+            entry = self.kind.entry(
+                meta, file=path.name, sha256=sha256_file(path), ticks=record.n_ticks,
+                finished_utc=self.clock(),
+            )  # fmt: skip
+            if (
+                not self._is_trial_file(path.name, run, entry)
+                or meta.get("participant") != self.plan.participant
+                or meta.get("run") != run
+                or meta.get("protocol_sha256") != self.protocol.sha256
+            ):
+                raise SessionError(
+                    f"{path}: a trial file session.json does not list, and not run {run} of "
+                    f"{self.kind.describe(self.plan)} under this protocol; move it away before "
+                    "resuming"
+                )
+            entry["adopted_after_crash"] = True
+            self.manifest["trials"].append(entry)
+            self.adopted.append(run)
             self.manifest["events"].append(
                 {"utc": self.clock(), "type": "adopted", "file": path.name}
             )
 
-    # -- state -----------------------------------------------------------------------------
-
-    def completed_trials(self) -> list[CompletedTrial]:
-        """The trials already recorded, for :class:`~motorlab.session.machine.SessionMachine`."""
-        out = []
-        for t in self.manifest["trials"]:
-            out.append(
-                CompletedTrial(
-                    run=t["run"],
-                    kind=t["kind"],
-                    block=t.get("block"),
-                    position=t.get("position"),
-                    systems=tuple(t["systems"]),
-                    frequency_hz=t.get("frequency_hz"),
-                    verdict=t.get("verdict"),
-                    within=t.get("within"),
-                )
-            )
-        return out
-
     # -- writing ---------------------------------------------------------------------------
 
-    def trial_metadata(
-        self,
-        spec: TrialSpec,
-        done: CompletedTrial,
-        *,
-        device: str,
-        started_utc: str,
-        paced: bool,
-        extra: dict | None = None,
-    ) -> TrialMeta:
-        systems = tuple(
-            SystemParams(name=name, m=s.m, b=s.b, k=s.k, G=s.G, label=s.label)
-            for name, s in zip(spec.system_names, spec.systems, strict=True)
-        )
-        return TrialMeta(
-            participant=spec.participant,
-            seating=spec.seating,
-            run=spec.run,
-            kind=spec.kind,
-            block=spec.block,
-            position=spec.position,
-            level=spec.system_names[-1] if spec.kind == "catch" else None,
-            systems=systems,
-            switch_time_s=spec.switch_time_s if spec.switch_tick is not None else None,
-            duration_s=spec.duration_s,
-            rate_hz=spec.rate_hz,
-            feedback=spec.feedback,
-            frequency_hz=done.frequency_hz,
-            verdict=done.verdict,
-            within=done.within,
-            device=device,
-            paced=paced,
-            method=self.manifest.get("method", "exact"),
-            protocol=self.protocol.name,
-            protocol_sha256=self.protocol.sha256,
-            software_version=__version__,
-            started_utc=started_utc,
-            extra=dict(extra or {}),
-        )
+    @property
+    def recorded(self) -> int:
+        """How many trials the session has on disk (listed in the manifest)."""
+        return len(self.manifest["trials"])
 
-    def record(
-        self,
-        spec: TrialSpec,
-        data: TrialData,
-        done: CompletedTrial,
-        *,
-        device: str,
-        started_utc: str,
-        paced: bool = False,
-        extra: dict | None = None,
-    ) -> Path:
-        """Write a completed trial's file, then the manifest that lists it."""
-        meta = self.trial_metadata(
-            spec, done, device=device, started_utc=started_utc, paced=paced, extra=extra
-        )
-        record = TrialRecord(
-            samples=data.samples,
-            timing=data.timing,
-            events=data.events,
-            metadata=trial_meta_to_dict(meta),
-            attachments={
-                "protocol.yaml": self.protocol.source_text.encode("utf-8"),
-                "schedule.json": json.dumps(self.plan.to_dict(), indent=1).encode("utf-8"),
-            },
-        )
-        path = self.layout.trial_path(spec.participant, spec.seating, spec.run, spec.kind)
+    def record_trial(self, record: TrialRecord, *, run: int, trial_kind: str) -> Path:
+        """Write a completed trial's file, then the manifest that lists it; return the file.
+
+        ``run`` must be the session's next (:attr:`recorded` + 1); the manifest entry is the
+        kind's, from ``record.metadata``.
+        """
+        if run != self.recorded + 1:
+            raise SessionError(
+                f"{self.session_dir}: run {run} recorded after {self.recorded} trials; expected "
+                f"run {self.recorded + 1}"
+            )
+        path = self.layout.trial_path(self.plan.participant, self.label, run, trial_kind)
         digest = write_trial(path, record)
-        self.manifest["trials"].append(self._entry(path, digest, meta, record.n_ticks))
+        self.manifest["trials"].append(
+            self.kind.entry(record.metadata, file=path.name, sha256=digest,
+                            ticks=record.n_ticks, finished_utc=self.clock())
+        )  # fmt: skip
         self._save()
         return path
-
-    def _entry(
-        self, path: Path, digest: str, meta: TrialMeta, ticks: int, *, adopted: bool = False
-    ) -> dict:
-        entry = {
-            "run": meta.run,
-            "kind": meta.kind,
-            "block": meta.block,
-            "position": meta.position,
-            "systems": list(meta.system_names),
-            "file": path.name,
-            "sha256": digest,
-            "ticks": ticks,
-            "frequency_hz": meta.frequency_hz,
-            "verdict": meta.verdict,
-            "within": meta.within,
-            "started_utc": meta.started_utc or None,
-            "finished_utc": self.clock(),
-        }
-        if adopted:
-            entry["adopted_after_crash"] = True
-        return entry
 
     def note(self, event: dict) -> None:
         """Add a session-level event (abort, pause, safety) and save the manifest."""
         self.manifest["events"].append({"utc": self.clock(), **event})
         self._save()
 
-    def finish(self, criterion: dict, *, status: str = "complete") -> None:
-        self.manifest["criterion"] = criterion
+    def end(self, status: str = "complete", **fields: Any) -> None:
+        """Write the session's status (``complete``, ``aborted``, ``interrupted``) and the
+        task's closing ``fields`` (the learning criterion's outcome, say) into the manifest."""
+        self.manifest.update(fields)
         self.manifest["status"] = status
         self._save()
 

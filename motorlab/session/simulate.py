@@ -34,8 +34,9 @@ from motorlab.recording.atomic import replace_file_atomic
 from motorlab.recording.size import estimate_trial_bytes, human_bytes
 from motorlab.session.constraint import YConstraint
 from motorlab.session.machine import SessionMachine
-from motorlab.session.recorder import SessionRecorder, utc_now
+from motorlab.session.recorder import utc_now
 from motorlab.session.safety import SafetyGuard
+from motorlab.session.seating import SeatingRecorder
 from motorlab.session.signals import Interrupted, StopSignals, ignoring_signals
 from motorlab.session.trial import run_trial
 
@@ -128,7 +129,7 @@ def session_results(worker: Callable, tasks: Sequence, jobs: int) -> Iterator[tu
 
 def run_session(
     protocol: Protocol,
-    recorder: SessionRecorder,
+    recorder: SeatingRecorder,
     device,
     *,
     device_name: str,
@@ -184,7 +185,7 @@ def _simulate_session(args: tuple) -> SessionResult | None:
         device.learning_trials_done = (
             learning.trials_first_day + (plan.day - 2) * learning.trials_later_days
         )
-    recorder = SessionRecorder.open(
+    recorder = SeatingRecorder.open(
         study, protocol, plan, device=device_name, method=method, resume=resume,
         register_participant=False,
     )  # fmt: skip

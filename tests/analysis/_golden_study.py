@@ -80,7 +80,7 @@ def build_study(root: Path) -> Path:
     """Write the small study into ``root`` (4 participants x 2 seatings); return ``root``."""
     from motorlab.protocol import compile_schedule, load_protocol
     from motorlab.session.machine import CompletedTrial
-    from motorlab.session.recorder import SessionRecorder
+    from motorlab.session.seating import SeatingRecorder
     from motorlab.session.trial import TrialData, TrialSpec
 
     protocol = load_protocol(PROTOCOL)
@@ -92,7 +92,7 @@ def build_study(root: Path) -> Path:
         for s_index, seating in enumerate(SEATINGS):
             plan = compile_schedule(protocol, participant, seating, seed=0)
             rate = float(protocol.seating(seating).settings.rates.haptic_hz)
-            with SessionRecorder.open(
+            with SeatingRecorder.open(
                 root, protocol, plan, device="synthetic", clock=clock
             ) as recorder:
                 for run, planned in enumerate((*plan.learning, *plan.catch), start=1):

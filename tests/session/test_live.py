@@ -13,7 +13,7 @@ from motorlab.errors import SessionError
 from motorlab.protocol import compile_schedule, load_protocol
 from motorlab.recording import StudyLayout, read_trial
 from motorlab.session.live import FrequencyEstimate, LiveOptions, check_options, run_live_session
-from motorlab.session.recorder import SessionRecorder
+from motorlab.session.seating import SeatingRecorder
 
 ROOT = Path(__file__).resolve().parents[2]
 SHORT = ROOT / "tests" / "data" / "protocols" / "short.yaml"
@@ -26,7 +26,7 @@ def realtime_session(tmp_path_factory):
     study = tmp_path_factory.mktemp("study")
     protocol = load_protocol(SHORT)
     plan = compile_schedule(protocol, "P01", "A", blocks=1)
-    recorder = SessionRecorder.open(study, protocol, plan, device="sim:adaptive")
+    recorder = SeatingRecorder.open(study, protocol, plan, device="sim:adaptive")
     out = io.StringIO()
     png = study / "frame.png"
     options = LiveOptions(device="sim:adaptive", headless=True, snapshot=png)

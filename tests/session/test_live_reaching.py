@@ -16,9 +16,9 @@ from motorlab.recording import StudyLayout, read_trial
 from motorlab.session.live import LiveOptions
 from motorlab.tasks.reaching.engine import clamp_cursor, rotate_cursor
 from motorlab.tasks.reaching.live import (
-    ReachRecorder,
     ReachSession,
     check_reaching_options,
+    claim_session,
     feedback_message,
     run_reaching_session,
 )
@@ -94,7 +94,7 @@ def mouse_session(tmp_path, monkeypatch, protocol_path, aim, *, resume=False, st
     monkeypatch.setattr(ReachSession, "spec", spec)
     options = LiveOptions(device="mouse", headless=True, snapshot=tmp_path / "frame.png")
     notes = check_reaching_options(proto, plan, options)
-    with ReachRecorder.claim(tmp_path / "study", proto, plan, device="mouse", resume=resume) as rec:
+    with claim_session(tmp_path / "study", proto, plan, device="mouse", resume=resume) as rec:
         return proto, plan, run_reaching_session(proto, rec, options, passivity_lines=notes,
                                                  out=open(tmp_path / "operator.txt", "a"))  # fmt: skip
 
@@ -159,7 +159,7 @@ def test_an_interrupted_session_resumes_at_the_next_reach_and_is_never_overwritt
     proto = load_protocol(path, task="reaching")
     plan = compile_reaching_schedule(proto, "P01", seed=0)
     with pytest.raises(DataExistsError, match="--resume"):
-        ReachRecorder.claim(tmp_path / "study", proto, plan, device="mouse")
+        claim_session(tmp_path / "study", proto, plan, device="mouse")
     _, _, outcome = mouse_session(tmp_path, monkeypatch, path, counter_rotated, resume=True)
     assert outcome.status == "complete" and outcome.trials_recorded == 3
     after = json.loads(manifest_path.read_text())
@@ -168,8 +168,8 @@ def test_an_interrupted_session_resumes_at_the_next_reach_and_is_never_overwritt
     # --force moves the old session aside; a resume with another seed is refused
     other = compile_reaching_schedule(proto, "P01", seed=1)
     with pytest.raises(SessionError, match="seed"):
-        ReachRecorder.claim(tmp_path / "study", proto, other, device="mouse", resume=True)
-    with ReachRecorder.claim(tmp_path / "study", proto, plan, device="mouse", force=True):
+        claim_session(tmp_path / "study", proto, other, device="mouse", resume=True)
+    with claim_session(tmp_path / "study", proto, plan, device="mouse", force=True):
         pass
     assert list((tmp_path / "study/sub-P01/.replaced").iterdir())
 

@@ -23,9 +23,9 @@ from motorlab.protocol import compile_schedule, load_protocol, loads_protocol
 from motorlab.session.constraint import YConstraint
 from motorlab.session.live import LiveOptions, run_live_session
 from motorlab.session.machine import SessionMachine
-from motorlab.session.recorder import SessionRecorder
 from motorlab.session.rtloop import run_paced_trial
 from motorlab.session.safety import SafetyGuard
+from motorlab.session.seating import SeatingRecorder
 
 ROOT = Path(__file__).resolve().parents[2]
 SHORT = ROOT / "tests" / "data" / "protocols" / "short.yaml"
@@ -83,7 +83,7 @@ def test_a_session_pauses_after_a_nonfinite_sample_and_completes(tmp_path, monke
     # The in-process loop (the mouse's path) with this device in the mouse's place.
     monkeypatch.setattr(registry, "open_device", lambda *a, **k: device)
     plan = compile_schedule(protocol, "P01", "A", blocks=1)
-    recorder = SessionRecorder.open(tmp_path, protocol, plan, device="mouse")
+    recorder = SeatingRecorder.open(tmp_path, protocol, plan, device="mouse")
     out = io.StringIO()
     options = LiveOptions(device="mouse", headless=True, attended=False)
     with recorder:

@@ -10,7 +10,7 @@ from motorlab.devices.registry import open_device
 from motorlab.errors import DataExistsError, SessionError
 from motorlab.protocol import compile_schedule, load_protocol, loads_protocol
 from motorlab.recording import StudyLayout, read_manifest, sha256_file
-from motorlab.session.recorder import SessionRecorder
+from motorlab.session.seating import SeatingRecorder
 from motorlab.session.simulate import run_session
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -23,7 +23,7 @@ def protocol():
 
 
 def _run(protocol, study, plan, *, stop_after=None, **kw):
-    recorder = SessionRecorder.open(study, protocol, plan, device="sim:phenomenological", **kw)
+    recorder = SeatingRecorder.open(study, protocol, plan, device="sim:phenomenological", **kw)
     device = open_device("sim:phenomenological", participant=plan.participant, seed=1)
 
     class Stop(Exception):
@@ -50,7 +50,7 @@ def test_resume_continues_with_the_same_schedule_and_files(tmp_path, protocol):
     before = {p.path.name: sha256_file(p.path) for p in layout.iter_trial_files()}
     assert len(before) == 5
     with pytest.raises(DataExistsError, match="--resume"):
-        SessionRecorder.open(tmp_path, protocol, plan, device="sim:phenomenological")
+        SeatingRecorder.open(tmp_path, protocol, plan, device="sim:phenomenological")
     _run(protocol, tmp_path, plan, resume=True)
     manifest = read_manifest(layout.manifest_path("P01", "A"))
     assert manifest["status"] == "complete"
@@ -72,7 +72,7 @@ def test_a_file_linked_before_the_manifest_was_updated_is_adopted(tmp_path, prot
     # ... and a temporary file a crash mid-write leaves behind.
     temp = recorder.session_dir / ".sub-P02_ses-A_run-004_learning.mcap.abc.tmp"
     temp.write_bytes(b"partial")
-    resumed = SessionRecorder.open(tmp_path, protocol, plan, device="x", resume=True)
+    resumed = SeatingRecorder.open(tmp_path, protocol, plan, device="x", resume=True)
     resumed.close()
     entry = resumed.manifest["trials"][-1]
     assert entry["file"] == last["file"] and entry["sha256"] == last["sha256"]
@@ -86,20 +86,20 @@ def test_resume_refuses_another_protocol_or_schedule(tmp_path, protocol):
     _run(protocol, tmp_path, plan, stop_after=2)
     edited = loads_protocol(MINIMAL.read_text().replace("seed: 7", "seed: 8"), filename="e.yaml")
     with pytest.raises(SessionError, match="another version of protocol"):
-        SessionRecorder.open(tmp_path, edited, compile_schedule(edited, "P03", "A"), device="x",
+        SeatingRecorder.open(tmp_path, edited, compile_schedule(edited, "P03", "A"), device="x",
                              resume=True)  # fmt: skip
     other_seed = compile_schedule(protocol, "P03", "A", seed=99)
     with pytest.raises(SessionError, match="schedule differs"):
-        SessionRecorder.open(tmp_path, protocol, other_seed, device="x", resume=True)
+        SeatingRecorder.open(tmp_path, protocol, other_seed, device="x", resume=True)
 
 
 def test_force_sets_the_old_session_aside_instead_of_deleting_it(tmp_path, protocol):
     plan = compile_schedule(protocol, "P04", "A")
     _run(protocol, tmp_path, plan, stop_after=2)
-    SessionRecorder.open(tmp_path, protocol, plan, device="x", force=True).close()
+    SeatingRecorder.open(tmp_path, protocol, plan, device="x", force=True).close()
     kept = list((tmp_path / "sub-P04" / ".replaced").glob("ses-A-*/*.mcap"))
     assert len(kept) == 2
     # the set-aside copy is not data of the study
     assert [p.path for p in StudyLayout(tmp_path).iter_trial_files()] == []
     with pytest.raises(SessionError, match="exclude each other"):
-        SessionRecorder.open(tmp_path, protocol, plan, device="x", force=True, resume=True)
+        SeatingRecorder.open(tmp_path, protocol, plan, device="x", force=True, resume=True)

@@ -29,21 +29,12 @@ from __future__ import annotations
 import math
 import sys
 from dataclasses import dataclass
-from pathlib import Path
 from typing import TextIO
 
 import numpy as np
 
-from motorlab.errors import DataExistsError, SessionError
-from motorlab.recording import (
-    StudyLayout,
-    TrialRecord,
-    is_temp_name,
-    read_manifest,
-    update_participant,
-    write_manifest_atomic,
-)
-from motorlab.recording.atomic import ExclusiveLock
+from motorlab.errors import SessionError
+from motorlab.recording import TrialRecord
 from motorlab.session.live import (
     PAUSE_TITLES,
     LiveOptions,
@@ -59,13 +50,7 @@ from motorlab.session.live import (
     loop_ready_line,
     timing_summary,
 )
-from motorlab.session.recorder import (
-    LOCK_NAME,
-    lock_session,
-    release_claim,
-    set_aside_session,
-    utc_now,
-)
+from motorlab.session.recorder import SessionRecorder, utc_now
 from motorlab.session.rtloop import (
     STOP_ABORT,
     STOP_INTERRUPT,
@@ -81,17 +66,13 @@ from motorlab.session.signals import Interrupted, StopSignals
 from motorlab.tasks.reaching.protocol import ReachingProtocol
 from motorlab.tasks.reaching.schedule import ReachingPlan, ReachTrial
 from motorlab.tasks.reaching.simulate import (
+    ReachSessionKind,
     attachments,
-    check_resumable,
     go_delay_s,
-    new_manifest,
-    trial_entry,
     trial_metadata,
-    verify_trials,
 )
 from motorlab.tasks.reaching.trial import (
     KIND,
-    SESSION,
     ReachTrialSpec,
     movement_time_s,
     went,
@@ -197,139 +178,28 @@ def check_reaching_options(
 # ------------------------------------------------------------------------ the recorder
 
 
-class ReachRecorder:
-    """One live reaching session's folder: claimed (locked, checked), begun, written per reach.
+def claim_session(
+    study,
+    protocol: ReachingProtocol,
+    plan: ReachingPlan,
+    *,
+    device: str,
+    resume=False,
+    force=False,
+) -> SessionRecorder:
+    """Claim (lock and check) one participant's live reaching session: the shared
+    :meth:`~motorlab.session.recorder.SessionRecorder.claim` with the reaching session kind.
 
-    :meth:`claim` writes nothing but the lock; :meth:`begin` writes the manifest (once the
-    device answers); :meth:`record` writes a reach's file, then the manifest listing it.
+    Raises
+    ------
+    DataExistsError
+        The session exists and neither ``resume`` nor ``force`` is given.
+    LockedError, SessionError
+        Locked by another process; resuming a session recorded otherwise or with missing
+        or changed files.
     """
-
-    def __init__(self, layout: StudyLayout, protocol, plan: ReachingPlan, manifest: dict) -> None:
-        self.layout = layout
-        self.protocol = protocol
-        self.plan = plan
-        self.manifest = manifest
-        self.session_dir = layout.session_dir(plan.participant, SESSION)
-        self.manifest_path = self.session_dir / "session.json"
-        self.resuming = False
-        self._lock: ExclusiveLock | None = None
-        self._created: list[Path] = []
-        self._begun = False
-        self._attachments = attachments(protocol, plan)
-
-    @classmethod
-    def claim(
-        cls, study, protocol, plan: ReachingPlan, *, device: str, resume=False, force=False
-    ) -> ReachRecorder:
-        """Lock the session and check it can start or resume (see the module docstring).
-
-        Raises
-        ------
-        DataExistsError
-            The session exists and neither ``resume`` nor ``force`` is given.
-        SessionError
-            Locked by another process; resuming a session recorded otherwise or with missing
-            or changed files.
-        """
-        if resume and force:
-            raise SessionError("resume and force exclude each other")
-        layout = StudyLayout(Path(study))
-        rec = cls(layout, protocol, plan, {})
-        session_dir = rec.session_dir
-        rec._created = [d for d in (session_dir, session_dir.parent, layout.root) if not d.exists()]
-        what = f"participant {plan.participant}, reaching session"
-        try:
-            rec._lock = lock_session(session_dir, what)
-            exists = rec.manifest_path.exists() or any(
-                p.name != LOCK_NAME for p in session_dir.iterdir()
-            )
-            if exists and not (resume or force):
-                raise DataExistsError(
-                    f"{session_dir}: participant {plan.participant} already has a reaching "
-                    "session; use --resume to continue it or --force to replace it"
-                )
-            if exists and force:
-                old = rec._lock
-                set_aside_session(layout, plan.participant, SESSION)
-                rec._lock = lock_session(session_dir, what)
-                old.release()
-                rec._created.insert(0, session_dir)
-                exists = False
-            if exists:
-                if not rec.manifest_path.exists():
-                    raise SessionError(
-                        f"{session_dir}: has files but no session.json; move them away to start "
-                        "again"
-                    )
-                rec.manifest = read_manifest(rec.manifest_path)
-                check_resumable(rec.manifest, protocol, plan, None, rec.manifest_path)
-                verify_trials(rec.manifest, session_dir, rec.manifest_path)
-                rec.resuming = True
-            else:
-                rec.manifest = new_manifest(protocol, plan, None, device=device)
-        except BaseException:
-            rec.close()
-            raise
-        return rec
-
-    @property
-    def recorded(self) -> int:
-        return len(self.manifest["trials"])
-
-    def begin(self) -> None:
-        """Write the manifest (and participants.tsv for a new session), or note the resume."""
-        if self.resuming:
-            for path in self.session_dir.iterdir():
-                if is_temp_name(path.name):
-                    path.unlink()
-            self.manifest["events"].append({"utc": utc_now(), "type": "resume"})
-        self.manifest["status"] = "in_progress"
-        self._save()
-        if not self.resuming:
-            update_participant(
-                self.layout.participants_path,
-                self.plan.participant,
-                {"session": SESSION, "device": self.manifest["device"],
-                 "protocol": self.protocol.name},
-            )  # fmt: skip
-        self._begun = True
-
-    def record(self, run: int, trial: ReachTrial, samples, timing, events, metadata) -> Path:
-        """Write one reach's file, then the manifest that lists it."""
-        from motorlab.recording import write_trial
-
-        path = self.layout.trial_path(self.plan.participant, SESSION, run, KIND)
-        record = TrialRecord(samples=samples, timing=timing, events=events, metadata=metadata,
-                             attachments=self._attachments)  # fmt: skip
-        digest = write_trial(path, record)
-        self.manifest["trials"].append(
-            trial_entry(trial, run, file=path.name, sha256=digest, ticks=len(samples))
-        )
-        self._save()
-        return path
-
-    def note(self, event: dict) -> None:
-        self.manifest.setdefault("events", []).append({"utc": utc_now(), **event})
-        self._save()
-
-    def finish(self, status: str = "complete") -> None:
-        self.manifest["status"] = status
-        self._save()
-
-    def _save(self) -> None:
-        self.manifest["updated_utc"] = utc_now()
-        write_manifest_atomic(self.manifest_path, self.manifest)
-
-    def close(self) -> None:
-        """Release the lock (safe twice); before :meth:`begin`, remove what :meth:`claim` made."""
-        lock, self._lock = self._lock, None
-        release_claim(lock, begun=self._begun, created=self._created)
-
-    def __enter__(self) -> ReachRecorder:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
+    return SessionRecorder.claim(study, protocol, plan, kind=ReachSessionKind(), device=device,
+                                 resume=resume, force=force)  # fmt: skip
 
 
 # ------------------------------------------------------------------------- the session
@@ -366,7 +236,7 @@ def feedback_message(protocol: ReachingProtocol, samples: np.ndarray, rate_hz: f
 class ReachSession:
     """Runs the remaining reaches of one claimed session; see :func:`run_reaching_session`."""
 
-    def __init__(self, protocol, recorder: ReachRecorder, options: LiveOptions, *, out=None):
+    def __init__(self, protocol, recorder: SessionRecorder, options: LiveOptions, *, out=None):
         from motorlab.devices.registry import capabilities_of
 
         self.protocol = protocol
@@ -386,6 +256,7 @@ class ReachSession:
         self._snapshot = None
         self._screens = None
         self._display = None
+        self._attachments = attachments(protocol, recorder.plan)
 
     def spec(self, run: int, trial: ReachTrial) -> ReachTrialSpec:
         from motorlab.tasks.reaching.learner import target_position_m
@@ -443,12 +314,12 @@ class ReachSession:
             except SessionAbort as exc:
                 self.line.say(f"session aborted ({exc}); continue it later with --resume")
                 self.recorder.note({"type": "session_aborted", "reason": str(exc)})
-                self.recorder.finish("aborted")
+                self.recorder.end("aborted")
                 return ReachOutcome("aborted", self.recorded, self.dropped)
             except LoopGone as exc:
                 self.line.say(loop_gone_line(exc))
                 self.recorder.note(loop_gone_event(exc, signals.received))
-                self.recorder.finish("interrupted")
+                self.recorder.end("interrupted")
                 signals.check()
                 return ReachOutcome("interrupted", self.recorded, self.dropped)
             except Interrupted:
@@ -456,7 +327,7 @@ class ReachSession:
                     f"session interrupted ({signals.received}); continue it later with --resume"
                 )
                 self.recorder.note({"type": "interrupted", "signal": signals.received})
-                self.recorder.finish("interrupted")
+                self.recorder.end("interrupted")
                 raise
         finally:
             if loop is not None:
@@ -511,7 +382,9 @@ class ReachSession:
                                         clock_start_s=result.clock_start_s),
                     **result.extra,
                 )  # fmt: skip
-                self.recorder.record(run, trial, data.samples, data.timing, data.events, meta)
+                record = TrialRecord(samples=data.samples, timing=data.timing, events=data.events,
+                                     metadata=meta, attachments=self._attachments)  # fmt: skip
+                self.recorder.record_trial(record, run=run, trial_kind=KIND)
                 self.recorded += 1
                 self.line.say(
                     f"run {run} of {total}: {trial.phase} {trial.rendered} "
@@ -539,7 +412,7 @@ class ReachSession:
         return self._finish()
 
     def _finish(self) -> ReachOutcome:
-        self.recorder.finish("complete")
+        self.recorder.end("complete")
         self._display.screen("Thank you!", ["The session is complete."])
         self.line.say(
             f"session complete: {self.recorder.recorded} reaches ({self.recorded} this run, "
@@ -628,7 +501,7 @@ class ReachSession:
 
 def run_reaching_session(
     protocol: ReachingProtocol,
-    recorder: ReachRecorder,
+    recorder: SessionRecorder,
     options: LiveOptions,
     *,
     passivity_lines=(),

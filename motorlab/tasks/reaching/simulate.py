@@ -33,9 +33,10 @@ import dataclasses
 import hashlib
 import json
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -50,19 +51,10 @@ from motorlab.recording import (
     StudyLayout,
     TrialRecord,
     encode_trial,
-    is_temp_name,
-    read_manifest,
-    sha256_file,
     update_participant,
-    write_manifest_atomic,
-)
-from motorlab.recording.atomic import (
-    ExclusiveLock,
-    LockedError,
-    write_new_file,
 )
 from motorlab.recording.size import human_bytes
-from motorlab.session.recorder import LOCK_NAME, set_aside_session, utc_now
+from motorlab.session.recorder import SessionRecorder, set_aside_session
 from motorlab.session.signals import Interrupted
 
 # The worker plumbing of the resonance simulation: its pool, whose workers ignore the
@@ -302,82 +294,95 @@ def truth_row(trial: ReachTrial, result: ReachResult, *, run: int) -> dict:
 # -------------------------------------------------------------------------- one session
 
 
-def new_manifest(
-    protocol, plan: ReachingPlan, params: ReachingLearnerParams | None, *, device: str = DEVICE
-) -> dict:
-    """A new reaching session's manifest (``params``: the simulated learner's, None live)."""
-    now = utc_now()
-    exposure = exposure_perturbation(plan.trials)
-    manifest = {
-        "format": MANIFEST_FORMAT,
-        "software_version": __version__,
-        "task": "reaching",
-        "protocol": {"name": protocol.name, "sha256": protocol.sha256},
-        "participant": plan.participant,
-        "session": SESSION,
-        "device": device,
-        "seed": plan.seed,
-        "rate_hz": float(protocol.rates.haptic_hz),
-        "model_params": None if params is None else dataclasses.asdict(params),
-        "exposure": None if exposure is None else dataclasses.asdict(exposure),
-        "created_utc": now,
-        "updated_utc": now,
-        "status": "in_progress",
-        "n_trials": len(plan.trials),
-        "schedule": plan.to_dict(),
-        "trials": [],
-        "events": [{"utc": now, "type": "created"}],
-    }
-    if params is None:
-        del manifest["model_params"]
-    return manifest
+@dataclass(frozen=True)
+class ReachSessionKind:
+    """A reaching session, simulated or live, for :class:`~motorlab.session.recorder.SessionRecorder`.
 
+    ``params`` is the simulated learner's (None for a live session, whose manifest has no
+    ``model_params``); a resume refuses a session simulated with other parameters.
+    """
 
-def check_resumable(manifest: dict, protocol, plan: ReachingPlan, params, where: Path) -> None:
-    """Refuse to resume a reaching session recorded with another protocol file, participant,
-    seed, learner (``params``; None: a live session, no learner) or schedule."""
-    if manifest.get("format") != MANIFEST_FORMAT:
-        raise SessionError(
-            f"{where}: expected a reaching session manifest ({MANIFEST_FORMAT}), found format "
-            f"{manifest.get('format')!r}"
-        )
-    recorded = (manifest.get("protocol") or {}).get("sha256")
-    if recorded != protocol.sha256:
-        raise SessionError(
-            f"{where}: recorded with another version of protocol '{protocol.name}' (sha256 "
-            f"{str(recorded)[:12]}, this file {protocol.sha256[:12]}); resume with the protocol "
-            "file it was started with"
-        )
-    if manifest.get("participant") != plan.participant:
-        raise SessionError(
-            f"{where}: participant {manifest.get('participant')!r}, expected {plan.participant!r}"
-        )
-    if manifest.get("seed") != plan.seed:
-        raise SessionError(
-            f"{where}: recorded with seed {manifest.get('seed')!r}, not {plan.seed}; resume with "
-            "the seed the session was started with"
-        )
-    if params is not None and manifest.get("model_params") != json.loads(
-        json.dumps(dataclasses.asdict(params))
-    ):
-        raise SessionError(
-            f"{where}: simulated with other participant-model parameters; resume with the "
-            "parameters the simulation was started with"
-        )
-    trials = manifest.get("trials")
-    if not isinstance(trials, list) or len(trials) > len(plan.trials):
-        raise SessionError(
-            f"{where}: trials: expected a list of at most {len(plan.trials)} entries"
-        )
-    for i, (entry, trial) in enumerate(zip(trials, plan.trials, strict=False)):
-        if not isinstance(entry, dict) or _planned_fields(entry) != _planned_fields(
-            trial_entry(trial, i + 1)
+    params: ReachingLearnerParams | None = None
+
+    manifest_format: ClassVar[str] = MANIFEST_FORMAT
+    manifest_title: ClassVar[str] = "reaching session manifest"
+    entry_shape: ClassVar[Mapping[str, type]] = {}
+
+    def session_label(self, plan: ReachingPlan) -> str:
+        return SESSION
+
+    def describe(self, plan: ReachingPlan) -> str:
+        return f"participant {plan.participant}, reaching session"
+
+    def new_manifest(self, protocol, plan: ReachingPlan, *, device: str, now: str) -> dict:
+        exposure = exposure_perturbation(plan.trials)
+        manifest = {
+            "format": MANIFEST_FORMAT,
+            "software_version": __version__,
+            "task": "reaching",
+            "protocol": {"name": protocol.name, "sha256": protocol.sha256},
+            "participant": plan.participant,
+            "session": SESSION,
+            "device": device,
+            "seed": plan.seed,
+            "rate_hz": float(protocol.rates.haptic_hz),
+            "model_params": None if self.params is None else dataclasses.asdict(self.params),
+            "exposure": None if exposure is None else dataclasses.asdict(exposure),
+            "created_utc": now,
+            "updated_utc": now,
+            "status": "in_progress",
+            "n_trials": len(plan.trials),
+            "schedule": plan.to_dict(),
+            "trials": [],
+            "events": [{"utc": now, "type": "created"}],
+        }
+        if self.params is None:
+            del manifest["model_params"]
+        return manifest
+
+    def check_plan(self, manifest: dict, protocol, plan: ReachingPlan, where: Path) -> None:
+        """Refuse a session recorded for another participant, seed, learner or schedule."""
+        if manifest.get("participant") != plan.participant:
+            raise SessionError(
+                f"{where}: participant {manifest.get('participant')!r}, expected "
+                f"{plan.participant!r}"
+            )
+        if manifest.get("seed") != plan.seed:
+            raise SessionError(
+                f"{where}: recorded with seed {manifest.get('seed')!r}, not {plan.seed}; resume "
+                "with the seed the session was started with"
+            )
+        if self.params is not None and manifest.get("model_params") != json.loads(
+            json.dumps(dataclasses.asdict(self.params))
         ):
             raise SessionError(
-                f"{where}: trials[{i}]: not run {i + 1} of this schedule ({trial.phase} "
-                f"#{trial.index_in_phase} at {trial.direction_deg:g} deg); resume with the "
-                "options the simulation was started with"
+                f"{where}: simulated with other participant-model parameters; resume with the "
+                "parameters the simulation was started with"
             )
+        trials = manifest["trials"]
+        if len(trials) > len(plan.trials):
+            raise SessionError(
+                f"{where}: trials: expected a list of at most {len(plan.trials)} entries"
+            )
+        for i, (entry, trial) in enumerate(zip(trials, plan.trials, strict=False)):
+            if _planned_fields(entry) != _planned_fields(trial_entry(trial, i + 1)):
+                raise SessionError(
+                    f"{where}: trials[{i}]: not run {i + 1} of this schedule ({trial.phase} "
+                    f"#{trial.index_in_phase} at {trial.direction_deg:g} deg); resume with the "
+                    "options the session was started with"
+                )
+
+    def trial_kind(self, entry: Mapping) -> str:
+        return KIND
+
+    def entry(
+        self, metadata: Mapping, *, file: str, sha256: str, ticks: int, finished_utc: str
+    ) -> dict:
+        return {**{k: metadata.get(k) for k in _PLANNED}, "file": file, "sha256": sha256,
+                "ticks": ticks}  # fmt: skip
+
+    def participant_columns(self, protocol, plan: ReachingPlan, manifest: dict) -> dict:
+        return {"session": SESSION, "device": manifest["device"], "protocol": protocol.name}
 
 
 _PLANNED = ("run", "phase", "phase_kind", "index_in_phase", "direction_deg", "catch")
@@ -387,8 +392,8 @@ def _planned_fields(entry: dict) -> tuple:
     return tuple(entry.get(k) for k in _PLANNED)
 
 
-def trial_entry(trial: ReachTrial, run: int, **recorded) -> dict:
-    """A manifest ``trials`` entry: the planned trial, then file, sha256 and ticks."""
+def trial_entry(trial: ReachTrial, run: int) -> dict:
+    """The planned fields of run ``run``'s manifest entry."""
     return {
         "run": run,
         "phase": trial.phase,
@@ -396,33 +401,7 @@ def trial_entry(trial: ReachTrial, run: int, **recorded) -> dict:
         "index_in_phase": trial.index_in_phase,
         "direction_deg": trial.direction_deg,
         "catch": trial.catch,
-        **recorded,
     }
-
-
-def verify_trials(manifest: dict, session_dir: Path, where: Path) -> None:
-    """Every trial the manifest lists is on disk under its own name, with its SHA-256."""
-    for i, entry in enumerate(manifest["trials"]):
-        if not isinstance(entry, dict) or entry.get("run") != i + 1:
-            raise SessionError(f"{where}: trials[{i}]: expected the entry of run {i + 1}")
-        expected = StudyLayout(session_dir.parent.parent).trial_name(
-            manifest.get("participant"), SESSION, i + 1, KIND
-        )
-        if entry.get("file") != expected:  # never follow a path the manifest makes up
-            raise SessionError(
-                f"{where}: trials[{i}].file: expected {expected!r}, found {entry.get('file')!r}"
-            )
-        path = session_dir / expected
-        if not path.is_file():
-            raise SessionError(
-                f"{path}: recorded trial {i + 1} is missing (session.json lists it with its "
-                "SHA-256); restore the file before resuming"
-            )
-        if sha256_file(path) != entry.get("sha256"):
-            raise SessionError(
-                f"{path}: changed since it was recorded (SHA-256 differs from session.json); "
-                "restore the original file before resuming"
-            )
 
 
 def _simulate_session(args: tuple) -> ReachSessionResult | None:
@@ -432,47 +411,28 @@ def _simulate_session(args: tuple) -> ReachSessionResult | None:
         return None
     protocol = load_protocol(protocol_path, task="reaching")
     plan = compile_reaching_schedule(protocol, participant, seed=seed)
-    layout = StudyLayout(Path(study))
-    session_dir = layout.session_dir(participant, SESSION)
-    manifest_path = session_dir / "session.json"
-    session_dir.mkdir(parents=True, exist_ok=True)
-    try:
-        lock = ExclusiveLock.acquire(session_dir / LOCK_NAME)
-    except LockedError as exc:
-        raise SessionError(
-            f"{session_dir}: being written by another process (pid {exc.holder_pid}); wait for "
-            "it to end"
-        ) from None
-    try:
-        if manifest_path.exists():
-            manifest = read_manifest(manifest_path)
-            check_resumable(manifest, protocol, plan, params, manifest_path)
-            verify_trials(manifest, session_dir, manifest_path)
-            complete = manifest.get("status") == "complete"
-            if not complete:
-                for path in session_dir.iterdir():
-                    if is_temp_name(path.name):
-                        path.unlink()
-                manifest.setdefault("events", []).append({"utc": utc_now(), "type": "resume"})
-        else:
-            manifest = new_manifest(protocol, plan, params)
-            complete = False
-        if not complete:
-            manifest["status"] = "in_progress"
-            write_manifest_atomic(manifest_path, manifest)
-        return _run(protocol, plan, params, layout, manifest, manifest_path, complete, on_trial)
-    finally:
-        lock.release()
+    # The study's own resume or force was decided above: a session on disk is continued.
+    recorder = SessionRecorder.claim(
+        study, protocol, plan, kind=ReachSessionKind(params), device=DEVICE, resume=True,
+        register_participant=False,
+    )  # fmt: skip
+    with recorder:
+        complete = recorder.resuming and recorder.manifest.get("status") == "complete"
+        return _run(protocol, plan, params, recorder, complete, on_trial)
 
 
-def _run(protocol, plan, params, layout, manifest, manifest_path, complete, on_trial):
+def _run(protocol, plan, params, recorder: SessionRecorder, complete, on_trial):
+    """The session's trials; a complete session is only replayed (nothing written).  The
+    claimed session is begun (its manifest written) once the trials adopted after a crash
+    are known to be this simulation's."""
     participant = plan.participant
     learner = ReachingLearner(
         params, participant=participant, seed=plan.seed, exposure=exposure_perturbation(plan.trials)
     )
     rate = float(protocol.rates.haptic_hz)
     distance = protocol.targets.distance_m
-    recorded = len(manifest["trials"])
+    recorded = recorder.recorded
+    adopted = set(recorder.adopted)
     attached = attachments(protocol, plan)
     truth: list[dict] = []
     written = ticks = 0
@@ -488,7 +448,7 @@ def _run(protocol, plan, params, layout, manifest, manifest_path, complete, on_t
         truth.append(truth_row(trial, result, run=run))
         if on_trial is not None:
             on_trial()
-        if run <= recorded or complete:
+        if (run <= recorded and run not in adopted) or complete:
             continue
         go_delay = go_delay_s(protocol, participant, plan.seed, run)
         samples, events = reach_samples(protocol, result, go_delay_s=go_delay)
@@ -506,33 +466,28 @@ def _run(protocol, plan, params, layout, manifest, manifest_path, complete, on_t
             ),
             attachments=attached,
         )
-        data = encode_trial(record)
-        digest = hashlib.sha256(data).hexdigest()
-        path = layout.trial_path(participant, SESSION, run, KIND)
-        if path.exists():
-            # Linked into place just before a crash, before the manifest listed it: the same
-            # inputs give the same bytes, so adopt it if it is this trial, refuse otherwise.
-            if sha256_file(path) != digest:
+        if run in adopted:
+            # Linked into place just before a crash and adopted: the same inputs give the same
+            # bytes, so it must be this trial's file.
+            entry = recorder.manifest["trials"][run - 1]
+            if hashlib.sha256(encode_trial(record)).hexdigest() != entry["sha256"]:
                 raise SessionError(
-                    f"{path}: a trial file the manifest does not list, and not the one this "
-                    "simulation writes; move it away before resuming"
+                    f"{recorder.session_dir / entry['file']}: a trial file the manifest did not "
+                    "list, and not the one this simulation writes; move it away before resuming"
                 )
-        else:
-            write_new_file(path, data)
-        manifest["trials"].append(
-            trial_entry(trial, run, file=path.name, sha256=digest, ticks=len(samples))
-        )
-        manifest["updated_utc"] = utc_now()
-        write_manifest_atomic(manifest_path, manifest)
+            continue
+        if not recorder.begun:
+            recorder.begin()
+        recorder.record_trial(record, run=run, trial_kind=KIND)
         written += 1
         ticks += len(samples)
     if complete:
         return ReachSessionResult(participant, 0, 0, 0.0, tuple(truth), "skipped")
-    manifest["status"] = status
-    manifest["updated_utc"] = utc_now()
+    if not recorder.begun:
+        recorder.begin()
     if status == "interrupted":
-        manifest.setdefault("events", []).append({"utc": utc_now(), "type": "interrupted"})
-    write_manifest_atomic(manifest_path, manifest)
+        recorder.note({"type": "interrupted"})
+    recorder.end(status)
     return ReachSessionResult(participant, written, ticks, ticks / rate, tuple(truth), status)
 
 
