@@ -29,6 +29,7 @@ LONG_FIRST = (
     "planning/test_power.py",
     "devices/test_vendor_adapters.py",
     "cli/test_run_reaching.py",
+    "session/test_adopt_after_crash.py",
     "reaching/test_analyze_reaching.py",
     "analysis/test_seven_participants.py",
     "session/test_interrupt.py",
@@ -61,6 +62,7 @@ def pytest_collection_modifyitems(config, items) -> None:
 RECORDING_MODULES = (
     "session/test_simulate.py",
     "session/test_crash_resume.py",
+    "session/test_adopt_after_crash.py",
     "session/test_interrupt.py",
     "session/test_live.py",
     "session/test_live_reaching.py",
