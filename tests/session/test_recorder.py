@@ -103,3 +103,39 @@ def test_force_sets_the_old_session_aside_instead_of_deleting_it(tmp_path, proto
     assert [p.path for p in StudyLayout(tmp_path).iter_trial_files()] == []
     with pytest.raises(SessionError, match="exclude each other"):
         SeatingRecorder.open(tmp_path, protocol, plan, device="x", force=True, resume=True)
+
+
+def test_an_unlisted_file_that_is_not_this_sessions_next_trial_is_refused(tmp_path, protocol):
+    # Hostile resume: a file of another participant's session put where the next run's file
+    # would be (its name says P06, run 3; its metadata says P07).
+    plan = compile_schedule(protocol, "P06", "A")
+    recorder = _run(protocol, tmp_path, plan, stop_after=3)
+    lost = recorder.manifest["trials"].pop()
+    recorder._save()
+    other = _run(protocol, tmp_path / "other", compile_schedule(protocol, "P07", "A"),
+                 stop_after=3)  # fmt: skip
+    planted = recorder.session_dir / lost["file"]
+    planted.write_bytes((other.session_dir / other.manifest["trials"][2]["file"]).read_bytes())
+    with pytest.raises(SessionError, match=r"does not list, and not run 3 of participant P06"):
+        SeatingRecorder.open(tmp_path, protocol, plan, device="x", resume=True)
+    assert len(read_manifest(recorder.manifest_path)["trials"]) == 2  # nothing was written
+
+
+@pytest.mark.parametrize(
+    "field, value, message",
+    [
+        ("file", "../../../elsewhere.mcap", r"trials\[1\].file: expected 'sub-P08_ses-A_run-0002"),
+        ("file", "sub-P08_ses-A_run-0003_learning.mcap", r"trials\[1\].file: expected"),
+        ("run", 7, r"trials\[1\].run: expected 2, found 7"),
+    ],
+)
+def test_a_manifest_entry_naming_another_file_or_run_is_refused(
+    tmp_path, protocol, field, value, message
+):
+    # Hostile manifest: a resume never follows a path or run number the manifest makes up.
+    plan = compile_schedule(protocol, "P08", "A")
+    recorder = _run(protocol, tmp_path, plan, stop_after=3)
+    recorder.manifest["trials"][1][field] = value
+    recorder._save()
+    with pytest.raises(SessionError, match=message):
+        SeatingRecorder.open(tmp_path, protocol, plan, device="x", resume=True)
