@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from motorlab.devices.base import HandState
+from motorlab.devices.base import Capabilities, HandState
 from motorlab.protocol import compile_schedule, load_protocol
 from motorlab.session.constraint import YConstraint
 from motorlab.session.machine import SessionMachine
@@ -38,6 +38,7 @@ class Hand:
     holds there (a resonance trial reads the same numbers as x1, v1, y, vy)."""
 
     name = "bench"
+    capabilities = Capabilities(realtime=False)
 
     def start_trial(self, info):
         pass

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from motorlab.devices.base import Capabilities
+
 
 class ScriptedHand:
     """A hand that renders nothing and needs no setup (subclasses define ``read``)."""
 
     name = "scripted"
     realtime = False
+    capabilities = Capabilities(realtime=False)
 
     def start_trial(self, info) -> None:
         pass

@@ -266,7 +266,9 @@ class AdaptiveParticipant:
     """
 
     name = "sim:adaptive"
-    capabilities = Capabilities(realtime=False, simulated=True, has_motors=True)
+    capabilities = Capabilities(
+        realtime=False, simulated=True, has_motors=True, reports_frequency=True
+    )
 
     def __init__(
         self, params: AdaptiveParams | None = None, *, participant: str, seed: int = 0

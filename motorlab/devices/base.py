@@ -5,7 +5,9 @@ state and ``write(force_x_n, force_y_n)`` with the force the loop commands after
 limits; then ``end_trial()``.  ``close()`` releases the device and must be safe to call twice.
 
 Each device class declares its :class:`Capabilities`; the session decides how to run trials
-from them (paced or not, in which process, who paces, which force limit), never from a name.
+from them (paced or not, in which process, who paces, which force limit), never from a name,
+and uses a device's optional members (``link_lost``, ``drain_events``, ``stats``, ``truth``,
+``frequency_hz``, ``trial_signal``) only when its capabilities declare them, never by probing.
 A *callback-paced* device (:data:`PACING_CALLBACK`) also implements
 ``serve_ticks(step, rate_hz)``: its own thread calls ``step(now_s)`` once per servo tick, where
 ``step`` runs one tick of motorlab's loop (it calls ``read`` and ``write`` itself) and returns
@@ -48,6 +50,24 @@ class Capabilities:
     watchdog_s : float
         The device's own watchdog as armed, s: force output stops by itself when the host
         sends no force for this long (0: the device has none, or none is armed).
+    has_link : bool
+        A network link the loop watches: the device has a bool ``link_lost``, True once the
+        controller stopped answering (the trial then stops through the guard's ramp).
+    has_events : bool
+        The device logs events of its own: ``drain_events()`` returns and clears them (dicts
+        with ``t_s`` and ``type``), added to the trial's events.
+    has_stats : bool
+        The device counts what it did: ``stats`` is a dict of plain values, kept in the trial
+        file's metadata as ``device_stats``.
+    has_truth : bool
+        A simulated participant that knows what it meant to do: ``truth`` is None or an
+        object whose ``as_row()`` is a dict of plain values (``sim_truth`` in the metadata).
+    reports_frequency : bool
+        The device knows its own excitation frequency: ``frequency_hz`` (Hz), streamed to the
+        session's display; others get a zero-crossing estimate there.
+    open_loop : bool
+        The whole hand path of a trial is known at its start: ``trial_signal`` is the
+        (x1, v1) arrays, and a trial run without pacing takes the vectorised path.
     """
 
     realtime: bool
@@ -57,6 +77,12 @@ class Capabilities:
     max_continuous_force_n: float = math.inf
     needs_window: bool = False
     watchdog_s: float = 0.0
+    has_link: bool = False
+    has_events: bool = False
+    has_stats: bool = False
+    has_truth: bool = False
+    reports_frequency: bool = False
+    open_loop: bool = False
 
 
 @dataclass(frozen=True)

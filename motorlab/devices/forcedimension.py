@@ -35,7 +35,7 @@ from motorlab.errors import DeviceError
 KIND = "forcedimension"
 EXTRA = 'pip install "motorlab[forcedimension]"'
 #: The capabilities of the kind before a configuration names the device's own limit.
-CAPABILITIES = Capabilities(realtime=True, has_motors=True)
+CAPABILITIES = Capabilities(realtime=True, has_motors=True, has_stats=True)
 #: ``dhdOpenID`` takes the index as a C ``char``: indices 0-127 only.
 MAX_DEVICES = 128
 #: The firmware watchdog: this many loop periods without a force command disable forces.
@@ -188,6 +188,7 @@ class ForceDimensionDevice(HeldDevice):
         self.capabilities = Capabilities(
             realtime=True,
             has_motors=True,
+            has_stats=True,
             max_continuous_force_n=config.max_continuous_force_n,
             watchdog_s=self.watchdog_s,
         )

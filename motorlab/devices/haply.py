@@ -39,7 +39,7 @@ from motorlab.errors import DeviceError
 
 KIND = "haply"
 EXTRA = 'pip install "motorlab[haply]"'
-CAPABILITIES = Capabilities(realtime=True, has_motors=True)
+CAPABILITIES = Capabilities(realtime=True, has_motors=True, has_stats=True)
 #: The service's simulation channel (Haply's documentation of the Inverse Service).
 DEFAULT_URL = "ws://localhost:10001"
 #: Where the service is, when the device name does not say (``haply@ws://HOST:PORT``).
@@ -177,7 +177,10 @@ class HaplyDevice(HeldDevice):
         self.config = config
         self.mapping = AxisMapping.from_config(config)
         self.capabilities = Capabilities(
-            realtime=True, has_motors=True, max_continuous_force_n=config.max_continuous_force_n
+            realtime=True,
+            has_motors=True,
+            has_stats=True,
+            max_continuous_force_n=config.max_continuous_force_n,
         )
         self.url = service_url(url)
         self.rate_hz = float(rate_hz)

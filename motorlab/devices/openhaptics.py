@@ -39,7 +39,7 @@ from motorlab.errors import DeviceError
 
 KIND = "openhaptics"
 EXTRA = 'pip install "motorlab[openhaptics]"'
-CAPABILITIES = Capabilities(realtime=True, has_motors=True, pacing=PACING_CALLBACK)
+CAPABILITIES = Capabilities(realtime=True, has_motors=True, pacing=PACING_CALLBACK, has_stats=True)
 #: HDAPI's HD_INVALID_HANDLE (hdDefines.h of OpenHaptics 3.30): a failed hdInitDevice.
 HD_INVALID_HANDLE = 0xFFFFFFFF
 MM = 1e-3
@@ -165,6 +165,7 @@ class OpenHapticsDevice(HeldDevice):
             realtime=True,
             has_motors=True,
             pacing=PACING_CALLBACK,
+            has_stats=True,
             max_continuous_force_n=config.max_continuous_force_n,
         )
         self._drain_errors()

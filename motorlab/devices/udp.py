@@ -370,7 +370,9 @@ class UdpDevice:
     """
 
     name = "udp"
-    capabilities = Capabilities(realtime=True, has_motors=True)
+    capabilities = Capabilities(
+        realtime=True, has_motors=True, has_link=True, has_events=True, has_stats=True
+    )
 
     def __init__(
         self,

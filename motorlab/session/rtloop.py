@@ -72,17 +72,18 @@ import sys
 import time
 import traceback
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
-from motorlab.devices.base import PACING_CALLBACK
+from motorlab.devices.base import PACING_CALLBACK, TrialInfo
 from motorlab.devices.registry import is_udp, parse_udp
 from motorlab.errors import DeviceError, SessionError
 from motorlab.session.constraint import YConstraint
 from motorlab.session.ring import SharedRing
 from motorlab.session.safety import SafetyGuard
 from motorlab.session.signals import StopSignals, ignoring_signals
-from motorlab.session.trial import TickLoop, TrialData, TrialSpec
+from motorlab.session.trial import TrialData
 
 #: The fields every ring row starts with, whatever the task.  ``frequency_hz`` is the device's
 #: own excitation frequency when it has one (the adaptive participant), NaN otherwise;
@@ -261,16 +262,72 @@ def wait_until(deadline: float, perf=time.perf_counter, sleep=time.sleep) -> Non
         pass
 
 
+class TrialLoop(Protocol):
+    """One trial's per-tick work, as :func:`run_paced_trial` drives it (the time budget of
+    :meth:`tick` is one period of ``rate_hz``, the pacing and the watchdog included).
+
+    ``samples`` and ``timing`` are preallocated (``timing`` is filled here); ``ticks_done`` is
+    how many ticks ran; ``ring_tail`` is the task's display fields of the last tick (the
+    ring's last columns); ``done`` turns True when the trial ended itself (its own fade-out
+    reached zero), else the loop runs ``n_ticks`` ticks.
+    """
+
+    samples: np.ndarray
+    timing: np.ndarray
+    ticks_done: int
+    done: bool
+    ring_tail: tuple
+
+    def tick(self, i: int) -> tuple[float, float]:
+        """Run tick ``i`` (read the hand, compute, command through the guard); return the
+        commanded force, N."""
+        ...
+
+    def ramp_tick(self, i: int) -> tuple[float, float]:
+        """Tick ``i`` after the device failed: the guard's ramp, written without a read."""
+        ...
+
+    def finish(self, *, aborted: bool = False, paced: bool = False) -> TrialData:
+        """The trial's samples, timing and events once it is over."""
+        ...
+
+
+class LoopTrial(Protocol):
+    """A trial the real-time loop can run: the resonance task's
+    :class:`~motorlab.session.trial.TrialSpec`, a reach's spec, a lab's own task's.  Picklable:
+    it goes to the loop process."""
+
+    run: int
+    rate_hz: float
+
+    @property
+    def n_ticks(self) -> int:
+        """Ticks preallocated (the longest the trial can last)."""
+        ...
+
+    def info(self) -> TrialInfo:
+        """What the device may know of the trial (``Device.start_trial``)."""
+        ...
+
+    def make_loop(
+        self, device, *, guard: SafetyGuard, constraint: YConstraint | None, method: str
+    ) -> TrialLoop:
+        """The trial's tick loop on ``device``, commanding every force through ``guard`` (reset,
+        its envelope not yet declared); ``constraint`` is the y-axis field (None: the plane is
+        the task) and ``method`` the engine's integration method."""
+        ...
+
+
 def _frequency_reader(device):
-    # The adaptive participant knows its own excitation frequency; others get NaN here and a
-    # zero-crossing estimate in the main process.
-    if hasattr(type(device), "frequency_hz"):
+    # A device that knows its own excitation frequency (the adaptive participant) streams it;
+    # others get NaN here and a zero-crossing estimate in the main process.
+    if device.capabilities.reports_frequency:
         return lambda: device.frequency_hz
     return lambda: math.nan
 
 
 def run_paced_trial(
-    spec: TrialSpec,
+    spec: LoopTrial,
     device,
     *,
     guard: SafetyGuard,
@@ -288,10 +345,11 @@ def run_paced_trial(
 
     Parameters
     ----------
-    spec : TrialSpec
-        The trial.
+    spec : LoopTrial
+        The trial; its :meth:`~LoopTrial.make_loop` gives the per-tick work.
     device : Device
-        The hand; ``start_trial`` / ``end_trial`` are called here.
+        The hand; ``start_trial`` / ``end_trial`` are called here, and its optional members
+        as its :class:`~motorlab.devices.base.Capabilities` declare them.
     guard, constraint
         Safety guard (reset here) and y-axis field.
     paced : bool
@@ -320,11 +378,8 @@ def run_paced_trial(
         and why it stopped.
     """
     guard.reset()
-    make_loop = getattr(spec, "make_loop", None)
-    if make_loop is not None:
-        loop = make_loop(device, guard=guard, constraint=constraint, method=method)
-    else:
-        loop = TickLoop(spec, device, guard=guard, constraint=constraint, method=method)
+    loop = spec.make_loop(device, guard=guard, constraint=constraint, method=method)
+    caps = device.capabilities
     if on_start is not None:
         on_start(loop)
     try:
@@ -346,13 +401,9 @@ def run_paced_trial(
     push = ring.push_values if ring is not None else None
     samples = loop.samples
     run = spec.run
-    has_link = hasattr(device, "link_lost")
+    has_link = caps.has_link
     getppid = os.getppid
-    callback = (
-        paced
-        and getattr(device, "capabilities", None) is not None
-        and (device.capabilities.pacing == PACING_CALLBACK)
-    )
+    callback = paced and caps.pacing == PACING_CALLBACK
     state = {"i": 0, "stop": "", "stop_at": n, "deadline": 0.0, "prev": 0.0, "error": "",
              "zeroed": False}  # fmt: skip
     clock = [math.nan]
@@ -482,15 +533,15 @@ def run_paced_trial(
         # The force limit (the lower of the protocol's and the device's) cut the task's force.
         extra["force_saturated_ticks"] = guard.saturated_ticks
     extra["force_limit_n"] = guard.force_limit_n
-    if hasattr(device, "drain_events"):
+    if caps.has_events:
         dev_events = device.drain_events()
         if dev_events:
             data.events.extend(dev_events)
             data.events.sort(key=lambda e: (e["t_s"], e["type"] != "start"))
-    if hasattr(device, "stats"):
+    if caps.has_stats:
         extra["device_stats"] = dict(device.stats)
-    truth = getattr(device, "truth", None)
-    if truth is not None and hasattr(truth, "as_row"):
+    truth = device.truth if caps.has_truth else None
+    if truth is not None:
         extra["sim_truth"] = {
             k: (None if isinstance(v, float) and not math.isfinite(v) else v)
             for k, v in truth.as_row().items()
@@ -560,7 +611,7 @@ def loop_guard(safety, rate_hz: float, device) -> SafetyGuard:
 
     from motorlab.session.safety import SafetySettings
 
-    limit = getattr(getattr(device, "capabilities", None), "max_continuous_force_n", math.inf)
+    limit = device.capabilities.max_continuous_force_n
     if limit < float(safety.force_limit_n):
         fields = {f: getattr(safety, f) for f in SafetySettings.__dataclass_fields__}
         safety = replace(SafetySettings(**fields), force_limit_n=float(limit))
@@ -632,8 +683,8 @@ def raise_priority(priority: int = RT_PRIORITY) -> str:
 def device_watchdog_text(device) -> str:
     """What the session's first line says of the device's own watchdog ('' for devices without
     motors: simulated participants, the mouse)."""
-    caps = getattr(device, "capabilities", None)
-    if caps is None or not caps.has_motors:
+    caps = device.capabilities
+    if not caps.has_motors:
         return ""
     if caps.watchdog_s > 0:
         return f"device watchdog {caps.watchdog_s * 1e3:.3g} ms"
@@ -803,7 +854,7 @@ class LoopProcess:
             raise SessionError(f"real-time loop: {kind}: {text}")
         raise SessionError(f"real-time loop: unexpected message {message[0]!r}")
 
-    def start_trial(self, spec: TrialSpec, *, paced: bool = True) -> None:
+    def start_trial(self, spec: LoopTrial, *, paced: bool = True) -> None:
         """Clear the stop flag and start ``spec`` in the loop process (returns at once)."""
         if self.busy:
             raise SessionError("real-time loop: a trial is already running")

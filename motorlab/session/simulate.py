@@ -146,9 +146,9 @@ def run_session(
         started = utc_now()
         data = run_trial(spec, device, guard=guard, constraint=constraint, method=method)
         done = machine.complete(spec, data.samples["x1_m"])
-        truth = getattr(device, "truth", None)
+        truth = device.truth if device.capabilities.has_truth else None
         extra = None
-        if truth is not None and hasattr(truth, "as_row"):
+        if truth is not None:
             extra = {"sim_truth": {k: _json_safe(v) for k, v in truth.as_row().items()}}
         recorder.record(spec, data, done, device=device_name, started_utc=started, extra=extra)
         if on_trial is not None:
@@ -199,7 +199,7 @@ def _simulate_session(args: tuple) -> SessionResult | None:
         trials += 1
         ticks += len(data.samples)
         simulated += len(data.samples) / machine.rate_hz
-        t = getattr(device, "truth", None)
+        t = device.truth if device.capabilities.has_truth else None
         if t is not None:
             spec = machine.completed[-1]
             truth.append(

@@ -63,6 +63,12 @@ class TrialSpec:
         if self.switch_tick is not None:
             guard.allow_step("catch switch", self.switch_tick / self.rate_hz)
 
+    def make_loop(
+        self, device: Device, *, guard: SafetyGuard, constraint: YConstraint, method: str = "exact"
+    ) -> TickLoop:
+        """This trial's :class:`TickLoop` (:class:`~motorlab.session.rtloop.LoopTrial`)."""
+        return TickLoop(self, device, guard=guard, constraint=constraint, method=method)
+
     def info(self) -> TrialInfo:
         return TrialInfo(
             participant=self.participant,
@@ -119,7 +125,7 @@ class TickLoop:
         self._system_code = 0
         self.events: list[dict] = []
         # A bridge device (udp) that has lost its link renders nothing; command and record zero.
-        self._has_link = hasattr(device, "link_lost")
+        self._has_link = device.capabilities.has_link
         self._x1_finite = 0.0
         self._v1_finite = 0.0
         # (t, x1, v1, x2, v2, a2, f, fx_cmd, y, fy_cmd, envelope, system, phase) of the last tick.
@@ -224,14 +230,14 @@ def run_trial(
 ) -> TrialData:
     """Run one whole trial as fast as possible (no real-time pacing).
 
-    Devices whose whole trial is known at its start (open-loop simulated participants, which
-    expose ``trial_signal`` = (x1, v1) arrays) take the vectorised path; any other device is run
+    Devices whose whole trial is known at its start (open-loop simulated participants, whose
+    capabilities say ``open_loop``: ``trial_signal`` = (x1, v1) arrays) take the vectorised path; any other device is run
     tick by tick through :class:`TickLoop`.
     """
     guard.reset()
     device.start_trial(spec.info())
     try:
-        if hasattr(type(device), "trial_signal"):
+        if device.capabilities.open_loop:
             x1, v1 = device.trial_signal
             data = _run_open_loop(
                 spec, {"x_m": x1, "v_m_s": v1}, guard=guard, constraint=constraint, method=method

@@ -23,7 +23,7 @@ from devices.vendor.fixtures import fd_sdk, openhaptics_lib  # noqa: F401 (the f
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from motorlab.devices.base import HandState
+from motorlab.devices.base import Capabilities, HandState
 from motorlab.engine import VirtualSystem
 from motorlab.errors import ProtocolError
 from motorlab.protocol.models import DEFAULT_MAX_FORCE_RATE_N_PER_S
@@ -113,6 +113,8 @@ def test_a_resonance_trial_starts_and_ends_without_a_step(rate):
 def test_the_open_loop_path_fades_the_same_way():
     # The vectorised path of run_trial (a hand that does not react to force).
     class OpenLoop(ShakingHand):
+        capabilities = Capabilities(realtime=False, simulated=True, open_loop=True)
+
         @property
         def trial_signal(self):
             t = np.arange(1000) / 500.0

@@ -12,6 +12,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from motorlab.devices.base import Capabilities
 from motorlab.errors import DeviceError
 from motorlab.recording.model import ReachPhase, ReachState
 from motorlab.session.rtloop import STOP_ABORT, run_paced_trial
@@ -61,6 +62,7 @@ class PlanarHand:
     reach to ``aim`` (m) over ``move_s``, then stays.  Remembers every force written."""
 
     name = "planar"
+    capabilities = Capabilities(realtime=False)
 
     def __init__(self, aim, *, rest=(0.0, 0.0), rest_s=0.5, move_s=0.4, nan_at_s=None,
                  fail_at_s=None):  # fmt: skip

@@ -100,7 +100,12 @@ class ReachTrialSpec:
             extra={"task": "reaching", "rendered": self.trial.rendered},
         )
 
-    def make_loop(self, device: Device, *, guard: SafetyGuard, **_ignored) -> ReachTickLoop:
+    def make_loop(
+        self, device: Device, *, guard: SafetyGuard, constraint=None, method: str = "exact"
+    ) -> ReachTickLoop:
+        """This reach's :class:`ReachTickLoop` (:class:`~motorlab.session.rtloop.LoopTrial`):
+        the plane is the task, so there is no y-axis ``constraint``, and no engine to
+        integrate (``method``)."""
         return ReachTickLoop(self, device, guard=guard)
 
 
