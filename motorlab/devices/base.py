@@ -7,7 +7,8 @@ limits; then ``end_trial()``.  ``close()`` releases the device and must be safe 
 Each device class declares its :class:`Capabilities`; the session decides how to run trials
 from them (paced or not, in which process, who paces, which force limit), never from a name,
 and uses a device's optional members (``link_lost``, ``drain_events``, ``stats``, ``truth``,
-``frequency_hz``, ``trial_signal``) only when its capabilities declare them, never by probing.
+``frequency_hz``, ``trial_signal``, ``learning_trials_done``) only when its capabilities declare
+them, never by probing.
 A *callback-paced* device (:data:`PACING_CALLBACK`) also implements
 ``serve_ticks(step, rate_hz)``: its own thread calls ``step(now_s)`` once per servo tick, where
 ``step`` runs one tick of motorlab's loop (it calls ``read`` and ``write`` itself) and returns
@@ -50,9 +51,13 @@ class Capabilities:
     watchdog_s : float
         The device's own watchdog as armed, s: force output stops by itself when the host
         sends no force for this long (0: the device has none, or none is armed).
+    watchdog_note : str
+        Why a device with motors has no watchdog armed (``watchdog_s`` 0), for the session's
+        first line ("" when it says nothing).
     has_link : bool
         A network link the loop watches: the device has a bool ``link_lost``, True once the
-        controller stopped answering (the trial then stops through the guard's ramp).
+        controller stopped answering (the trial then stops through the guard's ramp), and
+        its ``token`` and ``local_address`` (the socket's own address).
     has_events : bool
         The device logs events of its own: ``drain_events()`` returns and clears them (dicts
         with ``t_s`` and ``type``), added to the trial's events.
@@ -68,6 +73,9 @@ class Capabilities:
     open_loop : bool
         The whole hand path of a trial is known at its start: ``trial_signal`` is the
         (x1, v1) arrays, and a trial run without pacing takes the vectorised path.
+    has_practice : bool
+        A simulated participant whose learning carries over between sessions: its
+        ``learning_trials_done`` (int) is set to the practice of the earlier days.
     """
 
     realtime: bool
@@ -77,12 +85,14 @@ class Capabilities:
     max_continuous_force_n: float = math.inf
     needs_window: bool = False
     watchdog_s: float = 0.0
+    watchdog_note: str = ""
     has_link: bool = False
     has_events: bool = False
     has_stats: bool = False
     has_truth: bool = False
     reports_frequency: bool = False
     open_loop: bool = False
+    has_practice: bool = False
 
 
 @dataclass(frozen=True)

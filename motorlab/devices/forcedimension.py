@@ -191,6 +191,7 @@ class ForceDimensionDevice(HeldDevice):
             has_stats=True,
             max_continuous_force_n=config.max_continuous_force_n,
             watchdog_s=self.watchdog_s,
+            watchdog_note=self.watchdog_note,
         )
 
     def _error(self) -> str:

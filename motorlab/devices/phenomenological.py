@@ -777,7 +777,9 @@ class PhenomenologicalParticipant:
     """
 
     name = "sim:phenomenological"
-    capabilities = Capabilities(realtime=False, simulated=True, has_truth=True, open_loop=True)
+    capabilities = Capabilities(
+        realtime=False, simulated=True, has_truth=True, open_loop=True, has_practice=True
+    )
 
     def __init__(
         self, params: PhenomenologicalParams | None = None, *, participant: str, seed: int = 0

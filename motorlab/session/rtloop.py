@@ -688,7 +688,7 @@ def device_watchdog_text(device) -> str:
         return ""
     if caps.watchdog_s > 0:
         return f"device watchdog {caps.watchdog_s * 1e3:.3g} ms"
-    note = getattr(device, "watchdog_note", "")
+    note = caps.watchdog_note
     return f"no device watchdog ({note})" if note else "no device watchdog"
 
 
@@ -726,8 +726,10 @@ def _loop_main(
             (
                 "ready",
                 {
-                    "token": getattr(device, "token", None),
-                    "local_address": getattr(device, "local_address", None),
+                    "token": device.token if device.capabilities.has_link else None,
+                    "local_address": (
+                        device.local_address if device.capabilities.has_link else None
+                    ),
                     "scheduling": scheduling,
                     "device_watchdog": device_watchdog_text(device),
                 },

@@ -180,7 +180,7 @@ def _simulate_session(args: tuple) -> SessionResult | None:
     device = open_device(device_name, participant=participant, seed=seed, params=params)
     # Sessions run in parallel, each with a fresh simulated participant: the learning trials of
     # the participant's earlier days count as practice for the phenomenological learning curve.
-    if plan.day > 1 and hasattr(device, "learning_trials_done"):
+    if plan.day > 1 and device.capabilities.has_practice:
         learning = protocol.seating(seating).settings.learning
         device.learning_trials_done = (
             learning.trials_first_day + (plan.day - 2) * learning.trials_later_days

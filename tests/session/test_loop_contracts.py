@@ -38,6 +38,7 @@ MEMBERS = {
     "has_truth": "truth",
     "reports_frequency": "frequency_hz",
     "open_loop": "trial_signal",
+    "has_practice": "learning_trials_done",
 }
 
 
