@@ -34,8 +34,9 @@ from motorlab.recording.atomic import replace_file_atomic
 from motorlab.recording.size import estimate_trial_bytes, human_bytes
 from motorlab.session.constraint import YConstraint
 from motorlab.session.machine import SessionMachine
-from motorlab.session.recorder import SessionRecorder, utc_now
+from motorlab.session.recorder import utc_now
 from motorlab.session.safety import SafetyGuard
+from motorlab.session.seating import SeatingRecorder
 from motorlab.session.signals import Interrupted, StopSignals, ignoring_signals
 from motorlab.session.trial import run_trial
 
@@ -128,7 +129,7 @@ def session_results(worker: Callable, tasks: Sequence, jobs: int) -> Iterator[tu
 
 def run_session(
     protocol: Protocol,
-    recorder: SessionRecorder,
+    recorder: SeatingRecorder,
     device,
     *,
     device_name: str,
@@ -145,9 +146,9 @@ def run_session(
         started = utc_now()
         data = run_trial(spec, device, guard=guard, constraint=constraint, method=method)
         done = machine.complete(spec, data.samples["x1_m"])
-        truth = getattr(device, "truth", None)
+        truth = device.truth if device.capabilities.has_truth else None
         extra = None
-        if truth is not None and hasattr(truth, "as_row"):
+        if truth is not None:
             extra = {"sim_truth": {k: _json_safe(v) for k, v in truth.as_row().items()}}
         recorder.record(spec, data, done, device=device_name, started_utc=started, extra=extra)
         if on_trial is not None:
@@ -179,12 +180,12 @@ def _simulate_session(args: tuple) -> SessionResult | None:
     device = open_device(device_name, participant=participant, seed=seed, params=params)
     # Sessions run in parallel, each with a fresh simulated participant: the learning trials of
     # the participant's earlier days count as practice for the phenomenological learning curve.
-    if plan.day > 1 and hasattr(device, "learning_trials_done"):
+    if plan.day > 1 and device.capabilities.has_practice:
         learning = protocol.seating(seating).settings.learning
         device.learning_trials_done = (
             learning.trials_first_day + (plan.day - 2) * learning.trials_later_days
         )
-    recorder = SessionRecorder.open(
+    recorder = SeatingRecorder.open(
         study, protocol, plan, device=device_name, method=method, resume=resume,
         register_participant=False,
     )  # fmt: skip
@@ -198,7 +199,7 @@ def _simulate_session(args: tuple) -> SessionResult | None:
         trials += 1
         ticks += len(data.samples)
         simulated += len(data.samples) / machine.rate_hz
-        t = getattr(device, "truth", None)
+        t = device.truth if device.capabilities.has_truth else None
         if t is not None:
             spec = machine.completed[-1]
             truth.append(

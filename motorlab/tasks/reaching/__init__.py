@@ -114,9 +114,9 @@ class ReachingTask(Task):
         return plan, tuple(check_reaching_options(protocol, plan, options))
 
     def claim_session(self, data, protocol, plan, *, device, resume, force):
-        from motorlab.tasks.reaching.live import ReachRecorder
+        from motorlab.tasks.reaching.live import claim_session
 
-        return ReachRecorder.claim(data, protocol, plan, device=device, resume=resume, force=force)
+        return claim_session(data, protocol, plan, device=device, resume=resume, force=force)
 
     def run_live_session(self, protocol, recorder, options, *, notes=()):
         from motorlab.tasks.reaching.live import run_reaching_session

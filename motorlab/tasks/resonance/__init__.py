@@ -108,9 +108,9 @@ class ResonanceTask(Task):
         return compile_schedule(protocol, participant, seating, seed=seed, blocks=blocks), ()
 
     def claim_session(self, data, protocol, plan, *, device, resume, force):
-        from motorlab.session.recorder import SessionRecorder
+        from motorlab.session.seating import SeatingRecorder
 
-        return SessionRecorder.claim(
+        return SeatingRecorder.claim(
             data, protocol, plan, device=device, resume=resume, force=force
         )
 
