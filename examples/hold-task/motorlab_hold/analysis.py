@@ -78,8 +78,11 @@ def analyze_hold_study(study: Path, *, options: HoldOptions, follow_links: bool 
         "study": str(study),
         "options": asdict(options),
         "protocol": {"name": scan.protocol_name, "sha256": scan.protocol_sha256},
-        "counts": {"trials": len(trials), "participants": int(trials["participant"].nunique()),
-                   "problems": len(problems)},  # fmt: skip
+        "counts": {
+            "trials": len(trials),
+            "participants": int(trials["participant"].nunique()),
+            "problems": len(problems),
+        },  # fmt: skip
         "files": digests,
     }
     problems_table = pd.DataFrame(

@@ -17,6 +17,7 @@ import numpy as np
 from motorlab.session.safety import SafetyGuard
 from motorlab_hold.layout import LAYOUT, PHASE_HOLD, PHASE_RAMP_DOWN
 
+
 @dataclass(frozen=True)
 class HandParams:
     """The simulated hand (``simulate --params``): units in the names."""

@@ -25,7 +25,9 @@ def participant_summary(trials: pd.DataFrame) -> pd.DataFrame:
         phases = list(dict.fromkeys(one["phase"]))
         bias = one.groupby("phase", sort=False)["bias_n"].apply(lambda b: float(np.max(np.abs(b))))
         exposure = max(phases, key=lambda p: bias[p])
-        after = phases[phases.index(exposure) + 1] if phases.index(exposure) + 1 < len(phases) else None
+        after = (
+            phases[phases.index(exposure) + 1] if phases.index(exposure) + 1 < len(phases) else None
+        )
         exp = one[one["phase"] == exposure].sort_values("index_in_phase")["drift_m"].to_numpy()
         wash = (
             one[one["phase"] == after].sort_values("index_in_phase")["drift_m"].to_numpy()

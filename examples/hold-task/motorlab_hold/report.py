@@ -21,8 +21,16 @@ def write_hold_report(results: Path, outputs, *, study=None, protocol=None, exam
     header = results_header(results)
     folder = Path(results)
     trials = pd.read_csv(folder / "trials.csv")
-    people = pd.read_csv(folder / "participants.csv") if (folder / "participants.csv").stat().st_size > 1 else pd.DataFrame()
-    group = pd.read_csv(folder / "group.csv") if (folder / "group.csv").stat().st_size > 1 else pd.DataFrame()
+    people = (
+        pd.read_csv(folder / "participants.csv")
+        if (folder / "participants.csv").stat().st_size > 1
+        else pd.DataFrame()
+    )
+    group = (
+        pd.read_csv(folder / "group.csv")
+        if (folder / "group.csv").stat().st_size > 1
+        else pd.DataFrame()
+    )
     b = Builder()
     b.heading(1, "Drift under the bias force")
     b.para(
@@ -46,8 +54,15 @@ def write_hold_report(results: Path, outputs, *, study=None, protocol=None, exam
     if len(people):
         b.table(
             ("participant", "first drift (mm)", "last drift (mm)", "after-effect (mm)"),
-            [(r.participant, fmt(r.first_drift_m * 1e3), fmt(r.last_drift_m * 1e3),
-              fmt(r.aftereffect_m * 1e3)) for r in people.itertuples()],  # fmt: skip
+            [
+                (
+                    r.participant,
+                    fmt(r.first_drift_m * 1e3),
+                    fmt(r.last_drift_m * 1e3),
+                    fmt(r.aftereffect_m * 1e3),
+                )
+                for r in people.itertuples()
+            ],  # fmt: skip
             "Drift at the start and end of the exposure, and on the first wash-out trial.",
             numeric=(1, 2, 3),
         )
