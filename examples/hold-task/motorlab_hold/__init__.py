@@ -37,6 +37,11 @@ class HoldTask(Task):
     def shipped_protocol_path(self) -> Path:
         return Path(__file__).with_name("hold.yaml")
 
+    def export_view(self):
+        from motorlab_hold.export import VIEW
+
+        return VIEW
+
     # protocol
     def load_protocol(self, document):
         from motorlab_hold.protocol import load_hold_document

@@ -177,11 +177,13 @@ def simulate_hold_study(protocol_path, out, *, participants: int, seed: int = 0,
                         recorder.end("interrupted")
                         raise Interrupted(f"interrupted by {signals.received}: {len(results)} "
                                           f"of {len(pids)} sessions complete")  # fmt: skip
-                    meta = {"run": run, "phase": trial.phase,
+                    meta = {"participant": pid, "session": SESSION, "run": run,
+                            "kind": KIND, "rate_hz": rate, "protocol": protocol.name,
+                            "protocol_sha256": protocol.sha256, "device": DEVICE,
+                            "paced": False, "phase": trial.phase,
                             "index_in_phase": trial.index_in_phase,
                             "bias_force_n": trial.bias_force_n,
-                            "target_x_m": protocol.target.x_m, "rate_hz": rate,
-                            "participant": pid}  # fmt: skip
+                            "target_x_m": protocol.target.x_m}  # fmt: skip
                     record = TrialRecord(
                         samples=samples,
                         metadata=meta,
