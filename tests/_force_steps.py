@@ -83,10 +83,8 @@ def check_trial(path: Path) -> StepCheck:
     """
     record = read_trial(path)
     s = record.samples
-    if record.task == "resonance":
-        force = np.column_stack([s["force_cmd_n"], s["force_y_n"]])
-    else:
-        force = np.column_stack([s["force_x_n"], s["force_y_n"]])
+    x_name = "force_cmd_n" if "force_cmd_n" in s.dtype.names else "force_x_n"
+    force = np.column_stack([s[x_name], s["force_y_n"]])
     rate = record.metadata.get("rate_hz")
     if not isinstance(rate, int | float) or not rate > 0:
         rate = 1.0 / float(s["t_s"][1] - s["t_s"][0]) if len(s) > 1 else 1000.0

@@ -3,10 +3,34 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
 
 import typer
 
 from motorlab.cli._common import check_output_path, progress_bar
+
+
+@runtime_checkable
+class ExportsTrials(Protocol):
+    """A task whose trials the exports write: its sample layout and its export view."""
+
+    @property
+    def sample_layout(self) -> Any: ...
+
+    @property
+    def export_view(self) -> Any: ...
+
+
+def export_views() -> dict:
+    """Sample schema name -> export view, of every installed task that declares both."""
+    from motorlab.tasks.registry import get_task, installed
+
+    views = {}
+    for name in installed():
+        task = get_task(name)
+        if isinstance(task, ExportsTrials):
+            views[task.sample_layout.schema_name] = task.export_view
+    return views
 
 
 def export(
@@ -55,7 +79,7 @@ def export(
         try:
             with progress_bar() as progress:
                 result = export_study(
-                    study, out, to=to, jobs=jobs, force=force,
+                    study, out, to=to, views=export_views(), jobs=jobs, force=force,
                     allow_unverified=allow_unverified, progress=progress,
                 )  # fmt: skip
         except ExportError as exc:

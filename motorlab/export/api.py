@@ -6,6 +6,7 @@ from pathlib import Path
 
 from motorlab.errors import ExportError, did_you_mean
 from motorlab.export.common import ExportResult, Progress
+from motorlab.export.view import Views
 
 #: Export formats, as ``export_study(to=...)`` takes them.
 FORMATS = ("bids-motion", "csv", "mat", "nwb")
@@ -16,6 +17,7 @@ def export_study(
     out: str | Path,
     *,
     to: str,
+    views: Views,
     jobs: int | None = None,
     force: bool = False,
     allow_unverified: bool = False,
@@ -31,6 +33,10 @@ def export_study(
         The export folder: created, or empty; with ``force``, a folder holding an earlier
         motorlab export (and nothing else) is replaced.  Never a study, nor inside the study
         or around it.  The export is written beside it and renamed into place when complete.
+    views : mapping, keyword-only
+        Sample schema name -> the :class:`~motorlab.export.view.ExportView` of the task that
+        records it (the command line collects every installed task's); a trial of a schema
+        it lacks is left out.
     to : {"bids-motion", "csv", "mat", "nwb"}
         See :func:`~motorlab.export.bids.export_bids`,
         :func:`~motorlab.export.tabular.export_csv`, :func:`~motorlab.export.tabular.export_mat`,
@@ -74,6 +80,7 @@ def export_study(
     return run(
         study,
         out,
+        views=views,
         jobs=jobs,
         force=force,
         allow_unverified=allow_unverified,

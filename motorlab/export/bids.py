@@ -46,14 +46,8 @@ from motorlab.export.common import (
     tsv_cell,
     unverified_of,
 )
-from motorlab.recording import (
-    PHASES,
-    REACH_PHASES,
-    REACH_SAMPLE_DTYPE,
-    REACH_STATES,
-    SAMPLE_DTYPE,
-    read_trial,
-)
+from motorlab.export.view import Codes, Views, describe
+from motorlab.recording import SAMPLE_DTYPE, read_trial
 from motorlab.recording.layout import format_run
 from motorlab.recording.trialmeta import SystemParams
 
@@ -64,10 +58,9 @@ TRACKSYS = "haptic"
 TRACKED_POINT = "handle"
 
 
-def _code_channel(what: str, codes: dict[int, str]) -> tuple[str, str, str, str, str]:
-    """A MISC channel of integer codes, its description listing them."""
-    return ("n/a", "MISC", "n/a", "n/a",
-            f"{what}: " + ", ".join(f"{code} {name}" for code, name in codes.items()))  # fmt: skip
+def _code_channel(what: str, name: str) -> tuple[str, str, str, str, Codes]:
+    """A MISC channel of integer codes, its description listing them (from the file)."""
+    return ("n/a", "MISC", "n/a", "n/a", Codes(what, name))
 
 
 #: Per sample field: component, type, tracked point, units, description.  Only the hand's
@@ -86,7 +79,7 @@ CHANNELS: dict[str, tuple[str, str, str, str, str]] = {
     "force_y_n": ("n/a", "MISC", "n/a", "N", "y-constraint force commanded"),
     "envelope": ("n/a", "MISC", "n/a", "n/a", "fade factor 0..1 of the task's force"),
     "system": ("n/a", "MISC", "n/a", "n/a", "active system: 0 first, 1 catch system"),
-    "phase": _code_channel("safety state", PHASES),
+    "phase": _code_channel("safety state", "phase"),
 }
 if tuple(CHANNELS) != SAMPLE_DTYPE.names:  # pragma: no cover - a format change must add rows
     raise ImportError("motorlab.export.bids.CHANNELS must list every SAMPLE_DTYPE field in order")
@@ -106,13 +99,9 @@ REACH_CHANNELS: dict[str, tuple[str, str, str, str, str]] = {
     "field_x_n": ("n/a", "MISC", "n/a", "N", "x force of the task's field or channel"),
     "field_y_n": ("n/a", "MISC", "n/a", "N", "y force of the task's field or channel"),
     "envelope": ("n/a", "MISC", "n/a", "n/a", "fade factor 0..1 of the field's force"),
-    "phase": _code_channel("trial phase", REACH_PHASES),
-    "state": _code_channel("reach state", REACH_STATES),
+    "phase": _code_channel("trial phase", "phase"),
+    "state": _code_channel("reach state", "state"),
 }
-if tuple(REACH_CHANNELS) != REACH_SAMPLE_DTYPE.names:  # pragma: no cover - as CHANNELS
-    raise ImportError(
-        "motorlab.export.bids.REACH_CHANNELS must list every REACH_SAMPLE_DTYPE field"
-    )
 
 #: Task -> its channels.
 TASK_CHANNELS = {"resonance": CHANNELS, "reaching": REACH_CHANNELS}
@@ -230,6 +219,7 @@ def export_bids(
     study: str | Path,
     out: str | Path,
     *,
+    views: Views,
     jobs: int | None = None,
     force: bool = False,
     allow_unverified: bool = False,
@@ -266,7 +256,7 @@ def export_bids(
         No study, ``out`` in the way, two ids that become one BIDS label, or an export that
         cannot be written.
     """
-    scan = scan_study(study, allow_unverified=allow_unverified)
+    scan = scan_study(study, views=views, allow_unverified=allow_unverified)
     labels = _labels(scan.trials)
     with staged_out(out, study, force=force, to="bids-motion") as folder:
         write = functools.partial(_export_one, out=str(folder), labels=labels)
@@ -308,7 +298,9 @@ def _export_one(trial: LoadedTrial, *, out: str, labels: dict) -> dict[str, Any]
     stem = motion_stem(sub, ses, task, source.kind, source.run)
     events = _events_table(record.events, trial)
     (folder / f"{stem}_motion.tsv").write_text(motion_tsv(record.samples), encoding="utf-8")
-    (folder / f"{stem}_channels.tsv").write_text(channels_tsv(trial.task), encoding="utf-8")
+    (folder / f"{stem}_channels.tsv").write_text(
+        channels_tsv(trial.task, record.layout.codes), encoding="utf-8"
+    )
     sidecar = _sidecar(trial, task)
     (folder / f"{stem}_motion.json").write_text(
         json.dumps(sidecar, indent=2, ensure_ascii=False) + "\n", encoding="utf-8"
@@ -340,11 +332,14 @@ def motion_tsv(samples: np.ndarray) -> str:
     return "".join("\t".join(row) + "\n" for row in zip(*columns, strict=True))
 
 
-def channels_tsv(task: str = "resonance") -> str:
+def channels_tsv(task: str, codes) -> str:
     """The ``_channels.tsv`` text of a ``task`` trial: one row per ``_motion.tsv`` column, in
-    the same order."""
+    the same order; code channels list ``codes`` (its layout's)."""
     lines = ["name\tcomponent\ttype\ttracked_point\tunits\tdescription"]
-    lines += ["\t".join((name, *row)) for name, row in TASK_CHANNELS[task].items()]
+    lines += [
+        "\t".join((name, *row[:4], describe(row[4], codes)))
+        for name, row in TASK_CHANNELS[task].items()
+    ]
     return "\n".join(lines) + "\n"
 
 

@@ -38,6 +38,7 @@ import numpy as np
 
 from motorlab._util import exit_with_parent, read_regular_file
 from motorlab.errors import ExportError, MotorlabError, RecordingError
+from motorlab.export.view import ExportView, Views, view_of
 from motorlab.recording import (
     StudyLayout,
     TrialRecord,
@@ -124,11 +125,13 @@ class LoadedTrial:
     record: TrialRecord
     info: TrialMeta | ReachMeta
     sha256: str
+    #: The view of the task that recorded it (found by the file's sample schema).
+    view: ExportView
 
     @property
     def task(self) -> str:
-        """``"resonance"`` or ``"reaching"``, after the file's sample schema."""
-        return self.record.task
+        """The name of the task that recorded the trial (its view's)."""
+        return self.view.task
 
     @property
     def verified(self) -> bool:
@@ -171,6 +174,8 @@ class StudyScan:
     manifests: dict[tuple[str, str], bytes]
     problems: tuple[Problem, ...]
     unverified: tuple[Problem, ...] = ()
+    #: Sample schema name -> the view of the task recording it (what the caller passed).
+    views: Views = field(default_factory=dict)
 
 
 def _inside(path: Path, root: Path) -> bool:
@@ -210,7 +215,9 @@ def _manifest_checksums(raw: bytes) -> tuple[dict[str, str | None], str | None]:
     return listed, None
 
 
-def scan_study(study: str | Path, *, allow_unverified: bool = False) -> StudyScan:
+def scan_study(
+    study: str | Path, *, views: Views, allow_unverified: bool = False
+) -> StudyScan:
     """Find every trial file of ``study`` and verify it can be checked against its session
     manifest.
 
@@ -284,7 +291,7 @@ def scan_study(study: str | Path, *, allow_unverified: bool = False) -> StudySca
                 problems.append(Problem(name, f"unverified: {reason}"))
     if not trials and not problems:
         raise ExportError(f"{root}: expected a study folder with trial files, found none")
-    return StudyScan(tuple(trials), manifests, tuple(problems), tuple(unverified))
+    return StudyScan(tuple(trials), manifests, tuple(problems), tuple(unverified), dict(views))
 
 
 def _read_session_manifest(
@@ -307,8 +314,11 @@ def _read_session_manifest(
     return (checksums, raw), None
 
 
-def load_trial(source: TrialSource) -> LoadedTrial:
+def load_trial(source: TrialSource, views: Views) -> LoadedTrial:
     """Read one trial and check it against its manifest entry and its file name.
+
+    ``views`` maps a sample schema name to the view of the task recording it; a trial of a
+    schema it lacks is refused.
 
     Raises
     ------
@@ -326,17 +336,18 @@ def load_trial(source: TrialSource) -> LoadedTrial:
         )
     if source.expected_sha256 is None and source.unverified is None:
         raise RecordingError("no SHA-256 to verify it against")  # a caller's mistake
+    view = view_of(views, record.schema_name)
     meta = record.metadata
-    # A reaching trial's session label stands where a resonance trial's seating does.
-    label = "session" if record.task == "reaching" else "seating"
+    # The task's metadata key of the ses- label ("seating", "session").
+    label = view.session_key
     found = (meta.get("participant"), meta.get(label), meta.get("run"), meta.get("kind"))
     if found != (source.participant, source.seating, source.run, source.kind):
         raise ExportError(
             f"the file's metadata (participant, {label}, run, kind) "
             f"{found!r} does not match its name (moved or renamed?)"
         )
-    info = reach_info(meta) if record.task == "reaching" else trial_info(meta)
-    return LoadedTrial(source, record, info, sha256)
+    info = view.read_info(meta)
+    return LoadedTrial(source, record, info, sha256, view)
 
 
 def _positive_rate(value: Any) -> float:
@@ -725,10 +736,10 @@ def parallel_map(
     return results
 
 
-def guarded(fn: Callable[[LoadedTrial], Any], source: TrialSource) -> Any:
-    """``fn(load_trial(source))``, or a :class:`Problem` if the trial cannot be exported."""
+def guarded(fn: Callable[[LoadedTrial], Any], views: Views, source: TrialSource) -> Any:
+    """``fn(load_trial(source, views))``, or a :class:`Problem` if the trial cannot be exported."""
     try:
-        return fn(load_trial(source))
+        return fn(load_trial(source, views))
     except MotorlabError as exc:
         return Problem(source.name, problem_text(exc, source))
 
@@ -746,7 +757,7 @@ def export_trials(
     scan's, then each trial left out).
     """
     results = parallel_map(
-        functools.partial(guarded, write), scan.trials, jobs=jobs, progress=progress,
+        functools.partial(guarded, write, scan.views), scan.trials, jobs=jobs, progress=progress,
         stage="trials",
     )  # fmt: skip
     problems = list(scan.problems) + [r for r in results if isinstance(r, Problem)]

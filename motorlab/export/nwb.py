@@ -58,7 +58,7 @@ from motorlab.export.common import (
     unverified_of,
 )
 from motorlab.export.tabular import _write_problems as write_problems
-from motorlab.recording import PHASES, REACH_PHASES, REACH_STATES
+from motorlab.export.view import Codes, Views, describe
 
 #: What ``motorlab export --to nwb`` says when pynwb is not installed.
 INSTALL_HINT = 'NWB export needs pynwb: pip install "motorlab[nwb]"'
@@ -124,6 +124,7 @@ def export_nwb(
     study: str | Path,
     out: str | Path,
     *,
+    views: Views,
     jobs: int | None = None,
     force: bool = False,
     allow_unverified: bool = False,
@@ -143,7 +144,7 @@ def export_nwb(
         pynwb is not installed (naming ``pip install "motorlab[nwb]"``), or as every export.
     """
     _pynwb()
-    scan = scan_study(study, allow_unverified=allow_unverified)
+    scan = scan_study(study, views=views, allow_unverified=allow_unverified)
     rows, participants_problem = study_participants(study, "the subjects have ids only")
     sessions: dict[tuple[str, str], list[TrialSource]] = defaultdict(list)
     for source in scan.trials:
@@ -151,6 +152,7 @@ def export_nwb(
     jobs_list = [
         {
             "sources": sources,
+            "views": scan.views,
             "manifest": scan.manifests.get(key),
             "subject": rows.get(key[0], {}),
         }
@@ -185,7 +187,7 @@ def _nwb_session(job: dict, *, out: str) -> dict[str, Any]:
     loaded: list[LoadedTrial] = []
     for source in sources:
         try:
-            trial = load_trial(source)
+            trial = load_trial(source, job["views"])
             if loaded and trial.task != loaded[0].task:
                 raise ExportError(f"a {trial.task} trial in a {loaded[0].task} session; left out")
             if loaded and trial.info.protocol_sha256 != loaded[0].info.protocol_sha256:
@@ -706,10 +708,6 @@ class _Series:
         return series
 
 
-def _codes_text(codes: dict[int, str]) -> str:
-    return ", ".join(f"{k} {v}" for k, v in codes.items())
-
-
 _FORCE_SENT = (
     "Force commanded to the handle after the safety limits, rendered by the device 'haptic_device'"
 )
@@ -717,7 +715,7 @@ _FORCE_SENT = (
 #: Per task, every time series: (where, name, sample fields, unit, description).  ``where``
 #: is ``position`` (a SpatialSeries in acquisition/Position), ``acquisition``, ``stimulus``
 #: (``stimulus/spatial`` for a SpatialSeries) or ``behavior`` (processing/behavior).
-SERIES: dict[str, tuple[tuple[str, str, tuple[str, ...], str, str], ...]] = {
+SERIES: dict[str, tuple[tuple[str, str, tuple[str, ...], str, str | Codes], ...]] = {
     "resonance": (
         ("position", "hand_position", ("x1_m", "y_m"), "meters",
          "Hand (block 1) position: x1 along the task axis, y across it, as the device "
@@ -742,7 +740,7 @@ SERIES: dict[str, tuple[tuple[str, str, tuple[str, ...], str, str], ...]] = {
         ("behavior", "envelope", ("envelope",), "n/a",
          "Fade factor 0..1 of the task's force (in at a trial's start, out at its end); NaN "
          "in files recorded before the envelope was."),
-        ("behavior", "phase", ("phase",), "n/a", f"Trial phase code: {_codes_text(PHASES)}."),
+        ("behavior", "phase", ("phase",), "n/a", Codes("Trial phase code", "phase", ".")),
     ),
     "reaching": (
         ("position", "hand_position", ("x_m", "y_m"), "meters",
@@ -759,10 +757,8 @@ SERIES: dict[str, tuple[tuple[str, str, tuple[str, ...], str, str], ...]] = {
          "Fade factor 0..1 of the field's force (in from its onset, out at the trial's end); "
          "NaN where no guard acts on it (simulated learners) and in files recorded before the "
          "envelope was."),
-        ("behavior", "phase", ("phase",), "n/a",
-         f"Trial phase code: {_codes_text(REACH_PHASES)}."),
-        ("behavior", "state", ("state",), "n/a",
-         f"Trial state code: {_codes_text(REACH_STATES)}."),
+        ("behavior", "phase", ("phase",), "n/a", Codes("Trial phase code", "phase", ".")),
+        ("behavior", "state", ("state",), "n/a", Codes("Trial state code", "state", ".")),
     ),
 }  # fmt: skip
 
@@ -788,7 +784,7 @@ def _task_series(pynwb, nwbfile, trials, timestamps, task: str) -> None:
         series = s.make(
             SpatialSeries if spatial else pynwb.TimeSeries,
             name=name,
-            description=description,
+            description=describe(description, trials[0].record.layout.codes),
             data=_compressed(_column(trials, *fields)),
             unit=unit,
             comments=("Columns: " if len(fields) > 1 else "Column: ") + ", ".join(fields) + ".",

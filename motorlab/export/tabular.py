@@ -42,6 +42,7 @@ from motorlab.export.common import (
     staged_out,
     unverified_of,
 )
+from motorlab.export.view import Views
 from motorlab.recording import TIMING_DTYPE
 from motorlab.recording.layout import format_run
 
@@ -102,6 +103,7 @@ def export_csv(
     study: str | Path,
     out: str | Path,
     *,
+    views: Views,
     jobs: int | None = None,
     force: bool = False,
     allow_unverified: bool = False,
@@ -116,7 +118,7 @@ def export_csv(
     """
     import pandas as pd
 
-    scan = scan_study(study, allow_unverified=allow_unverified)
+    scan = scan_study(study, views=views, allow_unverified=allow_unverified)
     with staged_out(out, study, force=force, to="csv") as folder:
         done, problems = export_trials(
             scan, functools.partial(_csv_one, out=str(folder)), jobs=jobs, progress=progress
@@ -286,6 +288,7 @@ def export_mat(
     study: str | Path,
     out: str | Path,
     *,
+    views: Views,
     jobs: int | None = None,
     force: bool = False,
     allow_unverified: bool = False,
@@ -300,13 +303,13 @@ def export_mat(
     Parameters, return value and errors as :func:`motorlab.export.bids.export_bids`;
     ``progress("sessions", done, total)``.
     """
-    scan = scan_study(study, allow_unverified=allow_unverified)
+    scan = scan_study(study, views=views, allow_unverified=allow_unverified)
     sessions: dict[tuple[str, str], list[TrialSource]] = defaultdict(list)
     for source in scan.trials:
         sessions[(source.participant, source.seating)].append(source)
     with staged_out(out, study, force=force, to="mat") as folder:
         results = parallel_map(
-            functools.partial(_mat_session, out=str(folder)),
+            functools.partial(_mat_session, out=str(folder), views=scan.views),
             list(sessions.values()),
             jobs=jobs,
             progress=progress,
@@ -320,14 +323,14 @@ def export_mat(
     return ExportResult("mat", Path(out), trials, files, tuple(problems), unverified)
 
 
-def _mat_session(sources: list[TrialSource], *, out: str) -> dict[str, Any]:
+def _mat_session(sources: list[TrialSource], *, out: str, views: Views) -> dict[str, Any]:
     from scipy.io import savemat
 
     problems: list[Problem] = []
     contents: dict[str, Any] = {}
     for source in sources:
         try:
-            trial = load_trial(source)
+            trial = load_trial(source, views)
         except MotorlabError as exc:
             problems.append(Problem(source.name, problem_text(exc, source)))
             continue

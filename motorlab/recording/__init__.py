@@ -1,5 +1,8 @@
 """Trial files (MCAP), the study folder layout and the session manifest's atomic I/O.
 
+A task declares its per-tick sample message as a :class:`SampleLayout` and records with it;
+the reader rebuilds the layout from each file's own schema, so this room names no task.
+
 This room imports nothing of motorlab but :mod:`motorlab.errors`.  See ``docs/recording.md``.
 """
 
@@ -22,24 +25,18 @@ from motorlab.recording.layout import (
 from motorlab.recording.model import (
     EVENT_TYPES,
     PHASES,
-    REACH_PHASES,
-    REACH_SAMPLE_DTYPE,
-    REACH_STATES,
     SAMPLE_DTYPE,
     SYSTEM_FIRST,
     SYSTEM_SECOND,
-    TASKS,
     TIMING_DTYPE,
     Phase,
-    ReachPhase,
-    ReachState,
     TrialRecord,
-    empty_reach_samples,
     empty_samples,
     empty_timing,
 )
 from motorlab.recording.reader import read_trial, read_trial_bytes, salvage_trial
-from motorlab.recording.schemas import FORMAT_VERSION
+from motorlab.recording.samples import SampleLayout, parse_ros2msg
+from motorlab.recording.schemas import FORMAT_VERSION, SAMPLE_LAYOUT
 from motorlab.recording.summary import TrialSummary, summarize_trial
 from motorlab.recording.writer import encode_trial, write_trial
 
@@ -47,28 +44,24 @@ __all__ = [
     "EVENT_TYPES",
     "FORMAT_VERSION",
     "PHASES",
-    "REACH_PHASES",
-    "REACH_SAMPLE_DTYPE",
-    "REACH_STATES",
     "SAMPLE_DTYPE",
+    "SAMPLE_LAYOUT",
     "SYSTEM_FIRST",
     "SYSTEM_SECOND",
-    "TASKS",
     "TIMING_DTYPE",
     "TRIAL_KINDS",
     "Phase",
-    "ReachPhase",
-    "ReachState",
+    "SampleLayout",
     "SessionRef",
     "StudyLayout",
     "TrialFile",
     "TrialRecord",
     "TrialSummary",
-    "empty_reach_samples",
     "empty_samples",
     "empty_timing",
     "encode_trial",
     "is_temp_name",
+    "parse_ros2msg",
     "parse_trial_name",
     "read_manifest",
     "read_participants",

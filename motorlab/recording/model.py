@@ -12,56 +12,18 @@ from typing import Any
 import numpy as np
 
 from motorlab.errors import RecordingError
+from motorlab.recording.samples import SampleLayout
+from motorlab.recording.schemas import SAMPLE_LAYOUT
 
-#: One row per haptic tick; field order and types match ``motorlab_msgs/msg/Sample``.
-#: ``envelope`` (format 2) is the 0..1 fade factor the safety guard applied to the task's force
-#: at that tick; files of format 1 have none and read back with NaN there.
-SAMPLE_DTYPE = np.dtype(
-    [
-        ("t_s", "<f8"),
-        ("x1_m", "<f8"),
-        ("v1_m_s", "<f8"),
-        ("x2_m", "<f8"),
-        ("v2_m_s", "<f8"),
-        ("a2_m_s2", "<f8"),
-        ("force_n", "<f8"),
-        ("force_cmd_n", "<f8"),
-        ("y_m", "<f8"),
-        ("force_y_n", "<f8"),
-        ("envelope", "<f8"),
-        ("system", "u1"),
-        ("phase", "u1"),
-    ]
-)
-
-#: One row per haptic tick of a planar reaching trial; field order and types match
-#: ``motorlab_msgs/msg/ReachSample``.
-REACH_SAMPLE_DTYPE = np.dtype(
-    [
-        ("t_s", "<f8"),
-        ("x_m", "<f8"),
-        ("y_m", "<f8"),
-        ("vx_m_s", "<f8"),
-        ("vy_m_s", "<f8"),
-        ("cursor_x_m", "<f8"),
-        ("cursor_y_m", "<f8"),
-        ("force_x_n", "<f8"),
-        ("force_y_n", "<f8"),
-        ("field_x_n", "<f8"),
-        ("field_y_n", "<f8"),
-        ("envelope", "<f8"),
-        ("phase", "u1"),
-        ("state", "u1"),
-    ]
-)
+#: One row per haptic tick of a resonance trial, from ``motorlab_msgs/msg/Sample``'s text
+#: (:data:`motorlab.recording.schemas.SAMPLE_LAYOUT`).  ``envelope`` (format 2) is the 0..1
+#: fade factor the safety guard applied to the task's force at that tick; files of format 1
+#: have none and read back with NaN there.
+SAMPLE_DTYPE = SAMPLE_LAYOUT.dtype
 
 #: The sample fields that format 1 files do not have, with the value they read back as (not
 #: recorded).  Arrays without them are accepted as well and get the same value.
 FORMAT_2_SAMPLE_FIELDS: dict[str, float] = {"envelope": math.nan}
-
-#: Task -> the dtype of its samples; a record's task is the one its samples' dtype names.
-TASK_DTYPES: dict[str, np.dtype] = {"resonance": SAMPLE_DTYPE, "reaching": REACH_SAMPLE_DTYPE}
-TASKS = tuple(TASK_DTYPES)
 
 #: One row per haptic tick; field order and types match ``motorlab_msgs/msg/LoopTiming``.
 TIMING_DTYPE = np.dtype(
@@ -89,35 +51,6 @@ class Phase(enum.IntEnum):
 PHASES: dict[int, str] = {int(p): p.name.lower() for p in Phase}
 
 
-class ReachPhase(enum.IntEnum):
-    """Values of the ``phase`` field of reaching samples (``PHASE_*`` in ReachSample.msg)."""
-
-    #: In the start circle, before and until the go cue.
-    HOLD = 0
-    #: From the go cue until the hand stops in the target or the trial times out.
-    MOVEMENT = 1
-    #: Back to the start circle.
-    RETURN = 2
-    #: Force ramp-down after an abort or a safety trip.
-    RAMP_DOWN = 3
-
-
-class ReachState(enum.IntEnum):
-    """Values of the ``state`` field of reaching samples (``STATE_*`` in ReachSample.msg)."""
-
-    WAITING = 0
-    GO = 1
-    MOVING = 2
-    IN_TARGET = 3
-    TIMEOUT = 4
-
-
-#: Reaching phase and state codes -> names, e.g. ``REACH_STATES[3] == "in_target"``.
-REACH_PHASES: dict[int, str] = {int(p): p.name.lower() for p in ReachPhase}
-REACH_STATES: dict[int, str] = {int(s): s.name.lower() for s in ReachState}
-#: Task -> phase code -> name.
-TASK_PHASES: dict[str, dict[int, str]] = {"resonance": PHASES, "reaching": REACH_PHASES}
-
 #: Values of the ``system`` sample field.
 SYSTEM_FIRST = 0
 SYSTEM_SECOND = 1
@@ -134,11 +67,6 @@ RESERVED_METADATA_KEYS = frozenset({"_json_keys"})
 def empty_samples(n: int) -> np.ndarray:
     """Return ``n`` zeroed sample rows (:data:`SAMPLE_DTYPE`) for a loop to fill."""
     return np.zeros(int(n), dtype=SAMPLE_DTYPE)
-
-
-def empty_reach_samples(n: int) -> np.ndarray:
-    """Return ``n`` zeroed reaching sample rows (:data:`REACH_SAMPLE_DTYPE`) for a loop to fill."""
-    return np.zeros(int(n), dtype=REACH_SAMPLE_DTYPE)
 
 
 def empty_timing(n: int) -> np.ndarray:
@@ -167,34 +95,6 @@ def _as_rows(value: Any, dtype: np.dtype, what: str) -> np.ndarray:
     for name in dtype.names:
         out[name] = arr[name] if name in arr.dtype.names else FORMAT_2_SAMPLE_FIELDS[name]
     return out
-
-
-def _as_samples(value: Any) -> np.ndarray:
-    """``value`` as rows of the one task dtype whose fields it has (resonance when empty)."""
-    arr = np.asarray(value)
-    for dtype in TASK_DTYPES.values():
-        if arr.dtype == dtype and arr.ndim == 1:
-            return arr
-    names = set(arr.dtype.names or ()) | set(FORMAT_2_SAMPLE_FIELDS)
-    fits = [d for d in TASK_DTYPES.values() if names.issuperset(d.names)]
-    if len(fits) > 1:
-        raise RecordingError(
-            "TrialRecord.samples: the fields fit both SAMPLE_DTYPE and REACH_SAMPLE_DTYPE; "
-            "pass an array of one of them (a trial records one task)"
-        )
-    if fits:
-        return _as_rows(arr, fits[0], "samples")
-    # Name the missing fields of the task the array is closest to (resonance on a tie).
-    closest = min(TASK_DTYPES.values(), key=lambda d: len(set(d.names) - names))
-    return _as_rows(arr, closest, "samples")
-
-
-def task_of(samples: np.ndarray) -> str:
-    """The task (``"resonance"`` or ``"reaching"``) whose dtype ``samples`` has."""
-    for task, dtype in TASK_DTYPES.items():
-        if samples.dtype == dtype:
-            return task
-    raise RecordingError(f"samples of dtype {samples.dtype} belong to no task")
 
 
 def json_default(obj: Any) -> Any:
@@ -250,10 +150,9 @@ class TrialRecord:
     Parameters
     ----------
     samples : numpy.ndarray
-        One row per haptic tick, dtype :data:`SAMPLE_DTYPE` for a resonance trial or
-        :data:`REACH_SAMPLE_DTYPE` for a reaching trial (other structured arrays with at
-        least the fields of exactly one of them are converted); :attr:`task` says which.  Times ``t_s`` in seconds since the trial start,
-        finite, >= 0 and non-decreasing.
+        One row per haptic tick, dtype ``layout.dtype`` (other structured arrays with at least
+        its fields are converted; a missing ``envelope`` reads as NaN, not recorded).  Times
+        ``t_s`` in seconds since the trial start, finite, >= 0 and non-decreasing.
     timing : numpy.ndarray
         One row per haptic tick, dtype :data:`TIMING_DTYPE` (may be empty for runs that were not
         paced in real time).
@@ -265,6 +164,10 @@ class TrialRecord:
         Strings are stored as they are, other values as JSON text.
     attachments : dict
         name -> bytes, e.g. the protocol YAML and the schedule JSON.
+    layout : SampleLayout, keyword-only
+        The task's sample message, which the file's sample channel is written with (default
+        :data:`~motorlab.recording.schemas.SAMPLE_LAYOUT`, the resonance ``Sample``).  A record
+        read from a file has the layout the file declares.
 
     Records are compared field by field (``eq=False``: numpy arrays have no single truth
     value); a record read from a damaged file has ``metadata["salvaged"] = True``.
@@ -275,9 +178,14 @@ class TrialRecord:
     events: list = field(default_factory=list)
     metadata: dict = field(default_factory=dict)
     attachments: dict = field(default_factory=dict)
+    layout: SampleLayout = field(default=SAMPLE_LAYOUT, kw_only=True)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "samples", _as_samples(self.samples))
+        if not isinstance(self.layout, SampleLayout):
+            raise RecordingError(
+                f"TrialRecord.layout: expected a SampleLayout, found {type(self.layout).__name__}"
+            )
+        object.__setattr__(self, "samples", _as_rows(self.samples, self.layout.dtype, "samples"))
         object.__setattr__(self, "timing", _as_rows(self.timing, TIMING_DTYPE, "timing"))
         object.__setattr__(self, "events", list(self.events))
         object.__setattr__(self, "metadata", dict(self.metadata))
@@ -289,9 +197,9 @@ class TrialRecord:
         return int(self.samples.shape[0])
 
     @property
-    def task(self) -> str:
-        """``"resonance"`` or ``"reaching"``: the task whose dtype the samples have."""
-        return task_of(self.samples)
+    def schema_name(self) -> str:
+        """The sample message's schema name: what tells a file's task (the CLI maps it)."""
+        return self.layout.schema_name
 
     @property
     def salvaged(self) -> bool:

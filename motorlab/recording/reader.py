@@ -32,26 +32,13 @@ from motorlab.recording import _mcap as m
 from motorlab.recording import schemas
 from motorlab.recording.model import (
     FORMAT_2_SAMPLE_FIELDS,
-    REACH_SAMPLE_DTYPE,
     SAMPLE_DTYPE,
-    TASK_DTYPES,
     TIMING_DTYPE,
     TrialRecord,
     check_event,
     empty_timing,
 )
-
-#: Row dtypes of the fixed-size channels, keyed by schema name.
-_ROW_DTYPES = {
-    **{schemas.SAMPLE_CHANNELS[task].schema_name: d for task, d in TASK_DTYPES.items()},
-    schemas.TIMING_SCHEMA_NAME: TIMING_DTYPE,
-}
-#: Row dtypes of the sample channels of format 1 files (no envelope), keyed by schema name.
-_FORMAT_1_ROW_DTYPES = {
-    name: np.dtype([(f, rows.fields[f][0]) for f in rows.names if f not in FORMAT_2_SAMPLE_FIELDS])
-    for name, rows in _ROW_DTYPES.items()
-    if name in schemas.FORMAT_1_SAMPLE_TEXTS
-}
+from motorlab.recording.samples import MAX_ROW_BYTES, SampleLayout, layout_from_file
 
 
 def _payload_dtype(rows: np.dtype) -> np.dtype:
@@ -63,7 +50,8 @@ def _payload_dtype(rows: np.dtype) -> np.dtype:
 # checked against these before anything is allocated.  A message record is the record prefix,
 # the message head, the CDR header and the packed row.
 SAMPLE_RECORD_BYTES = m.RECORD_PREFIX + m.MESSAGE_HEAD + 4 + SAMPLE_DTYPE.itemsize
-REACH_SAMPLE_RECORD_BYTES = m.RECORD_PREFIX + m.MESSAGE_HEAD + 4 + REACH_SAMPLE_DTYPE.itemsize
+#: The largest sample record of any layout (a layout's row is at most ``MAX_ROW_BYTES``).
+MAX_SAMPLE_RECORD_BYTES = m.RECORD_PREFIX + m.MESSAGE_HEAD + 4 + MAX_ROW_BYTES
 TIMING_RECORD_BYTES = m.RECORD_PREFIX + m.MESSAGE_HEAD + 4 + TIMING_DTYPE.itemsize
 #: One event message (JSON) and one metadata value (JSON text) at most.
 MAX_EVENT_BYTES = 64 * 1024
@@ -72,11 +60,10 @@ MAX_METADATA_VALUE_BYTES = 1 << 20
 MAX_JSON_DEPTH = 32
 #: Attachments of one trial (the protocol, the schedule of up to MAX_RUN trials, ...).
 MAX_ATTACHMENT_BYTES = 16 << 20
-#: Uncompressed chunk contents of one file: every tick's sample record (the larger of the two
-#: tasks') and timing record, every event, and 1 MiB for schema and channel records.
+#: Uncompressed chunk contents of one file: every tick's sample record (of the widest row a
+#: layout may have) and timing record, every event, and 1 MiB for schema and channel records.
 MAX_CONTENT_BYTES = (
-    limits.MAX_TICKS_PER_TRIAL
-    * (max(SAMPLE_RECORD_BYTES, REACH_SAMPLE_RECORD_BYTES) + TIMING_RECORD_BYTES)
+    limits.MAX_TICKS_PER_TRIAL * (MAX_SAMPLE_RECORD_BYTES + TIMING_RECORD_BYTES)
     + limits.MAX_EVENTS_PER_TRIAL * 1024
     + (1 << 20)
 )
@@ -92,10 +79,8 @@ MAX_FILE_BYTES = (
 #: Messages of one file: a sample and a timing message per tick, and the events.
 MAX_MESSAGES = 2 * limits.MAX_TICKS_PER_TRIAL + limits.MAX_EVENTS_PER_TRIAL
 
-_SCHEMA_TEXTS = {
-    **{c.schema_name: c.text for c in schemas.SAMPLE_CHANNELS.values()},
-    schemas.TIMING_SCHEMA_NAME: schemas.LOOP_TIMING_MSG,
-}
+_TIMING_TEXT = schemas.LOOP_TIMING_MSG.encode()
+_FORMAT = re.compile(r"motorlab-trial/([0-9]{1,6})\Z")
 
 
 @dataclass
@@ -476,14 +461,13 @@ def _salvage(src: _Source) -> tuple[_Contents, str]:
 
 
 def _fixed_channel(
-    out: _Contents, cid: int, schema_name: str, where: str, *, format_1: bool = False
+    out: _Contents, cid: int, schema_name: str, where: str, file_rows: np.dtype, rows: np.dtype
 ) -> np.ndarray:
     """Concatenate a fixed-size channel's blocks into its rows (sorted by log time).
 
-    ``format_1``: the channel has a format 1 sample schema; the rows get the fields format 2
-    added with their not-recorded value.
+    ``file_rows`` is the row the file's schema declares, ``rows`` the row returned: a field of
+    ``rows`` the file lacks (the envelope of a format 1 file) gets its not-recorded value.
     """
-    file_rows = _FORMAT_1_ROW_DTYPES[schema_name] if format_1 else _ROW_DTYPES[schema_name]
     payload_dtype = _payload_dtype(file_rows)
     parts, times = [], []
     for block in out.blocks.get(cid, []):
@@ -505,19 +489,18 @@ def _fixed_channel(
             raw = b"".join(block.items)
             parts.append(np.frombuffer(raw, dtype=np.dtype((np.void, payload_dtype.itemsize))))
         times.append(block.log_ns)
-    rows_dtype = _ROW_DTYPES[schema_name]
     if not parts:
-        return np.zeros(0, dtype=rows_dtype)
+        return np.zeros(0, dtype=rows)
     payload = np.concatenate(parts).view(payload_dtype)
     log_ns = np.concatenate(times)
     if np.any(payload["cdr_kind"] != m.CDR_LE):
         raise RecordingError(f"{where}: {schema_name} messages are not little-endian CDR")
     if log_ns.size > 1 and np.any(log_ns[1:] < log_ns[:-1]):
         payload = payload[np.argsort(log_ns, kind="stable")]
-    rows = np.empty(payload.shape[0], dtype=rows_dtype)
-    for name in rows_dtype.names:
-        rows[name] = payload[name] if name in file_rows.names else FORMAT_2_SAMPLE_FIELDS[name]
-    return rows
+    out_rows = np.empty(payload.shape[0], dtype=rows)
+    for name in rows.names:
+        out_rows[name] = payload[name] if name in file_rows.names else FORMAT_2_SAMPLE_FIELDS[name]
+    return out_rows
 
 
 _JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)
@@ -597,13 +580,16 @@ def _find_channel(out: _Contents, schema_name: str) -> int | None:
 def _sample_channel(out: _Contents) -> tuple[int, str] | None:
     """(channel id, schema name) of the file's sample channel, whichever task it records.
 
-    Raises Damage for a file with sample channels of two tasks: a trial records one.
+    The sample channel is the one ros2msg channel that is not the loop timing.  Raises Damage
+    for a file with two of them: a trial records one task.
     """
     found = []
-    for channel in schemas.SAMPLE_CHANNELS.values():
-        cid = _find_channel(out, channel.schema_name)
-        if cid is not None:
-            found.append((cid, channel.schema_name))
+    for cid, (_topic, _encoding, sid) in sorted(out.channels.items()):
+        if sid not in out.schemas:
+            continue
+        name, schema_encoding, _text = out.schemas[sid]
+        if schema_encoding == "ros2msg" and name != schemas.TIMING_SCHEMA_NAME:
+            found.append((cid, name))
     if len(found) > 1:
         raise m.Damage(
             f"sample channels of two tasks ({found[0][1]} and {found[1][1]}); a trial records one"
@@ -611,41 +597,83 @@ def _sample_channel(out: _Contents) -> tuple[int, str] | None:
     return found[0] if found else None
 
 
+def _format_of(out: _Contents, path: Path) -> int | None:
+    """The file's format number from its header (None: not written by motorlab)."""
+    library = out.header[1] if out.header else ""
+    match = _FORMAT.match(library)
+    if match is None:
+        return None
+    number = int(match[1])
+    if number > schemas.FORMAT_VERSION:
+        raise RecordingError(
+            f"{path}: written by a newer motorlab ({library}); this version reads up to "
+            f"{schemas.LIBRARY} files"
+        )
+    return number
+
+
+def _with_envelope(layout: SampleLayout) -> SampleLayout:
+    """A format 1 layout as format 2 has it: ``envelope`` after the last float64 field."""
+    lines = layout.text.splitlines(keepends=True)
+    last = max(
+        i for i, line in enumerate(lines) if line.split("#", 1)[0].split()[:1] == ["float64"]
+        and "=" not in line.split("#", 1)[0]
+    )
+    lines.insert(last + 1, "float64 envelope     # not recorded (a format 1 file): NaN\n")
+    return layout_from_file(layout.schema_name, layout.topic, "".join(lines))
+
+
+def _file_layout(out: _Contents, cid: int, path: Path) -> tuple[SampleLayout, SampleLayout]:
+    """(the layout the file declares, the layout its record gets) of the sample channel."""
+    topic, encoding, sid = out.channels[cid]
+    name, _schema_encoding, text = out.schemas[sid]
+    if encoding != "cdr":
+        raise RecordingError(
+            f"{path}: channel {topic} ({name}) is {encoding!r}-encoded; motorlab reads CDR"
+        )
+    try:
+        declared = layout_from_file(name, topic, text.decode("utf-8"))
+    except (RecordingError, UnicodeDecodeError) as exc:
+        raise RecordingError(
+            f"{path}: channel {topic} uses a {name} schema this version of motorlab does not read ({exc})"
+        ) from None
+    envelope = set(FORMAT_2_SAMPLE_FIELDS) - set(declared.dtype.names)
+    if envelope and (_format_of(out, path) or 1) < 2:
+        return declared, _with_envelope(declared)
+    return declared, declared
+
+
 def _to_record(out: _Contents, path: Path) -> TrialRecord:
     where = str(path)
     sample = _sample_channel(out)
     if sample is None:
-        names = " or ".join(c.schema_name for c in schemas.SAMPLE_CHANNELS.values())
-        raise RecordingError(f"{path}: not a motorlab trial file (no channel with schema {names})")
+        raise RecordingError(
+            f"{path}: not a motorlab trial file (no ros2msg sample channel besides "
+            f"{schemas.TIMING_SCHEMA_NAME})"
+        )
+    _format_of(out, path)
     sample_cid, sample_schema = sample
-    format_1 = False
-    for cid in (sample_cid, _find_channel(out, schemas.TIMING_SCHEMA_NAME)):
-        if cid is None:
-            continue
-        topic, encoding, sid = out.channels[cid]
-        name, schema_encoding, text = out.schemas[sid]
-        old = schemas.FORMAT_1_SAMPLE_TEXTS.get(name) if cid == sample_cid else None
-        # A file of format 1 reads too, its envelope not recorded.
-        format_1 = format_1 or (old is not None and text == old.encode())
-        if (
-            encoding != "cdr"
-            or schema_encoding != "ros2msg"
-            or (text != _SCHEMA_TEXTS[name].encode() and not format_1)
-        ):
+    declared, layout = _file_layout(out, sample_cid, path)
+    timing_cid = _find_channel(out, schemas.TIMING_SCHEMA_NAME)
+    if timing_cid is not None:
+        topic, encoding, sid = out.channels[timing_cid]
+        _name, schema_encoding, text = out.schemas[sid]
+        if encoding != "cdr" or schema_encoding != "ros2msg" or text != _TIMING_TEXT:
             raise RecordingError(
-                f"{path}: channel {topic} uses a {name} schema this version of motorlab does "
-                f"not read (it reads {schemas.LIBRARY} files)"
+                f"{path}: channel {topic} uses a {schemas.TIMING_SCHEMA_NAME} schema this "
+                f"version of motorlab does not read (it reads {schemas.LIBRARY} files)"
             )
-    samples = _fixed_channel(out, sample_cid, sample_schema, where, format_1=format_1)
+    samples = _fixed_channel(out, sample_cid, sample_schema, where, declared.dtype, layout.dtype)
     if samples.shape[0] > limits.MAX_TICKS_PER_TRIAL:
         raise m.Damage(
             f"{samples.shape[0]} ticks, more than a trial can hold ({limits.MAX_TICKS_PER_TRIAL})"
         )
-    timing_cid = _find_channel(out, schemas.TIMING_SCHEMA_NAME)
     timing = (
         empty_timing(0)
         if timing_cid is None
-        else _fixed_channel(out, timing_cid, schemas.TIMING_SCHEMA_NAME, where)
+        else _fixed_channel(
+            out, timing_cid, schemas.TIMING_SCHEMA_NAME, where, TIMING_DTYPE, TIMING_DTYPE
+        )
     )
     events = _events(out, _find_channel(out, schemas.EVENT_SCHEMA_NAME))
     metadata = _metadata(out.metadata["trial"]) if "trial" in out.metadata else {}
@@ -655,6 +683,7 @@ def _to_record(out: _Contents, path: Path) -> TrialRecord:
         events=events,
         metadata=metadata,
         attachments=dict(out.attachments),
+        layout=layout,
     )
 
 
@@ -721,8 +750,8 @@ def read_trial(path: str | Path, *, salvage: bool = False) -> TrialRecord:
     Returns
     -------
     TrialRecord
-        Samples and timing in log-time order, the samples as :data:`SAMPLE_DTYPE` or
-        :data:`REACH_SAMPLE_DTYPE` after the file's sample schema (``record.task``); events in
+        Samples and timing in log-time order, the samples' row and ``record.layout`` from the
+        file's own sample schema (``record.schema_name`` tells its task); events in
         time order; metadata with JSON values decoded; attachments by name.
 
     Raises

@@ -1,17 +1,36 @@
-"""One-screen summary of a trial file, for ``motorlab inspect``."""
+"""One-screen summary of a trial file, for ``motorlab inspect``.
+
+The summary is built from the file alone (its layout, read from the file's own schema); what a
+task adds (the systems of a resonance trial, the states and spans of a reach) comes from the
+task through :class:`TrialDescriber`, which the command line resolves from the file's schema
+name.  A file of a task that is not installed is summarised generically.
+"""
 
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from motorlab.recording import schemas
-from motorlab.recording.model import REACH_STATES, TASK_PHASES
+from motorlab.recording.model import TrialRecord
 from motorlab.recording.reader import read_trial, read_trial_bytes
+
+
+class TrialDescriber(Protocol):
+    """What a task tells ``motorlab inspect`` about one of its trials."""
+
+    #: The task's name, and what one ``ses-`` folder of it is called ("seating", "session").
+    name: str
+    session_word: str
+
+    def describe_trial(self, record: TrialRecord) -> list[str]:
+        """Lines (``"label:       text"``) printed after the ticks line."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -19,12 +38,14 @@ class TrialSummary:
     """What :func:`summarize_trial` reports about one file.
 
     Times in seconds.  ``participant``, ``seating``, ``run`` and ``kind`` come from the trial
-    metadata (None when absent).  ``duration_s`` is the span of the sample times,
-    ``rate_hz`` the inverse of the median tick interval (None below two ticks).  The period
-    statistics skip the first tick (it has no previous one) and are None without timing rows.
-    ``task`` is ``"resonance"`` or ``"reaching"`` (from the samples' schema); ``phases`` names
-    the task's phase codes.  Reaching trials also get ``states`` (ticks per state) and
-    ``ranges``, each float field but ``t_s`` -> (min, max), and a peak hand speed (m/s).
+    metadata (None when absent; a reaching trial's ``session`` stands for its seating).
+    ``duration_s`` is the span of the sample times, ``rate_hz`` the inverse of the median tick
+    interval (None below two ticks).  The period statistics skip the first tick (it has no
+    previous one) and are None without timing rows.  ``schema`` is the sample message's schema
+    name; ``phases`` counts the ticks per ``phase`` code and ``codes`` the ticks per code of the
+    layout's other coded fields (names from the schema's constants); ``ranges`` maps each float
+    field but ``t_s`` to (min, max).  ``task`` and ``task_lines`` are the describing task's
+    name and lines (None and empty without one).
     """
 
     path: str
@@ -51,10 +72,12 @@ class TrialSummary:
     #: time of the switch (None outside catch trials); from the trial metadata.
     systems: list[str] = field(default_factory=list)
     switch_time_s: float | None = None
-    task: str = "resonance"
-    states: dict[str, int] = field(default_factory=dict)
+    schema: str = schemas.SAMPLE_SCHEMA_NAME
+    codes: dict[str, dict[str, int]] = field(default_factory=dict)
     ranges: dict[str, tuple[float, float]] = field(default_factory=dict)
-    peak_speed_m_s: float | None = None
+    task: str | None = None
+    session_word: str = "seating"
+    task_lines: list[str] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain dict (JSON-able) of every field."""
@@ -66,24 +89,25 @@ class TrialSummary:
         def ms(value: float | None) -> str:
             return "n/a" if value is None else f"{value * 1e3:.3f} ms"
 
+        def counts(by_name: dict[str, int]) -> str:
+            return ", ".join(f"{k} {v}" for k, v in by_name.items()) or "none"
+
         rate = "n/a" if self.rate_hz is None else f"{self.rate_hz:.1f} Hz"
         lines = [
             f"file:        {self.path}",
             f"size:        {self.file_size_bytes} bytes",
             f"sha256:      {self.sha256}",
-            f"participant: {self.participant}   "
-            f"{'session' if self.task == 'reaching' else 'seating'}: {self.seating}   "
+            f"participant: {self.participant}   {self.session_word}: {self.seating}   "
             f"run: {self.run}   kind: {self.kind}",
             f"ticks:       {self.ticks} over {self.duration_s:.3f} s at {rate}",
         ]
-        if self.task == "reaching":
-            lines += self._reaching_lines()
+        if self.task is not None:
+            lines += self.task_lines
         else:
-            lines.append(
-                "systems:     " + _systems_text(self.kind, self.systems, self.switch_time_s)
-            )
+            lines.append(f"samples:     {self.schema} (no installed task records it)")
+            lines += [f"{name + ':':<13}{counts(by)}" for name, by in self.codes.items()]
         lines += [
-            "phases:      " + (", ".join(f"{k} {v}" for k, v in self.phases.items()) or "none"),
+            "phases:      " + counts(self.phases),
             "channels:    " + ", ".join(f"{t} {n}" for t, n in self.channels.items()),
             "events:      "
             + (", ".join(f"{e['type']}@{e['t_s']:.3f}s" for e in self.events) or "none"),
@@ -96,36 +120,8 @@ class TrialSummary:
             lines.append("SALVAGED:    the file is damaged; this is the part before the damage")
         return "\n".join(lines)
 
-    def _reaching_lines(self) -> list[str]:
-        def span(*names: str) -> str:
-            parts = []
-            for name in names:
-                if name in self.ranges:
-                    low, high = self.ranges[name]
-                    parts.append(f"{name} [{low + 0.0:.4g}, {high + 0.0:.4g}]")  # no "-0"
-            return ", ".join(parts) or "no ticks"
 
-        speed = "n/a" if self.peak_speed_m_s is None else f"{self.peak_speed_m_s:.3f} m/s"
-        return [
-            "task:        reaching",
-            "states:      " + (", ".join(f"{k} {v}" for k, v in self.states.items()) or "none"),
-            f"hand:        {span('x_m', 'y_m')}; peak speed {speed}",
-            "cursor:      " + span("cursor_x_m", "cursor_y_m"),
-            "force:       " + span("force_x_n", "force_y_n"),
-            "field:       " + span("field_x_n", "field_y_n"),
-        ]
-
-
-def _systems_text(kind: str | None, systems: list[str], switch_time_s: float | None) -> str:
-    if not systems:
-        return "not recorded"
-    if kind == "catch" and len(systems) > 1:
-        at = f" at {switch_time_s:g} s" if switch_time_s is not None else ""
-        return f"catch system {systems[-1]} (from {', '.join(systems[:-1])}{at})"
-    return ", ".join(systems)
-
-
-def _system_names(value: Any) -> list[str]:
+def system_names(value: Any) -> list[str]:
     """Names of the ``systems`` metadata entries (their ``name``, else their ``label``)."""
     if not isinstance(value, list):
         return []
@@ -144,7 +140,26 @@ def _optional_int(value: Any) -> int | None:
         return None
 
 
-def summarize_trial(path: str | Path, *, salvage: bool = False) -> TrialSummary:
+def optional_float(value: Any) -> float | None:
+    """``value`` as a finite float, None when it is missing or not one."""
+    try:
+        number = None if value is None else float(value)
+    except (TypeError, ValueError):
+        return None
+    return number if number is not None and np.isfinite(number) else None
+
+
+def _code_counts(values: np.ndarray, names: Any) -> dict[str, int]:
+    codes, counts = np.unique(values, return_counts=True)
+    return {names.get(int(c), f"code {int(c)}"): int(n) for c, n in zip(codes, counts, strict=True)}
+
+
+def summarize_trial(
+    path: str | Path,
+    *,
+    salvage: bool = False,
+    find_task: Callable[[str], TrialDescriber | None] | None = None,
+) -> TrialSummary:
     """Read a trial file and summarise it (see :class:`TrialSummary` for the fields).
 
     Parameters
@@ -153,6 +168,10 @@ def summarize_trial(path: str | Path, *, salvage: bool = False) -> TrialSummary:
         The ``.mcap`` trial file.
     salvage : bool, keyword-only
         Summarise the intact part of a damaged file instead of raising.
+    find_task : callable, keyword-only
+        Schema name -> the task that records it, or None (the command line's look-up in the
+        task registry).  Without it, or without a task, the summary comes from the file's
+        layout alone.
 
     Raises
     ------
@@ -162,53 +181,44 @@ def summarize_trial(path: str | Path, *, salvage: bool = False) -> TrialSummary:
     path = Path(path)
     raw = read_trial_bytes(path)
     record = read_trial(path, salvage=salvage)
-    t_s = record.samples["t_s"]
+    samples = record.samples
+    layout = record.layout
+    task = None if find_task is None else find_task(layout.schema_name)
+    t_s = samples["t_s"]
     steps = np.diff(t_s)
     period = record.timing["period_s"][1:]
     period = period[np.isfinite(period)]
     meta = record.metadata
-    task = record.task
-    samples = record.samples
-    phase_names = TASK_PHASES[task]
-    codes, counts = np.unique(samples["phase"], return_counts=True)
-    states: dict[str, int] = {}
+    phases = _code_counts(samples["phase"], layout.phases) if "phase" in samples.dtype.names else {}
+    codes = {
+        name: _code_counts(samples[name], names)
+        for name, names in layout.codes.items()
+        if name != "phase"
+    }
     ranges: dict[str, tuple[float, float]] = {}
-    peak_speed = None
-    if task == "reaching":
-        state_codes, state_counts = np.unique(samples["state"], return_counts=True)
-        states = {
-            REACH_STATES.get(int(c), f"code {int(c)}"): int(n)
-            for c, n in zip(state_codes, state_counts, strict=True)
-        }
-        if samples.size:
-            for name in samples.dtype.names:
-                if name != "t_s" and samples.dtype[name].kind == "f":
-                    ranges[name] = (float(samples[name].min()), float(samples[name].max()))
-            peak_speed = float(np.hypot(samples["vx_m_s"], samples["vy_m_s"]).max())
+    if samples.size:
+        for name in samples.dtype.names:
+            if name != "t_s" and samples.dtype[name].kind == "f":
+                ranges[name] = (float(samples[name].min()), float(samples[name].max()))
+    seating = meta.get("seating", meta.get("session"))
     return TrialSummary(
         path=str(path),
         file_size_bytes=len(raw),
         sha256=hashlib.sha256(raw).hexdigest(),
         participant=None if meta.get("participant") is None else str(meta["participant"]),
-        # A reaching trial's session label stands where a resonance trial's seating does.
-        seating=None
-        if meta.get("seating", meta.get("session")) is None
-        else str(meta.get("seating", meta.get("session"))),
+        seating=None if seating is None else str(seating),
         run=_optional_int(meta.get("run")),
         kind=None if meta.get("kind") is None else str(meta["kind"]),
         ticks=record.n_ticks,
         duration_s=float(t_s[-1] - t_s[0]) if t_s.size else 0.0,
         rate_hz=float(1.0 / np.median(steps)) if steps.size and np.median(steps) > 0 else None,
         channels={
-            schemas.SAMPLE_CHANNELS[task].topic: record.n_ticks,
+            layout.topic: record.n_ticks,
             schemas.TIMING_TOPIC: int(record.timing.shape[0]),
             schemas.EVENT_TOPIC: len(record.events),
         },
         events=[{"t_s": float(e["t_s"]), "type": str(e["type"])} for e in record.events],
-        phases={
-            phase_names.get(int(c), f"code {int(c)}"): int(n)
-            for c, n in zip(codes, counts, strict=True)
-        },
+        phases=phases,
         period_median_s=float(np.median(period)) if period.size else None,
         period_p99_s=float(np.percentile(period, 99)) if period.size else None,
         period_max_s=float(period.max()) if period.size else None,
@@ -216,18 +226,12 @@ def summarize_trial(path: str | Path, *, salvage: bool = False) -> TrialSummary:
         overruns=int(np.count_nonzero(record.timing["overrun"])),
         attachments=sorted(record.attachments),
         salvaged=record.salvaged,
-        systems=_system_names(meta.get("systems")),
-        switch_time_s=_optional_float(meta.get("switch_time_s")),
-        task=task,
-        states=states,
+        systems=system_names(meta.get("systems")),
+        switch_time_s=optional_float(meta.get("switch_time_s")),
+        schema=layout.schema_name,
+        codes=codes,
         ranges=ranges,
-        peak_speed_m_s=peak_speed,
+        task=None if task is None else task.name,
+        session_word="seating" if task is None else task.session_word,
+        task_lines=[] if task is None else list(task.describe_trial(record)),
     )
-
-
-def _optional_float(value: Any) -> float | None:
-    try:
-        number = None if value is None else float(value)
-    except (TypeError, ValueError):
-        return None
-    return number if number is not None and np.isfinite(number) else None

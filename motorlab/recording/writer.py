@@ -2,13 +2,13 @@
 
 Layout (all ordinary MCAP; the official reader reads it in log-time order)::
 
-    magic, Header(profile="ros2", library="motorlab-trial/1")
-    Schema x3, Channel x3                       /sample (or /reach_sample), /loop_timing (CDR),
+    magic, Header(profile="ros2", library="motorlab-trial/2")
+    Schema x3, Channel x3                       /sample (or the layout's topic), /loop_timing (CDR),
                                                 /events (JSON)
     Metadata "trial"                            str -> str; non-strings as JSON text
     Attachment per record.attachments entry     sorted by name, times 0
     per window of ``chunk_ticks`` ticks:
-        Chunk(/sample or /reach_sample messages) + MessageIndex
+        Chunk(sample messages) + MessageIndex
         Chunk(/loop_timing messages) + MessageIndex
         Chunk(/events messages) + MessageIndex  (only if the window has events)
     DataEnd(data section CRC)
@@ -16,9 +16,9 @@ Layout (all ordinary MCAP; the official reader reads it in log-time order)::
              SummaryOffsets
     Footer(summary CRC), magic
 
-A file holds the sample channel of its record's task only (``/sample`` with
-``motorlab_msgs/msg/Sample`` for resonance, ``/reach_sample`` with ``ReachSample`` for
-reaching), under the same schema and channel ids, so resonance files are what they always were.
+A file holds the sample channel of its record's layout only (``record.layout``: ``/sample``
+with ``motorlab_msgs/msg/Sample`` for resonance, the topic and schema a task declares for its
+own), under the same schema and channel ids, so resonance files are what they always were.
 Each chunk holds a run of one channel's messages, all of one size for the fixed-size CDR
 channels, so the reader decodes a chunk with a single ``np.frombuffer``.  Nothing depends on
 the clock or on dict order: the same record always gives the same bytes.
@@ -30,6 +30,7 @@ import hashlib
 import struct
 import zlib
 from collections.abc import Mapping
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +41,6 @@ from motorlab.recording import _mcap as m
 from motorlab.recording import schemas
 from motorlab.recording.atomic import write_new_file
 from motorlab.recording.model import (
-    REACH_SAMPLE_DTYPE,
     RESERVED_METADATA_KEYS,
     SAMPLE_DTYPE,
     TIMING_DTYPE,
@@ -48,6 +48,7 @@ from motorlab.recording.model import (
     check_event,
     to_json,
 )
+from motorlab.recording.samples import SampleLayout
 
 #: Ticks per chunk window: 2 s at 500 Hz.  Smaller windows lose less to a truncation and
 #: compress a little worse.
@@ -60,34 +61,36 @@ TIMING_CHANNEL_ID = 2
 EVENT_CHANNEL_ID = 3
 
 SAMPLE_RECORD_DTYPE = m.cdr_message_dtype(SAMPLE_DTYPE)
-REACH_SAMPLE_RECORD_DTYPE = m.cdr_message_dtype(REACH_SAMPLE_DTYPE)
 TIMING_RECORD_DTYPE = m.cdr_message_dtype(TIMING_DTYPE)
-#: Task -> the packed message-record dtype of its sample channel.
-SAMPLE_RECORD_DTYPES = {"resonance": SAMPLE_RECORD_DTYPE, "reaching": REACH_SAMPLE_RECORD_DTYPE}
 
 
-def schemas_for(task: str) -> tuple[tuple[int, str, str, str], ...]:
-    """(schema id, name, encoding, text) written into a ``task`` file, in file order."""
-    sample = schemas.SAMPLE_CHANNELS[task]
+@lru_cache(maxsize=32)
+def _sample_record_dtype(rows: np.dtype) -> np.dtype:
+    """The packed message-record dtype of a sample channel with rows of ``rows``."""
+    return m.cdr_message_dtype(rows)
+
+
+def schemas_for(layout: SampleLayout) -> tuple[tuple[int, str, str, str], ...]:
+    """(schema id, name, encoding, text) written into a file of ``layout``, in file order."""
     return (
-        (1, sample.schema_name, "ros2msg", sample.text),
+        (1, layout.schema_name, "ros2msg", layout.text),
         (2, schemas.TIMING_SCHEMA_NAME, "ros2msg", schemas.LOOP_TIMING_MSG),
         (3, schemas.EVENT_SCHEMA_NAME, "jsonschema", schemas.EVENT_SCHEMA_JSON),
     )
 
 
-def channels_for(task: str) -> tuple[tuple[int, str, str, int], ...]:
-    """(channel id, topic, message encoding, schema id) written into a ``task`` file."""
+def channels_for(layout: SampleLayout) -> tuple[tuple[int, str, str, int], ...]:
+    """(channel id, topic, message encoding, schema id) written into a file of ``layout``."""
     return (
-        (SAMPLE_CHANNEL_ID, schemas.SAMPLE_CHANNELS[task].topic, "cdr", 1),
+        (SAMPLE_CHANNEL_ID, layout.topic, "cdr", 1),
         (TIMING_CHANNEL_ID, schemas.TIMING_TOPIC, "cdr", 2),
         (EVENT_CHANNEL_ID, schemas.EVENT_TOPIC, "json", 3),
     )
 
 
 #: The schemas and channels of a resonance file.
-SCHEMAS = schemas_for("resonance")
-CHANNELS = channels_for("resonance")
+SCHEMAS = schemas_for(schemas.SAMPLE_LAYOUT)
+CHANNELS = channels_for(schemas.SAMPLE_LAYOUT)
 
 _MEDIA_TYPES = {
     ".yaml": "application/yaml",
@@ -266,8 +269,9 @@ def encode_trial(record: TrialRecord, *, chunk_ticks: int = DEFAULT_CHUNK_TICKS)
         raise RecordingError(f"chunk_ticks must be >= 1, found {chunk_ticks}")
     chunk_ticks = int(chunk_ticks)
     samples, timing = record.samples, record.timing
-    task = record.task
-    file_schemas, file_channels = schemas_for(task), channels_for(task)
+    layout = record.layout
+    file_schemas, file_channels = schemas_for(layout), channels_for(layout)
+    sample_record_dtype = _sample_record_dtype(samples.dtype)
     sample_ns = _log_times_ns(samples["t_s"], "samples")
     timing_ns = _log_times_ns(timing["t_s"], "timing")
     for i, event in enumerate(record.events):
@@ -346,7 +350,7 @@ def encode_trial(record: TrialRecord, *, chunk_ticks: int = DEFAULT_CHUNK_TICKS)
         a, b = edges["s"][w], edges["s"][w + 1]
         if b > a:
             recs = _fixed_chunk_records(
-                samples[a:b], SAMPLE_RECORD_DTYPES[task], SAMPLE_CHANNEL_ID, sample_ns[a:b], a
+                samples[a:b], sample_record_dtype, SAMPLE_CHANNEL_ID, sample_ns[a:b], a
             )
             fb.add_chunk(SAMPLE_CHANNEL_ID, recs.tobytes(), sample_ns[a:b])
         a, b = edges["t"][w], edges["t"][w + 1]

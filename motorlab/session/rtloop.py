@@ -100,35 +100,27 @@ _RING_HEAD = [
     ("overrun", "<i8"),
     ("clock_s", "<f8"),
 ]
+#: The loop's own fields after the head, for a resonance trial: block 1 and 2, the hand's
+#: velocity and cross-axis position, the virtual force and the active system.
+RESONANCE_RING_FIELDS = (
+    ("x1_m", "<f8"),
+    ("x2_m", "<f8"),
+    ("v1_m_s", "<f8"),
+    ("y_m", "<f8"),
+    ("force_n", "<f8"),
+    ("system", "<i8"),
+)
+
+
+def ring_dtype(fields=None) -> np.dtype:
+    """The ring's row: the common head, then a task's ``fields`` (its sample layout's
+    ``ring_fields``, in the order of its loop's ``ring_tail``; None: the resonance loop's)."""
+    return np.dtype([*_RING_HEAD, *(RESONANCE_RING_FIELDS if fields is None else fields)])
+
+
 #: One row per tick of a resonance trial for the display, the operator line and the LSL outlets
 #: (not the record: that is ``TickLoop.samples``): the head, then the loop's ``ring_tail``.
-RING_DTYPE = np.dtype(
-    [
-        *_RING_HEAD,
-        ("x1_m", "<f8"),
-        ("x2_m", "<f8"),
-        ("v1_m_s", "<f8"),
-        ("y_m", "<f8"),
-        ("force_n", "<f8"),
-        ("system", "<i8"),
-    ]
-)
-#: The same for a reach (:class:`~motorlab.tasks.reaching.trial.ReachTickLoop`): hand and cursor
-#: in the plane, the reach's state code and whether the target is shown.
-REACH_RING_DTYPE = np.dtype(
-    [
-        *_RING_HEAD,
-        ("x_m", "<f8"),
-        ("y_m", "<f8"),
-        ("cursor_x_m", "<f8"),
-        ("cursor_y_m", "<f8"),
-        ("force_y_cmd_n", "<f8"),
-        ("state", "<i8"),
-        ("target_shown", "<i8"),
-    ]
-)
-#: Task -> the ring's row type.
-RING_DTYPES = {"resonance": RING_DTYPE, "reaching": REACH_RING_DTYPE}
+RING_DTYPE = ring_dtype()
 
 #: Values of the stop flag.
 STOP_NONE = 0
@@ -528,7 +520,8 @@ class LoopConfig:
     ring_capacity: int = 0
     realtime_priority: bool = True
     device_config: object = None
-    task: str = "resonance"
+    #: The ring's task fields (the task's sample layout's ``ring_fields``; None: resonance).
+    ring_fields: tuple | None = None
 
 
 def open_loop_device(config: LoopConfig):
@@ -749,7 +742,7 @@ class LoopProcess:
         self._signals = signals
         ctx = mp.get_context("spawn")
         capacity = config.ring_capacity or int(4 * config.rate_hz)
-        self.ring = SharedRing.create(RING_DTYPES[config.task], capacity)
+        self.ring = SharedRing.create(ring_dtype(config.ring_fields), capacity)
         self.stop_flag = ctx.RawValue("i", STOP_NONE)
         self.heartbeat = ctx.RawValue("q", 0)
         self.stall_s = stall_s

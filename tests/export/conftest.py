@@ -43,3 +43,13 @@ def reaching_study(tmp_path_factory) -> Path:
     out = folder / "study"
     simulate_reaching_study(protocol, out, participants=1, seed=3, jobs=1)
     return out
+
+
+def export_study(*args, **kwargs):
+    """``motorlab.export.export_study`` with every installed task's export views, as
+    ``motorlab export`` passes them (``views=`` given overrides them)."""
+    from motorlab.cli.export import export_views
+    from motorlab.export import export_study as run
+
+    kwargs.setdefault("views", export_views())
+    return run(*args, **kwargs)

@@ -18,8 +18,8 @@ import numpy as np
 import pandas as pd
 import pytest
 from _cli import motorlab
+from export.conftest import export_study
 
-from motorlab.export import export_study
 from motorlab.recording import SAMPLE_DTYPE
 
 ROOT = Path(__file__).resolve().parents[2]

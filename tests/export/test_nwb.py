@@ -22,9 +22,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _cli import ROOT, motorlab
+from export.conftest import export_study
 
 from motorlab.errors import ExportError
-from motorlab.export import export_study
 from motorlab.recording import StudyLayout, TrialRecord, read_trial, sha256_file, write_trial
 
 pynwb = pytest.importorskip("pynwb")
@@ -133,11 +133,12 @@ def test_hostile_subject_cells_go_through_as_written(row, expected):
     [None, 12345, "not a time", "2026-01-01T00:00:00", "2026-13-01T00:00:00Z", "9" * 10_000],
 )
 def test_a_session_start_that_is_not_a_time_falls_back_to_the_first_trial(study, created):
+    from motorlab.cli.export import export_views
     from motorlab.export.common import load_trial, scan_study
     from motorlab.export.nwb import session_start
 
-    scan = scan_study(study)
-    trials = [load_trial(t) for t in scan.trials if t.seating == "B"]
+    scan = scan_study(study, views=export_views())
+    trials = [load_trial(t, scan.views) for t in scan.trials if t.seating == "B"]
     first = min(_utc(t.record.metadata["started_utc"]) for t in trials)
     assert session_start({"created_utc": created}, trials) == first
     assert session_start({"created_utc": "2026-01-01T00:00:00Z"}, trials).year == 2026
@@ -296,7 +297,7 @@ def _paced_copy(study: Path, folder: Path) -> tuple[Path, dict[str, np.ndarray]]
         timing["period_s"] = (1 / record.metadata["rate_hz"]) * rng.uniform(0.6, 1.4, n)
         timing["busy_s"] = 1e-5
         paced = TrialRecord(record.samples, timing, record.events, record.metadata,
-                            record.attachments)  # fmt: skip
+                            record.attachments, layout=record.layout)  # fmt: skip
         write_trial(path, paced, overwrite=True)
         entry["sha256"] = sha256_file(path)
         periods[entry["file"]] = timing["period_s"]
@@ -450,7 +451,7 @@ def test_bad_metadata_leaves_one_trial_out(reaching_study, tmp_path):
     record = read_trial(path)
     meta = dict(record.metadata, perturbation={"kind": "curl", "B_n_s_per_m": [["x", 1], [2, 3]]})
     write_trial(path, TrialRecord(record.samples, record.timing, record.events, meta,
-                                  record.attachments), overwrite=True)  # fmt: skip
+                                  record.attachments, layout=record.layout), overwrite=True)  # fmt: skip
     entry["sha256"] = sha256_file(path)
     (session / "session.json").write_text(json.dumps(manifest))
     result = export_study(copy, tmp_path / "out", to="nwb", jobs=1)

@@ -18,10 +18,11 @@ import numpy as np
 import pandas as pd
 import pytest
 from _cli import motorlab
+from export.conftest import export_study
 from scipy.io import loadmat
 
-from motorlab.export import export_study
-from motorlab.recording import REACH_SAMPLE_DTYPE, StudyLayout, read_trial
+from motorlab.recording import StudyLayout, read_trial
+from motorlab.tasks.reaching.layout import REACH_SAMPLE_DTYPE
 
 
 @pytest.fixture(scope="module")

@@ -13,10 +13,10 @@ import numpy as np
 import pandas as pd
 import pytest
 from _cli import motorlab
+from export.conftest import export_study
 from scipy.io import loadmat
 
 from motorlab.errors import ExportError
-from motorlab.export import export_study
 from motorlab.export.tabular import matlab_name, to_matlab
 from motorlab.recording import SAMPLE_DTYPE, TIMING_DTYPE, TrialRecord, read_trial, write_trial
 
@@ -120,7 +120,7 @@ def damaged(study, tmp_path_factory) -> tuple[Path, dict[str, str]]:
     samples = record.samples.copy()
     samples["x1_m"] += 0.001
     write_trial(files[3], TrialRecord(samples, record.timing, record.events, record.metadata,
-                                      record.attachments), overwrite=True)  # fmt: skip
+                                      record.attachments, layout=record.layout), overwrite=True)  # fmt: skip
     bad[files[3].name] = "differs from the session manifest"
     # 5. a hostile system name (a tab and a line break would break every TSV) in a file that is
     #    not in the manifest (adopted after a crash), so only its contents can stop it.
@@ -132,7 +132,7 @@ def damaged(study, tmp_path_factory) -> tuple[Path, dict[str, str]]:
     manifest["trials"] = [t for t in manifest["trials"] if t["file"] != files[4].name]
     (session / "session.json").write_text(json.dumps(manifest))
     write_trial(files[4], TrialRecord(record.samples, record.timing, events, meta,
-                                      record.attachments), overwrite=True)  # fmt: skip
+                                      record.attachments, layout=record.layout), overwrite=True)  # fmt: skip
     bad[files[4].name] = "tabs and line breaks cannot go in a TSV cell"
     return copy, bad
 

@@ -21,9 +21,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 from _cli import ROOT, motorlab
+from export.conftest import export_study
 
 from motorlab.errors import ExportError
-from motorlab.export import export_study
 from motorlab.export.common import MARKER_NAME, MAX_MANIFEST_BYTES
 
 FORMATS = ("bids-motion", "csv", "mat")

@@ -24,13 +24,14 @@ from _reaching import SHIPPED_REACHING, shortened
 
 from motorlab.analysis.tables import ANOVA_COLUMNS, PAIRWISE_COLUMNS
 from motorlab.errors import AnalysisError
-from motorlab.recording import ReachPhase, read_trial
+from motorlab.recording import read_trial
 from motorlab.tasks.reaching.batch import (
     ReachingOptions,
     analyze_reaching_study,
     study_task,
     write_reaching_results,
 )
+from motorlab.tasks.reaching.layout import ReachPhase
 from motorlab.tasks.reaching.measures import reach_measures
 from motorlab.tasks.reaching.study import (
     BLOCKS_COLUMNS,

@@ -18,18 +18,14 @@ import pytest
 from recording.conftest import load_make_golden, official_read
 from typer.testing import CliRunner
 
+from motorlab.cli.inspect import task_for_schema
 from motorlab.cli.main import app
 from motorlab.errors import CorruptFileError, RecordingError
 from motorlab.recording import (
-    REACH_PHASES,
-    REACH_SAMPLE_DTYPE,
-    REACH_STATES,
     SAMPLE_DTYPE,
+    SAMPLE_LAYOUT,
     TIMING_DTYPE,
-    ReachPhase,
-    ReachState,
     TrialRecord,
-    empty_reach_samples,
     empty_timing,
     encode_trial,
     read_trial,
@@ -39,6 +35,16 @@ from motorlab.recording import (
     write_trial,
 )
 from motorlab.recording import writer as writer_module
+from motorlab.tasks.reaching import layout as reach_layout
+from motorlab.tasks.reaching.layout import (
+    LAYOUT,
+    REACH_PHASES,
+    REACH_SAMPLE_DTYPE,
+    REACH_STATES,
+    ReachPhase,
+    ReachState,
+    empty_reach_samples,
+)
 
 RATE_HZ = 1000.0
 
@@ -108,7 +114,7 @@ def minimum_jerk_reach(
         "rate_hz": RATE_HZ,
     }
     attachments = {"protocol.yaml": b"name: reach\ntask: reaching\n"}
-    return TrialRecord(samples, timing, events, metadata, attachments)
+    return TrialRecord(samples, timing, events, metadata, attachments, layout=LAYOUT)
 
 
 def _same_arrays(a: np.ndarray, b: np.ndarray) -> None:
@@ -136,7 +142,7 @@ def _msg_fields(text: str) -> tuple[list[tuple[str, str]], dict[str, int]]:
 
 
 def test_reach_dtype_and_constants_follow_the_msg_text():
-    fields, constants = _msg_fields(schemas.REACH_SAMPLE_MSG)
+    fields, constants = _msg_fields(reach_layout.REACH_SAMPLE_MSG)
     types = {"float64": np.dtype("<f8"), "uint8": np.dtype("u1")}
     assert [name for name, _ in fields] == list(REACH_SAMPLE_DTYPE.names)
     assert all(types[kind] == REACH_SAMPLE_DTYPE[name] for name, kind in fields)
@@ -150,8 +156,8 @@ def test_reach_dtype_and_constants_follow_the_msg_text():
     assert REACH_STATES == {0: "waiting", 1: "go", 2: "moving", 3: "in_target", 4: "timeout"}
     # 9-byte record prefix + 22-byte message head + 4-byte CDR header + 12 float64 (format 2:
     # the envelope) + 2 uint8; float64 fields before uint8 fields: CDR adds no padding.
-    assert writer_module.REACH_SAMPLE_RECORD_DTYPE.itemsize == 9 + 22 + 4 + 98
-    assert schemas.SCHEMA_FILES["ReachSample.msg"] == schemas.REACH_SAMPLE_MSG
+    assert writer_module._sample_record_dtype(REACH_SAMPLE_DTYPE).itemsize == 9 + 22 + 4 + 98
+    assert schemas.schema_files([LAYOUT])["ReachSample.msg"] == reach_layout.REACH_SAMPLE_MSG
 
 
 # --------------------------------------------------------------------------- round trips
@@ -161,11 +167,11 @@ def test_reach_dtype_and_constants_follow_the_msg_text():
 @pytest.mark.parametrize("chunk_ticks", [1, 7, 1000])
 def test_minimum_jerk_reach_round_trips_exactly(tmp_path, perturbation, chunk_ticks):
     record = minimum_jerk_reach(perturbation)
-    assert record.task == "reaching"
+    assert record.layout == LAYOUT
     path = tmp_path / "reach.mcap"
     write_trial(path, record, chunk_ticks=chunk_ticks)
     back = read_trial(path)
-    assert back.task == "reaching" and back.samples.dtype == REACH_SAMPLE_DTYPE
+    assert back.layout == LAYOUT and back.samples.dtype == REACH_SAMPLE_DTYPE
     _same_arrays(back.samples, record.samples)
     _same_arrays(back.timing, record.timing)
     assert back.events == record.events
@@ -183,24 +189,23 @@ def test_a_reaching_file_holds_only_the_reaching_sample_schema(tmp_path):
 
 def test_empty_reaching_trial_stays_a_reaching_trial(tmp_path):
     path = tmp_path / "empty.mcap"
-    write_trial(path, TrialRecord(empty_reach_samples(0)))
+    write_trial(path, TrialRecord(empty_reach_samples(0), layout=LAYOUT))
     back = read_trial(path)
-    assert back.n_ticks == 0 and back.task == "reaching"
+    assert back.n_ticks == 0 and back.schema_name == "motorlab_msgs/msg/ReachSample"
     assert back.samples.dtype == REACH_SAMPLE_DTYPE
 
 
-def test_record_task_comes_from_the_samples_fields():
+def test_record_samples_take_the_layout_the_task_gives():
     rows = np.zeros(3, dtype=[*REACH_SAMPLE_DTYPE.descr, ("extra", "f4")])
     rows["state"] = ReachState.TIMEOUT
-    record = TrialRecord(rows)
-    assert record.task == "reaching" and record.samples.dtype == REACH_SAMPLE_DTYPE
+    record = TrialRecord(rows, layout=LAYOUT)
+    assert record.layout == LAYOUT and record.samples.dtype == REACH_SAMPLE_DTYPE
     assert list(record.samples["state"]) == [4, 4, 4]
-    reach_only = [d for d in REACH_SAMPLE_DTYPE.descr if d[0] not in SAMPLE_DTYPE.names]
-    both = np.zeros(2, dtype=SAMPLE_DTYPE.descr + reach_only)
-    with pytest.raises(RecordingError, match="fit both"):
-        TrialRecord(both)
+    # Without a layout a record is the default Sample message: reaching rows lack its fields.
+    with pytest.raises(RecordingError, match=r"missing fields \['x1_m'"):
+        TrialRecord(rows)
     with pytest.raises(RecordingError, match=r"missing fields \['state'\]"):
-        TrialRecord(np.zeros(2, dtype=REACH_SAMPLE_DTYPE.descr[:-1]))
+        TrialRecord(np.zeros(2, dtype=REACH_SAMPLE_DTYPE.descr[:-1]), layout=LAYOUT)
 
 
 # --------------------------------------------------------------------------- both readers
@@ -236,13 +241,11 @@ def _foreign_file(path, record, schema_text=None, payload=None, extra_sample_cha
         w = Writer(fh, chunk_size=4096)
         w.start(profile="ros2", library="other")
         ids = {}
-        for _, name, enc, text in writer_module.schemas_for("reaching"):
-            if name == schemas.REACH_SAMPLE_SCHEMA_NAME and schema_text is not None:
+        for _, name, enc, text in writer_module.schemas_for(LAYOUT):
+            if name == LAYOUT.schema_name and schema_text is not None:
                 text = schema_text
             ids[name] = w.register_schema(name, enc, text.encode())
-        ch_r = w.register_channel(
-            schemas.REACH_SAMPLE_TOPIC, "cdr", ids[schemas.REACH_SAMPLE_SCHEMA_NAME]
-        )
+        ch_r = w.register_channel(LAYOUT.topic, "cdr", ids[LAYOUT.schema_name])
         ch_t = w.register_channel(schemas.TIMING_TOPIC, "cdr", ids[schemas.TIMING_SCHEMA_NAME])
         if extra_sample_channel:
             sid = w.register_schema(
@@ -261,7 +264,7 @@ def _foreign_file(path, record, schema_text=None, payload=None, extra_sample_cha
 def test_files_rechunked_by_other_tools_take_the_fallback_and_read_the_same(tmp_path):
     record = minimum_jerk_reach("curl", n_hold=40, n_move=200, n_after=60)
     back = read_trial(_foreign_file(tmp_path / "foreign.mcap", record))
-    assert back.task == "reaching"
+    assert back.layout == LAYOUT
     _same_arrays(back.samples, record.samples)
     _same_arrays(back.timing, record.timing)
 
@@ -288,12 +291,12 @@ def test_resonance_golden_files_are_unchanged():
     golden = load_make_golden()
     for name, (record, chunk_ticks) in golden.build_records().items():
         data = (golden.HERE / name).read_bytes()
-        assert record.task == "resonance"
+        assert record.layout == SAMPLE_LAYOUT
         assert encode_trial(record, chunk_ticks=chunk_ticks) == data, name
         assert b"ReachSample" not in data and b"/reach_sample" not in data
         assert data[8 + 9 : 8 + 9 + 4 + 4 + 4 + 16] == b"\4\0\0\0ros2\x10\0\0\0motorlab-trial/2"
         back = read_trial(golden.HERE / name)
-        assert back.task == "resonance" and back.samples.dtype == SAMPLE_DTYPE
+        assert back.layout == SAMPLE_LAYOUT and back.samples.dtype == SAMPLE_DTYPE
 
 
 # ------------------------------------------------------------------------------- inspect
@@ -318,10 +321,11 @@ def test_inspect_summarises_a_reaching_file():
     assert "channels:    /reach_sample 400, /loop_timing 400, /events 3" in out
     assert "start@0.000s, go@0.050s, end@0.798s" in out
     assert "y_m [0, 0.1]" in out and "systems:" not in out
-    summary = summarize_trial(path)
-    assert summary.task == "reaching"
+    summary = summarize_trial(path, find_task=task_for_schema)
+    assert summary.task == "reaching" and summary.codes["state"]["moving"] == 300
     # Peak speed of a minimum-jerk reach: 1.875 D / T, D = |(0.01, 0.1)| m, T = 0.6 s.
-    assert summary.peak_speed_m_s == pytest.approx(1.875 * np.hypot(0.01, 0.1) / 0.6, rel=1e-4)
+    peak = float(re.search(r"peak speed ([0-9.]+) m/s", out)[1])
+    assert peak == pytest.approx(1.875 * np.hypot(0.01, 0.1) / 0.6, rel=2e-3)
     assert summary.ranges["field_x_n"][1] == pytest.approx(15.0 * 1.875 * 0.1 / 0.6, rel=1e-4)
     assert summary.ranges["force_x_n"] == (0.0, 1.2)  # clipped to the stand-in limit
 
@@ -353,7 +357,7 @@ def test_truncated_reaching_file_is_one_line_and_salvages_a_prefix(tmp_path):
         read_trial(path)
     assert info.value.salvageable and "\n" not in str(info.value)
     back = salvage_trial(path)
-    assert back.salvaged and back.task == "reaching" and back.n_ticks % 250 == 0
+    assert back.salvaged and back.layout == LAYOUT and back.n_ticks % 250 == 0
     assert back.n_ticks >= 500
     np.testing.assert_array_equal(back.samples, record.samples[: back.n_ticks])
     line = _one_error_line(_run_inspect(path), path)
@@ -363,7 +367,7 @@ def test_truncated_reaching_file_is_one_line_and_salvages_a_prefix(tmp_path):
 
 
 def test_reaching_file_with_another_schema_text_is_refused_in_one_line(tmp_path, monkeypatch):
-    changed = schemas.REACH_SAMPLE_MSG.replace("uint8 state ", "uint16 state ")
+    changed = reach_layout.REACH_SAMPLE_MSG.replace("uint8 state ", "uint16 state ")
     path = _foreign_file(tmp_path / "wrong.mcap", minimum_jerk_reach("curl"), changed)
     with pytest.raises(RecordingError, match="ReachSample schema this version of motorlab"):
         read_trial(path)

@@ -24,9 +24,6 @@ from ruamel.yaml import YAML
 from motorlab.errors import DataExistsError, SessionError
 from motorlab.protocol import load_protocol
 from motorlab.recording import (
-    REACH_SAMPLE_DTYPE,
-    ReachPhase,
-    ReachState,
     StudyLayout,
     parse_trial_name,
     read_participants,
@@ -34,6 +31,7 @@ from motorlab.recording import (
 )
 from motorlab.session.signals import Interrupted
 from motorlab.tasks.reaching.engine import channel_force, clamp_cursor, field_force, rotate_cursor
+from motorlab.tasks.reaching.layout import LAYOUT, REACH_SAMPLE_DTYPE, ReachPhase, ReachState
 from motorlab.tasks.reaching.learner import (
     ReachingLearner,
     exposure_perturbation,
@@ -129,7 +127,7 @@ def test_each_shipped_protocol_simulates_to_a_study_that_reads_back(shipped_shor
                 run, trial.phase, trial.index_in_phase, trial.catch
             )  # fmt: skip
             record = read_trial(path)
-            assert record.task == "reaching" and record.samples.dtype == REACH_SAMPLE_DTYPE
+            assert record.layout == LAYOUT and record.samples.dtype == REACH_SAMPLE_DTYPE
             assert record.n_ticks == entry["ticks"]
             meta = record.metadata
             assert set(meta) >= METADATA_KEYS

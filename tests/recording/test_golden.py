@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from motorlab.recording import encode_trial, read_trial
-from motorlab.recording.schemas import SCHEMA_FILES
+from motorlab.recording.schemas import SCHEMA_FILES, schema_files
 
 REPO = Path(__file__).resolve().parents[2]
 NAMES = ["catch.mcap", "learning.mcap", "aborted.mcap"]
@@ -74,13 +74,40 @@ def test_format_2_files_say_so_and_carry_the_envelope(golden_module):
     assert back.samples["envelope"][0] == 0.0 and back.samples["envelope"][50] == 1.0
 
 
-@pytest.mark.parametrize("name", sorted(SCHEMA_FILES))
+def _all_schema_files() -> dict[str, str]:
+    """The shared schemas and every installed task's sample message, by file name."""
+    from motorlab.tasks.registry import get_task, installed
+
+    return schema_files(get_task(name).sample_layout for name in installed())
+
+
+#: Rewrites data_schema/ from the package (the tasks' layouts collected through the registry).
+REGENERATE = (
+    'python -c "from motorlab.recording.schemas import export_schema_files; '
+    "from motorlab.tasks.registry import get_task, installed; "
+    "export_schema_files('data_schema', [get_task(n).sample_layout for n in installed()])\""
+)
+
+
+@pytest.mark.parametrize("name", sorted(_all_schema_files()))
 def test_data_schema_folder_holds_the_schemas_written_into_files(name):
     on_disk = (REPO / "data_schema" / name).read_bytes().decode("utf-8")
-    assert on_disk == SCHEMA_FILES[name], (
-        f"data_schema/{name} differs from motorlab/recording/schemas.py; "
-        "run: python -m motorlab.recording.schemas data_schema"
+    assert on_disk == _all_schema_files()[name], (
+        f"data_schema/{name} differs from the schema the package writes; run: {REGENERATE}"
     )
+
+
+def test_data_schema_holds_both_tasks_sample_messages():
+    assert {"Sample.msg", "ReachSample.msg", "LoopTiming.msg"} <= set(_all_schema_files())
+
+
+def test_regenerating_data_schema_writes_what_the_test_compares(tmp_path):
+    import subprocess
+    import sys
+
+    command = REGENERATE.split(" ", 2)[2].strip('"').replace("'data_schema'", repr(str(tmp_path)))
+    subprocess.run([sys.executable, "-c", command], check=True, timeout=120)
+    assert {p.name: p.read_text() for p in tmp_path.iterdir()} == _all_schema_files()
 
 
 def test_event_schema_is_valid_json_schema_and_accepts_written_events(golden_module):

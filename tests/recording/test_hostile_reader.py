@@ -33,13 +33,13 @@ def test_every_hostile_trial_file_is_a_corrupt_file_error(tmp_path, name):
 def test_the_content_bound_comes_from_the_protocol_bounds():
     # 2000 Hz x 120 s x 1.25 margin = 300 000 ticks; a sample record is 9 (opcode, length)
     # + 22 (message head) + 4 (CDR header) + 90 (eleven float64 and two uint8, format 2) =
-    # 125 bytes, a reaching one 133 (twelve float64), and a timing record 9 + 22 + 4 + 25 = 60
-    # bytes (schemas in motorlab/recording/schemas.py).
+    # 125 bytes, the widest a layout may declare 9 + 22 + 4 + 160 = 195 (twenty float64), and
+    # a timing record 9 + 22 + 4 + 25 = 60 bytes (schemas in motorlab/recording/schemas.py).
     assert limits.MAX_TICKS_PER_TRIAL == 300_000
     assert reader_module.SAMPLE_RECORD_BYTES == 125
-    assert reader_module.REACH_SAMPLE_RECORD_BYTES == 133
+    assert reader_module.MAX_SAMPLE_RECORD_BYTES == 195
     assert reader_module.TIMING_RECORD_BYTES == 60
-    assert MAX_CONTENT_BYTES >= 300_000 * (133 + 60)
+    assert MAX_CONTENT_BYTES >= 300_000 * (195 + 60)
     assert MAX_CONTENT_BYTES < 100 << 20  # what the 300 MB bound of the CLI tests leaves room for
 
 

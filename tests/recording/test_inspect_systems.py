@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typer.testing import CliRunner
 
+from motorlab.cli.inspect import task_for_schema
 from motorlab.cli.main import app
 from motorlab.recording import read_trial, summarize_trial
 
@@ -21,6 +22,7 @@ def test_inspect_names_the_catch_system_and_the_switch(golden_module):
 
 
 def test_inspect_of_a_learning_trial_names_its_one_system(golden_module):
-    summary = summarize_trial(golden_module.HERE / "learning.mcap")
+    summary = summarize_trial(golden_module.HERE / "learning.mcap", find_task=task_for_schema)
     assert summary.systems == ["low-nominal"] and summary.switch_time_s is None
+    assert summary.task == "resonance"
     assert "systems:     low-nominal\n" in summary.to_text() + "\n"

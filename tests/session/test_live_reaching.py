@@ -213,7 +213,7 @@ def test_devices_and_options_a_reach_cannot_use_are_refused(device, kw, match):
 
 
 def test_speed_feedback_follows_the_protocols_window():
-    from motorlab.recording.model import empty_reach_samples
+    from motorlab.tasks.reaching.layout import empty_reach_samples
 
     proto = load_protocol(CURL, task="reaching")  # too fast below 0.35 s, too slow above 0.6 s
     s = empty_reach_samples(1000)

@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 from motorlab.errors import DeviceError
-from motorlab.recording.model import ReachPhase, ReachState
 from motorlab.session.rtloop import STOP_ABORT, run_paced_trial
 from motorlab.session.safety import SafetyGuard, SafetySettings
 from motorlab.tasks.reaching.engine import (
@@ -23,6 +22,7 @@ from motorlab.tasks.reaching.engine import (
     field_force,
     rotate_cursor,
 )
+from motorlab.tasks.reaching.layout import ReachPhase, ReachState
 from motorlab.tasks.reaching.schedule import PlannedChannel, PlannedPerturbation, ReachTrial
 from motorlab.tasks.reaching.trial import ReachTrialSpec, movement_time_s, went
 

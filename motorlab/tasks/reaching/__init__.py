@@ -37,6 +37,28 @@ class ReachingTask(Task):
 
         return ReachingOptions
 
+    # -- trial files (recording, inspect, export) ---------------------------------------------
+
+    @property
+    def sample_layout(self):
+        """The per-tick sample message its trial files hold (a ``SampleLayout``)."""
+        from motorlab.tasks.reaching.layout import LAYOUT
+
+        return LAYOUT
+
+    def describe_trial(self, record) -> list[str]:
+        """What ``motorlab inspect`` prints for one of its trials, after the ticks line."""
+        from motorlab.tasks.reaching.layout import describe_trial
+
+        return describe_trial(record)
+
+    @property
+    def export_view(self):
+        """What the exports write for its trials (a ``motorlab.export.view.ExportView``)."""
+        from motorlab.tasks.reaching.export import VIEW
+
+        return VIEW
+
     def load_protocol(self, document):
         from motorlab.tasks.reaching.protocol import load_reaching_document
 

@@ -134,6 +134,7 @@ def _participant(job: _Job) -> dict:
     import pandas as pd
 
     from motorlab.recording import read_trial, read_trial_bytes
+    from motorlab.tasks.reaching.layout import LAYOUT
     from motorlab.tasks.reaching.study import participant_fits, trial_row, trials_table
 
     rows, problems = [], []
@@ -157,8 +158,8 @@ def _participant(job: _Job) -> dict:
             continue
         try:
             record = read_trial(path)
-            if record.task != "reaching":
-                raise AnalysisError(f"a {record.task} trial in a reaching session")
+            if record.layout != LAYOUT:
+                raise AnalysisError(f"a {record.schema_name} trial in a reaching session")
             row = trial_row(record.samples, record.metadata, onset_speed_m_s=job.onset_speed_m_s)
         except Exception as exc:  # one file must never end the batch
             text = str(exc)

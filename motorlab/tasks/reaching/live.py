@@ -78,6 +78,7 @@ from motorlab.session.rtloop import (
     run_paced_trial,
 )
 from motorlab.session.signals import Interrupted, StopSignals
+from motorlab.tasks.reaching.layout import LAYOUT
 from motorlab.tasks.reaching.protocol import ReachingProtocol
 from motorlab.tasks.reaching.schedule import ReachingPlan, ReachTrial
 from motorlab.tasks.reaching.simulate import (
@@ -300,7 +301,7 @@ class ReachRecorder:
 
         path = self.layout.trial_path(self.plan.participant, SESSION, run, KIND)
         record = TrialRecord(samples=samples, timing=timing, events=events, metadata=metadata,
-                             attachments=self._attachments)  # fmt: skip
+                             attachments=self._attachments, layout=LAYOUT)  # fmt: skip
         digest = write_trial(path, record)
         self.manifest["trials"].append(
             trial_entry(trial, run, file=path.name, sha256=digest, ticks=len(samples))
@@ -428,7 +429,7 @@ class ReachSession:
                         seed=self.options.seed, rate_hz=self.rate_hz,
                         safety=self.protocol.safety, y_constraint=None, token=self.options.token,
                         connect_timeout_s=self.options.connect_timeout_s,
-                        device_config=self.options.device_config, task="reaching",
+                        device_config=self.options.device_config, ring_fields=LAYOUT.ring_fields,
                     ),
                     signals=signals,
                 )  # fmt: skip
@@ -551,7 +552,7 @@ class ReachSession:
 
     def _draw(self, spec: ReachTrialSpec, cursor, state: int, shown: bool, t_s: float,
               message) -> None:  # fmt: skip
-        from motorlab.recording.model import ReachState
+        from motorlab.tasks.reaching.layout import ReachState
 
         go = state != ReachState.WAITING
         self._display.reach_frame(

@@ -44,9 +44,6 @@ from motorlab.devices.simbase import stream_rng
 from motorlab.errors import DataExistsError, SessionError
 from motorlab.protocol import load_protocol
 from motorlab.recording import (
-    REACH_SAMPLE_DTYPE,
-    ReachPhase,
-    ReachState,
     StudyLayout,
     TrialRecord,
     encode_trial,
@@ -70,6 +67,7 @@ from motorlab.session.signals import Interrupted
 from motorlab.session.simulate import participant_ids, session_results
 from motorlab.session.simulate import stopping as _stopping
 from motorlab.session.simulate import write_truth as _write_truth
+from motorlab.tasks.reaching.layout import LAYOUT, REACH_SAMPLE_DTYPE, ReachPhase, ReachState
 from motorlab.tasks.reaching.learner import (
     ReachingLearner,
     ReachingLearnerParams,
@@ -505,6 +503,7 @@ def _run(protocol, plan, params, layout, manifest, manifest_path, complete, on_t
                 go_delay_s=go_delay,
             ),
             attachments=attached,
+            layout=LAYOUT,
         )
         data = encode_trial(record)
         digest = hashlib.sha256(data).hexdigest()

@@ -123,7 +123,7 @@ def trial_row(
     AnalysisError
         Metadata that lack a key, or malformed samples.
     """
-    from motorlab.recording import ReachPhase
+    from motorlab.tasks.reaching.layout import ReachPhase
     from motorlab.tasks.reaching.measures import adaptation_index, reach_measures
 
     missing = [

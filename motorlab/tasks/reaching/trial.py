@@ -36,9 +36,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from motorlab.devices.base import Device, TrialInfo
-from motorlab.recording.model import ReachPhase, ReachState, empty_reach_samples, empty_timing
+from motorlab.recording.model import empty_timing
 from motorlab.session.safety import SafetyGuard
 from motorlab.session.trial import TrialData
+from motorlab.tasks.reaching.layout import ReachPhase, ReachState, empty_reach_samples
 from motorlab.tasks.reaching.schedule import ReachTrial
 
 #: The cursor must stay this long inside the target for the reach to count as finished, s.

@@ -36,6 +36,28 @@ class ResonanceTask(Task):
     def analysis_options(self):  # type: ignore[override]
         return _analysis_options()
 
+    # -- trial files (recording, inspect, export) ---------------------------------------------
+
+    @property
+    def sample_layout(self):
+        """The per-tick sample message its trial files hold (a ``SampleLayout``)."""
+        from motorlab.tasks.resonance.layout import LAYOUT
+
+        return LAYOUT
+
+    def describe_trial(self, record) -> list[str]:
+        """What ``motorlab inspect`` prints for one of its trials, after the ticks line."""
+        from motorlab.tasks.resonance.layout import describe_trial
+
+        return describe_trial(record)
+
+    @property
+    def export_view(self):
+        """What the exports write for its trials (a ``motorlab.export.view.ExportView``)."""
+        from motorlab.tasks.resonance.export import VIEW
+
+        return VIEW
+
     def load_protocol(self, document):
         from motorlab.protocol.loader import load_resonance_document
 

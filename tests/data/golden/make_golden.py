@@ -21,14 +21,13 @@ import numpy as np
 
 from motorlab.recording import (
     Phase,
-    ReachPhase,
-    ReachState,
     TrialRecord,
-    empty_reach_samples,
     empty_samples,
     empty_timing,
     write_trial,
 )
+from motorlab.tasks.reaching.layout import LAYOUT as REACH_LAYOUT
+from motorlab.tasks.reaching.layout import ReachPhase, ReachState, empty_reach_samples
 
 HERE = Path(__file__).resolve().parent
 #: The golden files of format 1, as that format wrote them (read-only inputs).
@@ -229,6 +228,7 @@ def build_reach_records() -> dict[str, tuple[TrialRecord, int]]:
             "rotation_deg": 30.0,
         },
         attachments={"protocol.yaml": REACH_PROTOCOL_YAML},
+        layout=REACH_LAYOUT,
     )
     return {"reach-curl.mcap": (curl, 128)}
 

@@ -1,0 +1,76 @@
+"""What an export needs to know about a task, declared by the task: :class:`ExportView`.
+
+The export room names no task.  A trial file says which task recorded it by its sample
+schema's name (``record.schema_name``); the command line collects every installed task's view
+(``Task.export_view``) into a mapping from that schema name to the view and passes it to
+:func:`motorlab.export.export_study`.  A trial whose schema no view claims is left out, named.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from motorlab.errors import ExportError
+
+
+@dataclass(frozen=True)
+class ExportView:
+    """One task's face to the exports.
+
+    Attributes
+    ----------
+    task : str
+        The task's name, as exports label its trials (NWB, CSV index, dataset README).
+    session_key : str
+        The trial metadata key holding the ``ses-`` label (``"seating"``, ``"session"``).
+    read_info : callable
+        The trial metadata -> the checked record of what the exports read from it (raises a
+        :class:`~motorlab.errors.MotorlabError` naming a missing or mistyped field).
+    """
+
+    task: str
+    session_key: str
+    read_info: Callable[[dict], Any]
+
+
+#: Sample schema name -> the view of the task that records it.
+Views = Mapping[str, ExportView]
+
+
+def view_of(views: Views, schema_name: str) -> ExportView:
+    """The view of the task whose trials hold ``schema_name`` samples.
+
+    Raises
+    ------
+    ExportError
+        No installed task records such samples (the trial is left out, named).
+    """
+    try:
+        return views[schema_name]
+    except KeyError:
+        known = ", ".join(sorted(views)) or "none"
+        raise ExportError(
+            f"samples of {schema_name!r}: no installed task records them (known: {known})"
+        ) from None
+
+
+@dataclass(frozen=True)
+class Codes:
+    """A description that lists a coded field's values, named as the file's own schema names
+    them (``"trial phase: 0 hold, 1 movement, ..."``), so no export restates a task's codes."""
+
+    what: str
+    field: str
+    end: str = ""
+
+    def text(self, codes: Mapping[str, Mapping[int, str]]) -> str:
+        """The description, with ``codes`` (a layout's ``codes``) for :attr:`field`."""
+        listed = ", ".join(f"{k} {v}" for k, v in codes.get(self.field, {}).items())
+        return f"{self.what}: {listed}{self.end}"
+
+
+def describe(text: str | Codes, codes: Mapping[str, Mapping[int, str]]) -> str:
+    """``text``, or a :class:`Codes` description resolved with a layout's ``codes``."""
+    return text.text(codes) if isinstance(text, Codes) else text
