@@ -46,10 +46,9 @@ from motorlab.export.common import (
     tsv_cell,
     unverified_of,
 )
-from motorlab.export.view import Codes, Views, describe
-from motorlab.recording import SAMPLE_DTYPE, read_trial
+from motorlab.export.view import Codes, ExportView, Views, describe
+from motorlab.recording import read_trial
 from motorlab.recording.layout import format_run
-from motorlab.recording.trialmeta import SystemParams
 
 #: The BIDS version the dataset declares (the motion datatype arrived in 1.9).
 BIDS_VERSION = "1.9.0"
@@ -58,115 +57,21 @@ TRACKSYS = "haptic"
 TRACKED_POINT = "handle"
 
 
-def _code_channel(what: str, name: str) -> tuple[str, str, str, str, Codes]:
+def code_channel(what: str, name: str) -> tuple[str, str, str, str, Codes]:
     """A MISC channel of integer codes, its description listing them (from the file)."""
     return ("n/a", "MISC", "n/a", "n/a", Codes(what, name))
 
 
-#: Per sample field: component, type, tracked point, units, description.  Only the hand's
-#: measured position and velocity are motion channels; the virtual system's state, forces and
-#: codes are MISC, as BIDS asks of non-motion columns.
-CHANNELS: dict[str, tuple[str, str, str, str, str]] = {
-    "t_s": ("n/a", "LATENCY", "n/a", "s", "time since the trial start"),
-    "x1_m": ("x", "POS", TRACKED_POINT, "m", "hand (block 1) position along the task axis"),
-    "v1_m_s": ("x", "VEL", TRACKED_POINT, "m/s", "hand velocity along the task axis"),
-    "x2_m": ("n/a", "MISC", "n/a", "m", "virtual block 2 position"),
-    "v2_m_s": ("n/a", "MISC", "n/a", "m/s", "virtual block 2 velocity"),
-    "a2_m_s2": ("n/a", "MISC", "n/a", "m/s^2", "virtual block 2 acceleration"),
-    "force_n": ("n/a", "MISC", "n/a", "N", "force of the virtual system on the hand"),
-    "force_cmd_n": ("n/a", "MISC", "n/a", "N", "x force commanded after the safety limits"),
-    "y_m": ("y", "POS", TRACKED_POINT, "m", "hand position across the task axis"),
-    "force_y_n": ("n/a", "MISC", "n/a", "N", "y-constraint force commanded"),
-    "envelope": ("n/a", "MISC", "n/a", "n/a", "fade factor 0..1 of the task's force"),
-    "system": ("n/a", "MISC", "n/a", "n/a", "active system: 0 first, 1 catch system"),
-    "phase": _code_channel("safety state", "phase"),
-}
-if tuple(CHANNELS) != SAMPLE_DTYPE.names:  # pragma: no cover - a format change must add rows
-    raise ImportError("motorlab.export.bids.CHANNELS must list every SAMPLE_DTYPE field in order")
-
-#: The reaching task's channels, as :data:`CHANNELS`: the hand's planar position and velocity
-#: are the motion channels; the cursor shown, the forces and the codes are MISC.
-REACH_CHANNELS: dict[str, tuple[str, str, str, str, str]] = {
-    "t_s": ("n/a", "LATENCY", "n/a", "s", "time since the trial start"),
-    "x_m": ("x", "POS", TRACKED_POINT, "m", "hand position, x (rightward) in the plane"),
-    "y_m": ("y", "POS", TRACKED_POINT, "m", "hand position, y (forward) in the plane"),
-    "vx_m_s": ("x", "VEL", TRACKED_POINT, "m/s", "hand velocity, x"),
-    "vy_m_s": ("y", "VEL", TRACKED_POINT, "m/s", "hand velocity, y"),
-    "cursor_x_m": ("n/a", "MISC", "n/a", "m", "cursor shown to the participant, x"),
-    "cursor_y_m": ("n/a", "MISC", "n/a", "m", "cursor shown to the participant, y"),
-    "force_x_n": ("n/a", "MISC", "n/a", "N", "x force commanded after the safety limits"),
-    "force_y_n": ("n/a", "MISC", "n/a", "N", "y force commanded after the safety limits"),
-    "field_x_n": ("n/a", "MISC", "n/a", "N", "x force of the task's field or channel"),
-    "field_y_n": ("n/a", "MISC", "n/a", "N", "y force of the task's field or channel"),
-    "envelope": ("n/a", "MISC", "n/a", "n/a", "fade factor 0..1 of the field's force"),
-    "phase": _code_channel("trial phase", "phase"),
-    "state": _code_channel("reach state", "state"),
-}
-
-#: Task -> its channels.
-TASK_CHANNELS = {"resonance": CHANNELS, "reaching": REACH_CHANNELS}
-
-#: Columns of every ``_events.tsv``, described once in the root ``task-<task>_events.json``.
-EVENT_COLUMNS = {
+#: The columns every ``_events.tsv`` starts with (``trial_type`` and the task's own columns
+#: follow) and ends with, described once in the root ``task-<task>_events.json``.
+EVENT_COLUMNS_FIRST = {
     "onset": {"Description": "Time of the event since the trial start.", "Units": "s"},
     "duration": {"Description": "Zero: motorlab events are instants.", "Units": "s"},
     "sample": {"Description": "Index of the haptic tick at the onset (0 = the trial start)."},
-    "trial_type": {
-        "Description": "The motorlab event type.",
-        "Levels": {
-            "start": "trial start, the first system becomes active",
-            "switch": "catch switch: the catch system becomes active",
-            "end": "trial end",
-            "abort": "the trial was aborted; force ramps to zero",
-            "safety": "a safety limit tripped; force ramps to zero",
-            "pause": "the session was paused",
-            "resume": "the session resumed",
-            "step": "the force stepped at the catch switch, the one step a trial declares "
-            "(details: its size, N)",
-            "slew": "a force step above the safety bound was slewed (details: the step asked, N)",
-        },
-    },
-    "system": {
-        "Description": "The system that becomes active at this event (start: the first "
-        "system; switch: the catch system); n/a for other events."
-    },
-    "trial_kind": {
-        "Description": "The trial's kind, as in the acq- entity.",
-        "Levels": {
-            "learning": "learning trial with feedback",
-            "catch": "catch trial: the system switches without warning",
-            "washout": "wash-out learning trial between catch blocks",
-        },
-    },
+}
+EVENT_COLUMNS_LAST = {
     "details": {"Description": "Other fields of the motorlab event, as compact JSON."},
 }
-
-#: Columns of a reaching trial's ``_events.tsv``, described in its ``task-<task>_events.json``.
-REACH_EVENT_COLUMNS = {
-    "onset": EVENT_COLUMNS["onset"],
-    "duration": EVENT_COLUMNS["duration"],
-    "sample": EVENT_COLUMNS["sample"],
-    "trial_type": {
-        "Description": "The motorlab event type.",
-        "Levels": {
-            "start": "trial start: the hand is to come to the start circle",
-            "target": "the target is shown",
-            "go": "go cue: the hand is to move to the target",
-            "hold_broken": "the hand left the start circle before the go cue",
-            "no_start": "the hand did not reach the start circle in time",
-            "reached": "the hand stopped in the target",
-            "timeout": "the target was not reached in the time allowed",
-            "end": "trial end",
-            "abort": "the trial was aborted; force ramps to zero",
-            "safety": "a safety limit tripped; force ramps to zero",
-            "pause": "the session was paused",
-            "resume": "the session resumed",
-        },
-    },
-    "phase": {"Description": "The protocol phase of the trial (baseline, exposure, ...)."},
-    "details": EVENT_COLUMNS["details"],
-}
-TASK_EVENT_COLUMNS = {"resonance": EVENT_COLUMNS, "reaching": REACH_EVENT_COLUMNS}
 
 PARTICIPANT_COLUMNS = {
     "participant_id": {"Description": "Pseudonymous participant id."},
@@ -183,14 +88,11 @@ PARTICIPANT_COLUMNS = {
     "protocol": {"Description": "The protocol of the participant's sessions."},
 }
 
-INSTRUCTIONS = (
-    "Shake the handle so that the virtual block hanging from it oscillates as much as possible, "
-    "with smooth natural movements."
-)
-REACH_INSTRUCTIONS = (
-    "Hold the handle in the start circle; at the go cue, move it to the target in one smooth "
-    "movement and stop there."
-)
+
+def event_columns(view: ExportView) -> dict[str, Any]:
+    """Every column of a ``view`` trial's ``_events.tsv``, in order, with its description."""
+    return {**EVENT_COLUMNS_FIRST, **view.bids.event_columns, **EVENT_COLUMNS_LAST}
+
 
 _NON_ALNUM = re.compile(r"[^A-Za-z0-9]")
 
@@ -299,7 +201,7 @@ def _export_one(trial: LoadedTrial, *, out: str, labels: dict) -> dict[str, Any]
     events = _events_table(record.events, trial)
     (folder / f"{stem}_motion.tsv").write_text(motion_tsv(record.samples), encoding="utf-8")
     (folder / f"{stem}_channels.tsv").write_text(
-        channels_tsv(trial.task, record.layout.codes), encoding="utf-8"
+        channels_tsv(trial.view, record.layout.codes), encoding="utf-8"
     )
     sidecar = _sidecar(trial, task)
     (folder / f"{stem}_motion.json").write_text(
@@ -316,13 +218,13 @@ def _export_one(trial: LoadedTrial, *, out: str, labels: dict) -> dict[str, Any]
         "path": source.path,
         "protocol_sha256": info.protocol_sha256,
         "events": bool(events),
-        "kind": trial.task,
+        "schema": record.schema_name,
         "verified": trial.verified,
     }
 
 
 def motion_tsv(samples: np.ndarray) -> str:
-    """The ``_motion.tsv`` text: no header, one row per tick, columns as :data:`CHANNELS`.
+    """The ``_motion.tsv`` text: no header, one row per tick, columns as the sample fields (the task view's ``bids.channels``).
 
     Floats are written as Python's shortest round-trip text, so a reader gets every sample
     back exactly; ``t_s`` (a LATENCY channel, which BIDS limits to microseconds) with six
@@ -332,27 +234,23 @@ def motion_tsv(samples: np.ndarray) -> str:
     return "".join("\t".join(row) + "\n" for row in zip(*columns, strict=True))
 
 
-def channels_tsv(task: str, codes) -> str:
-    """The ``_channels.tsv`` text of a ``task`` trial: one row per ``_motion.tsv`` column, in
-    the same order; code channels list ``codes`` (its layout's)."""
+def channels_tsv(view: ExportView, codes) -> str:
+    """The ``_channels.tsv`` text of a trial of ``view``'s task: one row per ``_motion.tsv``
+    column, in the same order; code channels list ``codes`` (its layout's)."""
     lines = ["name\tcomponent\ttype\ttracked_point\tunits\tdescription"]
     lines += [
         "\t".join((name, *row[:4], describe(row[4], codes)))
-        for name, row in TASK_CHANNELS[task].items()
+        for name, row in view.bids.channels.items()
     ]
     return "\n".join(lines) + "\n"
-
-
-def _system_json(system: SystemParams) -> dict[str, Any]:
-    return {"Name": system.name, "m": system.m, "b": system.b, "k": system.k, "G": system.G}
 
 
 def _sidecar(trial: LoadedTrial, task: str) -> dict[str, Any]:
     """The ``_motion.json`` sidecar of one trial."""
     record, info = trial.record, trial.info
     meta = record.metadata
-    reaching = trial.task == "reaching"
-    types = [row[1] for row in TASK_CHANNELS[trial.task].values()]
+    bids = trial.view.bids
+    types = [row[1] for row in bids.channels.values()]
     period = record.timing["period_s"][1:] if len(record.timing) > 1 else np.empty(0)
     # Unpaced (simulated) trials tick exactly at the nominal rate; paced ones at the mean of
     # the measured loop periods.
@@ -362,7 +260,7 @@ def _sidecar(trial: LoadedTrial, task: str) -> dict[str, Any]:
     sidecar: dict[str, Any] = {
         "TaskName": task,
         "TaskDescription": _task_description(trial, task),
-        "Instructions": REACH_INSTRUCTIONS if reaching else INSTRUCTIONS,
+        "Instructions": bids.instructions,
         "SamplingFrequency": info.rate_hz,
         "SamplingFrequencyEffective": effective,
         "RecordingDuration": round(record.n_ticks / info.rate_hz, 6),
@@ -388,26 +286,7 @@ def _sidecar(trial: LoadedTrial, task: str) -> dict[str, Any]:
         "SubjectArtefactDescription": "n/a",
         "TrialKind": trial.source.kind,
     }
-    if reaching:
-        optional = {
-            "Phase": info.phase,
-            "PhaseKind": info.phase_kind or None,
-            "IndexInPhase": info.index_in_phase,
-            "TargetDirection": info.direction_deg,
-            "StartPosition": list(info.start_m) if info.start_m else None,
-            "TargetPosition": list(info.target_m) if info.target_m else None,
-            "CatchTrial": info.catch,
-            "RenderedForce": info.rendered,
-        }
-        sidecar.update({k: v for k, v in optional.items() if v is not None})
-    else:
-        sidecar["InitialSystem"] = _system_json(info.systems[0])
-        if info.catch_system is not None:
-            sidecar["CatchSystem"] = _system_json(info.catch_system)
-            sidecar["CatchSwitchTime"] = info.switch_time_s
-        for key, value in (("Block", info.block), ("PositionInBlock", info.position)):
-            if value is not None:
-                sidecar[key] = value
+    sidecar.update(bids.sidecar(info))
     sidecar["SourceFile"] = trial.source.name
     sidecar["SourceSHA256"] = trial.sha256
     sidecar["SourceVerified"] = trial.verified
@@ -431,25 +310,12 @@ def _events_table(events: list[dict], trial: LoadedTrial) -> str:
     if not events:
         return ""
     info = trial.info
-    reaching = trial.task == "reaching"
-    rows = ["\t".join(TASK_EVENT_COLUMNS[trial.task])]
+    rows = ["\t".join(event_columns(trial.view))]
     for i, event in enumerate(events):
         where = f"events[{i}]"
         kind = event["type"]
         rest = {k: v for k, v in event.items() if k not in ("t_s", "type")}
-        if reaching:
-            # The phase is the trial's; the events of a reach name no system.
-            middle = [tsv_cell(info.phase, "metadata 'phase'")]
-        else:
-            system = None
-            if kind == "start":
-                system = event.get("system", info.systems[0].name)
-                rest.pop("system", None)
-            elif kind == "switch":
-                fallback = info.catch_system.name if info.catch_system else None
-                system = event.get("to", fallback)
-                rest.pop("to", None)
-            middle = [tsv_cell(system, f"{where}.system"), trial.source.kind]
+        middle = trial.view.bids.event_cells(event, rest, info, trial.source.kind, where)
         onset = float(event["t_s"])
         details = json.dumps(rest, sort_keys=True, ensure_ascii=False) if rest else None
         cells = [repr(onset), "0", str(round(onset * info.rate_hz)), tsv_cell(kind, where)]
@@ -478,10 +344,10 @@ def _write_dataset_files(
     from motorlab import __version__
 
     written = 0
-    task_kinds: dict[str, str] = {}
+    task_views: dict[str, ExportView] = {}
     for r in done:
-        task_kinds.setdefault(r["task"], r["kind"])
-    tasks = sorted(task_kinds)
+        task_views.setdefault(r["task"], scan.views[r["schema"]])
+    tasks = sorted(task_views)
     protocols: dict[str, tuple[str, str]] = {}  # sha -> (task, a trial that carries it)
     for r in done:
         if r["protocol_sha256"]:
@@ -546,7 +412,7 @@ def _write_dataset_files(
         _write_json(
             out / f"task-{task}_events.json",
             {
-                **TASK_EVENT_COLUMNS[task_kinds[task]],
+                **event_columns(task_views[task]),
                 "StimulusPresentation": {
                     "SoftwareName": "motorlab",
                     "SoftwareVersion": __version__,
@@ -556,7 +422,7 @@ def _write_dataset_files(
     written += 1 + len(tasks)
     exported = {r["participant"] for r in done}
     written += _write_participants(study, out, labels, exported, problems)
-    (out / "README.md").write_text(_readme(tasks, set(task_kinds.values())), encoding="utf-8")
+    (out / "README.md").write_text(_readme(tasks, list(task_views.values())), encoding="utf-8")
     return written + 1
 
 
@@ -595,12 +461,10 @@ def _write_participants(
     return 2
 
 
-def _readme(tasks: list[str], kinds: set[str]) -> str:
-    what = {
-        "resonance": "the resonance task with catch trials",
-        "reaching": "planar reaching with force fields and channel trials",
-    }
-    tasks_text = " and ".join(what[k] for k in sorted(kinds, reverse=True)) or "no trials"
+def _readme(tasks: list[str], views: list[ExportView]) -> str:
+    # The tasks in a fixed order (by name, reversed: resonance, the first task, leads).
+    views_in_order = sorted({v.task: v for v in views}.values(), key=lambda v: v.task, reverse=True)
+    tasks_text = " and ".join(v.bids.readme_title for v in views_in_order) or "no trials"
     lines = [
         "# motorlab study exported as BIDS motion data",
         "",
@@ -612,24 +476,8 @@ def _readme(tasks: list[str], kinds: set[str]) -> str:
         f"{TRACKSYS}_acq-<kind>_run-<nnn>_motion.tsv`",
         "  with its `_channels.tsv` and `_motion.json`, and `..._acq-<kind>_run-<nnn>_events.tsv`.",
     ]
-    if "resonance" in kinds or not kinds:
-        lines += [
-            "- Resonance: the `acq-` entity is the trial kind: `learning`, `catch` or `washout`.",
-            "  The catch system is the `system` column of the `switch` row of the events file, and",
-            "  `CatchSystem` / `CatchSwitchTime` (s) in the `_motion.json` sidecar.",
-            "  The hand's position and velocity are POS and VEL channels of the tracked point "
-            f"`{TRACKED_POINT}`;",
-            "  the virtual system's state, the forces, the active system and the safety state "
-            "are MISC.",
-        ]
-    if "reaching" in kinds:
-        lines += [
-            "- Reaching: `acq-reach`; the protocol phase is the `phase` column of the events",
-            "  file and `Phase` in the sidecar, with the target (`TargetPosition`, m) and the",
-            "  catch trial. The hand's planar position and velocity are POS and VEL channels of",
-            f"  the tracked point `{TRACKED_POINT}`; the cursor, the commanded and field forces",
-            "  and the codes are MISC.",
-        ]
+    for view in views_in_order:
+        lines += list(view.bids.readme_lines)
     lines += [
         "- `code/` holds the protocols that ran the sessions, byte for byte;",
         "  `sourcedata/motorlab/` the session manifests and `checksums.tsv` (the SHA-256 of",

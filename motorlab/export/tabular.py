@@ -42,44 +42,25 @@ from motorlab.export.common import (
     staged_out,
     unverified_of,
 )
-from motorlab.export.view import Views
+from motorlab.export.view import ExportView, Views
 from motorlab.recording import TIMING_DTYPE
 from motorlab.recording.layout import format_run
 
 #: The columns every index starts with, after the participant and session: the exported
 #: file, the trial file it came from, its length and rate.
 _FILE_COLUMNS = ("run", "kind", "file", "source", "source_sha256", "ticks", "rate_hz")
-#: Columns of ``trials.csv``, in order.
-INDEX_COLUMNS = (
-    "participant",
-    "seating",
-    *_FILE_COLUMNS,
-    "system",
-    "catch_system",
-    "switch_time_s",
-    "block",
-    "position",
-    "protocol",
-    "protocol_sha256",
-    "verified",
-)
-#: Columns of ``reaches.csv`` (the index of reaching trials), in order.
-REACH_INDEX_COLUMNS = (
-    "participant",
-    "session",
-    *_FILE_COLUMNS,
-    "phase",
-    "phase_kind",
-    "index_in_phase",
-    "direction_deg",
-    "catch",
-    "rendered",
-    "target_x_m",
-    "target_y_m",
-    "protocol",
-    "protocol_sha256",
-    "verified",
-)
+#: The columns every index ends with.
+_PROTOCOL_COLUMNS = ("protocol", "protocol_sha256", "verified")
+
+
+def index_columns(view: ExportView) -> tuple[str, ...]:
+    """The columns of a task's index (``view.csv.index_name``), in order: the participant,
+    the ``ses-`` label under the task's name for it, the file columns, the task's own, the
+    protocol."""
+    return ("participant", view.session_key, *_FILE_COLUMNS, *view.csv.columns,
+            *_PROTOCOL_COLUMNS)  # fmt: skip
+
+
 #: Columns of ``events.csv``, in order.
 EVENT_COLUMNS = ("participant", "seating", "run", "kind", "t_s", "type", "details")
 
@@ -109,8 +90,9 @@ def export_csv(
     allow_unverified: bool = False,
     progress: Progress | None = None,
 ) -> ExportResult:
-    """Write one tidy CSV per trial (one row per tick), ``trials.csv`` (resonance trials),
-    ``reaches.csv`` (reaching trials) and ``events.csv``.
+    """Write one tidy CSV per trial (one row per tick), an index per task (its view's
+    ``csv.index_name``: ``trials.csv`` for resonance trials, ``reaches.csv`` for reaching
+    ones) and ``events.csv``.
 
     Floats are written as their shortest round-trip text, so ``pandas.read_csv`` gives every
     sample back exactly.  Parameters, return value and errors as
@@ -124,17 +106,15 @@ def export_csv(
             scan, functools.partial(_csv_one, out=str(folder)), jobs=jobs, progress=progress
         )
         unverified = unverified_of(scan, problems)
-        reaches = [r["index"] for r in done if r["task"] == "reaching"]
-        trials = [r["index"] for r in done if r["task"] != "reaching"]
         files = len(done) + 1
-        if trials or not reaches:
-            pd.DataFrame(trials, columns=list(INDEX_COLUMNS)).to_csv(
-                folder / "trials.csv", index=False
-            )
-            files += 1
-        if reaches:
-            pd.DataFrame(reaches, columns=list(REACH_INDEX_COLUMNS)).to_csv(
-                folder / "reaches.csv", index=False
+        # One index per task with exported trials, in study order within it.
+        by_schema = {r["schema"]: [] for r in done}
+        for r in done:
+            by_schema[r["schema"]].append(r["index"])
+        for schema, rows in by_schema.items():
+            view = scan.views[schema]
+            pd.DataFrame(rows, columns=list(index_columns(view))).to_csv(
+                folder / view.csv.index_name, index=False
             )
             files += 1
         pd.DataFrame([e for r in done for e in r["events"]], columns=list(EVENT_COLUMNS)).to_csv(
@@ -168,12 +148,9 @@ def _csv_one(trial: LoadedTrial, *, out: str) -> dict[str, Any]:
         }
         for e in trial.record.events
     ]
-    if trial.task == "reaching":
-        index = {**keys, "file": name, **_reach_index_fields(trial)}
-        index["session"] = index.pop("seating")
-    else:
-        index = {**keys, "file": name, **_index_fields(trial)}
-    return {"task": trial.task, "index": index, "events": events}
+    index = {**keys, "file": name, **_file_fields(trial), **trial.view.csv.fields(trial.info)}
+    index[trial.view.session_key] = index.pop("seating")
+    return {"schema": trial.record.schema_name, "index": index, "events": events}
 
 
 def _details(event: dict) -> str:
@@ -191,34 +168,6 @@ def _file_fields(trial: LoadedTrial) -> dict[str, Any]:
         "protocol": trial.info.protocol,
         "protocol_sha256": trial.info.protocol_sha256,
         "verified": trial.verified,
-    }
-
-
-def _index_fields(trial: LoadedTrial) -> dict[str, Any]:
-    info = trial.info
-    return {
-        **_file_fields(trial),
-        "system": info.systems[0].name,
-        "catch_system": info.catch_system.name if info.catch_system else None,
-        "switch_time_s": info.switch_time_s,
-        "block": info.block,
-        "position": info.position,
-    }
-
-
-def _reach_index_fields(trial: LoadedTrial) -> dict[str, Any]:
-    info = trial.info
-    target = info.target_m or (None, None)
-    return {
-        **_file_fields(trial),
-        "phase": info.phase,
-        "phase_kind": info.phase_kind,
-        "index_in_phase": info.index_in_phase,
-        "direction_deg": info.direction_deg,
-        "catch": info.catch,
-        "rendered": info.rendered,
-        "target_x_m": target[0],
-        "target_y_m": target[1],
     }
 
 

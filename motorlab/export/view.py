@@ -15,7 +15,59 @@ from typing import Any
 from motorlab.errors import ExportError
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
+class BidsView:
+    """What a task's trials look like in a BIDS motion dataset.
+
+    Attributes
+    ----------
+    channels : mapping
+        Sample field -> (component, type, tracked point, units, description) of its
+        ``_channels.tsv`` row, for every field of the task's layout in order; a
+        :class:`Codes` description lists the field's codes from the file.
+    event_columns : mapping
+        The ``_events.tsv`` columns after ``onset``, ``duration``, ``sample`` (from
+        ``trial_type`` on; ``details`` follows), with their descriptions.
+    instructions : str
+        The sidecar's ``Instructions``.
+    sidecar : callable
+        Checked metadata (``ExportView.read_info``'s) -> the task's own sidecar entries.
+    event_cells : callable
+        ``(event, rest, info, kind, where)`` -> the cells of the task's event columns after
+        ``trial_type`` (it may pop from ``rest``, the fields left for ``details``).
+    readme_title, readme_lines : str, tuple of str
+        What the dataset's README says of the task.
+    """
+
+    channels: Mapping[str, tuple]
+    event_columns: Mapping[str, Any]
+    instructions: str
+    sidecar: Callable[[Any], dict]
+    event_cells: Callable[[dict, dict, Any, str, str], list[str]]
+    readme_title: str
+    readme_lines: tuple[str, ...]
+
+
+@dataclass(frozen=True, eq=False)
+class CsvView:
+    """A task's index table of a CSV export (one row per trial).
+
+    Attributes
+    ----------
+    index_name : str
+        Its file name (``trials.csv``).
+    columns : tuple of str
+        The task's own columns, between the file columns and the protocol columns.
+    fields : callable
+        Checked metadata -> those columns' cells.
+    """
+
+    index_name: str
+    columns: tuple[str, ...]
+    fields: Callable[[Any], dict]
+
+
+@dataclass(frozen=True, eq=False)
 class ExportView:
     """One task's face to the exports.
 
@@ -28,11 +80,17 @@ class ExportView:
     read_info : callable
         The trial metadata -> the checked record of what the exports read from it (raises a
         :class:`~motorlab.errors.MotorlabError` naming a missing or mistyped field).
+    bids : BidsView
+        Its BIDS motion channels, events, sidecar entries and README text.
+    csv : CsvView
+        Its index table of a CSV export.
     """
 
     task: str
     session_key: str
     read_info: Callable[[dict], Any]
+    bids: BidsView
+    csv: CsvView
 
 
 #: Sample schema name -> the view of the task that records it.
