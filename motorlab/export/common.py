@@ -48,7 +48,6 @@ from motorlab.recording import (
     read_trial_bytes,
 )
 from motorlab.recording.atomic import fsync_dir
-from motorlab.recording.trialmeta import TrialMeta, trial_meta_from_dict
 
 #: ``progress(stage, done, total)``, as the CLI's progress bar takes it.
 Progress = Callable[[str, int, int], None]
@@ -93,37 +92,13 @@ class Problem:
 
 
 @dataclass(frozen=True)
-class ReachMeta:
-    """What an export reads from a reaching trial's metadata (positions in m, angles in
-    degrees, the rate in Hz); the whole metadata record goes out as well."""
-
-    participant: str
-    session: str
-    run: int
-    rate_hz: float
-    protocol: str
-    protocol_sha256: str
-    device: str
-    paced: bool
-    phase: str
-    phase_kind: str
-    index_in_phase: int | None
-    direction_deg: float | None
-    catch: str | None
-    rendered: str | None
-    start_m: tuple[float, float] | None
-    target_m: tuple[float, float] | None
-
-
-@dataclass(frozen=True)
 class LoadedTrial:
-    """A trial read and checked: the record, its metadata (the recording room's
-    :class:`~motorlab.recording.trialmeta.TrialMeta` for a resonance trial, a
-    :class:`ReachMeta` for a reaching one, checked by :func:`trial_info`), its SHA-256."""
+    """A trial read and checked: the record, its metadata as its task's view reads it
+    (``view.read_info``: what every export reads from it, checked), its SHA-256."""
 
     source: TrialSource
     record: TrialRecord
-    info: TrialMeta | ReachMeta
+    info: Any
     sha256: str
     #: The view of the task that recorded it (found by the file's sample schema).
     view: ExportView
@@ -350,114 +325,13 @@ def load_trial(source: TrialSource, views: Views) -> LoadedTrial:
     return LoadedTrial(source, record, info, sha256, view)
 
 
-def _positive_rate(value: Any) -> float:
+def positive_rate(value: Any) -> float:
+    """A trial's ``rate_hz`` metadata, refused (naming it) unless a positive number."""
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ExportError(f"metadata 'rate_hz': expected a positive number, found {value!r}")
     if not (math.isfinite(value) and value > 0):
         raise ExportError(f"metadata 'rate_hz': expected a positive number, found {value!r}")
     return float(value)
-
-
-def reach_info(meta: dict) -> ReachMeta:
-    """A reaching trial's metadata, checked for what an export needs: a positive rate, a
-    protocol name, a phase; optional fields of the right type.
-
-    Raises
-    ------
-    MotorlabError
-        A field missing or of the wrong type, naming it.
-    """
-
-    def text(key: str, *, required: bool = False) -> str | None:
-        value = meta.get(key)
-        if value is None and not required:
-            return None
-        if not isinstance(value, str) or (required and not value):
-            raise ExportError(f"metadata {key!r}: expected a text, found {value!r}")
-        return value
-
-    def number(key: str) -> float | None:
-        value = meta.get(key)
-        if value is None:
-            return None
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, int | float)
-            or not math.isfinite(value)
-        ):
-            raise ExportError(f"metadata {key!r}: expected a finite number, found {value!r}")
-        return float(value)
-
-    def point(key: str) -> tuple[float, float] | None:
-        value = meta.get(key)
-        if value is None:
-            return None
-        if (
-            not isinstance(value, list)
-            or len(value) != 2
-            or not all(
-                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-                for v in value
-            )
-        ):
-            raise ExportError(f"metadata {key!r}: expected [x, y] in m, found {value!r}")
-        return (float(value[0]), float(value[1]))
-
-    index = meta.get("index_in_phase")
-    if index is not None and (isinstance(index, bool) or not isinstance(index, int)):
-        raise ExportError(f"metadata 'index_in_phase': expected an integer, found {index!r}")
-    paced = meta.get("paced", False)
-    return ReachMeta(
-        participant=text("participant", required=True),
-        session=text("session", required=True),
-        run=meta["run"],
-        rate_hz=_positive_rate(meta.get("rate_hz")),
-        protocol=text("protocol", required=True),
-        protocol_sha256=text("protocol_sha256") or "",
-        device=text("device") or "",
-        paced=paced is True,
-        phase=text("phase", required=True),
-        phase_kind=text("phase_kind") or "",
-        index_in_phase=index,
-        direction_deg=number("direction_deg"),
-        catch=text("catch"),
-        rendered=text("rendered"),
-        start_m=point("start_m"),
-        target_m=point("target_m"),
-    )
-
-
-def trial_info(meta: dict) -> TrialMeta:
-    """The trial's metadata as the recording room reads it (:func:`trial_meta_from_dict`),
-    checked for what an export needs: a positive rate, one or two named systems with finite
-    parameters, and a switch time for a two-system trial.
-
-    Raises
-    ------
-    MotorlabError
-        A field missing or of the wrong type, naming it.
-    """
-    info = trial_meta_from_dict(meta, where="metadata")
-    _positive_rate(info.rate_hz)
-    if not 1 <= len(info.systems) <= 2:
-        raise ExportError(
-            f"metadata 'systems': expected a list of 1 or 2 systems, found {meta.get('systems')!r}"
-        )
-    for i, system in enumerate(info.systems):
-        if not system.name:
-            raise ExportError(f"metadata 'systems[{i}]': expected a named system")
-        for key in ("m", "b", "k", "G"):
-            if not math.isfinite(getattr(system, key)):
-                raise ExportError(
-                    f"metadata 'systems[{i}].{key}': expected a finite number, found "
-                    f"{getattr(system, key)!r}"
-                )
-    if len(info.systems) == 2 and info.switch_time_s is None:
-        raise ExportError("metadata 'switch_time_s': a two-system trial needs its switch time")
-    if info.switch_time_s is not None and not math.isfinite(info.switch_time_s):
-        raise ExportError(f"metadata 'switch_time_s': expected a number of seconds, found "
-                          f"{info.switch_time_s!r}")  # fmt: skip
-    return info
 
 
 #: A participants.tsv has a row of a few cells per participant; larger ones are not read.

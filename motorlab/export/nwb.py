@@ -58,7 +58,7 @@ from motorlab.export.common import (
     unverified_of,
 )
 from motorlab.export.tabular import _write_problems as write_problems
-from motorlab.export.view import Codes, Views, describe
+from motorlab.export.view import Views, describe
 
 #: What ``motorlab export --to nwb`` says when pynwb is not installed.
 INSTALL_HINT = 'NWB export needs pynwb: pip install "motorlab[nwb]"'
@@ -96,14 +96,6 @@ EVENT_DESCRIPTIONS = {
     "no display time: the timestamp is the trial's end, after which the feedback was shown.",
 }
 
-_RESONANCE_FRAME = (
-    "Origin at the device's workspace centre; x along the task axis (the resonance task's one "
-    "axis, block 1 is the hand), y across it (held by the protocol's constraint field)."
-)
-_REACHING_FRAME = (
-    "Origin at the device's workspace centre, in the horizontal plane: x to the right, y "
-    "forward (away from the body)."
-)
 
 
 def session_nwb_name(participant: str, seating: str) -> str:
@@ -389,9 +381,9 @@ def build_nwbfile(
     nwbfile.subject = Subject(**subject_fields(participant, subject))
     _device(nwbfile, manifest.get("device") or info.device)
     times = _session_times(trials, start)
-    _trials_table(nwbfile, trials, times, task)
+    _trials_table(nwbfile, trials, times)
     timestamps = np.concatenate([t for _, t, _, _ in times])
-    _task_series(pynwb, nwbfile, trials, timestamps, task)
+    _task_series(pynwb, nwbfile, trials, timestamps)
     _loop_timing(pynwb, nwbfile, trials, times)
     _events(nwbfile, trials, times)
     _session_events(nwbfile, manifest, start)
@@ -461,7 +453,7 @@ def _device(nwbfile, name: Any):
 # -------------------------------------------------------------------------------- trials
 
 
-def _num(meta: dict, *keys: Any) -> float:
+def metadata_number(meta: dict, *keys: Any) -> float:
     """A finite number at ``meta[keys[0]][keys[1]]...``, NaN when absent.
 
     Raises
@@ -485,7 +477,8 @@ def _num(meta: dict, *keys: Any) -> float:
     return float(value)
 
 
-def _text(meta: dict, *keys: str) -> str:
+def metadata_text(meta: dict, *keys: str) -> str:
+    """The text at ``meta[keys[0]][keys[1]]...``, empty when absent or not a text."""
     value: Any = meta
     for key in keys:
         value = value.get(key) if isinstance(value, dict) else None
@@ -516,108 +509,9 @@ _COMMON_COLUMNS = (
     ("verification", "Why the trial could not be verified (empty when verified)."),
 )
 
-_RESONANCE_COLUMNS = (
-    ("run", "Run number within the session."),
-    ("kind", "Trial kind: learning, catch or washout."),
-    ("block", "Catch block (-1: not a catch trial)."),
-    ("position", "Position within the catch block (-1: not a catch trial)."),
-    ("system", "Name of the virtual system from the trial start."),
-    ("system_m_kg", "Its mass m of block 2 (kg)."),
-    ("system_b_n_s_per_m", "Its damping b (N s/m)."),
-    ("system_k_n_per_m", "Its stiffness k (N/m)."),
-    ("system_G", "Its gain G (dimensionless)."),
-    ("catch_system", "Name of the catch system, from switch_time_s on (empty: none)."),
-    ("catch_m_kg", "Catch system's m (kg; NaN: none)."),
-    ("catch_b_n_s_per_m", "Catch system's b (N s/m; NaN: none)."),
-    ("catch_k_n_per_m", "Catch system's k (N/m; NaN: none)."),
-    ("catch_G", "Catch system's G (NaN: none)."),
-    ("switch_time_s", "Catch switch, seconds after the trial start (NaN: single-system trial)."),
-    ("feedback", "Whether the participant was told the verdict after the trial."),
-    ("frequency_hz", "Excitation frequency the session computed for the feedback (Hz; NaN)."),
-    ("verdict", "The feedback verdict: above, below or within (empty: none)."),
-)
-
-_REACHING_COLUMNS = (
-    ("run", "Run number within the session."),
-    ("kind", "Trial kind (reach)."),
-    ("phase", "Protocol phase (baseline, exposure, washout, ...)."),
-    ("phase_kind", "Kind of that phase."),
-    ("index_in_phase", "Trial number within the phase (-1: not recorded)."),
-    ("direction_deg", "Target direction (degrees; NaN: not recorded)."),
-    ("start_x_m", "Start circle centre, x (m)."),
-    ("start_y_m", "Start circle centre, y (m)."),
-    ("target_x_m", "Target centre, x (m)."),
-    ("target_y_m", "Target centre, y (m)."),
-    ("perturbation", "The phase's perturbation: none, curl or rotation."),
-    ("rendered", "What was rendered on this trial: none, curl, channel, ..."),
-    ("catch", "Catch trial type (channel) or empty."),
-    ("curl_b_xx_n_s_per_m", "Curl field matrix B, row x column x (N s/m; NaN: no field)."),
-    ("curl_b_xy_n_s_per_m", "Curl field matrix B, xy (N s/m; NaN: no field)."),
-    ("curl_b_yx_n_s_per_m", "Curl field matrix B, yx (N s/m; NaN: no field)."),
-    ("curl_b_yy_n_s_per_m", "Curl field matrix B, yy (N s/m; NaN: no field)."),
-    ("rotation_deg", "Visuomotor rotation of the cursor (degrees; NaN: none)."),
-    ("channel_stiffness_n_per_m", "Error-clamp channel wall stiffness (N/m; NaN: no channel)."),
-    ("channel_damping_n_s_per_m", "Error-clamp channel wall damping (N s/m; NaN: no channel)."),
-)
-
-
-def _resonance_row(trial: LoadedTrial) -> dict[str, Any]:
-    info = trial.info
-    first, catch = info.systems[0], info.catch_system
-    nan = math.nan
-    return {
-        "run": info.run,
-        "kind": info.kind,
-        "block": info.block if info.block is not None else -1,
-        "position": info.position if info.position is not None else -1,
-        "system": first.name,
-        "system_m_kg": first.m,
-        "system_b_n_s_per_m": first.b,
-        "system_k_n_per_m": first.k,
-        "system_G": first.G,
-        "catch_system": catch.name if catch else "",
-        "catch_m_kg": catch.m if catch else nan,
-        "catch_b_n_s_per_m": catch.b if catch else nan,
-        "catch_k_n_per_m": catch.k if catch else nan,
-        "catch_G": catch.G if catch else nan,
-        "switch_time_s": info.switch_time_s if info.switch_time_s is not None else nan,
-        "feedback": bool(info.feedback),
-        "frequency_hz": _finite(info.frequency_hz),
-        "verdict": info.verdict or "",
-    }
-
-
-def _finite(value: float | None) -> float:
+def finite(value: float | None) -> float:
+    """``value`` as a float, NaN when it is None or not finite."""
     return float(value) if value is not None and math.isfinite(value) else math.nan
-
-
-def _reaching_row(trial: LoadedTrial) -> dict[str, Any]:
-    info, meta = trial.info, trial.record.metadata
-    start = info.start_m or (math.nan, math.nan)
-    target = info.target_m or (math.nan, math.nan)
-    curl = "B_n_s_per_m"
-    return {
-        "run": meta["run"],
-        "kind": trial.source.kind,
-        "phase": info.phase,
-        "phase_kind": info.phase_kind,
-        "index_in_phase": info.index_in_phase if info.index_in_phase is not None else -1,
-        "direction_deg": _finite(info.direction_deg),
-        "start_x_m": start[0],
-        "start_y_m": start[1],
-        "target_x_m": target[0],
-        "target_y_m": target[1],
-        "perturbation": _text(meta, "perturbation", "kind"),
-        "rendered": info.rendered or "",
-        "catch": info.catch or "",
-        "curl_b_xx_n_s_per_m": _num(meta, "perturbation", curl, 0, 0),
-        "curl_b_xy_n_s_per_m": _num(meta, "perturbation", curl, 0, 1),
-        "curl_b_yx_n_s_per_m": _num(meta, "perturbation", curl, 1, 0),
-        "curl_b_yy_n_s_per_m": _num(meta, "perturbation", curl, 1, 1),
-        "rotation_deg": _num(meta, "perturbation", "angle_deg"),
-        "channel_stiffness_n_per_m": _num(meta, "channel", "stiffness_n_per_m"),
-        "channel_damping_n_s_per_m": _num(meta, "channel", "damping_n_s_per_m"),
-    }
 
 
 def _row_of(trial: LoadedTrial) -> dict[str, Any]:
@@ -628,11 +522,11 @@ def _row_of(trial: LoadedTrial) -> dict[str, Any]:
     ExportError
         A metadata value of the wrong type, naming it.
     """
-    return _reaching_row(trial) if trial.task == "reaching" else _resonance_row(trial)
+    return trial.view.nwb.row(trial)
 
 
-def _trials_table(nwbfile, trials, times, task: str) -> None:
-    columns = (_REACHING_COLUMNS if task == "reaching" else _RESONANCE_COLUMNS) + _COMMON_COLUMNS
+def _trials_table(nwbfile, trials, times) -> None:
+    columns = trials[0].view.nwb.columns + _COMMON_COLUMNS
     rows = [_row_of(trial) for trial in trials]
     # A number no trial of the session has (the catch system of a learning session) is left
     # out rather than written as a column of NaN.
@@ -708,78 +602,21 @@ class _Series:
         return series
 
 
-_FORCE_SENT = (
+#: How every task's series of the force sent begins.
+FORCE_SENT = (
     "Force commanded to the handle after the safety limits, rendered by the device 'haptic_device'"
 )
 
-#: Per task, every time series: (where, name, sample fields, unit, description).  ``where``
-#: is ``position`` (a SpatialSeries in acquisition/Position), ``acquisition``, ``stimulus``
-#: (``stimulus/spatial`` for a SpatialSeries) or ``behavior`` (processing/behavior).
-SERIES: dict[str, tuple[tuple[str, str, tuple[str, ...], str, str | Codes], ...]] = {
-    "resonance": (
-        ("position", "hand_position", ("x1_m", "y_m"), "meters",
-         "Hand (block 1) position: x1 along the task axis, y across it, as the device "
-         "measured it."),
-        ("acquisition", "hand_velocity", ("v1_m_s",), "m/s",
-         "Hand velocity along the task axis (x1')."),
-        ("stimulus", "commanded_force", ("force_cmd_n", "force_y_n"), "N",
-         f"{_FORCE_SENT}: x (the virtual system's reaction force, limited) and y (the "
-         f"constraint field holding the hand on the axis). {_RESONANCE_FRAME}"),
-        ("stimulus", "block_position", ("x2_m",), "m",
-         "Position of the virtual block 2 (x2), shown on screen beside the hand's block."),
-        ("behavior", "block_velocity", ("v2_m_s",), "m/s",
-         "Velocity of the virtual block 2 (x2')."),
-        ("behavior", "block_acceleration", ("a2_m_s2",), "m/s^2",
-         "Acceleration of the virtual block 2."),
-        ("behavior", "virtual_force", ("force_n",), "N",
-         "Force F of the virtual system on the hand, before the safety limits "
-         "(commanded_force holds what was sent)."),
-        ("behavior", "system", ("system",), "n/a",
-         "Which of the trial's systems governs the tick: 0 the first, 1 the catch system "
-         "(see the trials table)."),
-        ("behavior", "envelope", ("envelope",), "n/a",
-         "Fade factor 0..1 of the task's force (in at a trial's start, out at its end); NaN "
-         "in files recorded before the envelope was."),
-        ("behavior", "phase", ("phase",), "n/a", Codes("Trial phase code", "phase", ".")),
-    ),
-    "reaching": (
-        ("position", "hand_position", ("x_m", "y_m"), "meters",
-         "Hand position in the plane, as the device measured it."),
-        ("acquisition", "hand_velocity", ("vx_m_s", "vy_m_s"), "m/s",
-         f"Hand velocity in the plane. {_REACHING_FRAME}"),
-        ("stimulus", "commanded_force", ("force_x_n", "force_y_n"), "N",
-         f"{_FORCE_SENT}. {_REACHING_FRAME}"),
-        ("stimulus/spatial", "cursor_position", ("cursor_x_m", "cursor_y_m"), "meters",
-         "The cursor shown: the hand, rotated or clamped by the protocol."),
-        ("behavior", "field_force", ("field_x_n", "field_y_n"), "N",
-         f"Force of the curl field or channel formula, before the limits. {_REACHING_FRAME}"),
-        ("behavior", "envelope", ("envelope",), "n/a",
-         "Fade factor 0..1 of the field's force (in from its onset, out at the trial's end); "
-         "NaN where no guard acts on it (simulated learners) and in files recorded before the "
-         "envelope was."),
-        ("behavior", "phase", ("phase",), "n/a", Codes("Trial phase code", "phase", ".")),
-        ("behavior", "state", ("state",), "n/a", Codes("Trial state code", "state", ".")),
-    ),
-}  # fmt: skip
-
-#: What processing/behavior holds, per task.
-BEHAVIOR = {
-    "resonance": "What the resonance task computed each tick: the virtual system "
-    "m x2'' + b x2' + k x2 = G (b x1' + k x1), its force F = -m x2'' on the hand (before the "
-    "safety limits), the active system and the trial phase.",
-    "reaching": "What the reaching task computed each tick: the force of the curl field or "
-    "channel (before the safety limits), the trial phase and state.",
-}
-
-
-def _task_series(pynwb, nwbfile, trials, timestamps, task: str) -> None:
-    """Every time series of :data:`SERIES` for ``task``, on the session's clock."""
+def _task_series(pynwb, nwbfile, trials, timestamps) -> None:
+    """Every time series the trials' task declares (``view.nwb.series``), on the session's
+    clock."""
     from pynwb.behavior import Position, SpatialSeries
 
     s = _Series(pynwb, timestamps, trials[0].info.rate_hz)
-    frame = _REACHING_FRAME if task == "reaching" else _RESONANCE_FRAME
-    module = nwbfile.create_processing_module(name="behavior", description=BEHAVIOR[task])
-    for where, name, fields, unit, description in SERIES[task]:
+    nwb = trials[0].view.nwb
+    frame = nwb.frame
+    module = nwbfile.create_processing_module(name="behavior", description=nwb.behavior)
+    for where, name, fields, unit, description in nwb.series:
         spatial = where in ("position", "stimulus/spatial")
         series = s.make(
             SpatialSeries if spatial else pynwb.TimeSeries,
@@ -901,14 +738,11 @@ def _events(nwbfile, trials, times) -> None:
                 "timestamp": float(ticks[tick]) if n else offset,
                 "trial": index, "tick": tick, "fields": _flat(event),
             })  # fmt: skip
-        info = trial.info
-        if trial.task == "resonance" and info.feedback and info.verdict:
+        feedback = trial.view.nwb.feedback(trial.info)
+        if feedback is not None:
             stop = float(ticks[-1]) + 1.0 / rate if n else offset
             rows["feedback"].append({
-                "timestamp": stop, "trial": index, "tick": max(n - 1, 0),
-                "fields": {"verdict": info.verdict,
-                           "frequency_hz": _finite(info.frequency_hz),
-                           "within": info.within},
+                "timestamp": stop, "trial": index, "tick": max(n - 1, 0), "fields": feedback,
             })  # fmt: skip
     for kind in sorted(rows):
         source = ("The trial metadata (the feedback the session computed)" if kind == "feedback"

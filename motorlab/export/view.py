@@ -68,6 +68,36 @@ class CsvView:
 
 
 @dataclass(frozen=True, eq=False)
+class NwbView:
+    """What a task's sessions hold in an NWB file besides what every task shares.
+
+    Attributes
+    ----------
+    columns : tuple of (name, description)
+        The task's columns of the trials table, before the common ones.
+    row : callable
+        A loaded trial -> its cells of those columns (raises naming a mistyped value).
+    frame : str
+        The reference frame of every spatial series.
+    series : tuple
+        Every time series: (where, name, sample fields, unit, description); ``where`` is
+        ``position`` (a SpatialSeries in acquisition/Position), ``acquisition``, ``stimulus``
+        (``stimulus/spatial`` for a SpatialSeries) or ``behavior`` (processing/behavior).
+    behavior : str
+        What processing/behavior holds.
+    feedback : callable
+        Checked metadata -> the fields of the feedback event after the trial, or None.
+    """
+
+    columns: tuple[tuple[str, str], ...]
+    row: Callable[[Any], dict]
+    frame: str
+    series: tuple[tuple[str, str, tuple[str, ...], str, Any], ...]
+    behavior: str
+    feedback: Callable[[Any], dict | None]
+
+
+@dataclass(frozen=True, eq=False)
 class ExportView:
     """One task's face to the exports.
 
@@ -82,6 +112,8 @@ class ExportView:
         :class:`~motorlab.errors.MotorlabError` naming a missing or mistyped field).
     bids : BidsView
         Its BIDS motion channels, events, sidecar entries and README text.
+    nwb : NwbView
+        Its trials-table columns and time series in an NWB file.
     csv : CsvView
         Its index table of a CSV export.
     """
@@ -90,6 +122,7 @@ class ExportView:
     session_key: str
     read_info: Callable[[dict], Any]
     bids: BidsView
+    nwb: NwbView
     csv: CsvView
 
 
