@@ -73,8 +73,8 @@ def _rate_bound_n_per_s(record) -> float:
 def check_trial(path: Path) -> StepCheck:
     """The largest per-tick step of the commanded force in the trial file at ``path``.
 
-    The force vector is (``force_cmd_n``, ``force_y_n``) for resonance and (``force_x_n``,
-    ``force_y_n``) for reaching.  A trial that went through the guard (its envelope is
+    The force vector is (``force_cmd_n``, ``force_y_n``) for resonance (and any task whose
+    samples have ``force_cmd_n``) and (``force_x_n``, ``force_y_n``) for reaching.  A trial that went through the guard (its envelope is
     recorded) starts from zero force and ends at zero, so the step onto its first tick and off
     its last count too, unless the device refused the ramp's writes (``device_error``: nothing
     can drive it then).  The step at a ``switch`` event's tick is the paradigm's own and is
@@ -83,6 +83,8 @@ def check_trial(path: Path) -> StepCheck:
     """
     record = read_trial(path)
     s = record.samples
+    # the x axis's commanded force: force_cmd_n (resonance, and tasks along one axis) or
+    # force_x_n (planar tasks); the other is force_y_n in both
     x_name = "force_cmd_n" if "force_cmd_n" in s.dtype.names else "force_x_n"
     force = np.column_stack([s[x_name], s["force_y_n"]])
     rate = record.metadata.get("rate_hz")

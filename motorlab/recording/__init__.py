@@ -13,7 +13,7 @@ from motorlab.recording.atomic import (
     write_manifest_atomic,
 )
 from motorlab.recording.layout import (
-    TRIAL_KINDS,
+    KIND_PATTERN,
     SessionRef,
     StudyLayout,
     TrialFile,
@@ -43,13 +43,13 @@ from motorlab.recording.writer import encode_trial, write_trial
 __all__ = [
     "EVENT_TYPES",
     "FORMAT_VERSION",
+    "KIND_PATTERN",
     "PHASES",
     "SAMPLE_DTYPE",
     "SAMPLE_LAYOUT",
     "SYSTEM_FIRST",
     "SYSTEM_SECOND",
     "TIMING_DTYPE",
-    "TRIAL_KINDS",
     "Phase",
     "SampleLayout",
     "SessionRef",

@@ -5,7 +5,9 @@
     STUDY/participants.tsv
     STUDY/sub-<id>/ses-<seating>/session.json
     STUDY/sub-<id>/ses-<seating>/sub-<id>_ses-<seating>_run-<nnnn>_<kind>.mcap
-    STUDY/sub-<id>/ses-reach/sub-<id>_ses-reach_run-<nnnn>_reach.mcap   (reaching sessions)
+    STUDY/sub-<id>/ses-reach/sub-<id>_ses-reach_run-<nnnn>_reach.mcap   (a reaching session)
+
+``<kind>`` is the trial kind, a lower-case word the task declares.
 
 Run numbers have four digits (``run-0001`` ... ``run-9999``, :data:`motorlab.limits.MAX_RUN`);
 studies recorded with three-digit names (``run-045``) read as before.  Every label that becomes part of a path goes through :func:`validate_label` first, so no id can
@@ -21,12 +23,12 @@ from pathlib import Path
 from typing import Any
 
 from motorlab import limits
-from motorlab.errors import RecordingError, did_you_mean
+from motorlab.errors import RecordingError
 from motorlab.recording.atomic import ExclusiveLock, is_temp_name, replace_file_atomic
 
-#: Trial kinds, as they appear at the end of trial file names: the resonance task's three,
-#: and ``reach`` for every trial of a reaching session (its phase is in the metadata).
-TRIAL_KINDS = ("learning", "catch", "washout", "reach")
+#: A trial kind, as it ends a trial file's name: a lower-case word a task declares (the
+#: resonance task's ``learning``, ``catch``, ``washout``; ``reach``; a lab task's own).
+KIND_PATTERN = r"[a-z][a-z0-9]{0,31}"
 MAX_LABEL_LENGTH = 64
 MAX_RUN = limits.MAX_RUN
 MANIFEST_NAME = "session.json"
@@ -41,7 +43,7 @@ _LABEL = re.compile(r"[A-Za-z0-9][A-Za-z0-9-]*", re.ASCII)
 _TRIAL_NAME = re.compile(
     r"sub-(?P<participant>[A-Za-z0-9][A-Za-z0-9-]*)_ses-(?P<seating>[A-Za-z0-9][A-Za-z0-9-]*)"
     # Three digits: studies recorded before run numbers were widened to four.
-    r"_run-(?P<run>[0-9]{3,4})_(?P<kind>learning|catch|washout|reach)\.mcap",
+    rf"_run-(?P<run>[0-9]{{3,4}})_(?P<kind>{KIND_PATTERN})\.mcap",
     re.ASCII,
 )
 
@@ -81,11 +83,14 @@ def validate_label(value: Any, what: str) -> str:
 
 
 def validate_kind(kind: Any) -> str:
-    """Return ``kind`` if it is one of :data:`TRIAL_KINDS`; raise RecordingError otherwise."""
-    if kind not in TRIAL_KINDS:
+    """Return ``kind`` if it is a trial kind (:data:`KIND_PATTERN`); RecordingError otherwise.
+
+    Which kinds a task has is the task's declaration (``Task.trial_kinds``), not this room's.
+    """
+    if not isinstance(kind, str) or not re.fullmatch(KIND_PATTERN, kind, re.ASCII):
         raise RecordingError(
-            f"trial kind: expected one of {', '.join(TRIAL_KINDS)}, found {kind!r}"
-            + did_you_mean(str(kind), TRIAL_KINDS)
+            f"trial kind: expected a lower-case word of letters and digits (at most 32), "
+            f"found {kind!r:.80}"
         )
     return kind
 

@@ -114,7 +114,7 @@ def test_three_digit_names_of_existing_studies_still_read(tmp_path):
         (("P", "1", 10000, "catch"), "run: expected an integer from 0 to 9999"),
         (("P", "1", -1, "catch"), "run"),
         (("P", "1", True, "catch"), "run"),
-        (("P", "1", 1, "cacth"), "did you mean 'catch'"),
+        (("P", "1", 1, "Catch"), "trial kind: expected a lower-case word"),
     ],
 )
 def test_bad_trial_path_arguments(tmp_path, args, message):

@@ -244,3 +244,27 @@ def test_a_record_writes_the_layout_it_carries():
     assert writer_module.channels_for(HOLD)[0] == (1, "/hold_sample", "cdr", 1)
     with pytest.raises(RecordingError, match="expected a SampleLayout"):
         TrialRecord(HOLD.empty(1), layout="lab_msgs/msg/HoldSample")
+
+
+# --------------------------------------------------------------------------- trial kinds
+
+
+def test_a_task_of_its_own_names_its_trial_files_with_its_own_kind(tmp_path):
+    from motorlab.recording import StudyLayout, parse_trial_name
+
+    study = StudyLayout(tmp_path)
+    path = study.trial_path("L1", "1", 3, "hold")
+    assert path.name == "sub-L1_ses-1_run-0003_hold.mcap"
+    write_trial(path, _hold_record())
+    assert [(f.kind, f.run) for f in study.iter_trial_files()] == [("hold", 3)]
+    assert parse_trial_name("sub-L1_ses-1_run-003_grip2.mcap") == ("L1", "1", 3, "grip2")
+
+
+@pytest.mark.parametrize("kind", ["", "Hold", "../x", "a_b", "a-b", "1st", "x" * 33, None, 3])
+def test_a_kind_that_is_not_a_plain_word_is_refused(tmp_path, kind):
+    from motorlab.recording import StudyLayout, parse_trial_name
+
+    with pytest.raises(RecordingError, match="trial kind: expected a lower-case word"):
+        StudyLayout(tmp_path).trial_path("L1", "1", 3, kind)
+    if isinstance(kind, str):
+        assert parse_trial_name(f"sub-L1_ses-1_run-0003_{kind}.mcap") is None
