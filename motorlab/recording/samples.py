@@ -218,6 +218,11 @@ class SampleLayout:
         object.__setattr__(self, "dtype", parsed.dtype)
         object.__setattr__(self, "codes", parsed.codes)
 
+    def __reduce__(self):
+        # Rebuilt from the declaration (the derived row and codes are read-only mappings,
+        # which do not pickle): layouts go to worker processes with their records.
+        return (SampleLayout, (self.schema_name, self.topic, self.text, self.ring_fields))
+
     @property
     def phases(self) -> Mapping[int, str]:
         """Code -> name of the ``phase`` field (empty if the layout names none)."""

@@ -268,3 +268,15 @@ def test_a_kind_that_is_not_a_plain_word_is_refused(tmp_path, kind):
         StudyLayout(tmp_path).trial_path("L1", "1", 3, kind)
     if isinstance(kind, str):
         assert parse_trial_name(f"sub-L1_ses-1_run-0003_{kind}.mcap") is None
+
+
+def test_layouts_and_records_go_to_worker_processes():
+    import pickle
+
+    from motorlab.tasks.reaching.layout import LAYOUT
+
+    back = pickle.loads(pickle.dumps(LAYOUT))
+    assert back == LAYOUT and back.ring_fields == LAYOUT.ring_fields
+    assert dict(back.codes["state"]) == dict(LAYOUT.codes["state"])
+    record = pickle.loads(pickle.dumps(_hold_record()))
+    assert record.layout == HOLD and record.samples.dtype == HOLD.dtype
