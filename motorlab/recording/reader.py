@@ -623,7 +623,9 @@ def _with_envelope(layout: SampleLayout) -> SampleLayout:
     return layout_from_file(layout.schema_name, layout.topic, "".join(lines))
 
 
-def _file_layout(out: _Contents, cid: int, path: Path) -> tuple[SampleLayout, SampleLayout]:
+def _file_layout(
+    out: _Contents, cid: int, path: Path, file_format: int | None
+) -> tuple[SampleLayout, SampleLayout]:
     """(the layout the file declares, the layout its record gets) of the sample channel."""
     topic, encoding, sid = out.channels[cid]
     name, _schema_encoding, text = out.schemas[sid]
@@ -638,7 +640,7 @@ def _file_layout(out: _Contents, cid: int, path: Path) -> tuple[SampleLayout, Sa
             f"{path}: channel {topic} uses a {name} schema this version of motorlab does not read ({exc})"
         ) from None
     envelope = set(FORMAT_2_SAMPLE_FIELDS) - set(declared.dtype.names)
-    if envelope and (_format_of(out, path) or 1) < 2:
+    if envelope and (file_format or 1) < 2:
         return declared, _with_envelope(declared)
     return declared, declared
 
@@ -651,9 +653,9 @@ def _to_record(out: _Contents, path: Path) -> TrialRecord:
             f"{path}: not a motorlab trial file (no ros2msg sample channel besides "
             f"{schemas.TIMING_SCHEMA_NAME})"
         )
-    _format_of(out, path)
+    file_format = _format_of(out, path)
     sample_cid, sample_schema = sample
-    declared, layout = _file_layout(out, sample_cid, path)
+    declared, layout = _file_layout(out, sample_cid, path, file_format)
     timing_cid = _find_channel(out, schemas.TIMING_SCHEMA_NAME)
     if timing_cid is not None:
         topic, encoding, sid = out.channels[timing_cid]

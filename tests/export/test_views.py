@@ -52,3 +52,24 @@ def test_no_views_means_every_trial_is_left_out_and_said_so(study, tmp_path):
     assert result.trials == 0 and result.problems
     assert all("no installed task records them (known: none)" in p.problem
                for p in result.problems)  # fmt: skip
+
+
+def test_the_command_collects_the_views_of_the_tasks_that_declare_them():
+    from motorlab.cli.export import ExportsTrials, export_views
+    from motorlab.cli.inspect import RecordsTrials, task_for_schema
+    from motorlab.recording import SAMPLE_LAYOUT
+    from motorlab.tasks.reaching.layout import LAYOUT as REACH
+
+    views = export_views()
+    assert {k: v.task for k, v in views.items()} == {
+        SAMPLE_LAYOUT.schema_name: "resonance",
+        REACH.schema_name: "reaching",
+    }
+    assert task_for_schema(REACH.schema_name).name == "reaching"
+    assert task_for_schema("lab_msgs/msg/HoldSample") is None
+
+    class Bare:  # a task that declares no trial files
+        name = "bare"
+        session_word = "session"
+
+    assert not isinstance(Bare(), ExportsTrials) and not isinstance(Bare(), RecordsTrials)

@@ -25,10 +25,10 @@ from motorlab.recording import (
     encode_trial,
     parse_ros2msg,
     read_trial,
+    schemas,
     summarize_trial,
     write_trial,
 )
-from motorlab.recording import schemas
 from motorlab.recording import writer as writer_module
 
 #: A lab's own task, unknown to motorlab: a grip-and-hold message with mixed widths.
@@ -163,7 +163,7 @@ def test_parse_refuses_what_is_not_text():
         parse_ros2msg(b"float64 t_s\n")
 
 
-def _foreign_file(path, text: str, *, library: str = "other", n: int = 5, row: bytes = None):
+def _foreign_file(path, text: str, *, library: str = "other", n: int = 5, row: bytes | None = None):
     """A file written by the official writer whose sample schema is ``text``."""
     from mcap.writer import Writer
 
@@ -201,7 +201,7 @@ def test_a_file_with_a_hostile_sample_schema_is_refused_in_one_line(tmp_path, na
 
 def test_messages_shorter_than_the_schema_declares_are_damage(tmp_path):
     path = _foreign_file(tmp_path / "short.mcap", "float64 t_s\nfloat64 x_m\n")
-    with pytest.raises(CorruptFileError, match="messages? of 12 bytes, expected 20"):
+    with pytest.raises(CorruptFileError, match=r"messages? of 12 bytes, expected 20"):
         read_trial(path)
 
 
