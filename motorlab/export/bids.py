@@ -190,6 +190,7 @@ def _labels(trials: tuple[TrialSource, ...]) -> dict[str, dict[str, str]]:
 def _export_one(trial: LoadedTrial, *, out: str, labels: dict) -> dict[str, Any]:
     """Write one trial's motion, channels, sidecar and events files (in a worker)."""
     source, record, info = trial.source, trial.record, trial.info
+    trial.view.part("bids")  # a task without a BIDS view: left out, saying so
     if not info.protocol or not bids_label(info.protocol):
         raise ExportError(f"metadata 'protocol': expected a protocol name, found {info.protocol!r}")
     task = bids_label(info.protocol)

@@ -522,7 +522,7 @@ def _row_of(trial: LoadedTrial) -> dict[str, Any]:
     ExportError
         A metadata value of the wrong type, naming it.
     """
-    return trial.view.nwb.row(trial)
+    return trial.view.part("nwb").row(trial)
 
 
 def _trials_table(nwbfile, trials, times) -> None:

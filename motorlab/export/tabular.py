@@ -148,7 +148,7 @@ def _csv_one(trial: LoadedTrial, *, out: str) -> dict[str, Any]:
         }
         for e in trial.record.events
     ]
-    index = {**keys, "file": name, **_file_fields(trial), **trial.view.csv.fields(trial.info)}
+    index = {**keys, "file": name, **_file_fields(trial), **trial.view.part("csv").fields(trial.info)}
     index[trial.view.session_key] = index.pop("seating")
     return {"schema": trial.record.schema_name, "index": index, "events": events}
 

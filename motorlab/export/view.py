@@ -110,20 +110,34 @@ class ExportView:
     read_info : callable
         The trial metadata -> the checked record of what the exports read from it (raises a
         :class:`~motorlab.errors.MotorlabError` naming a missing or mistyped field).
-    bids : BidsView
+    bids : BidsView, optional
         Its BIDS motion channels, events, sidecar entries and README text.
-    nwb : NwbView
+    nwb : NwbView, optional
         Its trials-table columns and time series in an NWB file.
-    csv : CsvView
-        Its index table of a CSV export.
+    csv : CsvView, optional
+        Its index table of a CSV export.  A format whose view a task leaves out leaves its
+        trials out of that format's exports, saying so (MATLAB files need none).
     """
 
     task: str
     session_key: str
     read_info: Callable[[dict], Any]
-    bids: BidsView
-    nwb: NwbView
-    csv: CsvView
+    bids: BidsView | None = None
+    nwb: NwbView | None = None
+    csv: CsvView | None = None
+
+    def part(self, name: str) -> Any:
+        """Its ``bids``, ``nwb`` or ``csv`` view.
+
+        Raises
+        ------
+        ExportError
+            The task declares none for that format (the trial is left out, saying so).
+        """
+        part = {"bids": self.bids, "nwb": self.nwb, "csv": self.csv}[name]
+        if part is None:
+            raise ExportError(f"the {self.task} task declares no {name.upper()} export")
+        return part
 
 
 #: Sample schema name -> the view of the task that records it.

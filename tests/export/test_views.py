@@ -73,3 +73,17 @@ def test_the_command_collects_the_views_of_the_tasks_that_declare_them():
         session_word = "session"
 
     assert not isinstance(Bare(), ExportsTrials) and not isinstance(Bare(), RecordsTrials)
+
+
+def test_a_task_without_a_view_of_a_format_has_its_trials_left_out_of_it(study, tmp_path):
+    import dataclasses
+
+    from motorlab.cli.export import export_views
+
+    views = {k: dataclasses.replace(v, bids=None, nwb=None, csv=None)
+             for k, v in export_views().items()}  # fmt: skip
+    for to, word in (("bids-motion", "BIDS"), ("csv", "CSV"), ("nwb", "NWB")):
+        result = export_study(study, tmp_path / to, to=to, jobs=1, views=views)
+        assert result.trials == 0 and result.problems, to
+        assert all(f"task declares no {word} export" in p.problem for p in result.problems), to
+    assert export_study(study, tmp_path / "mat", to="mat", jobs=1, views=views).complete
