@@ -201,13 +201,7 @@ def test_help_imports_no_scipy_or_statsmodels():
 
 
 #: Files that still compare a task's name (being cut out as the rooms lose their task code).
-PENDING_COMPARISONS = {
-    "export/common.py",
-    "export/nwb.py",
-    "export/tabular.py",
-    "export/bids.py",
-    "recording/summary.py",
-}
+PENDING_COMPARISONS: set[str] = set()
 
 
 def _name_comparisons(path: Path) -> list[str]:

@@ -49,13 +49,14 @@ def export(
     from motorlab.errors import ExportError
     from motorlab.export import export_study
     from motorlab.limits import OUTPUT_DEPTH_BYTES
+    from motorlab.tasks import registry
 
     check_output_path(out, "--out", below_bytes=OUTPUT_DEPTH_BYTES)
     with signals_interrupt() as stopped:
         try:
             with progress_bar() as progress:
                 result = export_study(
-                    study, out, to=to, jobs=jobs, force=force,
+                    study, out, to=to, views=registry.export_views(), jobs=jobs, force=force,
                     allow_unverified=allow_unverified, progress=progress,
                 )  # fmt: skip
         except ExportError as exc:

@@ -17,5 +17,6 @@ def inspect(
 ) -> None:
     """Print a summary of one trial file; a damaged file is an error (exit code 2)."""
     from motorlab.recording import summarize_trial
+    from motorlab.tasks.registry import task_for_schema
 
-    typer.echo(summarize_trial(path, salvage=salvage).to_text())
+    typer.echo(summarize_trial(path, salvage=salvage, find_task=task_for_schema).to_text())

@@ -38,6 +38,7 @@ import numpy as np
 
 from motorlab._util import exit_with_parent, read_regular_file
 from motorlab.errors import ExportError, MotorlabError, RecordingError
+from motorlab.export.view import ExportView, Views, view_of
 from motorlab.recording import (
     StudyLayout,
     TrialRecord,
@@ -47,7 +48,6 @@ from motorlab.recording import (
     read_trial_bytes,
 )
 from motorlab.recording.atomic import fsync_dir
-from motorlab.recording.trialmeta import TrialMeta, trial_meta_from_dict
 
 #: ``progress(stage, done, total)``, as the CLI's progress bar takes it.
 Progress = Callable[[str, int, int], None]
@@ -92,43 +92,21 @@ class Problem:
 
 
 @dataclass(frozen=True)
-class ReachMeta:
-    """What an export reads from a reaching trial's metadata (positions in m, angles in
-    degrees, the rate in Hz); the whole metadata record goes out as well."""
-
-    participant: str
-    session: str
-    run: int
-    rate_hz: float
-    protocol: str
-    protocol_sha256: str
-    device: str
-    paced: bool
-    phase: str
-    phase_kind: str
-    index_in_phase: int | None
-    direction_deg: float | None
-    catch: str | None
-    rendered: str | None
-    start_m: tuple[float, float] | None
-    target_m: tuple[float, float] | None
-
-
-@dataclass(frozen=True)
 class LoadedTrial:
-    """A trial read and checked: the record, its metadata (the recording room's
-    :class:`~motorlab.recording.trialmeta.TrialMeta` for a resonance trial, a
-    :class:`ReachMeta` for a reaching one, checked by :func:`trial_info`), its SHA-256."""
+    """A trial read and checked: the record, its metadata as its task's view reads it
+    (``view.read_info``: what every export reads from it, checked), its SHA-256."""
 
     source: TrialSource
     record: TrialRecord
-    info: TrialMeta | ReachMeta
+    info: Any
     sha256: str
+    #: The view of the task that recorded it (found by the file's sample schema).
+    view: ExportView
 
     @property
     def task(self) -> str:
-        """``"resonance"`` or ``"reaching"``, after the file's sample schema."""
-        return self.record.task
+        """The name of the task that recorded the trial (its view's)."""
+        return self.view.task
 
     @property
     def verified(self) -> bool:
@@ -171,6 +149,8 @@ class StudyScan:
     manifests: dict[tuple[str, str], bytes]
     problems: tuple[Problem, ...]
     unverified: tuple[Problem, ...] = ()
+    #: Sample schema name -> the view of the task recording it (what the caller passed).
+    views: Views = field(default_factory=dict)
 
 
 def _inside(path: Path, root: Path) -> bool:
@@ -210,7 +190,9 @@ def _manifest_checksums(raw: bytes) -> tuple[dict[str, str | None], str | None]:
     return listed, None
 
 
-def scan_study(study: str | Path, *, allow_unverified: bool = False) -> StudyScan:
+def scan_study(
+    study: str | Path, *, views: Views, allow_unverified: bool = False
+) -> StudyScan:
     """Find every trial file of ``study`` and verify it can be checked against its session
     manifest.
 
@@ -284,7 +266,7 @@ def scan_study(study: str | Path, *, allow_unverified: bool = False) -> StudySca
                 problems.append(Problem(name, f"unverified: {reason}"))
     if not trials and not problems:
         raise ExportError(f"{root}: expected a study folder with trial files, found none")
-    return StudyScan(tuple(trials), manifests, tuple(problems), tuple(unverified))
+    return StudyScan(tuple(trials), manifests, tuple(problems), tuple(unverified), dict(views))
 
 
 def _read_session_manifest(
@@ -307,8 +289,11 @@ def _read_session_manifest(
     return (checksums, raw), None
 
 
-def load_trial(source: TrialSource) -> LoadedTrial:
+def load_trial(source: TrialSource, views: Views) -> LoadedTrial:
     """Read one trial and check it against its manifest entry and its file name.
+
+    ``views`` maps a sample schema name to the view of the task recording it; a trial of a
+    schema it lacks is refused.
 
     Raises
     ------
@@ -326,127 +311,27 @@ def load_trial(source: TrialSource) -> LoadedTrial:
         )
     if source.expected_sha256 is None and source.unverified is None:
         raise RecordingError("no SHA-256 to verify it against")  # a caller's mistake
+    view = view_of(views, record.schema_name)
     meta = record.metadata
-    # A reaching trial's session label stands where a resonance trial's seating does.
-    label = "session" if record.task == "reaching" else "seating"
+    # The task's metadata key of the ses- label ("seating", "session").
+    label = view.session_key
     found = (meta.get("participant"), meta.get(label), meta.get("run"), meta.get("kind"))
     if found != (source.participant, source.seating, source.run, source.kind):
         raise ExportError(
             f"the file's metadata (participant, {label}, run, kind) "
             f"{found!r} does not match its name (moved or renamed?)"
         )
-    info = reach_info(meta) if record.task == "reaching" else trial_info(meta)
-    return LoadedTrial(source, record, info, sha256)
+    info = view.read_info(meta)
+    return LoadedTrial(source, record, info, sha256, view)
 
 
-def _positive_rate(value: Any) -> float:
+def positive_rate(value: Any) -> float:
+    """A trial's ``rate_hz`` metadata, refused (naming it) unless a positive number."""
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise ExportError(f"metadata 'rate_hz': expected a positive number, found {value!r}")
     if not (math.isfinite(value) and value > 0):
         raise ExportError(f"metadata 'rate_hz': expected a positive number, found {value!r}")
     return float(value)
-
-
-def reach_info(meta: dict) -> ReachMeta:
-    """A reaching trial's metadata, checked for what an export needs: a positive rate, a
-    protocol name, a phase; optional fields of the right type.
-
-    Raises
-    ------
-    MotorlabError
-        A field missing or of the wrong type, naming it.
-    """
-
-    def text(key: str, *, required: bool = False) -> str | None:
-        value = meta.get(key)
-        if value is None and not required:
-            return None
-        if not isinstance(value, str) or (required and not value):
-            raise ExportError(f"metadata {key!r}: expected a text, found {value!r}")
-        return value
-
-    def number(key: str) -> float | None:
-        value = meta.get(key)
-        if value is None:
-            return None
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, int | float)
-            or not math.isfinite(value)
-        ):
-            raise ExportError(f"metadata {key!r}: expected a finite number, found {value!r}")
-        return float(value)
-
-    def point(key: str) -> tuple[float, float] | None:
-        value = meta.get(key)
-        if value is None:
-            return None
-        if (
-            not isinstance(value, list)
-            or len(value) != 2
-            or not all(
-                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-                for v in value
-            )
-        ):
-            raise ExportError(f"metadata {key!r}: expected [x, y] in m, found {value!r}")
-        return (float(value[0]), float(value[1]))
-
-    index = meta.get("index_in_phase")
-    if index is not None and (isinstance(index, bool) or not isinstance(index, int)):
-        raise ExportError(f"metadata 'index_in_phase': expected an integer, found {index!r}")
-    paced = meta.get("paced", False)
-    return ReachMeta(
-        participant=text("participant", required=True),
-        session=text("session", required=True),
-        run=meta["run"],
-        rate_hz=_positive_rate(meta.get("rate_hz")),
-        protocol=text("protocol", required=True),
-        protocol_sha256=text("protocol_sha256") or "",
-        device=text("device") or "",
-        paced=paced is True,
-        phase=text("phase", required=True),
-        phase_kind=text("phase_kind") or "",
-        index_in_phase=index,
-        direction_deg=number("direction_deg"),
-        catch=text("catch"),
-        rendered=text("rendered"),
-        start_m=point("start_m"),
-        target_m=point("target_m"),
-    )
-
-
-def trial_info(meta: dict) -> TrialMeta:
-    """The trial's metadata as the recording room reads it (:func:`trial_meta_from_dict`),
-    checked for what an export needs: a positive rate, one or two named systems with finite
-    parameters, and a switch time for a two-system trial.
-
-    Raises
-    ------
-    MotorlabError
-        A field missing or of the wrong type, naming it.
-    """
-    info = trial_meta_from_dict(meta, where="metadata")
-    _positive_rate(info.rate_hz)
-    if not 1 <= len(info.systems) <= 2:
-        raise ExportError(
-            f"metadata 'systems': expected a list of 1 or 2 systems, found {meta.get('systems')!r}"
-        )
-    for i, system in enumerate(info.systems):
-        if not system.name:
-            raise ExportError(f"metadata 'systems[{i}]': expected a named system")
-        for key in ("m", "b", "k", "G"):
-            if not math.isfinite(getattr(system, key)):
-                raise ExportError(
-                    f"metadata 'systems[{i}].{key}': expected a finite number, found "
-                    f"{getattr(system, key)!r}"
-                )
-    if len(info.systems) == 2 and info.switch_time_s is None:
-        raise ExportError("metadata 'switch_time_s': a two-system trial needs its switch time")
-    if info.switch_time_s is not None and not math.isfinite(info.switch_time_s):
-        raise ExportError(f"metadata 'switch_time_s': expected a number of seconds, found "
-                          f"{info.switch_time_s!r}")  # fmt: skip
-    return info
 
 
 #: A participants.tsv has a row of a few cells per participant; larger ones are not read.
@@ -725,10 +610,10 @@ def parallel_map(
     return results
 
 
-def guarded(fn: Callable[[LoadedTrial], Any], source: TrialSource) -> Any:
-    """``fn(load_trial(source))``, or a :class:`Problem` if the trial cannot be exported."""
+def guarded(fn: Callable[[LoadedTrial], Any], views: Views, source: TrialSource) -> Any:
+    """``fn(load_trial(source, views))``, or a :class:`Problem` if the trial cannot be exported."""
     try:
-        return fn(load_trial(source))
+        return fn(load_trial(source, views))
     except MotorlabError as exc:
         return Problem(source.name, problem_text(exc, source))
 
@@ -746,7 +631,7 @@ def export_trials(
     scan's, then each trial left out).
     """
     results = parallel_map(
-        functools.partial(guarded, write), scan.trials, jobs=jobs, progress=progress,
+        functools.partial(guarded, write, scan.views), scan.trials, jobs=jobs, progress=progress,
         stage="trials",
     )  # fmt: skip
     problems = list(scan.problems) + [r for r in results if isinstance(r, Problem)]

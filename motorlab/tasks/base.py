@@ -115,6 +115,24 @@ class Task(abc.ABC):
         """Write ``protocol bode``'s figure of the task's transfer functions to ``out``."""
         raise UsageError(f"protocol bode: {self.name} protocols have no virtual systems to plot")
 
+    # -- trial files and exports -------------------------------------------------------------
+
+    @property
+    @abc.abstractmethod
+    def sample_layout(self):
+        """The per-tick sample message its trial files hold
+        (:class:`motorlab.recording.samples.SampleLayout`); its schema name tells a file's task."""
+
+    def describe_trial(self, record) -> list[str]:
+        """What ``motorlab inspect`` prints for one of its trials after the ticks line."""
+        return []
+
+    @property
+    def export_view(self):
+        """What the exports write for its trials (:class:`motorlab.export.view.ExportView`), or
+        None: ``motorlab export`` leaves its trials out and says so."""
+        return None
+
     # -- simulate and run ----------------------------------------------------------------------
 
     @abc.abstractmethod

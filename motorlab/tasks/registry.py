@@ -102,3 +102,32 @@ def task_named(name: object | None, *, what: str = "task") -> Task:
 def is_task(task: Task, name: str) -> bool:
     """Whether ``task`` is the one registered as ``name`` (for code that must single one out)."""
     return task.name == name
+
+
+def task_for_schema(schema_name: str) -> Task | None:
+    """The installed task whose trial files hold samples of ``schema_name`` (None: none does).
+
+    A file's sample schema is what tells its task (``Task.sample_layout``).  A task whose
+    package fails to load is skipped here: a file of another task still reads.
+    """
+    for name in installed():
+        try:
+            task = get_task(name)
+        except UnknownTaskError:
+            continue
+        if task.sample_layout.schema_name == schema_name:
+            return task
+    return None
+
+
+def export_views() -> dict:
+    """Sample schema name -> export view, of every installed task that has one."""
+    views = {}
+    for name in installed():
+        try:
+            task = get_task(name)
+        except UnknownTaskError:
+            continue
+        if task.export_view is not None:
+            views[task.sample_layout.schema_name] = task.export_view
+    return views

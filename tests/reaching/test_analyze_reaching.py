@@ -25,12 +25,13 @@ from _reaching import SHIPPED_REACHING, shortened
 from motorlab.analysis.study import study_task
 from motorlab.analysis.tables import ANOVA_COLUMNS, PAIRWISE_COLUMNS
 from motorlab.errors import AnalysisError
-from motorlab.recording import ReachPhase, read_trial
+from motorlab.recording import read_trial
 from motorlab.tasks.reaching.batch import (
     ReachingOptions,
     analyze_reaching_study,
     write_reaching_results,
 )
+from motorlab.tasks.reaching.layout import ReachPhase
 from motorlab.tasks.reaching.measures import reach_measures
 from motorlab.tasks.reaching.study import (
     BLOCKS_COLUMNS,

@@ -67,7 +67,7 @@ def chain(installed, tmp_path_factory):
             work / "report.html",
             "-o",
             work / "report.pdf",
-        ),  # fmt: skip
+        ),
         "export": ("export", work / "study", "--to", "bids-motion", "--out", work / "bids"),
     }
     runs = {}

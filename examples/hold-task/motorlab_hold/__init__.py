@@ -37,6 +37,13 @@ class HoldTask(Task):
     def shipped_protocol_path(self) -> Path:
         return Path(__file__).with_name("hold.yaml")
 
+    @property
+    def sample_layout(self):
+        from motorlab_hold.layout import LAYOUT
+
+        return LAYOUT
+
+    @property
     def export_view(self):
         from motorlab_hold.export import VIEW
 

@@ -82,7 +82,7 @@ def analyze_hold_study(study: Path, *, options: HoldOptions, follow_links: bool 
             "trials": len(trials),
             "participants": int(trials["participant"].nunique()),
             "problems": len(problems),
-        },  # fmt: skip
+        },
         "files": digests,
     }
     problems_table = pd.DataFrame(

@@ -43,8 +43,10 @@ def hold_info(meta: dict) -> HoldMeta:
 
     def number(key: str) -> float:
         value = meta.get(key)
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(
-            value
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, int | float)
+            or not math.isfinite(value)
         ):
             raise ExportError(f"metadata {key!r}: expected a finite number, found {value!r:.60}")
         return float(value)
@@ -96,6 +98,25 @@ def nwb_row(trial: LoadedTrial) -> dict[str, Any]:
             "bias_force_n": info.bias_force_n, "target_x_m": info.target_x_m}  # fmt: skip
 
 
+def bids_sidecar(info: HoldMeta) -> dict:
+    return {"Phase": info.phase, "BiasForce": info.bias_force_n}
+
+
+def bids_event_cells(event: dict, rest: dict, info: HoldMeta, kind: str, where: str) -> list:
+    return [tsv_cell(info.phase, "metadata 'phase'")]
+
+
+def csv_fields(info: HoldMeta) -> dict:
+    return {"phase": info.phase, "index_in_phase": info.index_in_phase,
+            "bias_force_n": info.bias_force_n}  # fmt: skip
+
+
+def no_feedback(info: HoldMeta) -> None:
+    """A hold trial gives no feedback."""
+    return None
+
+
+# The views go to the export's worker processes: module-level functions, not lambdas.
 FRAME = "Along the device's x axis, origin at its workspace centre, positive to the right."
 
 VIEW = ExportView(
@@ -106,8 +127,8 @@ VIEW = ExportView(
         channels=CHANNELS,
         event_columns=EVENT_COLUMNS,
         instructions="Hold the handle still in the target while the handle pushes you.",
-        sidecar=lambda info: {"Phase": info.phase, "BiasForce": info.bias_force_n},
-        event_cells=lambda event, rest, info, kind, where: [tsv_cell(info.phase, "phase")],
+        sidecar=bids_sidecar,
+        event_cells=bids_event_cells,
         readme_title="holding still under a bias force (the hold task)",
         readme_lines=(
             "- Hold: `acq-hold`; the bias force of each trial is `BiasForce` (N) in the",
@@ -127,18 +148,22 @@ VIEW = ExportView(
         series=(
             ("position", "hand_position", ("x_m",), "meters", "Hand position along the axis."),
             ("acquisition", "hand_velocity", ("v_m_s",), "m/s", f"Hand velocity. {FRAME}"),
-            ("stimulus", "commanded_force", ("force_cmd_n", "force_y_n"), "N",
-             f"{FORCE_SENT}. {FRAME}"),
+            (
+                "stimulus",
+                "commanded_force",
+                ("force_cmd_n", "force_y_n"),
+                "N",
+                f"{FORCE_SENT}. {FRAME}",
+            ),
             ("behavior", "envelope", ("envelope",), "n/a", "Fade factor 0..1 of the bias."),
             ("behavior", "phase", ("phase",), "n/a", Codes("Trial phase code", "phase", ".")),
-        ),  # fmt: skip
+        ),
         behavior="The fade of the bias force and the trial phase.",
-        feedback=lambda info: None,
+        feedback=no_feedback,
     ),
     csv=CsvView(
         index_name="holds.csv",
         columns=("phase", "index_in_phase", "bias_force_n"),
-        fields=lambda info: {"phase": info.phase, "index_in_phase": info.index_in_phase,
-                             "bias_force_n": info.bias_force_n},  # fmt: skip
+        fields=csv_fields,
     ),
 )

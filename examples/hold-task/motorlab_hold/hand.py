@@ -46,7 +46,7 @@ def hold_trial(
     way, and its postural spring pulls it back to the target.
     """
     rate = protocol.rates.haptic_hz
-    n = int(round(protocol.trial_duration_s * rate)) + 1
+    n = round(protocol.trial_duration_s * rate) + 1
     dt = 1.0 / rate
     guard = SafetyGuard(protocol.safety, rate)
     guard.reset()

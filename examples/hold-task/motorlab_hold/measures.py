@@ -53,7 +53,7 @@ def group_test(summary: pd.DataFrame) -> dict:
 
     first, last = summary["first_drift_m"].to_numpy(), summary["last_drift_m"].to_numpy()
     if len(first) < 2:
-        return {"n": int(len(first)), "t": np.nan, "df": np.nan, "p": np.nan}
+        return {"n": len(first), "t": np.nan, "df": np.nan, "p": np.nan}
     result = stats.ttest_rel(first, last)
-    return {"n": int(len(first)), "t": float(result.statistic), "df": int(len(first) - 1),
+    return {"n": len(first), "t": float(result.statistic), "df": int(len(first) - 1),
             "p": float(result.pvalue)}  # fmt: skip

@@ -62,9 +62,9 @@ def write_hold_report(results: Path, outputs, *, study=None, protocol=None, exam
                     fmt(r.aftereffect_m * 1e3),
                 )
                 for r in people.itertuples()
-            ],  # fmt: skip
+            ],
             "Drift at the start and end of the exposure, and on the first wash-out trial.",
-            numeric=(1, 2, 3),
+            numeric=(False, True, True, True),
         )
     if len(group) and pd.notna(group["t"].iloc[0]):
         g = group.iloc[0]
@@ -72,5 +72,5 @@ def write_hold_report(results: Path, outputs, *, study=None, protocol=None, exam
             f"First against last exposure drift: t({int(g['df'])}) = {g['t']:.2f}, "
             f"{fmt_p(g['p'])} (paired t-test, n = {int(g['n'])})."
         )
-    report = b.report("Hold task", header.data.get("protocol", {}).get("name") or "", utc_now())
+    report = b.report("Hold task", header.record.get("protocol", {}).get("name") or "", utc_now())
     return write_documents(report, paths)

@@ -109,7 +109,7 @@ class HoldSessionKind:
                 "ticks": ticks, "finished_utc": finished_utc}  # fmt: skip
 
     def participant_columns(self, protocol, plan: HoldPlan, manifest: dict) -> dict:
-        return {"participant_id": f"sub-{plan.participant}", "protocol": protocol.name}
+        return {"session": SESSION, "device": manifest["device"], "protocol": protocol.name}
 
 
 @dataclass(frozen=True)
@@ -184,8 +184,10 @@ def simulate_hold_study(protocol_path, out, *, participants: int, seed: int = 0,
                             "index_in_phase": trial.index_in_phase,
                             "bias_force_n": trial.bias_force_n,
                             "target_x_m": protocol.target.x_m}  # fmt: skip
+                    end_s = float(samples["t_s"][-1])
                     record = TrialRecord(
                         samples=samples,
+                        events=[{"t_s": 0.0, "type": "start"}, {"t_s": end_s, "type": "end"}],
                         metadata=meta,
                         attachments={"protocol.yaml": protocol.source_text.encode()},
                         layout=LAYOUT,

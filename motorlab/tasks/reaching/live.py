@@ -63,6 +63,7 @@ from motorlab.session.rtloop import (
     run_paced_trial,
 )
 from motorlab.session.signals import Interrupted, StopSignals
+from motorlab.tasks.reaching.layout import LAYOUT
 from motorlab.tasks.reaching.protocol import ReachingProtocol
 from motorlab.tasks.reaching.schedule import ReachingPlan, ReachTrial
 from motorlab.tasks.reaching.simulate import (
@@ -299,7 +300,7 @@ class ReachSession:
                         seed=self.options.seed, rate_hz=self.rate_hz,
                         safety=self.protocol.safety, y_constraint=None, token=self.options.token,
                         connect_timeout_s=self.options.connect_timeout_s,
-                        device_config=self.options.device_config, task="reaching",
+                        device_config=self.options.device_config, ring_fields=LAYOUT.ring_fields,
                     ),
                     signals=signals,
                 )  # fmt: skip
@@ -383,7 +384,8 @@ class ReachSession:
                     **result.extra,
                 )  # fmt: skip
                 record = TrialRecord(samples=data.samples, timing=data.timing, events=data.events,
-                                     metadata=meta, attachments=self._attachments)  # fmt: skip
+                                     metadata=meta, attachments=self._attachments,
+                                     layout=LAYOUT)  # fmt: skip
                 self.recorder.record_trial(record, run=run, trial_kind=KIND)
                 self.recorded += 1
                 self.line.say(
@@ -424,7 +426,7 @@ class ReachSession:
 
     def _draw(self, spec: ReachTrialSpec, cursor, state: int, shown: bool, t_s: float,
               message) -> None:  # fmt: skip
-        from motorlab.recording.model import ReachState
+        from motorlab.tasks.reaching.layout import ReachState
 
         go = state != ReachState.WAITING
         self._display.reach_frame(

@@ -44,9 +44,6 @@ from motorlab import __version__
 from motorlab.devices.simbase import stream_rng
 from motorlab.errors import DataExistsError, SessionError
 from motorlab.recording import (
-    REACH_SAMPLE_DTYPE,
-    ReachPhase,
-    ReachState,
     StudyLayout,
     TrialRecord,
     encode_trial,
@@ -62,6 +59,7 @@ from motorlab.session.simulate import participant_ids, session_results
 from motorlab.session.simulate import stopping as _stopping
 from motorlab.session.simulate import write_truth as _write_truth
 from motorlab.tasks import load_protocol
+from motorlab.tasks.reaching.layout import LAYOUT, REACH_SAMPLE_DTYPE, ReachPhase, ReachState
 from motorlab.tasks.reaching.learner import (
     ReachingLearner,
     ReachingLearnerParams,
@@ -465,6 +463,7 @@ def _run(protocol, plan, params, recorder: SessionRecorder, complete, on_trial):
                 go_delay_s=go_delay,
             ),
             attachments=attached,
+            layout=LAYOUT,
         )
         if run in adopted:
             # Linked into place just before a crash and adopted: the same inputs give the same
