@@ -30,7 +30,6 @@ LARGE = {
     "export/common.py",
     "export/nwb.py",
     "recording/reader.py",
-    "report/document.py",
     "session/live.py",
     "session/rtloop.py",
 }
