@@ -38,10 +38,6 @@ TOP = {"pipeline": set(ALLOWED) | {"tasks"}, "cli": set(ALLOWED) | {"tasks", "pi
 #: Files at the package's top level that are not rooms.
 TOP_FILES = {"__init__.py", "errors.py", "limits.py", "_util.py", "pipeline.py"}
 
-#: Imports of a task from a shared room still to be removed (the task interface is being cut
-#: out of the rooms): each entry is ``"room/module.py"``.  The list only shrinks.
-PENDING: set[str] = set()
-
 
 def _imports(path: Path) -> list[tuple[str, int]]:
     """Every motorlab module ``path`` imports, as dotted names below ``motorlab``, with lines.
@@ -135,8 +131,6 @@ def test_room_imports_only_allowed_rooms(room):
         here = _room_of(path)
         if here != room and not (room == "tasks" and here.startswith("task:")):
             continue
-        if str(path.relative_to(PACKAGE)) in PENDING:
-            continue
         bad += _violations(path)
         if room != "cli":
             for name, line in _imports_of_typer(path):
@@ -155,14 +149,6 @@ def _imports_of_typer(path: Path) -> list[tuple[str, int]]:
             names = [node.module]
         found += [(n, node.lineno) for n in names if n.split(".")[0] == "typer"]
     return found
-
-
-def test_pending_exceptions_are_still_needed():
-    """An entry of PENDING whose file no longer imports a task must leave the list."""
-    stale = [
-        f for f in sorted(PENDING) if not (PACKAGE / f).exists() or not _violations(PACKAGE / f)
-    ]
-    assert not stale, "no longer import a task, drop from PENDING: " + ", ".join(stale)
 
 
 def test_the_checker_sees_a_task_imported_from_a_shared_room(tmp_path, monkeypatch):
@@ -200,10 +186,6 @@ def test_help_imports_no_scipy_or_statsmodels():
     assert out.stdout.strip().splitlines()[-1] == "HEAVY="
 
 
-#: Files that still compare a task's name (being cut out as the rooms lose their task code).
-PENDING_COMPARISONS: set[str] = set()
-
-
 def _name_comparisons(path: Path) -> list[str]:
     """Comparisons of something called ``task`` (or ``*.task``) with a literal, e.g.
     ``trial.task == "reaching"`` or ``task in ("resonance", ...)``."""
@@ -230,19 +212,14 @@ def test_no_task_name_is_compared_outside_the_registry():
     found = []
     for path in _modules():
         rel = str(path.relative_to(PACKAGE))
-        if rel == "tasks/registry.py" or rel in PENDING_COMPARISONS:
+        if rel == "tasks/registry.py":
             continue
         found += _name_comparisons(path)
     # the plain-text form the issue names, on the same files
     grep = subprocess.run(
         ["grep", "-rn", "--include=*.py", "task ==", str(PACKAGE)], capture_output=True, text=True
     ).stdout.splitlines()
-    found += [
-        line
-        for line in grep
-        if not line.startswith(str(PACKAGE / "tasks" / "registry.py"))
-        and str(Path(line.split(":", 1)[0]).relative_to(PACKAGE)) not in PENDING_COMPARISONS
-    ]
+    found += [line for line in grep if not line.startswith(str(PACKAGE / "tasks" / "registry.py"))]
     assert not found, "task names compared outside motorlab/tasks/registry.py:\n" + "\n".join(found)
 
 
@@ -252,10 +229,3 @@ def test_the_comparison_check_sees_one(tmp_path, monkeypatch):
     fake.write_text('def f(trial):\n    return trial.task == "reaching" or task in ("a", "b")\n')
     monkeypatch.setattr(sys.modules[__name__], "PACKAGE", tmp_path / "motorlab")
     assert len(_name_comparisons(fake)) == 2
-
-
-def test_pending_comparisons_are_still_there():
-    stale = [f for f in sorted(PENDING_COMPARISONS) if not _name_comparisons(PACKAGE / f)]
-    assert not stale, "no longer compare task names, drop from PENDING_COMPARISONS: " + ", ".join(
-        stale
-    )
