@@ -124,6 +124,20 @@ class TrialInfo:
     switch_time_s: float | None = None
     extra: dict = field(default_factory=dict)
 
+    @classmethod
+    def of(cls, spec, **more) -> TrialInfo:
+        """The info of a trial spec (any task's: it has ``participant, seating, run, kind,
+        duration_s, rate_hz``), with the task's own ``more`` fields."""
+        return cls(
+            participant=spec.participant,
+            seating=spec.seating,
+            run=spec.run,
+            kind=spec.kind,
+            duration_s=spec.duration_s,
+            rate_hz=spec.rate_hz,
+            **more,
+        )
+
 
 @runtime_checkable
 class Device(Protocol):

@@ -70,16 +70,8 @@ class TrialSpec:
         return TickLoop(self, device, guard=guard, constraint=constraint, method=method)
 
     def info(self) -> TrialInfo:
-        return TrialInfo(
-            participant=self.participant,
-            seating=self.seating,
-            run=self.run,
-            kind=self.kind,
-            duration_s=self.duration_s,
-            rate_hz=self.rate_hz,
-            systems=self.systems,
-            switch_time_s=self.switch_time_s if self.switch_tick is not None else None,
-        )
+        switch_s = self.switch_time_s if self.switch_tick is not None else None
+        return TrialInfo.of(self, systems=self.systems, switch_time_s=switch_s)
 
 
 @dataclass

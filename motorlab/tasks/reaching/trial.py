@@ -91,15 +91,7 @@ class ReachTrialSpec:
         return math.ceil(round((self.duration_s + 0.1) * self.rate_hz, 6)) + 2
 
     def info(self) -> TrialInfo:
-        return TrialInfo(
-            participant=self.participant,
-            seating=self.seating,
-            run=self.run,
-            kind=self.kind,
-            duration_s=self.duration_s,
-            rate_hz=self.rate_hz,
-            extra={"task": "reaching", "rendered": self.trial.rendered},
-        )
+        return TrialInfo.of(self, extra={"task": "reaching", "rendered": self.trial.rendered})
 
     def make_loop(
         self, device: Device, *, guard: SafetyGuard, constraint=None, method: str = "exact"
