@@ -344,8 +344,9 @@ def _inlet(prefix: str, seconds: float) -> int:
 def live_loop(rate_hz: float, seconds: float, *, lsl: bool = False) -> dict:
     from motorlab.protocol import compile_schedule, load_protocol
     from motorlab.recording import StudyLayout, read_trial
-    from motorlab.session.live import LiveOptions, run_live_session
+    from motorlab.session.live import LiveOptions
     from motorlab.session.seating import SeatingRecorder
+    from motorlab.tasks.resonance.live import run_live_session
 
     trial_s = min(TRIAL_S, seconds)
     n_trials = max(3, math.ceil(seconds / trial_s))  # learning trials, then 2 catch trials

@@ -31,7 +31,6 @@ LARGE = {
     "export/nwb.py",
     "recording/reader.py",
     "report/document.py",
-    "session/live.py",
     "session/rtloop.py",
 }
 

@@ -1,6 +1,6 @@
 """A seating's session record: the :class:`~motorlab.session.recorder.SessionKind` of the
-sessions :mod:`motorlab.session.live` and :mod:`motorlab.session.simulate` run, and the recorder
-that writes them from the state machine's trials.
+sessions :mod:`motorlab.tasks.resonance.live` and :mod:`motorlab.session.simulate` run, and
+the recorder that writes them from the state machine's trials.
 
 Manifest format ``motorlab-session/1`` (docs/recording.md, "Session manifest"): the compiled
 :class:`~motorlab.protocol.SessionPlan` as ``schedule``, the learning criterion's outcome as

@@ -12,8 +12,9 @@ import pytest
 from motorlab.errors import SessionError
 from motorlab.protocol import compile_schedule, load_protocol
 from motorlab.recording import StudyLayout, read_trial
-from motorlab.session.live import FrequencyEstimate, LiveOptions, check_options, run_live_session
+from motorlab.session.live import LiveOptions, check_options
 from motorlab.session.seating import SeatingRecorder
+from motorlab.tasks.resonance.live import FrequencyEstimate, run_live_session
 
 ROOT = Path(__file__).resolve().parents[2]
 SHORT = ROOT / "tests" / "data" / "protocols" / "short.yaml"

@@ -21,11 +21,12 @@ import motorlab.devices.registry as registry
 from motorlab.devices.base import HandState
 from motorlab.protocol import compile_schedule, load_protocol, loads_protocol
 from motorlab.session.constraint import YConstraint
-from motorlab.session.live import LiveOptions, run_live_session
+from motorlab.session.live import LiveOptions
 from motorlab.session.machine import SessionMachine
 from motorlab.session.rtloop import run_paced_trial
 from motorlab.session.safety import SafetyGuard
 from motorlab.session.seating import SeatingRecorder
+from motorlab.tasks.resonance.live import run_live_session
 
 ROOT = Path(__file__).resolve().parents[2]
 SHORT = ROOT / "tests" / "data" / "protocols" / "short.yaml"

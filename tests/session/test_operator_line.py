@@ -9,7 +9,8 @@ import sys
 
 import pytest
 
-from motorlab.session.live import STATUS_WIDTH, OperatorLine, status_text
+from motorlab.session.live import STATUS_WIDTH, OperatorLine
+from motorlab.tasks.resonance.live import status_text
 
 
 def test_widest_live_line_fits_80_columns():

@@ -11,7 +11,6 @@ pygame = pytest.importorskip("pygame")
 
 from _reaching import ROOT  # noqa: E402
 
-from motorlab.protocol import load_protocol  # noqa: E402
 from motorlab.session.display import (  # noqa: E402
     _CURSOR_COLOUR,
     _GO_COLOUR,
@@ -20,6 +19,7 @@ from motorlab.session.display import (  # noqa: E402
     render_reach_frame,
 )
 from motorlab.session.display import _get as setting  # noqa: E402
+from motorlab.tasks import load_protocol  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -115,7 +115,7 @@ class ResonanceTask(Task):
         )
 
     def run_live_session(self, protocol, recorder, options, *, notes=()):
-        from motorlab.session.live import run_live_session
+        from motorlab.tasks.resonance.live import run_live_session
 
         return run_live_session(protocol, recorder, options)
 
