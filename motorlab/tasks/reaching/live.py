@@ -27,42 +27,17 @@ the old one moved aside), and a start that fails leaves nothing behind.
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass
-from typing import TextIO
+from typing import ClassVar, TextIO
 
 import numpy as np
 
 from motorlab.errors import SessionError
 from motorlab.recording import TrialRecord
-from motorlab.session.live import (
-    PAUSE_TITLES,
-    LiveOptions,
-    OperatorLine,
-    Screens,
-    SessionAbort,
-    StopFlag,
-    check_options,
-    dropped_event,
-    dropped_line,
-    loop_gone_event,
-    loop_gone_line,
-    loop_ready_line,
-    timing_summary,
-)
-from motorlab.session.recorder import SessionRecorder, utc_now
-from motorlab.session.rtloop import (
-    STOP_ABORT,
-    STOP_INTERRUPT,
-    STOP_PAUSE,
-    LoopConfig,
-    LoopGone,
-    LoopProcess,
-    LoopResult,
-    loop_guard,
-    run_paced_trial,
-)
-from motorlab.session.signals import Interrupted, StopSignals
+from motorlab.session.live import LiveOptions, check_options, timing_summary
+from motorlab.session.recorder import SessionRecorder
+from motorlab.session.rtloop import LoopConfig, LoopResult, loop_guard
+from motorlab.session.runner import LiveRunner
 from motorlab.tasks.reaching.protocol import ReachingProtocol
 from motorlab.tasks.reaching.schedule import ReachingPlan, ReachTrial
 from motorlab.tasks.reaching.simulate import (
@@ -71,15 +46,7 @@ from motorlab.tasks.reaching.simulate import (
     go_delay_s,
     trial_metadata,
 )
-from motorlab.tasks.reaching.trial import (
-    KIND,
-    ReachTrialSpec,
-    movement_time_s,
-    went,
-)
-
-#: Consecutive dropped reaches after which an unattended session gives up (status "aborted").
-MAX_UNATTENDED_DROPS = 3
+from motorlab.tasks.reaching.trial import KIND, ReachTrialSpec, movement_time_s, went
 
 INSTRUCTIONS = (
     "Move the cursor into the grey circle and hold it still.",
@@ -234,9 +201,18 @@ def feedback_message(protocol: ReachingProtocol, samples: np.ndarray, rate_hz: f
 
 
 class ReachSession:
-    """Runs the remaining reaches of one claimed session; see :func:`run_reaching_session`."""
+    """The reaching task's hooks of :class:`~motorlab.session.runner.LiveRunner`: runs the
+    remaining reaches of one claimed session; see :func:`run_reaching_session`."""
 
-    def __init__(self, protocol, recorder: SessionRecorder, options: LiveOptions, *, out=None):
+    instructions = INSTRUCTIONS
+    trial_word = "reach"
+    trials_word = "reaches"
+    pause_titles: ClassVar[dict[str, str]] = {
+        "no_start": "Hold the cursor still in the grey circle"
+    }
+
+    def __init__(self, protocol, recorder: SessionRecorder, options: LiveOptions, *, out=None,
+                 passivity_lines=()):  # fmt: skip
         from motorlab.devices.registry import capabilities_of
 
         self.protocol = protocol
@@ -245,18 +221,24 @@ class ReachSession:
         self.options = options
         self.rate_hz = float(protocol.rates.haptic_hz)
         self.display_hz = float(protocol.rates.display_hz)
+        self.display_settings = protocol.display
         self.capabilities = capabilities_of(options.device)
+        self.in_process = self.capabilities.needs_window
         attended = options.attended
-        self.attended = (not options.headless) if attended is None else attended
-        self.line = OperatorLine(out if out is not None else sys.stdout)
-        self.recorded = 0
-        self.dropped = 0
-        self.signals = StopSignals()
+        attended = (not options.headless) if attended is None else attended
         self._snapshot_done = options.snapshot is None
         self._snapshot = None
-        self._screens = None
-        self._display = None
+        self._message = None  # the last reach's feedback, shown in the next start circle
+        self._last = None  # the last ring row of the followed reach
         self._attachments = attachments(protocol, recorder.plan)
+        self.runner = LiveRunner(self, recorder, options, attended=attended, notes=passivity_lines,
+                                 out=out)  # fmt: skip
+        self.line = self.runner.line
+
+    @property
+    def signals(self):
+        """The running session's stop signals."""
+        return self.runner.signals
 
     def spec(self, run: int, trial: ReachTrial) -> ReachTrialSpec:
         from motorlab.tasks.reaching.learner import target_position_m
@@ -272,231 +254,130 @@ class ReachSession:
             target_radius_m=p.targets.target_radius_m,
         )  # fmt: skip
 
-    def run(self, passivity_lines=()) -> ReachOutcome:
-        with StopSignals() as signals:
-            self.signals = signals
-            return self._run(signals, passivity_lines)
+    def run(self) -> ReachOutcome:
+        return self.runner.run()
 
-    def _run(self, signals: StopSignals, passivity_lines) -> ReachOutcome:
+    # -- the start and the end ----------------------------------------------------------------
+
+    def open_device(self):
         from motorlab.devices.registry import open_device
 
-        loop = device = None
-        screens = None
-        try:
-            screens = self._screens = Screens(self.protocol.display, headless=self.options.headless,
-                                              attended=self.attended, display_hz=self.display_hz,
-                                              signals=signals)  # fmt: skip
-            display = self._display = screens.display
-            if display.start_note:
-                self.line.say(display.start_note)
-            if self.capabilities.needs_window:
-                device = open_device(self.options.device, participant=self.plan.participant,
-                                     display=self.protocol.display, planar=True)  # fmt: skip
-            else:
-                loop = LoopProcess(
-                    LoopConfig(
-                        device=self.options.device, participant=self.plan.participant,
-                        seed=self.options.seed, rate_hz=self.rate_hz,
-                        safety=self.protocol.safety, y_constraint=None, token=self.options.token,
-                        connect_timeout_s=self.options.connect_timeout_s,
-                        device_config=self.options.device_config, task="reaching",
-                    ),
-                    signals=signals,
-                )  # fmt: skip
-            signals.check()
-            self.recorder.begin()
-            for text in passivity_lines:
-                self.line.say(text)
-            if loop is not None:
-                self.line.say(loop_ready_line(loop.info))
-            try:
-                return self._run_reaches(display, loop, device)
-            except SessionAbort as exc:
-                self.line.say(f"session aborted ({exc}); continue it later with --resume")
-                self.recorder.note({"type": "session_aborted", "reason": str(exc)})
-                self.recorder.end("aborted")
-                return ReachOutcome("aborted", self.recorded, self.dropped)
-            except LoopGone as exc:
-                self.line.say(loop_gone_line(exc))
-                self.recorder.note(loop_gone_event(exc, signals.received))
-                self.recorder.end("interrupted")
-                signals.check()
-                return ReachOutcome("interrupted", self.recorded, self.dropped)
-            except Interrupted:
-                self.line.say(
-                    f"session interrupted ({signals.received}); continue it later with --resume"
-                )
-                self.recorder.note({"type": "interrupted", "signal": signals.received})
-                self.recorder.end("interrupted")
-                raise
-        finally:
-            if loop is not None:
-                loop.close()
-            if device is not None:
-                device.close()
-            if screens is not None:
-                screens.close()
+        return open_device(self.options.device, participant=self.plan.participant,
+                           display=self.protocol.display, planar=True)  # fmt: skip
 
-    # -- between reaches ----------------------------------------------------------------------
-
-    def _run_reaches(self, display, loop, mouse) -> ReachOutcome:
-        trials = self.plan.trials
-        total = len(trials)
-        first = self.recorder.recorded + 1
-        if first > total:
-            return self._finish()
-        self._screens.wait_next(
-            "Instructions" if first == 1 else "Welcome back",
-            INSTRUCTIONS if first == 1 else ("The session continues where it stopped.",
-                                             "Press SPACE to start."),
+    def loop_config(self, *, streams: bool) -> LoopConfig:
+        o = self.options
+        return LoopConfig(
+            device=o.device, participant=self.plan.participant, seed=o.seed,
+            rate_hz=self.rate_hz, safety=self.protocol.safety, y_constraint=None, token=o.token,
+            connect_timeout_s=o.connect_timeout_s, device_config=o.device_config,
+            task="reaching",
         )  # fmt: skip
-        drops = 0
-        run = first
-        message = None
-        while run <= total:
-            self.signals.check()  # a signal between reaches: stop before the next one
-            trial = trials[run - 1]
-            spec = self.spec(run, trial)
-            started = utc_now()
-            # The start circle (and the last feedback) before the loop runs: the frame's fonts
-            # are loaded now, not in the loop's first tick.
-            self._draw(spec, None, 0, False, 0.0, message)
-            if loop is not None:
-                loop.start_trial(spec, paced=True)
-                result = self._follow(spec, loop, message)
-            else:
-                result = self._in_process(spec, mouse, message)
-            data = result.data
-            self._save_snapshot()
-            if not result.stop and went(data):
-                drops = 0
-                message = feedback_message(self.protocol, data.samples, self.rate_hz)
-                meta = trial_metadata(
-                    self.protocol, self.plan, trial, start_m=spec.start_m, target_m=spec.target_m,
-                    run=run, go_delay_s=spec.go_delay_s, device=self.options.device,
-                )  # fmt: skip
-                meta.update(
-                    started_utc=started,
-                    feedback=message,
-                    loop=timing_summary(data.timing, self.rate_hz,
-                                        clock_start_s=result.clock_start_s),
-                    **result.extra,
-                )  # fmt: skip
-                record = TrialRecord(samples=data.samples, timing=data.timing, events=data.events,
-                                     metadata=meta, attachments=self._attachments)  # fmt: skip
-                self.recorder.record_trial(record, run=run, trial_kind=KIND)
-                self.recorded += 1
-                self.line.say(
-                    f"run {run} of {total}: {trial.phase} {trial.rendered} "
-                    f"{trial.direction_deg:g} deg recorded ({len(data.samples)} ticks), {message}"
-                )
-                run += 1
-                continue
-            reason = result.stop or "no_start"
-            self.dropped += 1
-            drops += 1
-            self.recorder.note(dropped_event(run, reason, data))
-            self.line.say(dropped_line(run, reason, data, self.rate_hz,
-                                       force_end=result.force_end))  # fmt: skip
-            self.signals.check()
-            if reason == "abort":
-                raise SessionAbort("operator abort during a trial")
-            if not self.attended and drops >= MAX_UNATTENDED_DROPS:
-                raise SessionAbort(f"{drops} trials in a row stopped early ({reason})")
-            title = {**PAUSE_TITLES, "no_start": "Hold the cursor still in the grey circle"}.get(
-                reason, "Paused"
-            )
-            self._screens.wait_next(title, ["The last reach will be repeated.",
-                                    "Press SPACE to continue."])  # fmt: skip
-            message = None
-        return self._finish()
 
-    def _finish(self) -> ReachOutcome:
-        self.recorder.end("complete")
-        self._display.screen("Thank you!", ["The session is complete."])
-        self.line.say(
-            f"session complete: {self.recorder.recorded} reaches ({self.recorded} this run, "
-            f"{self.dropped} dropped)"
-        )
-        return ReachOutcome("complete", self.recorded, self.dropped)
+    def lsl_streams(self):
+        raise SessionError("lsl: not available for reaching sessions yet; run without --lsl")
 
-    # -- during a reach -----------------------------------------------------------------------
+    def completed_count(self) -> int:
+        return self.recorder.recorded
 
-    def _draw(self, spec: ReachTrialSpec, cursor, state: int, shown: bool, t_s: float,
-              message) -> None:  # fmt: skip
-        from motorlab.recording.model import ReachState
+    def end(self, status: str) -> None:
+        self.recorder.end(status)
 
-        go = state != ReachState.WAITING
-        self._display.reach_frame(
-            start_m=spec.start_m, target_m=spec.target_m if shown else None, cursor_m=cursor,
-            start_radius_m=spec.start_radius_m, target_radius_m=spec.target_radius_m, go=go,
-            message=message if not go else None,
-            status=f"reach {spec.run} of {len(self.plan.trials)}",
-        )  # fmt: skip
-        if not self._snapshot_done and go and self._snapshot is None:
-            # A copy now (about a millisecond), the PNG written after the reach: encoding it
-            # here would stall the in-process loop past its watchdog.
-            self._snapshot = self._display.surface.copy()
-        self.line.update(f"run {spec.run}/{len(self.plan.trials)} {t_s:6.2f} s")
+    def outcome(self, status: str) -> ReachOutcome:
+        return ReachOutcome(status, self.runner.recorded, self.runner.dropped)
 
-    def _save_snapshot(self) -> None:
+    # -- the reaches ----------------------------------------------------------------------------
+
+    def done(self) -> bool:
+        return self.recorder.recorded >= len(self.plan.trials)
+
+    def fresh(self) -> bool:
+        return self.recorder.recorded == 0
+
+    def next_spec(self) -> ReachTrialSpec:
+        run = self.recorder.recorded + 1
+        return self.spec(run, self.plan.trials[run - 1])
+
+    def before_trial(self, spec: ReachTrialSpec) -> None:
+        # The start circle (and the last feedback) before the loop runs: the frame's fonts
+        # are loaded now, not in the loop's first tick.
+        self._last = None
+        self._draw(spec, None, 0, False, 0.0)
+
+    def after_trial(self, spec, result: LoopResult) -> None:
         if self._snapshot is not None and not self._snapshot_done:
             import pygame
 
             pygame.image.save(self._snapshot, str(self.options.snapshot))
             self._snapshot_done = True
 
-    def _keys(self, flag) -> None:
-        from motorlab.session.display import ABORT, PAUSE
+    def drop_reason(self, result: LoopResult) -> str | None:
+        if not result.stop and went(result.data):
+            return None
+        return result.stop or "no_start"
 
-        keys = self._display.poll_keys()
-        if self.signals.received is not None:
-            flag(STOP_INTERRUPT)
-        elif ABORT in keys:
-            flag(STOP_ABORT)
-        elif PAUSE in keys:
-            flag(STOP_PAUSE)
+    def dropped(self, spec) -> dict:
+        self._message = None
+        return {}
 
-    def _follow(self, spec: ReachTrialSpec, loop: LoopProcess, message) -> LoopResult:
-        """Draw the reach from the ring and poll keys until the loop hands it back."""
-        interrupt = self.signals.on_signal(lambda: loop.stop(STOP_INTERRUPT))
-        frame_s = 1.0 / self.display_hz
-        try:
-            while True:
-                result = loop.poll_result(frame_s)
-                rows = loop.ring.pop_available()
-                rows = rows[rows["run"] == spec.run]
-                if result is not None:
-                    return result
-                if rows.size:
-                    last = rows[-1]
-                    self._draw(spec, (float(last["cursor_x_m"]), float(last["cursor_y_m"])),
-                               int(last["state"]), bool(last["target_shown"]),
-                               float(last["t_s"]), message)  # fmt: skip
-                self._keys(loop.stop)
-        finally:
-            self.signals.forget(interrupt)
+    def record(self, spec: ReachTrialSpec, result: LoopResult, started_utc: str, streamed):
+        data, trial, run = result.data, spec.trial, spec.run
+        message = self._message = feedback_message(self.protocol, data.samples, self.rate_hz)
+        meta = trial_metadata(
+            self.protocol, self.plan, trial, start_m=spec.start_m, target_m=spec.target_m,
+            run=run, go_delay_s=spec.go_delay_s, device=self.options.device,
+        )  # fmt: skip
+        meta.update(
+            started_utc=started_utc,
+            feedback=message,
+            loop=timing_summary(data.timing, self.rate_hz, clock_start_s=result.clock_start_s),
+            **result.extra,
+        )
+        record = TrialRecord(samples=data.samples, timing=data.timing, events=data.events,
+                             metadata=meta, attachments=self._attachments)  # fmt: skip
+        self.recorder.record_trial(record, run=run, trial_kind=KIND)
+        self.line.say(
+            f"run {run} of {len(self.plan.trials)}: {trial.phase} {trial.rendered} "
+            f"{trial.direction_deg:g} deg recorded ({len(data.samples)} ticks), {message}"
+        )
+        return None  # the feedback shows in the next start circle
 
-    def _in_process(self, spec: ReachTrialSpec, mouse, message) -> LoopResult:
-        """The mouse lives with the window: the paced loop runs here and draws every frame."""
-        guard = loop_guard(self.protocol.safety, self.rate_hz, mouse)
-        flag = StopFlag()
-        every = max(1, round(self.rate_hz / self.display_hz))
+    # -- during a reach -----------------------------------------------------------------------
 
-        def stop(code: int) -> None:
-            flag.value = code
+    def follow_rows(self, spec: ReachTrialSpec, rows: np.ndarray) -> None:
+        rows = rows[rows["run"] == spec.run]
+        self._last = rows[-1] if rows.size else None
 
-        loops = []
+    def follow_frame(self, spec: ReachTrialSpec, lost: int) -> None:
+        last = self._last
+        if last is not None:
+            cursor = (float(last["cursor_x_m"]), float(last["cursor_y_m"]))
+            self._draw(spec, cursor, int(last["state"]), bool(last["target_shown"]),
+                       float(last["t_s"]))  # fmt: skip
 
-        def on_tick(i: int, samples: np.ndarray) -> None:
-            if i % every:
-                return
-            _x, _y, cx, cy, _fy, state, shown = loops[0].ring_tail
-            self._draw(spec, (cx, cy), state, bool(shown), i / self.rate_hz, message)
-            self._keys(stop)
+    def in_process_guard(self, device):
+        return loop_guard(self.protocol.safety, self.rate_hz, device), None
 
-        return run_paced_trial(spec, mouse, guard=guard, constraint=None, paced=True,
-                               stop_flag=flag, on_tick=on_tick, on_start=loops.append)  # fmt: skip
+    def tick_frame(self, spec: ReachTrialSpec, tick: int, samples: np.ndarray, loop) -> None:
+        _x, _y, cx, cy, _fy, state, shown = loop.ring_tail
+        self._draw(spec, (cx, cy), state, bool(shown), tick / self.rate_hz)
+
+    def _draw(self, spec: ReachTrialSpec, cursor, state: int, shown: bool, t_s: float) -> None:
+        from motorlab.recording.model import ReachState
+
+        display = self.runner.screens.display
+        go = state != ReachState.WAITING
+        display.reach_frame(
+            start_m=spec.start_m, target_m=spec.target_m if shown else None, cursor_m=cursor,
+            start_radius_m=spec.start_radius_m, target_radius_m=spec.target_radius_m, go=go,
+            message=self._message if not go else None,
+            status=f"reach {spec.run} of {len(self.plan.trials)}",
+        )  # fmt: skip
+        if not self._snapshot_done and go and self._snapshot is None:
+            # A copy now (about a millisecond), the PNG written after the reach: encoding it
+            # here would stall the in-process loop past its watchdog.
+            self._snapshot = display.surface.copy()
+        self.line.update(f"run {spec.run}/{len(self.plan.trials)} {t_s:6.2f} s")
 
 
 def run_reaching_session(
@@ -522,4 +403,4 @@ def run_reaching_session(
     DeviceError, SessionError
         The device, the loop process or the window could not be started.
     """
-    return ReachSession(protocol, recorder, options, out=out).run(passivity_lines)
+    return ReachSession(protocol, recorder, options, out=out, passivity_lines=passivity_lines).run()

@@ -7,6 +7,8 @@ catch blocks with wash-outs, a closing screen.  Each trial runs in the real-time
 mouse, which belongs to the window, the same loop runs in this process).  This process draws the
 participant's window at the display rate from the loop's shared-memory ring, polls the keys,
 prints the operator line, and records each completed trial (the disk never touches the loop).
+The flow is the shared :class:`~motorlab.session.runner.LiveRunner`'s; :class:`LiveSession`
+gives it the resonance task's trials, frames, records and feedback.
 
 Keys: SPACE (or RETURN) starts the next trial; P pauses (mid-trial: the force ramps to zero, the
 trial is dropped and run again after the pause); ESC or Q aborts (mid-trial: the force ramps to
@@ -22,50 +24,24 @@ the force ramps to zero through the guard and the trial is dropped; the manifest
 (exit code 130 on the command line).
 
 Nothing of a new session is written before its device answers: the recorder is claimed (locked
-and checked) by the caller, and :meth:`SeatingRecorder.begin` runs here once the device, the
+and checked) by the caller, and :meth:`SeatingRecorder.begin` runs once the device, the
 loop and the window are up, so a start that fails leaves no trace.
 """
 
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass
-from typing import TextIO
+from typing import ClassVar, TextIO
 
 import numpy as np
 
 from motorlab.protocol import Protocol
-from motorlab.session.live import (
-    MAX_UNATTENDED_DROPS,
-    PAUSE_TITLES,
-    LiveOptions,
-    OperatorLine,
-    Screens,
-    SessionAbort,
-    StopFlag,
-    check_options,
-    dropped_event,
-    dropped_line,
-    loop_gone_event,
-    loop_gone_line,
-    loop_ready_line,
-    timing_summary,
-)
+from motorlab.session.live import LiveOptions, SessionAbort, check_options, timing_summary
 from motorlab.session.machine import SessionMachine, verdict_message
-from motorlab.session.recorder import utc_now
-from motorlab.session.rtloop import (
-    STOP_ABORT,
-    STOP_INTERRUPT,
-    STOP_PAUSE,
-    LoopConfig,
-    LoopGone,
-    LoopProcess,
-    LoopResult,
-    run_paced_trial,
-)
+from motorlab.session.rtloop import LoopConfig, LoopResult
+from motorlab.session.runner import LiveRunner
 from motorlab.session.seating import SeatingRecorder
-from motorlab.session.signals import Interrupted, StopSignals
 
 INSTRUCTIONS = (
     "Shake the handle so that block 2 moves as much as possible.",
@@ -153,7 +129,13 @@ def _phase_name(kind: str, phase: int) -> str:
 
 
 class LiveSession:
-    """Runs the remaining trials of one opened session; see :func:`run_live_session`."""
+    """The resonance task's hooks of :class:`~motorlab.session.runner.LiveRunner`: runs the
+    remaining trials of one opened seating; see :func:`run_live_session`."""
+
+    instructions = INSTRUCTIONS
+    trial_word = "trial"
+    trials_word = "trials"
+    pause_titles: ClassVar[dict[str, str]] = {}
 
     def __init__(
         self,
@@ -163,6 +145,8 @@ class LiveSession:
         *,
         out: TextIO | None = None,
     ) -> None:
+        from motorlab.devices.registry import capabilities_of
+
         check_options(options)
         self.protocol = protocol
         self.recorder = recorder
@@ -171,168 +155,89 @@ class LiveSession:
             protocol, recorder.plan, completed=recorder.completed_trials()
         )
         self.settings = self.machine.seating.settings
+        self.display_settings = self.settings.display
         self.rate_hz = self.machine.rate_hz
         self.display_hz = float(self.settings.rates.display_hz)
-        from motorlab.devices.registry import capabilities_of
-
         self.capabilities = capabilities_of(options.device)
-        simulated = self.capabilities.simulated
+        # Simulated participants back to back, or the mouse, which lives with the window: the
+        # device is opened in this process.
+        self.in_process = options.fast or self.capabilities.needs_window
         attended = options.attended
         if attended is None:
-            attended = not (simulated or options.headless)
-        self.attended = attended
-        self.line = OperatorLine(out if out is not None else sys.stdout)
-        self.recorded = 0
-        self.dropped = 0
+            attended = not (self.capabilities.simulated or options.headless)
         self._snapshot_done = options.snapshot is None
         self.freq = FrequencyEstimate()
-        self.signals = StopSignals()  # replaced by the active one in run()
-        self.lsl = None
-
-    # -- the whole session -------------------------------------------------------------------
+        self._state = _FollowState()
+        self.runner = LiveRunner(self, recorder, options, attended=attended, out=out,
+                                 unpaced=self._run_fast if options.fast else None)  # fmt: skip
+        self.line = self.runner.line
 
     def run(self) -> LiveOutcome:
-        with StopSignals() as signals:
-            self.signals = signals
-            return self._run(signals)
+        return self.runner.run()
 
-    def _run(self, signals: StopSignals) -> LiveOutcome:
-        # The start: window, then the device (the loop process, or the mouse in this process);
-        # only once they are up is the session written (recorder.begin), so a start that fails
-        # leaves nothing behind.
-        screens = None
-        loop = None
-        device = None
-        try:
-            screens = Screens(
-                self.settings.display,
-                headless=self.options.headless,
-                attended=self.attended,
-                display_hz=self.display_hz,
-                signals=signals,
-            )
-            if screens.display.start_note:
-                self.line.say(screens.display.start_note)
-            if self.options.lsl:
-                self.lsl = self._open_lsl()
-            if self.options.fast or self.capabilities.needs_window:
-                # Simulated participants back to back, or the mouse, which lives with the
-                # window: the device is opened in this process.
-                from motorlab.devices.registry import open_device
+    # -- the start and the end ---------------------------------------------------------------
 
-                device = open_device(
-                    self.options.device,
-                    participant=self.recorder.plan.participant,
-                    seed=self.options.seed,
-                    display=self.settings.display,
-                )
-            else:
-                loop = LoopProcess(
-                    LoopConfig(
-                        device=self.options.device,
-                        participant=self.recorder.plan.participant,
-                        seed=self.options.seed,
-                        rate_hz=self.rate_hz,
-                        safety=self.settings.safety,
-                        y_constraint=self.settings.y_constraint,
-                        method=self.options.method,
-                        token=self.options.token,
-                        connect_timeout_s=self.options.connect_timeout_s,
-                        ring_capacity=self._ring_capacity(),
-                        device_config=self.options.device_config,
-                    ),
-                    signals=signals,
-                )
-            signals.check()
-            self.recorder.begin()
-            if loop is not None:
-                self.line.say(loop_ready_line(loop.info))
-            try:
-                if self.options.fast:
-                    return self._run_fast(screens, device)
-                return self._run_paced(screens, loop, device)
-            except SessionAbort as exc:
-                self.line.say(f"session aborted ({exc}); continue it later with --resume")
-                self._session_event({"type": "session_aborted", "reason": str(exc)})
-                self.recorder.finish(self.machine.criterion_outcome, status="aborted")
-                return self._outcome("aborted")
-            except LoopGone as exc:
-                self.line.say(loop_gone_line(exc))
-                self._session_event(loop_gone_event(exc, signals.received))
-                self.recorder.finish(self.machine.criterion_outcome, status="interrupted")
-                signals.check()
-                return self._outcome("interrupted")
-            except Interrupted:
-                self.line.say(
-                    f"session interrupted ({signals.received}); continue it later with --resume"
-                )
-                self._session_event({"type": "interrupted", "signal": signals.received})
-                self.recorder.finish(self.machine.criterion_outcome, status="interrupted")
-                raise
-        finally:
-            if loop is not None:
-                loop.close()
-            if device is not None:
-                device.close()
-            if self.lsl is not None:
-                self.lsl.close()
-            if screens is not None:
-                screens.close()
+    def open_device(self):
+        from motorlab.devices.registry import open_device
 
-    def _session_event(self, event: dict) -> None:
-        """A session-level event: into the manifest, and onto the LSL marker stream if any."""
-        self.recorder.note(event)
-        if self.lsl is not None:
-            self.lsl.marker(event)
+        return open_device(self.options.device, participant=self.recorder.plan.participant,
+                           seed=self.options.seed, display=self.settings.display)  # fmt: skip
 
-    def _open_lsl(self):
+    def loop_config(self, *, streams: bool) -> LoopConfig:
+        o = self.options
+        return LoopConfig(
+            device=o.device, participant=self.recorder.plan.participant, seed=o.seed,
+            rate_hz=self.rate_hz, safety=self.settings.safety,
+            y_constraint=self.settings.y_constraint, method=o.method, token=o.token,
+            connect_timeout_s=o.connect_timeout_s, ring_capacity=self._ring_capacity(streams),
+            device_config=o.device_config,
+        )  # fmt: skip
+
+    def lsl_streams(self):
         from motorlab.session.lsl import LslStreams
 
         plan = self.recorder.plan
-        lsl = LslStreams(
+        return LslStreams(
             participant=plan.participant, seating=plan.seating, protocol=plan.protocol,
             protocol_sha256=plan.protocol_sha256, rate_hz=self.rate_hz,
         )  # fmt: skip
-        self.line.say(f"lsl: streams {', '.join(lsl.source_ids.values())}; waiting for a consumer")
-        if not lsl.wait_for_consumers(self.options.lsl_wait_s, check=self.signals.check):
-            self.line.say(f"lsl: no consumer after {self.options.lsl_wait_s:g} s; going on")
-        return lsl
 
-    def _ring_capacity(self) -> int:
+    def _ring_capacity(self, streams: bool) -> int:
         """0 (the loop's default, a few seconds) unless LSL needs every row: a whole trial."""
-        if self.lsl is None:
+        if not streams:
             return 0
         plan = self.recorder.plan
         longest = max(t.duration_s for t in (*plan.learning, *plan.catch))
         return int(self.rate_hz * (longest + 2.0))
 
-    def _outcome(self, status: str) -> LiveOutcome:
-        return LiveOutcome(status, self.recorded, self.dropped, self.machine.criterion_outcome)
+    def completed_count(self) -> int:
+        return len(self.machine.completed)
 
-    def _finish(self, screens: Screens) -> LiveOutcome:
-        self.recorder.finish(self.machine.criterion_outcome)
-        screens.display.screen("Thank you!", ["The session is complete."])
-        self.line.say(
-            f"session complete: {len(self.machine.completed)} trials "
-            f"({self.recorded} this run, {self.dropped} dropped)"
-        )
-        return self._outcome("complete")
+    def end(self, status: str) -> None:
+        self.recorder.finish(self.machine.criterion_outcome, status=status)
+
+    def outcome(self, status: str) -> LiveOutcome:
+        r = self.runner
+        return LiveOutcome(status, r.recorded, r.dropped, self.machine.criterion_outcome)
 
     # -- --fast: simulated participants back to back -----------------------------------------
 
-    def _run_fast(self, screens: Screens, device) -> LiveOutcome:
+    def _run_fast(self, device) -> LiveOutcome:
         from motorlab.session.display import ABORT
         from motorlab.session.simulate import run_session
+
+        runner = self.runner
+        screens = runner.screens
 
         def on_trial(machine: SessionMachine, data) -> None:
             self.machine = machine
             done = machine.completed[-1]
-            self.recorded += 1
+            runner.recorded += 1
             self._say_done(done, len(data.samples))
             screens.display.screen(
                 f"Trial {done.run} of {machine.total_planned}", [self._feedback(done) or ""]
             )
-            self.signals.check()
+            runner.signals.check()
             if ABORT in screens.keys():
                 raise SessionAbort("operator abort")
 
@@ -347,146 +252,62 @@ class LiveSession:
         # run_session has already written the criterion and the "complete" status.
         screens.display.screen("Thank you!", ["The session is complete."])
         self.line.say(f"session complete: {len(self.machine.completed)} trials")
-        return self._outcome("complete")
+        return self.outcome("complete")
 
-    # -- real time ------------------------------------------------------------------------------
+    # -- the trials -------------------------------------------------------------------------------
 
-    def _run_paced(self, screens: Screens, loop: LoopProcess | None, mouse) -> LiveOutcome:
+    def done(self) -> bool:
+        return self.machine.next_trial() is None
+
+    def fresh(self) -> bool:
+        return not self.machine.completed
+
+    def next_spec(self):
+        return self.machine.next_trial()
+
+    def before_trial(self, spec) -> None:
+        self.freq.reset()
+        self._state = _FollowState()
+
+    def after_trial(self, spec, result: LoopResult) -> None:
+        pass
+
+    def drop_reason(self, result: LoopResult) -> str | None:
+        return result.stop or None
+
+    def dropped(self, spec) -> dict:
+        return {"kind": spec.kind}
+
+    def record(self, spec, result: LoopResult, started_utc: str, streamed) -> str | None:
         machine = self.machine
+        done = machine.complete(spec, result.data.samples["x1_m"])
+        loop_timing = timing_summary(
+            result.data.timing, spec.rate_hz, clock_start_s=result.clock_start_s
+        )
+        extra = {**result.extra, "loop": loop_timing}
+        if streamed is not None:
+            extra["lsl"] = streamed
+        self.recorder.record(
+            spec, result.data, done, device=self.options.device, started_utc=started_utc,
+            paced=True, extra=extra,
+        )  # fmt: skip
+        self._say_done(done, len(result.data.samples), result.data.timing)
+        feedback = self._feedback(done)
+        if streamed is not None:
+            from motorlab.session.lsl import check_complete
+
+            check_complete(streamed)  # after the trial is safely on disk
+            if feedback is not None:
+                self.runner.lsl.marker({"type": "feedback", "run": done.run,
+                                        "verdict": done.verdict})  # fmt: skip
         if machine.next_trial() is None:
-            return self._finish(screens)
-        first = not machine.completed
-        screens.wait_next(
-            "Instructions" if first else "Welcome back",
-            INSTRUCTIONS if first else ("The session continues where it stopped.",
-                                        "Press SPACE to start."),
-        )  # fmt: skip
-        drops_in_a_row = 0
-        while (spec := machine.next_trial()) is not None:
-            started = utc_now()
-            self.freq.reset()
-            if loop is not None:
-                if self.lsl is not None:
-                    self.lsl.begin_trial(spec)
-                loop.start_trial(spec, paced=True)
-                result = self._follow(spec, loop, screens)
-            else:
-                result = self._run_in_process(spec, mouse, screens)
-            streamed = None
-            if self.lsl is not None:
-                streamed = self.lsl.end_trial(result.data.events, len(result.data.samples))
-            if not result.stop:
-                drops_in_a_row = 0
-                done = machine.complete(spec, result.data.samples["x1_m"])
-                loop_timing = timing_summary(
-                    result.data.timing, spec.rate_hz, clock_start_s=result.clock_start_s
-                )
-                extra = {**result.extra, "loop": loop_timing}
-                if streamed is not None:
-                    extra["lsl"] = streamed
-                self.recorder.record(
-                    spec, result.data, done, device=self.options.device, started_utc=started,
-                    paced=True, extra=extra,
-                )  # fmt: skip
-                self.recorded += 1
-                self._say_done(done, len(result.data.samples), result.data.timing)
-                if streamed is not None:
-                    from motorlab.session.lsl import check_complete
-
-                    check_complete(streamed)  # after the trial is safely on disk
-                    if self._feedback(done) is not None:
-                        self.lsl.marker({"type": "feedback", "run": done.run,
-                                         "verdict": done.verdict})  # fmt: skip
-                if machine.next_trial() is not None:
-                    feedback = self._feedback(done)
-                    screens.wait_next(
-                        feedback or f"Trial {done.run} of {machine.total_planned} done",
-                        ["Press SPACE to start the next trial."],
-                    )
-                continue
-            # The trial stopped early: it is dropped (never written) and noted.
-            self.dropped += 1
-            drops_in_a_row += 1
-            self.recorder.note(dropped_event(spec.run, result.stop, result.data, kind=spec.kind))
-            self.line.say(dropped_line(spec.run, result.stop, result.data, spec.rate_hz,
-                                       force_end=result.force_end))  # fmt: skip
-            self.signals.check()
-            if result.stop == "abort":
-                raise SessionAbort("operator abort during a trial")
-            if not self.attended and drops_in_a_row >= MAX_UNATTENDED_DROPS:
-                raise SessionAbort(
-                    f"{drops_in_a_row} trials in a row stopped early ({result.stop})"
-                )
-            reason = PAUSE_TITLES.get(result.stop, "Paused")
-            screens.wait_next(reason, ["The last trial will be repeated.",
-                                       "Press SPACE to continue."])  # fmt: skip
-        return self._finish(screens)
-
-    def _follow(self, spec, loop: LoopProcess, screens: Screens) -> LoopResult:
-        """Draw the trial from the ring and poll keys until the loop hands the trial back."""
-        state = _FollowState(spec)
-        # A signal stops the trial from the handler itself: the ramp starts at once.
-        interrupt = self.signals.on_signal(lambda: loop.stop(STOP_INTERRUPT))
-        try:
-            while True:
-                result = loop.poll_result(screens.frame_s)
-                rows = loop.ring.pop_available()
-                if self.lsl is not None:
-                    self.lsl.push_rows(rows)
-                self._consume(state, rows, spec, machine=self.machine)
-                lost = loop.ring.lost
-                if result is not None:
-                    return result
-                self._keys_to_loop(screens, loop)
-                self._draw(state, spec, screens, lost)
-        finally:
-            self.signals.forget(interrupt)
-
-    @staticmethod
-    def _keys_to_loop(screens: Screens, loop: LoopProcess) -> None:
-        from motorlab.session.display import ABORT, PAUSE
-
-        keys = screens.keys()
-        if ABORT in keys:
-            loop.stop(STOP_ABORT)
-        elif PAUSE in keys:
-            loop.stop(STOP_PAUSE)
-
-    def _run_in_process(self, spec, mouse, screens: Screens) -> LoopResult:
-        """The mouse lives with the window: the paced loop runs here and draws every frame."""
-        from motorlab.session.constraint import YConstraint
-        from motorlab.session.display import ABORT, PAUSE
-        from motorlab.session.safety import SafetyGuard
-
-        guard = SafetyGuard(self.settings.safety, self.rate_hz)
-        constraint = YConstraint(self.settings.y_constraint)
-        flag = StopFlag()
-        every = max(1, round(self.rate_hz / self.display_hz))
-        state = _FollowState(spec)
-
-        def on_tick(i: int, samples: np.ndarray) -> None:
-            if i % every:
-                return
-            rows = samples[max(0, i - every + 1) : i + 1]
-            state.x1, state.x2, state.t = float(rows[-1]["x1_m"]), float(rows[-1]["x2_m"]), i
-            self.freq.update(rows["t_s"], rows["x1_m"])
-            keys = screens.keys()
-            if self.signals.received is not None:
-                flag.value = STOP_INTERRUPT
-            elif ABORT in keys:
-                flag.value = STOP_ABORT
-            elif PAUSE in keys:
-                flag.value = STOP_PAUSE
-            self._draw(state, spec, screens, 0)
-
-        return run_paced_trial(
-            spec, mouse, guard=guard, constraint=constraint, method=self.options.method,
-            paced=True, stop_flag=flag, on_tick=on_tick,
-        )  # fmt: skip
+            return None
+        return feedback or f"Trial {done.run} of {machine.total_planned} done"
 
     # -- drawing and the operator line ------------------------------------------------------
 
-    def _consume(self, state, rows: np.ndarray, spec, *, machine) -> None:
+    def follow_rows(self, spec, rows: np.ndarray) -> None:
+        state = self._state
         rows = rows[rows["run"] == spec.run]
         if not rows.size:
             return
@@ -508,7 +329,7 @@ class LiveSession:
         self.line.update(
             status_text(
                 run=spec.run,
-                total=machine.total_planned,
+                total=self.machine.total_planned,
                 phase=_phase_name(spec.kind, state.phase),
                 t_s=state.t / spec.rate_hz,
                 duration_s=spec.duration_s,
@@ -519,11 +340,30 @@ class LiveSession:
             )
         )
 
-    def _draw(self, state, spec, screens: Screens, lost: int) -> None:
+    def follow_frame(self, spec, lost: int) -> None:
+        self._draw(spec)
+
+    def in_process_guard(self, device):
+        from motorlab.session.constraint import YConstraint
+        from motorlab.session.safety import SafetyGuard
+
+        guard = SafetyGuard(self.settings.safety, self.rate_hz)
+        return guard, YConstraint(self.settings.y_constraint)
+
+    def tick_frame(self, spec, tick: int, samples: np.ndarray, loop) -> None:
+        every = max(1, round(self.rate_hz / self.display_hz))
+        rows = samples[max(0, tick - every + 1) : tick + 1]
+        state = self._state
+        state.x1, state.x2, state.t = float(rows[-1]["x1_m"]), float(rows[-1]["x2_m"]), tick
+        self.freq.update(rows["t_s"], rows["x1_m"])
+        self._draw(spec)
+
+    def _draw(self, spec) -> None:
+        state, display = self._state, self.runner.screens.display
         status = f"trial {spec.run} of {self.machine.total_planned}"
-        screens.display.frame(x1_m=state.x1, x2_m=state.x2, status=status)
+        display.frame(x1_m=state.x1, x2_m=state.x2, status=status)
         if not self._snapshot_done and state.t / spec.rate_hz >= 0.5 * spec.duration_s:
-            screens.display.save_png(self.options.snapshot)
+            display.save_png(self.options.snapshot)
             self._snapshot_done = True
 
     def _feedback(self, done) -> str | None:
@@ -556,7 +396,9 @@ class LiveSession:
 
 
 class _FollowState:
-    def __init__(self, spec) -> None:
+    """What the window and the operator line show of the running trial."""
+
+    def __init__(self) -> None:
         self.x1 = 0.0
         self.x2 = 0.0
         self.t = 0

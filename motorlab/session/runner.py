@@ -1,0 +1,392 @@
+"""One live session flow for every task: :class:`LiveRunner`, driven through :class:`LiveHooks`.
+
+The runner owns what every live session does the same way: the stop signals, the participant's
+window, the LSL outlet if asked for, the device (the real-time loop process, or in this process
+for a device that lives with the window), nothing written until they are all up
+(:meth:`~motorlab.session.recorder.SessionRecorder.begin`), the instructions, each trial followed
+on the loop process (or run here) with the operator's keys, a dropped trial noted and run again,
+an operator abort, a lost loop process or a signal ending the session with its status, and the
+closing screen.  A task says what is its own through the hooks: the next trial's spec, what to
+draw per frame, what to record and the feedback after a trial, when the session is done.
+
+Keys: SPACE (or RETURN) starts the next trial; P pauses (mid-trial: the force ramps to zero, the
+trial is dropped and run again after the pause); ESC or Q aborts (mid-trial: the force ramps to
+zero and the trial is dropped).  Unattended, an attempt that stops early
+:data:`~motorlab.session.live.MAX_UNATTENDED_DROPS` times in a row aborts the session.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+from typing import Any, Protocol, TextIO
+
+import numpy as np
+
+from motorlab.session.live import (
+    MAX_UNATTENDED_DROPS,
+    PAUSE_TITLES,
+    LiveOptions,
+    OperatorLine,
+    Screens,
+    SessionAbort,
+    StopFlag,
+    dropped_event,
+    dropped_line,
+    loop_gone_event,
+    loop_gone_line,
+    loop_ready_line,
+)
+from motorlab.session.recorder import SessionRecorder, utc_now
+from motorlab.session.rtloop import (
+    STOP_ABORT,
+    STOP_INTERRUPT,
+    STOP_PAUSE,
+    LoopConfig,
+    LoopGone,
+    LoopProcess,
+    LoopResult,
+    run_paced_trial,
+)
+from motorlab.session.signals import Interrupted, StopSignals
+
+#: The screen of a resumed session, before its first trial of this run.
+RESUMED = ("The session continues where it stopped.", "Press SPACE to start.")
+
+
+class LiveHooks(Protocol):
+    """What a task's live session tells :class:`LiveRunner` (its session object implements it).
+
+    Attributes
+    ----------
+    rate_hz, display_hz : float
+        The loop's and the window's rates, Hz.
+    display_settings
+        The window's settings (the protocol's ``display``).
+    in_process : bool
+        The device is opened in this process (the mouse, which lives with the window; or
+        simulated participants back to back) rather than in the loop process.
+    instructions : tuple of str
+        The first screen of a new session.
+    trial_word, trials_word : str
+        What one attempt is called on the screens and the operator line (``trial``/``trials``).
+    pause_titles : dict
+        The task's own pause-screen titles by drop reason (over :data:`PAUSE_TITLES`).
+    """
+
+    rate_hz: float
+    display_hz: float
+    display_settings: Any
+    in_process: bool
+    instructions: tuple[str, ...]
+    trial_word: str
+    trials_word: str
+    pause_titles: dict[str, str]
+
+    # -- the start ----------------------------------------------------------------------------
+    def open_device(self) -> Any:
+        """The device, opened in this process (``in_process``)."""
+
+    def loop_config(self, *, streams: bool) -> LoopConfig:
+        """The loop process's configuration (``streams``: an LSL outlet takes every row)."""
+
+    def lsl_streams(self) -> Any:
+        """The session's :class:`~motorlab.session.lsl.LslStreams` (with ``--lsl``)."""
+
+    # -- the trials -----------------------------------------------------------------------------
+    def done(self) -> bool:
+        """Whether no trial is left to run."""
+
+    def fresh(self) -> bool:
+        """Whether nothing of the session was recorded yet (instructions, not a welcome back)."""
+
+    def next_spec(self) -> Any:
+        """The next trial's :class:`~motorlab.session.rtloop.LoopTrial`."""
+
+    def before_trial(self, spec) -> None:
+        """Reset the per-trial state; draw the screen the trial starts from."""
+
+    def follow_rows(self, spec, rows: np.ndarray) -> None:
+        """New rows of the loop's ring (any run's) while the trial runs in the loop process."""
+
+    def follow_frame(self, spec, lost: int) -> None:
+        """Draw one frame of the trial followed on the loop process (``lost``: ring rows lost)."""
+
+    def in_process_guard(self, device) -> tuple[Any, Any]:
+        """The safety guard and the y constraint of a trial run in this process."""
+
+    def tick_frame(self, spec, tick: int, samples: np.ndarray, loop) -> None:
+        """Draw one frame of a trial run in this process (``loop``: the trial's tick loop)."""
+
+    def after_trial(self, spec, result: LoopResult) -> None:
+        """Whatever waits for the trial's end (a snapshot's PNG, say)."""
+
+    def drop_reason(self, result: LoopResult) -> str | None:
+        """Why the trial is dropped (its stop, or the task's own reason), None to record it."""
+
+    def record(self, spec, result: LoopResult, started_utc: str, streamed) -> str | None:
+        """Record the trial, tell the operator; the title of the screen before the next trial,
+        or None to go straight on (``streamed``: the LSL summary of the trial, if any)."""
+
+    def dropped(self, spec) -> dict:
+        """The task's fields of the trial's ``trial_dropped`` event (and forget its feedback)."""
+
+    # -- the end ------------------------------------------------------------------------------
+    def completed_count(self) -> int:
+        """Trials the session has recorded in all its runs."""
+
+    def end(self, status: str) -> None:
+        """Write the session's status (and the task's closing fields) into its manifest."""
+
+    def outcome(self, status: str) -> Any:
+        """The task's outcome of a session that ended with ``status``."""
+
+
+class LiveRunner:
+    """Runs the remaining trials of one claimed session live, for any task.
+
+    Parameters
+    ----------
+    hooks : LiveHooks
+        The task's session.
+    recorder : SessionRecorder
+        The claimed session, new or resumed; begun once the device and the window are up.
+    options : LiveOptions
+        Device, pacing, window.
+    attended : bool
+        Wait for SPACE between trials.
+    notes : sequence of str
+        Lines for the operator once the session is begun.
+    unpaced : callable, optional
+        ``unpaced(device)``: the whole session without real-time pacing (``--fast``), instead
+        of the trial flow; returns the outcome.
+    out : text stream, optional
+        Where the operator line goes (default stdout).
+    """
+
+    def __init__(
+        self,
+        hooks: LiveHooks,
+        recorder: SessionRecorder,
+        options: LiveOptions,
+        *,
+        attended: bool,
+        notes=(),
+        unpaced: Callable[[Any], Any] | None = None,
+        out: TextIO | None = None,
+    ) -> None:
+        self.hooks = hooks
+        self.recorder = recorder
+        self.options = options
+        self.attended = attended
+        self.notes = tuple(notes)
+        self.unpaced = unpaced
+        self.line = OperatorLine(out if out is not None else sys.stdout)
+        self.recorded = 0
+        self.dropped = 0
+        self.signals = StopSignals()  # replaced by the active one in run()
+        self.screens: Screens | None = None
+        self.lsl = None
+
+    # -- the whole session -------------------------------------------------------------------
+
+    def run(self):
+        """Run the session; the hooks' outcome (``complete``, ``aborted``, ``interrupted``).
+
+        Raises
+        ------
+        Interrupted
+            SIGINT or SIGTERM: the running trial was ramped down and dropped, the manifest says
+            ``interrupted`` (or, before the session was begun, nothing was written).
+        DeviceError, SessionError
+            The device, the loop process or the window could not be started.
+        """
+        with StopSignals() as signals:
+            self.signals = signals
+            return self._run(signals)
+
+    def _run(self, signals: StopSignals):
+        # The start: window, then the device (the loop process, or in this process); only once
+        # they are up is the session written (recorder.begin), so a start that fails leaves
+        # nothing behind.
+        hooks, options = self.hooks, self.options
+        loop = device = None
+        try:
+            self.screens = Screens(hooks.display_settings, headless=options.headless,
+                                   attended=self.attended, display_hz=hooks.display_hz,
+                                   signals=signals)  # fmt: skip
+            if self.screens.display.start_note:
+                self.line.say(self.screens.display.start_note)
+            if options.lsl:
+                self.lsl = self._open_lsl()
+            if hooks.in_process:
+                device = hooks.open_device()
+            else:
+                loop = LoopProcess(hooks.loop_config(streams=self.lsl is not None), signals=signals)
+            signals.check()
+            self.recorder.begin()
+            for text in self.notes:
+                self.line.say(text)
+            if loop is not None:
+                self.line.say(loop_ready_line(loop.info))
+            try:
+                if self.unpaced is not None:
+                    return self.unpaced(device)
+                return self._run_trials(loop, device)
+            except SessionAbort as exc:
+                self.line.say(f"session aborted ({exc}); continue it later with --resume")
+                self.event({"type": "session_aborted", "reason": str(exc)})
+                hooks.end("aborted")
+                return hooks.outcome("aborted")
+            except LoopGone as exc:
+                self.line.say(loop_gone_line(exc))
+                self.event(loop_gone_event(exc, signals.received))
+                hooks.end("interrupted")
+                signals.check()
+                return hooks.outcome("interrupted")
+            except Interrupted:
+                self.line.say(
+                    f"session interrupted ({signals.received}); continue it later with --resume"
+                )
+                self.event({"type": "interrupted", "signal": signals.received})
+                hooks.end("interrupted")
+                raise
+        finally:
+            if loop is not None:
+                loop.close()
+            if device is not None:
+                device.close()
+            if self.lsl is not None:
+                self.lsl.close()
+            if self.screens is not None:
+                self.screens.close()
+
+    def event(self, event: dict) -> None:
+        """A session-level event: into the manifest, and onto the LSL marker stream if any."""
+        self.recorder.note(event)
+        if self.lsl is not None:
+            self.lsl.marker(event)
+
+    def _open_lsl(self):
+        lsl = self.hooks.lsl_streams()
+        self.line.say(f"lsl: streams {', '.join(lsl.source_ids.values())}; waiting for a consumer")
+        if not lsl.wait_for_consumers(self.options.lsl_wait_s, check=self.signals.check):
+            self.line.say(f"lsl: no consumer after {self.options.lsl_wait_s:g} s; going on")
+        return lsl
+
+    def finish(self):
+        """End a complete session: its status, the closing screen, the operator's line."""
+        hooks = self.hooks
+        hooks.end("complete")
+        self.screens.display.screen("Thank you!", ["The session is complete."])
+        self.line.say(
+            f"session complete: {hooks.completed_count()} {hooks.trials_word} "
+            f"({self.recorded} this run, {self.dropped} dropped)"
+        )
+        return hooks.outcome("complete")
+
+    # -- between trials -----------------------------------------------------------------------
+
+    def _run_trials(self, loop: LoopProcess | None, device):
+        hooks, screens = self.hooks, self.screens
+        if hooks.done():
+            return self.finish()
+        fresh = hooks.fresh()
+        screens.wait_next("Instructions" if fresh else "Welcome back",
+                          hooks.instructions if fresh else RESUMED)  # fmt: skip
+        drops = 0
+        while not hooks.done():
+            self.signals.check()  # a signal between trials: stop before the next one
+            spec = hooks.next_spec()
+            started = utc_now()
+            hooks.before_trial(spec)
+            if loop is not None:
+                if self.lsl is not None:
+                    self.lsl.begin_trial(spec)
+                loop.start_trial(spec, paced=True)
+                result = self._follow(spec, loop)
+            else:
+                result = self._in_process(spec, device)
+            hooks.after_trial(spec, result)
+            streamed = None
+            if self.lsl is not None:
+                streamed = self.lsl.end_trial(result.data.events, len(result.data.samples))
+            reason = hooks.drop_reason(result)
+            if reason is None:
+                drops = 0
+                title = hooks.record(spec, result, started, streamed)
+                self.recorded += 1
+                if title is not None:
+                    screens.wait_next(title, ["Press SPACE to start the next trial."])
+                continue
+            # The trial stopped early: it is dropped (never written) and noted.
+            self.dropped += 1
+            drops += 1
+            data = result.data
+            self.recorder.note(dropped_event(spec.run, reason, data, **hooks.dropped(spec)))
+            self.line.say(dropped_line(spec.run, reason, data, hooks.rate_hz,
+                                       force_end=result.force_end))  # fmt: skip
+            self.signals.check()
+            if reason == "abort":
+                raise SessionAbort("operator abort during a trial")
+            if not self.attended and drops >= MAX_UNATTENDED_DROPS:
+                raise SessionAbort(f"{drops} trials in a row stopped early ({reason})")
+            title = {**PAUSE_TITLES, **hooks.pause_titles}.get(reason, "Paused")
+            screens.wait_next(title, [f"The last {hooks.trial_word} will be repeated.",
+                                      "Press SPACE to continue."])  # fmt: skip
+        return self.finish()
+
+    # -- during a trial -----------------------------------------------------------------------
+
+    def stop_on_keys(self, stop: Callable[[int], None]) -> None:
+        """Poll the keys; a signal, ESC/Q or P stops the running trial through ``stop``."""
+        from motorlab.session.display import ABORT, PAUSE
+
+        keys = self.screens.keys()
+        if self.signals.received is not None:
+            stop(STOP_INTERRUPT)
+        elif ABORT in keys:
+            stop(STOP_ABORT)
+        elif PAUSE in keys:
+            stop(STOP_PAUSE)
+
+    def _follow(self, spec, loop: LoopProcess) -> LoopResult:
+        """Draw the trial from the ring and poll keys until the loop hands the trial back."""
+        # A signal stops the trial from the handler itself: the ramp starts at once.
+        interrupt = self.signals.on_signal(lambda: loop.stop(STOP_INTERRUPT))
+        try:
+            while True:
+                result = loop.poll_result(self.screens.frame_s)
+                rows = loop.ring.pop_available()
+                if self.lsl is not None:
+                    self.lsl.push_rows(rows)
+                self.hooks.follow_rows(spec, rows)
+                lost = loop.ring.lost
+                if result is not None:
+                    return result
+                self.hooks.follow_frame(spec, lost)
+                self.stop_on_keys(loop.stop)
+        finally:
+            self.signals.forget(interrupt)
+
+    def _in_process(self, spec, device) -> LoopResult:
+        """The device lives with the window: the paced loop runs here and draws every frame."""
+        hooks = self.hooks
+        guard, constraint = hooks.in_process_guard(device)
+        flag = StopFlag()
+        every = max(1, round(hooks.rate_hz / hooks.display_hz))
+        loops: list = []
+
+        def stop(code: int) -> None:
+            flag.value = code
+
+        def on_tick(i: int, samples: np.ndarray) -> None:
+            if i % every:
+                return
+            hooks.tick_frame(spec, i, samples, loops[0])
+            self.stop_on_keys(stop)
+
+        return run_paced_trial(
+            spec, device, guard=guard, constraint=constraint, method=self.options.method,
+            paced=True, stop_flag=flag, on_tick=on_tick, on_start=loops.append,
+        )  # fmt: skip
