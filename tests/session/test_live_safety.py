@@ -120,9 +120,8 @@ def loop_config(device: str, **kw) -> LoopConfig:
         participant="P01",
         seed=0,
         rate_hz=SETTINGS.rates.haptic_hz,
-        safety=SETTINGS.safety,
         y_constraint=SETTINGS.y_constraint,
-        **kw,
+        **{"safety": SETTINGS.safety, **kw},
     )
 
 
@@ -136,7 +135,10 @@ def wait_result(loop: LoopProcess, timeout_s: float = 10.0):
 
 
 def test_abort_in_the_loop_process_ramps_force_to_zero_within_100_ms():
-    loop = LoopProcess(loop_config("sim:adaptive"))
+    # A lenient watchdog: on a loaded machine a late tick would otherwise stop the trial first
+    # (as "watchdog"), and the abort this test is about would never be seen.
+    lenient = SETTINGS.safety.model_copy(update={"watchdog_period_s": 0.25})
+    loop = LoopProcess(loop_config("sim:adaptive", safety=lenient))
     try:
         spec = first_spec()
         loop.start_trial(spec, paced=True)

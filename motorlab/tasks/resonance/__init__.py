@@ -1,8 +1,10 @@
 """The resonance task with catch trials and equivalent transfer functions.
 
 Shake the handle to excite a virtual mass-spring-damper at resonance; its parameters switch
-mid-trial in catch trials (SPEC.md).  Its engine, protocol model, schedule, session loop and
-analysis are the shared rooms' original modules; this package declares them as one task.
+mid-trial in catch trials (SPEC.md).  Its engine, protocol model, schedule, simulation and
+analysis are the shared rooms' original modules; its live session (:mod:`.live`, on the shared
+:class:`~motorlab.session.runner.LiveRunner`) and its report are here; this package declares
+them as one task.
 """
 
 from __future__ import annotations
