@@ -126,7 +126,7 @@ def _plain(value):
         return int(value)
     if isinstance(value, np.bool_):
         return bool(value)
-    if value is None or value is getattr(__import__("pandas"), "NA"):
+    if value is None or value is __import__("pandas").NA:
         return None
     return value
 

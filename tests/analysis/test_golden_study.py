@@ -19,7 +19,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _golden_study import GOLDEN, TABLES, analyse, build_study, results_numbers  # noqa: E402
+from _golden_study import GOLDEN, TABLES, analyse, build_study, results_numbers
 
 RTOL = 1e-12
 

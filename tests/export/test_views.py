@@ -71,7 +71,7 @@ def test_the_command_collects_the_views_of_the_tasks_that_declare_them():
 def test_a_task_without_a_view_of_a_format_has_its_trials_left_out_of_it(study, tmp_path):
     import dataclasses
 
-    from motorlab.cli.export import export_views
+    from motorlab.tasks.registry import export_views
 
     views = {k: dataclasses.replace(v, bids=None, nwb=None, csv=None)
              for k, v in export_views().items()}  # fmt: skip

@@ -18,7 +18,6 @@ import pytest
 from recording.conftest import load_make_golden, official_read
 from typer.testing import CliRunner
 
-from motorlab.cli.inspect import task_for_schema
 from motorlab.cli.main import app
 from motorlab.errors import CorruptFileError, RecordingError
 from motorlab.recording import (
@@ -45,6 +44,7 @@ from motorlab.tasks.reaching.layout import (
     ReachState,
     empty_reach_samples,
 )
+from motorlab.tasks.registry import task_for_schema
 
 RATE_HZ = 1000.0
 

@@ -288,7 +288,11 @@ def test_trial_names_of_reach_sessions_parse_and_resonance_names_parse_as_before
     )
     assert parse_trial_name("sub-P01_ses-A_run-045_catch.mcap") == ("P01", "A", 45, "catch")
     assert parse_trial_name("sub-P01_ses-A_run-0045_learning.mcap") == ("P01", "A", 45, "learning")
-    assert parse_trial_name("sub-P01_ses-A_run-0045_reaching.mcap") is None
+    # a trial kind is any lower-case word its task declares (a lab's task has its own), but
+    # never something else
+    assert parse_trial_name("sub-P01_ses-A_run-0045_reaching.mcap") == ("P01", "A", 45, "reaching")
+    assert parse_trial_name("sub-P01_ses-A_run-0045_Reach.mcap") is None
+    assert parse_trial_name("sub-P01_ses-A_run-0045_re-ach.mcap") is None
 
 
 def test_ctrl_c_on_the_command_line_exits_130_and_resume_finishes(tmp_path):

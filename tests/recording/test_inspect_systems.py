@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typer.testing import CliRunner
 
-from motorlab.cli.inspect import task_for_schema
 from motorlab.cli.main import app
 from motorlab.recording import read_trial, summarize_trial
+from motorlab.tasks.registry import task_for_schema
 
 
 def test_inspect_names_the_catch_system_and_the_switch(golden_module):

@@ -96,7 +96,7 @@ def test_a_reaching_report_refuses_an_example_catch_trial(tmp_path):
     with pytest.raises(UsageError, match="example: a reaching report has no example catch"):
         write_report(results, [tmp_path / "r.html"], example="P01:S1:3")
     # without --example the reaching reader names what the record lacks
-    with pytest.raises(AnalysisError, match="expected key .protocol."):
+    with pytest.raises(AnalysisError, match=r"expected key .protocol."):
         write_report(results, [tmp_path / "r.html"])
 
 
