@@ -27,7 +27,6 @@ ROOMS = (
 )
 #: Modules still over the limit, each being cut on its own (``room/module.py``).
 LARGE = {
-    "export/common.py",
     "export/nwb.py",
     "recording/reader.py",
     "session/live.py",

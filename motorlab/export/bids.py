@@ -41,11 +41,11 @@ from motorlab.export.common import (
     export_trials,
     problem_rows,
     scan_study,
-    staged_out,
     study_participants,
     tsv_cell,
     unverified_of,
 )
+from motorlab.export.outdir import staged_out
 from motorlab.export.view import Codes, ExportView, Views, describe
 from motorlab.recording import read_trial
 from motorlab.recording.layout import format_run

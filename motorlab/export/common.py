@@ -1,5 +1,6 @@
 """What every export format shares: the study scan and its verification against the session
-manifests, one checked trial read, the staged output folder and the parallel map with progress.
+manifests, one checked trial read and the parallel map with progress (the staged output folder
+is :mod:`motorlab.export.outdir`'s).
 
 An export certifies only what it can verify.  A trial goes out only if its session manifest
 lists it with a SHA-256 and the file has that SHA-256; a trial that cannot be verified (no
@@ -8,28 +9,19 @@ is left out, or exported and marked unverified when the caller allows it.  A tri
 refuted (damaged, changed since it was recorded, metadata that does not match its name, a link
 leading out of the study, values that cannot go into a table cell) is always left out.
 Neither ever stops an export: each becomes a :class:`Problem` and the export goes on.
-
-The export is written into a temporary folder beside ``out`` and renamed into place once it is
-complete, so that a crash, a full disk or Ctrl-C leaves nothing under ``out`` that looks like
-an export.  A marker file (:data:`MARKER_NAME`) lists what the export wrote; ``force``
-replaces only a folder holding such a marker and nothing else.
 """
 
 from __future__ import annotations
 
-import errno
 import functools
 import hashlib
 import json
 import math
 import os
 import re
-import secrets
-import shutil
 import stat
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -38,6 +30,11 @@ import numpy as np
 
 from motorlab._util import exit_with_parent, read_regular_file
 from motorlab.errors import ExportError, MotorlabError, RecordingError
+from motorlab.export.outdir import (  # noqa: F401  (the old import path of the output folder)
+    MARKER_NAME,
+    check_out,
+    staged_out,
+)
 from motorlab.export.view import ExportView, Views, view_of
 from motorlab.recording import (
     StudyLayout,
@@ -47,20 +44,13 @@ from motorlab.recording import (
     read_trial,
     read_trial_bytes,
 )
-from motorlab.recording.atomic import fsync_dir
 
 #: ``progress(stage, done, total)``, as the CLI's progress bar takes it.
 Progress = Callable[[str, int, int], None]
 
-#: The file every export writes at its root: what wrote it and every file it wrote.  ``force``
-#: replaces a folder only if this file says the folder holds an export and nothing else.
-MARKER_NAME = ".motorlab-export.json"
-MARKER_FORMAT = "motorlab-export/1"
 #: A session manifest lists at most :data:`motorlab.limits.MAX_TRIALS_PER_SESSION` trials,
 #: with a reaching schedule of as many reaches: a few MB.  Larger ones are refused unread.
 MAX_MANIFEST_BYTES = 64 << 20
-#: The marker lists every file of an export (a few per trial).
-MAX_MARKER_BYTES = 64 << 20
 _SHA256 = re.compile(r"[0-9a-f]{64}")
 
 
@@ -373,197 +363,7 @@ def problem_text(exc: BaseException, source: TrialSource) -> str:
     return _first_line(exc).replace(f"{source.path}: ", "").replace(source.path, "the file")
 
 
-# --------------------------------------------------------------------- output and workers
-
-
-def _is_study(folder: Path) -> bool:
-    """Whether ``folder`` holds a motorlab study: a session folder with a manifest or a
-    trial file (an export's ``sub-*/ses-*`` folders hold neither).  A folder that cannot be
-    listed holds nothing this process could write over."""
-    try:
-        sessions = StudyLayout(folder).find_sessions()
-    except OSError:
-        return False
-    for session in sessions:
-        try:
-            if session.manifest_path.exists() or any(
-                parse_trial_name(entry.name) for entry in session.path.iterdir()
-            ):
-                return True
-        except OSError:
-            return True  # cannot look inside: do not take the risk
-    return False
-
-
-def _export_files(folder: Path) -> list[str]:
-    """Every file under ``folder``, relative, sorted (links are not followed)."""
-    return sorted(
-        p.relative_to(folder).as_posix()
-        for p in folder.rglob("*")
-        if not p.is_dir() or p.is_symlink()
-    )
-
-
-def _read_marker(folder: Path) -> dict[str, Any] | None:
-    path = folder / MARKER_NAME
-    try:
-        raw = read_regular_file(path, max_bytes=MAX_MARKER_BYTES, what="export marker")
-        data = json.loads(raw.decode("utf-8"))
-    except (OSError, ValueError, RecursionError):
-        return None
-    if not isinstance(data, dict) or data.get("format") != MARKER_FORMAT:
-        return None
-    files = data.get("files")
-    if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
-        return None
-    return data
-
-
-def check_out(out: str | Path, study: str | Path, *, force: bool) -> Path:
-    """Check that an export of ``study`` may go to ``out``; return ``out`` as a path.
-
-    ``out`` may be missing, an empty folder, or, with ``force``, a folder that holds an
-    earlier motorlab export and nothing else (its marker lists every file in it).
-
-    Raises
-    ------
-    ExportError
-        ``out`` is the study, inside it or around it, holds a motorlab study or lies inside
-        one (all even with ``force``); is the current folder or holds it; is a file; is a
-        non-empty folder without ``force``, or with ``force`` but not holding only an earlier
-        export.
-    """
-    out = Path(out)
-    study_root = Path(study).resolve()
-    target = out.resolve()
-    if target == study_root or study_root in target.parents or target in study_root.parents:
-        raise ExportError(
-            f"{out}: the export folder must lie outside the study {study}, found them nested"
-        )
-    for folder in target.parents:
-        if _is_study(folder):
-            raise ExportError(
-                f"{out}: lies inside the motorlab study {folder}; an export never writes into a "
-                "study"
-            )
-    here = Path.cwd().resolve()
-    if target == here or target in here.parents:
-        # The export is renamed into place: this folder would be swapped for another, and a
-        # shell in it left in a deleted folder.
-        raise ExportError(
-            f"{out}: the export folder must not be the current folder or hold it; give the "
-            "name of a new folder"
-        )
-    if out.is_symlink() or (out.exists() and not out.is_dir()):
-        raise ExportError(f"{out}: expected a folder for the export, found a file or a link")
-    if not out.is_dir():
-        return out
-    try:
-        entries = list(out.iterdir())
-    except OSError as exc:
-        raise ExportError(f"{out}: cannot look inside ({exc.strerror or exc})") from None
-    if not entries:
-        return out
-    if _is_study(out):
-        raise ExportError(
-            f"{out}: holds a motorlab study (session folders with manifests or trial files); "
-            "an export never writes over a study, even with force=True"
-        )
-    if not force:
-        raise ExportError(
-            f"{out}: the export folder is not empty; choose another one or pass force=True "
-            "to write over it"
-        )
-    marker = _read_marker(out)
-    if marker is None:
-        raise ExportError(
-            f"{out}: is not an earlier motorlab export (no {MARKER_NAME}); force=True replaces "
-            "only an earlier export: choose another folder"
-        )
-    listed = set(marker["files"]) | {MARKER_NAME}
-    extra = [name for name in _export_files(out) if name not in listed]
-    if extra:
-        raise ExportError(
-            f"{out}: holds {len(extra)} files the earlier export did not write (first: "
-            f"{extra[0]}); force=True replaces only an earlier export: move them or choose "
-            "another folder"
-        )
-    return out
-
-
-@contextmanager
-def staged_out(out: str | Path, study: str | Path, *, force: bool, to: str) -> Iterator[Path]:
-    """A temporary folder beside ``out`` to write the export into; renamed to ``out`` when
-    the block ends without an exception, removed when it raises (Ctrl-C included).
-
-    The marker file is written last, listing every file of the export.  With ``force`` an
-    earlier export at ``out`` is moved aside, replaced and then deleted.
-
-    Raises
-    ------
-    ExportError
-        As :func:`check_out`; and when the export cannot be written (read-only folder, full
-        disk, ...): one line, and nothing is left under ``out``.
-    """
-    out = check_out(out, study, force=force)
-    # Absolute and normalised, so that "." or "x/.." have a name and a parent to write beside.
-    final = Path(os.path.abspath(out))
-    parent = final.parent
-    # The name cut short: a name of the longest length a file system allows stays possible.
-    tmp = parent / f".{final.name[:200]}.{secrets.token_hex(4)}.tmp"
-    try:
-        if parent.exists() and not parent.is_dir():
-            raise NotADirectoryError(errno.ENOTDIR, os.strerror(errno.ENOTDIR))
-        parent.mkdir(parents=True, exist_ok=True)
-        tmp.mkdir()
-    except OSError as exc:
-        raise ExportError(f"{out}: cannot write the export ({exc.strerror or exc})") from None
-    try:
-        yield tmp
-        _write_marker(tmp, to)
-        _publish(tmp, final)
-    except OSError as exc:
-        if isinstance(exc, MotorlabError):
-            raise
-        raise ExportError(
-            f"{out}: cannot write the export ({exc.strerror or exc}); nothing was written there"
-        ) from None
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
-
-
-def _write_marker(folder: Path, to: str) -> None:
-    from motorlab import __version__
-
-    data = {
-        "format": MARKER_FORMAT,
-        "to": to,
-        "software_version": __version__,
-        "files": _export_files(folder),
-    }
-    path = folder / MARKER_NAME
-    with path.open("w", encoding="utf-8") as fh:
-        fh.write(json.dumps(data, indent=1) + "\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-
-
-def _publish(tmp: Path, out: Path) -> None:
-    """Rename the finished export ``tmp`` to ``out``; an earlier export there is replaced."""
-    if out.is_dir() and any(out.iterdir()):
-        old = out.parent / f".{out.name[:200]}.{secrets.token_hex(4)}.old.tmp"
-        os.rename(out, old)
-        try:
-            os.rename(tmp, out)
-        except BaseException:
-            os.rename(old, out)
-            raise
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        # rename(2) replaces an empty folder, and fails on one that filled up meanwhile.
-        os.rename(tmp, out)
-    fsync_dir(out.parent)
+# --------------------------------------------------------------------- workers
 
 
 def parallel_map(

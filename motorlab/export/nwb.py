@@ -53,10 +53,10 @@ from motorlab.export.common import (
     parallel_map,
     problem_text,
     scan_study,
-    staged_out,
     study_participants,
     unverified_of,
 )
+from motorlab.export.outdir import staged_out
 from motorlab.export.tabular import _write_problems as write_problems
 from motorlab.export.view import Views, describe
 

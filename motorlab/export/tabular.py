@@ -39,9 +39,9 @@ from motorlab.export.common import (
     problem_rows,
     problem_text,
     scan_study,
-    staged_out,
     unverified_of,
 )
+from motorlab.export.outdir import staged_out
 from motorlab.export.view import ExportView, Views
 from motorlab.recording import TIMING_DTYPE
 from motorlab.recording.layout import format_run
