@@ -27,7 +27,6 @@ ROOMS = (
 )
 #: Modules still over the limit, each being cut on its own (``room/module.py``).
 LARGE = {
-    "export/nwb.py",
     "session/live.py",
     "session/rtloop.py",
 }

@@ -147,7 +147,7 @@ def test_a_session_start_that_is_not_a_time_falls_back_to_the_first_trial(study,
 
 
 def test_event_fields_of_any_shape_become_columns(tmp_path):
-    from motorlab.export.nwb import _column_kind, _flat
+    from motorlab.export.nwb_tables import _column_kind, _flat
 
     event = {"t_s": 0.5, "type": "safety", "timestamp": 3, "nested": {"a": [1, 2], "b": "x"},
              "objs": [{"a": 1}], "mixed": [1, "a"], "flag": True}  # fmt: skip

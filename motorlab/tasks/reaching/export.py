@@ -9,7 +9,7 @@ from typing import Any
 from motorlab.errors import ExportError
 from motorlab.export.bids import TRACKED_POINT, code_channel
 from motorlab.export.common import LoadedTrial, positive_rate, tsv_cell
-from motorlab.export.nwb import FORCE_SENT, finite, metadata_number, metadata_text
+from motorlab.export.nwb_tables import FORCE_SENT, finite, metadata_number, metadata_text
 from motorlab.export.view import BidsView, Codes, CsvView, ExportView, NwbView
 from motorlab.tasks.reaching.layout import REACH_SAMPLE_DTYPE
 

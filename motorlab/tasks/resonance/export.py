@@ -8,7 +8,7 @@ from typing import Any
 from motorlab.errors import ExportError
 from motorlab.export.bids import TRACKED_POINT, code_channel
 from motorlab.export.common import LoadedTrial, positive_rate, tsv_cell
-from motorlab.export.nwb import FORCE_SENT, finite
+from motorlab.export.nwb_tables import FORCE_SENT, finite
 from motorlab.export.view import BidsView, Codes, CsvView, ExportView, NwbView
 from motorlab.recording import SAMPLE_DTYPE
 from motorlab.recording.trialmeta import SystemParams, TrialMeta, trial_meta_from_dict
