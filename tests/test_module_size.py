@@ -28,7 +28,6 @@ ROOMS = (
 #: Modules still over the limit, each being cut on its own (``room/module.py``).
 LARGE = {
     "session/live.py",
-    "session/rtloop.py",
 }
 
 
