@@ -25,13 +25,8 @@ ROOMS = (
     "report",
     "export",
 )
-#: Modules still over the limit, each being cut on its own (``room/module.py``).
-LARGE = {
-    "export/common.py",
-    "export/nwb.py",
-    "recording/reader.py",
-    "session/rtloop.py",
-}
+#: Modules allowed over the limit until they are cut (``room/module.py``): none now.
+LARGE: frozenset[str] = frozenset()
 
 
 def _lines(path: Path) -> int:
