@@ -16,20 +16,12 @@ line naming the task.  Analysis options are the fields of :attr:`Task.analysis_o
 from __future__ import annotations
 
 import abc
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, fields
+from collections.abc import Mapping
+from dataclasses import fields
 from pathlib import Path
 from typing import Any, ClassVar
 
 from motorlab.errors import UsageError
-
-
-@dataclass(frozen=True)
-class OptionNote:
-    """Why a task refuses a generic option: ``flag`` and a short reason (the rest of the line)."""
-
-    flag: str
-    why: str
 
 
 class Task(abc.ABC):
@@ -40,13 +32,14 @@ class Task(abc.ABC):
     name : str
         The value of ``task:`` in its protocols and of ``task`` in its manifests and results.
     title : str
-        A few words for listings (``motorlab protocol tasks``, error messages).
+        A few words for listings and messages.
     trial_kinds : tuple of str
         The kinds its trial files carry in their names (``learning``, ``catch``, ``reach``...).
     session_word : str
         What one ``ses-`` folder of this task is called in messages ("seating", "session").
     shipped_protocol : str
-        File name of the protocol shipped in ``motorlab/data`` (``demo`` and ``protocol init``).
+        Name of the protocol the task ships (``demo`` runs it; :meth:`shipped_protocol_path`
+        says where its file is).
     models : tuple of str
         Simulated-participant models; the first is the default of ``simulate --model``.
     model_words : str
@@ -245,7 +238,3 @@ class Task(abc.ABC):
                 )
             chosen[name] = value
         return self.analysis_options(**chosen)
-
-
-#: A hook of a task that takes no arguments and returns the task (the entry point's target).
-TaskFactory = Callable[[], Task]
