@@ -11,6 +11,7 @@ records.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,6 +50,13 @@ class StepCheck:
 def _rate_bound_n_per_s(record) -> float:
     """The protocol's ``max_force_rate_n_per_s`` (the largest it declares), else the default."""
     raw = record.attachments.get("protocol.yaml")
+    return _declared_bound(bytes(raw)) if raw else DEFAULT_MAX_FORCE_RATE_N_PER_S
+
+
+@functools.lru_cache(maxsize=256)
+def _declared_bound(raw: bytes) -> float:
+    """The bound a protocol file declares (cached: a session's trials all attach the same
+    protocol, and parsing it was most of the check's time)."""
     found: list[float] = []
 
     def walk(node) -> None:
@@ -62,11 +70,10 @@ def _rate_bound_n_per_s(record) -> float:
             for value in node:
                 walk(value)
 
-    if raw:
-        try:
-            walk(yaml.safe_load(raw))
-        except yaml.YAMLError:
-            pass
+    try:
+        walk(yaml.safe_load(raw))
+    except yaml.YAMLError:
+        pass
     return max(found) if found else DEFAULT_MAX_FORCE_RATE_N_PER_S
 
 
