@@ -53,3 +53,33 @@ def export_study(*args, **kwargs):
 
     kwargs.setdefault("views", export_views())
     return run(*args, **kwargs)
+
+
+def interrupt_held_export(held: str, flag: Path, args: list, sig, *, staged) -> tuple[int, str]:
+    """Run ``python -c held FLAG ARGS`` (an export that writes ``flag`` once its first session
+    is written, then waits), check ``staged()`` (the export's temporary folder) once the flag is
+    there, send ``sig``, and return the exit code and stderr."""
+    import subprocess
+    import sys
+    import time
+
+    from _cli import ROOT
+
+    proc = subprocess.Popen(
+        [sys.executable, "-c", held, str(flag), *map(str, args)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 240
+        while not flag.exists():
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "the export never reached the second session"
+            time.sleep(0.05)
+        staged()
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    return proc.returncode, err

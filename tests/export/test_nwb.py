@@ -15,14 +15,13 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from datetime import datetime, timedelta
 from pathlib import Path
 
 import numpy as np
 import pytest
 from _cli import ROOT, motorlab
-from export.conftest import export_study
+from export.conftest import export_study, interrupt_held_export
 
 from motorlab.errors import ExportError
 from motorlab.recording import StudyLayout, TrialRecord, read_trial, sha256_file, write_trial
@@ -513,27 +512,14 @@ main()
 def test_ctrl_c_mid_export_leaves_nothing(study, tmp_path):
     out = tmp_path / "nwb"
     flag = tmp_path / "flag"
-    proc = subprocess.Popen(
-        [sys.executable, "-c", _HELD, str(flag), "export", str(study), "--to", "nwb",
-         "--out", str(out), "--jobs", "1"],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    try:
-        deadline = time.monotonic() + 240
-        while not flag.exists():
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline, "the export never reached the second session"
-            time.sleep(0.05)
-        # The first session's file is written, in the temporary folder.
+
+    def staged():  # the first session's file is written, in the temporary folder
         staged = [p for p in tmp_path.iterdir() if p.name.startswith(".nwb.")]
         assert len(staged) == 1 and list(staged[0].rglob("*.nwb"))
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    assert proc.returncode == 130, err
+
+    args = ["export", study, "--to", "nwb", "--out", out, "--jobs", "1"]
+    code, err = interrupt_held_export(_HELD, flag, args, signal.SIGINT, staged=staged)
+    assert code == 130, err
     assert "Traceback" not in err
     assert err.strip().splitlines()[-1] == f"export interrupted (SIGINT); {out} is as it was before"
     assert not out.exists()

@@ -15,13 +15,12 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import pandas as pd
 import pytest
 from _cli import ROOT, motorlab
-from export.conftest import export_study
+from export.conftest import export_study, interrupt_held_export
 
 from motorlab.errors import ExportError
 from motorlab.export.common import MARKER_NAME, MAX_MANIFEST_BYTES
@@ -473,27 +472,14 @@ def test_an_interrupted_export_leaves_nothing(study, tmp_path, sig, code):
     # done, no sign of the interruption); SIGTERM ended the process with its files in place.
     out = tmp_path / "mat"
     flag = tmp_path / "flag"
-    proc = subprocess.Popen(
-        [sys.executable, "-c", _HELD, str(flag), "export", str(study), "--to", "mat",
-         "--out", str(out), "--jobs", "1"],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
-    try:
-        deadline = time.monotonic() + 240
-        while not flag.exists():
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline, "the export never reached the second session"
-            time.sleep(0.05)
-        # The first session's file is written: the export is under way, in its temporary folder.
+
+    def staged():  # the first session's file is written: the export is under way
         staged = [p for p in tmp_path.iterdir() if p.name.startswith(".mat.")]
         assert len(staged) == 1 and list(staged[0].glob("*.mat"))
-        proc.send_signal(sig)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    assert proc.returncode == code, err
+
+    args = ["export", study, "--to", "mat", "--out", out, "--jobs", "1"]
+    returned, err = interrupt_held_export(_HELD, flag, args, sig, staged=staged)
+    assert returned == code, err
     assert "Traceback" not in err
     assert err.strip().splitlines()[-1] == (
         f"export interrupted ({sig.name}); {out} is as it was before"
