@@ -99,11 +99,6 @@ def task_named(name: object | None, *, what: str = "task") -> Task:
     return get_task(DEFAULT_TASK if name is None else name, what=what)
 
 
-def is_task(task: Task, name: str) -> bool:
-    """Whether ``task`` is the one registered as ``name`` (for code that must single one out)."""
-    return task.name == name
-
-
 def task_for_schema(schema_name: str) -> Task | None:
     """The installed task whose trial files hold samples of ``schema_name`` (None: none does).
 
