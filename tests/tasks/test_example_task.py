@@ -148,3 +148,59 @@ def test_without_its_entry_point_the_task_is_refused_in_one_line(installed, tmp_
         len(lines) == 1
         and "task 'hold' is not installed; installed tasks: reaching, " in (lines[0])
     ), lines
+
+
+_BASE = """\
+format_version: 1
+task: hold
+name: other-hold
+target: {x_m: 0.01, radius_m: 0.01}
+trial_duration_s: 1.0
+phases:
+  - {name: baseline, trials: 2, bias_force_n: 0.0}
+  - {name: push, trials: 5, bias_force_n: -1.5}
+rates: {haptic_hz: 1000, display_hz: 50}
+safety: {force_limit_n: 4.0}
+"""
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "words"),
+    [
+        ("bias_force_n: -1.5", "bias_force_n: -4.5", "phases[1].bias_force_n: expected at most"),
+        ("bias_force_n: -1.5", "bias_force_n: true", "phases[1].bias_force_n"),
+        ("name: push", "name: baseline", "duplicate phase name 'baseline'"),
+        ("trials: 5", "trials: 0", "phases[1].trials"),
+        ("trial_duration_s: 1.0", "trial_duraton_s: 1.0", "trial_duraton_s"),
+        ("haptic_hz: 1000", "haptic_hz: 1010", "rates.haptic_hz: expected a multiple of 50"),
+    ],
+)
+def test_a_bad_hold_protocol_is_refused_in_one_located_line(installed, tmp_path, old, new, words):
+    path = tmp_path / "p.yaml"
+    path.write_text(_BASE.replace(old, new))
+    result = motorlab("protocol", "validate", path, env=_env(installed))
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1, result.stderr
+    assert lines[0].startswith(f"error: {path}:") and words in lines[0], lines
+
+
+def test_another_hold_protocol_runs_with_its_own_lengths_force_and_rate(installed, tmp_path):
+    # Not the shipped file: 1 s trials at 1 kHz, a negative bias, the exposure as the last
+    # phase (no wash-out, so no after-effect), another target.
+    import pandas as pd
+
+    path = tmp_path / "p.yaml"
+    path.write_text(_BASE)
+    env = _env(installed)
+    for args in (("simulate", path, "-n", "2", "--out", tmp_path / "s"),
+                 ("analyze", tmp_path / "s", "--out", tmp_path / "r")):  # fmt: skip
+        run = motorlab(*args, env=env, cwd=tmp_path)
+        assert run.returncode == 0, run.stderr
+    trials = pd.read_csv(tmp_path / "r" / "trials.csv")
+    assert len(trials) == 14 and set(trials["phase"]) == {"baseline", "push"}
+    people = pd.read_csv(tmp_path / "r" / "participants.csv")
+    # -1.5 N on a 250 N/m spring: about -6 mm off the target before any learning
+    assert people["first_drift_m"].between(-0.008, -0.004).all()
+    assert people["aftereffect_m"].isna().all()
+    samples = json.loads((tmp_path / "s" / "sub-P01" / "ses-hold" / "session.json").read_text())
+    assert samples["trials"][0]["ticks"] == 1001  # 1 s at 1 kHz, both ends
