@@ -27,6 +27,7 @@ ENTRY_POINT_GROUP = "motorlab.tasks"
 BUILTIN = {
     "resonance": "motorlab.tasks.resonance",
     "reaching": "motorlab.tasks.reaching",
+    "tracking": "motorlab.tasks.tracking",
 }
 #: The task of a protocol, manifest or results record that names none (files from before tasks
 #: had names are resonance ones).
