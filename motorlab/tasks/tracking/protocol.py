@@ -161,6 +161,9 @@ def _check_set(document, file, axis: str, display_limit_hz: float) -> list[int]:
                 f"expected a whole multiple of the base frequency 1/period_s "
                 f"({1 / T:g} Hz), found {f:g} Hz ({m:.4g} x {1 / T:g} Hz)",
             )
+        if multiples and round(m) <= multiples[-1]:
+            document.fail(where, f"expected the frequencies in increasing order, found {f:g} Hz "
+                                 f"after {multiples[-1] / T:g} Hz")  # fmt: skip
         multiples.append(round(m))
     return multiples
 

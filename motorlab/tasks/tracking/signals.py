@@ -107,12 +107,20 @@ def plant_response(plant, frequencies_hz: np.ndarray, *, rate_hz: float | None =
     if system is None:
         return np.broadcast_to(plant_matrix(plant), (f.size, 2, 2)).astype(complex)
     if rate_hz is None:
-        import control
-
-        p = np.asarray(control.frequency_response(system.position_tf(), 2 * np.pi * f).complex)
+        p = control_response(system.position_tf(), f)
     else:
         p = _discrete_system_response(system, f, rate_hz)
     return p.reshape(-1, 1, 1) * np.eye(2)
+
+
+def control_response(sys, frequencies_hz) -> np.ndarray:
+    """python-control's ``frequency_response`` of ``sys`` at each frequency (Hz), in the order
+    given (python-control sorts its frequencies)."""
+    import control
+
+    f = np.asarray(frequencies_hz, float)
+    unique, back = np.unique(f, return_inverse=True)
+    return np.asarray(control.frequency_response(sys, 2 * np.pi * unique).complex)[back]
 
 
 def _discrete_system_response(system, f: np.ndarray, rate_hz: float) -> np.ndarray:
