@@ -12,6 +12,7 @@ measured is a row of ``problems.csv``; the rest is analysed.
 from __future__ import annotations
 
 import hashlib
+import json
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -86,7 +87,8 @@ def block_tables(trials, freq, target, plants, options) -> tuple[pd.DataFrame, p
         tgt = np.stack([target[(pid, r)] for r in runs])  # (trials, n) complex coefficients
         fit = fit_block(data, bootstrap=options.bootstrap, seed=options.seed)
         blocks.append({"participant": pid, "phase": phase, "order": order[phase],
-                       "plant": plants[(pid, phase)]["kind"], **fit})  # fmt: skip
+                       "plant": plants[(pid, phase)]["kind"],
+                       "plant_spec": json.dumps(plants[(pid, phase)], sort_keys=True), **fit})  # fmt: skip
         mean = data.columns.mean(axis=0)
         own = data.columns[:, np.arange(len(data.axes)), data.axes]
         coh = coherence(own, tgt)

@@ -127,11 +127,12 @@ def fit_block(data: BlockData, *, bootstrap: int = 100, seed: int = 0) -> dict:
 
 
 def model_response(fit: dict, plant: dict, frequencies_hz, axes) -> np.ndarray:
-    """The fitted model's (n, 2) columns (for the report's Bode plots)."""
+    """The fitted model's (n, 2) columns (for the report's Bode plots); a fit without a
+    compensation angle (NaN) is of a target on one axis."""
     from motorlab.tasks.tracking.signals import plant_response
 
     f = np.asarray(frequencies_hz, float)
-    planar = bool(np.any(np.asarray(axes) == 1))
+    planar = not math.isnan(fit["compensation_deg"])
     psi = fit["compensation_deg"] if planar else 0.0
     p = [math.log(fit["crossover_rad_s"]), fit["delay_s"], fit["feedforward_gain"], psi]
     return model_columns(p, f, np.asarray(axes), _integrator(f), plant_response(_plant(plant), f),
