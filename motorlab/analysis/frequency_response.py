@@ -94,13 +94,8 @@ def frequency_response(reference, response, *, rate_hz: float, frequencies_hz) -
                 f"{rate_hz:g} Hz; expected a whole number (analyse whole periods)"
             )
     bins = np.rint(periods).astype(np.int64)
-    phase = np.exp(-2j * np.pi * np.outer(bins, np.arange(n)) / n) if f.size * n <= 4_000_000 \
-        else None  # fmt: skip
-    if phase is not None:
-        cx, cy = phase @ x, phase @ y
-    else:  # long windows: the FFT's bins
-        fx, fy = np.fft.rfft(x), np.fft.rfft(y)
-        cx, cy = fx[bins], fy[bins]
+    # the DFT's bins: exact for whole periods, and O(n log n) whatever the number of frequencies
+    cx, cy = np.fft.rfft(x)[bins], np.fft.rfft(y)[bins]
     floor = MIN_REFERENCE_SHARE * n * max(float(np.sqrt(np.mean(x * x))), np.finfo(float).tiny)
     weak = np.flatnonzero(np.abs(cx) <= floor)
     if weak.size:

@@ -3,9 +3,12 @@
 The model is the simulated tracker's structure (McRuer & Jex 1967's crossover model in a
 loop, a delayed feedforward of the target and a compensating rotation):
 
-    H(f) = (I + C R(-psi) P(f))^-1 (C + F) R(-psi),  C = wc e^{-s tau} / s,  F = g e^{-s tau}
+    H(f) = (I + C R(-psi) P(f))^-1 C R(-psi),  C = wc e^{-s tau} / s
 
-with the plant P known from the protocol.  The rational parts (the integrator 1/s and a
+with the plant P known from the protocol.  The simulated tracker's optional feedforward of the
+target (F = g e^{-s tau}, added to C in the numerator) is left out of the fit: from the target
+alone it is nearly confounded with the crossover gain and delay (a tracker of wc 2.6 rad/s,
+tau 144 ms and g 0.3 is matched as well by wc 4.2 rad/s, tau 61 ms and g -0.16).  The rational parts (the integrator 1/s and a
 ``system`` plant's X2/X1) are python-control's ``frequency_response``; the delay is the exact
 factor e^{-j 2 pi f tau} (a Pade approximation would bend the phase at the highest
 frequencies, which is where the delay is seen).  Fitted by least squares on the block's mean
@@ -68,7 +71,7 @@ def _fit_mean(mean: np.ndarray, data: BlockData, starts, inv_s, plant_p, planar:
         d = (model_columns(p, f, axes, inv_s, plant_p, planar) - mean) * weight[:, None]
         return np.concatenate([d.real.ravel(), d.imag.ravel()])
 
-    lo, hi = [-5.0, 0.0, -5.0, -180.0], [5.0, 1.5, 5.0, 180.0]
+    lo, hi = [-5.0, 0.0, -1e-9, -180.0], [5.0, 1.5, 1e-9, 180.0]
     if not planar:
         lo[3], hi[3] = -1e-9, 1e-9
     # the grid's best two starts (the delay's phase wraps: local minima elsewhere)
@@ -101,6 +104,7 @@ def fit_block(data: BlockData, *, bootstrap: int = 100, seed: int = 0) -> dict:
         psi0 = -float(np.mean([matrix_angle_deg(np.column_stack([mean[xs[i]], mean[ys[i]]]))
                                for i in range(k)]))  # fmt: skip
     starts = [[math.log(w), t, 0.0, psi0] for t in DELAYS_S for w in CROSSOVERS_RAD_S]
+    # the feedforward gain (params[2]) is held at 0: see the module's notes
     best = _fit_mean(mean, data, starts, inv_s, plant_p, planar)
     names = ("crossover_rad_s", "delay_s", "feedforward_gain", "compensation_deg")
     point = [math.exp(best.x[0]), best.x[1], best.x[2], best.x[3] if planar else math.nan]

@@ -6,8 +6,10 @@ and moves its hand (an ideal position source, as the resonance task's participan
     h = R(-psi) (C e + F t) + noise,     C = wc exp(-s tau) / s,     F = g_ff exp(-s tau)
 
 C is McRuer's crossover model (the open loop C P crosses unit gain at wc for a direct plant),
-F a delayed proportional feedforward of the target, and R(-psi) the tracker's compensation
-for a rotation, which adapts from trial to trial towards the plant's rotation:
+F a delayed proportional feedforward of the target (none by default: from the target alone a
+feedforward gain is nearly confounded with the crossover gain and delay, so the analysis's fit
+assumes none), and R(-psi) the tracker's feedforward compensation for a rotation (a re-aiming
+of its commands), which adapts from trial to trial towards the plant's rotation:
 ``psi' = retention psi + rate (rotation - psi)`` (an existing controller re-aimed: adaptation,
 not de novo learning; under a mirror the tracker keeps its controller, and is not simulated).
 The motor noise is low-pass (first-order) Gaussian noise on the hand's position, inside the
@@ -32,11 +34,11 @@ class TrackerParams:
 
     crossover_rad_s: float = 3.0
     delay_s: float = 0.15
-    feedforward_gain: float = 0.3
+    feedforward_gain: float = 0.0  # a delayed gain on the target (0: pure feedback)
     adaptation_rate: float = 0.2
     retention: float = 0.98
-    motor_noise_m: float = 0.001  # standard deviation of the hand's position noise
-    noise_corner_hz: float = 2.0  # corner of the noise's first-order low-pass
+    motor_noise_m: float = 0.0003  # standard deviation of the hand's position noise
+    noise_corner_hz: float = 1.0  # corner of the noise's first-order low-pass
     #: log-normal spreads across participants of wc, tau and the adaptation rate
     crossover_spread: float = 0.15
     delay_spread: float = 0.1
