@@ -27,8 +27,8 @@ def demo(
         "resonance",
         "--task",
         metavar="NAME",
-        help="resonance (4 participants in seatings S1 and S5 of the shipped protocol) or "
-        "reaching (3 participants of the shipped visuomotor-rotation protocol).",
+        help="An installed task (motorlab demo runs its shipped protocol on a small simulated "
+        "study; the default is resonance).",
     ),
     force: bool = typer.Option(False, "--force", help="Replace the folder if it is not empty."),
     seed: int = typer.Option(0, "--seed", metavar="N", help="Seed for schedules and participants."),

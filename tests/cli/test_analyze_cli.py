@@ -91,5 +91,5 @@ def test_a_study_naming_an_unknown_task_is_refused_in_one_line(study, tmp_path):
         manifest.write_text(json.dumps({**data, "task": "hold"}))
     # Before: a manifest that was not a reaching one was read as resonance (exit 0).
     line = one_line_error(motorlab("analyze", copy, "--out", tmp_path / "o"))
-    assert "task 'hold' is not installed; installed tasks: reaching, resonance" in line
+    assert "task 'hold' is not installed; installed tasks: reaching, resonance, tracking" in line
     assert not (tmp_path / "o").exists()

@@ -77,7 +77,7 @@ def test_reaching_demo_simulates_analyses_and_reports_a_reaching_study(tmp_path)
 def test_demo_refuses_an_unknown_task_or_options_the_task_lacks_in_one_line(tmp_path):
     out_dir = tmp_path / "demo"
     for extra, message in (
-        (("--task", "foo"), "error: --task: expected one of resonance, reaching, found 'foo'"),
+        (("--task", "foo"), "error: --task: expected one of resonance, reaching, tracking, found 'foo'"),
         (("--task", "Reaching"), "did you mean 'reaching'?"),
         (("--task", "reaching", "--seating", "S1"), "error: --seating: a reaching study has"),
         (("--task", "reaching", "--blocks", "2"), "error: --blocks: a reaching study has"),

@@ -496,7 +496,7 @@ def test_a_results_folder_naming_an_unknown_task_is_refused_in_one_line(recovery
     (copy / "analysis.json").write_text(json.dumps({**record, "task": task}))
     # Before: any task but reaching was read as a resonance record (and failed on its keys).
     line = one_line_error(motorlab("report", copy, "-o", tmp_path / "r.html"))
-    assert str(copy / "analysis.json") in line and "installed tasks: reaching, resonance" in line
+    assert str(copy / "analysis.json") in line and "installed tasks: reaching, resonance, tracking" in line
     assert len(line) < 400 and not (tmp_path / "r.html").exists()
 
 
@@ -508,7 +508,7 @@ def test_a_reaching_study_naming_an_unknown_task_is_refused_in_one_line(recovery
         manifest.write_text(json.dumps({**data, "task": "hold"}))
     # Before: any manifest of format motorlab-reach-session/1 was a reaching one (exit 0).
     line = one_line_error(motorlab("analyze", copy, "--out", tmp_path / "o"))
-    assert "task 'hold' is not installed; installed tasks: reaching, resonance" in line
+    assert "task 'hold' is not installed; installed tasks: reaching, resonance, tracking" in line
     from motorlab.tasks.registry import UnknownTaskError
 
     with pytest.raises(UnknownTaskError, match="task 'hold' is not installed"):

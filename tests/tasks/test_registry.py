@@ -15,8 +15,8 @@ MINIMAL = "name: x\ntitle: x\n"
 
 
 def test_the_shipped_tasks_are_installed_and_declare_every_hook():
-    assert {"resonance", "reaching"} <= set(installed())
-    for name in ("resonance", "reaching"):
+    assert {"resonance", "reaching", "tracking"} <= set(installed())
+    for name in ("resonance", "reaching", "tracking"):
         task = get_task(name)
         assert isinstance(task, Task) and task.name == name
         assert task.models and task.trial_kinds and task.shipped_protocol
@@ -25,10 +25,10 @@ def test_the_shipped_tasks_are_installed_and_declare_every_hook():
 @pytest.mark.parametrize(
     ("value", "words"),
     [
-        ("tracking", "task 'tracking' is not installed; installed tasks: "),
+        ("juggling", "task 'juggling' is not installed; installed tasks: "),
         ("reachin", "did you mean 'reaching'?"),
-        ("[1, 2]", "expected a task name (reaching, resonance), found a list"),
-        ("7", "expected a task name (reaching, resonance), found the number 7"),
+        ("[1, 2]", "expected a task name (reaching, resonance, tracking), found a list"),
+        ("7", "expected a task name (reaching, resonance, tracking), found the number 7"),
     ],
 )
 def test_a_protocol_of_an_unknown_task_is_refused_on_its_task_line(value, words):
@@ -59,13 +59,13 @@ def test_a_protocol_of_an_unknown_task_is_refused_on_its_task_line(value, words)
 )
 def test_every_command_refuses_a_protocol_of_an_unknown_task_in_one_line(tmp_path, capsys, command):
     path = tmp_path / "p.yaml"
-    path.write_text(f"{MINIMAL}task: tracking\n")
+    path.write_text(f"{MINIMAL}task: juggling\n")
     args = [part.format(tmp=tmp_path, path=path) for part in command]
     code, out, err = motorlab_here(*args, capsys=capsys)
     assert code == 2, (out, err)
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(
-        f"error: {path}:3: task: task 'tracking' is not installed; installed tasks: "
+        f"error: {path}:3: task: task 'juggling' is not installed; installed tasks: "
         f"{', '.join(installed())}"
     ), lines
     assert not (tmp_path / "study").exists() and not (tmp_path / "data").exists()

@@ -26,7 +26,15 @@ from pydantic import Field
 
 from motorlab.protocol.checks import check_rates_and_safety
 from motorlab.protocol.document import ProtocolDocument
-from motorlab.protocol.models import Label, PositiveFloat, Rates, Safety, TrialCount, _Model
+from motorlab.protocol.models import (
+    Label,
+    PositiveFloat,
+    Rates,
+    Safety,
+    TrialCount,
+    TrialDuration,
+    _Model,
+)
 
 #: Most sinusoids on one axis (Yang et al. 2021 used 7 per axis; 64 is far past any study).
 MAX_COMPONENTS = 64
@@ -72,7 +80,7 @@ Plant = Annotated[Direct | Rotation | Mirror | SystemPlant, Field(discriminator=
 
 
 class Target(_Model):
-    period_s: Annotated[float, Field(ge=1.0, le=300.0, allow_inf_nan=False)] = Field(
+    period_s: Annotated[float, Field(ge=1.0, le=120.0, allow_inf_nan=False)] = Field(
         description="T, the analysed length of one period; the base frequency is 1/T"
     )
     lead_in_s: Annotated[float, Field(ge=0.0, le=120.0, allow_inf_nan=False)] = Field(
@@ -105,7 +113,7 @@ class TrackingProtocolFile(_Model):
     title: str = Field(default="", max_length=200)
     description: str = Field(default="", max_length=4000)
     seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
-    trial_s: Annotated[float, Field(gt=0, le=600.0, allow_inf_nan=False)] = Field(
+    trial_s: TrialDuration = Field(
         description="length of one trial, s: the lead-in and whole periods of the target"
     )
     target: Target

@@ -12,8 +12,8 @@ assumes none), and R(-psi) the tracker's feedforward compensation for a rotation
 of its commands), which adapts from trial to trial towards the plant's rotation:
 ``psi' = retention psi + rate (rotation - psi)`` (an existing controller re-aimed: adaptation,
 not de novo learning; under a mirror the tracker keeps its controller, and is not simulated).
-The motor noise is low-pass (first-order) Gaussian noise on the hand's position, inside the
-loop.  In discrete time the integrator is the trapezoid rule and the delay a whole number of
+The motor noise is low-pass (second-order, critically damped) Gaussian noise on the hand's
+position, inside the loop.  In discrete time the integrator is the trapezoid rule and the delay a whole number of
 ticks, so the closed loop's frequency response at the tick rate (:func:`true_response`) is
 exactly what a noise-free trial shows after its transient.
 """
@@ -38,7 +38,7 @@ class TrackerParams:
     adaptation_rate: float = 0.2
     retention: float = 0.98
     motor_noise_m: float = 0.0003  # standard deviation of the hand's position noise
-    noise_corner_hz: float = 1.0  # corner of the noise's first-order low-pass
+    noise_corner_hz: float = 1.0  # corner of the noise's low-pass
     #: log-normal spreads across participants of wc, tau and the adaptation rate
     crossover_spread: float = 0.15
     delay_spread: float = 0.1
@@ -149,12 +149,15 @@ def track(tracker: Tracker, protocol, plant, compensation_deg: float, target_x, 
 
         sims = (Simulator(system, tracker.rate_hz), Simulator(system, tracker.rate_hz))
     a = math.exp(-2 * math.pi * tracker.noise_corner_hz * dt)
-    w = rng.standard_normal((2, n)) * (tracker.motor_noise_m * math.sqrt(1 - a * a))
+    # two first-order low-passes in series: a smooth tremor (white noise through one would
+    # give the hand a white velocity, and a system plant's damper a force that jumps a tick)
+    w = rng.standard_normal((2, n)) * (tracker.motor_noise_m
+                                       * math.sqrt((1 - a * a) ** 3 / (1 + a * a)))  # fmt: skip
     out = {k: np.zeros(n) for k in ("hand_x", "hand_y", "cursor_x", "cursor_y", "render_x",
                                     "render_y", "force_x", "force_y", "envelope")}  # fmt: skip
     ex, ey = np.zeros(n), np.zeros(n)
     tx, ty = np.asarray(target_x, float), np.asarray(target_y, float)
-    sx = sy = nx = ny = 0.0
+    sx = sy = nx = ny = mx = my = 0.0
     hx_prev = hy_prev = 0.0
     if guard is not None:
         guard.reset()
@@ -167,8 +170,8 @@ def track(tracker: Tracker, protocol, plant, compensation_deg: float, target_x, 
             ux, uy = sx + g * tx[j], sy + g * ty[j]
         else:
             ux = uy = 0.0
-        nx = a * nx + w[0, i]
-        ny = a * ny + w[1, i]
+        mx, my = a * mx + w[0, i], a * my + w[1, i]
+        nx, ny = a * nx + mx, a * ny + my
         hx = r11 * ux + r12 * uy + nx
         hy = r21 * ux + r22 * uy + ny
         if sims is None:
