@@ -73,7 +73,9 @@ def recovery(study: Path, results) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--participants", type=int, default=20)
-    parser.add_argument("--protocol", type=Path, default=ROOT / "protocols" / "tracking-rotation.yaml")
+    parser.add_argument(
+        "--protocol", type=Path, default=ROOT / "protocols" / "tracking-rotation.yaml"
+    )
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     from motorlab.tasks import get_task

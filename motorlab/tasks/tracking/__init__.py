@@ -91,8 +91,11 @@ class TrackingTask(Task):
         data = {
             "name": protocol.name,
             "trial_s": protocol.trial_s,
-            "target": {**protocol.target.model_dump(), "x_amplitudes_m": list(x_amp),
-                       "y_amplitudes_m": list(y_amp)},  # fmt: skip
+            "target": {
+                **protocol.target.model_dump(),
+                "x_amplitudes_m": list(x_amp),
+                "y_amplitudes_m": list(y_amp),
+            },
             "phases": [p.model_dump() for p in protocol.phases],
         }
         if as_json:
@@ -101,7 +104,10 @@ class TrackingTask(Task):
         lines = [f"{protocol.name}: {protocol.title}  (sha256 {protocol.sha256[:12]})",
                  f"trials of {protocol.trial_s:g} s: lead-in {t.lead_in_s:g} s, "
                  f"{protocol.periods} x {t.period_s:g} s analysed"]  # fmt: skip
-        for axis, freqs, amps in (("x", t.x_frequencies_hz, x_amp), ("y", t.y_frequencies_hz, y_amp)):
+        for axis, freqs, amps in (
+            ("x", t.x_frequencies_hz, x_amp),
+            ("y", t.y_frequencies_hz, y_amp),
+        ):
             if freqs:
                 lines.append(f"{axis}: " + ", ".join(f"{f:g} Hz {a * 1e3:.1f} mm"
                                                      for f, a in zip(freqs, amps, strict=True)))  # fmt: skip

@@ -172,8 +172,11 @@ def analyze_tracking_study(study: Path, *, options: TrackingOptions, follow_link
         "study": str(study),
         "options": asdict(options),
         "protocol": {"name": scan.protocol_name, "sha256": scan.protocol_sha256},
-        "counts": {"trials": len(trials), "participants": int(trials["participant"].nunique()),
-                   "problems": len(problems)},  # fmt: skip
+        "counts": {
+            "trials": len(trials),
+            "participants": int(trials["participant"].nunique()),
+            "problems": len(problems),
+        },
         "files": digests,
     }
     return TrackingResults(trials, frequencies, blocks, block_freq, group,

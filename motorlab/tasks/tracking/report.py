@@ -247,4 +247,3 @@ def write_tracking_report(results: Path, outputs, *, study=None, protocol=None, 
     report = b.report("Tracking study report", record.get("protocol", {}).get("name") or "",
                       created)  # fmt: skip
     return write_documents(report, paths)
-

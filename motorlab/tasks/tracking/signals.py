@@ -61,7 +61,10 @@ def target_path(protocol, comps: Components) -> tuple[np.ndarray, np.ndarray]:
     fade_s = protocol.target.lead_in_s / 2
     fade = np.ones_like(t) if fade_s <= 0 else 0.5 - 0.5 * np.cos(np.pi * np.clip(t / fade_s, 0, 1))
     out = []
-    for hz, amp, rad in ((comps.x_hz, comps.x_m, comps.x_rad), (comps.y_hz, comps.y_m, comps.y_rad)):
+    for hz, amp, rad in (
+        (comps.x_hz, comps.x_m, comps.x_rad),
+        (comps.y_hz, comps.y_m, comps.y_rad),
+    ):
         s = np.zeros_like(t)
         for f, a, p in zip(hz, amp, rad, strict=True):
             s += a * np.sin(2 * np.pi * f * t + p)
@@ -95,7 +98,9 @@ def plant_system(plant):
     return VirtualSystem(plant.m, plant.b, plant.k, plant.G, label="tracking plant")
 
 
-def plant_response(plant, frequencies_hz: np.ndarray, *, rate_hz: float | None = None) -> np.ndarray:
+def plant_response(
+    plant, frequencies_hz: np.ndarray, *, rate_hz: float | None = None
+) -> np.ndarray:
     """The plant's 2x2 frequency response at each frequency, shape (n, 2, 2).
 
     With ``rate_hz`` the ``system`` plant is the engine's exact discretisation at that rate

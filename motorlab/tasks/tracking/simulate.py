@@ -214,7 +214,10 @@ def simulate_tracking_study(protocol_path, out, *, participants: int, seed: int 
     from motorlab.session.simulate import participant_ids, write_truth
     from motorlab.tasks import load_protocol
     from motorlab.tasks.tracking.signals import (
-        components, plant_rotation_deg, target_path, trial_phases,
+        components,
+        plant_rotation_deg,
+        target_path,
+        trial_phases,
     )  # fmt: skip
     from motorlab.tasks.tracking.tracker import participant_tracker, track
 
@@ -271,9 +274,11 @@ def simulate_tracking_study(protocol_path, out, *, participants: int, seed: int 
                     end_s = float(rows["t_s"][-1])
                     record = TrialRecord(
                         samples=rows,
-                        events=[{"t_s": 0.0, "type": "start"},
-                                {"t_s": protocol.target.lead_in_s, "type": "analysed"},
-                                {"t_s": end_s, "type": "end"}],  # fmt: skip
+                        events=[
+                            {"t_s": 0.0, "type": "start"},
+                            {"t_s": protocol.target.lead_in_s, "type": "analysed"},
+                            {"t_s": end_s, "type": "end"},
+                        ],
                         metadata=meta,
                         attachments={"protocol.yaml": protocol.source_text.encode()},
                         layout=LAYOUT,

@@ -57,12 +57,17 @@ def test_the_estimates_recover_the_truth(chain):
     name, work, _ = chain
     truth = pd.read_csv(work / "study" / "truth.csv")
     est = pd.read_csv(work / "results" / "frequencies.csv").merge(
-        truth, on=["participant", "run", "axis", "pair"], suffixes=("", "_true"))
-    own = np.where(est["axis"] == "x", est["re_x"] + 1j * est["im_x"], est["re_y"] + 1j * est["im_y"])
+        truth, on=["participant", "run", "axis", "pair"], suffixes=("", "_true")
+    )
+    own = np.where(
+        est["axis"] == "x", est["re_x"] + 1j * est["im_x"], est["re_y"] + 1j * est["im_y"]
+    )
     true = np.where(est["axis"] == "x", est["true_re_x"] + 1j * est["true_im_x"],
                     est["true_re_y"] + 1j * est["true_im_y"])  # fmt: skip
     gain = pd.Series(np.abs(np.abs(own) / np.abs(true) - 1)).groupby(est["frequency_hz"]).median()
-    phase = pd.Series(np.abs(np.degrees(np.angle(own / true)))).groupby(est["frequency_hz"]).median()
+    phase = (
+        pd.Series(np.abs(np.degrees(np.angle(own / true)))).groupby(est["frequency_hz"]).median()
+    )
     assert gain.max() < 0.06 and phase.max() < 6.0, (gain, phase)
     blocks = pd.read_csv(work / "results" / "blocks.csv")
     base = blocks[blocks["order"] == 0].set_index("participant")
