@@ -85,8 +85,9 @@ def _fit_mean(mean: np.ndarray, data: BlockData, starts, inv_s, plant_p, planar:
 
 
 def fit_block(data: BlockData, *, bootstrap: int = 100, seed: int = 0) -> dict:
-    """Crossover gain (rad/s), delay (s), feedforward gain and compensation angle (deg) of a
-    block, with 95 % percentile bootstrap intervals over its trials."""
+    """Crossover gain (rad/s), delay (s) and compensation angle (deg, planar targets) of a
+    block, with 95 % percentile bootstrap intervals over its trials (the feedforward gain is
+    held at 0)."""
     from motorlab.tasks.tracking.signals import plant_response
 
     plant = _plant(data.plant)
@@ -106,9 +107,10 @@ def fit_block(data: BlockData, *, bootstrap: int = 100, seed: int = 0) -> dict:
     starts = [[math.log(w), t, 0.0, psi0] for t in DELAYS_S for w in CROSSOVERS_RAD_S]
     # the feedforward gain (params[2]) is held at 0: see the module's notes
     best = _fit_mean(mean, data, starts, inv_s, plant_p, planar)
-    names = ("crossover_rad_s", "delay_s", "feedforward_gain", "compensation_deg")
-    point = [math.exp(best.x[0]), best.x[1], best.x[2], best.x[3] if planar else math.nan]
+    names = ("crossover_rad_s", "delay_s", "compensation_deg")
+    point = [math.exp(best.x[0]), best.x[1], best.x[3] if planar else math.nan]
     out = dict(zip(names, point, strict=True))
+    out["feedforward_gain"] = 0.0  # held: see the module's notes
     fitted = model_columns(best.x, f, data.axes, inv_s, plant_p, planar)
     out["fit_rms_rel"] = float(np.sqrt(np.mean(np.abs(fitted - mean) ** 2))
                                / np.sqrt(np.mean(np.abs(mean) ** 2)))  # fmt: skip
@@ -120,10 +122,10 @@ def fit_block(data: BlockData, *, bootstrap: int = 100, seed: int = 0) -> dict:
             pick = rng.integers(0, n, n)
             res = _fit_mean(data.columns[pick].mean(axis=0), data, [best.x], inv_s, plant_p,
                             planar)  # fmt: skip
-            draws.append([math.exp(res.x[0]), res.x[1], res.x[2], res.x[3]])
-    arr = np.asarray(draws) if draws else np.full((1, 4), np.nan)
+            draws.append([math.exp(res.x[0]), res.x[1], res.x[3]])
+    arr = np.asarray(draws) if draws else np.full((1, 3), np.nan)
     for j, name in enumerate(names):
-        lo, hi = (np.percentile(arr[:, j], [2.5, 97.5]) if draws and (planar or j < 3)
+        lo, hi = (np.percentile(arr[:, j], [2.5, 97.5]) if draws and (planar or j < 2)
                   else (math.nan, math.nan))  # fmt: skip
         out[f"{name}_lo"], out[f"{name}_hi"] = float(lo), float(hi)
     out["trials"] = n

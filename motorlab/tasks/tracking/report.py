@@ -86,9 +86,10 @@ def _learning(b, trials) -> None:
         axes[1, 0].axhline(0, color="0.6", lw=0.6)
     axes[-1, 0].set_xlabel("trial")
     fig.tight_layout()
+    angle = " and the rotation angle of the target-to-hand gain matrix" if planar else ""
     b.figure(fig, "Tracking error (RMS distance of cursor from target over the analysed "
-             "periods) and the rotation angle of the target-to-hand gain matrix, per trial and "
-             "participant; phases shaded alternately.", "Learning curves")  # fmt: skip
+             f"periods){angle}, per trial and participant; phases shaded alternately.",
+             "Learning curves")  # fmt: skip
 
 
 def _bode(b, block_freq, blocks, phases) -> None:
@@ -179,13 +180,13 @@ def _tables(b, blocks, block_freq, group) -> None:
 
     b.heading(1, "Tables")
     if len(blocks):
-        b.table(("participant", "phase", "gain (rad/s)", "delay (s)", "feedforward", "comp. (deg)",
+        b.table(("participant", "phase", "gain (rad/s)", "delay (s)", "comp. (deg)",
                  "fit rel. rms"),
                 [(r["participant"], r["phase"], _ci(r, "crossover_rad_s"), _ci(r, "delay_s"),
-                  _ci(r, "feedforward_gain"), _ci(r, "compensation_deg"), fmt(r["fit_rms_rel"]))
+                  _ci(r, "compensation_deg"), fmt(r["fit_rms_rel"]))
                  for _, r in blocks.iterrows()],
                 "Crossover-model fit per block, 95 % bootstrap intervals over trials in brackets.",
-                numeric=(False, False, True, True, True, True, True), small=True)  # fmt: skip
+                numeric=(False, False, True, True, True, True), small=True)  # fmt: skip
     if len(block_freq):
         g = block_freq.groupby(["phase", "axis", "frequency_hz"], sort=False)[
             ["gain", "phase_deg", "coherence"]].mean().reset_index()  # fmt: skip
