@@ -11,6 +11,8 @@ float64 target_x_m   # target position (m)
 float64 target_y_m
 float64 hand_x_m     # hand position (m)
 float64 hand_y_m
+float64 hand_vx_m_s  # hand velocity (m/s): the device's, or the backward difference
+float64 hand_vy_m_s
 float64 cursor_x_m   # cursor position: the plant's output from the hand (m)
 float64 cursor_y_m
 float64 render_x_n   # force the plant asks for (a system plant's -m x2''; else 0) (N)

@@ -33,6 +33,8 @@ class TrackingTask(Task):
     option_notes: ClassVar[dict[str, str]] = {
         "seating": "a tracking protocol has no seatings (one session per participant)",
         "blocks": "a tracking protocol has no catch blocks (shorten its phases instead)",
+        "fast": "a tracking session runs in real time (simulate a tracking study with "
+        "'motorlab simulate')",
     }
     #: ``motorlab demo``: three simulated trackers through the shipped rotation protocol
     #: (20 trials of 25 s at 500 Hz each).
@@ -131,6 +133,23 @@ class TrackingTask(Task):
         for unused in ("model", "seatings", "blocks"):
             options.pop(unused, None)
         return simulate_tracking_study(protocol_path, out, **options)
+
+    # -- live sessions -------------------------------------------------------------------------
+
+    def plan_live_session(self, protocol, participant, *, seating, seed, blocks, options):
+        from motorlab.tasks.tracking.live import plan_live
+
+        return plan_live(protocol, participant, seed=seed, options=options)
+
+    def claim_session(self, data, protocol, plan, *, device, resume, force):
+        from motorlab.tasks.tracking.live import claim_session
+
+        return claim_session(data, protocol, plan, device=device, resume=resume, force=force)
+
+    def run_live_session(self, protocol, recorder, options, *, notes=()):
+        from motorlab.tasks.tracking.live import run_tracking_session
+
+        return run_tracking_session(protocol, recorder, options, notes=notes)
 
     # -- analysis and report -----------------------------------------------------------------
 

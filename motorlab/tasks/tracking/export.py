@@ -81,6 +81,8 @@ CHANNELS: dict[str, tuple] = {
     "target_y_m": ("n/a", "MISC", "n/a", "m", "target position, y (forward)"),
     "hand_x_m": ("x", "POS", TRACKED_POINT, "m", "hand position, x (rightward) in the plane"),
     "hand_y_m": ("y", "POS", TRACKED_POINT, "m", "hand position, y (forward) in the plane"),
+    "hand_vx_m_s": ("x", "VEL", TRACKED_POINT, "m/s", "hand velocity, x"),
+    "hand_vy_m_s": ("y", "VEL", TRACKED_POINT, "m/s", "hand velocity, y"),
     "cursor_x_m": ("n/a", "MISC", "n/a", "m", "cursor shown to the participant, x"),
     "cursor_y_m": ("n/a", "MISC", "n/a", "m", "cursor shown to the participant, y"),
     "render_x_n": ("n/a", "MISC", "n/a", "N", "x force the plant asks for"),

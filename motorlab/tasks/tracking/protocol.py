@@ -28,6 +28,7 @@ from motorlab.protocol.checks import check_rates_and_safety
 from motorlab.protocol.document import ProtocolDocument
 from motorlab.protocol.models import (
     Label,
+    Pixels,
     PositiveFloat,
     Rates,
     Safety,
@@ -98,6 +99,18 @@ class Target(_Model):
     )
 
 
+class TrackingDisplay(_Model):
+    """What the participant sees: the target (a ring) and the cursor (a dot), at
+    ``pixels_per_m``; the window's centre is the workspace's."""
+
+    width_px: Pixels = 1280
+    height_px: Pixels = 720
+    pixels_per_m: PositiveFloat = 2500.0
+    cursor_radius_m: Annotated[float, Field(gt=0, le=0.05, allow_inf_nan=False)] = 0.003
+    target_radius_m: Annotated[float, Field(gt=0, le=0.05, allow_inf_nan=False)] = 0.008
+    fullscreen: bool = False
+
+
 class Phase(_Model):
     name: Label
     trials: TrialCount
@@ -120,6 +133,7 @@ class TrackingProtocolFile(_Model):
     phases: tuple[Phase, ...] = Field(min_length=1, max_length=20)
     rates: Rates = Rates()
     safety: Safety = Safety()
+    display: TrackingDisplay = TrackingDisplay()
 
 
 class TrackingProtocol(TrackingProtocolFile):

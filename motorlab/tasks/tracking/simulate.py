@@ -153,10 +153,12 @@ def trial_rows(protocol, target_x, target_y, out: Mapping[str, np.ndarray]) -> n
     """The rows of the task's sample layout from a trial's signals."""
     n = len(target_x)
     rows = np.zeros(n, dtype=LAYOUT.dtype)
-    rows["t_s"] = np.arange(n) / protocol.rates.haptic_hz
+    rate = protocol.rates.haptic_hz
+    rows["t_s"] = np.arange(n) / rate
     rows["target_x_m"], rows["target_y_m"] = target_x, target_y
     for axis in ("x", "y"):
         rows[f"hand_{axis}_m"] = out[f"hand_{axis}"]
+        rows[f"hand_v{axis}_m_s"] = np.diff(out[f"hand_{axis}"], prepend=0.0) * rate
         rows[f"cursor_{axis}_m"] = out[f"cursor_{axis}"]
         rows[f"render_{axis}_n"] = out[f"render_{axis}"]
         rows[f"force_{axis}_n"] = out[f"force_{axis}"]

@@ -1,0 +1,116 @@
+"""Live tracking sessions: a headless mouse session under a rotation and a mirror, the refusals.
+
+The mouse stands in for ``pygame.mouse.get_pos`` (SDL's dummy video driver, no window): a
+pointer that moves the hand on a slow circle; what the files record is compared with what
+the plant makes of the recorded hand.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from motorlab.errors import SessionError
+from motorlab.recording import StudyLayout, read_trial
+from motorlab.session.live import LiveOptions
+from motorlab.tasks import loads_protocol
+from motorlab.tasks.tracking.live import (
+    check_tracking_options,
+    claim_session,
+    plan_live,
+    run_tracking_session,
+)
+
+# Short trials: T = 2 s (base 0.5 Hz), a lead-in of one period of 1.5 Hz; a lenient watchdog,
+# as the in-process mouse loop runs without real-time priority on a loaded machine.
+DOC = """\
+format_version: 1
+task: tracking
+name: live
+seed: 4
+trial_s: 3.0
+target:
+  period_s: 2.0
+  lead_in_s: 1.0
+  x_frequencies_hz: [1.5]
+  y_frequencies_hz: [2.5]
+  peak_speed_m_s: 0.1
+phases:
+  - {{name: baseline, trials: 1, plant: {{kind: direct}}}}
+  - {{name: exposure, trials: 1, plant: {plant}}}
+rates: {{haptic_hz: 500, display_hz: 60}}
+safety: {{watchdog_period_s: 1.0}}
+"""
+
+
+class Pointer:
+    """The hand on a circle of 2 cm at 0.5 Hz, in window pixels (the loop's clock: one read a
+    tick)."""
+
+    def __init__(self, display, rate_hz):
+        self.display, self.rate_hz, self.reads = display, float(rate_hz), 0
+
+    def __call__(self):
+        d = self.display
+        t = self.reads / self.rate_hz
+        self.reads += 1
+        x, y = 0.02 * math.cos(math.pi * t), 0.02 * math.sin(math.pi * t)
+        return (round(d.width_px / 2 + x * d.pixels_per_m),
+                round(d.height_px / 2 - y * d.pixels_per_m))  # fmt: skip
+
+
+def _session(tmp_path, monkeypatch, plant: str):
+    import pygame
+
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    protocol = loads_protocol(DOC.format(plant=plant), filename="live.yaml")
+    monkeypatch.setattr(pygame.mouse, "get_pos", Pointer(protocol.display, 500.0))
+    options = LiveOptions(device="mouse", headless=True, snapshot=tmp_path / "frame.png")
+    plan, notes = plan_live(protocol, "P01", seed=0, options=options)
+    with claim_session(tmp_path / "study", protocol, plan, device="mouse") as recorder:
+        outcome = run_tracking_session(protocol, recorder, options, notes=notes,
+                                       out=open(tmp_path / "operator.txt", "a"))  # fmt: skip
+    files = [f.path for f in StudyLayout(tmp_path / "study").iter_trial_files()]
+    return protocol, outcome, [read_trial(f) for f in files]
+
+
+@pytest.mark.parametrize(
+    "plant, matrix",
+    [
+        ("{kind: rotation, angle_deg: 45}",
+         [[math.cos(math.pi / 4), -math.sin(math.pi / 4)],
+          [math.sin(math.pi / 4), math.cos(math.pi / 4)]]),
+        ("{kind: mirror, axis_deg: 90}", [[-1.0, 0.0], [0.0, 1.0]]),
+    ],
+    ids=["rotation", "mirror"],
+)  # fmt: skip
+def test_a_headless_mouse_session_records_the_cursor_the_plant_makes(tmp_path, monkeypatch,
+                                                                    plant, matrix):  # fmt: skip
+    protocol, outcome, records = _session(tmp_path, monkeypatch, plant)
+    assert outcome.status == "complete" and outcome.trials_recorded == 2
+    assert len(records) == 2
+    for record, m in zip(records, (np.eye(2), np.asarray(matrix)), strict=True):
+        s = record.samples
+        hand = np.column_stack([s["hand_x_m"], s["hand_y_m"]])
+        cursor = np.column_stack([s["cursor_x_m"], s["cursor_y_m"]])
+        np.testing.assert_allclose(cursor, hand @ m.T, rtol=0, atol=1e-12)
+        assert np.hypot(*hand.T).max() > 0.015  # the pointer really moved the hand
+        assert len(s) == 1500 and record.metadata["device"] == "mouse"
+        assert not np.column_stack([s["force_x_n"], s["force_y_n"]]).any()  # no motors
+        assert math.isfinite(record.metadata["rms_error_m"])
+    manifest = json.loads((tmp_path / "study/sub-P01/ses-tracking/session.json").read_text())
+    assert manifest["status"] == "complete" and manifest["task"] == "tracking"
+    assert (tmp_path / "frame.png").stat().st_size > 1000
+    assert "error" in (tmp_path / "operator.txt").read_text()
+
+
+def test_a_system_plant_is_refused_on_the_mouse_before_anything_is_written(tmp_path):
+    protocol = loads_protocol(DOC.format(plant="{kind: system, m: 1.0, b: 5.0, k: 60.0}"),
+                              filename="live.yaml")  # fmt: skip
+    with pytest.raises(SessionError) as info:
+        check_tracking_options(protocol, LiveOptions(device="mouse", headless=True))
+    assert "renders no force" in str(info.value) and "system plant" in str(info.value)
+    assert not (tmp_path / "study").exists()
