@@ -37,7 +37,7 @@ class TrackingTask(Task):
         "'motorlab simulate')",
     }
     #: ``motorlab demo``: three simulated trackers through the shipped rotation protocol
-    #: (20 trials of 25 s at 500 Hz each).
+    #: (20 trials of 30 s at 500 Hz each).
     demo_participants: ClassVar[int] = 3
 
     @property

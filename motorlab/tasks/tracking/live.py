@@ -6,7 +6,8 @@ runs in the real-time loop (:func:`~motorlab.session.rtloop.run_paced_trial` wit
 :class:`TrackTickLoop`): in the loop process for devices with motors (udp, Force Dimension,
 OpenHaptics), in this process for the mouse, which belongs to the window.  Per tick the loop
 reads the hand, computes the cursor through the phase's plant (the hand; rotated; mirrored; or
-x2 of the resonance engine driven by the hand), and commands the engine's force through the
+x2 of the resonance engine driven by the hand, block 2 starting at rest where the hand's
+spring holds it, x2 = G x1), and commands the engine's force through the
 session's safety guard: faded in from the trial's start, out to exactly zero at its end, and
 ramped to zero on an abort, a trip, a lost device or a NaN, as in every motorlab loop.  The
 target and cursor are drawn at the display rate; the tracking error is shown after each trial.
@@ -149,6 +150,8 @@ class TrackTickLoop:
         )
         system = plant_system(plant)
         self._sims = None
+        self._started = False
+        self._gain = system.G if system is not None else 1.0
         if system is not None:
             from motorlab.engine.simulate import Simulator
 
@@ -163,6 +166,12 @@ class TrackTickLoop:
         """Cursor (x, y) and the force the plant asks for (fx, fy)."""
         if self._sims is None:
             return (self._p11 * x + self._p12 * y, self._p21 * x + self._p22 * y, 0.0, 0.0)
+        if not self._started:
+            # block 2 starts at rest on the hand's spring (x2 = G x1): no force jumps at tick 0
+            self._started = True
+            g = self._gain
+            self._sims[0].reset(g * x, g * vx, x, vx)
+            self._sims[1].reset(g * y, g * vy, y, vy)
         cx, _, _, fx = self._sims[0].step(x, vx)
         cy, _, _, fy = self._sims[1].step(y, vy)
         return cx, cy, fx, fy

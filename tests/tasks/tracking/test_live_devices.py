@@ -1,0 +1,129 @@
+"""``motorlab run`` of a tracking protocol with a system plant on devices with motors: udp with
+the reference peer, and the Force Dimension and OpenHaptics adapters against the simulated
+vendor libraries (``tests/devices/vendor``).
+
+The evidence is what the files record and what reached the handle: the force the plant asks
+for equals the resonance engine run on the recorded hand motion (to 1e-9 N), the commanded
+force is it through the guard's envelope (faded in from zero, out to exactly zero), the cursor
+is the engine's x2, and (vendor libraries) the library received the recorded command.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from motorlab.devices.config import AxisMapping, load_device_config
+from motorlab.engine import VirtualSystem
+from motorlab.engine.simulate import simulate
+from motorlab.recording import StudyLayout, read_trial
+
+from ..._cli import motorlab
+from ...cli.test_run_cli import free_port
+from ...devices.test_vendor_adapters import CASES, force_log, library, tick_rows, vendor_env
+
+ROOT = Path(__file__).resolve().parents[3]
+
+DOC = """\
+format_version: 1
+task: tracking
+name: live-system
+seed: 9
+trial_s: 3.0
+target:
+  period_s: 2.0
+  lead_in_s: 1.0
+  x_frequencies_hz: [1.5]
+  y_frequencies_hz: [2.5]
+  peak_speed_m_s: 0.1
+phases:
+  - {{name: baseline, trials: 1, plant: {{kind: direct}}}}
+  - {{name: exposure, trials: 1, plant: {{kind: system, m: 0.8, b: 7.2, k: 64.0, G: 1.0}}}}
+rates: {{haptic_hz: {rate}, display_hz: 60}}
+safety: {{force_limit_n: 10.0, watchdog_period_s: 1.0}}
+"""
+
+
+def _protocol(tmp_path: Path, rate: int) -> Path:
+    path = tmp_path / "live-system.yaml"
+    path.write_text(DOC.format(rate=rate))
+    return path
+
+
+def _check_records(study: Path, device: str):
+    records = [read_trial(f.path) for f in StudyLayout(study).iter_trial_files()]
+    assert [r.metadata["plant"]["kind"] for r in records] == ["direct", "system"]
+    for rec in records:
+        s, m = rec.samples, rec.metadata
+        assert m["device"] == device
+        render = np.column_stack([s["render_x_n"], s["render_y_n"]])
+        cmd = np.column_stack([s["force_x_n"], s["force_y_n"]])
+        if m["plant"]["kind"] == "direct":
+            assert not render.any() and not cmd.any()
+            continue
+        p = m["plant"]
+        system = VirtualSystem(p["m"], p["b"], p["k"], p["G"])
+        for axis, col in (("x", 0), ("y", 1)):
+            # the engine at rest on the hand's first reading (x2 = G x1, v2 = G v1); the
+            # trial's tick 0 is its first step
+            x1 = np.r_[s[f"hand_{axis}_m"][0], s[f"hand_{axis}_m"]]
+            v1 = np.r_[s[f"hand_v{axis}_m_s"][0], s[f"hand_v{axis}_m_s"]]
+            sim = simulate(system, x1, v1, m["rate_hz"], x2_0=system.G * x1[0],
+                           v2_0=system.G * v1[0])  # fmt: skip
+            np.testing.assert_allclose(render[:, col], sim.force[1:], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(s[f"cursor_{axis}_m"], sim.x2[1:], rtol=0, atol=1e-12)
+        assert np.abs(render).max() > 0.01  # the moving hand felt the system
+        np.testing.assert_allclose(cmd, render * s["envelope"][:, None], rtol=0, atol=1e-12)
+        assert s["envelope"][0] == 0.0 and (cmd[-1] == 0.0).all()
+    return records
+
+
+def test_a_udp_system_session_renders_the_engine_force(tmp_path):
+    port = free_port()
+    env = {**os.environ, "MOTORLAB_UDP_TOKEN": "0x00c0ffee12345678", "SDL_VIDEODRIVER": "dummy"}
+    peer = subprocess.Popen(
+        [sys.executable, "-m", "motorlab.devices.udp_peer", "--port", str(port), "--rate", "500",
+         "--quiet", "--amplitude", "0.02", "--frequency", "0.7"],
+        env=env,
+    )  # fmt: skip
+    study = tmp_path / "study"
+    device = f"udp:127.0.0.1:{port}"
+    try:
+        out = motorlab("run", _protocol(tmp_path, 500), "-p", "P01", "--device", device,
+                       "--data", study, "--headless", env=env, timeout=240)  # fmt: skip
+    finally:
+        peer.kill()
+        peer.wait()
+    assert out.returncode == 0, out.stderr
+    assert "session complete: 2 trials" in out.stdout, out.stdout
+    _check_records(study, device)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", sorted(CASES))
+def test_a_vendor_system_session_sends_the_recorded_force(kind, fd_sdk, openhaptics_lib,
+                                                          tmp_path):  # fmt: skip
+    lib = library(kind, fd_sdk, openhaptics_lib)
+    device, shipped, rate, _ = CASES[kind]
+    log_path = tmp_path / "force.csv"
+    amplitude = "0.02,0.0,0.0" if kind == "openhaptics" else "0.0,0.02,0.0"
+    study = tmp_path / "study"
+    done = motorlab(
+        "run", _protocol(tmp_path, rate), "-p", "P01", "--device", device, "--device-config",
+        ROOT / shipped, "--data", study, "--headless",
+        env=vendor_env(lib, tmp_path, MLSIM_FORCE_LOG=str(log_path),
+                       MLSIM_HAND_AMPLITUDE_M=amplitude),
+        timeout=240,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    records = _check_records(study, device)
+    mapping = AxisMapping.from_config(load_device_config(ROOT / shipped))
+    for rec, rows in zip(records, tick_rows(force_log(log_path), records), strict=True):
+        cmd = np.column_stack([rec.samples["force_x_n"], rec.samples["force_y_n"]])
+        expected = np.array([mapping.force(fx, fy) for fx, fy in cmd])
+        np.testing.assert_allclose(rows[:, 1:4], expected, rtol=0, atol=1e-9)
