@@ -265,7 +265,11 @@ class TrackingSession:
     def spec(self, run: int, trial: TrackTrial) -> TrackSpec:
         from motorlab.devices.simbase import stream_rng
         from motorlab.tasks.tracking.signals import (
-            components, lead_in_ticks, n_ticks, target_path, trial_phases,
+            components,
+            lead_in_ticks,
+            n_ticks,
+            target_path,
+            trial_phases,
         )  # fmt: skip
 
         p = self.protocol

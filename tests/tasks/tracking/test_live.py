@@ -89,7 +89,7 @@ def _session(tmp_path, monkeypatch, plant: str):
 )  # fmt: skip
 def test_a_headless_mouse_session_records_the_cursor_the_plant_makes(tmp_path, monkeypatch,
                                                                     plant, matrix):  # fmt: skip
-    protocol, outcome, records = _session(tmp_path, monkeypatch, plant)
+    _protocol, outcome, records = _session(tmp_path, monkeypatch, plant)
     assert outcome.status == "complete" and outcome.trials_recorded == 2
     assert len(records) == 2
     for record, m in zip(records, (np.eye(2), np.asarray(matrix)), strict=True):
