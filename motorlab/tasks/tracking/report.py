@@ -189,12 +189,20 @@ def _tables(b, blocks, block_freq, group) -> None:
                 numeric=(False, False, True, True, True, True), small=True)  # fmt: skip
     if len(block_freq):
         g = block_freq.groupby(["phase", "axis", "frequency_hz"], sort=False)[
-            ["gain", "phase_deg", "coherence"]].mean().reset_index()  # fmt: skip
+            ["re_x", "im_x", "re_y", "im_y", "coherence"]].mean().reset_index()  # fmt: skip
+        own = np.where(g["axis"] == "x", g["re_x"] + 1j * g["im_x"], g["re_y"] + 1j * g["im_y"])
+        g["gain"] = np.abs(own)
+        # the phase of the mean response, unwrapped along frequency (a lag grows past 180 deg)
+        g["phase_deg"] = np.degrees(np.angle(own))
+        for _, rows in g.groupby(["phase", "axis"], sort=False):
+            order = rows.sort_values("frequency_hz").index
+            g.loc[order, "phase_deg"] = np.degrees(np.unwrap(np.angle(own[order])))
         b.table(("phase", "axis", "frequency (Hz)", "gain", "phase (deg)", "coherence"),
                 [(r.phase, r.axis, fmt(r.frequency_hz), fmt(r.gain), fmt(r.phase_deg),
                   fmt(r.coherence)) for r in g.itertuples()],
-                "Response along the driven axis per block and frequency (mean over "
-                "participants); coherence across the block's trials.",
+                "Response along the driven axis per block and frequency (the mean over "
+                "participants of their blocks' mean responses; phase unwrapped along "
+                "frequency); coherence across the block's trials.",
                 numeric=(False, False, True, True, True, True), small=True)  # fmt: skip
     if len(group) and "F" in group:
         b.table(("measure", "F", "df", "p (GG)", "partial eta^2"),
