@@ -1,4 +1,4 @@
-# motorlab/msg/TrackingSample: one tick of a continuous-tracking trial, SI units.
+# motorlab_msgs/msg/TrackingSample: one tick of a continuous-tracking trial, SI units.
 # One message per tick at the loop's rate; the MCAP log time is t_s in nanoseconds.
 # Positions are in the workspace's plane, origin at its centre, x to the right, y away.
 

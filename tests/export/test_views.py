@@ -42,7 +42,8 @@ def test_a_trial_of_no_installed_task_is_left_out_named(study, tmp_path):
         why = {p.file: p.problem for p in result.problems}
         assert why == {
             name: "samples of 'lab_msgs/msg/HoldSample': no installed task records them "
-            "(known: motorlab_msgs/msg/ReachSample, motorlab_msgs/msg/Sample)"
+            "(known: motorlab_msgs/msg/ReachSample, motorlab_msgs/msg/Sample, "
+            "motorlab_msgs/msg/TrackingSample)"
         }, to
     assert np.all(read_trial(copy / name).samples["phase"] == 0)
 
@@ -58,11 +59,13 @@ def test_the_command_collects_the_views_of_the_tasks_that_declare_them():
     from motorlab.recording import SAMPLE_LAYOUT
     from motorlab.tasks.reaching.layout import LAYOUT as REACH
     from motorlab.tasks.registry import export_views, task_for_schema
+    from motorlab.tasks.tracking.layout import LAYOUT as TRACKING
 
     views = export_views()
     assert {k: v.task for k, v in views.items()} == {
         SAMPLE_LAYOUT.schema_name: "resonance",
         REACH.schema_name: "reaching",
+        TRACKING.schema_name: "tracking",
     }
     assert task_for_schema(REACH.schema_name).name == "reaching"
     assert task_for_schema("lab_msgs/msg/HoldSample") is None

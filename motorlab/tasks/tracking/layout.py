@@ -5,7 +5,7 @@ from __future__ import annotations
 from motorlab.recording.samples import SampleLayout
 
 TRACKING_SAMPLE_MSG = """\
-# motorlab/msg/TrackingSample: one tick of a continuous-tracking trial, SI units.
+# motorlab_msgs/msg/TrackingSample: one tick of a continuous-tracking trial, SI units.
 # One message per tick at the loop's rate; the MCAP log time is t_s in nanoseconds.
 # Positions are in the workspace's plane, origin at its centre, x to the right, y away.
 
@@ -42,6 +42,6 @@ RING_FIELDS = (
 )
 
 LAYOUT = SampleLayout(
-    "motorlab/msg/TrackingSample", "/tracking_sample", TRACKING_SAMPLE_MSG, ring_fields=RING_FIELDS
+    "motorlab_msgs/msg/TrackingSample", "/tracking_sample", TRACKING_SAMPLE_MSG, ring_fields=RING_FIELDS
 )
 PHASE_LEAD_IN, PHASE_ANALYSED = 0, 1

@@ -52,16 +52,16 @@ Frequency = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 Amplitude = Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)]
 
 
-class Direct(_Model):
+class DirectPlant(_Model):
     kind: Literal["direct"]
 
 
-class Rotation(_Model):
+class RotationPlant(_Model):
     kind: Literal["rotation"]
     angle_deg: Annotated[float, Field(ge=-180.0, le=180.0, allow_inf_nan=False)]
 
 
-class Mirror(_Model):
+class MirrorPlant(_Model):
     kind: Literal["mirror"]
     #: Direction of the mirror's axis from the x axis (90: left and right swap).
     axis_deg: Annotated[float, Field(ge=-180.0, le=180.0, allow_inf_nan=False)] = 90.0
@@ -77,10 +77,10 @@ class SystemPlant(_Model):
     G: PositiveFloat = Field(default=1.0, description="input gain, dimensionless")
 
 
-Plant = Annotated[Direct | Rotation | Mirror | SystemPlant, Field(discriminator="kind")]
+Plant = Annotated[DirectPlant | RotationPlant | MirrorPlant | SystemPlant, Field(discriminator="kind")]
 
 
-class Target(_Model):
+class TrackingTarget(_Model):
     period_s: Annotated[float, Field(ge=1.0, le=120.0, allow_inf_nan=False)] = Field(
         description="T, the analysed length of one period; the base frequency is 1/T"
     )
@@ -111,7 +111,7 @@ class TrackingDisplay(_Model):
     fullscreen: bool = False
 
 
-class Phase(_Model):
+class TrackingPhase(_Model):
     name: Label
     trials: TrialCount
     plant: Plant
@@ -129,8 +129,8 @@ class TrackingProtocolFile(_Model):
     trial_s: TrialDuration = Field(
         description="length of one trial, s: the lead-in and whole periods of the target"
     )
-    target: Target
-    phases: tuple[Phase, ...] = Field(min_length=1, max_length=20)
+    target: TrackingTarget
+    phases: tuple[TrackingPhase, ...] = Field(min_length=1, max_length=20)
     rates: Rates = Rates()
     safety: Safety = Safety()
     display: TrackingDisplay = TrackingDisplay()
