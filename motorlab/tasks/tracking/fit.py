@@ -90,7 +90,7 @@ def fit_block(data: BlockData, *, bootstrap: int = 100, seed: int = 0) -> dict:
     held at 0)."""
     from motorlab.tasks.tracking.signals import plant_response
 
-    plant = _plant(data.plant)
+    plant = plant_model(data.plant)
     f = data.frequencies_hz
     inv_s = _integrator(f)
     plant_p = plant_response(plant, f)
@@ -141,11 +141,11 @@ def model_response(fit: dict, plant: dict, frequencies_hz, axes) -> np.ndarray:
     planar = not math.isnan(fit["compensation_deg"])
     psi = fit["compensation_deg"] if planar else 0.0
     p = [math.log(fit["crossover_rad_s"]), fit["delay_s"], fit["feedforward_gain"], psi]
-    return model_columns(p, f, np.asarray(axes), _integrator(f), plant_response(_plant(plant), f),
+    return model_columns(p, f, np.asarray(axes), _integrator(f), plant_response(plant_model(plant), f),
                          planar)  # fmt: skip
 
 
-def _plant(plant: dict):
+def plant_model(plant: dict):
     """A plant model from a trial's metadata ``plant`` mapping."""
     from pydantic import TypeAdapter
 

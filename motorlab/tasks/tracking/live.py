@@ -134,7 +134,7 @@ class TrackTickLoop:
     :meth:`finish`, ``samples``, ``timing``, ``ticks_done``, ``ring_tail``, ``done``)."""
 
     def __init__(self, spec: TrackSpec, device: Device, *, guard: SafetyGuard) -> None:
-        from motorlab.tasks.tracking.fit import _plant
+        from motorlab.tasks.tracking.fit import plant_model
         from motorlab.tasks.tracking.signals import plant_matrix, plant_system
 
         self.spec, self.device, self.guard = spec, device, guard
@@ -144,7 +144,7 @@ class TrackTickLoop:
         self.ticks_done = 0
         self.done = False
         self._dt = 1.0 / spec.rate_hz
-        plant = _plant(spec.trial.plant)
+        plant = plant_model(spec.trial.plant)
         (self._p11, self._p12), (self._p21, self._p22) = (
             (float(v) for v in row) for row in plant_matrix(plant)
         )
