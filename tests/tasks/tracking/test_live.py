@@ -41,8 +41,8 @@ target:
 phases:
   - {{name: baseline, trials: 1, plant: {{kind: direct}}}}
   - {{name: exposure, trials: 1, plant: {plant}}}
-rates: {{haptic_hz: 500, display_hz: 60}}
-safety: {{watchdog_period_s: 1.0}}
+rates: {{haptic_hz: {rate}, display_hz: 60}}
+safety: {{force_limit_n: 10.0, watchdog_period_s: 1.0}}
 """
 
 
@@ -66,7 +66,7 @@ def _session(tmp_path, monkeypatch, plant: str):
     import pygame
 
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
-    protocol = loads_protocol(DOC.format(plant=plant), filename="live.yaml")
+    protocol = loads_protocol(DOC.format(plant=plant, rate=500), filename="live.yaml")
     monkeypatch.setattr(pygame.mouse, "get_pos", Pointer(protocol.display, 500.0))
     options = LiveOptions(device="mouse", headless=True, snapshot=tmp_path / "frame.png")
     plan, notes = plan_live(protocol, "P01", seed=0, options=options)
@@ -108,7 +108,7 @@ def test_a_headless_mouse_session_records_the_cursor_the_plant_makes(tmp_path, m
 
 
 def test_a_system_plant_is_refused_on_the_mouse_before_anything_is_written(tmp_path):
-    protocol = loads_protocol(DOC.format(plant="{kind: system, m: 1.0, b: 5.0, k: 60.0}"),
+    protocol = loads_protocol(DOC.format(plant="{kind: system, m: 1.0, b: 5.0, k: 60.0}", rate=500),
                               filename="live.yaml")  # fmt: skip
     with pytest.raises(SessionError) as info:
         check_tracking_options(protocol, LiveOptions(device="mouse", headless=True))

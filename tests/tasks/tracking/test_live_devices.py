@@ -26,32 +26,16 @@ from motorlab.recording import StudyLayout, read_trial
 from ..._cli import motorlab
 from ...cli.test_run_cli import free_port
 from ...devices.test_vendor_adapters import CASES, force_log, library, tick_rows, vendor_env
+from .test_live import DOC
 
 ROOT = Path(__file__).resolve().parents[3]
 
-DOC = """\
-format_version: 1
-task: tracking
-name: live-system
-seed: 9
-trial_s: 3.0
-target:
-  period_s: 2.0
-  lead_in_s: 1.0
-  x_frequencies_hz: [1.5]
-  y_frequencies_hz: [2.5]
-  peak_speed_m_s: 0.1
-phases:
-  - {{name: baseline, trials: 1, plant: {{kind: direct}}}}
-  - {{name: exposure, trials: 1, plant: {{kind: system, m: 0.8, b: 7.2, k: 64.0, G: 1.0}}}}
-rates: {{haptic_hz: {rate}, display_hz: 60}}
-safety: {{force_limit_n: 10.0, watchdog_period_s: 1.0}}
-"""
+SYSTEM = "{kind: system, m: 0.8, b: 7.2, k: 64.0, G: 1.0}"
 
 
 def _protocol(tmp_path: Path, rate: int) -> Path:
     path = tmp_path / "live-system.yaml"
-    path.write_text(DOC.format(rate=rate))
+    path.write_text(DOC.format(plant=SYSTEM, rate=rate))
     return path
 
 
