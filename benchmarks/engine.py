@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from motorlab.engine import Simulator, VirtualSystem, simulate
-from motorlab.engine.simulate import _coefficients
+from motorlab.engine.simulate import step_coefficients
 
 # Table 5.1 of the source (docs/task.md §2): a catch trial goes low nominal -> catch system.
 LOW_NOMINAL = VirtualSystem(m=1.0, b=2.4, k=40.0, G=0.272, label="low nominal")
@@ -74,7 +74,7 @@ def naive_numpy_us(rate_hz: float) -> float:
     """Baseline: the same recursion with 2x2 numpy matrices at every step."""
     _, x1, v1 = hand(rate_hz)
     s = HIGH_NOMINAL
-    c = np.array(_coefficients(s.m, s.b, s.k, s.G, 1.0 / rate_hz, "exact"))
+    c = np.array(step_coefficients(s.m, s.b, s.k, s.G, 1.0 / rate_hz, "exact"))
     phi, prev, cur = c[:4].reshape(2, 2), c[4:8].reshape(2, 2), c[8:].reshape(2, 2)
     u = np.stack([x1, v1], axis=1)
 

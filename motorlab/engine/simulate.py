@@ -27,7 +27,7 @@ import numpy as np
 from motorlab.engine.system import VirtualSystem
 from motorlab.errors import EngineError, did_you_mean
 
-__all__ = ["METHODS", "SimulationResult", "Simulator", "simulate"]
+__all__ = ["METHODS", "SimulationResult", "Simulator", "simulate", "step_coefficients"]
 
 METHODS = ("exact", "euler")
 
@@ -62,8 +62,9 @@ def _check_system(system: Any, where: str) -> VirtualSystem:
 
 
 @lru_cache(maxsize=512)
-def _coefficients(m: float, b: float, k: float, G: float, dt: float, method: str) -> tuple:
-    """(p11, p12, p21, p22, a11, a12, a21, a22, c11, c12, c21, c22) as Python floats.
+def step_coefficients(m: float, b: float, k: float, G: float, dt: float, method: str) -> tuple:
+    """The engine's one-tick recursion for a system at step ``dt`` with ``method``: (p11, p12,
+    p21, p22, a11, a12, a21, a22, c11, c12, c21, c22) as Python floats, where
 
     z_n = [[p11, p12], [p21, p22]] z_{n-1} + [[a11, a12], [a21, a22]] u_{n-1}
           + [[c11, c12], [c21, c22]] u_n.
@@ -141,7 +142,7 @@ class Simulator:
         system = _check_system(system, "system")
         s = system
         self._c = (
-            *_coefficients(s.m, s.b, s.k, s.G, self._dt, self._method),
+            *step_coefficients(s.m, s.b, s.k, s.G, self._dt, self._method),
             s.m,
             s.b,
             s.k,
@@ -237,7 +238,7 @@ def _propagate(phi: Sequence[float], e1: np.ndarray, e2: np.ndarray, zeta: float
     every oscillation).  There we filter the complex modal coordinate w = l^T z instead, l a
     left eigenvector, whose pole is computed from Phi without cancellation.
     """
-    from scipy.signal import lfilter  # lazy import, see _coefficients
+    from scipy.signal import lfilter  # lazy import, see step_coefficients
 
     p11, p12, p21, p22 = phi
     half_diff = 0.5 * (p22 - p11)
@@ -373,7 +374,7 @@ def simulate(
     z_x2, z_v2 = float(x2_0), float(v2_0)
     bounds = [start for start, _ in segs[1:]] + [n]
     for (start, s), stop in zip(segs, bounds, strict=True):
-        c = _coefficients(s.m, s.b, s.k, s.G, dt, method)
+        c = step_coefficients(s.m, s.b, s.k, s.G, dt, method)
         # The recursion runs from the last known state: sample 0 (given) for the first
         # segment, the previous segment's last sample for later ones (the state carries over).
         first = start if start == 0 else start - 1

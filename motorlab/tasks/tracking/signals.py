@@ -131,10 +131,10 @@ def control_response(sys, frequencies_hz) -> np.ndarray:
 def _discrete_system_response(system, f: np.ndarray, rate_hz: float) -> np.ndarray:
     """X2/X1 of the engine's recursion at ``rate_hz``, its input the hand's position and
     backward-difference velocity."""
-    from motorlab.engine.simulate import _coefficients
+    from motorlab.engine.simulate import step_coefficients
 
     dt = 1.0 / rate_hz
-    c = np.asarray(_coefficients(system.m, system.b, system.k, system.G, dt, "exact"))
+    c = np.asarray(step_coefficients(system.m, system.b, system.k, system.G, dt, "exact"))
     phi, prev, cur = c[:4].reshape(2, 2), c[4:8].reshape(2, 2), c[8:12].reshape(2, 2)
     out = np.empty(f.size, complex)
     for i, fi in enumerate(f):
