@@ -27,6 +27,9 @@ ALLOWED = {
     "planning": {"engine", "protocol", "devices", "analysis"},
     "report": {"engine", "protocol", "analysis"},
     "export": {"protocol", "recording"},
+    # the operator console: reads sessions through their observer hook and studies through
+    # their files; the session and engine rooms never import it, nor it the CLI
+    "console": {"engine", "protocol", "devices", "recording", "analysis", "session"},
 }
 #: Modules every room may import.
 SHARED = {"errors", "limits", "_util", "__version__"}

@@ -76,6 +76,20 @@ def run(
         metavar="SECONDS",
         help="--lsl: seconds to wait for a consumer before the first trial.",
     ),
+    monitor: str | None = typer.Option(
+        None,
+        "--monitor",
+        metavar="[HOST:]PORT",
+        help="Serve the operator console in the browser (docs/console.md); host 127.0.0.1 "
+        "unless given, port 0 for any free one.",
+    ),
+    monitor_token_file: Path | None = typer.Option(
+        None,
+        "--monitor-token-file",
+        metavar="FILE",
+        help="--monitor: file with the console's control token, mode 600 (made with a fresh "
+        "token if missing); default $MOTORLAB_CONSOLE_TOKEN; without one the console only watches.",
+    ),
     device_damping: float | None = typer.Option(
         None,
         "--device-damping",
@@ -140,6 +154,17 @@ def run(
         plan, notes = task.plan_live_session(
             proto, participant, seating=seating, seed=seed, blocks=blocks, options=options
         )
+    server = None
+    if monitor is not None:
+        from motorlab.console.live import open_session_console
+
+        if fast:
+            raise UsageError("--monitor: a --fast run has no live trials to watch; leave out --fast")
+        if monitor_token_file is not None:
+            check_output_path(monitor_token_file, "--monitor-token-file")
+        console, server = open_session_console(task, proto, address=monitor,
+                                               token_file=monitor_token_file)  # fmt: skip
+        options = dataclasses.replace(options, monitor=console)
     token_source = None
     if udp:
         if token_file is None and TOKEN_ENV not in os.environ:
@@ -163,6 +188,10 @@ def run(
             made = "a fresh " if token_source == "new file" else ""
             typer.echo(f"udp token in {made}token file {token_file}; start the controller with: "
                        f"{peer} --token-file {token_file}")  # fmt: skip
+    if server is not None:
+        server.start()
+        controls = "controls need its token" if console.controls_enabled else "watch only, no token"
+        typer.echo(f"console: {server.url} ({controls})")
     try:
         with recorder:
             outcome = task.run_live_session(proto, recorder, options, notes=notes)
@@ -174,6 +203,9 @@ def run(
         else:
             typer.echo(f"session {exc}: resume with the same command and --resume", err=True)
         raise typer.Exit(130) from None
+    finally:
+        if server is not None:
+            server.stop()
     if outcome.status != "complete":
         typer.echo(f"session {outcome.status}: resume with the same command and --resume", err=True)
         raise typer.Exit(1)

@@ -63,6 +63,9 @@ class LiveOptions:
     device_damping_n_s_per_m : float or None
         The device's own physical damping, N s/m, for a reaching protocol's channel passivity
         check (otherwise the device configuration's ``damping_n_s_per_m``).
+    monitor : object or None
+        What watches the session (:class:`~motorlab.session.runner.SessionObserver`, the
+        operator console of ``--monitor``), or None.
     """
 
     device: str
@@ -78,6 +81,7 @@ class LiveOptions:
     lsl: bool = False
     lsl_wait_s: float = 30.0
     device_damping_n_s_per_m: float | None = None
+    monitor: object | None = None
 
 
 class SessionAbort(Exception):

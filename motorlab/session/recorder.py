@@ -46,6 +46,10 @@ from motorlab.recording.layout import run_files
 LOCK_NAME = ".session.lock"
 
 
+#: The longest operator note kept in a manifest, characters.
+NOTE_MAX_CHARS = 2000
+
+
 def utc_now() -> str:
     return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
 
@@ -497,6 +501,14 @@ class SessionRecorder:
         """Add a session-level event (abort, pause, safety) and save the manifest."""
         self.manifest["events"].append({"utc": self.clock(), **event})
         self._save()
+
+    def add_note(self, text: str, *, noted_utc: str) -> None:
+        """Add the operator's note (written at ``noted_utc``, UTC) to the session's events.
+
+        The text is kept as given, cut to :data:`NOTE_MAX_CHARS` characters; it is data, never
+        markup (whoever shows it escapes it).
+        """
+        self.note({"type": "note", "noted_utc": str(noted_utc), "text": str(text)[:NOTE_MAX_CHARS]})
 
     def end(self, status: str = "complete", **fields: Any) -> None:
         """Write the session's status (``complete``, ``aborted``, ``interrupted``) and the

@@ -13,11 +13,18 @@ Keys: SPACE (or RETURN) starts the next trial; P pauses (mid-trial: the force ra
 trial is dropped and run again after the pause); ESC or Q aborts (mid-trial: the force ramps to
 zero and the trial is dropped).  Unattended, an attempt that stops early
 :data:`~motorlab.session.live.MAX_UNATTENDED_DROPS` times in a row aborts the session.
+
+An observer (``options.monitor``, a :class:`SessionObserver` such as the operator console) is
+told what the runner knows, on the runner's own thread: the session at its start, each trial's
+start and end, and the loop's ring rows as they are taken (never the loop's own state).  Its
+controls come back the same way: an abort stops the running trial through the same stop flag
+and ramp as ESC, a pause waits after the trial, and notes go into the manifest between frames.
 """
 
 from __future__ import annotations
 
 import sys
+import time
 from collections.abc import Callable
 from typing import Any, Protocol, TextIO
 
@@ -49,6 +56,9 @@ from motorlab.session.rtloop import (
     run_paced_trial,
 )
 from motorlab.session.signals import Interrupted, StopSignals
+
+#: Events of the manifest's log an observer is given at each trial's end (the newest).
+LOG_EVENTS = 50
 
 #: The screen of a resumed session, before its first trial of this run.
 RESUMED = ("The session continues where it stopped.", "Press SPACE to start.")
@@ -141,6 +151,43 @@ class LiveHooks(Protocol):
     def outcome(self, status: str) -> Any:
         """The task's outcome of a session that ended with ``status``."""
 
+    # -- the observer -------------------------------------------------------------------------
+    def progress(self) -> dict:
+        """The session's progress for an observer: ``planned`` (trials in all, as planned
+        now), ``phase`` (the next or running trial's part of the session), ``time_left_s`` (of
+        the trials still to run), ``criterion`` and ``feedback`` (texts, or None)."""
+
+
+class SessionObserver(Protocol):
+    """What watches a live session (the operator console); every call is on the runner's thread.
+
+    The runner never waits for it: each method returns at once (the observer hands the work to
+    its own thread).
+    """
+
+    def begun(self, info: dict) -> None:
+        """The session is written: participant, session, task, protocol, device, rates,
+        the ring's field names and the study folder."""
+
+    def trial_started(self, spec, progress: dict) -> None:
+        """A trial starts (``progress``: :meth:`LiveHooks.progress`)."""
+
+    def rows(self, rows: np.ndarray, lost: int) -> None:
+        """Ring rows just taken (``lost``: the ring's lost count)."""
+
+    def trial_ended(self, spec, summary: dict) -> None:
+        """A trial ended: ``recorded`` (its file, or None), ``reason`` (a drop's), ``timing``,
+        ``events`` (the loop's), ``progress`` and the manifest's last ``log`` events."""
+
+    def ended(self, status: str) -> None:
+        """The session ended with ``status``."""
+
+    def wanted(self) -> str | None:
+        """The operator's standing request: ``"abort"``, ``"pause"`` or None."""
+
+    def take_notes(self) -> list[tuple[str, str]]:
+        """Notes written since the last call: (UTC time written, text)."""
+
 
 class LiveRunner:
     """Runs the remaining trials of one claimed session live, for any task.
@@ -187,6 +234,7 @@ class LiveRunner:
         self.signals = StopSignals()  # replaced by the active one in run()
         self.screens: Screens | None = None
         self.lsl = None
+        self.observer: SessionObserver | None = options.monitor
 
     # -- the whole session -------------------------------------------------------------------
 
@@ -225,6 +273,7 @@ class LiveRunner:
                 loop = LoopProcess(hooks.loop_config(streams=self.lsl is not None), signals=signals)
             signals.check()
             self.recorder.begin()
+            self._tell_begun(loop)
             for text in self.notes:
                 self.line.say(text)
             if loop is not None:
@@ -237,11 +286,13 @@ class LiveRunner:
                 self.line.say(f"session aborted ({exc}); continue it later with --resume")
                 self.event({"type": "session_aborted", "reason": str(exc)})
                 hooks.end("aborted")
+                self._tell_ended("aborted")
                 return hooks.outcome("aborted")
             except LoopGone as exc:
                 self.line.say(loop_gone_line(exc))
                 self.event(loop_gone_event(exc, signals.received))
                 hooks.end("interrupted")
+                self._tell_ended("interrupted")
                 signals.check()
                 return hooks.outcome("interrupted")
             except Interrupted:
@@ -250,6 +301,7 @@ class LiveRunner:
                 )
                 self.event({"type": "interrupted", "signal": signals.received})
                 hooks.end("interrupted")
+                self._tell_ended("interrupted")
                 raise
         finally:
             if loop is not None:
@@ -278,6 +330,7 @@ class LiveRunner:
         """End a complete session: its status, the closing screen, the operator's line."""
         hooks = self.hooks
         hooks.end("complete")
+        self._tell_ended("complete")
         self.screens.display.screen("Thank you!", ["The session is complete."])
         self.line.say(
             f"session complete: {hooks.completed_count()} {hooks.trials_word} "
@@ -297,9 +350,12 @@ class LiveRunner:
         drops = 0
         while not hooks.done():
             self.signals.check()  # a signal between trials: stop before the next one
+            self._between_trials()
             spec = hooks.next_spec()
             started = utc_now()
             hooks.before_trial(spec)
+            if self.observer is not None:
+                self.observer.trial_started(spec, hooks.progress())
             if loop is not None:
                 if self.lsl is not None:
                     self.lsl.begin_trial(spec)
@@ -316,6 +372,7 @@ class LiveRunner:
                 drops = 0
                 title = hooks.record(spec, result, started, streamed)
                 self.recorded += 1
+                self._tell_trial_ended(spec, result, None)
                 if title is not None:
                     screens.wait_next(title, ["Press SPACE to start the next trial."])
                 continue
@@ -326,6 +383,7 @@ class LiveRunner:
             self.recorder.note(dropped_event(spec.run, reason, data, **hooks.dropped(spec)))
             self.line.say(dropped_line(spec.run, reason, data, hooks.rate_hz,
                                        force_end=result.force_end))  # fmt: skip
+            self._tell_trial_ended(spec, result, reason)
             self.signals.check()
             if reason == "abort":
                 raise SessionAbort("operator abort during a trial")
@@ -335,6 +393,69 @@ class LiveRunner:
             screens.wait_next(title, [f"The last {hooks.trial_word} will be repeated.",
                                       "Press SPACE to continue."])  # fmt: skip
         return self.finish()
+
+    # -- the observer ---------------------------------------------------------------------------
+
+    def _tell_begun(self, loop: LoopProcess | None) -> None:
+        if self.observer is None:
+            return
+        manifest = self.recorder.manifest
+        self.observer.begun({
+            "participant": self.recorder.plan.participant, "session": self.recorder.label,
+            "protocol": manifest.get("protocol"),
+            "device": manifest.get("device"), "rate_hz": self.hooks.rate_hz,
+            "ring_fields": list(loop.ring.dtype.names) if loop is not None else [],
+            "study": str(self.recorder.layout.root), "progress": self.hooks.progress(),
+            "log": list(manifest["events"][-LOG_EVENTS:]),
+        })  # fmt: skip
+
+    def _tell_trial_ended(self, spec, result: LoopResult, reason: str | None) -> None:
+        if self.observer is None:
+            return
+        from motorlab.session.live import timing_summary
+
+        manifest = self.recorder.manifest
+        recorded = None
+        if reason is None and manifest["trials"]:
+            recorded = str(self.recorder.session_dir / manifest["trials"][-1]["file"])
+        self.observer.trial_ended(spec, {
+            "run": spec.run, "recorded": recorded, "reason": reason,
+            "ticks": len(result.data.samples), "force_end": result.force_end,
+            "timing": timing_summary(result.data.timing, self.hooks.rate_hz),
+            "events": [dict(e) for e in result.data.events], "progress": self.hooks.progress(),
+            "log": list(manifest["events"][-LOG_EVENTS:]),
+        })  # fmt: skip
+
+    def _tell_ended(self, status: str) -> None:
+        if self.observer is not None:
+            self.observer.ended(status)
+
+    def _take_notes(self) -> None:
+        """Write the observer's notes into the manifest (here: the recorder is this thread's)."""
+        if self.observer is None:
+            return
+        for noted_utc, text in self.observer.take_notes():
+            self.recorder.add_note(text, noted_utc=noted_utc)
+
+    def _between_trials(self) -> None:
+        """The observer's requests before a trial: an abort, or a pause until it is lifted."""
+        if self.observer is None:
+            return
+        self._take_notes()
+        wanted = self.observer.wanted()
+        if wanted == "pause":
+            self.line.say("paused from the console; continue there")
+            self.event({"type": "console_pause"})
+            self.screens.display.screen("Paused", ["The session will continue shortly."])
+            while (wanted := self.observer.wanted()) == "pause":
+                self.signals.check()
+                self._take_notes()
+                self.screens.keys()  # keeps the window responsive
+                time.sleep(self.screens.frame_s)
+            if wanted is None:
+                self.event({"type": "console_continue"})
+        if wanted == "abort":
+            raise SessionAbort("operator abort from the console")
 
     # -- during a trial -----------------------------------------------------------------------
 
@@ -362,10 +483,16 @@ class LiveRunner:
                     self.lsl.push_rows(rows)
                 self.hooks.follow_rows(spec, rows)
                 lost = loop.ring.lost
+                if self.observer is not None:
+                    self.observer.rows(rows, lost)
                 if result is not None:
                     return result
                 self.hooks.follow_frame(spec, lost)
                 self.stop_on_keys(loop.stop)
+                if self.observer is not None:
+                    self._take_notes()
+                    if self.observer.wanted() == "abort":
+                        loop.stop(STOP_ABORT)
         finally:
             self.signals.forget(interrupt)
 

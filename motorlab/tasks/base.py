@@ -126,6 +126,25 @@ class Task(abc.ABC):
         None: ``motorlab export`` leaves its trials out and says so."""
         return None
 
+    # -- the operator console ------------------------------------------------------------------
+
+    #: The ring fields the console draws as live traces, in order; None: every float field the
+    #: loop's ring and the trial file share (which works for any task through its layout).
+    console_traces: ClassVar[tuple[str, ...] | None] = None
+
+    def trial_result(self, record) -> dict[str, float | None]:
+        """A recorded trial's results for the console's learning curves, name (with its unit)
+        -> value or None, from the task's own per-trial analysis; the default has none.
+
+        ``record`` is the :class:`motorlab.recording.TrialRecord` read back from the file.
+        """
+        return {}
+
+    def planned_trials(self, manifest: Mapping) -> int | None:
+        """How many trials a session's manifest plans (the study dashboard's expected count);
+        None where the task does not say."""
+        return None
+
     # -- simulate and run ----------------------------------------------------------------------
 
     @abc.abstractmethod

@@ -69,6 +69,18 @@ class ReachingTask(Task):
 
         return VIEW
 
+    console_traces: ClassVar[tuple[str, ...] | None] = ("x_m", "y_m", "cursor_x_m", "cursor_y_m", "force_y_cmd_n")
+
+    def trial_result(self, record) -> dict[str, float | None]:
+        from motorlab.tasks.reaching.live import trial_result
+
+        return trial_result(record)
+
+    def planned_trials(self, manifest) -> int | None:
+        from motorlab.tasks.reaching.live import planned_trials
+
+        return planned_trials(manifest)
+
     def load_protocol(self, document):
         from motorlab.tasks.reaching.checks import load_reaching_document
 

@@ -287,6 +287,17 @@ class ReachSession:
     def outcome(self, status: str) -> ReachOutcome:
         return ReachOutcome(status, self.runner.recorded, self.runner.dropped)
 
+    def progress(self) -> dict:
+        run = self.recorder.recorded + 1
+        trials = self.plan.trials
+        return {
+            "planned": len(trials),
+            "phase": trials[run - 1].phase if run <= len(trials) else "done",
+            "time_left_s": None,  # a reach lasts as long as the hand takes
+            "criterion": None,
+            "feedback": self._message,
+        }
+
     # -- the reaches ----------------------------------------------------------------------------
 
     def done(self) -> bool:
@@ -380,6 +391,28 @@ class ReachSession:
             # here would stall the in-process loop past its watchdog.
             self._snapshot = display.surface.copy()
         self.line.update(f"run {spec.run}/{len(self.plan.trials)} {t_s:6.2f} s")
+
+
+def trial_result(record) -> dict[str, float | None]:
+    """The console's results of a recorded reach: its largest perpendicular error, m, and on a
+    channel trial its adaptation index (the analysis's own
+    :func:`~motorlab.tasks.reaching.study.trial_row`)."""
+    from motorlab.tasks.reaching.study import trial_row
+
+    row = trial_row(record.samples, record.metadata)
+
+    def finite(v) -> float | None:
+        return float(v) if v is not None and math.isfinite(v) else None
+
+    return {"reach_error_m": finite(row["max_perpendicular_error_m"]),
+            "adaptation_index": finite(row["adaptation_index"])}  # fmt: skip
+
+
+def planned_trials(manifest) -> int | None:
+    """Reaches a session's manifest plans."""
+    schedule = manifest.get("schedule")
+    trials = schedule.get("trials") if isinstance(schedule, dict) else None
+    return len(trials) if isinstance(trials, list) else None
 
 
 def run_reaching_session(

@@ -66,6 +66,18 @@ class ResonanceTask(Task):
 
         return VIEW
 
+    console_traces: ClassVar[tuple[str, ...] | None] = ("x1_m", "x2_m", "force_n")
+
+    def trial_result(self, record) -> dict[str, float | None]:
+        from motorlab.tasks.resonance.live import trial_result
+
+        return trial_result(record)
+
+    def planned_trials(self, manifest) -> int | None:
+        from motorlab.tasks.resonance.live import planned_trials
+
+        return planned_trials(manifest)
+
     def load_protocol(self, document):
         from motorlab.protocol.loader import load_resonance_document
 

@@ -220,6 +220,24 @@ class LiveSession:
         r = self.runner
         return LiveOutcome(status, r.recorded, r.dropped, self.machine.criterion_outcome)
 
+    def progress(self) -> dict:
+        machine = self.machine
+        spec = machine.next_trial()
+        left = machine.plan.learning[0].duration_s * max(
+            0, machine.tracker.planned - len(machine.tracker.within)
+        ) if not machine.learning_done else 0.0  # fmt: skip
+        left += sum(t.duration_s for t in machine.plan.catch[machine.catch_index :])
+        c = machine.criterion_outcome
+        last = machine.completed[-1] if machine.completed else None
+        return {
+            "planned": machine.total_planned,
+            "phase": "done" if spec is None else spec.kind,
+            "time_left_s": left,
+            "criterion": f"{c['within_last_window']} of the last {c['window']} within "
+                         f"(needs {c['required']}); {c['outcome']}",
+            "feedback": None if last is None else self._feedback(last),
+        }  # fmt: skip
+
     # -- --fast: simulated participants back to back -----------------------------------------
 
     def _run_fast(self, device) -> LiveOutcome:
@@ -407,6 +425,33 @@ class _FollowState:
         self.busy_max_s = 0.0
         self.overruns = 0
         self.frequency_hz = math.nan
+
+
+def trial_result(record) -> dict[str, float | None]:
+    """The console's results of a recorded trial: its excitation frequency (the session's own
+    :func:`~motorlab.analysis.learning.excitation_frequency`, kept in the file) and its error
+    from the system's natural frequency, Hz (None for a catch trial, which has no verdict)."""
+    from motorlab.engine import VirtualSystem
+    from motorlab.recording.trialmeta import trial_meta_from_dict
+
+    meta = trial_meta_from_dict(record.metadata)
+    f = meta.frequency_hz
+    if f is None or not math.isfinite(f) or not meta.systems:
+        return {"frequency_hz": None, "error_hz": None}
+    s = meta.systems[0]
+    fn_hz = VirtualSystem(m=s.m, b=s.b, k=s.k, G=s.G).fn_hz
+    return {"frequency_hz": float(f), "error_hz": float(f - fn_hz)}
+
+
+def planned_trials(manifest) -> int | None:
+    """Trials a seating's manifest plans: its learning trials and its catch blocks' trials."""
+    schedule = manifest.get("schedule")
+    if not isinstance(schedule, dict):
+        return None
+    learning, catch = schedule.get("learning"), schedule.get("catch")
+    if not isinstance(learning, list) or not isinstance(catch, list):
+        return None
+    return len(learning) + len(catch)
 
 
 def run_live_session(
