@@ -205,6 +205,7 @@ def run(
         raise typer.Exit(130) from None
     finally:
         if server is not None:
+            console.hub.drain()
             server.stop()
     if outcome.status != "complete":
         typer.echo(f"session {outcome.status}: resume with the same command and --resume", err=True)

@@ -79,6 +79,17 @@ class Hub:
         except RuntimeError:  # the server's loop has closed
             pass
 
+    def drain(self, timeout_s: float = 1.0) -> None:
+        """Wait (at most ``timeout_s``) until every client has been sent what was published:
+        the last state of a session that ends reaches its pages before the server stops."""
+        import time
+
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline and any(
+            c.frames or c.state is not None for c in list(self._clients)
+        ):
+            time.sleep(0.02)
+
     def _deliver(self, text: str, state: bool) -> None:
         for client in self._clients:
             if state:

@@ -31,7 +31,7 @@ from motorlab.console.hub import Hub, plain
 from motorlab.console.web import TOKEN_HEADER, static_text, token_matches
 
 #: Trace frames published per second at most (the page draws each).
-FRAME_HZ = 50.0
+FRAME_HZ = 60.0
 #: Samples per second of the trace the page is sent (every n-th ring row, and a trial's last).
 TRACE_HZ = 250.0
 #: Per-trial entries the state keeps (results, timing, drops): the newest.
@@ -194,6 +194,12 @@ class SessionConsole:
             self._state["trial"] = None
         self._publish_state()
 
+    def paused(self, on: bool, log: list[dict]) -> None:
+        with self._lock:
+            self._state["status"] = "paused" if on else "running"
+            self._state["log"] = log
+        self._publish_state()
+
     def wanted(self) -> str | None:
         return self._wanted
 
@@ -302,7 +308,7 @@ class SessionConsole:
             await self.hub.serve(websocket)
 
         return Starlette(routes=[
-            Route("/", index), Route("/api/state", state),
+            Route("/", index), Route("/api/state", state), Route("/favicon.ico", no_icon),
             Route("/api/control/{action}", control, methods=["POST"]),
             *static_routes(("plot.js", "live.js", "console.css")), WebSocketRoute("/ws", feed),
         ])  # fmt: skip
@@ -324,6 +330,12 @@ def static_routes(names):
 
     kinds = {".js": "text/javascript", ".css": "text/css"}
     return [file_route(name, kinds[name[name.rindex("."):]]) for name in names]
+
+
+async def no_icon(request):
+    from starlette.responses import Response
+
+    return Response(status_code=204)
 
 
 async def _bounded_body(request) -> bytes | None:

@@ -182,6 +182,10 @@ class SessionObserver(Protocol):
     def ended(self, status: str) -> None:
         """The session ended with ``status``."""
 
+    def paused(self, on: bool, log: list[dict]) -> None:
+        """The session waits between trials for the operator (``on``), or goes on again
+        (``log``: the manifest's last events)."""
+
     def wanted(self) -> str | None:
         """The operator's standing request: ``"abort"``, ``"pause"`` or None."""
 
@@ -406,7 +410,7 @@ class LiveRunner:
             "device": manifest.get("device"), "rate_hz": self.hooks.rate_hz,
             "ring_fields": list(loop.ring.dtype.names) if loop is not None else [],
             "study": str(self.recorder.layout.root), "progress": self.hooks.progress(),
-            "log": list(manifest["events"][-LOG_EVENTS:]),
+            "log": self._log(),
         })  # fmt: skip
 
     def _tell_trial_ended(self, spec, result: LoopResult, reason: str | None) -> None:
@@ -423,19 +427,25 @@ class LiveRunner:
             "ticks": len(result.data.samples), "force_end": result.force_end,
             "timing": timing_summary(result.data.timing, self.hooks.rate_hz),
             "events": [dict(e) for e in result.data.events], "progress": self.hooks.progress(),
-            "log": list(manifest["events"][-LOG_EVENTS:]),
+            "log": self._log(),
         })  # fmt: skip
+
+    def _log(self) -> list[dict]:
+        return [dict(e) for e in self.recorder.manifest["events"][-LOG_EVENTS:]]
 
     def _tell_ended(self, status: str) -> None:
         if self.observer is not None:
             self.observer.ended(status)
 
-    def _take_notes(self) -> None:
-        """Write the observer's notes into the manifest (here: the recorder is this thread's)."""
+    def _take_notes(self) -> int:
+        """Write the observer's notes into the manifest (here: the recorder is this thread's);
+        how many there were."""
         if self.observer is None:
-            return
-        for noted_utc, text in self.observer.take_notes():
+            return 0
+        notes = self.observer.take_notes()
+        for noted_utc, text in notes:
             self.recorder.add_note(text, noted_utc=noted_utc)
+        return len(notes)
 
     def _between_trials(self) -> None:
         """The observer's requests before a trial: an abort, or a pause until it is lifted."""
@@ -446,14 +456,17 @@ class LiveRunner:
         if wanted == "pause":
             self.line.say("paused from the console; continue there")
             self.event({"type": "console_pause"})
+            self.observer.paused(True, self._log())
             self.screens.display.screen("Paused", ["The session will continue shortly."])
             while (wanted := self.observer.wanted()) == "pause":
                 self.signals.check()
-                self._take_notes()
+                if self._take_notes():
+                    self.observer.paused(True, self._log())  # the notes show in its log
                 self.screens.keys()  # keeps the window responsive
                 time.sleep(self.screens.frame_s)
             if wanted is None:
                 self.event({"type": "console_continue"})
+            self.observer.paused(False, self._log())
         if wanted == "abort":
             raise SessionAbort("operator abort from the console")
 

@@ -2,8 +2,10 @@
 // Every text from the session goes in with textContent, never as markup.
 "use strict";
 const WINDOW_S = 5.0;
+const ENDED = ["complete", "aborted", "interrupted"];
 const ui = (id) => document.getElementById(id);
-const motorlab = window.motorlab = { frames: 0, state: null, last: null, times: [] };
+// What the page has received, for whoever inspects it (the tests): frames per run and their ticks.
+const motorlab = window.motorlab = { frames: 0, state: null, last: null, times: [], runs: {} };
 let trace = { run: null, t: [], fields: {}, names: [] };
 let drawPending = false;
 
@@ -58,6 +60,9 @@ function drawResults(results) {
 
 function onTrace(m) {
   motorlab.frames += 1;
+  const seen = motorlab.runs[m.run] = motorlab.runs[m.run] || { frames: 0, first_tick: m.tick[0], last_tick: null };
+  seen.frames += 1;
+  if (m.tick.length) seen.last_tick = m.tick[m.tick.length - 1];
   const now = performance.now();
   motorlab.times.push(now);
   while (motorlab.times.length && motorlab.times[0] < now - 1000) motorlab.times.shift();
@@ -101,7 +106,11 @@ function connect() {
     const m = JSON.parse(event.data);
     if (m.type === "state") onState(m); else if (m.type === "trace") onTrace(m);
   };
-  ws.onclose = () => { text("connection", "reconnecting"); setTimeout(connect, 1000); };
+  ws.onclose = () => {
+    // A session that has ended serves no more; its last state stays on the page.
+    if (motorlab.state && ENDED.includes(motorlab.state.status)) { text("connection", "session ended"); return; }
+    text("connection", "reconnecting"); setTimeout(connect, 1000);
+  };
 }
 
 async function control(action, body) {

@@ -1,0 +1,124 @@
+"""Helpers of the console tests: a short real-time protocol, hostile texts, a session run with
+``--monitor``, and a watched browser page."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+CHROMIUM = Path("/usr/bin/chromium")
+#: The console token the sessions of these tests use (from the environment, never argv).
+TOKEN = "0x00c0ffee00c0ffee"
+#: Hostile texts: inert in the page (no dialog, no request, no element made from them).
+SCRIPT_TEXT = "<script>alert('title')</script>"
+IMG_TEXT = '<img src="http://198.51.100.7/x.png" onerror="alert(document.domain)">'
+
+# Short trials (1.2 s learning, 1.2 s catch switching at 0.6 s), a few learning trials and one
+# catch block of two trials: several seconds in all, paced in real time at 500 Hz.
+PROTOCOL = """\
+format_version: 1
+name: console-test
+title: "%(title)s"
+description: '%(description)s'
+seed: 5
+systems:
+  low: {m: 1.0, b: 2.4, k: 40, G: 0.272}
+  high: {m: 0.8, b: 2.4, k: 64, G: 0.32}
+  high-d: {m: 0.8, b: 3.6, k: 64, G: 0.32}
+defaults:
+  learning:
+    system: low
+    trials_first_day: %(learning)s
+    trials_later_days: %(learning)s
+    trial_duration_s: %(learning_s)s
+    criterion: {window: 2, required: 2, tolerance: 0.05}
+    extension_trials: 1
+    max_extensions: 0
+  catch:
+    blocks: 1
+    trial_duration_s: 1.2
+    switch_time_s: 0.6
+    washout: {trials: 1, duration_s: 0.9}
+  rates: {haptic_hz: 500, display_hz: 50}
+  safety: {ramp_down_s: 0.08, watchdog_period_s: 0.25}
+  display: {width_px: 320, height_px: 200, pixels_per_m: 1500, block_width_px: 20,
+            block_height_px: 20, spring_rest_px: 70}
+seating_order: {mode: fixed, order: [A]}
+seatings:
+  - id: A
+    title: Damping
+    nominal: high
+    levels: [high, high-d]
+"""
+
+
+def protocol_text(*, learning: int = 4, learning_s: float = 1.2) -> str:
+    """The test protocol: ``learning`` trials of ``learning_s`` s, then two catch trials."""
+    return PROTOCOL % {"title": SCRIPT_TEXT.replace('"', '\\"'), "learning": learning,
+                       "description": IMG_TEXT.replace("'", "''"), "learning_s": learning_s}  # fmt: skip
+
+
+def environment(**extra: str) -> dict:
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy", **extra}
+    env.pop("MOTORLAB_CONSOLE_TOKEN", None)
+    env.update(extra)
+    return env
+
+
+class Session:
+    """A ``motorlab run`` subprocess with ``--monitor``; :attr:`url` once it serves."""
+
+    def __init__(self, protocol: Path, study: Path, *args: str, device: str = "sim:adaptive",
+                 env: dict | None = None) -> None:  # fmt: skip
+        self.out = study.parent / f"{study.name}.out"
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "motorlab.cli.main", "run", str(protocol), "-p", "P01",
+             "-s", "A", "--device", device, "--data", str(study), "--headless", *args],
+            env=env if env is not None else environment(MOTORLAB_CONSOLE_TOKEN=TOKEN),
+            cwd=ROOT, stdout=self.out.open("w"), stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )  # fmt: skip
+        self.url = self._wait_url()
+
+    def _wait_url(self, timeout_s: float = 60.0) -> str:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            found = re.search(r"console: (http://\S+/)", self.out.read_text())
+            if found:
+                return found.group(1)
+            assert self.proc.poll() is None, self.out.read_text()
+            time.sleep(0.05)
+        raise AssertionError("the console never started: " + self.out.read_text())
+
+    def wait(self, timeout_s: float = 120.0) -> int:
+        return self.proc.wait(timeout=timeout_s)
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
+
+class Watched:
+    """A page of ``browser`` with every console error, dialog and request kept."""
+
+    def __init__(self, browser, url: str) -> None:
+        self.page = browser.new_page()
+        self.errors: list[str] = []
+        self.dialogs: list[str] = []
+        self.requests: list[str] = []
+        self.page.on("console", lambda m: self.errors.append(m.text) if m.type == "error" else None)
+        self.page.on("pageerror", lambda e: self.errors.append(str(e)))
+        self.page.on("dialog", lambda d: (self.dialogs.append(d.message), d.dismiss()))
+        self.page.on("request", lambda r: self.requests.append(r.url))
+        self.page.goto(url)
+
+    def close(self) -> None:
+        self.page.close()
+
