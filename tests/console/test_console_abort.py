@@ -1,0 +1,68 @@
+"""The console's abort, with the token, ends the session through the same force ramp as every
+other ending: the udp controller's own force log (the stand-in of the device, which keeps its
+own rate) shows the ramp, as for Ctrl-C (``tests/session/test_interrupt.py``)."""
+
+from __future__ import annotations
+
+import numpy as np
+from console._console import TOKEN, environment, protocol_text
+from session.test_interrupt import TOKEN as UDP_TOKEN
+from session.test_interrupt import (
+    free_port,
+    ramp_of,
+    read_log,
+    start_controller,
+    wait_for_strong_force,
+)
+
+from motorlab.recording import read_manifest
+
+RAMP_S = 0.08  # the test protocol's ramp_down_s
+RATE_HZ = 500
+
+
+def test_abort_from_the_console_ramps_the_force_down_and_ends_the_session(
+    tmp_path, sessions, pages
+):
+    protocol = tmp_path / "console.yaml"
+    protocol.write_text(protocol_text(learning=2, learning_s=3.0))
+    port = free_port()
+    log = tmp_path / "force.csv"
+    controller = start_controller(port, log)
+    study = tmp_path / "study"
+    session = sessions(protocol, study, "--monitor", "0", device=f"udp:127.0.0.1:{port}",
+                       env=environment(MOTORLAB_CONSOLE_TOKEN=TOKEN,
+                                       MOTORLAB_UDP_TOKEN=UDP_TOKEN))  # fmt: skip
+    page = pages(session.url).page
+    page.fill("#token", TOKEN)
+    try:
+        wait_for_strong_force(log, session.proc, session.out)
+        page.click("#abort")
+        assert session.wait() == 1, session.out.read_text()
+    finally:
+        controller.wait(timeout=10)  # it stops on the session's bye
+    out = session.out.read_text()
+    assert "session aborted (operator abort during a trial)" in out
+    assert "dropped (abort)" in out and "force ramped to zero" in out
+
+    # The force the device rendered: monotone down to exactly zero, in many small steps, and
+    # its last ramp_down_s a straight line to zero (the guard's ramp, linear from the force
+    # at the abort; before it, the swing may already have been falling as the click arrived).
+    t, fx = ramp_of(read_log(log))
+    f0 = abs(fx[0])
+    assert f0 > 0.2, f"the ramp starts from {f0:.3f} N: the abort came too late in the swing"
+    assert np.all(np.diff(np.abs(fx)) <= 0.0) and fx[-1] == 0.0
+    assert len(np.unique(np.abs(fx[1:-1]))) >= RAMP_S * RATE_HZ / 4, "a step, not a ramp"
+    assert (-np.diff(np.abs(fx))).max() <= 0.25 * f0
+    last = t >= t[-1] - 0.9 * RAMP_S
+    tw, fw = t[last], np.abs(fx[last])
+    line = fw[0] * (t[-1] - tw) / (t[-1] - tw[0])
+    assert fw[0] > 0 and np.max(np.abs(fw - line)) < 0.2 * fw[0]
+
+    manifest = read_manifest(study / "sub-P01" / "ses-A" / "session.json")
+    assert manifest["status"] == "aborted"
+    dropped = [e for e in manifest["events"] if e["type"] == "trial_dropped"]
+    assert dropped[-1]["reason"] == "abort"
+    assert manifest["events"][-1]["type"] == "session_aborted"
+    page.wait_for_function("() => window.motorlab.state.status === 'aborted'", timeout=30_000)
+    assert page.text_content("#ramps").startswith("1 trial(s)")
