@@ -106,10 +106,10 @@ class Hub:
 
         with self._lock:
             self._loop = asyncio.get_running_loop()
-        if len(self._clients) >= MAX_CLIENTS:
-            await websocket.close(code=1013)
-            return
         await websocket.accept()
+        if len(self._clients) >= MAX_CLIENTS:
+            await websocket.close(code=1013)  # try again later
+            return
         client = _Client()
         client.state = self.state_text
         client.ready.set()

@@ -102,6 +102,7 @@ class SessionConsole:
         self._worker = threading.Thread(target=self._work, name="motorlab-console-results",
                                         daemon=True)  # fmt: skip
         self._worker.start()
+        self._publish_state()  # what a page connecting before the session starts sees
 
     # -- the runner's side (SessionObserver) ---------------------------------------------------
 
