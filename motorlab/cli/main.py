@@ -14,6 +14,7 @@ from motorlab.cli import (
     devices,
     export,
     inspect,
+    monitor,
     power,
     protocol,
     report,
@@ -38,6 +39,7 @@ app.command("report", cls=Command)(report.report)
 app.command("demo", cls=Command)(demo.demo)
 app.command("power", cls=Command)(power.power)
 app.command("export", cls=Command)(export.export)
+app.command("monitor", cls=Command)(monitor.monitor)
 
 
 def _print_version(value: bool) -> None:
