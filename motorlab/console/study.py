@@ -123,7 +123,7 @@ class StudyView:
         row["task"] = manifest.get("task") if isinstance(manifest.get("task"), str) else None
         try:
             row["expected"] = self.task_of(manifest).planned_trials(manifest)
-        except Exception as exc:  # noqa: BLE001 - an unknown task is one problem of the row
+        except Exception as exc:
             row["problems"].append(f"task: {exc}")
         status = manifest.get("status")
         updated = _utc(manifest.get("updated_utc"))

@@ -27,7 +27,7 @@ def test_a_non_local_bind_without_a_token_is_refused_in_one_line(tmp_path, proto
                                                                 monkeypatch, capsys):  # fmt: skip
     monkeypatch.delenv("MOTORLAB_CONSOLE_TOKEN", raising=False)
     study = tmp_path / "study"
-    code, out, err = motorlab_here(
+    code, _out, err = motorlab_here(
         "run", protocol_file, "-p", "P01", "-s", "A", "-d", "sim:adaptive", "--headless",
         "--data", study, "--monitor", "0.0.0.0:0", capsys=capsys,
     )  # fmt: skip
@@ -77,7 +77,7 @@ def served():
 
 
 def test_forged_host_and_origin_are_refused(served):
-    console, server = served
+    _console, server = served
     base = server.url.rstrip("/")
     assert httpx.get(base + "/api/state").status_code == 200
     # DNS rebinding: a page of another name that resolves here

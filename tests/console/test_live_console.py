@@ -55,7 +55,7 @@ def test_console_follows_the_session_and_the_watchers_controls_change_nothing(
         assert refused_after(page, button).endswith("refused (no valid token)")
     page.fill("#note", "the watcher's note")
     assert refused_after(page, "#add-note").endswith("refused (no valid token)")
-    state = page.evaluate(f"() => fetch('/api/state').then((r) => r.json())")
+    state = page.evaluate("() => fetch('/api/state').then((r) => r.json())")
     assert state["status"] == "paused" and state["controls"]["wanted"] == "pause"
     assert state["recorded"] == paused_at
 

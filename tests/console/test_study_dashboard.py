@@ -9,7 +9,6 @@ through the URL (``../``, encoded, absolute, through the links) serves nothing o
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import time
@@ -17,7 +16,7 @@ import time
 import httpx
 import pytest
 from _cli import motorlab
-from console._console import IMG_TEXT, ROOT, Session, environment
+from console._console import IMG_TEXT, ROOT, environment
 
 from motorlab.console.study import StudyView
 from motorlab.console.web import ServerThread
