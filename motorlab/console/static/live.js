@@ -69,7 +69,7 @@ function onTrace(m) {
   if (trace.run !== m.run) {
     trace = { run: m.run, t: [], fields: {}, names: Object.keys(m.fields) };
     for (const n of trace.names) trace.fields[n] = [];
-    legend(ui("traces-legend"), trace.names);
+    makePanels(trace.names);
   }
   for (let i = 0; i < m.t_s.length; i++) {
     trace.t.push(m.t_s[i]);
@@ -92,11 +92,24 @@ function onTrace(m) {
   if (!drawPending) { drawPending = true; requestAnimationFrame(drawTraces); }
 }
 
+// One panel per unit (the field names' last part: x1_m and x2_m together, force_n apart).
+let panels = [];
+function makePanels(names) {
+  const units = [];
+  for (const n of names) { const u = n.split("_").pop(); if (!units.includes(u)) units.push(u); }
+  panels = units.map((u) => ({ names: names.filter((n) => n.split("_").pop() === u),
+                               canvas: document.createElement("canvas"), legend: document.createElement("div") }));
+  ui("traces").replaceChildren(...panels.flatMap((p) => [p.canvas, p.legend]));
+  for (const p of panels) { p.legend.className = "legend"; legend(p.legend, p.names); }
+}
+
 function drawTraces() {
   drawPending = false;
   const tmax = trace.t.length ? trace.t[trace.t.length - 1] : WINDOW_S;
-  plotLines(ui("traces"), trace.names.map((n) => ({ name: n, x: trace.t, y: trace.fields[n] })),
-            { xmin: Math.max(0, tmax - WINDOW_S), xmax: Math.max(WINDOW_S, tmax) });
+  for (const p of panels) {
+    plotLines(p.canvas, p.names.map((n) => ({ name: n, x: trace.t, y: trace.fields[n] })),
+              { xmin: Math.max(0, tmax - WINDOW_S), xmax: Math.max(WINDOW_S, tmax) });
+  }
 }
 
 function connect() {
