@@ -8,7 +8,7 @@ read every message (WebSocket readers, or Chromium pages with ``--browsers``); w
 timing every trial file records (``loop.period_p99_s``) and samples the session process's
 resident memory every 0.1 s.  Prints JSON: per condition, the median over runs of the
 per-trial median p99 period error (|p99 - 1/rate|, us), the late ticks, the peak memory and its
-growth from the end of the first trial to the end of the session (MB); and the differences from
+growth from the end of the first trial to the end of the last (MB); and the differences from
 the run without the console (the target: at most 5 us).
 
     python benchmarks/console.py [--repeats 3] [--trials 6] [--trial-seconds 4] [--browsers]
@@ -186,20 +186,18 @@ def one_run(protocol: Path, folder: Path, condition: str, *, use_browsers: bool)
         loop = read_trial(study / "sub-B01" / "ses-A" / entry["file"]).metadata["loop"]
         errors.append(abs(loop["period_p99_s"] - 1.0 / RATE_HZ) * 1e6)
         late += int(loop["overruns"])
-    first_end = _first_trial_end(manifest)
+    first_end, last_end = _trial_end(manifest, 0), _trial_end(manifest, -1)
     rss = [mb for _, mb in memory.samples]
-    after = [mb for t, mb in memory.samples if t >= first_end] or rss
+    during = [mb for t, mb in memory.samples if first_end <= t <= last_end] or rss
     return {"p99_error_us": statistics.median(errors), "late_ticks": late,
-            "peak_mb": max(rss), "growth_mb": after[-1] - after[0], "messages": counts}  # fmt: skip
+            "peak_mb": max(rss), "growth_mb": max(during) - during[0], "messages": counts}  # fmt: skip
 
 
-def _first_trial_end(manifest: dict) -> float:
-    """The monotonic time the first trial ended (from its wall-clock stamp, mapped now)."""
+def _trial_end(manifest: dict, index: int) -> float:
+    """The monotonic time trial ``index`` ended (its wall-clock stamp, mapped now)."""
     from datetime import datetime
 
-    stamp = manifest["trials"][0].get("finished_utc")
-    if not stamp:
-        return 0.0
+    stamp = manifest["trials"][index].get("finished_utc")
     finished = datetime.fromisoformat(stamp.replace("Z", "+00:00")).timestamp()
     return time.monotonic() - (time.time() - finished)
 
