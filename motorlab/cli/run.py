@@ -90,6 +90,13 @@ def run(
         help="--monitor: file with the console's control token, mode 600 (made with a fresh "
         "token if missing); default $MOTORLAB_CONSOLE_TOKEN; without one the console only watches.",
     ),
+    foxglove: int | None = typer.Option(
+        None,
+        "--foxglove",
+        metavar="PORT",
+        help="Serve the session over the Foxglove WebSocket protocol on 127.0.0.1:PORT (0: any "
+        "free port): the trial files' channels as trials are recorded, and the ticks live.",
+    ),
     device_damping: float | None = typer.Option(
         None,
         "--device-damping",
@@ -154,16 +161,25 @@ def run(
         plan, notes = task.plan_live_session(
             proto, participant, seating=seating, seed=seed, blocks=blocks, options=options
         )
-    server = None
+    server = console = live = None
+    if (monitor is not None or foxglove is not None) and fast:
+        raise UsageError("--monitor, --foxglove: a --fast run has no live trials to watch")
     if monitor is not None:
         from motorlab.console.live import open_session_console
 
-        if fast:
-            raise UsageError("--monitor: a --fast run has no live trials to watch; leave out --fast")
         if monitor_token_file is not None:
             check_output_path(monitor_token_file, "--monitor-token-file")
         console, server = open_session_console(task, proto, address=monitor,
                                                token_file=monitor_token_file)  # fmt: skip
+    if foxglove is not None:
+        from motorlab.console.foxglove import FoxgloveLive, Observers
+
+        if not 0 <= foxglove < 65536:
+            raise UsageError(f"--foxglove: expected a port from 0 to 65535, found {foxglove}")
+        live = FoxgloveLive(task.sample_layout, port=foxglove)
+        observer = live if console is None else Observers(console, live)
+        options = dataclasses.replace(options, monitor=observer)
+    elif console is not None:
         options = dataclasses.replace(options, monitor=console)
     token_source = None
     if udp:
@@ -192,6 +208,8 @@ def run(
         server.start()
         controls = "controls need its token" if console.controls_enabled else "watch only, no token"
         typer.echo(f"console: {server.url} ({controls})")
+    if live is not None:
+        typer.echo(f"foxglove: {live.url} (open it in Foxglove: Open connection)")
     try:
         with recorder:
             outcome = task.run_live_session(proto, recorder, options, notes=notes)
@@ -207,6 +225,8 @@ def run(
         if server is not None:
             console.hub.drain()
             server.stop()
+        if live is not None:
+            live.close()
     if outcome.status != "complete":
         typer.echo(f"session {outcome.status}: resume with the same command and --resume", err=True)
         raise typer.Exit(1)

@@ -166,8 +166,8 @@ class SessionObserver(Protocol):
     """
 
     def begun(self, info: dict) -> None:
-        """The session is written: participant, session, task, protocol, device, rates,
-        the ring's field names and the study folder."""
+        """The session is written: participant, session, protocol, device, rates, the ring's
+        field names and dtype, the study folder, the progress and the manifest's log."""
 
     def trial_started(self, spec, progress: dict) -> None:
         """A trial starts (``progress``: :meth:`LiveHooks.progress`)."""
@@ -409,6 +409,7 @@ class LiveRunner:
             "protocol": manifest.get("protocol"),
             "device": manifest.get("device"), "rate_hz": self.hooks.rate_hz,
             "ring_fields": list(loop.ring.dtype.names) if loop is not None else [],
+            "ring_dtype": loop.ring.dtype if loop is not None else None,
             "study": str(self.recorder.layout.root), "progress": self.hooks.progress(),
             "log": self._log(),
         })  # fmt: skip
