@@ -223,7 +223,7 @@ def run(
         raise typer.Exit(130) from None
     finally:
         if server is not None:
-            console.hub.drain()
+            console.finish()
             server.stop()
         if live is not None:
             live.close()

@@ -252,6 +252,15 @@ class SessionConsole:
                     "run": run, "kind": kind, "values": values, "problem": problem,
                 }][-KEEP_TRIALS:]  # fmt: skip
             self._publish_state()
+            self._jobs.task_done()
+
+    def finish(self, timeout_s: float = 5.0) -> None:
+        """Before the server stops: the last trials' results computed and every page sent what
+        was published (each at most ``timeout_s``)."""
+        deadline = time.monotonic() + timeout_s
+        while self._jobs.unfinished_tasks and time.monotonic() < deadline:
+            time.sleep(0.02)
+        self.hub.drain(min(timeout_s, 2.0))  # a page that never reads is not waited for longer
 
     # -- the browser's side ------------------------------------------------------------------
 

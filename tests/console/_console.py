@@ -74,11 +74,12 @@ class Session:
     """A ``motorlab run`` subprocess with ``--monitor``; :attr:`url` once it serves."""
 
     def __init__(self, protocol: Path, study: Path, *args: str, device: str = "sim:adaptive",
-                 env: dict | None = None) -> None:  # fmt: skip
+                 seating: str | None = "A", env: dict | None = None) -> None:  # fmt: skip
         self.out = study.parent / f"{study.name}.out"
+        seat = ["-s", seating] if seating else []
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "motorlab.cli.main", "run", str(protocol), "-p", "P01",
-             "-s", "A", "--device", device, "--data", str(study), "--headless", *args],
+            [sys.executable, "-m", "motorlab.cli.main", "run", str(protocol), "-p", "P01", *seat,
+             "--device", device, "--data", str(study), "--headless", *args],
             env=env if env is not None else environment(MOTORLAB_CONSOLE_TOKEN=TOKEN),
             cwd=ROOT, stdout=self.out.open("w"), stderr=subprocess.STDOUT,
             start_new_session=True,
