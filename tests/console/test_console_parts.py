@@ -1,0 +1,77 @@
+"""The console's parts against references outside them: the operator's note in the manifest,
+the resonance task's per-trial results against the analysis and the engine's definitions, and
+the Foxglove schemas against the recording's own parser."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from _cli import motorlab
+from console._console import protocol_text
+
+from motorlab.analysis.learning import excitation_frequency
+from motorlab.console.foxglove import dtype_of, ros2msg_of
+from motorlab.protocol import compile_schedule, load_protocol
+from motorlab.recording import StudyLayout, read_manifest, read_trial
+from motorlab.session.recorder import NOTE_MAX_CHARS
+from motorlab.session.rtloop import ring_dtype
+from motorlab.session.seating import SeatingRecorder
+from motorlab.tasks.reaching.layout import LAYOUT as REACH_LAYOUT
+from motorlab.tasks.reaching.layout import RING_FIELDS as REACH_RING
+from motorlab.tasks.resonance.layout import LAYOUT
+from motorlab.tasks.resonance.live import planned_trials, trial_result
+
+
+def test_a_note_goes_into_the_manifest_with_its_time_as_text(tmp_path, protocol_file):
+    protocol = load_protocol(protocol_file)
+    recorder = SeatingRecorder.open(tmp_path / "study", protocol,
+                                    compile_schedule(protocol, "P01", "A"), device="sim:adaptive")  # fmt: skip
+    with recorder:
+        recorder.begin()
+        recorder.add_note("<b>x</b>" + "y" * 3000, noted_utc="2026-12-24T00:00:01.5Z")
+    (event,) = [e for e in read_manifest(recorder.manifest_path)["events"] if e["type"] == "note"]
+    assert event["noted_utc"] == "2026-12-24T00:00:01.5Z" and event["utc"]
+    assert event["text"] == ("<b>x</b>" + "y" * 3000)[:NOTE_MAX_CHARS]
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory):
+    base = tmp_path_factory.mktemp("parts")
+    protocol = base / "p.yaml"
+    protocol.write_text(protocol_text(learning=3, learning_s=4.0))
+    done = motorlab("simulate", protocol, "-n", "1", "-o", base / "study", "-j", "1")
+    assert done.returncode == 0, done.stderr
+    return base / "study"
+
+
+def test_resonance_results_are_the_analysis_frequency_and_its_error_from_fn(simulated):
+    files = sorted(f.path for f in StudyLayout(simulated).iter_trial_files())
+    learning = [read_trial(p) for p in files if "learning" in p.name]
+    assert learning
+    for record in learning:
+        s = record.metadata["systems"][0]
+        fn_hz = math.sqrt(s["k"] / s["m"]) / (2 * math.pi)  # the undamped natural frequency
+        f_hz = excitation_frequency(record.samples["x1_m"], record.metadata["rate_hz"])
+        result = trial_result(record)
+        assert result["frequency_hz"] == pytest.approx(f_hz, rel=1e-12)
+        assert result["error_hz"] == pytest.approx(f_hz - fn_hz, rel=1e-9)
+    catch = read_trial(next(p for p in files if "catch" in p.name))
+    assert trial_result(catch) == {"frequency_hz": None, "error_hz": None}
+    (manifest,) = [read_manifest(p) for p in simulated.glob("sub-*/ses-*/session.json")]
+    assert planned_trials(manifest) == len(manifest["trials"])
+    assert planned_trials({"schedule": "junk"}) is None and planned_trials({}) is None
+
+
+@pytest.mark.parametrize("dtype", [ring_dtype(), ring_dtype(REACH_RING)])
+def test_the_live_schema_round_trips_the_ring_row(dtype):
+    assert dtype_of(ros2msg_of(dtype)) == dtype
+
+
+@pytest.mark.parametrize("layout", [LAYOUT, REACH_LAYOUT])
+def test_a_client_decoding_the_file_schema_gets_the_recordings_rows(layout):
+    # the recording room's own parser of the same ros2msg text is the reference
+    assert dtype_of(layout.text) == layout.dtype
+    rows = np.zeros(3, dtype=layout.dtype)
+    assert np.frombuffer(rows.tobytes(), dtype=dtype_of(layout.text)).tobytes() == rows.tobytes()
