@@ -5,8 +5,8 @@
 server (``pip install 'motorlab[console]'``), on 127.0.0.1:
 
 - **the trial files' channels, with the same schemas**: the task's samples (its sample layout's
-  topic, ros2msg schema and CDR messages) and ``/loop_timing``, each trial's messages as soon as
-  the trial is recorded (read back from its file), stamped with their ticks' times, so that the
+  topic, ros2msg schema and CDR messages), ``/loop_timing`` and ``/events`` (JSON), each trial's
+  messages as soon as the trial is recorded (read back from its file), stamped with their ticks' times, so that the
   panels made for the files show the session as it goes;
 - **the ticks, live**: ``/motorlab/live/ticks``, one CDR message per ring row as the session
   takes it (schema ``motorlab_msgs/msg/LiveTick``, written from the ring's own fields: the loop's
@@ -93,6 +93,11 @@ class FoxgloveLive:
         self._samples = self._channel(layout.topic, layout.schema_name, layout.text)
         self._timing = self._channel(schemas.TIMING_TOPIC, schemas.TIMING_SCHEMA_NAME,
                                      schemas.LOOP_TIMING_MSG)  # fmt: skip
+        self._events = foxglove.Channel(
+            schemas.EVENT_TOPIC, message_encoding="json", context=self._context,
+            schema=foxglove.Schema(name=schemas.EVENT_SCHEMA_NAME, encoding="jsonschema",
+                                   data=schemas.EVENT_SCHEMA_JSON.encode("utf-8")),
+        )  # fmt: skip
         self._live = None
         self._offset_ns = time.time_ns() - time.perf_counter_ns()
         self._trial_start_ns: dict[int, int] = {}
@@ -146,6 +151,7 @@ class FoxgloveLive:
         """Each recorded trial's file channels, read back from the file."""
         from motorlab.errors import MotorlabError
         from motorlab.recording import read_trial
+        from motorlab.recording.model import to_json
 
         while True:
             path, start_ns = self._jobs.get()
@@ -161,6 +167,10 @@ class FoxgloveLive:
                 stamps = (start_ns + np.round(rows["t_s"] * 1e9)).astype(np.int64).tolist()
                 for i, stamp in enumerate(stamps):
                     channel.log(CDR_HEADER + raw[i * size : (i + 1) * size], log_time=stamp)
+            if self._events.has_sinks():
+                for event in record.events:
+                    stamp = start_ns + round(float(event.get("t_s") or 0.0) * 1e9)
+                    self._events.log(to_json(event).encode("utf-8"), log_time=stamp)
 
     def ended(self, status: str) -> None:
         pass

@@ -80,8 +80,8 @@ def test_a_foxglove_client_decodes_the_ticks_live_and_the_trial_files_channels(
         time.sleep(0.05)
     out, done = {"schemas": {}, "payloads": {}}, threading.Event()
     live_topic = "/motorlab/live/ticks"
-    client = threading.Thread(target=follow, args=(found.group(1), (live_topic, LAYOUT.topic),
-                                                   done, out))  # fmt: skip
+    topics = (live_topic, LAYOUT.topic, "/events")
+    client = threading.Thread(target=follow, args=(found.group(1), topics, done, out))
     client.start()
     try:
         assert session.wait() == 0, session.out.read_text()
@@ -100,6 +100,8 @@ def test_a_foxglove_client_decodes_the_ticks_live_and_the_trial_files_channels(
     records = [read_trial(study / "sub-P01" / "ses-A" / t["file"]) for t in manifest["trials"]]
     expected = np.concatenate([r.samples for r in records])
     assert published.tobytes() == expected.astype(file_rows).tobytes()
+    events = [json.loads(p) for p in out["payloads"]["/events"]]
+    assert events == [e for r in records for e in r.events]
 
     # The live ticks: at least 99 % of every trial's ticks (the subscription starts with the
     # first trial), equal to the file's samples at the same tick.
