@@ -87,7 +87,7 @@ class FoxgloveLive:
                 name="motorlab", host="127.0.0.1", port=port, context=self._context,
                 message_backlog_size=BACKLOG_MESSAGES,
             )  # fmt: skip
-        except Exception as exc:  # noqa: BLE001 - the SDK raises its own errors for a busy port
+        except Exception as exc:  # the SDK raises its own error types for a busy port
             raise UsageError(f"--foxglove {port}: cannot listen ({exc})") from None
         self.port = self._server.port
         self._samples = self._channel(layout.topic, layout.schema_name, layout.text)
@@ -195,20 +195,29 @@ class Observers:
     def __init__(self, *observers) -> None:
         self.observers = observers
 
-    def _each(name: str):  # noqa: N805 - builds the forwarding methods below
-        def forward(self, *args, **kwargs) -> None:
-            for observer in self.observers:
-                getattr(observer, name)(*args, **kwargs)
+    def begun(self, info: dict) -> None:
+        for observer in self.observers:
+            observer.begun(info)
 
-        forward.__name__ = name
-        return forward
+    def trial_started(self, spec, progress: dict) -> None:
+        for observer in self.observers:
+            observer.trial_started(spec, progress)
 
-    begun = _each("begun")
-    trial_started = _each("trial_started")
-    rows = _each("rows")
-    trial_ended = _each("trial_ended")
-    ended = _each("ended")
-    paused = _each("paused")
+    def rows(self, rows: np.ndarray, lost: int) -> None:
+        for observer in self.observers:
+            observer.rows(rows, lost)
+
+    def trial_ended(self, spec, summary: dict) -> None:
+        for observer in self.observers:
+            observer.trial_ended(spec, summary)
+
+    def ended(self, status: str) -> None:
+        for observer in self.observers:
+            observer.ended(status)
+
+    def paused(self, on: bool, log: list[dict]) -> None:
+        for observer in self.observers:
+            observer.paused(on, log)
 
     def wanted(self) -> str | None:
         return self.observers[0].wanted()

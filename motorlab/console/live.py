@@ -165,8 +165,11 @@ class SessionConsole:
         self._flush()
         timing = summary.get("timing") or {}
         run = int(summary["run"])
-        trips = [e for e in summary.get("events", ()) if e.get("type") in ("safety", "watchdog",
-                                                                            "device_error")]
+        trips = [
+            e
+            for e in summary.get("events", ())
+            if e.get("type") in ("safety", "watchdog", "device_error")
+        ]
         with self._lock:
             state = self._state
             state["progress"] = summary["progress"]
@@ -339,7 +342,7 @@ def static_routes(names):
         return Route(f"/static/{name}", serve)
 
     kinds = {".js": "text/javascript", ".css": "text/css"}
-    return [file_route(name, kinds[name[name.rindex("."):]]) for name in names]
+    return [file_route(name, kinds[name[name.rindex(".") :]]) for name in names]
 
 
 async def no_icon(request):

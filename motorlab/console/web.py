@@ -53,7 +53,9 @@ def parse_address(text: str) -> tuple[str, int]:
     try:
         value = int(port)
     except ValueError:
-        raise UsageError(f"address {text!r}: expected [HOST:]PORT, e.g. 8765 or 0.0.0.0:8765") from None
+        raise UsageError(
+            f"address {text!r}: expected [HOST:]PORT, e.g. 8765 or 0.0.0.0:8765"
+        ) from None
     if not 0 <= value < 65536 or not host:
         raise UsageError(f"address {text!r}: expected a port from 0 to 65535 and a host")
     return host, value

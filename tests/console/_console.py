@@ -105,7 +105,6 @@ class Session:
             self.proc.wait()
 
 
-
 class Watched:
     """A page of ``browser`` with every console error, dialog and request kept."""
 
@@ -122,4 +121,3 @@ class Watched:
 
     def close(self) -> None:
         self.page.close()
-

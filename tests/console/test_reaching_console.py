@@ -34,7 +34,10 @@ def watch(host: str, done: threading.Event, seen: dict) -> None:
                 if m["type"] == "state":
                     seen["state"] = m
                 else:
-                    seen["last"][m["run"]] = (m["tick"][-1], {k: v[-1] for k, v in m["fields"].items()})
+                    seen["last"][m["run"]] = (
+                        m["tick"][-1],
+                        {k: v[-1] for k, v in m["fields"].items()},
+                    )
 
     asyncio.run(run())
 

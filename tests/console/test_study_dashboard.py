@@ -82,10 +82,16 @@ def test_the_dashboard_serves_nothing_outside_the_study(hostile_study):
             f"/api/session/{key}/%2e%2e%2f%2e%2e%2f%2e%2e%2foutside%2fsecret.mcap",
             f"/api/session/{key}/sub-x_run-9999_learning.mcap",  # the link out
             f"/api/session/{key}/%2F{str(study.parent / 'outside' / 'secret.mcap')[1:]}",
-            "/api/session/LINK~A", "/api/session/LINK~A/secret.mcap",
-            "/api/session/..~..", "/api/session/%2e%2e", f"/api/session/{key}/{good}%00",
-            "/static/..%2F..%2Fweb.py", "/static/%2e%2e/%2e%2e/etc/passwd", "/../../etc/passwd",
-            "//etc/passwd", "/api/session/" + "%2e%2e%2f" * 8 + "etc%2fpasswd",
+            "/api/session/LINK~A",
+            "/api/session/LINK~A/secret.mcap",
+            "/api/session/..~..",
+            "/api/session/%2e%2e",
+            f"/api/session/{key}/{good}%00",
+            "/static/..%2F..%2Fweb.py",
+            "/static/%2e%2e/%2e%2e/etc/passwd",
+            "/../../etc/passwd",
+            "//etc/passwd",
+            "/api/session/" + "%2e%2e%2f" * 8 + "etc%2fpasswd",
         ]
         for path in hostile:
             response = httpx.get(base + path)

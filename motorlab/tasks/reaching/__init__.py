@@ -69,7 +69,10 @@ class ReachingTask(Task):
 
         return VIEW
 
-    console_traces: ClassVar[tuple[str, ...] | None] = ("x_m", "y_m", "cursor_x_m", "cursor_y_m", "force_y_cmd_n")
+    #: Hand and cursor in the plane, and the y force sent (the console's live traces).
+    console_traces: ClassVar[tuple[str, ...] | None] = (
+        "x_m", "y_m", "cursor_x_m", "cursor_y_m", "force_y_cmd_n",
+    )  # fmt: skip
 
     def trial_result(self, record) -> dict[str, float | None]:
         from motorlab.tasks.reaching.live import trial_result

@@ -66,6 +66,7 @@ class ResonanceTask(Task):
 
         return VIEW
 
+    #: Hand and block positions and the force (the console's live traces).
     console_traces: ClassVar[tuple[str, ...] | None] = ("x1_m", "x2_m", "force_n")
 
     def trial_result(self, record) -> dict[str, float | None]:
