@@ -35,36 +35,9 @@ import psutil
 ROOT = Path(__file__).resolve().parents[1]
 RATE_HZ = 1000
 
-PROTOCOL = """\
-format_version: 1
-name: console-benchmark
-seed: 5
-systems:
-  low: {m: 1.0, b: 2.4, k: 40, G: 0.272}
-  high: {m: 0.8, b: 2.4, k: 64, G: 0.32}
-  high-d: {m: 0.8, b: 3.6, k: 64, G: 0.32}
-defaults:
-  learning:
-    system: low
-    trials_first_day: %(trials)d
-    trials_later_days: %(trials)d
-    trial_duration_s: %(seconds)s
-    criterion: {window: 2, required: 2, tolerance: 0.05}
-    extension_trials: 1
-    max_extensions: 0
-  catch:
-    blocks: 1
-    trial_duration_s: %(seconds)s
-    switch_time_s: 1.0
-    washout: {trials: 1, duration_s: 1.0}
-  rates: {haptic_hz: %(rate)d, display_hz: 60}
-seating_order: {mode: fixed, order: [A]}
-seatings:
-  - id: A
-    title: Damping
-    nominal: high
-    levels: [high, high-d]
-"""
+# The loop benchmark's protocol (learning trials, one catch block), at this benchmark's sizes.
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from loop import PROTOCOL  # noqa: E402
 
 
 class Memory:
@@ -214,8 +187,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         protocol = folder / "benchmark.yaml"
-        protocol.write_text(PROTOCOL % {"trials": args.trials, "seconds": args.trial_seconds,
-                                        "rate": RATE_HZ})  # fmt: skip
+        protocol.write_text(PROTOCOL.format(n_learning=args.trials, trial_s=args.trial_seconds,
+                                            switch_s=args.trial_seconds / 2, rate=RATE_HZ))  # fmt: skip
         for _ in range(args.repeats):
             for condition in conditions:
                 runs[condition].append(one_run(protocol, folder, condition,

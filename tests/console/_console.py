@@ -18,49 +18,26 @@ TOKEN = "0x00c0ffee00c0ffee"
 SCRIPT_TEXT = "<script>alert('title')</script>"
 IMG_TEXT = '<img src="http://198.51.100.7/x.png" onerror="alert(document.domain)">'
 
-# Short trials (1.2 s learning, 1.2 s catch switching at 0.6 s), a few learning trials and one
-# catch block of two trials: several seconds in all, paced in real time at 500 Hz.
-PROTOCOL = """\
-format_version: 1
-name: console-test
-title: "%(title)s"
-description: '%(description)s'
-seed: 5
-systems:
-  low: {m: 1.0, b: 2.4, k: 40, G: 0.272}
-  high: {m: 0.8, b: 2.4, k: 64, G: 0.32}
-  high-d: {m: 0.8, b: 3.6, k: 64, G: 0.32}
-defaults:
-  learning:
-    system: low
-    trials_first_day: %(learning)s
-    trials_later_days: %(learning)s
-    trial_duration_s: %(learning_s)s
-    criterion: {window: 2, required: 2, tolerance: 0.05}
-    extension_trials: 1
-    max_extensions: 0
-  catch:
-    blocks: 1
-    trial_duration_s: 1.2
-    switch_time_s: 0.6
-    washout: {trials: 1, duration_s: 0.9}
-  rates: {haptic_hz: 500, display_hz: 50}
-  safety: {ramp_down_s: 0.08, watchdog_period_s: 0.25}
-  display: {width_px: 320, height_px: 200, pixels_per_m: 1500, block_width_px: 20,
-            block_height_px: 20, spring_rest_px: 70}
-seating_order: {mode: fixed, order: [A]}
-seatings:
-  - id: A
-    title: Damping
-    nominal: high
-    levels: [high, high-d]
-"""
-
 
 def protocol_text(*, learning: int = 4, learning_s: float = 1.2) -> str:
-    """The test protocol: ``learning`` trials of ``learning_s`` s, then two catch trials."""
-    return PROTOCOL % {"title": SCRIPT_TEXT.replace('"', '\\"'), "learning": learning,
-                       "description": IMG_TEXT.replace("'", "''"), "learning_s": learning_s}  # fmt: skip
+    """The interrupt tests' protocol (500 Hz, a 0.08 s ramp, one catch block of two trials) with
+    ``learning`` trials of ``learning_s`` s, 1.2 s catch trials switching at 0.6 s, and the
+    hostile texts as its title and description."""
+    from session.test_interrupt import PROTOCOL, RAMP_S
+
+    text = PROTOCOL % {"ramp": RAMP_S}
+    title, description = SCRIPT_TEXT.replace('"', '\\"'), IMG_TEXT.replace("'", "''")
+    for old, new in (
+        ("name: interrupt-test\n",
+         f'name: console-test\ntitle: "{title}"\ndescription: \'{description}\'\n'),
+        ("trials_first_day: 2\n    trials_later_days: 2",
+         f"trials_first_day: {learning}\n    trials_later_days: {learning}"),
+        ("trial_duration_s: 2.5", f"trial_duration_s: {learning_s}"),
+        ("trial_duration_s: 1.6\n    switch_time_s: 0.7", "trial_duration_s: 1.2\n    switch_time_s: 0.6"),
+    ):  # fmt: skip
+        assert old in text, old
+        text = text.replace(old, new)
+    return text
 
 
 def environment(**extra: str) -> dict:
