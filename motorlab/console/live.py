@@ -94,6 +94,7 @@ class SessionConsole:
         }  # fmt: skip
         self._fields: tuple[str, ...] = ()
         self._run = -1
+        self._kind = None
         self._step = 1
         self._pending: list[np.ndarray] = []
         self._last_frame = 0.0
@@ -130,9 +131,12 @@ class SessionConsole:
         self._flush()
         self._run = int(spec.run)
         self._pending = []
+        # What every trial declares (a LoopTrial): its run and its longest length; its kind is
+        # the part of the session the task's progress names.
+        self._kind = progress.get("phase")
         with self._lock:
-            self._state["trial"] = {"run": self._run, "kind": getattr(spec, "kind", None),
-                                    "duration_s": getattr(spec, "duration_s", None),
+            self._state["trial"] = {"run": self._run, "kind": self._kind,
+                                    "longest_s": spec.n_ticks / spec.rate_hz,
                                     "started_utc": utc_text()}  # fmt: skip
             self._state["progress"] = progress
             self._state["status"] = "running"
@@ -188,7 +192,7 @@ class SessionConsole:
                 state["trips"] = [*state["trips"], *({"run": run, **_plain_event(e)}
                                                      for e in trips)][-KEEP_TRIALS:]  # fmt: skip
         if summary.get("recorded"):
-            self._jobs.put((run, getattr(spec, "kind", None), summary["recorded"]))
+            self._jobs.put((run, self._kind, summary["recorded"]))
         self._publish_state()
 
     def ended(self, status: str) -> None:
@@ -388,7 +392,8 @@ def open_session_console(task, protocol, *, address: str, token_file=None):
         The session's :class:`~motorlab.tasks.base.Task` (its traces, per-trial results and
         sample layout).
     protocol
-        The loaded protocol (its name, title and description are shown).
+        The loaded protocol (its ``name``, ``title`` and ``description``, which every task's
+        protocol file has, are shown).
     address : str
         ``[HOST:]PORT`` (``--monitor``); the host is 127.0.0.1 when not given.
     token_file : path-like, optional
@@ -412,8 +417,8 @@ def open_session_console(task, protocol, *, address: str, token_file=None):
     check_bind(host, token, flag="--monitor")
     console = SessionConsole(
         task=task.name,
-        protocol={"name": protocol.name, "title": getattr(protocol, "title", ""),
-                  "description": getattr(protocol, "description", "")},
+        protocol={"name": protocol.name, "title": protocol.title,
+                  "description": protocol.description},
         traces=task.console_traces,
         sample_fields=task.sample_layout.dtype.names,
         trial_result=task.trial_result,
