@@ -124,7 +124,8 @@ class SessionConsole:
                            traces=list(self._fields))  # fmt: skip
             if isinstance(protocol, dict) and "sha256" in protocol:
                 session["protocol"]["sha256"] = protocol["sha256"]
-            self._state.update(status="running", progress=info["progress"], log=info["log"])
+            self._state.update(status="running", progress=info["progress"], log=info["log"],
+                               recorded=info["completed"])  # fmt: skip
         self._publish_state()
 
     def trial_started(self, spec, progress: dict) -> None:
@@ -182,12 +183,11 @@ class SessionConsole:
                 "run": run, "period_p99_s": timing.get("period_p99_s"),
                 "period_max_s": timing.get("period_max_s"), "late_ticks": timing.get("overruns"),
                 "nominal_period_s": timing.get("nominal_period_s")}][-KEEP_TRIALS:]  # fmt: skip
+            state["recorded"] = summary["completed"]
             if summary.get("reason") is not None:
                 state["dropped"] = [*state["dropped"], {
                     "run": run, "reason": summary["reason"], "ticks": summary.get("ticks"),
                     "force_end": summary.get("force_end")}][-KEEP_TRIALS:]  # fmt: skip
-            else:
-                state["recorded"] += 1
             if trips:
                 state["trips"] = [*state["trips"], *({"run": run, **_plain_event(e)}
                                                      for e in trips)][-KEEP_TRIALS:]  # fmt: skip

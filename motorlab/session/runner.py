@@ -167,7 +167,8 @@ class SessionObserver(Protocol):
 
     def begun(self, info: dict) -> None:
         """The session is written: participant, session, protocol, device, rates, the ring's
-        field names and dtype, the study folder, the progress and the manifest's log."""
+        field names and dtype, the study folder, the progress, the trials already recorded
+        (``completed``, a resumed session's) and the manifest's log."""
 
     def trial_started(self, spec, progress: dict) -> None:
         """A trial starts (``progress``: :meth:`LiveHooks.progress`)."""
@@ -177,7 +178,8 @@ class SessionObserver(Protocol):
 
     def trial_ended(self, spec, summary: dict) -> None:
         """A trial ended: ``recorded`` (its file, or None), ``reason`` (a drop's), ``timing``,
-        ``events`` (the loop's), ``progress`` and the manifest's last ``log`` events."""
+        ``events`` (the loop's), ``progress``, ``completed`` (trials the session has recorded in
+        all its runs) and the manifest's last ``log`` events."""
 
     def ended(self, status: str) -> None:
         """The session ended with ``status``."""
@@ -411,7 +413,7 @@ class LiveRunner:
             "ring_fields": list(loop.ring.dtype.names) if loop is not None else [],
             "ring_dtype": loop.ring.dtype if loop is not None else None,
             "study": str(self.recorder.layout.root), "progress": self.hooks.progress(),
-            "log": self._log(),
+            "completed": self.hooks.completed_count(), "log": self._log(),
         })  # fmt: skip
 
     def _tell_trial_ended(self, spec, result: LoopResult, reason: str | None) -> None:
@@ -428,7 +430,7 @@ class LiveRunner:
             "ticks": len(result.data.samples), "force_end": result.force_end,
             "timing": timing_summary(result.data.timing, self.hooks.rate_hz),
             "events": [dict(e) for e in result.data.events], "progress": self.hooks.progress(),
-            "log": self._log(),
+            "completed": self.hooks.completed_count(), "log": self._log(),
         })  # fmt: skip
 
     def _log(self) -> list[dict]:
