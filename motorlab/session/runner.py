@@ -457,6 +457,8 @@ class LiveRunner:
         self._take_notes()
         wanted = self.observer.wanted()
         if wanted == "pause":
+            from motorlab.session.display import ABORT
+
             self.line.say("paused from the console; continue there")
             self.event({"type": "console_pause"})
             self.observer.paused(True, self._log())
@@ -465,7 +467,8 @@ class LiveRunner:
                 self.signals.check()
                 if self._take_notes():
                     self.observer.paused(True, self._log())  # the notes show in its log
-                self.screens.keys()  # keeps the window responsive
+                if ABORT in self.screens.keys():  # ESC still aborts, as on every screen
+                    raise SessionAbort("operator abort between trials")
                 time.sleep(self.screens.frame_s)
             if wanted is None:
                 self.event({"type": "console_continue"})
