@@ -7,7 +7,8 @@ const ui = (id) => document.getElementById(id);
 // What the page has received, for whoever inspects it (the tests): frames per run and their ticks.
 const motorlab = window.motorlab = { frames: 0, state: null, last: null, times: [], runs: {} };
 let trace = { run: null, t: [], fields: {}, names: [] };
-let drawPending = false;
+let drawPending = false, lastDraw = 0;
+const DRAW_HZ = 30;
 
 function text(id, value) { ui(id).textContent = value === null || value === undefined ? "" : String(value); }
 
@@ -89,7 +90,11 @@ function onTrace(m) {
   }
   text("lost", m.lost);
   text("trace-rate", motorlab.times.length);
-  if (!drawPending) { drawPending = true; requestAnimationFrame(drawTraces); }
+  if (!drawPending) {
+    // At most DRAW_HZ redraws a second: every frame's data is kept, the drawing is what costs.
+    drawPending = true;
+    setTimeout(() => requestAnimationFrame(drawTraces), Math.max(0, 1000 / DRAW_HZ - (now - lastDraw)));
+  }
 }
 
 // One panel per unit (the field names' last part: x1_m and x2_m together, force_n apart).
@@ -105,6 +110,7 @@ function makePanels(names) {
 
 function drawTraces() {
   drawPending = false;
+  lastDraw = performance.now();
   const tmax = trace.t.length ? trace.t[trace.t.length - 1] : WINDOW_S;
   for (const p of panels) {
     plotLines(p.canvas, p.names.map((n) => ({ name: n, x: trace.t, y: trace.fields[n] })),
