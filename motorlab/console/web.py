@@ -195,8 +195,10 @@ class ServerThread:
         self.port = sock.getsockname()[1]
         self._sock = sock
         self.app = security_middleware(app, allowed_hosts(host, self.port))
+        # A client that never reads must not hold the session's end: connections get 1 s.
         config = uvicorn.Config(self.app, log_level="warning", access_log=False, lifespan="off",
-                                ws_max_size=65536, ws_ping_interval=None)  # fmt: skip
+                                ws_max_size=65536, ws_ping_interval=None,
+                                timeout_graceful_shutdown=1)  # fmt: skip
         self.server = uvicorn.Server(config)
         self.thread = threading.Thread(target=self.server.run, kwargs={"sockets": [sock]},
                                        name="motorlab-console", daemon=True)  # fmt: skip
