@@ -5,9 +5,10 @@ Security model (``docs/console.md``):
 
 - The server binds to ``127.0.0.1`` unless told otherwise; a non-local address needs a token
   (:func:`check_bind`), since anyone on the network could then reach it.
-- Every request's ``Host`` header must name the address the server was started on or
-  ``localhost`` (a DNS-rebinding page cannot talk to it), and every WebSocket's ``Origin`` must
-  be the server's own (another site's page cannot read the feed).
+- On a local address, every request's ``Host`` header must name the address the server was
+  started on or ``localhost`` (a DNS-rebinding page cannot talk to it); every WebSocket's
+  ``Origin`` must be the page's own, the host it asked for (another site's page cannot read the
+  feed).
 - GET requests never change anything.  Controls are POSTs that carry the token in the
   :data:`TOKEN_HEADER` header, compared in constant time; a custom header also makes a
   cross-site form or fetch impossible without a CORS preflight, which the server never grants.
@@ -122,27 +123,31 @@ def static_text(name: str) -> str:
     return resources.files("motorlab.console").joinpath("static", name).read_text("utf-8")
 
 
-def allowed_hosts(host: str, port: int) -> set[str]:
-    """The ``Host`` header values a request may carry."""
-    names = {host, "localhost", "127.0.0.1", "[::1]"} if is_local(host) else {host}
+def allowed_hosts(host: str, port: int) -> set[str] | None:
+    """The ``Host`` header values a request may carry; None: any (a non-local address, which
+    the network reaches by names and addresses of its own, and which needs the token)."""
+    if not is_local(host):
+        return None
+    names = {host, "localhost", "127.0.0.1", "[::1]"}
     if ":" in host and not host.startswith("["):
         names.add(f"[{host}]")
     return {f"{name}:{port}" for name in names}
 
 
-def security_middleware(app, hosts: set[str]):
-    """An ASGI wrapper: the Host check on every request, the Origin check on every WebSocket,
-    and the page's security headers on every response."""
+def security_middleware(app, hosts: set[str] | None):
+    """An ASGI wrapper: the Host check on every request (``hosts``; None: any), the Origin
+    check on every WebSocket (the page's own origin: the request's host), and the page's
+    security headers on every response."""
 
     async def guarded(scope, receive, send):
         if scope["type"] not in ("http", "websocket"):
             return await app(scope, receive, send)
         headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope["headers"]}
         host = headers.get("host", "")
-        ok = host in hosts
+        ok = bool(host) and (hosts is None or host in hosts) and '"' not in host
         if scope["type"] == "websocket":
             origin = headers.get("origin")
-            ok = ok and (origin is None or origin in {f"http://{h}" for h in hosts})
+            ok = ok and (origin is None or origin == f"http://{host}")
             if not ok:
                 await receive()  # the connect message
                 return await send({"type": "websocket.close", "code": 1008})

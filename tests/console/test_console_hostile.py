@@ -92,6 +92,25 @@ def test_forged_host_and_origin_are_refused(served):
         asyncio.run(connect("http://evil.example"))
 
 
+def test_a_non_local_console_takes_any_host_and_only_its_own_origin():
+    console = SessionConsole(task="resonance", protocol={"name": "p"}, traces=None,
+                             sample_fields=("x1_m",), trial_result=lambda r: {}, token=TOKEN)  # fmt: skip
+    with ServerThread(console.app(), "0.0.0.0", 0) as server:
+        name = f"192.0.2.7:{server.port}"  # the lab PC as another machine names it
+        url = f"http://127.0.0.1:{server.port}/api/state"
+        assert httpx.get(url, headers={"Host": name}).status_code == 200
+
+        async def connect(origin):
+            # the URL names the lab PC; the socket goes to this machine
+            async with websockets.connect(f"ws://{name}/ws", origin=origin, host="127.0.0.1",
+                                          port=server.port) as ws:  # fmt: skip
+                return json.loads(await asyncio.wait_for(ws.recv(), 5))["type"]
+
+        assert asyncio.run(connect(f"http://{name}")) == "state"
+        with pytest.raises(websockets.exceptions.InvalidStatus):
+            asyncio.run(connect("http://evil.example"))
+
+
 def test_controls_need_the_token_and_a_post(served):
     console, server = served
     base = server.url.rstrip("/")
