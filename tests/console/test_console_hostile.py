@@ -39,6 +39,16 @@ def test_a_non_local_bind_without_a_token_is_refused_in_one_line(tmp_path, proto
     assert not study.exists()  # refused before anything was written
 
 
+def test_a_participant_id_with_markup_is_refused_before_anything(tmp_path, protocol_file,
+                                                                 capsys):  # fmt: skip
+    code, _, err = motorlab_here(
+        "run", protocol_file, "-p", "<script>x</script>", "-s", "A", "-d", "sim:adaptive",
+        "--headless", "--data", tmp_path / "study", "--monitor", "0", capsys=capsys,
+    )  # fmt: skip
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "participant id" in err
+    assert not (tmp_path / "study").exists()
+
+
 @pytest.mark.parametrize("address", ["nonsense", "127.0.0.1:99999", ":"])
 def test_a_bad_monitor_address_is_one_line(tmp_path, protocol_file, address, capsys):
     code, _, err = motorlab_here(

@@ -16,7 +16,7 @@ import time
 import httpx
 import pytest
 from _cli import motorlab
-from console._console import IMG_TEXT, ROOT, environment
+from console._console import IMG_TEXT, ROOT, SCRIPT_TEXT, environment
 
 from motorlab.console.study import StudyView
 from motorlab.console.web import ServerThread
@@ -111,7 +111,12 @@ def test_the_dashboard_serves_nothing_outside_the_study(hostile_study):
 def test_monitor_shows_a_running_study_rising_in_the_browser(tmp_path, protocol_file, sessions,
                                                             pages):  # fmt: skip
     study = tmp_path / "study"
-    study.mkdir()
+    # A session another machine wrote into the shared folder, with markup in its fields.
+    forged = study / "sub-X" / "ses-A"
+    forged.mkdir(parents=True)
+    (forged / "session.json").write_text(json.dumps(
+        {"status": IMG_TEXT, "updated_utc": SCRIPT_TEXT, "task": IMG_TEXT, "trials": [],
+         "events": []}))  # fmt: skip
     dashboard = subprocess.Popen(
         [sys.executable, "-m", "motorlab.cli.main", "monitor", str(study), "--port", "0"],
         cwd=ROOT, env=environment(), stdout=subprocess.PIPE, text=True,
@@ -134,7 +139,7 @@ def test_monitor_shows_a_running_study_rising_in_the_browser(tmp_path, protocol_
         assert len(seen) >= 3 and seen[-1] >= 4, seen  # it rose while the session ran
         assert page.text_content("#recorded") == "6"
         # Drill down: the session's trials, then one trial's traces, read from its file.
-        page.click("#sessions a")
+        page.click("#sessions tr[data-key='P01~A'] a")
         page.wait_for_function("() => document.querySelectorAll('#trials tr').length === 7")
         page.locator("#trials a").first.click()
         page.wait_for_function("() => window.motorlabStudy.trace !== null")
@@ -143,6 +148,10 @@ def test_monitor_shows_a_running_study_rising_in_the_browser(tmp_path, protocol_
         assert trace["ticks"] == record.n_ticks
         step = trace["step"]
         assert trace["fields"]["x1_m"] == record.samples["x1_m"][::step].tolist()
+        forged_row = page.locator("#sessions tr[data-key='X~A'] td")
+        assert forged_row.nth(2).text_content() == IMG_TEXT  # shown as text
+        assert "task:" in forged_row.nth(4).text_content()  # an unknown task is a problem
+        assert page.locator("img").count() == 0
         assert watched.errors == [] and watched.dialogs == []
     finally:
         dashboard.terminate()

@@ -2,7 +2,7 @@
 // Every text from a manifest goes in with textContent, never as markup.
 "use strict";
 const ui = (id) => document.getElementById(id);
-const study = window.motorlabStudy = { sessions: [], polls: 0, chosen: null, trace: null };
+const study = window.motorlabStudy = { sessions: [], polls: 0, chosen: null, trace: null, last: null, shown: null };
 
 function link(row, label, onclick) {
   const td = document.createElement("td");
@@ -17,11 +17,15 @@ async function poll() {
   try {
     const response = await fetch("/api/sessions");
     const data = await response.json();
-    study.sessions = data.sessions; study.polls += 1;
+    study.polls += 1;
+    ui("updated").textContent = "read " + new Date().toLocaleTimeString();
+    const text = JSON.stringify(data);
+    if (text === study.last) { if (study.chosen) await showSession(); return; }  // nothing new
+    study.last = text;
+    study.sessions = data.sessions;
     ui("study").textContent = data.study;
     ui("count").textContent = String(data.sessions.length);
     ui("recorded").textContent = String(data.sessions.reduce((n, s) => n + s.recorded, 0));
-    ui("updated").textContent = "updated " + new Date().toLocaleTimeString();
     const head = document.createElement("tr");
     for (const h of ["participant", "session", "status", "trials", "problems", "last activity", ""]) {
       const th = document.createElement("th"); th.textContent = h; head.appendChild(th);
@@ -48,6 +52,9 @@ async function showSession() {
   const response = await fetch("/api/session/" + encodeURIComponent(key));
   if (!response.ok) { ui("chosen").textContent = "(gone)"; return; }
   const data = await response.json();
+  const text = key + JSON.stringify(data);
+  if (text === study.shown) return;  // nothing new: the rows stay as they are
+  study.shown = text;
   ui("chosen").textContent = key;
   const names = [];
   for (const t of data.trials) for (const k of Object.keys(t.result || {})) if (!names.includes(k)) names.push(k);
