@@ -30,6 +30,7 @@ from typing import Any, Protocol, TextIO
 
 import numpy as np
 
+from motorlab.errors import SessionError
 from motorlab.session.live import (
     MAX_UNATTENDED_DROPS,
     PAUSE_TITLES,
@@ -264,6 +265,12 @@ class LiveRunner:
         # they are up is the session written (recorder.begin), so a start that fails leaves
         # nothing behind.
         hooks, options = self.hooks, self.options
+        if self.observer is not None and not callable(getattr(hooks, "progress", None)):
+            # A task written before the console: refused before anything starts or is written.
+            raise SessionError(
+                f"monitor: the {type(hooks).__name__} session does not report its progress "
+                "(LiveHooks.progress), which a monitor needs; run it without one"
+            )
         loop = device = None
         try:
             self.screens = Screens(hooks.display_settings, headless=options.headless,
