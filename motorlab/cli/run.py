@@ -161,7 +161,7 @@ def run(
         plan, notes = task.plan_live_session(
             proto, participant, seating=seating, seed=seed, blocks=blocks, options=options
         )
-    server = console = live = None
+    server = console = live = fresh_token = None
     if (monitor is not None or foxglove is not None) and fast:
         raise UsageError("--monitor, --foxglove: a --fast run has no live trials to watch")
     if monitor is not None:
@@ -169,6 +169,7 @@ def run(
 
         if monitor_token_file is not None:
             check_output_path(monitor_token_file, "--monitor-token-file")
+            fresh_token = None if os.path.lexists(monitor_token_file) else monitor_token_file
         console, server = open_session_console(task, proto, address=monitor,
                                                token_file=monitor_token_file)  # fmt: skip
     if foxglove is not None:
@@ -207,6 +208,8 @@ def run(
     if server is not None:
         server.start()
         controls = "controls need its token" if console.controls_enabled else "watch only, no token"
+        if fresh_token is not None:
+            controls += f", made in the fresh token file {fresh_token}"
         typer.echo(f"console: {server.url} ({controls})")
     if live is not None:
         typer.echo(f"foxglove: {live.url} (open it in Foxglove: Open connection)")

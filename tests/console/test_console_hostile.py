@@ -8,6 +8,7 @@ import asyncio
 import json
 import os
 import socket
+import stat
 import threading
 import time
 
@@ -68,6 +69,22 @@ def test_a_token_file_readable_by_others_is_refused(tmp_path, protocol_file, cap
         capsys=capsys,
     )  # fmt: skip
     assert code == 2 and "mode 600" in err and TOKEN not in err
+
+
+def test_a_missing_token_file_is_made_for_its_owner_only_and_its_token_works(
+    tmp_path, protocol_file, sessions
+):
+    token_file = tmp_path / "console.token"
+    session = sessions(protocol_file, tmp_path / "study", "--monitor", "0",
+                       "--monitor-token-file", str(token_file), env=environment())  # fmt: skip
+    assert f"made in the fresh token file {token_file}" in session.out.read_text()
+    assert stat.S_IMODE(token_file.stat().st_mode) == 0o600
+    token = token_file.read_text().strip()
+    assert token not in session.out.read_text()  # never printed
+    base = session.url.rstrip("/")
+    assert httpx.post(base + "/api/control/pause", headers={TOKEN_HEADER: TOKEN}).status_code == 403
+    assert httpx.post(base + "/api/control/abort", headers={TOKEN_HEADER: token}).status_code == 204
+    assert session.wait() == 1  # aborted
 
 
 def test_token_compare():
