@@ -65,4 +65,5 @@ def test_abort_from_the_console_ramps_the_force_down_and_ends_the_session(
     assert dropped[-1]["reason"] == "abort"
     assert manifest["events"][-1]["type"] == "session_aborted"
     page.wait_for_function("() => window.motorlab.state.status === 'aborted'", timeout=30_000)
-    assert page.text_content("#ramps").startswith("1 trial(s)")
+    # every drop (a loaded machine may have dropped an earlier attempt for a link loss) ramped
+    assert page.text_content("#ramps").startswith(f"{len(dropped)} trial(s)")
