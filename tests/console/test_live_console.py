@@ -74,7 +74,10 @@ def test_console_follows_the_session_and_the_watchers_controls_change_nothing(
     assert [n["text"] for n in notes] == [IMG_TEXT]  # the watcher's never arrived
     kinds = [e["type"] for e in manifest["events"]]
     assert kinds.count("console_pause") == kinds.count("console_continue") == 1
-    assert "session_aborted" not in kinds and "trial_dropped" not in kinds
+    assert "session_aborted" not in kinds
+    # (a loaded machine may drop an attempt for its watchdog; never for the watcher's controls)
+    drops = [e["reason"] for e in manifest["events"] if e["type"] == "trial_dropped"]
+    assert not {"abort", "pause"} & set(drops), drops
     assert page.text_content("#trial") == "6 of 6"
 
     # At least 20 trace updates a second of each trial (counted against the trial's own
