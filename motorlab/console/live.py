@@ -126,6 +126,8 @@ class SessionConsole:
                 session["protocol"]["sha256"] = protocol["sha256"]
             self._state.update(status="running", progress=info["progress"], log=info["log"],
                                recorded=info["completed"])  # fmt: skip
+        for job in info.get("recorded", ()):  # a resumed session's curve starts at its first trial
+            self._jobs.put(job)
         self._publish_state()
 
     def trial_started(self, spec, progress: dict) -> None:

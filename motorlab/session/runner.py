@@ -169,7 +169,8 @@ class SessionObserver(Protocol):
     def begun(self, info: dict) -> None:
         """The session is written: participant, session, protocol, device, rates, the ring's
         field names and dtype, the study folder, the progress, the trials already recorded
-        (``completed``, a resumed session's) and the manifest's log."""
+        (``completed``, a resumed session's; ``recorded``: their run, kind and file) and the
+        manifest's log."""
 
     def trial_started(self, spec, progress: dict) -> None:
         """A trial starts (``progress``: :meth:`LiveHooks.progress`)."""
@@ -421,6 +422,8 @@ class LiveRunner:
             "ring_dtype": loop.ring.dtype if loop is not None else None,
             "study": str(self.recorder.layout.root), "progress": self.hooks.progress(),
             "completed": self.hooks.completed_count(), "log": self._log(),
+            "recorded": [(e["run"], self.recorder.kind.trial_kind(e),
+                          str(self.recorder.session_dir / e["file"])) for e in manifest["trials"]],
         })  # fmt: skip
 
     def _tell_trial_ended(self, spec, result: LoopResult, reason: str | None) -> None:

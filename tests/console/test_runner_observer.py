@@ -35,6 +35,7 @@ class ManifestRecorder(Recorder):
         self.label = "A"
         self.layout = SimpleNamespace(root="/nowhere")
         self.session_dir = None
+        self.kind = SimpleNamespace(trial_kind=lambda entry: "go")
 
     def add_note(self, text, *, noted_utc):
         self.note({"type": "note", "noted_utc": noted_utc, "text": text})
