@@ -76,6 +76,27 @@ def run(
         metavar="SECONDS",
         help="--lsl: seconds to wait for a consumer before the first trial.",
     ),
+    monitor: str | None = typer.Option(
+        None,
+        "--monitor",
+        metavar="[HOST:]PORT",
+        help="Serve the operator console in the browser (docs/console.md); host 127.0.0.1 "
+        "unless given, port 0 for any free one.",
+    ),
+    monitor_token_file: Path | None = typer.Option(
+        None,
+        "--monitor-token-file",
+        metavar="FILE",
+        help="--monitor: file with the console's control token, mode 600 (made with a fresh "
+        "token if missing); default $MOTORLAB_CONSOLE_TOKEN; without one the console only watches.",
+    ),
+    foxglove: int | None = typer.Option(
+        None,
+        "--foxglove",
+        metavar="PORT",
+        help="Serve the session over the Foxglove WebSocket protocol on 127.0.0.1:PORT (0: any "
+        "free port): the trial files' channels as trials are recorded, and the ticks live.",
+    ),
     device_damping: float | None = typer.Option(
         None,
         "--device-damping",
@@ -140,6 +161,27 @@ def run(
         plan, notes = task.plan_live_session(
             proto, participant, seating=seating, seed=seed, blocks=blocks, options=options
         )
+    server = console = live = fresh_token = None
+    if (monitor is not None or foxglove is not None) and fast:
+        raise UsageError("--monitor, --foxglove: a --fast run has no live trials to watch")
+    if monitor is not None:
+        from motorlab.console.live import open_session_console
+
+        if monitor_token_file is not None:
+            check_output_path(monitor_token_file, "--monitor-token-file")
+            fresh_token = None if os.path.lexists(monitor_token_file) else monitor_token_file
+        console, server = open_session_console(task, proto, address=monitor,
+                                               token_file=monitor_token_file)  # fmt: skip
+    if foxglove is not None:
+        from motorlab.console.foxglove import FoxgloveLive, Observers
+
+        if not 0 <= foxglove < 65536:
+            raise UsageError(f"--foxglove: expected a port from 0 to 65535, found {foxglove}")
+        live = FoxgloveLive(task.sample_layout, port=foxglove)
+        observer = live if console is None else Observers(console, live)
+        options = dataclasses.replace(options, monitor=observer)
+    elif console is not None:
+        options = dataclasses.replace(options, monitor=console)
     token_source = None
     if udp:
         if token_file is None and TOKEN_ENV not in os.environ:
@@ -163,6 +205,14 @@ def run(
             made = "a fresh " if token_source == "new file" else ""
             typer.echo(f"udp token in {made}token file {token_file}; start the controller with: "
                        f"{peer} --token-file {token_file}")  # fmt: skip
+    if server is not None:
+        server.start()
+        controls = "controls need its token" if console.controls_enabled else "watch only, no token"
+        if fresh_token is not None:
+            controls += f", made in the fresh token file {fresh_token}"
+        typer.echo(f"console: {server.url} ({controls})")
+    if live is not None:
+        typer.echo(f"foxglove: {live.url} (open it in Foxglove: Open connection)")
     try:
         with recorder:
             outcome = task.run_live_session(proto, recorder, options, notes=notes)
@@ -174,6 +224,12 @@ def run(
         else:
             typer.echo(f"session {exc}: resume with the same command and --resume", err=True)
         raise typer.Exit(130) from None
+    finally:
+        if server is not None:
+            console.finish()
+            server.stop()
+        if live is not None:
+            live.close()
     if outcome.status != "complete":
         typer.echo(f"session {outcome.status}: resume with the same command and --resume", err=True)
         raise typer.Exit(1)

@@ -69,6 +69,21 @@ class ReachingTask(Task):
 
         return VIEW
 
+    #: Hand and cursor in the plane, and the y force sent (the console's live traces).
+    console_traces: ClassVar[tuple[str, ...] | None] = (
+        "x_m", "y_m", "cursor_x_m", "cursor_y_m", "force_y_cmd_n",
+    )  # fmt: skip
+
+    def trial_result(self, record) -> dict[str, float | None]:
+        from motorlab.tasks.reaching.live import trial_result
+
+        return trial_result(record)
+
+    def planned_trials(self, manifest) -> int | None:
+        from motorlab.tasks.reaching.live import planned_trials
+
+        return planned_trials(manifest)
+
     def load_protocol(self, document):
         from motorlab.tasks.reaching.checks import load_reaching_document
 
