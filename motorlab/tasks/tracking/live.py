@@ -309,6 +309,20 @@ class TrackingSession:
     def outcome(self, status: str) -> TrackingOutcome:
         return TrackingOutcome(status, self.runner.recorded, self.runner.dropped)
 
+    def progress(self) -> dict:
+        from motorlab.tasks.tracking.signals import n_ticks
+
+        run = self.recorder.recorded + 1
+        trials = self.plan.trials
+        left = max(0, len(trials) - run + 1) * n_ticks(self.protocol) / self.rate_hz
+        return {
+            "planned": len(trials),
+            "phase": trials[run - 1].phase if run <= len(trials) else "done",
+            "time_left_s": left,  # every tracking trial lasts the protocol's trial length
+            "criterion": None,
+            "feedback": self._message,
+        }
+
     def done(self) -> bool:
         return self.recorder.recorded >= len(self.plan.trials)
 

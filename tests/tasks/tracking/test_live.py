@@ -114,3 +114,20 @@ def test_a_system_plant_is_refused_on_the_mouse_before_anything_is_written(tmp_p
         check_tracking_options(protocol, LiveOptions(device="mouse", headless=True))
     assert "renders no force" in str(info.value) and "system plant" in str(info.value)
     assert not (tmp_path / "study").exists()
+
+
+def test_a_session_reports_its_progress_to_a_monitor(tmp_path):
+    # The console asks every live session for its progress; a tracking trial lasts the
+    # protocol's trial length (here 3 s), so the time left is the trials left times that.
+    from motorlab.tasks.tracking.live import TrackingSession
+
+    protocol = loads_protocol(DOC.format(plant="{kind: rotation, angle_deg: 30}", rate=500),
+                              filename="live.yaml")  # fmt: skip
+    options = LiveOptions(device="mouse", headless=True)
+    plan, notes = plan_live(protocol, "P01", seed=0, options=options)
+    with claim_session(tmp_path / "study", protocol, plan, device="mouse") as recorder:
+        session = TrackingSession(protocol, recorder, options, notes=notes,
+                                  out=open(tmp_path / "operator.txt", "a"))  # fmt: skip
+        got = session.progress()
+    assert got == {"planned": 2, "phase": "baseline", "time_left_s": 6.0, "criterion": None,
+                   "feedback": None}  # fmt: skip
