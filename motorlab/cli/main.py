@@ -15,6 +15,7 @@ from motorlab.cli import (
     export,
     inspect,
     monitor,
+    participant,
     power,
     protocol,
     report,
@@ -40,6 +41,7 @@ app.command("demo", cls=Command)(demo.demo)
 app.command("power", cls=Command)(power.power)
 app.command("export", cls=Command)(export.export)
 app.command("monitor", cls=Command)(monitor.monitor)
+app.command("participant", cls=Command)(participant.participant)
 
 
 def _print_version(value: bool) -> None:

@@ -345,3 +345,63 @@ def _update_locked(path: Path, participant: str, columns: dict[str, Any]) -> Non
     for pid, cells in rows.items():
         lines.append("\t".join([f"sub-{pid}", *(cells.get(c, MISSING) for c in header)]))
     replace_file_atomic(path, ("\n".join(lines) + "\n").encode("utf-8"))
+
+
+# ------------------------------------------------------------------------ subject columns
+
+#: ``participants.tsv`` columns a lab fills in about a person (BIDS names), and what each holds.
+SUBJECT_COLUMNS = {
+    "species": "the Latin binomial, e.g. homo sapiens",
+    "sex": "M, F, O (other) or n/a",
+    "age": "years (a number from 0 to 150; 89+ for 89 or older, as BIDS de-identifies) or n/a",
+    "handedness": "R, L, A (ambidextrous) or n/a",
+}
+_SEX = {"m": "M", "male": "M", "f": "F", "female": "F", "o": "O", "other": "O", "n/a": MISSING}
+_HANDEDNESS = {"r": "R", "right": "R", "l": "L", "left": "L", "a": "A",
+               "ambidextrous": "A", "n/a": MISSING}  # fmt: skip
+_SPECIES = re.compile(r"[A-Za-z][A-Za-z .()-]{0,99}")
+
+
+def subject_cell(column: str, value: str) -> str:
+    """``value`` of the subject ``column`` (:data:`SUBJECT_COLUMNS`) as ``participants.tsv``
+    holds it: the BIDS spelling (``M``, ``89+``, ``homo sapiens``), or ``n/a``.
+
+    Raises
+    ------
+    RecordingError
+        An unknown column, or a value that is not one the column holds (the message names what
+        it holds).
+    """
+    if column not in SUBJECT_COLUMNS:
+        raise RecordingError(
+            f"participants.tsv: {column!r} is not a subject column "
+            f"(one of {', '.join(SUBJECT_COLUMNS)})"
+        )
+    text = value.strip() if isinstance(value, str) else ""
+    low = text.lower()
+    cell: str | None
+    if column == "sex":
+        cell = _SEX.get(low)
+    elif column == "handedness":
+        cell = _HANDEDNESS.get(low)
+    elif column == "species":
+        cell = MISSING if low == MISSING else (low if _SPECIES.fullmatch(text) else None)
+    else:
+        cell = _age_cell(text)
+    if cell is None:
+        shown = text if len(text) <= 40 else text[:40] + "..."
+        raise RecordingError(
+            f"participants.tsv: {column} {shown!r} is not {SUBJECT_COLUMNS[column]}"
+        )
+    return cell
+
+
+def _age_cell(text: str) -> str | None:
+    if text.lower() == MISSING or text == "89+":
+        return text.lower()
+    if not re.fullmatch(r"\d{1,3}(\.\d{1,2})?", text):
+        return None
+    years = float(text)
+    if years > 150:
+        return None
+    return "89+" if years >= 89 else f"{years:g}"
