@@ -21,6 +21,7 @@ curve.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from collections.abc import Sequence
@@ -38,6 +39,7 @@ __all__ = [
     "average_repetitions",
     "average_stacked",
     "fit_adaptation",
+    "fit_adaptation_each",
     "fit_adaptation_rows",
     "stack_repetitions",
 ]
@@ -185,7 +187,16 @@ def _exp_decay(tau: NDArray[np.float64], dt: NDArray[np.float64]) -> NDArray[np.
     return np.exp(-np.outer(tau, dt))
 
 
-def _polish(dt, g, w, tau, step, rounds: int = _POLISH_ROUNDS):
+def _rows_matmul(a: NDArray, b: NDArray, rowwise: bool) -> NDArray:
+    """``a @ b``; with ``rowwise``, as one-row products stacked (a row's product is then the
+    same to the bit whatever the other rows: BLAS orders a many-row product's sums otherwise
+    than a one-row product's, which is what a curve fitted alone gets)."""
+    if rowwise:
+        return np.matmul(a[:, None, :], b)[:, 0, :]
+    return a @ b
+
+
+def _polish(dt, g, w, tau, step, rounds: int = _POLISH_ROUNDS, rowwise: bool = False):
     """Newton steps in log tau on the profile RSS(tau) = g.g - (g.u)^2 / (u.u), per row.
 
     With u = 1 - exp(-tau dt), the first and second derivatives of g.u and u.u are sums over
@@ -202,10 +213,10 @@ def _polish(dt, g, w, tau, step, rounds: int = _POLISH_ROUNDS):
         t = np.exp(x)
         e = _exp_decay(t, dt)
         if w is None:
-            ge = (g * e) @ moments  # g.e, g.(e dt), g.(e dt^2)
-            s1 = e @ moments
+            ge = _rows_matmul(g * e, moments, rowwise)  # g.e, g.(e dt), g.(e dt^2)
+            s1 = _rows_matmul(e, moments, rowwise)
             e *= e
-            s2 = e @ moments
+            s2 = _rows_matmul(e, moments, rowwise)
             a, a1, a2 = g_sum - ge[:, 0], ge[:, 1], -ge[:, 2]
             b = dt.size - 2.0 * s1[:, 0] + s2[:, 0]
             b1 = 2.0 * (s1[:, 1] - s2[:, 1])
@@ -344,18 +355,29 @@ def fit_adaptation_rows(
     return _fit_rows(t[span], f[:, span], windows, float(t_catch_s), tau_bounds)
 
 
-def _fit_rows(t, f, windows, t_catch_s, tau_bounds, grid_gu=None) -> AdaptationFits:
+def _fit_rows(
+    t, f, windows, t_catch_s, tau_bounds, grid_gu=None, *, rmse=True, rowwise=False
+) -> AdaptationFits:
     """:func:`fit_adaptation_rows` on checked arrays.  ``grid_gu``, if given, computes g.u
     over the tau grid for all rows from the grid's u (taus, points after the catch), when
     the rows are known combinations of fewer curves
-    (:func:`~motorlab.analysis.bootstrap.fit_adaptation_mixtures`)."""
+    (:func:`~motorlab.analysis.bootstrap.fit_adaptation_mixtures`).  ``rmse=False`` leaves
+    the residual NaN, for a caller that never reads it; every other value is the same.
+    ``rowwise`` fits every row as it would be fitted alone, to the bit (:func:`_rows_matmul`)."""
     taus = _tau_grid(tau_bounds)
     in_l0, in_fit = windows
-    ok = np.isfinite(f) & np.isfinite(t)[None, :]
     rows = f.shape[0]
-    l0_ok = ok[:, in_l0]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        l0 = np.where(l0_ok, f[:, in_l0], 0.0).sum(axis=1) / l0_ok.sum(axis=1)
+    if np.isfinite(f).all() and np.isfinite(t).all():  # the usual case: no masks to apply
+        ok = np.ones(f.shape, dtype=bool)
+        part = f[:, in_l0]  # column-major when a mask picks columns: sums go column by column
+        with np.errstate(invalid="ignore", divide="ignore"):
+            l0 = (np.ascontiguousarray(part) if rowwise else part).sum(axis=1)
+            l0 /= np.count_nonzero(in_l0)
+    else:
+        ok = np.isfinite(f) & np.isfinite(t)[None, :]
+        l0_ok = ok[:, in_l0]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            l0 = np.where(l0_ok, f[:, in_l0], 0.0).sum(axis=1) / l0_ok.sum(axis=1)
     use = ok[:, in_fit]
     n = use.sum(axis=1)
     dt = t[in_fit] - t_catch_s
@@ -371,33 +393,84 @@ def _fit_rows(t, f, windows, t_catch_s, tau_bounds, grid_gu=None) -> AdaptationF
             g = f[:, _as_slice(in_fit)] - l0[:, None]
         gg = np.einsum("rp,rp->r", g, g)
         u, u2, uu_all = _grid_basis(taus, dt)  # (taus, p), its square, u.u per tau
-        gu = grid_gu(u) if grid_gu is not None and todo.all() else g @ u.T
+        if grid_gu is not None and todo.all():
+            gu = grid_gu(u)
+        else:
+            gu = _rows_matmul(g, u.T, rowwise)
         # the usual case: no gaps, one u.u for every row
-        uu = w @ u2.T if gaps else uu_all[None, :]
+        uu = _rows_matmul(w, u2.T, rowwise) if gaps else uu_all[None, :]
         with np.errstate(divide="ignore", invalid="ignore"):
             rss = np.maximum(gg[:, None] - gu**2 / uu, 0.0)
         tau, interior = _refine(rss, taus)
         step = math.log(taus[1] / taus[0])
         if interior.any():
             wi = w[interior] if gaps else None
-            tau[interior] = _polish(dt, g[interior], wi, tau[interior], step)
+            tau[interior] = _polish(dt, g[interior], wi, tau[interior], step, rowwise=rowwise)
         ub = 1.0 - _exp_decay(tau, dt)
         with np.errstate(invalid="ignore", divide="ignore"):
             ubw = ub * w if gaps else ub
             a = np.einsum("rp,rp->r", g, ub) / np.einsum("rp,rp->r", ubw, ub)
-            resid = g - a[:, None] * ub
-            if gaps:
-                resid *= w
-            rmse = np.sqrt(np.einsum("rp,rp->r", resid, resid) / n[todo])
         linf = l0[todo] + a
         good = np.isfinite(linf) & np.isfinite(tau)
         out["linf"][todo] = np.where(good, linf, np.nan)
         out["tau"][todo] = np.where(good, tau, np.nan)
-        out["rmse"][todo] = np.where(good, rmse, np.nan)
+        if rmse:
+            with np.errstate(invalid="ignore", divide="ignore"):
+                resid = g - a[:, None] * ub
+                if gaps:
+                    resid *= w
+                out["rmse"][todo] = np.where(
+                    good, np.sqrt(np.einsum("rp,rp->r", resid, resid) / n[todo]), np.nan
+                )
         conv[todo] = interior & good
     with np.errstate(divide="ignore"):
         tc = 1.0 / out["tau"]
     return AdaptationFits(l0, out["linf"], out["tau"], tc, out["rmse"], n.astype(np.int64), conv)
+
+
+def fit_adaptation_each(
+    t_s: ArrayLike,
+    f_hz: ArrayLike,
+    *,
+    t_catch_s: float,
+    l0_window_s: tuple[float, float],
+    fit_end_s: float | None = None,
+    tau_bounds: tuple[float, float] = _TAU_BOUNDS,
+) -> AdaptationFits:
+    """:func:`fit_adaptation` of every row of ``f_hz``, each fit the same to the bit as the
+    row's fit alone, in a few array operations for all rows.
+
+    :func:`fit_adaptation_rows` is the faster for many curves, but its products over many
+    rows order their sums otherwise than over one (a few 1e-12 relative in tau where the
+    profile is flat).  Here the rows without NaN are fitted together with one-row products
+    stacked (:func:`_rows_matmul`), and a row with NaN alone (its masks are its own).
+    Parameters, returns and raises as :func:`fit_adaptation_rows`.
+    """
+    t = np.asarray(t_s, dtype=float)
+    f = np.asarray(f_hz, dtype=float)
+    if t.ndim != 1 or f.ndim != 2 or f.shape[1] != t.size:
+        raise AnalysisError(
+            f"f_hz: expected shape (curves, {t.size}) to match 1-D t_s, found {f.shape}"
+        )
+    windows = _windows(t, t_catch_s, l0_window_s, fit_end_s)
+    span = _span(windows)
+    windows = (windows[0][span], windows[1][span])
+    t, f = t[span], f[:, span]
+    whole = np.isfinite(f).all(axis=1) & bool(np.isfinite(t).all())
+    parts = []
+    if whole.any():
+        fitted = _fit_rows(t, f[whole], windows, float(t_catch_s), tau_bounds, rowwise=True)
+        parts.append((np.flatnonzero(whole), fitted))
+    for i in np.flatnonzero(~whole):
+        parts.append(([i], _fit_rows(t, f[i : i + 1], windows, float(t_catch_s), tau_bounds)))
+    out = {}
+    for name in (fl.name for fl in dataclasses.fields(AdaptationFits)):
+        first = getattr(parts[0][1], name)
+        col = np.empty(f.shape[0], dtype=first.dtype)
+        for rows, fits in parts:
+            col[rows] = getattr(fits, name)
+        out[name] = col
+    return AdaptationFits(**out)
 
 
 def fit_adaptation(

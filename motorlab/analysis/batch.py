@@ -8,10 +8,14 @@ Pipeline (``docs/analysis.md`` has the definitions and the output columns):
 2. every trial is read and checked (SHA-256 against the manifest, the file's own CRCs, the
    protocol version) and, for a catch trial, its hand position decimated 500 -> 50 Hz and
    tracked with each estimator; the per-trial fit and the mechanical power after the catch
-   are computed there too (:func:`analyze_trial`, run in parallel);
+   are computed there too (:func:`analyze_trial`);
 3. the repetitions of each participant x seating x catch system are averaged and fitted,
-   with a bootstrap confidence interval over repetitions (:func:`fit_cell`, in parallel,
-   each cell with its own generator seeded from ``seed`` and the cell's labels);
+   with a bootstrap confidence interval over repetitions (:func:`fit_cell`, each cell with
+   its own generator seeded from ``seed`` and the cell's labels).
+
+Steps 2 and 3 of one participant x seating run in one worker (:func:`analyze_session`, the
+unit of parallel work): its trials are tracked as rows of one array, and its cells, whose
+repetitions are all among them, are fitted where the ridges already are.
 4. the tables and the statistics (:mod:`motorlab.analysis.tables`), and the record of the run
    (:mod:`motorlab.analysis.results`).
 
@@ -38,6 +42,7 @@ from motorlab.analysis.study import StudyScan, TrialTask, scan_study
 from motorlab.analysis.tables import (
     REFERENCES,
     REQUIRED_COLUMNS,
+    catch_groups,
     fits_table,
     learning_tables,
     loop_quality,
@@ -45,7 +50,7 @@ from motorlab.analysis.tables import (
     statistics,
     trial_table,
 )
-from motorlab.errors import AnalysisError, did_you_mean
+from motorlab.errors import AnalysisError, MotorlabError, did_you_mean
 from motorlab.recording.trialmeta import TrialMeta
 
 __all__ = [
@@ -53,6 +58,7 @@ __all__ = [
     "REQUIRED_COLUMNS",
     "AnalysisOptions",
     "StudyResults",
+    "analyze_session",
     "analyze_study",
     "analyze_trial",
     "fit_cell",
@@ -190,8 +196,9 @@ def analyze_trial(job: TrialJob) -> TrialOutcome:
         return TrialOutcome(job.task.index, problem=problem, error_type=type(exc).__name__)
 
 
-def _analyze_trial(job: TrialJob) -> TrialOutcome:
-    from motorlab.errors import MotorlabError
+def _analyze_trial(job: TrialJob, deferred: _Deferred | None = None) -> TrialOutcome:
+    """:func:`analyze_trial`, raising what it does not expect.  With ``deferred``, a trial's
+    tracking is left to :meth:`_Deferred.finish`, which tracks the trials of a session at once."""
     from motorlab.recording import read_trial, read_trial_bytes
     from motorlab.recording.trialmeta import trial_meta_from_dict
 
@@ -251,8 +258,11 @@ def _analyze_trial(job: TrialJob) -> TrialOutcome:
     try:
         samples = record.samples
         if task.kind == "catch":
-            _measure_catch(out, samples, meta, job)
-        else:
+            if deferred is None:
+                _measure_catch(out, samples, meta, job)
+            else:
+                deferred.add_catch(out, samples, meta, job)
+        elif deferred is None:
             from motorlab.analysis.learning import excitation_frequency
 
             t0 = time.perf_counter()
@@ -262,7 +272,9 @@ def _analyze_trial(job: TrialJob) -> TrialOutcome:
             out.track_s = time.perf_counter() - t0
             if not math.isfinite(out.frequency_hz):
                 out.problem = "no movement could be tracked"
-    except (MotorlabError, KeyError, TypeError, ValueError) as exc:
+        else:
+            deferred.add_learning(out, samples, meta, job)
+    except _MEASURE_ERRORS as exc:
         out.problem = f"cannot be analysed ({exc})"
         out.ridges, out.fits = {}, {}
     return out
@@ -289,9 +301,9 @@ def catch_timing(meta: TrialMeta, settings: SeatingSettings | None) -> tuple[flo
     return settings.switch_time_s, settings.l0_window_s
 
 
-def _measure_catch(out: TrialOutcome, samples: np.ndarray, meta: TrialMeta, job: TrialJob) -> None:
-    from motorlab.analysis.adaptation import fit_adaptation
-    from motorlab.analysis.frequency import decimate, track_frequency_rows
+def _prepare_catch(samples: np.ndarray, meta: TrialMeta, job: TrialJob) -> _CatchRow:
+    """A catch trial's timing (checked), its decimated hand position and its power."""
+    from motorlab.analysis.frequency import decimate
     from motorlab.analysis.metrics import mechanical_power
 
     switch, l0_window = catch_timing(meta, job.settings)
@@ -302,32 +314,174 @@ def _measure_catch(out: TrialOutcome, samples: np.ndarray, meta: TrialMeta, job:
     if not np.all(np.isfinite(x1)):
         raise AnalysisError("hand position holds NaN/inf")
     x, rate_d = decimate(x1, meta.rate_hz, target_hz=job.target_hz)
-    out.power_w = mechanical_power(
+    power_w = mechanical_power(
         np.ascontiguousarray(samples["force_n"], dtype=float),
         np.ascontiguousarray(samples["v1_m_s"], dtype=float),
         np.ascontiguousarray(samples["t_s"], dtype=float),
         window_s=(switch, duration),
     )
-    for est in job.estimators:
+    return _CatchRow(x, rate_d, switch, l0_window, power_w, time.perf_counter() - t0)
+
+
+def _measure_catch(out: TrialOutcome, samples: np.ndarray, meta: TrialMeta, job: TrialJob) -> None:
+    row = _prepare_catch(samples, meta, job)
+    out.power_w = row.power_w
+    _track_catch_rows([out], [row], job.estimators)
+
+
+@dataclass
+class _CatchRow:
+    """What the tracking of a catch trial needs, once the trial is read and checked."""
+
+    x: np.ndarray  # decimated hand position
+    rate_hz: float
+    switch_time_s: float
+    l0_window_s: tuple[float, float]
+    power_w: float
+    prepare_s: float
+
+    def batch_key(self) -> tuple:
+        """Trials with equal keys are tracked and fitted as rows of one array."""
+        return (self.x.size, self.rate_hz, self.switch_time_s, self.l0_window_s)
+
+
+def _track_catch_rows(outs: list[TrialOutcome], rows: list[_CatchRow], estimators) -> None:
+    """Track and fit catch trials of one :meth:`_CatchRow.batch_key` as rows of one array.
+
+    Each ridge and each fit is the one the trial alone gives, to the bit (the trackers work
+    row by row, :func:`~motorlab.analysis.adaptation.fit_adaptation_each` fits so).
+    """
+    from motorlab.analysis.adaptation import fit_adaptation_each
+    from motorlab.analysis.frequency import track_frequency_rows
+
+    first_row = rows[0]
+    switch, l0_window = first_row.switch_time_s, first_row.l0_window_s
+    t0 = time.perf_counter()
+    x = np.stack([r.x for r in rows])
+    ridges = {}
+    for est in estimators:
         # Only the ridge from the L0 window on is ever used (the trial's fit and its cell's),
         # so only that part is kept.  The spectrogram computes only those frames (a third of
         # its cost was before the window), each as before.  The Hilbert ridge is computed
         # whole and cut: its costly steps span the whole trial anyway, and a later start
         # would sum its phase from another origin and move the last bits.
         t_min = l0_window[0] if est == "spectrogram" else None
-        t, f = track_frequency_rows(x[None, :], rate_d, method=est, t_min_s=t_min)
+        t, f = track_frequency_rows(x, first_row.rate_hz, method=est, t_min_s=t_min)
         first = int(np.searchsorted(t, l0_window[0] - 1e-12))
-        out.ridges[est] = (t[first:], f[0, first:])
+        ridges[est] = (t[first:], f[:, first:])
     t1 = time.perf_counter()
-    out.track_s = t1 - t0
-    usable = False
-    for est, (t, f) in out.ridges.items():
-        fit = fit_adaptation(t, f, t_catch_s=switch, l0_window_s=l0_window)
-        out.fits[est] = asdict(fit)
-        usable |= bool(np.isfinite(f[t >= switch]).sum() >= 3)
-    out.fit_s = time.perf_counter() - t1
-    if not usable:
-        out.problem = "no movement could be tracked after the catch"
+    fits = {
+        est: fit_adaptation_each(t, f, t_catch_s=switch, l0_window_s=l0_window)
+        for est, (t, f) in ridges.items()
+    }
+    t2 = time.perf_counter()
+    for i, (out, row) in enumerate(zip(outs, rows, strict=True)):
+        usable = False
+        for est, (t, f) in ridges.items():
+            out.ridges[est] = (t, f[i])
+            out.fits[est] = asdict(fits[est].row(i))
+            usable |= bool(np.isfinite(f[i][t >= switch]).sum() >= 3)
+        out.track_s = row.prepare_s + (t1 - t0) / len(rows)
+        out.fit_s = (t2 - t1) / len(rows)
+        if not usable:
+            out.problem = "no movement could be tracked after the catch"
+
+
+#: What measuring a trial may raise on bad data: the trial becomes a problem, the batch goes on.
+_MEASURE_ERRORS = (MotorlabError, KeyError, TypeError, ValueError)
+
+
+class _Deferred:
+    """Trials of one session read and checked, to be tracked together by :meth:`finish`.
+
+    Tracking a trial alone is mostly per-call overhead at 50 Hz (a thousand samples), so the
+    trials of equal length are tracked as rows of one array: each row's ridge is what the
+    trial alone gives.  If a batch raises, its trials are redone one by one, so that an error
+    is its own trial's problem as when every trial is measured alone.
+    """
+
+    def __init__(self, estimators: tuple[str, ...]) -> None:
+        self.estimators = estimators
+        self.catch: dict[tuple, list] = {}
+        self.learning: dict[tuple, list] = {}
+
+    def add_catch(self, out: TrialOutcome, samples, meta: TrialMeta, job: TrialJob) -> None:
+        row = _prepare_catch(samples, meta, job)
+        out.power_w = row.power_w
+        self.catch.setdefault(row.batch_key(), []).append((out, row))
+
+    def add_learning(self, out: TrialOutcome, samples, meta: TrialMeta, job: TrialJob) -> None:
+        from motorlab.analysis.learning import decimated_for_frequency
+
+        t0 = time.perf_counter()
+        prepared = decimated_for_frequency(samples["x1_m"], meta.rate_hz, target_hz=job.target_hz)
+        out.track_s = time.perf_counter() - t0
+        if prepared is None:  # what excitation_frequency answers without tracking
+            out.frequency_hz = math.nan
+            out.problem = "no movement could be tracked"
+            return
+        y, rate, window = prepared
+        self.learning.setdefault((y.size, rate), []).append((out, y, window))
+
+    def finish(self, outcomes: list[TrialOutcome], paths: dict[int, str]) -> None:
+        """Track every deferred trial; an outcome the tracking fails on unexpectedly is
+        replaced in ``outcomes`` (by trial index) as :func:`analyze_trial` would have."""
+        for members in self.catch.values():
+            outs, rows = [m[0] for m in members], [m[1] for m in members]
+            self._run(
+                outs,
+                lambda o, r: _track_catch_rows(o, r, self.estimators),
+                rows,
+                outcomes,
+                paths,
+            )
+        for (_n, rate), members in self.learning.items():
+            outs = [m[0] for m in members]
+            self._run(
+                outs,
+                lambda o, m, rate=rate: _track_learning_rows(o, m, rate),
+                members,
+                outcomes,
+                paths,
+            )
+
+    @staticmethod
+    def _run(outs, fn, items, outcomes, paths) -> None:
+        try:
+            fn(outs, items)
+            return
+        except Exception:  # redo one by one: the error is some trial's own
+            pass
+        for out, item in zip(outs, items, strict=True):
+            out.ridges, out.fits, out.problem = {}, {}, None
+            try:
+                fn([out], [item])
+            except _MEASURE_ERRORS as exc:
+                out.problem = f"cannot be analysed ({exc})"
+                out.ridges, out.fits = {}, {}
+            except Exception as exc:  # one trial must never end the batch
+                path = paths[out.index]
+                outcomes[outcomes.index(out)] = TrialOutcome(
+                    out.index,
+                    problem=f"cannot be analysed ({_short(exc, path)})",
+                    error_type=type(exc).__name__,
+                )
+
+
+def _track_learning_rows(outs: list[TrialOutcome], members: list, rate: float) -> None:
+    """:func:`~motorlab.analysis.learning.excitation_frequency` of learning and wash-out
+    trials of one length, their decimated positions tracked as rows of one array."""
+    from motorlab.analysis.frequency import track_frequency_rows
+    from motorlab.analysis.learning import VERDICT_METHOD, frequency_over_window
+
+    t0 = time.perf_counter()
+    t, f = track_frequency_rows(np.stack([m[1] for m in members]), rate, method=VERDICT_METHOD)
+    share = (time.perf_counter() - t0) / len(members)
+    for i, (out, (_o, _y, window)) in enumerate(zip(outs, members, strict=True)):
+        out.frequency_hz = frequency_over_window(t, f[i], window)
+        out.track_s += share
+        if not math.isfinite(out.frequency_hz):
+            out.problem = "no movement could be tracked"
 
 
 # ----------------------------------------------------------------------------- per cell
@@ -359,10 +513,10 @@ def fit_cell(job: CellJob) -> dict:
     the resamples that could be fitted, NaN with fewer than two repetitions or when fewer than
     half of the resamples could be fitted (as :func:`~motorlab.analysis.bootstrap_fit_ci`).
     All resamples of the cell are averaged and fitted in one array operation
-    (:func:`~motorlab.analysis.bootstrap.bootstrap_fits`).
+    (:func:`~motorlab.analysis.bootstrap.bootstrap_fit_arrays`).
     """
     from motorlab.analysis.adaptation import average_stacked, fit_adaptation, stack_repetitions
-    from motorlab.analysis.bootstrap import bootstrap_fits
+    from motorlab.analysis.bootstrap import bootstrap_fit_arrays
 
     started = time.perf_counter()
     switch, window = job.switch_time_s, job.l0_window_s
@@ -378,19 +532,18 @@ def fit_cell(job: CellJob) -> dict:
         n_boot_fitted=0,
     )
     if job.n_boot > 0 and stack.shape[0] >= 2 and math.isfinite(fit.tau_per_s):
-        boots = bootstrap_fits(
+        boots = bootstrap_fit_arrays(
             t,
             stack,
             rng=_cell_rng(job.seed, job.key),
             n_boot=job.n_boot,
             t_catch_s=switch,
             l0_window_s=window,
+            rmse=False,
         )
         alpha = (1.0 - job.ci) / 2.0
-        tau = boots["tau_per_s"].to_numpy()
-        row["n_boot_fitted"] = int(np.isfinite(tau).sum())
-        for name, col in (("tau", "tau_per_s"), ("linf", "linf_hz")):
-            vals = boots[col].to_numpy()
+        row["n_boot_fitted"] = int(np.isfinite(boots.tau_per_s).sum())
+        for name, vals in (("tau", boots.tau_per_s), ("linf", boots.linf_hz)):
             vals = vals[np.isfinite(vals)]
             if vals.size >= max(1, job.n_boot / 2):
                 lo, hi = np.quantile(vals, [alpha, 1.0 - alpha])
@@ -432,12 +585,64 @@ def _cells(groups: dict, options: AnalysisOptions, settings: dict[str, SeatingSe
     return cells
 
 
+# ----------------------------------------------------------------------------- per session
+
+
+@dataclass(frozen=True)
+class SessionJob:
+    """The trials of one participant x seating, with what their cells' fits need."""
+
+    trials: tuple[TrialJob, ...]
+    options: AnalysisOptions
+
+
+@dataclass
+class SessionOutcome:
+    """What :func:`analyze_session` returns: one outcome per trial (without ridges, which only
+    the cells' fits read) and the session's cells, each with its fit (``row``, None without
+    a usable repetition)."""
+
+    outcomes: list[TrialOutcome]
+    cells: list[dict]
+
+
+def analyze_session(job: SessionJob) -> SessionOutcome:
+    """Analyse the trials of one participant x seating and fit its cells (the unit of work).
+
+    Every trial is read and checked as :func:`analyze_trial` does, its tracking deferred: the
+    trials of one length are tracked as rows of one array (the same ridges), then each cell
+    (system x estimator) is fitted and bootstrapped (:func:`fit_cell`) in the worker that
+    read its trials.  A cell's repetitions are the session's catch trials of one system, so
+    the cells are those :func:`analyze_study` would build from every trial of the study.
+    """
+    estimators = job.options.estimators
+    deferred = _Deferred(estimators)
+    outcomes = []
+    for trial in job.trials:
+        try:
+            outcomes.append(_analyze_trial(trial, deferred))
+        except Exception as exc:  # one trial must never end the batch
+            problem = f"cannot be analysed ({_short(exc, trial.task.path)})"
+            outcomes.append(
+                TrialOutcome(trial.task.index, problem=problem, error_type=type(exc).__name__)
+            )
+    deferred.finish(outcomes, {t.task.index: t.task.path for t in job.trials})
+    tasks = [t.task for t in job.trials]
+    settings = {t.task.seating: t.settings for t in job.trials if t.settings is not None}
+    cells = _cells(catch_groups(tasks, outcomes), job.options, settings)
+    for cell in cells:
+        cell_job = cell.pop("job")
+        cell["row"] = None if cell_job is None else fit_cell(cell_job)
+    for o in outcomes:
+        o.ridges = {}
+    return SessionOutcome(outcomes, cells)
+
+
 # ----------------------------------------------------------------------------- the study
 
 
 def _load_protocol(scan: StudyScan, tasks: Sequence[TrialTask]):
     """The protocol attached to the first readable trial file of the study's version."""
-    from motorlab.errors import MotorlabError
     from motorlab.protocol import loads_protocol
     from motorlab.recording import read_trial
 
@@ -493,8 +698,8 @@ def analyze_study(
     cluster_kwargs : dict, optional
         Extra ``LocalCluster`` arguments (dask only).
     progress : callable, optional
-        ``progress(stage, done, total)`` with stage ``"trials"``, ``"fits"``,
-        ``"statistics"``.
+        ``progress(stage, done, total)`` with stage ``"sessions"`` (participant x seating,
+        each read, tracked and fitted in one worker) and ``"statistics"``.
     follow_links : bool
         Read files reached through symbolic links that leave the study folder (see
         :func:`~motorlab.analysis.study.scan_study`); by default they are problems.
@@ -529,54 +734,58 @@ def analyze_study(
     problems: list[dict] = list(scan.problems)
     seen_problem_files = {p["file"] for p in problems if p["stage"] == "scan"}
 
-    jobs_list = [
-        TrialJob(t, options.estimators, options.target_hz, settings.get(t.seating), study_sha)
-        for t in scan.tasks
-    ]
+    sessions: dict[tuple[str, str], list[TrialJob]] = {}
+    for t in scan.tasks:
+        sessions.setdefault((t.participant, t.seating), []).append(
+            TrialJob(t, options.estimators, options.target_hz, settings.get(t.seating), study_sha)
+        )
+    session_jobs = [SessionJob(tuple(trials), options) for trials in sessions.values()]
     with open_executor(
         executor, jobs=jobs, scheduler=scheduler, cluster_kwargs=cluster_kwargs
     ) as pool:
         t0 = time.perf_counter()
-        outcomes = pool.map(
-            analyze_trial,
-            jobs_list,
-            progress=None if progress is None else lambda d, n: progress("trials", d, n),
+        # One session per task: a session is about a second of work, and 4 per task would
+        # leave one worker idle for several seconds at the end of a study.
+        done = pool.map(
+            analyze_session,
+            session_jobs,
+            progress=None if progress is None else lambda d, n: progress("sessions", d, n),
+            chunk_size=1,
         )
-        timings["trials_wall_s"] = time.perf_counter() - t0
-        timings["read_cpu_s"] = sum(o.read_s for o in outcomes)
-        timings["track_cpu_s"] = sum(o.track_s for o in outcomes)
-        timings["fit_trials_cpu_s"] = sum(o.fit_s for o in outcomes)
-        for task, o in zip(scan.tasks, outcomes, strict=True):
-            if o.problem is None:
-                continue
-            if o.problem.startswith("missing:") and task.file in seen_problem_files:
-                continue
-            problems.append(
-                {
-                    "file": task.file,
-                    "problem": o.problem,
-                    "error_type": o.error_type,
-                    "stage": "read" if o.meta is None else "trial",
-                    "participant": task.participant,
-                    "seating": task.seating,
-                    "run": task.run,
-                }
-            )
-
-        trials, groups = trial_table(scan, outcomes, options.estimators)
-        cells = _cells(groups, options, settings)
-        cell_jobs = [c["job"] for c in cells if c["job"] is not None]
-        t0 = time.perf_counter()
-        cell_rows = pool.map(
-            fit_cell,
-            cell_jobs,
-            progress=None if progress is None else lambda d, n: progress("fits", d, n),
-        )
-        timings["fits_wall_s"] = time.perf_counter() - t0
-        timings["fit_cells_cpu_s"] = sum(r.pop("fit_s") for r in cell_rows)
+        timings["sessions_wall_s"] = time.perf_counter() - t0
         workers = pool.workers
         executor_name = pool.name
-    fits = fits_table(cells, cell_rows, options, protocol, problems)
+    by_index = {o.index: o for s in done for o in s.outcomes}
+    outcomes = [by_index[t.index] for t in scan.tasks]
+    timings["read_cpu_s"] = sum(o.read_s for o in outcomes)
+    timings["track_cpu_s"] = sum(o.track_s for o in outcomes)
+    timings["fit_trials_cpu_s"] = sum(o.fit_s for o in outcomes)
+    for task, o in zip(scan.tasks, outcomes, strict=True):
+        if o.problem is None:
+            continue
+        if o.problem.startswith("missing:") and task.file in seen_problem_files:
+            continue
+        problems.append(
+            {
+                "file": task.file,
+                "problem": o.problem,
+                "error_type": o.error_type,
+                "stage": "read" if o.meta is None else "trial",
+                "participant": task.participant,
+                "seating": task.seating,
+                "run": task.run,
+            }
+        )
+
+    trials, _groups = trial_table(scan, outcomes, options.estimators)
+    # The cells in the order _cells gives them for the whole study: by participant, seating
+    # and system, then the estimators' order.
+    order = {e: i for i, e in enumerate(options.estimators)}
+    cells = sorted(
+        (c for s in done for c in s.cells), key=lambda c: (c["key"][:3], order[c["key"][3]])
+    )
+    timings["fit_cells_cpu_s"] = sum(c["row"].pop("fit_s") for c in cells if c["row"])
+    fits = fits_table(cells, options, protocol, problems)
     t0 = time.perf_counter()
     anova, pairwise = statistics(fits, options, protocol, problems, progress)
     timings["statistics_s"] = time.perf_counter() - t0

@@ -16,7 +16,13 @@ from numpy.typing import ArrayLike
 from motorlab.analysis.adaptation import _TAU_BOUNDS, AdaptationFits, _fit_rows, _span, _windows
 from motorlab.errors import AnalysisError
 
-__all__ = ["BOOTSTRAP_COLUMNS", "bootstrap_fit_ci", "bootstrap_fits", "fit_adaptation_mixtures"]
+__all__ = [
+    "BOOTSTRAP_COLUMNS",
+    "bootstrap_fit_arrays",
+    "bootstrap_fit_ci",
+    "bootstrap_fits",
+    "fit_adaptation_mixtures",
+]
 
 #: Curves fitted together by :func:`fit_adaptation_mixtures` (see the note there).
 _BLOCK_ROWS = 64
@@ -33,6 +39,7 @@ def fit_adaptation_mixtures(
     l0_window_s: tuple[float, float],
     fit_end_s: float | None = None,
     tau_bounds: tuple[float, float] = _TAU_BOUNDS,
+    rmse: bool = True,
 ) -> AdaptationFits:
     """Fit the means of many draws of the same ridges (the bootstrap's resamples) at once.
 
@@ -52,6 +59,9 @@ def fit_adaptation_mixtures(
         How often each ridge is drawn into each curve (non-negative, each row's sum > 0).
     t_catch_s, l0_window_s, fit_end_s, tau_bounds
         As in :func:`~motorlab.analysis.adaptation.fit_adaptation_rows`.
+    rmse : bool
+        False leaves ``rmse_hz`` NaN (a bootstrap reads only tau and Linf); every other value
+        is the same to the bit.
     """
     t = np.asarray(t_s, dtype=float)
     r = np.asarray(ridges_2d, dtype=float)
@@ -106,7 +116,9 @@ def fit_adaptation_mixtures(
     for start in range(0, c.shape[0], _BLOCK_ROWS):
         rows = slice(start, start + _BLOCK_ROWS)
         parts.append(
-            _fit_rows(t, means_of(rows), windows, float(t_catch_s), tau_bounds, gu_of(rows))
+            _fit_rows(
+                t, means_of(rows), windows, float(t_catch_s), tau_bounds, gu_of(rows), rmse=rmse
+            )
         )
     if len(parts) == 1:
         return parts[0]
@@ -155,22 +167,11 @@ def bootstrap_fits(
     """
     import pandas as pd
 
-    t = np.asarray(t_s, dtype=float)
-    r = np.asarray(ridges_2d, dtype=float)
-    if r.ndim != 2 or r.shape[1] != t.size:
-        raise AnalysisError(
-            f"ridges_2d: expected shape (n_rep, {t.size}) to match t_s, found {r.shape}"
-        )
-    if n_boot < 1:
-        raise AnalysisError(f"n_boot: expected a positive count, found {n_boot}")
-    n_rep = r.shape[0]
-    idx = rng.integers(0, n_rep, size=(n_boot, n_rep))
-    counts = np.zeros((n_boot, n_rep))
-    np.add.at(counts, (np.repeat(np.arange(n_boot), n_rep), idx.ravel()), 1.0)
-    fits = fit_adaptation_mixtures(
-        t,
-        r,
-        counts,
+    fits = bootstrap_fit_arrays(
+        t_s,
+        ridges_2d,
+        rng=rng,
+        n_boot=n_boot,
         t_catch_s=t_catch_s,
         l0_window_s=l0_window_s,
         fit_end_s=fit_end_s,
@@ -186,6 +187,45 @@ def bootstrap_fits(
     )
     frame["converged"] = fits.converged
     return frame
+
+
+def bootstrap_fit_arrays(
+    t_s: ArrayLike,
+    ridges_2d: ArrayLike,
+    *,
+    rng: np.random.Generator,
+    n_boot: int = 1000,
+    t_catch_s: float,
+    l0_window_s: tuple[float, float],
+    fit_end_s: float | None = None,
+    tau_bounds: tuple[float, float] = _TAU_BOUNDS,
+    rmse: bool = True,
+) -> AdaptationFits:
+    """:func:`bootstrap_fits` as arrays (:class:`~motorlab.analysis.adaptation.AdaptationFits`,
+    one entry per resample), the same draws from ``rng``; ``rmse`` as in
+    :func:`fit_adaptation_mixtures`."""
+    t = np.asarray(t_s, dtype=float)
+    r = np.asarray(ridges_2d, dtype=float)
+    if r.ndim != 2 or r.shape[1] != t.size:
+        raise AnalysisError(
+            f"ridges_2d: expected shape (n_rep, {t.size}) to match t_s, found {r.shape}"
+        )
+    if n_boot < 1:
+        raise AnalysisError(f"n_boot: expected a positive count, found {n_boot}")
+    n_rep = r.shape[0]
+    idx = rng.integers(0, n_rep, size=(n_boot, n_rep))
+    counts = np.zeros((n_boot, n_rep))
+    np.add.at(counts, (np.repeat(np.arange(n_boot), n_rep), idx.ravel()), 1.0)
+    return fit_adaptation_mixtures(
+        t,
+        r,
+        counts,
+        t_catch_s=t_catch_s,
+        l0_window_s=l0_window_s,
+        fit_end_s=fit_end_s,
+        tau_bounds=tau_bounds,
+        rmse=rmse,
+    )
 
 
 def bootstrap_fit_ci(

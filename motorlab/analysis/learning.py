@@ -19,8 +19,10 @@ from motorlab.protocol import Protocol
 __all__ = [
     "SETTLE_S",
     "VERDICT_METHOD",
+    "decimated_for_frequency",
     "excitation_frequency",
     "first_window_met",
+    "frequency_over_window",
     "verdict_target_hz",
 ]
 
@@ -61,17 +63,44 @@ def excitation_frequency(
         Median tracked frequency in Hz; NaN when nothing could be tracked (no movement, fewer
         than two samples, or NaN/inf in the signal).
     """
-    from motorlab.analysis.frequency import decimate, trial_frequency
+    from motorlab.analysis.frequency import trial_frequency
+
+    prepared = decimated_for_frequency(x1_m, rate_hz, settle_s=settle_s, target_hz=target_hz)
+    if prepared is None:
+        return math.nan
+    y, rate, window = prepared
+    return float(trial_frequency(y, rate, method=method, window_s=window))
+
+
+def decimated_for_frequency(
+    x1_m: ArrayLike, rate_hz: float, *, settle_s: float = SETTLE_S, target_hz: float = 50.0
+) -> tuple[np.ndarray, float, tuple[float, float]] | None:
+    """The first steps of :func:`excitation_frequency`: the decimated position, its rate and
+    the window (s) the median is taken over; None where the answer is NaN without tracking.
+
+    A batch tracks many trials' decimated positions at once and takes each one's median with
+    :func:`frequency_over_window`; the numbers are those of :func:`excitation_frequency`.
+    """
+    from motorlab.analysis.frequency import decimate
 
     # A field of a packed record array is unaligned; filters want a plain contiguous copy.
     x = np.ascontiguousarray(x1_m, dtype=float)
     if x.size < 2 or not np.all(np.isfinite(x)) or np.ptp(x) < 1e-6:
-        return math.nan
+        return None
     y, rate = decimate(x, rate_hz, target_hz=target_hz)
     duration = y.size / rate
     if duration <= settle_s + 1.0:
         settle_s = 0.0
-    return float(trial_frequency(y, rate, method=method, window_s=(settle_s, duration)))
+    return y, rate, (settle_s, duration)
+
+
+def frequency_over_window(t_s: np.ndarray, f_hz: np.ndarray, window_s: tuple[float, float]):
+    """The median of a tracked ridge over ``start <= t_s <= end``, ignoring NaN (NaN if none):
+    what :func:`~motorlab.analysis.frequency.trial_frequency` returns for that window."""
+    start, end = window_s
+    f = f_hz[(t_s >= start) & (t_s <= end)]
+    f = f[np.isfinite(f)]
+    return float(np.median(f)) if f.size else math.nan
 
 
 def verdict_target_hz(protocol: Protocol, seating: str, system_name: str) -> float:

@@ -29,6 +29,7 @@ __all__ = [
     "REQUIRED_COLUMNS",
     "SESSIONS_COLUMNS",
     "TRIALS_COLUMNS",
+    "catch_groups",
     "fits_table",
     "learning_tables",
     "loop_quality",
@@ -190,6 +191,29 @@ def reference_hz(system, reference: str) -> float | None:
     return None if value is None else float(value)
 
 
+def _catch_systems(tasks, outcomes):
+    """(task, outcome, system) of every catch trial whose system is known, in task order."""
+    for task, o in zip(tasks, outcomes, strict=True):
+        if task.kind != "catch":
+            continue
+        meta = o.meta
+        system = (meta.level if meta else None) or (task.systems[-1] if task.systems else None)
+        if system is None:
+            # Neither the file nor a manifest says which system it caught to (an unreadable
+            # file no manifest lists): its problems row is all there is to say, not a level.
+            continue
+        yield task, o, system
+
+
+def catch_groups(tasks, outcomes) -> dict[tuple[str, str, str], list[tuple[Any, Any]]]:
+    """The catch trials grouped by (participant, seating, system), as :func:`trial_table`
+    groups them: ``{key: [(task, outcome), ...]}`` in task order."""
+    groups: dict[tuple[str, str, str], list[tuple[Any, Any]]] = {}
+    for task, o, system in _catch_systems(tasks, outcomes):
+        groups.setdefault((task.participant, task.seating, str(system)), []).append((task, o))
+    return groups
+
+
 def trial_table(scan: StudyScan, outcomes: list[Any], estimators: tuple[str, ...]):
     """trials.csv, and the catch trials grouped by (participant, seating, system).
 
@@ -200,17 +224,10 @@ def trial_table(scan: StudyScan, outcomes: list[Any], estimators: tuple[str, ...
 
     rows = []
     groups: dict[tuple[str, str, str], list[tuple[Any, Any]]] = {}
-    for task, o in zip(scan.tasks, outcomes, strict=True):
-        if task.kind != "catch":
-            continue
-        meta = o.meta
-        system = (meta.level if meta else None) or (task.systems[-1] if task.systems else None)
-        if system is None:
-            # Neither the file nor a manifest says which system it caught to (an unreadable
-            # file no manifest lists): its problems row is all there is to say, not a level.
-            continue
+    for task, o, system in _catch_systems(scan.tasks, outcomes):
         members = groups.setdefault((task.participant, task.seating, str(system)), [])
         members.append((task, o))
+        meta = o.meta
         # The repetition is the catch block; without one, the order of the system's trials.
         block = meta.block if meta else task.block
         block = len(members) if block is None else block
@@ -269,24 +286,24 @@ def _level_order(protocol, seating: str) -> list[str]:
         return []
 
 
-def fits_table(cells, cell_rows, options, protocol, problems: list[dict]):
+def fits_table(cells, options, protocol, problems: list[dict]):
     """fits.csv: one row per cell (participant x seating x system x estimator), sorted.
 
-    ``cells`` are the cell dicts :func:`~motorlab.analysis.batch.analyze_study` builds,
-    ``cell_rows`` the results of :func:`~motorlab.analysis.batch.fit_cell` for the cells with
-    a job, in order; ``options`` the :class:`~motorlab.analysis.batch.AnalysisOptions`.
+    ``cells`` are the cell dicts :func:`~motorlab.analysis.batch.analyze_session` returns,
+    each with ``row``, the result of :func:`~motorlab.analysis.batch.fit_cell` (None for a
+    cell without a usable repetition); ``options`` the
+    :class:`~motorlab.analysis.batch.AnalysisOptions`.
     Systems without the chosen reference frequency are noted in ``problems``.
     """
     import pandas as pd
 
     from motorlab.analysis.metrics import steady_state_error, within_jnd
 
-    rows_iter = iter(cell_rows)
     rows = []
     no_ref: set[str] = set()
     for cell in cells:
         participant, seating, system, est = cell["key"]
-        fit = next(rows_iter) if cell["job"] is not None else {}
+        fit = cell["row"] or {}
         try:
             ref = reference_hz(protocol.system(system), options.reference)
         except ProtocolError:  # a system the protocol lacks

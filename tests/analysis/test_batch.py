@@ -150,7 +150,7 @@ def test_analysis_json_records_options_checksums_and_timings(results, tmp_path):
     files = info["inputs"]["files_sha256"]
     assert len(files) == info["counts"]["trials"] and len(info["inputs"]["digest_sha256"]) == 64
     assert info["counts"]["catch_trials"] == 45 == info["counts"]["catch_trials_analysed"]
-    for stage in ("read_cpu_s", "track_cpu_s", "fits_wall_s", "statistics_s", "total_s"):
+    for stage in ("read_cpu_s", "track_cpu_s", "sessions_wall_s", "statistics_s", "total_s"):
         assert info["timings_s"][stage] >= 0
 
 
@@ -308,11 +308,11 @@ def test_any_failure_inside_one_trial_becomes_its_problem_row(study, monkeypatch
     real = batch._analyze_trial
     broken = {}
 
-    def flaky(job):
+    def flaky(job, *args):
         if job.task.kind == "catch" and not broken:
             broken["file"] = job.task.file
             raise TypeError("unsupported operand type(s)")
-        return real(job)
+        return real(job, *args)
 
     monkeypatch.setattr(batch, "_analyze_trial", flaky)
     out = analyze_study(study, options=OPTIONS, jobs=1)
