@@ -172,11 +172,10 @@ def main() -> None:
             "catch_trials_per_s": round(counts["catch_trials"] / wall, 1),
             "breakdown_s": {
                 "scan": tm["scan_s"],
-                "trials_wall": tm["trials_wall_s"],
                 "read_cpu": tm["read_cpu_s"],
                 "track_cpu": tm["track_cpu_s"],
                 "fit_cpu": round(tm["fit_trials_cpu_s"] + tm["fit_cells_cpu_s"], 3),
-                "fits_wall": tm["fits_wall_s"],
+                "sessions_wall": tm["sessions_wall_s"],
                 "statistics": tm["statistics_s"],
             },
             "anova_df_by_seating": dfs,

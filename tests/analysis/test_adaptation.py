@@ -189,3 +189,42 @@ def test_rows_with_and_without_gaps_fit_alike():
     for i in range(4):
         one = fit_adaptation(T, rows[i], **CATCH)
         assert clean.tau_per_s[i] == pytest.approx(one.tau_per_s, rel=1e-12)
+
+
+def test_fit_each_row_equals_each_row_fitted_alone_to_the_bit():
+    # The batch fits the catch trials of a session with fit_adaptation_each; every fit must be
+    # the trial's fit alone to the bit (trials.csv and the golden study pin them).  One
+    # product over many rows orders its sums otherwise: fit_adaptation_rows, the faster, moves
+    # tau by up to a few 1e-12 relative on flat profiles, which is why the batch does not use it.
+    from motorlab.analysis.adaptation import fit_adaptation_each
+
+    rng = np.random.default_rng(21)
+    t = np.arange(0.0, 20.0, 0.02)
+    rows = []
+    for tau in np.geomspace(0.05, 20.0, 40):
+        truth = adaptation_curve(t, l0_hz=1.1, linf_hz=1.35, tau_per_s=tau, t_catch_s=10.0)
+        rows.append(truth + 0.05 * rng.standard_normal(t.size))
+    f = np.array(rows)
+    f[3, 700:720] = np.nan  # a gap after the catch
+    f[5, 420:460] = np.nan  # a gap in the L0 window
+    f[7, :] = np.nan  # nothing tracked
+    f[9, 500:] = np.nan  # nothing after the catch
+    f[11] = 1.2  # flat: tau on a bound
+    each = fit_adaptation_each(t, f, t_catch_s=10.0, l0_window_s=(8.0, 10.0))
+    for i, row in enumerate(f):
+        alone = fit_adaptation(t, row, t_catch_s=10.0, l0_window_s=(8.0, 10.0))
+        assert each.row(i) == alone or _same_with_nan(each.row(i), alone), i
+    assert np.isfinite(each.tau_per_s).sum() >= 35
+
+
+def _same_with_nan(a, b) -> bool:
+    from dataclasses import astuple
+
+    return all(x == y or (x != x and y != y) for x, y in zip(astuple(a), astuple(b), strict=True))
+
+
+def test_fit_each_row_refuses_mismatched_shapes():
+    from motorlab.analysis.adaptation import fit_adaptation_each
+
+    with pytest.raises(AnalysisError, match="f_hz: expected shape"):
+        fit_adaptation_each(T, np.zeros((2, 5)), **CATCH)

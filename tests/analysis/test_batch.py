@@ -321,3 +321,79 @@ def test_any_failure_inside_one_trial_becomes_its_problem_row(study, monkeypatch
     assert rows.iloc[0]["problem"].startswith("cannot be analysed (unsupported operand")
     assert rows.iloc[0]["error_type"] == "TypeError"
     assert len(out.fits) > 0
+
+
+def _session_jobs(study):
+    from motorlab.analysis.batch import SessionJob, TrialJob, _load_protocol
+    from motorlab.analysis.settings import study_settings
+    from motorlab.analysis.study import scan_study
+
+    scan = scan_study(study)
+    settings = study_settings(_load_protocol(scan, scan.tasks))
+    jobs = [
+        TrialJob(t, OPTIONS.estimators, 50.0, settings.get(t.seating), scan.protocol_sha256)
+        for t in scan.tasks
+    ]
+    first = [j for j in jobs if j.task.participant == scan.tasks[0].participant]
+    return first, SessionJob(tuple(first), OPTIONS)
+
+
+def test_a_session_tracked_as_rows_equals_its_trials_measured_alone(study):
+    # analyze_session tracks a session's trials as rows of one array and fits them in one
+    # call; every number must be what analyze_trial gives the trial alone, to the bit.
+    from motorlab.analysis.batch import analyze_session, analyze_trial
+
+    trials, job = _session_jobs(study)
+    together = analyze_session(job).outcomes
+    assert sum(t.task.kind == "catch" for t in trials) >= 9 and len(together) == len(trials)
+    for trial, got in zip(trials, together, strict=True):
+        alone = analyze_trial(trial)
+        assert got.problem == alone.problem and got.index == alone.index
+        assert got.fits == alone.fits, trial.task.file
+        assert got.power_w == alone.power_w or math.isnan(alone.power_w)
+        assert got.frequency_hz == alone.frequency_hz or math.isnan(alone.frequency_hz)
+        assert got.ridges == {}  # the cells were fitted in the worker; nothing goes back
+    assert any(math.isfinite(o.frequency_hz) for o in together)
+
+
+def test_an_error_inside_a_batch_of_rows_is_only_its_own_trials(study, monkeypatch):
+    # When tracking the rows of a session raises, the trials are redone one by one, so that
+    # only the trial that raises becomes a problem, as when each trial is measured alone.
+    import motorlab.analysis.batch as batch
+
+    trials, job = _session_jobs(study)
+    victim = next(t for t in trials if t.task.kind == "catch").task.index
+    real = batch._track_catch_rows
+
+    def fragile(outs, rows, estimators):
+        if any(o.index == victim for o in outs):
+            raise ValueError("a ridge that cannot be fitted")
+        return real(outs, rows, estimators)
+
+    monkeypatch.setattr(batch, "_track_catch_rows", fragile)
+    out = batch.analyze_session(job)
+    bad = [o for o in out.outcomes if o.problem]
+    assert [o.index for o in bad] == [victim]
+    assert bad[0].problem == "cannot be analysed (a ridge that cannot be fitted)"
+    assert all(o.fits for o in out.outcomes if o.meta.kind == "catch" and o.index != victim)
+    # the victim's cell is fitted from the other repetitions
+    assert all(c["row"] is not None for c in out.cells)
+
+
+def test_an_unexpected_error_in_a_batch_replaces_that_trials_outcome(study, monkeypatch):
+    import motorlab.analysis.batch as batch
+
+    trials, job = _session_jobs(study)
+    victim = next(t for t in trials if t.task.kind == "learning").task.index
+    real = batch._track_learning_rows
+
+    def broken(outs, members, rate):
+        if any(o.index == victim for o in outs):
+            raise ZeroDivisionError("division by zero")
+        return real(outs, members, rate)
+
+    monkeypatch.setattr(batch, "_track_learning_rows", broken)
+    out = batch.analyze_session(job)
+    bad = [o for o in out.outcomes if o.problem]
+    assert [(o.index, o.error_type, o.meta) for o in bad] == [(victim, "ZeroDivisionError", None)]
+    assert [o.index for o in out.outcomes] == [t.task.index for t in trials]

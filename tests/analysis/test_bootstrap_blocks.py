@@ -36,3 +36,20 @@ def test_blocked_bootstrap_equals_one_block(monkeypatch, gaps):
 
 def test_several_blocks_were_used():
     assert bootstrap._BLOCK_ROWS < 300
+
+
+@pytest.mark.parametrize("gaps", [False, True])
+def test_the_arrays_without_residuals_equal_the_table(gaps):
+    # fit_cell reads tau and Linf of bootstrap_fit_arrays(rmse=False); they are the table's
+    # numbers to the bit (the residual, which nothing reads, is left NaN).
+    t, r = _ridges(np.random.default_rng(3), 8, gaps)
+    kwargs = dict(n_boot=200, t_catch_s=10.0, l0_window_s=(8.0, 10.0))
+    table = bootstrap.bootstrap_fits(t, r, rng=np.random.default_rng(9), **kwargs)
+    arrays = bootstrap.bootstrap_fit_arrays(
+        t, r, rng=np.random.default_rng(9), rmse=False, **kwargs
+    )
+    for col in ("l0_hz", "linf_hz", "tau_per_s", "time_constant_s", "converged"):
+        np.testing.assert_array_equal(getattr(arrays, col), table[col].to_numpy(), err_msg=col)
+    assert np.isnan(arrays.rmse_hz).all()
+    with_rmse = bootstrap.bootstrap_fit_arrays(t, r, rng=np.random.default_rng(9), **kwargs)
+    assert np.isfinite(with_rmse.rmse_hz).sum() > 150
