@@ -368,24 +368,27 @@ def _fit_rows(
     in_l0, in_fit = windows
     rows = f.shape[0]
     if np.isfinite(f).all() and np.isfinite(t).all():  # the usual case: no masks to apply
-        ok = np.ones(f.shape, dtype=bool)
         part = f[:, in_l0]  # column-major when a mask picks columns: sums go column by column
         with np.errstate(invalid="ignore", divide="ignore"):
             l0 = (np.ascontiguousarray(part) if rowwise else part).sum(axis=1)
             l0 /= np.count_nonzero(in_l0)
+        use = None  # every point of every row
+        n = np.full(rows, np.count_nonzero(in_fit))
     else:
         ok = np.isfinite(f) & np.isfinite(t)[None, :]
         l0_ok = ok[:, in_l0]
         with np.errstate(invalid="ignore", divide="ignore"):
             l0 = np.where(l0_ok, f[:, in_l0], 0.0).sum(axis=1) / l0_ok.sum(axis=1)
-    use = ok[:, in_fit]
-    n = use.sum(axis=1)
+        use = ok[:, in_fit]
+        n = use.sum(axis=1)
     dt = t[in_fit] - t_catch_s
     out = {k: np.full(rows, np.nan) for k in ("linf", "tau", "rmse")}
     conv = np.zeros(rows, dtype=bool)
     todo = np.isfinite(l0) & (n >= 3)
     if todo.any():
-        gaps = not use[todo].all()
+        if use is None and not todo.all():
+            use = np.ones((rows, dt.size), dtype=bool)
+        gaps = use is not None and not use[todo].all()
         w = use[todo].astype(float) if gaps else None
         if gaps or not todo.all():
             g = np.where(use[todo], f[todo][:, in_fit] - l0[todo, None], 0.0)

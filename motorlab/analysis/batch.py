@@ -739,7 +739,12 @@ def analyze_study(
         sessions.setdefault((t.participant, t.seating), []).append(
             TrialJob(t, options.estimators, options.target_hz, settings.get(t.seating), study_sha)
         )
-    session_jobs = [SessionJob(tuple(trials), options) for trials in sessions.values()]
+    # The longest sessions first, so that the last ones to finish are short (the results are
+    # put back in the study's order whatever the order of the work).
+    session_jobs = sorted(
+        (SessionJob(tuple(trials), options) for trials in sessions.values()),
+        key=lambda job: -len(job.trials),
+    )
     with open_executor(
         executor, jobs=jobs, scheduler=scheduler, cluster_kwargs=cluster_kwargs
     ) as pool:
