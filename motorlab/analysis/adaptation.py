@@ -178,13 +178,29 @@ def _exp_decay(tau: NDArray[np.float64], dt: NDArray[np.float64]) -> NDArray[np.
     built by a running product (one multiplication a point instead of an exponential; its
     relative error stays below p * 2e-16, far under what the fit resolves).
     """
-    steps = np.diff(dt)
-    if dt.size > 2 and np.ptp(steps) <= 1e-9 * max(abs(float(steps[0])), 1e-300):
+    step = _even_step(dt)
+    if step is not None:
         e = np.empty((tau.size, dt.size))
         e[:, 0] = np.exp(-tau * dt[0])
-        e[:, 1:] = np.exp(-tau * float(steps.mean()))[:, None]
+        e[:, 1:] = np.exp(-tau * step)[:, None]
         return np.cumprod(e, axis=1, out=e)
     return np.exp(-np.outer(tau, dt))
+
+
+_STEP_CACHE: dict = {}
+
+
+def _even_step(dt: NDArray[np.float64]) -> float | None:
+    """The mean step of ``dt`` if it is evenly spaced (more than two points), else None;
+    cached, since a bootstrap asks about the same grid some fifty times a cell."""
+    key = dt.tobytes()
+    if key not in _STEP_CACHE:
+        steps = np.diff(dt)
+        even = dt.size > 2 and np.ptp(steps) <= 1e-9 * max(abs(float(steps[0])), 1e-300)
+        if len(_STEP_CACHE) >= 8:
+            _STEP_CACHE.pop(next(iter(_STEP_CACHE)))
+        _STEP_CACHE[key] = float(steps.mean()) if even else None
+    return _STEP_CACHE[key]
 
 
 def _rows_matmul(a: NDArray, b: NDArray, rowwise: bool) -> NDArray:
