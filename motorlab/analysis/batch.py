@@ -641,6 +641,28 @@ def analyze_session(job: SessionJob) -> SessionOutcome:
 # ----------------------------------------------------------------------------- the study
 
 
+def _import_worker_modules() -> None:
+    """Import what :func:`analyze_session` needs (scipy.signal and the trackers: about a
+    second of CPU) before the pool starts: forked workers inherit it instead of each
+    importing it again, and a process that analyses several studies imports it once."""
+    import importlib
+
+    for name in _WORKER_MODULES:
+        importlib.import_module(name)
+
+
+_WORKER_MODULES = (
+    "scipy.fft",
+    "scipy.signal",
+    "motorlab.analysis._hilbert",
+    "motorlab.analysis.adaptation",
+    "motorlab.analysis.bootstrap",
+    "motorlab.analysis.frequency",
+    "motorlab.analysis.learning",
+    "motorlab.analysis.metrics",
+)
+
+
 def _load_protocol(scan: StudyScan, tasks: Sequence[TrialTask]):
     """The protocol attached to the first readable trial file of the study's version."""
     from motorlab.protocol import loads_protocol
@@ -745,6 +767,7 @@ def analyze_study(
         (SessionJob(tuple(trials), options) for trials in sessions.values()),
         key=lambda job: -len(job.trials),
     )
+    _import_worker_modules()
     with open_executor(
         executor, jobs=jobs, scheduler=scheduler, cluster_kwargs=cluster_kwargs
     ) as pool:
