@@ -359,6 +359,12 @@ def fit_adaptation_rows(
     AnalysisError
         Only for malformed input: shapes that do not match, an empty or reversed window.
     """
+    t, f, windows = _rows_in_span(t_s, f_hz, t_catch_s, l0_window_s, fit_end_s)
+    return _fit_rows(t, f, windows, float(t_catch_s), tau_bounds)
+
+
+def _rows_in_span(t_s, f_hz, t_catch_s, l0_window_s, fit_end_s):
+    """Checked (t, f, (in_l0, in_fit)) cut to the columns either window uses."""
     t = np.asarray(t_s, dtype=float)
     f = np.asarray(f_hz, dtype=float)
     if t.ndim != 1 or f.ndim != 2 or f.shape[1] != t.size:
@@ -367,8 +373,7 @@ def fit_adaptation_rows(
         )
     windows = _windows(t, t_catch_s, l0_window_s, fit_end_s)
     span = _span(windows)
-    windows = (windows[0][span], windows[1][span])
-    return _fit_rows(t[span], f[:, span], windows, float(t_catch_s), tau_bounds)
+    return t[span], f[:, span], (windows[0][span], windows[1][span])
 
 
 def _fit_rows(
@@ -465,16 +470,7 @@ def fit_adaptation_each(
     stacked (:func:`_rows_matmul`), and a row with NaN alone (its masks are its own).
     Parameters, returns and raises as :func:`fit_adaptation_rows`.
     """
-    t = np.asarray(t_s, dtype=float)
-    f = np.asarray(f_hz, dtype=float)
-    if t.ndim != 1 or f.ndim != 2 or f.shape[1] != t.size:
-        raise AnalysisError(
-            f"f_hz: expected shape (curves, {t.size}) to match 1-D t_s, found {f.shape}"
-        )
-    windows = _windows(t, t_catch_s, l0_window_s, fit_end_s)
-    span = _span(windows)
-    windows = (windows[0][span], windows[1][span])
-    t, f = t[span], f[:, span]
+    t, f, windows = _rows_in_span(t_s, f_hz, t_catch_s, l0_window_s, fit_end_s)
     whole = np.isfinite(f).all(axis=1) & bool(np.isfinite(t).all())
     parts = []
     if whole.any():
