@@ -461,7 +461,8 @@ class _Deferred:
                 out.ridges, out.fits = {}, {}
             except Exception as exc:  # one trial must never end the batch
                 path = paths[out.index]
-                outcomes[outcomes.index(out)] = TrialOutcome(
+                where = next(i for i, o in enumerate(outcomes) if o is out)
+                outcomes[where] = TrialOutcome(
                     out.index,
                     problem=f"cannot be analysed ({_short(exc, path)})",
                     error_type=type(exc).__name__,
