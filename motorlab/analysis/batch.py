@@ -180,7 +180,8 @@ def _short(exc: BaseException, path: str) -> str:
 
 
 def analyze_trial(job: TrialJob) -> TrialOutcome:
-    """Read, check and measure one trial (the unit of parallel work).
+    """Read, check and measure one trial alone (:func:`analyze_session`, the unit of
+    parallel work, measures a session's trials together and gives the same numbers).
 
     Catch trials: decimate x1 to ``target_hz``, track with each estimator, fit the adaptation
     to the single-trial ridge, and the mechanical power over the catch half. Learning and
