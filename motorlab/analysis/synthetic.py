@@ -148,7 +148,7 @@ def estimator_accuracy(
 
     For every ``tau`` and each of ``n_sets`` sets, ``n_rep`` trials are drawn with
     :func:`catch_trial`; every method tracks the same trials (decimate -> track), the ridges
-    are averaged (:func:`~motorlab.analysis.adaptation.average_repetitions`) and fitted
+    are averaged (:func:`~motorlab.analysis.repetitions.average_repetitions`) and fitted
     (:func:`~motorlab.analysis.adaptation.fit_adaptation`, catch at ``t_catch_s``, L0 over the
     :data:`~motorlab.analysis.settings.L0_SPAN_S` before it), as ``motorlab analyze`` does.
 
@@ -161,8 +161,9 @@ def estimator_accuracy(
     """
     import pandas as pd
 
-    from motorlab.analysis.adaptation import average_repetitions, fit_adaptation
+    from motorlab.analysis.adaptation import fit_adaptation
     from motorlab.analysis.frequency import decimate, track_frequency
+    from motorlab.analysis.repetitions import average_repetitions
     from motorlab.analysis.settings import L0_SPAN_S
 
     rows = []

@@ -289,8 +289,8 @@ def _level_order(protocol, seating: str) -> list[str]:
 def fits_table(cells, options, protocol, problems: list[dict]):
     """fits.csv: one row per cell (participant x seating x system x estimator), sorted.
 
-    ``cells`` are the cell dicts :func:`~motorlab.analysis.batch.analyze_session` returns,
-    each with ``row``, the result of :func:`~motorlab.analysis.batch.fit_cell` (None for a
+    ``cells`` are the cell dicts :func:`~motorlab.analysis.session_work.analyze_session` returns,
+    each with ``row``, the result of :func:`~motorlab.analysis.session_work.fit_cell` (None for a
     cell without a usable repetition); ``options`` the
     :class:`~motorlab.analysis.batch.AnalysisOptions`.
     Systems without the chosen reference frequency are noted in ``problems``.

@@ -10,8 +10,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from motorlab.analysis.adaptation import average_stacked, fit_adaptation_rows
+from motorlab.analysis.adaptation import fit_adaptation_rows
 from motorlab.analysis.frequency import track_frequency_rows
+from motorlab.analysis.repetitions import average_stacked
 from motorlab.analysis.stats import paired_ttests_rows, rm_anova_rows
 from motorlab.devices.phenomenological import (
     draw_catch_trials,

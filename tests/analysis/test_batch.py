@@ -276,7 +276,7 @@ def test_cli_names_the_flag_of_a_bad_option(study, tmp_path):
 
 
 def test_loop_quality_of_a_trial_and_a_session():
-    from motorlab.analysis.batch import TrialOutcome
+    from motorlab.analysis.session_work import TrialOutcome
     from motorlab.analysis.tables import _session_quality, loop_quality
     from motorlab.recording import empty_timing
 
@@ -303,9 +303,9 @@ def test_simulated_sessions_have_no_loop_timing(results):
 def test_any_failure_inside_one_trial_becomes_its_problem_row(study, monkeypatch):
     # A bug or an unforeseen exception while measuring one trial must not end the batch: that
     # trial becomes a problems.csv row naming the error's type, the others are analysed.
-    import motorlab.analysis.batch as batch
+    import motorlab.analysis.session_work as work
 
-    real = batch._analyze_trial
+    real = work._analyze_trial
     broken = {}
 
     def flaky(job, *args):
@@ -314,7 +314,7 @@ def test_any_failure_inside_one_trial_becomes_its_problem_row(study, monkeypatch
             raise TypeError("unsupported operand type(s)")
         return real(job, *args)
 
-    monkeypatch.setattr(batch, "_analyze_trial", flaky)
+    monkeypatch.setattr(work, "_analyze_trial", flaky)
     out = analyze_study(study, options=OPTIONS, jobs=1)
     rows = out.problems[out.problems["file"] == broken["file"]]
     assert len(rows) == 1
@@ -359,19 +359,19 @@ def test_a_session_tracked_as_rows_equals_its_trials_measured_alone(study):
 def test_an_error_inside_a_batch_of_rows_is_only_its_own_trials(study, monkeypatch):
     # When tracking the rows of a session raises, the trials are redone one by one, so that
     # only the trial that raises becomes a problem, as when each trial is measured alone.
-    import motorlab.analysis.batch as batch
+    import motorlab.analysis.session_work as work
 
     trials, job = _session_jobs(study)
     victim = next(t for t in trials if t.task.kind == "catch").task.index
-    real = batch._track_catch_rows
+    real = work._track_catch_rows
 
     def fragile(outs, rows, estimators):
         if any(o.index == victim for o in outs):
             raise ValueError("a ridge that cannot be fitted")
         return real(outs, rows, estimators)
 
-    monkeypatch.setattr(batch, "_track_catch_rows", fragile)
-    out = batch.analyze_session(job)
+    monkeypatch.setattr(work, "_track_catch_rows", fragile)
+    out = work.analyze_session(job)
     bad = [o for o in out.outcomes if o.problem]
     assert [o.index for o in bad] == [victim]
     assert bad[0].problem == "cannot be analysed (a ridge that cannot be fitted)"
@@ -381,19 +381,19 @@ def test_an_error_inside_a_batch_of_rows_is_only_its_own_trials(study, monkeypat
 
 
 def test_an_unexpected_error_in_a_batch_replaces_that_trials_outcome(study, monkeypatch):
-    import motorlab.analysis.batch as batch
+    import motorlab.analysis.session_work as work
 
     trials, job = _session_jobs(study)
     victim = next(t for t in trials if t.task.kind == "learning").task.index
-    real = batch._track_learning_rows
+    real = work._track_learning_rows
 
     def broken(outs, members, rate):
         if any(o.index == victim for o in outs):
             raise ZeroDivisionError("division by zero")
         return real(outs, members, rate)
 
-    monkeypatch.setattr(batch, "_track_learning_rows", broken)
-    out = batch.analyze_session(job)
+    monkeypatch.setattr(work, "_track_learning_rows", broken)
+    out = work.analyze_session(job)
     bad = [o for o in out.outcomes if o.problem]
     assert [(o.index, o.error_type, o.meta) for o in bad] == [(victim, "ZeroDivisionError", None)]
     assert [o.index for o in out.outcomes] == [t.task.index for t in trials]
