@@ -300,16 +300,21 @@ def test_a_wrong_token_flood_does_not_abort_the_session(tmp_path):
 
 
 def test_a_nan_state_trips_the_guard_drops_the_trial_and_the_session_goes_on(tmp_path):
-    done, study, _, _ = run_session(
-        tmp_path, controller_argv=[sys.executable, str(NAN_CONTROLLER), "--nan-after", "0.5"]
-    )
+    # The controller glitches in every trial until the manifest records the safety drop: a
+    # glitch that lands in a trial the loaded machine has already lost (the controller starved
+    # past the 50 ms link timeout) is never read, and used to leave no safety drop at all.
+    manifest_path = tmp_path / "study" / "sub-P01" / "ses-A" / "session.json"
+    controller = [sys.executable, str(NAN_CONTROLLER), "--nan-after", "0.5",
+                  "--manifest", str(manifest_path)]  # fmt: skip
+    done, study, _, _ = run_session(tmp_path, controller_argv=controller)
     assert done.returncode == 0, done.stderr
     manifest, records = read_session(study)
     dropped = [e for e in manifest["events"] if e["type"] == "trial_dropped"]
-    # the first learning trial is dropped by the safety guard (a non-finite hand state) ...
-    assert [(e["run"], e["reason"]) for e in dropped if not _stall(e)] == [(1, "safety")]
-    dropped = [e for e in dropped if not _stall(e)]
-    assert any(ev["type"] == "safety" or "finite" in json.dumps(ev) for ev in dropped[0]["events"])
+    # the learning trial is dropped once by the safety guard (a non-finite hand state); any
+    # other drop is a stall of the machine ...
+    tripped = [e for e in dropped if not _stall(e)]
+    assert [(e["kind"], e["reason"]) for e in tripped] == [("learning", "safety")], dropped
+    assert any(ev["type"] == "safety" or "finite" in json.dumps(ev) for ev in tripped[0]["events"])
     # ... and run again after the pause: the session completes with every trial, all finite
     assert manifest["status"] == "complete"
     assert [r.metadata["kind"] for r in records] == KINDS
