@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import re
+import threading
 from pathlib import Path
 
 import pandas as pd
@@ -92,37 +95,66 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+#: The progress display's "done/total" counts of simulated seatings, in its frames.
+_COUNTS = re.compile(rb"(\d+)/(\d+)")
+
+
+def _follow_progress(stream, seen: list[bytes], rounds_done: threading.Event) -> None:
+    """Keep what ``stream`` says in ``seen``; set ``rounds_done`` once the progress display
+    shows a chunk of the second round finished, so the first round's rows have been gathered.
+
+    A round is one chunk per worker: the first count shown is one chunk (or the whole first
+    round, if a frame was missed), so a count above twice the first one is past the round."""
+    first = 0
+    while chunk := os.read(stream.fileno(), 65536):
+        seen.append(chunk)
+        for done, _total in _COUNTS.findall(b"".join(seen[-2:])):
+            first = first or int(done)
+            if first and int(done) > 2 * first:
+                rounds_done.set()
+
+
 @pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])
 def test_ctrl_c_writes_the_rows_so_far_marked_partial(tmp_path, sig, code):
     # SIGINT: Ctrl-C in a terminal, to the whole process group.  The run starts with SIGINT
     # ignored, as a command started in the background from a script does: Python's default
     # KeyboardInterrupt is then never armed, and only motorlab's own handler stops the run.
     # SIGTERM: what a batch scheduler sends at its time limit.
-    import os
+    # The signal goes once the progress display (drawn as on a terminal) shows the first round
+    # gathered, not after a fixed sleep (20 s before), which a loaded machine can outlast.
     import signal
     import subprocess
     import sys
     import time
 
     csv = tmp_path / "power.csv"
+    env = {**os.environ, "FORCE_COLOR": "1", "TTY_COMPATIBLE": "1", "TTY_INTERACTIVE": "1",
+           "TERM": "xterm", "COLUMNS": "120"}  # fmt: skip
     proc = subprocess.Popen(
         [sys.executable, "-m", "motorlab.cli.main", "power", str(SHIPPED), "--seating", "S1",
          "--participants", "2", "--sims", "100000", "--precision", "0.0001", "--jobs", "2",
          "-o", str(csv)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, start_new_session=True,
         preexec_fn=_ignore_sigint,
     )  # fmt: skip
+    shown: list[bytes] = []
+    rounds_done = threading.Event()
+    reader = threading.Thread(target=_follow_progress, args=(proc.stdout, shown, rounds_done))
+    reader.start()
     try:
-        time.sleep(20)  # a round of 2 chunks (40 seatings each at 2 participants) takes ~6 s
-        os.killpg(proc.pid, getattr(signal, sig))
+        gathered = rounds_done.wait(300)
+        os.killpg(proc.pid, getattr(signal, sig) if gathered else signal.SIGKILL)
         waited = time.monotonic()
-        _, err = proc.communicate(timeout=120)
+        proc.wait(timeout=120)
         # The workers are ended, not waited for: their chunks' results would be discarded.
-        assert time.monotonic() - waited < 60, err
+        assert time.monotonic() - waited < 60
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
-            proc.communicate()
+            proc.wait()
+        reader.join(30)
+    err = proc.stderr.read().decode()
+    assert gathered, (b"".join(shown)[-2000:], err)
     assert proc.returncode == code, err
     assert "interrupted: wrote the 0 finished rows and 1 partial ones" in err, err
     assert "Traceback" not in err, err
