@@ -207,13 +207,14 @@ def require_binding(kind: str) -> None:
         raise DeviceError(f"{kind}: {why}")
 
 
-def device_report() -> list[tuple[str, bool, str]]:
+def device_report(probe_timeout_s: float | None = None) -> list[tuple[str, bool, str]]:
     """Every device kind with whether it can run here and why not: ``(kind, ok, note)``.
 
     Vendor kinds are checked in order: the binding, the vendor library, a connected device (the
     device is opened and closed again, without enabling force).  The last step runs in a child
-    process given :data:`PROBE_TIMEOUT_S`: a vendor call that never returns, or a library that
-    misbehaves in any other way, gives a "no" row in bounded time, never a hang.
+    process given ``probe_timeout_s`` (default :data:`PROBE_TIMEOUT_S`): a vendor call that
+    never returns, or a library that misbehaves in any other way, gives a "no" row in bounded
+    time, never a hang.
     """
     import os
 
@@ -226,7 +227,7 @@ def device_report() -> list[tuple[str, bool, str]]:
     for kind in CONFIGURED:
         ok, why = binding_status(kind)
         if ok:
-            ok, why = probe_connected(kind)
+            ok, why = probe_connected(kind, probe_timeout_s or PROBE_TIMEOUT_S)
         rows.append((kind, ok, why))
     return rows
 

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from .._cli import motorlab
+from .._cli import motorlab, motorlab_here
 from .test_vendor_adapters import CASES, ROOT, library, manifest, vendor_env, write_protocol
 
 linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
@@ -253,8 +253,13 @@ def test_a_force_dimension_index_past_the_sdks_range_is_refused_not_wrapped(
     assert not (tmp_path / "study" / "sub-P01").exists()
 
 
-def devices_rows(env) -> dict[str, str]:
-    done = motorlab("devices", env=env, timeout=120)
+#: How long the blocked probes are given (``--probe-timeout``; 10 s by default): a call that
+#: never returns needs no longer to show the row comes in bounded time.
+BLOCKED_PROBE_S = 3.0
+
+
+def devices_rows(env, *args) -> dict[str, str]:
+    done = motorlab("devices", *args, env=env, timeout=120)
     assert done.returncode == 0, done.stderr
     return {line.split(None, 2)[1]: line for line in done.stdout.splitlines()}
 
@@ -268,14 +273,24 @@ def test_motorlab_devices_answers_in_bounded_time_when_the_sdk_misbehaves(
                          "MLSIM_HD_PERSISTENT_ERROR": "0x0302"})  # fmt: skip
     assert rows["forcedimension"].startswith("no") and "2147483647" in rows["forcedimension"]
     assert rows["openhaptics"].startswith("no") and "0x0302" in rows["openhaptics"]
-    # calls that never return (before: a hang)
-    for call in ("dhdGetDeviceCount", "hdInitDevice"):
-        rows = devices_rows({**env, "MLSIM_BLOCK_AFTER_S": "0", "MLSIM_BLOCK_CALL": call})
-        kind = "forcedimension" if call.startswith("dhd") else "openhaptics"
+    # calls that never return, one in each library (before: a hang)
+    rows = devices_rows({**env, "MLSIM_BLOCK_AFTER_S": "0",
+                         "MLSIM_BLOCK_CALL": "dhdGetDeviceCount,hdInitDevice"},
+                        "--probe-timeout", BLOCKED_PROBE_S)  # fmt: skip
+    for kind in ("forcedimension", "openhaptics"):
         assert rows[kind].startswith("no") and "did not answer" in rows[kind], rows[kind]
+        assert f"within {BLOCKED_PROBE_S:g} s" in rows[kind], rows[kind]
     # texts that are not UTF-8
     rows = devices_rows({**env, "MLSIM_BAD_TEXT": "1"})
     assert rows["openhaptics"].startswith("ok") and "Touch" in rows["openhaptics"]
+
+
+@pytest.mark.parametrize("seconds", ["0", "-1", "nan", "inf", "601", "1e308"])
+def test_a_probe_timeout_off_its_range_is_one_line(seconds, capsys):
+    code, out, err = motorlab_here("devices", "--probe-timeout", seconds, capsys=capsys)
+    assert code == 2 and out == "", (code, out, err)
+    assert err.startswith("error: --probe-timeout: expected seconds in (0, 600]"), err
+    assert len(err.strip().splitlines()) == 1, err
 
 
 @pytest.mark.parametrize(
