@@ -38,15 +38,18 @@ SESSION_TIMEOUT_S = 240.0
 
 
 def tiny_protocol(folder: Path) -> Path:
-    """short.yaml with one learning trial: three 2 s trials per session, and a lenient
-    watchdog (0.25 s): these attacks load a small machine, and a missed deadline is not what
-    they test."""
+    """short.yaml with one learning trial: three 1 s trials per session (the catch at 0.5 s),
+    and a lenient watchdog (0.25 s): these attacks load a small machine, and a missed deadline
+    is not what they test."""
     text = SHORT.read_text(encoding="utf-8")
     for old, new in (
         ("  rates: {", "  safety: {watchdog_period_s: 0.25}\n  rates: {"),
         ("trials_first_day: 2", "trials_first_day: 1"),
         ("trials_later_days: 2", "trials_later_days: 1"),
         ("criterion: {window: 2, required: 2,", "criterion: {window: 1, required: 1,"),
+        ("    trial_duration_s: 2\n    criterion", "    trial_duration_s: 1\n    criterion"),
+        ("    trial_duration_s: 2\n    switch_time_s: 1",
+         "    trial_duration_s: 1\n    switch_time_s: 0.5"),
     ):
         assert old in text
         text = text.replace(old, new)
@@ -282,7 +285,7 @@ def test_a_second_host_never_takes_the_controller_over(tmp_path):
     assert "127.0.0.2" in log and "refused" in log
     with open(force_log, newline="") as f:
         rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
-    assert len(rows) > 2000  # 500 Hz for the whole session
+    assert len(rows) > 1000  # 500 Hz for the whole session (three 1 s trials and the pauses)
     commanded = [r["fx_cmd_n"] for r in rows]
     rendered = [math.hypot(r["fx_n"], r["fy_n"]) for r in rows]
     # before: the intruder's hello took the handle over and 1e6 N was rendered
