@@ -48,8 +48,10 @@ def tiny_protocol(folder: Path) -> Path:
         ("trials_later_days: 2", "trials_later_days: 1"),
         ("criterion: {window: 2, required: 2,", "criterion: {window: 1, required: 1,"),
         ("    trial_duration_s: 2\n    criterion", "    trial_duration_s: 1\n    criterion"),
-        ("    trial_duration_s: 2\n    switch_time_s: 1",
-         "    trial_duration_s: 1\n    switch_time_s: 0.5"),
+        (
+            "    trial_duration_s: 2\n    switch_time_s: 1",
+            "    trial_duration_s: 1\n    switch_time_s: 0.5",
+        ),
     ):
         assert old in text
         text = text.replace(old, new)
