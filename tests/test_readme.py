@@ -45,9 +45,9 @@ def small_protocol(path: Path, *, live: bool = False) -> None:
 
     2 learning trials of 2 s (criterion over those 2, no extension), 2 catch blocks of 6 s
     trials switching at 3 s, 2 s wash-outs: a live seating takes seconds, not 25 minutes.
-    ``live``: 1 s learning trials and 2 s catch trials switching at 1 s, for the live session
-    only (it runs in real time and nothing analyses it; the simulated study keeps 6 s trials,
-    long enough for the estimators' windows after the switch).
+    ``live``: 1 s learning and catch trials (switching at 0.5 s), for the live session only
+    (it runs in real time and nothing analyses it; the simulated study keeps 6 s trials, long
+    enough for the estimators' windows after the switch).
     """
     from ruamel.yaml import YAML
 
@@ -57,7 +57,7 @@ def small_protocol(path: Path, *, live: bool = False) -> None:
     learning.update(trials_first_day=2, trials_later_days=2, trial_duration_s=1 if live else 2,
                     extension_trials=1, max_extensions=0)  # fmt: skip
     learning["criterion"].update(window=2, required=2)
-    catch.update(blocks=2, trial_duration_s=2 if live else 6, switch_time_s=1 if live else 3)
+    catch.update(blocks=2, trial_duration_s=1 if live else 6, switch_time_s=0.5 if live else 3)
     catch["washout"]["duration_s"] = 2
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", encoding="utf-8") as f:
@@ -75,17 +75,16 @@ def test_study_block_runs_top_to_bottom(tmp_path):
     import sys
 
     block = study_block()
-    # The sizes a test can afford: 2 simulated participants instead of 7 in three of the six
-    # seatings (S1, which the block inspects, and one of each equivalence kind: S5 position,
-    # S6 impedance; S2-S4 change levels as S1 does, and each seating costs the report five
-    # figures), the first catch trial of the short protocol (run 3, after its 2 learning
-    # trials; in the shipped protocol it is run 41 on P01's first day, and run 45 the fifth
-    # catch trial), fewer resamples, 20 simulated seatings per power row; no window (the live
-    # session is unattended then), and a live session of one catch block of 2 s trials after
-    # two of 1 s (its own copy of the protocol: about 12 s in real time instead of 34 s).
-    block = substitute(
-        block, "--participants 7 ", "--participants 2 --seating S1 --seating S5 --seating S6 "
-    )
+    # The sizes a test can afford: 2 simulated participants instead of 7 in one of the six
+    # seatings (S1, which the block inspects: simulate, analyze, report and export handle every
+    # seating alike, and each seating costs the report five figures and the PDF their pages;
+    # the demo's test reports S5 from a study, tests/report the equivalence tables), the first
+    # catch trial of the short protocol (run 3, after its 2 learning trials; in the shipped
+    # protocol it is run 41 on P01's first day, and run 45 the fifth catch trial), fewer
+    # resamples, 20 simulated seatings per power row; no window (the live session is unattended
+    # then), and a live session of one catch block of 1 s trials after two learning trials of
+    # 1 s (its own copy of the protocol: about 7 s in real time instead of 34 s).
+    block = substitute(block, "--participants 7 ", "--participants 2 --seating S1 ")
     block = substitute(block, "run-0045_catch", "run-0003_catch")
     block = substitute(block, "--data study-lab/", "--data study-lab/ --headless --blocks 1")
     block = substitute(
