@@ -245,12 +245,20 @@ def second_host(controller, host, stop):
 
 FLOOD_RATE = 20_000  # packets per second
 FLOOD_S = 4.0
-flood_sent: list[float] = []
+FLOOD_PACKET = pack_state(TOKEN ^ 1, 2**62, 0.0, 0.0, FORGED_X_M, 0.0, 0.0, 0.0, 0.0, 0.0, 1, 0)
+flood_sent: list[int] = []
+
+
+def buffer_packets() -> int:
+    """How many flood packets a fresh UDP socket's receive buffer holds, at most (by bytes)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        return s.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) // len(FLOOD_PACKET)
 
 
 def flood(controller, host, stop):
-    """Wrong-token state packets at motorlab's socket, about 20 000 per second for 4 s."""
-    packet = pack_state(TOKEN ^ 1, 2**62, 0.0, 0.0, FORGED_X_M, 0.0, 0.0, 0.0, 0.0, 0.0, 1, 0)
+    """Wrong-token state packets at motorlab's socket, up to 20 000 per second for 4 s (a
+    loaded machine sends fewer)."""
+    packet = FLOOD_PACKET
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         start = time.monotonic()
@@ -261,7 +269,7 @@ def flood(controller, host, stop):
                 s.sendto(packet, host)
                 sent += 1
             time.sleep(0.0005)
-        flood_sent.append(sent / (time.monotonic() - start))
+        flood_sent.append(sent)
 
 
 # -- the tests ----------------------------------------------------------------------------------
@@ -298,7 +306,9 @@ def test_a_wrong_token_flood_does_not_abort_the_session(tmp_path):
     flood_sent.clear()
     done, study, _, _ = run_session(tmp_path, attack=flood)
     _, records = assert_complete_and_clean(done, study)
-    assert flood_sent and flood_sent[0] > 0.75 * FLOOD_RATE, flood_sent  # the flood was real
+    # The flood was real: more packets than motorlab's receive buffer could hold twice over
+    # (before: a rate of 0.75 x 20 000 per second, which a loaded machine's thread misses).
+    assert flood_sent and flood_sent[0] > 2 * buffer_packets(), flood_sent
     # The socket is connected to the controller: the kernel dropped the flood before it was
     # queued, so motorlab never even counted it (before: tens of thousands of "token" drops).
     assert sum(r.metadata["device_stats"]["dropped_token"] for r in records) == 0

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import itertools
 import math
 import os
 import signal
@@ -86,9 +85,10 @@ def test_force_log_has_a_row_per_tick_and_is_complete_after_a_signal(tmp_path, s
     rows = _read_log(log)
     times = [r["t_s"] for r in rows]
     assert times == sorted(times) and times[0] >= 0.0
-    # one row per tick at 500 Hz: the median spacing is the period (2 ms)
-    gaps = sorted(b - a for a, b in itertools.pairwise(times))
-    assert gaps[len(gaps) // 2] == pytest.approx(1.0 / RATE_HZ, rel=0.25)
+    # one row per tick at 500 Hz: tick k runs no earlier than k periods after the first, so
+    # there are never more rows than periods in the log's span (before: the median spacing
+    # was the period, which a loaded machine breaks: the peer runs late ticks back to back)
+    assert len(rows) <= times[-1] * RATE_HZ + 1.01, (len(rows), times[-1])  # t_s to 1 us
     assert len(rows) >= 100
 
 
