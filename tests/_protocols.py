@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 SHIPPED = Path(__file__).resolve().parents[1] / "protocols" / "erdogan2014-resonance.yaml"
+SHORT = Path(__file__).resolve().parent / "data" / "protocols" / "short.yaml"
 
 #: (catch time, catch-trial length) in s: the shipped protocol's, and two others.
 TIMINGS = [(10, 20), (5, 12), (15, 25)]
@@ -25,4 +26,28 @@ def timed_protocol(folder: Path, switch_s: int, duration_s: int) -> Path:
         text = text.replace(old, new)
     path = Path(folder) / f"catch-{switch_s}-of-{duration_s}.yaml"
     path.write_text(text)
+    return path
+
+
+#: short.yaml's trial lengths, and 1 s ones (the catch at 0.5 s): for live sessions that check
+#: a mechanism (what is streamed, adopted or refused), not how long a trial lasts.
+ONE_SECOND_TRIALS = (
+    ("    trial_duration_s: 2\n    criterion", "    trial_duration_s: 1\n    criterion"),
+    (
+        "    trial_duration_s: 2\n    switch_time_s: 1",
+        "    trial_duration_s: 1\n    switch_time_s: 0.5",
+    ),
+    ("washout: {trials: 1, duration_s: 2}", "washout: {trials: 1, duration_s: 1}"),
+)
+
+
+def short_protocol(folder: Path, *replacements: tuple[str, str], name: str = "short.yaml") -> Path:
+    """short.yaml with 1 s trials (:data:`ONE_SECOND_TRIALS`) and then ``replacements`` (old,
+    new; each must be there), written into ``folder``; the protocol's name stays ``short``."""
+    text = SHORT.read_text(encoding="utf-8")
+    for old, new in (*ONE_SECOND_TRIALS, *replacements):
+        assert old in text, old
+        text = text.replace(old, new)
+    path = Path(folder) / name
+    path.write_text(text, encoding="utf-8")
     return path

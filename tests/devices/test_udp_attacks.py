@@ -24,12 +24,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _protocols import short_protocol
 
 from motorlab.devices.udp import pack_bye, pack_command, pack_hello, pack_state
 from motorlab.recording import StudyLayout, read_trial
 
 ROOT = Path(__file__).resolve().parents[2]
-SHORT = ROOT / "tests" / "data" / "protocols" / "short.yaml"
 NAN_CONTROLLER = Path(__file__).with_name("nan_controller.py")
 FORGED_X_M = 0.0777  # a position the simulated hand never reports exactly
 #: Trial files of the tiny protocol with --blocks 1: one learning trial, two catch trials.
@@ -41,23 +41,14 @@ def tiny_protocol(folder: Path) -> Path:
     """short.yaml with one learning trial: three 1 s trials per session (the catch at 0.5 s),
     and a lenient watchdog (0.25 s): these attacks load a small machine, and a missed deadline
     is not what they test."""
-    text = SHORT.read_text(encoding="utf-8")
-    for old, new in (
+    return short_protocol(
+        folder,
         ("  rates: {", "  safety: {watchdog_period_s: 0.25}\n  rates: {"),
         ("trials_first_day: 2", "trials_first_day: 1"),
         ("trials_later_days: 2", "trials_later_days: 1"),
         ("criterion: {window: 2, required: 2,", "criterion: {window: 1, required: 1,"),
-        ("    trial_duration_s: 2\n    criterion", "    trial_duration_s: 1\n    criterion"),
-        (
-            "    trial_duration_s: 2\n    switch_time_s: 1",
-            "    trial_duration_s: 1\n    switch_time_s: 0.5",
-        ),
-    ):
-        assert old in text
-        text = text.replace(old, new)
-    path = folder / "tiny.yaml"
-    path.write_text(text, encoding="utf-8")
-    return path
+        name="tiny.yaml",
+    )
 
 
 def free_port() -> int:

@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import pytest
+from _protocols import short_protocol
 from _reaching import live_protocol
 
 from motorlab.recording import StudyLayout, is_temp_name, read_trial, sha256_file
@@ -46,11 +47,12 @@ class Resonance:
     # -- live, as a user runs it ------------------------------------------------------------
 
     def protocol(self, tmp_path: Path) -> Path:
-        return SHORT
+        # 1 s trials: what is adopted after the kill does not depend on a trial's length
+        return short_protocol(tmp_path)
 
     @contextlib.contextmanager
     def device(self):
-        yield "sim:phenomenological"  # paced in real time (no --fast): 2 s a trial
+        yield "sim:phenomenological"  # paced in real time (no --fast): 1 s a trial
 
     def command(self, protocol: Path, study: Path, device: str, *, resume: bool) -> list[str]:
         return ["run", str(protocol), "-p", "P01", "-s", "A", "--device", device, "--data",

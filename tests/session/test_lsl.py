@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _cli import motorlab
+from _protocols import short_protocol
 
 from motorlab.recording import StudyLayout, read_manifest, read_trial
 
@@ -31,28 +32,10 @@ def _env() -> dict:
     return {**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy"}
 
 
-def one_second_trials(folder: Path) -> Path:
-    """short.yaml with 1 s trials (the catch at 0.5 s), as many of each kind: the streams are
-    checked tick by tick and event by event, whatever a trial's length."""
-    text = SHORT.read_text(encoding="utf-8")
-    for old, new in (
-        ("    trial_duration_s: 2\n    criterion", "    trial_duration_s: 1\n    criterion"),
-        (
-            "    trial_duration_s: 2\n    switch_time_s: 1",
-            "    trial_duration_s: 1\n    switch_time_s: 0.5",
-        ),
-        ("washout: {trials: 1, duration_s: 2}", "washout: {trials: 1, duration_s: 1}"),
-    ):
-        assert old in text, old
-        text = text.replace(old, new)
-    path = folder / "short.yaml"
-    path.write_text(text, encoding="utf-8")
-    return path
-
-
 @pytest.fixture(scope="module")
 def streamed(tmp_path_factory):
-    """Run one live session with --lsl while another process records both streams."""
+    """Run one live session with --lsl while another process records both streams (1 s
+    trials: the streams are checked tick by tick and event by event, whatever a trial lasts)."""
     tmp = tmp_path_factory.mktemp("lsl")
     study = tmp / "study"
     got = tmp / "got"
@@ -66,7 +49,7 @@ def streamed(tmp_path_factory):
     )  # fmt: skip
     try:
         session = motorlab(
-            "run", one_second_trials(tmp), "--participant", participant, "--seating", "A",
+            "run", short_protocol(tmp), "--participant", participant, "--seating", "A",
             "--device", "sim:adaptive", "--headless", "--lsl", "--lsl-wait", "60",
             "--data", study, env=_env(), timeout=240,
         )  # fmt: skip
