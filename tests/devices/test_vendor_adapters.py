@@ -38,14 +38,14 @@ defaults:
     system: low
     trials_first_day: 1
     trials_later_days: 1
-    trial_duration_s: 2.5
+    trial_duration_s: {trial_s}
     criterion: {{window: 1, required: 1, tolerance: 0.05}}
     extension_trials: 1
     max_extensions: 0
   catch:
     blocks: 1
-    trial_duration_s: 2.5
-    switch_time_s: 1.25
+    trial_duration_s: {trial_s}
+    switch_time_s: {switch_s}
     washout: {{trials: 1, duration_s: 2}}
   rates: {{haptic_hz: {rate}, display_hz: 50}}
   safety: {{watchdog_period_s: 0.25, force_limit_n: {limit}}}
@@ -80,9 +80,11 @@ def library(kind: str, fd_sdk, openhaptics_lib):
     return fd_sdk if kind == "forcedimension" else openhaptics_lib
 
 
-def write_protocol(tmp_path: Path, rate: int, limit: float = 10.0) -> Path:
+def write_protocol(tmp_path: Path, rate: int, limit: float = 10.0, trial_s: float = 2.5) -> Path:
+    """:data:`PROTOCOL` at ``rate`` with a force limit and ``trial_s`` trials (the catch at
+    half of it)."""
     path = tmp_path / f"devices-{rate}.yaml"
-    path.write_text(PROTOCOL.format(rate=rate, limit=limit))
+    path.write_text(PROTOCOL.format(rate=rate, limit=limit, trial_s=trial_s, switch_s=trial_s / 2))
     return path
 
 
@@ -93,12 +95,12 @@ def vendor_env(lib, tmp_path: Path, **extra) -> dict:
     return env
 
 
-def run_session(lib, kind, tmp_path, *, config=None, limit=10.0, **env):
+def run_session(lib, kind, tmp_path, *, config=None, limit=10.0, trial_s=2.5, **env):
     device, shipped, rate, amplitude = CASES[kind]
     log = tmp_path / "force.csv"
     study = tmp_path / "study"
     done = motorlab(
-        "run", write_protocol(tmp_path, rate, limit), "-p", "P01", "-s", "A", "--device", device,
+        "run", write_protocol(tmp_path, rate, limit, trial_s), "-p", "P01", "-s", "A", "--device", device,
         "--device-config", config or ROOT / shipped, "--data", study, "--headless",
         env=vendor_env(lib, tmp_path, MLSIM_FORCE_LOG=str(log), MLSIM_HAND_AMPLITUDE_M=amplitude,
                        **env),
@@ -139,7 +141,8 @@ def test_a_session_through_the_adapter_renders_exactly_the_recorded_force(
     kind, fd_sdk, openhaptics_lib, tmp_path
 ):
     lib = library(kind, fd_sdk, openhaptics_lib)
-    done, study, log_path = run_session(lib, kind, tmp_path)
+    # 1 s trials: every tick is compared, whatever a trial lasts
+    done, study, log_path = run_session(lib, kind, tmp_path, trial_s=1.0)
     assert done.returncode == 0, done.stderr
     records = trials(study)
     assert [r.metadata["kind"] for r in records] == ["learning", "catch", "catch"]
