@@ -48,7 +48,9 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def run_session(service, tmp_path, rate, *, wait_s=WATCHDOG_S, device=None, cfg=SHIPPED):
+def run_session(
+    service, tmp_path, rate, *, wait_s=WATCHDOG_S, device=None, cfg=SHIPPED, trial_s=2.5
+):
     study = tmp_path / "study"
     env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy",
            "HOME": str(tmp_path)}  # fmt: skip
@@ -56,7 +58,7 @@ def run_session(service, tmp_path, rate, *, wait_s=WATCHDOG_S, device=None, cfg=
     if wait_s is not None:
         env["MOTORLAB_HAPLY_REPLY_WAIT_S"] = str(wait_s)
     done = motorlab(
-        "run", write_protocol(tmp_path, rate), "-p", "P01", "-s", "A", "--device",
+        "run", write_protocol(tmp_path, rate, trial_s=trial_s), "-p", "P01", "-s", "A", "--device",
         device or f"haply@{service.url}", "--device-config", cfg, "--data", study, "--headless",
         env=env, timeout=240,
     )  # fmt: skip
@@ -87,7 +89,8 @@ def trial_rows(rows: list, records) -> list[tuple[int, np.ndarray]]:
 @pytest.mark.parametrize("rate", [500, 1000])
 def test_a_session_renders_exactly_the_recorded_force_and_records_the_handle(rate, tmp_path):
     with HaplyService() as service:
-        done, study = run_session(service, tmp_path, rate)
+        # 1 s trials: every tick is compared, whatever a trial lasts
+        done, study = run_session(service, tmp_path, rate, trial_s=1.0)
     assert done.returncode == 0, done.stderr
     records = trials(study)
     assert [r.metadata["kind"] for r in records] == ["learning", "catch", "catch"]
