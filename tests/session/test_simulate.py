@@ -80,13 +80,16 @@ def test_every_file_reads_back_identically_through_both_readers(study):
     for session in StudyLayout(study).find_sessions():
         for trial in read_manifest(session.manifest_path)["trials"]:
             hashes[trial["file"]] = trial["sha256"]
-    # Every file's hash; both readers on the first session's files and a seeded fifth of the
-    # rest (the official reader is slow), every kind of trial among them.
-    first = files[0].participant, files[0].seating
+    # Every file's hash; both readers on a seeded fifth of the files and on the first trial of
+    # each kind in every session (the official reader is slow; it read all 99 files of the
+    # first session as well before).
     rng = np.random.default_rng(7)
+    kinds_seen = set()
     for item in files:
         assert sha256_file(item.path) == hashes[item.path.name]
-        if (item.participant, item.seating) != first and rng.random() > 0.2:
+        first_of_kind = (item.participant, item.seating, item.kind) not in kinds_seen
+        kinds_seen.add((item.participant, item.seating, item.kind))
+        if not first_of_kind and rng.random() > 0.2:
             continue
         record = read_trial(item.path)
         samples, events = _official_samples(item.path)
