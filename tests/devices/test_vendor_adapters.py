@@ -100,8 +100,8 @@ def run_session(lib, kind, tmp_path, *, config=None, limit=10.0, trial_s=2.5, **
     log = tmp_path / "force.csv"
     study = tmp_path / "study"
     done = motorlab(
-        "run", write_protocol(tmp_path, rate, limit, trial_s), "-p", "P01", "-s", "A", "--device", device,
-        "--device-config", config or ROOT / shipped, "--data", study, "--headless",
+        "run", write_protocol(tmp_path, rate, limit, trial_s), "-p", "P01", "-s", "A", "--device",
+        device, "--device-config", config or ROOT / shipped, "--data", study, "--headless",
         env=vendor_env(lib, tmp_path, MLSIM_FORCE_LOG=str(log), MLSIM_HAND_AMPLITUDE_M=amplitude,
                        **env),
         timeout=240,

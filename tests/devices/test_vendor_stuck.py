@@ -51,10 +51,11 @@ def group_pids(pgid: int) -> list[int]:
     return found
 
 
-def start_run(lib, kind: str, tmp_path: Path, *extra_args: str, **env: str):
+def start_run(lib, kind: str, tmp_path: Path, *extra_args: str, trial_s: float = 2.5, **env: str):
     device, shipped, rate, amplitude = CASES[kind]
+    protocol = write_protocol(tmp_path, rate, trial_s=trial_s)
     command = [
-        sys.executable, "-m", "motorlab.cli.main", "run", str(write_protocol(tmp_path, rate)),
+        sys.executable, "-m", "motorlab.cli.main", "run", str(protocol),
         "-p", "P01", "-s", "A", "--device", device, "--device-config", str(ROOT / shipped),
         "--data", str(tmp_path / "study"), "--headless", *extra_args,
     ]  # fmt: skip
@@ -146,7 +147,9 @@ def test_a_killed_session_takes_its_stuck_loop_process_with_it_and_can_be_resume
     # as its death signal, whose handler cannot run there) lived on, holding the device.
     lib = library(kind, fd_sdk, openhaptics_lib)
     device, shipped, rate, amplitude = CASES[kind]
-    proc = start_run(lib, kind, tmp_path, MLSIM_BLOCK_AFTER_S="1.0")
+    # 1 s trials: the call blocks after 1 s of force, in the first trial or the next, and the
+    # resumed session's three trials last 3 s instead of 7.5 s
+    proc = start_run(lib, kind, tmp_path, MLSIM_BLOCK_AFTER_S="1.0", trial_s=1.0)
     log = tmp_path / "events.csv"
     try:
         wait_for(lambda: any(e[1] == "blocked" for e in events(log)), "the vendor call blocked")
@@ -158,8 +161,8 @@ def test_a_killed_session_takes_its_stuck_loop_process_with_it_and_can_be_resume
     if kind == "forcedimension":
         assert any(e == "watchdog_fired" for _, e, _ in events(log))
     resumed = motorlab(
-        "run", write_protocol(tmp_path, rate), "-p", "P01", "-s", "A", "--device", device,
-        "--device-config", ROOT / shipped, "--data", tmp_path / "study", "--headless",
+        "run", write_protocol(tmp_path, rate, trial_s=1.0), "-p", "P01", "-s", "A", "--device",
+        device, "--device-config", ROOT / shipped, "--data", tmp_path / "study", "--headless",
         "--resume", env=vendor_env(lib, tmp_path, MLSIM_HAND_AMPLITUDE_M=amplitude),
         timeout=240,
     )  # fmt: skip
