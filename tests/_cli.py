@@ -45,6 +45,13 @@ def motorlab_here(*args, capsys) -> tuple[int, str, str]:
     return code, out, err
 
 
+def motorlab_in_process(*args, capsys) -> subprocess.CompletedProcess:
+    """:func:`motorlab_here` as a :class:`subprocess.CompletedProcess`, for a test written
+    against :func:`motorlab` whose command some other test already runs as a process."""
+    code, out, err = motorlab_here(*args, capsys=capsys)
+    return subprocess.CompletedProcess(["motorlab", *map(str, args)], code, out, err)
+
+
 def one_line_error(done: subprocess.CompletedProcess) -> str:
     """The one ``error: ...`` line of a refused command (exit 2, no traceback), or fail."""
     assert done.returncode == 2, done.stdout + done.stderr

@@ -1,21 +1,33 @@
-"""`motorlab protocol ...` and `motorlab design equivalent`, run as a user would."""
+"""`motorlab protocol ...` and `motorlab design equivalent`.
+
+Run by ``main()`` in this process (:func:`motorlab_in_process`): every one of these commands
+also runs as a process, as a user types it, in the README's study block (tests/test_readme.py),
+and so does one refusal here (the malformed protocol "as a user runs it").
+"""
 
 from __future__ import annotations
 
+import functools
 import json
 import re
 from pathlib import Path
 
 import pytest
-from _cli import motorlab, motorlab_here
+from _cli import motorlab, motorlab_here, motorlab_in_process
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "protocols" / "erdogan2014-resonance.yaml"
 BAD = sorted((ROOT / "tests/data/protocols/bad").glob("*.yaml"))
 
 
-def test_show_json_lists_26_systems_with_derived_values():
-    out = motorlab("protocol", "show", SHIPPED, "--json")
+@pytest.fixture()
+def here(capsys):
+    """``here(*args)``: ``motorlab ARGS`` by ``main()`` in this process."""
+    return functools.partial(motorlab_in_process, capsys=capsys)
+
+
+def test_show_json_lists_26_systems_with_derived_values(here):
+    out = here("protocol", "show", SHIPPED, "--json")
     assert out.returncode == 0, out.stderr
     rows = json.loads(out.stdout)
     assert len(rows) == 26
@@ -48,14 +60,14 @@ def test_show_json_lists_26_systems_with_derived_values():
     assert by["S2-b-highest"]["impedance_peak_hz"] is None
 
 
-def test_show_table_and_seating():
-    out = motorlab("protocol", "show", SHIPPED, "--seating", "S5")
+def test_show_table_and_seating(here):
+    out = here("protocol", "show", SHIPPED, "--seating", "S5")
     assert out.returncode == 0, out.stderr
     assert "S5-lowest" in out.stdout and "S1-G-lowest" not in out.stdout
 
 
-def test_validate_ok():
-    out = motorlab("protocol", "validate", SHIPPED)
+def test_validate_ok(here):
+    out = here("protocol", "validate", SHIPPED)
     assert out.returncode == 0 and "ok" in out.stdout
 
 
@@ -79,27 +91,25 @@ def test_validate_rejects_a_malformed_protocol_in_one_line_as_a_user_runs_it():
     assert len(lines) == 1 and lines[0].startswith(f"error: {path}:"), out.stderr
 
 
-def test_schedule_json_and_text():
-    out = motorlab(
-        "protocol", "schedule", SHIPPED, "--participant", "P03", "--seating", "S2", "--json"
-    )
+def test_schedule_json_and_text(here):
+    out = here("protocol", "schedule", SHIPPED, "--participant", "P03", "--seating", "S2", "--json")
     assert out.returncode == 0, out.stderr
     plan = json.loads(out.stdout)
     assert len(plan["block_orders"]) == 10 and plan["participant"] == "P03"
-    text = motorlab("protocol", "schedule", SHIPPED, "--participant", "P03", "--seating", "S2")
+    text = here("protocol", "schedule", SHIPPED, "--participant", "P03", "--seating", "S2")
     assert "catch block 10" in text.stdout
 
 
-def test_bode_writes_a_figure(tmp_path):
-    out = motorlab("protocol", "bode", SHIPPED, "--seating", "S1", "-o", tmp_path / "b.png")
+def test_bode_writes_a_figure(here, tmp_path):
+    out = here("protocol", "bode", SHIPPED, "--seating", "S1", "-o", tmp_path / "b.png")
     assert out.returncode == 0, out.stderr
     assert (tmp_path / "b.png").stat().st_size > 10_000
-    bad = motorlab("protocol", "bode", SHIPPED, "--seating", "S1", "-o", tmp_path / "b.txt")
+    bad = here("protocol", "bode", SHIPPED, "--seating", "S1", "-o", tmp_path / "b.txt")
     assert bad.returncode == 2 and "expected a .png" in bad.stderr
 
 
-def test_design_equivalent_round_trips_through_the_loader(tmp_path):
-    out = motorlab(
+def test_design_equivalent_round_trips_through_the_loader(here, tmp_path):
+    out = here(
         "design",
         "equivalent",
         "--from",
@@ -111,7 +121,7 @@ def test_design_equivalent_round_trips_through_the_loader(tmp_path):
     )
     assert out.returncode == 0, out.stderr
     assert "m: 0.2," in out.stdout and "k: 80," in out.stdout  # Seating 5 of Table 5.1
-    inline = motorlab(
+    inline = here(
         "design",
         "equivalent",
         "--from",
@@ -123,14 +133,12 @@ def test_design_equivalent_round_trips_through_the_loader(tmp_path):
     )
     assert inline.returncode == 0, inline.stderr
     assert "G: 0.08," in inline.stdout and "G: 1.28," in inline.stdout  # Seating 6
-    bad = motorlab(
-        "design", "equivalent", "--from", "high_nominal", "--keep", "force", "--scales", "2"
-    )
+    bad = here("design", "equivalent", "--from", "high_nominal", "--keep", "force", "--scales", "2")
     assert bad.returncode == 2 and "--keep" in bad.stderr
 
 
-def test_show_table_gives_units_of_m_b_k_under_their_columns():
-    out = motorlab("protocol", "show", SHIPPED, "--seating", "S1")
+def test_show_table_gives_units_of_m_b_k_under_their_columns(here):
+    out = here("protocol", "show", SHIPPED, "--seating", "S1")
     assert out.returncode == 0, out.stderr
     header, units = out.stdout.splitlines()[1:3]
     # Units of docs/task.md §2 (Table 5.1 of the source): m kg, b N s/m, k N/m.  Each unit
