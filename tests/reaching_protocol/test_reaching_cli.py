@@ -1,26 +1,30 @@
-"""`motorlab protocol validate` and `show` on reaching protocols, run as a user would."""
+"""`motorlab protocol validate`, `show` and `schedule` on reaching protocols.
+
+A user's process for one run of each (the rotation protocol's show, the bad protocol's
+refusal, the schedule); ``main()`` in this process for the other checks of the same commands.
+"""
 
 from __future__ import annotations
 
 import json
 
 import pytest
-from _cli import motorlab
+from _cli import motorlab, motorlab_in_process
 from _reaching import SHIPPED_REACHING, reaching_text
 
 from motorlab.tasks import load_protocol
 
 
 @pytest.mark.parametrize("path", SHIPPED_REACHING, ids=lambda p: p.stem)
-def test_validate_reaching_protocol(path):
-    result = motorlab("protocol", "validate", path)
+def test_validate_reaching_protocol(path, capsys):
+    result = motorlab_in_process("protocol", "validate", path, capsys=capsys)
     assert result.returncode == 0, result.stderr
     assert "ok — reaching protocol" in result.stdout and "trials" in result.stdout
 
 
-def test_show_lists_phases_perturbations_and_catch_trials_with_units():
+def test_show_lists_phases_perturbations_and_catch_trials_with_units(capsys):
     path = next(p for p in SHIPPED_REACHING if p.stem == "reaching-curl-channel")
-    result = motorlab("protocol", "show", path)
+    result = motorlab_in_process("protocol", "show", path, capsys=capsys)
     assert result.returncode == 0, result.stderr
     out = result.stdout
     assert "8 directions" in out and "distance 0.1 m" in out
@@ -28,7 +32,7 @@ def test_show_lists_phases_perturbations_and_catch_trials_with_units():
     assert "channel (2000 N/m, 50 N s/m) p = 0.2" in out
     assert "null at trials 60, 120, 180, 230" in out
     assert "total" in out and "432" in out
-    data = json.loads(motorlab("protocol", "show", path, "--json").stdout)
+    data = json.loads(motorlab_in_process("protocol", "show", path, "--json", capsys=capsys).stdout)
     assert [p["name"] for p in data["phases"]] == ["baseline", "curl", "washout"]
     assert data["phases"][1]["perturbation"] == {"kind": "curl", "b_n_s_per_m": 15.0,
                                                  "direction": "cw"}  # fmt: skip
