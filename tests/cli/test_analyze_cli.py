@@ -1,4 +1,6 @@
-"""`motorlab analyze`, run as a user would (a subprocess of the console entry point)."""
+"""`motorlab analyze`, run as a user would (a subprocess of the console entry point); the
+refusals after the first run ``main()`` in this process (the same code path, without an
+interpreter's start-up and motorlab's import each)."""
 
 from __future__ import annotations
 
@@ -7,7 +9,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from _cli import motorlab, one_line_error
+from _cli import motorlab, motorlab_in_process, one_line_error
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "protocols" / "erdogan2014-resonance.yaml"
@@ -45,8 +47,10 @@ def test_not_a_study_exits_2_with_one_line(tmp_path):
     assert "Traceback" not in res.stderr
 
 
-def test_bad_estimator_exits_2(study, tmp_path):
-    res = motorlab("analyze", study, "--out", tmp_path, "--estimator", "spectrogrm")
+def test_bad_estimator_exits_2(study, tmp_path, capsys):
+    res = motorlab_in_process(
+        "analyze", study, "--out", tmp_path, "--estimator", "spectrogrm", capsys=capsys
+    )
     assert res.returncode == 2 and "did you mean 'spectrogram'" in res.stderr
 
 
@@ -55,10 +59,10 @@ def test_bad_estimator_exits_2(study, tmp_path):
     [("--gain", "fixed"), ("--block-trials", "4"), ("--onset-speed", "0.05")],
 )
 def test_a_reaching_option_on_a_resonance_study_is_refused_not_ignored(
-    study, tmp_path, flag, value
+    study, tmp_path, flag, value, capsys
 ):
     # Before: the three were accepted and silently ignored (exit 0).
-    res = motorlab("analyze", study, "--out", tmp_path / "o", flag, value)
+    res = motorlab_in_process("analyze", study, "--out", tmp_path / "o", flag, value, capsys=capsys)
     line = one_line_error(res)
     assert line.startswith(f"error: {flag}: does not apply to a resonance study")
     assert "--estimator" in line and "--gain" not in line.split("(", 1)[1]
@@ -81,7 +85,7 @@ def test_a_second_analysis_into_a_full_folder_needs_force(study, tmp_path):
     assert (pd.read_csv(out / "fits.csv")["reference"] == "fn").all()
 
 
-def test_a_study_naming_an_unknown_task_is_refused_in_one_line(study, tmp_path):
+def test_a_study_naming_an_unknown_task_is_refused_in_one_line(study, tmp_path, capsys):
     import shutil
 
     copy = tmp_path / "study"
@@ -90,6 +94,8 @@ def test_a_study_naming_an_unknown_task_is_refused_in_one_line(study, tmp_path):
         data = json.loads(manifest.read_text())
         manifest.write_text(json.dumps({**data, "task": "hold"}))
     # Before: a manifest that was not a reaching one was read as resonance (exit 0).
-    line = one_line_error(motorlab("analyze", copy, "--out", tmp_path / "o"))
+    line = one_line_error(
+        motorlab_in_process("analyze", copy, "--out", tmp_path / "o", capsys=capsys)
+    )
     assert "task 'hold' is not installed; installed tasks: reaching, resonance" in line
     assert not (tmp_path / "o").exists()
