@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import io
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
+from _protocols import short_protocol
 
 from motorlab.errors import SessionError
 from motorlab.protocol import compile_schedule, load_protocol
@@ -16,16 +16,14 @@ from motorlab.session.live import LiveOptions, check_options
 from motorlab.session.seating import SeatingRecorder
 from motorlab.tasks.resonance.live import FrequencyEstimate, run_live_session
 
-ROOT = Path(__file__).resolve().parents[2]
-SHORT = ROOT / "tests" / "data" / "protocols" / "short.yaml"
-
 
 @pytest.fixture(scope="module")
 def realtime_session(tmp_path_factory):
-    """One real-time session of the short protocol (4 trials of 2 s at 500 Hz), run once."""
+    """One real-time session of the short protocol with 1 s trials (4 trials at 500 Hz), run
+    once: the recording and its loop timing are checked tick by tick, whatever a trial lasts."""
     pytest.importorskip("pygame")
     study = tmp_path_factory.mktemp("study")
-    protocol = load_protocol(SHORT)
+    protocol = load_protocol(short_protocol(tmp_path_factory.mktemp("protocol")))
     plan = compile_schedule(protocol, "P01", "A", blocks=1)
     recorder = SeatingRecorder.open(study, protocol, plan, device="sim:adaptive")
     out = io.StringIO()
@@ -46,7 +44,7 @@ def test_realtime_session_records_every_trial_with_its_loop_timing(realtime_sess
     assert [t["run"] for t in manifest["trials"]] == [1, 2, 3, 4]
     for f in files:
         record = read_trial(f.path)
-        assert record.n_ticks == 1000  # 2 s at 500 Hz
+        assert record.n_ticks == 500  # 1 s at 500 Hz
         assert record.metadata["paced"] is True
         # every tick's period was measured; the paced loop's median sits at 1/500 s
         period = record.timing["period_s"][1:]
@@ -54,7 +52,7 @@ def test_realtime_session_records_every_trial_with_its_loop_timing(realtime_sess
         assert np.all(period > 0)
         assert abs(np.median(period) - 0.002) < 0.0002
     # the operator saw one line per trial with the loop timing
-    assert text.count("recorded (1000 ticks)") == 4
+    assert text.count("recorded (500 ticks)") == 4
     assert "loop period median" in text
 
 
