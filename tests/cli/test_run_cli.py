@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _cli import motorlab, motorlab_here
+from _protocols import short_protocol
 
 from motorlab.protocol import load_protocol, seating_order
 from motorlab.recording import StudyLayout, read_participants, read_trial
@@ -78,8 +79,11 @@ def test_udp_session_with_the_reference_peer_over_loopback(tmp_path):
          "--quiet"],
         env=env,
     )  # fmt: skip
+    # 1 s trials: what is checked is what came over the link, not a trial's length
+    (tmp_path / "protocol").mkdir()
+    protocol = short_protocol(tmp_path / "protocol")
     try:
-        out = motorlab("run", SHORT, "-p", "P02", "-s", "A", "--device",
+        out = motorlab("run", protocol, "-p", "P02", "-s", "A", "--device",
                        f"udp:127.0.0.1:{port}", "--data", tmp_path, "--headless",
                        "--blocks", "1", env=env)  # fmt: skip
     finally:
@@ -95,7 +99,7 @@ def test_udp_session_with_the_reference_peer_over_loopback(tmp_path):
     assert record.metadata["device"] == f"udp:127.0.0.1:{port}"
     # the peer's simulated hand shakes at 1 Hz with 5 cm (udp_peer defaults)
     assert 0.03 < np.max(np.abs(record.samples["x1_m"])) < 0.08
-    assert record.metadata["device_stats"]["accepted"] > 500
+    assert record.metadata["device_stats"]["accepted"] > 250  # half the trial's 500 ticks
     assert np.median(record.timing["period_s"][1:]) > 0
 
 
