@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from .._cli import motorlab_here
+
 ROOT = Path(__file__).resolve().parents[2]
 CASES = {
     # kind, shipped config, the simulated hand's target amplitude per device axis (task x, y
@@ -237,9 +239,28 @@ BAD_OPTIONS = {
 
 
 @pytest.mark.parametrize("name", sorted(BAD_OPTIONS))
-def test_bad_options_are_refused_in_one_line_before_anything_opens(tmp_path, name):
+def test_bad_options_are_refused_in_one_line_before_anything_opens(
+    tmp_path, name, capsys, monkeypatch
+):
+    # main() in this process: the refusal's code path without an interpreter's start-up and
+    # motorlab's import each; the next test runs one as a user does.
     options, words = BAD_OPTIONS[name]
     options = [o.replace("{tmp}", str(tmp_path)) for o in options]
+    monkeypatch.chdir(ROOT)
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.delenv("FDSDK", raising=False)
+    with open(os.devnull) as devnull:  # the operator's terminal, as for stdin=DEVNULL
+        monkeypatch.setattr(sys, "stdin", devnull)
+        code, _, err = motorlab_here("device", "check", "--device", "forcedimension", "--config",
+                                     "devices/omega3.yaml", *options, capsys=capsys)  # fmt: skip
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    # refused before the library is looked for (its absence would name FDSDK)
+    assert len(lines) == 1 and words in lines[0] and "FDSDK" not in lines[0], err
+
+
+def test_a_bad_option_is_refused_in_one_line_as_a_user_runs_it(tmp_path):
+    options, words = BAD_OPTIONS["rate-inf"]
     done = subprocess.run(
         [sys.executable, "-m", "motorlab.cli.main", "device", "check", "--device",
          "forcedimension", "--config", "devices/omega3.yaml", *options],
@@ -248,5 +269,4 @@ def test_bad_options_are_refused_in_one_line_before_anything_opens(tmp_path, nam
     )  # fmt: skip
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
-    # refused before the library is looked for (its absence would name FDSDK)
     assert len(lines) == 1 and words in lines[0] and "FDSDK" not in lines[0], done.stderr
