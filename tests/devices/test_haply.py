@@ -135,10 +135,8 @@ def test_a_fault_ends_the_trial_through_the_force_ramp_and_pauses(fault, tmp_pat
     # the late reply (5 ms) against the adapter's own bound (3 periods); the others with a
     # wait this machine's load cannot exceed, so the scripted fault is the one that ends it
     wait = None if fault == "late" else WATCHDOG_S
-    # 1 s trials with the fault 0.5 s into the first: how a trial ends does not depend on its
-    # length (before: 2.5 s trials, the fault at 1 s)
-    with HaplyService(fault=fault, fault_after_s=0.5) as service:
-        done, study = run_session(service, tmp_path, rate, wait_s=wait, trial_s=1.0)
+    with HaplyService(fault=fault) as service:
+        done, study = run_session(service, tmp_path, rate, wait_s=wait)
     assert done.returncode in (0, 1), done.stderr  # 1: three dropped in a row end it
     # (this machine's own late replies may end the session before the scripted one comes)
     assert fault == "late" or service.fault_index is not None
@@ -177,8 +175,8 @@ def _ramp_start(rows: np.ndarray, first: int, n: int) -> int:
 
 @pytest.mark.slow
 def test_a_service_restart_drops_the_trial_and_the_next_trial_reconnects(tmp_path):
-    with HaplyService(fault="restart", fault_after_s=0.5) as service:
-        done, study = run_session(service, tmp_path, 500, trial_s=1.0)
+    with HaplyService(fault="restart") as service:
+        done, study = run_session(service, tmp_path, 500)
     assert done.returncode == 0, done.stderr
     dropped = [e for e in manifest(study)["events"] if e["type"] == "trial_dropped"]
     assert len(dropped) == 1 and dropped[0]["reason"] == "device_error"
