@@ -24,12 +24,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _protocols import short_protocol
 
 from motorlab.devices.udp import pack_bye, pack_command, pack_hello, pack_state
 from motorlab.recording import StudyLayout, read_trial
 
 ROOT = Path(__file__).resolve().parents[2]
-SHORT = ROOT / "tests" / "data" / "protocols" / "short.yaml"
 NAN_CONTROLLER = Path(__file__).with_name("nan_controller.py")
 FORGED_X_M = 0.0777  # a position the simulated hand never reports exactly
 #: Trial files of the tiny protocol with --blocks 1: one learning trial, two catch trials.
@@ -38,21 +38,17 @@ SESSION_TIMEOUT_S = 240.0
 
 
 def tiny_protocol(folder: Path) -> Path:
-    """short.yaml with one learning trial: three 2 s trials per session, and a lenient
-    watchdog (0.25 s): these attacks load a small machine, and a missed deadline is not what
-    they test."""
-    text = SHORT.read_text(encoding="utf-8")
-    for old, new in (
+    """short.yaml with one learning trial: three 1 s trials per session (the catch at 0.5 s),
+    and a lenient watchdog (0.25 s): these attacks load a small machine, and a missed deadline
+    is not what they test."""
+    return short_protocol(
+        folder,
         ("  rates: {", "  safety: {watchdog_period_s: 0.25}\n  rates: {"),
         ("trials_first_day: 2", "trials_first_day: 1"),
         ("trials_later_days: 2", "trials_later_days: 1"),
         ("criterion: {window: 2, required: 2,", "criterion: {window: 1, required: 1,"),
-    ):
-        assert old in text
-        text = text.replace(old, new)
-    path = folder / "tiny.yaml"
-    path.write_text(text, encoding="utf-8")
-    return path
+        name="tiny.yaml",
+    )
 
 
 def free_port() -> int:
@@ -240,12 +236,20 @@ def second_host(controller, host, stop):
 
 FLOOD_RATE = 20_000  # packets per second
 FLOOD_S = 4.0
-flood_sent: list[float] = []
+FLOOD_PACKET = pack_state(TOKEN ^ 1, 2**62, 0.0, 0.0, FORGED_X_M, 0.0, 0.0, 0.0, 0.0, 0.0, 1, 0)
+flood_sent: list[int] = []
+
+
+def buffer_packets() -> int:
+    """How many flood packets a fresh UDP socket's receive buffer holds, at most (by bytes)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        return s.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) // len(FLOOD_PACKET)
 
 
 def flood(controller, host, stop):
-    """Wrong-token state packets at motorlab's socket, about 20 000 per second for 4 s."""
-    packet = pack_state(TOKEN ^ 1, 2**62, 0.0, 0.0, FORGED_X_M, 0.0, 0.0, 0.0, 0.0, 0.0, 1, 0)
+    """Wrong-token state packets at motorlab's socket, up to 20 000 per second for 4 s (a
+    loaded machine sends fewer)."""
+    packet = FLOOD_PACKET
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         start = time.monotonic()
@@ -256,7 +260,7 @@ def flood(controller, host, stop):
                 s.sendto(packet, host)
                 sent += 1
             time.sleep(0.0005)
-        flood_sent.append(sent / (time.monotonic() - start))
+        flood_sent.append(sent)
 
 
 # -- the tests ----------------------------------------------------------------------------------
@@ -282,7 +286,7 @@ def test_a_second_host_never_takes_the_controller_over(tmp_path):
     assert "127.0.0.2" in log and "refused" in log
     with open(force_log, newline="") as f:
         rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
-    assert len(rows) > 2000  # 500 Hz for the whole session
+    assert len(rows) > 1000  # 500 Hz for the whole session (three 1 s trials and the pauses)
     commanded = [r["fx_cmd_n"] for r in rows]
     rendered = [math.hypot(r["fx_n"], r["fy_n"]) for r in rows]
     # before: the intruder's hello took the handle over and 1e6 N was rendered
@@ -293,23 +297,30 @@ def test_a_wrong_token_flood_does_not_abort_the_session(tmp_path):
     flood_sent.clear()
     done, study, _, _ = run_session(tmp_path, attack=flood)
     _, records = assert_complete_and_clean(done, study)
-    assert flood_sent and flood_sent[0] > 0.75 * FLOOD_RATE, flood_sent  # the flood was real
+    # The flood was real: more packets than motorlab's receive buffer could hold twice over
+    # (before: a rate of 0.75 x 20 000 per second, which a loaded machine's thread misses).
+    assert flood_sent and flood_sent[0] > 2 * buffer_packets(), flood_sent
     # The socket is connected to the controller: the kernel dropped the flood before it was
     # queued, so motorlab never even counted it (before: tens of thousands of "token" drops).
     assert sum(r.metadata["device_stats"]["dropped_token"] for r in records) == 0
 
 
 def test_a_nan_state_trips_the_guard_drops_the_trial_and_the_session_goes_on(tmp_path):
-    done, study, _, _ = run_session(
-        tmp_path, controller_argv=[sys.executable, str(NAN_CONTROLLER), "--nan-after", "0.5"]
-    )
+    # The controller glitches in every trial until the manifest records the safety drop: a
+    # glitch that lands in a trial the loaded machine has already lost (the controller starved
+    # past the 50 ms link timeout) is never read, and used to leave no safety drop at all.
+    manifest_path = tmp_path / "study" / "sub-P01" / "ses-A" / "session.json"
+    controller = [sys.executable, str(NAN_CONTROLLER), "--nan-after", "0.5",
+                  "--manifest", str(manifest_path)]  # fmt: skip
+    done, study, _, _ = run_session(tmp_path, controller_argv=controller)
     assert done.returncode == 0, done.stderr
     manifest, records = read_session(study)
     dropped = [e for e in manifest["events"] if e["type"] == "trial_dropped"]
-    # the first learning trial is dropped by the safety guard (a non-finite hand state) ...
-    assert [(e["run"], e["reason"]) for e in dropped if not _stall(e)] == [(1, "safety")]
-    dropped = [e for e in dropped if not _stall(e)]
-    assert any(ev["type"] == "safety" or "finite" in json.dumps(ev) for ev in dropped[0]["events"])
+    # the learning trial is dropped once by the safety guard (a non-finite hand state); any
+    # other drop is a stall of the machine ...
+    tripped = [e for e in dropped if not _stall(e)]
+    assert [(e["kind"], e["reason"]) for e in tripped] == [("learning", "safety")], dropped
+    assert any(ev["type"] == "safety" or "finite" in json.dumps(ev) for ev in tripped[0]["events"])
     # ... and run again after the pause: the session completes with every trial, all finite
     assert manifest["status"] == "complete"
     assert [r.metadata["kind"] for r in records] == KINDS

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from .._cli import motorlab
+from .._cli import motorlab, motorlab_here
 from .test_vendor_adapters import CASES, ROOT, library, manifest, vendor_env, write_protocol
 
 linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
@@ -51,10 +51,11 @@ def group_pids(pgid: int) -> list[int]:
     return found
 
 
-def start_run(lib, kind: str, tmp_path: Path, *extra_args: str, **env: str):
+def start_run(lib, kind: str, tmp_path: Path, *extra_args: str, trial_s: float = 2.5, **env: str):
     device, shipped, rate, amplitude = CASES[kind]
+    protocol = write_protocol(tmp_path, rate, trial_s=trial_s)
     command = [
-        sys.executable, "-m", "motorlab.cli.main", "run", str(write_protocol(tmp_path, rate)),
+        sys.executable, "-m", "motorlab.cli.main", "run", str(protocol),
         "-p", "P01", "-s", "A", "--device", device, "--device-config", str(ROOT / shipped),
         "--data", str(tmp_path / "study"), "--headless", *extra_args,
     ]  # fmt: skip
@@ -146,7 +147,9 @@ def test_a_killed_session_takes_its_stuck_loop_process_with_it_and_can_be_resume
     # as its death signal, whose handler cannot run there) lived on, holding the device.
     lib = library(kind, fd_sdk, openhaptics_lib)
     device, shipped, rate, amplitude = CASES[kind]
-    proc = start_run(lib, kind, tmp_path, MLSIM_BLOCK_AFTER_S="1.0")
+    # 1 s trials: the call blocks after 1 s of force, in the first trial or the next, and the
+    # resumed session's three trials last 3 s instead of 7.5 s
+    proc = start_run(lib, kind, tmp_path, MLSIM_BLOCK_AFTER_S="1.0", trial_s=1.0)
     log = tmp_path / "events.csv"
     try:
         wait_for(lambda: any(e[1] == "blocked" for e in events(log)), "the vendor call blocked")
@@ -158,8 +161,8 @@ def test_a_killed_session_takes_its_stuck_loop_process_with_it_and_can_be_resume
     if kind == "forcedimension":
         assert any(e == "watchdog_fired" for _, e, _ in events(log))
     resumed = motorlab(
-        "run", write_protocol(tmp_path, rate), "-p", "P01", "-s", "A", "--device", device,
-        "--device-config", ROOT / shipped, "--data", tmp_path / "study", "--headless",
+        "run", write_protocol(tmp_path, rate, trial_s=1.0), "-p", "P01", "-s", "A", "--device",
+        device, "--device-config", ROOT / shipped, "--data", tmp_path / "study", "--headless",
         "--resume", env=vendor_env(lib, tmp_path, MLSIM_HAND_AMPLITUDE_M=amplitude),
         timeout=240,
     )  # fmt: skip
@@ -253,8 +256,13 @@ def test_a_force_dimension_index_past_the_sdks_range_is_refused_not_wrapped(
     assert not (tmp_path / "study" / "sub-P01").exists()
 
 
-def devices_rows(env) -> dict[str, str]:
-    done = motorlab("devices", env=env, timeout=120)
+#: How long the blocked probes are given (``--probe-timeout``; 10 s by default): a call that
+#: never returns needs no longer to show the row comes in bounded time.
+BLOCKED_PROBE_S = 3.0
+
+
+def devices_rows(env, *args) -> dict[str, str]:
+    done = motorlab("devices", *args, env=env, timeout=120)
     assert done.returncode == 0, done.stderr
     return {line.split(None, 2)[1]: line for line in done.stdout.splitlines()}
 
@@ -268,14 +276,24 @@ def test_motorlab_devices_answers_in_bounded_time_when_the_sdk_misbehaves(
                          "MLSIM_HD_PERSISTENT_ERROR": "0x0302"})  # fmt: skip
     assert rows["forcedimension"].startswith("no") and "2147483647" in rows["forcedimension"]
     assert rows["openhaptics"].startswith("no") and "0x0302" in rows["openhaptics"]
-    # calls that never return (before: a hang)
-    for call in ("dhdGetDeviceCount", "hdInitDevice"):
-        rows = devices_rows({**env, "MLSIM_BLOCK_AFTER_S": "0", "MLSIM_BLOCK_CALL": call})
-        kind = "forcedimension" if call.startswith("dhd") else "openhaptics"
+    # calls that never return, one in each library (before: a hang)
+    rows = devices_rows({**env, "MLSIM_BLOCK_AFTER_S": "0",
+                         "MLSIM_BLOCK_CALL": "dhdGetDeviceCount,hdInitDevice"},
+                        "--probe-timeout", BLOCKED_PROBE_S)  # fmt: skip
+    for kind in ("forcedimension", "openhaptics"):
         assert rows[kind].startswith("no") and "did not answer" in rows[kind], rows[kind]
+        assert f"within {BLOCKED_PROBE_S:g} s" in rows[kind], rows[kind]
     # texts that are not UTF-8
     rows = devices_rows({**env, "MLSIM_BAD_TEXT": "1"})
     assert rows["openhaptics"].startswith("ok") and "Touch" in rows["openhaptics"]
+
+
+@pytest.mark.parametrize("seconds", ["0", "-1", "nan", "inf", "601", "1e308"])
+def test_a_probe_timeout_off_its_range_is_one_line(seconds, capsys):
+    code, out, err = motorlab_here("devices", "--probe-timeout", seconds, capsys=capsys)
+    assert code == 2 and out == "", (code, out, err)
+    assert err.startswith("error: --probe-timeout: expected seconds in (0, 600]"), err
+    assert len(err.strip().splitlines()) == 1, err
 
 
 @pytest.mark.parametrize(

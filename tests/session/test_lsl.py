@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _cli import motorlab
+from _protocols import short_protocol
 
 from motorlab.recording import StudyLayout, read_manifest, read_trial
 
@@ -33,7 +34,8 @@ def _env() -> dict:
 
 @pytest.fixture(scope="module")
 def streamed(tmp_path_factory):
-    """Run one live session with --lsl while another process records both streams."""
+    """Run one live session with --lsl while another process records both streams (1 s
+    trials: the streams are checked tick by tick and event by event, whatever a trial lasts)."""
     tmp = tmp_path_factory.mktemp("lsl")
     study = tmp / "study"
     got = tmp / "got"
@@ -47,7 +49,7 @@ def streamed(tmp_path_factory):
     )  # fmt: skip
     try:
         session = motorlab(
-            "run", SHORT, "--participant", participant, "--seating", "A",
+            "run", short_protocol(tmp), "--participant", participant, "--seating", "A",
             "--device", "sim:adaptive", "--headless", "--lsl", "--lsl-wait", "60",
             "--data", study, env=_env(), timeout=240,
         )  # fmt: skip
