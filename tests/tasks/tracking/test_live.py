@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 import pytest
+from tasks.tracking._pointer import Pointer
 
 from motorlab.errors import SessionError
 from motorlab.recording import StudyLayout, read_trial
@@ -46,28 +47,15 @@ safety: {{force_limit_n: 10.0, watchdog_period_s: 1.0}}
 """
 
 
-class Pointer:
-    """The hand on a circle of 2 cm at 0.5 Hz, in window pixels (the loop's clock: one read a
-    tick)."""
-
-    def __init__(self, display, rate_hz):
-        self.display, self.rate_hz, self.reads = display, float(rate_hz), 0
-
-    def __call__(self):
-        d = self.display
-        t = self.reads / self.rate_hz
-        self.reads += 1
-        x, y = 0.02 * math.cos(math.pi * t), 0.02 * math.sin(math.pi * t)
-        return (round(d.width_px / 2 + x * d.pixels_per_m),
-                round(d.height_px / 2 - y * d.pixels_per_m))  # fmt: skip
-
-
 def _session(tmp_path, monkeypatch, plant: str):
     import pygame
 
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     protocol = loads_protocol(DOC.format(plant=plant, rate=500), filename="live.yaml")
-    monkeypatch.setattr(pygame.mouse, "get_pos", Pointer(protocol.display, 500.0))
+    d = protocol.display
+    pointer = Pointer(500.0, width_px=d.width_px, height_px=d.height_px,
+                      pixels_per_m=d.pixels_per_m)  # fmt: skip
+    monkeypatch.setattr(pygame.mouse, "get_pos", pointer)
     options = LiveOptions(device="mouse", headless=True, snapshot=tmp_path / "frame.png")
     plan, notes = plan_live(protocol, "P01", seed=0, options=options)
     with claim_session(tmp_path / "study", protocol, plan, device="mouse") as recorder:
