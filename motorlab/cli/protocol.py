@@ -69,12 +69,14 @@ def schedule(
 @app.command(cls=Command)
 def bode(
     path: Path = FILE,
-    seating: str = typer.Option(..., "--seating", metavar="ID", help="Seating id."),
+    seating: str | None = typer.Option(
+        None, "--seating", metavar="ID", help="Seating id (resonance protocols)."
+    ),
     out: Path = typer.Option(
         ..., "-o", "--out", metavar="FILE", help="Output figure (.png, .svg or .pdf)."
     ),
 ) -> None:
-    """Magnitude Bode plots of the position and impedance TFs of a seating's systems."""
+    """Magnitude Bode plots of the position and impedance TFs of a protocol's virtual systems."""
     from motorlab.tasks import load_protocol, task_of
 
     protocol = load_protocol(path)

@@ -109,8 +109,11 @@ class ResonanceTask(Task):
         return schedule_lines(protocol, participant, seating=seating, seed=seed, as_json=as_json)
 
     def save_bode(self, protocol, seating, out) -> None:
+        from motorlab.errors import UsageError
         from motorlab.report.figures import save_bode
 
+        if seating is None:
+            raise UsageError("--seating: a resonance protocol needs the seating (e.g. S1)")
         save_bode(protocol, seating, out)
 
     def simulate_study(self, protocol_path: Path, out: Path, **options) -> list:

@@ -120,6 +120,22 @@ class TrackingTask(Task):
                          + (f" ({extra})" if extra else ""))  # fmt: skip
         return "\n".join(lines)
 
+    def show_schedule(self, protocol, participant, *, seating, seed, as_json) -> str:
+        from motorlab.errors import UsageError
+        from motorlab.tasks.tracking.describe import schedule_lines
+
+        if seating is not None:
+            raise UsageError(f"--seating: {self.option_notes['seating']}")
+        return schedule_lines(protocol, participant, seed=seed, as_json=as_json)
+
+    def save_bode(self, protocol, seating, out) -> None:
+        from motorlab.errors import UsageError
+        from motorlab.tasks.tracking.describe import save_plant_bode
+
+        if seating is not None:
+            raise UsageError(f"--seating: {self.option_notes['seating']}")
+        save_plant_bode(protocol, out)
+
     # -- simulate ----------------------------------------------------------------------------
 
     def model_params_class(self, model: str) -> type:
