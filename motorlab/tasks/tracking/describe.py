@@ -63,9 +63,11 @@ def _response(plant, freqs: np.ndarray) -> list[dict] | None:
 def schedule_info(protocol, participant: str, *, seed: int) -> dict:
     """One participant's plan of a tracking protocol, as ``protocol schedule --json`` prints it."""
     from motorlab.devices.simbase import stream_rng
+    from motorlab.protocol.schedule import check_participant_id
     from motorlab.tasks.tracking.signals import trial_phases
     from motorlab.tasks.tracking.simulate import plan_session
 
+    check_participant_id(participant)  # the id a session's folder would be named by
     plan = plan_session(protocol, participant, seed=seed)
     t = protocol.target
     excited = _excited(protocol)

@@ -172,6 +172,11 @@ def test_bode_plots_the_system_plants_and_refuses_static_ones_in_one_line(
     code, _, err = motorlab_here("protocol", "schedule", systems, "--participant", "P1",
                                  "--seating", "S1", capsys=capsys)  # fmt: skip
     assert code == 2 and "has no seatings" in err
+    for hostile in ("", "../P1", "P 1", "x" * 65):  # an id that could not name a folder
+        code, out, err = motorlab_here("protocol", "schedule", systems, "--participant", hostile,
+                                       capsys=capsys)  # fmt: skip
+        assert code == 2 and not out and len(err.strip().splitlines()) == 1, (hostile, err)
+        assert "participant id" in err
 
 
 def test_a_resonance_bode_without_its_seating_is_one_line(tmp_path, capsys):
