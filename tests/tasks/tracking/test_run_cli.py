@@ -21,32 +21,17 @@ from pathlib import Path
 
 import numpy as np
 from tasks.tracking._pointer import LAUNCHER
+from tasks.tracking.test_live import DOC
 
 from motorlab.recording import StudyLayout, read_trial
 
 TESTS = Path(__file__).resolve().parents[2]
 
-# Three short trials (3 s at 500 Hz), three plants; a lenient watchdog, as the in-process
-# mouse loop runs without real-time priority on a loaded machine.
-PROTOCOL = """\
-format_version: 1
-task: tracking
-name: cli-mouse
-seed: 11
-trial_s: 3.0
-target:
-  period_s: 2.0
-  lead_in_s: 1.0
-  x_frequencies_hz: [1.5]
-  y_frequencies_hz: [2.5]
-  peak_speed_m_s: 0.1
-phases:
-  - {name: baseline, trials: 1, plant: {kind: direct}}
-  - {name: exposure, trials: 1, plant: {kind: rotation, angle_deg: -60}}
-  - {name: mirror, trials: 1, plant: {kind: mirror, axis_deg: 0}}
-rates: {haptic_hz: 500, display_hz: 60}
-safety: {force_limit_n: 10.0, watchdog_period_s: 1.0}
-"""
+# The library-path test's short protocol (3 s trials at 500 Hz, a lenient watchdog), with a
+# third phase: three plants in three trials.
+PROTOCOL = DOC.format(plant="{kind: rotation, angle_deg: -60}", rate=500).replace(
+    "rates:", "  - {name: mirror, trials: 1, plant: {kind: mirror, axis_deg: 0}}\nrates:"
+)
 
 
 def run_with_pointer(*args, timeout: float = 240) -> subprocess.CompletedProcess:
