@@ -46,6 +46,7 @@ from motorlab.session.live import (
     loop_ready_line,
 )
 from motorlab.session.recorder import SessionRecorder, utc_now
+from motorlab.session.ring import SharedRing
 from motorlab.session.rtloop import (
     STOP_ABORT,
     STOP_INTERRUPT,
@@ -54,6 +55,7 @@ from motorlab.session.rtloop import (
     LoopGone,
     LoopProcess,
     LoopResult,
+    ring_dtype,
     run_paced_trial,
 )
 from motorlab.session.signals import Interrupted, StopSignals
@@ -243,6 +245,7 @@ class LiveRunner:
         self.screens: Screens | None = None
         self.lsl = None
         self.observer: SessionObserver | None = options.monitor
+        self._ring_dtype: np.dtype | None = None  # the rows an observer is given
 
     # -- the whole session -------------------------------------------------------------------
 
@@ -414,12 +417,15 @@ class LiveRunner:
         if self.observer is None:
             return
         manifest = self.recorder.manifest
+        if loop is not None:
+            self._ring_dtype = loop.ring.dtype
+        else:  # the in-process loop's rows (see _in_process), with the loop process's fields
+            self._ring_dtype = ring_dtype(self.hooks.loop_config(streams=False).ring_fields)
         self.observer.begun({
             "participant": self.recorder.plan.participant, "session": self.recorder.label,
             "protocol": manifest.get("protocol"),
             "device": manifest.get("device"), "rate_hz": self.hooks.rate_hz,
-            "ring_fields": list(loop.ring.dtype.names) if loop is not None else [],
-            "ring_dtype": loop.ring.dtype if loop is not None else None,
+            "ring_fields": list(self._ring_dtype.names), "ring_dtype": self._ring_dtype,
             "study": str(self.recorder.layout.root), "progress": self.hooks.progress(),
             "completed": self.hooks.completed_count(), "log": self._log(),
             "recorded": [(e["run"], self.recorder.kind.trial_kind(e),
@@ -536,13 +542,38 @@ class LiveRunner:
         def stop(code: int) -> None:
             flag.value = code
 
+        # Watched, the loop pushes its rows into a ring of this process, as the loop process
+        # does into the shared one; the observer is handed copies of them at every frame, here
+        # on the loop's own thread between its ticks, and the last ones at the trial's end.
+        ring = self._watch_ring()
+        observer = self.observer
+
         def on_tick(i: int, samples: np.ndarray) -> None:
             if i % every:
                 return
             hooks.tick_frame(spec, i, samples, loops[0])
             self.stop_on_keys(stop)
+            if observer is not None:
+                observer.rows(ring.pop_available(), ring.lost)
+                if observer.wanted() == "abort":  # the ESC key's stop, and its ramp
+                    stop(STOP_ABORT)
 
-        return run_paced_trial(
-            spec, device, guard=guard, constraint=constraint, method=self.options.method,
-            paced=True, stop_flag=flag, on_tick=on_tick, on_start=loops.append,
-        )  # fmt: skip
+        try:
+            result = run_paced_trial(
+                spec, device, guard=guard, constraint=constraint, method=self.options.method,
+                paced=True, stop_flag=flag, on_tick=on_tick, on_start=loops.append, ring=ring,
+            )  # fmt: skip
+            if observer is not None:
+                observer.rows(ring.pop_available(), ring.lost)
+            return result
+        finally:
+            if ring is not None:
+                ring.close()
+                ring.unlink()
+
+    def _watch_ring(self) -> SharedRing | None:
+        """The ring an in-process trial pushes its rows into for the observer (None unwatched:
+        the loop then pushes nothing)."""
+        if self.observer is None:
+            return None
+        return SharedRing.create(self._ring_dtype, max(1024, int(4 * self.hooks.rate_hz)))

@@ -19,6 +19,11 @@ TIMING = np.dtype([("t_s", "<f8"), ("period_s", "<f8"), ("busy_s", "<f8"), ("ove
 
 
 class ProgressHooks(Hooks):
+    def loop_config(self, *, streams):
+        # An in-process session's observer is given the loop process's ring fields (the
+        # resonance loop's here); nothing else of the configuration is used.
+        return SimpleNamespace(ring_fields=None)
+
     def progress(self):
         return {"planned": self.total, "phase": "go", "time_left_s": None, "criterion": None,
                 "feedback": None}  # fmt: skip

@@ -1,0 +1,93 @@
+"""The console of a mouse session, whose loop runs in the session's process beside the window
+(headless, the pointer fed as the live reaching tests feed it): trace frames arrive during each
+trial, handed over from the loop's own thread, and each trial's last shown sample is its file's
+at the same tick."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("pygame")
+
+from session.test_live_reaching import ROTATION, SPEC, Pointer, counter_rotated, quick
+
+from motorlab.console.live import SessionConsole
+from motorlab.recording import read_manifest, read_trial
+from motorlab.session.live import LiveOptions
+from motorlab.tasks import load_protocol
+from motorlab.tasks.reaching.live import (
+    ReachSession,
+    check_reaching_options,
+    claim_session,
+    run_reaching_session,
+)
+from motorlab.tasks.reaching.schedule import compile_reaching_schedule
+from motorlab.tasks.registry import get_task
+
+TOKEN = "0x00c0ffee12345678"
+
+
+def reaching_console() -> tuple[SessionConsole, list[dict]]:
+    """The reaching task's console (as ``run --monitor`` makes it, without its server) and the
+    trace frames it publishes."""
+    task = get_task("reaching")
+    console = SessionConsole(task="reaching", protocol={"name": "r", "title": "", "description": ""},
+                             traces=task.console_traces, sample_fields=task.sample_layout.dtype.names,
+                             trial_result=task.trial_result, token=TOKEN)  # fmt: skip
+    frames: list[dict] = []
+    publish = console.hub.publish
+
+    def keep(message, *, state=False):
+        if message.get("type") == "trace":
+            frames.append(message)
+        publish(message, state=state)
+
+    console.hub.publish = keep
+    return console, frames
+
+
+def watched_mouse_session(tmp_path, monkeypatch, console, lengths):
+    import pygame
+
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    path = quick(ROTATION, tmp_path, lengths, max_movement_s=0.8)
+    proto = load_protocol(path, task="reaching")
+    plan = compile_reaching_schedule(proto, "P01", seed=0)
+    pointer = Pointer(proto.display, counter_rotated, proto.rates.haptic_hz)
+    monkeypatch.setattr(pygame.mouse, "get_pos", pointer)
+
+    def spec(self, run, trial):
+        made = SPEC(self, run, trial)
+        pointer.begin(made)
+        return made
+
+    monkeypatch.setattr(ReachSession, "spec", spec)
+    options = LiveOptions(device="mouse", headless=True, monitor=console)
+    notes = check_reaching_options(proto, plan, options)
+    with claim_session(tmp_path / "study", proto, plan, device="mouse") as rec:
+        return run_reaching_session(proto, rec, options, passivity_lines=notes,
+                                    out=open(tmp_path / "operator.txt", "a"))  # fmt: skip
+
+
+def test_a_mouse_session_shows_its_traces_and_the_last_sample_is_the_files(tmp_path, monkeypatch):
+    console, frames = reaching_console()
+    outcome = watched_mouse_session(tmp_path, monkeypatch, console, [2, 1])
+    assert outcome.status == "complete"
+    session = tmp_path / "study" / "sub-P01" / "ses-reach"
+    manifest = read_manifest(session / "session.json")
+    assert console.snapshot()["session"]["traces"][:3] == ["force_cmd_n", "x_m", "y_m"]
+    for entry in manifest["trials"]:
+        record = read_trial(session / entry["file"])
+        mine = [f for f in frames if f["run"] == entry["run"]]
+        # Frames during the trial, not only its end (a reach of about 1 s at the window's rate).
+        assert len(mine) >= 5, len(mine)
+        ticks = [t for f in mine for t in f["tick"]]
+        assert ticks == sorted(ticks) and len(set(ticks)) == len(ticks)
+        last = mine[-1]
+        assert last["tick"][-1] == record.n_ticks - 1
+        for field in ("x_m", "y_m", "cursor_x_m", "cursor_y_m"):
+            assert last["fields"][field][-1] == float(record.samples[field][-1]), field
+        # every shown sample is the file's at its tick
+        for f in mine:
+            for tick, x in zip(f["tick"], f["fields"]["x_m"], strict=True):
+                assert x == float(record.samples["x_m"][tick])
