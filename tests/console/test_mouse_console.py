@@ -91,3 +91,30 @@ def test_a_mouse_session_shows_its_traces_and_the_last_sample_is_the_files(tmp_p
         for f in mine:
             for tick, x in zip(f["tick"], f["fields"]["x_m"], strict=True):
                 assert x == float(record.samples["x_m"][tick])
+
+
+def test_an_abort_from_the_console_stops_a_running_mouse_trial_through_the_ramp(
+    tmp_path, monkeypatch
+):
+    console, frames = reaching_console()
+    publish = console.hub.publish
+
+    def abort_in_run_2(message, *, state=False):
+        publish(message, state=state)
+        trial = message.get("trial") or {}
+        if state and trial.get("run") == 2 and console.wanted() is None:
+            assert console.request("abort", TOKEN) == 204  # the page's abort button, run 2 on
+
+    console.hub.publish = abort_in_run_2
+    outcome = watched_mouse_session(tmp_path, monkeypatch, console, [3, 1])
+    assert outcome.status == "aborted"
+    manifest = read_manifest(tmp_path / "study" / "sub-P01" / "ses-reach" / "session.json")
+    assert [t["run"] for t in manifest["trials"]] == [1]  # run 2 stopped, never recorded
+    (dropped,) = [e for e in manifest["events"] if e["type"] == "trial_dropped"]
+    assert dropped["run"] == 2 and dropped["reason"] == "abort"
+    # the guard's abort (the ESC key's), then its ramp to zero before the loop stopped
+    (abort,) = [e for e in dropped["events"] if e.get("reason") == "operator abort"]
+    ended = [e for e in dropped["events"] if e["type"] == "abort" and "ticks" in e]
+    assert ended and ended[0]["t_s"] > abort["t_s"] and dropped["ticks"] == ended[0]["ticks"]
+    assert manifest["events"][-1]["type"] == "session_aborted"
+    assert console.snapshot()["dropped"][0]["force_end"] == "ramped"
