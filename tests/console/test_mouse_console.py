@@ -96,7 +96,7 @@ def test_a_mouse_session_shows_its_traces_and_the_last_sample_is_the_files(tmp_p
 def test_an_abort_from_the_console_stops_a_running_mouse_trial_through_the_ramp(
     tmp_path, monkeypatch
 ):
-    console, frames = reaching_console()
+    console, _ = reaching_console()
     publish = console.hub.publish
 
     def abort_in_run_2(message, *, state=False):
