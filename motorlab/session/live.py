@@ -12,6 +12,7 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TextIO
@@ -234,12 +235,17 @@ class Screens:
         self.frame_s = 1.0 / display_hz
         self.pause_requested = False
         self.signals = signals
+        #: An observer's requests, looked at on every poll of a waiting screen: raises
+        #: :class:`SessionAbort` for an abort, returns True once a pause it waited through is
+        #: lifted (None: no observer).
+        self.requests: Callable[[], bool] | None = None
 
     def keys(self) -> set[str]:
         return self.display.poll_keys()
 
     def wait_next(self, title: str, lines=()) -> None:
-        """Show a screen; wait for SPACE (attended) or go on at once; ESC/Q aborts."""
+        """Show a screen; wait for SPACE (attended) or go on at once; ESC/Q aborts, as does an
+        observer's abort; an observer's pause waits here, then the screen is shown again."""
         from motorlab.session.display import ABORT, NEXT
 
         self.display.screen(title, lines)
@@ -250,6 +256,8 @@ class Screens:
                 raise SessionAbort("operator abort between trials")
             if not self.attended or NEXT in keys:
                 return
+            if self.requests is not None and self.requests():
+                self.display.screen(title, lines)
             time.sleep(self.frame_s)
 
     def close(self) -> None:

@@ -280,6 +280,9 @@ class LiveRunner:
             self.screens = Screens(hooks.display_settings, headless=options.headless,
                                    attended=self.attended, display_hz=hooks.display_hz,
                                    signals=signals)  # fmt: skip
+            if self.observer is not None:
+                # A screen waiting for SPACE between trials acts on the console's requests too.
+                self.screens.requests = self._between_trials
             if self.screens.display.start_note:
                 self.line.say(self.screens.display.start_note)
             if options.lsl:
@@ -466,13 +469,15 @@ class LiveRunner:
             self.recorder.add_note(text, noted_utc=noted_utc)
         return len(notes)
 
-    def _between_trials(self) -> None:
-        """The observer's requests before a trial: an abort, or a pause until it is lifted."""
+    def _between_trials(self) -> bool:
+        """The observer's requests before a trial, or while a screen waits for SPACE: an abort
+        (:class:`SessionAbort`), or a pause until it is lifted (then True)."""
         if self.observer is None:
-            return
+            return False
         self._take_notes()
         wanted = self.observer.wanted()
-        if wanted == "pause":
+        paused = wanted == "pause"
+        if paused:
             from motorlab.session.display import ABORT
 
             self.line.say("paused from the console; continue there")
@@ -491,6 +496,7 @@ class LiveRunner:
             self.observer.paused(False, self._log())
         if wanted == "abort":
             raise SessionAbort("operator abort from the console")
+        return paused
 
     # -- during a trial -----------------------------------------------------------------------
 

@@ -134,3 +134,78 @@ def test_a_task_without_progress_is_refused_before_anything_is_written(display_s
     with pytest.raises(SessionError, match="does not report its progress"):
         runner.run()
     assert not recorder.begun
+
+
+class TitledHooks(ProgressHooks):
+    """Each recorded trial is followed by a screen that waits for SPACE."""
+
+    def record(self, spec, result, started_utc, streamed):
+        super().record(spec, result, started_utc, streamed)
+        return "Well done"
+
+
+class AfterFirstTrial(Observer):
+    """Asks for ``wanted`` (``times`` times) once the first trial has ended."""
+
+    def __init__(self, wanted, times=1_000_000) -> None:
+        super().__init__()
+        self.want, self.times = wanted, times
+
+    def wanted(self):
+        if not any(c[0] == "ended" for c in self.calls) or self.times <= 0:
+            return None
+        self.times -= 1
+        return self.want
+
+
+def space_after_the_first_trial(monkeypatch, hooks, ready):
+    """The keys: SPACE at the instructions; after the first trial, SPACE only once ``ready()``;
+    a screen still waiting after 100 polls without it fails the test (the old wait loop never
+    looked at the observer, so a request waited for SPACE)."""
+    from motorlab.session.display import NEXT
+    from motorlab.session.live import Screens
+
+    polls = []
+
+    def keys(screens):
+        if not hooks.recorded or ready():
+            return {NEXT}
+        polls.append(1)
+        if len(polls) > 100:
+            raise AssertionError("the screen still waits for SPACE")
+        return set()
+
+    monkeypatch.setattr(Screens, "keys", keys)
+    return polls
+
+
+def attended(hooks, observer):
+    recorder = ManifestRecorder()
+    options = LiveOptions(device="mouse", headless=True, monitor=observer)
+    return TimedRunner(hooks, recorder, options, attended=True, out=io.StringIO()), recorder
+
+
+def test_an_abort_from_the_observer_ends_a_session_waiting_for_space(display_settings, monkeypatch):  # noqa: F811
+    hooks = TitledHooks(display_settings, 3, [None, None, None])
+    observer = AfterFirstTrial("abort")
+    polls = space_after_the_first_trial(monkeypatch, hooks, ready=lambda: False)
+    runner, recorder = attended(hooks, observer)
+    assert runner.run() == "aborted"
+    assert hooks.recorded == [1] and hooks.ended == ["aborted"] and len(polls) == 1
+    assert recorder.events[-1] == {"type": "session_aborted",
+                                   "reason": "operator abort from the console"}  # fmt: skip
+    assert observer.calls[-1] == ("session", "aborted")
+
+
+def test_a_pause_from_the_observer_holds_a_screen_waiting_for_space(display_settings, monkeypatch):  # noqa: F811
+    hooks = TitledHooks(display_settings, 2, [None, None])
+    observer = AfterFirstTrial("pause", times=3)
+    # SPACE is pressed once the pause was lifted (the participant goes on after it)
+    space_after_the_first_trial(
+        monkeypatch, hooks, ready=lambda: ("paused", False) in observer.calls
+    )
+    runner, recorder = attended(hooks, observer)
+    assert runner.run() == "complete"
+    assert [e["type"] for e in recorder.events] == ["console_pause", "console_continue"]
+    i = observer.calls.index(("ended", 1, None, 1))
+    assert observer.calls[i + 1 : i + 4] == [("paused", True), ("paused", False), ("started", 2, 2)]
