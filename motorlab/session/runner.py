@@ -16,9 +16,12 @@ zero and the trial is dropped).  Unattended, an attempt that stops early
 
 An observer (``options.monitor``, a :class:`SessionObserver` such as the operator console) is
 told what the runner knows, on the runner's own thread: the session at its start, each trial's
-start and end, and the loop's ring rows as they are taken (never the loop's own state).  Its
-controls come back the same way: an abort stops the running trial through the same stop flag
-and ramp as ESC, a pause waits after the trial, and notes go into the manifest between frames.
+start and end, and the loop's ring rows as they are taken (never the loop's own state; a trial
+run in this process pushes its rows into a ring of this process while an observer watches, and
+the observer is handed them at every frame, between ticks).  Its controls come back the same
+way: an abort stops the running trial through the same stop flag and ramp as ESC, a pause waits
+after the trial, and notes go into the manifest between frames; a screen waiting for SPACE acts
+on an abort or a pause at once.
 """
 
 from __future__ import annotations
@@ -101,7 +104,8 @@ class LiveHooks(Protocol):
         """The device, opened in this process (``in_process``)."""
 
     def loop_config(self, *, streams: bool) -> LoopConfig:
-        """The loop process's configuration (``streams``: an LSL outlet takes every row)."""
+        """The loop process's configuration (``streams``: an LSL outlet takes every row); of an
+        in-process session watched by an observer, only its ``ring_fields`` are used."""
 
     def lsl_streams(self) -> Any:
         """The session's :class:`~motorlab.session.lsl.LslStreams` (with ``--lsl``)."""
