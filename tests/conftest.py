@@ -35,6 +35,7 @@ LONG_FIRST = (
     "session/test_interrupt.py",
     "session/test_simulate_interrupt.py",
     "reaching/test_simulate_reaching.py",
+    "console/test_resumed_console.py",
 )
 
 
