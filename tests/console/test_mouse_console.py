@@ -5,23 +5,17 @@ at the same tick."""
 
 from __future__ import annotations
 
+from functools import partial
+
 import pytest
 
 pytest.importorskip("pygame")
 
-from session.test_live_reaching import ROTATION, SPEC, Pointer, counter_rotated, quick
+from session.test_live_reaching import ROTATION, counter_rotated, quick
 
 from motorlab.console.live import SessionConsole
 from motorlab.recording import read_manifest, read_trial
 from motorlab.session.live import LiveOptions
-from motorlab.tasks import load_protocol
-from motorlab.tasks.reaching.live import (
-    ReachSession,
-    check_reaching_options,
-    claim_session,
-    run_reaching_session,
-)
-from motorlab.tasks.reaching.schedule import compile_reaching_schedule
 from motorlab.tasks.registry import get_task
 
 TOKEN = "0x00c0ffee12345678"
@@ -47,26 +41,12 @@ def reaching_console() -> tuple[SessionConsole, list[dict]]:
 
 
 def watched_mouse_session(tmp_path, monkeypatch, console, lengths):
-    import pygame
+    """The live reaching tests' headless mouse session (their pointer), watched by ``console``."""
+    import session.test_live_reaching as live_reaching
 
-    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    monkeypatch.setattr(live_reaching, "LiveOptions", partial(LiveOptions, monitor=console))
     path = quick(ROTATION, tmp_path, lengths, max_movement_s=0.8)
-    proto = load_protocol(path, task="reaching")
-    plan = compile_reaching_schedule(proto, "P01", seed=0)
-    pointer = Pointer(proto.display, counter_rotated, proto.rates.haptic_hz)
-    monkeypatch.setattr(pygame.mouse, "get_pos", pointer)
-
-    def spec(self, run, trial):
-        made = SPEC(self, run, trial)
-        pointer.begin(made)
-        return made
-
-    monkeypatch.setattr(ReachSession, "spec", spec)
-    options = LiveOptions(device="mouse", headless=True, monitor=console)
-    notes = check_reaching_options(proto, plan, options)
-    with claim_session(tmp_path / "study", proto, plan, device="mouse") as rec:
-        return run_reaching_session(proto, rec, options, passivity_lines=notes,
-                                    out=open(tmp_path / "operator.txt", "a"))  # fmt: skip
+    return live_reaching.mouse_session(tmp_path, monkeypatch, path, counter_rotated)[2]
 
 
 def test_a_mouse_session_shows_its_traces_and_the_last_sample_is_the_files(tmp_path, monkeypatch):
