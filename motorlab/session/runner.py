@@ -16,9 +16,12 @@ zero and the trial is dropped).  Unattended, an attempt that stops early
 
 An observer (``options.monitor``, a :class:`SessionObserver` such as the operator console) is
 told what the runner knows, on the runner's own thread: the session at its start, each trial's
-start and end, and the loop's ring rows as they are taken (never the loop's own state).  Its
-controls come back the same way: an abort stops the running trial through the same stop flag
-and ramp as ESC, a pause waits after the trial, and notes go into the manifest between frames.
+start and end, and the loop's ring rows as they are taken (never the loop's own state; a trial
+run in this process pushes its rows into a ring of this process while an observer watches, and
+the observer is handed them at every frame, between ticks).  Its controls come back the same
+way: an abort stops the running trial through the same stop flag and ramp as ESC, a pause waits
+after the trial, and notes go into the manifest between frames; a screen waiting for SPACE acts
+on an abort or a pause at once.
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ from motorlab.session.live import (
     loop_ready_line,
 )
 from motorlab.session.recorder import SessionRecorder, utc_now
+from motorlab.session.ring import SharedRing
 from motorlab.session.rtloop import (
     STOP_ABORT,
     STOP_INTERRUPT,
@@ -54,6 +58,7 @@ from motorlab.session.rtloop import (
     LoopGone,
     LoopProcess,
     LoopResult,
+    ring_dtype,
     run_paced_trial,
 )
 from motorlab.session.signals import Interrupted, StopSignals
@@ -99,7 +104,8 @@ class LiveHooks(Protocol):
         """The device, opened in this process (``in_process``)."""
 
     def loop_config(self, *, streams: bool) -> LoopConfig:
-        """The loop process's configuration (``streams``: an LSL outlet takes every row)."""
+        """The loop process's configuration (``streams``: an LSL outlet takes every row); of an
+        in-process session watched by an observer, only its ``ring_fields`` are used."""
 
     def lsl_streams(self) -> Any:
         """The session's :class:`~motorlab.session.lsl.LslStreams` (with ``--lsl``)."""
@@ -243,6 +249,7 @@ class LiveRunner:
         self.screens: Screens | None = None
         self.lsl = None
         self.observer: SessionObserver | None = options.monitor
+        self._ring_dtype: np.dtype | None = None  # the rows an observer is given
 
     # -- the whole session -------------------------------------------------------------------
 
@@ -277,6 +284,9 @@ class LiveRunner:
             self.screens = Screens(hooks.display_settings, headless=options.headless,
                                    attended=self.attended, display_hz=hooks.display_hz,
                                    signals=signals)  # fmt: skip
+            if self.observer is not None:
+                # A screen waiting for SPACE between trials acts on the console's requests too.
+                self.screens.requests = self._between_trials
             if self.screens.display.start_note:
                 self.line.say(self.screens.display.start_note)
             if options.lsl:
@@ -414,12 +424,15 @@ class LiveRunner:
         if self.observer is None:
             return
         manifest = self.recorder.manifest
+        if loop is not None:
+            self._ring_dtype = loop.ring.dtype
+        else:  # the in-process loop's rows (see _in_process), with the loop process's fields
+            self._ring_dtype = ring_dtype(self.hooks.loop_config(streams=False).ring_fields)
         self.observer.begun({
             "participant": self.recorder.plan.participant, "session": self.recorder.label,
             "protocol": manifest.get("protocol"),
             "device": manifest.get("device"), "rate_hz": self.hooks.rate_hz,
-            "ring_fields": list(loop.ring.dtype.names) if loop is not None else [],
-            "ring_dtype": loop.ring.dtype if loop is not None else None,
+            "ring_fields": list(self._ring_dtype.names), "ring_dtype": self._ring_dtype,
             "study": str(self.recorder.layout.root), "progress": self.hooks.progress(),
             "completed": self.hooks.completed_count(), "log": self._log(),
             "recorded": [(e["run"], self.recorder.kind.trial_kind(e),
@@ -460,13 +473,15 @@ class LiveRunner:
             self.recorder.add_note(text, noted_utc=noted_utc)
         return len(notes)
 
-    def _between_trials(self) -> None:
-        """The observer's requests before a trial: an abort, or a pause until it is lifted."""
+    def _between_trials(self) -> bool:
+        """The observer's requests before a trial, or while a screen waits for SPACE: an abort
+        (:class:`SessionAbort`), or a pause until it is lifted (then True)."""
         if self.observer is None:
-            return
+            return False
         self._take_notes()
         wanted = self.observer.wanted()
-        if wanted == "pause":
+        paused = wanted == "pause"
+        if paused:
             from motorlab.session.display import ABORT
 
             self.line.say("paused from the console; continue there")
@@ -485,6 +500,7 @@ class LiveRunner:
             self.observer.paused(False, self._log())
         if wanted == "abort":
             raise SessionAbort("operator abort from the console")
+        return paused
 
     # -- during a trial -----------------------------------------------------------------------
 
@@ -536,13 +552,38 @@ class LiveRunner:
         def stop(code: int) -> None:
             flag.value = code
 
+        # Watched, the loop pushes its rows into a ring of this process, as the loop process
+        # does into the shared one; the observer is handed copies of them at every frame, here
+        # on the loop's own thread between its ticks, and the last ones at the trial's end.
+        ring = self._watch_ring()
+        observer = self.observer
+
         def on_tick(i: int, samples: np.ndarray) -> None:
             if i % every:
                 return
             hooks.tick_frame(spec, i, samples, loops[0])
             self.stop_on_keys(stop)
+            if observer is not None:
+                observer.rows(ring.pop_available(), ring.lost)
+                if observer.wanted() == "abort":  # the ESC key's stop, and its ramp
+                    stop(STOP_ABORT)
 
-        return run_paced_trial(
-            spec, device, guard=guard, constraint=constraint, method=self.options.method,
-            paced=True, stop_flag=flag, on_tick=on_tick, on_start=loops.append,
-        )  # fmt: skip
+        try:
+            result = run_paced_trial(
+                spec, device, guard=guard, constraint=constraint, method=self.options.method,
+                paced=True, stop_flag=flag, on_tick=on_tick, on_start=loops.append, ring=ring,
+            )  # fmt: skip
+            if observer is not None:
+                observer.rows(ring.pop_available(), ring.lost)
+            return result
+        finally:
+            if ring is not None:
+                ring.close()
+                ring.unlink()
+
+    def _watch_ring(self) -> SharedRing | None:
+        """The ring an in-process trial pushes its rows into for the observer (None unwatched:
+        the loop then pushes nothing)."""
+        if self.observer is None:
+            return None
+        return SharedRing.create(self._ring_dtype, max(1024, int(4 * self.hooks.rate_hz)))
