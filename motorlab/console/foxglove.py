@@ -29,6 +29,8 @@ import numpy as np
 CDR_HEADER = b"\x00\x01\x00\x00"
 #: Messages the server keeps per client before it drops the oldest.
 BACKLOG_MESSAGES = 20000
+#: How long the end of a session waits for the last trials' file channels to be published, s.
+DRAIN_S = 5.0
 LIVE_TOPIC = "/motorlab/live/ticks"
 LIVE_SCHEMA = "motorlab_msgs/msg/LiveTick"
 _ROS_TYPES = {("f", 8): "float64", ("i", 8): "int64", ("u", 1): "uint8", ("i", 4): "int32",
@@ -102,7 +104,8 @@ class FoxgloveLive:
         self._offset_ns = time.time_ns() - time.perf_counter_ns()
         self._trial_start_ns: dict[int, int] = {}
         self._jobs: queue.Queue = queue.Queue()
-        threading.Thread(target=self._work, name="motorlab-foxglove", daemon=True).start()
+        self._worker = threading.Thread(target=self._work, name="motorlab-foxglove", daemon=True)
+        self._worker.start()
 
     @property
     def url(self) -> str:
@@ -153,8 +156,8 @@ class FoxgloveLive:
         from motorlab.recording import read_trial
         from motorlab.recording.model import to_json
 
-        while True:
-            path, start_ns = self._jobs.get()
+        while (job := self._jobs.get()) is not None:
+            path, start_ns = job
             try:
                 record = read_trial(path)
             except (MotorlabError, OSError):
@@ -185,6 +188,10 @@ class FoxgloveLive:
         return []
 
     def close(self) -> None:
+        """Publish the trials still queued (the last trial's file channels: at most
+        :data:`DRAIN_S`), then stop the server."""
+        self._jobs.put(None)
+        self._worker.join(timeout=DRAIN_S)
         self._server.stop()
 
 

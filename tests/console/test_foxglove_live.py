@@ -35,15 +35,19 @@ def decoder(schema: str) -> np.dtype:
 
 
 def follow(url: str, topics: tuple[str, ...], done: threading.Event, out: dict) -> None:
-    """Subscribe to ``topics`` as they are advertised; keep every message's payload."""
+    """Subscribe to ``topics`` as they are advertised; keep every message's payload, until the
+    connection closes or, once ``done`` is set, nothing has come for 0.5 s (a client behind a
+    loaded machine's session still reads what the server sent it)."""
 
     async def run():
         async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
             subscribed: dict[int, str] = {}
-            while not done.is_set():
+            while True:
                 try:
                     message = await asyncio.wait_for(ws.recv(), 0.5)
                 except TimeoutError:
+                    if done.is_set():  # the session has ended and nothing came for 0.5 s
+                        return
                     continue
                 except websockets.exceptions.ConnectionClosed:
                     return
@@ -86,8 +90,7 @@ def test_a_foxglove_client_decodes_the_ticks_live_and_the_trial_files_channels(
     try:
         assert session.wait() == 0, session.out.read_text()
     finally:
-        time.sleep(0.5)  # the last trial's file channels
-        done.set()
+        done.set()  # the client reads on until the server closes or falls silent
         client.join(timeout=30)
 
     # The file channel has the file's own schema, and its messages are the file's samples.
