@@ -23,6 +23,7 @@ from motorlab.devices.registry import is_udp, kind_of, parse_udp
 from motorlab.errors import DeviceError, SessionError
 from motorlab.session.rtloop import (
     STOP_NONE,
+    LoopConfig,
 )
 from motorlab.session.signals import StopSignals
 
@@ -365,3 +366,58 @@ def timing_summary(timing: np.ndarray, rate_hz: float, *, clock_start_s: float =
         "busy_max_s": float(timing["busy_s"].max()),
         "overruns": int(timing["overrun"].sum()),
     }
+
+
+class PlannedSession:
+    """The :class:`~motorlab.session.runner.LiveHooks` a task's live session shares when it runs
+    a fixed plan of trials on a planar device (reaching, tracking): the device opened planar in
+    the protocol's display, the loop configured from the options and the task's ring fields,
+    and the trial count, end and outcome kept by the recorder.
+
+    A subclass sets ``task_word`` (``"reaching"``), ``layout`` (its
+    :class:`~motorlab.recording.samples.SampleLayout`) and ``outcome_class`` (built from the
+    status and the runner's recorded and dropped counts), and in ``__init__`` the attributes
+    ``protocol``, ``recorder``, ``plan``, ``options``, ``rate_hz`` and ``runner``.
+    """
+
+    task_word: str
+    layout: object
+    outcome_class: type
+
+    def run(self):
+        return self.runner.run()
+
+    def open_device(self):
+        from motorlab.devices.registry import open_device
+
+        return open_device(self.options.device, participant=self.plan.participant,
+                           display=self.protocol.display, planar=True)  # fmt: skip
+
+    def loop_config(self, *, streams: bool) -> LoopConfig:
+        o = self.options
+        return LoopConfig(
+            device=o.device, participant=self.plan.participant, seed=o.seed,
+            rate_hz=self.rate_hz, safety=self.protocol.safety, y_constraint=None, token=o.token,
+            connect_timeout_s=o.connect_timeout_s, device_config=o.device_config,
+            ring_fields=self.layout.ring_fields,
+        )  # fmt: skip
+
+    def lsl_streams(self):
+        raise SessionError(
+            f"lsl: not available for {self.task_word} sessions yet; run without --lsl"
+        )
+
+    def completed_count(self) -> int:
+        return self.recorder.recorded
+
+    def end(self, status: str) -> None:
+        self.recorder.end(status)
+
+    def outcome(self, status: str):
+        return self.outcome_class(status, self.runner.recorded, self.runner.dropped)
+
+    def done(self) -> bool:
+        return self.recorder.recorded >= len(self.plan.trials)
+
+    def fresh(self) -> bool:
+        return self.recorder.recorded == 0

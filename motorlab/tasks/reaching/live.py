@@ -34,9 +34,9 @@ import numpy as np
 
 from motorlab.errors import SessionError
 from motorlab.recording import TrialRecord
-from motorlab.session.live import LiveOptions, check_options, timing_summary
+from motorlab.session.live import LiveOptions, PlannedSession, check_options, timing_summary
 from motorlab.session.recorder import SessionRecorder
-from motorlab.session.rtloop import LoopConfig, LoopResult, loop_guard
+from motorlab.session.rtloop import LoopResult, loop_guard
 from motorlab.session.runner import LiveRunner
 from motorlab.tasks.reaching.layout import LAYOUT
 from motorlab.tasks.reaching.protocol import ReachingProtocol
@@ -201,11 +201,14 @@ def feedback_message(protocol: ReachingProtocol, samples: np.ndarray, rate_hz: f
     return "Good"
 
 
-class ReachSession:
+class ReachSession(PlannedSession):
     """The reaching task's hooks of :class:`~motorlab.session.runner.LiveRunner`: runs the
     remaining reaches of one claimed session; see :func:`run_reaching_session`."""
 
     instructions = INSTRUCTIONS
+    task_word = "reaching"
+    layout = LAYOUT
+    outcome_class = ReachOutcome
     trial_word = "reach"
     trials_word = "reaches"
     pause_titles: ClassVar[dict[str, str]] = {
@@ -255,37 +258,7 @@ class ReachSession:
             target_radius_m=p.targets.target_radius_m,
         )  # fmt: skip
 
-    def run(self) -> ReachOutcome:
-        return self.runner.run()
-
     # -- the start and the end ----------------------------------------------------------------
-
-    def open_device(self):
-        from motorlab.devices.registry import open_device
-
-        return open_device(self.options.device, participant=self.plan.participant,
-                           display=self.protocol.display, planar=True)  # fmt: skip
-
-    def loop_config(self, *, streams: bool) -> LoopConfig:
-        o = self.options
-        return LoopConfig(
-            device=o.device, participant=self.plan.participant, seed=o.seed,
-            rate_hz=self.rate_hz, safety=self.protocol.safety, y_constraint=None, token=o.token,
-            connect_timeout_s=o.connect_timeout_s, device_config=o.device_config,
-            ring_fields=LAYOUT.ring_fields,
-        )  # fmt: skip
-
-    def lsl_streams(self):
-        raise SessionError("lsl: not available for reaching sessions yet; run without --lsl")
-
-    def completed_count(self) -> int:
-        return self.recorder.recorded
-
-    def end(self, status: str) -> None:
-        self.recorder.end(status)
-
-    def outcome(self, status: str) -> ReachOutcome:
-        return ReachOutcome(status, self.runner.recorded, self.runner.dropped)
 
     def progress(self) -> dict:
         run = self.recorder.recorded + 1
@@ -299,12 +272,6 @@ class ReachSession:
         }
 
     # -- the reaches ----------------------------------------------------------------------------
-
-    def done(self) -> bool:
-        return self.recorder.recorded >= len(self.plan.trials)
-
-    def fresh(self) -> bool:
-        return self.recorder.recorded == 0
 
     def next_spec(self) -> ReachTrialSpec:
         run = self.recorder.recorded + 1

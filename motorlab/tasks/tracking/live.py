@@ -27,9 +27,9 @@ from motorlab.devices.base import Device, TrialInfo
 from motorlab.errors import SessionError
 from motorlab.recording import TrialRecord
 from motorlab.recording.model import empty_timing
-from motorlab.session.live import LiveOptions, check_options, timing_summary
+from motorlab.session.live import LiveOptions, PlannedSession, check_options, timing_summary
 from motorlab.session.recorder import SessionRecorder
-from motorlab.session.rtloop import LoopConfig, LoopResult, loop_guard
+from motorlab.session.rtloop import LoopResult, loop_guard
 from motorlab.session.runner import LiveRunner
 from motorlab.session.safety import SafetyGuard
 from motorlab.session.trial import TrialData
@@ -231,10 +231,13 @@ class TrackingOutcome:
     trials_dropped: int
 
 
-class TrackingSession:
+class TrackingSession(PlannedSession):
     """The tracking task's hooks of :class:`~motorlab.session.runner.LiveRunner`."""
 
     instructions = INSTRUCTIONS
+    task_word = "tracking"
+    layout = LAYOUT
+    outcome_class = TrackingOutcome
     trial_word = "trial"
     trials_word = "trials"
     pause_titles: ClassVar[dict[str, str]] = {}
@@ -279,36 +282,6 @@ class TrackingSession:
         return TrackSpec(self.plan.participant, run, trial, self.rate_hz, n_ticks(p),
                          lead_in_ticks(p), tx, ty, comps)  # fmt: skip
 
-    def run(self) -> TrackingOutcome:
-        return self.runner.run()
-
-    def open_device(self):
-        from motorlab.devices.registry import open_device
-
-        return open_device(self.options.device, participant=self.plan.participant,
-                           display=self.protocol.display, planar=True)  # fmt: skip
-
-    def loop_config(self, *, streams: bool) -> LoopConfig:
-        o = self.options
-        return LoopConfig(
-            device=o.device, participant=self.plan.participant, seed=o.seed,
-            rate_hz=self.rate_hz, safety=self.protocol.safety, y_constraint=None, token=o.token,
-            connect_timeout_s=o.connect_timeout_s, device_config=o.device_config,
-            ring_fields=LAYOUT.ring_fields,
-        )  # fmt: skip
-
-    def lsl_streams(self):
-        raise SessionError("lsl: not available for tracking sessions yet; run without --lsl")
-
-    def completed_count(self) -> int:
-        return self.recorder.recorded
-
-    def end(self, status: str) -> None:
-        self.recorder.end(status)
-
-    def outcome(self, status: str) -> TrackingOutcome:
-        return TrackingOutcome(status, self.runner.recorded, self.runner.dropped)
-
     def progress(self) -> dict:
         from motorlab.tasks.tracking.signals import n_ticks
 
@@ -322,12 +295,6 @@ class TrackingSession:
             "criterion": None,
             "feedback": self._message,
         }
-
-    def done(self) -> bool:
-        return self.recorder.recorded >= len(self.plan.trials)
-
-    def fresh(self) -> bool:
-        return self.recorder.recorded == 0
 
     def next_spec(self) -> TrackSpec:
         run = self.recorder.recorded + 1
