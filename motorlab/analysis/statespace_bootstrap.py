@@ -11,6 +11,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from motorlab.analysis.statespace_batch import fit_many
 from motorlab.analysis.statespace_fit import (
     Problem,
     fit_lsq,
@@ -98,6 +99,14 @@ def _names(model: str, gain_fitted: bool) -> tuple[str, ...]:
 def _refit_start(prob: Problem, fit: StateSpaceFit) -> tuple[NDArray[np.float64], ...]:
     line = (fit.error_scale, fit.error_offset) if prob.has_error else None
     return (prob.start(to_q(prob.model, fit.params), fit.gain, line),)
+
+
+def _refits(resamples: list[Problem], q0, sd) -> NDArray[np.float64]:
+    """One row per resample: its fit from ``q0`` with the weights ``sd`` (:func:`fit_lsq` of
+    the resample with both given), all fitted at once (:func:`.statespace_batch.fit_many`:
+    the same fits, to the last bit, as one after the other)."""
+    fits = fit_many(resamples, [q0] * len(resamples), sd)
+    return np.array([_row(f) for f in fits])
 
 
 def as_rng(seed: int | np.random.Generator) -> np.random.Generator:
@@ -188,7 +197,7 @@ def bootstrap_state_space(
         zm = prob.zmask
         z_base = fit.error_curve[zm]
         z_resid = prob.z[zm] - z_base
-    rows = []
+    resamples = []
     for _ in range(n_boot):
         y_b = np.full(prob.y.size, np.nan)
         y_b[mask] = base + _resample_noise(rng, kind, resid, fit.residual_sd, share)
@@ -197,10 +206,9 @@ def bootstrap_state_space(
             z_b = np.full(prob.z.size, np.nan)
             z_b[zm] = z_base + _resample_noise(rng, kind, z_resid, fit.error_residual_sd, share)
             changes["z"] = z_b
-        resample = dataclasses.replace(prob, **changes)
-        rows.append(_row(lsq_result(resample, fit_lsq(resample, q0, sd)[0])))
+        resamples.append(dataclasses.replace(prob, **changes))
     return StateSpaceBootstrap(
-        fit, _names(prob.model, fit.gain_fitted), np.array(rows), float(level), kind
+        fit, _names(prob.model, fit.gain_fitted), _refits(resamples, q0, sd), float(level), kind
     )
 
 
@@ -247,11 +255,11 @@ def bootstrap_group_state_space(
     fit = lsq_result(prob, res)
     rng = as_rng(seed)
     q0 = _refit_start(prob, fit)
-    rows = []
+    resamples = []
     for _ in range(n_boot):
         drawn = rng.integers(0, ys.shape[0], size=ys.shape[0])
         try:
-            resample = group_problem(model, f, c, ys, zs, drawn, gain)
+            resamples.append(group_problem(model, f, c, ys, zs, drawn, gain))
         except AnalysisError:
             measured = int(np.isfinite(mean_rows(ys[drawn])).sum())
             raise AnalysisError(
@@ -259,7 +267,7 @@ def bootstrap_group_state_space(
                 f" fewer than the {prob.k} parameters; too few participants measured enough"
                 " trials"
             ) from None
-        rows.append(_row(lsq_result(resample, fit_lsq(resample, q0, sd)[0])))
     return StateSpaceBootstrap(
-        fit, _names(model, fit.gain_fitted), np.array(rows), float(level), "participants"
-    )
+        fit, _names(model, fit.gain_fitted), _refits(resamples, q0, sd), float(level),
+        "participants",
+    )  # fmt: skip

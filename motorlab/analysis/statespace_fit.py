@@ -38,6 +38,7 @@ __all__ = [
     "Problem",
     "fit_group_state_space",
     "fit_lsq",
+    "fit_once",
     "fit_state_space",
     "from_q",
     "group_inputs",
@@ -204,10 +205,13 @@ def to_q(model: str, values: Mapping[str, float]) -> NDArray[np.float64]:
     return np.clip(np.array(q, dtype=float), _EDGE, 1.0 - _EDGE)
 
 
-def measure_residuals(prob: Problem, q) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
-    """Unweighted residuals of the measured trials and of the error measure (or None)."""
+def measure_residuals(
+    prob: Problem, q, states=run_states
+) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+    """Unweighted residuals of the measured trials and of the error measure (or None);
+    ``states`` runs the recursion (:func:`run_states`, or a batch's stand-in for it)."""
     values, g, scale, offset = prob.split(q)
-    x, _ = run_states(prob.u, prob.w, as_two_state(prob.model, values), (0.0, 0.0), False)
+    x, _ = states(prob.u, prob.w, as_two_state(prob.model, values), (0.0, 0.0), False)
     r = g * x[prob.mask] - prob.y[prob.mask]
     if not prob.has_error:
         return r, None
@@ -215,10 +219,11 @@ def measure_residuals(prob: Problem, q) -> tuple[NDArray[np.float64], NDArray[np
     return r, scale * (prob.fe[zm] - x[zm]) + offset - prob.z[zm]
 
 
-def _fit_once(prob: Problem, starts, sd: tuple[float, float] = (1.0, 1.0)):
+def fit_once(prob: Problem, starts, sd: tuple[float, float] = (1.0, 1.0), states=run_states):
     """Least squares from each start (full optimiser vectors), the measured trials' residuals
     over ``sd[0]`` and the error measure's over ``sd[1]``; the best solution (scipy's
-    OptimizeResult)."""
+    OptimizeResult).  ``states`` runs the recursion (:func:`run_states`, or a batch's
+    stand-in that returns the same values: :mod:`.statespace_batch`)."""
     from scipy.optimize import least_squares
 
     model, mask = prob.model, prob.mask
@@ -227,12 +232,12 @@ def _fit_once(prob: Problem, starts, sd: tuple[float, float] = (1.0, 1.0)):
     fit_gain = prob.gain is None
 
     def residuals(q):
-        r, rz = measure_residuals(prob, q)
+        r, rz = measure_residuals(prob, q, states)
         return r / sd[0] if rz is None else np.concatenate([r / sd[0], rz / sd[1]])
 
     def jacobian(q):
         values, g, scale, _ = prob.split(q)
-        x, jp = run_states(prob.u, prob.w, as_two_state(model, values), (0.0, 0.0), True)
+        x, jp = states(prob.u, prob.w, as_two_state(model, values), (0.0, 0.0), True)
         if model == "two-state":
             a_s, r_a, b_f, r_b = q[:m]
             # Rows d(A_f, B_f, A_s, B_s), columns d(A_s, A_f/A_s, B_f, B_s/B_f).
@@ -285,15 +290,15 @@ def fit_lsq(prob: Problem, starts, sd: tuple[float, float] | None = None):
     an error measure (``sd`` given: those weights, no re-estimation).  Returns the solution
     and the weights used."""
     if not prob.has_error:
-        return _fit_once(prob, starts), (1.0, 1.0)
+        return fit_once(prob, starts), (1.0, 1.0)
     if sd is not None:
-        return _fit_once(prob, starts, sd), sd
+        return fit_once(prob, starts, sd), sd
     sd = (_rms(prob.y[prob.mask] - np.mean(prob.y[prob.mask])), _rms(prob.z[prob.zmask]))
-    res = _fit_once(prob, starts, sd)
+    res = fit_once(prob, starts, sd)
     for _ in range(_REWEIGHT):
         r, rz = measure_residuals(prob, res.x)
         sd = (_rms(r), _rms(rz))
-        res = _fit_once(prob, [res.x], sd)
+        res = fit_once(prob, [res.x], sd)
     return res, sd
 
 
@@ -301,10 +306,10 @@ def lsq_starts(prob: Problem) -> list[NDArray[np.float64]]:
     return [prob.start(q) for q in (_STARTS_TWO if prob.model == "two-state" else _STARTS_ONE)]
 
 
-def lsq_result(prob: Problem, res) -> StateSpaceFit:
+def lsq_result(prob: Problem, res, states=run_states) -> StateSpaceFit:
     model, mask, y = prob.model, prob.mask, prob.y
     values, g, scale, offset = prob.split(res.x)
-    x, _ = run_states(prob.u, prob.w, as_two_state(model, values), (0.0, 0.0), False)
+    x, _ = states(prob.u, prob.w, as_two_state(model, values), (0.0, 0.0), False)
     curve = g * x
     n = int(mask.sum())
     k = prob.k

@@ -34,6 +34,7 @@ __all__ = [
     "check_perturbation",
     "error_inputs",
     "run_states",
+    "run_states_batch",
     "simulate_state_space",
 ]
 
@@ -163,6 +164,61 @@ def run_states(
         xf = af * xf + bf * e
         xs = as_ * xs + bs * e
     return np.array(out), np.array(jac)
+
+
+def run_states_batch(
+    u: NDArray[np.float64],
+    w: NDArray[np.float64],
+    p: NDArray[np.float64],
+    x0: NDArray[np.float64],
+    sensitivities: bool,
+) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+    """:func:`run_states` of R parameter sets (and schedules) at once, each row bit-identical.
+
+    ``u, w`` shape (R, N), ``p`` (R, 4), ``x0`` (R, 2).  Returns ``x`` (R, N) and, when asked,
+    the sensitivities (R, N, 4).  Each row takes the same float operations in the same order
+    as :func:`run_states` (numpy's elementwise ``+``, ``-`` and ``*`` round as Python's
+    floats do), so row r equals ``run_states(u[r], w[r], p[r], x0[r], ...)`` to the last bit;
+    the loop over trials is the same, but each step works on all R at once.
+    """
+    uu = np.ascontiguousarray(np.asarray(u, dtype=float).T)
+    ww = np.ascontiguousarray(np.asarray(w, dtype=float).T)
+    n, r = uu.shape
+    p = np.asarray(p, dtype=float)
+    af, bf, as_, bs = (np.ascontiguousarray(p[:, j]) for j in range(4))
+    xf = np.array(x0[:, 0], dtype=float)
+    xs = np.array(x0[:, 1], dtype=float)
+    out = np.empty((n, r))
+    if not sensitivities:
+        for i in range(n):
+            x = xf + xs
+            out[i] = x
+            e = uu[i] - ww[i] * x
+            xf = af * xf + bf * e
+            xs = as_ * xs + bs * e
+        return np.ascontiguousarray(out.T), None
+    # Columns d(af, bf, as, bs) of x_f (fs) and x_s (ss), one row per parameter set.
+    fs = np.zeros((r, 4))
+    ss = np.zeros((r, 4))
+    af_c, bf_c, as_c, bs_c = af[:, None], bf[:, None], as_[:, None], bs[:, None]
+    jac = np.empty((r, n, 4))
+    for i in range(n):
+        x = xf + xs
+        out[i] = x
+        d = fs + ss
+        jac[:, i, :] = d
+        wi = ww[i]
+        e = uu[i] - wi * x
+        ed = (-wi)[:, None] * d
+        fs = af_c * fs + bf_c * ed
+        fs[:, 0] += xf
+        fs[:, 1] += e
+        ss = as_c * ss + bs_c * ed
+        ss[:, 2] += xs
+        ss[:, 3] += e
+        xf = af * xf + bf * e
+        xs = as_ * xs + bs * e
+    return np.ascontiguousarray(out.T), jac
 
 
 def as_two_state(model: str, values: Mapping[str, float]) -> tuple[float, float, float, float]:
