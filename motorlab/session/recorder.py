@@ -19,6 +19,8 @@ knows no task.
 
 from __future__ import annotations
 
+import copy
+import json
 import shutil
 import time
 from collections.abc import Mapping
@@ -26,7 +28,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any, Protocol
 
-from motorlab.errors import DataExistsError, SessionError
+from motorlab.errors import DataExistsError, RecordingError, SessionError
 from motorlab.recording import (
     StudyLayout,
     TrialRecord,
@@ -36,14 +38,64 @@ from motorlab.recording import (
     read_trial,
     sha256_file,
     update_participant,
-    write_manifest_atomic,
     write_trial,
 )
-from motorlab.recording.atomic import ExclusiveLock, LockedError
+from motorlab.recording.atomic import ExclusiveLock, LockedError, replace_file_atomic
 from motorlab.recording.layout import run_files
 
 #: The session's lock file (in the session folder; holds the PID of the process recording it).
 LOCK_NAME = ".session.lock"
+
+
+class ManifestText:
+    """The text :func:`~motorlab.recording.write_manifest_atomic` writes for a manifest, made
+    from the texts of its parts, each encoded once.
+
+    ``json.dumps`` with an indent is Python's pure-Python encoder; a session's manifest is
+    rewritten after every trial and holds the whole schedule and every trial's entry, so that
+    encoding grew with the session.  Here the indented text of each top-level value, and of
+    each element of a top-level list (the trials, the events), is kept with a deep copy of
+    the value; the next save reuses it for the same object when it still equals (``==``)
+    that copy, and encodes it afresh otherwise (an entry changed in place, a new event).
+    The result is byte-identical to ``json.dumps(manifest, indent=2, ensure_ascii=False)``
+    plus a newline.  (One change it cannot see: a number replaced in place by an equal one
+    of another type, ``1`` by ``1.0``; nothing rewrites a manifest's numbers that way.)
+    """
+
+    def __init__(self) -> None:
+        self._kept: dict[int, tuple[Any, Any, str]] = {}
+
+    def __call__(self, manifest: Mapping[str, Any]) -> str:
+        if not manifest or not all(isinstance(k, str) for k in manifest):
+            return json.dumps(manifest, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
+        kept: dict[int, tuple[Any, Any, str]] = {}
+        parts = []
+        for key, value in manifest.items():
+            if isinstance(value, list) and value:
+                items = (_indented(self._text(v, kept)) for v in value)
+                text = "[\n  " + ",\n  ".join(items) + "\n]"
+            else:
+                text = self._text(value, kept)
+            parts.append(json.dumps(key, ensure_ascii=False) + ": " + _indented(text))
+        self._kept = kept
+        return "{\n  " + ",\n  ".join(parts) + "\n}\n"
+
+    def _text(self, value: Any, kept: dict) -> str:
+        old = self._kept.get(id(value))
+        if old is not None and old[0] is value and value == old[1]:
+            text = old[2]
+        else:
+            text = json.dumps(value, indent=2, ensure_ascii=False, allow_nan=False)
+            if isinstance(value, dict | list):  # scalars are cheap and may share an id
+                old = (value, copy.deepcopy(value), text)
+        if old is not None:
+            kept[id(value)] = old
+        return text
+
+
+def _indented(text: str) -> str:
+    """``text`` one level (2 spaces) deeper: JSON text has no newline inside a string."""
+    return text.replace("\n", "\n  ")
 
 
 def utc_now() -> str:
@@ -222,6 +274,7 @@ class SessionRecorder:
         self._created: list[Path] = []
         self._register = False
         self._begun = True  # a recorder built directly (not claimed) owns no folders
+        self._manifest_text = ManifestText()
 
     # -- opening -------------------------------------------------------------------------
 
@@ -506,5 +559,13 @@ class SessionRecorder:
         self._save()
 
     def _save(self) -> None:
+        """Replace the manifest file atomically (as
+        :func:`~motorlab.recording.write_manifest_atomic`, with the same bytes)."""
         self.manifest["updated_utc"] = self.clock()
-        write_manifest_atomic(self.manifest_path, self.manifest)
+        try:
+            text = self._manifest_text(self.manifest)
+        except (TypeError, ValueError) as exc:
+            raise RecordingError(
+                f"{self.manifest_path}: manifest is not JSON-serialisable ({exc})"
+            ) from None
+        replace_file_atomic(self.manifest_path, text.encode("utf-8"))

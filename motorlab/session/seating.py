@@ -9,6 +9,7 @@ Manifest format ``motorlab-session/1`` (docs/recording.md, "Session manifest"): 
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -219,10 +220,16 @@ class SeatingRecorder(SessionRecorder):
             metadata=trial_meta_to_dict(meta),
             attachments={
                 "protocol.yaml": self.protocol.source_text.encode("utf-8"),
-                "schedule.json": json.dumps(self.plan.to_dict(), indent=1).encode("utf-8"),
+                "schedule.json": self._schedule_json,
             },
         )
         return self.record_trial(record, run=spec.run, trial_kind=spec.kind)
+
+    @functools.cached_property
+    def _schedule_json(self) -> bytes:
+        """Every trial file's ``schedule.json`` attachment: the session's plan, encoded once
+        (``json.dumps`` with an indent is the pure-Python encoder, and the plan is fixed)."""
+        return json.dumps(self.plan.to_dict(), indent=1).encode("utf-8")
 
     def finish(self, criterion: dict, *, status: str = "complete") -> None:
         """Write the session's status and the learning criterion's outcome."""
