@@ -5,11 +5,13 @@ Simulates ``--participants`` (20) participants of the shipped spontaneous-recove
 and prints JSON: wall and CPU time, trials per second, and the same figures for a read-only
 pass (every trial file read, checksummed and decoded as the analysis does, nothing else) with
 the same number of workers, measured in the same run, alternating, ``--repeats`` times; the
-medians are reported and ``ratio`` is analysis / read-only.  The bootstrap size is the
-analysis' default (200 resamples per participant and model) unless ``--bootstrap`` says
-otherwise.
+medians are reported and ``ratio`` is analysis / read-only, with the peak of the summed
+resident memory of this process and its workers over the analyses (``analysis_peak_rss_mb``).
+The bootstrap size is the analysis' default (200 resamples per participant and model) unless
+``--bootstrap`` says otherwise.  Run with another checkout first on ``PYTHONPATH`` to measure
+that code on the same study (``--study``).
 
-    python benchmarks/reaching.py [--participants 20] [--jobs 2] [--repeats 2] [--bootstrap N]
+    python benchmarks/reaching.py [--participants 20] [--jobs 2] [--repeats 3] [--bootstrap N]
                                   [--study STUDY]
 """
 
@@ -24,8 +26,10 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _rss import PeakRss
 from analysis import read_one, timed  # the resonance benchmark's read-only pass and timer
 
+import motorlab
 from motorlab.recording import StudyLayout
 from motorlab.tasks.reaching.batch import ReachingOptions, analyze_reaching_study
 from motorlab.tasks.reaching.simulate import simulate_reaching_study
@@ -44,7 +48,7 @@ def main() -> None:
     parser.add_argument("--study", type=Path, default=None, help="Analyse this study instead.")
     parser.add_argument("--participants", type=int, default=20)
     parser.add_argument("--jobs", type=int, default=2)
-    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--bootstrap", type=int, default=None)
     args = parser.parse_args()
     options = ReachingOptions() if args.bootstrap is None else ReachingOptions(args.bootstrap)
@@ -60,15 +64,20 @@ def main() -> None:
             )
         runs = {"read_only": [], "analysis": []}
         trials = 0
+        peak = PeakRss()
         for _ in range(args.repeats):
             ticks, wall, cpu = timed(lambda: read_only(study, args.jobs))
             runs["read_only"].append((wall, cpu))
-            res, wall, cpu = timed(
-                lambda: analyze_reaching_study(study, options=options, jobs=args.jobs)
-            )
+            with PeakRss() as one:
+                res, wall, cpu = timed(
+                    lambda: analyze_reaching_study(study, options=options, jobs=args.jobs)
+                )
+            peak.total_mb = max(peak.total_mb, one.total_mb)
+            peak.largest_mb = max(peak.largest_mb, one.largest_mb)
             runs["analysis"].append((wall, cpu))
             trials = len(res.trials)
         out = {
+            "checkout": Path(motorlab.__file__).parent.parent.name,
             "protocol": PROTOCOL.name if args.study is None else None,
             "participants": args.participants if args.study is None else None,
             "trials": trials,
@@ -84,6 +93,8 @@ def main() -> None:
             out[f"{name}_cpu_s_median"] = round(statistics.median(c for _, c in values), 2)
         out["analysis_trials_per_s"] = round(trials / out["analysis_wall_s_median"], 1)
         out["ratio"] = round(out["analysis_wall_s_median"] / out["read_only_wall_s_median"], 2)
+        out["cpu_ratio"] = round(out["analysis_cpu_s_median"] / out["read_only_cpu_s_median"], 2)
+        out["analysis_peak_rss_mb"] = peak.as_dict()
     print(json.dumps(out, indent=1))
 
 
