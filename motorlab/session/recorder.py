@@ -42,6 +42,7 @@ from motorlab.recording import (
 )
 from motorlab.recording.atomic import ExclusiveLock, LockedError, replace_file_atomic
 from motorlab.recording.layout import run_files
+from motorlab.recording.writer import ZSTD_LEVEL
 
 #: The session's lock file (in the session folder; holds the PID of the process recording it).
 LOCK_NAME = ".session.lock"
@@ -275,6 +276,8 @@ class SessionRecorder:
         self._register = False
         self._begun = True  # a recorder built directly (not claimed) owns no folders
         self._manifest_text = ManifestText()
+        #: The trial files' zstd level (``motorlab simulate`` sets a faster one).
+        self.zstd_level = ZSTD_LEVEL
 
     # -- opening -------------------------------------------------------------------------
 
@@ -538,7 +541,7 @@ class SessionRecorder:
                 f"run {self.recorded + 1}"
             )
         path = self.layout.trial_path(self.plan.participant, self.label, run, trial_kind)
-        digest = write_trial(path, record)
+        digest = write_trial(path, record, zstd_level=self.zstd_level)
         self.manifest["trials"].append(
             self.kind.entry(record.metadata, file=path.name, sha256=digest,
                             ticks=record.n_ticks, finished_utc=self.clock())

@@ -32,6 +32,7 @@ from motorlab.protocol import Protocol, compile_schedule, load_protocol, seating
 from motorlab.recording import StudyLayout, read_manifest, update_participant
 from motorlab.recording.atomic import replace_file_atomic
 from motorlab.recording.size import estimate_trial_bytes, human_bytes
+from motorlab.recording.writer import FAST_ZSTD_LEVEL
 from motorlab.session.constraint import YConstraint
 from motorlab.session.machine import SessionMachine
 from motorlab.session.recorder import utc_now
@@ -189,6 +190,7 @@ def _simulate_session(args: tuple) -> SessionResult | None:
         study, protocol, plan, device=device_name, method=method, resume=resume,
         register_participant=False,
     )  # fmt: skip
+    recorder.zstd_level = FAST_ZSTD_LEVEL  # the same samples, 30 % less encoding time
     truth: list[dict] = []
     trials = 0
     ticks = 0
