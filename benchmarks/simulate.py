@@ -15,7 +15,12 @@ Two measurements, printed as one JSON object:
     throughput on a fixed number of cores: ``bound`` names the larger, and
     ``max_x_real_time_per_core_*`` the ceiling if the other part cost nothing.
 
+Each is run ``--repeats`` times (3) and the medians reported (every repeat's figures under
+``repeats``).  Run with another checkout first on ``PYTHONPATH`` to measure that code in the
+same run (``checkout`` names the one measured).
+
     python benchmarks/simulate.py [--participants 7] [--jobs 2] [--seating S1] [--no-study]
+                                  [--repeats 3]
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
+import statistics
 import sys
 import tempfile
 import time
@@ -85,7 +91,7 @@ def session_split(seating: str) -> dict:
     timed(simulate, "run_trial", "loop")
     timed(seating_room.SeatingRecorder, "record", "writer")
     timed(recorder, "write_trial", "writer_trial_file")
-    timed(recorder, "write_manifest_atomic", "writer_manifest")
+    timed(recorder.SessionRecorder, "_save", "writer_manifest")
     timed(simulate.SessionMachine, "complete", "verdicts")
     import scipy.signal  # noqa: F401  (the device's import, outside the timing)
 
@@ -118,16 +124,36 @@ def session_split(seating: str) -> dict:
     }
 
 
+def _median(runs: list[dict]) -> dict:
+    """The median of every number across the repeats (nested dicts alike), and the repeats."""
+
+    def med(values):
+        first = values[0]
+        if isinstance(first, dict):
+            return {k: med([v[k] for v in values]) for k in first}
+        if isinstance(first, bool) or not isinstance(first, int | float):
+            return first if all(v == first for v in values) else values
+        return statistics.median(values)
+
+    return {**med(runs), "repeats": runs}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--participants", type=int, default=7)
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--seating", default="S1")
     parser.add_argument("--no-study", action="store_true", help="Only the one-session split.")
+    parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
-    out = {"session_split": session_split(args.seating)}
+    import motorlab
+
+    out = {"checkout": Path(motorlab.__file__).parent.parent.name}
+    out["session_split"] = _median([session_split(args.seating) for _ in range(args.repeats)])
     if not args.no_study:
-        out["study"] = study_run(args.participants, args.jobs)
+        out["study"] = _median(
+            [study_run(args.participants, args.jobs) for _ in range(args.repeats)]
+        )
     print(json.dumps(out, indent=1))
 
 
