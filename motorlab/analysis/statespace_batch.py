@@ -44,9 +44,22 @@ class _Lockstep:
         self._results: dict[int, tuple | BaseException] = {}
 
     def states(self, caller: int):
+        """The stand-in for ``run_states`` of one caller.
+
+        Every recursion is run with its sensitivities, and the last one is kept: the
+        optimiser asks for the Jacobian at the point whose residuals it has just had, so that
+        request is answered at once, without a meeting (``x`` is the same float operations
+        with or without the sensitivities, so the residuals do not change).
+        """
+        last: list = [None, None, None, None]  # u, w, parameters' bytes, result
+
         def run(u, w, p, x0, sensitivities):
+            key = np.array([*p, *x0], dtype=float).tobytes()
+            if last[0] is u and last[1] is w and last[2] == key:
+                x, jac = last[3]
+                return x, (jac if sensitivities else None)
             with self._cond:
-                self._pending[caller] = (u, w, p, x0, bool(sensitivities))
+                self._pending[caller] = (u, w, p, x0, True)
                 if len(self._pending) == self._live:
                     self._run()
                 while caller not in self._results:
@@ -54,7 +67,8 @@ class _Lockstep:
                 out = self._results.pop(caller)
             if isinstance(out, BaseException):
                 raise out
-            return out
+            last[:] = [u, w, key, out]
+            return out[0], (out[1] if sensitivities else None)
 
         return run
 
