@@ -89,11 +89,12 @@ def trial_rows(rows: list, records) -> list[tuple[int, np.ndarray]]:
 @pytest.mark.parametrize("rate", [500, 1000])
 def test_a_session_renders_exactly_the_recorded_force_and_records_the_handle(rate, tmp_path):
     with HaplyService() as service:
-        # 1 s trials: every tick is compared, whatever a trial lasts
-        done, study = run_session(service, tmp_path, rate, trial_s=1.0)
+        # a 10.2 s session (three trials of 3.4 s), every tick of it compared
+        done, study = run_session(service, tmp_path, rate, trial_s=3.4)
     assert done.returncode == 0, done.stderr
     records = trials(study)
     assert [r.metadata["kind"] for r in records] == ["learning", "catch", "catch"]
+    assert sum(r.n_ticks for r in records) == round(10.2 * rate)
     assert service.connections == 1 and service.messages == service.replies  # one reply each
     assert service.profiles == ["motorlab"]
     assert service.configures[0] == {"damping": {"scalar": 0.0}}  # the service adds none
