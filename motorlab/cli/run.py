@@ -97,6 +97,13 @@ def run(
         help="Serve the session over the Foxglove WebSocket protocol on 127.0.0.1:PORT (0: any "
         "free port): the trial files' channels as trials are recorded, and the ticks live.",
     ),
+    foxglove_wait: float = typer.Option(
+        0.0,
+        "--foxglove-wait",
+        metavar="SECONDS",
+        help="--foxglove: seconds to wait before the first trial for a client subscribed to the "
+        "live ticks (0: start at once).",
+    ),
     device_damping: float | None = typer.Option(
         None,
         "--device-damping",
@@ -177,7 +184,9 @@ def run(
 
         if not 0 <= foxglove < 65536:
             raise UsageError(f"--foxglove: expected a port from 0 to 65535, found {foxglove}")
-        live = FoxgloveLive(task.sample_layout, port=foxglove)
+        with flag_names({"lsl_wait_s": "--foxglove-wait"}):
+            wait_s = check_wait_s(foxglove_wait)
+        live = FoxgloveLive(task.sample_layout, port=foxglove, wait_s=wait_s, say=typer.echo)
         observer = live if console is None else Observers(console, live)
         options = dataclasses.replace(options, monitor=observer)
     elif console is not None:

@@ -68,9 +68,12 @@ class FoxgloveLive:
         The task's sample layout (the trial files' topic, schema name and text).
     port : int
         Port on 127.0.0.1 (0: any free one).
+    wait_s : float
+        How long :meth:`begun` waits, before the first trial, for a client subscribed to the
+        live ticks (0: not at all); ``say`` tells the operator.
     """
 
-    def __init__(self, layout, *, port: int) -> None:
+    def __init__(self, layout, *, port: int, wait_s: float = 0.0, say=None) -> None:
         from motorlab.errors import UsageError
 
         try:
@@ -101,6 +104,7 @@ class FoxgloveLive:
                                    data=schemas.EVENT_SCHEMA_JSON.encode("utf-8")),
         )  # fmt: skip
         self._live = None
+        self._wait_s, self._say = float(wait_s), say
         self._offset_ns = time.time_ns() - time.perf_counter_ns()
         self._trial_start_ns: dict[int, int] = {}
         self._jobs: queue.Queue = queue.Queue()
@@ -122,6 +126,20 @@ class FoxgloveLive:
         # Advertised now, so that a client subscribes before the first tick.
         if info.get("ring_dtype") is not None:
             self._live = self._channel(LIVE_TOPIC, LIVE_SCHEMA, ros2msg_of(info["ring_dtype"]))
+            self._wait_for_a_subscriber()
+
+    def _wait_for_a_subscriber(self) -> None:
+        """Up to ``wait_s`` for a client on the live ticks (the one wait an observer makes:
+        before the first trial, as ``--lsl-wait`` does for LSL consumers)."""
+        if self._wait_s <= 0 or self._live.has_sinks():
+            return
+        if self._say is not None:
+            self._say(f"foxglove: waiting up to {self._wait_s:g} s for a client on {LIVE_TOPIC}")
+        deadline = time.monotonic() + self._wait_s
+        while not self._live.has_sinks() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        if self._say is not None and not self._live.has_sinks():
+            self._say(f"foxglove: no client after {self._wait_s:g} s; going on")
 
     def trial_started(self, spec, progress: dict) -> None:
         pass

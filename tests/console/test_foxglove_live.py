@@ -76,8 +76,10 @@ def test_a_foxglove_client_decodes_the_ticks_live_and_the_trial_files_channels(
     from motorlab.tasks.resonance.layout import LAYOUT
 
     study = tmp_path / "study"
-    session = sessions(protocol_file, study, "--foxglove", "0", "--monitor", "0",
-                       env=environment())  # fmt: skip
+    # --foxglove-wait: the first trial waits for this client's subscription to the live ticks,
+    # however long a loaded machine takes to run the client's thread
+    session = sessions(protocol_file, study, "--foxglove", "0", "--foxglove-wait", "60",
+                       "--monitor", "0", env=environment())  # fmt: skip
     deadline = time.monotonic() + 30
     while not (found := re.search(r"foxglove: (ws://\S+)", session.out.read_text())):
         assert time.monotonic() < deadline and session.proc.poll() is None
@@ -115,3 +117,16 @@ def test_a_foxglove_client_decodes_the_ticks_live_and_the_trial_files_channels(
         assert len(np.unique(rows["tick"])) >= 0.99 * record.n_ticks, entry["run"]
         for field in ("x1_m", "x2_m", "force_n", "force_cmd_n"):
             np.testing.assert_array_equal(rows[field], record.samples[field][rows["tick"]])
+
+
+@pytest.mark.parametrize("wait", ["-1", "nan", "1e9"])
+def test_a_bad_foxglove_wait_is_one_line(tmp_path, protocol_file, wait):
+    from _cli import motorlab
+
+    done = motorlab("run", protocol_file, "-p", "P01", "-s", "A", "--device", "sim:adaptive",
+                    "--data", tmp_path / "study", "--headless", "--foxglove", "0",
+                    "--foxglove-wait", wait, env=environment())  # fmt: skip
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--foxglove-wait" in lines[0], done.stderr
+    assert not (tmp_path / "study").exists()
