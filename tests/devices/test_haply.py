@@ -155,7 +155,8 @@ def test_a_fault_ends_the_trial_through_the_force_ramp_and_pauses(fault, tmp_pat
     else:
         start = service.fault_index  # the command whose reply was the fault
     before = rows[start]
-    assert np.linalg.norm(before) > 0.01  # the handle was being pushed when the fault came
+    if start == service.fault_index:  # the scripted fault: the handle was being pushed
+        assert np.linalg.norm(before) > 0.01
     k = np.arange(n + 1)[:, None]
     # what the service received after the fault is the guard's ramp to exactly zero, then zero
     np.testing.assert_allclose(rows[start : start + n + 1], before * (1 - k / n), rtol=0,
@@ -164,10 +165,12 @@ def test_a_fault_ends_the_trial_through_the_force_ramp_and_pauses(fault, tmp_pat
 
 
 def _ramp_start(rows: np.ndarray, first: int, n: int) -> int:
-    """The tick before a ramp of ``n`` ticks to zero that starts at or after ``first``."""
+    """The tick before a ramp of ``n`` ticks to zero that starts at or after ``first`` (from
+    any force the guard was sending: a loaded machine's own late reply can come while the
+    trial's force is still small)."""
     for j in range(first, len(rows) - n):
         b = rows[j]
-        if np.linalg.norm(b) > 0.01:
+        if np.linalg.norm(b) > 1e-6:
             k = np.arange(n + 1)[:, None]
             if np.allclose(rows[j : j + n + 1], b * (1 - k / n), rtol=0, atol=1e-9):
                 return j
