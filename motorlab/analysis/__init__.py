@@ -24,7 +24,7 @@ _EXPORTS = {
     "METRICS": "metrics",
     "metric": "metrics",
     "track_frequency_rows": "frequency",
-    "frequency_response": "frequency_response",
+    "frequency_response": "periodic_response",
     "fit_adaptation_mixtures": "bootstrap",
     "fit_adaptation_rows": "adaptation",
     "AdaptationFits": "adaptation",

@@ -7,9 +7,6 @@ parts (a trapezoid integrator, a delay of whole ticks, the plant), noise-free, t
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
@@ -129,11 +126,9 @@ def test_bad_input_is_refused_with_a_motorlab_error(over, needle):
     assert needle in str(info.value)
 
 
-def test_the_name_computes_the_response_whichever_import_binds_it_last():
-    # The function and its module share a name in motorlab.analysis: importing the module
-    # first binds the module there; it must still compute.
-    code = ("import numpy as np, motorlab.analysis.frequency_response, motorlab.analysis as a; "
-            "t = np.arange(100) / 100; x = np.sin(2 * np.pi * t); "
-            "print(abs(a.frequency_response(x, 2 * x, rate_hz=100.0, frequencies_hz=[1.0])[0]))")  # fmt: skip
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert float(out.stdout) == pytest.approx(2.0)
+def test_the_package_name_is_the_function():
+    # motorlab.analysis.frequency_response is the function itself (its module has another name)
+    import motorlab.analysis as analysis
+    from motorlab.analysis.periodic_response import frequency_response as direct
+
+    assert analysis.frequency_response is direct

@@ -103,16 +103,3 @@ def frequency_response(reference, response, *, rate_hz: float, frequencies_hz) -
         raise AnalysisError(f"frequencies_hz[{i}]: the reference has no power at {f[i]:g} Hz "
                             "(is the frequency excited?)")  # fmt: skip
     return cy / cx
-
-
-class _CallableModule(type(np)):
-    """This module, callable as its function: ``motorlab.analysis.frequency_response`` names
-    both, and whichever the import system binds last must still compute the response."""
-
-    def __call__(self, *args, **kwargs):
-        return frequency_response(*args, **kwargs)
-
-
-import sys as _sys  # noqa: E402
-
-_sys.modules[__name__].__class__ = _CallableModule
