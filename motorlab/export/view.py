@@ -67,6 +67,11 @@ class CsvView:
     fields: Callable[[Any], dict]
 
 
+def no_feedback(info: Any) -> None:
+    """No feedback event after a trial (the default of :attr:`NwbView.feedback`)."""
+    return None
+
+
 @dataclass(frozen=True, eq=False)
 class NwbView:
     """What a task's sessions hold in an NWB file besides what every task shares.
@@ -86,7 +91,8 @@ class NwbView:
     behavior : str
         What processing/behavior holds.
     feedback : callable
-        Checked metadata -> the fields of the feedback event after the trial, or None.
+        Checked metadata -> the fields of the feedback event after the trial, or None
+        (default :func:`no_feedback`: a task whose trials give none).
     """
 
     columns: tuple[tuple[str, str], ...]
@@ -94,7 +100,7 @@ class NwbView:
     frame: str
     series: tuple[tuple[str, str, tuple[str, ...], str, Any], ...]
     behavior: str
-    feedback: Callable[[Any], dict | None]
+    feedback: Callable[[Any], dict | None] = no_feedback
 
 
 @dataclass(frozen=True, eq=False)

@@ -111,11 +111,6 @@ def csv_fields(info: HoldMeta) -> dict:
             "bias_force_n": info.bias_force_n}  # fmt: skip
 
 
-def no_feedback(info: HoldMeta) -> None:
-    """A hold trial gives no feedback."""
-    return None
-
-
 # The views go to the export's worker processes: module-level functions, not lambdas.
 FRAME = "Along the device's x axis, origin at its workspace centre, positive to the right."
 
@@ -159,7 +154,6 @@ VIEW = ExportView(
             ("behavior", "phase", ("phase",), "n/a", Codes("Trial phase code", "phase", ".")),
         ),
         behavior="The fade of the bias force and the trial phase.",
-        feedback=no_feedback,
     ),
     csv=CsvView(
         index_name="holds.csv",

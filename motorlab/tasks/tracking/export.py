@@ -129,11 +129,6 @@ def csv_fields(info: TrackingMeta) -> dict:
     return {"phase": info.phase, "index_in_phase": info.index_in_phase, "plant": info.plant}
 
 
-def no_feedback(info: TrackingMeta) -> None:
-    """The feedback after a trial (its RMS error) is in the metadata, not a series."""
-    return None
-
-
 FRAME = "In the workspace's plane, origin at its centre, x to the right, y away from the body."
 
 VIEW = ExportView(
@@ -190,7 +185,6 @@ VIEW = ExportView(
             ("behavior", "phase", ("phase",), "n/a", Codes("Trial phase code", "phase", ".")),
         ),
         behavior="The cursor, the fade of the force and the trial phase.",
-        feedback=no_feedback,
     ),
     csv=CsvView(
         index_name="tracking.csv",
