@@ -11,7 +11,7 @@ from motorlab._util import lazy_exports
 _EXPORTS = {
     "analyze_study": "batch",
     "AnalysisOptions": "batch",
-    "TrialMeta": "batch",
+    "TrialMeta": "session_work",
     "write_results": "results",
     "read_record": "results",
     "AnalysisRecord": "results",
