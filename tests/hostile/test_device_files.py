@@ -3,8 +3,9 @@
 The same bounds as the rest of the corpus (``test_corpus.py``): each input is refused with exit
 code 2 and one line on stderr, within 2 s of CPU and 300 MB of peak memory, before any device
 is looked for or any study written.  ``simulate`` alone costs 1.5 to 2 s of CPU before it reads
-the parameter file (it imports scipy), so its bound is what it costs to refuse an unknown
-parameter name, measured in the same test run, plus :data:`EXTRA_CPU_S`.  On the code before these bounds, the configurations
+the parameter file (it imports scipy), so its bound is twice what it costs to refuse an
+unknown parameter name, measured in the same test run, plus :data:`EXTRA_CPU_S` (a loaded CI
+machine measured the floor at 1.80 s and a refusal costing nothing more at 2.94 s).  On the code before these bounds, the configurations
 loaded (1000 N, 1200 N for 12.0, ``true`` as a 1 N limit, 1e300 N s/m of damping), a FIFO
 blocked the reader for ever and /dev/zero grew the process to gigabytes (14.8 GB in 30 s on the
 machine where it was found).
@@ -61,7 +62,8 @@ def simulate(tmp_path: Path, params: Path):
     return run
 
 
-#: CPU a hostile parameter file may cost ``simulate`` beyond refusing an unknown name, s.
+#: CPU a hostile parameter file may cost ``simulate`` beyond twice refusing an unknown name, s.
+#: A file that made ``simulate`` build or simulate anything costs tens of seconds, not one.
 EXTRA_CPU_S = 1.0
 
 
@@ -82,7 +84,7 @@ def _assert_refused_by_simulate(run, *, needle: str, floor_cpu_s: float) -> None
     lines = run.stderr.strip().splitlines()
     assert run.returncode == 2 and len(lines) == 1, run.stderr[-2000:]
     assert lines[0].startswith("error: ") and needle in lines[0], lines[0]
-    assert run.cpu_s < floor_cpu_s + EXTRA_CPU_S and run.wall_s < MAX_WALL_S, run.describe()
+    assert run.cpu_s < 2 * floor_cpu_s + EXTRA_CPU_S and run.wall_s < MAX_WALL_S, run.describe()
     assert run.peak_rss_mb < MAX_PEAK_MB, run.describe()
 
 
