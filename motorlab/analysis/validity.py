@@ -1,0 +1,183 @@
+"""Trial validity: every trial's status, the protocol's rule of which statuses are excluded.
+
+Each task names its statuses (reaching: ``no_start``, ``timeout``, ``too_fast``, ``too_slow``,
+``force_saturated``, ``dropped``; resonance: no movement, a saturated force, a catch switch not
+applied; ...) and decides a trial's status with a pure function of the trial it recorded.
+Every analysis table of trials carries three columns:
+
+- ``status``: :data:`VALID` or one of the task's statuses (a short lower-case token);
+- ``excluded``: whether the protocol's rule leaves the trial out of fits and learning curves;
+- ``reason``: one line saying why, in words ("" for a valid trial).
+
+The protocol holds the rule in its ``validity`` section (:class:`ValiditySettings`, subclassed
+by each task with its own statuses and defaults); :meth:`ValiditySettings.rule` gives the
+:class:`ValidityRule` the analysis applies.  Nothing here reads a file.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Annotated, ClassVar
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+__all__ = [
+    "DROPPED",
+    "STATUS_COLUMNS",
+    "VALID",
+    "TrialStatus",
+    "ValidityRule",
+    "ValiditySettings",
+    "excluded_share_warnings",
+    "status_counts",
+]
+
+#: The status of a trial that is fit for analysis.
+VALID = "valid"
+#: The status of a trial the session dropped (no trial file, or its samples unusable).
+DROPPED = "dropped"
+#: The columns every analysis table of trials carries, in order.
+STATUS_COLUMNS = ("status", "excluded", "reason")
+
+Fraction = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
+
+
+@dataclass(frozen=True)
+class TrialStatus:
+    """One trial's validity: ``status`` (:data:`VALID` or a task's token) and ``reason``."""
+
+    status: str = VALID
+    reason: str = ""
+
+    @property
+    def valid(self) -> bool:
+        return self.status == VALID
+
+
+@dataclass(frozen=True)
+class ValidityRule:
+    """Which statuses are left out of fits and learning curves, and when a share warns.
+
+    ``warn_excluded_fraction``: a participant whose excluded share of trials (in the whole
+    study, or in any one phase) is above it gets a warning on the report's first page.
+    """
+
+    exclude: frozenset[str]
+    warn_excluded_fraction: float = 0.2
+
+    def excludes(self, status: str) -> bool:
+        """Whether a trial of ``status`` is left out (a valid trial never is)."""
+        return status != VALID and status in self.exclude
+
+
+class ValiditySettings(BaseModel):
+    """The protocol's ``validity`` section; each task subclasses it.
+
+    A subclass sets :attr:`STATUSES` (its statuses other than ``valid``, each with a one-line
+    meaning) and :attr:`DEFAULT_EXCLUDE`; ``exclude`` (when given) must name only those.
+    """
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    #: The task's statuses other than :data:`VALID` -> what each means.
+    STATUSES: ClassVar[dict[str, str]] = {DROPPED: "the session dropped the trial"}
+    #: The statuses excluded when the protocol's ``exclude`` is not given.
+    DEFAULT_EXCLUDE: ClassVar[tuple[str, ...]] = (DROPPED,)
+
+    exclude: tuple[str, ...] | None = Field(
+        default=None,
+        description="statuses left out of fits and learning curves (default: the task's own)",
+    )
+    warn_excluded_fraction: Fraction = Field(
+        default=0.2,
+        description="a participant whose excluded share (overall or in a phase) is above this "
+        "gets a warning on the report's first page",
+    )
+
+    @model_validator(mode="after")
+    def _known(self) -> ValiditySettings:
+        for name in self.exclude or ():
+            if name not in self.STATUSES:
+                known = ", ".join(sorted(self.STATUSES))
+                raise ValueError(f"exclude: unknown status {name!r} (expected one of {known})")
+        return self
+
+    def rule(self) -> ValidityRule:
+        """The :class:`ValidityRule` these settings give."""
+        chosen = self.DEFAULT_EXCLUDE if self.exclude is None else self.exclude
+        return ValidityRule(frozenset(chosen), self.warn_excluded_fraction)
+
+
+def status_counts(trials: pd.DataFrame, by: Sequence[str] = ("participant", "phase")):
+    """Trials per status in each group of ``by``, tidy.
+
+    Parameters
+    ----------
+    trials : DataFrame
+        An analysis table of trials with the :data:`STATUS_COLUMNS` and the ``by`` columns.
+    by : sequence of str
+        The grouping columns (in that order in the result).
+
+    Returns
+    -------
+    DataFrame
+        ``by`` columns, ``n`` (trials), one column per status present (counts, ``valid``
+        first, the others sorted), ``excluded`` (count) and ``excluded_fraction``.  Groups in
+        order of first appearance.
+    """
+    import pandas as pd
+
+    by = list(by)
+    statuses = sorted(set(trials["status"].astype(str)) - {VALID})
+    columns = [*by, "n", VALID, *statuses, "excluded", "excluded_fraction"]
+    rows = []
+    for key, group in trials.groupby(by, sort=False, dropna=False):
+        key = key if isinstance(key, tuple) else (key,)
+        status = group["status"].astype(str)
+        excluded = int(group["excluded"].astype(bool).sum())
+        row = dict(zip(by, key, strict=True), n=len(group), excluded=excluded)
+        row.update({s: int((status == s).sum()) for s in (VALID, *statuses)})
+        row["excluded_fraction"] = excluded / len(group)
+        rows.append(row)
+    return pd.DataFrame(rows, columns=columns)
+
+
+def excluded_share_warnings(
+    trials: pd.DataFrame, rule: ValidityRule, *, phase: str | None = "phase"
+) -> list[str]:
+    """One warning line per participant whose excluded share is above the rule's threshold.
+
+    The share is checked over the participant's trials and, when ``phase`` names a column, in
+    each phase; a participant is named once, with the largest share that passed.
+    """
+    out = []
+    limit = rule.warn_excluded_fraction
+    for participant, group in trials.groupby("participant", sort=True):
+        shares = [("all trials", group)]
+        if phase is not None and phase in group:
+            shares += [(f"phase {p}", g) for p, g in group.groupby(phase, sort=False)]
+        worst = _worst(shares)
+        if worst is not None and worst[0] > limit:
+            share, where, n_excluded, n = worst
+            out.append(
+                f"participant {participant}: {n_excluded} of {n} trials excluded in {where} "
+                f"({share:.0%}, above the protocol's {limit:.0%})"
+            )
+    return out
+
+
+def _worst(shares: Iterable[tuple[str, pd.DataFrame]]):
+    best = None
+    for where, group in shares:
+        n = len(group)
+        if not n:
+            continue
+        n_excluded = int(group["excluded"].astype(bool).sum())
+        item = (n_excluded / n, where, n_excluded, n)
+        if best is None or item[0] > best[0]:
+            best = item
+    return best
