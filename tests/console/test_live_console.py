@@ -79,6 +79,10 @@ def test_console_follows_the_session_and_the_watchers_controls_change_nothing(
     drops = [e["reason"] for e in manifest["events"] if e["type"] == "trial_dropped"]
     assert not {"abort", "pause"} & set(drops), drops
     assert page.text_content("#trial") == "6 of 6"
+    # The dropped-trials table lists the drops, or says there were none (not a bare header).
+    page.wait_for_function(f"() => {STATE}.dropped.length === {len(drops)}", timeout=30_000)
+    cells = page.locator("#dropped td").all_text_contents()
+    assert cells == ["none so far"] if not drops else len(cells) == 4 * min(len(drops), 10)
 
     # At least 20 trace updates a second of each trial (counted against the trial's own
     # ticks, so a slow browser does not decide it), and the last shown sample is the file's.

@@ -77,6 +77,11 @@ function fillTable(table, header, rows) {
   for (const h of header) { const th = document.createElement("th"); th.textContent = h; head.appendChild(th); }
   const out = [head];
   for (const r of rows) { const tr = document.createElement("tr"); r.forEach((v) => cell(tr, v)); out.push(tr); }
+  if (!rows.length) {  // a header over nothing reads as a table still loading: say there is none
+    const tr = document.createElement("tr"), td = document.createElement("td");
+    td.colSpan = header.length; td.className = "none"; td.textContent = "none so far";
+    tr.appendChild(td); out.push(tr);
+  }
   table.replaceChildren(...out);
 }
 
