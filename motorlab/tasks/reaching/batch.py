@@ -109,6 +109,8 @@ class _Job:
     n_boot: int
     seed: int
     gain: str | None
+    validity: Any = None  # (ReachChecks, ValidityRule) of the study's protocol
+    dropped: tuple = ()  # the session's trial_dropped events
 
 
 def _participant(job: _Job) -> dict:
@@ -117,8 +119,16 @@ def _participant(job: _Job) -> dict:
 
     from motorlab.recording import read_trial, read_trial_bytes
     from motorlab.tasks.reaching.layout import LAYOUT
-    from motorlab.tasks.reaching.study import participant_fits, trial_row, trials_table
+    from motorlab.tasks.reaching.study import (
+        dropped_rows,
+        participant_fits,
+        trial_row,
+        trials_table,
+        with_status,
+    )
+    from motorlab.tasks.reaching.validity import reach_status
 
+    checks, rule = job.validity
     rows, problems, sums = [], [], {}
     for entry in job.entries:
         path = Path(job.session_dir) / str(entry.get("file"))
@@ -144,21 +154,45 @@ def _participant(job: _Job) -> dict:
             if record.layout != LAYOUT:
                 raise AnalysisError(f"a {record.schema_name} trial in a reaching session")
             row = trial_row(record.samples, record.metadata, onset_speed_m_s=job.onset_speed_m_s)
+            status = reach_status(record.samples, record.metadata, record.events, checks)
         except Exception as exc:  # one file must never end the batch
             text = str(exc)
             text = text[len(str(path)) + 2 :] if text.startswith(str(path)) else text
             problems.append({"file": rel, "problem": f"cannot be analysed ({text})"})
             continue
         row["file"] = rel
-        rows.append(row)
+        rows.append(with_status(row, status, rule))
+    recorded = bool(rows)
+    rows += dropped_rows(job.participant, job.dropped, job.entries, rule)
     trials = trials_table(rows)
     fits, curve, fit_problems = [], pd.DataFrame(), []
-    if len(trials):
+    if recorded:
         fits, curve, fit_problems = participant_fits(
             trials, runs=list(job.entries), n_boot=job.n_boot, seed=job.seed, gain=job.gain
         )
     problems += [{"file": "", "problem": p} for p in fit_problems]
     return {"trials": trials, "fits": fits, "curve": curve, "problems": problems, "sums": sums}
+
+
+def study_validity(scan):
+    """The (:class:`~motorlab.tasks.reaching.validity.ReachChecks`, ``ValidityRule``) of the
+    study's protocol, from the protocol attached to its first readable trial file (the scan
+    checked that every manifest names the same protocol version); the defaults without one."""
+    from motorlab.errors import MotorlabError
+    from motorlab.recording import read_trial
+    from motorlab.tasks import loads_protocol
+    from motorlab.tasks.reaching.validity import ReachChecks, ReachingValidity
+
+    for task in scan.tasks[:20]:
+        try:
+            text = read_trial(task.path).attachments.get("protocol.yaml")
+            if text:
+                protocol = loads_protocol(text, filename=f"{task.path}:protocol.yaml",
+                                          task="reaching")  # fmt: skip
+                return ReachChecks.of(protocol), protocol.validity.rule()
+        except (MotorlabError, OSError, ValueError):
+            continue
+    return ReachChecks(), ReachingValidity().rule()
 
 
 def _jobs(scan, options: ReachingOptions) -> list[_Job]:
@@ -169,6 +203,7 @@ def _jobs(scan, options: ReachingOptions) -> list[_Job]:
     for t in scan.tasks:
         by_session.setdefault((t.participant, t.seating), []).append(t)
     jobs = []
+    validity = study_validity(scan)
     for info in scan.sessions:
         listed = {
             e["file"]: e
@@ -182,9 +217,12 @@ def _jobs(scan, options: ReachingOptions) -> list[_Job]:
             listed.get(Path(t.path).name) or {"file": Path(t.path).name, "run": t.run}
             for t in tasks
         )
+        events = (info.manifest or {}).get("events") or []
+        dropped = tuple(e for e in events if isinstance(e, dict)
+                        and e.get("type") == "trial_dropped")  # fmt: skip
         jobs.append(_Job(info.participant, info.path, str(scan.root), entries,
                          float(options.onset_speed_m_s), int(options.bootstrap),
-                         int(options.seed), options.gain))  # fmt: skip
+                         int(options.seed), options.gain, validity, dropped))  # fmt: skip
     return jobs
 
 
@@ -330,6 +368,11 @@ def analyze_reaching_study(
         # the SHA-256 of every trial file read, by path in the study (the report's provenance)
         "files": files,
         "problems": len(problems_df),
+        # the protocol's rule of trial validity (the report's counts and warnings)
+        "validity": {
+            "exclude": sorted(jobs_list[0].validity[1].exclude),
+            "warn_excluded_fraction": jobs_list[0].validity[1].warn_excluded_fraction,
+        },
     }
     return ReachingStudyResults(
         trials, fits, curves, blocks, recovery, anova, pairwise, problems_df, record

@@ -81,6 +81,7 @@ __all__ = [
     "exposure_perturbation",
     "minimum_jerk",
     "perturbation_size",
+    "scripted_outcome",
     "target_position_m",
 ]
 
@@ -132,6 +133,12 @@ class ReachingLearnerParams:
     limb_damping_n_s_per_m : float
         Lateral damping of the hand, N s/m (10: the order of hand viscosities reported for
         posture and slow movement, about 5-20 N s/m; a round value).
+    no_start_fraction, timeout_fraction : float
+        Shares of the runs scripted as a no-start (the hand never holds still in the start:
+        the session drops the attempt with reason ``no_start`` and runs the trial again) and
+        as a timeout (the reach is so slow that it does not arrive within the protocol's
+        ``max_movement_s``), drawn per run from the seed (:func:`scripted_outcome`); 0 by
+        default, at most 1 together.  For testing the trial-validity rules.
     """
 
     a_fast: float = 0.92
@@ -146,6 +153,8 @@ class ReachingLearnerParams:
     limb_mass_kg: float = 1.0
     limb_stiffness_n_per_m: float = 300.0
     limb_damping_n_s_per_m: float = 10.0
+    no_start_fraction: float = 0.0
+    timeout_fraction: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("reach_duration_s", "limb_mass_kg"):
@@ -159,6 +168,17 @@ class ReachingLearnerParams:
             "limb_damping_n_s_per_m",
         ):
             check_positive(name, getattr(self, name), allow_zero=True)
+        for name in ("no_start_fraction", "timeout_fraction"):
+            check_positive(name, getattr(self, name), allow_zero=True)
+            if not getattr(self, name) <= 1.0:
+                raise ModelParameterError(
+                    f"{name}: expected a share in [0, 1], found {getattr(self, name)!r}"
+                )
+        if not self.no_start_fraction + self.timeout_fraction <= 1.0:
+            raise ModelParameterError(
+                "no_start_fraction, timeout_fraction: expected shares adding up to at most 1, "
+                f"found {self.no_start_fraction!r} + {self.timeout_fraction!r}"
+            )
         for name in ("a_fast", "b_fast", "a_slow", "b_slow"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and 0.0 < v < 1.0):
@@ -435,7 +455,13 @@ class ReachingLearner:
         return self._filters[key]
 
     def reach(
-        self, trial: ReachTrial, *, start_m: ArrayLike, target_m: ArrayLike, rate_hz: float
+        self,
+        trial: ReachTrial,
+        *,
+        start_m: ArrayLike,
+        target_m: ArrayLike,
+        rate_hz: float,
+        duration_s: float | None = None,
     ) -> ReachResult:
         """Make one reach of ``trial`` at ``rate_hz``, then learn from it.
 
@@ -447,6 +473,8 @@ class ReachingLearner:
             Start and target positions, m (:func:`target_position_m`).
         rate_hz : float
             Sampling rate of the trial (the protocol's haptic rate), Hz.
+        duration_s : float, optional
+            This reach's duration instead of ``reach_duration_s`` (a scripted slow reach).
 
         Returns
         -------
@@ -474,9 +502,10 @@ class ReachingLearner:
         rng = stream_rng(self.seed, self.participant, "reach", self.trials_done)
         z_force, z_aim = rng.standard_normal(2)
 
-        n_samples = round((p.reach_duration_s + p.end_hold_s) * rate_hz) + 1
+        duration = p.reach_duration_s if duration_s is None else float(duration_s)
+        n_samples = round((duration + p.end_hold_s) * rate_hz) + 1
         t = np.arange(n_samples) / rate_hz
-        s, ds = minimum_jerk(t, p.reach_duration_s)
+        s, ds = minimum_jerk(t, duration)
         rendered = trial.rendered
 
         # Aim: a rotation learner turns its planned path by -x times the exposure's angle;
@@ -571,6 +600,25 @@ class ReachingLearner:
             clamped=clamped,
             error=e,
         )
+
+
+def scripted_outcome(
+    params: ReachingLearnerParams, seed: int, participant: str, run: int
+) -> str | None:
+    """``no_start``, ``timeout`` or None: what run ``run`` is scripted to be.
+
+    One uniform draw per (seed, participant, run), on a stream of its own (the reaches' noise
+    is unchanged): below ``no_start_fraction`` a no-start, below the two shares together a
+    timeout.  None whenever both shares are 0 (the default).
+    """
+    if not (params.no_start_fraction or params.timeout_fraction):
+        return None
+    u = float(stream_rng(seed, participant, "scripted-validity", run).random())
+    if u < params.no_start_fraction:
+        return "no_start"
+    if u < params.no_start_fraction + params.timeout_fraction:
+        return "timeout"
+    return None
 
 
 def load_learner_params(path) -> ReachingLearnerParams:

@@ -184,21 +184,15 @@ class ReachOutcome:
 
 
 def feedback_message(protocol: ReachingProtocol, samples: np.ndarray, rate_hz: float) -> str:
-    """The speed feedback after a reach: ``Good``, ``Too slow``, ``Too fast`` or ``Time out``."""
-    timing = protocol.timing
-    moving = samples[samples["phase"] == 1]
-    mt = movement_time_s(samples, rate_hz)
-    if not math.isfinite(mt):
+    """The speed feedback after a reach: ``Good``, ``Too slow``, ``Too fast`` or ``Time out``
+    (the analysis's ``too_slow`` and ``too_fast`` statuses are the same verdict:
+    :func:`~motorlab.tasks.reaching.validity.speed_verdict`)."""
+    from motorlab.tasks.reaching.validity import speed_verdict
+
+    if not math.isfinite(movement_time_s(samples, rate_hz)):
         return "Time out"
-    if timing.peak_speed_m_s is not None and moving.size:
-        peak = float(np.hypot(moving["vx_m_s"], moving["vy_m_s"]).max())
-        low, high = timing.peak_speed_m_s
-        return "Too slow" if peak < low else "Too fast" if peak > high else "Good"
-    if timing.too_slow_s is not None and mt > timing.too_slow_s:
-        return "Too slow"
-    if timing.too_fast_s is not None and mt < timing.too_fast_s:
-        return "Too fast"
-    return "Good"
+    verdict = speed_verdict(protocol.timing, samples, rate_hz)
+    return {"too_slow": "Too slow", "too_fast": "Too fast"}.get(verdict or "", "Good")
 
 
 class ReachSession(PlannedSession):
@@ -296,8 +290,11 @@ class ReachSession(PlannedSession):
         return result.stop or "no_start"
 
     def dropped(self, spec) -> dict:
+        # the reach's planned fields: the analysis counts the attempt in its phase
+        from motorlab.tasks.reaching.simulate import trial_entry
+
         self._message = None
-        return {}
+        return {k: v for k, v in trial_entry(spec.trial, spec.run).items() if k != "run"}
 
     def record(self, spec: ReachTrialSpec, result: LoopResult, started_utc: str, streamed):
         data, trial, run = result.data, spec.trial, spec.run

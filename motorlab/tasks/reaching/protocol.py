@@ -28,6 +28,7 @@ from motorlab.protocol.models import (
     TrialCount,
     _Model,
 )
+from motorlab.tasks.reaching.validity import ReachingValidity
 
 #: Curl-field viscosities above this (N s/m) are refused; studies use 10-20 N s/m.
 MAX_VISCOSITY_N_S_PER_M = 100.0
@@ -248,6 +249,11 @@ class ReachingProtocolFile(_Model):
     safety: Safety = Safety()
     display: ReachDisplay = ReachDisplay()
     phases: tuple[Phase, ...] = Field(min_length=1, max_length=100)
+    validity: ReachingValidity = Field(
+        default=ReachingValidity(),
+        description="which trial statuses are left out of fits and learning curves, and the "
+        "excluded share of a participant's trials that warns (docs/reaching.md, 'Trial validity')",
+    )
 
 
 class ReachingProtocol(ReachingProtocolFile):

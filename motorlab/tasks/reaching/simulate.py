@@ -65,6 +65,7 @@ from motorlab.tasks.reaching.learner import (
     ReachingLearnerParams,
     ReachResult,
     exposure_perturbation,
+    scripted_outcome,
     target_position_m,
 )
 from motorlab.tasks.reaching.protocol import ReachingProtocol
@@ -162,6 +163,8 @@ def reach_samples(
     The hold before the go cue has the hand at rest on the start (zero velocity, so zero field
     and channel force); the learner's samples follow unchanged.  ``force_*`` (commanded) and
     ``field_*`` (formula) are both the learner's force: a simulated device applies no limits.
+    A reach whose cursor is not in the target ``max_movement_s`` after the go cue times out as
+    a live one does: a ``timeout`` event at the first late tick, where the samples end.
     """
     rate = float(protocol.rates.haptic_hz)
     n_hold = _hold_ticks(protocol, go_delay_s)
@@ -200,6 +203,12 @@ def reach_samples(
         {"t_s": 0.0, "type": "start"},
         {"t_s": t_go, "type": "go", "target_m": [float(v) for v in result.target_m]},
     ]
+    late_at = n_hold + round(protocol.timing.max_movement_s * rate) + 1
+    if late_at < n and not inside[:late_at].any():
+        # the live loop's timeout: TIMEOUT from the first late tick, and the trial ends there
+        s, inside = s[: late_at + 1], inside[: late_at + 1]
+        s["state"][late_at] = ReachState.TIMEOUT
+        events.append({"t_s": float(s["t_s"][late_at]), "type": "timeout"})
     end: dict = {"t_s": float(s["t_s"][-1]), "type": "end"}
     if inside.any():
         first = int(np.argmax(inside))
@@ -402,6 +411,28 @@ def trial_entry(trial: ReachTrial, run: int) -> dict:
     }
 
 
+#: A scripted timeout's reach lasts this many times ``max_movement_s``: its cursor is still
+#: outside the target at the time-out (the minimum-jerk path covers half its way by half its
+#: duration).
+TIMEOUT_DURATION_FACTOR = 3.0
+
+
+def no_start_event(protocol: ReachingProtocol, trial: ReachTrial, run: int) -> dict:
+    """The manifest's ``trial_dropped`` event of a simulated no-start: the live session's
+    (:func:`~motorlab.session.live.dropped_event`, with the reach's planned fields), for an
+    attempt whose hand never came to the start (the loop gave up at once: no ticks)."""
+    from motorlab.recording.model import empty_timing
+    from motorlab.session.live import dropped_event
+    from motorlab.session.trial import TrialData
+    from motorlab.tasks.reaching.layout import empty_reach_samples
+    from motorlab.tasks.reaching.trial import MAX_WAIT_S
+
+    data = TrialData(samples=empty_reach_samples(0), timing=empty_timing(0),
+                     events=[{"t_s": MAX_WAIT_S, "type": "no_start"}], aborted=False)  # fmt: skip
+    fields = {k: v for k, v in trial_entry(trial, run).items() if k != "run"}
+    return dropped_event(run, "no_start", data, **fields)
+
+
 def _simulate_session(args: tuple) -> ReachSessionResult | None:
     """Run (or resume, or only replay when complete) one participant's session."""
     protocol_path, study, participant, seed, params, on_trial = args
@@ -435,14 +466,26 @@ def _run(protocol, plan, params, recorder: SessionRecorder, complete, on_trial):
     truth: list[dict] = []
     written = ticks = 0
     status = "complete"
+    noted = {e.get("run") for e in recorder.manifest.get("events", ())
+             if e.get("type") == "trial_dropped"}  # fmt: skip
     for run, trial in enumerate(plan.trials, start=1):
         if run > recorded and not complete and _stopping():
             status = "interrupted"
             break
         start = np.zeros(2)
         target = target_position_m(trial.direction_deg, distance, start)
+        scripted = scripted_outcome(params, plan.seed, participant, run)
+        if scripted == "no_start" and run > recorded and not complete and run not in noted:
+            # A live no-start's path: the session drops the attempt, notes it, runs it again.
+            if not recorder.begun:
+                recorder.begin()
+            recorder.note(no_start_event(protocol, trial, run))
+        duration = None
+        if scripted == "timeout":
+            duration = TIMEOUT_DURATION_FACTOR * protocol.timing.max_movement_s
         # Every trial is reached, recorded or not: the learner's state must be the one it had.
-        result = learner.reach(trial, start_m=start, target_m=target, rate_hz=rate)
+        result = learner.reach(trial, start_m=start, target_m=target, rate_hz=rate,
+                               duration_s=duration)  # fmt: skip
         truth.append(truth_row(trial, result, run=run))
         if on_trial is not None:
             on_trial()

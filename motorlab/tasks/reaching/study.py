@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from motorlab.analysis.validity import VALID
 from motorlab.errors import AnalysisError
 
 __all__ = [
@@ -44,15 +45,18 @@ __all__ = [
     "phase_spans",
     "phase_statistics",
     "recovery_table",
+    "dropped_rows",
+    "for_fits",
     "trial_row",
     "trials_table",
+    "with_status",
 ]
 
 TRIALS_COLUMNS = (
     "participant", "run", "phase", "phase_kind", "index_in_phase", "direction_deg", "rendered",
     "catch", "perturbation", "clamped", "peak_speed_m_s", "movement_time_s",
     "max_perpendicular_error_m", "initial_direction_error_deg", "adaptation_index",
-    "adaptation", "file",
+    "adaptation", "status", "excluded", "reason", "file",
 )  # fmt: skip
 _PARAMS = ("a_fast", "b_fast", "a_slow", "b_slow", "a", "b", "gain")
 _TAUS = ("tau_fast_trials", "tau_slow_trials", "tau_trials")
@@ -69,6 +73,7 @@ CURVES_COLUMNS = (
 ADDED_COLUMNS = {
     "fits": ("gain", "gain_ci_low", "gain_ci_high", "n_error", "error_residual_sd"),
     "curves": ("error",),
+    "trials": ("status", "excluded", "reason"),
 }
 BLOCKS_COLUMNS = (
     "participant", "phase", "block", "n", "lateral_error_m", "direction_error_deg",
@@ -80,6 +85,10 @@ RECOVERY_COLUMNS = (
 #: Trials of a running mean when looking for spontaneous recovery in the error clamp.
 RECOVERY_WINDOW = 5
 GROUP = "group"
+#: The statuses of a run's attempt the session dropped: rows without a trial file.
+ATTEMPT_STATUSES = ("no_start", "dropped")
+_MEASURES = ("peak_speed_m_s", "movement_time_s", "max_perpendicular_error_m",
+             "initial_direction_error_deg", "adaptation_index", "adaptation")  # fmt: skip
 _MODELS = (("two-state", "fitted_two_state"), ("one-state", "fitted_one_state"))
 
 
@@ -195,8 +204,71 @@ def trials_table(rows: Sequence[Mapping[str, Any]]):
     import pandas as pd
 
     df = pd.DataFrame(list(rows), columns=list(TRIALS_COLUMNS))
-    df = df.astype({"clamped": bool}) if len(df) else df
-    return df.sort_values(["participant", "run"], kind="mergesort").reset_index(drop=True)
+    if len(df):
+        # rows built without a status (older callers) are valid trials
+        df["status"] = df["status"].fillna(VALID)
+        df["excluded"] = df["excluded"].fillna(False)
+        df["reason"] = df["reason"].fillna("")
+        df = df.astype({"clamped": bool, "excluded": bool})
+    # a run's dropped attempts come before the run's recorded trial
+    attempt = ~df["status"].isin(ATTEMPT_STATUSES)
+    df = df.assign(_attempt=attempt).sort_values(["participant", "run", "_attempt"],
+                                                 kind="mergesort")  # fmt: skip
+    return df.drop(columns="_attempt").reset_index(drop=True)
+
+
+def with_status(row: dict[str, Any], status, rule) -> dict[str, Any]:
+    """``row`` with the :data:`~motorlab.analysis.validity.STATUS_COLUMNS` of ``status`` (a
+    :class:`~motorlab.analysis.validity.TrialStatus`) under ``rule`` (a ``ValidityRule``)."""
+    row.update(status=status.status, excluded=rule.excludes(status.status),
+               reason=status.reason)  # fmt: skip
+    return row
+
+
+def dropped_rows(participant: str, events, entries, rule) -> list[dict[str, Any]]:
+    """The rows of the trials a session dropped: one per manifest ``trial_dropped`` event.
+
+    ``events``: the manifest's events; ``entries``: its trial entries (run, phase, ...), which
+    give a dropped run's phase, direction and catch when its event lacks them.  Status
+    ``no_start`` (the session's reason) or ``dropped``
+    (:func:`~motorlab.tasks.reaching.validity.dropped_status`), no measures, no file.
+    """
+    from motorlab.tasks.reaching.validity import dropped_status
+
+    planned = {int(e["run"]): e for e in entries or () if isinstance(e.get("run"), int)}
+    rows = []
+    for event in events or ():
+        if not isinstance(event, Mapping) or event.get("type") != "trial_dropped":
+            continue
+        run = event.get("run")
+        if isinstance(run, bool) or not isinstance(run, int):
+            continue
+        known = {**planned.get(run, {}), **event}
+        row = dict.fromkeys(TRIALS_COLUMNS, math.nan)
+        row.update(participant=str(participant), run=run, file="", clamped=False,
+                   perturbation=math.nan)  # fmt: skip
+        for key in ("phase", "phase_kind", "index_in_phase", "direction_deg", "catch"):
+            row[key] = known.get(key)
+        rows.append(with_status(row, dropped_status(event), rule))
+    return rows
+
+
+def for_fits(trials):
+    """The rows of ``trials`` the fits, curves and blocks take: the recorded trials, with the
+    measures of those the protocol's rule excludes set to NaN.
+
+    A run's dropped attempts (status ``no_start`` or ``dropped``) are no trial of the schedule
+    and are left out; an excluded recorded trial keeps its place in the schedule (its
+    perturbation acted on the learner) with no measurement, as if its file were missing.
+    """
+    if "status" not in trials:
+        return trials
+    out = trials[~trials["status"].isin(ATTEMPT_STATUSES)].copy()
+    excluded = out["excluded"].to_numpy(bool)
+    if excluded.any():
+        for column in _MEASURES:
+            out.loc[excluded, column] = math.nan
+    return out
 
 
 def _schedule(trials, runs: Sequence[Mapping[str, Any]] | None):
@@ -299,7 +371,7 @@ def participant_fits(
     from motorlab.analysis.statespace import bootstrap_state_space
 
     participant = str(trials["participant"].iloc[0])
-    curve = _schedule(trials, runs)
+    curve = _schedule(for_fits(trials), runs)
     curve.insert(0, "participant", participant)
     rows, problems = [], []
     f = curve["perturbation"].to_numpy(float)
@@ -458,12 +530,15 @@ def blocks_table(trials, *, block_trials: int):
     ``block_trials``; the last may be shorter).  ``lateral_error_m`` is the mean
     ``|max_perpendicular_error_m|`` over non-catch trials, ``direction_error_deg`` the mean
     initial direction error (non-catch), ``adaptation`` the mean measured adaptation; NaN
-    where a bin holds none; ``n`` the trials in the bin.
+    where a bin holds none; ``n`` the trials in the bin.  A run's dropped attempts are no
+    trials here, and the trials the protocol's rule excludes keep their place in the bins but
+    none of their measures enter a mean (:func:`for_fits`).
     """
     import pandas as pd
 
     if isinstance(block_trials, bool) or int(block_trials) < 1:
         raise AnalysisError(f"block_trials: expected a positive integer, found {block_trials!r}")
+    trials = for_fits(trials)
     rows = []
     order = {p: i for i, p in enumerate(dict.fromkeys(trials.sort_values("run")["phase"]))}
     for (participant, phase), sub in trials.groupby(["participant", "phase"], sort=False):
@@ -574,6 +649,7 @@ def phase_statistics(trials):
     from motorlab.analysis.stats import pairwise_ttests, rm_anova
     from motorlab.analysis.tables import ANOVA_COLUMNS, PAIRWISE_COLUMNS
 
+    trials = for_fits(trials)  # the excluded trials' measures are left out
     order = list(dict.fromkeys(trials.sort_values("run")["phase"]))
     measured = trials[np.isfinite(trials["adaptation"].to_numpy(float))]
     data = measured.groupby(["participant", "phase"], as_index=False)["adaptation"].mean()
