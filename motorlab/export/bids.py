@@ -70,6 +70,14 @@ EVENT_COLUMNS_FIRST = {
     "sample": {"Description": "Index of the haptic tick at the onset (0 = the trial start)."},
 }
 EVENT_COLUMNS_LAST = {
+    "trial_status": {
+        "Description": "The trial's validity status, the same on every row of the file: "
+        "'valid' or the task's token (reaching: no_start, timeout, too_fast, too_slow, "
+        "force_saturated); n/a when its task decides none."
+    },
+    "trial_status_reason": {
+        "Description": "Why the trial has that status, in words; n/a when valid."
+    },
     "details": {"Description": "Other fields of the motorlab event, as compact JSON."},
 }
 
@@ -320,7 +328,9 @@ def _events_table(events: list[dict], trial: LoadedTrial) -> str:
         onset = float(event["t_s"])
         details = json.dumps(rest, sort_keys=True, ensure_ascii=False) if rest else None
         cells = [repr(onset), "0", str(round(onset * info.rate_hz)), tsv_cell(kind, where)]
-        rows.append("\t".join([*cells, *middle, tsv_cell(details, where)]))
+        status = [tsv_cell(trial.status or None, "status"),
+                  tsv_cell(trial.status_reason or None, "status reason")]  # fmt: skip
+        rows.append("\t".join([*cells, *middle, *status, tsv_cell(details, where)]))
     return "\n".join(rows) + "\n"
 
 

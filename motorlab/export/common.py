@@ -92,6 +92,10 @@ class LoadedTrial:
     sha256: str
     #: The view of the task that recorded it (found by the file's sample schema).
     view: ExportView
+    #: Its validity status and the reason, in words (``view.status``; "" when the task
+    #: declares none).
+    status: str = ""
+    status_reason: str = ""
 
     @property
     def task(self) -> str:
@@ -312,7 +316,11 @@ def load_trial(source: TrialSource, views: Views) -> LoadedTrial:
             f"{found!r} does not match its name (moved or renamed?)"
         )
     info = view.read_info(meta)
-    return LoadedTrial(source, record, info, sha256, view)
+    status = reason = ""
+    if view.status is not None:
+        decided = view.status(record)
+        status, reason = str(decided.status), str(decided.reason)
+    return LoadedTrial(source, record, info, sha256, view, status, reason)
 
 
 def positive_rate(value: Any) -> float:

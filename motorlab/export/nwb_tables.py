@@ -116,6 +116,12 @@ _COMMON_COLUMNS = (
         "with --allow-unverified).",
     ),
     ("verification", "Why the trial could not be verified (empty when verified)."),
+    (
+        "status",
+        "The trial's validity status: 'valid' or its task's token (reaching: no_start, "
+        "timeout, too_fast, too_slow, force_saturated); empty when its task decides none.",
+    ),
+    ("status_reason", "Why the trial has that status, in words (empty when valid)."),
 )
 
 def finite(value: float | None) -> float:
@@ -162,6 +168,8 @@ def trials_table(nwbfile, trials, times) -> None:
             source_sha256=trial.sha256,
             verified=trial.verified,
             verification=trial.source.unverified or "",
+            status=trial.status,
+            status_reason=trial.status_reason,
         )
 
 

@@ -49,6 +49,8 @@ from motorlab.recording.layout import format_run
 #: The columns every index starts with, after the participant and session: the exported
 #: file, the trial file it came from, its length and rate.
 _FILE_COLUMNS = ("run", "kind", "file", "source", "source_sha256", "ticks", "rate_hz")
+#: The trial's validity (``ExportView.status``; empty when its task declares none).
+_STATUS_COLUMNS = ("status", "reason")
 #: The columns every index ends with.
 _PROTOCOL_COLUMNS = ("protocol", "protocol_sha256", "verified")
 
@@ -58,7 +60,7 @@ def index_columns(view: ExportView) -> tuple[str, ...]:
     the ``ses-`` label under the task's name for it, the file columns, the task's own, the
     protocol."""
     return ("participant", view.session_key, *_FILE_COLUMNS, *view.csv.columns,
-            *_PROTOCOL_COLUMNS)  # fmt: skip
+            *_STATUS_COLUMNS, *_PROTOCOL_COLUMNS)  # fmt: skip
 
 
 #: Columns of ``events.csv``, in order.
@@ -165,6 +167,8 @@ def _file_fields(trial: LoadedTrial) -> dict[str, Any]:
         "source_sha256": trial.sha256,
         "ticks": trial.record.n_ticks,
         "rate_hz": trial.info.rate_hz,
+        "status": trial.status,
+        "reason": trial.status_reason,
         "protocol": trial.info.protocol,
         "protocol_sha256": trial.info.protocol_sha256,
         "verified": trial.verified,
@@ -313,4 +317,6 @@ def _trial_struct(trial: LoadedTrial) -> dict[str, Any]:
         "source": trial.source.name,
         "source_sha256": trial.sha256,
         "verified": trial.verified,
+        "status": trial.status,
+        "status_reason": trial.status_reason,
     }

@@ -123,6 +123,11 @@ class ExportView:
     csv : CsvView, optional
         Its index table of a CSV export.  A format whose view a task leaves out leaves its
         trials out of that format's exports, saying so (MATLAB files need none).
+    status : callable, optional
+        The loaded trial (a :class:`~motorlab.recording.TrialRecord`) -> its validity, an
+        object with ``status`` (``valid`` or the task's token) and ``reason`` (one line, ""
+        when valid): the task's own ``motorlab.analysis.validity.TrialStatus``.  Every export
+        writes both for every trial (empty when the task declares none).
     """
 
     task: str
@@ -131,6 +136,7 @@ class ExportView:
     bids: BidsView | None = None
     nwb: NwbView | None = None
     csv: CsvView | None = None
+    status: Callable[[Any], Any] | None = None
 
     def part(self, name: str) -> Any:
         """Its ``bids``, ``nwb`` or ``csv`` view.

@@ -283,10 +283,19 @@ def nwb_feedback(info: ReachMeta) -> None:
     return None
 
 
+def reach_status(record):
+    """A reaching trial's validity, for every export
+    (:func:`~motorlab.tasks.reaching.validity.record_status`)."""
+    from motorlab.tasks.reaching.validity import record_status
+
+    return record_status(record)
+
+
 VIEW = ExportView(
     task="reaching",
     session_key="session",
     read_info=reach_info,
+    status=reach_status,
     bids=BidsView(
         channels=CHANNELS,
         event_columns=EVENT_COLUMNS,

@@ -27,6 +27,7 @@ otherwise.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -46,6 +47,7 @@ __all__ = [
     "ReachingValidity",
     "dropped_status",
     "reach_status",
+    "record_status",
     "saturated_ticks",
     "speed_verdict",
 ]
@@ -188,3 +190,23 @@ def dropped_status(event: Mapping[str, Any]) -> TrialStatus:
     if reason == NO_START:
         return TrialStatus(NO_START, "dropped: the hand never held still in the start")
     return TrialStatus(DROPPED, f"dropped by the session ({reason or 'no reason recorded'})")
+
+
+def record_status(record) -> TrialStatus:
+    """The status of a loaded trial (:class:`~motorlab.recording.TrialRecord`), checked against
+    the protocol attached to it (``protocol.yaml``); without a readable one, against no speed
+    or force limits (the events still decide a timeout).  The exports' ``status``."""
+    text = (record.attachments or {}).get("protocol.yaml")
+    checks = _attached_checks(bytes(text)) if text else ReachChecks()
+    return reach_status(record.samples, record.metadata, record.events, checks)
+
+
+@functools.lru_cache(maxsize=8)
+def _attached_checks(text: bytes) -> ReachChecks:
+    from motorlab.errors import MotorlabError
+    from motorlab.tasks import loads_protocol
+
+    try:
+        return ReachChecks.of(loads_protocol(text, filename="protocol.yaml", task="reaching"))
+    except (MotorlabError, ValueError):
+        return ReachChecks()
