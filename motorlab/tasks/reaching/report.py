@@ -17,7 +17,7 @@ import hashlib
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -49,7 +49,7 @@ from motorlab.tasks.reaching.study import (
 REACHING_COLUMNS: dict[str, tuple[str, ...]] = {
     # The analysis's own column lists: the report reads what it writes, less the columns
     # tables written before the output gain lack (shown when there).
-    "trials": TRIALS_COLUMNS,
+    "trials": tuple(c for c in TRIALS_COLUMNS if c not in ADDED_COLUMNS["trials"]),
     "fits": tuple(c for c in FITS_COLUMNS if c not in ADDED_COLUMNS["fits"]),
     "curves": tuple(c for c in CURVES_COLUMNS if c not in ADDED_COLUMNS["curves"]),
     "blocks": BLOCKS_COLUMNS,
@@ -94,6 +94,24 @@ class ReachingRecord:
     files_sha256: dict
     problems: int
     created_utc: str = ""
+    #: The protocol's rule of trial validity (``exclude``, ``warn_excluded_fraction``); empty
+    #: in records written before trials had a status.
+    validity: dict = field(default_factory=dict)
+
+    def validity_rule(self):
+        """The :class:`~motorlab.analysis.validity.ValidityRule` the analysis applied (the
+        reaching defaults for a record that names none)."""
+        from motorlab.analysis.validity import ValidityRule
+        from motorlab.tasks.reaching.validity import ReachingValidity
+
+        default = ReachingValidity().rule()
+        exclude = self.validity.get("exclude")
+        limit = self.validity.get("warn_excluded_fraction")
+        ok = isinstance(limit, int | float) and not isinstance(limit, bool) and 0 <= limit <= 1
+        return ValidityRule(
+            frozenset(str(x) for x in exclude) if isinstance(exclude, list) else default.exclude,
+            float(limit) if ok else default.warn_excluded_fraction,
+        )
 
     @property
     def digest_sha256(self) -> str:
@@ -134,6 +152,7 @@ class ReachingRecord:
             files_sha256=sums,
             problems=int(problems) if isinstance(problems, int | float) else 0,
             created_utc=str(d.get("created_utc") or ""),
+            validity=d["validity"] if isinstance(d.get("validity"), dict) else {},
         )
 
 
@@ -271,10 +290,17 @@ def load_reaching_results(folder: str | Path) -> ReachingResults:
             "file",
             "metric",
         ] + (["a", "b"] if name == "pairwise" else [])
+        if name == "trials":
+            # a table written before trials had a status: every trial it lists was analysed
+            for col, default in (("status", "valid"), ("excluded", False), ("reason", "")):
+                if col not in frame.columns:
+                    frame[col] = default
+            text += ["status", "reason"]
         for col in (c for c in text if c in frame.columns):
             frame[col] = frame[col].map(lambda v: "" if v is None or v != v else str(v))
-        if "clamped" in frame.columns:
-            frame["clamped"] = frame["clamped"].map(_bool)
+        for col in ("clamped", "excluded"):
+            if col in frame.columns:
+                frame[col] = frame[col].map(_bool)
         tables[name] = frame
     return ReachingResults(folder=folder, record=record, missing=tuple(missing), **tables)
 
@@ -326,6 +352,8 @@ def choose_paths(trials, *, participant: str | None = None, per_group: int = 8) 
         return []
     pid = participant or sorted(trials["participant"].unique())[0]
     t = trials[trials["participant"] == pid].sort_values("run")
+    # recorded trials the protocol's rule keeps (a dropped attempt has no file to draw)
+    t = t[(t["file"] != "") & ~t["excluded"].astype(bool)] if "excluded" in t else t
     ordinary = t[(t["catch"] == "") & ~t["clamped"]]
 
     def first_phase(kind: str, frame, last: bool = False):
@@ -436,6 +464,7 @@ def spontaneous_recovery(data: ReachingResults) -> Recovery | None:
 
 def _findings(b: Builder, data: ReachingResults) -> None:
     b.heading(1, "Summary of findings")
+    _validity_warnings(b, data)
     phases = data.phases()
     n_pid = len(data.participants)
     if phases:
@@ -533,6 +562,7 @@ def _overview(b: Builder, data: ReachingResults) -> None:
     if t is None:
         b.left_out("trials.csv is missing: no trial counts.")
         return
+    t = t[t["file"] != ""]  # the recorded trials (the dropped attempts: "Trial validity")
     rows = []
     for name, kind, first, last in phases:
         sub = t[t["phase"] == name]
@@ -831,6 +861,59 @@ def _statistics(b: Builder, data: ReachingResults) -> None:
         )
 
 
+def _validity_warnings(b: Builder, data: ReachingResults) -> None:
+    """A first-page warning per participant whose excluded share passes the protocol's
+    threshold, and one line of what was excluded."""
+    from motorlab.analysis.validity import excluded_share_warnings
+
+    t = data.trials
+    if t is None or not len(t):
+        return
+    rule = data.record.validity_rule()
+    for line in excluded_share_warnings(t, rule):
+        b.warn(line)
+    n_excluded = int(t["excluded"].sum())
+    if n_excluded:
+        b.para(
+            f"{n_excluded} of {len(t)} trials excluded from the fits, learning curves and "
+            f"blocks by the protocol's validity rule (statuses excluded: "
+            f"{', '.join(sorted(rule.exclude)) or 'none'}).",
+            link="trial-validity",
+            link_text="Details: trial validity.",
+        )
+
+
+def _validity(b: Builder, data: ReachingResults) -> None:
+    """Trials per status, per participant and phase (``status_counts``)."""
+    from motorlab.analysis.validity import status_counts
+
+    b.heading(1, "Trial validity", anchor="trial-validity")
+    t = data.trials
+    if t is None:
+        b.left_out("trials.csv is missing: no trial statuses.")
+        return
+    rule = data.record.validity_rule()
+    counts = status_counts(t, ("participant", "phase"))
+    statuses = [c for c in counts.columns if c not in ("participant", "phase", "n", "excluded",
+                                                        "excluded_fraction")]  # fmt: skip
+    rows = [
+        (r["participant"], r["phase"], fmt(int(r["n"])), *(fmt(int(r[s])) for s in statuses),
+         fmt(int(r["excluded"])), f"{r['excluded_fraction']:.0%}")
+        for _, r in counts.iterrows()
+    ]  # fmt: skip
+    b.table(
+        ("participant", "phase", "trials", *statuses, "excluded", "excluded share"),
+        rows,
+        "Trials per validity status, per participant and phase (a run's dropped attempts "
+        "counted as trials of their own). Excluded by the protocol's rule: "
+        f"{', '.join(sorted(rule.exclude)) or 'none'}; a participant whose excluded share "
+        f"(over the study or in a phase) is above {rule.warn_excluded_fraction:.0%} is "
+        "warned of on the first page.",
+        numeric=(False, False, *([True] * (len(statuses) + 3))),
+        small=len(statuses) > 4,
+    )
+
+
 def build_reaching_report(
     data: ReachingResults, extras: ReachingExtras | None = None, *, title: str | None = None
 ) -> Report:
@@ -873,6 +956,7 @@ def build_reaching_report(
         created,
     )
     _overview(b, data)
+    _validity(b, data)
     _learning_curves(b, data)
     _trajectories(b, data, extras)
     _fits(b, data)
