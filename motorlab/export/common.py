@@ -318,8 +318,11 @@ def load_trial(source: TrialSource, views: Views) -> LoadedTrial:
     info = view.read_info(meta)
     status = reason = ""
     if view.status is not None:
-        decided = view.status(record)
-        status, reason = str(decided.status), str(decided.reason)
+        try:
+            decided = view.status(record)
+            status, reason = str(decided.status), str(decided.reason)
+        except (ValueError, TypeError, KeyError, AttributeError) as exc:
+            raise ExportError(f"its validity status cannot be decided ({exc})") from None
     return LoadedTrial(source, record, info, sha256, view, status, reason)
 
 
