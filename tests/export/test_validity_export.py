@@ -61,7 +61,7 @@ def test_each_format_writes_the_views_status(reaching_study, tmp_path):
     with NWBHDF5IO(str(path), "r") as io:
         trials = io.read().trials.to_dataframe()
     assert list(trials["status"]) == ["odd" if r % 2 else "valid" for r in trials["run"]]
-    assert list(trials["status_reason"])[0] == "run 1 is odd"
+    assert trials["status_reason"].iloc[0] == "run 1 is odd"
 
 
 def test_a_task_without_a_status_leaves_the_columns_empty(reaching_study, tmp_path):

@@ -254,7 +254,7 @@ def scripted(tmp_path_factory):
     study = _simulate(SMALL, folder / "study", 3, SCRIPTED)
     removed = folder / "removed"
     shutil.copytree(study, removed)
-    for (participant, run) in _recorded_statuses(study):
+    for participant, run in _recorded_statuses(study):
         next(removed.glob(f"sub-{participant}/ses-reach/*run-{run:04d}_reach.mcap")).unlink()
     for path in _manifests(removed):
         m = json.loads(path.read_text())
@@ -367,7 +367,7 @@ def test_the_report_counts_them_and_warns_on_its_first_page(scripted, tmp_path):
     warned = build_reaching_report(load_reaching_results(low)).warnings
     assert len(warned) == 3
     html = (tmp_path / "r.html").read_text()
-    assert html.index(warned[0].replace("'", "&#39;")) < html.index("<nav class=\"toc\"")
+    assert html.index(warned[0].replace("'", "&#39;")) < html.index('<nav class="toc"')
     page1 = _pdf_page_text(tmp_path / "r.pdf", 1)
     assert "Warning: participant P01" in page1 and "Contents" in page1
 

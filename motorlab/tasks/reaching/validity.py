@@ -34,7 +34,6 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
 import numpy as np
-
 from pydantic import Field
 
 from motorlab.analysis.validity import DROPPED, VALID, TrialStatus, ValiditySettings
