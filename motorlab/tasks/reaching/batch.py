@@ -92,8 +92,11 @@ class ReachingStudyResults:
 
     def summary(self) -> str:
         """One line saying what was analysed (``motorlab analyze`` prints it)."""
+        counts = self.record.get("counts", {})
+        dropped = counts.get("trials_dropped", 0)
         return (
-            f"analysed {len(self.trials)} reaching trials of "
+            f"analysed {counts.get('trials_analysed', len(self.trials))} reaching trials"
+            f"{f' (and {dropped} dropped attempts)' if dropped else ''} of "
             f"{len(self.record['participants'])} participants; {len(self.fits)} fits, "
             f"{len(self.anova)} omnibus tests"
         )
@@ -361,7 +364,9 @@ def analyze_reaching_study(
             "participants": len(participants),
             "sessions": len(scan.sessions),
             "trials": len(scan.tasks),
-            "trials_analysed": len(trials),
+            "trials_analysed": int((trials["file"].fillna("") != "").sum()),
+            # attempts the sessions dropped (no file): rows of trials.csv of their own
+            "trials_dropped": int((trials["file"].fillna("") == "").sum()),
             "fits": len(fits),
             "problems": len(problems_df),
         },
