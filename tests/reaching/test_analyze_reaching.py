@@ -125,8 +125,18 @@ def test_every_output_file_has_its_columns(recovery):
     assert record["options"]["bootstrap"] == BOOT and record["options"]["gain"] == "fit"
     assert record["counts"] == {
         "participants": 3, "sessions": 3, "trials": 462, "trials_analysed": 462,
-        "fits": len(fits), "problems": 0,
+        "trials_dropped": 0, "fits": len(fits), "problems": 0,
     }  # fmt: skip
+    # the shipped protocol has no validity section: the reaching defaults
+    assert record["validity"] == {
+        "exclude": ["dropped", "force_saturated", "no_start", "timeout"],
+        "warn_excluded_fraction": 0.2,
+    }
+    # the simulated 0.45 s reach is in the target a little before the protocol's 0.4 s:
+    # some get 'too fast' feedback, which keeps their data by default
+    trials = read(out, "trials")
+    assert set(trials["status"]) <= {"valid", "too_fast", "too_slow"}
+    assert not trials["excluded"].any()
     import hashlib
 
     # "files": the SHA-256 of every trial file read (the report's input digest), checked
