@@ -402,3 +402,39 @@ def test_every_export_carries_the_status_of_every_trial(scripted, tmp_path):
     assert set(table["trial_status"]) == {"timeout"}
     sidecar = json.loads(next((tmp_path / "bids-motion").glob("task-*_events.json")).read_text())
     assert "trial_status" in sidecar and "trial_status_reason" in sidecar
+
+
+def test_a_protocols_own_rule_decides_what_is_excluded_and_when_to_warn(tmp_path):
+    """Not the shipped defaults: too fast reaches excluded, timeouts kept, a 5 % threshold."""
+    from motorlab.tasks.reaching.batch import (
+        ReachingOptions,
+        analyze_reaching_study,
+        write_reaching_results,
+    )
+    from motorlab.tasks.reaching.report import build_reaching_report, load_reaching_results
+    from motorlab.tasks.reaching.simulate import simulate_reaching_study
+
+    path = tmp_path / "p.yaml"
+    path.write_text(reaching_text({
+        ("timing", "too_fast_s"): 0.4,  # about half of the simulated 0.4 s reaches
+        ("validity",): {"exclude": ["too_fast", "no_start"], "warn_excluded_fraction": 0.05},
+    }))  # fmt: skip
+    simulate_reaching_study(path, tmp_path / "s", participants=2, seed=2, jobs=1,
+                            params=ReachingLearnerParams(timeout_fraction=0.1))  # fmt: skip
+    results = analyze_reaching_study(tmp_path / "s", options=ReachingOptions(bootstrap=5), jobs=1)
+    t = results.trials
+    statuses = set(t["status"])
+    assert {"too_fast", "timeout"} <= statuses
+    assert t["excluded"].eq(t["status"].eq("too_fast")).all()  # timeouts kept, by this rule
+    assert results.record["validity"] == {"exclude": ["no_start", "too_fast"],
+                                          "warn_excluded_fraction": 0.05}  # fmt: skip
+    curves = results.curves
+    fast = t[t["status"] == "too_fast"][["participant", "run"]]
+    kept = t[t["status"] == "timeout"][["participant", "run", "adaptation"]]
+    assert curves.merge(fast, on=["participant", "run"])["measured"].isna().all()
+    merged = curves.merge(kept, on=["participant", "run"])
+    assert np.array_equal(merged["measured"], merged["adaptation"], equal_nan=True)
+    write_reaching_results(results, tmp_path / "out")
+    warnings = build_reaching_report(load_reaching_results(tmp_path / "out")).warnings
+    assert [w.split(":")[0] for w in warnings] == ["participant P01", "participant P02"]
+    assert all("above the protocol's 5%" in w for w in warnings)

@@ -206,9 +206,8 @@ def trials_table(rows: Sequence[Mapping[str, Any]]):
     df = pd.DataFrame(list(rows), columns=list(TRIALS_COLUMNS))
     if len(df):
         # rows built without a status (older callers) are valid trials
-        df["status"] = df["status"].fillna(VALID)
-        df["excluded"] = df["excluded"].fillna(False)
-        df["reason"] = df["reason"].fillna("")
+        for column, default in (("status", VALID), ("excluded", False), ("reason", "")):
+            df[column] = [default if v is None or v != v else v for v in df[column]]
         df = df.astype({"clamped": bool, "excluded": bool})
     # a run's dropped attempts come before the run's recorded trial
     attempt = ~df["status"].isin(ATTEMPT_STATUSES)
