@@ -438,3 +438,31 @@ def test_a_protocols_own_rule_decides_what_is_excluded_and_when_to_warn(tmp_path
     warnings = build_reaching_report(load_reaching_results(tmp_path / "out")).warnings
     assert [w.split(":")[0] for w in warnings] == ["participant P01", "participant P02"]
     assert all("above the protocol's 5%" in w for w in warnings)
+
+
+@pytest.mark.parametrize(
+    "junk", [[1, "x", None, {"type": "trial_dropped", "run": "2"}], "junk", {}]
+)
+def test_hostile_manifest_events_give_no_rows_and_never_stop_the_analysis(tmp_path, junk):
+    from _reaching import shortened
+
+    from motorlab.tasks.reaching.batch import ReachingOptions, analyze_reaching_study
+    from motorlab.tasks.reaching.simulate import simulate_reaching_study
+
+    protocol = shortened(SMALL, tmp_path, [2, 2, 1, 1, 1])
+    simulate_reaching_study(protocol, tmp_path / "s", participants=1, seed=3, jobs=1)
+    manifest = next(iter(_manifests(tmp_path / "s")))
+    m = json.loads(manifest.read_text())
+    good = {"type": "trial_dropped", "run": 3, "reason": "escape", "ticks": 10, "events": []}
+    m["events"] = [*junk, good] if isinstance(junk, list) else junk
+    manifest.write_text(json.dumps(m))
+    results = analyze_reaching_study(tmp_path / "s", options=ReachingOptions(bootstrap=2), jobs=1)
+    t = results.trials
+    expected = 1 if isinstance(junk, list) else 0
+    assert int((t["status"] == "dropped").sum()) == expected
+    assert len(t) == 7 + expected and t["file"].ne("").sum() == 7
+    if expected:
+        row = t[t["status"] == "dropped"].iloc[0]
+        assert (row["run"], row["phase"], bool(row["excluded"])) == (3, "exposure", True)
+        assert "escape" in row["reason"]
+        assert "trials (and 1 dropped attempt) of 1 participants" in results.summary()

@@ -94,9 +94,10 @@ class ReachingStudyResults:
         """One line saying what was analysed (``motorlab analyze`` prints it)."""
         counts = self.record.get("counts", {})
         dropped = counts.get("trials_dropped", 0)
+        attempts = f" (and {dropped} dropped attempt{'s' * (dropped != 1)})" if dropped else ""
         return (
             f"analysed {counts.get('trials_analysed', len(self.trials))} reaching trials"
-            f"{f' (and {dropped} dropped attempts)' if dropped else ''} of "
+            f"{attempts} of "
             f"{len(self.record['participants'])} participants; {len(self.fits)} fits, "
             f"{len(self.anova)} omnibus tests"
         )
