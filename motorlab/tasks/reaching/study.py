@@ -17,6 +17,10 @@ The adaptation fed to the model, per trial, in units of the exposure:
 The perturbation ``f`` is 1 on trials rendering the exposure, -1 its opposite, 0 where nothing
 (or a channel, a clamp, a null trial) is rendered; ``clamped`` is True on channel and clamp
 trials (every error-clamp trial among them), where the model sees no error.
+
+Every row has the trial's validity (``status``, ``excluded``, ``reason``:
+:mod:`motorlab.tasks.reaching.validity`); the fits, curves, blocks and statistics take the rows
+:func:`for_fits` gives (a run's dropped attempts left out, the excluded trials' measures NaN).
 """
 
 from __future__ import annotations
