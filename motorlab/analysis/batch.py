@@ -256,7 +256,10 @@ def analyze_study(
     sessions: dict[tuple[str, str], list[TrialJob]] = {}
     for t in scan.tasks:
         sessions.setdefault((t.participant, t.seating), []).append(
-            TrialJob(t, options.estimators, options.target_hz, settings.get(t.seating), study_sha)
+            TrialJob(
+                t, options.estimators, options.target_hz, settings.get(t.seating), study_sha,
+                protocol.validity,
+            )  # fmt: skip
         )
     # The longest sessions first, so that the last ones to finish are short (the results are
     # put back in the study's order whatever the order of the work).
@@ -286,16 +289,16 @@ def analyze_study(
     timings["track_cpu_s"] = sum(o.track_s for o in outcomes)
     timings["fit_trials_cpu_s"] = sum(o.fit_s for o in outcomes)
     for task, o in zip(scan.tasks, outcomes, strict=True):
-        if o.problem is None:
+        if not o.excluded:
             continue
-        if o.problem.startswith("missing:") and task.file in seen_problem_files:
+        if o.reason.startswith("missing:") and task.file in seen_problem_files:
             continue
         problems.append(
             {
                 "file": task.file,
-                "problem": o.problem,
+                "problem": o.reason if o.problem else f"excluded ({o.status}): {o.reason}",
                 "error_type": o.error_type,
-                "stage": "read" if o.meta is None else "trial",
+                "stage": "read" if o.meta is None else "trial" if o.problem else "validity",
                 "participant": task.participant,
                 "seating": task.seating,
                 "run": task.run,
@@ -344,7 +347,7 @@ def analyze_study(
             "sessions": len(scan.sessions),
             "trials": len(scan.tasks),
             "catch_trials": sum(t.kind == "catch" for t in scan.tasks),
-            "catch_trials_analysed": sum(o.problem is None for t, o in pairs if t.kind == "catch"),
+            "catch_trials_analysed": sum(not o.excluded for t, o in pairs if t.kind == "catch"),
             "learning_trials": sum(t.kind == "learning" for t in scan.tasks),
             "washout_trials": sum(t.kind == "washout" for t in scan.tasks),
             "fits": len(fits),

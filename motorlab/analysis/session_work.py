@@ -18,10 +18,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from motorlab.analysis import trial_status as ts
 from motorlab.analysis.settings import L0_SPAN_S, SeatingSettings
 from motorlab.analysis.study import TrialTask
 from motorlab.analysis.tables import catch_groups, loop_quality
+from motorlab.analysis.validity import DROPPED, VALID, TrialStatus
 from motorlab.errors import AnalysisError, MotorlabError
+from motorlab.protocol.models import ResonanceValidity
 from motorlab.recording.trialmeta import TrialMeta
 
 if TYPE_CHECKING:
@@ -48,11 +51,17 @@ class TrialOutcome:
     """What :func:`analyze_trial` returns for one trial (picklable, no arrays but ridges).
 
     ``meta`` is the file's :class:`~motorlab.recording.trialmeta.TrialMeta` (None when the
-    file could not be read); ``aborted`` whether its events hold an abort.
+    file could not be read); ``aborted`` whether its events hold an abort.  ``problem`` says
+    why nothing could be measured on the trial (``problem_status`` is its status token);
+    ``validity`` is the status :func:`~motorlab.analysis.trial_status.catch_trial_status`
+    gave the file, and ``rule_excluded`` whether the protocol's rule leaves that status out.
     """
 
     index: int
     problem: str | None = None
+    problem_status: str = VALID
+    validity: TrialStatus = TrialStatus()
+    rule_excluded: bool = False
     error_type: str | None = None
     sha256: str | None = None
     meta: TrialMeta | None = None
@@ -66,6 +75,28 @@ class TrialOutcome:
     track_s: float = 0.0
     fit_s: float = 0.0
 
+    @property
+    def status(self) -> str:
+        """The trial's status: its file's (when not valid), else its problem's, else valid."""
+        if not self.validity.valid:
+            return self.validity.status
+        return self.problem_status if self.problem is not None else VALID
+
+    @property
+    def reason(self) -> str:
+        """Why the trial is not valid, in one line ("" when it is)."""
+        return self.problem or self.validity.reason
+
+    @property
+    def excluded(self) -> bool:
+        """Whether the trial is left out of the fits: nothing measured, or the rule says so."""
+        return self.problem is not None or self.rule_excluded
+
+    def fail(self, status: str, problem: str) -> TrialOutcome:
+        """Note that nothing can be measured on the trial, and why; returns the outcome."""
+        self.problem, self.problem_status = problem, status
+        return self
+
 
 @dataclass(frozen=True)
 class TrialJob:
@@ -76,6 +107,7 @@ class TrialJob:
     target_hz: float
     settings: SeatingSettings | None
     protocol_sha256: str | None
+    validity: ResonanceValidity = ResonanceValidity()
 
 
 def _short(exc: BaseException, path: str) -> str:
@@ -101,7 +133,10 @@ def analyze_trial(job: TrialJob) -> TrialOutcome:
         return _analyze_trial(job)
     except Exception as exc:  # one trial must never end the batch
         problem = f"cannot be analysed ({_short(exc, job.task.path)})"
-        return TrialOutcome(job.task.index, problem=problem, error_type=type(exc).__name__)
+        return TrialOutcome(
+            job.task.index, problem=problem, problem_status=ts.NOT_ANALYSABLE,
+            error_type=type(exc).__name__,
+        )  # fmt: skip
 
 
 def _analyze_trial(job: TrialJob, deferred: _Deferred | None = None) -> TrialOutcome:
@@ -116,12 +151,10 @@ def _analyze_trial(job: TrialJob, deferred: _Deferred | None = None) -> TrialOut
     try:
         data = read_trial_bytes(task.path)  # never opens a FIFO or a device, bounded in size
     except FileNotFoundError:
-        out.problem = "missing: listed in session.json but not in the session folder"
-        return out
+        return out.fail(DROPPED, "missing: listed in session.json but not in the session folder")
     except OSError as exc:
-        out.problem = f"cannot read ({_short(exc, task.path)})"
         out.error_type = type(exc).__name__
-        return out
+        return out.fail(ts.UNREADABLE, f"cannot read ({_short(exc, task.path)})")
     out.sha256 = hashlib.sha256(data).hexdigest()
     del data
     if task.expected_sha256 is not None and out.sha256 != task.expected_sha256:
@@ -134,37 +167,44 @@ def _analyze_trial(job: TrialJob, deferred: _Deferred | None = None) -> TrialOut
         record = read_trial(task.path)
         meta = trial_meta_from_dict(record.metadata, where="trial metadata")
     except MotorlabError as exc:
-        out.problem = "; ".join(filter(None, [mismatch, _short(exc, task.path)]))
         out.error_type = type(exc).__name__
         out.read_s = time.perf_counter() - started
-        return out
+        return out.fail(
+            ts.UNREADABLE, "; ".join(filter(None, [mismatch, _short(exc, task.path)]))
+        )
     out.read_s = time.perf_counter() - started
     if mismatch:
-        out.problem = f"{mismatch} (the file was changed after recording)"
-        return out
+        return out.fail(ts.UNREADABLE, f"{mismatch} (the file was changed after recording)")
     out.meta = meta
     out.aborted = any(e.get("type") == "abort" for e in record.events)
     saturated = meta.extra.get("force_saturated_ticks", 0)
     out.quality = loop_quality(record.timing, record.events, saturated_ticks=int(saturated or 0))
     if job.protocol_sha256 and meta.protocol_sha256 != job.protocol_sha256:
-        out.problem = (
+        return out.fail(
+            ts.INCONSISTENT,
             f"recorded under another protocol version (SHA-256 {meta.protocol_sha256[:12]}, "
-            f"the study's {job.protocol_sha256[:12]})"
+            f"the study's {job.protocol_sha256[:12]})",
         )
-        return out
     if (meta.participant, meta.seating, meta.run, meta.kind) != (
         task.participant,
         task.seating,
         task.run,
         task.kind,
     ):
-        out.problem = "the file's metadata does not match its name (moved or renamed?)"
-        return out
-    if out.aborted:
-        out.problem = "trial was aborted"
+        return out.fail(
+            ts.INCONSISTENT, "the file's metadata does not match its name (moved or renamed?)"
+        )
+    samples = record.samples
+    out.validity = ts.catch_trial_status(
+        meta, samples, record.events, settings=job.settings, validity=job.validity
+    )
+    if out.validity.status == DROPPED:  # an aborted trial: nothing to measure
+        return out.fail(DROPPED, out.validity.reason)
+    rule = ts.validity_rule(job.validity)
+    out.rule_excluded = rule.excludes(out.validity.status)
+    if out.rule_excluded:  # left out of every fit: not measured (the others' numbers are alike)
         return out
     try:
-        samples = record.samples
         if task.kind == "catch":
             if deferred is None:
                 _measure_catch(out, samples, meta, job)
@@ -179,11 +219,11 @@ def _analyze_trial(job: TrialJob, deferred: _Deferred | None = None) -> TrialOut
             )
             out.track_s = time.perf_counter() - t0
             if not math.isfinite(out.frequency_hz):
-                out.problem = "no movement could be tracked"
+                out.fail(ts.NO_MOVEMENT, "no movement could be tracked")
         else:
             deferred.add_learning(out, samples, meta, job)
     except _MEASURE_ERRORS as exc:
-        out.problem = f"cannot be analysed ({exc})"
+        out.fail(ts.NOT_ANALYSABLE, f"cannot be analysed ({exc})")
         out.ridges, out.fits = {}, {}
     return out
 
@@ -292,7 +332,7 @@ def _track_catch_rows(outs: list[TrialOutcome], rows: list[_CatchRow], estimator
         out.track_s = row.prepare_s + (t1 - t0) / len(rows)
         out.fit_s = (t2 - t1) / len(rows)
         if not usable:
-            out.problem = "no movement could be tracked after the catch"
+            out.fail(ts.NO_MOVEMENT, "no movement could be tracked after the catch")
 
 
 #: What measuring a trial may raise on bad data: the trial becomes a problem, the batch goes on.
@@ -326,7 +366,7 @@ class _Deferred:
         out.track_s = time.perf_counter() - t0
         if prepared is None:  # what excitation_frequency answers without tracking
             out.frequency_hz = math.nan
-            out.problem = "no movement could be tracked"
+            out.fail(ts.NO_MOVEMENT, "no movement could be tracked")
             return
         y, rate, window = prepared
         self.learning.setdefault((y.size, rate), []).append((out, y, window))
@@ -365,7 +405,7 @@ class _Deferred:
             try:
                 fn([out], [item])
             except _MEASURE_ERRORS as exc:
-                out.problem = f"cannot be analysed ({exc})"
+                out.fail(ts.NOT_ANALYSABLE, f"cannot be analysed ({exc})")
                 out.ridges, out.fits = {}, {}
             except Exception as exc:  # one trial must never end the batch
                 path = paths[out.index]
@@ -373,6 +413,7 @@ class _Deferred:
                 outcomes[where] = TrialOutcome(
                     out.index,
                     problem=f"cannot be analysed ({_short(exc, path)})",
+                    problem_status=ts.NOT_ANALYSABLE,
                     error_type=type(exc).__name__,
                 )
 
@@ -390,7 +431,7 @@ def _track_learning_rows(outs: list[TrialOutcome], members: list, rate: float) -
         out.frequency_hz = frequency_over_window(t, f[i], window)
         out.track_s += share
         if not math.isfinite(out.frequency_hz):
-            out.problem = "no movement could be tracked"
+            out.fail(ts.NO_MOVEMENT, "no movement could be tracked")
 
 
 # ----------------------------------------------------------------------------- per cell
@@ -466,7 +507,7 @@ def _cells(groups: dict, options: AnalysisOptions, settings: dict[str, SeatingSe
     """The cells (participant x seating x system x estimator) to fit, with their jobs."""
     cells = []
     for (participant, seating, system), members in sorted(groups.items()):
-        good = [(t, o) for t, o in sorted(members, key=lambda m: m[0].run) if o.problem is None]
+        good = [(t, o) for t, o in sorted(members, key=lambda m: m[0].run) if not o.excluded]
         for est in options.estimators:
             job = None
             if good:
@@ -534,7 +575,10 @@ def analyze_session(job: SessionJob) -> SessionOutcome:
         except Exception as exc:  # one trial must never end the batch
             problem = f"cannot be analysed ({_short(exc, trial.task.path)})"
             outcomes.append(
-                TrialOutcome(trial.task.index, problem=problem, error_type=type(exc).__name__)
+                TrialOutcome(
+                    trial.task.index, problem=problem, problem_status=ts.NOT_ANALYSABLE,
+                    error_type=type(exc).__name__,
+                )  # fmt: skip
             )
     deferred.finish(outcomes, {t.task.index: t.task.path for t in job.trials})
     tasks = [t.task for t in job.trials]

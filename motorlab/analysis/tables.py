@@ -46,7 +46,7 @@ REFERENCES = ("fd", "fn", "position_peak", "impedance_peak")
 #: these only).  Extra columns follow them in the files.
 REQUIRED_COLUMNS: dict[str, tuple[str, ...]] = {
     "trials": ("participant", "seating", "run", "kind", "system", "repetition", "estimator",
-               "l0_hz", "linf_hz", "tau_per_s", "power_w", "excluded", "reason"),
+               "l0_hz", "linf_hz", "tau_per_s", "power_w", "status", "excluded", "reason"),
     "fits": ("participant", "seating", "system", "estimator", "l0_hz", "linf_hz", "tau_per_s",
              "tau_ci_low", "tau_ci_high", "ss_error_hz", "within_jnd", "power_w",
              "n_repetitions"),
@@ -87,6 +87,7 @@ LEARNING_COLUMNS = (
     "recorded_frequency_hz",
     "recorded_verdict",
     "trials_to_criterion",
+    "status",
     "excluded",
     "reason",
     "file",
@@ -233,7 +234,7 @@ def trial_table(scan: StudyScan, outcomes: list[Any], estimators: tuple[str, ...
         block = len(members) if block is None else block
         position = meta.position if meta else task.position
         for est in estimators:
-            fit = o.fits.get(est, {}) if o.problem is None else {}
+            fit = o.fits.get(est, {}) if not o.excluded else {}
             rows.append(
                 {
                     "participant": task.participant,
@@ -246,9 +247,10 @@ def trial_table(scan: StudyScan, outcomes: list[Any], estimators: tuple[str, ...
                     "l0_hz": fit.get("l0_hz", math.nan),
                     "linf_hz": fit.get("linf_hz", math.nan),
                     "tau_per_s": fit.get("tau_per_s", math.nan),
-                    "power_w": o.power_w if o.problem is None else math.nan,
-                    "excluded": o.problem is not None,
-                    "reason": o.problem or "",
+                    "power_w": o.power_w if not o.excluded else math.nan,
+                    "status": o.status,
+                    "excluded": o.excluded,
+                    "reason": o.reason,
                     "block": block,
                     "position": position,
                     "converged": bool(fit.get("converged", False)),
@@ -509,6 +511,8 @@ def learning_tables(
                 target = verdict_target_hz(protocol, info.seating, system)
             except ProtocolError:  # unknown seating or system
                 target = math.nan
+            # A trial the rule excludes has no frequency (it is not measured): its verdict is
+            # "none", as for a trial nothing could be tracked on.
             f = o.frequency_hz if o.problem is None or math.isfinite(o.frequency_hz) else math.nan
             verdict = (
                 learning_verdict(f, target, tolerance=seat.tolerance)
@@ -534,8 +538,9 @@ def learning_tables(
                     if task.recorded_frequency_hz is None
                     else float(task.recorded_frequency_hz),
                     "recorded_verdict": task.recorded_verdict or "",
-                    "excluded": o.problem is not None,
-                    "reason": o.problem or "",
+                    "status": o.status,
+                    "excluded": o.excluded,
+                    "reason": o.reason,
                     "file": task.file,
                 }
             )
@@ -576,7 +581,7 @@ def learning_tables(
                 else first_window_met(within_flags, window=seat.window, required=seat.required),
                 "learning_within": sum(within_flags),
                 "catch_trials": len(catch),
-                "catch_trials_analysed": sum(o.problem is None for _t, o in catch),
+                "catch_trials_analysed": sum(not o.excluded for _t, o in catch),
                 **_session_quality([o for _t, o in members]),
             }
         )

@@ -119,6 +119,7 @@ def load_resonance_document(document: ProtocolDocument) -> Protocol:
         defaults=proto_file.defaults,
         seating_order=proto_file.seating_order,
         seatings=tuple(resolved),
+        validity=proto_file.validity,
         sha256=hashlib.sha256(document.raw_bytes).hexdigest(),
         source_text=document.text,
     )

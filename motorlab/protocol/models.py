@@ -260,6 +260,76 @@ class SeatingFile(_Model):
     )
 
 
+#: Resonance trial statuses a protocol's ``validity.exclude`` may name (besides ``valid``), each
+#: with what it means.  A trial that cannot be measured at all (``dropped``, ``unreadable``,
+#: ``inconsistent``, ``not_analysable``, see :data:`UNMEASURABLE_STATUSES`) is always excluded.
+RESONANCE_STATUSES: dict[str, str] = {
+    "no_movement": "the hand barely moved in the analysed window (RMS excursion below "
+    "validity.no_movement_rms_m)",
+    "force_saturated": "the force limit cut the rendered force on at least "
+    "validity.saturated_ticks ticks",
+    "catch_not_applied": "a catch trial whose recorded switch is missing, or not at the "
+    "protocol's switch time",
+}
+ResonanceStatus = Literal["no_movement", "force_saturated", "catch_not_applied"]
+#: Statuses of trials nothing can be measured on: excluded whatever ``validity.exclude`` says.
+UNMEASURABLE_STATUSES: dict[str, str] = {
+    "dropped": "the session dropped the trial (its file is missing, or the trial was aborted)",
+    "unreadable": "the trial file cannot be read, or was changed after recording",
+    "inconsistent": "the file belongs to another protocol version or its metadata does not "
+    "match its name",
+    "not_analysable": "the hand position cannot be tracked (no frequency, NaN samples)",
+}
+
+#: The largest hand excursion (m) a no-movement threshold may be: beyond the workspace.
+_MAX_NO_MOVEMENT_RMS_M = 1.0
+
+
+class ResonanceValidity(_Model):
+    """The protocol's ``validity`` section: which trial statuses are excluded, and their limits.
+
+    The fields of :class:`motorlab.analysis.validity.ValiditySettings` (``exclude``,
+    ``warn_excluded_fraction``) plus the two thresholds resonance's statuses need.  It lives
+    here, not as a subclass, because the protocol room may not import the analysis room;
+    :func:`motorlab.analysis.settings.validity_rule` turns it into the analysis' rule.
+    """
+
+    #: The statuses ``exclude`` may name -> what each means.
+    STATUSES: ClassVar[dict[str, str]] = RESONANCE_STATUSES
+    #: Excluded when ``exclude`` is not given: all of them.
+    DEFAULT_EXCLUDE: ClassVar[tuple[str, ...]] = tuple(RESONANCE_STATUSES)
+
+    exclude: tuple[ResonanceStatus, ...] | None = Field(
+        default=None,
+        description="statuses left out of fits and learning curves, from no_movement, "
+        "force_saturated, catch_not_applied (default: all three); a trial that cannot be "
+        "measured is always left out",
+    )
+    warn_excluded_fraction: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = Field(
+        default=0.2,
+        description="a participant whose excluded share (overall or in a seating's phase) is "
+        "above this gets a warning on the report's first page",
+    )
+    no_movement_rms_m: Annotated[
+        float, Field(gt=0, le=_MAX_NO_MOVEMENT_RMS_M, allow_inf_nan=False)
+    ] = Field(
+        default=0.002,
+        description="a trial whose hand position has an RMS excursion about its mean below this "
+        "(m) over the analysed window (catch: from the L0 window to the end; others: the whole "
+        "trial) is no_movement",
+    )
+    saturated_ticks: Annotated[int, Field(ge=1, le=limits.MAX_TICKS_PER_TRIAL)] = Field(
+        default=1,
+        description="a trial whose force the limit cut on at least this many ticks is "
+        "force_saturated",
+    )
+
+    @property
+    def excluded_statuses(self) -> frozenset[str]:
+        """The statuses the rule leaves out (``exclude``, or every status when not given)."""
+        return frozenset(self.DEFAULT_EXCLUDE if self.exclude is None else self.exclude)
+
+
 class ProtocolFile(_Model):
     """The protocol file format (version 1)."""
 
@@ -276,6 +346,10 @@ class ProtocolFile(_Model):
     defaults: SessionSettings = SessionSettings()
     seating_order: SeatingOrder = SeatingOrder()
     seatings: tuple[SeatingFile, ...] = Field(min_length=1)
+    validity: ResonanceValidity = Field(
+        default=ResonanceValidity(),
+        description="which trial statuses the analysis excludes, and their thresholds",
+    )
 
     @field_validator("systems")
     @classmethod
@@ -309,6 +383,7 @@ class Protocol(_Model):
     defaults: SessionSettings
     seating_order: SeatingOrder
     seatings: tuple[Seating, ...]
+    validity: ResonanceValidity = ResonanceValidity()
     sha256: str = Field(description="SHA-256 of the protocol file's bytes")
     source_text: str = Field(default="", repr=False, description="the protocol file as read")
 

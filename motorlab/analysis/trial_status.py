@@ -1,0 +1,147 @@
+"""A resonance trial's validity status, decided from what its file records (pure).
+
+:func:`catch_trial_status` is the one rule; the batch analysis applies it to every trial it
+reads, and the task's export view to every trial it writes, so the two always agree.  In the
+order checked (the first that applies is the trial's status):
+
+- ``dropped``: the file's events hold an ``abort``;
+- ``catch_not_applied`` (catch trials): the file records no switch time, or another than its
+  seating's protocol (to half a tick); no ``switch`` event; or the samples' ``system`` code does
+  not turn to the catch system at the switch tick (to half a tick);
+- ``force_saturated``: the force limit cut the force on at least ``validity.saturated_ticks``
+  ticks: the file's recorded ``force_saturated_ticks``, or, in a file that does not count them
+  (an unpaced run), one tick per ``saturation`` event (the guard logs the first tick it cuts);
+- ``no_movement``: the RMS of the hand position about its mean over the analysed window is
+  below ``validity.no_movement_rms_m`` (catch trials: from the start of the L0 window to the
+  end, the part the fits read; learning and wash-out trials: the whole trial).  A window
+  holding NaN is left to the measurement, which calls the trial ``not_analysable``.
+
+Statuses of trials that cannot be read or measured at all (``unreadable``, ``inconsistent``,
+``not_analysable``, a missing file's ``dropped``) are the batch analysis' own: it never gets
+that far with them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from motorlab.analysis.settings import L0_SPAN_S, SeatingSettings
+from motorlab.analysis.validity import DROPPED, TrialStatus, ValidityRule
+from motorlab.protocol.models import UNMEASURABLE_STATUSES, ResonanceValidity
+from motorlab.recording.trialmeta import TrialMeta
+
+__all__ = ["catch_trial_status", "validity_rule"]
+
+NO_MOVEMENT = "no_movement"
+FORCE_SATURATED = "force_saturated"
+CATCH_NOT_APPLIED = "catch_not_applied"
+UNREADABLE = "unreadable"
+INCONSISTENT = "inconsistent"
+NOT_ANALYSABLE = "not_analysable"
+
+
+def validity_rule(validity: ResonanceValidity) -> ValidityRule:
+    """The analysis' :class:`~motorlab.analysis.validity.ValidityRule` of a protocol's
+    ``validity`` section: its chosen statuses, and every status nothing can be measured on."""
+    return ValidityRule(
+        validity.excluded_statuses | frozenset(UNMEASURABLE_STATUSES),
+        validity.warn_excluded_fraction,
+    )
+
+
+def _switch_status(meta: TrialMeta, samples, events, settings: SeatingSettings | None):
+    if meta.switch_time_s is None:
+        return "the file records no catch switch time"
+    half_tick = 0.5 / meta.rate_hz
+    if settings is not None and abs(meta.switch_time_s - settings.switch_time_s) > half_tick:
+        return (
+            f"the file switches at {meta.switch_time_s:g} s, the protocol's seating "
+            f"{settings.seating} at {settings.switch_time_s:g} s"
+        )
+    if not any(e.get("type") == "switch" for e in events):
+        return "no switch event recorded"
+    if samples.dtype.names and "system" in samples.dtype.names and len(samples):
+        second = np.flatnonzero(np.asarray(samples["system"]) != 0)
+        if second.size == 0:
+            return "the samples stay on the first system"
+        at_s = float(samples["t_s"][second[0]])
+        if abs(at_s - meta.switch_time_s) > half_tick:
+            return f"the samples switch at {at_s:g} s, not at {meta.switch_time_s:g} s"
+    return None
+
+
+def _saturated_ticks(meta: TrialMeta, events) -> int:
+    recorded = meta.extra.get("force_saturated_ticks")
+    if isinstance(recorded, int | float) and not isinstance(recorded, bool):
+        return int(recorded) if math.isfinite(recorded) else 0
+    return sum(e.get("type") == "saturation" for e in events)
+
+
+def _excursion_m(meta: TrialMeta, samples, settings: SeatingSettings | None) -> float:
+    """RMS of x1 about its mean over the analysed window (NaN: no samples, or not finite)."""
+    t = np.asarray(samples["t_s"], dtype=float)
+    x = np.asarray(samples["x1_m"], dtype=float)
+    if meta.kind == "catch" and meta.switch_time_s is not None:
+        start = (
+            settings.l0_window_s[0]
+            if settings is not None
+            else max(0.0, meta.switch_time_s - L0_SPAN_S)
+        )
+        x = x[t >= start - 1e-12]
+    if x.size == 0 or not np.all(np.isfinite(x)):
+        return math.nan
+    return float(np.std(x))
+
+
+def catch_trial_status(
+    meta: TrialMeta,
+    samples: np.ndarray,
+    events: list,
+    *,
+    settings: SeatingSettings | None,
+    validity: ResonanceValidity,
+) -> TrialStatus:
+    """The validity status of one recorded resonance trial (the module docstring has the rule).
+
+    Parameters
+    ----------
+    meta : TrialMeta
+        The file's trial metadata.
+    samples : numpy.ndarray
+        The file's samples (``t_s``, ``x1_m`` and, when recorded, ``system``).
+    events : list of dict
+        The file's events.
+    settings : SeatingSettings or None, keyword-only
+        The seating's protocol numbers; None (a seating the protocol lacks) checks the switch
+        against the file's own switch time.
+    validity : ResonanceValidity, keyword-only
+        The protocol's ``validity`` section (its thresholds).
+
+    Returns
+    -------
+    TrialStatus
+        ``valid``, or the first status that applies with its reason in one line.
+    """
+    if any(e.get("type") == "abort" for e in events):
+        return TrialStatus(DROPPED, "trial was aborted")
+    if meta.kind == "catch":
+        why = _switch_status(meta, samples, events, settings)
+        if why is not None:
+            return TrialStatus(CATCH_NOT_APPLIED, why)
+    ticks = _saturated_ticks(meta, events)
+    if ticks >= validity.saturated_ticks:
+        return TrialStatus(
+            FORCE_SATURATED,
+            f"the force limit cut the force on {ticks} tick{'s' if ticks != 1 else ''} "
+            f"(the protocol excludes from {validity.saturated_ticks})",
+        )
+    rms = _excursion_m(meta, samples, settings)
+    if rms < validity.no_movement_rms_m:  # False for NaN: the measurement decides
+        return TrialStatus(
+            NO_MOVEMENT,
+            f"the hand moved {rms * 1e3:.2g} mm RMS in the analysed window (the protocol's "
+            f"least is {validity.no_movement_rms_m * 1e3:g} mm)",
+        )
+    return TrialStatus()
