@@ -64,6 +64,7 @@ from motorlab.errors import DeviceError
 
 __all__ = [
     "HIGH_NOMINAL_IMPEDANCE_GAIN_N_M",
+    "STILL_SCALE",
     "TRUTH_COLUMNS",
     "ParticipantEffects",
     "PhenomenologicalParams",
@@ -84,6 +85,10 @@ __all__ = [
     "synthesise",
     "trials_per_chunk",
 ]
+
+#: How much of its usual path the hand moves in a scripted still catch trial
+#: (``PhenomenologicalParams.still_catch_share``): 0.4 mm at the median 4 cm amplitude.
+STILL_SCALE = 0.01
 
 #: Columns of a study's truth.csv, in order (what ``TrialTruth.as_row`` returns).
 TRUTH_COLUMNS = ("participant", "seating", "run", "system", "l0_hz", "linf_hz", "tau_per_s")
@@ -235,6 +240,8 @@ class PhenomenologicalParticipant:
         self._info = info
         self._draws = (batch, noise)
         self._x1, self._v1 = x1[0], v1[0]
+        if catch and self.params.still_catch_share > 0 and self._still(info):
+            self._x1, self._v1 = self._x1 * STILL_SCALE, self._v1 * STILL_SCALE
         self._truth = TrialTruth(
             participant=self.participant,
             seating=str(info.seating),
@@ -245,6 +252,12 @@ class PhenomenologicalParticipant:
             linf_hz=float(batch.linf_hz[0]),
             tau_per_s=float(batch.tau_per_s[0]),
         )
+
+    def _still(self, info: TrialInfo) -> bool:
+        """Whether this catch trial is a scripted still one (its own stream: the other
+        trials' draws are those of a study without still trials)."""
+        rng = stream_rng(self.seed, self.participant, "still", info.seating, info.run)
+        return bool(rng.random() < self.params.still_catch_share)
 
     def read(self, t_s: float) -> HandState:
         """Hand state at the tick nearest ``t_s`` (the last tick past the trial's end)."""

@@ -108,6 +108,10 @@ class PhenomenologicalParams:
         and after long practice (0.025); wash-out trials use the final value.
     learning_trials_scale : float
         Learning trials over which the excess error falls by a factor e (8).
+    still_catch_share : float
+        Share of catch trials in which the hand barely moves (0: none): drawn per trial from
+        its own stream, such a trial's hand moves :data:`STILL_SCALE` of its usual path (a
+        fraction of a millimetre), the other trials are those of a study without them.
     """
 
     amplitude_m: float = 0.04
@@ -138,6 +142,7 @@ class PhenomenologicalParams:
     learning_sd_initial: float = 0.12
     learning_sd_final: float = 0.025
     learning_trials_scale: float = 8.0
+    still_catch_share: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -164,6 +169,11 @@ class PhenomenologicalParams:
                 or item.name == "ramp_s"
             ):
                 check_positive(item.name, getattr(self, item.name), allow_zero=True)
+        if not 0.0 <= self.still_catch_share <= 1.0:  # False for NaN too
+            raise ModelParameterError(
+                "still_catch_share: expected a share from 0 to 1, found "
+                f"{self.still_catch_share!r}"
+            )
         for name in ("l0_bias_mean", "linf_bias_mean", "tau_alpha"):
             if not math.isfinite(getattr(self, name)):
                 raise ModelParameterError(

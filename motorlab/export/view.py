@@ -131,6 +131,7 @@ class ExportView:
     bids: BidsView | None = None
     nwb: NwbView | None = None
     csv: CsvView | None = None
+    status: Callable[[Any], Any] | None = None
 
     def part(self, name: str) -> Any:
         """Its ``bids``, ``nwb`` or ``csv`` view.

@@ -2,14 +2,19 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
-from motorlab.errors import ExportError
+from motorlab.analysis.settings import seating_settings
+from motorlab.analysis.trial_status import catch_trial_status
+from motorlab.analysis.validity import TrialStatus
+from motorlab.errors import ExportError, MotorlabError
 from motorlab.export.bids import TRACKED_POINT, code_channel
 from motorlab.export.common import LoadedTrial, positive_rate, tsv_cell
 from motorlab.export.nwb_tables import FORCE_SENT, finite
 from motorlab.export.view import BidsView, Codes, CsvView, ExportView, NwbView
+from motorlab.protocol.models import ResonanceValidity
 from motorlab.recording import SAMPLE_DTYPE
 from motorlab.recording.trialmeta import SystemParams, TrialMeta, trial_meta_from_dict
 
@@ -249,6 +254,35 @@ def nwb_feedback(info: TrialMeta) -> dict[str, Any] | None:
     }
 
 
+@functools.lru_cache(maxsize=4)
+def _protocol(text: bytes | None):
+    """The protocol a trial file carries (None: none attached, or not a readable protocol)."""
+    from motorlab.protocol import loads_protocol
+
+    if text is None:
+        return None
+    try:
+        return loads_protocol(text, filename="protocol.yaml")
+    except MotorlabError:
+        return None
+
+
+def trial_status(record) -> TrialStatus:
+    """The trial's validity status, by the rule the analysis applies
+    (:func:`motorlab.analysis.trial_status.catch_trial_status`), with the thresholds and the
+    seating's switch time of the protocol the file carries (the defaults and the file's own
+    switch time when it carries none)."""
+    meta = trial_meta_from_dict(record.metadata, where="metadata")
+    protocol = _protocol(record.attachments.get("protocol.yaml"))
+    settings = None
+    if protocol is not None and meta.seating in protocol.seating_ids:
+        settings = seating_settings(protocol, meta.seating)
+    validity = protocol.validity if protocol is not None else ResonanceValidity()
+    return catch_trial_status(
+        meta, record.samples, record.events, settings=settings, validity=validity
+    )
+
+
 VIEW = ExportView(
     task="resonance",
     session_key="seating",
@@ -283,4 +317,5 @@ VIEW = ExportView(
         columns=("system", "catch_system", "switch_time_s", "block", "position"),
         fields=csv_fields,
     ),
+    status=trial_status,
 )
