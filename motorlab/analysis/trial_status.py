@@ -8,9 +8,11 @@ order checked (the first that applies is the trial's status):
 - ``catch_not_applied`` (catch trials): the file records no switch time, or another than its
   seating's protocol (to half a tick); no ``switch`` event; or the samples' ``system`` code does
   not turn to the catch system at the switch tick (to half a tick);
-- ``force_saturated``: the force limit cut the force on at least ``validity.saturated_ticks``
-  ticks: the file's recorded ``force_saturated_ticks``, or, in a file that does not count them
-  (an unpaced run), one tick per ``saturation`` event (the guard logs the first tick it cuts);
+- ``force_saturated``: the safety guard held the commanded force below the task's for at least
+  ``validity.saturated_s`` in total: the ticks where the commanded x force is smaller in size
+  than the virtual system's while the envelope is fully up and the guard has not tripped (the
+  force limit cut it, or the step bound slewed it), or the file's recorded
+  ``force_saturated_ticks`` when that is more, over the haptic rate;
 - ``no_movement``: the RMS of the hand position about its mean over the analysed window is
   below ``validity.no_movement_rms_m`` (catch trials: from the start of the L0 window to the
   end, the part the fits read; learning and wash-out trials: the whole trial).  A window
@@ -30,6 +32,7 @@ import numpy as np
 from motorlab.analysis.settings import L0_SPAN_S, SeatingSettings
 from motorlab.analysis.validity import DROPPED, TrialStatus, ValidityRule
 from motorlab.protocol.models import UNMEASURABLE_STATUSES, ResonanceValidity
+from motorlab.recording import Phase
 from motorlab.recording.trialmeta import TrialMeta
 
 __all__ = ["catch_trial_status", "validity_rule"]
@@ -72,11 +75,26 @@ def _switch_status(meta: TrialMeta, samples, events, settings: SeatingSettings |
     return None
 
 
-def _saturated_ticks(meta: TrialMeta, events) -> int:
+#: What counts as held back: below the task's force by more than rounding.
+_HELD_RTOL = 1e-9
+_HELD_ATOL_N = 1e-12
+
+
+def _saturated_ticks(meta: TrialMeta, samples) -> int:
     recorded = meta.extra.get("force_saturated_ticks")
-    if isinstance(recorded, int | float) and not isinstance(recorded, bool):
-        return int(recorded) if math.isfinite(recorded) else 0
-    return sum(e.get("type") == "saturation" for e in events)
+    ok = isinstance(recorded, int | float) and not isinstance(recorded, bool)
+    count = int(recorded) if ok and math.isfinite(recorded) and recorded > 0 else 0
+    names = samples.dtype.names or ()
+    if all(n in names for n in ("force_n", "force_cmd_n", "envelope", "phase")):
+        task = np.abs(np.asarray(samples["force_n"], dtype=float))
+        sent = np.abs(np.asarray(samples["force_cmd_n"], dtype=float))
+        held = (
+            (sent < task * (1.0 - _HELD_RTOL) - _HELD_ATOL_N)
+            & (np.asarray(samples["envelope"]) == 1.0)
+            & (np.asarray(samples["phase"]) != Phase.RAMP_DOWN)
+        )
+        count = max(count, int(np.count_nonzero(held)))
+    return count
 
 
 def _excursion_m(meta: TrialMeta, samples, settings: SeatingSettings | None) -> float:
@@ -130,12 +148,12 @@ def catch_trial_status(
         why = _switch_status(meta, samples, events, settings)
         if why is not None:
             return TrialStatus(CATCH_NOT_APPLIED, why)
-    ticks = _saturated_ticks(meta, events)
-    if ticks >= validity.saturated_ticks:
+    held_s = _saturated_ticks(meta, samples) / meta.rate_hz
+    if held_s >= validity.saturated_s:
         return TrialStatus(
             FORCE_SATURATED,
-            f"the force limit cut the force on {ticks} tick{'s' if ticks != 1 else ''} "
-            f"(the protocol excludes from {validity.saturated_ticks})",
+            f"the safety guard held the force below the task's for {held_s:.3g} s (the "
+            f"protocol's most is {validity.saturated_s:g} s)",
         )
     rms = _excursion_m(meta, samples, settings)
     if rms < validity.no_movement_rms_m:  # False for NaN: the measurement decides

@@ -266,8 +266,8 @@ class SeatingFile(_Model):
 RESONANCE_STATUSES: dict[str, str] = {
     "no_movement": "the hand barely moved in the analysed window (RMS excursion below "
     "validity.no_movement_rms_m)",
-    "force_saturated": "the force limit cut the rendered force on at least "
-    "validity.saturated_ticks ticks",
+    "force_saturated": "the safety guard held the commanded force below the task's for at "
+    "least validity.saturated_s in total",
     "catch_not_applied": "a catch trial whose recorded switch is missing, or not at the "
     "protocol's switch time",
 }
@@ -318,10 +318,12 @@ class ResonanceValidity(_Model):
         "(m) over the analysed window (catch: from the L0 window to the end; others: the whole "
         "trial) is no_movement",
     )
-    saturated_ticks: Annotated[int, Field(ge=1, le=limits.MAX_TICKS_PER_TRIAL)] = Field(
-        default=1,
-        description="a trial whose force the limit cut on at least this many ticks is "
-        "force_saturated",
+    saturated_s: Annotated[
+        float, Field(gt=0, le=limits.MAX_TRIAL_DURATION_S, allow_inf_nan=False)
+    ] = Field(
+        default=0.25,
+        description="a trial whose commanded force the guard held below the task's (the force "
+        "limit, or the step bound) for at least this long in total (s) is force_saturated",
     )
 
     @property
