@@ -90,6 +90,8 @@ class Report:
     blocks: tuple = field(default_factory=tuple)
     #: What the report had to leave out and why, one line each (also said in the report).
     missing: tuple[str, ...] = ()
+    #: Warnings a reader must see first, one line each: on the first page, under the title.
+    warnings: tuple[str, ...] = ()
 
     @property
     def headings(self) -> list[Heading]:
@@ -166,6 +168,12 @@ class Builder:
         self.numbers = [0, 0]
         self.anchors: set[str] = set()
         self.missing: list[str] = []
+        self.warnings: list[str] = []
+
+    def warn(self, text: str) -> None:
+        """A warning on the report's first page, under the title (:attr:`Report.warnings`)."""
+        if text not in self.warnings:
+            self.warnings.append(text)
 
     def left_out(self, text: str) -> None:
         """A note in the report about a part that could not be made, also kept for the caller."""
@@ -208,7 +216,8 @@ class Builder:
 
     def report(self, title: str, subtitle: str, created: str) -> Report:
         """The :class:`Report` of the blocks collected so far."""
-        return Report(title, subtitle, created, tuple(self.blocks), tuple(self.missing))
+        return Report(title, subtitle, created, tuple(self.blocks), tuple(self.missing),
+                      tuple(self.warnings))  # fmt: skip
 
 
 def flatten_options(options: Any, prefix: str = "") -> list[tuple[str, str]]:

@@ -101,6 +101,20 @@ def _styles():
             textColor=colors.HexColor("#5a6470"),
             spaceAfter=5,
         ),
+        "warning": ParagraphStyle(
+            "warning",
+            parent=base["Normal"],
+            fontName=bold,
+            fontSize=10,
+            leading=13,
+            textColor=colors.HexColor("#b3261e"),
+            borderColor=colors.HexColor("#b3261e"),
+            borderWidth=1,
+            borderPadding=4,
+            backColor=colors.HexColor("#fdecea"),
+            spaceBefore=4,
+            spaceAfter=8,
+        ),
         "caption": ParagraphStyle(
             "caption",
             parent=base["Normal"],
@@ -203,6 +217,8 @@ def _story(report: Report, styles, width: float, height: float) -> list:
             styles["subtitle"],
         ),
         Spacer(1, 0.6 * cm),
+        # the warnings a reader must see first: on the first page, before the contents
+        *(P(escape(f"Warning: {line}"), styles["warning"]) for line in report.warnings),
         P("Contents", styles["h1"]),
     ]
     toc = TableOfContents(levelStyles=[styles["toc1"], styles["toc2"]], dotsMinLevel=0)

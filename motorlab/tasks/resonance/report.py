@@ -97,7 +97,69 @@ def _unique_trials(data: ResultsData):
     return (
         t.sort_values(keys)
         .groupby(keys, as_index=False)
-        .agg(kind=("kind", "first"), excluded=("excluded", "max"), reason=("reason", "first"))
+        .agg(
+            kind=("kind", "first"),
+            status=("status", "first"),
+            excluded=("excluded", "max"),
+            reason=("reason", "first"),
+        )
+    )
+
+
+def _every_trial(data: ResultsData):
+    """Every trial once (catch trials from trials.csv, the others from learning.csv), with
+    its status and ``phase`` = seating and trial kind (the report's phases)."""
+    import pandas as pd
+
+    cols = ["participant", "seating", "run", "kind", "status", "excluded", "reason"]
+    parts = [_unique_trials(data)[cols]]
+    learning = data.learning
+    if len(learning) and "status" in learning.columns:
+        parts.append(learning[cols])
+    every = pd.concat(parts, ignore_index=True)
+    every["excluded"] = every["excluded"].astype(bool)
+    every["status"] = every["status"].astype(str).replace("", "valid")
+    every["phase"] = every["seating"].astype(str) + " " + every["kind"].astype(str)
+    return every.sort_values(["participant", "seating", "run"], kind="mergesort")
+
+
+def _rule(data: ResultsData):
+    from motorlab.analysis.trial_status import validity_rule
+    from motorlab.protocol.models import ResonanceValidity
+
+    protocol = data.protocol
+    return validity_rule(protocol.validity if protocol is not None else ResonanceValidity())
+
+
+def _validity_warnings(b: Builder, data: ResultsData) -> None:
+    """The first page's warning: participants whose excluded share passes the protocol's."""
+    from motorlab.analysis.validity import excluded_share_warnings
+
+    for line in excluded_share_warnings(_every_trial(data), _rule(data), phase="phase"):
+        b.warn(line)
+
+
+def _status_counts(b: Builder, data: ResultsData) -> None:
+    from motorlab.analysis.validity import status_counts
+
+    counts = status_counts(_every_trial(data), by=("participant", "seating", "kind"))
+    statuses = [c for c in counts.columns if c not in
+                ("participant", "seating", "kind", "n", "excluded", "excluded_fraction")]  # fmt: skip
+    b.table(
+        ("participant", "seating", "phase", "trials", *statuses, "excluded", "excluded %"),
+        [
+            (
+                r["participant"], r["seating"], r["kind"], fmt(int(r["n"])),
+                *(fmt(int(r[c])) for c in statuses), fmt(int(r["excluded"])),
+                f"{100 * r['excluded_fraction']:.0f}",
+            )  # fmt: skip
+            for _, r in counts.iterrows()
+        ],
+        "Trials per status, per participant, seating and phase (docs/analysis.md defines each "
+        "status); excluded: left out of the fits and learning curves by the protocol's rule or "
+        "because nothing could be measured.",
+        numeric=(False, False, False, True, *(True,) * len(statuses), True, True),
+        small=True,
     )
 
 
@@ -149,12 +211,13 @@ def _overview(b: Builder, data: ResultsData, extras: StudyExtras) -> None:
         "excitation frequency the analysis measured (learning.csv).",
         numeric=(False, False, True, True, True),
     )
+    _status_counts(b, data)
     excluded = trials[trials["excluded"]]
     if len(excluded):
         b.table(
-            ("participant", "seating", "run", "kind", "reason"),
+            ("participant", "seating", "run", "kind", "status", "reason"),
             [
-                (r.participant, r.seating, fmt(r.run), r.kind, fmt(r.reason))
+                (r.participant, r.seating, fmt(r.run), r.kind, r.status, fmt(r.reason))
                 for r in excluded.itertuples()
             ],
             "Excluded trials and why.",
@@ -383,6 +446,7 @@ def build_report(
     extras = extras or StudyExtras()
     created = utc_now()
     b = Builder()
+    _validity_warnings(b, data)
     _summary(b, data)
     _provenance(b, data, extras, created)
     _overview(b, data, extras)
