@@ -34,11 +34,13 @@ def make_results(
     seed: int = 1,
     protocol=None,
     jnd: float | None = None,
+    still: int = 0,
 ) -> Path:
     """Write trials/fits/anova/pairwise/learning/problems CSVs and analysis.json to ``folder``.
 
     ``protocol`` defaults to the shipped one; ``jnd`` (a fraction) is written into the
-    analysis options (0.04 when not given).
+    analysis options (0.04 when not given).  ``still``: P01's first ``still`` catch trials of
+    the first seating are ``no_movement`` and excluded.
     """
     rng = np.random.default_rng(seed)
     protocol = protocol if protocol is not None else load_protocol(shipped_protocol_path())
@@ -65,6 +67,9 @@ def make_results(
                         "verdict": "within" if abs(freq / 1.0066 - 1) <= 0.05 else "above",
                         "within": abs(freq - 1.0066) <= 0.05 * 1.0066,
                         "trials_to_criterion": 14,
+                        "status": "valid",
+                        "excluded": False,
+                        "reason": "",
                     }
                 )
             for level_index, system in enumerate(levels):
@@ -95,6 +100,9 @@ def make_results(
                     for rep in (1, 2):
                         run += 1
                         excluded = pid == "P02" and seating == seatings[0] and run == 23
+                        status = "unreadable" if excluded else "valid"
+                        if pid == "P01" and seating == seatings[0] and run <= 20 + still:
+                            excluded, status = True, "no_movement"
                         trials.append(
                             {
                                 "participant": pid,
@@ -108,8 +116,11 @@ def make_results(
                                 "linf_hz": np.nan if excluded else linf,
                                 "tau_per_s": np.nan if excluded else tau,
                                 "power_w": np.nan if excluded else power,
+                                "status": status,
                                 "excluded": excluded,
-                                "reason": "corrupt file" if excluded else "",
+                                "reason": {"valid": "", "unreadable": "corrupt file"}.get(
+                                    status, "the hand moved 0.2 mm RMS"
+                                ),
                             }
                         )
     fits_df = pd.DataFrame(fits)
