@@ -27,7 +27,7 @@ OPTIONS = AnalysisOptions(bootstrap=200, seed=5)
 # The leading columns of every table, in order (the output contract).
 ISSUE_COLUMNS = {
     "trials": "participant, seating, run, kind, system, repetition, estimator, l0_hz, linf_hz, "
-    "tau_per_s, power_w, excluded, reason",
+    "tau_per_s, power_w, status, excluded, reason",
     "fits": "participant, seating, system, estimator, l0_hz, linf_hz, tau_per_s, tau_ci_low, "
     "tau_ci_high, ss_error_hz, within_jnd, power_w, n_repetitions",
     "anova": "seating, metric, estimator, method, F, df1, df2, p_unc, eps_gg, p_gg, np2, ng2, "
