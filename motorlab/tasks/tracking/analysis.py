@@ -1,12 +1,14 @@
 """The tracking task's study analysis: every trial's responses, blocks, fits and group tests.
 
 The study is listed by motorlab's one study scanner (links leaving the study are refused unless
-``follow_links``), each trial read by motorlab's reader and measured (:mod:`.measures`); a
+``follow_links``), each trial read by motorlab's reader and measured (:mod:`.measures`) and given its validity status (:mod:`.validity`); a
 block is one participant's trials of one protocol phase: its mean response per frequency, the
 coherence across its trials and the crossover fit with bootstrap intervals (:mod:`.fit`).  The
 group tests are the statistics core's repeated-measures ANOVA over phases of the tracking error
 and (planar targets) of the gain matrix's rotation angle.  A trial that cannot be read or
-measured is a row of ``problems.csv``; the rest is analysed.
+measured is a row of ``problems.csv`` and a ``dropped`` row of ``trials.csv``; a trial the
+protocol's validity rule excludes keeps its row (status, reason, no measures) and is left out
+of the blocks, the fits and the group tests; the rest is analysed.
 """
 
 from __future__ import annotations
@@ -23,7 +25,9 @@ import pandas as pd
 from motorlab.tasks.tracking.measures import FREQUENCY_COLUMNS, coherence, trial_measures
 
 TRIAL_COLUMNS = ("participant", "run", "phase", "index_in_phase", "plant", "rms_error_m",
-                 "unexcited_share", "angle_deg", "gain")  # fmt: skip
+                 "unexcited_share", "angle_deg", "gain", "status", "excluded", "reason")  # fmt: skip
+#: The measures of a trial, empty (NaN) in the row of an excluded one.
+MEASURES = ("rms_error_m", "unexcited_share", "angle_deg", "gain")
 KEYS = ("participant", "run", "phase")
 PROBLEM_COLUMNS = ["file", "problem", "stage", "participant", "seating", "run"]
 
@@ -57,7 +61,10 @@ class TrackingResults:
 
     def summary(self) -> str:
         n = self.trials["participant"].nunique() if len(self.trials) else 0
-        return f"analysed {len(self.trials)} tracking trials of {n} participants"
+        excluded = int(self.trials["excluded"].sum()) if len(self.trials) else 0
+        used = len(self.trials) - excluded
+        text = f"analysed {used} tracking trials of {n} participants"
+        return text + (f"; {excluded} excluded (trials.csv says why)" if excluded else "")
 
 
 def _block_data(freq: pd.DataFrame, plant: dict):
@@ -128,27 +135,45 @@ def analyze_tracking_study(study: Path, *, options: TrackingOptions, follow_link
     from motorlab import __version__
     from motorlab.analysis.study import scan_study
     from motorlab.errors import MotorlabError
+    from motorlab.analysis.validity import DROPPED
     from motorlab.recording import read_trial
+    from motorlab.tasks.tracking.validity import (
+        TrackingValidity,
+        protocol_validity,
+        record_status,
+    )
 
     scan = scan_study(study, follow_links=follow_links, default_task="tracking")
     rows, freq_rows, problems = [], [], list(scan.problems)
     digests, target, plants = {}, {}, {}
+    empty = dict.fromkeys(MEASURES, float("nan"))
+    rule_of_study = None  # the validity section of the study's protocol (its first trial's)
     for done, item in enumerate(scan.tasks, 1):
         stage = "read"
         try:
             record = read_trial(item.path)
             stage = "measure"
             meta = record.metadata
-            summary, per_freq = trial_measures(record.samples, meta)
+            validity = protocol_validity(record.attachments.get("protocol.yaml"))
+            rule_of_study = rule_of_study or validity
+            status = record_status(record.samples, meta, record.events, validity=validity)
+            excluded = validity.rule().excludes(status.status)
+            summary, per_freq = (empty, []) if excluded else trial_measures(record.samples, meta)
         except (MotorlabError, OSError, KeyError, TypeError, ValueError) as exc:
-            problems.append({"file": item.file, "problem": str(exc).splitlines()[0] or repr(exc),
+            problem = str(exc).splitlines()[0] or repr(exc)
+            problems.append({"file": item.file, "problem": problem,
                              "stage": stage, "participant": item.participant,
                              "seating": item.seating, "run": item.run})  # fmt: skip
+            rows.append({"participant": item.participant, "run": item.run, "phase": "",
+                         **empty, "status": DROPPED, "excluded": True, "reason": problem})  # fmt: skip
             continue
         digests[item.file] = hashlib.sha256(Path(item.path).read_bytes()).hexdigest()
         key = {"participant": item.participant, "run": item.run, "phase": meta["phase"]}
         rows.append({**key, "index_in_phase": meta["index_in_phase"],
-                     "plant": meta["plant"]["kind"], **summary})  # fmt: skip
+                     "plant": meta["plant"]["kind"], **summary, "status": status.status,
+                     "excluded": excluded, "reason": status.reason})  # fmt: skip
+        if excluded:
+            continue
         freq_rows += [{**key, **r} for r in per_freq]
         coeffs = [a * np.exp(1j * (p - np.pi / 2))
                   for axis in ("x", "y")
@@ -160,10 +185,12 @@ def analyze_tracking_study(study: Path, *, options: TrackingOptions, follow_link
             progress("trials", done, len(scan.tasks))
     trials = pd.DataFrame(rows, columns=list(TRIAL_COLUMNS))
     trials = trials.sort_values(["participant", "run"], ignore_index=True)
+    trials["excluded"] = trials["excluded"].astype(bool)
     frequencies = pd.DataFrame(freq_rows, columns=[*KEYS, *FREQUENCY_COLUMNS])
-    if len(trials):
-        blocks, block_freq = block_tables(trials, frequencies, target, plants, options)
-        group = group_tests(trials)
+    used = trials[~trials["excluded"]]
+    if len(used):
+        blocks, block_freq = block_tables(used, frequencies, target, plants, options)
+        group = group_tests(used)
     else:
         blocks, block_freq, group = pd.DataFrame(), pd.DataFrame(), pd.DataFrame()
     record = {
@@ -174,10 +201,12 @@ def analyze_tracking_study(study: Path, *, options: TrackingOptions, follow_link
         "protocol": {"name": scan.protocol_name, "sha256": scan.protocol_sha256},
         "counts": {
             "trials": len(trials),
+            "excluded": int(trials["excluded"].sum()),
             "participants": int(trials["participant"].nunique()),
             "problems": len(problems),
         },
         "files": digests,
+        "validity": (rule_of_study or TrackingValidity()).model_dump(mode="json"),
     }
     return TrackingResults(trials, frequencies, blocks, block_freq, group,
                            pd.DataFrame(problems, columns=PROBLEM_COLUMNS), record)  # fmt: skip

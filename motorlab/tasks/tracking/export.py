@@ -11,6 +11,7 @@ from motorlab.export.common import LoadedTrial, positive_rate, tsv_cell
 from motorlab.export.nwb_tables import FORCE_SENT
 from motorlab.export.view import BidsView, Codes, CsvView, ExportView, NwbView
 from motorlab.tasks.tracking.layout import LAYOUT
+from motorlab.tasks.tracking.validity import trial_status
 
 
 @dataclass(frozen=True)
@@ -191,4 +192,5 @@ VIEW = ExportView(
         columns=("phase", "index_in_phase", "plant"),
         fields=csv_fields,
     ),
+    status=trial_status,
 )

@@ -36,6 +36,7 @@ from motorlab.protocol.models import (
     TrialDuration,
     _Model,
 )
+from motorlab.tasks.tracking.validity import TrackingValidity
 
 #: Most sinusoids on one axis (Yang et al. 2021 used 7 per axis; 64 is far past any study).
 MAX_COMPONENTS = 64
@@ -134,6 +135,10 @@ class TrackingProtocolFile(_Model):
     rates: Rates = Rates()
     safety: Safety = Safety()
     display: TrackingDisplay = TrackingDisplay()
+    validity: TrackingValidity = Field(
+        default=TrackingValidity(),
+        description="which trial statuses the analysis excludes, and their thresholds",
+    )
 
 
 class TrackingProtocol(TrackingProtocolFile):

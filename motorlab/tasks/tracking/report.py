@@ -212,6 +212,51 @@ def _tables(b, blocks, block_freq, group) -> None:
                 numeric=(False, True, False, True, True))  # fmt: skip
 
 
+def _validity(b, trials: pd.DataFrame, record: dict) -> pd.DataFrame:
+    """First-page warnings for participants whose excluded share passes the protocol's; the
+    trials the analysis used (the excluded ones are in the status table only)."""
+    from motorlab.analysis.validity import excluded_share_warnings
+    from motorlab.tasks.tracking.validity import TrackingValidity
+
+    if "excluded" not in trials:  # a results folder from before trials had a status
+        return trials
+    rule = TrackingValidity(**(record.get("validity") or {})).rule()
+    every = trials.assign(excluded=trials["excluded"].astype(bool),
+                          phase=trials["phase"].fillna("unknown"))  # fmt: skip
+    for line in excluded_share_warnings(every, rule, phase="phase"):
+        b.warn(line)
+    return trials[~every["excluded"]]
+
+
+def _status_table(b, trials: pd.DataFrame) -> None:
+    from motorlab.analysis.validity import status_counts
+    from motorlab.report.document import fmt
+
+    if "status" not in trials:
+        return
+    every = trials.assign(excluded=trials["excluded"].astype(bool),
+                          phase=trials["phase"].fillna("unknown"),
+                          status=trials["status"].fillna("valid"))  # fmt: skip
+    counts = status_counts(every, by=("participant", "phase"))
+    statuses = [c for c in counts.columns
+                if c not in ("participant", "phase", "n", "excluded", "excluded_fraction")]  # fmt: skip
+    b.heading(1, "Trials and their validity")
+    b.table(("participant", "phase", "trials", *statuses, "excluded", "excluded %"),
+            [(r["participant"], r["phase"], fmt(int(r["n"])),
+              *(fmt(int(r[c])) for c in statuses), fmt(int(r["excluded"])),
+              f"{100 * r['excluded_fraction']:.0f}") for _, r in counts.iterrows()],
+            "Trials per validity status, per participant and phase (docs/tracking.md defines "
+            "each status); excluded trials are left out of the blocks, the fits and the group "
+            "tests.",
+            numeric=(False, False, True, *(True,) * len(statuses), True, True), small=True)  # fmt: skip
+    excluded = every[every["excluded"]]
+    if len(excluded):
+        b.table(("participant", "run", "phase", "status", "reason"),
+                [(r.participant, fmt(r.run), r.phase, r.status, str(r.reason))
+                 for r in excluded.itertuples()],
+                "Excluded trials and why.", small=True)  # fmt: skip
+
+
 def write_tracking_report(results: Path, outputs, *, study=None, protocol=None, example=None):
     """Write the HTML and/or PDF report of a tracking results folder."""
     from motorlab.analysis.results import results_header
@@ -225,11 +270,14 @@ def write_tracking_report(results: Path, outputs, *, study=None, protocol=None, 
     header = results_header(results)
     folder = Path(results)
     trials, blocks = _read(folder, "trials"), _read(folder, "blocks")
+    every = trials
     block_freq, group = _read(folder, "block_frequencies"), _read(folder, "group")
     problems = _read(folder, "problems")
     record = header.record
     created = utc_now()
     b = Builder()
+    if len(trials):
+        trials = _validity(b, trials, record)
     if len(trials):
         _findings(b, trials, blocks, group)
     else:
@@ -246,6 +294,8 @@ def write_tracking_report(results: Path, outputs, *, study=None, protocol=None, 
         options=record.get("options") or {}, files_sha256=files,
         digest_sha256=hashlib.sha256(lines.encode()).hexdigest() if files else "",
         problems=problems), created)  # fmt: skip
+    if len(every):
+        _status_table(b, every)
     if len(trials):
         phases = _phases(trials)
         _learning(b, trials)
