@@ -281,8 +281,10 @@ UNMEASURABLE_STATUSES: dict[str, str] = {
     "not_analysable": "the hand position cannot be tracked (no frequency, NaN samples)",
 }
 
-#: The largest hand excursion (m) a no-movement threshold may be: beyond the workspace.
-_MAX_NO_MOVEMENT_RMS_M = 1.0
+#: A no-movement threshold: a hand excursion, m (at most 1 m, beyond any workspace).
+ExcursionM = Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)]
+#: A total time within one trial, s (at most the longest trial).
+TrialSpanS = Annotated[float, Field(gt=0, le=limits.MAX_TRIAL_DURATION_S, allow_inf_nan=False)]
 
 
 class ResonanceValidity(_Model):
@@ -310,17 +312,13 @@ class ResonanceValidity(_Model):
         description="a participant whose excluded share (overall or in a seating's phase) is "
         "above this gets a warning on the report's first page",
     )
-    no_movement_rms_m: Annotated[
-        float, Field(gt=0, le=_MAX_NO_MOVEMENT_RMS_M, allow_inf_nan=False)
-    ] = Field(
+    no_movement_rms_m: ExcursionM = Field(
         default=0.002,
         description="a trial whose hand position has an RMS excursion about its mean below this "
         "(m) over the analysed window (catch: from the L0 window to the end; others: the whole "
         "trial) is no_movement",
     )
-    saturated_s: Annotated[
-        float, Field(gt=0, le=limits.MAX_TRIAL_DURATION_S, allow_inf_nan=False)
-    ] = Field(
+    saturated_s: TrialSpanS = Field(
         default=0.25,
         description="a trial whose commanded force the guard held below the task's (the force "
         "limit, or the step bound) for at least this long in total (s) is force_saturated",

@@ -21,13 +21,13 @@ The analysis (:mod:`.analysis`) and the export view (:mod:`.export`) both call
 from __future__ import annotations
 
 import functools
-from typing import Annotated, ClassVar
+from typing import ClassVar
 
 import numpy as np
 from pydantic import Field
 
-from motorlab import limits
 from motorlab.analysis.validity import DROPPED, TrialStatus, ValiditySettings
+from motorlab.protocol.models import ExcursionM, TrialSpanS
 
 __all__ = ["TrackingValidity", "record_status", "trial_status"]
 
@@ -50,14 +50,12 @@ class TrackingValidity(ValiditySettings):
     }
     DEFAULT_EXCLUDE: ClassVar[tuple[str, ...]] = (NO_MOVEMENT, FORCE_SATURATED, DROPPED)
 
-    no_movement_rms_m: Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)] = Field(
+    no_movement_rms_m: ExcursionM = Field(
         default=0.002,
         description="a trial whose hand moves less than this RMS about its mean (m, both axes) "
         "in the analysed window is no_movement",
     )
-    saturated_s: Annotated[
-        float, Field(gt=0, le=limits.MAX_TRIAL_DURATION_S, allow_inf_nan=False)
-    ] = Field(
+    saturated_s: TrialSpanS = Field(
         default=0.25,
         description="a trial whose force the guard held below the plant's for at least this "
         "long in total (s) is force_saturated",
