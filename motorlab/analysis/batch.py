@@ -255,12 +255,9 @@ def analyze_study(
 
     sessions: dict[tuple[str, str], list[TrialJob]] = {}
     for t in scan.tasks:
-        sessions.setdefault((t.participant, t.seating), []).append(
-            TrialJob(
-                t, options.estimators, options.target_hz, settings.get(t.seating), study_sha,
-                protocol.validity,
-            )  # fmt: skip
-        )
+        job = TrialJob(t, options.estimators, options.target_hz, settings.get(t.seating),
+                       study_sha, protocol.validity)  # fmt: skip
+        sessions.setdefault((t.participant, t.seating), []).append(job)
     # The longest sessions first, so that the last ones to finish are short (the results are
     # put back in the study's order whatever the order of the work).
     session_jobs = sorted(

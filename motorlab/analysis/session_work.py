@@ -60,7 +60,7 @@ class TrialOutcome:
     index: int
     problem: str | None = None
     problem_status: str = VALID
-    validity: TrialStatus = TrialStatus()
+    validity: TrialStatus = field(default_factory=TrialStatus)
     rule_excluded: bool = False
     error_type: str | None = None
     sha256: str | None = None
@@ -107,7 +107,7 @@ class TrialJob:
     target_hz: float
     settings: SeatingSettings | None
     protocol_sha256: str | None
-    validity: ResonanceValidity = ResonanceValidity()
+    validity: ResonanceValidity = field(default_factory=ResonanceValidity)
 
 
 def _short(exc: BaseException, path: str) -> str:
@@ -133,10 +133,8 @@ def analyze_trial(job: TrialJob) -> TrialOutcome:
         return _analyze_trial(job)
     except Exception as exc:  # one trial must never end the batch
         problem = f"cannot be analysed ({_short(exc, job.task.path)})"
-        return TrialOutcome(
-            job.task.index, problem=problem, problem_status=ts.NOT_ANALYSABLE,
-            error_type=type(exc).__name__,
-        )  # fmt: skip
+        failed = TrialOutcome(job.task.index, error_type=type(exc).__name__)
+        return failed.fail(ts.NOT_ANALYSABLE, problem)
 
 
 def _analyze_trial(job: TrialJob, deferred: _Deferred | None = None) -> TrialOutcome:
@@ -169,9 +167,7 @@ def _analyze_trial(job: TrialJob, deferred: _Deferred | None = None) -> TrialOut
     except MotorlabError as exc:
         out.error_type = type(exc).__name__
         out.read_s = time.perf_counter() - started
-        return out.fail(
-            ts.UNREADABLE, "; ".join(filter(None, [mismatch, _short(exc, task.path)]))
-        )
+        return out.fail(ts.UNREADABLE, "; ".join(filter(None, [mismatch, _short(exc, task.path)])))
     out.read_s = time.perf_counter() - started
     if mismatch:
         return out.fail(ts.UNREADABLE, f"{mismatch} (the file was changed after recording)")
@@ -574,12 +570,8 @@ def analyze_session(job: SessionJob) -> SessionOutcome:
             outcomes.append(_analyze_trial(trial, deferred))
         except Exception as exc:  # one trial must never end the batch
             problem = f"cannot be analysed ({_short(exc, trial.task.path)})"
-            outcomes.append(
-                TrialOutcome(
-                    trial.task.index, problem=problem, problem_status=ts.NOT_ANALYSABLE,
-                    error_type=type(exc).__name__,
-                )  # fmt: skip
-            )
+            failed = TrialOutcome(trial.task.index, error_type=type(exc).__name__)
+            outcomes.append(failed.fail(ts.NOT_ANALYSABLE, problem))
     deferred.finish(outcomes, {t.task.index: t.task.path for t in job.trials})
     tasks = [t.task for t in job.trials]
     settings = {t.task.seating: t.settings for t in job.trials if t.settings is not None}

@@ -171,8 +171,7 @@ class PhenomenologicalParams:
                 check_positive(item.name, getattr(self, item.name), allow_zero=True)
         if not 0.0 <= self.still_catch_share <= 1.0:  # False for NaN too
             raise ModelParameterError(
-                "still_catch_share: expected a share from 0 to 1, found "
-                f"{self.still_catch_share!r}"
+                f"still_catch_share: expected a share from 0 to 1, found {self.still_catch_share!r}"
             )
         for name in ("l0_bias_mean", "linf_bias_mean", "tau_alpha"):
             if not math.isfinite(getattr(self, name)):

@@ -183,7 +183,9 @@ def test_the_rule_excludes_the_chosen_statuses_and_always_the_unmeasurable():
     assert chosen.excludes("force_saturated") and not chosen.excludes("no_movement")
     assert chosen.excludes("dropped") and chosen.excludes("not_analysable")
     assert not validity_rule(ResonanceValidity(exclude=[])).excludes("catch_not_applied")
-    assert validity_rule(ResonanceValidity(warn_excluded_fraction=0.05)).warn_excluded_fraction == 0.05
+    assert (
+        validity_rule(ResonanceValidity(warn_excluded_fraction=0.05)).warn_excluded_fraction == 0.05
+    )
 
 
 @pytest.mark.parametrize(

@@ -26,10 +26,9 @@ def test_the_section_is_optional_and_its_defaults_are_documented():
 
 
 def test_a_section_is_read():
-    validity = loads_protocol(
-        _with("{exclude: [force_saturated], no_movement_rms_m: 0.0005, saturated_s: 1.5, "
-              "warn_excluded_fraction: 0.1}")  # fmt: skip
-    ).validity
+    section = ("{exclude: [force_saturated], no_movement_rms_m: 0.0005, saturated_s: 1.5, "
+               "warn_excluded_fraction: 0.1}")  # fmt: skip
+    validity = loads_protocol(_with(section)).validity
     assert validity.excluded_statuses == {"force_saturated"}
     assert (validity.no_movement_rms_m, validity.saturated_s) == (0.0005, 1.5)
     assert validity.warn_excluded_fraction == 0.1

@@ -139,6 +139,12 @@ def _validity_warnings(b: Builder, data: ResultsData) -> None:
         b.warn(line)
 
 
+def _count_row(r, statuses: list[str]) -> tuple[str, ...]:
+    cells = [r["participant"], r["seating"], r["kind"], fmt(int(r["n"]))]
+    cells += [fmt(int(r[c])) for c in statuses]
+    return (*cells, fmt(int(r["excluded"])), f"{100 * r['excluded_fraction']:.0f}")
+
+
 def _status_counts(b: Builder, data: ResultsData) -> None:
     from motorlab.analysis.validity import status_counts
 
@@ -147,14 +153,7 @@ def _status_counts(b: Builder, data: ResultsData) -> None:
                 ("participant", "seating", "kind", "n", "excluded", "excluded_fraction")]  # fmt: skip
     b.table(
         ("participant", "seating", "phase", "trials", *statuses, "excluded", "excluded %"),
-        [
-            (
-                r["participant"], r["seating"], r["kind"], fmt(int(r["n"])),
-                *(fmt(int(r[c])) for c in statuses), fmt(int(r["excluded"])),
-                f"{100 * r['excluded_fraction']:.0f}",
-            )  # fmt: skip
-            for _, r in counts.iterrows()
-        ],
+        [_count_row(r, statuses) for _, r in counts.iterrows()],
         "Trials per status, per participant, seating and phase (docs/analysis.md defines each "
         "status); excluded: left out of the fits and learning curves by the protocol's rule or "
         "because nothing could be measured.",

@@ -134,8 +134,8 @@ def analyze_tracking_study(study: Path, *, options: TrackingOptions, follow_link
     """Measure every trial of ``study``, then the block, fit and group tables."""
     from motorlab import __version__
     from motorlab.analysis.study import scan_study
-    from motorlab.errors import MotorlabError
     from motorlab.analysis.validity import DROPPED
+    from motorlab.errors import MotorlabError
     from motorlab.recording import read_trial
     from motorlab.tasks.tracking.validity import (
         TrackingValidity,
