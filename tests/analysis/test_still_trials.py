@@ -31,14 +31,14 @@ SEED = 11
 PARTICIPANTS = 3
 
 
-def _still_runs(study: Path) -> set[tuple[str, int]]:
+def _still_runs(study: Path, seating: str = "S1", share: float = SHARE) -> set[tuple[str, int]]:
     """(participant, run) of every catch trial the participant was scripted to hold still."""
     out = set()
-    for manifest in sorted(study.glob("sub-*/ses-S1/session.json")):
+    for manifest in sorted(study.glob(f"sub-*/ses-{seating}/session.json")):
         info = json.loads(manifest.read_text())
         for t in info["trials"]:
-            rng = stream_rng(SEED, info["participant"], "still", "S1", t["run"])
-            if t["kind"] == "catch" and rng.random() < SHARE:
+            rng = stream_rng(SEED, info["participant"], "still", seating, t["run"])
+            if t["kind"] == "catch" and rng.random() < share:
                 out.add((info["participant"], t["run"]))
     return out
 
@@ -146,3 +146,30 @@ def test_the_csv_export_carries_the_status(studies, tmp_path):
     flagged = index[index["status"] == "no_movement"]
     assert set(zip(flagged["participant"], flagged["run"], strict=True)) == still
     assert (index.loc[index["status"] != "no_movement", "status"] == "valid").all()
+
+
+@pytest.mark.parametrize(("switch_s", "duration_s"), [(5, 12), (15, 25)])
+def test_other_catch_times_flag_exactly_the_still_trials(tmp_path, switch_s, duration_s):
+    """The analysed window and the switch checks follow the protocol's catch: with the catch
+    at 5 s of 12 s and at 15 s of 25 s, and a stricter threshold, the still trials and only
+    they are no_movement; force_saturated and catch_not_applied never fire on them."""
+    from _protocols import timed_protocol
+
+    from motorlab.session.simulate import simulate_study
+
+    protocol = timed_protocol(tmp_path, switch_s, duration_s)
+    protocol.write_text(protocol.read_text() + "\nvalidity: {no_movement_rms_m: 0.001}\n")
+    study = tmp_path / "study"
+    simulate_study(
+        protocol, study, participants=2, seatings=["S2"], blocks=2, seed=SEED, jobs=1,
+        params=PhenomenologicalParams(still_catch_share=0.3),
+    )  # fmt: skip
+    res = analyze_study(study, options=AnalysisOptions(bootstrap=0), jobs=1)
+    trials = res.trials[res.trials["estimator"] == "spectrogram"]
+    still = _still_runs(study, "S2", 0.3)
+    assert still
+    flagged = trials[trials["status"] != "valid"]
+    assert set(flagged["status"]) == {"no_movement"}
+    assert set(zip(flagged["participant"], flagged["run"], strict=True)) == still
+    assert flagged["reason"].str.contains("least is 1 mm").all()
+    assert res.learning["status"].eq("valid").all()
