@@ -173,3 +173,30 @@ def test_other_catch_times_flag_exactly_the_still_trials(tmp_path, switch_s, dur
     assert set(zip(flagged["participant"], flagged["run"], strict=True)) == still
     assert flagged["reason"].str.contains("least is 1 mm").all()
     assert res.learning["status"].eq("valid").all()
+
+
+def test_the_export_view_gives_every_trial_the_analysis_status(studies, analysed):
+    from motorlab.recording import read_trial
+    from motorlab.tasks.resonance.export import VIEW
+
+    with_still, _removed, _still = studies
+    res = analysed[0]
+    trials = res.trials[res.trials["estimator"] == "spectrogram"]
+    got = {(r.participant, r.run): r.status for r in trials.itertuples()}
+    for (participant, run), status in got.items():
+        (path,) = with_still.glob(f"sub-{participant}/ses-S1/*_run-{run:04d}_catch.mcap")
+        assert VIEW.status(read_trial(path)).status == status, path.name
+
+
+@pytest.mark.parametrize("value", ["1.5", "-0.1", ".nan", "lots"])
+def test_a_hostile_still_share_is_one_line_and_exit_2(tmp_path, capsys, value):
+    from _cli import motorlab_here
+
+    params = tmp_path / "still.yaml"
+    params.write_text(f"still_catch_share: {value}\n")
+    code, _out, err = motorlab_here(
+        "simulate", SHIPPED, "-n", "1", "--out", tmp_path / "study", "--seating", "S1",
+        "--params", params, capsys=capsys,
+    )  # fmt: skip
+    assert code == 2 and err.count("\n") == 1 and "still_catch_share" in err, err
+    assert not (tmp_path / "study").exists()
