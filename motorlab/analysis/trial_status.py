@@ -48,10 +48,7 @@ NOT_ANALYSABLE = "not_analysable"
 def validity_rule(validity: ResonanceValidity) -> ValidityRule:
     """The analysis' :class:`~motorlab.analysis.validity.ValidityRule` of a protocol's
     ``validity`` section: its chosen statuses, and every status nothing can be measured on."""
-    return ValidityRule(
-        validity.excluded_statuses | frozenset(UNMEASURABLE_STATUSES),
-        validity.warn_excluded_fraction,
-    )
+    return validity.rule(always=tuple(UNMEASURABLE_STATUSES))
 
 
 def _switch_status(meta: TrialMeta, samples, events, settings: SeatingSettings | None):

@@ -10,17 +10,23 @@ Every analysis table of trials carries three columns:
 - ``reason``: one line saying why, in words ("" for a valid trial).
 
 The protocol holds the rule in its ``validity`` section (:class:`ValiditySettings`, subclassed
-by each task with its own statuses and defaults); :meth:`ValiditySettings.rule` gives the
-:class:`ValidityRule` the analysis applies.  Nothing here reads a file.
+by each task with its own statuses and defaults, defined in :mod:`motorlab.protocol.validity`
+and re-exported here); :meth:`ValiditySettings.rule` gives the :class:`ValidityRule` the
+analysis applies.  Nothing here reads a file.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Annotated, ClassVar
+from typing import TYPE_CHECKING
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from motorlab.protocol.validity import (
+    DROPPED,
+    VALID,
+    TrialStatus,
+    ValidityRule,
+    ValiditySettings,
+)
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -36,80 +42,8 @@ __all__ = [
     "status_counts",
 ]
 
-#: The status of a trial that is fit for analysis.
-VALID = "valid"
-#: The status of a trial the session dropped (no trial file, or its samples unusable).
-DROPPED = "dropped"
 #: The columns every analysis table of trials carries, in order.
 STATUS_COLUMNS = ("status", "excluded", "reason")
-
-Fraction = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
-
-
-@dataclass(frozen=True)
-class TrialStatus:
-    """One trial's validity: ``status`` (:data:`VALID` or a task's token) and ``reason``."""
-
-    status: str = VALID
-    reason: str = ""
-
-    @property
-    def valid(self) -> bool:
-        return self.status == VALID
-
-
-@dataclass(frozen=True)
-class ValidityRule:
-    """Which statuses are left out of fits and learning curves, and when a share warns.
-
-    ``warn_excluded_fraction``: a participant whose excluded share of trials (in the whole
-    study, or in any one phase) is above it gets a warning on the report's first page.
-    """
-
-    exclude: frozenset[str]
-    warn_excluded_fraction: float = 0.2
-
-    def excludes(self, status: str) -> bool:
-        """Whether a trial of ``status`` is left out (a valid trial never is)."""
-        return status != VALID and status in self.exclude
-
-
-class ValiditySettings(BaseModel):
-    """The protocol's ``validity`` section; each task subclasses it.
-
-    A subclass sets :attr:`STATUSES` (its statuses other than ``valid``, each with a one-line
-    meaning) and :attr:`DEFAULT_EXCLUDE`; ``exclude`` (when given) must name only those.
-    """
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    #: The task's statuses other than :data:`VALID` -> what each means.
-    STATUSES: ClassVar[dict[str, str]] = {DROPPED: "the session dropped the trial"}
-    #: The statuses excluded when the protocol's ``exclude`` is not given.
-    DEFAULT_EXCLUDE: ClassVar[tuple[str, ...]] = (DROPPED,)
-
-    exclude: tuple[str, ...] | None = Field(
-        default=None,
-        description="statuses left out of fits and learning curves (default: the task's own)",
-    )
-    warn_excluded_fraction: Fraction = Field(
-        default=0.2,
-        description="a participant whose excluded share (overall or in a phase) is above this "
-        "gets a warning on the report's first page",
-    )
-
-    @model_validator(mode="after")
-    def _known(self) -> ValiditySettings:
-        for name in self.exclude or ():
-            if name not in self.STATUSES:
-                known = ", ".join(sorted(self.STATUSES))
-                raise ValueError(f"exclude: unknown status {name!r} (expected one of {known})")
-        return self
-
-    def rule(self) -> ValidityRule:
-        """The :class:`ValidityRule` these settings give."""
-        chosen = self.DEFAULT_EXCLUDE if self.exclude is None else self.exclude
-        return ValidityRule(frozenset(chosen), self.warn_excluded_fraction)
 
 
 def status_counts(trials: pd.DataFrame, by: Sequence[str] = ("participant", "phase")):

@@ -16,6 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator,
 
 from motorlab import limits
 from motorlab.engine import VirtualSystem
+from motorlab.protocol.validity import ValiditySettings
 
 FORMAT_VERSION = 1
 
@@ -287,13 +288,12 @@ ExcursionM = Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)]
 TrialSpanS = Annotated[float, Field(gt=0, le=limits.MAX_TRIAL_DURATION_S, allow_inf_nan=False)]
 
 
-class ResonanceValidity(_Model):
-    """The protocol's ``validity`` section: which trial statuses are excluded, and their limits.
+class ResonanceValidity(ValiditySettings):
+    """The resonance protocol's ``validity`` section: which trial statuses are excluded, when a
+    participant's excluded share warns, and the two thresholds resonance's statuses need.
 
-    The fields of :class:`motorlab.analysis.validity.ValiditySettings` (``exclude``,
-    ``warn_excluded_fraction``) plus the two thresholds resonance's statuses need.  It lives
-    here, not as a subclass, because the protocol room may not import the analysis room;
-    :func:`motorlab.analysis.settings.validity_rule` turns it into the analysis' rule.
+    :func:`motorlab.analysis.trial_status.validity_rule` adds the statuses no protocol can keep
+    (a trial nothing can be measured on) to its rule.
     """
 
     #: The statuses ``exclude`` may name -> what each means.
@@ -323,11 +323,6 @@ class ResonanceValidity(_Model):
         description="a trial whose commanded force the guard held below the task's (the force "
         "limit, or the step bound) for at least this long in total (s) is force_saturated",
     )
-
-    @property
-    def excluded_statuses(self) -> frozenset[str]:
-        """The statuses the rule leaves out (``exclude``, or every status when not given)."""
-        return frozenset(self.DEFAULT_EXCLUDE if self.exclude is None else self.exclude)
 
 
 class ProtocolFile(_Model):
