@@ -226,19 +226,45 @@ def fit_once(prob: Problem, starts, sd: tuple[float, float] = (1.0, 1.0), states
     stand-in that returns the same values: :mod:`.statespace_batch`)."""
     from scipy.optimize import least_squares
 
-    model, mask = prob.model, prob.mask
-    zm = prob.zmask
+    model = prob.model
     m = len(MODELS[model])
     fit_gain = prob.gain is None
+    two = model == "two-state"
+    # What every call reads, taken once: the measured trials' indices and values (the same
+    # floats as the masks select, in the same order), and where the columns go.
+    mi = np.flatnonzero(prob.mask)
+    y_m = prob.y[mi]
+    n_m = mi.size
+    if prob.has_error:
+        zi = np.flatnonzero(prob.zmask)
+        fe_z, z_z = prob.fe[zi], prob.z[zi]
+        n_z = zi.size
+    u, w, k = prob.u, prob.w, prob.k
+
+    def params(q):
+        """``as_two_state(model, prob.split(q)[0])`` and the gain, the same floats."""
+        if two:
+            a_s, r_a, b_f, r_b = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+            p = (r_a * a_s, b_f, a_s, r_b * b_f)
+        else:
+            p = (0.0, 0.0, float(q[0]), float(q[1]))
+        return p, (float(q[m]) if fit_gain else prob.gain)
 
     def residuals(q):
-        r, rz = measure_residuals(prob, q, states)
-        return r / sd[0] if rz is None else np.concatenate([r / sd[0], rz / sd[1]])
+        # measure_residuals(prob, q, states), each measure over its sd, in one array
+        p, g = params(q)
+        x, _ = states(u, w, p, (0.0, 0.0), False)
+        if not prob.has_error:
+            return (g * x[mi] - y_m) / sd[0]
+        out = np.empty(n_m + n_z)
+        out[:n_m] = (g * x[mi] - y_m) / sd[0]
+        out[n_m:] = (float(q[-2]) * (fe_z - x[zi]) + float(q[-1]) - z_z) / sd[1]
+        return out
 
     def jacobian(q):
-        values, g, scale, _ = prob.split(q)
-        x, jp = states(prob.u, prob.w, as_two_state(model, values), (0.0, 0.0), True)
-        if model == "two-state":
+        p, g = params(q)
+        x, jp = states(u, w, p, (0.0, 0.0), True)
+        if two:
             a_s, r_a, b_f, r_b = q[:m]
             # Rows d(A_f, B_f, A_s, B_s), columns d(A_s, A_f/A_s, B_f, B_s/B_f).
             dp_dq = np.array(
@@ -252,17 +278,21 @@ def fit_once(prob: Problem, starts, sd: tuple[float, float] = (1.0, 1.0), states
             dx = jp @ dp_dq
         else:
             dx = jp[:, 2:4]
-        cols = [g * dx[mask]]
+        # The columns d/dq of the model, then the gain, then the error line's scale and
+        # offset; each measure's rows over its sd.
+        jac = np.zeros((n_m + (n_z if prob.has_error else 0), k))
+        top = jac[:n_m]
+        np.multiply(g, dx[mi], out=top[:, :m])
         if fit_gain:
-            cols.append(x[mask][:, None])
-        if not prob.has_error:
-            return np.column_stack(cols) / sd[0]
-        top = np.column_stack([*cols, np.zeros((int(mask.sum()), 2))]) / sd[0]
-        ez = [-scale * dx[zm]]
-        if fit_gain:
-            ez.append(np.zeros((int(zm.sum()), 1)))
-        ez += [(prob.fe[zm] - x[zm])[:, None], np.ones((int(zm.sum()), 1))]
-        return np.vstack([top, np.column_stack(ez) / sd[1]])
+            top[:, m] = x[mi]
+        top /= sd[0]
+        if prob.has_error:
+            bottom = jac[n_m:]
+            np.multiply(-float(q[-2]), dx[zi], out=bottom[:, :m])
+            bottom[:, -2] = fe_z - x[zi]
+            bottom[:, -1] = 1.0
+            bottom /= sd[1]
+        return jac
 
     low = np.full(prob.k, _EDGE)
     high = np.full(prob.k, 1.0 - _EDGE)

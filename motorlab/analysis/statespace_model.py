@@ -185,40 +185,51 @@ def run_states_batch(
     ww = np.ascontiguousarray(np.asarray(w, dtype=float).T)
     n, r = uu.shape
     p = np.asarray(p, dtype=float)
-    af, bf, as_, bs = (np.ascontiguousarray(p[:, j]) for j in range(4))
-    xf = np.array(x0[:, 0], dtype=float)
-    xs = np.array(x0[:, 1], dtype=float)
+    af, bf, as_, bs = (p[:, j] for j in range(4))
     out = np.empty((n, r))
+    # The states of every row, one line each, all updated as ``a * state + b * error`` in one
+    # product: lines x_f, x_s, then (with sensitivities) d x_f / d(af, bf, as, bs) and
+    # d x_s / d(...); ``ca`` and ``cb`` hold each line's a and b.
+    width = 10 if sensitivities else 2
+    ca = np.empty((width, r))
+    cb = np.empty((width, r))
+    ca[0], ca[1], cb[0], cb[1] = af, as_, bf, bs
+    state = np.zeros((width, r))
+    state[0] = x0[:, 0]
+    state[1] = x0[:, 1]
+    nxt = np.empty((width, r))
+    err = np.empty((width, r))
+    tmp = np.empty((width, r))
     if not sensitivities:
         for i in range(n):
-            x = xf + xs
+            x = state[0] + state[1]
             out[i] = x
-            e = uu[i] - ww[i] * x
-            xf = af * xf + bf * e
-            xs = as_ * xs + bs * e
+            err[:] = uu[i] - ww[i] * x
+            np.multiply(ca, state, out=nxt)
+            np.multiply(cb, err, out=tmp)
+            nxt += tmp
+            state, nxt = nxt, state
         return np.ascontiguousarray(out.T), None
-    # Columns d(af, bf, as, bs) of x_f (fs) and x_s (ss), one row per parameter set.
-    fs = np.zeros((r, 4))
-    ss = np.zeros((r, 4))
-    af_c, bf_c, as_c, bs_c = af[:, None], bf[:, None], as_[:, None], bs[:, None]
-    jac = np.empty((r, n, 4))
+    ca[2:6], ca[6:] = af, as_
+    cb[2:6], cb[6:] = bf, bs
+    neg_w = -ww
+    jac = np.empty((n, 4, r))
     for i in range(n):
-        x = xf + xs
+        x = state[0] + state[1]
         out[i] = x
-        d = fs + ss
-        jac[:, i, :] = d
-        wi = ww[i]
-        e = uu[i] - wi * x
-        ed = (-wi)[:, None] * d
-        fs = af_c * fs + bf_c * ed
-        fs[:, 0] += xf
-        fs[:, 1] += e
-        ss = as_c * ss + bs_c * ed
-        ss[:, 2] += xs
-        ss[:, 3] += e
-        xf = af * xf + bf * e
-        xs = as_ * xs + bs * e
-    return np.ascontiguousarray(out.T), jac
+        d = jac[i]
+        np.add(state[2:6], state[6:], out=d)
+        e = uu[i] - ww[i] * x
+        err[0:2] = e
+        np.multiply(neg_w[i], d, out=err[2:6])  # d e / d(af, bf, as, bs)
+        err[6:] = err[2:6]
+        np.multiply(ca, state, out=nxt)
+        np.multiply(cb, err, out=tmp)
+        nxt += tmp
+        nxt[2::6] += state[0:2]  # d x_f/d af gains x_f, d x_s/d as gains x_s
+        nxt[3::6] += e  # d x_f/d bf and d x_s/d bs gain the error
+        state, nxt = nxt, state
+    return np.ascontiguousarray(out.T), np.ascontiguousarray(jac.transpose(2, 0, 1))
 
 
 def as_two_state(model: str, values: Mapping[str, float]) -> tuple[float, float, float, float]:
