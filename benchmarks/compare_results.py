@@ -2,10 +2,11 @@
 
     python benchmarks/compare_results.py BEFORE AFTER [--rtol 1e-12]
 
-Reads ``fits.csv``, ``anova.csv``, ``pairwise.csv`` (and ``trials.csv`` when both have it) and
-``analysis.json`` of both folders and prints JSON: per file, the number of values compared, the
-largest relative difference and where it is, and any value that differs in kind (text, a NaN
-on one side only, a missing row or column).  ``analysis.json`` is compared but for what
+Reads ``fits.csv``, ``anova.csv``, ``pairwise.csv``, every other table both folders have
+(``trials.csv``; a reaching analysis's ``curves.csv``, ``blocks.csv``, ``recovery.csv``,
+``problems.csv``) and ``analysis.json`` of both folders and prints JSON: per file, the number
+of values compared, the largest relative difference and where it is, and any value that differs
+in kind (text, a NaN on one side only, a missing row or column).  ``analysis.json`` is compared but for what
 naturally differs between two runs: the creation time, the timings, the study path and the
 worker options.  Exits 1 when anything differs by more than ``--rtol``.
 """
@@ -18,7 +19,8 @@ import math
 import sys
 from pathlib import Path
 
-TABLES = ("fits", "anova", "pairwise", "trials")
+#: The tables every results folder has; any other ``*.csv`` is compared when both have it.
+TABLES = ("fits", "anova", "pairwise")
 #: analysis.json entries that differ between two runs of the same analysis.
 RUN_KEYS = {"created_utc", "timings_s", "study", "software_version"}
 RUN_OPTIONS = {"jobs", "workers", "executor"}
@@ -123,11 +125,9 @@ def compare_record(a: Path, b: Path) -> dict:
 def compare_folders(before: Path, after: Path) -> dict:
     """Per file, what differs between two results folders (see the module notes)."""
     out = {}
-    for name in TABLES:
-        a, b = before / f"{name}.csv", after / f"{name}.csv"
-        if name == "trials" and not (a.exists() and b.exists()):
-            continue
-        out[f"{name}.csv"] = compare_table(a, b)
+    both = sorted({p.stem for p in before.glob("*.csv")} & {p.stem for p in after.glob("*.csv")})
+    for name in (*TABLES, *(n for n in both if n not in TABLES)):
+        out[f"{name}.csv"] = compare_table(before / f"{name}.csv", after / f"{name}.csv")
     out["analysis.json"] = compare_record(before / "analysis.json", after / "analysis.json")
     return out
 

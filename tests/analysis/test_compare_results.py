@@ -39,3 +39,17 @@ def test_a_change_in_the_twelfth_digit_and_a_nan_on_one_side_are_found(tmp_path)
     assert fits["at"] == "row 0 tau_per_s"
     (b / "fits.csv").write_text(FITS.format(tau=float("nan")))
     assert compare_folders(a, b)["fits.csv"]["n_mismatches"] == 1
+
+
+def test_every_table_both_folders_have_is_compared(tmp_path):
+    # a reaching results folder: its curves are compared as the fits are
+    a = _folder(tmp_path / "a", 1.5, "x")
+    b = _folder(tmp_path / "b", 1.5, "x")
+    (a / "curves.csv").write_text("participant,run,fitted_two_state\nP01,1,0.25\n")
+    (b / "curves.csv").write_text("participant,run,fitted_two_state\nP01,1,0.2500000000001\n")
+    (a / "blocks.csv").write_text("block,adaptation\n1,0.5\n")  # only one side: not compared
+    files = compare_folders(a, b)
+    assert files["curves.csv"]["values"] == 3
+    assert files["curves.csv"]["max_rel_diff"] > 1e-13
+    assert files["curves.csv"]["at"] == "row 0 fitted_two_state"
+    assert "blocks.csv" not in files
