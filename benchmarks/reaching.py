@@ -9,10 +9,11 @@ medians are reported and ``ratio`` is analysis / read-only, with the peak of the
 resident memory of this process and its workers over the analyses (``analysis_peak_rss_mb``).
 The bootstrap size is the analysis' default (200 resamples per participant and model) unless
 ``--bootstrap`` says otherwise.  Run with another checkout first on ``PYTHONPATH`` to measure
-that code on the same study (``--study``).
+that code on the same study (``--study``); ``--results DIR`` writes the last analysis' tables
+there, for ``benchmarks/compare_results.py`` to compare the two checkouts' numbers.
 
     python benchmarks/reaching.py [--participants 20] [--jobs 2] [--repeats 3] [--bootstrap N]
-                                  [--study STUDY]
+                                  [--study STUDY] [--results DIR]
 """
 
 from __future__ import annotations
@@ -31,7 +32,11 @@ from analysis import read_one, timed  # the resonance benchmark's read-only pass
 
 import motorlab
 from motorlab.recording import StudyLayout
-from motorlab.tasks.reaching.batch import ReachingOptions, analyze_reaching_study
+from motorlab.tasks.reaching.batch import (
+    ReachingOptions,
+    analyze_reaching_study,
+    write_reaching_results,
+)
 from motorlab.tasks.reaching.simulate import simulate_reaching_study
 
 PROTOCOL = Path(__file__).resolve().parents[1] / "protocols" / "reaching-spontaneous-recovery.yaml"
@@ -50,6 +55,7 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--bootstrap", type=int, default=None)
+    parser.add_argument("--results", type=Path, default=None, help="Write the tables here.")
     args = parser.parse_args()
     options = ReachingOptions() if args.bootstrap is None else ReachingOptions(args.bootstrap)
     with tempfile.TemporaryDirectory() as tmp:
@@ -76,6 +82,8 @@ def main() -> None:
             peak.largest_mb = max(peak.largest_mb, one.largest_mb)
             runs["analysis"].append((wall, cpu))
             trials = len(res.trials)
+        if args.results is not None:
+            write_reaching_results(res, args.results, force=True)
         out = {
             "checkout": Path(motorlab.__file__).parent.parent.name,
             "protocol": PROTOCOL.name if args.study is None else None,
