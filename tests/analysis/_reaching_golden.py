@@ -25,6 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _golden_study import _plain  # the resonance golden study's plain values
+
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "protocols" / "reaching-spontaneous-recovery.yaml"
 GOLDEN = ROOT / "tests" / "data" / "golden" / "reaching" / "small.json"
@@ -84,18 +87,6 @@ def analyse(study: Path, *, jobs: int = 1):
     from motorlab.tasks.reaching.batch import ReachingOptions, analyze_reaching_study
 
     return analyze_reaching_study(study, options=ReachingOptions(bootstrap=BOOTSTRAP), jobs=jobs)
-
-
-def _plain(value):
-    if isinstance(value, float | np.floating):
-        return None if math.isnan(value) else float(value)
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    if value is None or value is __import__("pandas").NA:
-        return None
-    return value
 
 
 def table_numbers(frame, columns=None) -> dict:
