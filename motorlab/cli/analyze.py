@@ -21,6 +21,8 @@ FLAGS = {
     "block_trials": "--block-trials",
     "onset_speed_m_s": "--onset-speed",
     "gain": "--gain",
+    "cv_blocks": "--cv-blocks",
+    "lrt_boot": "--lrt-boot",
 }
 
 
@@ -87,6 +89,20 @@ def analyze(
         help="Reaching: the state-space fits' output gain, fit (default; with the direction "
         "errors of the trials with an error) or fixed at 1.",
     ),
+    cv_blocks: int | None = typer.Option(
+        None,
+        "--cv-blocks",
+        metavar="N",
+        help="Reaching: compare one state with two by cross-validation over N blocks of "
+        "measured trials too (default 0: BIC only; each block refits every model).",
+    ),
+    lrt_boot: int | None = typer.Option(
+        None,
+        "--lrt-boot",
+        metavar="N",
+        help="Reaching: EM's parametric-bootstrap likelihood-ratio test of two states against "
+        "one with N simulated data sets (default 0: not run; each refits both models).",
+    ),
     force: bool = typer.Option(
         False, "--force", help="Replace the files of a non-empty --out folder."
     ),
@@ -113,6 +129,8 @@ def analyze(
         "block_trials": block_trials,
         "onset_speed_m_s": onset_speed,
         "gain": gain,
+        "cv_blocks": cv_blocks,
+        "lrt_boot": lrt_boot,
     }
     with flag_names(FLAGS):
         name = study_task(study, follow_links=follow_links, default_task=DEFAULT_TASK)

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from motorlab.errors import AnalysisError
+from motorlab.tasks.reaching.statespace_tables import STATESPACE_TABLES, EMSettings
 
 __all__ = [
     "REACH_MANIFEST_FORMAT",
@@ -33,7 +34,10 @@ __all__ = [
 
 #: The ``format`` of a reaching session's manifest (written by the reaching simulation/session).
 REACH_MANIFEST_FORMAT = "motorlab-reach-session/1"
-TABLES = ("trials", "fits", "curves", "blocks", "recovery", "anova", "pairwise", "problems")
+TABLES = (
+    "trials", "fits", "curves", "blocks", "recovery", "anova", "pairwise", "problems",
+    *STATESPACE_TABLES,
+)  # fmt: skip
 
 Progress = Callable[[str, int, int], None]
 
@@ -48,7 +52,9 @@ class ReachingOptions:
     state-space fits' output gain, ``"fit"`` (estimated with the direction errors of the
     trials with an error, where the adaptation is measured on channel trials) or ``"fixed"``
     (None means the same: fixed at 1, the adaptation alone;
-    :func:`~motorlab.tasks.reaching.study.participant_fits`).
+    :func:`~motorlab.tasks.reaching.study.participant_fits`); ``cv_blocks`` and ``lrt_boot``:
+    the model comparison's cross-validation blocks and EM's likelihood-ratio data sets (0:
+    not run; :mod:`~motorlab.tasks.reaching.statespace_tables`).
     """
 
     bootstrap: int = 200
@@ -56,8 +62,13 @@ class ReachingOptions:
     seed: int = 0
     onset_speed_m_s: float = 0.02
     gain: str | None = "fit"
+    cv_blocks: int = 0
+    lrt_boot: int = 0
 
     def __post_init__(self) -> None:
+        from motorlab.tasks.reaching.statespace_tables import check_statespace_options
+
+        check_statespace_options(self.cv_blocks, self.lrt_boot)
         if isinstance(self.bootstrap, bool) or int(self.bootstrap) < 1:
             raise AnalysisError(f"bootstrap: expected at least 1 resample, found {self.bootstrap}")
         if self.block_trials is not None and int(self.block_trials) < 1:
@@ -89,6 +100,9 @@ class ReachingStudyResults:
     pairwise: Any
     problems: Any
     record: dict
+    fits_em: Any = None
+    states_em: Any = None
+    model_selection: Any = None
 
     def summary(self) -> str:
         """One line saying what was analysed (``motorlab analyze`` prints it)."""
@@ -109,6 +123,7 @@ class _Job:
     n_boot: int
     seed: int
     gain: str | None
+    em: EMSettings
 
 
 def _participant(job: _Job) -> dict:
@@ -117,6 +132,7 @@ def _participant(job: _Job) -> dict:
 
     from motorlab.recording import read_trial, read_trial_bytes
     from motorlab.tasks.reaching.layout import LAYOUT
+    from motorlab.tasks.reaching.statespace_tables import participant_statespace
     from motorlab.tasks.reaching.study import participant_fits, trial_row, trials_table
 
     rows, problems, sums = [], [], {}
@@ -157,8 +173,10 @@ def _participant(job: _Job) -> dict:
         fits, curve, fit_problems = participant_fits(
             trials, runs=list(job.entries), n_boot=job.n_boot, seed=job.seed, gain=job.gain
         )
+    em = participant_statespace(curve, job.em)
     problems += [{"file": "", "problem": p} for p in fit_problems]
-    return {"trials": trials, "fits": fits, "curve": curve, "problems": problems, "sums": sums}
+    return {"trials": trials, "fits": fits, "curve": curve, "problems": problems, "sums": sums,
+            "em": em}  # fmt: skip
 
 
 def _jobs(scan, options: ReachingOptions) -> list[_Job]:
@@ -184,7 +202,7 @@ def _jobs(scan, options: ReachingOptions) -> list[_Job]:
         )
         jobs.append(_Job(info.participant, info.path, str(scan.root), entries,
                          float(options.onset_speed_m_s), int(options.bootstrap),
-                         int(options.seed), options.gain))  # fmt: skip
+                         int(options.seed), options.gain, EMSettings.of(options)))  # fmt: skip
     return jobs
 
 
@@ -234,6 +252,7 @@ def analyze_reaching_study(
     from motorlab.analysis.executors import open_executor
     from motorlab.analysis.study import scan_study
     from motorlab.tasks.reaching import TASK
+    from motorlab.tasks.reaching.statespace_tables import study_statespace
     from motorlab.tasks.reaching.study import (
         CURVES_COLUMNS,
         FITS_COLUMNS,
@@ -295,6 +314,8 @@ def analyze_reaching_study(
     recovery = recovery_table(trials, curves, fits)
     anova, pairwise, p = phase_statistics(trials)
     problems += [{"file": "", "problem": x} for x in p]
+    em_tables, p = study_statespace([o["em"] for o in outs], curves, EMSettings.of(options))
+    problems += [{"file": "", "problem": x} for x in p]
     problems_df = pd.DataFrame(problems, columns=["file", "problem"])
     files = dict(sorted((k, v) for o in outs for k, v in o["sums"].items()))
     participants = sorted({j.participant for j in jobs_list})
@@ -332,7 +353,7 @@ def analyze_reaching_study(
         "problems": len(problems_df),
     }
     return ReachingStudyResults(
-        trials, fits, curves, blocks, recovery, anova, pairwise, problems_df, record
+        trials, fits, curves, blocks, recovery, anova, pairwise, problems_df, record, **em_tables
     )
 
 

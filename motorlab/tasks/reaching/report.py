@@ -36,6 +36,7 @@ from motorlab.report.document import (
 )
 from motorlab.report.output import ReportWritten, check_outputs, write_documents
 from motorlab.tasks.reaching import figures as rfig
+from motorlab.tasks.reaching.report_statespace import statespace_section
 from motorlab.tasks.reaching.study import (
     ADDED_COLUMNS,
     BLOCKS_COLUMNS,
@@ -876,6 +877,7 @@ def build_reaching_report(
     _learning_curves(b, data)
     _trajectories(b, data, extras)
     _fits(b, data)
+    statespace_section(b, data)  # EM beside least squares, hidden states, one or two
     _statistics(b, data)
     for line in data.missing:
         if line not in b.missing:
