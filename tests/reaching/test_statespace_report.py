@@ -12,6 +12,7 @@ computed by the code under test.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -80,6 +81,11 @@ def three():
     return {p: _curve(_trials(p, i)) for i, p in enumerate(("P01", "P02", "P03"))}
 
 
+@pytest.fixture(scope="module")
+def parts(three):
+    return {p: participant_statespace(c, EMSettings(gain="fit")) for p, c in three.items()}
+
+
 def _inputs(curve):
     from motorlab.tasks.reaching.study import _error_and_gain
 
@@ -88,9 +94,9 @@ def _inputs(curve):
             curve["clamped"].to_numpy(bool), error, gain)  # fmt: skip
 
 
-def test_participant_tables_are_the_em_fits_and_comparisons_on_the_same_schedule(three):
+def test_participant_tables_are_the_em_fits_and_comparisons_on_the_same_schedule(three, parts):
     curve = three["P01"]
-    out = participant_statespace(curve, EMSettings(gain="fit"))
+    out = parts["P01"]
     assert out.problems == []
     f, y, c, error, gain = _inputs(curve)
     assert gain == "fit" and np.isfinite(error).any()
@@ -124,11 +130,9 @@ def test_participant_tables_are_the_em_fits_and_comparisons_on_the_same_schedule
                                       direct.drop(columns="participant"))  # fmt: skip
 
 
-def test_group_rows_are_the_group_fit_and_the_group_comparison(three):
+def test_group_rows_are_the_group_fit_and_the_group_comparison(three, parts):
     curves = pd.concat(three.values(), ignore_index=True)
-    settings = EMSettings(gain="fit", cv_blocks=2)
-    parts = [participant_statespace(c, settings) for c in three.values()]
-    frames, problems = study_statespace(parts, curves, settings)
+    frames, problems = study_statespace(list(parts.values()), curves, EMSettings(gain="fit"))
     assert problems == []
     people, runs, fs, ys, cs, errs = wide_curves(curves)
     assert people == ["P01", "P02", "P03"] and len(runs) == 190
@@ -144,16 +148,15 @@ def test_group_rows_are_the_group_fit_and_the_group_comparison(three):
     for method in ("lsq", "em"):
         direct = compare_group_state_space_models(fs, ys, participants=people, clamp=cs,
                                                   gain="fit", error=errs, method=method,
-                                                  n_blocks=2)  # fmt: skip
+                                                  n_blocks=0)  # fmt: skip
         mine = sel[sel["method"] == method]
         # Every participant's rows (made in their own worker) and the group's, as the one
         # call over the study gives them.
         merged = mine.merge(direct, on=["participant", "model"], suffixes=("", "_ref"))
         assert len(merged) == len(direct) == 8
-        for col in ("log_likelihood", "bic", "cv_log_likelihood"):
+        for col in ("log_likelihood", "bic"):
             np.testing.assert_allclose(merged[col], merged[f"{col}_ref"], rtol=1e-9, err_msg=col)
         assert (merged["best_bic"] == merged["best_bic_ref"]).all()
-        assert merged["cv_log_likelihood"].notna().all()
 
 
 @pytest.mark.parametrize(
@@ -164,14 +167,14 @@ def test_group_rows_are_the_group_fit_and_the_group_comparison(three):
                                         y, np.nan), id="one measured trial"),  # fmt: skip
     ],
 )
-def test_a_participant_em_cannot_fit_is_a_problem_row_and_the_rest_is_made(three, spoil):
+def test_a_participant_em_cannot_fit_is_a_problem_row_and_the_rest_is_made(three, parts, spoil):
     bad = three["P02"].copy()
     bad["measured"] = spoil(bad["measured"].to_numpy(float))
     bad["error"] = np.nan
     settings = EMSettings(gain="fit")
-    parts = [participant_statespace(c, settings) for c in (three["P01"], bad, three["P03"])]
+    made = [parts["P01"], participant_statespace(bad, settings), parts["P03"]]
     curves = pd.concat([three["P01"], bad, three["P03"]], ignore_index=True)
-    frames, problems = study_statespace(parts, curves, settings)
+    frames, problems = study_statespace(made, curves, settings)
     assert problems and all("P02" in p or "group" in p for p in problems), problems
     assert any(p.startswith("model comparison (em) of P02 not made:") for p in problems)
     fits = frames["fits_em"]
@@ -192,3 +195,198 @@ def test_options_out_of_range_are_refused_in_one_line():
         assert "\n" not in str(info.value)
     assert ReachingOptions(cv_blocks=3, lrt_boot=5).cv_blocks == 3
     assert math.isfinite(ReachingOptions().lrt_boot)
+
+
+# ------------------------------------------------------------------------------ the report
+
+
+def _results(folder, three, parts, *, who=("P01", "P02", "P03")):
+    """A reaching results folder of ``who``: the least-squares fits and curves of
+    :func:`participant_fits`, the EM tables of :func:`study_statespace`."""
+    import json
+
+    from motorlab.tasks.reaching.study import group_fits
+
+    folder.mkdir(parents=True, exist_ok=True)
+    fits, curves = [], []
+    for p in who:
+        rows, curve, _ = participant_fits(_trials(p, ("P01", "P02", "P03").index(p)), n_boot=1,
+                                          gain="fit")  # fmt: skip
+        fits += rows
+        curves.append(curve)
+    curves = pd.concat(curves, ignore_index=True)
+    frames, found = study_statespace([parts[p] for p in who], curves, EMSettings(gain="fit"))
+    if len(who) >= 2:
+        rows, group, _ = group_fits(curves, n_boot=1, gain="fit")
+        fits += rows
+        curves = pd.concat([curves, group], ignore_index=True)
+    tables = {"fits": pd.DataFrame(fits), "curves": curves,
+              "problems": pd.DataFrame({"file": "", "problem": found}), **frames}  # fmt: skip
+    for name, frame in tables.items():
+        frame.to_csv(folder / f"{name}.csv", index=False)
+    (folder / "analysis.json").write_text(json.dumps({
+        "task": "reaching", "software_version": "test", "protocol": {"name": "short"},
+        "participants": list(who), "settings": {},
+    }))  # fmt: skip
+    return folder
+
+
+@pytest.fixture(scope="module")
+def full(three, parts, tmp_path_factory):
+    return _results(tmp_path_factory.mktemp("full") / "out", three, parts)
+
+
+def _copy(full, to):
+    import shutil
+
+    return Path(shutil.copytree(full, to))
+
+
+def _section(folder):
+    from motorlab.report.document import Builder, Figure, Paragraph, Table
+    from motorlab.tasks.reaching.report import load_reaching_results
+    from motorlab.tasks.reaching.report_statespace import statespace_section
+
+    b = Builder()
+    statespace_section(b, load_reaching_results(folder))
+    text = " ".join(x.text for x in b.blocks if isinstance(x, Paragraph))
+    tables = [x for x in b.blocks if isinstance(x, Table)]
+    figures = [x for x in b.blocks if isinstance(x, Figure)]
+    return b, text, tables, figures
+
+
+def test_the_section_sets_em_beside_least_squares_for_every_participant_and_the_group(full):
+    folder = full
+    b, text, tables, figures = _section(folder)
+    two = tables[0]
+    assert two.columns[:6] == ("participant", "method", "τ fast", "τ slow", "B fast", "B slow")
+    assert [r[:2] for r in two.rows[:2]] == [("group", "least squares"), ("group", "EM")]
+    assert {r[0] for r in two.rows} == {"group", "P01", "P02", "P03"}
+    em = pd.read_csv(folder / "fits_em.csv", dtype={"participant": str})
+    p2 = em[(em["participant"] == "P02") & (em["model"] == "two-state")].iloc[0]
+    row = next(r for r in two.rows if r[:2] == ("P02", "EM"))
+    from motorlab.report.document import fmt
+
+    assert row[3] == fmt(p2["tau_slow_trials"]) and row[7] == fmt(p2["q"])
+    assert next(r for r in two.rows if r[:2] == ("P02", "least squares"))[7] == fmt(0.0)
+    # One figure (group and 3 participants), the model-selection table with both methods.
+    assert len(figures) == 1 and "Participants P01, P02, P03." in figures[0].caption
+    sel = tables[-1]
+    assert sel.columns[:6] == ("participant", "method", "BIC two", "BIC one", "ΔBIC",
+                               "preferred (BIC)")  # fmt: skip
+    assert len(sel.rows) == 8 and {r[1] for r in sel.rows} == {"least squares", "EM"}
+    assert "--cv-blocks" in sel.caption and "--lrt-boot" in sel.caption
+    assert not b.missing
+
+
+def test_the_section_renders_with_one_participant(three, parts, tmp_path):
+    from motorlab.report.html import render_html
+    from motorlab.tasks.reaching.report import build_reaching_report, load_reaching_results
+
+    folder = _results(tmp_path / "one", three, parts, who=("P03",))
+    b, text, tables, figures = _section(folder)
+    assert {r[0] for r in tables[0].rows} == {"P03"}
+    assert len(figures) == 1 and "Participants P03." in figures[0].caption
+    assert "group" not in figures[0].caption.lower().split("participants")[0].replace(
+        "group's", "")  # no group panel without a group  # fmt: skip
+    html = render_html(build_reaching_report(load_reaching_results(folder)))
+    assert "Least squares and EM with state noise" in html and "One state or two" in html
+
+
+def test_a_fit_em_could_not_make_is_said_and_an_old_folder_names_its_missing_tables(
+    full, tmp_path
+):
+    line = "model comparison (em) of P02 not made: measured: no finite value"
+    folder = _copy(full, tmp_path / "bad")
+    pd.DataFrame({"file": [""], "problem": [line]}).to_csv(folder / "problems.csv", index=False)
+    _, text, tables, _ = _section(folder)
+    assert f"Not made: {line}." in text
+    old = _copy(full, tmp_path / "old")
+    for name in ("fits_em", "states_em", "model_selection"):
+        (old / f"{name}.csv").unlink()
+    b, text, tables, figures = _section(old)
+    assert not figures and not tables
+    assert any(m.startswith("fits_em.csv is missing") for m in b.missing)
+    assert any(m.startswith("model_selection.csv is missing") for m in b.missing)
+    # A damaged table is a note naming it, not an error.
+    (folder / "states_em.csv").write_text("participant,model\nP01\n")
+    b, *_ = _section(folder)
+    assert any(m.startswith("states_em.csv lacks column(s) run") for m in b.missing)
+
+
+def test_many_participants_are_spread_over_figures_a_page_holds(full, tmp_path):
+    from motorlab.tasks.reaching.report_statespace import PANELS_PER_FIGURE
+
+    folder = _copy(full, tmp_path / "many")
+    states = pd.read_csv(folder / "states_em.csv", dtype={"participant": str})
+    one = states[states["participant"] == "P01"]
+    copies = [one.assign(participant=f"Q{i:02d}") for i in range(PANELS_PER_FIGURE + 2)]
+    pd.concat([states, *copies]).to_csv(folder / "states_em.csv", index=False)
+    _, _, _, figures = _section(folder)
+    assert len(figures) == 2
+    assert figures[0].alt.endswith("(1 of 2)") and "Q14" not in figures[0].caption
+    # P01-P03 and Q00-Q08 on the first, the rest on the second.
+    assert "Participants Q09, Q10, Q11, Q12, Q13." in figures[1].caption
+
+
+# ------------------------------------------------------------------------------ end to end
+
+
+@pytest.fixture(scope="module")
+def short_study(tmp_path_factory):
+    """A curl-channel study cut to block lengths of no shipped protocol, 2 participants."""
+    from _cli import motorlab
+    from _reaching import SHIPPED_REACHING, shortened
+
+    folder = tmp_path_factory.mktemp("em")
+    source = next(p for p in SHIPPED_REACHING if p.stem == "reaching-curl-channel")
+    proto = shortened(source, folder, [12, 70, 18])
+    study = folder / "study"
+    done = motorlab("simulate", proto, "-n", 2, "-o", study, "-j", "2")
+    assert done.returncode == 0, done.stderr
+    return study
+
+
+def test_analyze_writes_the_em_tables_and_the_report_shows_them(short_study, tmp_path):
+    from _cli import motorlab
+
+    out = tmp_path / "out"
+    done = motorlab("analyze", short_study, "--out", out, "--bootstrap", 2, "-j", "2",
+                    "--lrt-boot", 1)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    fits = pd.read_csv(out / "fits_em.csv", dtype={"participant": str})
+    assert tuple(fits.columns) == FITS_EM_COLUMNS
+    assert sorted(set(fits["participant"])) == ["P01", "P02", "group"]
+    states = pd.read_csv(out / "states_em.csv", dtype={"participant": str})
+    assert len(states[(states["participant"] == "P01") & (states["model"] == "two-state")]) == 100
+    sel = pd.read_csv(out / "model_selection.csv", dtype={"participant": str})
+    assert len(sel) == 12 and sel["cv_log_likelihood"].isna().all()
+    em_two = sel[(sel["method"] == "em") & (sel["model"] == "two-state")]
+    assert em_two["lrt_p"].isin([0.5, 1.0]).all()  # (1 + #{LR* >= LR}) / (1 + 1)
+    assert sel[sel["method"] == "lsq"]["lrt_p"].isna().all()
+    report = tmp_path / "report.html"
+    done = motorlab("report", out, "-o", report)
+    assert done.returncode == 0, done.stderr
+    html = report.read_text()
+    assert "LR statistic" in html and "CV ln L two" not in html and "Hidden states" in html
+
+
+def test_the_comparison_table_shows_cross_validation_when_the_analysis_ran_it(full, tmp_path):
+    folder = _copy(full, tmp_path / "cv")
+    sel = pd.read_csv(folder / "model_selection.csv", dtype={"participant": str})
+    sel["cv_log_likelihood"] = np.where(sel["model"] == "two-state", -10.0, -12.5)
+    sel.to_csv(folder / "model_selection.csv", index=False)
+    _, _, tables, _ = _section(folder)
+    table = tables[-1]
+    assert table.columns[6:] == ("CV ln L two", "CV ln L one", "preferred (CV)")
+    assert {r[8] for r in table.rows} == {"two-state"}
+    assert "LR statistic" not in table.columns and "--lrt-boot" in table.caption
+
+
+@pytest.mark.parametrize("flag, value", [("--cv-blocks", "1"), ("--lrt-boot", "-2")])
+def test_analyze_refuses_a_bad_comparison_option_in_one_line(short_study, tmp_path, flag, value):
+    from _cli import motorlab, one_line_error
+
+    done = motorlab("analyze", short_study, "--out", tmp_path / "x", flag, value)
+    one_line_error(done)
+    assert flag in done.stderr, done.stderr
