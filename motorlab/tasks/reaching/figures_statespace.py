@@ -38,8 +38,12 @@ def states_panel(ax, c, *, phases, fontsize: float = 7.5, legend: bool = True) -
         ax.plot(trial, mean, "-", lw=1.3 if key == "smoothed" else 1.0, color=color,
                 label=label, zorder=4)  # fmt: skip
     ax.axhline(0, color="#555555", lw=0.6)
-    finite = np.concatenate([np.asarray(c["measured"], float)[ok], [0.0, 1.0]])
-    ax.set_ylim(min(-0.4, float(np.nanmin(finite)) - 0.1), float(np.nanmax(finite)) + 0.45)
+    # Zoomed on the data (not on the full field, 1): the states differ by a few hundredths.
+    finite = np.concatenate([np.asarray(c["measured"], float)[ok], [0.0],
+                             *(np.asarray(c[k], float) for k in ("smoothed", "slow", "fast"))])
+    lo, hi = float(np.nanmin(finite)), float(np.nanmax(finite))
+    span = max(hi - lo, 0.2)
+    ax.set_ylim(lo - 0.08 * span, hi + 0.3 * span)  # room at the top for the phase names
     ax.set_xlim(trial.min() - 0.5, trial.max() + 0.5)
     if legend:
         ax.legend(fontsize=7.5, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.2),

@@ -158,6 +158,11 @@ def _states_figures(b: Builder, data, states, fits_em) -> None:
     chunks = [list(people.items())[i : i + PANELS_PER_FIGURE]
               for i in range(0, len(people), PANELS_PER_FIGURE)] or [[]]  # fmt: skip
     band = f"±{sfig.BAND_SD} sd"
+    flat = [p for p in ["group", *people] if _num(_one(fits_em, p, "two-state"), "q") == 0.0]
+    if flat:
+        # EM's maximum at no state noise: the states are then known exactly given the fit.
+        band += (f" (of zero width for {', '.join(flat)}: EM's likelihood is highest there with "
+                 "no state noise, q = 0, the least-squares fit)")  # fmt: skip
     for i, chunk in enumerate(chunks):
         first = i == 0
         names = ", ".join(p for p, _ in chunk)
