@@ -59,15 +59,21 @@ def _trials(participant, seed, *, lengths=(20, 120, 10, 40), state_sd=0.01, gain
     x = np.array(x)
     y = gain * x + rng.normal(0, 0.05, f.size)
     err = 0.35 * (f - x) + rng.normal(0, 0.02, f.size)
-    return pd.DataFrame({
-        "participant": participant, "run": np.arange(1, f.size + 1), "phase": phase,
-        "phase_kind": np.repeat(["baseline", "exposure", "counter_exposure", "error_clamp"],
-                                lengths),
-        "catch": np.where(channel & (phase != "error-clamp"), "channel", None),
-        "perturbation": np.where(channel, 0.0, f), "clamped": channel,
-        "initial_direction_error_deg": np.degrees(np.arctan(err)),
-        "adaptation": np.where(channel, y, np.nan),
-    })  # fmt: skip
+    return pd.DataFrame(
+        {
+            "participant": participant,
+            "run": np.arange(1, f.size + 1),
+            "phase": phase,
+            "phase_kind": np.repeat(
+                ["baseline", "exposure", "counter_exposure", "error_clamp"], lengths
+            ),
+            "catch": np.where(channel & (phase != "error-clamp"), "channel", None),
+            "perturbation": np.where(channel, 0.0, f),
+            "clamped": channel,
+            "initial_direction_error_deg": np.degrees(np.arctan(err)),
+            "adaptation": np.where(channel, y, np.nan),
+        }
+    )
 
 
 def _curve(trials):
@@ -90,8 +96,13 @@ def _inputs(curve):
     from motorlab.tasks.reaching.study import _error_and_gain
 
     error, gain = _error_and_gain(curve["error"].to_numpy(float), "fit")
-    return (curve["perturbation"].to_numpy(float), curve["measured"].to_numpy(float),
-            curve["clamped"].to_numpy(bool), error, gain)  # fmt: skip
+    return (
+        curve["perturbation"].to_numpy(float),
+        curve["measured"].to_numpy(float),
+        curve["clamped"].to_numpy(bool),
+        error,
+        gain,
+    )
 
 
 def test_participant_tables_are_the_em_fits_and_comparisons_on_the_same_schedule(three, parts):
@@ -122,12 +133,14 @@ def test_participant_tables_are_the_em_fits_and_comparisons_on_the_same_schedule
     sel = frames["model_selection"]
     assert tuple(sel.columns) == SELECTION_COLUMNS
     for method in ("lsq", "em"):
-        direct = compare_state_space_models(f, y, clamp=c, gain=gain, error=error,
-                                            method=method, n_blocks=0).table  # fmt: skip
+        direct = compare_state_space_models(
+            f, y, clamp=c, gain=gain, error=error, method=method, n_blocks=0
+        ).table
         mine = sel[sel["method"] == method].reset_index(drop=True)
         assert (mine["participant"] == "P01").all()
-        pd.testing.assert_frame_equal(mine.drop(columns="participant"),
-                                      direct.drop(columns="participant"))  # fmt: skip
+        pd.testing.assert_frame_equal(
+            mine.drop(columns="participant"), direct.drop(columns="participant")
+        )
 
 
 def test_group_rows_are_the_group_fit_and_the_group_comparison(three, parts):
@@ -138,17 +151,18 @@ def test_group_rows_are_the_group_fit_and_the_group_comparison(three, parts):
     assert people == ["P01", "P02", "P03"] and len(runs) == 190
     fits = frames["fits_em"]
     for model in ("two-state", "one-state"):
-        direct = fit_group_state_space(fs, ys, clamp=cs, gain="fit", error=errs, model=model,
-                                       method="em")  # fmt: skip
+        direct = fit_group_state_space(
+            fs, ys, clamp=cs, gain="fit", error=errs, model=model, method="em"
+        )
         row = fits[(fits["participant"] == "group") & (fits["model"] == model)].iloc[0]
         for name, value in {**direct.params, **direct.noise}.items():
             assert row[name] == pytest.approx(value, rel=1e-12, abs=1e-15), (model, name)
         assert row["bic"] == pytest.approx(direct.bic, rel=1e-12)
     sel = frames["model_selection"]
     for method in ("lsq", "em"):
-        direct = compare_group_state_space_models(fs, ys, participants=people, clamp=cs,
-                                                  gain="fit", error=errs, method=method,
-                                                  n_blocks=0)  # fmt: skip
+        direct = compare_group_state_space_models(
+            fs, ys, participants=people, clamp=cs, gain="fit", error=errs, method=method, n_blocks=0
+        )
         mine = sel[sel["method"] == method]
         # Every participant's rows (made in their own worker) and the group's, as the one
         # call over the study gives them.
@@ -163,8 +177,10 @@ def test_group_rows_are_the_group_fit_and_the_group_comparison(three, parts):
     "spoil",
     [
         pytest.param(lambda y: np.full_like(y, np.nan), id="all-NaN"),
-        pytest.param(lambda y: np.where(np.arange(y.size) == np.flatnonzero(np.isfinite(y))[0],
-                                        y, np.nan), id="one measured trial"),  # fmt: skip
+        pytest.param(
+            lambda y: np.where(np.arange(y.size) == np.flatnonzero(np.isfinite(y))[0], y, np.nan),
+            id="one measured trial",
+        ),
     ],
 )
 def test_a_participant_em_cannot_fit_is_a_problem_row_and_the_rest_is_made(three, parts, spoil):
@@ -187,9 +203,13 @@ def test_options_out_of_range_are_refused_in_one_line():
     from motorlab.errors import AnalysisError
     from motorlab.tasks.reaching.batch import ReachingOptions
 
-    for bad, name in (({"cv_blocks": 1}, "cv_blocks"), ({"cv_blocks": -3}, "cv_blocks"),
-                      ({"lrt_boot": -1}, "lrt_boot"), ({"lrt_boot": True}, "lrt_boot"),
-                      ({"cv_blocks": 2.5}, "cv_blocks")):  # fmt: skip
+    for bad, name in (
+        ({"cv_blocks": 1}, "cv_blocks"),
+        ({"cv_blocks": -3}, "cv_blocks"),
+        ({"lrt_boot": -1}, "lrt_boot"),
+        ({"lrt_boot": True}, "lrt_boot"),
+        ({"cv_blocks": 2.5}, "cv_blocks"),
+    ):
         with pytest.raises(AnalysisError, match=f"^{name}: expected") as info:
             ReachingOptions(**bad)
         assert "\n" not in str(info.value)
@@ -210,8 +230,9 @@ def _results(folder, three, parts, *, who=("P01", "P02", "P03")):
     folder.mkdir(parents=True, exist_ok=True)
     fits, curves = [], []
     for p in who:
-        rows, curve, _ = participant_fits(_trials(p, ("P01", "P02", "P03").index(p)), n_boot=1,
-                                          gain="fit")  # fmt: skip
+        rows, curve, _ = participant_fits(
+            _trials(p, ("P01", "P02", "P03").index(p)), n_boot=1, gain="fit"
+        )
         fits += rows
         curves.append(curve)
     curves = pd.concat(curves, ignore_index=True)
@@ -220,14 +241,25 @@ def _results(folder, three, parts, *, who=("P01", "P02", "P03")):
         rows, group, _ = group_fits(curves, n_boot=1, gain="fit")
         fits += rows
         curves = pd.concat([curves, group], ignore_index=True)
-    tables = {"fits": pd.DataFrame(fits), "curves": curves,
-              "problems": pd.DataFrame({"file": "", "problem": found}), **frames}  # fmt: skip
+    tables = {
+        "fits": pd.DataFrame(fits),
+        "curves": curves,
+        "problems": pd.DataFrame({"file": "", "problem": found}),
+        **frames,
+    }
     for name, frame in tables.items():
         frame.to_csv(folder / f"{name}.csv", index=False)
-    (folder / "analysis.json").write_text(json.dumps({
-        "task": "reaching", "software_version": "test", "protocol": {"name": "short"},
-        "participants": list(who), "settings": {},
-    }))  # fmt: skip
+    (folder / "analysis.json").write_text(
+        json.dumps(
+            {
+                "task": "reaching",
+                "software_version": "test",
+                "protocol": {"name": "short"},
+                "participants": list(who),
+                "settings": {},
+            }
+        )
+    )
     return folder
 
 
@@ -258,6 +290,7 @@ def _section(folder):
 def test_the_section_sets_em_beside_least_squares_for_every_participant_and_the_group(full):
     folder = full
     b, text, tables, figures = _section(folder)
+    assert "Not made" not in text  # every fit was made
     two = tables[0]
     assert two.columns[:6] == ("participant", "method", "τ fast", "τ slow", "B fast", "B slow")
     assert [r[:2] for r in two.rows[:2]] == [("group", "least squares"), ("group", "EM")]
@@ -272,8 +305,14 @@ def test_the_section_sets_em_beside_least_squares_for_every_participant_and_the_
     # One figure (group and 3 participants), the model-selection table with both methods.
     assert len(figures) == 1 and "Participants P01, P02, P03." in figures[0].caption
     sel = tables[-1]
-    assert sel.columns[:6] == ("participant", "method", "BIC two", "BIC one", "ΔBIC",
-                               "preferred (BIC)")  # fmt: skip
+    assert sel.columns[:6] == (
+        "participant",
+        "method",
+        "BIC two",
+        "BIC one",
+        "ΔBIC",
+        "preferred (BIC)",
+    )
     assert len(sel.rows) == 8 and {r[1] for r in sel.rows} == {"least squares", "EM"}
     assert "--cv-blocks" in sel.caption and "--lrt-boot" in sel.caption
     assert not b.missing
@@ -284,22 +323,21 @@ def test_the_section_renders_with_one_participant(three, parts, tmp_path):
     from motorlab.tasks.reaching.report import build_reaching_report, load_reaching_results
 
     folder = _results(tmp_path / "one", three, parts, who=("P03",))
-    b, text, tables, figures = _section(folder)
+    _, _, tables, figures = _section(folder)
     assert {r[0] for r in tables[0].rows} == {"P03"}
     assert len(figures) == 1 and "Participants P03." in figures[0].caption
     assert "group" not in figures[0].caption.lower().split("participants")[0].replace(
-        "group's", "")  # no group panel without a group  # fmt: skip
+        "group's", ""
+    )  # no group panel without a group
     html = render_html(build_reaching_report(load_reaching_results(folder)))
     assert "Least squares and EM with state noise" in html and "One state or two" in html
 
 
-def test_a_fit_em_could_not_make_is_said_and_an_old_folder_names_its_missing_tables(
-    full, tmp_path
-):
+def test_a_fit_em_could_not_make_is_said_and_an_old_folder_names_its_missing_tables(full, tmp_path):
     line = "model comparison (em) of P02 not made: measured: no finite value"
     folder = _copy(full, tmp_path / "bad")
     pd.DataFrame({"file": [""], "problem": [line]}).to_csv(folder / "problems.csv", index=False)
-    _, text, tables, _ = _section(folder)
+    _, text, _, _ = _section(folder)
     assert f"Not made: {line}." in text
     old = _copy(full, tmp_path / "old")
     for name in ("fits_em", "states_em", "model_selection"):
@@ -351,8 +389,9 @@ def test_analyze_writes_the_em_tables_and_the_report_shows_them(short_study, tmp
     from _cli import motorlab
 
     out = tmp_path / "out"
-    done = motorlab("analyze", short_study, "--out", out, "--bootstrap", 2, "-j", "2",
-                    "--lrt-boot", 1)  # fmt: skip
+    done = motorlab(
+        "analyze", short_study, "--out", out, "--bootstrap", 2, "-j", "2", "--lrt-boot", 1
+    )
     assert done.returncode == 0, done.stderr
     fits = pd.read_csv(out / "fits_em.csv", dtype={"participant": str})
     assert tuple(fits.columns) == FITS_EM_COLUMNS

@@ -26,28 +26,50 @@ def states_panel(ax, c, *, phases, fontsize: float = 7.5, legend: bool = True) -
     _shade_phases(ax, phases, labels=legend or fontsize >= 7, fontsize=fontsize)
     trial = np.asarray(c["trial"], float)
     ok = np.isfinite(c["measured"])
-    ax.plot(trial[ok], c["measured"][ok], "o", ms=2.0, color="#555555", alpha=0.55,
-            label="measured", zorder=3)  # fmt: skip
+    ax.plot(
+        trial[ok],
+        c["measured"][ok],
+        "o",
+        ms=2.0,
+        color="#555555",
+        alpha=0.55,
+        label="measured",
+        zorder=3,
+    )
     for key, label in (("slow", "slow state"), ("fast", "fast state"), ("smoothed", "sum")):
         mean, sd = np.asarray(c[key], float), np.asarray(c[f"{key}_sd"], float)
         if not np.isfinite(mean).any():
             continue
         color = _COLORS["sum" if key == "smoothed" else key]
-        ax.fill_between(trial, mean - BAND_SD * sd, mean + BAND_SD * sd, color=color,
-                        alpha=0.22, lw=0, zorder=2)  # fmt: skip
-        ax.plot(trial, mean, "-", lw=1.3 if key == "smoothed" else 1.0, color=color,
-                label=label, zorder=4)  # fmt: skip
+        ax.fill_between(
+            trial, mean - BAND_SD * sd, mean + BAND_SD * sd, color=color, alpha=0.22, lw=0, zorder=2
+        )
+        ax.plot(
+            trial,
+            mean,
+            "-",
+            lw=1.3 if key == "smoothed" else 1.0,
+            color=color,
+            label=label,
+            zorder=4,
+        )
     ax.axhline(0, color="#555555", lw=0.6)
     # Zoomed on the data (not on the full field, 1): the states differ by a few hundredths.
-    finite = np.concatenate([np.asarray(c["measured"], float)[ok], [0.0],
-                             *(np.asarray(c[k], float) for k in ("smoothed", "slow", "fast"))])
+    finite = np.concatenate(
+        [
+            np.asarray(c["measured"], float)[ok],
+            [0.0],
+            *(np.asarray(c[k], float) for k in ("smoothed", "slow", "fast")),
+        ]
+    )
     lo, hi = float(np.nanmin(finite)), float(np.nanmax(finite))
     span = max(hi - lo, 0.2)
     ax.set_ylim(lo - 0.08 * span, hi + 0.3 * span)  # room at the top for the phase names
     ax.set_xlim(trial.min() - 0.5, trial.max() + 0.5)
     if legend:
-        ax.legend(fontsize=7.5, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.2),
-                  frameon=False)  # fmt: skip
+        ax.legend(
+            fontsize=7.5, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.2), frameon=False
+        )
 
 
 def hidden_states_figure(group, participants, *, phases, columns: int = 3):
@@ -69,8 +91,7 @@ def hidden_states_figure(group, participants, *, phases, columns: int = 3):
     nrows = (n + ncols - 1) // ncols
     top = 1 if group is not None else 0
     fig = plt.figure(figsize=(9.5, 3.4 * top + 2.1 * nrows + 0.3), constrained_layout=True)
-    grid = fig.add_gridspec(top + max(nrows, 0), ncols,
-                            height_ratios=[1.6] * top + [1.0] * nrows)  # fmt: skip
+    grid = fig.add_gridspec(top + max(nrows, 0), ncols, height_ratios=[1.6] * top + [1.0] * nrows)
     if group is not None:
         ax = fig.add_subplot(grid[0, :])
         states_panel(ax, group, phases=phases)

@@ -36,8 +36,12 @@ _COLUMNS = {
 _TEXT = ("participant", "model", "method")
 #: (column, header) of the side-by-side tables, per model.
 _SIDE = {
-    "two-state": (("tau_fast_trials", "τ fast"), ("tau_slow_trials", "τ slow"),
-                  ("b_fast", "B fast"), ("b_slow", "B slow")),  # fmt: skip
+    "two-state": (
+        ("tau_fast_trials", "τ fast"),
+        ("tau_slow_trials", "τ slow"),
+        ("b_fast", "B fast"),
+        ("b_slow", "B slow"),
+    ),
     "one-state": (("tau_trials", "τ"), ("b", "B")),
 }
 _METHOD_NAMES = {"lsq": "least squares", "em": "EM"}
@@ -109,9 +113,17 @@ def _side_by_side(b: Builder, data, em, model: str) -> None:
             # Least squares has no state noise by assumption; its r is the residual variance.
             q = _num(r, "q") if method == "EM" else 0.0
             var = _num(r, "r") if method == "EM" else _num(r, "residual_sd") ** 2
-            rows.append((p, method, *[fmt(_num(r, c), 4 if c.startswith("b_") else 3)
-                                      for c, _ in cols],  # fmt: skip
-                         fmt(_num(r, "gain")), fmt(q), fmt(var), fmt(_num(r, "n"))))
+            rows.append(
+                (
+                    p,
+                    method,
+                    *[fmt(_num(r, c), 4 if c.startswith("b_") else 3) for c, _ in cols],
+                    fmt(_num(r, "gain")),
+                    fmt(q),
+                    fmt(var),
+                    fmt(_num(r, "n")),
+                )
+            )
     if not rows:
         b.para(f"No {model} fits to set side by side.", "note")
         return
@@ -155,27 +167,33 @@ def _states_figures(b: Builder, data, states, fits_em) -> None:
     if group is None and not people:
         b.para("states_em.csv holds no two-state states.", "note")
         return
-    chunks = [list(people.items())[i : i + PANELS_PER_FIGURE]
-              for i in range(0, len(people), PANELS_PER_FIGURE)] or [[]]  # fmt: skip
+    chunks = [
+        list(people.items())[i : i + PANELS_PER_FIGURE]
+        for i in range(0, len(people), PANELS_PER_FIGURE)
+    ] or [[]]
     band = f"±{sfig.BAND_SD} sd"
     flat = [p for p in ["group", *people] if _num(_one(fits_em, p, "two-state"), "q") == 0.0]
     if flat:
         # EM's maximum at no state noise: the states are then known exactly given the fit.
-        band += (f" (of zero width for {', '.join(flat)}: EM's likelihood is highest there with "
-                 "no state noise, q = 0, the least-squares fit)")  # fmt: skip
+        band += (
+            f" (of zero width for {', '.join(flat)}: EM's likelihood is highest there with "
+            "no state noise, q = 0, the least-squares fit)"
+        )
     for i, chunk in enumerate(chunks):
         first = i == 0
         names = ", ".join(p for p, _ in chunk)
         b.figure(
             sfig.hidden_states_figure(group if first else None, dict(chunk), phases=phases),
-            ("Hidden states of the two-state model with state noise (EM, Kalman smoother: "
-             "each trial's state given all the measurements), on the measured scale (the "
-             "states times the fitted gain): the slow (blue) and fast (orange) states and their "
-             f"sum (red), each with its band of {band}; grey dots: the measured adaptation. "
-             + ("Top: the group's mean curve. " if first and group is not None else "")
-             + (f"Participants {names}." if chunk else "")),
-            "Smoothed hidden states with bands" + (f" ({i + 1} of {len(chunks)})"
-                                                   if len(chunks) > 1 else ""),  # fmt: skip
+            (
+                "Hidden states of the two-state model with state noise (EM, Kalman smoother: "
+                "each trial's state given all the measurements), on the measured scale (the "
+                "states times the fitted gain): the slow (blue) and fast (orange) states and their "
+                f"sum (red), each with its band of {band}; grey dots: the measured adaptation. "
+                + ("Top: the group's mean curve. " if first and group is not None else "")
+                + (f"Participants {names}." if chunk else "")
+            ),
+            "Smoothed hidden states with bands"
+            + (f" ({i + 1} of {len(chunks)})" if len(chunks) > 1 else ""),
         )
 
 
@@ -195,8 +213,11 @@ def _selection(b: Builder, data, sel) -> None:
             cells = [p, name, fmt(_num(two, "bic")), fmt(_num(one, "bic")), fmt(d_bic), best]
             if has_cv:
                 cv2, cv1 = _num(two, "cv_log_likelihood"), _num(one, "cv_log_likelihood")
-                pick = "–" if not math.isfinite(cv2 - cv1) else (
-                    "two-state" if cv2 > cv1 else "one-state")  # fmt: skip
+                pick = (
+                    "–"
+                    if not math.isfinite(cv2 - cv1)
+                    else ("two-state" if cv2 > cv1 else "one-state")
+                )
                 cells += [fmt(cv2), fmt(cv1), pick]
             if has_lrt:
                 cells += [fmt(_num(two, "lrt_statistic")), fmt_p(_num(two, "lrt_p"))]
@@ -207,8 +228,11 @@ def _selection(b: Builder, data, sel) -> None:
     cols = ["participant", "method", "BIC two", "BIC one", "ΔBIC", "preferred (BIC)"]
     cols += ["CV ln L two", "CV ln L one", "preferred (CV)"] if has_cv else []
     cols += ["LR statistic", "p (bootstrap)"] if has_lrt else []
-    said = "; ".join(f"{name}: two states in {wins[m][0]} of {wins[m][1]}"
-                     for m, name in _METHOD_NAMES.items() if wins[m][1])  # fmt: skip
+    said = "; ".join(
+        f"{name}: two states in {wins[m][0]} of {wins[m][1]}"
+        for m, name in _METHOD_NAMES.items()
+        if wins[m][1]
+    )
     b.table(
         cols,
         rows,
@@ -216,13 +240,20 @@ def _selection(b: Builder, data, sel) -> None:
         "likelihood of the measurements (least squares: its residual variances and no state "
         "noise; EM: with the state noise), the noise variances counted; ΔBIC = one-state minus "
         f"two-state (positive favours two states). BIC prefers {said}."
-        + (" CV: the predictive log-likelihood of contiguous blocks of measured trials left out "
-           "in turn (higher is better)." if has_cv else
-           " The cross-validation was not run (motorlab analyze --cv-blocks N runs it).")
-        + (" LR: 2 (ln L two - ln L one) of the EM fits, p from data sets simulated from the "
-           "one-state fit (the chi-square reference does not hold)." if has_lrt else
-           " EM's likelihood-ratio test was not run (--lrt-boot N runs it)."),  # fmt: skip
-        numeric=(False, False, True, True, True, False) + (True, True, False) * has_cv
+        + (
+            " CV: the predictive log-likelihood of contiguous blocks of measured trials left out "
+            "in turn (higher is better)."
+            if has_cv
+            else " The cross-validation was not run (motorlab analyze --cv-blocks N runs it)."
+        )
+        + (
+            " LR: 2 (ln L two - ln L one) of the EM fits, p from data sets simulated from the "
+            "one-state fit (the chi-square reference does not hold)."
+            if has_lrt
+            else " EM's likelihood-ratio test was not run (--lrt-boot N runs it)."
+        ),
+        numeric=(False, False, True, True, True, False)
+        + (True, True, False) * has_cv
         + (True, True) * has_lrt,
         small=True,
     )

@@ -37,18 +37,20 @@ from typing import Any
 
 import numpy as np
 
+from motorlab.analysis.statespace_checks import COMPARISON_COLUMNS
 from motorlab.errors import AnalysisError
 
 __all__ = [
     "FITS_EM_COLUMNS",
     "SELECTION_COLUMNS",
-    "STATES_EM_COLUMNS",
     "STATESPACE_TABLES",
+    "STATES_EM_COLUMNS",
     "EMSettings",
     "StateSpaceTables",
     "check_statespace_options",
     "participant_statespace",
     "study_statespace",
+    "wide_curves",
 ]
 
 #: The tables this module adds to a reaching results folder (``<name>.csv``).
@@ -56,18 +58,36 @@ STATESPACE_TABLES = ("fits_em", "states_em", "model_selection")
 _RATES = ("a_fast", "b_fast", "a_slow", "b_slow", "a", "b")
 _TAUS = ("tau_fast_trials", "tau_slow_trials", "tau_trials")
 FITS_EM_COLUMNS = (
-    "participant", "model", *_RATES, "gain", *_TAUS, "q", "r", "r_error", "log_likelihood",
-    "aic", "bic", "n", "n_error", "iterations", "success",
-)  # fmt: skip
+    "participant",
+    "model",
+    *_RATES,
+    "gain",
+    *_TAUS,
+    "q",
+    "r",
+    "r_error",
+    "log_likelihood",
+    "aic",
+    "bic",
+    "n",
+    "n_error",
+    "iterations",
+    "success",
+)
 STATES_EM_COLUMNS = (
-    "participant", "model", "run", "measured", "fast", "fast_sd", "slow", "slow_sd",
-    "smoothed", "smoothed_sd",
-)  # fmt: skip
+    "participant",
+    "model",
+    "run",
+    "measured",
+    "fast",
+    "fast_sd",
+    "slow",
+    "slow_sd",
+    "smoothed",
+    "smoothed_sd",
+)
 #: The columns of :func:`~motorlab.analysis.statespace_checks.compare_group_state_space_models`.
-SELECTION_COLUMNS = (
-    "participant", "model", "method", "k", "n_values", "log_likelihood", "bic",
-    "cv_log_likelihood", "best_bic", "best_cv", "lrt_statistic", "lrt_p",
-)  # fmt: skip
+SELECTION_COLUMNS = COMPARISON_COLUMNS
 GROUP = "group"
 _METHODS = ("lsq", "em")
 
@@ -78,9 +98,12 @@ def check_statespace_options(cv_blocks: Any, lrt_boot: Any) -> None:
     ``cv_blocks``: 0 (no cross-validation) or at least 2 blocks; ``lrt_boot``: 0 (no
     likelihood-ratio test) or a positive number of simulated data sets.
     """
-    if isinstance(cv_blocks, bool) or not isinstance(cv_blocks, int) or cv_blocks == 1 or (
-        cv_blocks < 0
-    ):  # fmt: skip
+    if (
+        isinstance(cv_blocks, bool)
+        or not isinstance(cv_blocks, int)
+        or cv_blocks == 1
+        or (cv_blocks < 0)
+    ):
         raise AnalysisError(
             f"cv_blocks: expected 0 (no cross-validation) or at least 2 blocks, found {cv_blocks!r}"
         )
@@ -126,8 +149,11 @@ class StateSpaceTables:
 
         def cat(parts, columns):
             parts = [p for p in parts if len(p)]
-            return pd.concat(parts, ignore_index=True)[list(columns)] if parts else (
-                pd.DataFrame(columns=list(columns)))  # fmt: skip
+            return (
+                pd.concat(parts, ignore_index=True)[list(columns)]
+                if parts
+                else (pd.DataFrame(columns=list(columns)))
+            )
 
         return {
             "fits_em": pd.DataFrame(self.fits_em, columns=list(FITS_EM_COLUMNS)),
@@ -139,9 +165,19 @@ class StateSpaceTables:
 def _fit_row(participant: str, fit) -> dict[str, Any]:
     row = dict.fromkeys(FITS_EM_COLUMNS, math.nan)
     row.update(participant=participant, model=fit.model, **fit.params, **fit.time_constants)
-    row.update(gain=fit.gain, q=fit.q, r=fit.r, r_error=fit.r_error,
-               log_likelihood=fit.log_likelihood, aic=fit.aic, bic=fit.bic, n=fit.n,
-               n_error=fit.n_error, iterations=fit.iterations, success=bool(fit.success))  # fmt: skip
+    row.update(
+        gain=fit.gain,
+        q=fit.q,
+        r=fit.r,
+        r_error=fit.r_error,
+        log_likelihood=fit.log_likelihood,
+        aic=fit.aic,
+        bic=fit.bic,
+        n=fit.n,
+        n_error=fit.n_error,
+        iterations=fit.iterations,
+        success=bool(fit.success),
+    )
     return row
 
 
@@ -151,13 +187,20 @@ def _states(participant: str, fit, runs, measured):
     nan = np.full(len(runs), math.nan)
     two = fit.states.shape[1] == 2
     sd = np.sqrt(np.maximum(fit.state_var, 0.0))
-    return pd.DataFrame({
-        "participant": participant, "model": fit.model, "run": np.asarray(runs, int),
-        "measured": measured,
-        "fast": fit.states[:, 0] if two else nan, "fast_sd": sd[:, 0] if two else nan,
-        "slow": fit.states[:, 1] if two else nan, "slow_sd": sd[:, 1] if two else nan,
-        "smoothed": fit.smoothed_curve, "smoothed_sd": fit.smoothed_curve_sd,
-    })  # fmt: skip
+    return pd.DataFrame(
+        {
+            "participant": participant,
+            "model": fit.model,
+            "run": np.asarray(runs, int),
+            "measured": measured,
+            "fast": fit.states[:, 0] if two else nan,
+            "fast_sd": sd[:, 0] if two else nan,
+            "slow": fit.states[:, 1] if two else nan,
+            "slow_sd": sd[:, 1] if two else nan,
+            "smoothed": fit.smoothed_curve,
+            "smoothed_sd": fit.smoothed_curve_sd,
+        }
+    )
 
 
 def _rng(settings: EMSettings, label: str) -> np.random.Generator:
@@ -199,9 +242,23 @@ def participant_statespace(curve, settings: EMSettings) -> StateSpaceTables:
     error, gain = _error_and_gain(curve["error"].to_numpy(float), settings.gain)
     for method in _METHODS:
         lrt = settings.lrt_boot if method == "em" else 0
-        res = _try(out, who, method, lambda m=method, b=lrt: compare_state_space_models(
-            f, y, clamp=c, gain=gain, error=error, method=m, n_blocks=settings.cv_blocks,
-            n_boot=b, seed=_rng(settings, who)), "model comparison")  # fmt: skip
+        res = _try(
+            out,
+            who,
+            method,
+            lambda m=method, b=lrt: compare_state_space_models(
+                f,
+                y,
+                clamp=c,
+                gain=gain,
+                error=error,
+                method=m,
+                n_blocks=settings.cv_blocks,
+                n_boot=b,
+                seed=_rng(settings, who),
+            ),
+            "model comparison",
+        )
         if res is None:
             continue
         table = res.table.copy()
@@ -224,12 +281,19 @@ def wide_curves(curves):
     sub = curves[curves["run"].isin(runs)]
 
     def wide(column, kind):
-        table = sub.pivot_table(index="run", columns="participant", values=column,
-                                aggfunc="first", dropna=False)  # fmt: skip
+        table = sub.pivot_table(
+            index="run", columns="participant", values=column, aggfunc="first", dropna=False
+        )
         return table.reindex(index=runs, columns=people).to_numpy(kind).T
 
-    return (people, np.asarray(runs, int), wide("perturbation", float), wide("measured", float),
-            wide("clamped", bool), wide("error", float))  # fmt: skip
+    return (
+        people,
+        np.asarray(runs, int),
+        wide("perturbation", float),
+        wide("measured", float),
+        wide("clamped", bool),
+        wide("error", float),
+    )
 
 
 def _group(curves, settings: EMSettings, out: StateSpaceTables) -> None:
@@ -239,15 +303,16 @@ def _group(curves, settings: EMSettings, out: StateSpaceTables) -> None:
     from motorlab.analysis.statespace_fit import group_inputs, group_problem
     from motorlab.tasks.reaching.study import _error_and_gain
 
-    people, runs, fs, ys, cs, errs = wide_curves(curves)
+    _, runs, fs, ys, cs, errs = wide_curves(curves)
     error, gain = _error_and_gain(errs, settings.gain)
     with np.errstate(all="ignore"):
         counts = np.isfinite(ys).sum(axis=0)
         mean = np.where(counts > 0, np.nansum(ys, axis=0) / np.maximum(counts, 1), np.nan)
     for model in ("two-state", "one-state"):
         try:
-            fit = fit_group_state_space(fs, ys, clamp=cs, gain=gain, error=error, model=model,
-                                        method="em")  # fmt: skip
+            fit = fit_group_state_space(
+                fs, ys, clamp=cs, gain=gain, error=error, model=model, method="em"
+            )
         except (AnalysisError, ArithmeticError, ValueError) as exc:
             out.problems.append(f"EM {model} group fit not made: {str(exc).splitlines()[0]}")
             continue
@@ -261,8 +326,9 @@ def _group(curves, settings: EMSettings, out: StateSpaceTables) -> None:
             m, f, c, y, z = group_inputs(fs, ys, cs, error, "two-state", 1)
             prob = group_problem(m, f, c, y, z, np.arange(y.shape[0]), gain)
             lrt = settings.lrt_boot if method == "em" else 0
-            return compare_problem(prob, method, settings.cv_blocks, lrt,
-                                   _rng(settings, GROUP), GROUP)  # fmt: skip
+            return compare_problem(
+                prob, method, settings.cv_blocks, lrt, _rng(settings, GROUP), GROUP
+            )
 
         res = _try(out, "the group", method, run, "model comparison")
         if res is not None:
