@@ -3,8 +3,8 @@
 ``motorlab simulate`` writes a small study from a shortened copy of a shipped reaching
 protocol; the tables are then written in the reaching analysis's output format (the columns of
 ``trials.csv``, ``fits.csv``, ``curves.csv``, ``blocks.csv``, ``anova.csv``, ``pairwise.csv``,
-``problems.csv`` and ``analysis.json``) from the learner's own truth (``truth.csv``: x before
-each trial plus Gaussian noise on channel and clamp trials stands in for the measured
+``problems.csv``, the EM tables and ``analysis.json``) from the learner's own truth
+(``truth.csv``: x before each trial plus Gaussian noise on channel and clamp trials stands in for the measured
 adaptation) and :func:`motorlab.analysis.statespace.fit_state_space`.  Nothing here is a
 reference value: the report is tested for saying what these tables hold.
 """
@@ -84,6 +84,21 @@ def _fit_row(pid, model, f, y, clamp, *, boot: int):
         row[f"{p}_ci_low"], row[f"{p}_ci_high"] = ci.get(p, (np.nan, np.nan))
     row.update(aic=fit.aic, bic=fit.bic, n=fit.n, residual_sd=fit.residual_sd)
     return row, fit.curve
+
+
+def _em_tables(curves) -> dict:
+    """The EM tables of the reaching analysis for these curves (gain fixed at 1: the stand-in
+    curves have no error measure)."""
+    from motorlab.tasks.reaching.statespace_tables import (
+        EMSettings,
+        participant_statespace,
+        study_statespace,
+    )
+
+    people = curves[curves["participant"] != "group"].assign(error=np.nan)
+    settings = EMSettings(gain=None)
+    parts = [participant_statespace(g, settings) for _, g in people.groupby("participant")]
+    return study_statespace(parts, people, settings)[0]
 
 
 def write_results(
@@ -172,6 +187,7 @@ def write_results(
         "blocks": pd.DataFrame(blocks),
         "problems": pd.DataFrame(columns=["file", "problem"]),
     }
+    tables.update(_em_tables(tables["curves"]))
     long = field.groupby(["participant", "phase"], as_index=False)[
         "max_perpendicular_error_m"
     ].mean()

@@ -42,6 +42,9 @@ SECTIONS = (
     "State-space fits",
     "Two-state model",
     "One-state comparison",
+    "Least squares and EM with state noise",
+    "Hidden states",
+    "One state or two",
     "Statistics",
 )
 
@@ -90,7 +93,8 @@ def test_report_command_writes_html_and_pdf(written):
     assert done.stderr == ""  # nothing left out: every table and the study were there
     assert (out / "report.pdf").read_bytes().startswith(b"%PDF")
     html = (out / "report.html").read_text()
-    assert html.count("<img") == 3 and "data:image/png;base64," in html
+    # learning curves, lateral error, hand paths, hidden states
+    assert html.count("<img") == 4 and "data:image/png;base64," in html
     assert "<script" not in html and "http://" not in html.replace("http://www.w3.org", "")
 
 
@@ -182,7 +186,7 @@ def test_without_the_study_the_paths_are_left_out(four, tmp_path):
     done = motorlab("report", results, "--study", tmp_path / "gone", "-o", tmp_path / "r.html")
     assert done.returncode == 0, done.stderr
     assert "left out: The study folder" in done.stderr and "hand paths" in done.stderr
-    assert (tmp_path / "r.html").read_text().count("<img") == 2
+    assert (tmp_path / "r.html").read_text().count("<img") == 3  # no hand paths
 
 
 def test_hand_paths_are_the_trial_files_samples(four):
