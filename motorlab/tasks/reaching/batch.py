@@ -123,7 +123,7 @@ class _Job:
     n_boot: int
     seed: int
     gain: str | None
-    em: EMSettings
+    em: EMSettings = EMSettings()  # the state-noise fits' settings
 
 
 def _participant(job: _Job) -> dict:
@@ -202,7 +202,7 @@ def _jobs(scan, options: ReachingOptions) -> list[_Job]:
         )
         jobs.append(_Job(info.participant, info.path, str(scan.root), entries,
                          float(options.onset_speed_m_s), int(options.bootstrap),
-                         int(options.seed), options.gain, EMSettings.of(options)))  # fmt: skip
+                         int(options.seed), options.gain, em=EMSettings.of(options)))  # fmt: skip
     return jobs
 
 
