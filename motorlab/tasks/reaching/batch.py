@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import hashlib
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 from motorlab.errors import AnalysisError
+from motorlab.tasks.reaching.statespace_tables import STATESPACE_TABLES, EMSettings
 
 __all__ = [
     "REACH_MANIFEST_FORMAT",
@@ -33,7 +34,10 @@ __all__ = [
 
 #: The ``format`` of a reaching session's manifest (written by the reaching simulation/session).
 REACH_MANIFEST_FORMAT = "motorlab-reach-session/1"
-TABLES = ("trials", "fits", "curves", "blocks", "recovery", "anova", "pairwise", "problems")
+TABLES = (
+    "trials", "fits", "curves", "blocks", "recovery", "anova", "pairwise", "problems",
+    *STATESPACE_TABLES,
+)  # fmt: skip
 
 Progress = Callable[[str, int, int], None]
 
@@ -48,7 +52,9 @@ class ReachingOptions:
     state-space fits' output gain, ``"fit"`` (estimated with the direction errors of the
     trials with an error, where the adaptation is measured on channel trials) or ``"fixed"``
     (None means the same: fixed at 1, the adaptation alone;
-    :func:`~motorlab.tasks.reaching.study.participant_fits`).
+    :func:`~motorlab.tasks.reaching.study.participant_fits`); ``cv_blocks`` and ``lrt_boot``:
+    the model comparison's cross-validation blocks and EM's likelihood-ratio data sets (0:
+    not run; :mod:`~motorlab.tasks.reaching.statespace_tables`).
     """
 
     bootstrap: int = 200
@@ -56,8 +62,13 @@ class ReachingOptions:
     seed: int = 0
     onset_speed_m_s: float = 0.02
     gain: str | None = "fit"
+    cv_blocks: int = 0
+    lrt_boot: int = 0
 
     def __post_init__(self) -> None:
+        from motorlab.tasks.reaching.statespace_tables import check_statespace_options
+
+        check_statespace_options(self.cv_blocks, self.lrt_boot)
         if isinstance(self.bootstrap, bool) or int(self.bootstrap) < 1:
             raise AnalysisError(f"bootstrap: expected at least 1 resample, found {self.bootstrap}")
         if self.block_trials is not None and int(self.block_trials) < 1:
@@ -89,6 +100,9 @@ class ReachingStudyResults:
     pairwise: Any
     problems: Any
     record: dict
+    fits_em: Any = None
+    states_em: Any = None
+    model_selection: Any = None
 
     def summary(self) -> str:
         """One line saying what was analysed (``motorlab analyze`` prints it)."""
@@ -115,6 +129,7 @@ class _Job:
     gain: str | None
     validity: Any = None  # (ReachChecks, ValidityRule) of the study's protocol
     dropped: tuple = ()  # the session's trial_dropped events
+    em: EMSettings = field(default_factory=EMSettings)  # the state-noise fits' settings
 
 
 def _participant(job: _Job) -> dict:
@@ -123,6 +138,7 @@ def _participant(job: _Job) -> dict:
 
     from motorlab.recording import read_trial, read_trial_bytes
     from motorlab.tasks.reaching.layout import LAYOUT
+    from motorlab.tasks.reaching.statespace_tables import participant_statespace
     from motorlab.tasks.reaching.study import (
         dropped_rows,
         participant_fits,
@@ -174,8 +190,10 @@ def _participant(job: _Job) -> dict:
         fits, curve, fit_problems = participant_fits(
             trials, runs=list(job.entries), n_boot=job.n_boot, seed=job.seed, gain=job.gain
         )
+    em = participant_statespace(curve, job.em)
     problems += [{"file": "", "problem": p} for p in fit_problems]
-    return {"trials": trials, "fits": fits, "curve": curve, "problems": problems, "sums": sums}
+    return {"trials": trials, "fits": fits, "curve": curve, "problems": problems, "sums": sums,
+            "em": em}  # fmt: skip
 
 
 def study_validity(scan):
@@ -226,7 +244,8 @@ def _jobs(scan, options: ReachingOptions) -> list[_Job]:
                         and e.get("type") == "trial_dropped")  # fmt: skip
         jobs.append(_Job(info.participant, info.path, str(scan.root), entries,
                          float(options.onset_speed_m_s), int(options.bootstrap),
-                         int(options.seed), options.gain, validity, dropped))  # fmt: skip
+                         int(options.seed), options.gain, validity, dropped,
+                         em=EMSettings.of(options)))  # fmt: skip
     return jobs
 
 
@@ -276,6 +295,7 @@ def analyze_reaching_study(
     from motorlab.analysis.executors import open_executor
     from motorlab.analysis.study import scan_study
     from motorlab.tasks.reaching import TASK
+    from motorlab.tasks.reaching.statespace_tables import study_statespace
     from motorlab.tasks.reaching.study import (
         CURVES_COLUMNS,
         FITS_COLUMNS,
@@ -337,6 +357,8 @@ def analyze_reaching_study(
     recovery = recovery_table(trials, curves, fits)
     anova, pairwise, p = phase_statistics(trials)
     problems += [{"file": "", "problem": x} for x in p]
+    em_tables, p = study_statespace([o["em"] for o in outs], curves, EMSettings.of(options))
+    problems += [{"file": "", "problem": x} for x in p]
     problems_df = pd.DataFrame(problems, columns=["file", "problem"])
     files = dict(sorted((k, v) for o in outs for k, v in o["sums"].items()))
     participants = sorted({j.participant for j in jobs_list})
@@ -381,7 +403,7 @@ def analyze_reaching_study(
         },
     }
     return ReachingStudyResults(
-        trials, fits, curves, blocks, recovery, anova, pairwise, problems_df, record
+        trials, fits, curves, blocks, recovery, anova, pairwise, problems_df, record, **em_tables
     )
 
 
