@@ -9,8 +9,11 @@ is recorded (``envelope`` in the samples).
 :class:`TickLoop` is the single implementation of a tick.  ``motorlab simulate`` drives it as
 fast as the machine allows; the live session drives it from its paced real-time process.  Open-
 loop devices (a phenomenological participant, whose hand does not react to force) may hand over
-their whole trial at once; :func:`run_trial` then simulates the engine vectorised and still runs
-the safety guard tick by tick, so the result is the same record either way.
+their whole trial at once; :func:`run_trial` then simulates the engine vectorised and runs the
+safety guard over the trial's arrays (:meth:`~motorlab.session.safety.SafetyGuard.apply_arrays`,
+whose every tick that engages a limit is the per-tick :meth:`~motorlab.session.safety.SafetyGuard.apply`
+itself), so the commanded forces, envelope, phases and events are those of the per-tick guard.
+Live sessions always run :class:`TickLoop`.
 """
 
 from __future__ import annotations
@@ -258,7 +261,16 @@ def _run_open_loop(
     segments = [(0, spec.systems[0])]
     if spec.switch_tick is not None:
         segments.append((spec.switch_tick, spec.systems[1]))
-    result = simulate(segments, x1, v1, spec.rate_hz, method=method)
+    # As in TickLoop, the engine never sees a non-finite hand (the guard trips on it): it keeps
+    # the last finite input, or the centre at rest before the first.
+    finite = np.isfinite(x1) & np.isfinite(v1)
+    if finite.all():
+        ex1, ev1 = x1, v1
+    else:
+        last = np.maximum.accumulate(np.where(finite, np.arange(n), -1))
+        ex1 = np.where(last >= 0, x1[np.maximum(last, 0)], 0.0)
+        ev1 = np.where(last >= 0, v1[np.maximum(last, 0)], 0.0)
+    result = simulate(segments, ex1, ev1, spec.rate_hz, method=method)
     t = np.arange(n) / spec.rate_hz
     c = constraint
     fy = -(c.linear_n_per_m + c.cubic_n_per_m3 * y * y) * y - c.damping_n_s_per_m * vy
@@ -272,28 +284,11 @@ def _run_open_loop(
     if spec.switch_tick is not None:
         system[spec.switch_tick :] = 1
     samples["system"] = system
-    # The guard runs tick by tick: it is the one implementation of the limits and the envelope.
+    # The guard over the whole trial: the arrays where no limit engages, its per-tick apply on
+    # every other tick, bit for bit the result of apply on every tick.
     spec.declare_envelope(guard)
-    fx_cmd = np.empty(n)
-    fy_cmd = np.empty(n)
-    envelope = np.empty(n)
-    phase = system.copy()
-    apply = guard.apply
-    rows = zip(
-        t.tolist(),
-        x1.tolist(),
-        v1.tolist(),
-        result.force.tolist(),
-        fy.tolist(),
-        y.tolist(),
-        vy.tolist(),
-        strict=True,
-    )
-    for i, (ti, xi, vi, fi, fyi, yi, vyi) in enumerate(rows):
-        fx_cmd[i], fy_cmd[i] = apply(ti, xi, vi, fi, fyi, y_m=yi, vy_m_s=vyi)
-        envelope[i] = guard.envelope
-        if guard.phase_code:
-            phase[i] = guard.phase_code
+    fx_cmd, fy_cmd, envelope, codes = guard.apply_arrays(t, x1, v1, result.force, fy, y, vy)
+    phase = np.where(codes != 0, codes, system)
     samples["force_cmd_n"], samples["force_y_n"], samples["phase"] = fx_cmd, fy_cmd, phase
     samples["envelope"] = envelope
     events = [{"t_s": 0.0, "type": "start", "system": spec.system_names[0]}]
