@@ -165,9 +165,28 @@ def _fixed_chunk_records(
     out["log_time"] = log_ns
     out["publish_time"] = log_ns
     out["cdr_kind"] = m.CDR_LE
-    for name in rows.dtype.names:
-        out[name] = rows[name]
+    tail = _payload_offset(rows.dtype, record_dtype)
+    if tail is not None and rows.flags.c_contiguous:
+        # The rows are the payload byte for byte: one copy of the block, not one per field.
+        out.view(np.uint8).reshape(n, -1)[:, tail:] = rows.view(np.uint8).reshape(n, -1)
+    else:
+        for name in rows.dtype.names:
+            out[name] = rows[name]
     return out
+
+
+@lru_cache(maxsize=32)
+def _payload_offset(rows: np.dtype, record_dtype: np.dtype) -> int | None:
+    """Where the payload starts in a record, if a row's bytes are exactly the payload's (packed
+    little-endian fields in the record's order, ending the record); else None."""
+    names = rows.names
+    if not names or record_dtype.names[-len(names) :] != names:
+        return None
+    payload = np.dtype([(name, record_dtype.fields[name][0]) for name in names])
+    start = record_dtype.fields[names[0]][1]
+    if rows != payload or start + payload.itemsize != record_dtype.itemsize:
+        return None
+    return start
 
 
 class _FileBuilder:

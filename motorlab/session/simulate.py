@@ -172,10 +172,9 @@ def participant_ids(n: int) -> list[str]:
 
 def _simulate_session(args: tuple) -> SessionResult | None:
     """Run (or resume) one session; None when a stop was asked for before it began."""
-    protocol_path, study, participant, seating, model, seed, blocks, method, params, resume = args
+    protocol, study, participant, seating, model, seed, blocks, method, params, resume = args
     if stopping():
         return None
-    protocol = load_protocol(protocol_path)
     plan = compile_schedule(protocol, participant, seating, seed=seed, blocks=blocks)
     device_name = MODELS[model]
     device = open_device(device_name, participant=participant, seed=seed, params=params)
@@ -371,10 +370,11 @@ def simulate_study(
                 status = read_manifest(manifest).get("status")
                 if status == "complete":
                     skipped[len(tasks)] = SessionResult(pid, seating, 0, 0, 0.0, (), {}, "skipped")
+            # The protocol checked here, not its file read again by every session (parsing
+            # the YAML cost a simulated session about 5 % of its CPU).
             tasks.append(
-                (str(protocol_path), str(study), pid, seating, model, seed, blocks, method, params,
-                 resume)
-            )  # fmt: skip
+                (protocol, str(study), pid, seating, model, seed, blocks, method, params, resume)
+            )
     planned = plan_study(
         protocol, participants=participants, seatings=wanted, seed=seed, blocks=blocks
     )
