@@ -67,6 +67,10 @@ _NORM_SHRINK = 1.0 - 8.0 * 2.0**-52
 # two of the exact norm: 1e-9 is millions of ulps).
 _DECIDE_MARGIN = 1e-9
 
+#: What the guard gives for a whole trial: the commanded fx and fy (N), the envelope and the
+#: phase code of every tick.
+GuardArrays = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
 
 @dataclass(frozen=True)
 class SafetySettings:
@@ -408,27 +412,18 @@ class SafetyGuard:
 
     # -- whole trials (simulation) ------------------------------------------------------------
 
-    def apply_each(
-        self,
-        t_s: np.ndarray,
-        x_m: np.ndarray,
-        v_m_s: np.ndarray,
-        fx_n: np.ndarray,
-        fy_n: np.ndarray,
-        y_m: np.ndarray,
-        vy_m_s: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def apply_each(self, *trial: np.ndarray) -> GuardArrays:
         """:meth:`apply` on every tick of a trial in turn (the reference of :meth:`apply_arrays`).
 
-        Parameters and returns are those of :meth:`apply_arrays`.
+        ``trial`` is (t_s, x_m, v_m_s, fx_n, fy_n, y_m, vy_m_s), the arrays of
+        :meth:`apply_arrays`, and the result is the same four arrays.
         """
-        n = len(t_s)
+        n = len(trial[0])
         fx_cmd = np.empty(n)
         fy_cmd = np.empty(n)
         envelope = np.empty(n)
         phase = np.zeros(n, dtype=np.uint8)
-        rows = zip(*(np.asarray(a, float).tolist() for a in (t_s, x_m, v_m_s, fx_n, fy_n, y_m,
-                                                             vy_m_s)), strict=True)  # fmt: skip
+        rows = zip(*(np.asarray(a, float).tolist() for a in trial), strict=True)
         apply = self.apply
         for i, (ti, xi, vi, fi, fyi, yi, vyi) in enumerate(rows):
             fx_cmd[i], fy_cmd[i] = apply(ti, xi, vi, fi, fyi, y_m=yi, vy_m_s=vyi)
@@ -445,7 +440,7 @@ class SafetyGuard:
         fy_n: np.ndarray,
         y_m: np.ndarray,
         vy_m_s: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    ) -> GuardArrays:
         """The whole trial at once: bit for bit what :meth:`apply` gives tick by tick.
 
         For a simulated hand that does not react to the force (every input known before the
