@@ -4,6 +4,7 @@ the run is checked against the force-step rule (:func:`force_steps_of_every_reco
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -37,6 +38,16 @@ LONG_FIRST = (
     "reaching/test_simulate_reaching.py",
     "console/test_resumed_console.py",
 )
+
+
+def pytest_configure(config) -> None:
+    """With ``MOTORLAB_TEST_TIMES=FILE``, record every test's wall time and CPU in FILE
+    (:mod:`_timing`; under pytest-xdist, every worker appends its own lines)."""
+    times = os.environ.get("MOTORLAB_TEST_TIMES")
+    if times:
+        from _timing import TestTimes
+
+        config.pluginmanager.register(TestTimes(Path(times)), "motorlab-test-times")
 
 
 def pytest_collection_modifyitems(config, items) -> None:
