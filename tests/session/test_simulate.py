@@ -136,15 +136,35 @@ def test_existing_study_is_never_overwritten(study):
         simulate_study(SHIPPED, study, participants=1, seatings=["S1"])
 
 
+def _short_learning(folder: Path, trials: int) -> Path:
+    """The shipped protocol with ``trials`` learning trials a day and no extensions (its
+    systems, catch trials and rates unchanged), written into ``folder``."""
+    import yaml
+
+    doc = yaml.safe_load(SHIPPED.read_text(encoding="utf-8"))
+    learning = doc["defaults"]["learning"]
+    learning.update(trials_first_day=trials, trials_later_days=trials, max_extensions=0)
+    learning["criterion"].update(window=trials, required=trials)
+    path = folder / "short-learning.yaml"
+    path.write_text(yaml.safe_dump(doc), encoding="utf-8")
+    return path
+
+
 def test_adaptive_participant_settles_then_follows_the_catch(tmp_path):
+    # 4 learning trials instead of the first day's 40 (to 70 with extensions): the participant
+    # settles within each catch trial's 10 s before the switch and keeps what it learned
+    # between trials either way; the learning trials were three quarters of the test's CPU.
     out = tmp_path / "adaptive"
-    simulate_study(SHIPPED, out, participants=1, seatings=["S1"], model="adaptive", blocks=1)
+    protocol = _short_learning(tmp_path, 4)
+    simulate_study(protocol, out, participants=1, seatings=["S1"], model="adaptive", blocks=1)
+    catch_trials = 0
     low = PROTOCOL.system("low_nominal").fn_hz
     from motorlab.analysis import decimate, track_frequency
 
     for item in StudyLayout(out).iter_trial_files():
         if item.kind != "catch":
             continue
+        catch_trials += 1
         record = read_trial(item.path)
         x, rate = decimate(np.ascontiguousarray(record.samples["x1_m"]), 500.0)
         t, f = track_frequency(x, rate, method="hilbert")
@@ -155,6 +175,7 @@ def test_adaptive_participant_settles_then_follows_the_catch(tmp_path):
         assert abs(before - low) / low < 0.05, (item.path.name, before)
         # ... and moved towards the catch system's resonance after it
         assert abs(after - catch) < 0.5 * abs(before - catch), (item.path.name, before, after)
+    assert catch_trials == len(PROTOCOL.seating("S1").levels)  # one block: every level once
 
 
 def test_simulate_cli(tmp_path):
