@@ -50,6 +50,8 @@ REPLY_WAIT_ENV = "MOTORLAB_HAPLY_REPLY_WAIT_S"
 REPLY_WAIT_PERIODS = 3
 #: Opening: the TCP connection and the inventory frame, s.
 CONNECT_TIMEOUT_S = 2.0
+#: Overrides :data:`CONNECT_TIMEOUT_S` (a slow or loaded machine; see docs/devices.md).
+CONNECT_TIMEOUT_ENV = "MOTORLAB_HAPLY_CONNECT_TIMEOUT_S"
 #: Between trials: the replies still owed (and the one to the first command), s.
 DRAIN_TIMEOUT_S = 0.5
 #: The profile name the service (and Haply Hub) shows for this client.
@@ -69,6 +71,15 @@ def binding_status() -> tuple[bool, str]:
 def service_url(url: str | None = None) -> str:
     """The service's URL: ``url``, else ``$MOTORLAB_HAPLY_URL``, else :data:`DEFAULT_URL`."""
     return url or os.environ.get(URL_ENV) or DEFAULT_URL
+
+
+def _env_seconds(name: str, default: float) -> float:
+    """``$name`` as seconds, else ``default``; a value that is not a number is refused."""
+    env = os.environ.get(name)
+    try:
+        return float(env) if env else float(default)
+    except ValueError:
+        raise DeviceError(f"{KIND}: ${name}: expected seconds, found {env!r}") from None
 
 
 def _connect(url: str, timeout_s: float):
@@ -185,16 +196,16 @@ class HaplyDevice(HeldDevice):
         self.url = service_url(url)
         self.rate_hz = float(rate_hz)
         if reply_wait_s is None:
-            env = os.environ.get(REPLY_WAIT_ENV)
-            try:
-                reply_wait_s = float(env) if env else REPLY_WAIT_PERIODS / self.rate_hz
-            except ValueError:
-                raise DeviceError(
-                    f"{KIND}: ${REPLY_WAIT_ENV}: expected seconds, found {env!r}"
-                ) from None
+            reply_wait_s = _env_seconds(REPLY_WAIT_ENV, REPLY_WAIT_PERIODS / self.rate_hz)
         if not (math.isfinite(reply_wait_s) and reply_wait_s > 0):
             raise DeviceError(f"{KIND}: reply wait: expected a positive time, found {reply_wait_s}")
         self.reply_wait_s = float(reply_wait_s)
+        self.connect_timeout_s = _env_seconds(CONNECT_TIMEOUT_ENV, CONNECT_TIMEOUT_S)
+        if not (math.isfinite(self.connect_timeout_s) and self.connect_timeout_s > 0):
+            raise DeviceError(
+                f"{KIND}: ${CONNECT_TIMEOUT_ENV}: expected a positive time, found "
+                f"{self.connect_timeout_s}"
+            )
         self.wanted_id = device_id
         self._ws = None
         self._closed = False
@@ -211,14 +222,14 @@ class HaplyDevice(HeldDevice):
 
     def _open(self) -> None:
         """Connect, read the inventory, choose the device, check its settings, shake hands."""
-        ws = _connect(self.url, CONNECT_TIMEOUT_S)
+        ws = _connect(self.url, self.connect_timeout_s)
         try:
             try:
-                inventory = _decode(ws.recv(timeout=CONNECT_TIMEOUT_S))
+                inventory = _decode(ws.recv(timeout=self.connect_timeout_s))
             except TimeoutError:
                 raise DeviceError(
                     f"{KIND}: the service at {self.url} sent no inventory within "
-                    f"{CONNECT_TIMEOUT_S:g} s"
+                    f"{self.connect_timeout_s:g} s"
                 ) from None
             except DeviceError:
                 raise

@@ -36,6 +36,11 @@ ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "devices/inverse3.yaml"
 #: The protocol's watchdog period (tests/devices/test_vendor_adapters.py PROTOCOL), s.
 WATCHDOG_S = 0.25
+#: The child sessions' bound on opening (the connection and the inventory; 2 s by default):
+#: the stand-in runs in this test process, which a loaded machine can leave unscheduled for
+#: longer than that (``-n 2`` at a load of 20-30: 7 of 8 sessions never opened).  A bound
+#: against a hang, not a timing claim; the default's own refusal is tested below.
+CONNECT_ENV = {"MOTORLAB_HAPLY_CONNECT_TIMEOUT_S": "60"}
 
 
 def config():
@@ -55,6 +60,7 @@ def run_session(
     env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy",
            "HOME": str(tmp_path)}  # fmt: skip
     env.pop("MOTORLAB_HAPLY_REPLY_WAIT_S", None)
+    env.update(CONNECT_ENV)
     if wait_s is not None:
         env["MOTORLAB_HAPLY_REPLY_WAIT_S"] = str(wait_s)
     done = motorlab(
@@ -397,6 +403,32 @@ def test_a_bad_reply_wait_is_refused(monkeypatch):
             open_device(service, reply_wait_s=float("nan"))
 
 
+def test_opening_waits_for_a_slow_services_inventory_as_long_as_the_environment_says(
+    monkeypatch,
+):
+    # Before: the 2 s bound on the inventory was fixed, and a stand-in service on a loaded
+    # machine missed it (the sessions of this module failed with "sent no inventory").
+    monkeypatch.delenv("MOTORLAB_HAPLY_CONNECT_TIMEOUT_S", raising=False)
+    with HaplyService(inventory_delay_s=2.5) as service:
+        with pytest.raises(DeviceError, match=r"sent no inventory within 2 s"):
+            open_device(service)  # the default bound still holds
+    monkeypatch.setenv("MOTORLAB_HAPLY_CONNECT_TIMEOUT_S", "20")
+    with HaplyService(inventory_delay_s=2.5) as service:
+        device = open_device(service, reply_wait_s=WATCHDOG_S)
+        assert device.id == "049D" and device.connect_timeout_s == 20.0
+        device.close()
+    assert service.connections == 1
+
+
+@pytest.mark.parametrize("value", ["soon", "nan", "-1", "0", "inf", "1e999"])
+def test_a_bad_connect_timeout_is_refused_before_connecting(value, monkeypatch):
+    monkeypatch.setenv("MOTORLAB_HAPLY_CONNECT_TIMEOUT_S", value)
+    with HaplyService() as service:
+        with pytest.raises(DeviceError, match=r"MOTORLAB_HAPLY_CONNECT_TIMEOUT_S"):
+            open_device(service)
+        assert service.connections == 0
+
+
 def test_the_shipped_configuration_loads_for_haply_only():
     assert config().kind == "haply"
     from motorlab.errors import DeviceConfigError
@@ -417,7 +449,8 @@ def test_device_check_passes_every_step_through_the_service(tmp_path):
 
     report = tmp_path / "check.json"
     # the check's own watchdog is 1 s: a stall of this machine shorter than that is no failure
-    env = {**os.environ, "HOME": str(tmp_path), "MOTORLAB_HAPLY_REPLY_WAIT_S": "1.0"}
+    env = {**os.environ, "HOME": str(tmp_path), "MOTORLAB_HAPLY_REPLY_WAIT_S": "1.0",
+           **CONNECT_ENV}  # fmt: skip
     # the hand traces the workspace while the check only watches, holds still under a pulse
     with HaplyService(amplitude_m=(0.03, 0.02, 0.0), hand_when_watched=True) as service:
         done = subprocess.run(
