@@ -100,9 +100,25 @@ def simulate_wall_s(tests: list[tuple[float, float]], workers: int, cores: int) 
     return now
 
 
+def unloaded_wall_s(line: dict, cores: int = 2) -> float:
+    """A test's wall time on an otherwise idle machine, estimated from a loaded one.
+
+    With a load of ``L`` runnable processes on ``cores`` cores, CPU work runs about
+    ``L / cores`` times slower and real-time waiting does not, so the wall time is about
+    ``wait + cpu * L / cores``: the wait is what is left after the CPU at that slowdown, and
+    the idle machine's wall time is that wait plus the CPU.  A rough figure (the load average
+    lags), for the worker-count estimate only.
+    """
+    cpu = line["cpu_s"] + line["children_cpu_s"]
+    slowdown = max(1.0, line.get("load_1min", 0.0) / cores)
+    wait = max(0.0, line["wall_s"] - cpu * slowdown)
+    return min(line["wall_s"], wait + cpu)
+
+
 def main(argv: list[str]) -> None:
     """``python tests/_timing.py TIMES.jsonl [...]``: wall vs CPU by folder, the slowest tests,
-    and the estimated ``-n 2/3/4`` wall times on 2 cores, as JSON."""
+    and the estimated ``-n 1/2/3/4/6`` wall times on 2 idle cores (from
+    :func:`unloaded_wall_s`), as JSON."""
     lines = [json.loads(line) for name in argv for line in Path(name).read_text().splitlines()]
     folders: dict[str, dict[str, float]] = {}
     for line in lines:
@@ -110,18 +126,20 @@ def main(argv: list[str]) -> None:
         row = folders.setdefault(_folder(line["nodeid"]), {"tests": 0, "wall_s": 0.0, "cpu_s": 0.0})
         row["tests"] += 1
         row["wall_s"] += line["wall_s"]
+        row["unloaded_wall_s"] = row.get("unloaded_wall_s", 0.0) + unloaded_wall_s(line)
         row["cpu_s"] += cpu
     for row in folders.values():
-        row["wait_s"] = row["wall_s"] - row["cpu_s"]
-        row["cpu_share"] = row["cpu_s"] / row["wall_s"] if row["wall_s"] else 0.0
-    tests = [(t["wall_s"], t["cpu_s"] + t["children_cpu_s"]) for t in lines]
+        row["unloaded_wait_s"] = row["unloaded_wall_s"] - row["cpu_s"]
+        row["unloaded_cpu_share"] = row["cpu_s"] / row["unloaded_wall_s"] if row["cpu_s"] else 0.0
+    tests = [(unloaded_wall_s(t), t["cpu_s"] + t["children_cpu_s"]) for t in lines]
     # longest first, as pytest-xdist would take them after LONG_FIRST's sort, roughly
     ordered = sorted(tests, reverse=True)
     wall = sum(w for w, _ in tests)
     cpu = sum(c for _, c in tests)
     out = {
         "tests": len(lines),
-        "wall_s": round(wall, 1),
+        "measured_wall_s": round(sum(t["wall_s"] for t in lines), 1),
+        "unloaded_wall_s": round(wall, 1),
         "cpu_s": round(cpu, 1),
         "by_folder": {
             k: {n: round(v, 2) for n, v in row.items()}

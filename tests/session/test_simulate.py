@@ -179,7 +179,10 @@ def test_adaptive_participant_settles_then_follows_the_catch(tmp_path):
 
 
 def test_simulate_cli(tmp_path):
-    cmd = [sys.executable, "-m", "motorlab.cli.main", "simulate", str(SHIPPED), "-n", "1",
+    # the shipped seatings and systems with 2 learning trials: the command's path, not the
+    # first day's 40 trials
+    protocol = _short_learning(tmp_path, 2)
+    cmd = [sys.executable, "-m", "motorlab.cli.main", "simulate", str(protocol), "-n", "1",
            "--out", str(tmp_path / "s"), "--seating", "S2", "--blocks", "1"]  # fmt: skip
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
