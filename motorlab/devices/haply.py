@@ -74,12 +74,15 @@ def service_url(url: str | None = None) -> str:
 
 
 def _env_seconds(name: str, default: float) -> float:
-    """``$name`` as seconds, else ``default``; a value that is not a number is refused."""
+    """``$name`` as seconds, else ``default``; anything but a positive, finite time is refused."""
     env = os.environ.get(name)
     try:
-        return float(env) if env else float(default)
+        value = float(env) if env else float(default)
     except ValueError:
-        raise DeviceError(f"{KIND}: ${name}: expected seconds, found {env!r}") from None
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise DeviceError(f"{KIND}: ${name}: expected a positive time in seconds, found {env!r}")
+    return value
 
 
 def _connect(url: str, timeout_s: float):
@@ -124,13 +127,16 @@ def _decode(text) -> dict:
     return frame
 
 
-def probe_service(url: str | None = None, timeout_s: float = 1.0) -> tuple[bool, str]:
-    """Whether the service answers at ``url``: its inventory, read within ``timeout_s``.
+def probe_service(url: str | None = None, timeout_s: float | None = None) -> tuple[bool, str]:
+    """Whether the service answers at ``url``: its inventory, read within ``timeout_s``
+    (``$MOTORLAB_HAPLY_CONNECT_TIMEOUT_S``, else 1 s).
 
     Nothing is sent, so the service sends nothing more; the device is not driven.
     """
     url = service_url(url)
     try:
+        if timeout_s is None:
+            timeout_s = _env_seconds(CONNECT_TIMEOUT_ENV, 1.0)
         ws = _connect(url, timeout_s)
     except DeviceError as exc:
         return False, str(exc).removeprefix(f"{KIND}: ")
@@ -201,11 +207,6 @@ class HaplyDevice(HeldDevice):
             raise DeviceError(f"{KIND}: reply wait: expected a positive time, found {reply_wait_s}")
         self.reply_wait_s = float(reply_wait_s)
         self.connect_timeout_s = _env_seconds(CONNECT_TIMEOUT_ENV, CONNECT_TIMEOUT_S)
-        if not (math.isfinite(self.connect_timeout_s) and self.connect_timeout_s > 0):
-            raise DeviceError(
-                f"{KIND}: ${CONNECT_TIMEOUT_ENV}: expected a positive time, found "
-                f"{self.connect_timeout_s}"
-            )
         self.wanted_id = device_id
         self._ws = None
         self._closed = False

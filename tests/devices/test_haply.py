@@ -226,7 +226,7 @@ def test_without_websockets_the_run_exits_2_naming_the_extra(tmp_path):
 
 
 def test_devices_reports_whether_the_service_answers(tmp_path):
-    env = {**os.environ, "HOME": str(tmp_path)}
+    env = {**os.environ, "HOME": str(tmp_path), **CONNECT_ENV}
     with HaplyService(device_ids=("049D", "04BA")) as service:
         done = motorlab("devices", env={**env, "MOTORLAB_HAPLY_URL": service.url}, timeout=60)
         assert service.messages == 0  # the probe reads the inventory, drives nothing
@@ -410,8 +410,10 @@ def test_opening_waits_for_a_slow_services_inventory_as_long_as_the_environment_
     # machine missed it (the sessions of this module failed with "sent no inventory").
     monkeypatch.delenv("MOTORLAB_HAPLY_CONNECT_TIMEOUT_S", raising=False)
     with HaplyService(inventory_delay_s=2.5) as service:
-        with pytest.raises(DeviceError, match=r"sent no inventory within 2 s"):
-            open_device(service)  # the default bound still holds
+        # the default bound still holds (on the inventory; or on the connection itself, which
+        # a loaded machine can make the first to pass 2 s)
+        with pytest.raises(DeviceError, match=r"sent no inventory within 2 s|does not answer"):
+            open_device(service)
     monkeypatch.setenv("MOTORLAB_HAPLY_CONNECT_TIMEOUT_S", "20")
     with HaplyService(inventory_delay_s=2.5) as service:
         device = open_device(service, reply_wait_s=WATCHDOG_S)
@@ -422,10 +424,14 @@ def test_opening_waits_for_a_slow_services_inventory_as_long_as_the_environment_
 
 @pytest.mark.parametrize("value", ["soon", "nan", "-1", "0", "inf", "1e999"])
 def test_a_bad_connect_timeout_is_refused_before_connecting(value, monkeypatch):
+    from motorlab.devices.haply import probe_service
+
     monkeypatch.setenv("MOTORLAB_HAPLY_CONNECT_TIMEOUT_S", value)
     with HaplyService() as service:
         with pytest.raises(DeviceError, match=r"MOTORLAB_HAPLY_CONNECT_TIMEOUT_S"):
             open_device(service)
+        ok, why = probe_service(service.url)  # `motorlab devices` says so in its line
+        assert not ok and "MOTORLAB_HAPLY_CONNECT_TIMEOUT_S" in why
         assert service.connections == 0
 
 
