@@ -274,12 +274,15 @@ def test_a_killed_session_leaves_the_controller_ramping_its_force_to_zero(tmp_pa
     f0 = ramp_fx[0]
     assert f0 > 0.2, f"the ramp starts from {f0:.3f} N: the kill came too late in the swing"
     assert np.all(np.diff(ramp_fx) <= 0.0) and ramp_fx[-1] == 0.0  # monotone, down to zero
-    zero = int(np.flatnonzero(ramp_fx == 0.0)[0])
-    duration = ramp_t[zero] - ramp_t[0]
-    assert 0.5 * 0.05 <= duration <= 3 * 0.05, duration
-    steps = -np.diff(ramp_fx[: zero + 1])
-    assert steps.max() <= 0.25 * f0, f"a jump of {steps.max() / f0:.0%} of the force"
-    assert len(np.unique(ramp_fx[1:zero])) >= 25 / 4  # 500 Hz x 50 ms: 25 ticks, not a step
+    # Every row of the ramp is the line from f0 to zero over the 50 ms ramp, at the time the
+    # file records for the row (the controller renders and logs each tick at one time, logged
+    # to 1 us): never a step, whatever this machine's scheduling.  Before: the steps between
+    # rows were held under a quarter of f0, and a loaded machine that left the controller
+    # unscheduled for 10 ms made a step of 39 % in the file (failing 3 of 3 runs at a load of
+    # 20-30) while the controller rendered its ramp exactly.
+    line = f0 * np.clip(1.0 - (ramp_t - ramp_t[0]) / 0.05, 0.0, None)
+    np.testing.assert_allclose(ramp_fx, line, rtol=0, atol=1e-4 * f0)
+    assert ((ramp_fx > 0) & (ramp_fx < f0)).any()  # a ramp was rendered, not a step to zero
     # the force held at the last command no longer than the command timeout (plus a stall)
     last_cmd = int(np.flatnonzero(np.diff(fx_cmd) != 0.0)[-1]) + 1
     assert t[held] - t[last_cmd] <= 0.05 + 0.1
