@@ -48,7 +48,7 @@ URL_ENV = "MOTORLAB_HAPLY_URL"
 REPLY_WAIT_ENV = "MOTORLAB_HAPLY_REPLY_WAIT_S"
 #: How many periods ``read`` waits for the reply to the previous tick's command.
 REPLY_WAIT_PERIODS = 3
-#: Opening: the TCP connection and the inventory frame, s.
+#: Opening: the TCP connection, the inventory frame and the reply to the handshake, s.
 CONNECT_TIMEOUT_S = 2.0
 #: Overrides :data:`CONNECT_TIMEOUT_S` (a slow or loaded machine; see docs/devices.md).
 CONNECT_TIMEOUT_ENV = "MOTORLAB_HAPLY_CONNECT_TIMEOUT_S"
@@ -251,7 +251,7 @@ class HaplyDevice(HeldDevice):
                 }],
             }  # fmt: skip
             self._send_text(json.dumps(handshake))
-            self._take(DRAIN_TIMEOUT_S)
+            self._take(self.connect_timeout_s)  # the handshake's reply: still opening
         except BaseException:
             self._ws = None
             ws.close()

@@ -105,8 +105,9 @@ class HaplyService:
         handle starts; the shipped devices/inverse3.yaml's centre by default).
     cycle_hz
         The device's own update rate: a reply leaves at the next update, never sooner.
-    inventory_delay_s
-        How long after a connection the inventory leaves (a service on a loaded machine).
+    opening_delay_s
+        How late the inventory and the reply to a connection's first message (the client's
+        handshake) leave: a service on a loaded machine.
     hand_when_watched
         The target moves only from a ``probe_position`` (a client that only watches the
         handle) to the next non-zero force, and holds still otherwise: a hand that traces
@@ -117,7 +118,7 @@ class HaplyService:
     def __init__(self, device_ids=("049D",), *, fault=None, fault_after_s=1.0, late_s=0.005,
                  gravity_compensation=True, calibrated=True, amplitude_m=(0.03, 0.004, 0.0),
                  freq_hz=0.5, centre_m=(0.0, -0.15, 0.15), hand_when_watched=False,
-                 cycle_hz=4000.0, inventory_delay_s=0.0) -> None:  # fmt: skip
+                 cycle_hz=4000.0, opening_delay_s=0.0) -> None:  # fmt: skip
         if fault is not None and fault not in FAULTS:
             raise ValueError(f"fault: expected one of {FAULTS}, found {fault!r}")
         self.device_ids = list(device_ids)
@@ -126,7 +127,7 @@ class HaplyService:
         self.handle = Handle(amplitude_m, freq_hz, centre_m=centre_m)
         self.hand_when_watched = hand_when_watched
         self.cycle_s = 1.0 / cycle_hz
-        self.inventory_delay_s = inventory_delay_s
+        self.opening_delay_s = opening_delay_s
         self._watched = False
         self.lock = threading.Lock()
         #: every force received: (t_monotonic, connection, device_id, fx, fy, fz)
@@ -186,7 +187,7 @@ class HaplyService:
             session = self.connections
             self.handle.advance(time.monotonic(), hand_moves=self._hand_moves())
             inventory = self._frame(session, full=True)
-        time.sleep(self.inventory_delay_s)  # a slow or loaded machine's service
+        time.sleep(self.opening_delay_s)  # a slow or loaded machine's service
         ws.send(inventory)
         first_force = None
         silent = False
@@ -243,7 +244,8 @@ class HaplyService:
                     continue
                 # the device's own cycle: a reply leaves with the next device update
                 wait = self.cycle_s - (time.monotonic() - self.handle.t0) % self.cycle_s
-                time.sleep(wait + (self.late_s if fault == "late" else 0.0))
+                time.sleep(wait + (self.late_s if fault == "late" else 0.0)
+                           + (self.opening_delay_s if state[1] == 0 else 0.0))  # fmt: skip
                 if fault == "malformed":
                     reply = reply[: len(reply) // 2]
                 ws.send(reply)

@@ -406,16 +406,17 @@ def test_a_bad_reply_wait_is_refused(monkeypatch):
 def test_opening_waits_for_a_slow_services_inventory_as_long_as_the_environment_says(
     monkeypatch,
 ):
-    # Before: the 2 s bound on the inventory was fixed, and a stand-in service on a loaded
-    # machine missed it (the sessions of this module failed with "sent no inventory").
+    # Before: the 2 s bound on the inventory and the 0.5 s one on the handshake's reply were
+    # fixed, and a stand-in service on a loaded machine missed them (the sessions of this
+    # module failed with "sent no inventory" and "no state reply ... within 500.0 ms").
     monkeypatch.delenv("MOTORLAB_HAPLY_CONNECT_TIMEOUT_S", raising=False)
-    with HaplyService(inventory_delay_s=2.5) as service:
+    with HaplyService(opening_delay_s=2.5) as service:
         # the default bound still holds (on the inventory; or on the connection itself, which
         # a loaded machine can make the first to pass 2 s)
         with pytest.raises(DeviceError, match=r"sent no inventory within 2 s|does not answer"):
             open_device(service)
     monkeypatch.setenv("MOTORLAB_HAPLY_CONNECT_TIMEOUT_S", "20")
-    with HaplyService(inventory_delay_s=2.5) as service:
+    with HaplyService(opening_delay_s=2.5) as service:
         device = open_device(service, reply_wait_s=WATCHDOG_S)
         assert device.id == "049D" and device.connect_timeout_s == 20.0
         device.close()
