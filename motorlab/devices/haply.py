@@ -48,8 +48,10 @@ URL_ENV = "MOTORLAB_HAPLY_URL"
 REPLY_WAIT_ENV = "MOTORLAB_HAPLY_REPLY_WAIT_S"
 #: How many periods ``read`` waits for the reply to the previous tick's command.
 REPLY_WAIT_PERIODS = 3
-#: Opening: the TCP connection and the inventory frame, s.
+#: Opening: the TCP connection, the inventory frame and the reply to the handshake, s.
 CONNECT_TIMEOUT_S = 2.0
+#: Overrides :data:`CONNECT_TIMEOUT_S` (a slow or loaded machine; see docs/devices.md).
+CONNECT_TIMEOUT_ENV = "MOTORLAB_HAPLY_CONNECT_TIMEOUT_S"
 #: Between trials: the replies still owed (and the one to the first command), s.
 DRAIN_TIMEOUT_S = 0.5
 #: The profile name the service (and Haply Hub) shows for this client.
@@ -69,6 +71,18 @@ def binding_status() -> tuple[bool, str]:
 def service_url(url: str | None = None) -> str:
     """The service's URL: ``url``, else ``$MOTORLAB_HAPLY_URL``, else :data:`DEFAULT_URL`."""
     return url or os.environ.get(URL_ENV) or DEFAULT_URL
+
+
+def _env_seconds(name: str, default: float) -> float:
+    """``$name`` as seconds, else ``default``; anything but a positive, finite time is refused."""
+    env = os.environ.get(name)
+    try:
+        value = float(env) if env else float(default)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise DeviceError(f"{KIND}: ${name}: expected a positive time in seconds, found {env!r}")
+    return value
 
 
 def _connect(url: str, timeout_s: float):
@@ -113,13 +127,16 @@ def _decode(text) -> dict:
     return frame
 
 
-def probe_service(url: str | None = None, timeout_s: float = 1.0) -> tuple[bool, str]:
-    """Whether the service answers at ``url``: its inventory, read within ``timeout_s``.
+def probe_service(url: str | None = None, timeout_s: float | None = None) -> tuple[bool, str]:
+    """Whether the service answers at ``url``: its inventory, read within ``timeout_s``
+    (``$MOTORLAB_HAPLY_CONNECT_TIMEOUT_S``, else 1 s).
 
     Nothing is sent, so the service sends nothing more; the device is not driven.
     """
     url = service_url(url)
     try:
+        if timeout_s is None:
+            timeout_s = _env_seconds(CONNECT_TIMEOUT_ENV, 1.0)
         ws = _connect(url, timeout_s)
     except DeviceError as exc:
         return False, str(exc).removeprefix(f"{KIND}: ")
@@ -185,16 +202,11 @@ class HaplyDevice(HeldDevice):
         self.url = service_url(url)
         self.rate_hz = float(rate_hz)
         if reply_wait_s is None:
-            env = os.environ.get(REPLY_WAIT_ENV)
-            try:
-                reply_wait_s = float(env) if env else REPLY_WAIT_PERIODS / self.rate_hz
-            except ValueError:
-                raise DeviceError(
-                    f"{KIND}: ${REPLY_WAIT_ENV}: expected seconds, found {env!r}"
-                ) from None
+            reply_wait_s = _env_seconds(REPLY_WAIT_ENV, REPLY_WAIT_PERIODS / self.rate_hz)
         if not (math.isfinite(reply_wait_s) and reply_wait_s > 0):
             raise DeviceError(f"{KIND}: reply wait: expected a positive time, found {reply_wait_s}")
         self.reply_wait_s = float(reply_wait_s)
+        self.connect_timeout_s = _env_seconds(CONNECT_TIMEOUT_ENV, CONNECT_TIMEOUT_S)
         self.wanted_id = device_id
         self._ws = None
         self._closed = False
@@ -211,14 +223,14 @@ class HaplyDevice(HeldDevice):
 
     def _open(self) -> None:
         """Connect, read the inventory, choose the device, check its settings, shake hands."""
-        ws = _connect(self.url, CONNECT_TIMEOUT_S)
+        ws = _connect(self.url, self.connect_timeout_s)
         try:
             try:
-                inventory = _decode(ws.recv(timeout=CONNECT_TIMEOUT_S))
+                inventory = _decode(ws.recv(timeout=self.connect_timeout_s))
             except TimeoutError:
                 raise DeviceError(
                     f"{KIND}: the service at {self.url} sent no inventory within "
-                    f"{CONNECT_TIMEOUT_S:g} s"
+                    f"{self.connect_timeout_s:g} s"
                 ) from None
             except DeviceError:
                 raise
@@ -239,7 +251,7 @@ class HaplyDevice(HeldDevice):
                 }],
             }  # fmt: skip
             self._send_text(json.dumps(handshake))
-            self._take(DRAIN_TIMEOUT_S)
+            self._take(self.connect_timeout_s)  # the handshake's reply: still opening
         except BaseException:
             self._ws = None
             ws.close()
