@@ -36,7 +36,7 @@ from motorlab.report.document import (
 )
 from motorlab.report.output import ReportWritten, check_outputs, write_documents
 from motorlab.tasks.reaching import figures as rfig
-from motorlab.tasks.reaching.report_statespace import statespace_section
+from motorlab.tasks.reaching.report_statespace import number_of, statespace_section
 from motorlab.tasks.reaching.study import (
     ADDED_COLUMNS,
     BLOCKS_COLUMNS,
@@ -391,16 +391,9 @@ def _row(fits, participant: str, model: str):
     return rows.iloc[0] if len(rows) else None
 
 
-def _num(row, name: str) -> float:
-    try:
-        return float(row[name])
-    except (KeyError, TypeError, ValueError):
-        return math.nan
-
-
 def _with_ci(row, name: str, digits: int = 3) -> str:
-    value = fmt(_num(row, name), digits)
-    lo, hi = _num(row, f"{name}_ci_low"), _num(row, f"{name}_ci_high")
+    value = fmt(number_of(row, name), digits)
+    lo, hi = number_of(row, f"{name}_ci_low"), number_of(row, f"{name}_ci_high")
     if math.isfinite(lo) and math.isfinite(hi):
         return f"{value} [{fmt(lo, digits)}, {fmt(hi, digits)}]"
     return value
@@ -477,15 +470,15 @@ def _findings(b: Builder, data: ReachingResults) -> None:
             "Two-state model fitted to the group's mean adaptation: slow time constant "
             f"{_with_ci(fit, 'tau_slow_trials')} trials, fast time constant "
             f"{_with_ci(fit, 'tau_fast_trials')} trials (95 % bootstrap intervals in brackets; "
-            f"residual sd {fmt(_num(fit, 'residual_sd'))}, {fmt(_num(fit, 'n'))} measured "
+            f"residual sd {fmt(number_of(fit, 'residual_sd'))}, {fmt(number_of(fit, 'n'))} measured "
             "trials).",
             link="state-space-fits",
             link_text="Details: the fits.",
         )
         one = _row(data.fits, "group", "one-state")
         if one is not None:
-            d_aic = _num(one, "aic") - _num(fit, "aic")
-            d_bic = _num(one, "bic") - _num(fit, "bic")
+            d_aic = number_of(one, "aic") - number_of(fit, "aic")
+            d_bic = number_of(one, "bic") - number_of(fit, "bic")
             better = "two-state" if d_bic > 0 else "one-state"
             b.para(
                 f"Model comparison on the group curve: AIC of the one-state model minus the "
@@ -728,9 +721,9 @@ def _fits(b: Builder, data: ReachingResults) -> None:
     b.heading(2, "Two-state model")
     if two:
         # The output gain (fits.csv of analyses before it existed has no gain column).
-        gains = [_num(r, "gain") for _, r in two]
+        gains = [number_of(r, "gain") for _, r in two]
         gain = ("gain",) if any(math.isfinite(g) for g in gains) else ()
-        fitted = sum(math.isfinite(_num(r, "gain_ci_low")) for _, r in two)
+        fitted = sum(math.isfinite(number_of(r, "gain_ci_low")) for _, r in two)
         b.table(
             ("participant", *[h for _, h in TWO_STATE], *gain, "n", "residual sd"),
             [
@@ -739,8 +732,8 @@ def _fits(b: Builder, data: ReachingResults) -> None:
                     p,
                     *[_with_ci(r, c, 4 if c.startswith("a_") else 3) for c, _ in TWO_STATE],
                     *[_with_ci(r, c) for c in gain],
-                    fmt(_num(r, "n")),
-                    fmt(_num(r, "residual_sd")),
+                    fmt(number_of(r, "n")),
+                    fmt(number_of(r, "residual_sd")),
                 )
                 for p, r in two
             ],
@@ -771,17 +764,17 @@ def _fits(b: Builder, data: ReachingResults) -> None:
         r2, r1 = _row(fits, p, "two-state"), _row(fits, p, "one-state")
         if r2 is None or r1 is None:
             continue
-        d_aic = _num(r1, "aic") - _num(r2, "aic")
-        d_bic = _num(r1, "bic") - _num(r2, "bic")
+        d_aic = number_of(r1, "aic") - number_of(r2, "aic")
+        d_bic = number_of(r1, "bic") - number_of(r2, "bic")
         rows.append(
             (
                 p,
                 _with_ci(r1, "tau_trials"),
-                fmt(_num(r2, "aic")),
-                fmt(_num(r1, "aic")),
+                fmt(number_of(r2, "aic")),
+                fmt(number_of(r1, "aic")),
                 fmt(d_aic),
-                fmt(_num(r2, "bic")),
-                fmt(_num(r1, "bic")),
+                fmt(number_of(r2, "bic")),
+                fmt(number_of(r1, "bic")),
                 fmt(d_bic),
                 "two-state" if d_bic > 0 else "one-state",
             )

@@ -83,7 +83,8 @@ def _one(frame, participant: str, model: str, method: str | None = None):
     return rows.iloc[0] if len(rows) else None
 
 
-def _num(row, name: str) -> float:
+def number_of(row, name: str) -> float:
+    """A table row's cell ``name`` as a float; NaN where the row, the cell or a number lacks."""
     try:
         return float(row[name])
     except (KeyError, TypeError, ValueError):
@@ -111,17 +112,17 @@ def _side_by_side(b: Builder, data, em, model: str) -> None:
                 rows.append((p, method, *["not made"] + ["–"] * (len(cols) + 3)))
                 continue
             # Least squares has no state noise by assumption; its r is the residual variance.
-            q = _num(r, "q") if method == "EM" else 0.0
-            var = _num(r, "r") if method == "EM" else _num(r, "residual_sd") ** 2
+            q = number_of(r, "q") if method == "EM" else 0.0
+            var = number_of(r, "r") if method == "EM" else number_of(r, "residual_sd") ** 2
             rows.append(
                 (
                     p,
                     method,
-                    *[fmt(_num(r, c), 4 if c.startswith("b_") else 3) for c, _ in cols],
-                    fmt(_num(r, "gain")),
+                    *[fmt(number_of(r, c), 4 if c.startswith("b_") else 3) for c, _ in cols],
+                    fmt(number_of(r, "gain")),
                     fmt(q),
                     fmt(var),
-                    fmt(_num(r, "n")),
+                    fmt(number_of(r, "n")),
                 )
             )
     if not rows:
@@ -148,7 +149,7 @@ def _curve(states, fits_em, participant: str):
         return None
     rows = rows.sort_values("run")
     fit = _one(fits_em, participant, "two-state")
-    g = _num(fit, "gain") if fit is not None else math.nan
+    g = number_of(fit, "gain") if fit is not None else math.nan
     g = g if math.isfinite(g) else 1.0
     out = {"trial": rows["run"].to_numpy(float)}
     for key in ("measured", "smoothed", "smoothed_sd"):
@@ -172,7 +173,7 @@ def _states_figures(b: Builder, data, states, fits_em) -> None:
         for i in range(0, len(people), PANELS_PER_FIGURE)
     ] or [[]]
     band = f"±{sfig.BAND_SD} sd"
-    flat = [p for p in ["group", *people] if _num(_one(fits_em, p, "two-state"), "q") == 0.0]
+    flat = [p for p in ["group", *people] if number_of(_one(fits_em, p, "two-state"), "q") == 0.0]
     if flat:
         # EM's maximum at no state noise: the states are then known exactly given the fit.
         band += (
@@ -206,13 +207,13 @@ def _selection(b: Builder, data, sel) -> None:
             two, one = _one(sel, p, "two-state", method), _one(sel, p, "one-state", method)
             if two is None or one is None:
                 continue
-            d_bic = _num(one, "bic") - _num(two, "bic")
+            d_bic = number_of(one, "bic") - number_of(two, "bic")
             best = "two-state" if d_bic > 0 else "one-state"
             wins[method][0] += best == "two-state"
             wins[method][1] += 1
-            cells = [p, name, fmt(_num(two, "bic")), fmt(_num(one, "bic")), fmt(d_bic), best]
+            cells = [p, name, fmt(number_of(two, "bic")), fmt(number_of(one, "bic")), fmt(d_bic), best]
             if has_cv:
-                cv2, cv1 = _num(two, "cv_log_likelihood"), _num(one, "cv_log_likelihood")
+                cv2, cv1 = number_of(two, "cv_log_likelihood"), number_of(one, "cv_log_likelihood")
                 pick = (
                     "–"
                     if not math.isfinite(cv2 - cv1)
@@ -220,7 +221,7 @@ def _selection(b: Builder, data, sel) -> None:
                 )
                 cells += [fmt(cv2), fmt(cv1), pick]
             if has_lrt:
-                cells += [fmt(_num(two, "lrt_statistic")), fmt_p(_num(two, "lrt_p"))]
+                cells += [fmt(number_of(two, "lrt_statistic")), fmt_p(number_of(two, "lrt_p"))]
             rows.append(tuple(cells))
     if not rows:
         b.para("model_selection.csv holds no pair of one-state and two-state rows.", "note")
