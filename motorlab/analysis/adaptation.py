@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -203,16 +204,25 @@ def _even_step(dt: NDArray[np.float64]) -> float | None:
     return _STEP_CACHE[key]
 
 
-def _rows_matmul(a: NDArray, b: NDArray, rowwise: bool) -> NDArray:
+def _rows_matmul(a: NDArray, b: NDArray, rowwise: bool, bounds: NDArray | None = None) -> NDArray:
     """``a @ b``; with ``rowwise``, as one-row products stacked (a row's product is then the
     same to the bit whatever the other rows: BLAS orders a many-row product's sums otherwise
-    than a one-row product's, which is what a curve fitted alone gets)."""
+    than a one-row product's, which is what a curve fitted alone gets).  With ``bounds``
+    (row offsets, from 0 to ``len(a)``), one product per span of rows, each the same to the
+    bit as the product of those rows alone: which of BLAS's kernels sums a row depends on the
+    number of rows and the row's place among them."""
     if rowwise:
         return np.matmul(a[:, None, :], b)[:, 0, :]
+    if bounds is not None:
+        out = np.empty((a.shape[0], b.shape[1]))
+        for lo, hi in itertools.pairwise(bounds):
+            if hi > lo:
+                out[lo:hi] = a[lo:hi] @ b
+        return out
     return a @ b
 
 
-def _polish(dt, g, w, tau, step, rounds: int = _POLISH_ROUNDS, rowwise: bool = False):
+def _polish(dt, g, w, tau, step, rounds: int = _POLISH_ROUNDS, rowwise: bool = False, bounds=None):
     """Newton steps in log tau on the profile RSS(tau) = g.g - (g.u)^2 / (u.u), per row.
 
     With u = 1 - exp(-tau dt), the first and second derivatives of g.u and u.u are sums over
@@ -220,7 +230,8 @@ def _polish(dt, g, w, tau, step, rounds: int = _POLISH_ROUNDS, rowwise: bool = F
     grid step, and where the profile is not convex the step goes downhill by a quarter step.
     ``w`` is None when every row uses every point (the usual case): the sums over u then
     follow from sums of e = exp(-tau dt) and e**2 against (1, dt, dt**2), two thin matrix
-    products instead of a pass per sum.
+    products instead of a pass per sum.  ``bounds`` splits those products by spans of rows
+    (:func:`_rows_matmul`).
     """
     x = np.log(tau)
     moments = np.stack([np.ones_like(dt), dt, dt * dt], axis=1)  # (p, 3)
@@ -229,10 +240,10 @@ def _polish(dt, g, w, tau, step, rounds: int = _POLISH_ROUNDS, rowwise: bool = F
         t = np.exp(x)
         e = _exp_decay(t, dt)
         if w is None:
-            ge = _rows_matmul(g * e, moments, rowwise)  # g.e, g.(e dt), g.(e dt^2)
-            s1 = _rows_matmul(e, moments, rowwise)
+            ge = _rows_matmul(g * e, moments, rowwise, bounds)  # g.e, g.(e dt), g.(e dt^2)
+            s1 = _rows_matmul(e, moments, rowwise, bounds)
             e *= e
-            s2 = _rows_matmul(e, moments, rowwise)
+            s2 = _rows_matmul(e, moments, rowwise, bounds)
             a, a1, a2 = g_sum - ge[:, 0], ge[:, 1], -ge[:, 2]
             b = dt.size - 2.0 * s1[:, 0] + s2[:, 0]
             b1 = 2.0 * (s1[:, 1] - s2[:, 1])
@@ -377,18 +388,43 @@ def _rows_in_span(t_s, f_hz, t_catch_s, l0_window_s, fit_end_s):
 
 
 def _fit_rows(
-    t, f, windows, t_catch_s, tau_bounds, grid_gu=None, *, rmse=True, rowwise=False
+    t, f, windows, t_catch_s, tau_bounds, grid_gu=None, *, rmse=True, rowwise=False, blocks=None
 ) -> AdaptationFits:
     """:func:`fit_adaptation_rows` on checked arrays.  ``grid_gu``, if given, computes g.u
     over the tau grid for all rows from the grid's u (taus, points after the catch), when
     the rows are known combinations of fewer curves
     (:func:`~motorlab.analysis.bootstrap.fit_adaptation_mixtures`).  ``rmse=False`` leaves
     the residual NaN, for a caller that never reads it; every other value is the same.
-    ``rowwise`` fits every row as it would be fitted alone, to the bit (:func:`_rows_matmul`)."""
+    ``rowwise`` fits every row as it would be fitted alone, to the bit (:func:`_rows_matmul`).
+    ``blocks`` (row offsets from 0 to ``len(f)``, finite ``f`` and ``t`` only) fits every span
+    of rows as it would be fitted alone, to the bit: every step but the matrix products is row
+    by row, and the products are split by span."""
     taus = _tau_grid(tau_bounds)
     in_l0, in_fit = windows
     rows = f.shape[0]
-    if np.isfinite(f).all() and np.isfinite(t).all():  # the usual case: no masks to apply
+    finite = bool(np.isfinite(f).all() and np.isfinite(t).all())
+
+    def span_by_span() -> AdaptationFits:
+        # A span's masks and choices would be its own: the spans are fitted one by one.
+        spans = [(lo, hi) for lo, hi in itertools.pairwise(blocks) if hi > lo]
+        return _concat_fits(
+            [
+                _fit_rows(
+                    t,
+                    f[lo:hi],
+                    windows,
+                    t_catch_s,
+                    tau_bounds,
+                    None if grid_gu is None else lambda u, lo=lo, hi=hi: grid_gu(u)[lo:hi],
+                    rmse=rmse,
+                )
+                for lo, hi in spans
+            ]
+        )
+
+    if blocks is not None and not finite:
+        return span_by_span()
+    if finite:  # the usual case: no masks to apply
         part = f[:, in_l0]  # column-major when a mask picks columns: sums go column by column
         with np.errstate(invalid="ignore", divide="ignore"):
             l0 = (np.ascontiguousarray(part) if rowwise else part).sum(axis=1)
@@ -406,6 +442,8 @@ def _fit_rows(
     out = {k: np.full(rows, np.nan) for k in ("linf", "tau", "rmse")}
     conv = np.zeros(rows, dtype=bool)
     todo = np.isfinite(l0) & (n >= 3)
+    if blocks is not None and todo.any() and not todo.all():
+        return span_by_span()
     if todo.any():
         if use is None and not todo.all():
             use = np.ones((rows, dt.size), dtype=bool)
@@ -420,7 +458,7 @@ def _fit_rows(
         if grid_gu is not None and todo.all():
             gu = grid_gu(u)
         else:
-            gu = _rows_matmul(g, u.T, rowwise)
+            gu = _rows_matmul(g, u.T, rowwise, blocks)
         # the usual case: no gaps, one u.u for every row
         uu = _rows_matmul(w, u2.T, rowwise) if gaps else uu_all[None, :]
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -429,7 +467,10 @@ def _fit_rows(
         step = math.log(taus[1] / taus[0])
         if interior.any():
             wi = w[interior] if gaps else None
-            tau[interior] = _polish(dt, g[interior], wi, tau[interior], step, rowwise=rowwise)
+            sub = None if blocks is None else _kept(blocks, interior)
+            tau[interior] = _polish(
+                dt, g[interior], wi, tau[interior], step, rowwise=rowwise, bounds=sub
+            )
         ub = 1.0 - _exp_decay(tau, dt)
         with np.errstate(invalid="ignore", divide="ignore"):
             ubw = ub * w if gaps else ub
@@ -450,6 +491,24 @@ def _fit_rows(
     with np.errstate(divide="ignore"):
         tc = 1.0 / out["tau"]
     return AdaptationFits(l0, out["linf"], out["tau"], tc, out["rmse"], n.astype(np.int64), conv)
+
+
+def _kept(bounds: NDArray, keep: NDArray[np.bool_]) -> NDArray:
+    """The row offsets of ``bounds``'s spans once only the rows where ``keep`` are kept."""
+    before = np.concatenate([[0], np.cumsum(keep)])
+    return before[np.asarray(bounds)]
+
+
+def _concat_fits(parts: list[AdaptationFits]) -> AdaptationFits:
+    """The fits of several calls as one, in order."""
+    if len(parts) == 1:
+        return parts[0]
+    return AdaptationFits(
+        *(
+            np.concatenate([getattr(p, fl.name) for p in parts])
+            for fl in dataclasses.fields(AdaptationFits)
+        )
+    )
 
 
 def fit_adaptation_each(

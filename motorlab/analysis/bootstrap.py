@@ -8,12 +8,18 @@ resample's mean with one call of :func:`~motorlab.analysis.adaptation.fit_adapta
 from __future__ import annotations
 
 import math
-from dataclasses import fields
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from motorlab.analysis.adaptation import _TAU_BOUNDS, AdaptationFits, _fit_rows, _span, _windows
+from motorlab.analysis.adaptation import (
+    _TAU_BOUNDS,
+    AdaptationFits,
+    _fit_rows,
+    _rows_matmul,
+    _span,
+    _windows,
+)
 from motorlab.errors import AnalysisError
 
 __all__ = [
@@ -24,7 +30,7 @@ __all__ = [
     "fit_adaptation_mixtures",
 ]
 
-#: Curves fitted together by :func:`fit_adaptation_mixtures` (see the note there).
+#: Rows of each matrix product of :func:`fit_adaptation_mixtures` (see the note there).
 _BLOCK_ROWS = 64
 
 BOOTSTRAP_COLUMNS = ("l0_hz", "linf_hz", "tau_per_s", "time_constant_s", "converged")
@@ -80,50 +86,34 @@ def fit_adaptation_mixtures(
     t, r = t[span], r[:, span]
     finite = np.isfinite(r)
     draws = c.sum(axis=1, keepdims=True)
+    # The products are made block by block (_BLOCK_ROWS rows each, the blocks the curves were
+    # once fitted in): which of BLAS's kernels sums a row depends on the number of rows and
+    # the row's place among them, so every product keeps the rows it always had and every
+    # curve's fit stays the same to the bit.  Every other step is row by row and runs over
+    # all curves at once: a block's hundred small array operations cost more than its
+    # arithmetic (a third of a cell's time at 64 rows).
+    blocks = np.append(np.arange(0, c.shape[0], _BLOCK_ROWS), c.shape[0])
+
+    def by_block(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return _rows_matmul(a, b, False, blocks)
+
+    grid_gu = None
     if finite.all() and np.isfinite(t).all() and in_l0.any():
         # g = mean - L0 is linear in the draws: per ridge, its points after the catch less
-        # its own L0, so g.u over the tau grid is the draws' combination of the ridges' own
-        # (computed once for all blocks: the grid's u is the same for every block).
+        # its own L0, so g.u over the tau grid is the draws' combination of the ridges' own.
+        means = by_block(c, r) / draws
         g_rep = r[:, in_fit] - r[:, in_l0].mean(axis=1, keepdims=True)
-        ridge_gu: list = []
 
-        def means_of(rows: slice):
-            return (c[rows] @ r) / draws[rows]
-
-        def gu_of(rows: slice):
-            def grid_gu(u):
-                if not ridge_gu:
-                    ridge_gu.append(g_rep @ u.T)
-                return (c[rows] @ ridge_gu[0]) / draws[rows]
-
-            return grid_gu
+        def grid_gu(u):
+            return by_block(c, g_rep @ u.T) / draws
 
     else:
         counted = np.where(finite, r, 0.0)
         present = finite.astype(float)
-
-        def means_of(rows: slice):
-            with np.errstate(invalid="ignore", divide="ignore"):
-                return (c[rows] @ counted) / (c[rows] @ present)
-
-        def gu_of(rows: slice):
-            return None
-
-    # Curves are fitted in blocks of rows: every step of the fit is row by row, and a block's
-    # temporaries (a few arrays of rows x points) stay in a core's cache, where the whole
-    # bootstrap's (1000 x ~500 points, 4 MB each) went through memory about 35 times a fit.
-    parts = []
-    for start in range(0, c.shape[0], _BLOCK_ROWS):
-        rows = slice(start, start + _BLOCK_ROWS)
-        parts.append(
-            _fit_rows(
-                t, means_of(rows), windows, float(t_catch_s), tau_bounds, gu_of(rows), rmse=rmse
-            )
-        )
-    if len(parts) == 1:
-        return parts[0]
-    return AdaptationFits(
-        *(np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(AdaptationFits))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            means = by_block(c, counted) / by_block(c, present)
+    return _fit_rows(
+        t, means, windows, float(t_catch_s), tau_bounds, grid_gu, rmse=rmse, blocks=blocks
     )
 
 

@@ -49,6 +49,7 @@ class Executor:
         """
         from threadpoolctl import threadpool_limits
 
+        _keep_freed_memory()
         out = []
         with threadpool_limits(limits=1, user_api="blas"):
             for i, item in enumerate(items):
@@ -264,8 +265,37 @@ def _one_blas_thread() -> None:
         _BLAS_LIMITED = True
 
 
+_HEAP_KEPT = False
+
+
+def _keep_freed_memory() -> None:
+    """Let this worker's C heap keep the memory it frees (glibc's ``mallopt``; once per process).
+
+    A cell's bootstrap makes and frees arrays of a few MB a hundred times (all its resamples
+    at once).  With glibc's defaults the heap's top is handed back to the system after such a
+    free and taken again for the next array, whose every page then faults on first touch: a
+    cell's bootstrap took 43 ms instead of 20 ms on the 2-core test machine.  Arrays up to
+    32 MB come from the heap, which keeps up to 256 MB unused; the worker's peak memory is
+    what it was.  Without glibc (no ``mallopt``) nothing changes.
+    """
+    global _HEAP_KEPT
+    if _HEAP_KEPT:
+        return
+    _HEAP_KEPT = True
+    import ctypes
+
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return
+    m_trim_threshold, m_mmap_threshold = -1, -3  # glibc's malloc.h
+    mallopt(m_mmap_threshold, 32 << 20)
+    mallopt(m_trim_threshold, 256 << 20)
+
+
 def _run_chunk(fn: Callable[[Any], Any], chunk: list[Any]) -> list[Any]:
     _one_blas_thread()
+    _keep_freed_memory()
     return [fn(item) for item in chunk]
 
 
