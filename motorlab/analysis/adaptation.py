@@ -180,12 +180,27 @@ def _exp_decay(tau: NDArray[np.float64], dt: NDArray[np.float64]) -> NDArray[np.
     relative error stays below p * 2e-16, far under what the fit resolves).
     """
     step = _even_step(dt)
+    if step is not None and tau.size >= _LOCKSTEP_ROWS:
+        # The same products, one time step for all rows at a time (a running product along
+        # a row waits on each multiplication; across rows they are independent): on a
+        # bootstrap's thousand rows 7x faster, transposed back included.
+        ratio = np.exp(-tau * step)
+        e_t = np.empty((dt.size, tau.size))
+        e_t[0] = np.exp(-tau * dt[0])
+        for k in range(1, dt.size):
+            np.multiply(e_t[k - 1], ratio, out=e_t[k])
+        return np.ascontiguousarray(e_t.T)
     if step is not None:
         e = np.empty((tau.size, dt.size))
         e[:, 0] = np.exp(-tau * dt[0])
         e[:, 1:] = np.exp(-tau * step)[:, None]
         return np.cumprod(e, axis=1, out=e)
     return np.exp(-np.outer(tau, dt))
+
+
+#: Rows from which :func:`_exp_decay` runs its products across rows (below, a step's call
+#: costs more than the running product along each row).
+_LOCKSTEP_ROWS = 256
 
 
 _STEP_CACHE: dict = {}

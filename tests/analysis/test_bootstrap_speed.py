@@ -156,3 +156,24 @@ def test_workers_keep_freed_memory_once_and_without_glibc_change_nothing(monkeyp
         executors._keep_freed_memory()
         assert executors._HEAP_KEPT
     assert len(calls) == 2
+
+
+@pytest.mark.parametrize("rows", [256, 1000])
+def test_running_products_across_rows_equal_along_each_row(monkeypatch, rows):
+    # From _LOCKSTEP_ROWS rows on, exp(-tau dt) is built one time step for all rows at a
+    # time; it is the running product along each row, to the bit (the same multiplications).
+    from motorlab.analysis import adaptation
+
+    rng = np.random.default_rng(4)
+    tau = np.concatenate([[_TAU_BOUNDS[0], _TAU_BOUNDS[1]], rng.uniform(0.01, 50.0, rows - 2)])
+    dt = np.arange(437) * 0.02 + 0.013
+    assert rows >= adaptation._LOCKSTEP_ROWS > 64  # the bootstrap's thousand rows take it
+    across = adaptation._exp_decay(tau, dt)
+    monkeypatch.setattr(adaptation, "_LOCKSTEP_ROWS", 10**9)
+    along = adaptation._exp_decay(tau, dt)
+    np.testing.assert_array_equal(across, along, strict=True)
+    assert across.flags.c_contiguous
+    uneven = np.concatenate([[0.0], np.cumsum(rng.uniform(0.01, 0.03, 50))])
+    np.testing.assert_array_equal(
+        adaptation._exp_decay(tau, uneven), np.exp(-np.outer(tau, uneven))
+    )
