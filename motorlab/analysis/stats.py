@@ -146,9 +146,10 @@ def _mauchly(m_cov: np.ndarray, trace: np.ndarray, df_resid: int, k: int):
 
 def _missing_report(wide: pd.DataFrame) -> tuple[list, list]:
     """(participants lacking at least one cell but with some data, participants with none)."""
-    finite = wide.notna()
-    none = [s for s in wide.index if not finite.loc[s].any()]
-    partial = [s for s in wide.index if finite.loc[s].any() and not finite.loc[s].all()]
+    finite = wide.notna().to_numpy()
+    some, every = finite.any(axis=1), finite.all(axis=1)
+    none = [s for s, has in zip(wide.index, some, strict=True) if not has]
+    partial = [s for s, has, full in zip(wide.index, some, every, strict=True) if has and not full]
     return partial, none
 
 
@@ -312,7 +313,11 @@ def rm_anova(data: pd.DataFrame, *, dv: str, within: str, subject: str) -> pd.Da
         cell (the message names them; :func:`omnibus` switches to a mixed model instead of
         dropping anyone silently).
     """
-    wide = _cells(data, dv, within, subject)
+    return _rm_anova_wide(_cells(data, dv, within, subject), within)
+
+
+def _rm_anova_wide(wide: pd.DataFrame, within: str) -> pd.DataFrame:
+    """:func:`rm_anova` of the cell means ``wide`` (:func:`_cells`)."""
     partial, none = _missing_report(wide)
     if partial or none:
         raise AnalysisError(
@@ -515,8 +520,11 @@ def omnibus(
     complete = not partial
     use_rm = method == "rm_anova" or (method == "auto" and complete)
     if use_rm:
-        kept = data[~data[subject].isin(none)] if none else data
-        res = rm_anova(kept, dv=dv, within=within, subject=subject)
+        if none:
+            kept = data[~data[subject].isin(none)]
+            res = rm_anova(kept, dv=dv, within=within, subject=subject)
+        else:  # the cell means are those just made
+            res = _rm_anova_wide(wide, within)
         n_obs = int(res["n_participants"].iloc[0]) * wide.shape[1]
     else:
         res = mixed_model_omnibus(data, dv=dv, within=within, subject=subject)
