@@ -2,8 +2,9 @@
 same study with the trials removed.
 
 The study: 3 phenomenological participants x seating S1 x 3 catch blocks of the shipped
-protocol, with ``still_catch_share = 0.1`` (the participant barely moves in about one catch
-trial in ten).  Which trials are still is derived here from the participant's documented
+protocol's catch trials (20 s, the switch at 10 s) after a short learning session (10 trials,
+no extension: the learning trials are not what is checked here), with ``still_catch_share =
+0.1`` (the participant barely moves in about one catch trial in ten).  Which trials are still is derived here from the participant's documented
 stream (``stream_rng(seed, participant, "still", seating, run)`` below the share), not read
 from the analysis.  The "removed" study is a copy whose still trials' files and manifest
 entries are deleted.
@@ -17,7 +18,8 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from _cli import motorlab
+from _cli import motorlab_in_process
+from _protocols import timed_protocol
 
 from motorlab.analysis.batch import AnalysisOptions, analyze_study
 from motorlab.devices.phenomenological import PhenomenologicalParams
@@ -25,7 +27,7 @@ from motorlab.devices.simbase import stream_rng
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "protocols" / "erdogan2014-resonance.yaml"
-OPTIONS = AnalysisOptions(bootstrap=200, seed=5)
+OPTIONS = AnalysisOptions(bootstrap=50, seed=5)
 SHARE = 0.1
 SEED = 11
 PARTICIPANTS = 3
@@ -43,7 +45,7 @@ def _still_runs(study: Path, seating: str = "S1", share: float = SHARE) -> set[t
     return out
 
 
-def _simulate(out: Path, protocol: Path = SHIPPED) -> Path:
+def _simulate(out: Path, protocol: Path) -> Path:
     from motorlab.session.simulate import simulate_study
 
     simulate_study(
@@ -56,7 +58,7 @@ def _simulate(out: Path, protocol: Path = SHIPPED) -> Path:
 @pytest.fixture(scope="module")
 def studies(tmp_path_factory):
     root = tmp_path_factory.mktemp("still")
-    with_still = _simulate(root / "with")
+    with_still = _simulate(root / "with", timed_protocol(root, 10, 20))
     still = _still_runs(with_still)
     removed = root / "removed"
     shutil.copytree(with_still, removed)
@@ -120,14 +122,13 @@ def test_fits_and_statistics_equal_those_of_the_study_without_them(analysed):
     )
 
 
-def test_an_empty_exclude_list_keeps_them_in_the_fits(studies, tmp_path):
+def test_an_empty_exclude_list_keeps_them_in_the_fits(analysed, tmp_path):
     """What the analysis did before trials had a status: the still trials, whose ridges track
     a frequency however small the movement, are fitted with the others."""
-    _with, removed, still = studies
-    protocol = tmp_path / "keep-all.yaml"
-    protocol.write_text(SHIPPED.read_text() + "\nvalidity: {exclude: []}\n")
+    _with, base, still = analysed
+    protocol = timed_protocol(tmp_path, 10, 20)
+    protocol.write_text(protocol.read_text() + "\nvalidity: {exclude: []}\n")
     res = analyze_study(_simulate(tmp_path / "study", protocol), options=OPTIONS, jobs=1)
-    base = analyze_study(removed, options=OPTIONS, jobs=1)
     trials = res.trials[res.trials["estimator"] == "spectrogram"]
     flagged = trials[trials["status"] == "no_movement"]
     assert set(zip(flagged["participant"], flagged["run"], strict=True)) == still
@@ -136,9 +137,10 @@ def test_an_empty_exclude_list_keeps_them_in_the_fits(studies, tmp_path):
     assert not res.fits["tau_per_s"].equals(base.fits["tau_per_s"])
 
 
-def test_the_csv_export_carries_the_status(studies, tmp_path):
+def test_the_csv_export_carries_the_status(studies, tmp_path, capsys):
     with_still, _removed, still = studies
-    done = motorlab("export", with_still, "--to", "csv", "--out", tmp_path / "csv", "-j", "1")
+    done = motorlab_in_process("export", with_still, "--to", "csv", "--out", tmp_path / "csv",
+                               "-j", "1", capsys=capsys)  # fmt: skip
     assert done.returncode == 0, done.stderr
     index = pd.read_csv(tmp_path / "csv" / "trials.csv")
     if "status" not in index.columns:
@@ -153,7 +155,6 @@ def test_other_catch_times_flag_exactly_the_still_trials(tmp_path, switch_s, dur
     """The analysed window and the switch checks follow the protocol's catch: with the catch
     at 5 s of 12 s and at 15 s of 25 s, and a stricter threshold, the still trials and only
     they are no_movement; force_saturated and catch_not_applied never fire on them."""
-    from _protocols import timed_protocol
 
     from motorlab.session.simulate import simulate_study
 

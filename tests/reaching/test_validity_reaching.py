@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from _cli import motorlab, one_line_error
+from _cli import motorlab, motorlab_in_process, one_line_error
 from _reaching import SMALL, reaching_text
 
 from motorlab.analysis.validity import ValidityRule
@@ -49,6 +49,7 @@ from motorlab.tasks.reaching.validity import (
 )
 
 BOOT = 10
+PARTICIPANTS = 2
 SCRIPTED = {"no_start_fraction": 0.05, "timeout_fraction": 0.05}  # 10 % of the reaches
 
 
@@ -164,22 +165,29 @@ def test_dropped_rows_take_the_sessions_reason_and_survive_junk_events():
 # ---------------------------------------------------------------------- the protocol
 
 
-@pytest.mark.parametrize(
-    ("section", "expected"),
-    [
-        ({"exclude": ["bogus"]}, "validity.exclude[0]: expected 'no_start'"),
-        ({"exclude": "timeout"}, "validity.exclude: expected a list"),
-        ({"warn_excluded_fraction": 1e300}, "validity.warn_excluded_fraction: expected a number"),
-        ({"warn_excluded_fraction": float("nan")}, "expected a finite number"),
-        ({"warn_excluded_fraction": "lots"}, "found the text 'lots'"),
-        ("everything", "validity: expected a mapping"),
-        ({"exclude": ["timeout"], "threshold": 0.1}, "validity.threshold: unknown key"),
-    ],
-)
-def test_a_hostile_validity_section_is_one_located_line(tmp_path, section, expected):
+def _cli(first: bool, *args, capsys):
+    """``motorlab ARGS`` as a real process for the first case of a parametrized test (the
+    command's exit code and stderr as a user sees them), in this process for the others."""
+    return motorlab(*args) if first else motorlab_in_process(*args, capsys=capsys)
+
+
+HOSTILE_SECTIONS = [
+    ({"exclude": ["bogus"]}, "validity.exclude[0]: expected 'no_start'"),
+    ({"exclude": "timeout"}, "validity.exclude: expected a list"),
+    ({"warn_excluded_fraction": 1e300}, "validity.warn_excluded_fraction: expected a number"),
+    ({"warn_excluded_fraction": float("nan")}, "expected a finite number"),
+    ({"warn_excluded_fraction": "lots"}, "found the text 'lots'"),
+    ("everything", "validity: expected a mapping"),
+    ({"exclude": ["timeout"], "threshold": 0.1}, "validity.threshold: unknown key"),
+]
+
+
+@pytest.mark.parametrize(("section", "expected"), HOSTILE_SECTIONS)
+def test_a_hostile_validity_section_is_one_located_line(tmp_path, capsys, section, expected):
     path = tmp_path / "p.yaml"
     path.write_text(reaching_text({("validity",): section}))
-    line = one_line_error(motorlab("protocol", "validate", path))
+    first = (section, expected) == HOSTILE_SECTIONS[0]
+    line = one_line_error(_cli(first, "protocol", "validate", path, capsys=capsys))
     lines = path.read_text().splitlines()
     at = next(i for i, text in enumerate(lines, 1) if text.startswith("validity:"))
     end = next((i for i, text in enumerate(lines, 1) if i > at and text[:1].isalpha()),
@@ -189,20 +197,20 @@ def test_a_hostile_validity_section_is_one_located_line(tmp_path, section, expec
     assert expected in line, line
 
 
-@pytest.mark.parametrize(
-    "params",
-    [
-        "no_start_fraction: 1.0e300\n",
-        "timeout_fraction: .nan\n",
-        "timeout_fraction: lots\n",
-        "no_start_fraction: -0.1\n",
-        "no_start_fraction: 0.6\ntimeout_fraction: 0.6\n",
-    ],
-)
-def test_hostile_scripted_shares_are_refused_in_one_line(tmp_path, params):
+HOSTILE_SHARES = [
+    "no_start_fraction: 1.0e300\n",
+    "timeout_fraction: .nan\n",
+    "timeout_fraction: lots\n",
+    "no_start_fraction: -0.1\n",
+    "no_start_fraction: 0.6\ntimeout_fraction: 0.6\n",
+]
+
+
+@pytest.mark.parametrize("params", HOSTILE_SHARES)
+def test_hostile_scripted_shares_are_refused_in_one_line(tmp_path, capsys, params):
     (tmp_path / "params.yaml").write_text(params)
-    done = motorlab("simulate", SMALL, "-n", 1, "-o", tmp_path / "s", "--params",
-                    tmp_path / "params.yaml")  # fmt: skip
+    done = _cli(params == HOSTILE_SHARES[0], "simulate", SMALL, "-n", 1, "-o", tmp_path / "s",
+                "--params", tmp_path / "params.yaml", capsys=capsys)  # fmt: skip
     assert "fraction" in one_line_error(done)
     assert not (tmp_path / "s").exists() or not any((tmp_path / "s").rglob("*.mcap"))
 
@@ -211,16 +219,26 @@ def test_hostile_scripted_shares_are_refused_in_one_line(tmp_path, params):
 
 
 def _simulate(protocol_path: Path, study: Path, n: int, params: dict) -> Path:
+    """The study simulated by a real ``motorlab simulate --params`` process (the one run of a
+    successful reaching ``--params`` on the command line)."""
     (study.parent / "params.yaml").write_text("".join(f"{k}: {v}\n" for k, v in params.items()))
-    done = motorlab("simulate", protocol_path, "-n", n, "-o", study, "-j", "2", "--params",
+    done = motorlab("simulate", protocol_path, "-n", n, "-o", study, "-j", "1", "--params",
                     study.parent / "params.yaml", "--seed", 5)  # fmt: skip
     assert done.returncode == 0, done.stderr
     return study
 
 
 def _analyze(study: Path, out: Path) -> Path:
-    done = motorlab("analyze", study, "--out", out, "--bootstrap", BOOT, "-j", "2")
-    assert done.returncode == 0, done.stderr
+    """What ``motorlab analyze STUDY --out OUT --bootstrap BOOT`` writes, in this process (the
+    command's own process path is test_analyze_reaching.py's)."""
+    from motorlab.tasks.reaching.batch import (
+        ReachingOptions,
+        analyze_reaching_study,
+        write_reaching_results,
+    )
+
+    results = analyze_reaching_study(study, options=ReachingOptions(bootstrap=BOOT), jobs=1)
+    write_reaching_results(results, out)
     return out
 
 
@@ -248,10 +266,10 @@ def _no_starts(study: Path) -> list:
 
 @pytest.fixture(scope="module")
 def scripted(tmp_path_factory):
-    """A 3-participant study of the small protocol with 10 % scripted invalid reaches, and the
+    """A 2-participant study of the small protocol with 10 % scripted invalid reaches, and the
     same study with those trials removed, both analysed."""
     folder = tmp_path_factory.mktemp("validity")
-    study = _simulate(SMALL, folder / "study", 3, SCRIPTED)
+    study = _simulate(SMALL, folder / "study", PARTICIPANTS, SCRIPTED)
     removed = folder / "removed"
     shutil.copytree(study, removed)
     for participant, run in _recorded_statuses(study):
@@ -266,7 +284,7 @@ def scripted(tmp_path_factory):
 def test_about_a_tenth_of_the_reaches_are_scripted_and_the_trials_table_has_each(scripted):
     study, out, _, _ = scripted
     timeouts, no_starts = _recorded_statuses(study), _no_starts(study)
-    planned = 3 * 54
+    planned = PARTICIPANTS * 54
     assert 0.05 * planned <= len(timeouts) + len(no_starts) <= 0.16 * planned
     assert timeouts and no_starts
     # the draws are the learner's scripted outcomes for those runs, and nothing else
@@ -289,7 +307,7 @@ def test_excluded_trials_are_out_of_the_fits_which_equal_those_without_them(scri
     _, out, _, out_removed = scripted
     fits = pd.read_csv(out / "fits.csv")
     fits_removed = pd.read_csv(out_removed / "fits.csv")
-    assert len(fits) == 8  # two models for 3 participants and the group
+    assert len(fits) == 2 * (PARTICIPANTS + 1)  # two models for each participant and the group
     pd.testing.assert_frame_equal(fits, fits_removed)
     curves = pd.read_csv(out / "curves.csv")
     pd.testing.assert_frame_equal(curves, pd.read_csv(out_removed / "curves.csv"))
@@ -337,6 +355,7 @@ def test_blocks_leave_the_excluded_trials_out_but_keep_their_places(scripted):
 
 def test_the_report_counts_them_and_warns_on_its_first_page(scripted, tmp_path):
     from motorlab.analysis.validity import status_counts
+    from motorlab.report.output import write_documents
     from motorlab.tasks.reaching.report import build_reaching_report, load_reaching_results
 
     _, out, _, _ = scripted
@@ -362,10 +381,10 @@ def test_the_report_counts_them_and_warns_on_its_first_page(scripted, tmp_path):
     low = tmp_path / "out"
     shutil.copytree(out, low)
     (low / "analysis.json").write_text(json.dumps(record))
-    done = motorlab("report", low, "-o", tmp_path / "r.html", "-o", tmp_path / "r.pdf")
-    assert done.returncode == 0, done.stderr
-    warned = build_reaching_report(load_reaching_results(low)).warnings
-    assert len(warned) == 3
+    low_report = build_reaching_report(load_reaching_results(low))
+    write_documents(low_report, [tmp_path / "r.html", tmp_path / "r.pdf"])
+    warned = low_report.warnings
+    assert len(warned) == PARTICIPANTS
     html = (tmp_path / "r.html").read_text()
     assert html.index(warned[0].replace("'", "&#39;")) < html.index('<nav class="toc"')
     page1 = _pdf_page_text(tmp_path / "r.pdf", 1)
@@ -378,13 +397,14 @@ def _pdf_page_text(path: Path, page: int) -> str:
     return PdfReader(str(path)).pages[page - 1].extract_text()
 
 
-def test_every_export_carries_the_status_of_every_trial(scripted, tmp_path):
+def test_every_export_carries_the_status_of_every_trial(scripted, tmp_path, capsys):
     from scipy.io import loadmat
 
     study, _, _, _ = scripted
     timeouts = _recorded_statuses(study)
     for fmt in ("csv", "mat", "bids-motion"):
-        done = motorlab("export", study, "--to", fmt, "--out", tmp_path / fmt, "-j", "2")
+        done = motorlab_in_process("export", study, "--to", fmt, "--out", tmp_path / fmt,
+                                   "-j", "1", capsys=capsys)  # fmt: skip
         assert done.returncode == 0, done.stderr
     index = pd.read_csv(tmp_path / "csv" / "reaches.csv", keep_default_na=False)
     got = {(r.participant, r.run): r.status for r in index.itertuples()}
@@ -405,7 +425,10 @@ def test_every_export_carries_the_status_of_every_trial(scripted, tmp_path):
 
 
 def test_a_protocols_own_rule_decides_what_is_excluded_and_when_to_warn(tmp_path):
-    """Not the shipped defaults: too fast reaches excluded, timeouts kept, a 5 % threshold."""
+    """Not the shipped defaults: too fast reaches excluded, timeouts kept, a 5 % threshold (on
+    the small protocol cut to 24 trials: the rule, not the fits, is what is checked)."""
+    from _reaching import shortened
+
     from motorlab.tasks.reaching.batch import (
         ReachingOptions,
         analyze_reaching_study,
@@ -418,10 +441,10 @@ def test_a_protocols_own_rule_decides_what_is_excluded_and_when_to_warn(tmp_path
     path.write_text(reaching_text({
         ("timing", "too_fast_s"): 0.4,  # about half of the simulated 0.4 s reaches
         ("validity",): {"exclude": ["too_fast", "no_start"], "warn_excluded_fraction": 0.05},
-    }))  # fmt: skip
+    }, base=shortened(SMALL, tmp_path, [4, 8, 4, 4, 4])))  # fmt: skip
     simulate_reaching_study(path, tmp_path / "s", participants=2, seed=2, jobs=1,
                             params=ReachingLearnerParams(timeout_fraction=0.1))  # fmt: skip
-    results = analyze_reaching_study(tmp_path / "s", options=ReachingOptions(bootstrap=5), jobs=1)
+    results = analyze_reaching_study(tmp_path / "s", options=ReachingOptions(bootstrap=2), jobs=1)
     t = results.trials
     statuses = set(t["status"])
     assert {"too_fast", "timeout"} <= statuses

@@ -4,7 +4,9 @@ warning on the first page for a participant whose excluded share passes the prot
 The results folder is the fake one of conftest.py with P01's first catch trials of S1 made
 ``no_movement`` (excluded): 6 of P01's 20 S1 catch trials (30 %; the fake gives each
 estimator's rows their own run numbers), while P02 loses 1 of 20 (5 %, an unreadable trial),
-under the protocol's 20 %.
+under the protocol's 20 %.  Three participants and one seating: the counts and the warning
+are per participant and seating, so more of either would only repeat them.  The report is built
+once and read by every test that only reads it.
 """
 
 from __future__ import annotations
@@ -19,18 +21,24 @@ from motorlab.report.output import write_documents
 from motorlab.tasks.resonance.report import build_report
 from motorlab.tasks.resonance.report_data import load_results
 
+SMALL = {"participants": 3, "seatings": ("S1",), "still": 6}
+
 
 @pytest.fixture(scope="module")
 def folder(results_maker, tmp_path_factory):
-    return results_maker(tmp_path_factory.mktemp("still") / "RESULTS", still=6)
+    return results_maker(tmp_path_factory.mktemp("still") / "RESULTS", **SMALL)
 
 
 def _report(folder, protocol=None):
     return build_report(load_results(folder, protocol=protocol))
 
 
-def test_a_participant_over_the_threshold_is_warned_about(folder):
-    report = _report(folder)
+@pytest.fixture(scope="module")
+def report(folder):
+    return _report(folder)
+
+
+def test_a_participant_over_the_threshold_is_warned_about(report):
     assert len(report.warnings) == 1
     (line,) = report.warnings
     assert line.startswith("participant P01: 6 of 20 trials excluded in phase S1 catch")
@@ -44,15 +52,15 @@ def test_the_threshold_is_the_protocols(results_maker, tmp_path):
         path = tmp_path / f"{name}.yaml"
         path.write_text(body)
         protocol = load_protocol(path)
-        folder = results_maker(tmp_path / name, still=6, protocol=protocol)
+        folder = results_maker(tmp_path / name, protocol=protocol, **SMALL)
         found.append([w.split(":")[0] for w in _report(folder, protocol).warnings])
     assert found == [["participant P01", "participant P02"], []]
 
 
-def test_counts_per_participant_seating_and_phase(folder):
+def test_counts_per_participant_seating_and_phase(report):
     from motorlab.report.document import Table
 
-    tables = [b for b in _report(folder).blocks if isinstance(b, Table)]
+    tables = [b for b in report.blocks if isinstance(b, Table)]
     (counts,) = [t for t in tables if "no_movement" in t.columns]
     cols = list(counts.columns)
     assert cols[:4] == ["participant", "seating", "phase", "trials"]
@@ -70,11 +78,11 @@ def test_counts_per_participant_seating_and_phase(folder):
     assert sum(r[4] == "no_movement" for r in listed.rows) == 6
 
 
-def test_the_warning_is_on_the_first_page_of_both_documents(folder, tmp_path):
+def test_the_warning_is_on_the_first_page_of_both_documents(report, tmp_path):
     from pypdf import PdfReader
 
     html, pdf = tmp_path / "r.html", tmp_path / "r.pdf"
-    write_documents(_report(folder), [html, pdf])
+    write_documents(report, [html, pdf])
     text = html.read_text()
     warning = text.index("participant P01: 6 of 20 trials excluded")
     assert warning < text.index("Contents") < text.index("Summary of findings</h")

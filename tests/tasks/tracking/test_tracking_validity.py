@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from _cli import motorlab, motorlab_here
+from _cli import motorlab, motorlab_here, motorlab_in_process
 
 from motorlab.tasks.tracking.layout import LAYOUT, PHASE_ANALYSED
 from motorlab.tasks.tracking.validity import TrackingValidity, record_status
@@ -105,16 +105,37 @@ def test_hostile_sections_are_one_located_line_and_exit_2(tmp_path, capsys, sect
     assert f"p.yaml:{line}: {expected}" in err, err
 
 
+#: The shipped system protocol's plants and phases, its trials cut from 30 s (10 s lead-in,
+#: one 20 s period) to 7.5 s (2.5 s lead-in, one 5 s period; the sines on prime multiples of 0.2 Hz)
+#: and its phases from 4 + 8 + 4 trials to 1 + 2 + 1: the rule is checked, not the fits.
+SHORT = (
+    ("trial_s: 30.0", "trial_s: 7.5"),
+    ("period_s: 20.0", "period_s: 5.0"),
+    ("lead_in_s: 10.0", "lead_in_s: 2.5"),
+    ("[0.25, 0.55, 0.85, 1.15, 1.55, 2.05]", "[0.4, 0.6, 1.0, 1.4, 2.2, 2.6]"),
+    ("name: baseline, trials: 4", "name: baseline, trials: 1"),
+    ("name: exposure, trials: 8", "name: exposure, trials: 2"),
+    ("name: after-effect, trials: 4", "name: after-effect, trials: 1"),
+)
+TRIALS_EACH = 4
+
+
 @pytest.fixture(scope="module")
 def strict(tmp_path_factory):
-    """The shipped system protocol asking for more movement than the simulated trackers make
-    (their hands move about 15 mm RMS): every trial is no_movement under a 50 mm threshold,
-    none under the default 2 mm (test_chain.py's studies)."""
+    """The system protocol (shortened) asking for more movement than the simulated trackers
+    make (their hands move about 15 mm RMS): every trial is no_movement under a 50 mm
+    threshold, none under the default 2 mm (test_chain.py's studies).  Simulated in this
+    process; analysed by a real ``motorlab analyze`` process, whose summary line is checked."""
+    from motorlab.tasks.tracking.simulate import simulate_tracking_study
+
     work = tmp_path_factory.mktemp("strict")
+    text = SYSTEM.read_text()
+    for old, new in SHORT:
+        assert text.count(old) == 1, old
+        text = text.replace(old, new)
     protocol = work / "strict.yaml"
-    protocol.write_text(SYSTEM.read_text() + "\nvalidity: {no_movement_rms_m: 0.05}\n")
-    done = motorlab("simulate", protocol, "-n", "2", "--out", work / "study", "--seed", "3")
-    assert done.returncode == 0, done.stderr
+    protocol.write_text(text + "\nvalidity: {no_movement_rms_m: 0.05}\n")
+    simulate_tracking_study(protocol, work / "study", participants=2, seed=3)
     done = motorlab("analyze", work / "study", "--out", work / "results", "--bootstrap", "5")
     assert done.returncode == 0, done.stderr
     return work, done
@@ -123,24 +144,27 @@ def strict(tmp_path_factory):
 def test_excluded_trials_keep_their_rows_and_leave_the_fits(strict):
     work, done = strict
     trials = pd.read_csv(work / "results" / "trials.csv")
-    assert len(trials) == 32 and (trials["status"] == "no_movement").all()
+    n = 2 * TRIALS_EACH
+    assert len(trials) == n and (trials["status"] == "no_movement").all()
     assert trials["excluded"].all() and trials["rms_error_m"].isna().all()
     assert trials["reason"].str.contains("least is 50 mm").all()
-    assert "analysed 0 tracking trials of 2 participants; 32 excluded" in done.stdout
+    assert f"analysed 0 tracking trials of 2 participants; {n} excluded" in done.stdout
     blocks = work / "results" / "blocks.csv"
     assert not blocks.exists() or blocks.stat().st_size <= 1
 
 
-def test_the_report_warns_on_its_first_page(strict):
+def test_the_report_warns_on_its_first_page(strict, capsys):
     from pypdf import PdfReader
 
     work, _done = strict
-    done = motorlab("report", work / "results", "-o", work / "r.html", "-o", work / "r.pdf")
+    done = motorlab_in_process("report", work / "results", "-o", work / "r.html", "-o",
+                               work / "r.pdf", capsys=capsys)  # fmt: skip
     assert done.returncode == 0, done.stderr
     html = (work / "r.html").read_text()
-    assert html.index("participant P01: 16 of 16 trials excluded") < html.index("Contents")
+    n = TRIALS_EACH
+    assert html.index(f"participant P01: {n} of {n} trials excluded") < html.index("Contents")
     first = re.sub(r"\s+", " ", PdfReader(work / "r.pdf").pages[0].extract_text())
-    assert "Warning: participant P02: 16 of 16 trials excluded" in first
+    assert f"Warning: participant P02: {n} of {n} trials excluded" in first
     assert "Trials and their validity" in html and "no_movement" in html
 
 
