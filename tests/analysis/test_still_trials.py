@@ -2,9 +2,9 @@
 same study with the trials removed.
 
 The study: 3 phenomenological participants x seating S1 x 3 catch blocks of the shipped
-protocol's catch trials (20 s, the switch at 10 s) after a short learning session (10 trials,
-no extension: the learning trials are not what is checked here), with ``still_catch_share =
-0.1`` (the participant barely moves in about one catch trial in ten).  Which trials are still is derived here from the participant's documented
+protocol's catch trials (20 s, the switch at 10 s) after a short learning session (10 trials
+of 5 s, no extension) and with 5 s washouts (neither is what is checked here), with
+``still_catch_share = 0.1`` (the participant barely moves in about one catch trial in ten).  Which trials are still is derived here from the participant's documented
 stream (``stream_rng(seed, participant, "still", seating, run)`` below the share), not read
 from the analysis.  The "removed" study is a copy whose still trials' files and manifest
 entries are deleted.
@@ -45,6 +45,19 @@ def _still_runs(study: Path, seating: str = "S1", share: float = SHARE) -> set[t
     return out
 
 
+def _protocol(folder: Path, extra: str = "") -> Path:
+    """The shipped protocol's catch trials after 10 learning trials of 5 s, 5 s washouts."""
+    path = timed_protocol(folder, 10, 20)
+    text = path.read_text()
+    for old, new in (("trial_duration_s: 10\n", "trial_duration_s: 5\n"),
+                     ("washout: {trials: 1, system: low_nominal, duration_s: 10",
+                      "washout: {trials: 1, system: low_nominal, duration_s: 5")):  # fmt: skip
+        assert text.count(old) == 1, old
+        text = text.replace(old, new)
+    path.write_text(text + extra)
+    return path
+
+
 def _simulate(out: Path, protocol: Path) -> Path:
     from motorlab.session.simulate import simulate_study
 
@@ -58,7 +71,7 @@ def _simulate(out: Path, protocol: Path) -> Path:
 @pytest.fixture(scope="module")
 def studies(tmp_path_factory):
     root = tmp_path_factory.mktemp("still")
-    with_still = _simulate(root / "with", timed_protocol(root, 10, 20))
+    with_still = _simulate(root / "with", _protocol(root))
     still = _still_runs(with_still)
     removed = root / "removed"
     shutil.copytree(with_still, removed)
@@ -126,8 +139,7 @@ def test_an_empty_exclude_list_keeps_them_in_the_fits(analysed, tmp_path):
     """What the analysis did before trials had a status: the still trials, whose ridges track
     a frequency however small the movement, are fitted with the others."""
     _with, base, still = analysed
-    protocol = timed_protocol(tmp_path, 10, 20)
-    protocol.write_text(protocol.read_text() + "\nvalidity: {exclude: []}\n")
+    protocol = _protocol(tmp_path, "\nvalidity: {exclude: []}\n")
     res = analyze_study(_simulate(tmp_path / "study", protocol), options=OPTIONS, jobs=1)
     trials = res.trials[res.trials["estimator"] == "spectrogram"]
     flagged = trials[trials["status"] == "no_movement"]
@@ -162,7 +174,7 @@ def test_other_catch_times_flag_exactly_the_still_trials(tmp_path, switch_s, dur
     protocol.write_text(protocol.read_text() + "\nvalidity: {no_movement_rms_m: 0.001}\n")
     study = tmp_path / "study"
     simulate_study(
-        protocol, study, participants=2, seatings=["S2"], blocks=2, seed=SEED, jobs=1,
+        protocol, study, participants=2, seatings=["S2"], blocks=1, seed=SEED, jobs=1,
         params=PhenomenologicalParams(still_catch_share=0.3),
     )  # fmt: skip
     res = analyze_study(study, options=AnalysisOptions(bootstrap=0), jobs=1)

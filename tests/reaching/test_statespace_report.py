@@ -372,25 +372,26 @@ def test_many_participants_are_spread_over_figures_a_page_holds(full, tmp_path):
 
 @pytest.fixture(scope="module")
 def short_study(tmp_path_factory):
-    """A curl-channel study cut to block lengths of no shipped protocol, 2 participants."""
-    from _cli import motorlab
+    """A curl-channel study cut to block lengths of no shipped protocol, 2 participants
+    (simulated in this process: what is checked is the analysis of it)."""
     from _reaching import SHIPPED_REACHING, shortened
+
+    from motorlab.tasks.reaching.simulate import simulate_reaching_study
 
     folder = tmp_path_factory.mktemp("em")
     source = next(p for p in SHIPPED_REACHING if p.stem == "reaching-curl-channel")
     proto = shortened(source, folder, [12, 70, 18])
     study = folder / "study"
-    done = motorlab("simulate", proto, "-n", 2, "-o", study, "-j", "2")
-    assert done.returncode == 0, done.stderr
+    simulate_reaching_study(proto, study, participants=2, seed=0, jobs=1)
     return study
 
 
-def test_analyze_writes_the_em_tables_and_the_report_shows_them(short_study, tmp_path):
-    from _cli import motorlab
+def test_analyze_writes_the_em_tables_and_the_report_shows_them(short_study, tmp_path, capsys):
+    from _cli import motorlab, motorlab_in_process
 
     out = tmp_path / "out"
     done = motorlab(
-        "analyze", short_study, "--out", out, "--bootstrap", 2, "-j", "2", "--lrt-boot", 1
+        "analyze", short_study, "--out", out, "--bootstrap", 2, "-j", "1", "--lrt-boot", 1
     )
     assert done.returncode == 0, done.stderr
     fits = pd.read_csv(out / "fits_em.csv", dtype={"participant": str})
@@ -404,7 +405,7 @@ def test_analyze_writes_the_em_tables_and_the_report_shows_them(short_study, tmp
     assert em_two["lrt_p"].isin([0.5, 1.0]).all()  # (1 + #{LR* >= LR}) / (1 + 1)
     assert sel[sel["method"] == "lsq"]["lrt_p"].isna().all()
     report = tmp_path / "report.html"
-    done = motorlab("report", out, "-o", report)
+    done = motorlab_in_process("report", out, "-o", report, capsys=capsys)
     assert done.returncode == 0, done.stderr
     html = report.read_text()
     assert "LR statistic" in html and "CV ln L two" not in html and "Hidden states" in html
@@ -423,9 +424,13 @@ def test_the_comparison_table_shows_cross_validation_when_the_analysis_ran_it(fu
 
 
 @pytest.mark.parametrize("flag, value", [("--cv-blocks", "1"), ("--lrt-boot", "-2")])
-def test_analyze_refuses_a_bad_comparison_option_in_one_line(short_study, tmp_path, flag, value):
-    from _cli import motorlab, one_line_error
+def test_analyze_refuses_a_bad_comparison_option_in_one_line(
+    short_study, tmp_path, capsys, flag, value
+):
+    """A real process for the first option, ``main()`` in this process for the second."""
+    from _cli import motorlab, motorlab_in_process, one_line_error
 
-    done = motorlab("analyze", short_study, "--out", tmp_path / "x", flag, value)
+    args = ("analyze", short_study, "--out", tmp_path / "x", flag, value)
+    done = motorlab(*args) if flag == "--cv-blocks" else motorlab_in_process(*args, capsys=capsys)
     one_line_error(done)
     assert flag in done.stderr, done.stderr
