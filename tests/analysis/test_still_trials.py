@@ -45,9 +45,10 @@ def _still_runs(study: Path, seating: str = "S1", share: float = SHARE) -> set[t
     return out
 
 
-def _protocol(folder: Path, extra: str = "") -> Path:
-    """The shipped protocol's catch trials after 10 learning trials of 5 s, 5 s washouts."""
-    path = timed_protocol(folder, 10, 20)
+def _protocol(folder: Path, extra: str = "", switch_s: int = 10, duration_s: int = 20) -> Path:
+    """The shipped protocol's catch trials (at ``switch_s`` of ``duration_s``) after 10 learning
+    trials of 5 s, with 5 s washouts."""
+    path = timed_protocol(folder, switch_s, duration_s)
     text = path.read_text()
     for old, new in (("trial_duration_s: 10\n", "trial_duration_s: 5\n"),
                      ("washout: {trials: 1, system: low_nominal, duration_s: 10",
@@ -170,8 +171,7 @@ def test_other_catch_times_flag_exactly_the_still_trials(tmp_path, switch_s, dur
 
     from motorlab.session.simulate import simulate_study
 
-    protocol = timed_protocol(tmp_path, switch_s, duration_s)
-    protocol.write_text(protocol.read_text() + "\nvalidity: {no_movement_rms_m: 0.001}\n")
+    protocol = _protocol(tmp_path, "\nvalidity: {no_movement_rms_m: 0.001}\n", switch_s, duration_s)
     study = tmp_path / "study"
     simulate_study(
         protocol, study, participants=2, seatings=["S2"], blocks=1, seed=SEED, jobs=1,
