@@ -2,7 +2,10 @@
 
 The shipped protocol with its learning sessions shortened (10 trials, no extension) and one
 catch block, so the whole 7 x 6 study simulates and analyses in seconds; the systems, the
-seatings and the design of the statistics are the shipped protocol's.
+seatings and the design of the statistics are the shipped protocol's.  Its validity section
+keeps force-saturated trials: at this seed three catch trials of S3 ask for up to 13.4 N of the
+10 N the guard allows (1.1 to 2.2 s held back), and the default rule would leave those cells
+empty and the seating to the mixed model, which is not what this test is about.
 """
 
 from __future__ import annotations
@@ -22,11 +25,15 @@ def test_seven_participants_give_df_4_24_in_every_seating(tmp_path):
                      ("max_extensions: 3", "max_extensions: 0")):  # fmt: skip
         assert old in text
         text = text.replace(old, new)
+    text += "validity: {exclude: [no_movement, catch_not_applied]}\n"
     protocol = tmp_path / "short-learning.yaml"
     protocol.write_text(text)
     study = tmp_path / "study"
     simulate_study(protocol, study, participants=7, blocks=1, seed=11)
     results = analyze_study(study, options=AnalysisOptions(bootstrap=0), jobs=2)
+    trials = results.trials
+    saturated = trials[trials["status"] == "force_saturated"]
+    assert len(saturated) and not saturated["excluded"].any()  # counted, kept by the rule
     anova = results.anova
     assert sorted(anova["seating"].unique()) == ["S1", "S2", "S3", "S4", "S5", "S6"]
     assert set(anova["method"]) == {"rm_anova"}

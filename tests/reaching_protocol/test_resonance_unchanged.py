@@ -74,9 +74,9 @@ def _sha(text: str) -> str:
 
 
 #: Fields the resonance models gained on purpose after the golden file was written (the fade-in
-#: and the force-step bound of the safety section); the model hash leaves them out, so it
-#: still shows that nothing else moved.
-ADDED_FIELDS = frozenset({"ramp_up_s", "max_force_rate_n_per_s"})
+#: and the force-step bound of the safety section, the trial-validity section); the model hash
+#: leaves them out, so it still shows that nothing else moved.
+ADDED_FIELDS = frozenset({"ramp_up_s", "max_force_rate_n_per_s", "validity"})
 
 
 def _without_added(value):
