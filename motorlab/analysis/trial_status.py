@@ -30,7 +30,7 @@ import math
 import numpy as np
 
 from motorlab.analysis.settings import L0_SPAN_S, SeatingSettings
-from motorlab.analysis.validity import DROPPED, TrialStatus, ValidityRule
+from motorlab.analysis.validity import DROPPED, TrialStatus, ValidityRule, held_back
 from motorlab.protocol.models import UNMEASURABLE_STATUSES, ResonanceValidity
 from motorlab.recording import Phase
 from motorlab.recording.trialmeta import TrialMeta
@@ -72,11 +72,6 @@ def _switch_status(meta: TrialMeta, samples, events, settings: SeatingSettings |
     return None
 
 
-#: What counts as held back: below the task's force by more than rounding.
-_HELD_RTOL = 1e-9
-_HELD_ATOL_N = 1e-12
-
-
 def _saturated_ticks(meta: TrialMeta, samples) -> int:
     recorded = meta.extra.get("force_saturated_ticks")
     ok = isinstance(recorded, int | float) and not isinstance(recorded, bool)
@@ -86,7 +81,7 @@ def _saturated_ticks(meta: TrialMeta, samples) -> int:
         task = np.abs(np.asarray(samples["force_n"], dtype=float))
         sent = np.abs(np.asarray(samples["force_cmd_n"], dtype=float))
         held = (
-            (sent < task * (1.0 - _HELD_RTOL) - _HELD_ATOL_N)
+            held_back(task, sent)
             & (np.asarray(samples["envelope"]) == 1.0)
             & (np.asarray(samples["phase"]) != Phase.RAMP_DOWN)
         )

@@ -39,11 +39,25 @@ __all__ = [
     "ValidityRule",
     "ValiditySettings",
     "excluded_share_warnings",
+    "held_back",
     "status_counts",
 ]
 
 #: The columns every analysis table of trials carries, in order.
 STATUS_COLUMNS = ("status", "excluded", "reason")
+
+#: What counts as held back: below the asked force by more than rounding (relative, N).
+HELD_RTOL = 1e-9
+HELD_ATOL_N = 1e-12
+
+
+def held_back(asked_n, sent_n):
+    """Per tick, whether the guard sent less force than the task asked (magnitudes, N), by more
+    than rounding: the ticks a task's ``force_saturated`` status counts."""
+    import numpy as np
+
+    asked = np.asarray(asked_n, dtype=float)
+    return np.asarray(sent_n, dtype=float) < asked * (1.0 - HELD_RTOL) - HELD_ATOL_N
 
 
 def status_counts(trials: pd.DataFrame, by: Sequence[str] = ("participant", "phase")):

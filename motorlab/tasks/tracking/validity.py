@@ -26,16 +26,13 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field
 
-from motorlab.analysis.validity import DROPPED, TrialStatus, ValiditySettings
+from motorlab.analysis.validity import DROPPED, TrialStatus, ValiditySettings, held_back
 from motorlab.protocol.models import ExcursionM, TrialSpanS
 
 __all__ = ["TrackingValidity", "record_status", "trial_status"]
 
 NO_MOVEMENT = "no_movement"
 FORCE_SATURATED = "force_saturated"
-
-_HELD_RTOL = 1e-9
-_HELD_ATOL_N = 1e-12
 
 
 class TrackingValidity(ValiditySettings):
@@ -69,7 +66,7 @@ def _held_ticks(samples: np.ndarray) -> int:
     asked = np.hypot(samples["render_x_n"], samples["render_y_n"])
     sent = np.hypot(samples["force_x_n"], samples["force_y_n"])
     full = np.asarray(samples["envelope"]) == 1.0 if "envelope" in names else True
-    return int(np.count_nonzero((sent < asked * (1.0 - _HELD_RTOL) - _HELD_ATOL_N) & full))
+    return int(np.count_nonzero(held_back(asked, sent) & full))
 
 
 def record_status(
