@@ -275,8 +275,9 @@ def _keep_freed_memory() -> None:
     at once).  With glibc's defaults the heap's top is handed back to the system after such a
     free and taken again for the next array, whose every page then faults on first touch: a
     cell's bootstrap took 43 ms instead of 20 ms on the 2-core test machine.  Arrays up to
-    32 MB come from the heap, which keeps up to 256 MB unused; the worker's peak memory is
-    what it was.  Without glibc (no ``mallopt``) nothing changes.
+    32 MB come from the heap, which keeps up to 256 MB unused: the peak memory of the full
+    7 x 6 study's analysis with ``--jobs 2`` rose from 516 to 570 MB (process tree; the bound is
+    1.5 GB).  Without glibc (no ``mallopt``) nothing changes.
     """
     global _HEAP_KEPT
     if _HEAP_KEPT:
