@@ -67,7 +67,8 @@ def study_numbers(golden):
     with tempfile.TemporaryDirectory(prefix="motorlab-reaching-golden-") as folder:
         study = build_study(Path(folder))
         if files_sha256(study) != golden["study"]["files_sha256"]:
-            pytest.skip(
+            # A failure, not a skip: a skipped golden test would let an analysis change pass.
+            pytest.fail(
                 "simulate now writes other trial files than those the golden study was made"
                 " from: its tables cannot speak for the analysis (the bootstrap samples still"
                 " do); regenerate with python tests/analysis/_reaching_golden.py from the"
