@@ -878,8 +878,8 @@ def _validity_warnings(b: Builder, data: ReachingResults) -> None:
 
 
 def _validity(b: Builder, data: ReachingResults) -> None:
-    """Trials per status, per participant and phase (``status_counts``)."""
-    from motorlab.analysis.validity import status_counts
+    """Trials per status, per participant and phase (``status_table``)."""
+    from motorlab.report.validity import status_table
 
     b.heading(1, "Trial validity", anchor="trial-validity")
     t = data.trials
@@ -887,24 +887,15 @@ def _validity(b: Builder, data: ReachingResults) -> None:
         b.left_out("trials.csv is missing: no trial statuses.")
         return
     rule = data.record.validity_rule()
-    counts = status_counts(t, ("participant", "phase"))
-    statuses = [c for c in counts.columns if c not in ("participant", "phase", "n", "excluded",
-                                                        "excluded_fraction")]  # fmt: skip
-    rows = [
-        (r["participant"], r["phase"], fmt(int(r["n"])), *(fmt(int(r[s])) for s in statuses),
-         fmt(int(r["excluded"])), f"{r['excluded_fraction']:.0%}")
-        for _, r in counts.iterrows()
-    ]  # fmt: skip
-    b.table(
-        ("participant", "phase", "trials", *statuses, "excluded", "excluded share"),
-        rows,
+    status_table(
+        b,
+        t,
+        ("participant", "phase"),
         "Trials per validity status, per participant and phase (a run's dropped attempts "
         "counted as trials of their own). Excluded by the protocol's rule: "
         f"{', '.join(sorted(rule.exclude)) or 'none'}; a participant whose excluded share "
         f"(over the study or in a phase) is above {rule.warn_excluded_fraction:.0%} is "
         "warned of on the first page.",
-        numeric=(False, False, *([True] * (len(statuses) + 3))),
-        small=len(statuses) > 4,
     )
 
 

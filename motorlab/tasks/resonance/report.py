@@ -139,26 +139,17 @@ def _validity_warnings(b: Builder, data: ResultsData) -> None:
         b.warn(line)
 
 
-def _count_row(r, statuses: list[str]) -> tuple[str, ...]:
-    cells = [r["participant"], r["seating"], r["kind"], fmt(int(r["n"]))]
-    cells += [fmt(int(r[c])) for c in statuses]
-    return (*cells, fmt(int(r["excluded"])), f"{100 * r['excluded_fraction']:.0f}")
-
-
 def _status_counts(b: Builder, data: ResultsData) -> None:
-    from motorlab.analysis.validity import status_counts
+    from motorlab.report.validity import status_table
 
-    counts = status_counts(_every_trial(data), by=("participant", "seating", "kind"))
-    statuses = [c for c in counts.columns if c not in
-                ("participant", "seating", "kind", "n", "excluded", "excluded_fraction")]  # fmt: skip
-    b.table(
-        ("participant", "seating", "phase", "trials", *statuses, "excluded", "excluded %"),
-        [_count_row(r, statuses) for _, r in counts.iterrows()],
+    status_table(
+        b,
+        _every_trial(data),
+        ("participant", "seating", "kind"),
         "Trials per status, per participant, seating and phase (docs/analysis.md defines each "
         "status); excluded: left out of the fits and learning curves by the protocol's rule or "
         "because nothing could be measured.",
-        numeric=(False, False, False, True, *(True,) * len(statuses), True, True),
-        small=True,
+        headers=("participant", "seating", "phase"),
     )
 
 

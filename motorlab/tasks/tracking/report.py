@@ -229,26 +229,22 @@ def _validity(b, trials: pd.DataFrame, record: dict) -> pd.DataFrame:
 
 
 def _status_table(b, trials: pd.DataFrame) -> None:
-    from motorlab.analysis.validity import status_counts
     from motorlab.report.document import fmt
+    from motorlab.report.validity import status_table
 
     if "status" not in trials:
         return
     every = trials.assign(excluded=trials["excluded"].astype(bool),
                           phase=trials["phase"].fillna("unknown"),
                           status=trials["status"].fillna("valid"))  # fmt: skip
-    counts = status_counts(every, by=("participant", "phase"))
-    statuses = [c for c in counts.columns
-                if c not in ("participant", "phase", "n", "excluded", "excluded_fraction")]  # fmt: skip
     b.heading(1, "Trials and their validity")
-    b.table(("participant", "phase", "trials", *statuses, "excluded", "excluded %"),
-            [(r["participant"], r["phase"], fmt(int(r["n"])),
-              *(fmt(int(r[c])) for c in statuses), fmt(int(r["excluded"])),
-              f"{100 * r['excluded_fraction']:.0f}") for _, r in counts.iterrows()],
-            "Trials per validity status, per participant and phase (docs/tracking.md defines "
-            "each status); excluded trials are left out of the blocks, the fits and the group "
-            "tests.",
-            numeric=(False, False, True, *(True,) * len(statuses), True, True), small=True)  # fmt: skip
+    status_table(
+        b,
+        every,
+        ("participant", "phase"),
+        "Trials per validity status, per participant and phase (docs/tracking.md defines each "
+        "status); excluded trials are left out of the blocks, the fits and the group tests.",
+    )
     excluded = every[every["excluded"]]
     if len(excluded):
         b.table(("participant", "run", "phase", "status", "reason"),
