@@ -55,7 +55,7 @@ def check(
     from motorlab.session.devicecheck import CheckSettings, TerminalOperator, device_check
 
     try:
-        settings = CheckSettings(rate_hz=rate, pulse_force_n=force)
+        settings = CheckSettings(rate_hz=rate, pulse_force_n=force, realtime_priority=True)
     except UsageError as exc:
         raise UsageError(_flags(str(exc))) from None
     path = report or Path(f"device-check-{kind_of(device)}.json")

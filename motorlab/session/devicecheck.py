@@ -48,7 +48,7 @@ from motorlab.session.devicecheck_report import (
     check_report_path,
     write_check_report,
 )
-from motorlab.session.rtloop import wait_until
+from motorlab.session.rtloop import lock_memory, raise_priority, wait_until
 from motorlab.session.safety import SafetyGuard, SafetySettings
 from motorlab.session.signals import StopSignals
 
@@ -87,6 +87,12 @@ class CheckSettings:
         How long the abort step waits for the abort key, s.
     workspace_limit_m, ramp_down_s : float
         The safety guard's workspace limit during force steps (m) and its ramp (s).
+    realtime_priority : bool
+        Ask, before the device opens, for the scheduling a session's loop process gets
+        (SCHED_FIFO where the system allows it, else nice -10; best effort), and lock the
+        process's memory once the device is open.  For good: the calling process keeps it.
+        ``motorlab device check`` sets it, so the check sees the rates a session would; off by
+        default for callers that share their process.
     """
 
     rate_hz: float = 1000.0
@@ -101,8 +107,13 @@ class CheckSettings:
     abort_timeout_s: float = 30.0
     workspace_limit_m: float = 0.15
     ramp_down_s: float = 0.05
+    realtime_priority: bool = False
 
     def __post_init__(self) -> None:
+        if not isinstance(self.realtime_priority, bool):
+            raise UsageError(
+                f"realtime_priority: expected true or false, found {self.realtime_priority!r}"
+            )
         # Checked here, before anything opens or moves: a value that fails after the check has
         # run (an infinite rate in the report, a rate of 1e-9 Hz that never ends) is refused.
         bounds = {
@@ -259,8 +270,12 @@ def device_check(
         )
     config = load_device_config(config_path, kind=kind)
     require_binding(kind)
+    scheduling = raise_priority() if settings.realtime_priority else "normal"
     device = open_device(spec, participant="device-check", device_config=config,
                          rate_hz=settings.rate_hz)  # fmt: skip
+    if settings.realtime_priority:
+        # After the device is open, so that its library's pages are locked as well.
+        scheduling = f"{scheduling}, {lock_memory()}"
     try:
         result = run_device_check(device, operator=operator, settings=settings, name=spec)
     finally:
@@ -275,6 +290,7 @@ def device_check(
             **config.model_dump(mode="json"),
         },
         "rate_hz": settings.rate_hz,
+        "scheduling": scheduling,
     }
     write_check_report(result, report_path, context=context, overwrite=overwrite)
     return result

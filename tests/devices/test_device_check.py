@@ -79,6 +79,9 @@ def test_a_correct_configuration_passes_every_step(kind, fd_sdk, openhaptics_lib
     assert report["format"] == "motorlab-device-check/1" and report["passed"] is True
     assert [s["name"] for s in report["steps"]] == STEP_NAMES
     assert report["config"]["kind"] == kind and len(report["config"]["sha256"]) == 64
+    # the loop's scheduling, asked for by the command itself (best effort: what it got)
+    assert report["scheduling"].startswith(("SCHED_FIFO", "nice -10", "normal")), report
+    assert "memory" in report["scheduling"]
     pulse_n = CASES[kind][2]
     assert report["pulse_force_n"] == pytest.approx(pulse_n)
     x, y = report["steps"][0]["figures"], report["steps"][1]["figures"]

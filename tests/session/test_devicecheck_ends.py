@@ -183,6 +183,80 @@ def test_hostile_settings_are_refused_naming_the_parameter(field, value):
     assert str(caught.value).startswith(f"{field}: expected a number"), caught.value
 
 
+def test_realtime_priority_must_be_a_bool():
+    with pytest.raises(UsageError, match="realtime_priority: expected true or false"):
+        CheckSettings(realtime_priority="yes")
+
+
+@pytest.mark.parametrize("realtime", [True, False])
+def test_the_check_asks_for_the_loops_priority_before_the_device_opens(realtime, monkeypatch,
+                                                                       tmp_path):  # fmt: skip
+    """The session's loop process asks for SCHED_FIFO (else nice -10) before it opens the
+    device (motorlab.session.rtloop); the check did not, so on a busy host it measured rates
+    no session would see (a 1000 Hz servo scheduler read at 10,531 Hz).  The report says what
+    it got."""
+    import json
+
+    import motorlab.devices.registry as registry
+    import motorlab.session.devicecheck as devicecheck
+
+    calls = []
+    monkeypatch.setattr(
+        devicecheck, "raise_priority", lambda: calls.append("priority") or "nice -10"
+    )
+    monkeypatch.setattr(devicecheck, "lock_memory", lambda: calls.append("lock") or "memory locked")
+    monkeypatch.setattr(registry, "require_binding", lambda kind: None)
+
+    def opened(*args, **kwargs):
+        calls.append("open")
+        return StandIn()
+
+    monkeypatch.setattr(registry, "open_device", opened)
+    monkeypatch.setattr(devicecheck, "run_device_check", lambda device, **kw: _result())
+    root = Path(__file__).resolve().parents[2]
+    report = tmp_path / "check.json"
+    devicecheck.device_check("forcedimension", root / "devices/omega3.yaml", operator=None,
+                             report_path=report,
+                             settings=CheckSettings(realtime_priority=realtime))  # fmt: skip
+    context = json.loads(report.read_text())
+    if realtime:
+        assert calls == ["priority", "open", "lock"]
+        assert context["scheduling"] == "nice -10, memory locked"
+    else:
+        assert calls == ["open"]
+        assert context["scheduling"] == "normal"
+
+
+def test_the_command_asks_for_the_loops_priority(monkeypatch, capsys, tmp_path):
+    from _cli import motorlab_here
+
+    import motorlab.session.devicecheck as devicecheck
+
+    seen = {}
+
+    def check(spec, config, *, settings, **kw):
+        seen["settings"] = settings
+        return _result()
+
+    class Operator:  # the terminal's, without a terminal
+        def __init__(self, fd, echo):
+            pass
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(devicecheck, "device_check", check)
+    monkeypatch.setattr(devicecheck, "TerminalOperator", Operator)
+    monkeypatch.chdir(tmp_path)
+    stdin = open(os.devnull)  # a descriptor for the command's stdin
+    monkeypatch.setattr(sys, "stdin", stdin)
+    code, _, err = motorlab_here("device", "check", "--device", "forcedimension",
+                                   "--config", "omega3.yaml", capsys=capsys)  # fmt: skip
+    stdin.close()
+    assert code == 0, err
+    assert seen["settings"].realtime_priority is True
+
+
 def test_the_rate_limits_are_the_projects():
     CheckSettings(rate_hz=limits.MIN_CHECK_RATE_HZ)
     CheckSettings(rate_hz=limits.MAX_HAPTIC_HZ)
