@@ -78,6 +78,7 @@ from motorlab.export.nwb_tables import (  # noqa: F401  (some keep their old imp
 from motorlab.export.outdir import staged_out
 from motorlab.export.tabular import _write_problems as write_problems
 from motorlab.export.view import Views
+from motorlab.recording.layout import StudyLayout
 
 #: What ``motorlab export --to nwb`` says when pynwb is not installed.
 INSTALL_HINT = 'NWB export needs pynwb: pip install "motorlab[nwb]"'
@@ -136,15 +137,18 @@ def export_nwb(
     for source in scan.trials:
         sessions[(source.participant, source.seating)].append(source)
     dropped = dropped_by_session(scan)
+    layout = StudyLayout(Path(study))
     jobs_list = [
         {
-            "sources": sources,
+            "sources": sessions.get(key, []),
             "dropped": dropped.get(key, []),
             "views": scan.views,
             "manifest": scan.manifests.get(key),
+            "manifest_name": layout.manifest_path(*key).relative_to(Path(study)).as_posix(),
             "subject": rows.get(key[0], {}),
         }
-        for key, sources in sessions.items()
+        # a session with dropped attempts only has a job too: its problem line says so
+        for key in [*sessions, *(k for k in dropped if k not in sessions)]
     ]
     with staged_out(out, study, force=force, to="nwb") as folder:
         results = parallel_map(
@@ -169,7 +173,19 @@ def export_nwb(
 
 
 def _nwb_session(job: dict, *, out: str) -> dict[str, Any]:
-    """Load a session's trials and write its NWB file (in a worker)."""
+    """Load a session's trials and write its NWB file (in a worker).  When no file is
+    written, its dropped attempts (which only the file would hold) are one problem line."""
+    result = _write_session(job, out=out)
+    if not result["trials"] and job.get("dropped"):
+        n = len(job["dropped"])
+        result["problems"].append(Problem(job["manifest_name"], (
+            f"{n} dropped attempt{'s' if n > 1 else ''} in no NWB file: the session has no "
+            "trial file it could be written with (the other exports list them)"
+        )))  # fmt: skip
+    return result
+
+
+def _write_session(job: dict, *, out: str) -> dict[str, Any]:
     sources: list[TrialSource] = job["sources"]
     problems: list[Problem] = []
     loaded: list[LoadedTrial] = []
