@@ -63,6 +63,13 @@ def _sinusoid_extension_rows(seg: NDArray, rate: float, n_out: int) -> NDArray:
     series in z and z^2, and the projections of the segment on cos and sin are the real and
     imaginary parts of the polynomial sum(seg_n z^n) (:func:`_power_sums`), so no
     (rows x candidates x samples) trig array is ever built.
+
+    A learning verdict calls this with two rows (the ends of one trial), where each numpy
+    call costs more than its arithmetic: the entries of the normal equations, their solutions
+    and the three bins of each parabola are stacked so that one call does what several did,
+    and ``np.clip`` and ``np.nan_to_num`` (each the price of a dozen ufunc calls) are the
+    ufuncs they stand for.  Every element sees the same operations in the same order as
+    before, so the bits are the same.
     """
     rows, n = seg.shape
     centred = seg - seg.mean(axis=1, keepdims=True)
@@ -71,19 +78,19 @@ def _sinusoid_extension_rows(seg: NDArray, rate: float, n_out: int) -> NDArray:
     # The peak of |X| is that of the periodogram |X|^2 (the square is monotone), and |X| is
     # cheaper; the three bins of the parabola are squared as analysis.frequency does.
     mag = np.abs(fx[:, lo:])
-    r = np.arange(rows)
+    r = _row_index(rows)
     i = lo + np.argmax(mag, axis=1)
     f0 = freqs[i]
     n_bins = fx.shape[1]
     inner = (i > 0) & (i < n_bins - 1)
-    ic = np.clip(i, 1, n_bins - 2)
-    s0, s1, s2 = (np.abs(fx[r, ic + d]) ** 2 for d in (-1, 0, 1))
-    ok = inner & (s0 > 0) & (s1 > 0) & (s2 > 0)
+    ic = np.minimum(np.maximum(i, 1), n_bins - 2)
+    s = np.abs(fx[r, ic + _PARABOLA]) ** 2  # (3, rows): the bins below, at and above the peak
+    ok = inner & (s > 0).all(axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
-        a, b, c = np.log(s0), np.log(s1), np.log(s2)
+        a, b, c = np.log(s)
         den = a - 2 * b + c
         shift = np.where(ok & (den < 0), 0.5 * (a - c) / den, 0.0)
-    f0 = f0 + np.nan_to_num(shift) * (freqs[1] - freqs[0])
+    f0 = f0 + _nan_to_num(shift) * (freqs[1] - freqs[0])
 
     cands = f0[:, None] * _CANDIDATE_SCALE  # (rows, 41)
     w = 2.0 * np.pi * cands / rate
@@ -93,21 +100,25 @@ def _sinusoid_extension_rows(seg: NDArray, rate: float, n_out: int) -> NDArray:
     normal, rhs = _normal_equations(z, n, poly, seg_sum)
     coefs = _solve_sym3(normal, rhs, ridge=1e-12)
     ss = np.einsum("rn,rn->r", seg, seg)[:, None]
-    sse = ss - 2.0 * sum(c * b for c, b in zip(coefs, rhs, strict=True))
+    # sum(c * b) as the sum of Python's ``sum`` (from 0: a -0.0 term becomes +0.0, which
+    # ``ss - 2.0 * ...`` cannot tell apart).
+    terms = coefs * rhs
+    sse = ss - 2.0 * (terms[0] + terms[1] + terms[2])
     sse = sse + _quadratic_form(normal, coefs)
-    best = np.clip(np.argmin(sse, axis=1), 1, cands.shape[1] - 2)
-    y0, y1, y2 = sse[r, best - 1], sse[r, best], sse[r, best + 1]
+    best = np.minimum(np.maximum(np.argmin(sse, axis=1), 1), cands.shape[1] - 2)
+    y0, y1, y2 = sse[r, best + _PARABOLA]
     den = y0 - 2 * y1 + y2
     with np.errstate(divide="ignore", invalid="ignore"):
         shift = np.where(den > 0, 0.5 * (y0 - y2) / den, 0.0)
     step = cands[:, 1] - cands[:, 0]
-    f_best = cands[r, best] + np.clip(np.nan_to_num(shift), -1.0, 1.0) * step
+    shift = np.minimum(np.maximum(_nan_to_num(shift), -1.0), 1.0)
+    f_best = cands[r, best] + shift * step
 
     wb = 2.0 * np.pi * f_best / rate
     zb = np.exp(1j * wb)
     poly = _power_sums(seg, zb[:, None])[:, 0]
     normal, rhs = _normal_equations(zb, n, poly, seg_sum)
-    c_cos, c_sin, c_one = (c[:, None] for c in _solve_sym3(normal, rhs))
+    c_cos, c_sin, c_one = _solve_sym3(normal, rhs)[:, :, None]
     # c0 cos(wb m) + c1 sin(wb m) for m = n .. n + n_out - 1 as Re((c0 - i c1) exp(i wb m)),
     # the exponentials built as products of about 2 sqrt(n_out) of them (trig is the costly
     # part: ~10 ns a sample).
@@ -117,6 +128,27 @@ def _sinusoid_extension_rows(seg: NDArray, rate: float, n_out: int) -> NDArray:
     rot = (outer[:, :, None] * fine[:, None, :]).reshape(rows, -1)[:, :n_out]
     wave = c_cos * rot.real + c_sin * rot.imag
     return c_one + wave * _fade(n_out)
+
+
+#: Offsets of a parabola's three points from its middle one, as a column (for (3, rows)).
+_PARABOLA = np.array([-1, 0, 1])[:, None]
+_PARABOLA.setflags(write=False)
+_FLOAT_MAX = float(np.finfo(float).max)
+
+
+@lru_cache(maxsize=16)
+def _row_index(rows: int) -> NDArray:
+    """``np.arange(rows)`` (read-only, made once per number of rows)."""
+    r = np.arange(rows)
+    r.setflags(write=False)
+    return r
+
+
+def _nan_to_num(x: NDArray) -> NDArray:
+    """``np.nan_to_num(x)`` of a float array (NaN -> 0, +-inf -> +-the largest float) in three
+    ufunc calls: ``np.nan_to_num`` itself looks up the type's limits on every call."""
+    out = np.where(np.isnan(x), 0.0, x)
+    return np.minimum(np.maximum(out, -_FLOAT_MAX, out=out), _FLOAT_MAX, out=out)
 
 
 @lru_cache(maxsize=16)
@@ -151,14 +183,6 @@ def _periodogram_grid(n: int, rate: float) -> tuple[NDArray, int, NDArray, int]:
     return window, nfft, freqs, lo
 
 
-def _geometric(z: NDArray, z_n: NDArray, n: int) -> NDArray:
-    # sum_{k<n} z**k = (1 - z**n) / (1 - z), with the limit n where z is (numerically) 1.
-    near = np.abs(1.0 - z) < 1e-9
-    with np.errstate(divide="ignore", invalid="ignore"):
-        q = (1.0 - z_n) / (1.0 - z)
-    return np.where(near, n + 0j, q)
-
-
 def _int_power(z: NDArray, n: int) -> NDArray:
     # z ** n by repeated squaring: a dozen complex products instead of a complex exponential.
     result = np.ones_like(z)
@@ -176,44 +200,77 @@ def _normal_equations(z: NDArray, n: int, poly: NDArray, seg_sum: NDArray):
     """Normal equations of offset + cos + sin fitted over n samples at z = exp(i w).
 
     Returns the six distinct entries of the symmetric normal matrix, (cos.cos, sin.sin,
-    cos.sin, cos.1, sin.1, 1.1), and the right-hand side (cos.seg, sin.seg, 1.seg), each an
-    array of z's shape: sums of cos, sin and their products over n samples are geometric
-    series in z and z^2.
+    cos.sin, cos.1, sin.1, 1.1), stacked as one (6, *z.shape) array, and the right-hand side
+    (cos.seg, sin.seg, 1.seg) as one (3, *z.shape) array: sums of cos, sin and their products
+    over n samples are geometric series in z and z^2, (1 - z^n) / (1 - z) and the same in z^2,
+    evaluated together, with the limit n where z is (numerically) 1.
     """
     z_n = _int_power(z, n)
-    q1 = _geometric(z, z_n, n)
-    q2 = _geometric(z * z, z_n * z_n, n)
-    n_full = np.full(z.shape, float(n))
-    normal = (0.5 * (n + q2.real), 0.5 * (n - q2.real), 0.5 * q2.imag, q1.real, q1.imag, n_full)
-    seg_sum = np.broadcast_to(seg_sum.reshape(seg_sum.shape + (1,) * (z.ndim - 1)), z.shape)
-    return normal, (poly.real, poly.imag, seg_sum)
+    ratio = np.empty((2, *z.shape), dtype=complex)  # the series in z and in z^2
+    powers = np.empty((2, *z.shape), dtype=complex)
+    ratio[0] = z
+    np.multiply(z, z, out=ratio[1])
+    powers[0] = z_n
+    np.multiply(z_n, z_n, out=powers[1])
+    near = np.abs(1.0 - ratio) < 1e-9
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = (1.0 - powers) / (1.0 - ratio)
+    q1, q2 = np.where(near, n + 0j, q)
+    normal = np.empty((6, *z.shape))
+    np.multiply(0.5, n + q2.real, out=normal[0])
+    np.multiply(0.5, n - q2.real, out=normal[1])
+    np.multiply(0.5, q2.imag, out=normal[2])
+    normal[3] = q1.real
+    normal[4] = q1.imag
+    normal[5] = float(n)
+    rhs = np.empty((3, *z.shape))
+    rhs[0] = poly.real
+    rhs[1] = poly.imag
+    rhs[2] = seg_sum.reshape(seg_sum.shape + (1,) * (z.ndim - 1))
+    return normal, rhs
 
 
-def _solve_sym3(normal, rhs, ridge: float = 0.0):
-    # Cramer's rule on stacks of symmetric 3 x 3 systems, elementwise (a batched LAPACK call
-    # costs ~1 us per system); ``ridge`` is added to the diagonal.
-    a, b, c, d, e, f = normal
-    a, b, f = a + ridge, b + ridge, f + ridge
-    r0, r1, r2 = rhs
-    m00 = b * f - e * e
-    m01 = d * e - c * f
-    m02 = c * e - b * d
-    m11 = a * f - d * d
-    m12 = c * d - a * e
-    m22 = a * b - c * c
-    det = a * m00 + c * m01 + d * m02
-    return (
-        (m00 * r0 + m01 * r1 + m02 * r2) / det,
-        (m01 * r0 + m11 * r1 + m12 * r2) / det,
-        (m02 * r0 + m12 * r1 + m22 * r2) / det,
-    )
+# The symmetric 3 x 3 matrix's entries a..f = (0,0), (1,1), (0,1), (0,2), (1,2), (2,2) as the
+# rows of ``normal``; its cofactors m00, m01, m02, m11, m12, m22 are products of them:
+# b f - e e, d e - c f, c e - b d, a f - d d, c d - a e, a b - c c.
+_COFACTOR_TERMS = tuple(
+    np.array(v)
+    for v in ([1, 3, 2, 0, 2, 0], [5, 4, 4, 5, 3, 1], [4, 2, 1, 3, 0, 2], [4, 5, 3, 3, 4, 2])
+)
+#: The inverse's rows (m00 m01 m02), (m01 m11 m12), (m02 m12 m22) as indices of the cofactors.
+_ADJUGATE = np.array([[0, 1, 2], [1, 3, 4], [2, 4, 5]])
+_DIAGONAL = np.array([0, 1, 5])
+_DETERMINANT = np.array([0, 2, 3])
 
 
-def _quadratic_form(normal, x):
-    # x' N x for the symmetric N of ``_normal_equations``.
-    a, b, c, d, e, f = normal
-    x0, x1, x2 = x
-    return a * x0 * x0 + b * x1 * x1 + f * x2 * x2 + 2.0 * (c * x0 * x1 + d * x0 * x2 + e * x1 * x2)
+def _solve_sym3(normal: NDArray, rhs: NDArray, ridge: float = 0.0) -> NDArray:
+    """Cramer's rule on stacks of symmetric 3 x 3 systems, elementwise (a batched LAPACK call
+    costs ~1 us per system); ``ridge`` is added to the diagonal.  ``normal`` is (6, ...) as
+    :func:`_normal_equations` stacks it, ``rhs`` (3, ...); returns the solutions, (3, ...).
+
+    Each cofactor, the determinant and each solution is the same expression, term for term and
+    summed left to right, as the six named products they stand for: the same bits."""
+    normal = normal.copy()
+    normal[_DIAGONAL] += ridge
+    left, right, left2, right2 = _COFACTOR_TERMS
+    cof = normal[left] * normal[right] - normal[left2] * normal[right2]
+    terms = normal[_DETERMINANT] * cof[:3]  # a m00, c m01, d m02
+    det = terms[0] + terms[1] + terms[2]
+    prods = cof[_ADJUGATE] * rhs  # (3, 3, ...): row i holds m_i0 r0, m_i1 r1, m_i2 r2
+    return (prods[:, 0] + prods[:, 1] + prods[:, 2]) / det
+
+
+#: The quadratic form's six terms: (entry of ``normal``, left factor, right factor).
+_FORM_ENTRY = np.array([0, 1, 5, 2, 3, 4])
+_FORM_LEFT = np.array([0, 1, 2, 0, 0, 1])
+_FORM_RIGHT = np.array([0, 1, 2, 1, 2, 2])
+
+
+def _quadratic_form(normal: NDArray, x: NDArray) -> NDArray:
+    """x' N x for the symmetric N of :func:`_normal_equations`: a x0 x0 + b x1 x1 + f x2 x2
+    + 2 (c x0 x1 + d x0 x2 + e x1 x2), term for term as written."""
+    t = normal[_FORM_ENTRY] * x[_FORM_LEFT] * x[_FORM_RIGHT]
+    return t[0] + t[1] + t[2] + 2.0 * (t[3] + t[4] + t[5])
 
 
 def hilbert_rows(
@@ -292,11 +349,12 @@ def hilbert_rows(
 
 class _BandFilter(NamedTuple):
     """A band-pass as second-order sections with what ``scipy.signal.sosfiltfilt`` derives from
-    it on every call: its steady-state initial conditions (``sosfilt_zi``, shaped for rows) and
-    the length of the odd extension at each end (its default ``padlen``)."""
+    it on every call: its steady-state initial conditions (``sosfilt_zi``, laid out as
+    ``sosfilt``'s kernel takes them for rows) and the length of the odd extension at each end
+    (its default ``padlen``)."""
 
     sos: NDArray
-    zi: NDArray  # (sections, 1, 2)
+    zi: NDArray  # (1, sections, 2)
     edge: int
 
 
@@ -314,28 +372,57 @@ def _band_filter(order: int, lo: float, hi: float, rate: float) -> _BandFilter:
     # sosfiltfilt's default pad: 3 * (2 * sections + 1 - the poles and zeros at the origin).
     ntaps = 2 * sos.shape[0] + 1
     ntaps -= min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
-    zi = sosfilt_zi(sos).reshape(sos.shape[0], 1, 2)
+    zi = sosfilt_zi(sos).reshape(1, sos.shape[0], 2)
     zi.setflags(write=False)  # only ever scaled into a new array
-    return _BandFilter(sos, zi, 3 * ntaps)
+    return _BandFilter(np.ascontiguousarray(sos, dtype=float), zi, 3 * ntaps)
 
 
 def _sosfiltfilt(band: _BandFilter, x: NDArray) -> NDArray:
     """``scipy.signal.sosfiltfilt(band.sos, x, axis=-1)`` of the rows of a 2-D ``x``, step by
     step as scipy does it (odd extension, forward pass from the steady state of the first
     sample, backward pass from that of the last, trimmed), with the initial conditions and
-    the pad made once per filter instead of once per call: the same bits, about a third of the
-    call's cost saved.  ``x`` must be longer than ``band.edge + 1`` samples."""
-    from scipy.signal import sosfilt
-
+    the pad made once per filter instead of once per call, and each pass the kernel that
+    ``scipy.signal.sosfilt`` runs (:func:`_sosfilt_rows`): the same bits, at about a third of
+    scipy's cost for the two rows of a learning verdict.  ``x`` must be longer than
+    ``band.edge + 1`` samples."""
     sos, zi, edge = band
+    x = np.asarray(x, dtype=float)
     if x.shape[1] <= edge:
         raise ValueError(f"x: expected more than {edge} samples, found {x.shape[1]}")
     ext = np.concatenate(
         (2 * x[:, :1] - x[:, edge:0:-1], x, 2 * x[:, -1:] - x[:, -2 : -(edge + 2) : -1]), axis=1
     )
-    y, _ = sosfilt(sos, ext, axis=-1, zi=zi * ext[:, :1])
-    y, _ = sosfilt(sos, y[:, ::-1], axis=-1, zi=zi * y[:, -1:])
-    return y[:, ::-1][:, edge:-edge]
+    y = _sosfilt_rows(sos, ext, zi * ext[:, :1, None])
+    back = np.array(y[:, ::-1], order="C")
+    back = _sosfilt_rows(sos, back, zi * back[:, :1, None])
+    return back[:, ::-1][:, edge:-edge]
+
+
+def _sosfilt_rows(sos: NDArray, x: NDArray, zi: NDArray) -> NDArray:
+    """``scipy.signal.sosfilt(sos, x, axis=-1, zi=zi)[0]`` for a C-contiguous float64 2-D ``x``
+    that the caller owns (it is filtered in place and returned), ``zi`` (rows, sections, 2) C-
+    contiguous float64: scipy's own kernel (``scipy.signal._sosfilt._sosfilt``, what
+    ``sosfilt`` calls after moving axes, checking and copying its arguments), which costs less
+    than ``sosfilt``'s Python around it for short rows.  Where the kernel cannot be imported
+    (a scipy that moved it), ``sosfilt`` itself."""
+    kernel = _sosfilt_kernel()
+    if kernel is None:  # pragma: no cover - a scipy without the kernel
+        from scipy.signal import sosfilt
+
+        return sosfilt(sos, x, axis=-1, zi=np.moveaxis(zi, 1, 0))[0]
+    kernel(sos, x, zi)
+    return x
+
+
+@lru_cache(maxsize=1)
+def _sosfilt_kernel():
+    """The compiled kernel of ``scipy.signal.sosfilt`` (scipy >= 0.16), or None if this scipy
+    keeps it elsewhere (then the public function is called)."""
+    try:
+        from scipy.signal._sosfilt import _sosfilt
+    except ImportError:  # pragma: no cover
+        return None
+    return _sosfilt
 
 
 @lru_cache(maxsize=8)
