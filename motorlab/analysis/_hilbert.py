@@ -72,7 +72,8 @@ def _sinusoid_extension_rows(seg: NDArray, rate: float, n_out: int) -> NDArray:
     before, so the bits are the same.
     """
     rows, n = seg.shape
-    centred = seg - seg.mean(axis=1, keepdims=True)
+    seg_sum = seg.sum(axis=1)
+    centred = seg - (seg_sum / n)[:, None]  # seg.mean(axis=1): the same sum over the same n
     window, nfft, freqs, lo = _periodogram_grid(n, rate)
     fx = np.fft.rfft(centred * window, nfft, axis=1)
     # The peak of |X| is that of the periodogram |X|^2 (the square is monotone), and |X| is
@@ -96,7 +97,6 @@ def _sinusoid_extension_rows(seg: NDArray, rate: float, n_out: int) -> NDArray:
     w = 2.0 * np.pi * cands / rate
     z = np.exp(1j * w)
     poly = _power_sums(seg, z)
-    seg_sum = seg.sum(axis=1)
     normal, rhs = _normal_equations(z, n, poly, seg_sum)
     coefs = _solve_sym3(normal, rhs, ridge=1e-12)
     ss = np.einsum("rn,rn->r", seg, seg)[:, None]
