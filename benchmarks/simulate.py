@@ -15,6 +15,9 @@ Two measurements, printed as one JSON object:
     the rest.  Per simulated second, the loop's and the writer's CPU say which bounds the
     throughput on a fixed number of cores: ``bound`` names the larger, and
     ``max_x_real_time_per_core_*`` the ceiling if the other part cost nothing.
+    ``verdict_alone_ms_per_trial`` is the learning verdict (``excitation_frequency``) run again
+    on the positions the session's verdicts were given, best of 5 passes, per trial: the
+    verdict's own cost, without the session's noise around it.
 
 Each is run ``--repeats`` times (3) and the medians reported (every repeat's figures under
 ``repeats``).  Run with another checkout first on ``PYTHONPATH`` to measure that code in the
@@ -35,6 +38,8 @@ import tempfile
 import time
 from collections import defaultdict
 from pathlib import Path
+
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _rss import PeakRss  # noqa: E402
@@ -74,6 +79,7 @@ def study_run(participants: int, jobs: int) -> dict:
 
 
 def session_split(seating: str) -> dict:
+    import motorlab.session.machine as machine
     import motorlab.session.recorder as recorder
     import motorlab.session.seating as seating_room
     import motorlab.session.simulate as simulate
@@ -99,6 +105,15 @@ def session_split(seating: str) -> dict:
     timed(simulate.SessionMachine, "complete", "verdicts")
     import scipy.signal  # noqa: F401  (the device's import, outside the timing)
 
+    verdict = machine.excitation_frequency
+    inputs: list[tuple] = []
+
+    def kept(x1_m, rate_hz, **kwargs):
+        inputs.append((np.array(x1_m, dtype=float), rate_hz, kwargs))
+        return verdict(x1_m, rate_hz, **kwargs)
+
+    machine.excitation_frequency = kept
+
     tmp = Path(tempfile.mkdtemp(prefix="motorlab-bench-sim-"))
     try:
         t0 = time.process_time()
@@ -108,6 +123,13 @@ def session_split(seating: str) -> dict:
         total = time.process_time() - t0
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+        machine.excitation_frequency = verdict
+    passes = []
+    for _ in range(5):
+        t0 = time.process_time()
+        for x, rate, kwargs in inputs:
+            verdict(x, rate, **kwargs)
+        passes.append(time.process_time() - t0)
     simulated = sum(r.simulated_s for r in results)
     per_s = {k: v / simulated for k, v in spent.items()}
     bound = "writer" if spent["writer"] > spent["loop"] else "loop"
@@ -121,6 +143,8 @@ def session_split(seating: str) -> dict:
         "cpu_us_per_tick": {
             k: round(1e6 * v / sum(r.ticks for r in results), 3) for k, v in sorted(spent.items())
         },
+        "verdict_trials": len(inputs),
+        "verdict_alone_ms_per_trial": round(1e3 * min(passes) / max(1, len(inputs)), 3),
         "x_real_time_per_core": round(simulated / total),
         "max_x_real_time_per_core_loop_only": round(1.0 / per_s["loop"]),
         "max_x_real_time_per_core_writer_only": round(1.0 / per_s["writer"]),
