@@ -12,6 +12,7 @@ import hashlib
 import json
 import os
 import secrets
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -52,8 +53,13 @@ def fsync_dir(folder: str | Path) -> None:
         os.close(fd)
 
 
-def _write_temp(folder: Path, name: str, data: bytes) -> Path:
-    """Write ``data`` to a new temporary file next to ``name``; flush and fsync it."""
+def _write_temp(folder: Path, name: str, data: bytes | Sequence[bytes]) -> Path:
+    """Write ``data`` (bytes, or a sequence of bytes-like parts written one after the other) to
+    a new temporary file next to ``name``; flush and fsync it."""
+    parts = (data,) if isinstance(data, bytes | bytearray | memoryview) else tuple(data)
+    for part in parts:
+        if not isinstance(part, bytes | bytearray | memoryview):
+            raise TypeError(f"data: expected bytes or parts of bytes, found {type(part).__name__}")
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
     for _ in range(100):
         tmp = folder / f"{TEMP_PREFIX}{name}.{secrets.token_hex(4)}{TEMP_SUFFIX}"
@@ -67,7 +73,8 @@ def _write_temp(folder: Path, name: str, data: bytes) -> Path:
         raise RecordingError(f"cannot create a temporary file in {folder}")
     try:
         with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
+            for part in parts:  # a large part goes to the file from where it lies, uncopied
+                fh.write(part)
             fh.flush()
             os.fsync(fh.fileno())
     except BaseException:
@@ -76,8 +83,13 @@ def _write_temp(folder: Path, name: str, data: bytes) -> Path:
     return tmp
 
 
-def write_new_file(path: str | Path, data: bytes, *, overwrite: bool = False) -> Path:
+def write_new_file(
+    path: str | Path, data: bytes | Sequence[bytes], *, overwrite: bool = False
+) -> Path:
     """Write ``data`` to ``path`` crash-safely, never replacing an existing file by accident.
+
+    ``data`` is the file's bytes, or a sequence of bytes-like parts that joined are the file
+    (written one after the other, so the caller need not join them into one copy).
 
     The bytes go to ``.<name>.<random>.tmp`` in the same folder, are flushed and fsynced, then
     hard-linked to ``path`` (``os.link`` fails instead of replacing), the temporary name is

@@ -346,6 +346,13 @@ def encode_trial(
     RecordingError
         A field of the record cannot be written (the message names it).
     """
+    return b"".join(_encode_parts(record, chunk_ticks=chunk_ticks, zstd_level=zstd_level))
+
+
+def _encode_parts(record: TrialRecord, *, chunk_ticks: int, zstd_level: int) -> list[bytes]:
+    """The bytes of :func:`encode_trial` as the parts they are made in, in file order (joined,
+    they are the file): :func:`write_trial` writes and hashes them where they lie, without the
+    copy of the whole file that joining them makes."""
     if not isinstance(record, TrialRecord):
         raise RecordingError(f"expected a TrialRecord, found {type(record).__name__}")
     if int(chunk_ticks) < 1:
@@ -492,7 +499,7 @@ def encode_trial(
     fb.add(bytes(summary))
     fb.add(footer_fields + struct.pack("<I", summary_crc))
     fb.add(m.MAGIC)
-    return b"".join(fb.parts)
+    return fb.parts
 
 
 def _statistics(fb: _FileBuilder, n_schemas: int, n_channels: int, n_attachments: int) -> bytes:
@@ -524,7 +531,8 @@ def write_trial(
 ) -> str:
     """Write one trial to ``path`` as an MCAP file, crash-safely and without overwriting.
 
-    The bytes of :func:`encode_trial` go to ``.<name>.<random>.tmp`` in the target folder,
+    The bytes of :func:`encode_trial` (written part by part as they were made, never joined
+    into one copy of the file) go to ``.<name>.<random>.tmp`` in the target folder,
     are fsynced, hard-linked to ``path`` (which fails rather than replace a file), the
     temporary name is removed and the folder fsynced.  A crash leaves at most a hidden
     ``.tmp`` file that study scans ignore.
@@ -555,6 +563,9 @@ def write_trial(
     RecordingError
         The record cannot be encoded, or the folder cannot be written.
     """
-    data = encode_trial(record, chunk_ticks=chunk_ticks, zstd_level=zstd_level)
-    write_new_file(path, data, overwrite=overwrite)
-    return hashlib.sha256(data).hexdigest()
+    parts = _encode_parts(record, chunk_ticks=chunk_ticks, zstd_level=zstd_level)
+    write_new_file(path, parts, overwrite=overwrite)
+    digest = hashlib.sha256()
+    for part in parts:
+        digest.update(part)
+    return digest.hexdigest()
