@@ -406,7 +406,7 @@ def _sosfilt_rows(sos: NDArray, x: NDArray, zi: NDArray) -> NDArray:
     than ``sosfilt``'s Python around it for short rows.  Where the kernel cannot be imported
     (a scipy that moved it), ``sosfilt`` itself."""
     kernel = _sosfilt_kernel()
-    if kernel is None:  # pragma: no cover - a scipy without the kernel
+    if kernel is None:  # a scipy without the kernel
         from scipy.signal import sosfilt
 
         return sosfilt(sos, x, axis=-1, zi=np.moveaxis(zi, 1, 0))[0]
