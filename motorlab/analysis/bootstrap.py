@@ -15,9 +15,15 @@ from numpy.typing import ArrayLike
 from motorlab.analysis.adaptation import (
     _TAU_BOUNDS,
     AdaptationFits,
+    _even_step,
     _fit_rows,
+    _grid_basis,
+    _offset_even,
+    _polish_even,
+    _refine,
     _rows_matmul,
     _span,
+    _tau_grid,
     _windows,
 )
 from motorlab.errors import AnalysisError
@@ -30,7 +36,7 @@ __all__ = [
     "fit_adaptation_mixtures",
 ]
 
-#: Rows of each matrix product of :func:`fit_adaptation_mixtures` (see the note there).
+#: Curves to each matrix product of a fit as before (:func:`_fit_as_before`).
 _BLOCK_ROWS = 64
 
 BOOTSTRAP_COLUMNS = ("l0_hz", "linf_hz", "tau_per_s", "time_constant_s", "converged")
@@ -50,10 +56,13 @@ def fit_adaptation_mixtures(
     """Fit the means of many draws of the same ridges (the bootstrap's resamples) at once.
 
     Row i of the curves fitted is the mean of the ridges drawn ``counts[i, r]`` times each,
-    ignoring NaN as :func:`~motorlab.analysis.adaptation.average_stacked` does, and its fit is exactly
-    :func:`~motorlab.analysis.adaptation.fit_adaptation_rows` of that mean.  Where the ridges are finite over the L0 window
-    and the fit, a mean's g.u over the tau grid is the same combination of the ridges' own,
-    so the grid costs one product over the few ridges instead of one per row.
+    ignoring NaN as :func:`~motorlab.analysis.adaptation.average_stacked` does, and its fit is
+    :func:`~motorlab.analysis.adaptation.fit_adaptation_rows` of that mean.  Where the ridges
+    are finite over the L0 window and the fit, a mean's L0, g and g.u over the tau grid are
+    the same combination of the ridges' own, so the grid costs one product over the few
+    ridges instead of one per row, and with ``rmse=False`` the fit takes its sums in closed
+    form (:func:`_fit_finite_mixtures`: equal to the fit of the mean to about 1e-13
+    relative, not to the bit).
 
     Parameters
     ----------
@@ -66,8 +75,7 @@ def fit_adaptation_mixtures(
     t_catch_s, l0_window_s, fit_end_s, tau_bounds
         As in :func:`~motorlab.analysis.adaptation.fit_adaptation_rows`.
     rmse : bool
-        False leaves ``rmse_hz`` NaN (a bootstrap reads only tau and Linf); every other value
-        is the same to the bit.
+        False leaves ``rmse_hz`` NaN (a bootstrap reads only tau and Linf).
     """
     t = np.asarray(t_s, dtype=float)
     r = np.asarray(ridges_2d, dtype=float)
@@ -82,16 +90,24 @@ def fit_adaptation_mixtures(
         )
     windows = _windows(t, t_catch_s, l0_window_s, fit_end_s)
     span = _span(windows)
-    windows = in_l0, in_fit = (windows[0][span], windows[1][span])
+    windows = in_l0, _in_fit = (windows[0][span], windows[1][span])
     t, r = t[span], r[:, span]
     finite = np.isfinite(r)
+    if finite.all() and np.isfinite(t).all() and in_l0.any() and not rmse:
+        fits = _fit_finite_mixtures(t, r, c, windows, float(t_catch_s), tau_bounds)
+        if fits is not None:
+            return fits
+    return _fit_as_before(t, r, c, windows, float(t_catch_s), tau_bounds, rmse=rmse)
+
+
+def _fit_as_before(t, r, c, windows, t_catch_s, tau_bounds, *, rmse) -> AdaptationFits:
+    """Each curve's mean fitted by :func:`~motorlab.analysis.adaptation._fit_rows`, the matrix
+    products made block by block (``_BLOCK_ROWS`` rows each): which of BLAS's kernels sums a
+    row depends on the number of rows and the row's place among them, so a curve's fit is the
+    same to the bit as its block's alone.  Every other step runs over all curves at once."""
+    in_l0, in_fit = windows
+    finite = np.isfinite(r)
     draws = c.sum(axis=1, keepdims=True)
-    # The products are made block by block (_BLOCK_ROWS rows each, the blocks the curves were
-    # once fitted in): which of BLAS's kernels sums a row depends on the number of rows and
-    # the row's place among them, so every product keeps the rows it always had and every
-    # curve's fit stays the same to the bit.  Every other step is row by row and runs over
-    # all curves at once: a block's hundred small array operations cost more than its
-    # arithmetic (a third of a cell's time at 64 rows).
     blocks = np.append(np.arange(0, c.shape[0], _BLOCK_ROWS), c.shape[0])
 
     def by_block(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -112,9 +128,79 @@ def fit_adaptation_mixtures(
         present = finite.astype(float)
         with np.errstate(invalid="ignore", divide="ignore"):
             means = by_block(c, counted) / by_block(c, present)
-    return _fit_rows(
-        t, means, windows, float(t_catch_s), tau_bounds, grid_gu, rmse=rmse, blocks=blocks
+    return _fit_rows(t, means, windows, t_catch_s, tau_bounds, grid_gu, rmse=rmse, blocks=blocks)
+
+
+#: A resample whose polish is this sensitive (:func:`_polish_even`'s estimate, the bound on
+#: tau's relative change per relative rounding of its sums) has its block fitted as before.
+#: Measured on the golden study's 48 cells: tau moved by at most 6.2e-15 times the estimate
+#: between the two computations, so below 40 a resample moves by under 2.5e-13.
+_SENSITIVE = 40.0
+
+
+def _fit_finite_mixtures(t, r, c, windows, t_catch_s, tau_bounds) -> AdaptationFits | None:
+    """:func:`fit_adaptation_mixtures` of finite ridges on an evenly spaced grid, every step
+    over all curves at once and from the ridges' own sums (None where the grid is uneven or
+    the fit has fewer than 3 points: the means are then fitted as before).
+
+    A curve's mean is linear in its draws, so are its L0 and g = mean - L0 after the catch:
+    each is the curve's weights (draws over their total) times the ridges' own, and so is
+    g.u over the tau grid.  The grid's profile is searched on -(g.u)^2 / u.u, the part of
+    RSS = g.g - (g.u)^2 / u.u that changes with tau (g.g is the curve's constant), and the
+    Newton polish and the last Linf take their sums of exp(-tau dt) in closed form
+    (:func:`~motorlab.analysis.adaptation._polish_even`); no (curves, points) array is made.
+
+    Where the profile is flat, tau carries the last bits of those sums (ordered otherwise
+    than in the fits of the means) up to about 1e-12 relative: the blocks of ``_BLOCK_ROWS``
+    curves holding a resample more sensitive than ``_SENSITIVE`` are fitted as before
+    (:func:`_fit_as_before`, the same to the bit), so every fit agrees with the fit of its
+    mean to well under 1e-12 relative.
+    """
+    in_l0, in_fit = windows
+    dt = t[in_fit] - t_catch_s
+    h = _even_step(dt)
+    if h is None or dt.size < 3:
+        return None
+    rows = c.shape[0]
+    weights = c / c.sum(axis=1, keepdims=True)
+    l0_rep = r[:, in_l0].mean(axis=1)
+    g_rep = r[:, in_fit] - l0_rep[:, None]
+    l0 = weights @ l0_rep
+    g_sum = weights @ g_rep.sum(axis=1)
+    taus = _tau_grid(tau_bounds)
+    u, _u2, uu = _grid_basis(taus, dt)
+    profile = weights @ (g_rep @ u.T)  # g.u over the grid
+    np.square(profile, out=profile)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        np.divide(profile, -uu, out=profile)  # -(g.u)^2 / u.u: RSS less g.g
+    tau, interior = _refine(profile, taus)
+    sensitive = np.zeros(rows, dtype=bool)
+    if interior.any():
+        step = math.log(taus[1] / taus[0])
+        tau[interior], sens = _polish_even(
+            dt, weights[interior], g_rep, g_sum[interior], tau[interior], step, h
+        )
+        sensitive[interior] = ~(sens <= _SENSITIVE)
+    linf = l0 + _offset_even(dt, weights, g_rep, g_sum, tau, h)
+    good = np.isfinite(linf) & np.isfinite(tau)
+    fits = AdaptationFits(
+        l0,
+        np.where(good, linf, np.nan),
+        np.where(good, tau, np.nan),
+        np.full(rows, np.nan),
+        np.full(rows, np.nan),
+        np.full(rows, dt.size, dtype=np.int64),
+        interior & good,
     )
+    for lo in range(0, rows, _BLOCK_ROWS):
+        hi = min(rows, lo + _BLOCK_ROWS)
+        if sensitive[lo:hi].any():
+            before = _fit_as_before(t, r, c[lo:hi], windows, t_catch_s, tau_bounds, rmse=False)
+            for name in ("l0_hz", "linf_hz", "tau_per_s", "converged"):
+                getattr(fits, name)[lo:hi] = getattr(before, name)
+    with np.errstate(divide="ignore"):
+        np.divide(1.0, fits.tau_per_s, out=fits.time_constant_s)
+    return fits
 
 
 def bootstrap_fits(
@@ -166,6 +252,7 @@ def bootstrap_fits(
         l0_window_s=l0_window_s,
         fit_end_s=fit_end_s,
         tau_bounds=tau_bounds,
+        rmse=False,  # not in the frame
     )
     frame = pd.DataFrame(
         {

@@ -1,12 +1,13 @@
-"""A cell's bootstrap fits all its resamples at once; every fit is the one its block alone gives.
+"""A cell's bootstrap fits all its resamples at once, from the ridges' own sums.
 
-The bootstrap used to fit its resamples 64 at a time, one call per block.  It now runs every
-step over all resamples at once but for the matrix products, which keep their blocks (which of
-BLAS's kernels sums a row depends on the number of rows and the row's place among them).  The
-reference here is that former computation: each block of 64 resamples fitted by a call of its
-own.  The ridges are chosen so that the Newton polish works on a part of each block (resamples
-whose tau ends on a bound are not polished), an odd number of rows in some blocks, and so that
-the last block is short, down to one row.
+A resample's mean, its L0 and its g = mean - L0 are linear in its draws, so the bootstrap
+never forms the (resamples, points) means: the grid's profile, the Newton polish and the last
+Linf take their sums as combinations of the ridges' own, and the sums of exp(-tau dt) over an
+evenly spaced grid in closed form (``adaptation._EvenDecay``).  The reference here is what
+the bootstrap means: :func:`fit_adaptation_rows` of each resample's mean, computed
+explicitly.  The results agree to 1e-12 relative (sums ordered otherwise), not to the bit.
+The ridges are chosen so that the polish works on a part of the resamples (those whose tau
+ends on a bound are not polished).
 """
 
 from __future__ import annotations
@@ -16,18 +17,26 @@ import itertools
 import numpy as np
 import pytest
 
-from motorlab.analysis import bootstrap
-from motorlab.analysis.adaptation import _TAU_BOUNDS, _kept, _rows_matmul, adaptation_curve
+from motorlab.analysis import adaptation, bootstrap
+from motorlab.analysis.adaptation import (
+    _TAU_BOUNDS,
+    _kept,
+    _rows_matmul,
+    adaptation_curve,
+    average_stacked,
+    fit_adaptation_rows,
+)
 
 KW = dict(t_catch_s=10.0, l0_window_s=(8.0, 10.0))
-FIELDS = ("l0_hz", "linf_hz", "tau_per_s", "time_constant_s", "rmse_hz", "n_points", "converged")
+FIELDS = ("l0_hz", "linf_hz", "tau_per_s", "time_constant_s", "n_points", "converged")
+RTOL = 1e-12
 
 
-def _ridges(seed: int, n_rep: int, *, flat: int, gaps: bool = False):
+def _ridges(seed: int, n_rep: int, *, flat: int, gaps: bool = False, step: float = 0.02):
     """Adapting ridges, the first ``flat`` of them without adaptation and noisier (a resample
     drawing mostly those has no tau to find: it ends on a bound)."""
     rng = np.random.default_rng(seed)
-    t = np.arange(0.0, 20.0, 0.02)
+    t = np.arange(0.0, 20.0, step)
     truth = adaptation_curve(t, l0_hz=1.0, linf_hz=1.4, tau_per_s=1.5, t_catch_s=10.0)
     r = truth[None, :] + 0.03 * rng.standard_normal((n_rep, t.size))
     r[:flat] = 1.0 + 0.2 * rng.standard_normal((flat, t.size))
@@ -47,58 +56,79 @@ def _counts(seed: int, n_boot: int, n_rep: int, *, skew: int = 0) -> np.ndarray:
     return counts
 
 
-def _block_by_block(t, r, counts, **kw):
-    """The former computation: every block of resamples fitted by a call of its own."""
-    step = bootstrap._BLOCK_ROWS
-    parts = [
-        bootstrap.fit_adaptation_mixtures(t, r, counts[lo : lo + step], **KW, **kw)
-        for lo in range(0, counts.shape[0], step)
-    ]
-    return {f: np.concatenate([getattr(p, f) for p in parts]) for f in FIELDS}
+def _of_the_means(t, r, counts):
+    """The reference: each resample's mean (the ridges repeated as drawn, NaN ignored as
+    average_stacked does), fitted as any curve."""
+    means = np.stack([average_stacked(np.repeat(r, c.astype(int), axis=0), axis=0) for c in counts])
+    fits = fit_adaptation_rows(t, means, **KW)
+    return {f: getattr(fits, f) for f in FIELDS}
 
 
-def _assert_same(fits, ref) -> None:
+#: Below this tau (1/s) the exponential is nearly a straight line over the fit, the profile
+#: flat and two Newton steps from converged: any order of the sums moves tau by up to ~1e-9
+#: relative there (the former bootstrap, 64 resamples to a product, was 5e-10 from the fits
+#: of the means in these tests).  Such resamples are held to ILL_RTOL.
+ILL_TAU = 0.1
+ILL_RTOL = 1e-8
+
+
+def _assert_close(fits, ref) -> None:
+    ill = ~(ref["tau_per_s"] >= ILL_TAU)
     for f in FIELDS:
-        np.testing.assert_array_equal(getattr(fits, f), ref[f], err_msg=f, strict=True)
+        got, want = getattr(fits, f), ref[f]
+        if got.dtype.kind in "bi":
+            np.testing.assert_array_equal(got, want, err_msg=f, strict=True)
+            continue
+        np.testing.assert_array_equal(np.isnan(got), np.isnan(want), err_msg=f)
+        np.testing.assert_allclose(got[~ill], want[~ill], rtol=RTOL, atol=0, err_msg=f)
+        np.testing.assert_allclose(got[ill], want[ill], rtol=ILL_RTOL, atol=0, err_msg=f)
 
 
-@pytest.mark.parametrize("n_boot", [1000, 1001, 130, 65, 64, 1])
-def test_all_resamples_at_once_equal_block_by_block(n_boot):
+@pytest.mark.parametrize("n_boot", [1000, 1001, 130, 1])
+def test_all_resamples_at_once_equal_the_fits_of_their_means(n_boot):
     t, r = _ridges(2, 10, flat=4)
     counts = _counts(7, n_boot, 10, skew=4)
     fits = bootstrap.fit_adaptation_mixtures(t, r, counts, **KW, rmse=False)
-    _assert_same(fits, _block_by_block(t, r, counts, rmse=False))
+    _assert_close(fits, _of_the_means(t, r, counts))
+    assert np.isnan(fits.rmse_hz).all()
 
 
-def test_the_polish_runs_on_a_part_of_blocks_and_odd_row_counts():
+def test_the_polish_runs_on_a_part_of_the_resamples():
     # What the equality above must hold through: resamples not polished (tau on a bound)
-    # among polished ones, and blocks with an odd number of polished rows.
+    # among polished ones, and most of them held to RTOL.
     t, r = _ridges(2, 10, flat=4)
     counts = _counts(7, 1000, 10, skew=4)
     fits = bootstrap.fit_adaptation_mixtures(t, r, counts, **KW, rmse=False)
-    interior = fits.converged
-    assert 100 < interior.sum() < 990
-    per_block = np.add.reduceat(interior, np.arange(0, 1000, bootstrap._BLOCK_ROWS))
-    assert (per_block % 2 == 1).any()
+    assert 100 < fits.converged.sum() < 990
     assert np.isin(fits.tau_per_s, _TAU_BOUNDS).any()
+    assert (fits.converged & (fits.tau_per_s >= ILL_TAU)).sum() > 500
 
 
 @pytest.mark.parametrize("gaps", [False, True])
-def test_the_residuals_and_gaps_as_block_by_block(gaps):
+def test_the_residuals_and_gaps_take_the_means(gaps):
+    # Asked for residuals, or with gaps in the ridges, the bootstrap fits each mean.
     t, r = _ridges(5, 8, flat=2, gaps=gaps)
     counts = _counts(3, 300, 8, skew=2)
     fits = bootstrap.fit_adaptation_mixtures(t, r, counts, **KW)
-    _assert_same(fits, _block_by_block(t, r, counts))
+    _assert_close(fits, _of_the_means(t, r, counts))
     assert np.isfinite(fits.rmse_hz).sum() > 150
 
 
+def test_an_uneven_grid_takes_the_means():
+    t, r = _ridges(6, 6, flat=1)
+    t = t + np.where(t > 12.0, 0.003, 0.0)  # one uneven step after the catch
+    counts = _counts(2, 200, 6)
+    fits = bootstrap.fit_adaptation_mixtures(t, r, counts, **KW, rmse=False)
+    _assert_close(fits, _of_the_means(t, r, counts))
+
+
 def test_hostile_ridges_nothing_finite_before_the_catch():
-    # No finite L0 in any ridge: every resample is unfitted, as block by block.
+    # No finite L0 in any ridge: every resample is unfitted.
     t, r = _ridges(1, 6, flat=1)
     r[:, (t >= 8.0) & (t < 10.0)] = np.nan
     counts = _counts(4, 200, 6)
     fits = bootstrap.fit_adaptation_mixtures(t, r, counts, **KW, rmse=False)
-    _assert_same(fits, _block_by_block(t, r, counts, rmse=False))
+    _assert_close(fits, _of_the_means(t, r, counts))
     assert np.isnan(fits.tau_per_s).all() and not fits.converged.any()
 
 
@@ -107,7 +137,37 @@ def test_hostile_ridges_a_ridge_of_infinities():
     r[2] = np.inf
     counts = _counts(4, 150, 6)
     fits = bootstrap.fit_adaptation_mixtures(t, r, counts, **KW, rmse=False)
-    _assert_same(fits, _block_by_block(t, r, counts, rmse=False))
+    ref = _of_the_means(t, r, counts)
+    _assert_close(fits, ref)
+    assert np.isfinite(fits.tau_per_s).all()  # each mean leaves the infinite ridge out
+
+
+def test_hostile_ridges_three_points_after_the_catch():
+    # The fewest points a fit takes, and one fewer: too few is unfitted, as for the means.
+    t, r = _ridges(3, 5, flat=1)
+    for end in (10.04, 10.02):
+        keep = t <= end + 1e-9
+        counts = _counts(5, 100, 5)
+        fits = bootstrap.fit_adaptation_mixtures(t[keep], r[:, keep], counts, **KW, rmse=False)
+        _assert_close(fits, _of_the_means(t[keep], r[:, keep], counts))
+
+
+@pytest.mark.parametrize("p", [3, 4, 436, 437, 500])
+def test_closed_form_sums_equal_the_sums_over_the_points(p):
+    # Sums of exp(-tau dt) and its square against weights, over p points of an even grid
+    # (p a square, not one, prime), for taus over the whole allowed range and past it: the
+    # exponentials from numpy directly, summed over the points.
+    rng = np.random.default_rng(p)
+    tau = np.concatenate([[_TAU_BOUNDS[0] / 2, _TAU_BOUNDS[1] * 2], rng.uniform(0.01, 50.0, 40)])
+    dt = 0.013 + 0.02 * np.arange(p)
+    weights = np.stack([np.ones(p), dt, dt * dt, rng.standard_normal(p)], axis=1)
+    decay = adaptation._EvenDecay(tau, dt, 0.02)
+    blocked = decay.block_weights(weights)
+    e = np.exp(-np.outer(tau, dt))
+    for squared, ref in ((False, e @ weights), (True, (e * e) @ weights)):
+        got = decay.sums(blocked, squared=squared)
+        scale = np.abs(e * e if squared else e) @ np.abs(weights)  # a sum's size
+        assert np.all(np.abs(got - ref) <= 1e-13 * scale)
 
 
 def test_products_split_by_spans_equal_each_span_alone():
@@ -177,3 +237,29 @@ def test_running_products_across_rows_equal_along_each_row(monkeypatch, rows):
     np.testing.assert_array_equal(
         adaptation._exp_decay(tau, uneven), np.exp(-np.outer(tau, uneven))
     )
+
+
+def test_blocks_with_a_sensitive_resample_are_fitted_as_before_to_the_bit(monkeypatch):
+    # A third of the resamples draw only the 3 flat ridges: some have flat profiles.
+    t, r = _ridges(2, 10, flat=3)
+    counts = _counts(7, 640, 10, skew=4)
+    calls = []
+    former = bootstrap._fit_as_before
+
+    def spy(t_, r_, c_, *args, **kwargs):
+        calls.append(c_.shape[0])
+        return former(t_, r_, c_, *args, **kwargs)
+
+    monkeypatch.setattr(bootstrap, "_fit_as_before", spy)
+    fits = bootstrap.fit_adaptation_mixtures(t, r, counts, **KW, rmse=False)
+    assert 0 < len(calls) < 10  # some of the 10 blocks, not all
+    _assert_close(fits, _of_the_means(t, r, counts))
+    # Every block redone: the whole result is the former computation's, bit for bit.
+    monkeypatch.setattr(bootstrap, "_SENSITIVE", -1.0)
+    every = bootstrap.fit_adaptation_mixtures(t, r, counts, **KW, rmse=False)
+    windows = adaptation._windows(t, 10.0, (8.0, 10.0), None)
+    span = adaptation._span(windows)
+    before = former(t[span], r[:, span], counts, (windows[0][span], windows[1][span]), 10.0,
+                    _TAU_BOUNDS, rmse=False)  # fmt: skip
+    for f in FIELDS:
+        np.testing.assert_array_equal(getattr(every, f), getattr(before, f), err_msg=f)
