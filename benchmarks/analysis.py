@@ -12,7 +12,7 @@ alternating read-only and analysis) and the medians are reported, with the CPU t
 process and its workers beside the wall time; ``ratio`` is analysis / read-only.
 
     python benchmarks/analysis.py [--study STUDY] [--jobs 2] [--executor local|dask] [--keep DIR]
-                                  [--repeats 3] [--results DIR]
+                                  [--repeats 3] [--results DIR] [--no-warm]
 
 ``peak_rss_mb`` is the peak of the summed resident memory of this process and its workers
 during the analyses (``simulate_peak_rss_mb`` the same for the simulation, when it ran).
@@ -100,6 +100,11 @@ def main() -> None:
     parser.add_argument("--keep", type=Path, default=None, help="Simulate into this folder.")
     parser.add_argument("--repeats", type=int, default=3, help="Timed runs of each pass.")
     parser.add_argument(
+        "--no-warm",
+        action="store_true",
+        help="Skip the untimed read-only pass that warms the page cache (it is warm already).",
+    )
+    parser.add_argument(
         "--results",
         type=Path,
         default=None,
@@ -125,7 +130,8 @@ def main() -> None:
         simulate_s = time.perf_counter() - t0
     try:
         size = sum(p.stat().st_size for p in study.rglob("*.mcap"))
-        read_only(study, args.jobs, args.executor)  # warm the page cache for both passes
+        if not args.no_warm:
+            read_only(study, args.jobs, args.executor)  # warm the page cache for both passes
         base_wall, base_cpu, walls, cpus = [], [], [], []
         peak = PeakRss()
         for _ in range(max(1, args.repeats)):
@@ -179,6 +185,8 @@ def main() -> None:
             "repeats": {
                 "wall_s": [round(w, 2) for w in walls],
                 "read_only_wall_s": [round(w, 2) for w in base_wall],
+                "cpu_s": [round(c, 2) for c in cpus],
+                "read_only_cpu_s": [round(c, 2) for c in base_cpu],
             },
             "peak_rss_mb": peak.as_dict(),
             "simulate_peak_rss_mb": None if simulate_rss is None else simulate_rss.as_dict(),
