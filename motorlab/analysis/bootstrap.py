@@ -10,16 +10,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from motorlab.analysis.adaptation import (
+    _POLISH_ROUNDS,
     _TAU_BOUNDS,
     AdaptationFits,
     _even_step,
     _fit_rows,
     _grid_basis,
-    _offset_even,
-    _polish_even,
+    _newton_step,
     _refine,
     _rows_matmul,
     _span,
@@ -148,7 +148,7 @@ def _fit_finite_mixtures(t, r, c, windows, t_catch_s, tau_bounds) -> AdaptationF
     g.u over the tau grid.  The grid's profile is searched on -(g.u)^2 / u.u, the part of
     RSS = g.g - (g.u)^2 / u.u that changes with tau (g.g is the curve's constant), and the
     Newton polish and the last Linf take their sums of exp(-tau dt) in closed form
-    (:func:`~motorlab.analysis.adaptation._polish_even`); no (curves, points) array is made.
+    (:func:`_polish_even`); no (curves, points) array is made.
 
     Where the profile is flat, tau carries the last bits of those sums (ordered otherwise
     than in the fits of the means) up to about 1e-12 relative: the blocks of ``_BLOCK_ROWS``
@@ -201,6 +201,111 @@ def _fit_finite_mixtures(t, r, c, windows, t_catch_s, tau_bounds) -> AdaptationF
     with np.errstate(divide="ignore"):
         np.divide(1.0, fits.tau_per_s, out=fits.time_constant_s)
     return fits
+
+
+# ------------------------------------------------------------- sums in closed form
+
+
+class _EvenDecay:
+    """``exp(-tau dt)`` on an evenly spaced ``dt`` (p points from ``dt[0]``, step ``h``) as
+    the product of two small factors: with k = b q + j (b about sqrt(p)), ``fine[r, j] =
+    exp(-tau_r h j)`` and ``coarse[r, q] = exp(-tau_r (dt[0] + h b q))``.  A sum over the
+    points of the exponentials (or their squares) against any weights is then one small
+    product of ``fine`` with the weights and a pass over (rows, q): about 2 sqrt(p)
+    exponentials a row and no (rows, p) array.
+
+    Each exponential is within a few ulp (the running product of :func:`~motorlab.analysis.adaptation._exp_decay` drifts
+    up to p ulp), and the sums are ordered otherwise than sums over the points: a fit from
+    them agrees with :func:`~motorlab.analysis.adaptation._polish`'s to about 1e-13 relative, not to the bit.
+    """
+
+    def __init__(self, tau: NDArray[np.float64], dt: NDArray[np.float64], h: float) -> None:
+        p = dt.size
+        self.p = p
+        self.b = max(1, math.isqrt(p))
+        self.q = -(-p // self.b)
+        j = np.arange(self.b, dtype=float)
+        self.fine = np.exp(np.multiply.outer(-tau, h * j))
+        self.coarse = np.exp(np.multiply.outer(-tau, dt[0] + (h * self.b) * np.arange(self.q)))
+
+    def sums(self, weights_blocked: NDArray[np.float64], squared: bool) -> NDArray[np.float64]:
+        """``sum_k e[r, k] weights[k, m]`` (of ``e**2`` with ``squared``) for every row r and
+        column m; ``weights_blocked`` is :meth:`block_weights` of the (p, m) weights."""
+        fine, coarse = self.fine, self.coarse
+        if squared:
+            fine, coarse = fine * fine, coarse * coarse
+        m = weights_blocked.shape[1] // self.q
+        inner = (fine @ weights_blocked).reshape(-1, self.q, m)
+        return np.einsum("rq,rqm->rm", coarse, inner)
+
+    def block_weights(self, weights: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(p, m) weights laid out for :meth:`sums`: (b, q m), entry (j, q m + i) the weight
+        ``i`` of point b q + j (0 past p)."""
+        m = weights.shape[1]
+        pad = np.zeros((self.b * self.q, m))
+        pad[: self.p] = weights
+        return np.ascontiguousarray(pad.reshape(self.q, self.b, m).transpose(1, 0, 2)).reshape(
+            self.b, self.q * m
+        )
+
+
+def _polish_even(dt, weights, g_rep, g_sum, tau, step, h, rounds: int = _POLISH_ROUNDS):
+    """:func:`~motorlab.analysis.adaptation._polish` without weights on an evenly spaced ``dt`` of step ``h``, for curves
+    whose g is ``weights @ g_rep`` (combinations of a few ridges' own g, as a bootstrap's
+    resamples are): the same Newton steps, with every sum over the points in closed form
+    (:class:`_EvenDecay`), those against g as the weights' combination of the ridges' sums.
+    ``g_sum`` is each curve's sum of g.  No (curves, points) array is ever made.
+
+    Returns tau and, per curve, the sensitivity of its last step: the relative change of
+    tau per relative rounding of the sums (large where the profile is flat)."""
+    x = np.log(tau)
+    p = dt.size
+    moments = np.stack([np.ones_like(dt), dt, dt * dt], axis=1)  # (p, 3)
+    n_rep = g_rep.shape[0]
+    # The sums' weights: the moments (for u.u), then each ridge's g times each moment.
+    by_ridge = (g_rep.T[:, :, None] * moments[:, None, :]).reshape(p, 3 * n_rep)
+    against = np.concatenate([moments, by_ridge], axis=1)
+    blocked = blocked_moments = None
+    for _ in range(rounds):
+        t = np.exp(x)
+        decay = _EvenDecay(t, dt, h)
+        if blocked is None:
+            blocked = decay.block_weights(against)
+            blocked_moments = decay.block_weights(moments)
+        sums = decay.sums(blocked, squared=False)
+        s1 = sums[:, :3]
+        # g.e, g.(e dt), g.(e dt^2) of each curve from its ridges'
+        ge = np.einsum("rn,rnm->rm", weights, sums[:, 3:].reshape(-1, n_rep, 3))
+        s2 = decay.sums(blocked_moments, squared=True)
+        a, a1, a2 = g_sum - ge[:, 0], ge[:, 1], -ge[:, 2]
+        b = p - 2.0 * s1[:, 0] + s2[:, 0]
+        b1 = 2.0 * (s1[:, 1] - s2[:, 1])
+        b2 = 2.0 * (2.0 * s2[:, 2] - s1[:, 2])
+        x = x + _newton_step(t, a, a1, a2, b, b1, b2, step)
+    # How far tau carries the rounding of its last step's sums: d(RSS)/d(log tau) is a
+    # difference of terms of this size, and a relative change of them moves log tau by it
+    # over the curvature.
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        terms = (np.abs(2.0 * a * a1 * b) + np.abs(a * a * b1)) / (b * b)
+        num = 2.0 * a * a1 * b - a * a * b1
+        f1 = -num / (b * b)
+        num1 = 2.0 * a1 * a1 * b + 2.0 * a * a2 * b - a * a * b2
+        f2 = -(num1 * b - 2.0 * num * b1) / (b * b * b)
+        sensitivity = t * terms / np.abs(t * f1 + t * t * f2)
+    return np.exp(x), sensitivity
+
+
+def _offset_even(dt, weights, g_rep, g_sum, tau, h):
+    """Linf - L0 at each curve's tau, g.u / u.u with u = 1 - exp(-tau dt), for the curves of
+    :func:`_polish_even`, from the same closed-form sums."""
+    decay = _EvenDecay(tau, dt, h)
+    against = np.concatenate([np.ones((dt.size, 1)), g_rep.T], axis=1)
+    sums = decay.sums(decay.block_weights(against), squared=False)
+    ge = np.einsum("rn,rn->r", weights, sums[:, 1:])
+    uu = dt.size - 2.0 * sums[:, 0]
+    uu += decay.sums(decay.block_weights(np.ones((dt.size, 1))), squared=True)[:, 0]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (g_sum - ge) / uu
 
 
 def bootstrap_fits(

@@ -3,7 +3,7 @@
 A resample's mean, its L0 and its g = mean - L0 are linear in its draws, so the bootstrap
 never forms the (resamples, points) means: the grid's profile, the Newton polish and the last
 Linf take their sums as combinations of the ridges' own, and the sums of exp(-tau dt) over an
-evenly spaced grid in closed form (``adaptation._EvenDecay``).  The reference here is what
+evenly spaced grid in closed form (``bootstrap._EvenDecay``).  The reference here is what
 the bootstrap means: :func:`fit_adaptation_rows` of each resample's mean, computed
 explicitly.  The results agree to 1e-12 relative (sums ordered otherwise), not to the bit.
 The ridges are chosen so that the polish works on a part of the resamples (those whose tau
@@ -161,7 +161,7 @@ def test_closed_form_sums_equal_the_sums_over_the_points(p):
     tau = np.concatenate([[_TAU_BOUNDS[0] / 2, _TAU_BOUNDS[1] * 2], rng.uniform(0.01, 50.0, 40)])
     dt = 0.013 + 0.02 * np.arange(p)
     weights = np.stack([np.ones(p), dt, dt * dt, rng.standard_normal(p)], axis=1)
-    decay = adaptation._EvenDecay(tau, dt, 0.02)
+    decay = bootstrap._EvenDecay(tau, dt, 0.02)
     blocked = decay.block_weights(weights)
     e = np.exp(-np.outer(tau, dt))
     for squared, ref in ((False, e @ weights), (True, (e * e) @ weights)):
