@@ -278,9 +278,10 @@ def _polish(dt, g, w, tau, step, rounds: int = _POLISH_ROUNDS, rowwise: bool = F
     return np.exp(x)
 
 
-def _newton_step(t, a, a1, a2, b, b1, b2, step):
+def _newton_step(t, a, a1, a2, b, b1, b2, step, *, curvature: bool = False):
     """One capped Newton step in log tau on RSS = g.g - a^2 / b, from a = g.u, b = u.u and
-    their first and second derivatives in tau (:func:`_polish`)."""
+    their first and second derivatives in tau (:func:`_polish`).  With ``curvature``, also
+    the second derivative of RSS in log tau where the step was taken."""
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         num = 2.0 * a * a1 * b - a * a * b1
         f1 = -num / (b * b)
@@ -289,7 +290,8 @@ def _newton_step(t, a, a1, a2, b, b1, b2, step):
         gx = t * f1
         hx = t * f1 + t * t * f2
         dx = np.where(hx > 0, -gx / hx, -np.sign(gx) * step / 4.0)
-    return np.clip(np.nan_to_num(dx), -step, step)
+    dx = np.clip(np.nan_to_num(dx), -step, step)
+    return (dx, hx) if curvature else dx
 
 
 _BASIS_CACHE: dict = {}

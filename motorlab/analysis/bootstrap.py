@@ -281,17 +281,14 @@ def _polish_even(dt, weights, g_rep, g_sum, tau, step, h, rounds: int = _POLISH_
         b = p - 2.0 * s1[:, 0] + s2[:, 0]
         b1 = 2.0 * (s1[:, 1] - s2[:, 1])
         b2 = 2.0 * (2.0 * s2[:, 2] - s1[:, 2])
-        x = x + _newton_step(t, a, a1, a2, b, b1, b2, step)
+        dx, hx = _newton_step(t, a, a1, a2, b, b1, b2, step, curvature=True)
+        x = x + dx
     # How far tau carries the rounding of its last step's sums: d(RSS)/d(log tau) is a
     # difference of terms of this size, and a relative change of them moves log tau by it
     # over the curvature.
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         terms = (np.abs(2.0 * a * a1 * b) + np.abs(a * a * b1)) / (b * b)
-        num = 2.0 * a * a1 * b - a * a * b1
-        f1 = -num / (b * b)
-        num1 = 2.0 * a1 * a1 * b + 2.0 * a * a2 * b - a * a * b2
-        f2 = -(num1 * b - 2.0 * num * b1) / (b * b * b)
-        sensitivity = t * terms / np.abs(t * f1 + t * t * f2)
+        sensitivity = t * terms / np.abs(hx)
     return np.exp(x), sensitivity
 
 
