@@ -274,16 +274,24 @@ def _polish(dt, g, w, tau, step, rounds: int = _POLISH_ROUNDS, rowwise: bool = F
             b = np.einsum("rp,rp->r", wu, u)
             b1 = 2.0 * np.einsum("rp,rp->r", wu, de)
             b2 = 2.0 * (np.einsum("rp,rp->r", w * de, de) - np.einsum("rp,rp->r", wu, d2e))
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            num = 2.0 * a * a1 * b - a * a * b1
-            f1 = -num / (b * b)
-            num1 = 2.0 * a1 * a1 * b + 2.0 * a * a2 * b - a * a * b2
-            f2 = -(num1 * b - 2.0 * num * b1) / (b * b * b)
-            gx = t * f1
-            hx = t * f1 + t * t * f2
-            dx = np.where(hx > 0, -gx / hx, -np.sign(gx) * step / 4.0)
-        x = x + np.clip(np.nan_to_num(dx), -step, step)
+        x = x + _newton_step(t, a, a1, a2, b, b1, b2, step)
     return np.exp(x)
+
+
+def _newton_step(t, a, a1, a2, b, b1, b2, step, *, curvature: bool = False):
+    """One capped Newton step in log tau on RSS = g.g - a^2 / b, from a = g.u, b = u.u and
+    their first and second derivatives in tau (:func:`_polish`).  With ``curvature``, also
+    the second derivative of RSS in log tau where the step was taken."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        num = 2.0 * a * a1 * b - a * a * b1
+        f1 = -num / (b * b)
+        num1 = 2.0 * a1 * a1 * b + 2.0 * a * a2 * b - a * a * b2
+        f2 = -(num1 * b - 2.0 * num * b1) / (b * b * b)
+        gx = t * f1
+        hx = t * f1 + t * t * f2
+        dx = np.where(hx > 0, -gx / hx, -np.sign(gx) * step / 4.0)
+    dx = np.clip(np.nan_to_num(dx), -step, step)
+    return (dx, hx) if curvature else dx
 
 
 _BASIS_CACHE: dict = {}
