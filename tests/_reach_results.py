@@ -1,12 +1,15 @@
 """A test fixture, not product code: a reaching results folder built from a simulated study.
 
-``motorlab simulate`` writes a small study from a shortened copy of a shipped reaching
-protocol; the tables are then written in the reaching analysis's output format (the columns of
-``trials.csv``, ``fits.csv``, ``curves.csv``, ``blocks.csv``, ``anova.csv``, ``pairwise.csv``,
-``problems.csv``, the EM tables and ``analysis.json``) from the learner's own truth
-(``truth.csv``: x before each trial plus Gaussian noise on channel and clamp trials stands in for the measured
-adaptation) and :func:`motorlab.analysis.statespace.fit_state_space`.  Nothing here is a
-reference value: the report is tested for saying what these tables hold.
+The simulation writes a small study from a shortened copy of a shipped reaching protocol, in
+this process (the ``motorlab simulate`` command's own process runs in
+``tests/reaching/test_simulate_reaching.py`` and ``tests/reaching/conftest.py``; what is
+checked here is the report); the tables are then written in the reaching analysis's output
+format (the columns of ``trials.csv``, ``fits.csv``, ``curves.csv``, ``blocks.csv``,
+``anova.csv``, ``pairwise.csv``, ``problems.csv``, the EM tables and ``analysis.json``) from
+the learner's own truth (``truth.csv``: x before each trial plus Gaussian noise on channel
+and clamp trials stands in for the measured adaptation) and
+:func:`motorlab.analysis.statespace.fit_state_space`.  Nothing here is a reference value: the
+report is tested for saying what these tables hold.
 """
 
 from __future__ import annotations
@@ -17,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from _cli import motorlab
 from ruamel.yaml import YAML
 
 from motorlab.analysis import pairwise_ttests, rm_anova
@@ -57,20 +59,12 @@ def short_protocol(folder: Path, trials: dict[str, int], *, drop: tuple[str, ...
 
 
 def simulate(folder: Path, protocol: Path, participants: int = 3, seed: int = 4) -> Path:
+    """``protocol`` simulated into ``folder/study`` by the function ``motorlab simulate``
+    runs, in this process with one worker."""
+    from motorlab.tasks.reaching.simulate import simulate_reaching_study
+
     study = folder / "study"
-    result = motorlab(
-        "simulate",
-        str(protocol),
-        "-n",
-        str(participants),
-        "-o",
-        str(study),
-        "--seed",
-        str(seed),
-        "--jobs",
-        "1",
-    )
-    assert result.returncode == 0, result.stderr
+    simulate_reaching_study(protocol, study, participants=participants, seed=seed, jobs=1)
     return study
 
 

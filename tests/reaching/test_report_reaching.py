@@ -1,7 +1,7 @@
 """``motorlab report`` of a reaching study: both files, every section, captions from the data.
 
 The results folders are the fixture of ``tests/_reach_results.py``: a small study simulated
-with ``motorlab simulate`` from a shortened spontaneous-recovery protocol, its tables written
+(in this process) from a shortened spontaneous-recovery protocol, its tables written
 from the learner's truth and ``fit_state_space``.  Two designs: four phases (with the error
 clamp) and three (without it), with different trial counts, so that a caption copied from one
 study would be wrong for the other.  Chromium and pdftoppm are skipped when absent, except under
@@ -16,7 +16,7 @@ import subprocess
 
 import numpy as np
 import pytest
-from _cli import motorlab
+from _cli import motorlab, motorlab_in_process
 from _reach_results import short_protocol, simulate, write_results
 
 from motorlab.recording import read_trial
@@ -165,13 +165,15 @@ def test_captions_come_from_the_data(four, three):
     assert f"F({fmt(anova.df1)}, {fmt(anova.df2)}) = {fmt(anova.F)}" in text4
 
 
-def test_missing_tables_are_named_not_fatal(four, tmp_path):
+def test_missing_tables_are_named_not_fatal(four, tmp_path, capsys):
+    # main() in this process: the command's own process runs in the fixture ``written``.
     study, results = four
     partial = tmp_path / "results"
     shutil.copytree(results, partial)
     for name in ("curves", "blocks", "anova", "pairwise"):
         (partial / f"{name}.csv").unlink()
-    done = motorlab("report", partial, "--study", study, "-o", tmp_path / "r.html")
+    args = ("report", partial, "--study", study, "-o", tmp_path / "r.html")
+    done = motorlab_in_process(*args, capsys=capsys)
     assert done.returncode == 0, done.stderr
     left = [line for line in done.stderr.splitlines() if line.startswith("left out: ")]
     for name in ("curves.csv", "blocks.csv", "anova.csv", "pairwise.csv"):
@@ -181,9 +183,10 @@ def test_missing_tables_are_named_not_fatal(four, tmp_path):
     assert "State-space fits" in html and "Trajectories" in html  # the rest is still there
 
 
-def test_without_the_study_the_paths_are_left_out(four, tmp_path):
+def test_without_the_study_the_paths_are_left_out(four, tmp_path, capsys):
     _, results = four
-    done = motorlab("report", results, "--study", tmp_path / "gone", "-o", tmp_path / "r.html")
+    args = ("report", results, "--study", tmp_path / "gone", "-o", tmp_path / "r.html")
+    done = motorlab_in_process(*args, capsys=capsys)
     assert done.returncode == 0, done.stderr
     assert "left out: The study folder" in done.stderr and "hand paths" in done.stderr
     assert (tmp_path / "r.html").read_text().count("<img") == 3  # no hand paths
