@@ -44,12 +44,6 @@ PROTOCOLS = {p.stem: p for p in SHIPPED_REACHING}
 BOOT = 10
 
 
-def simulate(protocol: Path, study: Path, n: int) -> Path:
-    done = motorlab("simulate", protocol, "-n", n, "-o", study, "-j", "2")
-    assert done.returncode == 0, done.stderr
-    return study
-
-
 @pytest.fixture(scope="module")
 def recovery(recovery_study):
     """A short spontaneous-recovery study of 3 participants, analysed by the command with
@@ -197,8 +191,7 @@ def test_group_curve_shows_spontaneous_recovery_in_the_clamp_phase(recovery):
 
 def test_damaged_file_gives_a_problem_row_and_the_rest_is_analysed(recovery, tmp_path):
     study, _ = recovery
-    copy = tmp_path / "study"
-    shutil.copytree(study, copy)
+    copy = _two_participants(study, tmp_path / "study")
     files = sorted((copy / "sub-P02" / "ses-reach").glob("*.mcap"))
     damaged = files[40]
     data = damaged.read_bytes()
@@ -211,17 +204,22 @@ def test_damaged_file_gives_a_problem_row_and_the_rest_is_analysed(recovery, tmp
     problems = res.problems
     bad = {f"sub-P02/ses-reach/{p.name}" for p in (damaged, changed)}
     assert bad <= set(problems["file"])
-    assert len(res.trials) == 462 - 2
+    assert len(res.trials) == 2 * 154 - 2
     assert not set(res.trials["file"]) & bad
     p2 = res.curves[res.curves["participant"] == "P02"]
     assert len(p2) == 154  # the runs of the bad files stay in the model's schedule
-    assert set(res.fits["participant"]) == {"P01", "P02", "P03", "group"}
+    assert set(res.fits["participant"]) == {"P01", "P02", "group"}
 
 
 def test_rotation_adaptation_from_hand_direction_tracks_truth(tmp_path):
+    # Simulated in this process, with the command's default seed (0): what is checked is the
+    # analysis (the command's own process makes the shared study).
+    from motorlab.tasks.reaching.simulate import simulate_reaching_study
+
     proto = shortened(PROTOCOLS["reaching-rotation"], tmp_path, [16, 64, 24, 16])
-    study = simulate(proto, tmp_path / "study", 2)
-    res = analyze_reaching_study(study, options=ReachingOptions(bootstrap=3), jobs=2)
+    study = tmp_path / "study"
+    simulate_reaching_study(proto, study, participants=2, seed=0, jobs=1)
+    res = analyze_reaching_study(study, options=ReachingOptions(bootstrap=3), jobs=1)
     truth = pd.read_csv(study / "truth.csv")
     m = res.trials.merge(truth[["participant", "run", "x"]], on=["participant", "run"])
     assert m["adaptation"].notna().all()  # measured on every trial
@@ -372,7 +370,9 @@ def test_force_replaces_the_files(recovery, tmp_path):
     target = tmp_path / "o"
     shutil.copytree(out, target)
     res = analyze_reaching_study(
-        study, options=ReachingOptions(bootstrap=2, block_trials=5), jobs=1
+        _two_participants(study, tmp_path / "study"),
+        options=ReachingOptions(bootstrap=2, block_trials=5),
+        jobs=1,
     )
     with pytest.raises(FileExistsError):
         write_reaching_results(res, target)
@@ -383,11 +383,14 @@ def test_force_replaces_the_files(recovery, tmp_path):
 
 @pytest.mark.parametrize(("flag", "value"), [("--estimator", "hilbert"), ("--reference", "fn")])
 def test_a_resonance_option_on_a_reaching_study_is_refused_not_ignored(
-    recovery, tmp_path, flag, value
+    recovery, tmp_path, capsys, flag, value
 ):
     study, _ = recovery
-    # Before: accepted and silently ignored (exit 0).
-    line = one_line_error(motorlab("analyze", study, "--out", tmp_path / "o", flag, value))
+    # Before: accepted and silently ignored (exit 0).  A real process for the first option,
+    # main() in this process for the second.
+    args = ("analyze", study, "--out", tmp_path / "o", flag, value)
+    first = flag == "--estimator"
+    line = one_line_error(motorlab(*args) if first else motorlab_in_process(*args, capsys=capsys))
     assert line.startswith(f"error: {flag}: does not apply to a reaching study")
     assert "--gain" in line and not (tmp_path / "o").exists()
 
@@ -400,7 +403,7 @@ def _two_participants(study: Path, copy: Path) -> Path:
 
 
 def test_a_trial_file_linked_from_outside_the_study_is_not_read_unless_follow_links(
-    recovery, tmp_path
+    recovery, tmp_path, capsys
 ):
     study, _ = recovery
     copy = _two_participants(study, tmp_path / "study")
@@ -416,13 +419,14 @@ def test_a_trial_file_linked_from_outside_the_study_is_not_read_unless_follow_li
     assert len(res.trials) == 308 - 1 and rel not in set(res.trials["file"])
     row = res.problems[res.problems["file"] == rel]
     assert len(row) == 1 and "leading outside the study folder" in row["problem"].iloc[0]
-    followed = analyze_reaching_study(copy, options=options, jobs=1, follow_links=True)
-    assert len(followed.trials) == 308 and rel not in set(followed.problems["file"])
+    # --follow-links on the command line (main() in this process: the command's own process
+    # makes the shared study) is the analysis that follows the link.
     out = tmp_path / "o"
-    done = motorlab("analyze", copy, "--out", out, "--bootstrap", 2, "-j", 1, "--follow-links")
+    args = ("analyze", copy, "--out", out, "--bootstrap", 2, "-j", 1, "--follow-links")
+    done = motorlab_in_process(*args, capsys=capsys)
     assert done.returncode == 0, done.stderr
     assert json.loads((out / "analysis.json").read_text())["options"]["follow_links"] is True
-    assert len(read(out, "trials")) == 308
+    assert len(read(out, "trials")) == 308 and rel not in set(read(out, "problems")["file"])
 
 
 def test_recovery_table_holds_the_finding_and_the_report_reads_it(recovery, tmp_path):
@@ -471,7 +475,7 @@ def _legacy(out: Path, folder: Path) -> Path:
     return folder
 
 
-def test_an_old_reaching_results_folder_still_loads_for_the_report(recovery, tmp_path):
+def test_an_old_reaching_results_folder_still_loads_for_the_report(recovery, tmp_path, capsys):
     from motorlab.tasks.reaching.report import (
         load_reaching_results,
         read_task,
@@ -486,20 +490,28 @@ def test_an_old_reaching_results_folder_still_loads_for_the_report(recovery, tmp
     # Its finding comes from its curves, by the analysis's own function: the same row.
     new = spontaneous_recovery(load_reaching_results(out))
     assert spontaneous_recovery(data) == new and new is not None
-    done = motorlab("report", old, "--study", study, "-o", tmp_path / "r.html")
+    # main() in this process: the report command's own process runs in test_reaching_chain.py.
+    done = motorlab_in_process("report", old, "--study", study, "-o", tmp_path / "r.html",
+                               capsys=capsys)  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert "Spontaneous recovery appears" in (tmp_path / "r.html").read_text()
 
 
 @pytest.mark.parametrize("task", ["hold", 12345, "x" * 5000])
-def test_a_results_folder_naming_an_unknown_task_is_refused_in_one_line(recovery, tmp_path, task):
+def test_a_results_folder_naming_an_unknown_task_is_refused_in_one_line(
+    recovery, tmp_path, capsys, task
+):
     _, out = recovery
     copy = tmp_path / "res"
     shutil.copytree(out, copy)
     record = json.loads((copy / "analysis.json").read_text())
     (copy / "analysis.json").write_text(json.dumps({**record, "task": task}))
     # Before: any task but reaching was read as a resonance record (and failed on its keys).
-    line = one_line_error(motorlab("report", copy, "-o", tmp_path / "r.html"))
+    # A real process for the first task, main() in this process for the others.
+    args = ("report", copy, "-o", tmp_path / "r.html")
+    line = one_line_error(
+        motorlab(*args) if task == "hold" else motorlab_in_process(*args, capsys=capsys)
+    )
     assert str(copy / "analysis.json") in line and "installed tasks: reaching, resonance, tracking" in line
     assert len(line) < 400 and not (tmp_path / "r.html").exists()
 

@@ -4,26 +4,33 @@ The report's own tests build its input tables with a fixture; this one feeds it 
 ``motorlab analyze`` wrote, so a change of the analysis's output that the report does not
 follow fails here.  Shortened copies of two shipped protocols, with other phase lengths than
 the shipped ones (and one with a phase dropped: three phases instead of four); the
-spontaneous-recovery study is the one the analysis's tests read, made by the same commands.
+spontaneous-recovery study is the one the analysis's tests read, made by the same commands as
+real processes, and its report too; the rotation study's three commands run by ``main()`` in
+this process (the same code path without the interpreter's start-up and imports).
 """
 
 from __future__ import annotations
 
 import re
+import warnings
 
 import pandas as pd
 import pytest
-from _cli import motorlab
+from _cli import motorlab, motorlab_in_process
 from _reaching import SHIPPED_REACHING, shortened
 
 PROTOCOLS = {p.stem: p for p in SHIPPED_REACHING}
 
 
-def _simulated_and_analysed(name, request, tmp_path):
+#: The warnings Python's default filters show on a command's stderr (the others it hides).
+HIDDEN = (DeprecationWarning, PendingDeprecationWarning, ImportWarning, ResourceWarning)
+
+
+def _simulated_and_analysed(name, request, tmp_path, run):
     """(phase lengths, study, results, stderr of simulate and analyze) of ``name``: the
     spontaneous-recovery study the analysis's tests read (tests/reaching/conftest.py, made by
-    the same two commands with ``-j 2``), or a rotation study simulated and analysed here with
-    ``-j 1``, its wash-out phase dropped (three phases instead of four)."""
+    the same two commands with ``-j 2``), or a rotation study simulated and analysed by
+    ``run`` with ``-j 1``, its wash-out phase dropped (three phases instead of four)."""
     if name == "reaching-spontaneous-recovery":
         shared = request.getfixturevalue("recovery_study")
         return shared.lengths, shared.study, shared.out, [shared.simulate_stderr,
@@ -36,21 +43,32 @@ def _simulated_and_analysed(name, request, tmp_path):
         ("simulate", protocol, "-n", "3", "-o", study, "-j", "1"),
         ("analyze", study, "--out", results, "-j", "1", "--bootstrap", "10"),
     ):
-        done = motorlab(*args)
+        done = run(*args)
         assert done.returncode == 0, (args[0], done.stderr)
         errors.append(done.stderr)
     return lengths, study, results, errors
 
 
 @pytest.mark.parametrize("name", ["reaching-spontaneous-recovery", "reaching-rotation"])
-def test_the_report_reads_what_the_analysis_wrote(name, request, tmp_path):
-    lengths, study, results, errors = _simulated_and_analysed(name, request, tmp_path)
-    done = motorlab(
-        "report", results, "--study", study, "-o", tmp_path / "r.html", "-o", tmp_path / "r.pdf"
-    )
+def test_the_report_reads_what_the_analysis_wrote(name, request, tmp_path, capsys):
+    real = name == "reaching-spontaneous-recovery"
+    with warnings.catch_warnings(record=True) as caught:
+        # In this process a warning is not on stderr: it is caught here, as a process's
+        # default filters would show it.
+        warnings.simplefilter("always")
+
+        def run(*args):
+            return motorlab(*args) if real else motorlab_in_process(*args, capsys=capsys)
+
+        lengths, study, results, errors = _simulated_and_analysed(name, request, tmp_path, run)
+        done = run(
+            "report", results, "--study", study, "-o", tmp_path / "r.html", "-o", tmp_path / "r.pdf"
+        )
     assert done.returncode == 0, ("report", done.stderr)
     for stderr in (*errors, done.stderr):
         assert "Traceback" not in stderr and "Warning" not in stderr, stderr
+    shown = [w for w in caught if not issubclass(w.category, HIDDEN)]
+    assert not shown, [str(w.message) for w in shown]
     html = (tmp_path / "r.html").read_text(encoding="utf-8")
     assert (tmp_path / "r.pdf").stat().st_size > 10_000
     # nothing the analysis wrote went unread

@@ -244,14 +244,17 @@ def test_resume_after_ctrl_c_completes_only_the_missing_trials(curl_short, tmp_p
 def test_cli_simulates_a_reaching_protocol_and_inspect_reads_its_files(
     curl_short, tmp_path, capsys
 ):
+    # The command as a real process (with one worker: the shared study of conftest.py is
+    # simulated with two); inspect by main() in this process (test_reach_recording.py runs it
+    # as a process on reaching files).
     study = tmp_path / "study"
-    done = motorlab("simulate", curl_short, "-n", "2", "-o", study, "--seed", "2", "-j", "2")
+    done = motorlab("simulate", curl_short, "-n", "2", "-o", study, "--seed", "2", "-j", "1")
     assert done.returncode == 0, done.stderr
     lines = done.stdout.strip().splitlines()
     assert lines[0].startswith("simulating 2 sessions, ") and lines[0].endswith(f"into {study}")
     assert lines[-1] == f"truth: {study / 'truth.csv'}"
     first = study / "sub-P01" / "ses-reach" / "sub-P01_ses-reach_run-0001_reach.mcap"
-    shown = motorlab("inspect", first)
+    shown = motorlab_in_process("inspect", first, capsys=capsys)
     assert shown.returncode == 0, shown.stderr
     assert "task:        reaching" in shown.stdout and "kind: reach" in shown.stdout
     assert "participant: P01   session: reach   run: 1" in shown.stdout
