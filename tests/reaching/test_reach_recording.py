@@ -330,7 +330,13 @@ def test_inspect_summarises_a_reaching_file():
     assert summary.ranges["force_x_n"] == (0.0, 1.2)  # clipped to the stand-in limit
 
 
-def _run_inspect(path) -> subprocess.CompletedProcess:
+def _run_inspect(path, capsys=None) -> subprocess.CompletedProcess:
+    """``motorlab inspect PATH`` as a real process, or by ``main()`` in this process when the
+    test's ``capsys`` is given (the truncated file's test runs the process)."""
+    if capsys is not None:
+        from _cli import motorlab_in_process
+
+        return motorlab_in_process("inspect", path, capsys=capsys)
     return subprocess.run(
         [sys.executable, "-m", "motorlab.cli.main", "inspect", str(path)],
         capture_output=True,
@@ -366,25 +372,25 @@ def test_truncated_reaching_file_is_one_line_and_salvages_a_prefix(tmp_path):
     assert result.exit_code == 0 and "SALVAGED" in result.output and "reaching" in result.output
 
 
-def test_reaching_file_with_another_schema_text_is_refused_in_one_line(tmp_path, monkeypatch):
+def test_reaching_file_with_another_schema_text_is_refused_in_one_line(tmp_path, capsys):
     changed = reach_layout.REACH_SAMPLE_MSG.replace("uint8 state ", "uint16 state ")
     path = _foreign_file(tmp_path / "wrong.mcap", minimum_jerk_reach("curl"), changed)
     with pytest.raises(RecordingError, match="ReachSample schema this version of motorlab"):
         read_trial(path)
-    _one_error_line(_run_inspect(path), path)
+    _one_error_line(_run_inspect(path, capsys), path)
 
 
-def test_reach_messages_of_the_wrong_size_are_damage(tmp_path):
+def test_reach_messages_of_the_wrong_size_are_damage(tmp_path, capsys):
     record = minimum_jerk_reach("curl", n_hold=10, n_move=50, n_after=10)
     path = _foreign_file(tmp_path / "short.mcap", record, payload=b"\0" * 82)
     with pytest.raises(CorruptFileError, match=r"ReachSample messages? of 86 bytes, expected 102"):
         read_trial(path)
-    assert "expected 102" in _one_error_line(_run_inspect(path), path)
+    assert "expected 102" in _one_error_line(_run_inspect(path, capsys), path)
 
 
-def test_a_file_with_sample_channels_of_both_tasks_is_refused(tmp_path):
+def test_a_file_with_sample_channels_of_both_tasks_is_refused(tmp_path, capsys):
     record = minimum_jerk_reach("curl", n_hold=10, n_move=50, n_after=10)
     path = _foreign_file(tmp_path / "both.mcap", record, extra_sample_channel=True)
     with pytest.raises(CorruptFileError, match="sample channels of two tasks"):
         read_trial(path)
-    _one_error_line(_run_inspect(path), path)
+    _one_error_line(_run_inspect(path, capsys), path)

@@ -368,12 +368,13 @@ def short_study(tmp_path_factory):
 
 
 def test_analyze_writes_the_em_tables_and_the_report_shows_them(short_study, tmp_path, capsys):
-    from _cli import motorlab, motorlab_in_process
+    # main() in this process: the analyze command's own process makes the shared study of
+    # conftest.py, and a refusal below runs one with these options.
+    from _cli import motorlab_in_process
 
     out = tmp_path / "out"
-    done = motorlab(
-        "analyze", short_study, "--out", out, "--bootstrap", 2, "-j", "1", "--lrt-boot", 1
-    )
+    args = ("analyze", short_study, "--out", out, "--bootstrap", 2, "-j", "1", "--lrt-boot", 1)
+    done = motorlab_in_process(*args, capsys=capsys)
     assert done.returncode == 0, done.stderr
     fits = pd.read_csv(out / "fits_em.csv", dtype={"participant": str})
     assert tuple(fits.columns) == FITS_EM_COLUMNS
