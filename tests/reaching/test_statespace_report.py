@@ -76,20 +76,34 @@ def _trials(participant, seed, *, lengths=(20, 120, 10, 40), state_sd=0.01, gain
     )
 
 
-def _curve(trials):
-    _, curve, problems = participant_fits(trials, n_boot=1, gain="fit")
-    assert problems == []
-    return curve
+@pytest.fixture(scope="module")
+def fitted():
+    """Each learner's least-squares rows and curve (:func:`participant_fits`, one resample),
+    made once for the tests and the results folders."""
+    out = {}
+    for i, p in enumerate(("P01", "P02", "P03")):
+        rows, curve, problems = participant_fits(_trials(p, i), n_boot=1, gain="fit")
+        assert problems == []
+        out[p] = (rows, curve)
+    return out
 
 
 @pytest.fixture(scope="module")
-def three():
-    return {p: _curve(_trials(p, i)) for i, p in enumerate(("P01", "P02", "P03"))}
+def three(fitted):
+    return {p: curve for p, (_, curve) in fitted.items()}
 
 
 @pytest.fixture(scope="module")
 def parts(three):
     return {p: participant_statespace(c, EMSettings(gain="fit")) for p, c in three.items()}
+
+
+@pytest.fixture(scope="module")
+def study_of_three(three, parts):
+    """(EM tables, problems) of :func:`study_statespace` over the three learners, read by the
+    group's test and written into the results folder ``full``."""
+    curves = pd.concat(three.values(), ignore_index=True)
+    return study_statespace(list(parts.values()), curves, EMSettings(gain="fit"))
 
 
 def _inputs(curve):
@@ -143,9 +157,9 @@ def test_participant_tables_are_the_em_fits_and_comparisons_on_the_same_schedule
         )
 
 
-def test_group_rows_are_the_group_fit_and_the_group_comparison(three, parts):
+def test_group_rows_are_the_group_fit_and_the_group_comparison(three, study_of_three):
     curves = pd.concat(three.values(), ignore_index=True)
-    frames, problems = study_statespace(list(parts.values()), curves, EMSettings(gain="fit"))
+    frames, problems = study_of_three
     assert problems == []
     people, runs, fs, ys, cs, errs = wide_curves(curves)
     assert people == ["P01", "P02", "P03"] and len(runs) == 190
@@ -220,23 +234,20 @@ def test_options_out_of_range_are_refused_in_one_line():
 # ------------------------------------------------------------------------------ the report
 
 
-def _results(folder, three, parts, *, who=("P01", "P02", "P03")):
+def _results(folder, fitted, parts, *, who=("P01", "P02", "P03"), study=None):
     """A reaching results folder of ``who``: the least-squares fits and curves of
-    :func:`participant_fits`, the EM tables of :func:`study_statespace`."""
+    :func:`participant_fits` (``fitted``), the EM tables of :func:`study_statespace` (``study``
+    when given: that call's result for these learners)."""
     from _reaching import write_results
 
     from motorlab.tasks.reaching.study import group_fits
 
     folder.mkdir(parents=True, exist_ok=True)
-    fits, curves = [], []
-    for p in who:
-        rows, curve, _ = participant_fits(
-            _trials(p, ("P01", "P02", "P03").index(p)), n_boot=1, gain="fit"
-        )
-        fits += rows
-        curves.append(curve)
-    curves = pd.concat(curves, ignore_index=True)
-    frames, found = study_statespace([parts[p] for p in who], curves, EMSettings(gain="fit"))
+    fits = [row for p in who for row in fitted[p][0]]
+    curves = pd.concat([fitted[p][1] for p in who], ignore_index=True)
+    if study is None:
+        study = study_statespace([parts[p] for p in who], curves, EMSettings(gain="fit"))
+    frames, found = study
     if len(who) >= 2:
         rows, group, _ = group_fits(curves, n_boot=1, gain="fit")
         fits += rows
@@ -252,8 +263,8 @@ def _results(folder, three, parts, *, who=("P01", "P02", "P03")):
 
 
 @pytest.fixture(scope="module")
-def full(three, parts, tmp_path_factory):
-    return _results(tmp_path_factory.mktemp("full") / "out", three, parts)
+def full(fitted, parts, study_of_three, tmp_path_factory):
+    return _results(tmp_path_factory.mktemp("full") / "out", fitted, parts, study=study_of_three)
 
 
 def _copy(full, to):
@@ -306,11 +317,11 @@ def test_the_section_sets_em_beside_least_squares_for_every_participant_and_the_
     assert not b.missing
 
 
-def test_the_section_renders_with_one_participant(three, parts, tmp_path):
+def test_the_section_renders_with_one_participant(fitted, parts, tmp_path):
     from motorlab.report.html import render_html
     from motorlab.tasks.reaching.report import build_reaching_report, load_reaching_results
 
-    folder = _results(tmp_path / "one", three, parts, who=("P03",))
+    folder = _results(tmp_path / "one", fitted, parts, who=("P03",))
     _, _, tables, figures = _section(folder)
     assert {r[0] for r in tables[0].rows} == {"P03"}
     assert len(figures) == 1 and "Participants P03." in figures[0].caption
