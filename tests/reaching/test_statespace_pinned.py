@@ -10,6 +10,7 @@ equations as a plain loop with Gaussian measurement noise.
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
@@ -71,12 +72,20 @@ def _exposure(exposure: int) -> int:
     return sum(1 for n in range(20, 20 + exposure) if n % 5 != 4)
 
 
-def _fitted(participant, seed, exposure):
+@functools.cache
+def _fit_once(participant, seed, exposure):
     rows, curve, problems = participant_fits(
         _trials(participant, seed, exposure), n_boot=1, gain="fit"
     )
     assert problems == []
     return pd.DataFrame(rows), curve
+
+
+def _fitted(participant, seed, exposure):
+    """(fits, curve) of :func:`participant_fits` on one learner, fitted once per test process
+    (the same learners serve several tests); each caller gets its own copies."""
+    fits, curve = _fit_once(participant, seed, exposure)
+    return fits.copy(), curve.copy()
 
 
 @pytest.mark.parametrize(
@@ -135,7 +144,7 @@ def test_pinned_csv_flags_b_slow_of_the_short_exposure_and_not_of_the_long_one()
 
 
 def test_the_simulated_refits_are_the_diagnosis_of_each_fit_with_the_same_generator():
-    _, curve = _fitted("P01", 1, 60)
+    fits, curve = _fitted("P01", 1, 60)
     settings = EMSettings(gain="fit", diagnose=3, seed=4)
     problems: list[str] = []
     rows = pd.DataFrame(participant_diagnosis(curve, settings, problems))
@@ -167,7 +176,6 @@ def test_the_simulated_refits_are_the_diagnosis_of_each_fit_with_the_same_genera
             assert list(got["pinned"]) == list(ref["pinned"])
             assert (got["source"] == "simulation").all() and (got["n_sim"] == 3).all()
     # the simulated rows replace the design rule's for those fits
-    fits, _ = _fitted("P01", 1, 60)
     table = pinned_table(fits, None, curve, settings, rows.to_dict("records"), [])
     assert set(table["source"]) == {"simulation"}
 

@@ -48,7 +48,10 @@ from motorlab.tasks.reaching.validity import (
     speed_verdict,
 )
 
-BOOT = 10
+#: Resamples of the analyses: the checks read the point estimates (a wrong exclusion moves
+#: ``residual_sd``, test_the_same_trials_kept_in_would_change_the_fits) and compare the
+#: interval columns of two analyses for equality, which a few resamples do as well as many.
+BOOT = 3
 PARTICIPANTS = 2
 SCRIPTED = {"no_start_fraction": 0.05, "timeout_fraction": 0.05}  # 10 % of the reaches
 

@@ -55,11 +55,12 @@ def test_bad_reaching_protocol_exits_2_with_one_line(tmp_path):
     assert "Traceback" not in result.stderr
 
 
-def test_schedule_of_a_reaching_protocol_is_its_plan_and_refuses_a_seating():
+def test_schedule_of_a_reaching_protocol_is_its_plan_and_refuses_a_seating(capsys):
     # protocol schedule goes through the protocol's task: a reaching plan has no seatings, so
-    # --seating is refused in one line; without it the plan's phases are listed.
-    result = motorlab("protocol", "schedule", SHIPPED_REACHING[0], "--participant", "P01",
-                      "--seating", "A")  # fmt: skip
+    # --seating is refused in one line (main() in this process); without it the plan's phases
+    # are listed (the command as a real process).
+    result = motorlab_in_process("protocol", "schedule", SHIPPED_REACHING[0], "--participant",
+                                 "P01", "--seating", "A", capsys=capsys)  # fmt: skip
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert result.stderr.strip().splitlines() == [
         "error: --seating: a reaching protocol has no seatings (one session per participant)"
