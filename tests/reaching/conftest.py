@@ -23,7 +23,8 @@ class CommandStudy(NamedTuple):
 @pytest.fixture(scope="session")
 def recovery_study(tmp_path_factory) -> CommandStudy:
     """A short spontaneous-recovery study of 3 participants, simulated and analysed by the
-    commands (``-j 2``, 10 resamples)."""
+    commands (``-j 2``, 4 resamples: the tests read the point estimates, and the intervals
+    only for being there)."""
     from _cli import motorlab
     from _reaching import SHIPPED_REACHING, shortened
 
@@ -36,7 +37,7 @@ def recovery_study(tmp_path_factory) -> CommandStudy:
     study, out = folder / "study", folder / "out"
     simulated = motorlab("simulate", proto, "-n", 3, "-o", study, "-j", "2")
     assert simulated.returncode == 0, simulated.stderr
-    analysed = motorlab("analyze", study, "--out", out, "--bootstrap", 10, "-j", "2")
+    analysed = motorlab("analyze", study, "--out", out, "--bootstrap", 4, "-j", "2")
     assert analysed.returncode == 0, analysed.stderr
     assert "analysed 462 reaching trials of 3 participants" in analysed.stdout
     return CommandStudy(lengths, study, out, simulated.stderr, analysed.stderr)

@@ -41,7 +41,7 @@ from motorlab.tasks.reaching.study import (
 )
 
 PROTOCOLS = {p.stem: p for p in SHIPPED_REACHING}
-BOOT = 10
+BOOT = 4  # the shared study's resamples (tests/reaching/conftest.py)
 
 
 @pytest.fixture(scope="module")

@@ -41,7 +41,7 @@ def _simulated_and_analysed(name, request, tmp_path, run):
     errors = []
     for args in (
         ("simulate", protocol, "-n", "3", "-o", study, "-j", "1"),
-        ("analyze", study, "--out", results, "-j", "1", "--bootstrap", "10"),
+        ("analyze", study, "--out", results, "-j", "1", "--bootstrap", "4"),
     ):
         done = run(*args)
         assert done.returncode == 0, (args[0], done.stderr)
