@@ -10,7 +10,7 @@ from importlib.metadata import version
 
 import pytest
 import typer
-from _cli import ROOT, motorlab
+from _cli import ROOT, motorlab, motorlab_here
 
 from motorlab.cli._common import Command
 from motorlab.cli.main import app
@@ -42,13 +42,17 @@ def test_power_help_shows_participant_syntax_literally():
 
 
 @pytest.mark.parametrize("path", COMMANDS, ids=lambda p: " ".join(p) or "motorlab")
-def test_help_names_values_by_words_not_python_types(path):
-    out = motorlab(*path, "--help", env=ENV)
-    assert out.returncode == 0, out.stderr
+def test_help_names_values_by_words_not_python_types(path, capsys, monkeypatch):
+    # main() in this process: the help is drawn by the same code as in the two tests around
+    # this one, which run the command as a process, without an interpreter start-up a command.
+    monkeypatch.setenv("COLUMNS", ENV["COLUMNS"])
+    code, out, err = motorlab_here(*path, "--help", capsys=capsys)
+    assert code == 0, err
+    assert out.startswith("Usage: "), out  # the help, drawn
     # typer's defaults: `<path>`, `<list[Path]>`, `<bool>` for types, `{protocol}` in usage.
-    assert not re.search(r"<\w+(\[\w+\])?>", out.stdout), out.stdout
-    assert not re.search(r"\{\w+\}", out.stdout), out.stdout
-    assert not any(ord(c) > 0x2000 and c not in "—–" for c in out.stdout), out.stdout
+    assert not re.search(r"<\w+(\[\w+\])?>", out), out
+    assert not re.search(r"\{\w+\}", out), out
+    assert not any(ord(c) > 0x2000 and c not in "—–" for c in out), out
 
 
 def test_every_command_uses_the_one_command_style():
@@ -63,9 +67,10 @@ def test_every_command_uses_the_one_command_style():
     ]
 
 
-def test_shell_completion_is_available():
-    out = motorlab("--help", env=ENV)
-    assert "--install-completion" in out.stdout
+def test_shell_completion_is_available(capsys, monkeypatch):
+    monkeypatch.setenv("COLUMNS", ENV["COLUMNS"])
+    code, out, _ = motorlab_here("--help", capsys=capsys)
+    assert code == 0 and "--install-completion" in out
     # typer finds the shell among the command's ancestors, so run it from bash as a user
     # would (under a test runner started in the background there may be no shell at all).
     script = subprocess.run(
