@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-from _cli import motorlab
+from _cli import motorlab, motorlab_in_process
 from _reaching import ROOT, live_protocol
 from devices.realtime_peer import raised_priority
 
@@ -100,9 +100,11 @@ def test_a_udp_reaching_session_renders_the_field_and_channel_formulas(tmp_path)
     )
 
 
-def test_what_a_reaching_session_cannot_run_is_refused_in_one_line(tmp_path):
+def test_what_a_reaching_session_cannot_run_is_refused_in_one_line(tmp_path, capsys, monkeypatch):
     study = tmp_path / "study"
     env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "MOTORLAB_UDP_TOKEN": "0x1234"}
+    for name in ("SDL_VIDEODRIVER", "MOTORLAB_UDP_TOKEN"):
+        monkeypatch.setenv(name, env[name])
     udp = f"udp:127.0.0.1:{free_port()}"
     cases = [
         ((CURL, "--device", "mouse"), "renders no force"),
@@ -113,24 +115,29 @@ def test_what_a_reaching_session_cannot_run_is_refused_in_one_line(tmp_path):
         ((ROTATION, "--device", "mouse", "--fast"), "--fast"),
         ((ROTATION, "--device", "sim:adaptive"), "resonance-task participant"),
     ]
-    for args, message in cases:
-        out = motorlab("run", *args, "-p", "P01", "--data", study, "--headless", env=env)
+    for i, (args, message) in enumerate(cases):
+        # each refused before a session starts: the first as a user runs it, the rest by
+        # main() in this process (the same code path without an interpreter start-up each)
+        args = ("run", *args, "-p", "P01", "--data", study, "--headless")
+        out = motorlab(*args, env=env) if i == 0 else motorlab_in_process(*args, capsys=capsys)
         assert out.returncode == 2, (args, out.stdout, out.stderr)
         assert len(out.stderr.strip().splitlines()) == 1 and message in out.stderr, out.stderr
         assert not study.exists()
     # a resonance protocol still needs its seating
     short = ROOT / "tests" / "data" / "protocols" / "short.yaml"
-    out = motorlab("run", short, "-p", "P01", "--device", "mouse", "--data", study, env=env)
+    out = motorlab_in_process("run", short, "-p", "P01", "--device", "mouse", "--data", study,
+                              capsys=capsys)  # fmt: skip
     assert out.returncode == 2 and "--seating" in out.stderr
 
 
-def test_an_existing_reaching_session_is_never_overwritten(tmp_path):
+def test_an_existing_reaching_session_is_never_overwritten(tmp_path, capsys, monkeypatch):
     folder = tmp_path / "study" / "sub-P01" / "ses-reach"
     folder.mkdir(parents=True)
     (folder / "session.json").write_text(json.dumps({"format": "motorlab-reach-session/1"}))
-    env = {**os.environ, "SDL_VIDEODRIVER": "dummy"}
-    out = motorlab("run", ROTATION, "-p", "P01", "--device", "mouse", "--data",
-                   tmp_path / "study", "--headless", env=env)  # fmt: skip
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    # refused before the session starts: main() in this process
+    out = motorlab_in_process("run", ROTATION, "-p", "P01", "--device", "mouse", "--data",
+                              tmp_path / "study", "--headless", capsys=capsys)  # fmt: skip
     assert out.returncode == 2 and "--resume" in out.stderr and "--force" in out.stderr
     assert json.loads((folder / "session.json").read_text()) == {
         "format": "motorlab-reach-session/1"
