@@ -24,25 +24,44 @@ def motorlab(*args, cwd=ROOT, env=None, timeout: float = 1200) -> subprocess.Com
     )
 
 
-def motorlab_here(*args, capsys) -> tuple[int, str, str]:
+class StillRunning(BaseException):
+    """Raised in a :func:`motorlab_here` command still running after its ``timeout_s``: a
+    BaseException, so that no ``except Exception`` of the command takes it for its own."""
+
+
+def _still_running(signum, frame) -> None:
+    raise StillRunning("the command was still running after its timeout_s")
+
+
+def motorlab_here(*args, capsys, timeout_s: float | None = None) -> tuple[int, str, str]:
     """``motorlab ARGS`` run by ``main()`` in this process: (exit code, stdout, stderr).
 
     The code path of :func:`motorlab` without the interpreter's start-up and imports (seconds
     a run), for commands that stop before they start other processes: refused starts and
     errors a person can act on.  ``capsys`` is the test's fixture; what was captured before is
-    dropped.
+    dropped.  ``timeout_s``: a command still running then is stopped by :class:`StillRunning`
+    (SIGALRM, in the main thread), so that a refusal that became a hang fails its test instead
+    of holding the suite.
     """
+    import signal
+
     from motorlab.cli.main import main
 
     capsys.readouterr()
     argv = sys.argv
     sys.argv = ["motorlab", *map(str, args)]
+    if timeout_s is not None:
+        previous = signal.signal(signal.SIGALRM, _still_running)
+        signal.setitimer(signal.ITIMER_REAL, timeout_s)
     try:
         main()
         code = 0
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
     finally:
+        if timeout_s is not None:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, previous)
         sys.argv = argv
     out, err = capsys.readouterr()
     return code, out, err
