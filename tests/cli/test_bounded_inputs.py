@@ -42,18 +42,36 @@ def _one_line(code: int, err: str, flag: str) -> str:
 HUGE = ["range-1e12", "comma-1e14", "count-1e11", "digits-4000"]
 
 
+#: What the command may allocate (tracemalloc's peak) in this process to refuse a count.
+MAX_ALLOCATED_MB = 30.0
+
+
 @pytest.mark.parametrize("case", HUGE)
-def test_power_refuses_a_huge_participant_count_in_bounded_time(case):
-    run = run_motorlab(
-        "power", SHORT, "--seating", "A", "--sims", "2",
-        "--participants", corpus.PARTICIPANT_COUNTS[case], timeout_s=HANG_S,
-    )  # fmt: skip
-    print(run.describe())
-    assert not run.timed_out, run.describe()
-    line = _one_line(run.returncode, run.stderr, "--participants")
+def test_power_refuses_a_huge_participant_count_in_bounded_time(case, capsys):
+    args = ("power", SHORT, "--seating", "A", "--sims", "2",
+            "--participants", corpus.PARTICIPANT_COUNTS[case])  # fmt: skip
+    if case == HUGE[0]:  # as a user runs it: its time and peak memory as a process
+        run = run_motorlab(*args, timeout_s=HANG_S)
+        print(run.describe())
+        assert not run.timed_out, run.describe()
+        assert run.peak_rss_mb < MAX_PEAK_MB, run.describe()
+        code, err = run.returncode, run.stderr
+    else:  # main() in this process, stopped after HANG_S; its own allocations are measured
+        import tracemalloc
+
+        import motorlab.planning.calibrate
+        import motorlab.planning.power  # noqa: F401  (imported before, not measured)
+
+        tracemalloc.start()
+        try:
+            code, _, err = motorlab_here(*args, capsys=capsys, timeout_s=HANG_S)
+            peak_mb = tracemalloc.get_traced_memory()[1] / 1e6
+        finally:
+            tracemalloc.stop()
+        assert peak_mb < MAX_ALLOCATED_MB, peak_mb
+    line = _one_line(code, err, "--participants")
     assert f"at most {MAX_PARTICIPANTS} participants" in line
     assert len(line) < 300  # the 4000 digits are not echoed back
-    assert run.peak_rss_mb < MAX_PEAK_MB, run.describe()
 
 
 @pytest.mark.parametrize("case", ["step-0", "negative", "not-a-number"])
