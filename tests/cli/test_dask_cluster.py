@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from _cli import motorlab
+from _cli import motorlab, motorlab_here, motorlab_in_process
 
 ROOT = Path(__file__).resolve().parents[2]
 SHORT = ROOT / "tests" / "data" / "protocols" / "short.yaml"
@@ -104,10 +104,13 @@ def _tables(folder: Path) -> dict[str, bytes]:
     return {p.name: p.read_bytes() for p in sorted(folder.glob("*.csv"))}
 
 
-def test_analyze_on_the_cluster_matches_the_local_executor(scheduler, study, tmp_path):
+def test_analyze_on_the_cluster_matches_the_local_executor(scheduler, study, tmp_path, capsys):
     common = ("--estimator", "hilbert,spectrogram", "--bootstrap", "40", "--seed", "4")
     before = _chunks_run_on(scheduler)
-    local = motorlab("analyze", study, "--out", tmp_path / "local", "--jobs", "1", *common)
+    # the local reference by main() in this process (tests/cli/test_analyze_cli.py runs the
+    # local analysis as a process); the cluster's run is the real command
+    local = motorlab_in_process("analyze", study, "--out", tmp_path / "local", "--jobs", "1",
+                                *common, capsys=capsys)  # fmt: skip
     assert local.returncode == 0, local.stderr
     dask = motorlab(
         "analyze", study, "--out", tmp_path / "dask", "--executor", "dask",
@@ -123,10 +126,11 @@ def test_analyze_on_the_cluster_matches_the_local_executor(scheduler, study, tmp
     assert info["options"]["executor"] == "dask"
 
 
-def test_power_on_the_cluster_matches_the_local_executor(scheduler, tmp_path):
+def test_power_on_the_cluster_matches_the_local_executor(scheduler, tmp_path, capsys):
     common = ("--seating", "A", "--participants", "3:4", "--sims", "6", "--effect", "law:0.4",
               "--seed", "9")  # fmt: skip
-    local = motorlab("power", SHORT, *common, "--jobs", "1", "-o", tmp_path / "local.csv")
+    local = motorlab_in_process("power", SHORT, *common, "--jobs", "1", "-o",
+                                tmp_path / "local.csv", capsys=capsys)  # fmt: skip
     assert local.returncode == 0, local.stderr
     before = _chunks_run_on(scheduler)
     dask = motorlab(
@@ -140,22 +144,24 @@ def test_power_on_the_cluster_matches_the_local_executor(scheduler, tmp_path):
 
 
 @pytest.mark.slow
-def test_an_unreachable_scheduler_is_one_line(tmp_path):
+def test_an_unreachable_scheduler_is_one_line(tmp_path, capsys):
     # A port nothing listens on (the scheduler fixture is not needed); the client keeps trying
-    # for --scheduler-timeout (hidden; 20 s by default), then gives up the same way.
+    # for --scheduler-timeout (hidden; 20 s by default), then gives up the same way.  main() in
+    # this process, stopped if still running after 120 s (the next test, and
+    # tests/cli/test_power_scheduler.py, run the refusals as processes).
     import socket
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    res = motorlab(
+    code, _, err = motorlab_here(
         "power", SHORT, "--seating", "A", "--participants", "3", "--sims", "2",
         "--executor", "dask", "--scheduler", f"tcp://127.0.0.1:{port}",
-        "--scheduler-timeout", "2", timeout=120,
+        "--scheduler-timeout", "2", capsys=capsys, timeout_s=120,
     )  # fmt: skip
-    assert res.returncode == 2, res.stderr
-    assert "cannot connect to a dask scheduler" in res.stderr
-    assert "Traceback" not in res.stderr
+    assert code == 2, err
+    assert "cannot connect to a dask scheduler" in err
+    assert "Traceback" not in err
 
 
 def test_a_dask_worker_is_not_taken_for_the_scheduler(scheduler, tmp_path):
