@@ -50,7 +50,7 @@ def scheduler(tmp_path_factory):
                 [str(DASK), *args],
                 stdout=(tmp / log).open("w"),
                 stderr=subprocess.STDOUT,
-                start_new_session=True,  # its own process group, so _stop reaches the nanny's child
+                start_new_session=True,  # its own process group, so _stop reaches what it started
                 cwd=tmp,
             )
         )
@@ -66,7 +66,10 @@ def scheduler(tmp_path_factory):
         address = json.loads(info.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
         for i in range(2):
+            # no nanny: the process that would restart a dead worker, which no test here
+            # kills (two more interpreters' imports and heartbeats: 4.5 s of CPU a module)
             start("worker", address, "--host", "127.0.0.1", "--nworkers", "1", "--nthreads", "1",
+                  "--no-nanny",
                   "--no-dashboard", "--name", f"w{i}", "--local-directory", str(tmp / f"w{i}"),
                   "--death-timeout", "60", log=f"worker{i}.log")  # fmt: skip
         with Client(address, timeout="30s") as client:
