@@ -76,16 +76,16 @@ def test_a_reaching_option_on_a_resonance_study_is_refused_not_ignored(
 def test_a_second_analysis_into_a_full_folder_needs_force(study, tmp_path, capsys):
     out = tmp_path / "res"
     args = ("analyze", study, "--out", out, "--estimator", "hilbert", "--bootstrap", "0")
-    assert motorlab(*args, "-j", "1").returncode == 0
+    # main() in this process, the three of them (the first test runs analyze as a process)
+    assert motorlab_in_process(*args, "-j", "1", capsys=capsys).returncode == 0
     info = json.loads((out / "analysis.json").read_text())
     assert info["format"] == "motorlab-analysis/2" and info["task"] == "resonance"
     (out / "fits.csv").write_text("kept\n")
-    # Before: the resonance analysis replaced the files silently (exit 0).  The refusal comes
-    # before any work: main() in this process; the two analyses around it are real commands.
+    # Before: the resonance analysis replaced the files silently (exit 0).
     line = one_line_error(motorlab_in_process(*args, "--reference", "fn", "-j", "1", capsys=capsys))
     assert f"--out {out}: exists and is not empty; --force replaces its files" in line
     assert (out / "fits.csv").read_text() == "kept\n"
-    res = motorlab(*args, "--reference", "fn", "-j", "1", "--force")
+    res = motorlab_in_process(*args, "--reference", "fn", "-j", "1", "--force", capsys=capsys)
     assert res.returncode == 0, res.stderr
     assert (pd.read_csv(out / "fits.csv")["reference"] == "fn").all()
 

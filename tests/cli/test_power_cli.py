@@ -56,7 +56,7 @@ def test_power_bad_input_exits_2(tmp_path, capsys):
     assert code == 2 and "--calibrate" in err
 
 
-def test_calibrate_from_fits_csv(tmp_path):
+def test_calibrate_from_fits_csv(tmp_path, capsys):
     rows = []
     for p in range(4):
         for j, name in enumerate(["S1-G-lowest", "S1-G-lower", "high_nominal"]):
@@ -73,20 +73,13 @@ def test_calibrate_from_fits_csv(tmp_path):
             )
     fits = tmp_path / "fits.csv"
     pd.DataFrame(rows).to_csv(fits, index=False)
-    out = motorlab(
-        "power",
-        SHIPPED,
-        "--seating",
-        "S1",
-        "--participants",
-        "3",
-        "--sims",
-        "2",
-        "--calibrate",
-        fits,
-    )
-    assert out.returncode == 0, out.stderr
-    assert "tau_sd_between" in out.stderr
+    # main() in this process (the first test runs power as a process)
+    code, _, err = motorlab_here(
+        "power", SHIPPED, "--seating", "S1", "--participants", "3", "--sims", "2",
+        "--calibrate", fits, capsys=capsys,
+    )  # fmt: skip
+    assert code == 0, err
+    assert "tau_sd_between" in err
 
 
 def _ignore_sigint() -> None:
