@@ -14,7 +14,7 @@ from motorlab.tasks.registry import get_task, installed
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def test_demo_writes_both_reports_and_refuses_to_overwrite(tmp_path):
+def test_demo_writes_both_reports_and_refuses_to_overwrite(tmp_path, capsys):
     from _protocols import timed_protocol
 
     # The shipped protocol with a learning session of 10 trials (40 and up to 30 extension
@@ -36,12 +36,13 @@ def test_demo_writes_both_reports_and_refuses_to_overwrite(tmp_path):
     assert "No example catch trial" not in text and "protocol was not available" not in text
     toc = PdfReader(pdf).pages[0].extract_text()
     assert "Seating S5" in toc and "Appendix" in toc
-    again = motorlab(*args)
+    # refused before anything is simulated: main() in this process
+    again = motorlab_in_process(*args, capsys=capsys)
     assert again.returncode == 2 and "--force" in again.stderr
     assert (out_dir / "study").is_dir() and (out_dir / "results" / "fits.csv").is_file()
 
 
-def test_reaching_demo_simulates_analyses_and_reports_a_reaching_study(tmp_path):
+def test_reaching_demo_simulates_analyses_and_reports_a_reaching_study(tmp_path, capsys):
     from _reaching import shortened
 
     # The demo's own protocol with its phases shortened (baseline 8, rotation 40, clamp 16,
@@ -76,15 +77,16 @@ def test_reaching_demo_simulates_analyses_and_reports_a_reaching_study(tmp_path)
     assert "hand paths are left out" not in text and "is missing" not in text
     toc = PdfReader(pdf).pages[0].extract_text()
     assert "Learning curves" in toc and "Trajectories" in toc
-    # an existing demo is never overwritten without --force
-    again = motorlab(*args)
+    # an existing demo is never overwritten without --force (refused before anything is
+    # simulated: main() in this process)
+    again = motorlab_in_process(*args, capsys=capsys)
     assert again.returncode == 2 and "--force" in again.stderr
     assert (out_dir / "results" / "fits.csv").is_file()
 
 
 def test_demo_refuses_an_unknown_task_or_options_the_task_lacks_in_one_line(tmp_path, capsys):
     # Each refusal comes before anything is simulated: main() in this process (the tests above
-    # run the demo, and refuse its second run, as real commands).
+    # run the demo as real commands).
     out_dir = tmp_path / "demo"
     for extra, message in (
         (("--task", "foo"), "error: --task: expected one of resonance, reaching, tracking, found 'foo'"),
