@@ -20,11 +20,13 @@ def test_demo_writes_both_reports_and_refuses_to_overwrite(tmp_path, capsys):
     # The shipped protocol with a learning session of 10 trials (40 and up to 30 extension
     # trials in the shipped one: most of what the demo simulated) and 12 s catch trials
     # switching at 5 s, so that the test takes seconds; its name and seatings are the shipped
-    # ones, and the defaults are what `demo` runs.
+    # ones, and the defaults are what `demo` runs.  One process (--jobs 1): a pool's workers
+    # cost 3 s of CPU in imports for 3 participants (tests/cli/test_analyze_cli.py and
+    # tests/session run the pools).
     protocol = timed_protocol(tmp_path, 5, 12)
     out_dir = tmp_path / "demo"
     args = ("demo", "--out", out_dir, "--participants", 3, "--blocks", 1, "--seating", "S5",
-            "--protocol", protocol)  # fmt: skip
+            "--protocol", protocol, "--jobs", 1)  # fmt: skip
     out = motorlab(*args)
     assert out.returncode == 0, out.stderr
     html, pdf = out_dir / "report.html", out_dir / "report.pdf"
@@ -46,13 +48,14 @@ def test_reaching_demo_simulates_analyses_and_reports_a_reaching_study(tmp_path,
     from _reaching import shortened
 
     # The demo's own protocol with its phases shortened (baseline 8, rotation 40, clamp 16,
-    # wash-out 8), 2 participants and 20 resamples instead of 200, so that the test takes
-    # seconds; the defaults are what `demo --task reaching` runs.
+    # wash-out 8), 2 participants and 20 resamples instead of 200, in one process (--jobs 1,
+    # as above), so that the test takes seconds; the defaults are what `demo --task reaching`
+    # runs.
     shipped = ROOT / "protocols" / f"{get_task('reaching').shipped_protocol}.yaml"
     protocol = shortened(shipped, tmp_path, [8, 40, 16, 8])
     out_dir = tmp_path / "demo"
     args = ("demo", "--task", "reaching", "--out", out_dir, "--participants", 2,
-            "--protocol", protocol, "--bootstrap", 20)  # fmt: skip
+            "--protocol", protocol, "--bootstrap", 20, "--jobs", 1)  # fmt: skip
     out = motorlab(*args)
     assert out.returncode == 0, out.stderr
     assert "Traceback" not in out.stderr and "Warning" not in out.stderr, out.stderr
