@@ -43,10 +43,11 @@ def test_fast_headless_first_seating_of_the_shipped_protocol(tmp_path, capsys, m
     # an existing session is never overwritten (refused before it starts: run in this process) ...
     code, _, err = motorlab_here(*args, capsys=capsys)
     assert code == 2 and "--resume" in err
-    # ... resuming a complete session changes nothing ...
+    # ... resuming a complete session changes nothing (it stops at the manifest: in this
+    # process; test_resume_stops_on_a_missing_or_changed_trial_file resumes as a process) ...
     hashes = {t["file"]: t["sha256"] for t in manifest["trials"]}
-    resumed = motorlab(*args, "--resume")
-    assert resumed.returncode == 0, resumed.stderr
+    code, _, err = motorlab_here(*args, "--resume", capsys=capsys)
+    assert code == 0, err
     after = json.loads((tmp_path / "sub-P01" / f"ses-{seating}" / "session.json").read_text())
     assert {t["file"]: t["sha256"] for t in after["trials"]} == hashes
     # ... and --force moves it aside (never deletes it)
@@ -146,8 +147,9 @@ def test_failed_starts_leave_nothing_and_the_corrected_retry_works(tmp_path, cap
         assert len(err.strip().splitlines()) == 1 and message in err, err
         assert "--fast" not in err
         assert_nothing_left(study)
-    retry = run_short(study, "sim:adaptive", "--fast", "--headless", env=env)
-    assert retry.returncode == 0, retry.stderr
+    # the retry as a fast session in this process (the first test runs one as a process)
+    code, _, err = run_short_here(study, "sim:adaptive", "--fast", "--headless", capsys=capsys)
+    assert code == 0, err
     assert read_participants(study / "participants.tsv").keys() == {"P05"}
 
 
