@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import shlex
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -69,6 +70,17 @@ def substitute(block: str, old: str, new: str) -> str:
     return block.replace(old, new)
 
 
+#: ``python3 -c RAISED_EXEC COMMAND...``: COMMAND at the raised priority of
+#: :func:`realtime_peer.raised_priority` (never fails; a machine that allows neither runs it
+#: as before).
+RAISED_EXEC = (
+    "import os, sys; "
+    f"sys.path.insert(0, {str(ROOT / 'tests' / 'devices')!r}); "
+    "from realtime_peer import raised_priority; "
+    "raised_priority(); os.execvp(sys.argv[1], sys.argv[1:])"
+)
+
+
 def test_study_block_runs_top_to_bottom(tmp_path):
     import os
     import subprocess
@@ -83,8 +95,13 @@ def test_study_block_runs_top_to_bottom(tmp_path):
     # protocol it is run 41 on P01's first day, and run 45 the fifth catch trial), fewer
     # resamples, 20 simulated seatings per power row; no window (the live session is unattended
     # then), and a live session of one catch block of 1 s trials after two learning trials of
-    # 1 s (its own copy of the protocol: about 7 s in real time instead of 34 s).
-    block = substitute(block, "--participants 7 ", "--participants 2 --seating S1 ")
+    # 1 s (its own copy of the protocol: about 7 s in real time instead of 34 s).  Simulation,
+    # analysis and power in one process each (--jobs 1): with 2 participants a pool's imports
+    # cost more CPU than its work (tests/session and tests/cli run the pools).  The reference
+    # controller is started as the README starts it, at the priority a lab's controller runs
+    # at (tests/devices/realtime_peer.py): at a normal one, a load of 13 on two cores starved
+    # it past the link timeout three trials in a row, and the live session, rightly, aborted.
+    block = substitute(block, "--participants 7 ", "--participants 2 --seating S1 --jobs 1 ")
     block = substitute(block, "run-0045_catch", "run-0003_catch")
     block = substitute(block, "--data study-lab/", "--data study-lab/ --headless --blocks 1")
     block = substitute(
@@ -93,9 +110,16 @@ def test_study_block_runs_top_to_bottom(tmp_path):
         "motorlab run protocols/live.yaml ",
     )
     block = substitute(
-        block, "--estimator spectrogram,hilbert", "--estimator spectrogram,hilbert --bootstrap 50"
+        block,
+        "--estimator spectrogram,hilbert",
+        "--estimator spectrogram,hilbert --bootstrap 50 --jobs 1",
     )
-    block = substitute(block, "--participants 2:8:2", "--participants 2:8:2 --sims 20")
+    block = substitute(block, "--participants 2:8:2", "--participants 2:8:2 --sims 20 --jobs 1")
+    block = substitute(
+        block,
+        "python3 -m motorlab.devices.udp_peer ",
+        f"python3 -c {shlex.quote(RAISED_EXEC)} python3 -m motorlab.devices.udp_peer ",
+    )
     small_protocol(tmp_path / "protocols" / "erdogan2014-resonance.yaml")
     small_protocol(tmp_path / "protocols" / "live.yaml", live=True)
     script = tmp_path / "block.sh"
