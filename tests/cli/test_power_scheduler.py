@@ -133,19 +133,50 @@ def _power(address: str, *extra: str):
     )  # fmt: skip
 
 
+#: The servers whose client end is run by main() in this process (bounded by SIGALRM, its
+#: allocations by tracemalloc): the two whose old failure was immediate (a traceback, or
+#: already one line).  The ones that held the old code, or announced sizes, stay processes
+#: that are killed on a hang and measured whole.
+IN_PROCESS = ("closes", "junk")
+#: The peak memory of a refusal: the whole process's, or this process's allocations.
+MAX_PEAK_MB = 400
+
+
 @pytest.mark.parametrize("kind", sorted(SERVERS))
-def test_a_server_that_is_not_a_dask_scheduler_is_one_line(kind):
+def test_a_server_that_is_not_a_dask_scheduler_is_one_line(kind, capsys):
     with SERVERS[kind]() as address:
-        run = _power(address, "--scheduler-timeout", "2")
-    print(run.describe())
-    assert not run.timed_out, f"hung: {run.describe()}"
-    lines = run.stderr.strip().splitlines()
-    assert run.returncode == 2, run.stderr[-3000:]
-    assert len(lines) == 1 and "Traceback" not in run.stderr, run.stderr[-3000:]
+        if kind in IN_PROCESS:
+            import tracemalloc
+
+            # imported before, not measured (and not slowed down by tracemalloc)
+            import distributed.comm  # noqa: F401
+
+            import motorlab.analysis.executors
+            import motorlab.planning.calibrate
+            import motorlab.planning.power  # noqa: F401
+
+            tracemalloc.start()
+            try:
+                code, _, err = motorlab_here(
+                    "power", SHORT, "--seating", "A", "--participants", "3", "--sims", "2",
+                    "--executor", "dask", "--scheduler", address, "--scheduler-timeout", "2",
+                    capsys=capsys, timeout_s=HANG_S,
+                )  # fmt: skip
+                peak_mb = tracemalloc.get_traced_memory()[1] / 1e6
+            finally:
+                tracemalloc.stop()
+        else:
+            run = _power(address, "--scheduler-timeout", "2")
+            print(run.describe())
+            assert not run.timed_out, f"hung: {run.describe()}"
+            code, err, peak_mb = run.returncode, run.stderr, run.peak_rss_mb
+    lines = err.strip().splitlines()
+    assert code == 2, err[-3000:]
+    assert len(lines) == 1 and "Traceback" not in err, err[-3000:]
     assert lines[0].startswith(f"error: --scheduler {address}: cannot connect to a dask "
                                "scheduler there ("), lines[0]  # fmt: skip
     # Nothing of the announced 8 GiB (or the 3 EiB an HTTP reply reads as) was kept.
-    assert run.peak_rss_mb < 400, run.describe()
+    assert peak_mb < MAX_PEAK_MB, peak_mb
 
 
 @pytest.mark.parametrize("timeout", ["inf", "nan", "0", "601"])
