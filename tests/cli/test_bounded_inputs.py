@@ -15,7 +15,7 @@ import os
 from pathlib import Path
 
 import pytest
-from _cli import motorlab, motorlab_here
+from _cli import motorlab_here
 from hostile import corpus
 from hostile.harness import run_motorlab
 
@@ -116,10 +116,12 @@ def test_simulate_and_demo_refuse_a_huge_participant_count(args, tmp_path):
 
 @pytest.fixture(scope="module")
 def study(tmp_path_factory) -> Path:
-    """A small real study for export to read (so the refusal is the output's, not the input's)."""
+    """A small real study for export to read (so the refusal is the output's, not the input's);
+    simulated by the function ``motorlab simulate`` runs (which the README's test runs)."""
+    from motorlab.session.simulate import simulate_study
+
     out = tmp_path_factory.mktemp("bounded") / "study"
-    res = motorlab("simulate", SHORT, "-n", "1", "--out", out, "--jobs", "1", timeout=300)
-    assert res.returncode == 0, res.stderr
+    simulate_study(SHORT, out, participants=1, jobs=1)
     return out
 
 
