@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _cli import motorlab, motorlab_here
+from _cli import motorlab, motorlab_here, motorlab_in_process
 from _protocols import short_protocol
 
 from motorlab.protocol import load_protocol, seating_order
@@ -56,10 +56,13 @@ def test_fast_headless_first_seating_of_the_shipped_protocol(tmp_path, capsys, m
     assert list((tmp_path / "sub-P01" / ".replaced").iterdir())
 
 
-def test_fast_is_refused_for_the_mouse_and_udp(tmp_path):
+def test_fast_is_refused_for_the_mouse_and_udp(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # what --headless sets, for the run in here
     for device in ("mouse", "udp"):
-        out = motorlab("run", SHORT, "-p", "P01", "-s", "A", "--device", device, "--data",
-                       tmp_path, "--fast", "--headless")  # fmt: skip
+        args = ("run", SHORT, "-p", "P01", "-s", "A", "--device", device, "--data", tmp_path,
+                "--fast", "--headless")  # fmt: skip
+        # the mouse's as a user runs it, udp's by main() in this process (the same check)
+        out = motorlab(*args) if device == "mouse" else motorlab_in_process(*args, capsys=capsys)
         assert out.returncode == 2
         assert "--fast" in out.stderr and "real time" in out.stderr
     assert not (tmp_path / "sub-P01").exists()
