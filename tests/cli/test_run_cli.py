@@ -176,10 +176,29 @@ def test_the_mouse_without_a_display_fails_at_once(tmp_path):
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory) -> Path:
-    """A study with one complete session (P05, seating A), recorded once for the module."""
+    """A study with one complete session (P05, seating A), recorded once for the module by
+    ``main()`` in this process (the first test records a fast session as a process)."""
+    import contextlib
+    import io
+
+    from motorlab.cli.main import main
+
     study = tmp_path_factory.mktemp("recorded") / "study"
-    out = run_short(study, "sim:phenomenological", "--fast", "--headless")
-    assert out.returncode == 0, out.stderr
+    err = io.StringIO()
+    with (
+        pytest.MonkeyPatch.context() as patch,
+        contextlib.redirect_stdout(io.StringIO()),
+        contextlib.redirect_stderr(err),
+    ):
+        patch.setenv("SDL_VIDEODRIVER", "dummy")  # what --headless sets, for the run in here
+        patch.setattr(sys, "argv", ["motorlab", "run", str(SHORT), "-p", "P05", "-s", "A",
+                                    "--device", "sim:phenomenological", "--data", str(study),
+                                    "--blocks", "1", "--fast", "--headless"])  # fmt: skip
+        try:
+            main()
+        except SystemExit as exc:
+            assert exc.code in (0, None), err.getvalue()
+    assert (study / "sub-P05" / "ses-A" / "session.json").is_file(), err.getvalue()
     return study
 
 
