@@ -15,7 +15,7 @@ import os
 from pathlib import Path
 
 import pytest
-from _cli import motorlab, motorlab_here
+from _cli import motorlab_here
 from hostile import corpus
 from hostile.harness import run_motorlab
 
@@ -42,18 +42,36 @@ def _one_line(code: int, err: str, flag: str) -> str:
 HUGE = ["range-1e12", "comma-1e14", "count-1e11", "digits-4000"]
 
 
+#: What the command may allocate (tracemalloc's peak) in this process to refuse a count.
+MAX_ALLOCATED_MB = 30.0
+
+
 @pytest.mark.parametrize("case", HUGE)
-def test_power_refuses_a_huge_participant_count_in_bounded_time(case):
-    run = run_motorlab(
-        "power", SHORT, "--seating", "A", "--sims", "2",
-        "--participants", corpus.PARTICIPANT_COUNTS[case], timeout_s=HANG_S,
-    )  # fmt: skip
-    print(run.describe())
-    assert not run.timed_out, run.describe()
-    line = _one_line(run.returncode, run.stderr, "--participants")
+def test_power_refuses_a_huge_participant_count_in_bounded_time(case, capsys):
+    args = ("power", SHORT, "--seating", "A", "--sims", "2",
+            "--participants", corpus.PARTICIPANT_COUNTS[case])  # fmt: skip
+    if case == HUGE[0]:  # as a user runs it: its time and peak memory as a process
+        run = run_motorlab(*args, timeout_s=HANG_S)
+        print(run.describe())
+        assert not run.timed_out, run.describe()
+        assert run.peak_rss_mb < MAX_PEAK_MB, run.describe()
+        code, err = run.returncode, run.stderr
+    else:  # main() in this process, stopped after HANG_S; its own allocations are measured
+        import tracemalloc
+
+        import motorlab.planning.calibrate
+        import motorlab.planning.power  # noqa: F401  (imported before, not measured)
+
+        tracemalloc.start()
+        try:
+            code, _, err = motorlab_here(*args, capsys=capsys, timeout_s=HANG_S)
+            peak_mb = tracemalloc.get_traced_memory()[1] / 1e6
+        finally:
+            tracemalloc.stop()
+        assert peak_mb < MAX_ALLOCATED_MB, peak_mb
+    line = _one_line(code, err, "--participants")
     assert f"at most {MAX_PARTICIPANTS} participants" in line
     assert len(line) < 300  # the 4000 digits are not echoed back
-    assert run.peak_rss_mb < MAX_PEAK_MB, run.describe()
 
 
 @pytest.mark.parametrize("case", ["step-0", "negative", "not-a-number"])
@@ -98,10 +116,12 @@ def test_simulate_and_demo_refuse_a_huge_participant_count(args, tmp_path):
 
 @pytest.fixture(scope="module")
 def study(tmp_path_factory) -> Path:
-    """A small real study for export to read (so the refusal is the output's, not the input's)."""
+    """A small real study for export to read (so the refusal is the output's, not the input's);
+    simulated by the function ``motorlab simulate`` runs (which the README's test runs)."""
+    from motorlab.session.simulate import simulate_study
+
     out = tmp_path_factory.mktemp("bounded") / "study"
-    res = motorlab("simulate", SHORT, "-n", "1", "--out", out, "--jobs", "1", timeout=300)
-    assert res.returncode == 0, res.stderr
+    simulate_study(SHORT, out, participants=1, jobs=1)
     return out
 
 

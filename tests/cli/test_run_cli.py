@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _cli import motorlab, motorlab_here
+from _cli import motorlab, motorlab_here, motorlab_in_process
 from _protocols import short_protocol
 
 from motorlab.protocol import load_protocol, seating_order
@@ -43,10 +43,11 @@ def test_fast_headless_first_seating_of_the_shipped_protocol(tmp_path, capsys, m
     # an existing session is never overwritten (refused before it starts: run in this process) ...
     code, _, err = motorlab_here(*args, capsys=capsys)
     assert code == 2 and "--resume" in err
-    # ... resuming a complete session changes nothing ...
+    # ... resuming a complete session changes nothing (it stops at the manifest: in this
+    # process; test_resume_stops_on_a_missing_or_changed_trial_file resumes as a process) ...
     hashes = {t["file"]: t["sha256"] for t in manifest["trials"]}
-    resumed = motorlab(*args, "--resume")
-    assert resumed.returncode == 0, resumed.stderr
+    code, _, err = motorlab_here(*args, "--resume", capsys=capsys)
+    assert code == 0, err
     after = json.loads((tmp_path / "sub-P01" / f"ses-{seating}" / "session.json").read_text())
     assert {t["file"]: t["sha256"] for t in after["trials"]} == hashes
     # ... and --force moves it aside (never deletes it)
@@ -55,10 +56,13 @@ def test_fast_headless_first_seating_of_the_shipped_protocol(tmp_path, capsys, m
     assert list((tmp_path / "sub-P01" / ".replaced").iterdir())
 
 
-def test_fast_is_refused_for_the_mouse_and_udp(tmp_path):
+def test_fast_is_refused_for_the_mouse_and_udp(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # what --headless sets, for the run in here
     for device in ("mouse", "udp"):
-        out = motorlab("run", SHORT, "-p", "P01", "-s", "A", "--device", device, "--data",
-                       tmp_path, "--fast", "--headless")  # fmt: skip
+        args = ("run", SHORT, "-p", "P01", "-s", "A", "--device", device, "--data", tmp_path,
+                "--fast", "--headless")  # fmt: skip
+        # the mouse's as a user runs it, udp's by main() in this process (the same check)
+        out = motorlab(*args) if device == "mouse" else motorlab_in_process(*args, capsys=capsys)
         assert out.returncode == 2
         assert "--fast" in out.stderr and "real time" in out.stderr
     assert not (tmp_path / "sub-P01").exists()
@@ -146,8 +150,9 @@ def test_failed_starts_leave_nothing_and_the_corrected_retry_works(tmp_path, cap
         assert len(err.strip().splitlines()) == 1 and message in err, err
         assert "--fast" not in err
         assert_nothing_left(study)
-    retry = run_short(study, "sim:adaptive", "--fast", "--headless", env=env)
-    assert retry.returncode == 0, retry.stderr
+    # the retry as a fast session in this process (the first test runs one as a process)
+    code, _, err = run_short_here(study, "sim:adaptive", "--fast", "--headless", capsys=capsys)
+    assert code == 0, err
     assert read_participants(study / "participants.tsv").keys() == {"P05"}
 
 
@@ -171,10 +176,29 @@ def test_the_mouse_without_a_display_fails_at_once(tmp_path):
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory) -> Path:
-    """A study with one complete session (P05, seating A), recorded once for the module."""
+    """A study with one complete session (P05, seating A), recorded once for the module by
+    ``main()`` in this process (the first test records a fast session as a process)."""
+    import contextlib
+    import io
+
+    from motorlab.cli.main import main
+
     study = tmp_path_factory.mktemp("recorded") / "study"
-    out = run_short(study, "sim:phenomenological", "--fast", "--headless")
-    assert out.returncode == 0, out.stderr
+    err = io.StringIO()
+    with (
+        pytest.MonkeyPatch.context() as patch,
+        contextlib.redirect_stdout(io.StringIO()),
+        contextlib.redirect_stderr(err),
+    ):
+        patch.setenv("SDL_VIDEODRIVER", "dummy")  # what --headless sets, for the run in here
+        patch.setattr(sys, "argv", ["motorlab", "run", str(SHORT), "-p", "P05", "-s", "A",
+                                    "--device", "sim:phenomenological", "--data", str(study),
+                                    "--blocks", "1", "--fast", "--headless"])  # fmt: skip
+        try:
+            main()
+        except SystemExit as exc:
+            assert exc.code in (0, None), err.getvalue()
+    assert (study / "sub-P05" / "ses-A" / "session.json").is_file(), err.getvalue()
     return study
 
 
