@@ -9,6 +9,11 @@ a child started straight from the test process (hundreds of MB under pytest-xdis
 at least the test process's own peak.  A small launcher process (plain Python, about 10 MB)
 therefore spawns the motorlab command, waits for it with ``os.wait4(pid, 0)`` and hands back
 that rusage and the wall time from the command's start.
+
+:func:`run_motorlab_cases` runs many inputs of one command in one such child, each by the
+command's ``main()`` in turn: a command path starts one interpreter (about 0.5 s of CPU, 1.5 s
+for ``simulate``, which imports scipy) instead of one per input, and every input still gets its
+own exit code, output, CPU time and a memory figure of a real process.
 """
 
 from __future__ import annotations
@@ -67,9 +72,56 @@ def motorlab_command() -> list[str]:
     return [sys.executable, "-m", "motorlab.cli.main"]
 
 
+#: Runs ``main()`` once per case of a JSON file in this one process, appending one JSON line per
+#: case as it ends (so a case that hangs is the first one missing): its exit code, output, the
+#: CPU time and wall time it took, and the process's resident high-water mark after it.
+_CASES = """
+import io, json, resource, sys, time, traceback
+cases, results = json.load(open(sys.argv[1])), sys.argv[2]
+started = time.monotonic()
+
+def cpu():
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime, usage.ru_maxrss
+
+from motorlab.cli.main import main
+startup_cpu, _ = cpu()
+startup_wall = time.monotonic() - started
+for args in cases:
+    wall0, (cpu0, _) = time.monotonic(), cpu()
+    out, err = io.StringIO(), io.StringIO()
+    sys.stdout, sys.stderr, sys.argv = out, err, ["motorlab", *args]
+    try:
+        main()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
+        if exc.code is not None and not isinstance(exc.code, int):
+            print(exc.code, file=err)
+    except BaseException:
+        traceback.print_exc(file=err)
+        code = 1
+    finally:
+        sys.stdout, sys.stderr = sys.__stdout__, sys.__stderr__
+    cpu1, maxrss = cpu()
+    line = [code, out.getvalue(), err.getvalue(), startup_wall + time.monotonic() - wall0,
+            startup_cpu + cpu1 - cpu0, maxrss]
+    with open(results, "a") as fh:
+        fh.write(json.dumps(line) + "\\n")
+"""
+
+
 def run_motorlab(*args, timeout_s: float = 60.0, cwd: Path | None = None) -> ChildRun:
     """Run ``motorlab ARGS``; kill it (and report ``timed_out``) after ``timeout_s``."""
     args = tuple(map(str, args))
+    run = run_motorlab_command([*motorlab_command(), *args], timeout_s=timeout_s, cwd=cwd)
+    return ChildRun(args, run.returncode, run.stdout, run.stderr, run.wall_s, run.cpu_s,
+                    run.peak_rss_mb, run.timed_out)  # fmt: skip
+
+
+def run_motorlab_command(argv: list[str], *, timeout_s: float, cwd: Path | None = None) -> ChildRun:
+    """Run ``argv`` through the launcher with the environment of a headless ``motorlab``."""
+    args = tuple(argv)
     env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy"}
     env["MPLBACKEND"] = "Agg"
     with (
@@ -79,7 +131,7 @@ def run_motorlab(*args, timeout_s: float = 60.0, cwd: Path | None = None) -> Chi
     ):
         report = Path(scratch) / "rusage.json"
         launcher = subprocess.Popen(
-            [sys.executable, "-c", _LAUNCHER, str(report), *motorlab_command(), *args],
+            [sys.executable, "-c", _LAUNCHER, str(report), *args],
             stdin=subprocess.DEVNULL,
             stdout=out,
             stderr=err,
@@ -114,3 +166,41 @@ def run_motorlab(*args, timeout_s: float = 60.0, cwd: Path | None = None) -> Chi
             peak_rss_mb=maxrss_kib / 1024.0,
             timed_out=fired.is_set(),
         )
+
+
+def run_motorlab_cases(cases, *, timeout_s: float = 120.0) -> list[ChildRun]:
+    """``motorlab ARGS`` for every ``ARGS`` of ``cases``, one after the other in one child.
+
+    Each case is run by ``main()`` in that child, as :func:`_cli.motorlab_here` runs it in the
+    test process, and gets its own :class:`ChildRun`: exit code, stdout and stderr (a traceback
+    included), and the figures a child of its own would have, as near as one process can give
+    them:
+
+    - ``cpu_s`` and ``wall_s`` are the child's start-up (Python and ``motorlab.cli.main``
+      imported) plus the case's own; the first case also pays the imports of its command, the
+      later ones find them done;
+    - ``peak_rss_mb`` is the child's resident high-water mark after the case: never less than
+      the case's own peak, so a bound on it is at least as strict as on a child of its own.
+
+    ``timeout_s`` bounds the whole run; the child is then killed and the case it was on, and
+    every one after it, come back ``timed_out``.
+    """
+    cases = [tuple(map(str, args)) for args in cases]
+    with tempfile.TemporaryDirectory() as scratch:
+        listed = Path(scratch) / "cases.json"
+        listed.write_text(json.dumps(cases))
+        results = Path(scratch) / "results.jsonl"
+        total = run_motorlab_command(
+            [sys.executable, "-c", _CASES, str(listed), str(results)], timeout_s=timeout_s
+        )
+        done = [json.loads(line) for line in results.read_text().splitlines()] if (
+            results.exists()
+        ) else []  # fmt: skip
+    runs = [
+        ChildRun(args, code, out, err, wall, cpu, maxrss / 1024.0, timed_out=False)
+        for args, (code, out, err, wall, cpu, maxrss) in zip(cases, done, strict=False)
+    ]
+    for args in cases[len(runs) :]:  # hung (the first of them) or never reached
+        runs.append(ChildRun(args, total.returncode, total.stdout, total.stderr[-2000:],
+                             total.wall_s, total.cpu_s, total.peak_rss_mb, timed_out=True))  # fmt: skip
+    return runs

@@ -1,4 +1,4 @@
-"""The hostile-input corpus through the installed ``motorlab`` command, one child per input.
+"""The hostile-input corpus through the installed ``motorlab`` command.
 
 Each input is refused with exit code 2 and one line on stderr (no traceback), within 2 s of
 the child's start, and the child's own peak memory (``os.wait4``'s rusage) stays below
@@ -12,6 +12,12 @@ does not depend on how busy the machine is; its wall time is printed beside it a
 against a looser bound that still catches a hang.  Measured on an idle machine: about 1 s of
 wall time and 0.3 s of CPU per child; with the test suite and other jobs sharing two cores,
 wall times reached 4 s while the CPU times stayed under 0.8 s.
+
+One input of each command path runs as a child of its own (:data:`OWN_CHILD`: the console
+script from its start); the other inputs of that path run one after the other in one child
+(:func:`hostile.harness.run_motorlab_cases`), each with its own exit code, output and figures,
+its CPU time counted from that child's start.  One child a path instead of one an input took
+the corpus from about 50 s of CPU to under 10.
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ import shutil
 
 import pytest
 from hostile import corpus
-from hostile.harness import ChildRun, run_motorlab
+from hostile.harness import ChildRun, run_motorlab, run_motorlab_cases
 
 MAX_CPU_S = 2.0
 #: Wall time from the child's start: generous, as the machine may be busy; a hang is far beyond.
@@ -45,7 +51,34 @@ def _assert_refused(run: ChildRun, *, needle: str | None = None) -> None:
     assert run.peak_rss_mb < MAX_PEAK_MB, run.describe()
 
 
+#: The input of each command path that runs as a child of its own, the console script from its
+#: start (the others of the path share one child): the one most likely to hang or to grow.
+OWN_CHILD = {"inspect": "zstd-bomb", "protocol validate": "fifo"}
+
+
+def runs_of(command: tuple[str, ...], inputs: dict[str, tuple], own: str) -> dict[str, ChildRun]:
+    """``motorlab COMMAND ARGS`` for each input (name -> ARGS): ``own`` as a child of its own,
+    the others one after the other in one child; the timeout bounds each child."""
+    shared = sorted(name for name in inputs if name != own)
+    cases = [(*command, *inputs[name]) for name in shared]
+    runs = dict(zip(shared, run_motorlab_cases(cases, timeout_s=HANG_S), strict=True))
+    runs[own] = run_motorlab(*command, *inputs[own], timeout_s=HANG_S)
+    return runs
+
+
 # ---------------------------------------------------------------------------- inspect
+
+
+@pytest.fixture(scope="module")
+def inspected(tmp_path_factory) -> dict[str, ChildRun]:
+    """``motorlab inspect`` of every hostile trial file and every path that is not a file."""
+    folder = tmp_path_factory.mktemp("inspect")
+    inputs = {name: (build(folder),) for name, build in corpus.TRIAL_FILES.items()}
+    specials = folder / "specials"
+    specials.mkdir()
+    inputs |= {name: (build(specials),) for name, build in corpus.SPECIAL_FILES.items()}
+    assert len(inputs) == len(corpus.TRIAL_FILES) + len(corpus.SPECIAL_FILES)
+    return runs_of(("inspect",), inputs, OWN_CHILD["inspect"])
 
 TRIAL_NEEDLES = {
     "huge-declared-chunk": "declares 1099511627776 uncompressed bytes, more than a trial can hold",
@@ -62,18 +95,20 @@ TRIAL_NEEDLES = {
 
 
 @pytest.mark.parametrize("name", sorted(corpus.TRIAL_FILES))
-def test_inspect_refuses_each_hostile_trial_file(tmp_path, name):
-    path = corpus.TRIAL_FILES[name](tmp_path)
-    run = run_motorlab("inspect", path, timeout_s=HANG_S)
+def test_inspect_refuses_each_hostile_trial_file(inspected, name):
+    run = inspected[name]
     _assert_refused(run, needle=TRIAL_NEEDLES.get(name))
     assert "damaged trial file" in run.stderr
 
 
 def test_salvage_does_not_take_a_declared_size_on_trust(tmp_path):
     # Salvage keeps what is intact before the lying chunk: the definitions, no ticks (before:
-    # a MemoryError traceback from allocating the declared 1 TiB).
-    for build in (corpus.huge_declared_chunk, corpus.huge_declared_chunk_unindexed):
-        run = run_motorlab("inspect", "--salvage", build(tmp_path), timeout_s=HANG_S)
+    # a MemoryError traceback from allocating the declared 1 TiB).  The command path of
+    # --salvage: the first file as a child of its own, the second in a child of cases.
+    first, second = (corpus.huge_declared_chunk, corpus.huge_declared_chunk_unindexed)
+    own = run_motorlab("inspect", "--salvage", first(tmp_path), timeout_s=HANG_S)
+    (shared,) = run_motorlab_cases([("inspect", "--salvage", second(tmp_path))], timeout_s=HANG_S)
+    for run in (own, shared):
         print(run.describe())
         assert run.returncode == 0, run.stderr[-2000:]
         assert "ticks:       0 over" in run.stdout and "SALVAGED" in run.stdout
@@ -82,9 +117,8 @@ def test_salvage_does_not_take_a_declared_size_on_trust(tmp_path):
 
 
 @pytest.mark.parametrize("name", sorted(corpus.SPECIAL_FILES))
-def test_inspect_never_opens_a_path_that_is_not_a_regular_file(tmp_path, name):
-    path = corpus.SPECIAL_FILES[name](tmp_path)
-    run = run_motorlab("inspect", path, timeout_s=HANG_S)
+def test_inspect_never_opens_a_path_that_is_not_a_regular_file(inspected, name):
+    run = inspected[name]
     _assert_refused(run, needle="expected a regular trial file, found a")
 
 
@@ -106,17 +140,24 @@ PROTOCOL_NEEDLES = {
 }
 
 
+@pytest.fixture(scope="module")
+def validated(tmp_path_factory) -> dict[str, ChildRun]:
+    """``motorlab protocol validate`` of every hostile protocol and of a FIFO."""
+    folder = tmp_path_factory.mktemp("protocols")
+    inputs = {name: (build(folder),) for name, build in corpus.PROTOCOLS.items()}
+    inputs |= {name: (path,) for name, path in corpus.huge_counts(folder).items()}
+    assert set(inputs) == set(PROTOCOL_NEEDLES)
+    inputs["fifo"] = (corpus.fifo(folder, "protocol.yaml"),)
+    return runs_of(("protocol", "validate"), inputs, OWN_CHILD["protocol validate"])
+
+
 @pytest.mark.parametrize("name", sorted(PROTOCOL_NEEDLES))
-def test_protocol_validate_refuses_each_hostile_protocol(tmp_path, name):
-    builder = corpus.PROTOCOLS.get(name)
-    path = builder(tmp_path) if builder else corpus.huge_counts(tmp_path)[name]
-    run = run_motorlab("protocol", "validate", path, timeout_s=HANG_S)
-    _assert_refused(run, needle=PROTOCOL_NEEDLES[name])
+def test_protocol_validate_refuses_each_hostile_protocol(validated, name):
+    _assert_refused(validated[name], needle=PROTOCOL_NEEDLES[name])
 
 
-def test_protocol_validate_never_opens_a_fifo(tmp_path):
-    path = corpus.fifo(tmp_path, "protocol.yaml")
-    run = run_motorlab("protocol", "validate", path, timeout_s=HANG_S)
+def test_protocol_validate_never_opens_a_fifo(validated):
+    run = validated["fifo"]
     _assert_refused(run, needle="expected a regular protocol file, found a FIFO")
 
 
@@ -205,14 +246,15 @@ def test_analyze_reads_a_link_leaving_the_study_only_when_asked(tmp_path, small_
     moved = tmp_path / "elsewhere.mcap"
     shutil.move(first, moved)
     first.symlink_to(moved)
-    default = run_motorlab("analyze", study, "--out", tmp_path / "a", "-j", "1", "--bootstrap", "0")
+    # Both in one child (the test above runs analyze as a child of its own).
+    args = ("analyze", study, "-j", "1", "--bootstrap", "0", "--out")
+    default, followed = run_motorlab_cases(
+        [(*args, tmp_path / "a"), (*args, tmp_path / "b", "--follow-links")], timeout_s=600
+    )
     assert default.returncode == 0, default.stderr[-2000:]
     with (tmp_path / "a" / "problems.csv").open() as fh:
         rows = [r for r in csv.DictReader(fh) if r["file"].endswith(first.name)]
     assert rows and "leading outside the study folder" in rows[0]["problem"]
-    followed = run_motorlab(
-        "analyze", study, "--out", tmp_path / "b", "-j", "1", "--bootstrap", "0", "--follow-links"
-    )
     assert followed.returncode == 0, followed.stderr[-2000:]
     with (tmp_path / "b" / "problems.csv").open() as fh:
         assert not [r for r in csv.DictReader(fh) if r["file"].endswith(first.name)]

@@ -9,6 +9,10 @@ machine measured the floor at 1.80 s and a refusal costing nothing more at 2.94 
 loaded (1000 N, 1200 N for 12.0, ``true`` as a 1 N limit, 1e300 N s/m of damping), a FIFO
 blocked the reader for ever and /dev/zero grew the process to gigabytes (14.8 GB in 30 s on the
 machine where it was found).
+
+As in ``test_corpus.py``, one input of each command runs as a child of its own
+(:data:`OWN_CHILD`) and the others one after the other in one child: ``simulate``'s 1.5 to 2 s
+of start-up once instead of ten times.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from pathlib import Path
 
 import pytest
 from hostile import corpus
-from hostile.harness import run_motorlab
+from hostile.harness import run_motorlab, run_motorlab_cases
 from hostile.test_corpus import HANG_S, MAX_PEAK_MB, MAX_WALL_S, _assert_refused
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -46,35 +50,73 @@ PARAMETER_NEEDLES = {
 }
 
 
-def device_check(tmp_path: Path, config: Path):
-    report = tmp_path / "report.json"
-    run = run_motorlab("device", "check", "--device", "forcedimension", "--config", config,
-                       "--report", report, timeout_s=HANG_S)  # fmt: skip
-    assert not report.exists()
-    return run
-
-
-def simulate(tmp_path: Path, params: Path):
-    out = tmp_path / "study"
-    run = run_motorlab("simulate", PROTOCOL, "-n", "1", "--out", out, "--params", params,
-                       timeout_s=HANG_S)  # fmt: skip
-    assert not out.exists()
-    return run
-
-
 #: CPU a hostile parameter file may cost ``simulate`` beyond twice refusing an unknown name, s.
 #: A file that made ``simulate`` build or simulate anything costs tens of seconds, not one.
 EXTRA_CPU_S = 1.0
 
 
+def device_check(folder: Path, config: Path) -> tuple:
+    return ("device", "check", "--device", "forcedimension", "--config", config,
+            "--report", folder / "report.json")  # fmt: skip
+
+
+def simulate(folder: Path, params: Path) -> tuple:
+    return ("simulate", PROTOCOL, "-n", "1", "--out", folder / "study", "--params", params)
+
+
+#: command -> (arguments, hostile files, needles, what the file is called in messages, what
+#: the command must not have written)
+COMMANDS = {
+    "device check": (device_check, corpus.device_files, DEVICE_NEEDLES, "device configuration",
+                     "report.json"),
+    "simulate": (simulate, corpus.parameter_files, PARAMETER_NEEDLES,
+                 "phenomenological parameter", "study"),
+}  # fmt: skip
+#: The input of each command that runs as a child of its own (the console script from its
+#: start); the others of the command run one after the other in one child.
+OWN_CHILD = {"device check": "fifo", "simulate": "fifo"}
+#: simulate refusing a parameter file with an unknown name: its own CPU floor, run first in the
+#: shared child, so that it pays the imports a child of its own would.
+FLOOR = "unknown-name"
+
+
+def _runs(tmp_path_factory, command: str) -> dict[str, tuple]:
+    """(run, folder) of every hostile file of ``command``, each case in a folder of its own."""
+    args, build, needles, _, _ = COMMANDS[command]
+    base = tmp_path_factory.mktemp(command.replace(" ", "-"))
+    files = build(base)
+    inputs = {name: files[name] for name in needles}
+    inputs |= {name: special(base, f"{name}.yaml") for name, special in
+               corpus.SPECIAL_FILES.items()}  # fmt: skip
+    if command == "simulate":
+        inputs = {FLOOR: base / "unknown.yaml", **inputs}
+        inputs[FLOOR].write_text("no_such_parameter: 1\n")
+    folders = {name: base / f"case-{i}" for i, name in enumerate(inputs)}
+    for folder in folders.values():
+        folder.mkdir()
+    own = OWN_CHILD[command]
+    shared = [name for name in inputs if name != own]  # the floor first
+    cases = [args(folders[name], inputs[name]) for name in shared]
+    runs = dict(zip(shared, run_motorlab_cases(cases, timeout_s=HANG_S), strict=True))
+    runs[own] = run_motorlab(*args(folders[own], inputs[own]), timeout_s=HANG_S)
+    return {name: (run, folders[name]) for name, run in runs.items()}
+
+
 @pytest.fixture(scope="module")
-def simulate_cpu_s(tmp_path_factory) -> float:
+def device_checks(tmp_path_factory) -> dict[str, tuple]:
+    return _runs(tmp_path_factory, "device check")
+
+
+@pytest.fixture(scope="module")
+def simulations(tmp_path_factory) -> dict[str, tuple]:
+    return _runs(tmp_path_factory, "simulate")
+
+
+@pytest.fixture(scope="module")
+def simulate_cpu_s(simulations) -> float:
     """CPU of ``simulate`` refusing a parameter file with an unknown name (its own floor), s."""
-    folder = tmp_path_factory.mktemp("baseline")
-    params = folder / "params.yaml"
-    params.write_text("no_such_parameter: 1\n")
-    run = simulate(folder, params)
-    assert run.returncode == 2 and "unknown phenomenological parameter" in run.stderr
+    run, _ = simulations[FLOOR]
+    assert run.returncode == 2 and "unknown phenomenological parameter" in run.stderr, run.stderr
     return run.cpu_s
 
 
@@ -88,14 +130,6 @@ def _assert_refused_by_simulate(run, *, needle: str, floor_cpu_s: float) -> None
     assert run.peak_rss_mb < MAX_PEAK_MB, run.describe()
 
 
-#: command -> (runner, hostile files, needles, what the file is called in messages)
-COMMANDS = {
-    "device check": (device_check, corpus.device_files, DEVICE_NEEDLES, "device configuration"),
-    "simulate": (simulate, corpus.parameter_files, PARAMETER_NEEDLES,
-                 "phenomenological parameter"),
-}  # fmt: skip
-
-
 def test_every_case_has_a_needle():
     assert set(DEVICE_NEEDLES) == {*corpus.DEVICE_CONFIG_TEXTS, "billion-laughs", "oversize"}
     assert set(PARAMETER_NEEDLES) == {*corpus.PARAMETER_TEXTS, "billion-laughs", "oversize"}
@@ -104,21 +138,22 @@ def test_every_case_has_a_needle():
 @pytest.mark.parametrize(
     ("command", "name"), [(c, n) for c, spec in COMMANDS.items() for n in sorted(spec[2])]
 )
-def test_each_hostile_file_is_refused(tmp_path, request, command, name):
-    run, build, needles, _ = COMMANDS[command]
-    _check(request, command, run(tmp_path, build(tmp_path)[name]), needles[name])
+def test_each_hostile_file_is_refused(request, command, name):
+    _check(request, command, name, COMMANDS[command][2][name])
 
 
 @pytest.mark.parametrize(
     ("command", "name"), [(c, n) for c in COMMANDS for n in sorted(corpus.SPECIAL_FILES)]
 )
-def test_a_path_that_is_not_a_regular_file_is_never_opened(tmp_path, request, command, name):
-    run, _, _, what = COMMANDS[command]
-    path = corpus.SPECIAL_FILES[name](tmp_path, "file.yaml")
-    _check(request, command, run(tmp_path, path), f"expected a regular {what} file, found a")
+def test_a_path_that_is_not_a_regular_file_is_never_opened(request, command, name):
+    what = COMMANDS[command][3]
+    _check(request, command, name, f"expected a regular {what} file, found a")
 
 
-def _check(request, command: str, run, needle: str) -> None:
+def _check(request, command: str, name: str, needle: str) -> None:
+    fixture = "simulations" if command == "simulate" else "device_checks"
+    run, folder = request.getfixturevalue(fixture)[name]
+    assert not (folder / COMMANDS[command][4]).exists()  # refused before anything was written
     if command == "simulate":
         floor = request.getfixturevalue("simulate_cpu_s")
         _assert_refused_by_simulate(run, needle=needle, floor_cpu_s=floor)
