@@ -210,7 +210,9 @@ def test_cli_exports_and_refuses_a_non_empty_folder(study, tmp_path, capsys):
         f"error: {out}: the export folder is not empty; choose another one or pass --force "
         "to write over it"
     ]
-    forced = motorlab("export", study, "--to", "bids-motion", "--out", out, "--force")
+    # main() in this process: test_verify.py runs --force as a process (on a full disk)
+    forced = motorlab_in_process("export", study, "--to", "bids-motion", "--out", out, "--force",
+                                 capsys=capsys)  # fmt: skip
     assert forced.returncode == 0, forced.stderr
 
 

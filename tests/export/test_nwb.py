@@ -13,14 +13,13 @@ from __future__ import annotations
 import json
 import shutil
 import signal
-import subprocess
 import sys
 from datetime import datetime, timedelta
 from pathlib import Path
 
 import numpy as np
 import pytest
-from _cli import ROOT, motorlab
+from _cli import motorlab, motorlab_in_process
 from export.conftest import export_study, interrupt_held_export
 
 from motorlab.errors import ExportError
@@ -71,6 +70,14 @@ def _nwb_files(out: Path) -> list[Path]:
     return sorted(out.rglob("*.nwb"))
 
 
+@pytest.fixture(scope="module")
+def cli_nwb(study, tmp_path_factory):
+    """``study`` exported by a real ``motorlab export --to nwb`` process: (folder, the run).
+    The export without the subject columns, read back below and judged by the checker."""
+    out = tmp_path_factory.mktemp("cli-nwb") / "nwb"
+    return out, motorlab("export", study, "--to", "nwb", "--out", out, "--jobs", "2")
+
+
 @pytest.mark.parametrize("which", ["study", "reaching_study"])
 def test_nwbinspector_finds_nothing_critical(request, tmp_path, which):
     study = request.getfixturevalue(which)
@@ -84,9 +91,15 @@ def test_nwbinspector_finds_nothing_critical(request, tmp_path, which):
     for path in files:
         found = _findings(path)
         assert found == [], [(m.check_function_name, m.message) for m in found]
-    # Without them nothing is made up, and the checker names exactly what the lab must add.
-    bare = tmp_path / "bare"
-    export_study(study, bare, to="nwb", jobs=1)
+    # Without them nothing is made up, and the checker names exactly what the lab must add
+    # (the study's: the command's export, which test_every_file_reads_back_as_the_study reads).
+    if which == "study":
+        bare, run = request.getfixturevalue("cli_nwb")
+        assert run.returncode == 0, run.stderr
+    else:
+        bare = tmp_path / "bare"
+        export_study(study, bare, to="nwb", jobs=1)
+    assert len(_nwb_files(bare)) == len(files)
     for path in _nwb_files(bare):
         assert sorted(m.check_function_name for m in _findings(path)) == [
             "check_subject_age", "check_subject_sex", "check_subject_species_exists",
@@ -257,9 +270,8 @@ def _read_back(study: Path, out: Path) -> int:
     return compared
 
 
-def test_every_file_reads_back_as_the_study(study, tmp_path):
-    out = tmp_path / "nwb"
-    res = motorlab("export", study, "--to", "nwb", "--out", out, "--jobs", "2")
+def test_every_file_reads_back_as_the_study(study, cli_nwb):
+    out, res = cli_nwb
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == f"exported 29 trials of {study} as nwb to {out} (3 files)"
     assert _read_back(study, out) == 29
@@ -473,14 +485,11 @@ def test_an_unreadable_participants_table_leaves_ids_only(study, tmp_path):
     )
 
 
-def test_without_pynwb_the_cli_says_what_to_install(study, tmp_path):
-    code = ("import sys; sys.modules['pynwb'] = None\n"
-            "sys.argv = ['motorlab', *sys.argv[1:]]\n"
-            "from motorlab.cli.main import main; main()\n")  # fmt: skip
+def test_without_pynwb_the_cli_says_what_to_install(study, tmp_path, monkeypatch, capsys):
+    # main() in this process, pynwb made unimportable (the export imports it when it starts)
+    monkeypatch.setitem(sys.modules, "pynwb", None)
     out = tmp_path / "out"
-    res = subprocess.run([sys.executable, "-c", code, "export", str(study), "--to", "nwb",
-                          "--out", str(out)], capture_output=True, text=True, cwd=ROOT,
-                         timeout=300)  # fmt: skip
+    res = motorlab_in_process("export", study, "--to", "nwb", "--out", out, capsys=capsys)
     assert res.returncode == 2
     assert res.stderr.strip().splitlines() == [
         'error: NWB export needs pynwb: pip install "motorlab[nwb]"'

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from _cli import motorlab
+from _cli import motorlab_in_process
 from export.conftest import export_study
 from scipy.io import loadmat
 
@@ -161,10 +161,12 @@ def test_bad_trial_files_are_listed_not_fatal(damaged, trials, tmp_path, to):
     assert strict.trials == len(trials) - len(bad)
 
 
-def test_cli_lists_bad_files_and_exits_1_unless_unverified_is_allowed(damaged, tmp_path):
+def test_cli_lists_bad_files_and_exits_1_unless_unverified_is_allowed(damaged, tmp_path, capsys):
     # Before: exit 0 and 4 files listed, the one the manifest does not list exported as genuine.
+    # main() in this process: test_verify.py runs both exit codes' paths as processes.
     study, _ = damaged
-    res = motorlab("export", study, "--to", "csv", "--out", tmp_path / "csv")
+    res = motorlab_in_process("export", study, "--to", "csv", "--out", tmp_path / "csv",
+                              capsys=capsys)  # fmt: skip
     assert res.returncode == 1, res.stderr
     assert "Traceback" not in res.stderr
     left_out = [line for line in res.stderr.splitlines() if line.startswith("left out ")]
@@ -174,8 +176,8 @@ def test_cli_lists_bad_files_and_exits_1_unless_unverified_is_allowed(damaged, t
     assert len(problems) == 5 and set(problems["exported"]) == {"no"}
     assert len(pd.read_csv(tmp_path / "csv" / "trials.csv")) == 29 - 5
 
-    allowed = motorlab("export", study, "--to", "csv", "--out", tmp_path / "allowed",
-                       "--allow-unverified")  # fmt: skip
+    allowed = motorlab_in_process("export", study, "--to", "csv", "--out", tmp_path / "allowed",
+                                  "--allow-unverified", capsys=capsys)  # fmt: skip
     assert allowed.returncode == 0, allowed.stderr
     lines = allowed.stderr.splitlines()
     assert len([line for line in lines if line.startswith("left out ")]) == 4
@@ -215,6 +217,7 @@ def test_force_replaces_an_earlier_export(study, tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["mat"]  # no temporary folder left
 
 
-def test_export_help_runs():
-    res = motorlab("export", "--help")
+def test_export_help_runs(capsys):
+    # main() in this process: tests/cli/test_help_cli.py runs every command's --help as one
+    res = motorlab_in_process("export", "--help", capsys=capsys)
     assert res.returncode == 0 and "--to" in res.stdout and "--force" in res.stdout

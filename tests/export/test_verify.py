@@ -260,7 +260,7 @@ def test_a_participants_table_that_cannot_be_read_is_listed(study, tmp_path, dam
     assert list(table["participant_id"]) == ["sub-P01", "sub-P02"]
 
 
-def test_the_cli_exits_1_on_unverified_trials_and_0_when_allowed(study, tmp_path):
+def test_the_cli_exits_1_on_unverified_trials_and_0_when_allowed(study, tmp_path, capsys):
     # Before: exit 0 and no line about the session without a manifest.
     copy = _copy(study, tmp_path)
     (copy / "sub-P01" / "ses-B" / "session.json").unlink()
@@ -270,8 +270,9 @@ def test_the_cli_exits_1_on_unverified_trials_and_0_when_allowed(study, tmp_path
     n = len(list((copy / "sub-P01" / "ses-B").glob("*.mcap")))
     assert lines[-1] == f"{n} files left out (listed above)"
     assert all(line.startswith("left out sub-P01/ses-B/") for line in lines[:-1])
-    allowed = motorlab("export", copy, "--to", "mat", "--out", tmp_path / "allowed",
-                       "--allow-unverified")  # fmt: skip
+    # main() in this process: test_nwb.py runs --allow-unverified as a process
+    allowed = motorlab_in_process("export", copy, "--to", "mat", "--out", tmp_path / "allowed",
+                                  "--allow-unverified", capsys=capsys)  # fmt: skip
     assert allowed.returncode == 0, allowed.stderr
     lines = allowed.stderr.strip().splitlines()
     assert lines[-1] == f"{n} trials exported unverified (listed above)"
