@@ -45,6 +45,24 @@ def reaching_study(tmp_path_factory) -> Path:
     return out
 
 
+def nwb_findings(path: Path, *, validate: bool = False) -> list:
+    """nwbinspector's CRITICAL and BEST_PRACTICE_VIOLATION messages on the NWB file ``path``
+    (the checks below those are not run: their messages would be dropped).
+
+    ``validate`` runs pynwb's schema validation first, as the checker does by default, and
+    counts its messages as findings too: 70 % of the checker's CPU, so once per export (the
+    other calls judge files whose schema a validated export of the same writer passed).
+    """
+    from nwbinspector import Importance, inspect_nwbfile
+
+    serious = {Importance.CRITICAL, Importance.BEST_PRACTICE_VIOLATION}
+    if validate:
+        serious.add(Importance.PYNWB_VALIDATION)
+    found = inspect_nwbfile(nwbfile_path=path, skip_validate=not validate,
+                            importance_threshold=Importance.BEST_PRACTICE_VIOLATION)  # fmt: skip
+    return [m for m in found if m.importance in serious]
+
+
 def export_study(*args, **kwargs):
     """``motorlab.export.export_study`` with every installed task's export views, as
     ``motorlab export`` passes them (``views=`` given overrides them)."""

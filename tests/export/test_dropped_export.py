@@ -15,7 +15,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 from _reaching import SMALL
-from export.conftest import export_study
+from export.conftest import export_study, nwb_findings
 
 
 @pytest.fixture(scope="module")
@@ -187,12 +187,9 @@ def _with_subjects(study: Path, folder: Path) -> Path:
     return copy
 
 
-def _serious(path: Path) -> list:
-    from nwbinspector import Importance, inspect_nwbfile
-
-    serious = (Importance.CRITICAL, Importance.BEST_PRACTICE_VIOLATION)
+def _serious(path: Path, *, validate: bool = False) -> list:
     return [(m.check_function_name, m.object_name, m.message)
-            for m in inspect_nwbfile(nwbfile_path=path) if m.importance in serious]  # fmt: skip
+            for m in nwb_findings(path, validate=validate)]  # fmt: skip
 
 
 def _nwb_dropped(out: Path, participant: str):
@@ -229,7 +226,7 @@ def test_nwb_has_a_table_of_every_dropped_attempt_and_nwbinspector_stays_clean(s
         files = list(copy.glob(f"sub-{participant}/ses-reach/*.mcap"))
         assert len(trials) == len(files) and "dropped" not in set(trials["status"])
     for path in sorted(out.rglob("*.nwb")):
-        assert _serious(path) == []
+        assert _serious(path, validate=True) == []
 
 
 #: Trial_dropped events a session manifest should not hold (added to P01's), and the

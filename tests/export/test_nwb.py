@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _cli import motorlab, motorlab_in_process
-from export.conftest import export_study, interrupt_held_export
+from export.conftest import export_study, interrupt_held_export, nwb_findings
 
 from motorlab.errors import ExportError
 from motorlab.recording import StudyLayout, TrialRecord, read_trial, sha256_file, write_trial
@@ -59,13 +59,6 @@ def _with_subject_columns(study: Path, folder: Path) -> Path:
     return copy
 
 
-def _findings(path: Path) -> list:
-    from nwbinspector import Importance, inspect_nwbfile
-
-    serious = (Importance.CRITICAL, Importance.BEST_PRACTICE_VIOLATION)
-    return [m for m in inspect_nwbfile(nwbfile_path=path) if m.importance in serious]
-
-
 def _nwb_files(out: Path) -> list[Path]:
     return sorted(out.rglob("*.nwb"))
 
@@ -89,7 +82,7 @@ def test_nwbinspector_finds_nothing_critical(request, tmp_path, which):
     files = _nwb_files(out)
     assert len(files) == len(list(filled.glob("sub-*/ses-*")))
     for path in files:
-        found = _findings(path)
+        found = nwb_findings(path, validate=True)
         assert found == [], [(m.check_function_name, m.message) for m in found]
     # Without them nothing is made up, and the checker names exactly what the lab must add
     # (the study's: the command's export, which test_every_file_reads_back_as_the_study reads).
@@ -101,7 +94,7 @@ def test_nwbinspector_finds_nothing_critical(request, tmp_path, which):
         export_study(study, bare, to="nwb", jobs=1)
     assert len(_nwb_files(bare)) == len(files)
     for path in _nwb_files(bare):
-        assert sorted(m.check_function_name for m in _findings(path)) == [
+        assert sorted(m.check_function_name for m in nwb_findings(path)) == [
             "check_subject_age", "check_subject_sex", "check_subject_species_exists",
         ]  # fmt: skip
 
@@ -384,7 +377,7 @@ def test_a_dropped_trial_s_safety_trip_is_in_the_session_log(study, tmp_path):
             "force limit",
             9.1,
         )
-    assert _findings(nwb) == []
+    assert nwb_findings(nwb) == []
 
 
 # ------------------------------------------------------------------------------ hostile

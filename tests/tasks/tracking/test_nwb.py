@@ -9,6 +9,7 @@ import json
 import numpy as np
 import pytest
 from _cli import motorlab
+from export.conftest import nwb_findings
 from tasks.tracking.test_live import DOC
 
 from motorlab.recording import StudyLayout, read_trial
@@ -35,23 +36,16 @@ def exported(tmp_path_factory):
     return study, folder
 
 
-def _findings(path):
-    from nwbinspector import Importance, inspect_nwbfile
-
-    serious = (Importance.CRITICAL, Importance.BEST_PRACTICE_VIOLATION)
-    return [m for m in inspect_nwbfile(nwbfile_path=path) if m.importance in serious]
-
-
 def test_nwbinspector_finds_nothing_serious_once_the_subjects_are_recorded(exported):
     study, folder = exported
     files = sorted((folder / "nwb").rglob("*.nwb"))
     assert len(files) == 2
     for path in files:
-        found = _findings(path)
+        found = nwb_findings(path, validate=True)
         assert found == [], [(m.check_function_name, m.message) for m in found]
     # Before the subjects were recorded the checker named exactly what was missing.
     for path in sorted((folder / "bare").rglob("*.nwb")):
-        assert sorted(m.check_function_name for m in _findings(path)) == [
+        assert sorted(m.check_function_name for m in nwb_findings(path)) == [
             "check_subject_age", "check_subject_sex", "check_subject_species_exists",
         ]  # fmt: skip
 
