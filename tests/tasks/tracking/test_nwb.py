@@ -8,8 +8,7 @@ import json
 
 import numpy as np
 import pytest
-from _cli import motorlab
-from export.conftest import nwb_findings
+from export.conftest import export_study, nwb_findings
 from tasks.tracking.test_live import DOC
 
 from motorlab.recording import StudyLayout, read_trial
@@ -19,20 +18,24 @@ pytest.importorskip("pynwb")
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
+    """A study simulated and exported bare in this process (test_chain.py runs ``simulate`` as
+    a command, tests/export/test_nwb.py ``export``), then ``motorlab participant`` for each
+    participant and ``motorlab export --to nwb`` one after the other in one child."""
+    from hostile.harness import run_motorlab_cases
+
+    from motorlab.tasks import get_task
+
     folder = tmp_path_factory.mktemp("tracking-nwb")
     proto = folder / "short.yaml"
     proto.write_text(DOC.format(plant="{kind: rotation, angle_deg: 30}", rate=250))
     study = folder / "study"
-    done = motorlab("simulate", proto, "--participants", "2", "--out", study)
-    assert done.returncode == 0, done.stderr
-    before = motorlab("export", study, "--to", "nwb", "--out", folder / "bare")
-    assert before.returncode == 0, before.stderr
-    for pid, sex, age in (("P01", "F", "27"), ("P02", "M", "91")):
-        done = motorlab("participant", study, pid, "--species", "homo sapiens", "--sex", sex,
-                        "--age", age)  # fmt: skip
-        assert done.returncode == 0, done.stderr
-    done = motorlab("export", study, "--to", "nwb", "--out", folder / "nwb")
-    assert done.returncode == 0, done.stderr
+    get_task("tracking").simulate_study(proto, study, participants=2, seed=0)
+    assert export_study(study, folder / "bare", to="nwb", jobs=1).complete
+    cases = [("participant", study, pid, "--species", "homo sapiens", "--sex", sex, "--age", age)
+             for pid, sex, age in (("P01", "F", "27"), ("P02", "M", "91"))]  # fmt: skip
+    cases.append(("export", study, "--to", "nwb", "--out", folder / "nwb"))
+    for done in run_motorlab_cases(cases, timeout_s=600):
+        assert done.returncode == 0 and not done.timed_out, done.stderr
     return study, folder
 
 
