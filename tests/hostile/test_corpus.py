@@ -80,6 +80,7 @@ def inspected(tmp_path_factory) -> dict[str, ChildRun]:
     assert len(inputs) == len(corpus.TRIAL_FILES) + len(corpus.SPECIAL_FILES)
     return runs_of(("inspect",), inputs, OWN_CHILD["inspect"])
 
+
 TRIAL_NEEDLES = {
     "huge-declared-chunk": "declares 1099511627776 uncompressed bytes, more than a trial can hold",
     "zstd-bomb": "uncompressed bytes, more than a trial can hold",

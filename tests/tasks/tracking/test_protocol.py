@@ -12,7 +12,7 @@ import re
 from pathlib import Path
 
 import pytest
-from hostile.harness import run_motorlab
+from hostile.harness import run_motorlab, run_motorlab_cases
 
 from motorlab.errors import ProtocolError
 from motorlab.tasks import loads_protocol
@@ -120,10 +120,42 @@ def test_a_bad_design_is_refused_in_one_located_line(case):
         assert needle in message, message
 
 
-def _refused_by_the_command(tmp_path, doc: str, needle: str):
-    path = tmp_path / "hostile.yaml"
-    path.write_text(doc)
-    run = run_motorlab("protocol", "validate", path, timeout_s=120)
+#: The hostile documents the command refuses: id -> (document, what the line names).  The
+#: first runs as a child of its own, the others one after the other in one child
+#: (:func:`hostile.harness.run_motorlab_cases`), each with its own figures.
+HOSTILE = {
+    "colliding": (text(ys="[0.25, 0.65, 0.95]"), "collides with"),
+    "1e9 Hz": (text(xs="[0.25, 0.55, 1000000000.0]"), "at most 7.5 Hz"),
+    "NaN amplitude": (text(amps="x_amplitudes_m: [0.01, .nan, 0.01]\n  y_amplitudes_m: "
+                                "[0.01, 0.01, 0.01]"), "x_amplitudes_m"),
+    "zero-length trial": (text(trial_s=0), "trial_s"),
+    "100 components": (text(xs="[" + ", ".join(["0.05"] * 100) + "]"), "x_frequencies_hz"),
+    # 1e6 components are 2 MB of YAML: over the protocol size bound, refused unread.
+    "1e6 components": (text(xs="[" + ",".join(["1"] * 1_000_000) + "]"),
+                       "at most 1000000 bytes"),
+    # 200 000 fit in the size bound; the node bound of the parser refuses them
+    "2e5 components": (text(xs="[" + ",".join(["1"] * 200_000) + "]"), ""),
+}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def refusals(tmp_path_factory):
+    """(path, run) of ``motorlab protocol validate`` on each :data:`HOSTILE` document."""
+    folder = tmp_path_factory.mktemp("hostile-protocols")
+    paths = {}
+    for i, (name, (doc, _)) in enumerate(HOSTILE.items()):
+        paths[name] = folder / f"hostile-{i}.yaml"
+        paths[name].write_text(doc)
+    own, *shared = HOSTILE
+    runs = {own: run_motorlab("protocol", "validate", paths[own], timeout_s=120)}
+    cases = [("protocol", "validate", paths[name]) for name in shared]
+    runs |= dict(zip(shared, run_motorlab_cases(cases, timeout_s=240), strict=True))
+    return {name: (paths[name], runs[name]) for name in HOSTILE}
+
+
+def _refused_by_the_command(refusals, name: str):
+    path, run = refusals[name]
+    needle = HOSTILE[name][1]
     print(run.describe())
     lines = run.stderr.strip().splitlines()
     assert not run.timed_out and run.returncode == 2, run.stderr[-2000:]
@@ -132,26 +164,15 @@ def _refused_by_the_command(tmp_path, doc: str, needle: str):
     assert run.cpu_s < MAX_CPU_S and run.peak_rss_mb < MAX_PEAK_MB, run.describe()
 
 
-@pytest.mark.parametrize(
-    "over, needle",
-    [
-        (dict(ys="[0.25, 0.65, 0.95]"), "collides with"),
-        (dict(xs="[0.25, 0.55, 1000000000.0]"), "at most 7.5 Hz"),
-        (dict(amps="x_amplitudes_m: [0.01, .nan, 0.01]\n  y_amplitudes_m: [0.01, 0.01, 0.01]"),
-         "x_amplitudes_m"),
-        (dict(trial_s=0), "trial_s"),
-        (dict(xs="[" + ", ".join(["0.05"] * 100) + "]"), "x_frequencies_hz"),
-    ],
-    ids=["colliding", "1e9 Hz", "NaN amplitude", "zero-length trial", "100 components"],
-)  # fmt: skip
-def test_hostile_protocols_exit_2_in_one_line_with_bounded_cpu_and_memory(tmp_path, over, needle):
-    _refused_by_the_command(tmp_path, text(**over), needle)
+#: The documents of the test of the component count's bounds.
+COUNTS = ("1e6 components", "2e5 components")
 
 
-def test_a_million_components_are_refused_before_they_are_parsed(tmp_path):
-    # 1e6 components are 2 MB of YAML: over the protocol size bound, refused unread.
-    doc = text(xs="[" + ",".join(["1"] * 1_000_000) + "]")
-    _refused_by_the_command(tmp_path, doc, "at most 1000000 bytes")
-    # 200 000 fit in the size bound; the node bound of the parser refuses them
-    doc = text(xs="[" + ",".join(["1"] * 200_000) + "]")
-    _refused_by_the_command(tmp_path, doc, "")
+@pytest.mark.parametrize("name", [name for name in HOSTILE if name not in COUNTS])
+def test_hostile_protocols_exit_2_in_one_line_with_bounded_cpu_and_memory(refusals, name):
+    _refused_by_the_command(refusals, name)
+
+
+def test_a_million_components_are_refused_before_they_are_parsed(refusals):
+    for name in COUNTS:
+        _refused_by_the_command(refusals, name)
