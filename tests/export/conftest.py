@@ -17,8 +17,24 @@ def study(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("export") / "study"
     simulate_study(PROTOCOLS / "short.yaml", out, participants=2, seed=3, jobs=1)
     # A second protocol in the same study: sub-P01 gets a seating B of the minimal protocol.
-    simulate_study(PROTOCOLS / "minimal.yaml", out, participants=1, seatings=["B"], seed=3,
+    _minimal_seating_b(out, seed=3)
+    return out
+
+
+def _minimal_seating_b(out: Path, *, seed: int) -> None:
+    """Simulate sub-P01's seating B of the minimal protocol (one block) into ``out``."""
+    from motorlab.session.simulate import simulate_study
+
+    simulate_study(PROTOCOLS / "minimal.yaml", out, participants=1, seatings=["B"], seed=seed,
                    blocks=1, jobs=1)  # fmt: skip
+
+
+@pytest.fixture(scope="session")
+def other_study(tmp_path_factory) -> Path:
+    """Another study of the minimal protocol of :func:`study` (sub-P01, seating B), with
+    another seed: its trial files have the names of the study's and other contents."""
+    out = tmp_path_factory.mktemp("other") / "study"
+    _minimal_seating_b(out, seed=11)
     return out
 
 

@@ -387,8 +387,8 @@ def test_a_session_without_its_manifest_is_not_certified(study, tmp_path):
     verify.test_a_session_without_its_manifest_is_not_certified(study, tmp_path, "nwb")
 
 
-def test_a_trial_from_another_study_is_never_certified(study, tmp_path):
-    verify.test_a_trial_from_another_study_is_never_certified(study, tmp_path, "nwb")
+def test_a_trial_from_another_study_is_never_certified(study, other_study, tmp_path):
+    verify.test_a_trial_from_another_study_is_never_certified(study, other_study, tmp_path, "nwb")
 
 
 def test_a_full_disk_leaves_nothing_under_the_final_name(study, tmp_path):

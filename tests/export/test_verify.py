@@ -100,16 +100,12 @@ def test_unverified_trials_are_marked_in_every_format(study, tmp_path):
 
 
 @pytest.mark.parametrize("to", FORMATS)
-def test_a_trial_from_another_study_is_never_certified(study, tmp_path, to):
+def test_a_trial_from_another_study_is_never_certified(study, other_study, tmp_path, to):
     # Another study: the same protocol, another seed; its trial file is put in the place of
     # one of ours, once where the manifest lists ours and once where it lists nothing (the
     # last trial of a session that crashed before its manifest was updated).
     # Before: the second went out as genuine, no problem listed.
-    other = tmp_path / "other"
-    from motorlab.session.simulate import simulate_study
-
-    simulate_study(ROOT / "tests" / "data" / "protocols" / "minimal.yaml", other,
-                   participants=1, seatings=["B"], seed=11, blocks=1, jobs=1)  # fmt: skip
+    other = other_study
     copy = _copy(study, tmp_path)
     session = copy / "sub-P01" / "ses-B"
     theirs = {p.name: p for p in (other / "sub-P01" / "ses-B").glob("*.mcap")}

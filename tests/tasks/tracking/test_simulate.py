@@ -9,7 +9,7 @@ import signal
 
 import pandas as pd
 import pytest
-from _cli import motorlab, motorlab_in_process
+from _cli import motorlab_in_process
 
 from motorlab.errors import UsageError
 from motorlab.recording import StudyLayout
@@ -75,13 +75,14 @@ def test_a_mirror_is_not_simulated(tmp_path):
 
 
 def test_a_damaged_trial_is_a_problem_row_and_the_rest_is_analysed(tmp_path, capsys):
-    # The study by the task's simulation in this process (test_chain.py runs the command),
-    # its analysis by the command.
+    # The study by the task's simulation, its analysis by the command's main(), both in this
+    # process (test_chain.py runs both commands as processes).
     study = tmp_path / "study"
     get_task("tracking").simulate_study(_protocol(tmp_path), study, participants=2, jobs=1)
     files = sorted(f.path for f in StudyLayout(study).iter_trial_files())
     files[3].write_bytes(files[3].read_bytes()[:500])  # cut short
-    out = motorlab("analyze", study, "--out", tmp_path / "res", "--bootstrap", "5")
+    out = motorlab_in_process("analyze", study, "--out", tmp_path / "res", "--bootstrap", "5",
+                              capsys=capsys)  # fmt: skip
     assert out.returncode == 0, out.stderr
     assert "analysed 9 tracking trials of 2 participants" in out.stdout
     problems = pd.read_csv(tmp_path / "res" / "problems.csv")
