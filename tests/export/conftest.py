@@ -79,6 +79,36 @@ def nwb_findings(path: Path, *, validate: bool = False) -> list:
     return [m for m in found if m.importance in serious]
 
 
+#: What a file may grow to in :func:`full_disk`'s child: less than any export of the study.
+FULL_DISK_BYTES = 60_000
+
+
+@pytest.fixture(scope="session")
+def full_disk(study, tmp_path_factory) -> dict[str, tuple]:
+    """``motorlab export`` of :func:`study` on a full disk: in each format, and ``--to mat
+    --force`` over an earlier CSV export (``"forced"``), one after the other in one child
+    whose files cannot grow past :data:`FULL_DISK_BYTES` (one interpreter, where a child each
+    took five).  Name -> (the case's folder, with the export's ``out`` in it; the run; the
+    files of ``out`` and their bytes before the run)."""
+    from hostile.harness import run_motorlab_cases
+
+    base = tmp_path_factory.mktemp("full-disk")
+    folders = {name: base / name for name in ("csv", "mat", "bids-motion", "forced", "nwb")}
+    for folder in folders.values():
+        folder.mkdir()
+    export_study(study, folders["forced"] / "out", to="csv", jobs=1)
+    before = {name: {p: p.read_bytes() for p in (folder / "out").rglob("*") if p.is_file()}
+              for name, folder in folders.items()}  # fmt: skip
+    cases = [
+        ("export", study, "--to", "mat" if name == "forced" else name, "--out", folder / "out",
+         "--jobs", "1", *(["--force"] if name == "forced" else []))
+        for name, folder in folders.items()
+    ]  # fmt: skip
+    runs = run_motorlab_cases(cases, timeout_s=600, file_bytes=FULL_DISK_BYTES)
+    return {name: (folder, run, before[name])
+            for (name, folder), run in zip(folders.items(), runs, strict=True)}  # fmt: skip
+
+
 def export_study(*args, **kwargs):
     """``motorlab.export.export_study`` with every installed task's export views, as
     ``motorlab export`` passes them (``views=`` given overrides them)."""

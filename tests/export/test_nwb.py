@@ -391,9 +391,9 @@ def test_a_trial_from_another_study_is_never_certified(study, other_study, tmp_p
     verify.test_a_trial_from_another_study_is_never_certified(study, other_study, tmp_path, "nwb")
 
 
-def test_a_full_disk_leaves_nothing_under_the_final_name(study, tmp_path):
+def test_a_full_disk_leaves_nothing_under_the_final_name(full_disk):
     # Before the file was built in memory: HDF5's destructor tracebacks on stderr and exit 245.
-    verify.test_a_full_disk_leaves_nothing_under_the_final_name(study, tmp_path, "nwb")
+    verify.test_a_full_disk_leaves_nothing_under_the_final_name(full_disk, "nwb")
 
 
 #: The hostile studies of test_verify that it runs on one format only: here on NWB exports.

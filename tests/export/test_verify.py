@@ -13,13 +13,11 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
-import textwrap
 from pathlib import Path
 
 import pandas as pd
 import pytest
-from _cli import ROOT, motorlab, motorlab_in_process
+from _cli import motorlab, motorlab_in_process
 from export.conftest import export_study, interrupt_held_export
 
 from motorlab.errors import ExportError
@@ -375,47 +373,27 @@ def test_a_bids_export_with_a_participant_left_out_still_validates(study, tmp_pa
 # ------------------------------------------------------------------- complete or absent
 
 
-def _limited(cmd: list[str], limit_bytes: int) -> subprocess.CompletedProcess:
-    """``cmd`` with files limited to ``limit_bytes`` (a write past it fails with EFBIG, as on
-    a full disk: SIGXFSZ is ignored, so the write returns the error)."""
-    script = textwrap.dedent(
-        f"""
-        import resource, signal, subprocess, sys
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        resource.setrlimit(resource.RLIMIT_FSIZE, ({limit_bytes}, {limit_bytes}))
-        sys.exit(subprocess.call({cmd!r}))
-        """
-    )
-    return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          cwd=ROOT, timeout=300)  # fmt: skip
-
-
 @pytest.mark.parametrize("to", FORMATS)
-def test_a_full_disk_leaves_nothing_under_the_final_name(study, tmp_path, to):
+def test_a_full_disk_leaves_nothing_under_the_final_name(full_disk, to):
     # Before (mat): a truncated sub-P01_ses-A.mat under its final name, and a traceback.
-    out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "motorlab.cli.main", "export", str(study), "--to", to,
-           "--out", str(out), "--jobs", "1"]  # fmt: skip
-    res = _limited(cmd, 60_000)
-    assert res.returncode == 2, res.stderr
+    folder, res, _ = full_disk[to]
+    out = folder / "out"
+    assert not res.timed_out and res.returncode == 2, res.stderr
     assert "Traceback" not in res.stderr
     lines = res.stderr.strip().splitlines()
     assert lines == [f"error: {out}: cannot write the export (File too large); nothing was "
                      "written there"]  # fmt: skip
     assert not out.exists()
-    _no_temp_left(tmp_path)
+    _no_temp_left(folder)
 
 
-def test_a_full_disk_keeps_the_earlier_export_when_forced(study, tmp_path):
-    out = tmp_path / "out"
-    export_study(study, out, to="csv", jobs=1)
-    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
-    cmd = [sys.executable, "-m", "motorlab.cli.main", "export", str(study), "--to", "mat",
-           "--out", str(out), "--jobs", "1", "--force"]  # fmt: skip
-    res = _limited(cmd, 60_000)
-    assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr
+def test_a_full_disk_keeps_the_earlier_export_when_forced(full_disk):
+    folder, res, before = full_disk["forced"]
+    out = folder / "out"
+    assert before and (out / "trials.csv") in before
+    assert not res.timed_out and res.returncode == 2 and "Traceback" not in res.stderr, res.stderr
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
-    _no_temp_left(tmp_path)
+    _no_temp_left(folder)
 
 
 def test_an_output_folder_that_cannot_be_made_is_one_line(study, tmp_path, capsys):

@@ -76,8 +76,8 @@ def motorlab_command() -> list[str]:
 #: case as it ends (so a case that hangs is the first one missing): its exit code, output, the
 #: CPU time and wall time it took, and the process's resident high-water mark after it.
 _CASES = """
-import io, json, resource, sys, time, traceback
-cases, results = json.load(open(sys.argv[1])), sys.argv[2]
+import io, json, resource, signal, sys, time, traceback
+cases, results, file_bytes = json.load(open(sys.argv[1])), sys.argv[2], int(sys.argv[3])
 started = time.monotonic()
 
 def cpu():
@@ -87,6 +87,9 @@ def cpu():
 from motorlab.cli.main import main
 startup_cpu, _ = cpu()
 startup_wall = time.monotonic() - started
+if file_bytes:  # a write past it fails with EFBIG (SIGXFSZ ignored), as on a full disk
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (file_bytes, file_bytes))
 for args in cases:
     wall0, (cpu0, _) = time.monotonic(), cpu()
     out, err = io.StringIO(), io.StringIO()
@@ -168,7 +171,9 @@ def run_motorlab_command(argv: list[str], *, timeout_s: float, cwd: Path | None 
         )
 
 
-def run_motorlab_cases(cases, *, timeout_s: float = 120.0) -> list[ChildRun]:
+def run_motorlab_cases(
+    cases, *, timeout_s: float = 120.0, file_bytes: int | None = None
+) -> list[ChildRun]:
     """``motorlab ARGS`` for every ``ARGS`` of ``cases``, one after the other in one child.
 
     Each case is run by ``main()`` in that child, as :func:`_cli.motorlab_here` runs it in the
@@ -183,7 +188,9 @@ def run_motorlab_cases(cases, *, timeout_s: float = 120.0) -> list[ChildRun]:
       the case's own peak, so a bound on it is at least as strict as on a child of its own.
 
     ``timeout_s`` bounds the whole run; the child is then killed and the case it was on, and
-    every one after it, come back ``timed_out``.
+    every one after it, come back ``timed_out``.  With ``file_bytes``, no file the cases write
+    may grow past that many bytes: the write fails with EFBIG, as on a full disk (the results
+    the child hands back, a few hundred bytes a case, must fit too).
     """
     cases = [tuple(map(str, args)) for args in cases]
     with tempfile.TemporaryDirectory() as scratch:
@@ -191,7 +198,8 @@ def run_motorlab_cases(cases, *, timeout_s: float = 120.0) -> list[ChildRun]:
         listed.write_text(json.dumps(cases))
         results = Path(scratch) / "results.jsonl"
         total = run_motorlab_command(
-            [sys.executable, "-c", _CASES, str(listed), str(results)], timeout_s=timeout_s
+            [sys.executable, "-c", _CASES, str(listed), str(results), str(file_bytes or 0)],
+            timeout_s=timeout_s,
         )
         done = [json.loads(line) for line in results.read_text().splitlines()] if (
             results.exists()
