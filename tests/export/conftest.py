@@ -79,6 +79,14 @@ def nwb_findings(path: Path, *, validate: bool = False) -> list:
     return [m for m in found if m.importance in serious]
 
 
+@pytest.fixture(scope="session")
+def csv_export(study, tmp_path_factory) -> tuple:
+    """:func:`study` exported as CSV with two workers: (the folder, the ExportResult).  For
+    tests that only read it."""
+    out = tmp_path_factory.mktemp("csv") / "csv"
+    return out, export_study(study, out, to="csv", jobs=2)
+
+
 #: What a file may grow to in :func:`full_disk`'s child: less than any export of the study.
 FULL_DISK_BYTES = 60_000
 

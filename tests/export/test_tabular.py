@@ -23,9 +23,8 @@ from motorlab.recording import SAMPLE_DTYPE, TIMING_DTYPE, TrialRecord, read_tri
 MATLAB_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,62}")  # MATLAB's isvarname rule
 
 
-def test_csv_gives_back_every_sample_exactly(study, trials, tmp_path):
-    out = tmp_path / "csv"
-    result = export_study(study, out, to="csv", jobs=2)
+def test_csv_gives_back_every_sample_exactly(csv_export, trials):
+    out, result = csv_export
     assert result.trials == len(trials) and result.problems == ()
     index = pd.read_csv(out / "trials.csv", keep_default_na=False)
     assert len(index) == len(trials)

@@ -481,9 +481,8 @@ def test_an_interrupt_in_parallel_stops_the_workers_and_cleans_up(study, tmp_pat
     assert seen[-1] == 3
 
 
-def test_a_complete_export_says_what_it_wrote(study, tmp_path):
-    out = tmp_path / "csv"
-    result = export_study(study, out, to="csv", jobs=1)
+def test_a_complete_export_says_what_it_wrote(csv_export):
+    out, result = csv_export
     marker = json.loads((out / MARKER_NAME).read_text())
     files = sorted(p.relative_to(out).as_posix() for p in out.rglob("*")
                    if p.is_file() and p.name != MARKER_NAME)  # fmt: skip
