@@ -17,7 +17,7 @@ One input of each command path runs as a child of its own (:data:`OWN_CHILD`: th
 script from its start); the other inputs of that path run one after the other in one child
 (:func:`hostile.harness.run_motorlab_cases`), each with its own exit code, output and figures,
 its CPU time counted from that child's start.  One child a path instead of one an input took
-the corpus from about 50 s of CPU to under 10.
+the corpus and the device files from about 49 s of CPU to about 11 (analyze aside).
 """
 
 from __future__ import annotations
