@@ -13,15 +13,14 @@ from __future__ import annotations
 import json
 import shutil
 import signal
-import subprocess
 import sys
 from datetime import datetime, timedelta
 from pathlib import Path
 
 import numpy as np
 import pytest
-from _cli import ROOT, motorlab
-from export.conftest import export_study, interrupt_held_export
+from _cli import motorlab, motorlab_in_process
+from export.conftest import export_study, interrupt_held_export, nwb_findings
 
 from motorlab.errors import ExportError
 from motorlab.recording import StudyLayout, TrialRecord, read_trial, sha256_file, write_trial
@@ -60,15 +59,16 @@ def _with_subject_columns(study: Path, folder: Path) -> Path:
     return copy
 
 
-def _findings(path: Path) -> list:
-    from nwbinspector import Importance, inspect_nwbfile
-
-    serious = (Importance.CRITICAL, Importance.BEST_PRACTICE_VIOLATION)
-    return [m for m in inspect_nwbfile(nwbfile_path=path) if m.importance in serious]
-
-
 def _nwb_files(out: Path) -> list[Path]:
     return sorted(out.rglob("*.nwb"))
+
+
+@pytest.fixture(scope="module")
+def cli_nwb(study, tmp_path_factory):
+    """``study`` exported by a real ``motorlab export --to nwb`` process: (folder, the run).
+    The export without the subject columns, read back below and judged by the checker."""
+    out = tmp_path_factory.mktemp("cli-nwb") / "nwb"
+    return out, motorlab("export", study, "--to", "nwb", "--out", out, "--jobs", "2")
 
 
 @pytest.mark.parametrize("which", ["study", "reaching_study"])
@@ -82,13 +82,19 @@ def test_nwbinspector_finds_nothing_critical(request, tmp_path, which):
     files = _nwb_files(out)
     assert len(files) == len(list(filled.glob("sub-*/ses-*")))
     for path in files:
-        found = _findings(path)
+        found = nwb_findings(path, validate=True)
         assert found == [], [(m.check_function_name, m.message) for m in found]
-    # Without them nothing is made up, and the checker names exactly what the lab must add.
-    bare = tmp_path / "bare"
-    export_study(study, bare, to="nwb", jobs=1)
+    # Without them nothing is made up, and the checker names exactly what the lab must add
+    # (the study's: the command's export, which test_every_file_reads_back_as_the_study reads).
+    if which == "study":
+        bare, run = request.getfixturevalue("cli_nwb")
+        assert run.returncode == 0, run.stderr
+    else:
+        bare = tmp_path / "bare"
+        export_study(study, bare, to="nwb", jobs=1)
+    assert len(_nwb_files(bare)) == len(files)
     for path in _nwb_files(bare):
-        assert sorted(m.check_function_name for m in _findings(path)) == [
+        assert sorted(m.check_function_name for m in nwb_findings(path)) == [
             "check_subject_age", "check_subject_sex", "check_subject_species_exists",
         ]  # fmt: skip
 
@@ -257,9 +263,8 @@ def _read_back(study: Path, out: Path) -> int:
     return compared
 
 
-def test_every_file_reads_back_as_the_study(study, tmp_path):
-    out = tmp_path / "nwb"
-    res = motorlab("export", study, "--to", "nwb", "--out", out, "--jobs", "2")
+def test_every_file_reads_back_as_the_study(study, cli_nwb):
+    out, res = cli_nwb
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == f"exported 29 trials of {study} as nwb to {out} (3 files)"
     assert _read_back(study, out) == 29
@@ -372,7 +377,7 @@ def test_a_dropped_trial_s_safety_trip_is_in_the_session_log(study, tmp_path):
             "force limit",
             9.1,
         )
-    assert _findings(nwb) == []
+    assert nwb_findings(nwb) == []
 
 
 # ------------------------------------------------------------------------------ hostile
@@ -382,13 +387,13 @@ def test_a_session_without_its_manifest_is_not_certified(study, tmp_path):
     verify.test_a_session_without_its_manifest_is_not_certified(study, tmp_path, "nwb")
 
 
-def test_a_trial_from_another_study_is_never_certified(study, tmp_path):
-    verify.test_a_trial_from_another_study_is_never_certified(study, tmp_path, "nwb")
+def test_a_trial_from_another_study_is_never_certified(study, other_study, tmp_path):
+    verify.test_a_trial_from_another_study_is_never_certified(study, other_study, tmp_path, "nwb")
 
 
-def test_a_full_disk_leaves_nothing_under_the_final_name(study, tmp_path):
+def test_a_full_disk_leaves_nothing_under_the_final_name(full_disk):
     # Before the file was built in memory: HDF5's destructor tracebacks on stderr and exit 245.
-    verify.test_a_full_disk_leaves_nothing_under_the_final_name(study, tmp_path, "nwb")
+    verify.test_a_full_disk_leaves_nothing_under_the_final_name(full_disk, "nwb")
 
 
 #: The hostile studies of test_verify that it runs on one format only: here on NWB exports.
@@ -473,14 +478,11 @@ def test_an_unreadable_participants_table_leaves_ids_only(study, tmp_path):
     )
 
 
-def test_without_pynwb_the_cli_says_what_to_install(study, tmp_path):
-    code = ("import sys; sys.modules['pynwb'] = None\n"
-            "sys.argv = ['motorlab', *sys.argv[1:]]\n"
-            "from motorlab.cli.main import main; main()\n")  # fmt: skip
+def test_without_pynwb_the_cli_says_what_to_install(study, tmp_path, monkeypatch, capsys):
+    # main() in this process, pynwb made unimportable (the export imports it when it starts)
+    monkeypatch.setitem(sys.modules, "pynwb", None)
     out = tmp_path / "out"
-    res = subprocess.run([sys.executable, "-c", code, "export", str(study), "--to", "nwb",
-                          "--out", str(out)], capture_output=True, text=True, cwd=ROOT,
-                         timeout=300)  # fmt: skip
+    res = motorlab_in_process("export", study, "--to", "nwb", "--out", out, capsys=capsys)
     assert res.returncode == 2
     assert res.stderr.strip().splitlines() == [
         'error: NWB export needs pynwb: pip install "motorlab[nwb]"'

@@ -13,13 +13,11 @@ import os
 import shutil
 import signal
 import subprocess
-import sys
-import textwrap
 from pathlib import Path
 
 import pandas as pd
 import pytest
-from _cli import ROOT, motorlab, motorlab_in_process
+from _cli import motorlab, motorlab_in_process
 from export.conftest import export_study, interrupt_held_export
 
 from motorlab.errors import ExportError
@@ -100,16 +98,12 @@ def test_unverified_trials_are_marked_in_every_format(study, tmp_path):
 
 
 @pytest.mark.parametrize("to", FORMATS)
-def test_a_trial_from_another_study_is_never_certified(study, tmp_path, to):
+def test_a_trial_from_another_study_is_never_certified(study, other_study, tmp_path, to):
     # Another study: the same protocol, another seed; its trial file is put in the place of
     # one of ours, once where the manifest lists ours and once where it lists nothing (the
     # last trial of a session that crashed before its manifest was updated).
     # Before: the second went out as genuine, no problem listed.
-    other = tmp_path / "other"
-    from motorlab.session.simulate import simulate_study
-
-    simulate_study(ROOT / "tests" / "data" / "protocols" / "minimal.yaml", other,
-                   participants=1, seatings=["B"], seed=11, blocks=1, jobs=1)  # fmt: skip
+    other = other_study
     copy = _copy(study, tmp_path)
     session = copy / "sub-P01" / "ses-B"
     theirs = {p.name: p for p in (other / "sub-P01" / "ses-B").glob("*.mcap")}
@@ -260,7 +254,7 @@ def test_a_participants_table_that_cannot_be_read_is_listed(study, tmp_path, dam
     assert list(table["participant_id"]) == ["sub-P01", "sub-P02"]
 
 
-def test_the_cli_exits_1_on_unverified_trials_and_0_when_allowed(study, tmp_path):
+def test_the_cli_exits_1_on_unverified_trials_and_0_when_allowed(study, tmp_path, capsys):
     # Before: exit 0 and no line about the session without a manifest.
     copy = _copy(study, tmp_path)
     (copy / "sub-P01" / "ses-B" / "session.json").unlink()
@@ -270,8 +264,9 @@ def test_the_cli_exits_1_on_unverified_trials_and_0_when_allowed(study, tmp_path
     n = len(list((copy / "sub-P01" / "ses-B").glob("*.mcap")))
     assert lines[-1] == f"{n} files left out (listed above)"
     assert all(line.startswith("left out sub-P01/ses-B/") for line in lines[:-1])
-    allowed = motorlab("export", copy, "--to", "mat", "--out", tmp_path / "allowed",
-                       "--allow-unverified")  # fmt: skip
+    # main() in this process: test_nwb.py runs --allow-unverified as a process
+    allowed = motorlab_in_process("export", copy, "--to", "mat", "--out", tmp_path / "allowed",
+                                  "--allow-unverified", capsys=capsys)  # fmt: skip
     assert allowed.returncode == 0, allowed.stderr
     lines = allowed.stderr.strip().splitlines()
     assert lines[-1] == f"{n} trials exported unverified (listed above)"
@@ -378,47 +373,27 @@ def test_a_bids_export_with_a_participant_left_out_still_validates(study, tmp_pa
 # ------------------------------------------------------------------- complete or absent
 
 
-def _limited(cmd: list[str], limit_bytes: int) -> subprocess.CompletedProcess:
-    """``cmd`` with files limited to ``limit_bytes`` (a write past it fails with EFBIG, as on
-    a full disk: SIGXFSZ is ignored, so the write returns the error)."""
-    script = textwrap.dedent(
-        f"""
-        import resource, signal, subprocess, sys
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-        resource.setrlimit(resource.RLIMIT_FSIZE, ({limit_bytes}, {limit_bytes}))
-        sys.exit(subprocess.call({cmd!r}))
-        """
-    )
-    return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          cwd=ROOT, timeout=300)  # fmt: skip
-
-
 @pytest.mark.parametrize("to", FORMATS)
-def test_a_full_disk_leaves_nothing_under_the_final_name(study, tmp_path, to):
+def test_a_full_disk_leaves_nothing_under_the_final_name(full_disk, to):
     # Before (mat): a truncated sub-P01_ses-A.mat under its final name, and a traceback.
-    out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "motorlab.cli.main", "export", str(study), "--to", to,
-           "--out", str(out), "--jobs", "1"]  # fmt: skip
-    res = _limited(cmd, 60_000)
-    assert res.returncode == 2, res.stderr
+    folder, res, _ = full_disk[to]
+    out = folder / "out"
+    assert not res.timed_out and res.returncode == 2, res.stderr
     assert "Traceback" not in res.stderr
     lines = res.stderr.strip().splitlines()
     assert lines == [f"error: {out}: cannot write the export (File too large); nothing was "
                      "written there"]  # fmt: skip
     assert not out.exists()
-    _no_temp_left(tmp_path)
+    _no_temp_left(folder)
 
 
-def test_a_full_disk_keeps_the_earlier_export_when_forced(study, tmp_path):
-    out = tmp_path / "out"
-    export_study(study, out, to="csv", jobs=1)
-    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
-    cmd = [sys.executable, "-m", "motorlab.cli.main", "export", str(study), "--to", "mat",
-           "--out", str(out), "--jobs", "1", "--force"]  # fmt: skip
-    res = _limited(cmd, 60_000)
-    assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr
+def test_a_full_disk_keeps_the_earlier_export_when_forced(full_disk):
+    folder, res, before = full_disk["forced"]
+    out = folder / "out"
+    assert before and (out / "trials.csv") in before
+    assert not res.timed_out and res.returncode == 2 and "Traceback" not in res.stderr, res.stderr
     assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
-    _no_temp_left(tmp_path)
+    _no_temp_left(folder)
 
 
 def test_an_output_folder_that_cannot_be_made_is_one_line(study, tmp_path, capsys):
@@ -506,9 +481,8 @@ def test_an_interrupt_in_parallel_stops_the_workers_and_cleans_up(study, tmp_pat
     assert seen[-1] == 3
 
 
-def test_a_complete_export_says_what_it_wrote(study, tmp_path):
-    out = tmp_path / "csv"
-    result = export_study(study, out, to="csv", jobs=1)
+def test_a_complete_export_says_what_it_wrote(csv_export):
+    out, result = csv_export
     marker = json.loads((out / MARKER_NAME).read_text())
     files = sorted(p.relative_to(out).as_posix() for p in out.rglob("*")
                    if p.is_file() and p.name != MARKER_NAME)  # fmt: skip

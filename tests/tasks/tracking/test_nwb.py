@@ -8,7 +8,7 @@ import json
 
 import numpy as np
 import pytest
-from _cli import motorlab
+from export.conftest import export_study, nwb_findings
 from tasks.tracking.test_live import DOC
 
 from motorlab.recording import StudyLayout, read_trial
@@ -18,28 +18,25 @@ pytest.importorskip("pynwb")
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
+    """A study simulated and exported bare in this process (test_chain.py runs ``simulate`` as
+    a command, tests/export/test_nwb.py ``export``), then ``motorlab participant`` for each
+    participant and ``motorlab export --to nwb`` one after the other in one child."""
+    from hostile.harness import run_motorlab_cases
+
+    from motorlab.tasks import get_task
+
     folder = tmp_path_factory.mktemp("tracking-nwb")
     proto = folder / "short.yaml"
     proto.write_text(DOC.format(plant="{kind: rotation, angle_deg: 30}", rate=250))
     study = folder / "study"
-    done = motorlab("simulate", proto, "--participants", "2", "--out", study)
-    assert done.returncode == 0, done.stderr
-    before = motorlab("export", study, "--to", "nwb", "--out", folder / "bare")
-    assert before.returncode == 0, before.stderr
-    for pid, sex, age in (("P01", "F", "27"), ("P02", "M", "91")):
-        done = motorlab("participant", study, pid, "--species", "homo sapiens", "--sex", sex,
-                        "--age", age)  # fmt: skip
-        assert done.returncode == 0, done.stderr
-    done = motorlab("export", study, "--to", "nwb", "--out", folder / "nwb")
-    assert done.returncode == 0, done.stderr
+    get_task("tracking").simulate_study(proto, study, participants=2, seed=0)
+    assert export_study(study, folder / "bare", to="nwb", jobs=1).complete
+    cases = [("participant", study, pid, "--species", "homo sapiens", "--sex", sex, "--age", age)
+             for pid, sex, age in (("P01", "F", "27"), ("P02", "M", "91"))]  # fmt: skip
+    cases.append(("export", study, "--to", "nwb", "--out", folder / "nwb"))
+    for done in run_motorlab_cases(cases, timeout_s=600):
+        assert done.returncode == 0 and not done.timed_out, done.stderr
     return study, folder
-
-
-def _findings(path):
-    from nwbinspector import Importance, inspect_nwbfile
-
-    serious = (Importance.CRITICAL, Importance.BEST_PRACTICE_VIOLATION)
-    return [m for m in inspect_nwbfile(nwbfile_path=path) if m.importance in serious]
 
 
 def test_nwbinspector_finds_nothing_serious_once_the_subjects_are_recorded(exported):
@@ -47,11 +44,11 @@ def test_nwbinspector_finds_nothing_serious_once_the_subjects_are_recorded(expor
     files = sorted((folder / "nwb").rglob("*.nwb"))
     assert len(files) == 2
     for path in files:
-        found = _findings(path)
+        found = nwb_findings(path, validate=True)
         assert found == [], [(m.check_function_name, m.message) for m in found]
     # Before the subjects were recorded the checker named exactly what was missing.
     for path in sorted((folder / "bare").rglob("*.nwb")):
-        assert sorted(m.check_function_name for m in _findings(path)) == [
+        assert sorted(m.check_function_name for m in nwb_findings(path)) == [
             "check_subject_age", "check_subject_sex", "check_subject_species_exists",
         ]  # fmt: skip
 
