@@ -3,7 +3,22 @@
 For each shipped reaching design (``reaching-spontaneous-recovery`` and
 ``reaching-curl-channel``) every simulated participant gets its own compiled schedule (the
 random channel trials differ), ``f`` and the clamp flags from it as the reaching learner reads
-them, and the adaptation measured on the channel trials only.  Learners follow the two-state
+them.  What is measured and fitted (``--measure``):
+
+- ``reaching`` (the default): what the reaching analysis fits
+  (:func:`motorlab.tasks.reaching.statespace_tables.participant_statespace`): the adaptation
+  on the channel trials, and the error measure of every other trial,
+  ``tan(initial direction error)`` (:func:`motorlab.tasks.reaching.study.model_error`), with
+  the output gain fitted (``gain="fit"``, ``error=``).  The direction error is the simulated
+  reaching learner's own (:class:`~motorlab.tasks.reaching.learner.ReachingLearner`, default
+  parameters): its reach of each trial of the schedule with its adaptation set to the noisy
+  state ``s(n)``, so it carries the learner's aim noise (sd 2 deg) and motor-noise force
+  (sd 0.5 N), measured by :func:`~motorlab.tasks.reaching.measures.reach_measures` as the
+  analysis does;
+- ``channel``: the adaptation on the channel trials only, gain fixed at 1, no error measure
+  (the benchmark as it was first written).
+
+Learners follow the two-state
 model at two sets of rates: ``smith``, the reaching learner's defaults (Smith et al. 2006's
 illustration: A_f 0.92, B_f 0.03, A_s 0.996, B_s 0.004), and ``forcefield``, rates inside the
 ranges fits to force-field data report (A_f 0.8, B_f 0.2, A_s 0.99, B_s 0.03; the set
@@ -22,14 +37,18 @@ b_s 0.097).  ``--rates``, ``--cases`` and ``--designs`` run a part of the table.
 Printed as JSON: per rate set, design and case, the median over ``--learners`` (40) of
 ``|estimate / truth - 1|`` for ``1 / (1 - A_f)``, ``1 / (1 - A_s)``, ``B_f`` and ``B_s``, for
 least squares and EM fitted to the same data in the same run, and their ratio (EM / LSQ).
-Then model selection: ``--selection`` (100) two-state learners (``smith`` rates) and as many
+With ``--from-truth`` EM is also run from the true parameters (the error measure's line
+and noise: their regression on the true ``f - s``), to tell the estimator's limit from the
+design's: how often EM's fit ends lower than EM from the truth, and that fit's errors.
+``--learners 0`` skips the recovery part.  Then model selection: ``--selection`` (100) two-state learners (``smith`` rates) and as many
 one-state learners (A 0.99, B 0.03) per design and case, the share for which EM's BIC picks
 the true number of states (and least squares' BIC, for comparison), and over the first
 ``--cv`` (20) of them the share picked by EM's 5-block cross-validated likelihood.
 
     python benchmarks/statespace_em.py [--learners 40] [--selection 100] [--cv 20]
                                        [--jobs 2] [--seed 0] [--rates ...] [--cases ...]
-                                       [--designs ...]
+                                       [--designs ...] [--measure reaching|channel]
+                                       [--from-truth]
 """
 
 from __future__ import annotations
@@ -49,14 +68,20 @@ import numpy as np
 
 from motorlab.analysis.statespace import fit_state_space
 from motorlab.analysis.statespace_checks import compare_state_space_models
-from motorlab.analysis.statespace_em import simulate_noisy_state_space
+from motorlab.analysis.statespace_em import _em, simulate_noisy_state_space
+from motorlab.analysis.statespace_fit import prepare
+from motorlab.analysis.statespace_kalman import EMParams
 from motorlab.tasks import load_protocol
 from motorlab.tasks.reaching.learner import (
+    ReachingLearner,
     error_clamped,
     exposure_perturbation,
     perturbation_size,
+    target_position_m,
 )
+from motorlab.tasks.reaching.measures import reach_measures
 from motorlab.tasks.reaching.schedule import compile_reaching_schedule
+from motorlab.tasks.reaching.study import model_error
 
 PROTOCOLS = Path(__file__).resolve().parents[1] / "protocols"
 DESIGNS = ("reaching-spontaneous-recovery", "reaching-curl-channel")
@@ -75,6 +100,7 @@ ALBERT_NOISE_SD = {
     "output": math.sqrt(1.037) / PERTURBATION_DEG,
 }
 CASES = ("output", "state", "albert")
+MEASURES = ("reaching", "channel")
 ONE = {"a": 0.99, "b": 0.03}
 QUANTITIES = {
     "tau_fast_trials": lambda p: 1.0 / (1.0 - p["a_fast"]),
@@ -98,6 +124,59 @@ def schedule(design: str, participant: str) -> tuple[np.ndarray, np.ndarray]:
     return f, clamp
 
 
+def direction_error(design: str, participant: str, s: np.ndarray) -> np.ndarray:
+    """The reaching analysis's error measure of one participant whose adaptation on trial n
+    is ``s[n]``: ``tan(initial direction error)`` of the reaching learner's reach on every
+    trial that is not clamped, NaN on the others (:func:`model_error`).
+
+    The learner (default parameters, the participant's own seed) makes each unclamped
+    trial's reach with its state set to ``s[n]`` (its push depends on the sum alone) and
+    trial ``n``'s own noise stream, and :func:`reach_measures` reads the reach as the
+    analysis reads a recorded one.
+    """
+    protocol = _protocol(design)
+    plan = compile_reaching_schedule(protocol, participant)
+    learner = ReachingLearner(
+        participant=participant, seed=plan.seed, exposure=exposure_perturbation(plan.trials)
+    )
+    rate = float(protocol.rates.haptic_hz)
+    start = np.zeros(2)
+    angle = np.full(len(plan.trials), np.nan)
+    for n, trial in enumerate(plan.trials):
+        if error_clamped(trial):
+            continue
+        learner.x_fast, learner.x_slow, learner.trials_done = float(s[n]), 0.0, n
+        target = target_position_m(trial.direction_deg, protocol.targets.distance_m, start)
+        reach = learner.reach(trial, start_m=start, target_m=target, rate_hz=rate)
+        angle[n] = reach_measures(
+            reach.t_s, reach.hand_m, reach.velocity_m_s, start, target
+        ).initial_direction_error_deg
+    import pandas as pd
+
+    clamp = np.array([error_clamped(t) for t in plan.trials])
+    adaptation = np.where(clamp, 0.0, np.nan)  # measured on the clamped trials only
+    trials = pd.DataFrame(
+        {"clamped": clamp, "adaptation": adaptation, "initial_direction_error_deg": angle}
+    )
+    return model_error(trials)
+
+
+def measurements(design, participant, f, clamp, s, y, measure):
+    """What is fitted: ``(measured, fit options)`` of a ``--measure`` mode."""
+    y = np.where(clamp, y, np.nan)
+    if measure == "channel":
+        return y, {}
+    return y, {"gain": "fit", "error": direction_error(design, participant, s)}
+
+
+def _line(f, s, z) -> tuple[float, float, float]:
+    """The error measure's ``(scale, offset, residual sd)`` against the true ``f - s``."""
+    ok = np.isfinite(z)
+    x = np.column_stack([f[ok] - s[ok], np.ones(int(ok.sum()))])
+    coef, *_ = np.linalg.lstsq(x, z[ok], rcond=None)
+    return float(coef[0]), float(coef[1]), float(np.std(z[ok] - x @ coef))
+
+
 def case_noise(case: str, noise: dict[str, float]) -> tuple[float, float]:
     """``(q, r)`` of a noise case: ``output`` (measurement noise only), ``state`` (plus this
     run's state noise) or ``albert`` (the toolbox's levels, :data:`ALBERT_NOISE_SD`)."""
@@ -107,42 +186,71 @@ def case_noise(case: str, noise: dict[str, float]) -> tuple[float, float]:
     return q, noise["output"] ** 2
 
 
-def _relative(fit, truth) -> dict[str, float]:
-    values = {**fit.params, **fit.time_constants}
+def _relative(values, truth) -> dict[str, float]:
+    """``|estimate / truth - 1|`` of :data:`QUANTITIES`; ``values`` the rates (and maybe time
+    constants) by name."""
+    values = {**values, **{k: make(values) for k, make in QUANTITIES.items()}}
     return {k: abs(values[k] / make(truth) - 1.0) for k, make in QUANTITIES.items()}
 
 
+def _from_truth(f, clamp, y, options, truth, q, r, s, em_fit) -> dict:
+    """EM from the true parameters (the error measure's line and noise: their regression on
+    the true ``f - s``): its errors, and whether the benchmark's EM fit ended lower."""
+    z = options.get("error")
+    gain = None if options.get("gain") == "fit" else 1.0
+    prob = prepare(f, y, clamp, "two-state", gain, z)
+    rates = tuple(truth[k] for k in ("a_fast", "b_fast", "a_slow", "b_slow"))
+    line = ()
+    if z is not None:
+        c, d, sd = _line(f, s, z)
+        line = (c, d, sd * sd)
+    p, k, _, _ = _em(prob, EMParams(rates, max(q, 1e-8), r, 1.0, *line))
+    values = dict(zip(("a_fast", "b_fast", "a_slow", "b_slow"), p.rates, strict=True))
+    return {
+        **_relative(values, truth),
+        "lower": bool(em_fit.log_likelihood < k.log_likelihood - 1e-3),
+        "ll_gap": k.log_likelihood - em_fit.log_likelihood,
+    }
+
+
 def recovery_task(args) -> dict:
-    rates, design, case, i, seed, noise = args
+    rates, design, case, i, seed, noise, measure, from_truth = args
     truth = RATES[rates]
-    f, clamp = schedule(design, f"r{i:03d}")
+    who = f"r{i:03d}"
+    f, clamp = schedule(design, who)
     rng = np.random.default_rng(
         [seed, i, DESIGNS.index(design), CASES.index(case), list(RATES).index(rates)]
     )
     q, r = case_noise(case, noise)
-    _, y = simulate_noisy_state_space(f, truth, q=q, r=r, seed=rng, clamp=clamp)
-    y = np.where(clamp, y, np.nan)
+    s, y = simulate_noisy_state_space(f, truth, q=q, r=r, seed=rng, clamp=clamp)
+    y, options = measurements(design, who, f, clamp, s, y, measure)
     out = {}
     for method in ("lsq", "em"):
         t = time.perf_counter()
-        fit = fit_state_space(f, y, clamp=clamp, method=method)
-        out[method] = {**_relative(fit, truth), "seconds": time.perf_counter() - t}
+        fit = fit_state_space(f, y, clamp=clamp, method=method, **options)
+        out[method] = {**_relative(fit.params, truth), "seconds": time.perf_counter() - t}
+    if "error" in options:
+        line = _line(f, s, options["error"])
+        out["line"] = dict(zip(("scale", "offset", "sd"), line, strict=True))
+    if from_truth:
+        out["truth_em"] = _from_truth(f, clamp, y, options, truth, q, r, s, fit)
     return out
 
 
 def selection_task(args) -> dict:
-    design, case, truth, i, seed, noise, with_cv = args
-    f, clamp = schedule(design, f"s{i:03d}")
+    design, case, truth, i, seed, noise, with_cv, measure = args
+    who = f"s{i:03d}"
+    f, clamp = schedule(design, who)
     rng = np.random.default_rng([seed, i, DESIGNS.index(design), CASES.index(case), truth == 2])
     q, r = case_noise(case, noise)
     params, model = (TWO, "two-state") if truth == 2 else (ONE, "one-state")
-    _, y = simulate_noisy_state_space(f, params, q=q, r=r, seed=rng, clamp=clamp, model=model)
-    y = np.where(clamp, y, np.nan)
+    s, y = simulate_noisy_state_space(f, params, q=q, r=r, seed=rng, clamp=clamp, model=model)
+    y, options = measurements(design, who, f, clamp, s, y, measure)
     out = {}
     for method in ("lsq", "em"):
         use_cv = with_cv and method == "em"
         c = compare_state_space_models(
-            f, y, clamp=clamp, method=method, n_blocks=5 if use_cv else 0
+            f, y, clamp=clamp, method=method, n_blocks=5 if use_cv else 0, **options
         )
         out[f"{method}_bic"] = c.by_bic == model
         if use_cv:
@@ -150,8 +258,8 @@ def selection_task(args) -> dict:
     return out
 
 
-def _median(rows, method) -> dict[str, float]:
-    return {k: round(statistics.median(r[method][k] for r in rows), 4) for k in QUANTITIES}
+def _median(rows, method, keys=QUANTITIES) -> dict[str, float]:
+    return {k: round(statistics.median(r[method][k] for r in rows), 4) for k in keys}
 
 
 def _progress(start: float, what: str) -> None:
@@ -170,12 +278,15 @@ def main() -> None:
     parser.add_argument("--rates", nargs="+", choices=list(RATES), default=list(RATES))
     parser.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES))
     parser.add_argument("--designs", nargs="+", choices=DESIGNS, default=list(DESIGNS))
+    parser.add_argument("--measure", choices=MEASURES, default=MEASURES[0])
+    parser.add_argument("--from-truth", action="store_true")
     args = parser.parse_args()
     noise = {"output": args.output_sd, "state": args.state_sd}
     cases = args.cases
     start = time.perf_counter()
     out: dict = {
         "learners": args.learners,
+        "measure": args.measure,
         "truth_two_state": RATES,
         "truth_one_state": ONE,
         "noise_sd": noise,
@@ -184,12 +295,17 @@ def main() -> None:
         "selection": {},
     }
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        for rates, design, case in itertools.product(args.rates, args.designs, cases):
-            tasks = [(rates, design, case, i, args.seed, noise) for i in range(args.learners)]
+        parts = itertools.product(args.rates, args.designs, cases) if args.learners else ()
+        for rates, design, case in parts:
+            tasks = [
+                (rates, design, case, i, args.seed, noise, args.measure, args.from_truth)
+                for i in range(args.learners)
+            ]
             rows = list(pool.map(recovery_task, tasks))
             lsq, em = _median(rows, "lsq"), _median(rows, "em")
             _progress(start, f"recovery {rates}/{design}/{case}")
-            out["recovery"][f"{rates}/{design}/{case}"] = {
+            key = f"{rates}/{design}/{case}"
+            out["recovery"][key] = {
                 "median_relative_error_lsq": lsq,
                 "median_relative_error_em": em,
                 "em_over_lsq": {k: round(em[k] / lsq[k], 3) if lsq[k] else None for k in lsq},
@@ -198,11 +314,21 @@ def main() -> None:
                     for m in ("lsq", "em")
                 },
             }
+            if "line" in rows[0]:
+                out["recovery"][key]["error_line_median"] = _median(
+                    rows, "line", ("scale", "offset", "sd")
+                )
+            if args.from_truth:
+                out["recovery"][key]["em_from_truth"] = {
+                    "median_relative_error": _median(rows, "truth_em"),
+                    "fits_lower": sum(r["truth_em"]["lower"] for r in rows),
+                    "largest_ll_gap": round(max(r["truth_em"]["ll_gap"] for r in rows), 3),
+                }
         for design in args.designs if args.selection else ():
             for case in cases:
                 for truth in (2, 1):
                     tasks = [
-                        (design, case, truth, i, args.seed, noise, i < args.cv)
+                        (design, case, truth, i, args.seed, noise, i < args.cv, args.measure)
                         for i in range(args.selection)
                     ]
                     rows = list(pool.map(selection_task, tasks))

@@ -422,3 +422,87 @@ def test_diagnosis_reasons_read_sensibly_at_zero_and_far_from_the_estimate(
     assert says in "; ".join(reasons)
     if abs(mean - estimate) > 10 * abs(estimate):
         assert "biased by" not in "; ".join(reasons)
+
+
+def _error_measures(f, y, z, g, r, line, rz):
+    """The dense computation's measures of ``y = g s + v`` and ``z = c (f - s) + d + v_e``."""
+    measures = [(t, g, 0.0, r, y[t]) for t in range(f.size) if np.isfinite(y[t])]
+    measures += [
+        (t, -line[0], line[0] * f[t] + line[1], rz, z[t]) for t in range(f.size) if np.isfinite(z[t])
+    ]
+    return measures
+
+
+@pytest.mark.parametrize("model", ["two-state", "one-state"])
+def test_smoothed_states_with_an_error_measure_equal_gaussian_conditioning(model):
+    """With both measures (the reaching analysis's fits: adaptation on channel trials, the
+    direction error on the others, some trials with both or none), the filter's likelihood
+    and the smoother's moments equal the dense Gaussian's, for both models."""
+    rng = np.random.default_rng(21)
+    f, clamp, y = _short_series(rng)
+    z = np.where(clamp, np.nan, rng.normal(-0.1, 0.3, f.size))
+    z[[2, 9]] = np.nan
+    y[3] = 0.25
+    y[0] = np.nan
+    params = TWO if model == "two-state" else ONE
+    rates = tuple(TWO.values()) if model == "two-state" else (0.0, 0.0, *ONE.values())
+    q, r, g, line, rz = 3e-3, 6e-3, 0.9, (-0.4, 0.02), 2.5e-3
+    k = kalman_smoother(
+        f, y, params, q=q, r=r, model=model, clamp=clamp, gain=g, error=z, error_line=line,
+        r_error=rz,
+    )  # fmt: skip
+    measures = _error_measures(f, y, z, g, r, line, rz)
+    mu, cov_x, rows, mean_y, cov_y, values = _dense(f, clamp, rates, q, measures)
+    assert k.log_likelihood == pytest.approx(
+        multivariate_normal(mean_y, cov_y).logpdf(values), abs=1e-8
+    )
+    gain_mat = cov_x @ rows.T @ np.linalg.inv(cov_y)
+    cond_mean = (mu + gain_mat @ (values - mean_y)).reshape(-1, 2)
+    cond_cov = cov_x - gain_mat @ rows @ cov_x
+    cols = slice(None) if model == "two-state" else slice(1, 2)
+    np.testing.assert_allclose(k.mean, cond_mean[:, cols], atol=1e-10)
+    diag = np.array([cond_cov[2 * t : 2 * t + 2, 2 * t : 2 * t + 2] for t in range(f.size)])
+    np.testing.assert_allclose(k.cov, diag[:, cols, cols], atol=1e-10)
+    lag = np.array([cond_cov[2 * t + 2 : 2 * t + 4, 2 * t : 2 * t + 2] for t in range(f.size - 1)])
+    np.testing.assert_allclose(k.lag_cov, lag[:, cols, cols], atol=1e-10)
+
+
+def _dense_log_likelihood(f, clamp, y, z, v):
+    """The dense Gaussian's ln L at ``v`` = (A_f, B_f, A_s, B_s, ln q, ln r, g, c, d, ln r_e)."""
+    af, bf, as_, bs, lq, lr, g, c, d, lrz = v
+    measures = _error_measures(f, y, z, g, math.exp(lr), (c, d), math.exp(lrz))
+    *_, mean_y, cov_y, values = _dense(f, clamp, (af, bf, as_, bs), math.exp(lq), measures)
+    return float(multivariate_normal(mean_y, cov_y).logpdf(values))
+
+
+def test_em_with_an_error_measure_ends_at_a_maximum_of_the_dense_likelihood():
+    """EM's M-step for the gain and the error measure's line and noise: at EM's end no point
+    is higher by the dense Gaussian's likelihood (a general optimiser started there, over
+    every parameter, the noise variances and the error line included).  Reference: scipy's
+    ``multivariate_normal`` and ``minimize``, sharing no code with the filter or the M-step."""
+    from scipy.optimize import minimize
+
+    rng = np.random.default_rng(32)
+    f = np.r_[np.zeros(8), np.ones(36), np.zeros(16)]
+    clamp = rng.random(f.size) < 0.3
+    clamp[52:] = True
+    truth = {"a_fast": 0.7, "b_fast": 0.3, "a_slow": 0.97, "b_slow": 0.08}
+    s, y = simulate_noisy_state_space(f, truth, q=0.05**2, r=0.03**2, seed=rng, clamp=clamp)
+    y = np.where(clamp, 0.9 * y, np.nan)
+    z = np.where(clamp, np.nan, -0.4 * (f - s) + 0.01 + rng.normal(0, 0.03, f.size))
+    fit = fit_state_space(f, y, clamp=clamp, gain="fit", error=z, method="em")
+    # An inner maximum: state noise, every constraint slack.
+    assert fit.success and fit.q > 1e-6
+    assert fit.a_fast + 0.05 < fit.a_slow and fit.b_slow + 0.05 < fit.b_fast
+    start = np.array(
+        [fit.a_fast, fit.b_fast, fit.a_slow, fit.b_slow, math.log(fit.q), math.log(fit.r),
+         fit.gain, fit.error_scale, fit.error_offset, math.log(fit.r_error)]
+    )  # fmt: skip
+    at_fit = _dense_log_likelihood(f, clamp, y, z, start)
+    assert at_fit == pytest.approx(fit.log_likelihood, abs=1e-8)
+    box = [(1e-6, 1 - 1e-6)] * 4 + [(None, None)] * 6
+    best = minimize(
+        lambda v: -_dense_log_likelihood(f, clamp, y, z, v), start, method="L-BFGS-B",
+        bounds=box, options={"ftol": 1e-14, "gtol": 1e-9, "maxiter": 500},
+    )  # fmt: skip
+    assert -best.fun <= fit.log_likelihood + 1e-4
