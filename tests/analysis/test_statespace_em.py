@@ -106,6 +106,17 @@ def test_kalman_log_likelihood_and_smoother_equal_the_dense_gaussian(model):
     np.testing.assert_allclose(k.lag_cov, lag[:, cols, cols], atol=1e-10)
 
 
+def _error_measures(f, y, z, g, r, line, rz):
+    """The dense computation's measures of ``y = g s + v`` and ``z = c (f - s) + d + v_e``."""
+    measures = [(t, g, 0.0, r, y[t]) for t in range(f.size) if np.isfinite(y[t])]
+    measures += [
+        (t, -line[0], line[0] * f[t] + line[1], rz, z[t])
+        for t in range(f.size)
+        if np.isfinite(z[t])
+    ]
+    return measures
+
+
 def test_log_likelihood_with_an_error_measure_equals_the_dense_gaussian():
     """Two measures (the adaptation on channel trials and, on some of the same and other
     trials, the kinematic error ``c (f - s) + d``), some trials with both, some with none."""
@@ -118,12 +129,7 @@ def test_log_likelihood_with_an_error_measure_equals_the_dense_gaussian():
     k = kalman_smoother(
         f, y, TWO, q=q, r=r, clamp=clamp, gain=g, error=z, error_line=line, r_error=rz
     )
-    measures = [(t, g, 0.0, r, y[t]) for t in range(f.size) if np.isfinite(y[t])]
-    measures += [
-        (t, -line[0], line[0] * f[t] + line[1], rz, z[t])
-        for t in range(f.size)
-        if np.isfinite(z[t])
-    ]
+    measures = _error_measures(f, y, z, g, r, line, rz)
     *_, mean_y, cov_y, values = _dense(f, clamp, tuple(TWO.values()), q, measures)
     assert k.log_likelihood == pytest.approx(
         multivariate_normal(mean_y, cov_y).logpdf(values), abs=1e-8
@@ -422,15 +428,6 @@ def test_diagnosis_reasons_read_sensibly_at_zero_and_far_from_the_estimate(
     assert says in "; ".join(reasons)
     if abs(mean - estimate) > 10 * abs(estimate):
         assert "biased by" not in "; ".join(reasons)
-
-
-def _error_measures(f, y, z, g, r, line, rz):
-    """The dense computation's measures of ``y = g s + v`` and ``z = c (f - s) + d + v_e``."""
-    measures = [(t, g, 0.0, r, y[t]) for t in range(f.size) if np.isfinite(y[t])]
-    measures += [
-        (t, -line[0], line[0] * f[t] + line[1], rz, z[t]) for t in range(f.size) if np.isfinite(z[t])
-    ]
-    return measures
 
 
 @pytest.mark.parametrize("model", ["two-state", "one-state"])
