@@ -324,6 +324,8 @@ def main() -> None:
                     "fits_lower": sum(r["truth_em"]["lower"] for r in rows),
                     "largest_ll_gap": round(max(r["truth_em"]["ll_gap"] for r in rows), 3),
                 }
+            # Each row as it is made, so a long run's finished rows survive its interruption.
+            print(json.dumps({key: out["recovery"][key]}), file=sys.stderr, flush=True)
         for design in args.designs if args.selection else ():
             for case in cases:
                 for truth in (2, 1):
@@ -331,7 +333,12 @@ def main() -> None:
                         (design, case, truth, i, args.seed, noise, i < args.cv, args.measure)
                         for i in range(args.selection)
                     ]
-                    rows = list(pool.map(selection_task, tasks))
+                    rows = []
+                    for row in pool.map(selection_task, tasks):
+                        rows.append(row)
+                        if len(rows) % 10 == 0:  # a running tally: a long run can be read early
+                            em, lsq = (sum(r[f"{m}_bic"] for r in rows) for m in ("em", "lsq"))
+                            _progress(start, f"  {len(rows)} done: EM BIC {em}, LSQ BIC {lsq}")
                     _progress(start, f"selection {design}/{case}/{truth}-state")
                     cv = [r["em_cv"] for r in rows if "em_cv" in r]
                     out["selection"][f"{design}/{case}/{truth}-state"] = {
