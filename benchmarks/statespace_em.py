@@ -48,7 +48,7 @@ the true number of states (and least squares' BIC, for comparison), and over the
     python benchmarks/statespace_em.py [--learners 40] [--selection 100] [--cv 20]
                                        [--jobs 2] [--seed 0] [--rates ...] [--cases ...]
                                        [--designs ...] [--measure reaching|channel]
-                                       [--from-truth]
+                                       [--from-truth] [--truths 2 1]
 """
 
 from __future__ import annotations
@@ -280,6 +280,7 @@ def main() -> None:
     parser.add_argument("--designs", nargs="+", choices=DESIGNS, default=list(DESIGNS))
     parser.add_argument("--measure", choices=MEASURES, default=MEASURES[0])
     parser.add_argument("--from-truth", action="store_true")
+    parser.add_argument("--truths", nargs="+", type=int, choices=(2, 1), default=[2, 1])
     args = parser.parse_args()
     noise = {"output": args.output_sd, "state": args.state_sd}
     cases = args.cases
@@ -328,7 +329,7 @@ def main() -> None:
             print(json.dumps({key: out["recovery"][key]}), file=sys.stderr, flush=True)
         for design in args.designs if args.selection else ():
             for case in cases:
-                for truth in (2, 1):
+                for truth in args.truths:
                     tasks = [
                         (design, case, truth, i, args.seed, noise, i < args.cv, args.measure)
                         for i in range(args.selection)
