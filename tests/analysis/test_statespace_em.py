@@ -72,6 +72,21 @@ def _dense(f, clamp, rates, q, measures):
     return mu.reshape(-1), cov_x, rows, mean_y, cov_y, values
 
 
+def _assert_conditioned(k, model, mu, cov_x, rows, mean_y, cov_y, values):
+    """The smoother's moments equal the Gaussian conditioning of the states on the
+    measurements (:func:`_dense`'s moments)."""
+    gain_mat = cov_x @ rows.T @ np.linalg.inv(cov_y)
+    cond_mean = (mu + gain_mat @ (values - mean_y)).reshape(-1, 2)
+    cond_cov = cov_x - gain_mat @ rows @ cov_x
+    n = cond_mean.shape[0]
+    cols = slice(None) if model == "two-state" else slice(1, 2)
+    np.testing.assert_allclose(k.mean, cond_mean[:, cols], atol=1e-10)
+    diag = np.array([cond_cov[2 * t : 2 * t + 2, 2 * t : 2 * t + 2] for t in range(n)])
+    np.testing.assert_allclose(k.cov, diag[:, cols, cols], atol=1e-10)
+    lag = np.array([cond_cov[2 * t + 2 : 2 * t + 4, 2 * t : 2 * t + 2] for t in range(n - 1)])
+    np.testing.assert_allclose(k.lag_cov, lag[:, cols, cols], atol=1e-10)
+
+
 def _short_series(rng, n=14):
     f = np.r_[np.zeros(3), np.ones(7), -np.ones(2), np.zeros(n - 12)]
     clamp = np.zeros(n, bool)
@@ -94,16 +109,7 @@ def test_kalman_log_likelihood_and_smoother_equal_the_dense_gaussian(model):
     mu, cov_x, rows, mean_y, cov_y, values = _dense(f, clamp, rates, q, measures)
     dense = multivariate_normal(mean_y, cov_y).logpdf(values)
     assert k.log_likelihood == pytest.approx(dense, abs=1e-8)
-    # Smoothed moments: Gaussian conditioning of the states on the measurements.
-    gain_mat = cov_x @ rows.T @ np.linalg.inv(cov_y)
-    cond_mean = (mu + gain_mat @ (values - mean_y)).reshape(-1, 2)
-    cond_cov = cov_x - gain_mat @ rows @ cov_x
-    cols = slice(None) if model == "two-state" else slice(1, 2)
-    np.testing.assert_allclose(k.mean, cond_mean[:, cols], atol=1e-10)
-    diag = np.array([cond_cov[2 * t : 2 * t + 2, 2 * t : 2 * t + 2] for t in range(f.size)])
-    np.testing.assert_allclose(k.cov, diag[:, cols, cols], atol=1e-10)
-    lag = np.array([cond_cov[2 * t + 2 : 2 * t + 4, 2 * t : 2 * t + 2] for t in range(f.size - 1)])
-    np.testing.assert_allclose(k.lag_cov, lag[:, cols, cols], atol=1e-10)
+    _assert_conditioned(k, model, mu, cov_x, rows, mean_y, cov_y, values)
 
 
 def _error_measures(f, y, z, g, r, line, rz):
@@ -453,15 +459,7 @@ def test_smoothed_states_with_an_error_measure_equal_gaussian_conditioning(model
     assert k.log_likelihood == pytest.approx(
         multivariate_normal(mean_y, cov_y).logpdf(values), abs=1e-8
     )
-    gain_mat = cov_x @ rows.T @ np.linalg.inv(cov_y)
-    cond_mean = (mu + gain_mat @ (values - mean_y)).reshape(-1, 2)
-    cond_cov = cov_x - gain_mat @ rows @ cov_x
-    cols = slice(None) if model == "two-state" else slice(1, 2)
-    np.testing.assert_allclose(k.mean, cond_mean[:, cols], atol=1e-10)
-    diag = np.array([cond_cov[2 * t : 2 * t + 2, 2 * t : 2 * t + 2] for t in range(f.size)])
-    np.testing.assert_allclose(k.cov, diag[:, cols, cols], atol=1e-10)
-    lag = np.array([cond_cov[2 * t + 2 : 2 * t + 4, 2 * t : 2 * t + 2] for t in range(f.size - 1)])
-    np.testing.assert_allclose(k.lag_cov, lag[:, cols, cols], atol=1e-10)
+    _assert_conditioned(k, model, mu, cov_x, rows, mean_y, cov_y, values)
 
 
 def _dense_log_likelihood(f, clamp, y, z, v):
