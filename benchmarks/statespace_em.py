@@ -40,10 +40,12 @@ least squares and EM fitted to the same data in the same run, and their ratio (E
 With ``--from-truth`` EM is also run from the true parameters (the error measure's line
 and noise: their regression on the true ``f - s``), to tell the estimator's limit from the
 design's: how often EM's fit ends lower than EM from the truth, and that fit's errors.
-``--learners 0`` skips the recovery part.  Then model selection: ``--selection`` (100) two-state learners (``smith`` rates) and as many
-one-state learners (A 0.99, B 0.03) per design and case, the share for which EM's BIC picks
-the true number of states (and least squares' BIC, for comparison), and over the first
-``--cv`` (20) of them the share picked by EM's 5-block cross-validated likelihood.
+``--learners 0`` skips the recovery part.  Then model selection: ``--selection`` (100)
+two-state learners (``smith`` rates) and as many one-state learners (A 0.99, B 0.03) per
+design and case (``--truths``: one kind only), the share for which EM's BIC picks the true
+number of states (and least squares' BIC, for comparison), and over the first ``--cv`` (20)
+of them the share picked by EM's 5-block cross-validated likelihood.  Finished rows and a
+running tally of the selection go to stderr as they are made.
 
     python benchmarks/statespace_em.py [--learners 40] [--selection 100] [--cv 20]
                                        [--jobs 2] [--seed 0] [--rates ...] [--cases ...]
@@ -65,6 +67,7 @@ from functools import cache
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from motorlab.analysis.statespace import fit_state_space
 from motorlab.analysis.statespace_checks import compare_state_space_models
@@ -151,8 +154,6 @@ def direction_error(design: str, participant: str, s: np.ndarray) -> np.ndarray:
         angle[n] = reach_measures(
             reach.t_s, reach.hand_m, reach.velocity_m_s, start, target
         ).initial_direction_error_deg
-    import pandas as pd
-
     clamp = np.array([error_clamped(t) for t in plan.trials])
     adaptation = np.where(clamp, 0.0, np.nan)  # measured on the clamped trials only
     trials = pd.DataFrame(
