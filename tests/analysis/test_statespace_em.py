@@ -496,8 +496,10 @@ def test_em_with_an_error_measure_ends_at_a_maximum_of_the_dense_likelihood():
     at_fit = _dense_log_likelihood(f, clamp, y, z, start)
     assert at_fit == pytest.approx(fit.log_likelihood, abs=1e-8)
     box = [(1e-6, 1 - 1e-6)] * 4 + [(None, None)] * 6
+    # Six quasi-Newton steps (88 likelihoods, about 1.5 s) find any ascent there is: with the
+    # M-step's E[(f-s)^2] replaced by E[f-s]^2 they gain 0.49, where 500 steps took 30 s.
     best = minimize(
         lambda v: -_dense_log_likelihood(f, clamp, y, z, v), start, method="L-BFGS-B",
-        bounds=box, options={"ftol": 1e-14, "gtol": 1e-9, "maxiter": 500},
+        bounds=box, options={"ftol": 1e-14, "gtol": 1e-9, "maxiter": 6},
     )  # fmt: skip
     assert -best.fun <= fit.log_likelihood + 1e-4
