@@ -189,6 +189,29 @@ def test_help_imports_no_scipy_or_statsmodels():
     assert out.stdout.strip().splitlines()[-1] == "HEAVY="
 
 
+def test_a_refused_power_command_imports_no_scipy_pandas_or_statsmodels(tmp_path):
+    """``motorlab power`` imports its modules before it checks its arguments: with the
+    simulation's analysis (scipy.stats, pandas) and scipy.signal loaded at import, a refusal
+    cost two seconds of CPU instead of half a second."""
+    code = (
+        "import sys\n"
+        "from motorlab.cli.main import main\n"
+        f"sys.argv = ['motorlab', 'power', {str(PACKAGE.parent / 'protocols/erdogan2014-resonance.yaml')!r},"
+        " '--seating', 'S1', '--participants', 'abc']\n"
+        "try:\n"
+        "    main()\n"
+        "except SystemExit as exc:\n"
+        "    print('EXIT=' + str(exc.code))\n"
+        "heavy = sorted(m for m in ('scipy', 'statsmodels', 'control', 'pandas', 'matplotlib')"
+        " if m in sys.modules)\n"
+        "print('HEAVY=' + ','.join(heavy))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=tmp_path)  # fmt: skip
+    assert out.stdout.strip().splitlines()[-2:] == ["EXIT=2", "HEAVY="], out.stdout + out.stderr
+    assert "--participants" in out.stderr
+
+
 def _name_comparisons(path: Path) -> list[str]:
     """Comparisons of something called ``task`` (or ``*.task``) with a literal, e.g.
     ``trial.task == "reaching"`` or ``task in ("resonance", ...)``."""

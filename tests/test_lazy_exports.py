@@ -10,6 +10,7 @@ import pytest
 PACKAGES = [
     "motorlab.analysis",
     "motorlab.export",
+    "motorlab.planning.power",
     "motorlab.report",
 ]
 

@@ -22,7 +22,6 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
-from scipy.signal import lfilter
 
 from motorlab.devices.phenomenological_params import PhenomenologicalParams
 from motorlab.devices.simbase import (
@@ -305,6 +304,8 @@ def _ou_knots(
     out = np.empty((n, n_knots))
     out[:, 0] = sd * w[:, 0]
     if n_knots > 1:
+        from scipy.signal import lfilter  # here: scipy.signal costs a command a second to import
+
         gain = sd * math.sqrt(1.0 - a * a)
         out[:, 1:], _ = lfilter([gain], [1.0, -a], w[:, 1:], axis=1, zi=a * out[:, :1])
     return out

@@ -53,26 +53,20 @@ from motorlab.planning.power_design import (
     parse_participants,
     seating_design,
 )
-from motorlab.planning.power_simulation import (
-    BLOCK_TRIALS,
-    CHUNK_TRIALS,
-    ChunkResult,
-    chunk_rng,
-    simulate_chunk,
-    studies_per_chunk,
-    track_batch,
-)
+
+#: Names of :mod:`motorlab.planning.power_simulation` this module exports, loaded on first use:
+#: the simulation pulls in the analysis (scipy.stats, pandas), a second and a half of a
+#: ``motorlab power`` that only refuses its arguments.
+_SIMULATION_NAMES = ("BLOCK_TRIALS", "CHUNK_TRIALS", "ChunkResult", "simulate_chunk",
+                     "track_batch")  # fmt: skip
 
 __all__ = [
     "ANALYSIS_RATE_HZ",
-    "BLOCK_TRIALS",
-    "CHUNK_TRIALS",
     "CORRECTIONS",
     "DEFAULT_PRECISION",
     "ESTIMATORS",
     "EXECUTORS",
     "METRICS",
-    "ChunkResult",
     "Effect",
     "PowerInterrupted",
     "SeatingDesign",
@@ -84,17 +78,26 @@ __all__ = [
     "plot_power",
     "power_table",
     "seating_design",
-    "simulate_chunk",
-    "track_batch",
+    *_SIMULATION_NAMES,
 ]
 
 EXECUTORS = ("local", "dask")
+
+
+def __getattr__(name: str) -> Any:
+    if name in _SIMULATION_NAMES:
+        from motorlab.planning import power_simulation
+
+        return getattr(power_simulation, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _run_chunk(
     design: SeatingDesign, n_participants: int, chunk: int, n_studies: int, seed: int
 ) -> tuple[np.ndarray, np.ndarray]:
     # Top-level (picklable) task for the process pool and for dask.
+    from motorlab.planning.power_simulation import chunk_rng, simulate_chunk
+
     res = simulate_chunk(design, n_participants, n_studies, chunk_rng(seed, n_participants, chunk))
     return res.p_omnibus, res.p_pairs
 
@@ -301,6 +304,8 @@ def power_table(
     counts = [int(p) for p in participants]
     if not counts or min(counts) < 2:
         raise UsageError(f"participants: expected counts of at least 2, found {counts}")
+    from motorlab.planning.power_simulation import studies_per_chunk
+
     rows = [_Row(p, studies_per_chunk(design, p), int(n_sims)) for p in counts]
     cluster = {"processes": dask_processes} if executor == "dask" else None
     try:
