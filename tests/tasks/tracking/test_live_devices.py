@@ -4,12 +4,15 @@ vendor libraries (``tests/devices/vendor``).
 
 The evidence is what the files record and what reached the handle: the force the plant asks
 for equals the resonance engine run on the recorded hand motion (to 1e-9 N), the commanded
-force is it through the guard's envelope (faded in from zero, out to exactly zero), the cursor
-is the engine's x2, and (vendor libraries) the library received the recorded command.
+force is it through the guard (faded in from zero, out to exactly zero, and slewed where the
+request moves faster than the step bound: the guard replayed on the recorded inputs gives every
+command to the bit), the cursor is the engine's x2, and (vendor libraries) the library received
+the recorded command.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -33,15 +36,25 @@ ROOT = Path(__file__).resolve().parents[3]
 SYSTEM = "{kind: system, m: 0.8, b: 7.2, k: 64.0, G: 1.0}"
 
 
-def _protocol(tmp_path: Path, rate: int) -> Path:
+#: Limits under which the guard slews the plant's force on some ticks (a step bound of 0.01 N
+#: a tick at 500 Hz): the path a loaded host takes when the peer's hand jumps.
+TIGHT = "safety: {force_limit_n: 0.5, watchdog_period_s: 1.0, max_force_rate_n_per_s: 5.0}"
+
+
+def _protocol(tmp_path: Path, rate: int, safety: str | None = None) -> Path:
     path = tmp_path / "live-system.yaml"
-    path.write_text(DOC.format(plant=SYSTEM, rate=rate))
+    text = DOC.format(plant=SYSTEM, rate=rate)
+    if safety is not None:
+        (line,) = [x for x in text.splitlines() if x.startswith("safety:")]
+        text = text.replace(line, safety)
+    path.write_text(text)
     return path
 
 
-def _check_records(study: Path, device: str):
+def _check_records(study: Path, device: str, protocol: Path, device_limit_n: float = math.inf):
     records = [read_trial(f.path) for f in StudyLayout(study).iter_trial_files()]
     assert [r.metadata["plant"]["kind"] for r in records] == ["direct", "system"]
+    slewed = []
     for rec in records:
         s, m = rec.samples, rec.metadata
         assert m["device"] == device
@@ -62,9 +75,36 @@ def _check_records(study: Path, device: str):
             np.testing.assert_allclose(render[:, col], sim.force[1:], rtol=0, atol=1e-9)
             np.testing.assert_allclose(s[f"cursor_{axis}_m"], sim.x2[1:], rtol=0, atol=1e-12)
         assert np.abs(render).max() > 0.01  # the moving hand felt the system
-        np.testing.assert_allclose(cmd, render * s["envelope"][:, None], rtol=0, atol=1e-12)
+        # The command is the plant's force through the guard: the envelope, and where the
+        # request moved faster than the guard's step bound allows (a hand that jumped while a
+        # loaded host held the peer back), its slew.  The guard replayed on the recorded
+        # inputs gives every command to the bit.
+        np.testing.assert_array_equal(cmd, _guarded(s, m["rate_hz"], protocol, device_limit_n))
+        slewed.append(not np.allclose(cmd, render * s["envelope"][:, None], rtol=0, atol=1e-12))
         assert s["envelope"][0] == 0.0 and (cmd[-1] == 0.0).all()
-    return records
+    return records, slewed
+
+
+def _guarded(samples, rate_hz: float, protocol: Path, device_limit_n: float) -> np.ndarray:
+    """The guard of a live tracking trial (the protocol's limits with the lower of its force
+    limit and the device's, declared over the whole trial) run tick by tick on the recorded
+    hand and plant force."""
+    from types import SimpleNamespace
+
+    from motorlab.session.rtloop import loop_guard
+    from motorlab.tasks import loads_protocol
+
+    safety = loads_protocol(protocol.read_text(), filename=protocol.name).safety
+    device = SimpleNamespace(capabilities=SimpleNamespace(max_continuous_force_n=device_limit_n))
+    guard = loop_guard(safety, rate_hz, device)
+    guard.reset()
+    guard.schedule(onset_tick=0, end_tick=len(samples) - 1)
+    s = samples
+    return np.array([
+        guard.apply(s["t_s"][i], s["hand_x_m"][i], s["hand_vx_m_s"][i], s["render_x_n"][i],
+                    s["render_y_n"][i], y_m=s["hand_y_m"][i], vy_m_s=s["hand_vy_m_s"][i])
+        for i in range(len(s))
+    ])  # fmt: skip
 
 
 def test_a_udp_system_session_renders_the_engine_force(tmp_path):
@@ -78,14 +118,16 @@ def test_a_udp_system_session_renders_the_engine_force(tmp_path):
     study = tmp_path / "study"
     device = f"udp:127.0.0.1:{port}"
     try:
-        out = motorlab("run", _protocol(tmp_path, 500), "-p", "P01", "--device", device,
+        protocol = _protocol(tmp_path, 500, TIGHT)
+        out = motorlab("run", protocol, "-p", "P01", "--device", device,
                        "--data", study, "--headless", env=env, timeout=240)  # fmt: skip
     finally:
         peer.kill()
         peer.wait()
     assert out.returncode == 0, out.stderr
     assert "session complete: 2 trials" in out.stdout, out.stdout
-    _check_records(study, device)
+    _, slewed = _check_records(study, device, protocol)
+    assert slewed == [True]  # the guard's slew, not only its envelope, was on this path
 
 
 @pytest.mark.slow
@@ -97,16 +139,18 @@ def test_a_vendor_system_session_sends_the_recorded_force(kind, fd_sdk, openhapt
     log_path = tmp_path / "force.csv"
     amplitude = "0.02,0.0,0.0" if kind == "openhaptics" else "0.0,0.02,0.0"
     study = tmp_path / "study"
+    protocol = _protocol(tmp_path, rate)
     done = motorlab(
-        "run", _protocol(tmp_path, rate), "-p", "P01", "--device", device, "--device-config",
+        "run", protocol, "-p", "P01", "--device", device, "--device-config",
         ROOT / shipped, "--data", study, "--headless",
         env=vendor_env(lib, tmp_path, MLSIM_FORCE_LOG=str(log_path),
                        MLSIM_HAND_AMPLITUDE_M=amplitude),
         timeout=240,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
-    records = _check_records(study, device)
-    mapping = AxisMapping.from_config(load_device_config(ROOT / shipped))
+    config = load_device_config(ROOT / shipped)
+    records, _ = _check_records(study, device, protocol, config.max_continuous_force_n)
+    mapping = AxisMapping.from_config(config)
     for rec, rows in zip(records, tick_rows(force_log(log_path), records), strict=True):
         cmd = np.column_stack([rec.samples["force_x_n"], rec.samples["force_y_n"]])
         expected = np.array([mapping.force(fx, fy) for fx, fy in cmd])
