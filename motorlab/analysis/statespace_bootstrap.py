@@ -22,14 +22,21 @@ from motorlab.analysis.statespace_fit import (
 )
 from motorlab.analysis.statespace_group import group_inputs, group_problem, mean_rows
 from motorlab.analysis.statespace_model import MODELS, TIME_CONSTANTS, Gain, Model, StateSpaceFit
+from motorlab.analysis.statespace_solver import solve_stack
 from motorlab.errors import AnalysisError, did_you_mean
 
 __all__ = [
+    "SOLVERS",
     "StateSpaceBootstrap",
     "as_rng",
     "bootstrap_group_state_space",
     "bootstrap_state_space",
 ]
+
+
+#: The refits' least squares: one for the stack of resamples, or scipy's for each.
+SOLVERS = ("stack", "scipy")
+Solver = Literal["stack", "scipy"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -99,19 +106,42 @@ def _refit_start(prob: Problem, fit: StateSpaceFit) -> tuple[NDArray[np.float64]
     return (prob.start(to_q(prob.model, fit.params), fit.gain, line),)
 
 
-def _refits(resamples: list[Problem], q0, sd) -> NDArray[np.float64]:
+def _row_at(prob: Problem, q: NDArray[np.float64]) -> list[float]:
+    """:func:`_row` of the fit whose optimiser vector is ``q`` (the same floats as
+    ``_row(lsq_result(prob, ...))``, without the recursion the full record needs)."""
+    values, g, _, _ = prob.split(q)
+    gain = [g] if prob.gain is None else []
+    taus = [1.0 / (1.0 - values[a]) for _, a in TIME_CONSTANTS[prob.model]]
+    return [*values.values(), *gain, *taus]
+
+
+def _refits(resamples: list[Problem], q0, sd, solver: str) -> NDArray[np.float64]:
     """One row per resample: its fit from ``q0`` with the weights ``sd`` (:func:`fit_lsq` of
-    the resample with both given), all fitted at once (:func:`.statespace_batch.fit_many`:
-    the same fits, to the last bit, as one after the other)."""
-    fits = fit_many(resamples, [q0] * len(resamples), sd)
-    return np.array([_row(f) for f in fits])
+    the resample with both given), all fitted at once.
+
+    ``"stack"``: one least squares for the whole stack (:func:`.statespace_solver.solve_stack`),
+    with scipy for any resample it gave up on; ``"scipy"``: each resample's own
+    ``scipy.optimize.least_squares`` (:func:`.statespace_batch.fit_many`: the same fits, to
+    the last bit, as one after the other)."""
+    if solver == "scipy" or not resamples:
+        return np.array([_row(f) for f in fit_many(resamples, [q0] * len(resamples), sd)])
+    q, _, stopped = solve_stack(resamples, np.tile(q0[0], (len(resamples), 1)), sd)
+    rows = [_row_at(p, x) for p, x in zip(resamples, q, strict=True)]
+    left = np.flatnonzero(~stopped)
+    fits = fit_many([resamples[i] for i in left], [q0] * left.size, sd)
+    for i, fit in zip(left, fits, strict=True):
+        rows[i] = _row(fit)
+    return np.array(rows)
 
 
 def as_rng(seed: int | np.random.Generator) -> np.random.Generator:
     return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
 
 
-def _check_boot(n_boot: int, level: float) -> None:
+def _check_boot(n_boot: int, level: float, solver: str) -> None:
+    if not isinstance(solver, str) or solver not in SOLVERS:
+        near = did_you_mean(solver, SOLVERS) if isinstance(solver, str) else ""
+        raise AnalysisError(f"solver: expected one of {SOLVERS}, found {solver!r}" + near)
     if isinstance(n_boot, bool) or not isinstance(n_boot, int) or n_boot < 1:
         raise AnalysisError(f"n_boot: expected a positive integer, found {n_boot!r}")
     if not 0.0 < float(level) < 1.0:
@@ -138,6 +168,7 @@ def bootstrap_state_space(
     level: float = 0.95,
     gain: Gain = None,
     error: ArrayLike | None = None,
+    solver: Solver = "stack",
 ) -> StateSpaceBootstrap:
     """Percentile intervals for one participant's state-space fit, by a model-based bootstrap.
 
@@ -164,6 +195,11 @@ def bootstrap_state_space(
     kind : {"parametric", "residual"}
     level : float
         Coverage of the intervals (0.95: the 2.5 and 97.5 percentiles).
+    solver : {"stack", "scipy"}
+        How the resamples are refitted: ``"stack"``, one Levenberg-Marquardt least squares
+        for all of them at once (:func:`.statespace_solver.solve_stack`; the same minima as
+        scipy's, to 1e-9 of the cost, not the same floats), or ``"scipy"``, each resample's
+        own ``scipy.optimize.least_squares``.  The fit of the data is scipy's either way.
 
     Returns
     -------
@@ -176,7 +212,7 @@ def bootstrap_state_space(
         raise AnalysisError(
             f"kind: expected one of {kinds}, found {kind!r}" + did_you_mean(kind, kinds)
         )
-    _check_boot(n_boot, level)
+    _check_boot(n_boot, level, solver)
     prob = prepare(perturbation, measured, clamp, model, gain, error)
     k, mask = prob.k, prob.mask
     if prob.n_values <= k:
@@ -205,8 +241,9 @@ def bootstrap_state_space(
             z_b[zm] = z_base + _resample_noise(rng, kind, z_resid, fit.error_residual_sd, share)
             changes["z"] = z_b
         resamples.append(dataclasses.replace(prob, **changes))
+    samples = _refits(resamples, q0, sd, solver)
     return StateSpaceBootstrap(
-        fit, _names(prob.model, fit.gain_fitted), _refits(resamples, q0, sd), float(level), kind
+        fit, _names(prob.model, fit.gain_fitted), samples, float(level), kind
     )
 
 
@@ -221,6 +258,7 @@ def bootstrap_group_state_space(
     level: float = 0.95,
     gain: Gain = None,
     error: ArrayLike | None = None,
+    solver: Solver = "stack",
 ) -> StateSpaceBootstrap:
     """Percentile intervals for the fit of a group's mean curve, resampling participants.
 
@@ -236,7 +274,7 @@ def bootstrap_group_state_space(
         per participant (rows as in ``measured_by_participant``).
     measured_by_participant : array_like, shape (participants, trials)
         Each participant's measured adaptation, NaN where not measured.
-    n_boot, seed, level
+    n_boot, seed, level, solver
         As in :func:`bootstrap_state_space`.
 
     Returns
@@ -244,7 +282,7 @@ def bootstrap_group_state_space(
     StateSpaceBootstrap
         ``kind == "participants"``; ``fit`` is the fit of the mean of all participants.
     """
-    _check_boot(n_boot, level)
+    _check_boot(n_boot, level, solver)
     model, f, c, ys, zs = group_inputs(
         perturbation, measured_by_participant, clamp, error, model, 2
     )
@@ -266,6 +304,6 @@ def bootstrap_group_state_space(
                 " trials"
             ) from None
     return StateSpaceBootstrap(
-        fit, _names(model, fit.gain_fitted), _refits(resamples, q0, sd), float(level),
+        fit, _names(model, fit.gain_fitted), _refits(resamples, q0, sd, solver), float(level),
         "participants",
     )  # fmt: skip

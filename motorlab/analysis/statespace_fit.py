@@ -38,6 +38,7 @@ from motorlab.errors import AnalysisError, did_you_mean
 
 __all__ = [
     "Problem",
+    "bounds",
     "fit_lsq",
     "fit_once",
     "fit_state_space",
@@ -217,6 +218,19 @@ def measure_residuals(
     return r, scale * (prob.fe[zm] - x[zm]) + offset - prob.z[zm]
 
 
+def bounds(prob: Problem) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The box of the optimiser's vector: the model's q inside (0, 1), a fitted gain above
+    0, the error measure's line free."""
+    m = len(MODELS[prob.model])
+    low = np.full(prob.k, _EDGE)
+    high = np.full(prob.k, 1.0 - _EDGE)
+    if prob.gain is None:
+        high[m] = np.inf
+    if prob.has_error:
+        low[-2:], high[-2:] = -np.inf, np.inf
+    return low, high
+
+
 def fit_once(prob: Problem, starts, sd: tuple[float, float] = (1.0, 1.0), states=run_states):
     """Least squares from each start (full optimiser vectors), the measured trials' residuals
     over ``sd[0]`` and the error measure's over ``sd[1]``; the best solution (scipy's
@@ -292,12 +306,7 @@ def fit_once(prob: Problem, starts, sd: tuple[float, float] = (1.0, 1.0), states
             bottom /= sd[1]
         return jac
 
-    low = np.full(prob.k, _EDGE)
-    high = np.full(prob.k, 1.0 - _EDGE)
-    if fit_gain:
-        high[m] = np.inf
-    if prob.has_error:
-        low[-2:], high[-2:] = -np.inf, np.inf
+    low, high = bounds(prob)
     best = None
     for q0 in starts:
         res = least_squares(

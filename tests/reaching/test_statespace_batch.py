@@ -95,16 +95,21 @@ def test_fits_run_together_equal_the_fits_one_after_the_other(error):
 
 
 def test_bootstraps_equal_the_samples_written_one_resample_after_the_other():
+    # scipy's refits, the path the golden samples were written by (the stacked solver's are
+    # compared by their costs: tests/analysis/test_statespace_solver.py)
     golden = json.loads(GOLDEN.read_text())
     f, c, y, err, ys = _golden_inputs()
     got = {
         "participant_two_gain_error": bootstrap_state_space(
-            f, y, clamp=c, n_boot=24, seed=11, gain="fit", error=err
+            f, y, clamp=c, n_boot=24, seed=11, gain="fit", error=err, solver="scipy"
         ),
         "participant_one_residual": bootstrap_state_space(
-            f, y, clamp=c, n_boot=24, seed=12, model="one-state", kind="residual"
+            f, y, clamp=c, n_boot=24, seed=12, model="one-state", kind="residual",
+            solver="scipy",
+        ),  # fmt: skip
+        "group_two": bootstrap_group_state_space(
+            f, ys, clamp=c, n_boot=24, seed=13, solver="scipy"
         ),
-        "group_two": bootstrap_group_state_space(f, ys, clamp=c, n_boot=24, seed=13),
     }
     for name, boot in got.items():
         np.testing.assert_allclose(boot.samples, np.array(golden[name]), rtol=1e-12, atol=0)
