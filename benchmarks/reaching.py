@@ -12,8 +12,17 @@ The bootstrap size is the analysis' default (200 resamples per participant and m
 that code on the same study (``--study``); ``--results DIR`` writes the last analysis' tables
 there, for ``benchmarks/compare_results.py`` to compare the two checkouts' numbers.
 
+``--check-solver`` times nothing of the analysis: it refits every bootstrap resample of every
+participant and of the group of ``--study`` (or the simulated study), both models, the gain
+fitted with the error measure and fixed at 1, with the stacked least squares
+(:func:`motorlab.analysis.statespace_solver.solve_stack`) and with scipy's
+``least_squares``, and prints per bootstrap how the stack's final costs and parameters
+compare with scipy's (the costs' relative differences, the resamples whose cost is above
+scipy's by more than 1e-9 relative and 1e-12 absolute, the share of each column equal to
+1e-6 relative) and both solvers' CPU time.
+
     python benchmarks/reaching.py [--participants 20] [--jobs 2] [--repeats 3] [--bootstrap N]
-                                  [--study STUDY] [--results DIR]
+                                  [--study STUDY] [--results DIR] [--check-solver]
 """
 
 from __future__ import annotations
@@ -48,6 +57,81 @@ def read_only(study: Path, jobs: int) -> int:
         return sum(pool.map(read_one, paths, chunksize=32))
 
 
+def _refit_both(resamples, q0, sd) -> dict:
+    """One bootstrap's resamples refitted by both solvers, compared (module docstring)."""
+    import time
+
+    import numpy as np
+
+    from motorlab.analysis.statespace_bootstrap import _row_at
+    from motorlab.analysis.statespace_fit import fit_once
+    from motorlab.analysis.statespace_solver import solve_stack
+
+    t0 = time.process_time()
+    ref = [fit_once(p, q0, sd) for p in resamples]
+    t1 = time.process_time()
+    q, cost, stopped = solve_stack(resamples, np.tile(q0[0], (len(resamples), 1)), sd)
+    t2 = time.process_time()
+    c_ref = np.array([r.cost for r in ref])
+    rel = (cost - c_ref) / c_ref
+    worse = (cost > c_ref * (1 + 1e-9)) & (cost - c_ref > 1e-12)
+    rows_ref = np.array([_row_at(p, r.x) for p, r in zip(resamples, ref, strict=True)])
+    rows = np.array([_row_at(p, x) for p, x in zip(resamples, q, strict=True)])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        close = np.abs(rows - rows_ref) <= 1e-6 * np.abs(rows_ref)
+    return {
+        "model": resamples[0].model,
+        "gain_fitted": resamples[0].gain is None,
+        "n": len(resamples),
+        "stack_gave_up": int((~stopped).sum()),
+        "cost_rel_diff_max": float(rel.max()),
+        "cost_rel_diff_min": float(rel.min()),
+        "cost_worse": int((worse & stopped).sum()),
+        "params_equal_1e-6": [round(float(v), 3) for v in close.mean(axis=0)],
+        "scipy_cpu_s": round(t1 - t0, 3),
+        "stack_cpu_s": round(t2 - t1, 3),
+    }
+
+
+def check_solver(study: Path, jobs: int, n_boot: int) -> list[dict]:
+    """Every bootstrap of the study's participants and group refitted by both solvers."""
+
+    import motorlab.analysis.statespace_bootstrap as boot
+    from motorlab.analysis.statespace import bootstrap_state_space
+    from motorlab.tasks.reaching.study import group_fits
+
+    curves = analyze_reaching_study(study, options=ReachingOptions(1), jobs=jobs).curves
+    taken: list[tuple] = []
+    scipy_refits = boot._refits
+
+    def spy(resamples, q0, sd, solver):
+        taken.append((resamples, q0, sd))
+        return scipy_refits(resamples, q0, sd, "scipy")
+
+    boot._refits = spy
+    out = []
+    try:
+        for gain in ("fit", None):
+            people = curves[curves["participant"] != "group"]
+            for pid, sub in people.groupby("participant", sort=True):
+                sub = sub.sort_values("run")
+                error = sub["error"].to_numpy(float) if gain else None
+                for model in ("one-state", "two-state"):
+                    taken.clear()
+                    bootstrap_state_space(
+                        sub["perturbation"].to_numpy(float), sub["measured"].to_numpy(float),
+                        clamp=sub["clamped"].to_numpy(bool), n_boot=n_boot, seed=1,
+                        model=model, gain=gain, error=error,
+                    )  # fmt: skip
+                    out.append({"fit": str(pid), **_refit_both(*taken[0])})
+            taken.clear()
+            group_fits(people, n_boot=n_boot, seed=1, gain=gain)
+            out += [{"fit": "group", **_refit_both(*t)} for t in taken]
+    finally:
+        boot._refits = scipy_refits
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--study", type=Path, default=None, help="Analyse this study instead.")
@@ -56,6 +140,9 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--bootstrap", type=int, default=None)
     parser.add_argument("--results", type=Path, default=None, help="Write the tables here.")
+    parser.add_argument(
+        "--check-solver", action="store_true", help="Compare the refits' two solvers."
+    )
     args = parser.parse_args()
     options = ReachingOptions() if args.bootstrap is None else ReachingOptions(args.bootstrap)
     with tempfile.TemporaryDirectory() as tmp:
@@ -68,6 +155,9 @@ def main() -> None:
                     PROTOCOL, study, participants=args.participants, jobs=args.jobs
                 )
             )
+        if args.check_solver:
+            print(json.dumps(check_solver(study, args.jobs, options.bootstrap), indent=1))
+            return
         runs = {"read_only": [], "analysis": []}
         trials = 0
         peak = PeakRss()
