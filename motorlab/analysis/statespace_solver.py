@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motorlab.analysis.statespace_fit import Problem, bounds
-from motorlab.analysis.statespace_model import MODELS, run_states_batch
+from motorlab.analysis.statespace_model import MODELS, run_states, run_states_batch
 
 __all__ = ["MAX_ITERATIONS", "solve_stack"]
 
@@ -41,6 +41,9 @@ _FTOL = _XTOL = _GTOL = 1e-12
 #: The first damping, relative to the scaled normal equations' unit diagonal: the refits
 #: start at the fit of the data, near each resample's minimum, where Gauss-Newton steps fit.
 _LAMBDA0 = 1e-3
+#: Fewer problems than this run their recursions one by one (the batch's loop over trials
+#: costs about as much as this many single recursions with sensitivities, at 740 trials).
+_SMALL = 8
 #: A step is taken when the actual reduction is at least this share of the predicted one.
 _ACCEPT = 1e-4
 
@@ -64,14 +67,32 @@ class _Stack:
         self.gains = np.array([1.0 if p.gain is None else p.gain for p in problems])
         self.u = np.array([p.u for p in problems], dtype=float)
         self.w = np.array([p.w for p in problems], dtype=float)
+        # Only the trials some problem measures (all of a participant's resamples measure
+        # the same ones; a group's resamples differ), each problem's others weighted 0.
         mask = np.array([p.mask for p in problems])
+        self.mi = np.flatnonzero(mask.any(axis=0))
+        mask = mask[:, self.mi]
         self.mk = mask / float(sd[0])
-        self.y = np.where(mask, np.array([p.y for p in problems]), 0.0)
+        self.y = np.where(mask, np.array([p.y[self.mi] for p in problems]), 0.0)
         if self.has_error:
             zmask = np.array([p.zmask for p in problems])
+            self.zi = np.flatnonzero(zmask.any(axis=0))
+            zmask = zmask[:, self.zi]
             self.zk = zmask / float(sd[1])
-            self.z = np.where(zmask, np.array([p.z for p in problems]), 0.0)
-            self.fe = np.where(zmask, np.array([p.fe for p in problems]), 0.0)
+            self.z = np.where(zmask, np.array([p.z[self.zi] for p in problems]), 0.0)
+            self.fe = np.where(zmask, np.array([p.fe[self.zi] for p in problems]), 0.0)
+
+    def states(self, rows: NDArray[np.intp], p: NDArray[np.float64]):
+        """The recursion with its sensitivities for ``rows`` at the parameters ``p`` (R, 4):
+        batched, or one by one when so few that a batch's loop costs more (as
+        :mod:`.statespace_batch` decides)."""
+        if rows.size >= _SMALL:
+            return run_states_batch(self.u[rows], self.w[rows], p, np.zeros((rows.size, 2)), True)
+        each = [
+            run_states(self.u[r], self.w[r], pr, (0.0, 0.0), True)
+            for r, pr in zip(rows, p, strict=True)
+        ]
+        return np.array([x for x, _ in each]), np.array([j for _, j in each])
 
     def evaluate(self, rows: NDArray[np.intp], q: NDArray[np.float64]):
         """Half the sum of squares, the gradient ``J'r`` and ``J'J`` of ``rows`` at ``q``."""
@@ -82,36 +103,62 @@ class _Stack:
         else:
             p = np.zeros((n_rows, 4))
             p[:, 2:] = q[:, :2]
-        x, jp = run_states_batch(self.u[rows], self.w[rows], p, np.zeros((n_rows, 2)), True)
-        if self.model == "two-state":
-            # d x / d(A_s, A_f/A_s, B_f, B_s/B_f) from d x / d(A_f, B_f, A_s, B_s)
-            dx = np.empty_like(jp)
-            dx[..., 0] = r_a[:, None] * jp[..., 0] + jp[..., 2]
-            dx[..., 1] = a_s[:, None] * jp[..., 0]
-            dx[..., 2] = jp[..., 1] + r_b[:, None] * jp[..., 3]
-            dx[..., 3] = b_f[:, None] * jp[..., 3]
-        else:
-            dx = jp[..., 2:4]
+        x, jp = self.states(rows, p)
         g = q[:, m] if self.fit_gain else self.gains[rows]
-        mk = self.mk[rows]
-        n = x.shape[1]
-        width = 2 * n if self.has_error else n
-        res = np.empty((n_rows, width))
-        jac = np.zeros((n_rows, width, self.k))
-        res[:, :n] = mk * (g[:, None] * x - self.y[rows])
-        jac[:, :n, :m] = (mk * g[:, None])[..., None] * dx
-        if self.fit_gain:
-            jac[:, :n, m] = mk * x
+        # J has a block per measure: the measured trials' columns are the model's q (times g)
+        # and the gain, the error measure's the model's q (times -scale) and its line.  Each
+        # block is built once without those factors; J'J and J'r take them afterwards.
+        xm = x[:, self.mi]
+        res = self.mk[rows] * (g[:, None] * xm - self.y[rows])
+        top = self._block(self.mk[rows], self._dq(jp[:, self.mi], q), xm if self.fit_gain else None)
+        factor = np.ones((n_rows, top.shape[2]))
+        factor[:, :m] = g[:, None]
+        cost = 0.5 * np.einsum("ij,ij->i", res, res)
+        grad = np.zeros((n_rows, self.k))
+        hess = np.zeros((n_rows, self.k, self.k))
+        self._add(grad, hess, top, res, factor, np.arange(top.shape[2]))
         if self.has_error:
             zk, scale, offset = self.zk[rows], q[:, -2], q[:, -1]
-            gap = self.fe[rows] - x
-            res[:, n:] = zk * (scale[:, None] * gap + offset[:, None] - self.z[rows])
-            jac[:, n:, :m] = (-zk * scale[:, None])[..., None] * dx
-            jac[:, n:, -2] = zk * gap
-            jac[:, n:, -1] = zk
-        cost = 0.5 * np.einsum("ij,ij->i", res, res)
-        jt = jac.transpose(0, 2, 1)
-        return cost, np.matmul(jt, res[..., None])[..., 0], np.matmul(jt, jac)
+            gap = self.fe[rows] - x[:, self.zi]
+            res = zk * (scale[:, None] * gap + offset[:, None] - self.z[rows])
+            bottom = self._block(zk, self._dq(jp[:, self.zi], q), gap, zk)
+            factor = np.ones((n_rows, m + 2))
+            factor[:, :m] = -scale[:, None]
+            cost += 0.5 * np.einsum("ij,ij->i", res, res)
+            cols = np.r_[np.arange(m), self.k - 2, self.k - 1]
+            self._add(grad, hess, bottom, res, factor, cols)
+        return cost, grad, hess
+
+    def _dq(self, jp: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
+        """d x / d(the model's q) from d x / d(A_f, B_f, A_s, B_s), on the trials of ``jp``."""
+        if self.model != "two-state":
+            return jp[..., 2:4]
+        a_s, r_a, b_f, r_b = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+        # Rows d(A_f, B_f, A_s, B_s), columns d(A_s, A_f/A_s, B_f, B_s/B_f), as fit_once's.
+        dp_dq = np.zeros((q.shape[0], 4, 4))
+        dp_dq[:, 0, 0], dp_dq[:, 0, 1], dp_dq[:, 1, 2], dp_dq[:, 2, 0] = r_a, a_s, 1.0, 1.0
+        dp_dq[:, 3, 2], dp_dq[:, 3, 3] = r_b, b_f
+        return jp @ dp_dq
+
+    @staticmethod
+    def _block(weight, dx, *columns) -> NDArray[np.float64]:
+        """One measure's block of J without its factors: ``weight`` times d x / dq, then
+        ``weight`` times each further column (None: no column)."""
+        extra = [c for c in columns if c is not None]
+        out = np.empty((*dx.shape[:2], dx.shape[2] + len(extra)))
+        np.multiply(weight[..., None], dx, out=out[..., : dx.shape[2]])
+        for i, column in enumerate(extra, start=dx.shape[2]):
+            out[..., i] = column if column is weight else weight * column
+        return out
+
+    @staticmethod
+    def _add(grad, hess, block, res, factor, cols) -> None:
+        """Add a block's ``J'r`` and ``J'J`` (its columns times ``factor``) at ``cols``."""
+        bt = block.transpose(0, 2, 1)
+        grad[:, cols] += np.matmul(bt, res[..., None])[..., 0] * factor
+        hess[:, cols[:, None], cols] += (
+            np.matmul(bt, block) * factor[:, :, None] * factor[:, None, :]
+        )
 
 
 def solve_stack(
