@@ -2,7 +2,11 @@
 
 ``tests/data/golden/reaching/small.json`` was written by ``tests/analysis/_reaching_golden.py``
 with the code *before* the state-space bootstraps and the reach measures were reworked for
-speed (the commit that adds it says so): a reference from outside the code under test.  Every
+speed (the commit that adds it says so): a reference from outside the code under test.  The
+bootstrap samples, and the intervals of ``fits.csv``, were written again when the refits moved
+to the stacked least squares (:mod:`motorlab.analysis.statespace_solver`, whose minima
+``tests/analysis/test_statespace_solver.py`` checks against scipy's on these curves); the
+point fits, curves and trials are the earlier code's.  Every
 bootstrap sample of the one- and two-state fits of three participants and of their group, and
 ``trials.csv``, ``fits.csv`` and ``curves.csv`` of a small simulated study, must agree to
 1e-12 relative (the columns the golden file holds; tables may gain columns).
