@@ -79,6 +79,15 @@ def _refit_both(resamples, q0, sd) -> dict:
     rows = np.array([_row_at(p, x) for p, x in zip(resamples, q, strict=True)])
     with np.errstate(divide="ignore", invalid="ignore"):
         close = np.abs(rows - rows_ref) <= 1e-6 * np.abs(rows_ref)
+    # The 95 % intervals' ends, and their Monte-Carlo standard error: the sd of the same
+    # percentiles over 400 redraws of scipy's samples.
+    ends = np.percentile(rows, [2.5, 97.5], axis=0)
+    ends_ref = np.percentile(rows_ref, [2.5, 97.5], axis=0)
+    rng = np.random.default_rng(0)
+    redraws = rows_ref[rng.integers(0, len(rows_ref), size=(400, len(rows_ref)))]
+    mc_se = np.percentile(redraws, [2.5, 97.5], axis=1).std(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        in_se = np.abs(ends - ends_ref) / mc_se
     return {
         "model": resamples[0].model,
         "gain_fitted": resamples[0].gain is None,
@@ -88,6 +97,8 @@ def _refit_both(resamples, q0, sd) -> dict:
         "cost_rel_diff_min": float(rel.min()),
         "cost_worse": int((worse & stopped).sum()),
         "params_equal_1e-6": [round(float(v), 3) for v in close.mean(axis=0)],
+        "ci_ends_rel_diff_max": float(np.max(np.abs(ends - ends_ref) / np.abs(ends_ref))),
+        "ci_ends_diff_over_mc_se_max": float(np.nanmax(in_se)),
         "scipy_cpu_s": round(t1 - t0, 3),
         "stack_cpu_s": round(t2 - t1, 3),
     }

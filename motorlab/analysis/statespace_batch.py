@@ -10,6 +10,10 @@ and every fit goes on with its own rows.  Those rows are bit-identical to what
 :func:`~.statespace_model.run_states` gives for the same fit, so every optimiser takes the
 same steps and ends where it would alone: the fits equal the one-at-a-time fits to the last
 bit, whatever order the threads run in.
+
+The bootstraps refit with :mod:`.statespace_solver` (one least squares for the whole stack)
+by default; this is their ``solver="scipy"``, and the stack's fallback for a resample it gives
+up on.
 """
 
 from __future__ import annotations
