@@ -86,8 +86,10 @@ def _refit_both(resamples, q0, sd) -> dict:
     rng = np.random.default_rng(0)
     redraws = rows_ref[rng.integers(0, len(rows_ref), size=(400, len(rows_ref)))]
     mc_se = np.percentile(redraws, [2.5, 97.5], axis=1).std(axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        in_se = np.abs(ends - ends_ref) / mc_se
+    # An end with no Monte-Carlo spread (a time constant on its bound, 1e9 trials, in every
+    # redraw) has no such ratio; its relative difference is reported with the others.
+    spread = mc_se > 1e-9 * np.abs(ends_ref)
+    in_se = np.where(spread, np.abs(ends - ends_ref) / np.where(spread, mc_se, 1.0), 0.0)
     return {
         "model": resamples[0].model,
         "gain_fitted": resamples[0].gain is None,
@@ -99,12 +101,13 @@ def _refit_both(resamples, q0, sd) -> dict:
         "params_equal_1e-6": [round(float(v), 3) for v in close.mean(axis=0)],
         "ci_ends_rel_diff_max": float(np.max(np.abs(ends - ends_ref) / np.abs(ends_ref))),
         "ci_ends_diff_over_mc_se_max": float(np.nanmax(in_se)),
+        "ci_ends_diff_over_mc_se_by_column": [round(float(v), 3) for v in in_se.max(axis=0)],
         "scipy_cpu_s": round(t1 - t0, 3),
         "stack_cpu_s": round(t2 - t1, 3),
     }
 
 
-def check_solver(study: Path, jobs: int, n_boot: int) -> list[dict]:
+def check_solver(study: Path, jobs: int, n_boot: int, gains=("fit", None)) -> list[dict]:
     """Every bootstrap of the study's participants and group refitted by both solvers."""
 
     import motorlab.analysis.statespace_bootstrap as boot
@@ -122,7 +125,7 @@ def check_solver(study: Path, jobs: int, n_boot: int) -> list[dict]:
     boot._refits = spy
     out = []
     try:
-        for gain in ("fit", None):
+        for gain in gains:
             people = curves[curves["participant"] != "group"]
             for pid, sub in people.groupby("participant", sort=True):
                 sub = sub.sort_values("run")
