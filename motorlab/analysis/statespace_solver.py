@@ -161,6 +161,25 @@ class _Stack:
         )
 
 
+def _finite(cost, grad, hess) -> NDArray[np.bool_]:
+    return np.isfinite(cost) & np.isfinite(grad).all(axis=1) & np.isfinite(hess).all(axis=(1, 2))
+
+
+def _solve(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Each ``a[i] x = b[i]``; a system numpy finds singular gets NaN, a step that will be
+    refused (its damping then grows), so one problem cannot stop the stack."""
+    try:
+        return np.linalg.solve(a, b[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        out = np.full(b.shape, np.nan)
+        for i in range(b.shape[0]):
+            try:
+                out[i] = np.linalg.solve(a[i], b[i])
+            except np.linalg.LinAlgError:
+                pass
+        return out
+
+
 def solve_stack(
     problems: Sequence[Problem],
     starts: NDArray[np.float64],
@@ -205,7 +224,7 @@ def solve_stack(
     nu = np.full(n_probs, 2.0)
     scale = np.zeros((n_probs, stack.k))
     stopped = np.zeros(n_probs, bool)
-    live = np.isfinite(cost) & np.isfinite(grad).all(axis=1) & np.isfinite(hess).all(axis=(1, 2))
+    live = _finite(cost, grad, hess)
     eye = np.eye(stack.k)
     for _ in range(MAX_ITERATIONS):
         rows = np.flatnonzero(live & ~stopped)
@@ -219,13 +238,13 @@ def solve_stack(
         gs = np.where(free, ga / d, 0.0)
         at_gtol = np.max(np.abs(gs), axis=1) < _GTOL
         hs = ha / (d[:, :, None] * d[:, None, :]) * (free[:, :, None] & free[:, None, :])
-        step = np.linalg.solve(hs + lam[rows, None, None] * eye, -gs[..., None])[..., 0] / d
+        step = _solve(hs + lam[rows, None, None] * eye, -gs) / d
         trial = np.clip(qa + step, low, high)
         step = trial - qa
         predicted = -(np.einsum("ij,ij->i", ga, step)
                       + 0.5 * np.einsum("ij,ijk,ik->i", step, ha, step))  # fmt: skip
         c_t, g_t, h_t = stack.evaluate(rows, trial)
-        finite = np.isfinite(c_t) & np.isfinite(g_t).all(axis=1) & np.isfinite(h_t).all(axis=(1, 2))
+        finite = _finite(c_t, g_t, h_t)
         actual = cost[rows] - c_t
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.where(predicted > 0, actual / predicted, -1.0)

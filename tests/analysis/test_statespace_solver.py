@@ -220,3 +220,12 @@ def test_a_near_miss_is_named():
     f, c, y, _ = _design()
     with pytest.raises(AnalysisError, match="did you mean 'scipy'"):
         bootstrap_state_space(f, y, clamp=c, n_boot=4, solver="scypi")
+
+
+def test_a_singular_damped_system_refuses_that_step_only():
+    a = np.array([np.eye(2), np.zeros((2, 2)), 2 * np.eye(2)])
+    b = np.ones((3, 2))
+    out = solver._solve(a, b)
+    np.testing.assert_array_equal(out[0], [1.0, 1.0])  # numpy's own solve of each
+    assert np.isnan(out[1]).all()
+    np.testing.assert_array_equal(out[2], [0.5, 0.5])
