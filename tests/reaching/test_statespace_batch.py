@@ -104,9 +104,8 @@ def test_bootstraps_equal_the_samples_written_one_resample_after_the_other():
             f, y, clamp=c, n_boot=24, seed=11, gain="fit", error=err, solver="scipy"
         ),
         "participant_one_residual": bootstrap_state_space(
-            f, y, clamp=c, n_boot=24, seed=12, model="one-state", kind="residual",
-            solver="scipy",
-        ),  # fmt: skip
+            f, y, clamp=c, n_boot=24, seed=12, model="one-state", kind="residual", solver="scipy"
+        ),
         "group_two": bootstrap_group_state_space(
             f, ys, clamp=c, n_boot=24, seed=13, solver="scipy"
         ),
