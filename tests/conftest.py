@@ -15,7 +15,7 @@ sys.path.insert(0, str(TESTS))
 
 #: Modules holding the suite's longest tests (20-70 s each under ``pytest -n 2`` on two
 #: cores), longest first.  pytest-xdist hands tests to the workers in collection order, so a
-#: long test collected last runs alone while the other workers have nothing left: the README's
+#: long test collected last runs alone while the other worker has nothing left: the README's
 #: study block, collected last of all, kept one worker idle for its whole minute.  Collected
 #: first, the long tests overlap each other and the short ones fill in at the end.
 LONG_FIRST = (
