@@ -31,6 +31,12 @@ CDR_HEADER = b"\x00\x01\x00\x00"
 BACKLOG_MESSAGES = 20000
 #: How long the end of a session waits for the last trials' file channels to be published, s.
 DRAIN_S = 5.0
+#: While the session waits for a client on the live ticks, the channel is advertised anew after
+#: this long, then after twice as long each time, s: the server can refuse the subscription of a
+#: client that connected while the channel was being made ("attempted to subscribe to unknown
+#: channel"), and such a client subscribes again only to a new advertisement (the growing
+#: interval leaves a slow client time to answer one).
+READVERTISE_S = 2.0
 LIVE_TOPIC = "/motorlab/live/ticks"
 LIVE_SCHEMA = "motorlab_msgs/msg/LiveTick"
 _ROS_TYPES = {("f", 8): "float64", ("i", 8): "int64", ("u", 1): "uint8", ("i", 4): "int32",
@@ -125,7 +131,8 @@ class FoxgloveLive:
     def begun(self, info: dict) -> None:
         # Advertised now, so that a client subscribes before the first tick.
         if info.get("ring_dtype") is not None:
-            self._live = self._channel(LIVE_TOPIC, LIVE_SCHEMA, ros2msg_of(info["ring_dtype"]))
+            self._live_text = ros2msg_of(info["ring_dtype"])
+            self._live = self._channel(LIVE_TOPIC, LIVE_SCHEMA, self._live_text)
             self._wait_for_a_subscriber()
 
     def _wait_for_a_subscriber(self) -> None:
@@ -135,8 +142,15 @@ class FoxgloveLive:
             return
         if self._say is not None:
             self._say(f"foxglove: waiting up to {self._wait_s:g} s for a client on {LIVE_TOPIC}")
-        deadline = time.monotonic() + self._wait_s
-        while not self._live.has_sinks() and time.monotonic() < deadline:
+        now = time.monotonic()
+        deadline, every = now + self._wait_s, READVERTISE_S
+        readvertise = now + every
+        while not self._live.has_sinks() and (now := time.monotonic()) < deadline:
+            if now >= readvertise:
+                self._live.close()
+                self._live = self._channel(LIVE_TOPIC, LIVE_SCHEMA, self._live_text)
+                every *= 2.0
+                readvertise = now + every
             time.sleep(0.02)
         if self._say is not None and not self._live.has_sinks():
             self._say(f"foxglove: no client after {self._wait_s:g} s; going on")

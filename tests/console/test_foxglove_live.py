@@ -43,6 +43,7 @@ def follow(url: str, topics: tuple[str, ...], done: threading.Event, out: dict) 
     async def run():
         async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
             subscribed: dict[int, str] = {}
+            channels: set[int] = set()
             while True:
                 try:
                     message = await asyncio.wait_for(ws.recv(), 0.5)
@@ -57,7 +58,11 @@ def follow(url: str, topics: tuple[str, ...], done: threading.Event, out: dict) 
                     if body["op"] != "advertise":
                         continue
                     for ch in body["channels"]:
-                        if ch["topic"] in topics and ch["topic"] not in out["schemas"]:
+                        # every advertisement, as Foxglove's app does: a channel advertised
+                        # anew (the session's wait does, in case a subscription was refused)
+                        # is subscribed again
+                        if ch["topic"] in topics and ch["id"] not in channels:
+                            channels.add(ch["id"])
                             out["schemas"][ch["topic"]] = (ch["schemaName"], ch["schema"])
                             sub = len(subscribed) + 1
                             subscribed[sub] = ch["topic"]
