@@ -11,16 +11,19 @@ from typing import Any
 def lazy_exports(
     package: str, exports: dict[str, str], namespace: dict
 ) -> tuple[Callable, Callable]:
-    """``__getattr__`` and ``__dir__`` for a package whose names load on first use.
+    """``__getattr__`` and ``__dir__`` for a module whose names load on first use.
 
-    ``exports`` maps a public name to the submodule defining it, so importing the package
-    (e.g. for ``motorlab --help``) pulls in neither pandas nor matplotlib.
+    ``exports`` maps a public name to the submodule of ``package`` defining it, so importing
+    the module (e.g. for ``motorlab --help``) pulls in neither pandas nor matplotlib.
+    ``namespace`` is the module's ``globals()``: a package's own, or a module's beside the
+    submodules (its error messages name it).
     """
+    owner = namespace.get("__name__", package)
 
     def __getattr__(name: str) -> Any:
         module = exports.get(name)
         if module is None:
-            raise AttributeError(f"module {package!r} has no attribute {name!r}")
+            raise AttributeError(f"module {owner!r} has no attribute {name!r}")
         value = getattr(importlib.import_module(f"{package}.{module}"), name)
         namespace[name] = value
         return value

@@ -39,6 +39,7 @@ from typing import Any
 
 import numpy as np
 
+from motorlab._util import lazy_exports
 from motorlab.errors import UsageError
 from motorlab.planning.power_design import (
     ANALYSIS_RATE_HZ,
@@ -84,12 +85,9 @@ __all__ = [
 EXECUTORS = ("local", "dask")
 
 
-def __getattr__(name: str) -> Any:
-    if name in _SIMULATION_NAMES:
-        from motorlab.planning import power_simulation
-
-        return getattr(power_simulation, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__, __dir__ = lazy_exports(
+    "motorlab.planning", dict.fromkeys(_SIMULATION_NAMES, "power_simulation"), globals()
+)
 
 
 def _run_chunk(
