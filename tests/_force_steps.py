@@ -12,6 +12,7 @@ records.
 from __future__ import annotations
 
 import functools
+import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -136,11 +137,28 @@ def recorded_trials(root: Path) -> list[Path]:
     return [p for p in out if p.is_file()]
 
 
+def _content_key(path: Path) -> tuple[int, bytes]:
+    """The file's size and a digest of its bytes: the same trial copied into another test's
+    folder (``shutil.copytree`` of a shared study) is decoded and judged once."""
+    digest = hashlib.blake2b(digest_size=16)
+    with path.open("rb") as fh:
+        size = 0
+        while chunk := fh.read(1 << 20):
+            digest.update(chunk)
+            size += len(chunk)
+    return size, digest.digest()
+
+
 def check_all(paths) -> tuple[int, list[StepCheck]]:
-    """(files checked, the files that break the rule); unreadable files are not counted."""
-    checked, bad = 0, []
+    """(files checked, the files that break the rule); unreadable files are not counted, and a
+    file whose bytes equal one already checked counts once."""
+    checked, bad, seen = 0, [], set()
     for path in paths:
         try:
+            key = _content_key(path)
+            if key in seen:
+                continue
+            seen.add(key)
             result = check_trial(path)
         except (MotorlabError, OSError, ValueError, KeyError, IndexError, RecursionError):
             continue  # a damaged or foreign file (the hostile tests write those on purpose)
