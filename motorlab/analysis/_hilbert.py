@@ -11,6 +11,7 @@ series and blocked polynomial sums, the analytic signal through one fixed convol
 from __future__ import annotations
 
 import math
+import sys
 from functools import lru_cache
 from typing import NamedTuple
 
@@ -358,21 +359,55 @@ class _BandFilter(NamedTuple):
     edge: int
 
 
+#: Band-pass designs kept as their bits, ``(order, lo, hi, rate)``: the second-order sections
+#: and ``sosfilt_zi`` of each.  The first is the band of every learning verdict (order 3,
+#: 0.2-6 Hz at 50 Hz): a live session tracks one trial after another, and the design functions
+#: live in scipy.signal, which costs about a second of CPU to import.  A test designs each one
+#: again with scipy and compares the bits.
+_STORED_DESIGNS = {
+    (3, 0.2, 6.0, 50.0): (
+        (
+            ("0x1.af2089897321cp-6", "0x1.af2089897321cp-5", "0x1.af2089897321cp-6",
+             "0x1.0000000000000p+0", "-0x1.1ce7cf11d960cp+0", "0x1.067ae7008bd2ep-1"),
+            ("0x1.0000000000000p+0", "0x0.0p+0", "-0x1.0000000000000p+0",
+             "0x1.0000000000000p+0", "-0x1.6ef3a22b88a75p+0", "0x1.ca7c82b8e1a9bp-2"),
+            ("0x1.0000000000000p+0", "-0x1.0000000000000p+1", "0x1.0000000000000p+0",
+             "0x1.0000000000000p+0", "-0x1.f9b30a5fc1834p+0", "0x1.f3ba4c6904054p-1"),
+        ),
+        (
+            ("0x1.e55cda572bad8p-3", "-0x1.bd1f323429712p-4"),
+            ("-0x1.0da075c42d0b4p-2", "-0x1.0da075c42d07fp-2"),
+            ("-0x0.0p+0", "0x0.0p+0"),
+        ),
+    ),
+}  # fmt: skip
+
+
+def _from_hex(rows) -> NDArray:
+    return np.array([[float.fromhex(v) for v in row] for row in rows])
+
+
 @lru_cache(maxsize=16)
 def _band_filter(order: int, lo: float, hi: float, rate: float) -> _BandFilter:
     """The Butterworth band-pass (low-pass when ``lo`` is 0) as second-order sections; the
     design and its initial conditions are the same for every trial of a study, so they are made
-    once (scipy's filters need the array writable; none of them writes to it)."""
-    from scipy.signal import butter, sosfilt_zi
-
-    if lo > 0:
-        sos = butter(order, [lo, hi], btype="bandpass", fs=rate, output="sos")
+    once (scipy's filters need the array writable; none of them writes to it), or taken from
+    :data:`_STORED_DESIGNS`."""
+    stored = _STORED_DESIGNS.get((order, lo, hi, rate))
+    if stored is not None:
+        sos, zi = _from_hex(stored[0]), _from_hex(stored[1])
     else:
-        sos = butter(order, hi, btype="lowpass", fs=rate, output="sos")
+        from scipy.signal import butter, sosfilt_zi
+
+        if lo > 0:
+            sos = butter(order, [lo, hi], btype="bandpass", fs=rate, output="sos")
+        else:
+            sos = butter(order, hi, btype="lowpass", fs=rate, output="sos")
+        zi = sosfilt_zi(sos)
     # sosfiltfilt's default pad: 3 * (2 * sections + 1 - the poles and zeros at the origin).
     ntaps = 2 * sos.shape[0] + 1
     ntaps -= min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
-    zi = sosfilt_zi(sos).reshape(1, sos.shape[0], 2)
+    zi = zi.reshape(1, sos.shape[0], 2)
     zi.setflags(write=False)  # only ever scaled into a new array
     return _BandFilter(np.ascontiguousarray(sos, dtype=float), zi, 3 * ntaps)
 
@@ -404,13 +439,36 @@ def _sosfilt_rows(sos: NDArray, x: NDArray, zi: NDArray) -> NDArray:
     contiguous float64: scipy's own kernel (``scipy.signal._sosfilt._sosfilt``, what
     ``sosfilt`` calls after moving axes, checking and copying its arguments), which costs less
     than ``sosfilt``'s Python around it for short rows.  Where the kernel cannot be imported
-    (a scipy that moved it), ``sosfilt`` itself."""
+    (a scipy that moved it), ``sosfilt`` itself.  Where scipy.signal is not imported yet (a
+    live session's verdict), :func:`_sosfilt_python`: the same bits, and a few milliseconds
+    for a verdict's rows against a second of CPU to import scipy.signal."""
+    if "scipy.signal" not in sys.modules:
+        return _sosfilt_python(sos, x, zi)
     kernel = _sosfilt_kernel()
     if kernel is None:  # a scipy without the kernel
         from scipy.signal import sosfilt
 
         return sosfilt(sos, x, axis=-1, zi=np.moveaxis(zi, 1, 0))[0]
     kernel(sos, x, zi)
+    return x
+
+
+def _sosfilt_python(sos: NDArray, x: NDArray, zi: NDArray) -> NDArray:
+    """scipy's sosfilt kernel in Python floats (IEEE doubles, each operation rounded as the
+    compiled loop rounds it): per sample, per section, the transposed direct form II
+    ``y = b0 x + z0; z0 = b1 x - a1 y + z1; z1 = b2 x - a2 y``.  ``x`` is filtered in place
+    and returned, as the kernel does (``zi`` is left alone)."""
+    sections = [tuple(row) for row in sos.tolist()]
+    for i, state in enumerate(zi.tolist()):
+        row = x[i].tolist()
+        for n, v in enumerate(row):
+            for (b0, b1, b2, _, a1, a2), z in zip(sections, state, strict=True):
+                y = b0 * v + z[0]
+                z[0] = b1 * v - a1 * y + z[1]
+                z[1] = b2 * v - a2 * y
+                v = y
+            row[n] = v
+        x[i] = row
     return x
 
 
@@ -436,11 +494,16 @@ def _hilbert_kernel(n_ext: int, first: int, count: int) -> tuple[int, NDArray]:
     wraps nothing for the outputs j = n_ext - 1 .. n_ext + count - 2, which are the wanted m.
     """
     from scipy import fft as sp_fft
-    from scipy.signal import hilbert
 
+    # scipy.signal.hilbert(impulse).imag, its steps (scipy.signal not imported for it).
     impulse = np.zeros(n_ext)
     impulse[0] = 1.0
-    g = hilbert(impulse).imag
+    spectrum = sp_fft.fft(impulse, n_ext)
+    half = (n_ext + 1) // 2
+    zero_from = n_ext // 2 + 1 if n_ext % 2 == 0 else half
+    spectrum[1:half] *= 2.0
+    spectrum[zero_from:] = 0.0
+    g = sp_fft.ifft(spectrum).imag
     span = n_ext + count - 1
     fft_n = sp_fft.next_fast_len(span, real=True)
     h = np.zeros(fft_n)

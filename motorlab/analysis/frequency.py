@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import functools
 import math
+import sys
 from typing import Literal
 
 import numpy as np
@@ -143,18 +144,74 @@ def decimate(
 
 
 def _resample_down(arr: NDArray[np.float64], factor: int) -> NDArray[np.float64]:
-    """``scipy.signal.resample_poly(arr, 1, factor, window=_antialias_fir(factor),
-    padtype="line")``, step by step as scipy does it: the filter zero-padded so that the
-    outputs fall on the input samples ``i * factor``, one ``upfirdn`` with line padding, the
-    excess removed.  The same bits, without the copy and padding of the filter on every call
-    (a fifth of a 5,000-sample decimation)."""
-    from scipy.signal import upfirdn
+    """``scipy.signal.resample_poly(arr, 1, factor, window=("kaiser", 5.0), padtype="line")``,
+    step by step as scipy does it: the filter zero-padded so that the outputs fall on the input
+    samples ``i * factor``, one ``upfirdn`` with line padding, the excess removed.
 
-    n_in = arr.size
-    n_out = -(-n_in // factor)
-    h, n_pre_remove = _padded_fir(factor, n_in)
-    y = upfirdn(h, arr, 1, factor, mode="line")
-    return np.asarray(y[n_pre_remove : n_pre_remove + n_out], dtype=float)
+    Two kernels give the same bits: scipy's compiled ``upfirdn`` where ``scipy.signal`` is
+    already imported (a batch analysis), else :func:`_upfirdn_down` in numpy.  Importing
+    ``scipy.signal`` costs about a second of CPU, far more than any one call: a live session's
+    verdict after each trial then never pays for it."""
+    h, n_pre_remove = _padded_fir(factor, arr.size)
+    n_out = -(-arr.size // factor)
+    if "scipy.signal" in sys.modules:
+        from scipy.signal import upfirdn
+
+        y = upfirdn(h, arr, 1, factor, mode="line")
+        return np.asarray(y[n_pre_remove : n_pre_remove + n_out], dtype=float)
+    return _upfirdn_down(h, arr, factor, n_pre_remove, n_out)
+
+
+def _upfirdn_down(
+    h: NDArray[np.float64], x: NDArray[np.float64], q: int, first: int, count: int
+) -> NDArray[np.float64]:
+    """``scipy.signal.upfirdn(h, x, 1, q, mode="line")[first : first + count]`` in numpy, to
+    the bit, for ``x`` of at least two samples.
+
+    upfirdn's C loop sums each output tap by tap in order, from zero: output ``k`` is
+    ``0 + x_e[k q - L + 1] h[L - 1] + ... + x_e[k q] h[0]`` (``L`` taps), ``x_e`` the input
+    extended at each end along the line through its first and last samples (``x[0] + j s``
+    before it, ``x[-1] + j s`` after it, ``s = (x[-1] - x[0]) / (n - 1)``).  Here every product
+    is one element of a (taps, outputs) array and ``np.add.reduce`` over its first axis adds
+    the rows in order, vectorised over the outputs (numpy sums pairwise only along the
+    contiguous axis; a zero column keeps that axis the outputs' when there is one output).
+    The product rows are contiguous slices of the extended signal laid out by phase
+    (``c[p, r] = x_e[start + r q + p]``): tap ``m = a q + p`` of every output is ``c[p, a:]``.
+    """
+    n = x.size
+    taps = h.size
+    h_rev = h[::-1]
+    blocks, rest = divmod(taps, q)
+    rows = count + blocks - 1 + (rest > 0)
+    start = first * q - taps + 1  # the extended signal's index of output 0's first tap
+    before = max(0, -start)
+    after = max(0, start + rows * q - n)
+    slope = (x[n - 1] - x[0]) / (n - 1)
+    ext = np.concatenate((
+        x[0] + np.arange(-before, 0, dtype=float) * slope,
+        x,
+        x[n - 1] + np.arange(1, after + 1, dtype=float) * slope,
+    ))  # fmt: skip
+    start += before
+    phases = np.ascontiguousarray(ext[start : start + rows * q].reshape(rows, q).T)
+    products = np.empty((taps, count + 1))
+    products[:, count] = 0.0
+    if blocks:
+        by_block = np.ndarray(
+            (blocks, q, count), dtype=float, buffer=phases, strides=(8, 8 * rows, 8)
+        )
+        np.multiply(
+            h_rev[: blocks * q].reshape(blocks, q, 1),
+            by_block,
+            out=products[: blocks * q, :count].reshape(blocks, q, count),
+        )
+    if rest:
+        np.multiply(
+            h_rev[blocks * q :, None],
+            phases[:rest, blocks : blocks + count],
+            out=products[blocks * q :, :count],
+        )
+    return np.add.reduce(products, axis=0, initial=0.0)[:count]
 
 
 @functools.lru_cache(maxsize=16)
@@ -177,15 +234,23 @@ def _padded_fir(factor: int, n_in: int) -> tuple[NDArray[np.float64], int]:
     return h, n_pre_remove
 
 
+#: Shape parameter of the Kaiser window of the anti-alias filter (resample_poly's default).
+KAISER_BETA = 5.0
+
+
 @functools.lru_cache(maxsize=8)
 def _antialias_fir(factor: int) -> NDArray[np.float64]:
-    """The FIR :func:`scipy.signal.resample_poly` designs for down-sampling by ``factor``
-    (its default: 20 * factor + 1 taps, Kaiser window with beta 5, cut-off at the new Nyquist
-    rate), designed once: the design cost a fifth of a decimation, and every trial of a study
-    uses the same one.  resample_poly copies a given filter, so the cached one is never written."""
-    from scipy.signal import firwin
-
-    taps = firwin(2 * 10 * factor + 1, 1.0 / factor, window=("kaiser", 5.0))
+    """The FIR :func:`scipy.signal.resample_poly` designs for down-sampling by ``factor``:
+    ``firwin(20 * factor + 1, 1 / factor, window=("kaiser", 5.0))``, designed once (every trial
+    of a study uses the same one), in numpy with scipy's operations in scipy's order (the
+    same bits): the ideal low-pass ``c sinc(c m)`` (cut-off ``c`` at the new Nyquist rate,
+    ``m`` the taps' offsets from the centre) times the Kaiser window (``np.kaiser`` computes
+    what scipy's does), scaled to unit gain at zero frequency."""
+    numtaps = 2 * 10 * factor + 1
+    cutoff = 1.0 / factor
+    m = np.arange(numtaps, dtype=float) - 0.5 * (numtaps - 1)
+    taps = cutoff * np.sinc(cutoff * m) * np.kaiser(numtaps, KAISER_BETA)
+    taps /= np.sum(taps)
     taps.setflags(write=False)
     return taps
 
