@@ -69,6 +69,7 @@ import signal
 import sys
 import time
 import traceback
+import types
 from dataclasses import dataclass
 
 from motorlab.devices.registry import is_udp, parse_udp
@@ -162,6 +163,28 @@ def _single_threaded_children():
                 os.environ.pop(key, None)
             else:
                 os.environ[key] = value
+
+
+@contextlib.contextmanager
+def _main_not_reimported():
+    """Start children in this block without this process' ``__main__`` module.
+
+    A *spawn* child imports its parent's main module again (``multiprocessing.spawn`` sends
+    its name or path: ``motorlab.cli.main`` and the whole command line, for a loop process
+    that needs none of it).  A main module with neither a ``__spec__`` name nor a
+    ``__file__`` is not sent: for the ``start()`` that pickles the preparation data, a bare
+    module stands in for it.  The loop's target and arguments live in this package and are
+    pickled by reference to it, never to ``__main__``.
+    """
+    main = sys.modules.get("__main__")
+    sys.modules["__main__"] = types.ModuleType("__main__")
+    try:
+        yield
+    finally:
+        if main is None:
+            del sys.modules["__main__"]
+        else:
+            sys.modules["__main__"] = main
 
 
 # -- the loop process ---------------------------------------------------------------------------
@@ -426,7 +449,7 @@ class LoopProcess:
             name="motorlab-loop",
             daemon=True,
         )
-        with ignoring_signals(), _single_threaded_children():
+        with ignoring_signals(), _single_threaded_children(), _main_not_reimported():
             self.process.start()
         child.close()
         self.busy = False
