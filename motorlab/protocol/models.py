@@ -114,21 +114,11 @@ class Rates(_Model):
     display_hz: RateHz = 50.0
 
 
-#: The longest fade-in of a task's force a protocol may declare, s.
-MAX_RAMP_UP_S = 2.0
-#: The longest ramp of the force to zero after a trip: the session promises zero within 100 ms.
-MAX_RAMP_DOWN_S = 0.1
-
-#: Default bound on the rate of change of the commanded force, N/s (per tick: this over the
-#: haptic rate, 0.4 N at 500 Hz and 0.2 N at 1 kHz).  Chosen from data: the largest change of
-#: the commanded force from one tick to the next over normal trials (tick 0, the catch switch,
-#: the trial's end and trips left out) was 53 N/s for resonance (the shipped protocol's six
-#: seatings, adaptive and phenomenological participants, 500 Hz and 1 kHz: 52.9, 38.3 and
-#: 26.8 N/s) and 85 N/s for reaching (the shipped reaching protocols with their curl fields
-#: and channels of 2000 and 3000 N/m, the simulated learner at 1 kHz: 78 and 85 N/s).  200 N/s
-#: is 2.4 times the larger, and lets the ramp after a trip bring the 20 N that needs no
-#: acknowledgement to zero in 100 ms.
-DEFAULT_MAX_FORCE_RATE_N_PER_S = 200.0
+# The force ramps' bounds live in motorlab.limits: the loop process' guard reads them there
+# without importing the protocol models (pydantic).
+MAX_RAMP_UP_S = limits.MAX_RAMP_UP_S
+MAX_RAMP_DOWN_S = limits.MAX_RAMP_DOWN_S
+DEFAULT_MAX_FORCE_RATE_N_PER_S = limits.DEFAULT_MAX_FORCE_RATE_N_PER_S
 
 
 class Safety(_Model):

@@ -70,7 +70,7 @@ import sys
 import time
 import traceback
 import types
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from motorlab.devices.registry import is_udp, parse_udp
 from motorlab.errors import DeviceError, SessionError
@@ -165,6 +165,17 @@ def _single_threaded_children():
                 os.environ[key] = value
 
 
+def _plain_settings(settings: object) -> object:
+    """A protocol model's fields as plain attributes (a ``SimpleNamespace``; anything else as
+    it is): what the loop reads of the seating's ``safety`` and ``y_constraint``, the same
+    values, without the pydantic models, whose module costs the loop process ~0.4 s of CPU to
+    import when its arguments are unpickled."""
+    fields = getattr(type(settings), "model_fields", None)
+    if not isinstance(fields, dict):
+        return settings
+    return types.SimpleNamespace(**{name: getattr(settings, name) for name in fields})
+
+
 @contextlib.contextmanager
 def _main_not_reimported():
     """Start children in this block without this process' ``__main__`` module.
@@ -243,8 +254,6 @@ def open_loop_device(config: LoopConfig):
 
 def loop_guard(safety, rate_hz: float, device) -> SafetyGuard:
     """The trial's guard: the protocol's limits, with the lower of its force limit and the device's."""
-    from dataclasses import replace
-
     from motorlab.session.safety import SafetySettings
 
     limit = device.capabilities.max_continuous_force_n
@@ -443,6 +452,8 @@ class LoopProcess:
         self.heartbeat = ctx.RawValue("q", 0)
         self.stall_s = stall_s
         self._conn, child = ctx.Pipe()
+        config = replace(config, safety=_plain_settings(config.safety),
+                         y_constraint=_plain_settings(config.y_constraint))  # fmt: skip
         self.process = ctx.Process(
             target=_loop_main,
             args=(child, config, self.ring.name, self.stop_flag, os.getpid(), self.heartbeat),

@@ -40,11 +40,7 @@ import math
 from dataclasses import dataclass
 
 from motorlab.errors import ProtocolError
-from motorlab.protocol.models import (
-    DEFAULT_MAX_FORCE_RATE_N_PER_S,
-    MAX_RAMP_DOWN_S,
-    MAX_RAMP_UP_S,
-)
+from motorlab.limits import DEFAULT_MAX_FORCE_RATE_N_PER_S, MAX_RAMP_DOWN_S, MAX_RAMP_UP_S
 from motorlab.session.safety_arrays import WholeTrialGuard
 
 #: ``phase_code`` while forces pass through (saturated).
