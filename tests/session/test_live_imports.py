@@ -1,14 +1,21 @@
-"""A live session's process stays light: what it imports to judge a trial.
+"""A live session's processes stay light: what they import.
 
 The session process judges every learning and wash-out trial as it ends (decimation to 50 Hz,
 the Hilbert tracker, the verdict).  scipy.signal, which once did that, costs about a second
 of CPU to import, pandas, statsmodels and matplotlib more: none of them may be loaded by it.
+
+The loop process (multiprocessing *spawn*) runs the loop only: it must not import the session's
+main module again (``motorlab.cli.main`` and typer), nor the protocol models (pydantic) that
+its arguments once carried.
 """
 
 from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
+
+SHORT = Path(__file__).resolve().parents[1] / "data" / "protocols" / "short.yaml"
 
 HEAVY = ("scipy.signal", "scipy.stats", "scipy.interpolate", "pandas", "statsmodels",
          "matplotlib")  # fmt: skip
@@ -45,3 +52,36 @@ def test_judging_a_trial_in_the_session_process_imports_no_scipy_signal_pandas_o
     lines = out.stdout.strip().splitlines()
     assert lines[-2] == "ANSWERS=[(0.9, 'within'), (0.9, 'within')]", out.stdout + out.stderr
     assert lines[-1] == "HEAVY=", out.stdout + out.stderr
+
+
+# A session's main module: heavy imports at its top (as the CLI's), the loop process started
+# from under ``if __name__ == "__main__"`` with the seating's protocol settings, then closed.
+MAIN = f"""
+import typer  # the CLI's, at the top of the session's __main__
+
+from motorlab.protocol import load_protocol
+from motorlab.session.rtloop import LoopConfig, LoopProcess
+
+if __name__ == "__main__":
+    settings = load_protocol({str(SHORT)!r}).seating("A").settings
+    loop = LoopProcess(LoopConfig(device="sim:adaptive", participant="P01", seed=0,
+                                  rate_hz=settings.rates.haptic_hz, safety=settings.safety,
+                                  y_constraint=settings.y_constraint, realtime_priority=False))
+    print("READY=" + str(sorted(loop.info)))
+    loop.close()
+"""
+
+
+def test_the_loop_process_imports_neither_the_sessions_main_module_nor_the_protocol(tmp_path):
+    # -X importtime reaches the spawned child: each module's line appears once per process
+    # that imports it.
+    main = tmp_path / "session_main.py"
+    main.write_text(MAIN)
+    out = subprocess.run([sys.executable, "-X", "importtime", str(main)], capture_output=True,
+                         text=True, check=True, cwd=tmp_path, timeout=120)  # fmt: skip
+    assert "READY=" in out.stdout, out.stdout + out.stderr[-2000:]
+    imported = [line.rsplit("|", 1)[-1].strip() for line in out.stderr.splitlines()
+                if line.startswith("import time:")]  # fmt: skip
+    assert "motorlab.session.paced" in imported  # the child's own imports are counted
+    counts = {name: imported.count(name) for name in ("typer", "pydantic", "motorlab.protocol")}
+    assert counts == {"typer": 1, "pydantic": 1, "motorlab.protocol": 1}, counts
