@@ -52,6 +52,15 @@ last received is then the device's own business: its watchdog, armed by the adap
 SDK has one (``docs/devices.md``), or the udp controller's link timeout.  Elsewhere the loop
 polls ``os.getppid()`` every :data:`PARENT_CHECK_TICKS` ticks and stops through the ramp.
 
+The loop process starts light: it imports the loop, the device and the engine, and nothing of
+the session's command line.  *Spawn* would import the session's ``__main__`` again
+(``motorlab.cli.main``, typer): while the child is started a bare module stands in for it
+(:func:`_main_not_reimported`).  Its arguments carry the seating's ``safety`` and
+``y_constraint`` as plain attributes (:func:`_plain_settings`), not the protocol's pydantic
+models, and the guard takes its bounds from :mod:`motorlab.limits`: unpickling a model imported
+the whole protocol package.  A loop process's start cost 0.75 s of CPU and costs 0.36 s (docs/
+architecture.md, "What a live session imports").
+
 A stuck loop cannot hold the session either.  The loop counts its ticks in a shared
 *heartbeat*; the session process, waiting for a trial, ends a loop process whose heartbeat has
 not moved for :data:`LOOP_STALL_S` (SIGKILL: it cannot answer anything else then), long after
