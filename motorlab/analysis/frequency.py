@@ -197,8 +197,9 @@ def _upfirdn_down(
     products = np.empty((taps, count + 1))
     products[:, count] = 0.0
     if blocks:
+        item = phases.itemsize
         by_block = np.ndarray(
-            (blocks, q, count), dtype=float, buffer=phases, strides=(8, 8 * rows, 8)
+            (blocks, q, count), dtype=float, buffer=phases, strides=(item, item * rows, item)
         )
         np.multiply(
             h_rev[: blocks * q].reshape(blocks, q, 1),

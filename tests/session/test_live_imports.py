@@ -28,7 +28,7 @@ import sys
 import numpy as np
 import motorlab.cli.main, motorlab.cli.run
 import motorlab.session.live, motorlab.session.runner, motorlab.session.rtloop
-import motorlab.tasks.resonance.live, motorlab.tasks.reaching.live
+import motorlab.tasks.resonance.live, motorlab.tasks.reaching.live, motorlab.tasks.reaching.validity
 import motorlab.devices.registry, motorlab.devices.udp
 from motorlab.analysis import learning_verdict
 from motorlab.session import machine
