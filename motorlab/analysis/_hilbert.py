@@ -439,10 +439,10 @@ def _sosfilt_rows(sos: NDArray, x: NDArray, zi: NDArray) -> NDArray:
     contiguous float64: scipy's own kernel (``scipy.signal._sosfilt._sosfilt``, what
     ``sosfilt`` calls after moving axes, checking and copying its arguments), which costs less
     than ``sosfilt``'s Python around it for short rows.  Where the kernel cannot be imported
-    (a scipy that moved it), ``sosfilt`` itself.  Where scipy.signal is not imported yet (a
-    live session's verdict), :func:`_sosfilt_python`: the same bits, and a few milliseconds
-    for a verdict's rows against a second of CPU to import scipy.signal."""
-    if "scipy.signal" not in sys.modules:
+    (a scipy that moved it), ``sosfilt`` itself.  Where scipy.signal is not imported yet and
+    the work is small (a live session's verdict: a few milliseconds), :func:`_sosfilt_python`:
+    the same bits, without the second of CPU that importing scipy.signal costs."""
+    if "scipy.signal" not in sys.modules and x.size * sos.shape[0] <= _PYTHON_SOSFILT_MAX:
         return _sosfilt_python(sos, x, zi)
     kernel = _sosfilt_kernel()
     if kernel is None:  # a scipy without the kernel
@@ -451,6 +451,12 @@ def _sosfilt_rows(sos: NDArray, x: NDArray, zi: NDArray) -> NDArray:
         return sosfilt(sos, x, axis=-1, zi=np.moveaxis(zi, 1, 0))[0]
     kernel(sos, x, zi)
     return x
+
+
+#: Sample-sections (samples x sections) up to which :func:`_sosfilt_rows` filters in Python
+#: where scipy.signal is not imported: about 0.1 s at ~0.5 us each, a tenth of the import.  A
+#: verdict's two rows of a 120 s trial are 45,000; a batch of many rows imports scipy.signal.
+_PYTHON_SOSFILT_MAX = 200_000
 
 
 def _sosfilt_python(sos: NDArray, x: NDArray, zi: NDArray) -> NDArray:

@@ -180,10 +180,13 @@ def test_the_band_pass_without_scipy_signal_is_sosfiltfilt(monkeypatch):
     rng = np.random.default_rng(11)
     band = _hilbert._band_filter(3, 0.2, 6.0, 50.0)
     x = np.cumsum(rng.standard_normal((2, 1700)), axis=1)
-    want = sosfiltfilt(band.sos, x)
+    many = np.cumsum(rng.standard_normal((64, 1700)), axis=1)  # past the Python kernel's bound
+    want, want_many = sosfiltfilt(band.sos, x), sosfiltfilt(band.sos, many)
     monkeypatch.delitem(sys.modules, "scipy.signal")
     assert _same_bits(_hilbert._sosfiltfilt(band, x), want)
     assert "scipy.signal" not in sys.modules
+    # A batch of rows takes the compiled kernel (importing scipy.signal costs less than Python).
+    assert _same_bits(_hilbert._sosfiltfilt(band, many), want_many)
 
 
 @pytest.mark.parametrize("n_ext", [1, 2, 3, 36, 37, 1600, 1601, 2875])
