@@ -185,26 +185,36 @@ def _plain_settings(settings: object) -> object:
     return types.SimpleNamespace(**{name: getattr(settings, name) for name in fields})
 
 
+def _is_the_cli(module: object) -> bool:
+    """Whether ``module`` (a process' ``__main__``) is motorlab's command line: run as
+    ``python -m motorlab.cli.main``, or the console script that imports its ``main``."""
+    spec_name = getattr(getattr(module, "__spec__", None), "name", None)
+    main_from = getattr(getattr(module, "main", None), "__module__", None)
+    return spec_name == "motorlab.cli.main" or main_from == "motorlab.cli.main"
+
+
 @contextlib.contextmanager
 def _main_not_reimported():
-    """Start children in this block without this process' ``__main__`` module.
+    """Start children in this block without this process' ``__main__`` module, where that is
+    motorlab's command line.
 
     A *spawn* child imports its parent's main module again (``multiprocessing.spawn`` sends
     its name or path: ``motorlab.cli.main`` and the whole command line, for a loop process
     that needs none of it).  A main module with neither a ``__spec__`` name nor a
     ``__file__`` is not sent: for the ``start()`` that pickles the preparation data, a bare
     module stands in for it.  The loop's target and arguments live in this package and are
-    pickled by reference to it, never to ``__main__``.
+    pickled by reference to it, never to ``__main__``.  Any other main module (a lab's script
+    that starts a loop with its own trial classes) is sent as spawn sends it.
     """
     main = sys.modules.get("__main__")
+    if not _is_the_cli(main):
+        yield
+        return
     sys.modules["__main__"] = types.ModuleType("__main__")
     try:
         yield
     finally:
-        if main is None:
-            del sys.modules["__main__"]
-        else:
-            sys.modules["__main__"] = main
+        sys.modules["__main__"] = main
 
 
 # -- the loop process ---------------------------------------------------------------------------

@@ -54,11 +54,11 @@ def test_judging_a_trial_in_the_session_process_imports_no_scipy_signal_pandas_o
     assert lines[-1] == "HEAVY=", out.stdout + out.stderr
 
 
-# A session's main module: heavy imports at its top (as the CLI's), the loop process started
-# from under ``if __name__ == "__main__"`` with the seating's protocol settings, then closed.
+# A session's main module as the ``motorlab`` console script is (it imports the CLI's main), the
+# loop process started from under ``if __name__ == "__main__"`` with the seating's protocol
+# settings, then closed.
 MAIN = f"""
-import typer  # the CLI's, at the top of the session's __main__
-
+from motorlab.cli.main import main  # as the console script does (typer and the CLI)
 from motorlab.protocol import load_protocol
 from motorlab.session.rtloop import LoopConfig, LoopProcess
 
@@ -85,3 +85,23 @@ def test_the_loop_process_imports_neither_the_sessions_main_module_nor_the_proto
     assert "motorlab.session.paced" in imported  # the child's own imports are counted
     counts = {name: imported.count(name) for name in ("typer", "pydantic", "motorlab.protocol")}
     assert counts == {"typer": 1, "pydantic": 1, "motorlab.protocol": 1}, counts
+
+
+def test_a_main_module_that_is_not_the_cli_still_reaches_the_child(monkeypatch, tmp_path):
+    # A lab's own script may start a loop with trial classes of its own: spawn sends it.
+    import multiprocessing.spawn
+    import types
+
+    from motorlab.cli import main as cli
+    from motorlab.session.rtloop import _main_not_reimported
+
+    script = types.ModuleType("__main__")
+    script.__file__ = str(tmp_path / "lab_script.py")
+    monkeypatch.setitem(sys.modules, "__main__", script)
+    with _main_not_reimported():
+        assert "init_main_from_path" in multiprocessing.spawn.get_preparation_data("loop")
+    script.main = cli.main  # the console script: ``from motorlab.cli.main import main``
+    with _main_not_reimported():
+        data = multiprocessing.spawn.get_preparation_data("loop")
+        assert "init_main_from_path" not in data and "init_main_from_name" not in data
+    assert sys.modules["__main__"] is script
