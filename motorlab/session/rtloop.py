@@ -58,8 +58,8 @@ the session's command line.  *Spawn* would import the session's ``__main__`` aga
 (:func:`_main_not_reimported`).  Its arguments carry the seating's ``safety`` and
 ``y_constraint`` as plain attributes (:func:`_plain_settings`), not the protocol's pydantic
 models, and the guard takes its bounds from :mod:`motorlab.limits`: unpickling a model imported
-the whole protocol package.  A loop process's start cost 0.75 s of CPU and costs 0.36 s (docs/
-architecture.md, "What a live session imports").
+the whole protocol package.  A loop process's start cost 0.65 s of CPU and costs 0.38 s
+(``docs/architecture.md``, "What a live session imports").
 
 A stuck loop cannot hold the session either.  The loop counts its ticks in a shared
 *heartbeat*; the session process, waiting for a trial, ends a loop process whose heartbeat has
