@@ -52,6 +52,15 @@ last received is then the device's own business: its watchdog, armed by the adap
 SDK has one (``docs/devices.md``), or the udp controller's link timeout.  Elsewhere the loop
 polls ``os.getppid()`` every :data:`PARENT_CHECK_TICKS` ticks and stops through the ramp.
 
+The loop process starts light: it imports the loop, the device and the engine, and nothing of
+the session's command line.  *Spawn* would import the session's ``__main__`` again
+(``motorlab.cli.main``, typer): while the child is started a bare module stands in for it
+(:func:`_main_not_reimported`).  Its arguments carry the seating's ``safety`` and
+``y_constraint`` as plain attributes (:func:`_plain_settings`), not the protocol's pydantic
+models, and the guard takes its bounds from :mod:`motorlab.limits`: unpickling a model imported
+the whole protocol package.  A loop process's start cost 0.65 s of CPU and costs 0.38 s
+(``docs/architecture.md``, "What a live session imports").
+
 A stuck loop cannot hold the session either.  The loop counts its ticks in a shared
 *heartbeat*; the session process, waiting for a trial, ends a loop process whose heartbeat has
 not moved for :data:`LOOP_STALL_S` (SIGKILL: it cannot answer anything else then), long after
@@ -69,7 +78,8 @@ import signal
 import sys
 import time
 import traceback
-from dataclasses import dataclass
+import types
+from dataclasses import dataclass, replace
 
 from motorlab.devices.registry import is_udp, parse_udp
 from motorlab.errors import DeviceError, SessionError
@@ -164,6 +174,49 @@ def _single_threaded_children():
                 os.environ[key] = value
 
 
+def _plain_settings(settings: object) -> object:
+    """A protocol model's fields as plain attributes (a ``SimpleNamespace``; anything else as
+    it is): what the loop reads of the seating's ``safety`` and ``y_constraint``, the same
+    values, without the pydantic models, whose module costs the loop process ~0.4 s of CPU to
+    import when its arguments are unpickled."""
+    fields = getattr(type(settings), "model_fields", None)
+    if not isinstance(fields, dict):
+        return settings
+    return types.SimpleNamespace(**{name: getattr(settings, name) for name in fields})
+
+
+def _is_the_cli(module: object) -> bool:
+    """Whether ``module`` (a process' ``__main__``) is motorlab's command line: run as
+    ``python -m motorlab.cli.main``, or the console script that imports its ``main``."""
+    spec_name = getattr(getattr(module, "__spec__", None), "name", None)
+    main_from = getattr(getattr(module, "main", None), "__module__", None)
+    return spec_name == "motorlab.cli.main" or main_from == "motorlab.cli.main"
+
+
+@contextlib.contextmanager
+def _main_not_reimported():
+    """Start children in this block without this process' ``__main__`` module, where that is
+    motorlab's command line.
+
+    A *spawn* child imports its parent's main module again (``multiprocessing.spawn`` sends
+    its name or path: ``motorlab.cli.main`` and the whole command line, for a loop process
+    that needs none of it).  A main module with neither a ``__spec__`` name nor a
+    ``__file__`` is not sent: for the ``start()`` that pickles the preparation data, a bare
+    module stands in for it.  The loop's target and arguments live in this package and are
+    pickled by reference to it, never to ``__main__``.  Any other main module (a lab's script
+    that starts a loop with its own trial classes) is sent as spawn sends it.
+    """
+    main = sys.modules.get("__main__")
+    if not _is_the_cli(main):
+        yield
+        return
+    sys.modules["__main__"] = types.ModuleType("__main__")
+    try:
+        yield
+    finally:
+        sys.modules["__main__"] = main
+
+
 # -- the loop process ---------------------------------------------------------------------------
 
 
@@ -220,8 +273,6 @@ def open_loop_device(config: LoopConfig):
 
 def loop_guard(safety, rate_hz: float, device) -> SafetyGuard:
     """The trial's guard: the protocol's limits, with the lower of its force limit and the device's."""
-    from dataclasses import replace
-
     from motorlab.session.safety import SafetySettings
 
     limit = device.capabilities.max_continuous_force_n
@@ -420,13 +471,15 @@ class LoopProcess:
         self.heartbeat = ctx.RawValue("q", 0)
         self.stall_s = stall_s
         self._conn, child = ctx.Pipe()
+        config = replace(config, safety=_plain_settings(config.safety),
+                         y_constraint=_plain_settings(config.y_constraint))  # fmt: skip
         self.process = ctx.Process(
             target=_loop_main,
             args=(child, config, self.ring.name, self.stop_flag, os.getpid(), self.heartbeat),
             name="motorlab-loop",
             daemon=True,
         )
-        with ignoring_signals(), _single_threaded_children():
+        with ignoring_signals(), _single_threaded_children(), _main_not_reimported():
             self.process.start()
         child.close()
         self.busy = False
