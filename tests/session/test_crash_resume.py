@@ -18,7 +18,10 @@ from motorlab.recording import StudyLayout, is_temp_name, read_trial
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "protocols" / "erdogan2014-resonance.yaml"
-KILLS = 12  # a quarter at any moment from launch, the rest mid-session
+#: A quarter at any moment from launch, the rest mid-session.  Each kill costs a process start
+#: (seconds of imports) and the resume after it; 8 seeded moments cover launch, mid-trial and
+#: between trials as 12 did, at two thirds of the test's time.
+KILLS = 8
 BLOCKS = 2  # 40 learning + 2 catch blocks of 5 + 1 wash-out: about 1 s of work with --fast
 
 
