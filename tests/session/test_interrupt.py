@@ -238,10 +238,15 @@ def test_sigterm_mid_trial_with_a_simulated_participant(tmp_path, protocol_file)
     # the guard's own record of the trip (the trial's closing "abort" event has no reason)
     trips = [e for e in dropped[0]["events"] if e["type"] == "abort" and "reason" in e]
     assert [e["reason"] for e in trips] == ["interrupted (SIGINT or SIGTERM)"]
-    resumed = start_session(protocol_file, study, "sim:adaptive", tmp_path / "o2.txt", "--resume")
+    # The resume without pacing: what it must do is complete the interrupted session, and the
+    # SIGINT test above resumes one in real time; paced, this resume was 8 s of the test's 20.
+    resumed = start_session(protocol_file, study, "sim:adaptive", tmp_path / "o2.txt", "--resume",
+                            "--fast")  # fmt: skip
     _, err = resumed.communicate(timeout=120)
     assert resumed.returncode == 0, err.decode()
-    assert json.loads(manifest_path.read_text())["status"] == "complete"
+    manifest = json.loads(manifest_path.read_text())
+    assert manifest["status"] == "complete"
+    assert [t["run"] for t in manifest["trials"]] == [1, 2, 3, 4]
     assert load_protocol(protocol_file).seating("A").settings.safety.ramp_down_s == RAMP_S
 
 
