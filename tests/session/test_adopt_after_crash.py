@@ -23,6 +23,7 @@ from pathlib import Path
 import pytest
 from _protocols import short_protocol
 from _reaching import live_protocol
+from console._console import keep_its_rate
 
 from motorlab.recording import StudyLayout, is_temp_name, read_trial, sha256_file
 
@@ -113,6 +114,7 @@ class Reaching:
              "1000", "--quiet", "--reach", "0.1"],
             env={**os.environ, "MOTORLAB_UDP_TOKEN": TOKEN},
         )  # fmt: skip
+        keep_its_rate(peer)  # a controller keeps its rate on its own hardware, whatever the load
         try:
             yield f"udp:127.0.0.1:{port}"
         finally:
@@ -205,26 +207,50 @@ def _launch(task, protocol: Path, study: Path, device: str, *, resume: bool):
     )  # fmt: skip
 
 
+#: An unattended session that drops three attempts in a row stops as "aborted" (exit 1): a
+#: loaded machine can make it so (the reaching case did, before a third trial was recorded, at
+#: load 9).  That session is resumable, so the test resumes it, at most this many times.
+ABORTED_RESUMES = 3
+
+
+def _run_until(task, protocol: Path, study: Path, session: Path, *, resume: bool, kill: bool):
+    """Run the session (``--resume`` if asked) and resume it after each unattended abort;
+    with ``kill``, SIGKILL it once it has :data:`KILL_AFTER` trial files, else let it complete."""
+    for _ in range(ABORTED_RESUMES + 1):
+        with task.device() as device:
+            proc = _launch(task, protocol, study, device, resume=resume)
+            try:
+                deadline = time.monotonic() + 300  # a bound on a loaded machine, not a check
+                while (
+                    kill
+                    and proc.poll() is None
+                    and (not session.is_dir() or len(trial_files(session)) < KILL_AFTER)
+                ):
+                    assert time.monotonic() < deadline, "the session recorded too few trials"
+                    time.sleep(0.01)
+                if kill and proc.poll() is None:
+                    proc.send_signal(signal.SIGKILL)
+                    proc.wait()
+                    assert proc.returncode == -signal.SIGKILL
+                    return
+                _, err = proc.communicate(timeout=300)
+            finally:
+                proc.kill()
+                proc.wait()
+        err = err.decode()
+        if proc.returncode == 0 and not kill:
+            return
+        assert proc.returncode == 1 and "session aborted" in err, (proc.returncode, err)
+        resume = True
+    raise AssertionError(f"the session aborted {ABORTED_RESUMES + 1} times in a row: {err}")
+
+
 @pytest.mark.parametrize("task", TASKS, ids=lambda t: t.name)
 def test_a_live_session_killed_after_some_trials_resumes_and_adopts(task, tmp_path):
     study = tmp_path / "study"
     protocol = task.protocol(tmp_path)
     session = task.session_dir(study)
-    with task.device() as device:
-        proc = _launch(task, protocol, study, device, resume=False)
-        try:
-            deadline = time.monotonic() + 300  # a generous bound on a loaded machine, not a check
-            while (not session.is_dir() or len(trial_files(session)) < KILL_AFTER) and (
-                proc.poll() is None
-            ):
-                assert time.monotonic() < deadline, "the session recorded too few trials"
-                time.sleep(0.01)
-            assert proc.poll() is None, proc.communicate()[1].decode()
-            proc.send_signal(signal.SIGKILL)
-        finally:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == -signal.SIGKILL
+    _run_until(task, protocol, study, session, resume=False, kill=True)
     # The kill fell after the trial's manifest rewrite, or (rarely) between its link and the
     # rewrite; the second is the case under test, so make it so in the first.
     names = trial_files(session)
@@ -233,8 +259,5 @@ def test_a_live_session_killed_after_some_trials_resumes_and_adopts(task, tmp_pa
         unlisted = {lose_last_entry(session)["file"]}
     (lost,) = unlisted
     before = trial_files(session)
-    with task.device() as device:
-        resumed = _launch(task, protocol, study, device, resume=True)
-        _, err = resumed.communicate(timeout=300)
-    assert resumed.returncode == 0, err.decode()
+    _run_until(task, protocol, study, session, resume=True, kill=False)
     check_adopted(session, before, lost)
