@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 import pytest
-from hostile.harness import ROOT, motorlab_command, run_motorlab
+from hostile.harness import ROOT, motorlab_command, run_motorlab_cases
 
 pylsl = pytest.importorskip("pylsl")
 
@@ -47,10 +47,23 @@ def _refused(res, needle: str, study: Path) -> None:
     assert not study.exists()
 
 
-@pytest.mark.parametrize("wait", ["-1", "nan", "inf", "1e9", "-0.0001"])
-def test_a_wait_out_of_bounds_is_refused_before_anything(wait, tmp_path):
-    study = tmp_path / "study"
-    run = run_motorlab(*_run_args(study, f"--lsl-wait={wait}"), timeout_s=HANG_S)
+BAD_WAITS = ["-1", "nan", "inf", "1e9", "-0.0001"]
+
+
+@pytest.fixture(scope="module")
+def bad_wait_runs(tmp_path_factory) -> dict:
+    """Every bad ``--lsl-wait`` run by ``main()`` one after the other in one child process (a
+    process start each was most of these tests' time): wait -> (its run, its study folder)."""
+    folder = tmp_path_factory.mktemp("lsl-waits")
+    studies = {wait: folder / f"study-{i}" for i, wait in enumerate(BAD_WAITS)}
+    cases = [_run_args(studies[wait], f"--lsl-wait={wait}") for wait in BAD_WAITS]
+    runs = run_motorlab_cases(cases, timeout_s=HANG_S * len(cases))
+    return {wait: (run, studies[wait]) for wait, run in zip(BAD_WAITS, runs, strict=True)}
+
+
+@pytest.mark.parametrize("wait", BAD_WAITS)
+def test_a_wait_out_of_bounds_is_refused_before_anything(wait, bad_wait_runs):
+    run, study = bad_wait_runs[wait]
     assert not run.timed_out, run.describe()
     _refused(run, "--lsl-wait: expected seconds from 0 to 3600", study)
 
