@@ -281,17 +281,18 @@ def test_the_ramp_after_a_trip_keeps_the_bound():
 
 def vendor_protocol(rate: int) -> str:
     """tests/data/protocols/minimal.yaml cut to one learning trial and one catch block of three,
-    all 1 s (switch at 0.5 s; a step is a step whatever a trial lasts), at ``rate``, with a
-    lenient watchdog for a loaded machine."""
+    all 0.5 s (switch at 0.25 s; a step is a step whatever a trial lasts, and each trial still
+    holds its 0.1 s fade-in and 0.05 s fade-out), at ``rate``, with a lenient watchdog for a
+    loaded machine."""
     text = MINIMAL.read_text()
     for old, new in (
         ("trials_first_day: 12", "trials_first_day: 1"),
         ("trials_later_days: 10", "trials_later_days: 1"),
-        ("trial_duration_s: 4", "trial_duration_s: 1"),
+        ("trial_duration_s: 4", "trial_duration_s: 0.5"),
         ("{window: 10, required: 8, tolerance: 0.05}", "{window: 1, required: 1, tolerance: 0.05}"),
         ("max_extensions: 1", "max_extensions: 0"),
         ("blocks: 2\n    trial_duration_s: 6\n    switch_time_s: 3",
-         "blocks: 1\n    trial_duration_s: 1\n    switch_time_s: 0.5"),
+         "blocks: 1\n    trial_duration_s: 0.5\n    switch_time_s: 0.25"),
         ("seating_order:", f"  rates: {{haptic_hz: {rate}, display_hz: 50}}\n"
          "  safety: {watchdog_period_s: 0.25}\nseating_order:"),
     ):  # fmt: skip
