@@ -17,6 +17,16 @@ def protocol_file(tmp_path) -> Path:
 
 
 @pytest.fixture()
+def brief_protocol_file(tmp_path) -> Path:
+    """The short protocol with two learning trials, four trials in all (the catch block's two
+    included): for the tests of what a live session serves, streams or survives, whatever its
+    length (each trial of a live session costs its length in wall time and in CPU)."""
+    path = tmp_path / "console-brief.yaml"
+    path.write_text(protocol_text(learning=2))
+    return path
+
+
+@pytest.fixture()
 def sessions():
     started: list[Session] = []
 

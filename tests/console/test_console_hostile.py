@@ -211,10 +211,10 @@ def test_garbage_frames_and_too_many_clients_leave_the_others_served(served):
 
 
 def test_fifty_clients_and_a_garbage_client_leave_a_live_session_unharmed(
-    tmp_path, protocol_file, sessions
+    tmp_path, brief_protocol_file, sessions
 ):
     study = tmp_path / "study"
-    session = sessions(protocol_file, study, "--monitor", "0",
+    session = sessions(brief_protocol_file, study, "--monitor", "0",
                        env=environment(MOTORLAB_CONSOLE_TOKEN=TOKEN))  # fmt: skip
     host = session.url.split("//")[1].rstrip("/")
     traces = [0] * 50
@@ -258,7 +258,7 @@ def test_fifty_clients_and_a_garbage_client_leave_a_live_session_unharmed(
         stop.set()
         thread.join(timeout=30)
     manifest = read_manifest(study / "sub-P01" / "ses-A" / "session.json")
-    assert manifest["status"] == "complete" and len(manifest["trials"]) == 6
+    assert manifest["status"] == "complete" and len(manifest["trials"]) == 4
     # nothing the clients sent stopped a trial (a loaded machine may drop one for its watchdog)
     drops = [e["reason"] for e in manifest["events"] if e["type"] == "trial_dropped"]
     assert not {"abort", "pause"} & set(drops), drops

@@ -84,7 +84,7 @@ def follow(url: str, topics: tuple[str, ...], done: threading.Event, out: dict) 
     ],
 )
 def test_a_foxglove_client_decodes_the_ticks_live_and_the_trial_files_channels(
-    tmp_path, protocol_file, sessions, device
+    tmp_path, brief_protocol_file, sessions, device
 ):
     pytest.importorskip("foxglove")
     if device == "mouse":
@@ -94,7 +94,7 @@ def test_a_foxglove_client_decodes_the_ticks_live_and_the_trial_files_channels(
     study = tmp_path / "study"
     # --foxglove-wait: the first trial waits for this client's subscription to the live ticks,
     # however long a loaded machine takes to run the client's thread
-    session = sessions(protocol_file, study, "--foxglove", "0", "--foxglove-wait", "60",
+    session = sessions(brief_protocol_file, study, "--foxglove", "0", "--foxglove-wait", "60",
                        "--monitor", "0", device=device, env=environment())  # fmt: skip
     deadline = time.monotonic() + 30
     while not (found := re.search(r"foxglove: (ws://\S+)", session.out.read_text())):

@@ -32,16 +32,20 @@ def refused_after(page, button: str) -> str:
     return page.text_content("#refused")
 
 
-#: The learning trials' length, s: the operator's pause must land before the session's end,
+#: The learning trials' length, s: the operator's pause must land before the last trial starts,
 #: and a starved Chromium took more than the 8 s of 1.2 s trials from the first trial to it.
 LEARNING_S = 6.0
+#: Learning trials: three leave the pause 19 s (four left it 25 s, and cost 6 s more of a
+#: session that is as long as its trials); then the catch block's two.
+LEARNING = 3
+TRIALS = LEARNING + 2
 
 
 def test_console_follows_the_session_and_the_watchers_controls_change_nothing(
     tmp_path, sessions, pages
 ):
     protocol = tmp_path / "console.yaml"
-    protocol.write_text(protocol_text(learning_s=LEARNING_S))
+    protocol.write_text(protocol_text(learning=LEARNING, learning_s=LEARNING_S))
     study = tmp_path / "study"
     session = sessions(protocol, study, "--monitor", "0")
     watcher, operator = pages(session.url), pages(session.url)
@@ -55,7 +59,7 @@ def test_console_follows_the_session_and_the_watchers_controls_change_nothing(
     assert said == "pause: done", f"{said}: the click came after the session's end"
     page.wait_for_function(f"() => {STATE}.status === 'paused'")
     paused_at = page.evaluate(f"() => {STATE}.recorded")
-    assert paused_at >= 1 and " of 6" in page.text_content("#trial")
+    assert paused_at >= 1 and f" of {TRIALS}" in page.text_content("#trial")
 
     # Without the token every control is refused (403), and nothing changes: still paused,
     # and (checked in the manifest below) no abort and no note of the watcher's.
@@ -74,10 +78,10 @@ def test_console_follows_the_session_and_the_watchers_controls_change_nothing(
 
     assert session.wait() == 0, session.out.read_text()
     page.wait_for_function(f"() => {STATE}.status === 'complete'")
-    page.wait_for_function(f"() => {STATE}.results.length === 6")
+    page.wait_for_function(f"() => {STATE}.results.length === {TRIALS}")
 
     manifest = read_manifest(study / "sub-P01" / "ses-A" / "session.json")
-    assert manifest["status"] == "complete" and len(manifest["trials"]) == 6
+    assert manifest["status"] == "complete" and len(manifest["trials"]) == TRIALS
     notes = [e for e in manifest["events"] if e["type"] == "note"]
     assert [n["text"] for n in notes] == [IMG_TEXT]  # the watcher's never arrived
     kinds = [e["type"] for e in manifest["events"]]
@@ -86,7 +90,7 @@ def test_console_follows_the_session_and_the_watchers_controls_change_nothing(
     # (a loaded machine may drop an attempt for its watchdog; never for the watcher's controls)
     drops = [e["reason"] for e in manifest["events"] if e["type"] == "trial_dropped"]
     assert not {"abort", "pause"} & set(drops), drops
-    assert page.text_content("#trial") == "6 of 6"
+    assert page.text_content("#trial") == f"{TRIALS} of {TRIALS}"
     # The dropped-trials table lists the drops, or says there were none (not a bare header).
     page.wait_for_function(f"() => {STATE}.dropped.length === {len(drops)}")
     cells = page.locator("#dropped td").all_text_contents()
@@ -102,7 +106,7 @@ def test_console_follows_the_session_and_the_watchers_controls_change_nothing(
         assert seen["frames"] / span_s >= 20.0, (entry["run"], seen)
     last = page.locator("#last-sample")
     run, tick = int(last.get_attribute("data-run")), int(last.get_attribute("data-tick"))
-    assert run == 6
+    assert run == TRIALS
     record = read_trial(study / "sub-P01" / "ses-A" / manifest["trials"][-1]["file"])
     assert tick == record.n_ticks - 1  # the trial's last tick
     for field in ("x1_m", "x2_m", "force_n"):
