@@ -35,15 +35,22 @@ def _official_samples(path: Path) -> tuple[np.ndarray, list]:
     """The samples and events of a trial file read by the official mcap reader.
 
     The container is parsed by mcap's own reader; the fixed-size CDR payloads (4-byte
-    encapsulation header, then the packed fields) are decoded with numpy.
+    encapsulation header, then the packed fields) are decoded with numpy.  The messages are in
+    log-time order, ties in the order of the file, as mcap's ``log_time_order=True`` gives them:
+    read in the file's order and sorted (stably) by log time here, without the reader's heap of
+    Python comparisons, half of its time.
     """
-    payloads, events = [], []
+    messages = []
     with open(path, "rb") as fh:
-        for _schema, channel, message in make_reader(fh).iter_messages(log_time_order=True):
-            if channel.topic == "/sample":
-                payloads.append(message.data[4:])
-            elif channel.topic == "/events":
-                events.append(json.loads(message.data))
+        for _schema, channel, message in make_reader(fh).iter_messages(log_time_order=False):
+            messages.append((message.log_time, channel.topic, message.data))
+    messages.sort(key=lambda m: m[0])  # stable: equal log times keep the file's order
+    payloads, events = [], []
+    for _log_time, topic, data in messages:
+        if topic == "/sample":
+            payloads.append(data[4:])
+        elif topic == "/events":
+            events.append(json.loads(data))
     samples = np.frombuffer(b"".join(payloads), dtype=SAMPLE_DTYPE)
     return samples, events
 
