@@ -34,8 +34,9 @@ def _env() -> dict:
 
 @pytest.fixture(scope="module")
 def streamed(tmp_path_factory):
-    """Run one live session with --lsl while another process records both streams (1 s
-    trials: the streams are checked tick by tick and event by event, whatever a trial lasts)."""
+    """Run one live session with --lsl while another process records both streams (four 1 s
+    trials: the streams are checked tick by tick and event by event, whatever a trial lasts or
+    how many there are)."""
     tmp = tmp_path_factory.mktemp("lsl")
     study = tmp / "study"
     got = tmp / "got"
@@ -50,7 +51,7 @@ def streamed(tmp_path_factory):
     try:
         session = motorlab(
             "run", short_protocol(tmp), "--participant", participant, "--seating", "A",
-            "--device", "sim:adaptive", "--headless", "--lsl", "--lsl-wait", "60",
+            "--device", "sim:adaptive", "--headless", "--lsl", "--lsl-wait", "60", "--blocks", "1",
             "--data", study, env=_env(), timeout=240,
         )  # fmt: skip
         (got / "stop").write_text("stop")
@@ -83,7 +84,7 @@ def test_every_tick_arrives_with_monotonic_timestamps(streamed):
     assert list(haptic["labels"]) == CHANNELS
     assert list(haptic["units"]) == ["m", "m/s", "m", "m", "N", "N", "code", "code"]
     assert float(haptic["nominal_srate"]) == 500.0  # short.yaml's haptic rate
-    assert len(trials) == 7
+    assert len(trials) == 4  # 2 learning, 1 catch block of 2 (--blocks 1: no wash-out)
     values, stamps = haptic["values"], haptic["stamps"]
     ticks = [r.n_ticks for r in trials]
     # Every tick of every trial, recorded or dropped, and no more.

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _hands import ScriptedHand
+from _protocols import ONE_SECOND_TRIALS
 
 import motorlab.devices.registry as registry
 from motorlab.devices.base import HandState
@@ -77,10 +78,15 @@ def test_the_trial_after_a_nonfinite_sample_starts_from_a_finite_state(value):
 
 def test_a_session_pauses_after_a_nonfinite_sample_and_completes(tmp_path, monkeypatch):
     pytest.importorskip("pygame")
-    # short.yaml with a lenient watchdog: this in-process loop also draws, on a loaded machine
+    # short.yaml with 1 s trials and a lenient watchdog: this in-process loop also draws, on a
+    # loaded machine.  The reading turns bad half-way into the first trial (the reads are
+    # counted over the session: what follows does not depend on the trials' length).
     text = SHORT.read_text().replace("  rates: {", "  safety: {watchdog_period_s: 0.5}\n  rates: {")
+    for old, new in ONE_SECOND_TRIALS:
+        assert old in text, old
+        text = text.replace(old, new)
     protocol = loads_protocol(text, filename="short-lenient.yaml")
-    device = BrokenEncoder(bad_from=500, bad_reads=36)
+    device = BrokenEncoder(bad_from=250, bad_reads=36)
     # The in-process loop (the mouse's path) with this device in the mouse's place.
     monkeypatch.setattr(registry, "open_device", lambda *a, **k: device)
     plan = compile_schedule(protocol, "P01", "A", blocks=1)
