@@ -42,6 +42,9 @@ def sessions():
 
 @pytest.fixture(scope="module")
 def browser():
+    """One Chromium for a module's tests.  Not one for the whole run: while Playwright's sync
+    API is up, its event loop counts as running in this thread, and the ``asyncio.run`` of the
+    later modules' websocket clients fails ("cannot be called from a running event loop")."""
     if not CHROMIUM.exists():
         pytest.skip(f"no Chromium at {CHROMIUM} (Debian's chromium package)")
     sync_api = pytest.importorskip("playwright.sync_api")
