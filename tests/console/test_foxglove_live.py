@@ -136,12 +136,14 @@ def test_a_foxglove_client_decodes_the_ticks_live_and_the_trial_files_channels(
 
 
 @pytest.mark.parametrize("wait", ["-1", "nan", "1e9"])
-def test_a_bad_foxglove_wait_is_one_line(tmp_path, protocol_file, wait):
-    from _cli import motorlab
+def test_a_bad_foxglove_wait_is_one_line(tmp_path, protocol_file, wait, capsys):
+    from _cli import motorlab_in_process
 
-    done = motorlab("run", protocol_file, "-p", "P01", "-s", "A", "--device", "sim:adaptive",
-                    "--data", tmp_path / "study", "--headless", "--foxglove", "0",
-                    "--foxglove-wait", wait, env=environment())  # fmt: skip
+    # main() in this process: the refusal comes before anything starts
+    done = motorlab_in_process("run", protocol_file, "-p", "P01", "-s", "A", "--device",
+                               "sim:adaptive", "--data", tmp_path / "study", "--headless",
+                               "--foxglove", "0", "--foxglove-wait", wait,
+                               capsys=capsys)  # fmt: skip
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "--foxglove-wait" in lines[0], done.stderr

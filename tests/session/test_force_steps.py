@@ -17,7 +17,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from _cli import motorlab
+from _cli import motorlab, motorlab_in_process
 from _hands import ScriptedHand
 from devices.vendor.fixtures import fd_sdk, openhaptics_lib  # noqa: F401 (the fixtures)
 from hypothesis import given, settings
@@ -399,11 +399,11 @@ def test_a_reaching_protocol_takes_the_same_fields(tmp_path):
                        task="reaching")  # fmt: skip
 
 
-def test_the_cli_refuses_a_bad_bound_in_one_line_and_exit_2(tmp_path):
+def test_the_cli_refuses_a_bad_bound_in_one_line_and_exit_2(tmp_path, capsys):
     path = tmp_path / "p.yaml"
     path.write_text(MINIMAL.read_text().replace(
         "seating_order:", "  safety: {max_force_rate_n_per_s: -3}\nseating_order:"))  # fmt: skip
-    done = motorlab("protocol", "validate", path)
+    done = motorlab_in_process("protocol", "validate", path, capsys=capsys)  # main(), here
     assert done.returncode == 2, done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
     assert "safety.max_force_rate_n_per_s" in done.stderr and "Traceback" not in done.stderr

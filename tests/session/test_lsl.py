@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _cli import motorlab
+from _cli import motorlab, motorlab_in_process
 from _protocols import short_protocol
 
 from motorlab.recording import StudyLayout, read_manifest, read_trial
@@ -148,10 +148,11 @@ def test_markers_agree_with_the_trial_files_within_2_ms(streamed):
         assert any(m["type"] == "stopped" and m["run"] == dropped["run"] for m, _ in markers)
 
 
-def test_mouse_refuses_lsl_in_one_line(tmp_path):
-    res = motorlab(
+def test_mouse_refuses_lsl_in_one_line(tmp_path, capsys):
+    # main() in this process: the refusal comes before anything starts
+    res = motorlab_in_process(
         "run", SHORT, "--participant", "P01", "--seating", "A", "--device", "mouse",
-        "--headless", "--lsl", "--data", tmp_path / "study", env=_env(),
+        "--headless", "--lsl", "--data", tmp_path / "study", capsys=capsys,
     )  # fmt: skip
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _cli import motorlab_in_process
 from mcap.reader import make_reader
 
 from motorlab.errors import SessionError
@@ -185,16 +186,18 @@ def test_adaptive_participant_settles_then_follows_the_catch(tmp_path):
     assert catch_trials == len(PROTOCOL.seating("S1").levels)  # one block: every level once
 
 
-def test_simulate_cli(tmp_path):
+def test_simulate_cli(tmp_path, capsys):
     # the shipped seatings and systems with 2 learning trials: the command's path, not the
     # first day's 40 trials
     protocol = _short_learning(tmp_path, 2)
-    cmd = [sys.executable, "-m", "motorlab.cli.main", "simulate", str(protocol), "-n", "1",
-           "--out", str(tmp_path / "s"), "--seating", "S2", "--blocks", "1"]  # fmt: skip
+    args = ["simulate", str(protocol), "-n", "1", "--out", str(tmp_path / "s"), "--seating",
+            "S2", "--blocks", "1"]  # fmt: skip
+    cmd = [sys.executable, "-m", "motorlab.cli.main", *args]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert "wrote 1 sessions" in out.stdout and (tmp_path / "s" / "truth.csv").exists()
-    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    # the refusals by main() in this process: they come before anything starts
+    again = motorlab_in_process(*args, capsys=capsys)
     assert again.returncode == 2 and again.stderr.startswith("error:")
-    bad = subprocess.run([*cmd[:-4], "--seating", "S9"], capture_output=True, text=True)
+    bad = motorlab_in_process(*args[:-4], "--seating", "S9", capsys=capsys)
     assert bad.returncode == 2 and "it has S1" in bad.stderr

@@ -11,7 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-from _cli import motorlab
+from _cli import motorlab, motorlab_in_process
 
 from motorlab.recording import StudyLayout, read_participants
 
@@ -37,7 +37,7 @@ def snapshot(folder: Path) -> dict[str, tuple[bytes, int]]:
     return {p.name: (p.read_bytes(), p.stat().st_mtime_ns) for p in folder.iterdir()}
 
 
-def test_ctrl_c_during_simulate_then_resume_completes_only_the_missing_sessions(tmp_path):
+def test_ctrl_c_during_simulate_then_resume_completes_only_the_missing_sessions(tmp_path, capsys):
     study = tmp_path / "study"
     args = ["simulate", SHORT, "-n", PARTICIPANTS, "-o", study, "--jobs", "2", "--seed", "4"]
     proc = subprocess.Popen(
@@ -86,6 +86,6 @@ def test_ctrl_c_during_simulate_then_resume_completes_only_the_missing_sessions(
     ]
     assert sorted(truth) == sorted(recorded) and len(set(truth)) == len(truth)
 
-    # without --resume an existing study is still refused
-    refused = motorlab(*args)
+    # without --resume an existing study is still refused (main() in this process: a refusal)
+    refused = motorlab_in_process(*args, capsys=capsys)
     assert refused.returncode == 2 and "already exists" in refused.stderr

@@ -8,7 +8,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from _cli import motorlab
+from _cli import motorlab, motorlab_in_process
 
 from motorlab.errors import SessionError
 from motorlab.protocol import load_protocol
@@ -19,9 +19,11 @@ ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "protocols" / "erdogan2014-resonance.yaml"
 
 
-def test_zero_blocks_is_refused_before_any_folder_exists(tmp_path):
-    out = motorlab("simulate", SHIPPED, "--participants", "1", "--blocks", "0",
-                   "--out", tmp_path / "study")  # fmt: skip
+def test_zero_blocks_is_refused_before_any_folder_exists(tmp_path, capsys):
+    # main() in this process: a refusal before anything starts (the command's process is the
+    # next test's)
+    out = motorlab_in_process("simulate", SHIPPED, "--participants", "1", "--blocks", "0",
+                              "--out", tmp_path / "study", capsys=capsys)  # fmt: skip
     assert out.returncode == 2 and "blocks" in out.stderr, out.stderr
     assert not (tmp_path / "study").exists()
 
