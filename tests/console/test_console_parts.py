@@ -11,7 +11,6 @@ import time
 
 import numpy as np
 import pytest
-from _cli import motorlab
 from console._console import protocol_text
 
 from motorlab.analysis.learning import excitation_frequency
@@ -22,6 +21,7 @@ from motorlab.recording import StudyLayout, read_manifest, read_trial
 from motorlab.session.recorder import NOTE_MAX_CHARS
 from motorlab.session.rtloop import ring_dtype
 from motorlab.session.seating import SeatingRecorder
+from motorlab.session.simulate import simulate_study
 from motorlab.tasks.reaching.layout import LAYOUT as REACH_LAYOUT
 from motorlab.tasks.reaching.layout import RING_FIELDS as REACH_RING
 from motorlab.tasks.resonance.layout import LAYOUT
@@ -45,8 +45,8 @@ def simulated(tmp_path_factory):
     base = tmp_path_factory.mktemp("parts")
     protocol = base / "p.yaml"
     protocol.write_text(protocol_text(learning=3, learning_s=4.0))
-    done = motorlab("simulate", protocol, "-n", "1", "-o", base / "study", "-j", "1")
-    assert done.returncode == 0, done.stderr
+    # in this process: what is checked is the results of a simulated study's trials
+    simulate_study(protocol, base / "study", participants=1, jobs=1)
     return base / "study"
 
 

@@ -15,12 +15,12 @@ import time
 
 import httpx
 import pytest
-from _cli import motorlab
 from console._console import IMG_TEXT, ROOT, SCRIPT_TEXT, environment
 
 from motorlab.console.study import StudyView
 from motorlab.console.web import ServerThread
 from motorlab.recording import read_trial
+from motorlab.session.simulate import simulate_study
 from motorlab.tasks.registry import task_named
 
 SECRET = "the-secret-outside-the-study"
@@ -36,8 +36,7 @@ def hostile_study(tmp_path_factory, protocol_text_module):
     protocol = base / "console.yaml"
     protocol.write_text(protocol_text_module)
     study = base / "study"
-    done = motorlab("simulate", protocol, "-n", "1", "-o", study, "-j", "1")
-    assert done.returncode == 0, done.stderr
+    simulate_study(protocol, study, participants=1, jobs=1)  # in this process: a study to serve
     outside = base / "outside"
     (outside / "ses-A").mkdir(parents=True)
     (outside / "secret.mcap").write_text(SECRET)
