@@ -17,6 +17,16 @@ def protocol_file(tmp_path) -> Path:
 
 
 @pytest.fixture()
+def brief_protocol_file(tmp_path) -> Path:
+    """The short protocol with two learning trials, four trials in all (the catch block's two
+    included): for the tests of what a live session serves, streams or survives, whatever its
+    length (each trial of a live session costs its length in wall time and in CPU)."""
+    path = tmp_path / "console-brief.yaml"
+    path.write_text(protocol_text(learning=2))
+    return path
+
+
+@pytest.fixture()
 def sessions():
     started: list[Session] = []
 
@@ -32,6 +42,9 @@ def sessions():
 
 @pytest.fixture(scope="module")
 def browser():
+    """One Chromium for a module's tests.  Not one for the whole run: while Playwright's sync
+    API is up, its event loop counts as running in this thread, and the ``asyncio.run`` of the
+    later modules' websocket clients fails ("cannot be called from a running event loop")."""
     if not CHROMIUM.exists():
         pytest.skip(f"no Chromium at {CHROMIUM} (Debian's chromium package)")
     sync_api = pytest.importorskip("playwright.sync_api")

@@ -84,7 +84,7 @@ def follow(url: str, topics: tuple[str, ...], done: threading.Event, out: dict) 
     ],
 )
 def test_a_foxglove_client_decodes_the_ticks_live_and_the_trial_files_channels(
-    tmp_path, protocol_file, sessions, device
+    tmp_path, brief_protocol_file, sessions, device
 ):
     pytest.importorskip("foxglove")
     if device == "mouse":
@@ -94,7 +94,7 @@ def test_a_foxglove_client_decodes_the_ticks_live_and_the_trial_files_channels(
     study = tmp_path / "study"
     # --foxglove-wait: the first trial waits for this client's subscription to the live ticks,
     # however long a loaded machine takes to run the client's thread
-    session = sessions(protocol_file, study, "--foxglove", "0", "--foxglove-wait", "60",
+    session = sessions(brief_protocol_file, study, "--foxglove", "0", "--foxglove-wait", "60",
                        "--monitor", "0", device=device, env=environment())  # fmt: skip
     deadline = time.monotonic() + 30
     while not (found := re.search(r"foxglove: (ws://\S+)", session.out.read_text())):
@@ -136,12 +136,14 @@ def test_a_foxglove_client_decodes_the_ticks_live_and_the_trial_files_channels(
 
 
 @pytest.mark.parametrize("wait", ["-1", "nan", "1e9"])
-def test_a_bad_foxglove_wait_is_one_line(tmp_path, protocol_file, wait):
-    from _cli import motorlab
+def test_a_bad_foxglove_wait_is_one_line(tmp_path, protocol_file, wait, capsys):
+    from _cli import motorlab_in_process
 
-    done = motorlab("run", protocol_file, "-p", "P01", "-s", "A", "--device", "sim:adaptive",
-                    "--data", tmp_path / "study", "--headless", "--foxglove", "0",
-                    "--foxglove-wait", wait, env=environment())  # fmt: skip
+    # main() in this process: the refusal comes before anything starts
+    done = motorlab_in_process("run", protocol_file, "-p", "P01", "-s", "A", "--device",
+                               "sim:adaptive", "--data", tmp_path / "study", "--headless",
+                               "--foxglove", "0", "--foxglove-wait", wait,
+                               capsys=capsys)  # fmt: skip
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and "--foxglove-wait" in lines[0], done.stderr

@@ -17,7 +17,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from _cli import motorlab
+from _cli import motorlab, motorlab_in_process
 from _hands import ScriptedHand
 from devices.vendor.fixtures import fd_sdk, openhaptics_lib  # noqa: F401 (the fixtures)
 from hypothesis import given, settings
@@ -281,17 +281,18 @@ def test_the_ramp_after_a_trip_keeps_the_bound():
 
 def vendor_protocol(rate: int) -> str:
     """tests/data/protocols/minimal.yaml cut to one learning trial and one catch block of three,
-    all 1 s (switch at 0.5 s; a step is a step whatever a trial lasts), at ``rate``, with a
-    lenient watchdog for a loaded machine."""
+    all 0.5 s (switch at 0.25 s; a step is a step whatever a trial lasts, and each trial still
+    holds its 0.1 s fade-in and 0.05 s fade-out), at ``rate``, with a lenient watchdog for a
+    loaded machine."""
     text = MINIMAL.read_text()
     for old, new in (
         ("trials_first_day: 12", "trials_first_day: 1"),
         ("trials_later_days: 10", "trials_later_days: 1"),
-        ("trial_duration_s: 4", "trial_duration_s: 1"),
+        ("trial_duration_s: 4", "trial_duration_s: 0.5"),
         ("{window: 10, required: 8, tolerance: 0.05}", "{window: 1, required: 1, tolerance: 0.05}"),
         ("max_extensions: 1", "max_extensions: 0"),
         ("blocks: 2\n    trial_duration_s: 6\n    switch_time_s: 3",
-         "blocks: 1\n    trial_duration_s: 1\n    switch_time_s: 0.5"),
+         "blocks: 1\n    trial_duration_s: 0.5\n    switch_time_s: 0.25"),
         ("seating_order:", f"  rates: {{haptic_hz: {rate}, display_hz: 50}}\n"
          "  safety: {watchdog_period_s: 0.25}\nseating_order:"),
     ):  # fmt: skip
@@ -398,11 +399,11 @@ def test_a_reaching_protocol_takes_the_same_fields(tmp_path):
                        task="reaching")  # fmt: skip
 
 
-def test_the_cli_refuses_a_bad_bound_in_one_line_and_exit_2(tmp_path):
+def test_the_cli_refuses_a_bad_bound_in_one_line_and_exit_2(tmp_path, capsys):
     path = tmp_path / "p.yaml"
     path.write_text(MINIMAL.read_text().replace(
         "seating_order:", "  safety: {max_force_rate_n_per_s: -3}\nseating_order:"))  # fmt: skip
-    done = motorlab("protocol", "validate", path)
+    done = motorlab_in_process("protocol", "validate", path, capsys=capsys)  # main(), here
     assert done.returncode == 2, done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
     assert "safety.max_force_rate_n_per_s" in done.stderr and "Traceback" not in done.stderr

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _cli import motorlab_in_process
 from mcap.reader import make_reader
 
 from motorlab.errors import SessionError
@@ -35,15 +36,22 @@ def _official_samples(path: Path) -> tuple[np.ndarray, list]:
     """The samples and events of a trial file read by the official mcap reader.
 
     The container is parsed by mcap's own reader; the fixed-size CDR payloads (4-byte
-    encapsulation header, then the packed fields) are decoded with numpy.
+    encapsulation header, then the packed fields) are decoded with numpy.  The messages are in
+    log-time order, ties in the order of the file, as mcap's ``log_time_order=True`` gives them:
+    read in the file's order and sorted (stably) by log time here, without the reader's heap of
+    Python comparisons, half of its time.
     """
-    payloads, events = [], []
+    messages = []
     with open(path, "rb") as fh:
-        for _schema, channel, message in make_reader(fh).iter_messages(log_time_order=True):
-            if channel.topic == "/sample":
-                payloads.append(message.data[4:])
-            elif channel.topic == "/events":
-                events.append(json.loads(message.data))
+        for _schema, channel, message in make_reader(fh).iter_messages(log_time_order=False):
+            messages.append((message.log_time, channel.topic, message.data))
+    messages.sort(key=lambda m: m[0])  # stable: equal log times keep the file's order
+    payloads, events = [], []
+    for _log_time, topic, data in messages:
+        if topic == "/sample":
+            payloads.append(data[4:])
+        elif topic == "/events":
+            events.append(json.loads(data))
     samples = np.frombuffer(b"".join(payloads), dtype=SAMPLE_DTYPE)
     return samples, events
 
@@ -178,16 +186,18 @@ def test_adaptive_participant_settles_then_follows_the_catch(tmp_path):
     assert catch_trials == len(PROTOCOL.seating("S1").levels)  # one block: every level once
 
 
-def test_simulate_cli(tmp_path):
+def test_simulate_cli(tmp_path, capsys):
     # the shipped seatings and systems with 2 learning trials: the command's path, not the
     # first day's 40 trials
     protocol = _short_learning(tmp_path, 2)
-    cmd = [sys.executable, "-m", "motorlab.cli.main", "simulate", str(protocol), "-n", "1",
-           "--out", str(tmp_path / "s"), "--seating", "S2", "--blocks", "1"]  # fmt: skip
+    args = ["simulate", str(protocol), "-n", "1", "--out", str(tmp_path / "s"), "--seating",
+            "S2", "--blocks", "1"]  # fmt: skip
+    cmd = [sys.executable, "-m", "motorlab.cli.main", *args]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert "wrote 1 sessions" in out.stdout and (tmp_path / "s" / "truth.csv").exists()
-    again = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    # the refusals by main() in this process: they come before anything starts
+    again = motorlab_in_process(*args, capsys=capsys)
     assert again.returncode == 2 and again.stderr.startswith("error:")
-    bad = subprocess.run([*cmd[:-4], "--seating", "S9"], capture_output=True, text=True)
+    bad = motorlab_in_process(*args[:-4], "--seating", "S9", capsys=capsys)
     assert bad.returncode == 2 and "it has S1" in bad.stderr
