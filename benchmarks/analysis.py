@@ -15,7 +15,11 @@ process and its workers beside the wall time; ``ratio`` is analysis / read-only.
                                   [--repeats 3] [--results DIR] [--no-warm]
 
 ``peak_rss_mb`` is the peak of the summed resident memory of this process and its workers
-during the analyses (``simulate_peak_rss_mb`` the same for the simulation, when it ran).
+during the analyses (``read_only_peak_rss_mb`` during the read-only passes,
+``simulate_peak_rss_mb`` during the simulation, when it ran).  The sampler is a thread of this
+process, in both passes alike, so its CPU is in theirs; ``sampler_cpu_s`` is its largest share
+of one pass (a few hundredths of a second; psutil's way of finding the workers cost about 6 %
+of a core, several seconds of an analysis, and only the analysis carried it).
 ``--results`` writes the last analysis' tables, to compare the numbers of two code versions
 with ``benchmarks/compare_results.py``.
 """
@@ -72,6 +76,11 @@ def read_only(study: Path, jobs, executor: str) -> int:
     paths = [t.path for t in scan_study(study).tasks]
     with open_executor(executor, jobs=jobs) as pool:
         return sum(pool.map(read_one, paths))
+
+
+def _keep_peak(peak: PeakRss, run: PeakRss) -> None:
+    peak.total_mb = max(peak.total_mb, run.total_mb)
+    peak.largest_mb = max(peak.largest_mb, run.largest_mb)
 
 
 def omnibus_dfs(anova) -> dict[str, list[tuple[int, int | None]]]:
@@ -133,9 +142,14 @@ def main() -> None:
         if not args.no_warm:
             read_only(study, args.jobs, args.executor)  # warm the page cache for both passes
         base_wall, base_cpu, walls, cpus = [], [], [], []
-        peak = PeakRss()
+        peak, base_peak = PeakRss(), PeakRss()
+        sampler_cpu = {"read_only": [], "analysis": []}
         for _ in range(max(1, args.repeats)):
-            _, w, c = timed(lambda: read_only(study, args.jobs, args.executor))
+            # Both passes carry the same memory sampler (its CPU is in theirs: sampler_cpu_s).
+            with PeakRss() as run_peak:
+                _, w, c = timed(lambda: read_only(study, args.jobs, args.executor))
+            _keep_peak(base_peak, run_peak)
+            sampler_cpu["read_only"].append(run_peak.cpu_s)
             base_wall.append(w)
             base_cpu.append(c)
             with PeakRss() as run_peak:
@@ -147,8 +161,8 @@ def main() -> None:
                         executor=args.executor,
                     )
                 )
-            peak.total_mb = max(peak.total_mb, run_peak.total_mb)
-            peak.largest_mb = max(peak.largest_mb, run_peak.largest_mb)
+            _keep_peak(peak, run_peak)
+            sampler_cpu["analysis"].append(run_peak.cpu_s)
             walls.append(w)
             cpus.append(c)
             print(
@@ -189,6 +203,8 @@ def main() -> None:
                 "read_only_cpu_s": [round(c, 2) for c in base_cpu],
             },
             "peak_rss_mb": peak.as_dict(),
+            "read_only_peak_rss_mb": base_peak.as_dict(),
+            "sampler_cpu_s": {k: round(max(v), 3) for k, v in sampler_cpu.items()},
             "simulate_peak_rss_mb": None if simulate_rss is None else simulate_rss.as_dict(),
             "trials_per_s": round(counts["trials"] / wall, 1),
             "catch_trials_per_s": round(counts["catch_trials"] / wall, 1),
