@@ -45,25 +45,26 @@ def _proc_rss(pid: int) -> int:
         return int(f.read().split()[1]) * _PAGE_BYTES
 
 
-def _tree_rss_proc() -> list[int]:
-    """RSS in bytes of this process and every descendant, from /proc (Linux)."""
-    todo, rss = [os.getpid()], []
+def _tree_rss_proc(root: int | None = None) -> dict[int, int]:
+    """RSS in bytes of ``root`` (this process) and every descendant, by pid, from /proc."""
+    todo, rss = [os.getpid() if root is None else root], {}
     while todo:
         pid = todo.pop()
         try:
-            rss.append(_proc_rss(pid))
+            rss[pid] = _proc_rss(pid)
             todo += _proc_children(pid)
         except (FileNotFoundError, ProcessLookupError):  # a worker that just ended
-            continue
+            rss.pop(pid, None)
     return rss
 
 
-def _tree_rss_psutil() -> list[int]:
-    me = psutil.Process()
-    rss = []
+def _tree_rss_psutil(root: int | None = None) -> dict[int, int]:
+    """:func:`_tree_rss_proc` through psutil (which reads every process's stat to do it)."""
+    me = psutil.Process(root)
+    rss = {}
     for proc in [me, *me.children(recursive=True)]:
         try:
-            rss.append(proc.memory_info().rss)
+            rss[proc.pid] = proc.memory_info().rss
         except psutil.Error:  # a worker that just ended
             continue
     return rss
@@ -90,7 +91,7 @@ class PeakRss:
         self._thread = threading.Thread(target=self._run, daemon=True)
 
     def sample(self) -> None:
-        rss = self._tree_rss()
+        rss = self._tree_rss().values()
         self.total_mb = max(self.total_mb, sum(rss) / 2**20)
         self.largest_mb = max(self.largest_mb, max(rss, default=0) / 2**20)
 

@@ -17,9 +17,10 @@ process and its workers beside the wall time; ``ratio`` is analysis / read-only.
 ``peak_rss_mb`` is the peak of the summed resident memory of this process and its workers
 during the analyses (``read_only_peak_rss_mb`` during the read-only passes,
 ``simulate_peak_rss_mb`` during the simulation, when it ran).  The sampler is a thread of this
-process, in both passes alike, so its CPU is in theirs; ``sampler_cpu_s`` is its largest share
-of one pass (a few hundredths of a second; psutil's way of finding the workers cost about 6 %
-of a core, several seconds of an analysis, and only the analysis carried it).
+process, in both passes alike; its own CPU time (``sampler_cpu_s``, per pass: about 1 % of a
+core) is taken out of each pass's CPU, since neither an analysis nor a read-only pass does
+that work.  Before, psutil's way of finding the workers cost 6-7 % of a core, in the analysis
+only: several seconds of its CPU under load.
 ``--results`` writes the last analysis' tables, to compare the numbers of two code versions
 with ``benchmarks/compare_results.py``.
 """
@@ -145,13 +146,13 @@ def main() -> None:
         peak, base_peak = PeakRss(), PeakRss()
         sampler_cpu = {"read_only": [], "analysis": []}
         for _ in range(max(1, args.repeats)):
-            # Both passes carry the same memory sampler (its CPU is in theirs: sampler_cpu_s).
+            # Both passes carry the same memory sampler; its own CPU is taken out of theirs.
             with PeakRss() as run_peak:
                 _, w, c = timed(lambda: read_only(study, args.jobs, args.executor))
             _keep_peak(base_peak, run_peak)
             sampler_cpu["read_only"].append(run_peak.cpu_s)
             base_wall.append(w)
-            base_cpu.append(c)
+            base_cpu.append(c - run_peak.cpu_s)
             with PeakRss() as run_peak:
                 res, w, c = timed(
                     lambda: analyze_study(
@@ -164,10 +165,10 @@ def main() -> None:
             _keep_peak(peak, run_peak)
             sampler_cpu["analysis"].append(run_peak.cpu_s)
             walls.append(w)
-            cpus.append(c)
+            cpus.append(c - run_peak.cpu_s)
             print(
                 f"read-only {base_wall[-1]:.1f} s wall, {base_cpu[-1]:.1f} s CPU; "
-                f"analysis {w:.1f} s wall, {c:.1f} s CPU",
+                f"analysis {w:.1f} s wall, {cpus[-1]:.1f} s CPU",
                 file=sys.stderr,
                 flush=True,
             )
@@ -204,7 +205,7 @@ def main() -> None:
             },
             "peak_rss_mb": peak.as_dict(),
             "read_only_peak_rss_mb": base_peak.as_dict(),
-            "sampler_cpu_s": {k: round(max(v), 3) for k, v in sampler_cpu.items()},
+            "sampler_cpu_s": {k: [round(c, 3) for c in v] for k, v in sampler_cpu.items()},
             "simulate_peak_rss_mb": None if simulate_rss is None else simulate_rss.as_dict(),
             "trials_per_s": round(counts["trials"] / wall, 1),
             "catch_trials_per_s": round(counts["catch_trials"] / wall, 1),
