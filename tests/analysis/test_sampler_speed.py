@@ -1,8 +1,8 @@
 """The analysis benchmark's memory sampler: the process tree it finds through
 ``/proc/PID/task/TID/children`` is psutil's (the reference), including children started by
-another thread than the main one (a process pool's workers are), and it never reads every
-process of the machine to find them, which cost 6-7 % of a core that the benchmark counted as
-the analysis' CPU."""
+another thread than the main one (a pool may start its workers from any), and it never reads
+every process of the machine to find them, which cost 6-7 % of a core that the benchmark
+counted as the analysis' CPU."""
 
 from __future__ import annotations
 
@@ -46,7 +46,7 @@ def test_the_tree_is_psutils_with_grandchildren_and_a_threads_children():
     outer = _start(_PARENT_OF_ONE)
     grandchild = int(outer.stdout.readline())
     started: list[subprocess.Popen] = []
-    # A pool starts its workers from its own thread: only that thread's children file lists them.
+    # A child is listed only in the children file of the thread that started it.
     thread = threading.Thread(target=lambda: started.append(_start("import sys; sys.stdin.read()")))
     thread.start()
     thread.join()
