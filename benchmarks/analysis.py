@@ -15,7 +15,12 @@ process and its workers beside the wall time; ``ratio`` is analysis / read-only.
                                   [--repeats 3] [--results DIR] [--no-warm]
 
 ``peak_rss_mb`` is the peak of the summed resident memory of this process and its workers
-during the analyses (``simulate_peak_rss_mb`` the same for the simulation, when it ran).
+during the analyses (``read_only_peak_rss_mb`` during the read-only passes,
+``simulate_peak_rss_mb`` during the simulation, when it ran).  The sampler is a thread of this
+process, in both passes alike; its own CPU time (``sampler_cpu_s``, per pass: about 1 % of a
+core) is taken out of each pass's CPU, since neither an analysis nor a read-only pass does
+that work.  Before, psutil's way of finding the workers cost 6-7 % of a core, in the analysis
+only: several seconds of its CPU under load.
 ``--results`` writes the last analysis' tables, to compare the numbers of two code versions
 with ``benchmarks/compare_results.py``.
 """
@@ -72,6 +77,11 @@ def read_only(study: Path, jobs, executor: str) -> int:
     paths = [t.path for t in scan_study(study).tasks]
     with open_executor(executor, jobs=jobs) as pool:
         return sum(pool.map(read_one, paths))
+
+
+def _keep_peak(peak: PeakRss, run: PeakRss) -> None:
+    peak.total_mb = max(peak.total_mb, run.total_mb)
+    peak.largest_mb = max(peak.largest_mb, run.largest_mb)
 
 
 def omnibus_dfs(anova) -> dict[str, list[tuple[int, int | None]]]:
@@ -133,11 +143,16 @@ def main() -> None:
         if not args.no_warm:
             read_only(study, args.jobs, args.executor)  # warm the page cache for both passes
         base_wall, base_cpu, walls, cpus = [], [], [], []
-        peak = PeakRss()
+        peak, base_peak = PeakRss(), PeakRss()
+        sampler_cpu = {"read_only": [], "analysis": []}
         for _ in range(max(1, args.repeats)):
-            _, w, c = timed(lambda: read_only(study, args.jobs, args.executor))
+            # Both passes carry the same memory sampler; its own CPU is taken out of theirs.
+            with PeakRss() as run_peak:
+                _, w, c = timed(lambda: read_only(study, args.jobs, args.executor))
+            _keep_peak(base_peak, run_peak)
+            sampler_cpu["read_only"].append(run_peak.cpu_s)
             base_wall.append(w)
-            base_cpu.append(c)
+            base_cpu.append(c - run_peak.cpu_s)
             with PeakRss() as run_peak:
                 res, w, c = timed(
                     lambda: analyze_study(
@@ -147,13 +162,13 @@ def main() -> None:
                         executor=args.executor,
                     )
                 )
-            peak.total_mb = max(peak.total_mb, run_peak.total_mb)
-            peak.largest_mb = max(peak.largest_mb, run_peak.largest_mb)
+            _keep_peak(peak, run_peak)
+            sampler_cpu["analysis"].append(run_peak.cpu_s)
             walls.append(w)
-            cpus.append(c)
+            cpus.append(c - run_peak.cpu_s)
             print(
                 f"read-only {base_wall[-1]:.1f} s wall, {base_cpu[-1]:.1f} s CPU; "
-                f"analysis {w:.1f} s wall, {c:.1f} s CPU",
+                f"analysis {w:.1f} s wall, {cpus[-1]:.1f} s CPU",
                 file=sys.stderr,
                 flush=True,
             )
@@ -189,6 +204,8 @@ def main() -> None:
                 "read_only_cpu_s": [round(c, 2) for c in base_cpu],
             },
             "peak_rss_mb": peak.as_dict(),
+            "read_only_peak_rss_mb": base_peak.as_dict(),
+            "sampler_cpu_s": {k: [round(c, 3) for c in v] for k, v in sampler_cpu.items()},
             "simulate_peak_rss_mb": None if simulate_rss is None else simulate_rss.as_dict(),
             "trials_per_s": round(counts["trials"] / wall, 1),
             "catch_trials_per_s": round(counts["catch_trials"] / wall, 1),
