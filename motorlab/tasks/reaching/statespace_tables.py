@@ -311,7 +311,12 @@ def wide_curves(curves):
 
 
 def _group(curves, settings: EMSettings, out: StateSpaceTables) -> None:
-    """The group's EM fits, states and comparison rows (participants on their own schedules)."""
+    """The group's EM fits, states and comparison rows (participants on their own schedules).
+
+    The EM comparison fits both models to the very problem :func:`fit_group_state_space`
+    makes, so its fits are the group's EM fits (the same floats, fitted once); only when it
+    cannot be made are the models fitted one by one, each failure its own problem line.
+    """
     from motorlab.analysis.statespace import fit_group_state_space
     from motorlab.analysis.statespace_checks import _compare as compare_problem
     from motorlab.analysis.statespace_group import group_inputs, group_problem
@@ -322,16 +327,9 @@ def _group(curves, settings: EMSettings, out: StateSpaceTables) -> None:
     with np.errstate(all="ignore"):
         counts = np.isfinite(ys).sum(axis=0)
         mean = np.where(counts > 0, np.nansum(ys, axis=0) / np.maximum(counts, 1), np.nan)
-    for model in ("two-state", "one-state"):
-        try:
-            fit = fit_group_state_space(
-                fs, ys, clamp=cs, gain=gain, error=error, model=model, method="em"
-            )
-        except (AnalysisError, ArithmeticError, ValueError) as exc:
-            out.problems.append(f"EM {model} group fit not made: {str(exc).splitlines()[0]}")
-            continue
-        out.fits_em.append(_fit_row(GROUP, fit))
-        out.states_em.append(_states(GROUP, fit, runs, mean))
+    # The comparisons first, their problem lines kept to follow the fits' as before.
+    compared = StateSpaceTables()
+    tables, em_fits = [], None
     for method in _METHODS:
 
         def run(method=method):
@@ -344,9 +342,26 @@ def _group(curves, settings: EMSettings, out: StateSpaceTables) -> None:
                 prob, method, settings.cv_blocks, lrt, _rng(settings, GROUP), GROUP
             )
 
-        res = _try(out, "the group", method, run, "model comparison")
+        res = _try(compared, "the group", method, run, "model comparison")
         if res is not None:
-            out.model_selection.append(res.table)
+            tables.append(res.table)
+            if method == "em":
+                em_fits = res.fits
+    for model in ("two-state", "one-state"):
+        if em_fits is not None:
+            fit = em_fits[model]
+        else:
+            try:
+                fit = fit_group_state_space(
+                    fs, ys, clamp=cs, gain=gain, error=error, model=model, method="em"
+                )
+            except (AnalysisError, ArithmeticError, ValueError) as exc:
+                out.problems.append(f"EM {model} group fit not made: {str(exc).splitlines()[0]}")
+                continue
+        out.fits_em.append(_fit_row(GROUP, fit))
+        out.states_em.append(_states(GROUP, fit, runs, mean))
+    out.problems += compared.problems
+    out.model_selection += tables
 
 
 def study_statespace(parts: Sequence[StateSpaceTables], curves, settings: EMSettings, fits=None):
