@@ -77,18 +77,23 @@ class KalmanResult:
     lag_cov: NDArray[np.float64] = field(repr=False)
 
 
-def _observations(prob: Problem, p: EMParams):
-    """Per trial, the scalar measurements of ``s(n)``: ``(value, coefficient, offset, var)``."""
+def _observations(prob: Problem):
+    """Per trial, the measured adaptation (or None) and the error measure with its trial's
+    ``f`` (or None): the filter's scalar measurements of ``s(n)`` before the parameters give
+    their coefficients, offsets and variances."""
     n = prob.u.size
-    obs: list[list[tuple[float, float, float, float]]] = [[] for _ in range(n)]
-    for i in np.flatnonzero(prob.mask).tolist():
-        obs[i].append((float(prob.y[i]), p.g, 0.0, p.r))
+    ys: list = [None] * n
+    yi = np.flatnonzero(prob.mask)
+    for i, value in zip(yi.tolist(), prob.y[yi].tolist(), strict=True):
+        ys[i] = value
+    zs: list = [None] * n
     if prob.has_error:
-        for i in np.flatnonzero(prob.zmask).tolist():
-            obs[i].append(
-                (float(prob.z[i]), -p.scale, p.scale * float(prob.fe[i]) + p.offset, p.r_error)
-            )
-    return obs
+        zi = np.flatnonzero(prob.zmask)
+        for i, value, fe in zip(
+            zi.tolist(), prob.z[zi].tolist(), prob.fe[zi].tolist(), strict=True
+        ):
+            zs[i] = (value, fe)
+    return ys, zs
 
 
 class KalmanPass:
@@ -113,9 +118,9 @@ class KalmanPass:
         return self._result
 
 
-def _inputs(prob: Problem, p: EMParams):
+def _inputs(prob: Problem):
     """The schedule as plain floats (``u``, ``w``) and the per-trial measurements."""
-    return prob.u.tolist(), prob.w.tolist(), _observations(prob, p)
+    return (prob.u.tolist(), prob.w.tolist(), *_observations(prob))
 
 
 def kalman_filter(prob: Problem, p: EMParams) -> KalmanPass:
@@ -130,20 +135,39 @@ def kalman_filter(prob: Problem, p: EMParams) -> KalmanPass:
         return _filter_one(prob, p)
     af, bf, as_, bs = p.rates
     q = p.q
-    uu, ww, obs = _inputs(prob, p)
+    uu, ww, ys, zs = _inputs(prob)
     n = len(uu)
     m1 = m2 = 0.0
     p11 = p12 = p22 = 0.0
     ll = 0.0
     pred = [None] * n  # (m1, m2, p11, p12, p22) before trial n's measurements
     filt = [None] * n
+    # A measurement ``value = c s + d + noise(var)``: the adaptation (c = g, d = 0), then the
+    # error measure (c = -scale, d = scale f + offset), each update written out (no tuple
+    # of coefficients made per trial and call; the same operations in the same order).
+    g, r, c_z, r_z, scale, offset = p.g, p.r, -p.scale, p.r_error, p.scale, p.offset
     for i in range(n):
         pred[i] = (m1, m2, p11, p12, p22)
-        for value, c, d, var in obs[i]:
-            h1 = c * (p11 + p12)
-            h2 = c * (p12 + p22)
-            s = c * (h1 + h2) + var
-            innov = value - c * (m1 + m2) - d
+        value = ys[i]
+        if value is not None:
+            h1 = g * (p11 + p12)
+            h2 = g * (p12 + p22)
+            s = g * (h1 + h2) + r
+            innov = value - g * (m1 + m2) - 0.0
+            k1, k2 = h1 / s, h2 / s
+            m1 += k1 * innov
+            m2 += k2 * innov
+            p11 -= k1 * h1
+            p12 -= k1 * h2
+            p22 -= k2 * h2
+            ll -= 0.5 * (_LOG_2PI + math.log(s) + innov * innov / s)
+        error = zs[i]
+        if error is not None:
+            value, fe = error
+            h1 = c_z * (p11 + p12)
+            h2 = c_z * (p12 + p22)
+            s = c_z * (h1 + h2) + r_z
+            innov = value - c_z * (m1 + m2) - (scale * fe + offset)
             k1, k2 = h1 / s, h2 / s
             m1 += k1 * innov
             m2 += k2 * innov
@@ -223,18 +247,30 @@ def _filter_one(prob: Problem, p: EMParams) -> KalmanPass:
     two-state step's slow terms in the same order."""
     _, _, a, b = p.rates
     q = p.q
-    uu, ww, obs = _inputs(prob, p)
+    uu, ww, ys, zs = _inputs(prob)
     n = len(uu)
     m = v = 0.0
     ll = 0.0
     pred = [None] * n  # (mean, variance) before trial n's measurements
     filt = [None] * n
+    g, r, c_z, r_z, scale, offset = p.g, p.r, -p.scale, p.r_error, p.scale, p.offset
     for i in range(n):
         pred[i] = (m, v)
-        for value, c, d, var in obs[i]:
-            h = c * v
-            s = c * h + var
-            innov = value - c * m - d
+        value = ys[i]
+        if value is not None:
+            h = g * v
+            s = g * h + r
+            innov = value - g * m - 0.0
+            k = h / s
+            m += k * innov
+            v -= k * h
+            ll -= 0.5 * (_LOG_2PI + math.log(s) + innov * innov / s)
+        error = zs[i]
+        if error is not None:
+            value, fe = error
+            h = c_z * v
+            s = c_z * h + r_z
+            innov = value - c_z * m - (scale * fe + offset)
             k = h / s
             m += k * innov
             v -= k * h

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pandas as pd
+import pytest
 
 import motorlab.analysis.statespace_em as em
 from motorlab.analysis.statespace import fit_group_state_space
@@ -87,3 +88,159 @@ def test_a_group_comparison_that_cannot_be_made_still_fits_the_models_one_by_one
     assert frames["fits_em"]["model"].tolist() == ["one-state"]
     assert any(p.startswith("EM two-state group fit not made") for p in problems), problems
     assert any("model comparison (em) of the group not made" in p for p in problems), problems
+
+
+# -- the Kalman filter: the code before, kept as the reference --------------------------
+
+
+def _old_observations(prob, p):
+    """The filter's measurements as the code before built them on every call."""
+    obs = [[] for _ in range(prob.u.size)]
+    for i in np.flatnonzero(prob.mask).tolist():
+        obs[i].append((float(prob.y[i]), p.g, 0.0, p.r))
+    if prob.has_error:
+        for i in np.flatnonzero(prob.zmask).tolist():
+            obs[i].append(
+                (float(prob.z[i]), -p.scale, p.scale * float(prob.fe[i]) + p.offset, p.r_error)
+            )
+    return obs
+
+
+def _old_kalman_filter(prob, p):
+    """The code before's forward pass: (log-likelihood, predicted, filtered moments)."""
+    import math
+
+    log_2pi = math.log(2.0 * math.pi)
+    uu, ww, obs = prob.u.tolist(), prob.w.tolist(), _old_observations(prob, p)
+    n = len(uu)
+    ll = 0.0
+    pred, filt = [None] * n, [None] * n
+    if prob.model == "one-state":
+        _, _, a, b = p.rates
+        m = v = 0.0
+        for i in range(n):
+            pred[i] = (m, v)
+            for value, c, d, var in obs[i]:
+                h = c * v
+                s = c * h + var
+                innov = value - c * m - d
+                k = h / s
+                m += k * innov
+                v -= k * h
+                ll -= 0.5 * (log_2pi + math.log(s) + innov * innov / s)
+            filt[i] = (m, v)
+            f = a - ww[i] * b
+            m = f * m + b * uu[i]
+            v = f * v * f + p.q
+        return ll, pred, filt
+    af, bf, as_, bs = p.rates
+    q = p.q
+    m1 = m2 = p11 = p12 = p22 = 0.0
+    for i in range(n):
+        pred[i] = (m1, m2, p11, p12, p22)
+        for value, c, d, var in obs[i]:
+            h1 = c * (p11 + p12)
+            h2 = c * (p12 + p22)
+            s = c * (h1 + h2) + var
+            innov = value - c * (m1 + m2) - d
+            k1, k2 = h1 / s, h2 / s
+            m1 += k1 * innov
+            m2 += k2 * innov
+            p11 -= k1 * h1
+            p12 -= k1 * h2
+            p22 -= k2 * h2
+            ll -= 0.5 * (log_2pi + math.log(s) + innov * innov / s)
+        filt[i] = (m1, m2, p11, p12, p22)
+        wi = ww[i]
+        f11, f12, f21, f22 = af - wi * bf, -wi * bf, -wi * bs, as_ - wi * bs
+        m1, m2 = f11 * m1 + f12 * m2 + bf * uu[i], f21 * m1 + f22 * m2 + bs * uu[i]
+        t11, t12 = f11 * p11 + f12 * p12, f11 * p12 + f12 * p22
+        t21, t22 = f21 * p11 + f22 * p12, f21 * p12 + f22 * p22
+        p11, p12, p22 = t11 * f11 + t12 * f12 + q, t11 * f21 + t12 * f22, t21 * f21 + t22 * f22 + q
+    return ll, pred, filt
+
+
+def _textbook_log_likelihood(prob, p):
+    """The same model's log-likelihood by a plain matrix Kalman filter in numpy (state
+    ``x = (fast, slow)``, ``x(n+1) = F x(n) + b u(n) + noise(q I)``, each measurement a row
+    ``H = c (1, 1)``): nothing shared with the code under test."""
+    af, bf, as_, bs = p.rates
+    if prob.model == "one-state":
+        af = bf = 0.0
+    q_mat = p.q * (np.diag([0.0, 1.0]) if prob.model == "one-state" else np.eye(2))
+    x, cov, ll = np.zeros(2), np.zeros((2, 2)), 0.0
+    for i in range(prob.u.size):
+        rows = []
+        if prob.mask[i]:
+            rows.append((prob.y[i], p.g, 0.0, p.r))
+        if prob.has_error and prob.zmask[i]:
+            rows.append((prob.z[i], -p.scale, p.scale * prob.fe[i] + p.offset, p.r_error))
+        for value, c, d, var in rows:
+            h = np.array([c, c])
+            s = h @ cov @ h + var
+            innov = value - h @ x - d
+            gain = cov @ h / s
+            x = x + gain * innov
+            cov = cov - np.outer(gain, h @ cov)
+            ll -= 0.5 * (np.log(2 * np.pi) + np.log(s) + innov**2 / s)
+        w = prob.w[i]
+        f = np.array([[af - w * bf, -w * bf], [-w * bs, as_ - w * bs]])
+        x = f @ x + np.array([bf, bs]) * prob.u[i]
+        cov = f @ cov @ f.T + q_mat
+    return ll
+
+
+def _problem(model, *, error, measured_share, n, seed, gain=None):
+    from motorlab.analysis.statespace_fit import prepare
+
+    rng = np.random.default_rng(seed)
+    f = np.where(np.arange(n) < n // 4, 0.0, 1.0)
+    clamp = rng.random(n) < 0.2
+    y = np.where(rng.random(n) < measured_share, rng.normal(0.4, 0.2, n), np.nan)
+    y[:3] = [0.1, -0.0, 0.2]  # a negative zero among the values
+    z = rng.normal(0.1, 0.05, n) if error else None
+    return prepare(f, y, clamp, model, "fit" if gain is None else gain, z)
+
+
+_PARAMS = {
+    "noisy": lambda: em.EMParams((0.92, 0.03, 0.996, 0.004), 1e-4, 0.01, 0.9, 0.35, 0.01, 4e-4),
+    "no state noise": lambda: em.EMParams((0.9, 0.1, 0.99, 0.02), 0.0, 0.02, 1.1, 0.3, -0.02, 1e-3),
+    "tiny variances": lambda: em.EMParams((0.5, 0.5, 0.999, 1e-6), 1e-300, 1e-300, 1e-8, -2.0, 5.0, 1e-300),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("params", list(_PARAMS), ids=list(_PARAMS))
+@pytest.mark.parametrize(
+    "model, error, share, n",
+    [
+        ("two-state", True, 0.3, 300),
+        ("two-state", False, 0.9, 120),
+        ("one-state", True, 0.5, 200),
+        ("one-state", False, 0.2, 150),
+        ("two-state", True, 0.02, 80),  # almost nothing measured
+        ("two-state", True, 1.0, 5),  # a short schedule
+    ],
+)
+def test_the_kalman_filter_and_smoother_are_the_code_before_to_the_bit(
+    params, model, error, share, n
+):
+    from motorlab.analysis.statespace_kalman import kalman_filter
+
+    prob = _problem(model, error=error, measured_share=share, n=n, seed=n)
+    p = _PARAMS[params]()
+    ll, pred, filt = _old_kalman_filter(prob, p)
+    new = kalman_filter(prob, p)
+    assert new.log_likelihood == ll or (np.isnan(ll) and np.isnan(new.log_likelihood))
+    back = new.smoothed()
+    # The smoother (unchanged) over the old forward pass's moments gives the same arrays.
+    from motorlab.analysis.statespace_kalman import _smooth_one, _smooth_two
+
+    ww = prob.w.tolist()
+    if model == "one-state":
+        ref = _smooth_one(p.rates[2], p.rates[3], ww, pred, filt, ll)
+    else:
+        ref = _smooth_two(p.rates, ww, pred, filt, ll)
+    for name in ("mean", "cov", "lag_cov"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(ref, name), err_msg=name)
+    if params != "tiny variances":  # the textbook filter's own rounding differs there
+        assert new.log_likelihood == pytest.approx(_textbook_log_likelihood(prob, p), rel=1e-9)
