@@ -24,7 +24,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from motorlab.errors import AnalysisError, did_you_mean
-from motorlab.tasks.reaching.engine import perpendicular_error
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -52,6 +51,8 @@ def _time(t_s: ArrayLike) -> NDArray[np.float64]:
         raise AnalysisError(f"t_s: expected at least 3 samples, found {t.size}")
     _all_finite("t_s", t)
     steps = np.diff(t)
+    if (steps > 0).all():  # the common case, in one pass
+        return t
     bad = np.flatnonzero(steps <= 0)
     if bad.size:
         i = int(bad[0])
@@ -63,6 +64,8 @@ def _time(t_s: ArrayLike) -> NDArray[np.float64]:
 
 
 def _all_finite(name: str, a: NDArray[np.float64]) -> None:
+    if np.isfinite(a).all():  # the common case, in one pass
+        return
     bad = np.flatnonzero(~np.isfinite(a.reshape(a.shape[0], -1)).all(axis=1)) if a.ndim else []
     if len(bad):
         raise AnalysisError(
@@ -185,6 +188,17 @@ def _crossing(t: NDArray, y: NDArray, i: int, level: float) -> float:
         return float(t[i])
     frac = (level - y0) / (y1 - y0)
     return float(t[i] + frac * (t[i + 1] - t[i]))
+
+
+def _perpendicular(p: NDArray, s: NDArray, g: NDArray) -> NDArray:
+    """:func:`~motorlab.tasks.reaching.engine.perpendicular_error` of positions already
+    checked (finite, shape (N, 2)) from a line already checked: the same operations, without
+    checking the samples again."""
+    d = g - s
+    length = np.hypot(d[..., 0], d[..., 1])
+    u = d / length[..., None]
+    n = np.stack([-u[..., 1], u[..., 0]], axis=-1)
+    return np.sum((p - s) * n, axis=-1)
 
 
 def _angle_deg(u: NDArray, d: NDArray) -> float:
@@ -323,7 +337,7 @@ def reach_measures(
         if not inside.any():
             max_perp = nan
         else:
-            e = perpendicular_error(p[inside], s, g)
+            e = _perpendicular(p[inside], s, g)
             max_perp = float(e[int(np.argmax(np.abs(e)))])
 
     if direction_at == "position":

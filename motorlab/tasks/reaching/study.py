@@ -172,11 +172,14 @@ def trial_row(
         ("peak_speed_m_s", "movement_time_s", "max_perpendicular_error_m",
          "initial_direction_error_deg", "adaptation_index", "adaptation"), nan
     )  # fmt: skip
-    move = samples[samples["phase"] == int(ReachPhase.MOVEMENT)]
-    if move.size >= 3:
-        t = np.ascontiguousarray(move["t_s"], dtype=float)
-        pos = np.column_stack([move["x_m"], move["y_m"]]).astype(float)
-        vel = np.column_stack([move["vx_m_s"], move["vy_m_s"]]).astype(float)
+    # The movement part's columns, taken field by field (not every field of the samples).
+    sel = np.flatnonzero(samples["phase"] == int(ReachPhase.MOVEMENT))
+    if sel.size >= 3:
+        if sel[-1] - sel[0] + 1 == sel.size:  # one stretch, as a recorded trial has it
+            sel = slice(int(sel[0]), int(sel[-1]) + 1)
+        t = np.ascontiguousarray(samples["t_s"][sel], dtype=float)
+        pos = _columns(samples, ("x_m", "y_m"), sel)
+        vel = _columns(samples, ("vx_m_s", "vy_m_s"), sel)
         m = reach_measures(
             t, pos, vel, metadata["start_m"], metadata["target_m"], onset_speed_m_s=onset_speed_m_s
         )
@@ -188,7 +191,7 @@ def trial_row(
         )
         b = metadata.get("exposure_B_n_s_per_m")
         if rendered == "channel" and b is not None:
-            force = np.column_stack([move["force_x_n"], move["force_y_n"]]).astype(float)
+            force = _columns(samples, ("force_x_n", "force_y_n"), sel)
             window = None
             if math.isfinite(m.movement_onset_s) and math.isfinite(m.movement_end_s):
                 window = (t >= m.movement_onset_s) & (t <= m.movement_end_s)
@@ -201,6 +204,15 @@ def trial_row(
             measures["adaptation"] = -m.initial_direction_error_deg / float(angle)
     row.update(measures)
     return row
+
+
+def _columns(samples: np.ndarray, names: tuple[str, str], sel) -> np.ndarray:
+    """Two fields of ``samples`` at ``sel`` as the float columns of one (N, 2) array."""
+    first = samples[names[0]][sel]
+    out = np.empty((first.shape[0], 2))
+    out[:, 0] = first
+    out[:, 1] = samples[names[1]][sel]
+    return out
 
 
 def trials_table(rows: Sequence[Mapping[str, Any]]):
