@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from itertools import chain
 
 import numpy as np
 from numpy.typing import NDArray
@@ -235,11 +236,12 @@ def _smooth_two(rates, ww, pred, filt, ll: float) -> KalmanResult:
         )
         s1, s2 = s1n, s2n
         rows.append((s1, s2, c11, c12, c22))
-    back = np.array(rows[::-1])
+    # The floats straight into arrays (np.array of a list of tuples costs twice as much).
+    back = np.fromiter(chain.from_iterable(reversed(rows)), float, count=5 * n).reshape(n, 5)
     mean = back[:, :2].copy()
     cov = back[:, (2, 3, 3, 4)].reshape(n, 2, 2)
-    lag = np.array(lags[::-1]).reshape(max(n - 1, 0), 2, 2)
-    return KalmanResult(ll, mean, cov, lag)
+    lag = np.fromiter(chain.from_iterable(reversed(lags)), float, count=4 * (n - 1))
+    return KalmanResult(ll, mean, cov, lag.reshape(max(n - 1, 0), 2, 2))
 
 
 def _filter_one(prob: Problem, p: EMParams) -> KalmanPass:

@@ -160,6 +160,63 @@ def _old_kalman_filter(prob, p):
     return ll, pred, filt
 
 
+def _old_smooth_two(rates, ww, pred, filt, ll):
+    """The code before's RTS smoother over the two-state moments: (mean, cov, lag_cov)."""
+    af, bf, as_, bs = rates
+    n = len(ww)
+    # Plain floats collected last trial first, the arrays made once at the end; the
+    # transition matrix once per distinct w (0 and 1 on a participant's trials).
+    s1, s2, c11, c12, c22 = filt[-1]
+    rows = [(s1, s2, c11, c12, c22)]
+    lags = []
+    trans = {}
+    for i in range(n - 2, -1, -1):
+        fm1, fm2, f11_, f12_, f22_ = filt[i]
+        pm1, pm2, q11, q12, q22 = pred[i + 1]
+        wi = ww[i]
+        a = trans.get(wi)
+        if a is None:
+            a = trans[wi] = (af - wi * bf, -wi * bf, -wi * bs, as_ - wi * bs)
+        a11, a12, a21, a22 = a
+        # G = P_f F' (2x2), then J = G P_pred^-1.
+        g11, g12 = f11_ * a11 + f12_ * a12, f11_ * a21 + f12_ * a22
+        g21, g22 = f12_ * a11 + f22_ * a12, f12_ * a21 + f22_ * a22
+        det = q11 * q22 - q12 * q12
+        if det > 0:
+            i11, i12, i22 = q22 / det, -q12 / det, q11 / det
+            j11, j12 = g11 * i11 + g12 * i12, g11 * i12 + g12 * i22
+            j21, j22 = g21 * i11 + g22 * i12, g21 * i12 + g22 * i22
+        else:
+            # No state noise (q = 0): the state is known from the parameters alone.
+            j11 = j12 = j21 = j22 = 0.0
+        d1, d2 = s1 - pm1, s2 - pm2
+        s1n, s2n = fm1 + j11 * d1 + j12 * d2, fm2 + j21 * d1 + j22 * d2
+        # D = P_s(n+1) - P_pred(n+1); P_s(n) = P_f + J D J'; Cov(x(n+1), x(n)) = P_s(n+1) J'.
+        e11, e12, e22 = c11 - q11, c12 - q12, c22 - q22
+        u11, u12 = j11 * e11 + j12 * e12, j11 * e12 + j12 * e22
+        u21, u22 = j21 * e11 + j22 * e12, j21 * e12 + j22 * e22
+        lags.append(
+            (
+                c11 * j11 + c12 * j12,
+                c11 * j21 + c12 * j22,
+                c12 * j11 + c22 * j12,
+                c12 * j21 + c22 * j22,
+            )
+        )
+        c11, c12, c22 = (
+            f11_ + u11 * j11 + u12 * j12,
+            f12_ + u11 * j21 + u12 * j22,
+            f22_ + u21 * j21 + u22 * j22,
+        )
+        s1, s2 = s1n, s2n
+        rows.append((s1, s2, c11, c12, c22))
+    back = np.array(rows[::-1])
+    mean = back[:, :2].copy()
+    cov = back[:, (2, 3, 3, 4)].reshape(n, 2, 2)
+    lag = np.array(lags[::-1]).reshape(max(n - 1, 0), 2, 2)
+    return mean, cov, lag
+
+
 def _textbook_log_likelihood(prob, p):
     """The same model's log-likelihood by a plain matrix Kalman filter in numpy (state
     ``x = (fast, slow)``, ``x(n+1) = F x(n) + b u(n) + noise(q I)``, each measurement a row
@@ -232,15 +289,18 @@ def test_the_kalman_filter_and_smoother_are_the_code_before_to_the_bit(
     new = kalman_filter(prob, p)
     assert new.log_likelihood == ll or (np.isnan(ll) and np.isnan(new.log_likelihood))
     back = new.smoothed()
-    # The smoother (unchanged) over the old forward pass's moments gives the same arrays.
-    from motorlab.analysis.statespace_kalman import _smooth_one, _smooth_two
+    # The smoother over the old forward pass's moments gives the same arrays: the code
+    # before's for two states, the one-state smoother (unchanged) for one.
+    from motorlab.analysis.statespace_kalman import _smooth_one
 
     ww = prob.w.tolist()
     if model == "one-state":
         ref = _smooth_one(p.rates[2], p.rates[3], ww, pred, filt, ll)
+        ref = (ref.mean, ref.cov, ref.lag_cov)
     else:
-        ref = _smooth_two(p.rates, ww, pred, filt, ll)
-    for name in ("mean", "cov", "lag_cov"):
-        np.testing.assert_array_equal(getattr(back, name), getattr(ref, name), err_msg=name)
+        ref = _old_smooth_two(p.rates, ww, pred, filt, ll)
+    for name, value in zip(("mean", "cov", "lag_cov"), ref, strict=True):
+        assert getattr(back, name).shape == value.shape, name
+        np.testing.assert_array_equal(getattr(back, name), value, err_msg=name)
     if params != "tiny variances":  # the textbook filter's own rounding differs there
         assert new.log_likelihood == pytest.approx(_textbook_log_likelihood(prob, p), rel=1e-9)
