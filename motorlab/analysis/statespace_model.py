@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from itertools import chain
 from typing import Any, Literal
 
 import numpy as np
@@ -163,7 +164,10 @@ def run_states(
         )
         xf = af * xf + bf * e
         xs = as_ * xs + bs * e
-    return np.array(out), np.array(jac)
+    if not n:
+        return np.array(out), np.array(jac)
+    # The floats straight into the array (np.array of a list of tuples costs twice as much).
+    return np.array(out), np.fromiter(chain.from_iterable(jac), float, count=4 * n).reshape(n, 4)
 
 
 def run_states_batch(

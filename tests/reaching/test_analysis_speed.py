@@ -304,3 +304,41 @@ def test_the_kalman_filter_and_smoother_are_the_code_before_to_the_bit(
         np.testing.assert_array_equal(getattr(back, name), value, err_msg=name)
     if params != "tiny variances":  # the textbook filter's own rounding differs there
         assert new.log_likelihood == pytest.approx(_textbook_log_likelihood(prob, p), rel=1e-9)
+
+
+def _old_sensitivities(u, w, p):
+    """The code before's ``run_states(..., sensitivities=True)``: the recursion of Smith et
+    al.'s two states and its derivatives, the rows collected as tuples into ``np.array``."""
+    af, bf, as_, bs = p
+    xf = xs = 0.0
+    f1 = f2 = f3 = f4 = s1 = s2 = s3 = s4 = 0.0
+    out, jac = [], []
+    for ui, wi in zip(u.tolist(), w.tolist(), strict=True):
+        x = xf + xs
+        out.append(x)
+        d1, d2, d3, d4 = f1 + s1, f2 + s2, f3 + s3, f4 + s4
+        jac.append((d1, d2, d3, d4))
+        e = ui - wi * x
+        e1, e2, e3, e4 = -wi * d1, -wi * d2, -wi * d3, -wi * d4
+        f1, f2, f3, f4 = (af * f1 + bf * e1 + xf, af * f2 + bf * e2 + e, af * f3 + bf * e3,
+                          af * f4 + bf * e4)  # fmt: skip
+        s1, s2, s3, s4 = (as_ * s1 + bs * e1, as_ * s2 + bs * e2, as_ * s3 + bs * e3 + xs,
+                          as_ * s4 + bs * e4 + e)  # fmt: skip
+        xf = af * xf + bf * e
+        xs = as_ * xs + bs * e
+    return np.array(out), np.array(jac)
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 740])
+def test_the_recursion_s_sensitivities_are_the_code_before_s(n):
+    from motorlab.analysis.statespace_model import run_states
+
+    rng = np.random.default_rng(n)
+    u = np.where(rng.random(n) < 0.3, 0.0, rng.choice([-1.0, 1.0, 0.5], n))
+    w = np.where(u == 0.0, rng.choice([0.0, 1.0], n), rng.random(n))
+    p = (0.92, 0.03, 0.996, 0.004)
+    x, jac = run_states(u, w, p, (0.0, 0.0), True)
+    x_ref, jac_ref = _old_sensitivities(u, w, p)
+    np.testing.assert_array_equal(x, x_ref)
+    assert jac.shape == jac_ref.shape and jac.dtype == jac_ref.dtype
+    np.testing.assert_array_equal(jac, jac_ref)
