@@ -147,14 +147,16 @@ def test_an_existing_report_is_never_overwritten_unless_asked(openhaptics_lib, t
         ),
     ],
 )
-def test_bad_input_is_one_line_and_exit_2(args, message):
-    done = subprocess.run(
-        [sys.executable, "-m", "motorlab.cli.main", "device", "check", *args],
-        capture_output=True, text=True, cwd=ROOT, timeout=60, stdin=subprocess.DEVNULL,
-    )  # fmt: skip
-    assert done.returncode == 2, done.stderr
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and message in lines[0], done.stderr
+def test_bad_input_is_one_line_and_exit_2(args, message, capsys, monkeypatch):
+    # main() in this process, as for the bad options below: refused before a device is looked
+    # for; test_a_bad_option_is_refused_in_one_line_as_a_user_runs_it runs one as a process.
+    monkeypatch.chdir(ROOT)
+    with open(os.devnull) as devnull:  # the operator's terminal, as for stdin=DEVNULL
+        monkeypatch.setattr(sys, "stdin", devnull)
+        code, _, err = motorlab_here("device", "check", *args, capsys=capsys)
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], err
 
 
 def test_without_the_library_the_check_exits_2_naming_the_variable(tmp_path):

@@ -179,6 +179,11 @@ def test_a_session_renders_exactly_the_recorded_force_and_records_the_handle(rat
         assert stats["gravity_compensation"]["enabled"] is True
 
 
+#: The trials of the sessions with a scripted fault, s: the fault's trial, 1 s into its force,
+#: and the ones run after it (the stand-in's ``fault_after_s``).
+FAULT_TRIAL_S = 1.5
+
+
 def ramp_ticks(rate: float) -> int:
     return int(np.ceil(0.05 * rate))  # the guard's default ramp_down_s
 
@@ -193,8 +198,11 @@ def test_a_fault_ends_the_trial_through_the_force_ramp_and_pauses(fault, tmp_pat
     # that, and three trials were dropped in their first ticks, before any force was commanded:
     # there was no ramp to check (the default wait is tested in this process, below).
     late_s = 2 * WATCHDOG_S
+    # The fault comes 1 s into the first trial's force (the stand-in's clock, never ahead of
+    # the trial's ticks): 1.5 s trials hold it, and the trials the session runs after the drop
+    # cost 4.5 s instead of 7.5 s.  The 10.2 s sessions above keep the acceptance's length.
     with HaplyService(fault=fault, late_s=late_s) as service:
-        done, study = run_session(service, tmp_path, rate)
+        done, study = run_session(service, tmp_path, rate, trial_s=FAULT_TRIAL_S)
     assert done.returncode in (0, 1), done.stderr  # 1: three dropped in a row end it
     assert service.fault_index is not None
     dropped = [e for e in manifest(study)["events"] if e["type"] == "trial_dropped"]
@@ -217,7 +225,7 @@ def test_a_fault_ends_the_trial_through_the_force_ramp_and_pauses(fault, tmp_pat
 @pytest.mark.slow
 def test_a_service_restart_drops_the_trial_and_the_next_trial_reconnects(tmp_path):
     with HaplyService(fault="restart") as service:
-        done, study = run_session(service, tmp_path, 500)
+        done, study = run_session(service, tmp_path, 500, trial_s=FAULT_TRIAL_S)
     assert done.returncode == 0, done.stderr
     dropped = [e for e in manifest(study)["events"] if e["type"] == "trial_dropped"]
     restart = [e for e in dropped if "closed the connection" in e.get("error", "")]

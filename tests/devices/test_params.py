@@ -12,6 +12,8 @@ import pytest
 from motorlab.devices.params import load_model_params
 from motorlab.errors import DeviceError
 
+from .._cli import motorlab_here
+
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -40,7 +42,7 @@ def test_bad_files_are_refused_with_a_reason(tmp_path, text, message):
         load_model_params(path, "phenomenological")
 
 
-def test_simulate_uses_the_parameters(tmp_path):
+def test_simulate_uses_the_parameters(tmp_path, capsys):
     params = tmp_path / "p.yaml"
     # one adaptation rate for everybody: no effect, no spread
     params.write_text("tau_ref_per_s: 1.25\ntau_alpha: 0\ntau_sd_between: 0\n"
@@ -55,9 +57,10 @@ def test_simulate_uses_the_parameters(tmp_path):
         taus = {float(r["tau_per_s"]) for r in csv.DictReader(fh) if r["kind"] == "catch"}
     assert taus == {1.25}
     params.write_text("tau_ref: 1\n")
-    bad = subprocess.run([*cmd[:8], str(tmp_path / "s2"), *cmd[9:]], capture_output=True,
-                         text=True, timeout=300)  # fmt: skip
-    assert bad.returncode == 2 and "unknown phenomenological parameter" in bad.stderr
+    # refused before anything is simulated: main() in this process (the run above is the process)
+    code, _, err = motorlab_here(*cmd[3:8], str(tmp_path / "s2"), *cmd[9:], capsys=capsys)
+    assert code == 2 and "unknown phenomenological parameter" in err, err
+    assert not (tmp_path / "s2").exists()
 
 
 LOOSE = {

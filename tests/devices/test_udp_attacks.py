@@ -2,6 +2,10 @@
 that knows the session token attacks the link.  Everything is a real process: the session, its
 real-time loop, the controller; the attacker is a thread of this test on its own socket.
 
+The spoofed states, the replayed byes and the second host attack one session in turn, one
+trial each (:func:`in_turn`): each is checked on the trial it attacked, and on the session's
+end, for the price of one session instead of three.
+
 Every attack is bounded in time and ends by itself; every address is on 127.0.0.0/8 (the
 "second host" is 127.0.0.2, which is loopback too); every port is ephemeral.
 """
@@ -24,6 +28,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 from _protocols import short_protocol
 
 from motorlab.devices.udp import pack_bye, pack_command, pack_hello, pack_state
@@ -266,26 +271,86 @@ def flood(controller, host, stop):
         flood_sent.append(sent)
 
 
+def trials_written(study: Path) -> int:
+    """How many trial files the session has written so far (a dropped trial writes none)."""
+    try:
+        return sum(1 for _ in StudyLayout(study).iter_trial_files())
+    except OSError:  # the session's folder is being made
+        return 0
+
+
+def in_turn(study: Path, phases: list[dict], *attacks):
+    """One attack after the other, each until the session has written one more trial file (the
+    last until the session ends): the k-th attack is on the k-th trial recorded, and on any
+    trial the machine's stalls dropped before it.  ``phases`` gets, per attack, its name and
+    the trial files written when it ended."""
+
+    def attack(controller, host, stop):
+        for k, one in enumerate(attacks, 1):
+            phase = threading.Event()
+
+            def until_written(k=k, phase=phase):
+                while not stop.is_set() and (k == len(attacks) or trials_written(study) < k):
+                    time.sleep(0.01)
+                phase.set()
+
+            watcher = threading.Thread(target=until_written, daemon=True)
+            watcher.start()
+            while not phase.is_set():  # an attack bounded in time runs again until its trial ends
+                one(controller, host, phase)
+            watcher.join()
+            phases.append({"attack": one.__name__, "written": trials_written(study)})
+
+    return attack
+
+
 # -- the tests ----------------------------------------------------------------------------------
 
 
-def test_spoofed_states_from_another_source_are_never_recorded(tmp_path):
+@pytest.fixture(scope="module")
+def attacked_in_turn(tmp_path_factory):
+    """One session attacked by :func:`spoof_states` in its first recorded trial,
+    :func:`replay_byes` in its second and :func:`second_host` in its third: (completed process,
+    study, controller output, force log, phases)."""
+    tmp_path = tmp_path_factory.mktemp("attacked-in-turn")
+    force_log = tmp_path / "force.csv"
+    phases: list[dict] = []
+    attack = in_turn(tmp_path / "study", phases, spoof_states, replay_byes, second_host)
+    done, study, log, _ = run_session(tmp_path, attack=attack, force_log=force_log)
+    return done, study, log, force_log, phases
+
+
+def attacked_trial(attacked, name: str):
+    """The record of the trial ``name`` attacked, after the session's checks."""
+    done, study, _, _, phases = attacked
+    _, records = assert_complete_and_clean(done, study)
+    # each attack ran until its trial was written, in turn, the last until the session's end
+    assert phases == [{"attack": "spoof_states", "written": 1},
+                      {"attack": "replay_byes", "written": 2},
+                      {"attack": "second_host", "written": 3}], phases  # fmt: skip
+    k = [p["attack"] for p in phases].index(name)
+    return records[k]
+
+
+def test_spoofed_states_from_another_source_are_never_recorded(attacked_in_turn):
     # before: the forged x = 0.0777 with seq 2**62 was the hand, the real packets "stale"
-    done, study, _, _ = run_session(tmp_path, attack=spoof_states)
-    assert_complete_and_clean(done, study)
+    record = attacked_trial(attacked_in_turn, "spoof_states")
+    x = record.samples["x1_m"]
+    assert record.metadata["kind"] == KINDS[0]
+    assert np.all(np.isfinite(x)) and not np.any(x == FORGED_X_M)
 
 
-def test_replayed_byes_end_nothing(tmp_path):
+def test_replayed_byes_end_nothing(attacked_in_turn):
     # before: one bye from anywhere declared the link lost and dropped the trial
-    done, study, log, _ = run_session(tmp_path, attack=replay_byes)
-    assert_complete_and_clean(done, study)
+    record = attacked_trial(attacked_in_turn, "replay_byes")
+    assert record.metadata["device_stats"]["link_lost"] is False
+    log = attacked_in_turn[2]
     assert log.count("bye from host") == 1  # motorlab's own bye, at the end
 
 
-def test_a_second_host_never_takes_the_controller_over(tmp_path):
-    force_log = tmp_path / "force.csv"
-    done, study, log, _ = run_session(tmp_path, attack=second_host, force_log=force_log)
-    assert_complete_and_clean(done, study)
+def test_a_second_host_never_takes_the_controller_over(attacked_in_turn):
+    attacked_trial(attacked_in_turn, "second_host")
+    _, _, log, force_log, _ = attacked_in_turn
     assert "127.0.0.2" in log and "refused" in log
     with open(force_log, newline="") as f:
         rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]

@@ -19,11 +19,13 @@ import pytest
 from motorlab.devices.config import AxisMapping, load_device_config
 from motorlab.recording import StudyLayout, read_trial
 
-from .._cli import motorlab
+from .._cli import motorlab, motorlab_in_process
 
 ROOT = Path(__file__).resolve().parents[2]
 
-# 10 s of trials: one 4 s learning trial, one catch block of two 3 s trials.  The watchdog is
+# Three trials of ``trial_s`` (2.5 s by default): one learning trial, one catch block of two
+# trials.  A test that checks a mechanism (a limit, a fault, a NaN) runs shorter ones: the
+# session's own start costs what it costs, the trials cost their length in CPU.  The watchdog is
 # lenient (0.25 s): a stall of this shared machine must not drop the trials these tests check.
 PROTOCOL = """\
 format_version: 1
@@ -141,7 +143,7 @@ def tick_rows(log: np.ndarray, records) -> list[np.ndarray]:
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", sorted(CASES))
 def test_a_session_through_the_adapter_renders_exactly_the_recorded_force(
-    kind, fd_sdk, openhaptics_lib, tmp_path
+    kind, fd_sdk, openhaptics_lib, tmp_path, capsys
 ):
     lib = library(kind, fd_sdk, openhaptics_lib)
     # 1 s trials: every tick is compared, whatever a trial lasts
@@ -173,15 +175,17 @@ def test_a_session_through_the_adapter_renders_exactly_the_recorded_force(
         t = rec.timing
         assert t.size == s.size and rec.metadata["loop"]["nominal_period_s"] == 1 / CASES[kind][2]
         assert abs(np.median(t["period_s"][1:]) * CASES[kind][2] - 1.0) < 0.05
+    # every file the adapter's session wrote reads back (`inspect` as a process is
+    # tests/recording's; here its code path, without an interpreter's start per file)
     for f in StudyLayout(study).iter_trial_files():
-        inspected = motorlab("inspect", f.path)
+        inspected = motorlab_in_process("inspect", f.path, capsys=capsys)
         assert inspected.returncode == 0, inspected.stderr
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", sorted(CASES))
 def test_the_devices_own_limit_caps_the_force_when_the_protocol_allows_more(
-    kind, fd_sdk, openhaptics_lib, tmp_path
+    kind, fd_sdk, openhaptics_lib, tmp_path, capsys
 ):
     lib = library(kind, fd_sdk, openhaptics_lib)
     config = tmp_path / "low-limit.yaml"
@@ -190,19 +194,22 @@ def test_the_devices_own_limit_caps_the_force_when_the_protocol_allows_more(
     import re
 
     config.write_text(re.sub(r"max_continuous_force_n: .*", "max_continuous_force_n: 0.05", text))
-    done, study, log_path = run_session(lib, kind, tmp_path, config=config, limit=10.0)
+    # 1 s trials: the cap holds from the first tick that asks for more, whatever a trial lasts
+    done, study, log_path = run_session(lib, kind, tmp_path, config=config, limit=10.0,
+                                        trial_s=1.0)  # fmt: skip
     assert done.returncode == 0, done.stderr
     log = force_log(log_path)
     assert np.linalg.norm(log[:, 1:4], axis=1).max() <= 0.05
     records = trials(study)
     saturated = [r.metadata.get("force_saturated_ticks", 0) for r in records]
-    assert all(n > 0 for n in saturated)  # every trial flagged
+    assert len(records) == 3 and all(n > 0 for n in saturated)  # every trial flagged
     assert all(any(e["type"] == "saturation" for e in r.events) for r in records)
     # ... and so does the analysis: its trial table and the session's count
     import pandas as pd
 
     results = tmp_path / "results"
-    analysed = motorlab("analyze", study, "-o", results, "-j", "1", "--bootstrap", "20")
+    analysed = motorlab_in_process("analyze", study, "-o", results, "-j", "1", "--bootstrap", "20",
+                                   capsys=capsys)  # fmt: skip
     assert analysed.returncode == 0, analysed.stderr
     table = pd.read_csv(results / "trials.csv")
     assert len(table) and (table["force_saturated_ticks"] > 0).all()
@@ -278,7 +285,9 @@ def test_a_nan_position_mid_trial_ramps_to_zero_drops_the_trial_and_pauses(
     kind, fd_sdk, openhaptics_lib, tmp_path
 ):
     lib = library(kind, fd_sdk, openhaptics_lib)
-    done, study, log_path = run_session(lib, kind, tmp_path, MLSIM_NAN_AFTER_S="1.0")
+    # the NaN comes 1 s into the first trial's force: 1.5 s trials hold it, and the three trials
+    # the session still runs after the drop cost 4.5 s instead of 7.5 s
+    done, study, log_path = run_session(lib, kind, tmp_path, trial_s=1.5, MLSIM_NAN_AFTER_S="1.0")
     events = manifest(study)["events"]
     dropped = [e for e in events if e["type"] == "trial_dropped"]
     assert len(dropped) >= 1 and dropped[0]["reason"] == "safety"

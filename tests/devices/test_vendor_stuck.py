@@ -397,10 +397,12 @@ def test_the_operator_line_of_a_dropped_trial_says_how_its_force_ended():
 def test_a_device_held_by_a_live_loop_process_is_refused_to_another_session(fd_sdk, tmp_path):
     # Before: nothing stopped a second session (a --resume after the first one's session
     # process died, or another participant's) from driving a device a live loop still held.
-    def run_second():
+    def run_second(trial_s=2.5):
+        protocol = tmp_path / f"trials-{trial_s:g}s"
+        protocol.mkdir(exist_ok=True)
         return motorlab(
-            "run", write_protocol(tmp_path, 500), "-p", "P02", "-s", "A", "--device",
-            "forcedimension:0", "--device-config", ROOT / "devices/omega3.yaml", "--data",
+            "run", write_protocol(protocol, 500, trial_s=trial_s), "-p", "P02", "-s", "A",
+            "--device", "forcedimension:0", "--device-config", ROOT / "devices/omega3.yaml", "--data",
             tmp_path / "study", "--headless", env=vendor_env(fd_sdk, tmp_path), timeout=240,
         )  # fmt: skip
 
@@ -417,8 +419,9 @@ def test_a_device_held_by_a_live_loop_process_is_refused_to_another_session(fd_s
     lines = second.stderr.strip().splitlines()
     assert len(lines) == 1 and "held by another motorlab process" in lines[0], second.stderr
     assert not (tmp_path / "study" / "sub-P02").exists()
-    # once the first session is gone, the device is free again
-    again = run_second()
+    # once the first session is gone, the device is free again (a whole session: 1 s trials
+    # show it as well as 2.5 s ones)
+    again = run_second(trial_s=1.0)
     assert again.returncode == 0, again.stderr
 
 
