@@ -320,37 +320,48 @@ def attacked_in_turn(tmp_path_factory):
     return done, study, log, force_log, phases
 
 
+#: The attacks of :func:`attacked_in_turn`, in their order: the k-th is on run k.
+IN_TURN = ("spoof_states", "replay_byes", "second_host")
+
+
 def attacked_trial(attacked, name: str):
-    """The record of the trial ``name`` attacked, after the session's checks."""
+    """The record of the run ``name`` attacked, checked as :func:`assert_complete_and_clean`
+    checks a whole session: written while the attack ran, no forged position in it, the link
+    never lost, and no try of it dropped but by a stall of the machine.  Each attack is judged
+    on its own run: one that breaks the session fails its own test (and those of the attacks
+    it kept from their runs), not the ones before it."""
     done, study, _, _, phases = attacked
-    _, records = assert_complete_and_clean(done, study)
-    # each attack ran until its trial was written, in turn, the last until the session's end
-    assert phases == [{"attack": "spoof_states", "written": 1},
-                      {"attack": "replay_byes", "written": 2},
-                      {"attack": "second_host", "written": 3}], phases  # fmt: skip
-    k = [p["attack"] for p in phases].index(name)
-    return records[k]
+    manifest, records = read_session(study)
+    k = IN_TURN.index(name)
+    assert [p["attack"] for p in phases] == list(IN_TURN), phases
+    # the attack ran until its run was written (the last one until the session ended)
+    assert phases[k]["written"] >= k + 1 and len(records) > k, (phases, done.stderr)
+    record = records[k]
+    assert record.metadata["run"] == k + 1 and record.metadata["kind"] == KINDS[k]
+    tries = [e for e in manifest["events"] if e["type"] == "trial_dropped" and e["run"] == k + 1]
+    assert all(_stall(e) for e in tries), tries
+    x = record.samples["x1_m"]
+    assert np.all(np.isfinite(x)) and not np.any(x == FORGED_X_M)
+    assert record.metadata["device_stats"]["link_lost"] is False
+    return record
 
 
 def test_spoofed_states_from_another_source_are_never_recorded(attacked_in_turn):
     # before: the forged x = 0.0777 with seq 2**62 was the hand, the real packets "stale"
-    record = attacked_trial(attacked_in_turn, "spoof_states")
-    x = record.samples["x1_m"]
-    assert record.metadata["kind"] == KINDS[0]
-    assert np.all(np.isfinite(x)) and not np.any(x == FORGED_X_M)
+    attacked_trial(attacked_in_turn, "spoof_states")
 
 
 def test_replayed_byes_end_nothing(attacked_in_turn):
     # before: one bye from anywhere declared the link lost and dropped the trial
-    record = attacked_trial(attacked_in_turn, "replay_byes")
-    assert record.metadata["device_stats"]["link_lost"] is False
+    attacked_trial(attacked_in_turn, "replay_byes")
     log = attacked_in_turn[2]
     assert log.count("bye from host") == 1  # motorlab's own bye, at the end
 
 
 def test_a_second_host_never_takes_the_controller_over(attacked_in_turn):
     attacked_trial(attacked_in_turn, "second_host")
-    _, _, log, force_log, _ = attacked_in_turn
+    done, study, log, force_log, _ = attacked_in_turn
+    assert_complete_and_clean(done, study)  # the last attack: the session's end is its run's
     assert "127.0.0.2" in log and "refused" in log
     with open(force_log, newline="") as f:
         rows = [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
