@@ -10,14 +10,17 @@ integrated in sub-steps of 0.25 ms (longer after a pause, 400 at most) up to eac
 arrival.  Every force received
 is logged (:attr:`HaplyService.forces`).
 
-Faults, scripted once, ``fault_after_s`` after the connection's first non-zero force command
-(a trial is pushing the handle, however long opening took on a loaded machine):
+Faults, scripted once, ``fault_after_s`` into a stretch of non-zero force commands (a trial is
+pushing the handle, however long opening took on a loaded machine; a zero force, as a trial's
+start and end send, ends the stretch):
 ``restart`` (the connection is dropped, as when the service restarts; the next connection is a
 new session), ``leave`` (the device is no longer in the replies), ``late`` (one reply ``late_s``
 late, 5 ms by default), ``never`` (no reply from then on, on that connection; forces are still
 received and logged), ``malformed`` (one reply is not JSON), ``nan`` (one reply with a NaN
 position).  :attr:`HaplyService.fault_index` is the index in :attr:`forces` of the message whose
-reply was the fault.
+reply was the fault.  A sequence of faults fires one per stretch, in turn, each in the first
+stretch that starts once ``armed(k)`` (k: how many have fired) says so: one session can carry
+several faults, each in a trial of its own.
 
 Fields, against Haply's documentation of the Inverse Service (WebSocket protocol, simulation
 channel, control commands, device configuration pages, versions 3.4 and 3.5):
@@ -110,7 +113,10 @@ class HaplyService:
     device_ids
         The Inverse3 in the inventory.
     fault, fault_after_s, late_s
-        One scripted fault (see the module docstring), or None.
+        One scripted fault (see the module docstring), a sequence of them, or None.
+    armed
+        ``armed(k)``: whether the fault after the k first ones may fire in a stretch of force
+        starting now (always, by default); :attr:`fired` lists those that did.
     gravity_compensation, calibrated
         What the inventory reports.
     amplitude_m, freq_hz, centre_m
@@ -129,13 +135,16 @@ class HaplyService:
     """
 
     def __init__(self, device_ids=("049D",), *, fault=None, fault_after_s=1.0, late_s=0.005,
-                 gravity_compensation=True, calibrated=True, amplitude_m=(0.03, 0.004, 0.0),
-                 freq_hz=0.5, centre_m=(0.0, -0.15, 0.15), hand_when_watched=False,
-                 cycle_hz=4000.0, opening_delay_s=0.0) -> None:  # fmt: skip
-        if fault is not None and fault not in FAULTS:
-            raise ValueError(f"fault: expected one of {FAULTS}, found {fault!r}")
+                 armed=None, gravity_compensation=True, calibrated=True,
+                 amplitude_m=(0.03, 0.004, 0.0), freq_hz=0.5, centre_m=(0.0, -0.15, 0.15),
+                 hand_when_watched=False, cycle_hz=4000.0, opening_delay_s=0.0) -> None:  # fmt: skip
+        script = [] if fault is None else [fault] if isinstance(fault, str) else list(fault)
+        for one in script:
+            if one not in FAULTS:
+                raise ValueError(f"fault: expected one of {FAULTS}, found {one!r}")
         self.device_ids = list(device_ids)
-        self.fault, self.fault_after_s, self.late_s = fault, fault_after_s, late_s
+        self.script, self.fault_after_s, self.late_s = script, fault_after_s, late_s
+        self.armed = armed or (lambda k: True)
         self.gravity_compensation, self.calibrated = gravity_compensation, calibrated
         self.handle = Handle(amplitude_m, freq_hz, centre_m=centre_m)
         self.hand_when_watched = hand_when_watched
@@ -154,7 +163,11 @@ class HaplyService:
         self.replies = 0
         self.fault_index: int | None = None
         self.fault_connection: int | None = None
-        self._fired = False
+        #: the faults that fired, in turn: (fault, the index of the command whose reply was the
+        #: fault among its connection's forces (:meth:`force_rows`), the connection)
+        self.fired: list[tuple[str, int, int]] = []
+        self._stretch_s: float | None = None  # when the current stretch of force began
+        self._stretch_armed = False  # whether the next fault may fire in it
         self._gone: set[str] = set()
         self._server = None
         self._thread = None
@@ -214,7 +227,6 @@ class HaplyService:
             inventory = self._frame(session, full=True)
         time.sleep(self.opening_delay_s)  # a slow or loaded machine's service
         ws.send(inventory)
-        first_force = None
         silent = False
         index = 0  # of the messages of this connection
         try:
@@ -247,14 +259,21 @@ class HaplyService:
                             self.handle.force = list(f)
                         if any(f):
                             self._watched = False
-                        if first_force is None and any(f):
-                            first_force = now
-                    if (self.fault and not self._fired and first_force is not None
-                            and now - first_force >= self.fault_after_s):  # fmt: skip
-                        self._fired = True
-                        fault = self.fault
-                        self.fault_index = len(self.forces) - 1
-                        self.fault_connection = session
+                            if self._stretch_s is None:
+                                self._stretch_s = now
+                                k = len(self.fired)
+                                self._stretch_armed = k < len(self.script) and self.armed(k)
+                        else:
+                            self._stretch_s = None
+                    if (self._stretch_armed and self._stretch_s is not None
+                            and now - self._stretch_s >= self.fault_after_s):  # fmt: skip
+                        self._stretch_armed = False
+                        fault = self.script[len(self.fired)]
+                        mine = sum(1 for r in self.forces if r[1] == session)
+                        self.fired.append((fault, mine - 1, session))
+                        if self.fault_index is None:
+                            self.fault_index = len(self.forces) - 1
+                            self.fault_connection = session
                         if fault == "leave":
                             self._gone.update(self.device_ids)
                     reply = self._frame(session, full=False, nan=fault == "nan")

@@ -30,6 +30,7 @@ pytest.importorskip("websockets")
 from motorlab.devices.base import TrialInfo
 from motorlab.devices.config import AxisMapping, load_device_config
 from motorlab.errors import DeviceError
+from motorlab.recording import StudyLayout
 
 from .._cli import motorlab
 from .haply_service import HaplyService
@@ -62,7 +63,8 @@ def free_port() -> int:
 
 
 def run_session(
-    service, tmp_path, rate, *, wait_s=WATCHDOG_S, device=None, cfg=SHIPPED, trial_s=2.5
+    service, tmp_path, rate, *, wait_s=WATCHDOG_S, device=None, cfg=SHIPPED, trial_s=2.5,
+    learning=1,
 ):
     study = tmp_path / "study"
     env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy",
@@ -72,7 +74,8 @@ def run_session(
     if wait_s is not None:
         env["MOTORLAB_HAPLY_REPLY_WAIT_S"] = str(wait_s)
     done = motorlab(
-        "run", write_protocol(tmp_path, rate, trial_s=trial_s, watchdog_s=WATCHDOG_S), "-p", "P01",
+        "run", write_protocol(tmp_path, rate, trial_s=trial_s, watchdog_s=WATCHDOG_S,
+                              learning=learning), "-p", "P01",
         "-s", "A", "--device",
         device or f"haply@{service.url}", "--device-config", cfg, "--data", study, "--headless",
         env=env, timeout=SESSION_TIMEOUT_S,
@@ -179,8 +182,8 @@ def test_a_session_renders_exactly_the_recorded_force_and_records_the_handle(rat
         assert stats["gravity_compensation"]["enabled"] is True
 
 
-#: The trials of the sessions with a scripted fault, s: the fault's trial, 1 s into its force,
-#: and the ones run after it (the stand-in's ``fault_after_s``).
+#: The trials of the sessions with a scripted fault, s: the fault's trial, 1 s into its force
+#: (the stand-in's ``fault_after_s``), and the ones run after it.
 FAULT_TRIAL_S = 1.5
 
 
@@ -188,36 +191,81 @@ def ramp_ticks(rate: float) -> int:
     return int(np.ceil(0.05 * rate))  # the guard's default ramp_down_s
 
 
+#: The faults one session carries in turn, one per run, each armed once the run before it was
+#: written (so that a fault's drop never follows another's: three in a row end a session).
+#: "leave" is for good (the device never comes back, three drops end the session): it has a
+#: session of its own.
+IN_TURN = ("never", "malformed", "nan", "late")
+#: What the dropped trial's error says, by fault.
+FAULT_WORDS = {"leave": "left the service's inventory", "never": "no state reply",
+               "malformed": "malformed reply", "nan": "non-finite", "late": "no state reply"}  # fmt: skip
+
+
+def trials_written(study: Path) -> int:
+    """How many trial files the session has written so far (a dropped trial writes none)."""
+    try:
+        return sum(1 for _ in StudyLayout(study).iter_trial_files())
+    except OSError:  # the session's folder is being made
+        return 0
+
+
+@pytest.fixture(scope="module")
+def faulted(tmp_path_factory):
+    """``faulted(script)``: (completed process, study, service) of one 1 kHz session whose
+    service fires the faults of ``script`` in turn, the k-th in run k + 1; run once a module
+    (per worker) for each script, and shared by the tests of its faults.
+
+    A wait this machine's load cannot exceed, so the scripted fault is the one that ends the
+    trial; the late reply comes two such waits late.  Before, the late reply (5 ms) ran
+    against the default wait (3 ms): on a loaded machine every reply could be later than
+    that, and three trials were dropped in their first ticks, before any force was commanded:
+    there was no ramp to check (the default wait is tested in this process, below).
+
+    Each fault comes 1 s into its trial's force (the stand-in's clock, never ahead of the
+    trial's ticks): 1.5 s trials hold it.  The 10.2 s sessions above keep the acceptance's
+    length.
+    """
+    runs = {}
+
+    def run(script: tuple[str, ...]):
+        if script not in runs:
+            tmp_path = tmp_path_factory.mktemp("faults")
+            study = tmp_path / "study"
+            with HaplyService(fault=script, late_s=2 * WATCHDOG_S,
+                              armed=lambda k: trials_written(study) >= k) as service:  # fmt: skip
+                # the protocol's four runs or more: one per fault, two catch trials last
+                done, _ = run_session(service, tmp_path, 1000, trial_s=FAULT_TRIAL_S,
+                                      learning=max(1, len(script) - 2))  # fmt: skip
+            runs[script] = (done, study, service)
+        return runs[script]
+
+    return run
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("fault", ["leave", "never", "malformed", "nan", "late"])
-def test_a_fault_ends_the_trial_through_the_force_ramp_and_pauses(fault, tmp_path):
+@pytest.mark.parametrize("fault", ["leave", *IN_TURN])
+def test_a_fault_ends_the_trial_through_the_force_ramp_and_pauses(fault, faulted):
     rate = 1000
-    # A wait this machine's load cannot exceed, so the scripted fault is the one that ends the
-    # trial; the late reply comes two such waits late.  Before, the late reply (5 ms) ran
-    # against the default wait (3 ms): on a loaded machine every reply could be later than
-    # that, and three trials were dropped in their first ticks, before any force was commanded:
-    # there was no ramp to check (the default wait is tested in this process, below).
-    late_s = 2 * WATCHDOG_S
-    # The fault comes 1 s into the first trial's force (the stand-in's clock, never ahead of
-    # the trial's ticks): 1.5 s trials hold it, and the trials the session runs after the drop
-    # cost 4.5 s instead of 7.5 s.  The 10.2 s sessions above keep the acceptance's length.
-    with HaplyService(fault=fault, late_s=late_s) as service:
-        done, study = run_session(service, tmp_path, rate, trial_s=FAULT_TRIAL_S)
+    script = IN_TURN if fault in IN_TURN else (fault,)
+    done, study, service = faulted(script)
     assert done.returncode in (0, 1), done.stderr  # 1: three dropped in a row end it
-    assert service.fault_index is not None
-    dropped = [e for e in manifest(study)["events"] if e["type"] == "trial_dropped"]
-    assert dropped and dropped[0]["reason"] == "device_error"
-    words = {"leave": "left the service's inventory", "never": "no state reply",
-             "malformed": "malformed reply", "nan": "non-finite", "late": "no state reply"}  # fmt: skip
-    assert words[fault] in dropped[0]["error"], dropped[0]["error"]
-    rows = np.array(service.force_rows(service.fault_connection))
+    k = script.index(fault)
+    # the faults before it fired, each in its own run, and then this one
+    assert [f[0] for f in service.fired[: k + 1]] == list(script[: k + 1]), service.fired
+    _, start, connection = service.fired[k]  # start: the command whose reply was the fault
+    # the fault's run is the (k + 1)-th: it was dropped there, once, for the fault (a try
+    # the machine stalled before the fault came may be dropped before it)
+    events = manifest(study)["events"]
+    tries = [e for e in events if e["type"] == "trial_dropped" and e["run"] == k + 1]
+    mine = [e for e in tries if FAULT_WORDS[fault] in e.get("error", "")]
+    assert mine and mine[0]["reason"] == "device_error", tries
+    rows = np.array(service.force_rows(connection))
     n = ramp_ticks(rate)
-    start = service.fault_index  # the command whose reply was the fault
     before = rows[start]
     assert np.linalg.norm(before) > 0.01  # the handle was being pushed
-    k = np.arange(n + 1)[:, None]
+    i = np.arange(n + 1)[:, None]
     # what the service received after the fault is the guard's ramp to exactly zero, then zero
-    np.testing.assert_allclose(rows[start : start + n + 1], before * (1 - k / n), rtol=0,
+    np.testing.assert_allclose(rows[start : start + n + 1], before * (1 - i / n), rtol=0,
                                atol=1e-9)  # fmt: skip
     assert not rows[start + n : start + n + 2].any()
 

@@ -38,7 +38,7 @@ systems:
 defaults:
   learning:
     system: low
-    trials_first_day: 1
+    trials_first_day: {learning}
     trials_later_days: 1
     trial_duration_s: {trial_s}
     criterion: {{window: 1, required: 1, tolerance: 0.05}}
@@ -83,13 +83,14 @@ def library(kind: str, fd_sdk, openhaptics_lib):
 
 
 def write_protocol(
-    tmp_path: Path, rate: int, limit: float = 10.0, trial_s: float = 2.5, watchdog_s: float = 0.25
+    tmp_path: Path, rate: int, limit: float = 10.0, trial_s: float = 2.5, watchdog_s: float = 0.25,
+    learning: int = 1,
 ) -> Path:
     """:data:`PROTOCOL` at ``rate`` with a force limit, ``trial_s`` trials (the catch at half
-    of it) and a watchdog period of ``watchdog_s``."""
+    of it), a watchdog period of ``watchdog_s`` and ``learning`` learning trials."""
     path = tmp_path / f"devices-{rate}.yaml"
     path.write_text(PROTOCOL.format(rate=rate, limit=limit, trial_s=trial_s, switch_s=trial_s / 2,
-                                    watchdog_s=watchdog_s))  # fmt: skip
+                                    watchdog_s=watchdog_s, learning=learning))  # fmt: skip
     return path
 
 
