@@ -30,12 +30,11 @@ pytest.importorskip("websockets")
 from motorlab.devices.base import TrialInfo
 from motorlab.devices.config import AxisMapping, load_device_config
 from motorlab.errors import DeviceError
-from motorlab.recording import StudyLayout
 
 from .._cli import motorlab
 from .haply_service import HaplyService
 from .realtime_peer import raised_priority
-from .test_vendor_adapters import HIDE_BINDINGS, manifest, trials, write_protocol
+from .test_vendor_adapters import HIDE_BINDINGS, manifest, trials, trials_written, write_protocol
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "devices/inverse3.yaml"
@@ -63,7 +62,14 @@ def free_port() -> int:
 
 
 def run_session(
-    service, tmp_path, rate, *, wait_s=WATCHDOG_S, device=None, cfg=SHIPPED, trial_s=2.5,
+    service,
+    tmp_path,
+    rate,
+    *,
+    wait_s=WATCHDOG_S,
+    device=None,
+    cfg=SHIPPED,
+    trial_s=2.5,
     learning=1,
 ):
     study = tmp_path / "study"
@@ -199,14 +205,6 @@ IN_TURN = ("never", "malformed", "nan", "late")
 #: What the dropped trial's error says, by fault.
 FAULT_WORDS = {"leave": "left the service's inventory", "never": "no state reply",
                "malformed": "malformed reply", "nan": "non-finite", "late": "no state reply"}  # fmt: skip
-
-
-def trials_written(study: Path) -> int:
-    """How many trial files the session has written so far (a dropped trial writes none)."""
-    try:
-        return sum(1 for _ in StudyLayout(study).iter_trial_files())
-    except OSError:  # the session's folder is being made
-        return 0
 
 
 @pytest.fixture(scope="module")

@@ -35,6 +35,7 @@ from motorlab.devices.udp import pack_bye, pack_command, pack_hello, pack_state
 from motorlab.recording import StudyLayout, read_trial
 
 from .realtime_peer import raised_priority
+from .test_vendor_adapters import trials_written
 
 ROOT = Path(__file__).resolve().parents[2]
 NAN_CONTROLLER = Path(__file__).with_name("nan_controller.py")
@@ -269,14 +270,6 @@ def flood(controller, host, stop):
                 sent += 1
             time.sleep(0.0005)
         flood_sent.append(sent)
-
-
-def trials_written(study: Path) -> int:
-    """How many trial files the session has written so far (a dropped trial writes none)."""
-    try:
-        return sum(1 for _ in StudyLayout(study).iter_trial_files())
-    except OSError:  # the session's folder is being made
-        return 0
 
 
 def in_turn(study: Path, phases: list[dict], *attacks):

@@ -83,7 +83,11 @@ def library(kind: str, fd_sdk, openhaptics_lib):
 
 
 def write_protocol(
-    tmp_path: Path, rate: int, limit: float = 10.0, trial_s: float = 2.5, watchdog_s: float = 0.25,
+    tmp_path: Path,
+    rate: int,
+    limit: float = 10.0,
+    trial_s: float = 2.5,
+    watchdog_s: float = 0.25,
     learning: int = 1,
 ) -> Path:
     """:data:`PROTOCOL` at ``rate`` with a force limit, ``trial_s`` trials (the catch at half
@@ -122,6 +126,14 @@ def force_log(path: Path) -> np.ndarray:
 
 def trials(study: Path):
     return [read_trial(f.path) for f in StudyLayout(study).iter_trial_files()]
+
+
+def trials_written(study: Path) -> int:
+    """How many trial files the session has written so far (a dropped trial writes none)."""
+    try:
+        return sum(1 for _ in StudyLayout(study).iter_trial_files())
+    except OSError:  # the session's folder is being made
+        return 0
 
 
 def manifest(study: Path) -> dict:
