@@ -19,11 +19,13 @@ import pytest
 from motorlab.devices.config import AxisMapping, load_device_config
 from motorlab.recording import StudyLayout, read_trial
 
-from .._cli import motorlab
+from .._cli import motorlab, motorlab_in_process
 
 ROOT = Path(__file__).resolve().parents[2]
 
-# 10 s of trials: one 4 s learning trial, one catch block of two 3 s trials.  The watchdog is
+# Three trials of ``trial_s`` (2.5 s by default): one learning trial, one catch block of two
+# trials.  A test that checks a mechanism (a limit, a fault, a NaN) runs shorter ones: the
+# session's own start costs what it costs, the trials cost their length in CPU.  The watchdog is
 # lenient (0.25 s): a stall of this shared machine must not drop the trials these tests check.
 PROTOCOL = """\
 format_version: 1
@@ -36,7 +38,7 @@ systems:
 defaults:
   learning:
     system: low
-    trials_first_day: 1
+    trials_first_day: {learning}
     trials_later_days: 1
     trial_duration_s: {trial_s}
     criterion: {{window: 1, required: 1, tolerance: 0.05}}
@@ -81,13 +83,18 @@ def library(kind: str, fd_sdk, openhaptics_lib):
 
 
 def write_protocol(
-    tmp_path: Path, rate: int, limit: float = 10.0, trial_s: float = 2.5, watchdog_s: float = 0.25
+    tmp_path: Path,
+    rate: int,
+    limit: float = 10.0,
+    trial_s: float = 2.5,
+    watchdog_s: float = 0.25,
+    learning: int = 1,
 ) -> Path:
     """:data:`PROTOCOL` at ``rate`` with a force limit, ``trial_s`` trials (the catch at half
-    of it) and a watchdog period of ``watchdog_s``."""
+    of it), a watchdog period of ``watchdog_s`` and ``learning`` learning trials."""
     path = tmp_path / f"devices-{rate}.yaml"
     path.write_text(PROTOCOL.format(rate=rate, limit=limit, trial_s=trial_s, switch_s=trial_s / 2,
-                                    watchdog_s=watchdog_s))  # fmt: skip
+                                    watchdog_s=watchdog_s, learning=learning))  # fmt: skip
     return path
 
 
@@ -121,6 +128,14 @@ def trials(study: Path):
     return [read_trial(f.path) for f in StudyLayout(study).iter_trial_files()]
 
 
+def trials_written(study: Path) -> int:
+    """How many trial files the session has written so far (a dropped trial writes none)."""
+    try:
+        return sum(1 for _ in StudyLayout(study).iter_trial_files())
+    except OSError:  # the session's folder is being made
+        return 0
+
+
 def manifest(study: Path) -> dict:
     return json.loads(next(study.glob("sub-*/ses-*/session.json")).read_text())
 
@@ -141,7 +156,7 @@ def tick_rows(log: np.ndarray, records) -> list[np.ndarray]:
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", sorted(CASES))
 def test_a_session_through_the_adapter_renders_exactly_the_recorded_force(
-    kind, fd_sdk, openhaptics_lib, tmp_path
+    kind, fd_sdk, openhaptics_lib, tmp_path, capsys
 ):
     lib = library(kind, fd_sdk, openhaptics_lib)
     # 1 s trials: every tick is compared, whatever a trial lasts
@@ -173,15 +188,17 @@ def test_a_session_through_the_adapter_renders_exactly_the_recorded_force(
         t = rec.timing
         assert t.size == s.size and rec.metadata["loop"]["nominal_period_s"] == 1 / CASES[kind][2]
         assert abs(np.median(t["period_s"][1:]) * CASES[kind][2] - 1.0) < 0.05
+    # every file the adapter's session wrote reads back (`inspect` as a process is
+    # tests/recording's; here its code path, without an interpreter's start per file)
     for f in StudyLayout(study).iter_trial_files():
-        inspected = motorlab("inspect", f.path)
+        inspected = motorlab_in_process("inspect", f.path, capsys=capsys)
         assert inspected.returncode == 0, inspected.stderr
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", sorted(CASES))
 def test_the_devices_own_limit_caps_the_force_when_the_protocol_allows_more(
-    kind, fd_sdk, openhaptics_lib, tmp_path
+    kind, fd_sdk, openhaptics_lib, tmp_path, capsys
 ):
     lib = library(kind, fd_sdk, openhaptics_lib)
     config = tmp_path / "low-limit.yaml"
@@ -190,19 +207,22 @@ def test_the_devices_own_limit_caps_the_force_when_the_protocol_allows_more(
     import re
 
     config.write_text(re.sub(r"max_continuous_force_n: .*", "max_continuous_force_n: 0.05", text))
-    done, study, log_path = run_session(lib, kind, tmp_path, config=config, limit=10.0)
+    # 1 s trials: the cap holds from the first tick that asks for more, whatever a trial lasts
+    done, study, log_path = run_session(lib, kind, tmp_path, config=config, limit=10.0,
+                                        trial_s=1.0)  # fmt: skip
     assert done.returncode == 0, done.stderr
     log = force_log(log_path)
     assert np.linalg.norm(log[:, 1:4], axis=1).max() <= 0.05
     records = trials(study)
     saturated = [r.metadata.get("force_saturated_ticks", 0) for r in records]
-    assert all(n > 0 for n in saturated)  # every trial flagged
+    assert len(records) == 3 and all(n > 0 for n in saturated)  # every trial flagged
     assert all(any(e["type"] == "saturation" for e in r.events) for r in records)
     # ... and so does the analysis: its trial table and the session's count
     import pandas as pd
 
     results = tmp_path / "results"
-    analysed = motorlab("analyze", study, "-o", results, "-j", "1", "--bootstrap", "20")
+    analysed = motorlab_in_process("analyze", study, "-o", results, "-j", "1", "--bootstrap", "20",
+                                   capsys=capsys)  # fmt: skip
     assert analysed.returncode == 0, analysed.stderr
     table = pd.read_csv(results / "trials.csv")
     assert len(table) and (table["force_saturated_ticks"] > 0).all()
@@ -278,7 +298,9 @@ def test_a_nan_position_mid_trial_ramps_to_zero_drops_the_trial_and_pauses(
     kind, fd_sdk, openhaptics_lib, tmp_path
 ):
     lib = library(kind, fd_sdk, openhaptics_lib)
-    done, study, log_path = run_session(lib, kind, tmp_path, MLSIM_NAN_AFTER_S="1.0")
+    # the NaN comes 1 s into the first trial's force: 1.5 s trials hold it, and the three trials
+    # the session still runs after the drop cost 4.5 s instead of 7.5 s
+    done, study, log_path = run_session(lib, kind, tmp_path, trial_s=1.5, MLSIM_NAN_AFTER_S="1.0")
     events = manifest(study)["events"]
     dropped = [e for e in events if e["type"] == "trial_dropped"]
     assert len(dropped) >= 1 and dropped[0]["reason"] == "safety"
