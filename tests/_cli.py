@@ -33,28 +33,39 @@ def _still_running(signum, frame) -> None:
     raise StillRunning("the command was still running after its timeout_s")
 
 
-def motorlab_here(*args, capsys, timeout_s: float | None = None) -> tuple[int, str, str]:
+def motorlab_here(*args, capsys=None, timeout_s: float | None = None) -> tuple[int, str, str]:
     """``motorlab ARGS`` run by ``main()`` in this process: (exit code, stdout, stderr).
 
     The code path of :func:`motorlab` without the interpreter's start-up and imports (seconds
     a run), for commands that stop before they start other processes: refused starts and
     errors a person can act on.  ``capsys`` is the test's fixture; what was captured before is
-    dropped.  ``timeout_s``: a command still running then is stopped by :class:`StillRunning`
+    dropped.  Without it (a module- or session-scoped fixture, which has no ``capsys``), the
+    output is taken from ``sys.stdout`` and ``sys.stderr`` redirected for the call.  ``timeout_s``: a command still running then is stopped by :class:`StillRunning`
     (SIGALRM, in the main thread), so that a refusal that became a hang fails its test instead
     of holding the suite.
     """
     import signal
 
+    import contextlib
+    import io
+
     from motorlab.cli.main import main
 
-    capsys.readouterr()
+    redirected = contextlib.ExitStack()
+    if capsys is None:
+        out_buffer, err_buffer = io.StringIO(), io.StringIO()
+        redirected.enter_context(contextlib.redirect_stdout(out_buffer))
+        redirected.enter_context(contextlib.redirect_stderr(err_buffer))
+    else:
+        capsys.readouterr()
     argv = sys.argv
     sys.argv = ["motorlab", *map(str, args)]
     if timeout_s is not None:
         previous = signal.signal(signal.SIGALRM, _still_running)
         signal.setitimer(signal.ITIMER_REAL, timeout_s)
     try:
-        main()
+        with redirected:
+            main()
         code = 0
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
@@ -63,11 +74,13 @@ def motorlab_here(*args, capsys, timeout_s: float | None = None) -> tuple[int, s
             signal.setitimer(signal.ITIMER_REAL, 0)
             signal.signal(signal.SIGALRM, previous)
         sys.argv = argv
+    if capsys is None:
+        return code, out_buffer.getvalue(), err_buffer.getvalue()
     out, err = capsys.readouterr()
     return code, out, err
 
 
-def motorlab_in_process(*args, capsys) -> subprocess.CompletedProcess:
+def motorlab_in_process(*args, capsys=None) -> subprocess.CompletedProcess:
     """:func:`motorlab_here` as a :class:`subprocess.CompletedProcess`, for a test written
     against :func:`motorlab` whose command some other test already runs as a process."""
     code, out, err = motorlab_here(*args, capsys=capsys)

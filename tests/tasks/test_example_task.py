@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from _cli import motorlab
+from _cli import motorlab, motorlab_here
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "examples" / "hold-task"
@@ -48,6 +48,26 @@ def installed(tmp_path_factory):
     site = work / "site"
     _install(source, site)
     return site
+
+
+@pytest.fixture
+def here(installed, monkeypatch):
+    """The installed package on this process's path, for commands run by ``main()`` here
+    (:func:`_cli.motorlab_here`): the registry's entry points are read again with it, and
+    forgotten afterwards with its modules, so no other test sees the task.  The chain below
+    and the refusal without an entry point run the command as processes, as a user does."""
+    from motorlab.tasks import registry
+
+    def forget() -> None:
+        registry._entry_points.cache_clear()
+        registry._load.cache_clear()
+        for name in [m for m in sys.modules if m.split(".")[0] == "motorlab_hold"]:
+            del sys.modules[name]
+
+    monkeypatch.syspath_prepend(str(installed))
+    forget()
+    yield installed
+    forget()
 
 
 @pytest.fixture(scope="module")
@@ -175,27 +195,28 @@ safety: {force_limit_n: 4.0}
         ("haptic_hz: 1000", "haptic_hz: 1010", "rates.haptic_hz: expected a multiple of 50"),
     ],
 )
-def test_a_bad_hold_protocol_is_refused_in_one_located_line(installed, tmp_path, old, new, words):
+def test_a_bad_hold_protocol_is_refused_in_one_located_line(here, tmp_path, capsys, old, new,
+                                                            words):  # fmt: skip
     path = tmp_path / "p.yaml"
     path.write_text(_BASE.replace(old, new))
-    result = motorlab("protocol", "validate", path, env=_env(installed))
-    lines = result.stderr.strip().splitlines()
-    assert result.returncode == 2 and len(lines) == 1, result.stderr
+    code, _, err = motorlab_here("protocol", "validate", path, capsys=capsys)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, err
     assert lines[0].startswith(f"error: {path}:") and words in lines[0], lines
 
 
-def test_another_hold_protocol_runs_with_its_own_lengths_force_and_rate(installed, tmp_path):
+def test_another_hold_protocol_runs_with_its_own_lengths_force_and_rate(here, tmp_path, capsys):
     # Not the shipped file: 1 s trials at 1 kHz, a negative bias, the exposure as the last
-    # phase (no wash-out, so no after-effect), another target.
+    # phase (no wash-out, so no after-effect), another target.  The commands' main() in this
+    # process: the chain runs them as processes.
     import pandas as pd
 
     path = tmp_path / "p.yaml"
     path.write_text(_BASE)
-    env = _env(installed)
     for args in (("simulate", path, "-n", "2", "--out", tmp_path / "s"),
                  ("analyze", tmp_path / "s", "--out", tmp_path / "r")):  # fmt: skip
-        run = motorlab(*args, env=env, cwd=tmp_path)
-        assert run.returncode == 0, run.stderr
+        code, _, err = motorlab_here(*args, capsys=capsys)
+        assert code == 0, err
     trials = pd.read_csv(tmp_path / "r" / "trials.csv")
     assert len(trials) == 14 and set(trials["phase"]) == {"baseline", "push"}
     people = pd.read_csv(tmp_path / "r" / "participants.csv")

@@ -8,10 +8,15 @@ plant's recorded forces against the resonance engine run on the recorded hand mo
 The rotation protocol runs as shipped (its tracker must adapt over all 12 exposure trials); the
 system protocol with fewer trials a phase (:data:`SYSTEM_TRIALS`, same trial length and target),
 as its checks are of mechanisms (the rendered force, the estimates' bounds), not of a count.
+
+The rotation chain runs every command as its own process, as a user does; the system chain
+runs the same commands' ``main()`` in this process (:func:`_cli.motorlab_in_process`): the
+code paths are the same, without five more interpreter start-ups and their imports.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import shutil
 import subprocess
@@ -21,7 +26,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
-from _cli import motorlab
+from _cli import motorlab, motorlab_in_process
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -66,7 +71,11 @@ def chain(request, tmp_path_factory):
     }  # fmt: skip
     runs = {}
     for name, args in steps.items():
-        runs[name] = motorlab(*args, cwd=work)
+        if request.param == "tracking-rotation":
+            runs[name] = motorlab(*args, cwd=work)
+        else:
+            with contextlib.chdir(work):
+                runs[name] = motorlab_in_process(*args)
         assert runs[name].returncode == 0, (name, runs[name].stdout, runs[name].stderr)
     return request.param, work, runs
 
