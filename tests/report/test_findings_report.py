@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from _cli import motorlab, motorlab_in_process
+from _cli import motorlab_in_process
 from ruamel.yaml import YAML
 
 from motorlab.errors import UsageError
@@ -136,13 +136,13 @@ def test_example_trial_is_the_one_closest_to_the_median_tau(results_dir, protoco
 
 def test_terminal_says_what_is_missing_and_what_was_replaced(results_dir, tmp_path, capsys):
     # One run, two outputs: a new file and one that exists (a second run of the command would
-    # only draw the same figures again to replace its own file).  The refused example is
-    # refused in this process: the command's process is the first run's.
+    # only draw the same figures again to replace its own file).  Both runs are the command's
+    # main() in this process: tests/cli/test_report_cli.py runs the report as a process.
     html, earlier = tmp_path / "report.html", tmp_path / "earlier" / "report.html"
     earlier.parent.mkdir()
     earlier.write_text("an earlier report", encoding="utf-8")
     args = ("report", results_dir, "-o", html, "-o", earlier, "--study", tmp_path / "moved-away")
-    first = motorlab(*args)
+    first = motorlab_in_process(*args, capsys=capsys)
     assert first.returncode == 0, first.stderr
     assert first.stdout.strip().splitlines() == [f"wrote {html}", f"replaced {earlier}"]
     assert earlier.read_bytes() == html.read_bytes()  # replaced by the same report
