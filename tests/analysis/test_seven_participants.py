@@ -1,12 +1,14 @@
 """Seven participants give the source's df (4, 24) in every seating (docs/task.md §4).
 
-The shipped protocol with its learning sessions shortened (2 trials, a criterion over those 2,
-no extension), 2 s wash-outs and one catch block, so the whole 7 x 6 study simulates and
-analyses in seconds (10 learning trials and 10 s wash-outs cost 26 s of CPU, these 15 s); the
-systems, the catch trials, the seatings and the design of the statistics are the shipped
-protocol's.  Its validity section keeps force-saturated trials: at this seed three catch trials
-of S3 ask for more than the 10 N the guard allows, and the default rule would leave those cells
-empty and the seating to the mixed model, which is not what this test is about.
+The shipped protocol with its learning sessions shortened (2 trials of 5 s, a criterion over
+those 2, no extension), 2 s wash-outs, one catch block and 12 s catch trials switching at 5 s
+(one of the catch timings of ``tests/_protocols.py``), so the whole 7 x 6 study simulates and
+analyses in seconds (10 learning trials and 10 s wash-outs cost 26 s of CPU, 10 s learning
+trials and 20 s catch trials 16 s, these 10 s with the simulation in this process); the
+systems, the seatings and the design of the statistics are the shipped protocol's.  Its
+validity section keeps force-saturated trials: at this seed six catch trials ask for more than
+the 10 N the guard allows, and the default rule would leave those cells empty and the seating
+to the mixed model, which is not what this test is about.
 """
 
 from __future__ import annotations
@@ -26,14 +28,17 @@ def test_seven_participants_give_df_4_24_in_every_seating(tmp_path):
                      ("{window: 10, required: 8,", "{window: 2, required: 2,"),  # criterion
                      ("max_extensions: 3", "max_extensions: 0"),
                      ("system: low_nominal, duration_s: 10,",
-                      "system: low_nominal, duration_s: 2,")):  # fmt: skip
+                      "system: low_nominal, duration_s: 2,"),
+                     ("    trial_duration_s: 10\n", "    trial_duration_s: 5\n"),  # learning
+                     ("trial_duration_s: 20\n    switch_time_s: 10",
+                      "trial_duration_s: 12\n    switch_time_s: 5")):  # fmt: skip
         assert old in text
         text = text.replace(old, new)
     text += "validity: {exclude: [no_movement, catch_not_applied]}\n"
     protocol = tmp_path / "short-learning.yaml"
     protocol.write_text(text)
     study = tmp_path / "study"
-    simulate_study(protocol, study, participants=7, blocks=1, seed=11)
+    simulate_study(protocol, study, participants=7, blocks=1, seed=11, jobs=1)
     results = analyze_study(study, options=AnalysisOptions(bootstrap=0), jobs=2)
     trials = results.trials
     saturated = trials[trials["status"] == "force_saturated"]
