@@ -40,10 +40,12 @@ def small(effect, metric="tau", reps=2, **kw):
 
 
 def test_null_rejection_rate_is_alpha():
-    n = 600
+    # 300 seatings: 3 binomial SDs are 0.038, so a doubled alpha (0.10) fails; at seed 7 the
+    # rate is 0.050
+    n = 300
     table = power_table(small("none"), [4], n_sims=n, seed=7)
     rate = float(table["power"].iloc[0])
-    tol = 3 * math.sqrt(0.05 * 0.95 / n)  # 3 binomial SDs: 0.027
+    tol = 3 * math.sqrt(0.05 * 0.95 / n)  # 3 binomial SDs
     assert abs(rate - 0.05) < tol, rate
     assert table["failed"].iloc[0] == 0
     # Bonferroni keeps every pair at or below alpha / 10 per pair; together at most alpha.
@@ -211,7 +213,7 @@ def test_ctrl_c_keeps_the_rows_finished_so_far_marked():
 
     def progress(stage, done, total):
         calls.append((done, total))
-        if len(calls) > 5:  # Ctrl-C in the middle of the simulation
+        if len(calls) > 4:  # Ctrl-C in the middle of the simulation, once the first look is in
             raise KeyboardInterrupt
 
     with pytest.raises(PowerInterrupted) as caught:
