@@ -44,10 +44,9 @@ def motorlab_here(*args, capsys=None, timeout_s: float | None = None) -> tuple[i
     (SIGALRM, in the main thread), so that a refusal that became a hang fails its test instead
     of holding the suite.
     """
-    import signal
-
     import contextlib
     import io
+    import signal
 
     from motorlab.cli.main import main
 
