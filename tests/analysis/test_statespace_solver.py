@@ -40,14 +40,18 @@ N_BOOT = 16
 
 
 def _golden_resamples(gain) -> list[tuple]:
-    """Every bootstrap's resamples, start and weights, for the golden curves."""
+    """Every bootstrap's resamples, start and weights, for the golden curves.
+
+    The bootstraps' own refits go to the stack: the resamples are drawn before them and do not
+    depend on them (the same to the byte with scipy's refits, which cost six times more), and
+    :func:`refits` runs scipy on each resample for the reference."""
     inputs = json.loads(GOLDEN.read_text())["fit_inputs"]
     taken: list[tuple] = []
-    scipy_refits = boot._refits
+    own_refits = boot._refits
 
     def spy(resamples, q0, sd, how):
         taken.append((resamples, q0, sd))
-        return scipy_refits(resamples, q0, sd, "scipy")
+        return own_refits(resamples, q0, sd, "stack")
 
     people = sorted(inputs)
     boot._refits = spy
@@ -70,7 +74,7 @@ def _golden_resamples(gain) -> list[tuple]:
                 model=model, gain=gain, error=wide["error"] if gain == "fit" else None,
             )  # fmt: skip
     finally:
-        boot._refits = scipy_refits
+        boot._refits = own_refits
     return taken
 
 
