@@ -9,9 +9,10 @@ The rotation protocol runs as shipped (its tracker must adapt over all 12 exposu
 system protocol with fewer trials a phase (:data:`SYSTEM_TRIALS`, same trial length and target),
 as its checks are of mechanisms (the rendered force, the estimates' bounds), not of a count.
 
-The rotation chain runs every command as its own process, as a user does; the system chain
-runs the same commands' ``main()`` in this process (:func:`_cli.motorlab_in_process`): the
-code paths are the same, without five more interpreter start-ups and their imports.
+The rotation chain runs its commands as processes, as a user does; the system chain runs the
+same commands' ``main()`` in this process (:func:`_cli.motorlab_in_process`): the code paths
+are the same, without five more interpreter start-ups and their imports.  The rotation chain's
+``analyze`` too runs here: test_tracking_validity.py runs a tracking ``analyze`` as a process.
 """
 
 from __future__ import annotations
@@ -29,6 +30,12 @@ import yaml
 from _cli import motorlab, motorlab_in_process
 
 ROOT = Path(__file__).resolve().parents[3]
+
+#: The chain's commands run in this process, by protocol (the others run as processes).
+IN_PROCESS = {
+    "tracking-rotation": {"analyze"},
+    "tracking-system": {"validate", "simulate", "analyze", "report", "export"},
+}
 
 
 # trials a phase of the system protocol's chain (shipped: 4, 8, 4): every check still sees a
@@ -71,11 +78,11 @@ def chain(request, tmp_path_factory):
     }  # fmt: skip
     runs = {}
     for name, args in steps.items():
-        if request.param == "tracking-rotation":
-            runs[name] = motorlab(*args, cwd=work)
-        else:
+        if name in IN_PROCESS[request.param]:
             with contextlib.chdir(work):
                 runs[name] = motorlab_in_process(*args)
+        else:
+            runs[name] = motorlab(*args, cwd=work)
         assert runs[name].returncode == 0, (name, runs[name].stdout, runs[name].stderr)
     return request.param, work, runs
 
