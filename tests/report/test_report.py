@@ -180,8 +180,11 @@ def test_pdf_pages_and_table_of_contents(pdf_path, tmp_path):
         assert np.asarray(Image.open(png).convert("L"), dtype=float).std() > 3
 
 
-def test_report_without_study_or_protocol_says_what_is_missing(results_dir):
-    report = build_report(load_results(results_dir))
+def test_report_without_study_or_protocol_says_what_is_missing(results_maker, tmp_path):
+    # Three participants and one seating: what is missing is said once a report, so more of
+    # either would only draw more figures
+    folder = results_maker(tmp_path / "results", participants=3, seatings=("S1",))
+    report = build_report(load_results(folder))
     notes = " ".join(b.text for b in report.blocks if hasattr(b, "text") and hasattr(b, "style"))
     assert "protocol was not available" in notes
     assert "No example catch trial" in notes
