@@ -142,9 +142,17 @@ def perpendicular_error(
     ndarray
         A float array: shape () for one position, (N,) for N.
     """
-    p = _vectors("position", position)
+    return distance_from_line(_vectors("position", position), start, target)
+
+
+def distance_from_line(
+    position: NDArray[np.float64], start: ArrayLike, target: ArrayLike
+) -> NDArray[np.float64]:
+    """:func:`perpendicular_error` of positions the caller has already checked (a finite float
+    array of shape (2,) or (N, 2)): the line's ends are checked, the positions are not (a
+    trial's measures check its samples once, and this skips a second pass over them)."""
     s, _, n = _line(start, target)
-    return np.sum((p - s) * n, axis=-1)
+    return np.sum((position - s) * n, axis=-1)
 
 
 def channel_force(

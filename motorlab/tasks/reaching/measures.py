@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from motorlab.errors import AnalysisError, did_you_mean
+from motorlab.tasks.reaching.engine import distance_from_line
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -190,17 +191,6 @@ def _crossing(t: NDArray, y: NDArray, i: int, level: float) -> float:
     return float(t[i] + frac * (t[i + 1] - t[i]))
 
 
-def _perpendicular(p: NDArray, s: NDArray, g: NDArray) -> NDArray:
-    """:func:`~motorlab.tasks.reaching.engine.perpendicular_error` of positions already
-    checked (finite, shape (N, 2)) from a line already checked: the same operations, without
-    checking the samples again."""
-    d = g - s
-    length = np.hypot(d[..., 0], d[..., 1])
-    u = d / length[..., None]
-    n = np.stack([-u[..., 1], u[..., 0]], axis=-1)
-    return np.sum((p - s) * n, axis=-1)
-
-
 def _angle_deg(u: NDArray, d: NDArray) -> float:
     """Signed angle from unit vector ``u`` to vector ``d``, degrees, counter-clockwise positive."""
     if math.hypot(d[0], d[1]) == 0:
@@ -337,7 +327,7 @@ def reach_measures(
         if not inside.any():
             max_perp = nan
         else:
-            e = _perpendicular(p[inside], s, g)
+            e = distance_from_line(p[inside], s, g)
             max_perp = float(e[int(np.argmax(np.abs(e)))])
 
     if direction_at == "position":
