@@ -137,32 +137,110 @@ def recorded_trials(root: Path) -> list[Path]:
     return [p for p in out if p.is_file()]
 
 
-def _content_key(path: Path) -> tuple[int, bytes]:
-    """The file's size and a digest of its bytes: the same trial copied into another test's
-    folder (``shutil.copytree`` of a shared study) is decoded and judged once."""
+def _digest(path: Path) -> bytes:
+    """A digest of the file's bytes."""
     digest = hashlib.blake2b(digest_size=16)
     with path.open("rb") as fh:
-        size = 0
         while chunk := fh.read(1 << 20):
             digest.update(chunk)
-            size += len(chunk)
-    return size, digest.digest()
+    return digest.digest()
+
+
+def _stat_key(st) -> tuple[int, ...]:
+    """Which file, and which version of it: a file rewritten, touched or replaced gets
+    another key (its size, modification or change time, or inode differs)."""
+    return st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns
+
+
+#: What a damaged or foreign file makes the check raise (the hostile tests write those on
+#: purpose): such a file is not counted.
+_UNREADABLE = (MotorlabError, OSError, ValueError, KeyError, IndexError, RecursionError)
+
+
+class Judge:
+    """One worker's judgement of the trial files its tests record, each file once.
+
+    :meth:`judge` decodes a file unless this file, unchanged since (same inode, size and
+    times), was judged before, or its bytes equal those of a file judged before (the same
+    trial copied into another test's folder by ``shutil.copytree`` of a shared study).  Bytes
+    are compared only between files of equal size, so a file no other judged file matches in
+    size is decoded without being hashed.  The suite's conftest judges each test's
+    ``tmp_path`` when the test ends (its files still in the page cache), every other folder
+    under the worker's temporary root at the end of a module, and the whole root again at the
+    end of the session, where only what changed or was missed is decoded.
+    """
+
+    def __init__(self) -> None:
+        self.checked = 0  # files decoded and judged
+        self.bad: list[StepCheck] = []
+        self._seen: set[tuple[int, ...]] = set()  # stat keys of the files judged or matched
+        # size -> [(path, stat key when judged)] of the files decoded; digests by path
+        self._by_size: dict[int, list[tuple[Path, tuple[int, ...]]]] = {}
+        self._digests: dict[Path, bytes] = {}
+        self._folders: set[Path] = set()
+
+    def _judged_digest(self, path: Path, key: tuple[int, ...]) -> bytes | None:
+        """The digest of the bytes judged at ``path``; None if the file changed since."""
+        if path not in self._digests:
+            try:
+                if _stat_key(path.stat()) != key:
+                    return None
+                self._digests[path] = _digest(path)
+            except OSError:
+                return None
+        return self._digests[path]
+
+    def _is_a_copy(self, path: Path, size: int) -> bool:
+        """Whether the bytes at ``path`` equal those of a file already judged."""
+        same_size = self._by_size.get(size)
+        if not same_size:
+            return False
+        digest = _digest(path)
+        return any(self._judged_digest(p, k) == digest for p, k in same_size)
+
+    def judge(self, paths) -> list[StepCheck]:
+        """Judge ``paths`` (those not judged before); the files that break the rule."""
+        bad = []
+        for path in paths:
+            try:
+                key = _stat_key(path.stat())
+                if key in self._seen:
+                    continue
+                self._seen.add(key)
+                if self._is_a_copy(path, key[2]):
+                    continue
+                result = check_trial(path)
+            except _UNREADABLE:
+                continue
+            self.checked += 1
+            self._by_size.setdefault(key[2], []).append((path, key))
+            if not result.ok:  # NaN included
+                bad.append(result)
+        self.bad += bad
+        return bad
+
+    def judge_folder(self, folder: Path) -> list[StepCheck]:
+        """Judge the trials sessions recorded under ``folder``, and note it as judged."""
+        self._folders.add(folder)
+        return self.judge(recorded_trials(folder))
+
+    def judge_new_folders(self, root: Path) -> list[StepCheck]:
+        """Judge every folder directly under ``root`` not judged yet (links aside: they name a
+        folder that is judged itself)."""
+        bad = []
+        try:
+            entries = sorted(root.iterdir())
+        except OSError:
+            return bad
+        for entry in entries:
+            if entry not in self._folders and not entry.is_symlink() and entry.is_dir():
+                bad += self.judge_folder(entry)
+        return bad
 
 
 def check_all(paths) -> tuple[int, list[StepCheck]]:
     """(files checked, the files that break the rule); unreadable files are not counted, and a
     file whose bytes equal one already checked counts once."""
-    checked, bad, seen = 0, [], set()
-    for path in paths:
-        try:
-            key = _content_key(path)
-            if key in seen:
-                continue
-            seen.add(key)
-            result = check_trial(path)
-        except (MotorlabError, OSError, ValueError, KeyError, IndexError, RecursionError):
-            continue  # a damaged or foreign file (the hostile tests write those on purpose)
-        checked += 1
-        if not result.ok:  # NaN included
-            bad.append(result)
-    return checked, bad
+    judge = Judge()
+    judge.judge(paths)
+    return judge.checked, judge.bad

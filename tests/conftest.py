@@ -110,22 +110,66 @@ def pytest_runtest_makereport(item, call):
                 _recording_tests_ran.append(item.nodeid)
 
 
+#: The worker's force-step judge (:class:`_force_steps.Judge`), made by the first test's
+#: teardown, and its temporary root (set by :func:`force_steps_of_every_recorded_trial`).
+_judge = None
+_basetemp: list[Path] = []
+
+
+def _force_step_judge():
+    global _judge
+    if _judge is None:
+        from _force_steps import Judge
+
+        _judge = Judge()
+    return _judge
+
+
+def _fail_on(bad, checked: int, when: str) -> None:
+    if bad:
+        lines = "\n".join(result.describe() for result in bad[:20])
+        pytest.fail(f"{len(bad)} of {checked} recorded trials {when} break the force-step rule:\n"
+                    f"{lines}")  # fmt: skip
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_teardown(item, nextitem):
+    """When a test ends, judge the trials sessions recorded in its ``tmp_path`` by the
+    force-step rule (:func:`force_steps_of_every_recorded_trial`), while their bytes are still
+    in the page cache; when a module ends (its fixtures torn down), the other folders under
+    the worker's temporary root that no test has judged yet (module- and session-scoped
+    studies).  A file that breaks the rule fails the teardown of the test that ended.  What is
+    judged here is not decoded again at the session's end, unless it changed since."""
+    result = yield
+    judge = _force_step_judge()
+    folder = (item.funcargs or {}).get("tmp_path")
+    if isinstance(folder, Path):
+        _fail_on(judge.judge_folder(folder), judge.checked, "of this test")
+    if nextitem is None or getattr(nextitem, "module", None) is not getattr(item, "module", None):
+        for root in _basetemp:
+            _fail_on(judge.judge_new_folders(root), judge.checked, "of this module's fixtures")
+    return result
+
+
 @pytest.fixture(scope="session", autouse=True)
 def force_steps_of_every_recorded_trial(tmp_path_factory):
     """After the session (under pytest-xdist: each worker's own session), every trial file a
     session recorded under pytest's temporary folder keeps the force-step rule: no tick changes
     the commanded force by more than the guard's bound, the catch switch aside.
 
-    Fails when a recording module ran and no trial file was found, so it cannot check nothing.
+    Most files are judged before, when their test or module ends (:func:`pytest_runtest_teardown`);
+    here the whole folder is looked at again and what was not judged yet, or changed since,
+    is decoded.  Fails when a recording module ran and no trial file was found, so it cannot
+    check nothing.
     """
+    _basetemp.append(tmp_path_factory.getbasetemp())
     yield
-    from _force_steps import check_all, recorded_trials
+    from _force_steps import recorded_trials
 
-    checked, bad = check_all(recorded_trials(tmp_path_factory.getbasetemp()))
-    if bad:
-        lines = "\n".join(result.describe() for result in bad[:20])
-        pytest.fail(f"{len(bad)} of {checked} recorded trials break the force-step rule:\n{lines}")
-    if _recording_tests_ran and not checked:
+    judge = _force_step_judge()
+    _fail_on(judge.judge(recorded_trials(tmp_path_factory.getbasetemp())), judge.checked,
+             "at the session's end")  # fmt: skip
+    if _recording_tests_ran and not judge.checked:
         pytest.fail(
             f"the force-step check found no recorded trial file, although "
             f"{_recording_tests_ran[0]} recorded sessions"
