@@ -195,14 +195,30 @@ def high_force(tmp_path: Path, limit: str, *, acknowledged: bool) -> Path:
     ],
 )
 def test_a_strong_configuration_or_pulse_is_refused_before_the_device_moves(
-    fd_sdk, tmp_path, limit, acknowledged, args, message
+    fd_sdk, tmp_path, limit, acknowledged, args, message, monkeypatch, capsys
 ):
+    # main() in this process, with the simulated library's environment: a refusal, whose
+    # command the tests above and below run as processes.  A check that went on would load the
+    # library, read the operator's answers and write the force log.
     config = high_force(tmp_path, limit, acknowledged=acknowledged)
-    done, report, log = run_check(fd_sdk, "forcedimension", tmp_path, "y\ny\nq\n",
-                                  config=config, args=args)  # fmt: skip
-    assert done.returncode == 2, done.stdout + done.stderr
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and message in lines[0], done.stderr
+    log = tmp_path / "force.csv"
+    report = tmp_path / "check.json"
+    env = fd_sdk.child_env(HOME=str(tmp_path), MLSIM_FORCE_LOG=str(log))
+    for key, value in env.items():
+        if os.environ.get(key) != value:
+            monkeypatch.setenv(key, value)
+    monkeypatch.chdir(tmp_path)
+    answers = tmp_path / "answers.txt"
+    answers.write_text("y\ny\nq\n")
+    with answers.open() as stdin:  # a file, as the process had
+        monkeypatch.setattr(sys, "stdin", stdin)
+        code, out, err = motorlab_here(
+            "device", "check", "--device", "forcedimension", "--config", config, "--report",
+            report, *args, capsys=capsys, timeout_s=120,
+        )  # fmt: skip
+    assert code == 2, out + err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], err
     assert not report.exists() and (not log.exists() or not log.read_text().strip())
 
 

@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from motorlab.devices.config import AxisMapping, load_device_config
 from motorlab.errors import DeviceConfigError
+
+from .._cli import motorlab_here
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = {
@@ -134,21 +133,25 @@ def _special(tmp_path: Path, name: str) -> Path:
 
 
 @pytest.mark.parametrize("name", sorted(BAD_FOR_RUN))
-def test_run_with_a_bad_configuration_exits_2_with_one_line_before_any_file(tmp_path, name):
+def test_run_with_a_bad_configuration_exits_2_with_one_line_before_any_file(
+    tmp_path, name, monkeypatch, capsys
+):
+    # main() in this process: refusals before anything starts (the same command runs as a
+    # process in test_vendor_adapters.py); a FIFO that blocked would fail it at the timeout
     make, words = BAD_FOR_RUN[name]
     path = make(tmp_path)
     study = tmp_path / "study"
-    env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "HOME": str(tmp_path)}
-    done = subprocess.run(
-        [sys.executable, "-m", "motorlab.cli.main", "run", str(ROOT / "tests/data/protocols/short.yaml"),
-         "-p", "P01", "-s", "A", "--device", "forcedimension", "--device-config", str(path),
-         "--data", str(study), "--headless"],
-        capture_output=True, text=True, env=env, timeout=60, stdin=subprocess.DEVNULL,
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    monkeypatch.setenv("HOME", str(tmp_path))
+    code, out, err = motorlab_here(
+        "run", ROOT / "tests/data/protocols/short.yaml", "-p", "P01", "-s", "A", "--device",
+        "forcedimension", "--device-config", path, "--data", study, "--headless",
+        capsys=capsys, timeout_s=60,
     )  # fmt: skip
-    assert done.returncode == 2
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and words in lines[0], done.stderr
-    assert "Traceback" not in done.stderr and not study.exists()
+    assert code == 2, out + err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0], err
+    assert "Traceback" not in err and not study.exists()
 
 
 def test_a_force_limit_above_20_n_loads_only_when_acknowledged(tmp_path):

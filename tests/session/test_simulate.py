@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import subprocess
-import sys
 from collections import defaultdict
 from pathlib import Path
 
@@ -88,16 +86,17 @@ def test_every_file_reads_back_identically_through_both_readers(study):
     for session in StudyLayout(study).find_sessions():
         for trial in read_manifest(session.manifest_path)["trials"]:
             hashes[trial["file"]] = trial["sha256"]
-    # Every file's hash; both readers on a seeded fifth of the files and on the first trial of
-    # each kind in every session (the official reader is slow; it read all 99 files of the
-    # first session as well before).
+    # Every file's hash; both readers on a seeded tenth of the files and on the first trial of
+    # each kind in every session (the official reader is slow, a Python loop over the 10,000
+    # to 20,000 messages of a file: it read a fifth, and all 99 files of the first session
+    # before, for the same comparison).
     rng = np.random.default_rng(7)
     kinds_seen = set()
     for item in files:
         assert sha256_file(item.path) == hashes[item.path.name]
         first_of_kind = (item.participant, item.seating, item.kind) not in kinds_seen
         kinds_seen.add((item.participant, item.seating, item.kind))
-        if not first_of_kind and rng.random() > 0.2:
+        if not first_of_kind and rng.random() > 0.1:
             continue
         record = read_trial(item.path)
         samples, events = _official_samples(item.path)
@@ -188,15 +187,15 @@ def test_adaptive_participant_settles_then_follows_the_catch(tmp_path):
 
 def test_simulate_cli(tmp_path, capsys):
     # the shipped seatings and systems with 2 learning trials: the command's path, not the
-    # first day's 40 trials
+    # first day's 40 trials.  main() in this process: the command runs as a process of its
+    # own, the resonance protocol's, in test_simulate_plan.py and test_simulate_interrupt.py.
     protocol = _short_learning(tmp_path, 2)
     args = ["simulate", str(protocol), "-n", "1", "--out", str(tmp_path / "s"), "--seating",
             "S2", "--blocks", "1"]  # fmt: skip
-    cmd = [sys.executable, "-m", "motorlab.cli.main", *args]
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    out = motorlab_in_process(*args, capsys=capsys)
     assert out.returncode == 0, out.stderr
     assert "wrote 1 sessions" in out.stdout and (tmp_path / "s" / "truth.csv").exists()
-    # the refusals by main() in this process: they come before anything starts
+    # the refusals: they come before anything starts
     again = motorlab_in_process(*args, capsys=capsys)
     assert again.returncode == 2 and again.stderr.startswith("error:")
     bad = motorlab_in_process(*args[:-4], "--seating", "S9", capsys=capsys)
