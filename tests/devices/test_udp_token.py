@@ -9,7 +9,7 @@ import socket
 from pathlib import Path
 
 import pytest
-from _cli import motorlab
+from _cli import motorlab, motorlab_in_process
 
 from motorlab.devices.udp import create_token_file, read_token_file, resolve_token
 from motorlab.errors import DeviceError
@@ -29,22 +29,32 @@ def _unused_port() -> int:
         return s.getsockname()[1]
 
 
+def _args(tmp_path, *extra) -> list:
+    return ["run", SHORT, "-p", "P01", "-s", "A", "--device", f"udp:127.0.0.1:{_unused_port()}",
+            "--data", tmp_path / "study", "--headless", "--connect-timeout", "1", *extra]  # fmt: skip
+
+
 def _run(tmp_path, *extra, env):
-    return motorlab("run", SHORT, "-p", "P01", "-s", "A", "--device",
-                    f"udp:127.0.0.1:{_unused_port()}", "--data", tmp_path / "study",
-                    "--headless", "--connect-timeout", "1", *extra, env=env)  # fmt: skip
+    return motorlab(*_args(tmp_path, *extra), env=env)
 
 
-def test_run_refuses_a_token_on_its_command_line(tmp_path):
-    out = _run(tmp_path, "--token", "0x1234abcd", env=_env())
+def _refused_here(tmp_path, monkeypatch, capsys, *extra):
+    """``run`` by main() in this process, without ``$MOTORLAB_UDP_TOKEN``: for the refusals
+    that come before anything starts (the tests below run the command as a process)."""
+    monkeypatch.delenv("MOTORLAB_UDP_TOKEN", raising=False)
+    return motorlab_in_process(*_args(tmp_path, *extra), capsys=capsys)
+
+
+def test_run_refuses_a_token_on_its_command_line(tmp_path, monkeypatch, capsys):
+    out = _refused_here(tmp_path, monkeypatch, capsys, "--token", "0x1234abcd")
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert out.stderr.count("\n") == 1 and "visible to every user" in out.stderr
     assert "MOTORLAB_UDP_TOKEN" in out.stderr and "--token-file" in out.stderr
     assert not (tmp_path / "study").exists()
 
 
-def test_run_without_a_token_says_where_to_put_one(tmp_path):
-    out = _run(tmp_path, env=_env())
+def test_run_without_a_token_says_where_to_put_one(tmp_path, monkeypatch, capsys):
+    out = _refused_here(tmp_path, monkeypatch, capsys)
     assert out.returncode == 2 and out.stderr.count("\n") == 1
     assert "MOTORLAB_UDP_TOKEN" in out.stderr and "--token-file" in out.stderr
     assert not (tmp_path / "study").exists()
@@ -66,7 +76,7 @@ def test_run_with_the_environment_prints_the_controller_line_without_the_token(t
     assert "feedface" not in out.stdout + out.stderr
 
 
-def test_a_token_file_others_can_read_is_refused(tmp_path):
+def test_a_token_file_others_can_read_is_refused(tmp_path, monkeypatch, capsys):
     path = tmp_path / "token"
     token = create_token_file(path)
     assert resolve_token(path) == (token, "file")
@@ -75,7 +85,7 @@ def test_a_token_file_others_can_read_is_refused(tmp_path):
         with pytest.raises(DeviceError, match="mode 600") as info:
             read_token_file(path)
         assert f"{token:x}" not in str(info.value)
-    out = _run(tmp_path, "--token-file", path, env=_env())
+    out = _refused_here(tmp_path, monkeypatch, capsys, "--token-file", path)
     assert out.returncode == 2 and "chmod 600" in out.stderr
     assert not (tmp_path / "study").exists()
 
