@@ -261,15 +261,17 @@ def test_a_command_timeout_ramps_the_rendered_force_to_zero_linearly():
 
 
 @pytest.mark.parametrize("ramp", ["0", "-0.05", "0.5", "nan", "inf"])
-def test_a_ramp_outside_zero_to_100_ms_is_refused(ramp):
-    out = subprocess.run(
-        [sys.executable, "-m", "motorlab.devices.udp_peer", "--port", str(_free_port()),
-         "--ramp", ramp],
-        env={**os.environ, "MOTORLAB_UDP_TOKEN": "0x1234"}, capture_output=True, text=True,
-        timeout=60,
-    )  # fmt: skip
-    assert out.returncode == 2 and "Traceback" not in out.stderr
-    assert "--ramp: expected a duration in (0, 0.1] s" in out.stderr
+def test_a_ramp_outside_zero_to_100_ms_is_refused(ramp, monkeypatch, capsys):
+    # the controller's main() in this process: a refusal before it serves (its command line
+    # runs as a process in the token tests above)
+    from motorlab.devices.udp_peer import main
+
+    monkeypatch.setenv("MOTORLAB_UDP_TOKEN", "0x1234")
+    with pytest.raises(SystemExit) as exited:
+        main(["--port", str(_free_port()), "--ramp", ramp])
+    err = capsys.readouterr().err
+    assert exited.value.code == 2 and "Traceback" not in err
+    assert "--ramp: expected a duration in (0, 0.1] s" in err
     from motorlab.devices.udp_peer import HostLink
     from motorlab.errors import DeviceError
 
