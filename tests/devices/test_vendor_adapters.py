@@ -298,9 +298,10 @@ def test_a_nan_position_mid_trial_ramps_to_zero_drops_the_trial_and_pauses(
     kind, fd_sdk, openhaptics_lib, tmp_path
 ):
     lib = library(kind, fd_sdk, openhaptics_lib)
-    # the NaN comes 1 s into the first trial's force: 1.5 s trials hold it, and the three trials
-    # the session still runs after the drop cost 4.5 s instead of 7.5 s
-    done, study, log_path = run_session(lib, kind, tmp_path, trial_s=1.5, MLSIM_NAN_AFTER_S="1.0")
+    # the NaN comes 1 s into the first trial's force (the library's clock, which a trial's
+    # ticks never run ahead of): 1.2 s trials hold it, and the three trials the session still
+    # runs after the drop cost 3.6 s instead of 7.5 s
+    done, study, log_path = run_session(lib, kind, tmp_path, trial_s=1.2, MLSIM_NAN_AFTER_S="1.0")
     events = manifest(study)["events"]
     dropped = [e for e in events if e["type"] == "trial_dropped"]
     assert len(dropped) >= 1 and dropped[0]["reason"] == "safety"
