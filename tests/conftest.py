@@ -125,11 +125,11 @@ def _force_step_judge():
     return _judge
 
 
-def _fail_on(bad, checked: int, when: str) -> None:
+def _fail_on(bad, when: str) -> None:
     if bad:
         lines = "\n".join(result.describe() for result in bad[:20])
-        pytest.fail(f"{len(bad)} of {checked} recorded trials {when} break the force-step rule:\n"
-                    f"{lines}")  # fmt: skip
+        pytest.fail(f"{len(bad)} recorded trials {when} break the force-step rule (of "
+                    f"{_force_step_judge().checked} judged so far):\n{lines}")  # fmt: skip
 
 
 @pytest.hookimpl(wrapper=True)
@@ -142,12 +142,12 @@ def pytest_runtest_teardown(item, nextitem):
     judged here is not decoded again at the session's end, unless it changed since."""
     result = yield
     judge = _force_step_judge()
-    folder = (item.funcargs or {}).get("tmp_path")
+    folder = (getattr(item, "funcargs", None) or {}).get("tmp_path")
     if isinstance(folder, Path):
-        _fail_on(judge.judge_folder(folder), judge.checked, "of this test")
+        _fail_on(judge.judge_folder(folder), "of this test")
     if nextitem is None or getattr(nextitem, "module", None) is not getattr(item, "module", None):
         for root in _basetemp:
-            _fail_on(judge.judge_new_folders(root), judge.checked, "of this module's fixtures")
+            _fail_on(judge.judge_new_folders(root), "of this module's fixtures")
     return result
 
 
@@ -167,8 +167,7 @@ def force_steps_of_every_recorded_trial(tmp_path_factory):
     from _force_steps import recorded_trials
 
     judge = _force_step_judge()
-    _fail_on(judge.judge(recorded_trials(tmp_path_factory.getbasetemp())), judge.checked,
-             "at the session's end")  # fmt: skip
+    _fail_on(judge.judge(recorded_trials(tmp_path_factory.getbasetemp())), "at the session's end")
     if _recording_tests_ran and not judge.checked:
         pytest.fail(
             f"the force-step check found no recorded trial file, although "
