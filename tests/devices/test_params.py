@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import subprocess
 import sys
 from pathlib import Path
 
@@ -51,13 +50,14 @@ def test_simulate_uses_the_parameters(tmp_path, capsys):
     cmd = [sys.executable, "-m", "motorlab.cli.main", "simulate",
            str(ROOT / "protocols/erdogan2014-resonance.yaml"), "-n", "1", "--out", str(out),
            "--seating", "S1", "--blocks", "1", "--params", str(params)]  # fmt: skip
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr
+    # main() in this process: the command runs as a process in tests/session
+    code, _, err = motorlab_here(*cmd[3:], capsys=capsys)
+    assert code == 0, err
     with open(out / "truth.csv", newline="") as fh:
         taus = {float(r["tau_per_s"]) for r in csv.DictReader(fh) if r["kind"] == "catch"}
     assert taus == {1.25}
     params.write_text("tau_ref: 1\n")
-    # refused before anything is simulated: main() in this process (the run above is the process)
+    # refused before anything is simulated
     code, _, err = motorlab_here(*cmd[3:8], str(tmp_path / "s2"), *cmd[9:], capsys=capsys)
     assert code == 2 and "unknown phenomenological parameter" in err, err
     assert not (tmp_path / "s2").exists()
