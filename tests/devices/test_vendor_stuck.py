@@ -406,7 +406,12 @@ def test_a_device_held_by_a_live_loop_process_is_refused_to_another_session(fd_s
             tmp_path / "study", "--headless", env=vendor_env(fd_sdk, tmp_path), timeout=240,
         )  # fmt: skip
 
-    first = start_run(fd_sdk, "forcedimension", tmp_path)
+    # The first session must still hold the device when the second one, a process of its own,
+    # comes to open it: 60 s trials, a bound this machine's load cannot exceed, and no cost,
+    # since the first is ended as soon as the second has been refused.  With 2.5 s trials (a
+    # 9.5 s session) a loaded machine started the second after the first had ended, and the
+    # second was not refused (failed at a load of 14).
+    first = start_run(fd_sdk, "forcedimension", tmp_path, trial_s=60.0)
     force = tmp_path / "force.csv"
     try:
         wait_for(force_rows_above(force, 100), "the first session's force on the handle")
