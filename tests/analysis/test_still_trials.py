@@ -69,23 +69,31 @@ def _simulate(out: Path, protocol: Path) -> Path:
     return out
 
 
+def _copy_keeping(study: Path, copy: Path, keep) -> Path:
+    """A copy of ``study`` with only the trials ``keep(participant, trial)`` is true of: the
+    others' files and manifest entries deleted."""
+    shutil.copytree(study, copy)
+    for manifest in copy.glob("sub-*/ses-S1/session.json"):
+        info = json.loads(manifest.read_text())
+        kept = []
+        for t in info["trials"]:
+            if keep(info["participant"], t):
+                kept.append(t)
+            else:
+                (manifest.parent / t["file"]).unlink()
+        info["trials"] = kept
+        manifest.write_text(json.dumps(info, indent=2))
+    return copy
+
+
 @pytest.fixture(scope="module")
 def studies(tmp_path_factory):
     root = tmp_path_factory.mktemp("still")
     with_still = _simulate(root / "with", _protocol(root))
     still = _still_runs(with_still)
-    removed = root / "removed"
-    shutil.copytree(with_still, removed)
-    for manifest in removed.glob("sub-*/ses-S1/session.json"):
-        info = json.loads(manifest.read_text())
-        keep = []
-        for t in info["trials"]:
-            if (info["participant"], t["run"]) in still:
-                (manifest.parent / t["file"]).unlink()
-            else:
-                keep.append(t)
-        info["trials"] = keep
-        manifest.write_text(json.dumps(info, indent=2))
+    removed = _copy_keeping(
+        with_still, root / "removed", lambda who, t: (who, t["run"]) not in still
+    )
     return with_still, removed, still
 
 
@@ -151,13 +159,32 @@ def test_an_empty_exclude_list_keeps_them_in_the_fits(analysed, tmp_path):
 
 
 def test_the_csv_export_carries_the_status(studies, tmp_path, capsys):
+    # The study's still trials and, of each session, its first two catch trials that are not
+    # and its first trial of each other kind: the export writes every sample of a trial, and
+    # the status column is checked, not the number of trials (test_the_export_view_gives_
+    # every_trial_the_analysis_status checks the status of every trial).
     with_still, _removed, still = studies
-    done = motorlab_in_process("export", with_still, "--to", "csv", "--out", tmp_path / "csv",
+    others: dict = {}
+    kept = []
+
+    def keep(who, trial) -> bool:
+        seen = others.setdefault((who, trial["kind"]), [])
+        if (who, trial["run"]) not in still:
+            seen.append(trial["run"])
+            if len(seen) > (2 if trial["kind"] == "catch" else 1):
+                return False
+        kept.append((who, trial["run"]))
+        return True
+
+    subset = _copy_keeping(with_still, tmp_path / "subset", keep)
+    done = motorlab_in_process("export", subset, "--to", "csv", "--out", tmp_path / "csv",
                                "-j", "1", capsys=capsys)  # fmt: skip
     assert done.returncode == 0, done.stderr
     index = pd.read_csv(tmp_path / "csv" / "trials.csv")
     if "status" not in index.columns:
         pytest.skip("the export room does not write a status column yet")
+    assert sorted(zip(index["participant"], index["run"], strict=True)) == sorted(kept)
+    assert still < set(kept) and len(kept) > len(still) + PARTICIPANTS * 2
     flagged = index[index["status"] == "no_movement"]
     assert set(zip(flagged["participant"], flagged["run"], strict=True)) == still
     assert (index.loc[index["status"] != "no_movement", "status"] == "valid").all()

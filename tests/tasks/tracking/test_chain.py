@@ -9,10 +9,12 @@ The rotation protocol runs as shipped (its tracker must adapt over all 12 exposu
 system protocol with fewer trials a phase (:data:`SYSTEM_TRIALS`, same trial length and target),
 as its checks are of mechanisms (the rendered force, the estimates' bounds), not of a count.
 
-The rotation chain runs its commands as processes, as a user does; the system chain runs the
-same commands' ``main()`` in this process (:func:`_cli.motorlab_in_process`): the code paths
-are the same, without five more interpreter start-ups and their imports.  The rotation chain's
-``analyze`` too runs here: test_tracking_validity.py runs a tracking ``analyze`` as a process.
+The rotation chain runs ``simulate`` of a tracking study as a process, as a user does; every
+other command of both chains runs its ``main()`` in this process
+(:func:`_cli.motorlab_in_process`): the code paths are the same, without the interpreter
+start-ups and their imports.  The commands' paths as processes are run elsewhere:
+test_tracking_validity.py runs a tracking ``analyze``, tests/tasks/test_example_task.py every
+command of an installed task's chain, tests/reaching/test_reaching_chain.py a reaching chain.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[3]
 
 #: The chain's commands run in this process, by protocol (the others run as processes).
 IN_PROCESS = {
-    "tracking-rotation": {"analyze"},
+    "tracking-rotation": {"validate", "analyze", "report", "export"},
     "tracking-system": {"validate", "simulate", "analyze", "report", "export"},
 }
 
