@@ -5,9 +5,10 @@ output the official BIDS validator checks; the analysis's estimates against ``tr
 (loose bounds: two simulated trackers; ``benchmarks/tracking.py`` measures 20); the ``system``
 plant's recorded forces against the resonance engine run on the recorded hand motion.
 
-The rotation protocol runs as shipped (its tracker must adapt over all 12 exposure trials); the
-system protocol with fewer trials a phase (:data:`SYSTEM_TRIALS`, same trial length and target),
-as its checks are of mechanisms (the rendered force, the estimates' bounds), not of a count.
+Both protocols run with fewer trials a phase than shipped (:data:`TRIALS`, same trial length
+and target), as their checks are of mechanisms (the adaptation, the rendered force, the
+estimates' bounds), not of a count: the rotation protocol keeps all 12 exposure trials (its
+tracker must adapt over them) with one baseline and one after-effect trial.
 
 The rotation chain runs ``simulate`` of a tracking study as a process, as a user does; every
 other command of both chains runs its ``main()`` in this process
@@ -40,16 +41,18 @@ IN_PROCESS = {
 }
 
 
-# trials a phase of the system protocol's chain (shipped: 4, 8, 4): every check still sees a
-# baseline block, system trials and an after-effect, in a quarter of the time
-SYSTEM_TRIALS = {"baseline": 1, "exposure": 2, "after-effect": 1}
+#: Trials a phase of each chain's protocol (shipped: 4, 12, 4 and 4, 8, 4): every check still
+#: sees a baseline block, the exposure trials and an after-effect, in 14 and 4 trials of 30 s
+#: instead of 20 and 16.
+TRIALS = {
+    "tracking-rotation": {"baseline": 1, "exposure": 12, "after-effect": 1},
+    "tracking-system": {"baseline": 1, "exposure": 2, "after-effect": 1},
+}
 
 
 def _trials(name: str) -> dict[str, int]:
     """The trials a phase of the chain's protocol ``name``."""
-    data = yaml.safe_load((ROOT / "protocols" / f"{name}.yaml").read_text())
-    shipped = {phase["name"]: phase["trials"] for phase in data["phases"]}
-    return SYSTEM_TRIALS if name == "tracking-system" else shipped
+    return TRIALS[name]
 
 
 def _protocol(name: str, work: Path) -> Path:
