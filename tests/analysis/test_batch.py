@@ -23,6 +23,8 @@ from motorlab.errors import AnalysisError
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "protocols" / "erdogan2014-resonance.yaml"
 OPTIONS = AnalysisOptions(bootstrap=200, seed=5)
+#: For the analyses whose checks are of counts, states and point values, not of the intervals.
+FEW_RESAMPLES = AnalysisOptions(bootstrap=10, seed=5)
 
 # The leading columns of every table, in order (the output contract).
 ISSUE_COLUMNS = {
@@ -181,7 +183,7 @@ def damaged(study, tmp_path_factory):
         "flipped": f"sub-P01/ses-S1/{flipped.name}",
         "deleted": f"sub-P01/ses-S1/{deleted.name}",
     }
-    res = analyze_study(copy, options=OPTIONS, jobs=2)
+    res = analyze_study(copy, options=FEW_RESAMPLES, jobs=2)
     return res, names, [f"sub-P02/ses-S1/{t['file']}" for t in gone]
 
 
@@ -321,7 +323,7 @@ def test_any_failure_inside_one_trial_becomes_its_problem_row(study, monkeypatch
         return real(job, *args)
 
     monkeypatch.setattr(work, "_analyze_trial", flaky)
-    out = analyze_study(study, options=OPTIONS, jobs=1)
+    out = analyze_study(study, options=FEW_RESAMPLES, jobs=1)
     rows = out.problems[out.problems["file"] == broken["file"]]
     assert len(rows) == 1
     assert rows.iloc[0]["problem"].startswith("cannot be analysed (unsupported operand")

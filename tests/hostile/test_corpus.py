@@ -239,7 +239,9 @@ def test_analyze_lists_every_hostile_trial_file_in_problems_and_finishes(tmp_pat
     assert good, "the good trials of the study were analysed too"
 
 
-def test_analyze_reads_a_link_leaving_the_study_only_when_asked(tmp_path, small_study):
+def test_analyze_reads_a_link_leaving_the_study_only_when_asked(tmp_path, small_study, capsys):
+    from _cli import motorlab_here
+
     study = tmp_path / "study"
     shutil.copytree(small_study, study, symlinks=True)
     session = study / f"sub-{corpus.PARTICIPANT}" / f"ses-{corpus.SEATING}"
@@ -247,15 +249,15 @@ def test_analyze_reads_a_link_leaving_the_study_only_when_asked(tmp_path, small_
     moved = tmp_path / "elsewhere.mcap"
     shutil.move(first, moved)
     first.symlink_to(moved)
-    # Both in one child (the test above runs analyze as a child of its own).
+    # Both by the command's main() in this process (the test above runs analyze as a child of
+    # its own, with its figures): what is checked here is which file is read.
     args = ("analyze", study, "-j", "1", "--bootstrap", "0", "--out")
-    default, followed = run_motorlab_cases(
-        [(*args, tmp_path / "a"), (*args, tmp_path / "b", "--follow-links")], timeout_s=600
-    )
-    assert default.returncode == 0, default.stderr[-2000:]
+    code, _out, err = motorlab_here(*args, tmp_path / "a", capsys=capsys)
+    assert code == 0, err[-2000:]
     with (tmp_path / "a" / "problems.csv").open() as fh:
         rows = [r for r in csv.DictReader(fh) if r["file"].endswith(first.name)]
     assert rows and "leading outside the study folder" in rows[0]["problem"]
-    assert followed.returncode == 0, followed.stderr[-2000:]
+    code, _out, err = motorlab_here(*args, tmp_path / "b", "--follow-links", capsys=capsys)
+    assert code == 0, err[-2000:]
     with (tmp_path / "b" / "problems.csv").open() as fh:
         assert not [r for r in csv.DictReader(fh) if r["file"].endswith(first.name)]

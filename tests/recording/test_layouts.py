@@ -183,7 +183,11 @@ def _foreign_file(path, text: str, *, library: str = "other", n: int = 5, row: b
 
 
 @pytest.mark.parametrize("name", ["a string", "a sequence", "padding", "too wide a row"])
-def test_a_file_with_a_hostile_sample_schema_is_refused_in_one_line(tmp_path, name):
+def test_a_file_with_a_hostile_sample_schema_is_refused_in_one_line(tmp_path, capsys, name):
+    # ``inspect`` by its main() in this process: the test above runs it as a process, and
+    # tests/hostile/test_corpus.py runs its refusals as one
+    from _cli import motorlab_here
+
     text, expected = HOSTILE[name]
     path = _foreign_file(tmp_path / "bad.mcap", text)
     with pytest.raises(RecordingError, match=expected) as info:
@@ -191,12 +195,9 @@ def test_a_file_with_a_hostile_sample_schema_is_refused_in_one_line(tmp_path, na
     message = str(info.value)
     assert message.startswith(f"{path}: channel /bad uses a lab_msgs/msg/Bad schema")
     assert "\n" not in message
-    done = subprocess.run(
-        [sys.executable, "-m", "motorlab.cli.main", "inspect", str(path)],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
-    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
-    assert "Traceback" not in done.stderr
+    code, _out, err = motorlab_here("inspect", path, capsys=capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert "Traceback" not in err and expected in err, err
 
 
 def test_messages_shorter_than_the_schema_declares_are_damage(tmp_path):
