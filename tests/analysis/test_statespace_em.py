@@ -273,8 +273,17 @@ def test_kalman_smoother_refuses_bad_variances():
 # --- Model selection and diagnostics (motorlab.analysis.statespace_checks) ---------------
 
 
-def _learner(rng, params, model, q=1e-5):
-    f, clamp = _design(rng)
+def _short_design(rng):
+    """:func:`_design`'s shape in 220 trials instead of 520: for the checks of a mechanism
+    (a p-value's possible values), not of an estimate's accuracy."""
+    f = np.r_[np.zeros(30), np.ones(120), -np.ones(10), np.zeros(60)]
+    clamp = rng.random(f.size) < 0.17
+    clamp[160:] = True
+    return f, clamp
+
+
+def _learner(rng, params, model, q=1e-5, design=_design):
+    f, clamp = design(rng)
     _, y = simulate_noisy_state_space(
         f, params, q=q, r=0.04**2, seed=rng, clamp=clamp, model=model
     )
@@ -314,7 +323,7 @@ def test_cross_validation_leaves_out_blocks_and_scores_the_predictive_likelihood
 
 def test_bootstrap_likelihood_ratio_test_is_em_only_and_gives_a_p_value():
     rng = np.random.default_rng(5)
-    f, clamp, y = _learner(rng, {"a": 0.98, "b": 0.06}, "one-state")
+    f, clamp, y = _learner(rng, {"a": 0.98, "b": 0.06}, "one-state", design=_short_design)
     with pytest.raises(AnalysisError, match="method='em'"):
         compare_state_space_models(f, y, clamp=clamp, method="lsq", n_blocks=0, n_boot=3)
     c = compare_state_space_models(f, y, clamp=clamp, method="em", n_blocks=0, n_boot=3)
