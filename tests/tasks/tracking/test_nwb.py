@@ -18,10 +18,11 @@ pytest.importorskip("pynwb")
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
-    """A study simulated and exported bare in this process (test_chain.py runs ``simulate`` as
-    a command, tests/export/test_nwb.py ``export``), then ``motorlab participant`` for each
-    participant and ``motorlab export --to nwb`` one after the other in one child."""
-    from hostile.harness import run_motorlab_cases
+    """A study simulated and exported bare in this process, then ``motorlab participant`` for
+    each participant and ``motorlab export --to nwb`` by the commands' ``main()`` here too:
+    test_chain.py runs ``simulate`` as a process, tests/cli/test_participant_cli.py
+    ``participant`` and tests/export/test_nwb.py ``export --to nwb``."""
+    from _cli import motorlab_here
 
     from motorlab.tasks import get_task
 
@@ -34,8 +35,9 @@ def exported(tmp_path_factory):
     cases = [("participant", study, pid, "--species", "homo sapiens", "--sex", sex, "--age", age)
              for pid, sex, age in (("P01", "F", "27"), ("P02", "M", "91"))]  # fmt: skip
     cases.append(("export", study, "--to", "nwb", "--out", folder / "nwb"))
-    for done in run_motorlab_cases(cases, timeout_s=600):
-        assert done.returncode == 0 and not done.timed_out, done.stderr
+    for args in cases:
+        code, _out, err = motorlab_here(*args)
+        assert code == 0, err
     return study, folder
 
 
