@@ -65,10 +65,13 @@ def _nwb_files(out: Path) -> list[Path]:
 
 @pytest.fixture(scope="module")
 def cli_nwb(study, tmp_path_factory):
-    """``study`` exported by a real ``motorlab export --to nwb`` process: (folder, the run).
-    The export without the subject columns, read back below and judged by the checker."""
+    """``study`` exported by ``motorlab export --to nwb`` with two workers: (folder, the run).
+    The export without the subject columns, read back below and judged by the checker.  The
+    command's main() in this process (the imports of a process cost seconds):
+    test_a_reaching_session_without_a_clock_is_left_out_in_one_line runs the NWB export as a
+    process."""
     out = tmp_path_factory.mktemp("cli-nwb") / "nwb"
-    return out, motorlab("export", study, "--to", "nwb", "--out", out, "--jobs", "2")
+    return out, motorlab_in_process("export", study, "--to", "nwb", "--out", out, "--jobs", "2")
 
 
 @pytest.mark.parametrize("which", ["study", "reaching_study"])

@@ -43,7 +43,7 @@ def test_null_rejection_rate_is_alpha():
     # 300 seatings: 3 binomial SDs are 0.038, so a doubled alpha (0.10) fails; at seed 7 the
     # rate is 0.050
     n = 300
-    table = power_table(small("none"), [4], n_sims=n, seed=7)
+    table = power_table(small("none"), [4], n_sims=n, seed=7, jobs=1)
     rate = float(table["power"].iloc[0])
     tol = 3 * math.sqrt(0.05 * 0.95 / n)  # 3 binomial SDs
     assert abs(rate - 0.05) < tol, rate
@@ -63,8 +63,8 @@ def test_power_rises_with_participants_and_effect():
     # 40 seatings a row: the rises (0.08 -> 0.55 with participants, 0.08 -> 0.55 with the
     # effect at seed 3) are 1.8 times the 3 SDs of the difference; equal powers never pass.
     n = 40
-    strong = power_table(small("law:0.3"), [3, 8], n_sims=n, seed=3)
-    weak = power_table(small("law:0.1"), [8], n_sims=n, seed=3)
+    strong = power_table(small("law:0.3"), [3, 8], n_sims=n, seed=3, jobs=1)
+    weak = power_table(small("law:0.1"), [8], n_sims=n, seed=3, jobs=1)
     p3, p8 = strong["power"]
     assert _rises(p3, p8, n), (p3, p8)
     assert _rises(float(weak["power"].iloc[0]), p8, n)
@@ -73,17 +73,17 @@ def test_power_rises_with_participants_and_effect():
 def test_local_and_dask_executors_give_identical_tables():
     design = small("law:0.3")
     kw = dict(n_sims=12, seed=11)
-    one = power_table(design, [3, 4], **kw)
+    one = power_table(design, [3, 4], jobs=1, **kw)  # in this process: the reference
     pool = power_table(design, [3, 4], jobs=2, **kw)
     dask = power_table(design, [3, 4], executor="dask", jobs=2, dask_processes=False, **kw)
     pd.testing.assert_frame_equal(one, pool)
     pd.testing.assert_frame_equal(one, dask)
-    other = power_table(design, [3, 4], n_sims=12, seed=12)
+    other = power_table(design, [3, 4], n_sims=12, seed=12, jobs=1)
     assert not one.equals(other)
 
 
 def test_columns_and_interval():
-    table = power_table(small("none", metric="linf"), [3], n_sims=4, seed=0)
+    table = power_table(small("none", metric="linf"), [3], n_sims=4, seed=0, jobs=1)
     assert list(table.columns[:5]) == [
         "participants",
         "power",
@@ -159,12 +159,12 @@ def test_other_catch_times_keep_alpha_and_have_power(timing, tmp_path):
     design = replace(seating_design(protocol, "S1", effect="none"), n_repetitions=2)
     assert design.settings.l0_window_s == (timing[0] - 2, timing[0])
     n = 200  # tolerance 0.046: the rates are 0.06 and 0.035; the defect's NaN fails any
-    null = power_table(design, [4], n_sims=n, seed=7)
+    null = power_table(design, [4], n_sims=n, seed=7, jobs=1)
     rate = float(null["power"].iloc[0])
     assert abs(rate - 0.05) < 3 * math.sqrt(0.05 * 0.95 / n), rate  # 3 binomial SDs
     assert null["failed"].iloc[0] == 0
     model = replace(seating_design(protocol, "S1"), n_repetitions=2)
-    table = power_table(model, [6], n_sims=40, seed=3)
+    table = power_table(model, [6], n_sims=40, seed=3, jobs=1)
     power = float(table["power"].iloc[0])
     assert table["failed"].iloc[0] == 0 and math.isfinite(power) and power > 0.2, power
 
@@ -185,15 +185,25 @@ def test_library_errors_name_parameters_and_the_cli_names_flags(capsys):
     assert code == 2 and "error: --participants: " in err, err
 
 
-def test_precision_stops_each_row_at_its_interval_and_keeps_the_table_seeded():
+@pytest.fixture
+def small_chunks(monkeypatch):
+    """Chunks of 512 trials instead of 4,096 (25 seatings of 2 participants, 6 of 8): the
+    stopping rule and Ctrl-C act between chunks, so smaller ones check them on fewer
+    seatings; the chunk size is chosen in this process and handed to the workers."""
+    from motorlab.planning import power_simulation
+
+    monkeypatch.setattr(power_simulation, "CHUNK_TRIALS", 512)
+
+
+def test_precision_stops_each_row_at_its_interval_and_keeps_the_table_seeded(small_chunks):
     from motorlab.planning.power import half_width
 
     design = small("law:0.3")
     kw = dict(n_sims=100, precision=0.15, seed=5)
-    table = power_table(design, [2, 8], **kw)
+    table = power_table(design, [2, 8], jobs=1, **kw)
     # Each row ran until its 95 % half-width was at most 0.15, or to the 100 seatings; a row
     # near power 1 needs far fewer (all-rejecting n seatings: 0.025 ** (1/n) >= 0.7 -> 11).
-    # At seed 5 the row of 8 participants stops at 51 seatings.
+    # At seed 5 the rows stop at 25 and 42 seatings (a chunk, and seven).
     for row in table.itertuples():
         assert row.half_width <= 0.15 or row.sims == 100, row
         assert row.half_width == pytest.approx(float(half_width(row.power * row.sims, row.sims)))
@@ -202,10 +212,10 @@ def test_precision_stops_each_row_at_its_interval_and_keeps_the_table_seeded():
     # The stopping rule looks at chunks in their order: any worker count gives the same table.
     pd.testing.assert_frame_equal(table, power_table(design, [2, 8], jobs=2, **kw))
     # Without a precision every row runs all its seatings, as before early stopping.
-    assert list(power_table(design, [2], n_sims=30, seed=5)["sims"]) == [30]
+    assert list(power_table(design, [2], n_sims=30, seed=5, jobs=1)["sims"]) == [30]
 
 
-def test_ctrl_c_keeps_the_rows_finished_so_far_marked():
+def test_ctrl_c_keeps_the_rows_finished_so_far_marked(small_chunks):
     from motorlab.planning.power import PowerInterrupted
 
     design = small("law:0.3")
@@ -213,8 +223,8 @@ def test_ctrl_c_keeps_the_rows_finished_so_far_marked():
 
     def progress(stage, done, total):
         calls.append((done, total))
-        if len(calls) > 4:  # Ctrl-C in the middle of the simulation, once the first look is in
-            raise KeyboardInterrupt
+        if total != calls[0][1]:  # Ctrl-C once the first look is in (a new estimate of the
+            raise KeyboardInterrupt  # total): in the middle of the simulation
 
     with pytest.raises(PowerInterrupted) as caught:
         power_table(design, [2, 8], n_sims=2000, precision=0.02, seed=5, jobs=1,

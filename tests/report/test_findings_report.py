@@ -134,10 +134,13 @@ def test_example_trial_is_the_one_closest_to_the_median_tau(results_dir, protoco
     assert parse_example("P03:S1:45") == ("P03", "S1", 45)
 
 
-def test_terminal_says_what_is_missing_and_what_was_replaced(results_dir, tmp_path, capsys):
+def test_terminal_says_what_is_missing_and_what_was_replaced(results_maker, tmp_path, capsys):
     # One run, two outputs: a new file and one that exists (a second run of the command would
     # only draw the same figures again to replace its own file).  Both runs are the command's
-    # main() in this process: tests/cli/test_report_cli.py runs the report as a process.
+    # main() in this process: tests/cli/test_report_cli.py runs the report as a process.  The
+    # results of one seating and three participants: what the terminal says is per seating and
+    # per output, so more of them would only draw more figures.
+    results_dir = results_maker(tmp_path / "results", participants=3, seatings=("S1",))
     html, earlier = tmp_path / "report.html", tmp_path / "earlier" / "report.html"
     earlier.parent.mkdir()
     earlier.write_text("an earlier report", encoding="utf-8")
