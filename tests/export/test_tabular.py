@@ -141,7 +141,8 @@ def test_bad_trial_files_are_listed_not_fatal(damaged, trials, tmp_path, to):
     study, bad = damaged
     unlisted = next(name for name, why in bad.items() if "TSV" in why)
     # Allowed unverified, the trial the manifest does not list is read, so its contents count.
-    result = export_study(study, tmp_path / "out", to=to, jobs=2, allow_unverified=True)
+    # (one worker here, two for the strict export below: the problems come back either way)
+    result = export_study(study, tmp_path / "out", to=to, jobs=1, allow_unverified=True)
     listed = {Path(p.file).name: p.problem for p in result.problems}
     # The hostile name only breaks TSV cells; CSV quotes it and MATLAB takes any string.
     expected = {n: why for n, why in bad.items() if to == "bids-motion" or "TSV" not in why}
@@ -204,14 +205,14 @@ def test_the_export_never_writes_into_the_study(study, tmp_path):
 
 def test_force_replaces_an_earlier_export(study, tmp_path):
     out = tmp_path / "mat"
-    export_study(study, out, to="mat")
+    export_study(study, out, to="mat", jobs=1)
     with pytest.raises(ExportError, match="not empty"):
         export_study(study, out, to="mat")
     before = (out / "sub-P01_ses-A.mat").stat().st_ino
-    export_study(study, out, to="mat", force=True)
+    export_study(study, out, to="mat", jobs=1, force=True)
     assert (out / "sub-P01_ses-A.mat").stat().st_ino != before
     # An export in another format replaces it whole: nothing of the MAT export is left.
-    export_study(study, out, to="csv", force=True)
+    export_study(study, out, to="csv", jobs=1, force=True)
     assert not list(out.glob("*.mat")) and (out / "trials.csv").is_file()
     assert [p.name for p in tmp_path.iterdir()] == ["mat"]  # no temporary folder left
 

@@ -316,7 +316,7 @@ def test_force_replaces_only_an_earlier_export(study, tmp_path):
     assert [p.name for p in folder.iterdir()] == ["thesis.tex"]
     # An earlier export with a file of the user's added: not replaced either.
     out = tmp_path / "csv"
-    export_study(study, out, to="csv")
+    export_study(study, out, to="csv", jobs=1)
     marker = json.loads((out / MARKER_NAME).read_text())
     assert "trials.csv" in marker["files"] and marker["to"] == "csv"
     (out / "notes.txt").write_text("mine")
@@ -324,7 +324,7 @@ def test_force_replaces_only_an_earlier_export(study, tmp_path):
         export_study(study, out, to="csv", force=True)
     assert (out / "notes.txt").read_text() == "mine"
     (out / "notes.txt").unlink()
-    export_study(study, out, to="bids-motion", force=True)
+    export_study(study, out, to="bids-motion", jobs=1, force=True)
     assert (out / "dataset_description.json").is_file() and not (out / "trials.csv").exists()
     _no_temp_left(tmp_path)
 
@@ -346,7 +346,7 @@ def test_the_current_folder_is_not_an_export_folder(study, tmp_path, monkeypatch
         with pytest.raises(ExportError, match="must not be the current folder or hold it"):
             export_study(study, out, to="csv")
     assert list(here.iterdir()) == []
-    export_study(study, "csv", to="csv")
+    export_study(study, "csv", to="csv", jobs=1)
     assert (here / "csv" / "trials.csv").is_file()
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
 
 import numpy as np
 import pytest
@@ -29,8 +28,11 @@ LABEL = r"$\foo$ x<y & <i>"
 
 
 @pytest.fixture(scope="module")
-def hostile(tmp_path_factory, results_dir):
-    """The shipped protocol with markup in its title, a seating title and a system label."""
+def hostile(tmp_path_factory, results_maker):
+    """The shipped protocol with markup in its title, a seating title and a system label, and
+    the report of fake results made for it: seating S1 only, the one whose title and system
+    label are hostile (a second seating's figures would only repeat the escaped title), three
+    participants."""
     folder = tmp_path_factory.mktemp("hostile")
     text = shipped_protocol_path().read_text(encoding="utf-8")
     for old, new in (
@@ -45,11 +47,8 @@ def hostile(tmp_path_factory, results_dir):
     protocol = load_protocol(folder / "protocol.yaml")
     assert (protocol.title, protocol.seating("S1").title) == (TITLE, SEATING_TITLE)
     assert protocol.system("S1-G-lowest").label == LABEL
-    results = folder / "RESULTS"
-    shutil.copytree(results_dir, results)
-    meta = json.loads((results / "analysis.json").read_text())
-    meta["protocol"]["sha256"] = protocol.sha256  # the fake results were made for this text
-    (results / "analysis.json").write_text(json.dumps(meta))
+    results = results_maker(folder / "RESULTS", participants=3, seatings=("S1",),
+                            protocol=protocol)  # fmt: skip
     trial = catch_trial(
         rng=np.random.default_rng(3),
         l0_hz=1.0,
