@@ -164,7 +164,7 @@ def test_other_catch_times_keep_alpha_and_have_power(timing, tmp_path):
     assert abs(rate - 0.05) < 3 * math.sqrt(0.05 * 0.95 / n), rate  # 3 binomial SDs
     assert null["failed"].iloc[0] == 0
     model = replace(seating_design(protocol, "S1"), n_repetitions=2)
-    table = power_table(model, [6], n_sims=40, seed=3, jobs=1)
+    table = power_table(model, [6], n_sims=20, seed=3, jobs=1)  # 0.95 at both catch times
     power = float(table["power"].iloc[0])
     assert table["failed"].iloc[0] == 0 and math.isfinite(power) and power > 0.2, power
 
