@@ -18,18 +18,36 @@ ROOT = Path(__file__).resolve().parents[2]
 SHORT = ROOT / "tests" / "data" / "protocols" / "short.yaml"
 
 
-def run_in_terminal(args, *, columns: int, cwd: Path) -> tuple[int, str]:
-    """Run ``motorlab ARGS`` with stdout on a pseudo-terminal of ``columns`` columns."""
+def _set_columns(fd: int, columns: int) -> None:
+    fcntl.ioctl(fd, termios.TIOCSWINSZ, struct.pack("HHHH", 40, columns, 0, 0))
+
+
+#: The operator line's redraws: CR + erase-line, then the line, with no newline (the lines
+#: that stay, one per trial, end in one).
+REDRAW = "\r\x1b[2K"
+
+
+def _live_lines(text: str) -> list[str]:
+    return [part for part in text.split(REDRAW)[1:] if "\n" not in part and "| loop" in part]
+
+
+def run_in_terminal(args, *, columns: int, resize_to: int, after: int, cwd: Path):
+    """Run ``motorlab ARGS`` with stdout on a pseudo-terminal of ``columns`` columns, resized
+    to ``resize_to`` columns once ``after`` live redraws have been read (the terminal sends
+    the session SIGWINCH, as a window resized by hand does).
+
+    Returns the exit code, the output before the resize and the output after it."""
     master, slave = pty.openpty()
-    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 40, columns, 0, 0))
+    _set_columns(slave, columns)
     env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
     env["SDL_VIDEODRIVER"] = "dummy"
     proc = subprocess.Popen(
         [sys.executable, "-m", "motorlab.cli.main", *map(str, args)],
         stdin=subprocess.DEVNULL, stdout=slave, stderr=slave, cwd=cwd, env=env,
     )  # fmt: skip
-    os.close(slave)
-    chunks = []
+    os.close(slave)  # the child's end: reading the master ends once the child has exited
+    chunks: list[bytes] = []
+    before: bytes | None = None
     while True:
         try:
             data = os.read(master, 65536)
@@ -38,24 +56,32 @@ def run_in_terminal(args, *, columns: int, cwd: Path) -> tuple[int, str]:
         if not data:
             break
         chunks.append(data)
+        so_far = b"".join(chunks)
+        if before is None and len(_live_lines(so_far.decode("utf-8", "replace"))) > after:
+            before = so_far
+            _set_columns(master, resize_to)  # the master's window is the terminal's
     os.close(master)
-    return proc.wait(timeout=120), b"".join(chunks).decode("utf-8", "replace")
+    whole = b"".join(chunks)
+    before = whole if before is None else before
+    return (proc.wait(timeout=120), before.decode("utf-8", "replace"),
+            whole[len(before):].decode("utf-8", "replace"))  # fmt: skip
 
 
-@pytest.mark.parametrize("columns", [80, 120])
-def test_live_line_of_a_real_time_session_fits_80_columns(tmp_path, columns):
+def test_live_line_of_a_real_time_session_fits_80_columns(tmp_path):
+    # One real-time session on a terminal of 120 columns (wider than the line's 80), resized
+    # to 80 columns halfway: the line fits both, read again at every redraw.
     pytest.importorskip("pygame")
-    rc, text = run_in_terminal(
+    rc, wide, narrow = run_in_terminal(
         ["run", SHORT, "-p", "P01", "-s", "A", "--device", "sim:adaptive",
          "--data", tmp_path / "study", "--blocks", "1", "--headless"],
-        columns=columns, cwd=tmp_path,
+        columns=120, resize_to=80, after=5, cwd=tmp_path,
     )  # fmt: skip
-    assert rc == 0, text
-    # Each live redraw starts with CR + erase-line and has no newline, so the next one
-    # overwrites it (the lines that stay, one per trial, end in a newline).
-    live = [part for part in text.split("\r\x1b[2K")[1:] if "\n" not in part and "| loop" in part]
-    assert len(live) >= 5, text
-    for part in live:
-        visible = re.sub(r"\x1b\[[0-9;]*[A-Za-z]", "", part)
-        assert len(visible) < 80, repr(visible)
-    assert "session complete" in text
+    assert rc == 0, wide + narrow
+    # Each live redraw has no newline, so the next one overwrites it.
+    for columns, text in ((120, wide), (80, narrow)):
+        live = _live_lines(text)
+        assert len(live) >= 5, (columns, text)
+        for part in live:
+            visible = re.sub(r"\x1b\[[0-9;]*[A-Za-z]", "", part)
+            assert len(visible) < 80, (columns, repr(visible))
+    assert "session complete" in narrow
