@@ -20,6 +20,16 @@ ROOT = Path(__file__).resolve().parents[2]
 SHORT = ROOT / "tests" / "data" / "protocols" / "short.yaml"
 DASK = Path(sys.executable).with_name("dask")
 START_TIMEOUT_S = 90
+#: distributed's own settings for the scheduler and workers, read from the environment: no
+#: sampling of the workers' stacks every 10 ms (the profile a dashboard shows), no GIL
+#: sampling every 1 ms, and the event loop's health tick every second instead of 20 ms.
+#: Idle, these cost a scheduler and a worker 0.055 CPU-s a second; the cluster waits for the
+#: tests' own commands most of its life.  What the cluster computes does not change.
+QUIET_CLUSTER = {
+    "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False",
+    "DASK_DISTRIBUTED__ADMIN__SYSTEM_MONITOR__GIL__ENABLED": "False",
+    "DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL": "1s",
+}
 
 
 def _stop(proc: subprocess.Popen) -> None:
@@ -52,6 +62,7 @@ def scheduler(tmp_path_factory):
                 stderr=subprocess.STDOUT,
                 start_new_session=True,  # its own process group, so _stop reaches what it started
                 cwd=tmp,
+                env={**os.environ, **QUIET_CLUSTER},
             )
         )
 
@@ -167,18 +178,21 @@ def test_an_unreachable_scheduler_is_one_line(tmp_path, capsys):
     assert "Traceback" not in err
 
 
-def test_a_dask_worker_is_not_taken_for_the_scheduler(scheduler, tmp_path):
+def test_a_dask_worker_is_not_taken_for_the_scheduler(scheduler, capsys):
     # A worker answers distributed's handshake too; it says it is a worker. On the code before,
-    # the client's own identity call to it ended in a TypeError traceback (exit 1).
+    # the client's own identity call to it ended in a TypeError traceback (exit 1).  main() in
+    # this process, stopped if still running after 120 s (tests/cli/test_power_scheduler.py
+    # runs the refusals of what is not a scheduler as processes).
     from distributed import Client
 
     with Client(scheduler, timeout="30s") as client:
         worker = sorted(client.scheduler_info()["workers"])[0]
-    res = motorlab(
+    code, _, err = motorlab_here(
         "power", SHORT, "--seating", "A", "--participants", "3", "--sims", "2",
-        "--executor", "dask", "--scheduler", worker, "--scheduler-timeout", "5", timeout=120,
+        "--executor", "dask", "--scheduler", worker, "--scheduler-timeout", "5",
+        capsys=capsys, timeout_s=120,
     )  # fmt: skip
-    lines = res.stderr.strip().splitlines()
-    assert res.returncode == 2 and len(lines) == 1, res.stderr[-3000:]
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, err[-3000:]
     assert lines[0].endswith("cannot connect to a dask scheduler there (what answers is a dask "
                              "Worker)"), lines[0]  # fmt: skip
