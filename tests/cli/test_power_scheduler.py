@@ -181,19 +181,16 @@ def test_a_server_that_is_not_a_dask_scheduler_is_one_line(kind, capsys):
 
 @pytest.mark.parametrize("timeout", ["inf", "nan", "0", "601"])
 def test_the_scheduler_timeout_is_bounded(timeout, capsys):
-    # "inf" as a user runs it; the others are refused by the same check before any connection:
-    # main() in this process, stopped (and failed) if it is still running after HANG_S.
+    # Each is refused by the same check before any connection (on the code before, "inf" was a
+    # KeyError traceback at once and "601" hung on the silent server): main() in this process,
+    # stopped (and failed) if it is still running after HANG_S.  The refusals above run the
+    # command's path to the scheduler as processes.
     with tcp_server(_silent) as address:
-        if timeout == "inf":
-            run = _power(address, "--scheduler-timeout", timeout)
-            assert not run.timed_out, f"hung: {run.describe()}"
-            code, err = run.returncode, run.stderr
-        else:
-            code, _, err = motorlab_here(
-                "power", SHORT, "--seating", "A", "--participants", "3", "--sims", "2",
-                "--executor", "dask", "--scheduler", address, "--scheduler-timeout", timeout,
-                capsys=capsys, timeout_s=HANG_S,
-            )  # fmt: skip
+        code, _, err = motorlab_here(
+            "power", SHORT, "--seating", "A", "--participants", "3", "--sims", "2",
+            "--executor", "dask", "--scheduler", address, "--scheduler-timeout", timeout,
+            capsys=capsys, timeout_s=HANG_S,
+        )  # fmt: skip
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1, err[-3000:]
     assert "--scheduler-timeout: expected seconds above 0 and at most 600" in lines[0]
