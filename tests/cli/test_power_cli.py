@@ -13,6 +13,7 @@ from _cli import motorlab, motorlab_here
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = ROOT / "protocols" / "erdogan2014-resonance.yaml"
+SHORT = ROOT / "tests" / "data" / "protocols" / "short.yaml"
 
 
 def test_power_writes_csv_and_plot(tmp_path):
@@ -107,12 +108,15 @@ def _follow_progress(stream, seen: list[bytes], rounds_done: threading.Event) ->
                 rounds_done.set()
 
 
-@pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])
-def test_ctrl_c_writes_the_rows_so_far_marked_partial(tmp_path, sig, code):
-    # SIGINT: Ctrl-C in a terminal, to the whole process group.  The run starts with SIGINT
-    # ignored, as a command started in the background from a script does: Python's default
-    # KeyboardInterrupt is then never armed, and only motorlab's own handler stops the run.
-    # SIGTERM: what a batch scheduler sends at its time limit.
+@pytest.mark.parametrize("sig, code, jobs", [("SIGINT", 130, 2), ("SIGTERM", 143, 1)])
+def test_ctrl_c_writes_the_rows_so_far_marked_partial(tmp_path, sig, code, jobs):
+    # SIGINT: Ctrl-C in a terminal, to the whole process group, with a pool of two workers.
+    # The run starts with SIGINT ignored, as a command started in the background from a script
+    # does: Python's default KeyboardInterrupt is then never armed, and only motorlab's own
+    # handler stops the run.  SIGTERM: what a batch scheduler sends at its time limit, to a
+    # job given one core (--jobs 1: the chunks run in the command's own process, no pool).
+    # The short test protocol: its chunks cost less than the shipped one's, and the rows, the
+    # interruption and the partial row are the same for any protocol.
     # The signal goes once the progress display (drawn as on a terminal) shows the first round
     # gathered, not after a fixed sleep (20 s before), which a loaded machine can outlast.
     import signal
@@ -124,8 +128,8 @@ def test_ctrl_c_writes_the_rows_so_far_marked_partial(tmp_path, sig, code):
     env = {**os.environ, "FORCE_COLOR": "1", "TTY_COMPATIBLE": "1", "TTY_INTERACTIVE": "1",
            "TERM": "xterm", "COLUMNS": "120"}  # fmt: skip
     proc = subprocess.Popen(
-        [sys.executable, "-m", "motorlab.cli.main", "power", str(SHIPPED), "--seating", "S1",
-         "--participants", "2", "--sims", "100000", "--precision", "0.0001", "--jobs", "2",
+        [sys.executable, "-m", "motorlab.cli.main", "power", str(SHORT), "--seating", "A",
+         "--participants", "2", "--sims", "100000", "--precision", "0.0001", "--jobs", str(jobs),
          "-o", str(csv)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, start_new_session=True,
         preexec_fn=_ignore_sigint,
