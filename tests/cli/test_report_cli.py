@@ -8,23 +8,19 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests" / "report"))
 
-from _cli import motorlab, motorlab_in_process  # noqa: E402
+from _cli import motorlab_in_process  # noqa: E402
 from conftest import make_results  # noqa: E402
 
 
-def test_report_writes_html_and_pdf(tmp_path):
+def test_report_writes_html_and_pdf(tmp_path, capsys):
+    # main() in this process: tests/test_readme.py runs `report -o report.html -o report.pdf`
+    # as a process, on an analysis of a simulated study (the PDF's browser is a process here
+    # too).
     results = make_results(tmp_path / "RESULTS", participants=3, seatings=("S1",))
     html, pdf = tmp_path / "a.html", tmp_path / "b.pdf"
-    out = motorlab(
-        "report",
-        results,
-        "-o",
-        html,
-        "-o",
-        pdf,
-        "--protocol",
-        ROOT / "protocols/erdogan2014-resonance.yaml",
-    )
+    out = motorlab_in_process("report", results, "-o", html, "-o", pdf,
+                              "--protocol", ROOT / "protocols/erdogan2014-resonance.yaml",
+                              capsys=capsys)  # fmt: skip
     assert out.returncode == 0, out.stderr
     assert f"wrote {html}" in out.stdout and f"wrote {pdf}" in out.stdout
     assert html.read_text().startswith("<!DOCTYPE html>")
@@ -32,7 +28,8 @@ def test_report_writes_html_and_pdf(tmp_path):
 
 
 def test_report_errors_exit_2(tmp_path, capsys):
-    # Refused before anything is read: main() in this process (the test above runs the command).
+    # Refused before anything is read: main() in this process (tests/test_readme.py runs the
+    # command as a process).
     out = motorlab_in_process("report", tmp_path, "-o", tmp_path / "r.docx", capsys=capsys)
     assert (
         out.returncode == 2 and "expected a report file name ending in .html or .pdf" in out.stderr

@@ -35,7 +35,7 @@ def udp_protocol(tmp_path: Path) -> Path:
     return live_protocol(CURL, tmp_path, [1, 3], timing=timing, catch={0: [], 1: [channel]})
 
 
-def test_a_udp_reaching_session_renders_the_field_and_channel_formulas(tmp_path):
+def test_a_udp_reaching_session_renders_the_field_and_channel_formulas(tmp_path, capsys):
     port = free_port()
     env = {**os.environ, "MOTORLAB_UDP_TOKEN": "0x00c0ffee12345678", "SDL_VIDEODRIVER": "dummy"}
     peer = subprocess.Popen(
@@ -83,8 +83,10 @@ def test_a_udp_reaching_session_renders_the_field_and_channel_formulas(tmp_path)
         assert rec.timing.size == s.size
     # the peer's hand really moved in the fields (its reach can miss a time-out under load)
     assert max(pushed) > 0.5
-    # the study is what analyze reads
-    analysed = motorlab("analyze", study, "--out", tmp_path / "results", "--bootstrap", "5")
+    # the study is what analyze reads: main() in this process, in it (--jobs 1; the reaching
+    # analysis runs as a process with a pool in tests/reaching/conftest.py)
+    analysed = motorlab_in_process("analyze", study, "--out", tmp_path / "results",
+                                   "--bootstrap", "5", "--jobs", "1", capsys=capsys)  # fmt: skip
     assert analysed.returncode == 0, analysed.stderr
     with (tmp_path / "results" / "trials.csv").open(newline="") as fh:
         rows = list(csv.DictReader(fh))
