@@ -7,6 +7,7 @@ every ``import motorlab.X`` / ``from motorlab.X import`` in a room must name an 
 from __future__ import annotations
 
 import ast
+import functools
 import subprocess
 import sys
 from pathlib import Path
@@ -42,13 +43,20 @@ TOP = {"pipeline": set(ALLOWED) | {"tasks"}, "cli": set(ALLOWED) | {"tasks", "pi
 TOP_FILES = {"__init__.py", "errors.py", "limits.py", "_util.py", "pipeline.py"}
 
 
+@functools.cache
+def _tree(path: Path) -> ast.Module:
+    """The parsed source of ``path``, once for the three checks that read every module (each
+    check only walks the tree).  A test's made-up file has its own ``tmp_path``."""
+    return ast.parse(path.read_text(), filename=str(path))
+
+
 def _imports(path: Path) -> list[tuple[str, int]]:
     """Every motorlab module ``path`` imports, as dotted names below ``motorlab``, with lines.
 
     ``from motorlab import X`` counts as an import of ``motorlab.X``, and relative imports are
     resolved against the file's package.
     """
-    tree = ast.parse(path.read_text(), filename=str(path))
+    tree = _tree(path)
     package = list(path.relative_to(PACKAGE.parent).with_suffix("").parts[:-1])
     found = []
     for node in ast.walk(tree):
@@ -142,7 +150,7 @@ def test_room_imports_only_allowed_rooms(room):
 
 
 def _imports_of_typer(path: Path) -> list[tuple[str, int]]:
-    tree = ast.parse(path.read_text(), filename=str(path))
+    tree = _tree(path)
     found = []
     for node in ast.walk(tree):
         names = []
@@ -226,7 +234,7 @@ def _name_comparisons(path: Path) -> list[str]:
         return isinstance(node, ast.Tuple | ast.List | ast.Set) and all(map(literal, node.elts))
 
     found = []
-    for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+    for node in ast.walk(_tree(path)):
         if isinstance(node, ast.Compare):
             sides = [node.left, *node.comparators]
             if any(map(is_task, sides)) and any(map(literal, sides)):
