@@ -92,8 +92,9 @@ def test_study_block_runs_top_to_bottom(tmp_path):
     # seating alike, and each seating costs the report five figures and the PDF their pages;
     # the demo's test reports S5 from a study, tests/report the equivalence tables), the first
     # catch trial of the short protocol (run 3, after its 2 learning trials; in the shipped
-    # protocol it is run 41 on P01's first day, and run 45 the fifth catch trial), fewer
-    # resamples, 20 simulated seatings per power row; no window (the live session is unattended
+    # protocol it is run 41 on P01's first day, and run 45 the fifth catch trial), 20
+    # resamples, 8 simulated seatings per power row (its mechanism, not its precision, is
+    # checked here; tests/planning checks the numbers); no window (the live session is unattended
     # then), and a live session of one catch block of 1 s trials after two learning trials of
     # 1 s (its own copy of the protocol: about 7 s in real time instead of 34 s).  Simulation,
     # analysis and power in one process each (--jobs 1): with 2 participants a pool's imports
@@ -112,9 +113,9 @@ def test_study_block_runs_top_to_bottom(tmp_path):
     block = substitute(
         block,
         "--estimator spectrogram,hilbert",
-        "--estimator spectrogram,hilbert --bootstrap 50 --jobs 1",
+        "--estimator spectrogram,hilbert --bootstrap 20 --jobs 1",
     )
-    block = substitute(block, "--participants 2:8:2", "--participants 2:8:2 --sims 20 --jobs 1")
+    block = substitute(block, "--participants 2:8:2", "--participants 2:8:2 --sims 8 --jobs 1")
     block = substitute(
         block,
         "python3 -m motorlab.devices.udp_peer ",
