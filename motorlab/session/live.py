@@ -199,8 +199,10 @@ class OperatorLine:
     def width(self) -> int:
         """Columns of the terminal (``COLUMNS``, else the stream's terminal), at most 80."""
         try:
+            # COLUMNS unset (a shell's variable, seldom exported): ask the terminal (int("")
+            # would raise, and the except below would skip the terminal)
             columns = (
-                int(os.environ.get("COLUMNS", ""))
+                int(os.environ.get("COLUMNS") or 0)
                 or os.get_terminal_size(self.stream.fileno()).columns
             )
         except (ValueError, OSError, AttributeError):

@@ -1,4 +1,5 @@
-"""`motorlab run` in a terminal: the live operator line fits 80 columns and redraws in place."""
+"""`motorlab run` in a terminal: the live operator line fits 80 columns, or a narrower terminal,
+and redraws in place."""
 
 from __future__ import annotations
 
@@ -67,21 +68,27 @@ def run_in_terminal(args, *, columns: int, resize_to: int, after: int, cwd: Path
             whole[len(before):].decode("utf-8", "replace"))  # fmt: skip
 
 
-def test_live_line_of_a_real_time_session_fits_80_columns(tmp_path):
+def _visible(part: str) -> str:
+    return re.sub(r"\x1b\[[0-9;]*[A-Za-z]", "", part)
+
+
+def test_live_line_of_a_real_time_session_fits_80_columns_and_a_narrower_terminal(tmp_path):
     # One real-time session on a terminal of 120 columns (wider than the line's 80), resized
-    # to 80 columns halfway: the line fits both, read again at every redraw.
+    # to 50 columns halfway (narrower than the line, which is then cut): the line is fitted to
+    # the terminal again at every redraw.  The line is under 80 characters by design, so only
+    # a narrower terminal shows the cut.
     pytest.importorskip("pygame")
     rc, wide, narrow = run_in_terminal(
         ["run", SHORT, "-p", "P01", "-s", "A", "--device", "sim:adaptive",
          "--data", tmp_path / "study", "--blocks", "1", "--headless"],
-        columns=120, resize_to=80, after=5, cwd=tmp_path,
+        columns=120, resize_to=50, after=5, cwd=tmp_path,
     )  # fmt: skip
     assert rc == 0, wide + narrow
     # Each live redraw has no newline, so the next one overwrites it.
-    for columns, text in ((120, wide), (80, narrow)):
-        live = _live_lines(text)
-        assert len(live) >= 5, (columns, text)
-        for part in live:
-            visible = re.sub(r"\x1b\[[0-9;]*[A-Za-z]", "", part)
-            assert len(visible) < 80, (columns, repr(visible))
+    wide_lines, narrow_lines = map(_live_lines, (wide, narrow))
+    assert len(wide_lines) >= 5 and len(narrow_lines) >= 5, (wide, narrow)
+    assert all(len(_visible(part)) < 80 for part in wide_lines + narrow_lines), wide + narrow
+    assert max(len(_visible(part)) for part in wide_lines) >= 50, wide  # long enough to cut
+    # the redraws read before the resize reached the session were drawn for 120 columns
+    assert all(len(_visible(part)) < 50 for part in narrow_lines[-3:]), narrow
     assert "session complete" in narrow
