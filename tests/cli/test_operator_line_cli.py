@@ -89,6 +89,9 @@ def test_live_line_of_a_real_time_session_fits_80_columns_and_a_narrower_termina
     assert len(wide_lines) >= 5 and len(narrow_lines) >= 5, (wide, narrow)
     assert all(len(_visible(part)) < 80 for part in wide_lines + narrow_lines), wide + narrow
     assert max(len(_visible(part)) for part in wide_lines) >= 50, wide  # long enough to cut
-    # the redraws read before the resize reached the session were drawn for 120 columns
-    assert all(len(_visible(part)) < 50 for part in narrow_lines[-3:]), narrow
+    # Redraws written before the resize reached the session were drawn for 120 columns; from
+    # the first one drawn for 50, every one is cut to 49.
+    widths = [len(_visible(part)) for part in narrow_lines]
+    cut = next((i for i, width in enumerate(widths) if width < 50), len(widths))
+    assert len(widths) - cut >= 3 and max(widths[cut:]) < 50, widths
     assert "session complete" in narrow
