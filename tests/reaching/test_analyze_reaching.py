@@ -191,7 +191,7 @@ def test_group_curve_shows_spontaneous_recovery_in_the_clamp_phase(recovery):
 
 def test_damaged_file_gives_a_problem_row_and_the_rest_is_analysed(recovery, tmp_path):
     study, _ = recovery
-    copy = _two_participants(study, tmp_path / "study")
+    copy = _copy_participants(study, tmp_path / "study")
     files = sorted((copy / "sub-P02" / "ses-reach").glob("*.mcap"))
     damaged = files[40]
     data = damaged.read_bytes()
@@ -369,8 +369,9 @@ def test_force_replaces_the_files(recovery, tmp_path):
     study, out = recovery
     target = tmp_path / "o"
     shutil.copytree(out, target)
+    # One participant: what is checked is the writing, not the group.
     res = analyze_reaching_study(
-        _two_participants(study, tmp_path / "study"),
+        _copy_participants(study, tmp_path / "study", subs=("sub-P01",)),
         options=ReachingOptions(bootstrap=2, block_trials=5),
         jobs=1,
     )
@@ -395,8 +396,9 @@ def test_a_resonance_option_on_a_reaching_study_is_refused_not_ignored(
     assert "--gain" in line and not (tmp_path / "o").exists()
 
 
-def _two_participants(study: Path, copy: Path) -> Path:
-    for sub in ("sub-P01", "sub-P02"):
+def _copy_participants(study: Path, copy: Path, subs=("sub-P01", "sub-P02")) -> Path:
+    """``study``'s participants ``subs`` (P01 and P02) copied into ``copy``."""
+    for sub in subs:
         shutil.copytree(study / sub, copy / sub)
     shutil.copy(study / "participants.tsv", copy / "participants.tsv")
     return copy
@@ -406,7 +408,8 @@ def test_a_trial_file_linked_from_outside_the_study_is_not_read_unless_follow_li
     recovery, tmp_path, capsys
 ):
     study, _ = recovery
-    copy = _two_participants(study, tmp_path / "study")
+    # One participant: what is checked is the file scan, not the group.
+    copy = _copy_participants(study, tmp_path / "study", subs=("sub-P02",))
     target = sorted((copy / "sub-P02" / "ses-reach").glob("*.mcap"))[10]
     outside = tmp_path / "elsewhere" / target.name
     outside.parent.mkdir()
@@ -415,8 +418,8 @@ def test_a_trial_file_linked_from_outside_the_study_is_not_read_unless_follow_li
     rel = target.relative_to(copy).as_posix()
     options = ReachingOptions(bootstrap=2)
     res = analyze_reaching_study(copy, options=options, jobs=1)
-    # Before: the reaching scan read it (308 trials, no problem row).
-    assert len(res.trials) == 308 - 1 and rel not in set(res.trials["file"])
+    # Before: the reaching scan read it (154 trials, no problem row).
+    assert len(res.trials) == 154 - 1 and rel not in set(res.trials["file"])
     row = res.problems[res.problems["file"] == rel]
     assert len(row) == 1 and "leading outside the study folder" in row["problem"].iloc[0]
     # --follow-links on the command line (main() in this process: the command's own process
@@ -426,7 +429,7 @@ def test_a_trial_file_linked_from_outside_the_study_is_not_read_unless_follow_li
     done = motorlab_in_process(*args, capsys=capsys)
     assert done.returncode == 0, done.stderr
     assert json.loads((out / "analysis.json").read_text())["options"]["follow_links"] is True
-    assert len(read(out, "trials")) == 308 and rel not in set(read(out, "problems")["file"])
+    assert len(read(out, "trials")) == 154 and rel not in set(read(out, "problems")["file"])
 
 
 def test_recovery_table_holds_the_finding_and_the_report_reads_it(recovery, tmp_path):
@@ -518,7 +521,7 @@ def test_a_results_folder_naming_an_unknown_task_is_refused_in_one_line(
 
 def test_a_reaching_study_naming_an_unknown_task_is_refused_in_one_line(recovery, tmp_path):
     study, _ = recovery
-    copy = _two_participants(study, tmp_path / "study")
+    copy = _copy_participants(study, tmp_path / "study")
     for manifest in copy.glob("sub-*/ses-*/session.json"):
         data = json.loads(manifest.read_text())
         manifest.write_text(json.dumps({**data, "task": "hold"}))

@@ -5,8 +5,9 @@ The report's own tests build its input tables with a fixture; this one feeds it 
 follow fails here.  Shortened copies of two shipped protocols, with other phase lengths than
 the shipped ones (and one with a phase dropped: three phases instead of four); the
 spontaneous-recovery study is the one the analysis's tests read, made by the same commands as
-real processes, and its report too; the rotation study's three commands run by ``main()`` in
-this process (the same code path without the interpreter's start-up and imports).
+real processes, and its report too (tests/reaching/conftest.py, the report the report's own
+tests also read); the rotation study's three commands run by ``main()`` in this process (the
+same code path without the interpreter's start-up and imports).
 """
 
 from __future__ import annotations
@@ -61,16 +62,19 @@ def test_the_report_reads_what_the_analysis_wrote(name, request, tmp_path, capsy
             return motorlab(*args) if real else motorlab_in_process(*args, capsys=capsys)
 
         lengths, study, results, errors = _simulated_and_analysed(name, request, tmp_path, run)
-        done = run(
-            "report", results, "--study", study, "-o", tmp_path / "r.html", "-o", tmp_path / "r.pdf"
-        )
+        if real:
+            report = request.getfixturevalue("recovery_report")
+            html_path, pdf_path, done = report.html, report.pdf, report.done
+        else:
+            html_path, pdf_path = tmp_path / "r.html", tmp_path / "r.pdf"
+            done = run("report", results, "--study", study, "-o", html_path, "-o", pdf_path)
     assert done.returncode == 0, ("report", done.stderr)
     for stderr in (*errors, done.stderr):
         assert "Traceback" not in stderr and "Warning" not in stderr, stderr
     shown = [w for w in caught if not issubclass(w.category, HIDDEN)]
     assert not shown, [str(w.message) for w in shown]
-    html = (tmp_path / "r.html").read_text(encoding="utf-8")
-    assert (tmp_path / "r.pdf").stat().st_size > 10_000
+    html = html_path.read_text(encoding="utf-8")
+    assert pdf_path.stat().st_size > 10_000
     # nothing the analysis wrote went unread
     assert "is missing" not in html and "not a readable table" not in html
     # the figures and tables are there, with the analysis's numbers

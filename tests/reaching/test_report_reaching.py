@@ -1,10 +1,12 @@
 """``motorlab report`` of a reaching study: both files, every section, captions from the data.
 
-The results folders are the fixture of ``tests/_reach_results.py``: a small study simulated
-(in this process) from a shortened spontaneous-recovery protocol, its tables written
-from the learner's truth and ``fit_state_space``.  Two designs: four phases (with the error
-clamp) and three (without it), with different trial counts, so that a caption copied from one
-study would be wrong for the other.  Chromium and pdftoppm are skipped when absent, except under
+Two designs, with different trial counts and participants, so that a caption copied from one
+study would be wrong for the other: four phases (with the error clamp), the reaching tests'
+shared study simulated and analysed by the real commands, and its report written by the real
+command (tests/reaching/conftest.py); and three (without the error clamp), the fixture of
+``tests/_reach_results.py``: a small study simulated (in this process) from a shortened
+spontaneous-recovery protocol, its tables written from the learner's truth and
+``fit_state_space``.  Chromium and pdftoppm are skipped when absent, except under
 CI (``CI=true``).
 """
 
@@ -16,7 +18,7 @@ import subprocess
 
 import numpy as np
 import pytest
-from _cli import motorlab, motorlab_in_process
+from _cli import motorlab_in_process
 from _reach_results import short_protocol, simulate, write_results
 
 from motorlab.recording import read_trial
@@ -27,7 +29,8 @@ from motorlab.tasks.reaching.report import (
     load_reaching_results,
 )
 
-FOUR = {"baseline": 24, "adaptation": 80, "de-adaptation": 10, "error-clamp": 40}
+#: The shared study's phases (tests/reaching/conftest.py).
+FOUR = {"baseline": 16, "adaptation": 96, "de-adaptation": 10, "error-clamp": 32}
 THREE = {"baseline": 16, "adaptation": 48, "de-adaptation": 6}
 SECTIONS = (
     "Summary of findings",
@@ -59,10 +62,10 @@ def need(tool: str) -> str:
 
 
 @pytest.fixture(scope="module")
-def four(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("four")
-    study = simulate(folder, short_protocol(folder, FOUR), participants=3)
-    return study, write_results(study, folder / "results")
+def four(recovery_study):
+    """(study, results) of the shared study: 3 participants, the phases of ``FOUR``."""
+    assert recovery_study.lengths == list(FOUR.values())
+    return recovery_study.study, recovery_study.out
 
 
 @pytest.fixture(scope="module")
@@ -74,13 +77,10 @@ def three(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def written(four, tmp_path_factory):
-    study, results = four
-    out = tmp_path_factory.mktemp("out")
-    done = motorlab(
-        "report", results, "--study", study, "-o", out / "report.html", "-o", out / "report.pdf"
-    )
-    return done, out
+def written(recovery_report):
+    """(the real ``motorlab report`` run, its folder) of ``four``'s report, HTML and PDF."""
+    assert recovery_report.pdf.parent == recovery_report.html.parent
+    return recovery_report.done, recovery_report.html.parent
 
 
 def test_report_command_writes_html_and_pdf(written):
@@ -134,21 +134,21 @@ def test_captions_come_from_the_data(four, three):
     text4 = _paragraphs(build_reaching_report(load_reaching_results(four[1])))
     text3 = _paragraphs(build_reaching_report(load_reaching_results(three[1])))
     assert (
-        "3 participant(s), 4 phases: baseline (24 trials), adaptation (80 trials), "
-        "de-adaptation (10 trials), error-clamp (40 trials)."
+        "3 participant(s), 4 phases: baseline (16 trials), adaptation (96 trials), "
+        "de-adaptation (10 trials), error-clamp (32 trials)."
     ) in text4
     assert (
         "2 participant(s), 3 phases: baseline (16 trials), adaptation (48 trials), "
         "de-adaptation (6 trials)."
     ) in text3
-    assert "in the error-clamp phase 'error-clamp' (40 trials)" in text4
+    assert "in the error-clamp phase 'error-clamp' (32 trials)" in text4
     assert "Spontaneous recovery appears" in text4 or "Spontaneous recovery does not" in text4
     assert "no error-clamp phase (3 phases: baseline, adaptation, de-adaptation)" in text3
     assert "spontaneous recovery cannot be assessed" in text3
     # Figure captions count what is there.
     assert (
-        "Shaded: the 4 phases (baseline 24, adaptation 80, de-adaptation 10, error-clamp "
-        "40 trials)" in text4
+        "Shaded: the 4 phases (baseline 16, adaptation 96, de-adaptation 10, error-clamp "
+        "32 trials)" in text4
     )
     assert "Shaded: the 3 phases (baseline 16, adaptation 48, de-adaptation 6 trials)" in text3
     assert "mean over 3 participants" in text4 and "mean over 2 participants" in text3

@@ -244,11 +244,13 @@ def test_resume_after_ctrl_c_completes_only_the_missing_trials(curl_short, tmp_p
 def test_cli_simulates_a_reaching_protocol_and_inspect_reads_its_files(
     curl_short, tmp_path, capsys
 ):
-    # The command as a real process (with one worker: the shared study of conftest.py is
-    # simulated with two); inspect by main() in this process (test_reach_recording.py runs it
-    # as a process on reaching files).
+    # main() in this process, with one worker (the command's own process simulates the shared
+    # study of conftest.py, with two, and test_ctrl_c_on_the_command_line_exits_130_and_resume_
+    # finishes runs it with one); inspect too (test_reach_recording.py runs it as a process on
+    # reaching files).
     study = tmp_path / "study"
-    done = motorlab("simulate", curl_short, "-n", "2", "-o", study, "--seed", "2", "-j", "1")
+    args = ("simulate", curl_short, "-n", "2", "-o", study, "--seed", "2", "-j", "1")
+    done = motorlab_in_process(*args, capsys=capsys)
     assert done.returncode == 0, done.stderr
     lines = done.stdout.strip().splitlines()
     assert lines[0].startswith("simulating 2 sessions, ") and lines[0].endswith(f"into {study}")

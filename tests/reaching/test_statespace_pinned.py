@@ -296,22 +296,11 @@ def test_the_pdf_draws_the_grey_cells(tmp_path):
     assert _cell_text("0.5 <x>") == "0.5 &lt;x&gt;"
 
 
-@pytest.fixture(scope="module")
-def tiny_study(tmp_path_factory):
-    from _reaching import short_curl_study
-
-    return short_curl_study(tmp_path_factory.mktemp("tiny"), [10, 40, 10], participants=2)
-
-
-def test_analyze_diagnose_writes_the_simulated_refits_and_the_report_greys_them(
-    tiny_study, tmp_path, capsys
-):
-    from _cli import motorlab_in_process
-
-    out = tmp_path / "out"
-    args = ("analyze", tiny_study, "--out", out, "--bootstrap", 2, "-j", "1", "--diagnose", 2)
-    done = motorlab_in_process(*args, capsys=capsys)
-    assert done.returncode == 0, done.stderr
+def test_analyze_diagnose_writes_the_simulated_refits_and_the_report_greys_them(curl_analysis):
+    # The shared analysis of tests/reaching/conftest.py: ``--bootstrap 2 --diagnose 2`` (and
+    # ``--lrt-boot 1``, whose tables test_statespace_report.py reads), by main() in this
+    # process, and its report.
+    out = curl_analysis.out
     pinned = pd.read_csv(out / "pinned.csv", dtype={"participant": str})
     assert tuple(pinned.columns) == PINNED_COLUMNS
     made = pinned.groupby(["participant", "method"])["source"].agg(set)
@@ -319,17 +308,16 @@ def test_analyze_diagnose_writes_the_simulated_refits_and_the_report_greys_them(
     assert set(made.index) == {(p, m) for p in ("P01", "P02", "group") for m in ("lsq", "em")}
     assert all(s == {"simulation"} for s in made) and (pinned["n_sim"] == 2).all()
     assert json.loads((out / "analysis.json").read_text())["options"]["diagnose"] == 2
-    report = tmp_path / "report.html"
-    done = motorlab_in_process("report", out, "-o", report, capsys=capsys)
-    assert done.returncode == 0, done.stderr
-    html = report.read_text()
+    html = curl_analysis.report.read_text()
     n_flagged = int((~pinned["pinned"].astype(bool)).sum())
     assert n_flagged and 'class="num muted"' in html and "† Grey" in html
 
 
-def test_analyze_refuses_a_bad_diagnose_in_one_line(tiny_study, tmp_path):
-    from _cli import motorlab, one_line_error
+def test_analyze_refuses_a_bad_diagnose_in_one_line(curl_analysis, tmp_path, capsys):
+    # main() in this process: the refusal of a bad comparison option runs as a real process
+    # in test_statespace_report.py, the same path of the command.
+    from _cli import motorlab_in_process, one_line_error
 
-    done = motorlab("analyze", tiny_study, "--out", tmp_path / "x", "--diagnose", "1")
-    line = one_line_error(done)
+    args = ("analyze", curl_analysis.study, "--out", tmp_path / "x", "--diagnose", "1")
+    line = one_line_error(motorlab_in_process(*args, capsys=capsys))
     assert "--diagnose" in line and not (tmp_path / "x").exists()

@@ -369,38 +369,22 @@ def test_many_participants_are_spread_over_figures_a_page_holds(full, tmp_path):
 # ------------------------------------------------------------------------------ end to end
 
 
-@pytest.fixture(scope="module")
-def short_study(tmp_path_factory):
-    """A curl-channel study cut to block lengths of no shipped protocol, 2 participants
-    (simulated in this process: what is checked is the analysis of it)."""
-    from _reaching import short_curl_study
-
-    return short_curl_study(tmp_path_factory.mktemp("em"), [12, 70, 18], participants=2)
-
-
-def test_analyze_writes_the_em_tables_and_the_report_shows_them(short_study, tmp_path, capsys):
-    # main() in this process: the analyze command's own process makes the shared study of
-    # conftest.py, and a refusal below runs one with these options.
-    from _cli import motorlab_in_process
-
-    out = tmp_path / "out"
-    args = ("analyze", short_study, "--out", out, "--bootstrap", 2, "-j", "1", "--lrt-boot", 1)
-    done = motorlab_in_process(*args, capsys=capsys)
-    assert done.returncode == 0, done.stderr
+def test_analyze_writes_the_em_tables_and_the_report_shows_them(curl_analysis):
+    # The shared analysis of tests/reaching/conftest.py: ``--bootstrap 2 --lrt-boot 1`` (and
+    # ``--diagnose 2``, whose pinned.csv test_statespace_pinned.py reads), by main() in this
+    # process; the analyze command's own process makes the shared study of conftest.py.
+    out = curl_analysis.out
     fits = pd.read_csv(out / "fits_em.csv", dtype={"participant": str})
     assert tuple(fits.columns) == FITS_EM_COLUMNS
     assert sorted(set(fits["participant"])) == ["P01", "P02", "group"]
     states = pd.read_csv(out / "states_em.csv", dtype={"participant": str})
-    assert len(states[(states["participant"] == "P01") & (states["model"] == "two-state")]) == 100
+    assert len(states[(states["participant"] == "P01") & (states["model"] == "two-state")]) == 60
     sel = pd.read_csv(out / "model_selection.csv", dtype={"participant": str})
     assert len(sel) == 12 and sel["cv_log_likelihood"].isna().all()
     em_two = sel[(sel["method"] == "em") & (sel["model"] == "two-state")]
     assert em_two["lrt_p"].isin([0.5, 1.0]).all()  # (1 + #{LR* >= LR}) / (1 + 1)
     assert sel[sel["method"] == "lsq"]["lrt_p"].isna().all()
-    report = tmp_path / "report.html"
-    done = motorlab_in_process("report", out, "-o", report, capsys=capsys)
-    assert done.returncode == 0, done.stderr
-    html = report.read_text()
+    html = curl_analysis.report.read_text()
     assert "LR statistic" in html and "CV ln L two" not in html and "Hidden states" in html
 
 
@@ -418,12 +402,12 @@ def test_the_comparison_table_shows_cross_validation_when_the_analysis_ran_it(fu
 
 @pytest.mark.parametrize("flag, value", [("--cv-blocks", "1"), ("--lrt-boot", "-2")])
 def test_analyze_refuses_a_bad_comparison_option_in_one_line(
-    short_study, tmp_path, capsys, flag, value
+    curl_analysis, tmp_path, capsys, flag, value
 ):
     """A real process for the first option, ``main()`` in this process for the second."""
     from _cli import motorlab, motorlab_in_process, one_line_error
 
-    args = ("analyze", short_study, "--out", tmp_path / "x", flag, value)
+    args = ("analyze", curl_analysis.study, "--out", tmp_path / "x", flag, value)
     done = motorlab(*args) if flag == "--cv-blocks" else motorlab_in_process(*args, capsys=capsys)
     one_line_error(done)
     assert flag in done.stderr, done.stderr
