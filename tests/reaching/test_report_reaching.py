@@ -13,6 +13,7 @@ CI (``CI=true``).
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 
@@ -130,8 +131,17 @@ def _paragraphs(report) -> str:
     return "\n".join(parts)
 
 
-def test_captions_come_from_the_data(four, three):
-    text4 = _paragraphs(build_reaching_report(load_reaching_results(four[1])))
+def _html_text(path) -> str:
+    """The text of an HTML report: tags dropped, entities decoded, spaces collapsed."""
+    import html
+
+    return re.sub(r"\s+", " ", html.unescape(re.sub(r"<[^>]+>", "", path.read_text())))
+
+
+def test_captions_come_from_the_data(four, three, written):
+    # ``four``'s captions as the command wrote them (its HTML), ``three``'s as built here.
+    _, out = written
+    text4 = _html_text(out / "report.html")
     text3 = _paragraphs(build_reaching_report(load_reaching_results(three[1])))
     assert (
         "3 participant(s), 4 phases: baseline (16 trials), adaptation (96 trials), "
