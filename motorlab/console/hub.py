@@ -47,6 +47,7 @@ class _Client:
         self.state: str | None = None
         self.ready = asyncio.Event()
         self.dropped = 0
+        self.sending = False  # a message taken from the queue and not yet sent
 
 
 class Hub:
@@ -81,12 +82,15 @@ class Hub:
 
     def drain(self, timeout_s: float = 1.0) -> None:
         """Wait (at most ``timeout_s``) until every client has been sent what was published:
-        the last state of a session that ends reaches its pages before the server stops."""
+        the last state of a session that ends reaches its pages before the server stops.  A
+        message counts once its send has returned, not once it is taken for sending: on a
+        loaded machine the server stopped between the two, and the page never showed the
+        session's end."""
         import time
 
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline and any(
-            c.frames or c.state is not None for c in list(self._clients)
+            c.frames or c.state is not None or c.sending for c in list(self._clients)
         ):
             time.sleep(0.02)
 
@@ -124,11 +128,13 @@ class Hub:
                 await asyncio.wait({waiter, reader}, return_when=asyncio.FIRST_COMPLETED)
                 waiter.cancel()
                 client.ready.clear()
+                client.sending = True
                 if client.state is not None:
                     text, client.state = client.state, None
                     await websocket.send_text(text)
                 while client.frames:
                     await websocket.send_text(client.frames.popleft())
+                client.sending = False
         except (WebSocketDisconnect, RuntimeError, OSError):
             pass
         finally:

@@ -4,6 +4,7 @@ the Foxglove schemas against the recording's own parser."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 import math
 import threading
@@ -164,3 +165,63 @@ def test_the_end_of_a_session_waits_for_a_last_result_a_loaded_machine_makes_slo
     assert console.snapshot()["results"] == [
         {"run": 1, "kind": "learning", "values": {"frequency_hz": 1.0}, "problem": None}
     ]
+
+
+class SlowPage:
+    """A websocket whose sends block until ``go`` is set: a page's connection on a loaded
+    machine, where the server's send of a taken message has not returned yet."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop) -> None:
+        self.loop, self.go, self.entered, self.sent = loop, asyncio.Event(), threading.Event(), []
+
+    async def accept(self) -> None:
+        pass
+
+    async def receive(self) -> dict:
+        await asyncio.Event().wait()  # the page sends nothing
+
+    async def send_text(self, text: str) -> None:
+        self.entered.set()
+        await self.go.wait()
+        self.sent.append(text)
+
+
+def test_the_end_of_a_session_waits_until_the_last_state_is_sent_not_only_taken():
+    # drain() counted a state as delivered once the server had taken it for sending; the
+    # console's server then stopped, and on a loaded machine a page of a session aborted at
+    # its waiting screen never showed "aborted" (180 s).
+    hub = Hub()
+    hub.publish({"type": "state", "status": "running"}, state=True)
+    loop = asyncio.new_event_loop()
+    server = threading.Thread(target=loop.run_forever, daemon=True)
+    server.start()
+    try:
+        page = SlowPage(loop)
+        asyncio.run_coroutine_threadsafe(hub.serve(page), loop)
+        assert page.entered.wait(30)  # the state the page connected to, being sent
+        loop.call_soon_threadsafe(page.go.set)
+        while not page.sent:  # the first send has returned
+            time.sleep(0.01)
+        loop.call_soon_threadsafe(page.go.clear)
+        page.entered.clear()
+        hub.publish({"type": "state", "status": "aborted"}, state=True)
+        assert page.entered.wait(30)  # taken for sending, the send not returned
+        drained = threading.Thread(target=hub.drain, args=(60.0,))
+        drained.start()
+        drained.join(0.5)
+        assert drained.is_alive()  # the old drain had returned: nothing queued any more
+        loop.call_soon_threadsafe(page.go.set)
+        drained.join(30)
+        assert not drained.is_alive()
+        assert json.loads(page.sent[-1]) == {"type": "state", "status": "aborted"}
+    finally:
+
+        async def close() -> None:  # the page's connection ends with the test
+            for task in asyncio.all_tasks():
+                if task is not asyncio.current_task():
+                    task.cancel()
+
+        asyncio.run_coroutine_threadsafe(close(), loop).result(10)
+        loop.call_soon_threadsafe(loop.stop)
+        server.join(10)
+        loop.close()
