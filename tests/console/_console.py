@@ -60,17 +60,9 @@ def keep_its_rate(controller: subprocess.Popen) -> None:
     link be lost.  Run at SCHED_FIFO 5, below the loop processes of the other workers' sessions
     (SCHED_FIFO 10), it let a reaching console session on three workers lose its link in three
     trials in a row; the other tests' controllers already ran at the loop's own priority."""
-    from devices.realtime_peer import CONTROLLER_FIFO, CONTROLLER_NICE
+    from devices.realtime_peer import raise_priority
 
-    try:
-        os.sched_setscheduler(controller.pid, os.SCHED_FIFO, os.sched_param(CONTROLLER_FIFO))
-        return
-    except (AttributeError, OSError):
-        pass
-    try:
-        os.setpriority(os.PRIO_PROCESS, controller.pid, CONTROLLER_NICE)
-    except (AttributeError, OSError):
-        pass  # a machine without the right: the controller runs at its normal priority
+    raise_priority(controller.pid)
 
 
 class Session:
