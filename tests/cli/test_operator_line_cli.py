@@ -7,10 +7,12 @@ import fcntl
 import os
 import pty
 import re
+import select
 import struct
 import subprocess
 import sys
 import termios
+import time
 from pathlib import Path
 
 import pytest
@@ -49,7 +51,13 @@ def run_in_terminal(args, *, columns: int, resize_to: int, after: int, cwd: Path
     os.close(slave)  # the child's end: reading the master ends once the child has exited
     chunks: list[bytes] = []
     before: bytes | None = None
+    deadline = time.monotonic() + 120  # a hung session fails the test, not the suite's run
     while True:
+        if not select.select([master], [], [], 1.0)[0]:
+            if time.monotonic() > deadline:
+                proc.kill()
+                break
+            continue
         try:
             data = os.read(master, 65536)
         except OSError:  # the child closed the terminal
