@@ -140,15 +140,32 @@ def manifest(study: Path) -> dict:
     return json.loads(next(study.glob("sub-*/ses-*/session.json")).read_text())
 
 
-def tick_rows(log: np.ndarray, records) -> list[np.ndarray]:
-    """The log rows of each trial's ticks: the adapter zeroes once before and once after."""
+def tick_rows(log: np.ndarray, records, events) -> list[np.ndarray]:
+    """The log rows of each trial's ticks: the adapter zeroes once before and once after.
+
+    A try the session dropped and ran again (a stall of this shared machine trips the watchdog)
+    wrote its rows before its run's: the manifest's ``trial_dropped`` events (``events``) say
+    how many ticks it had, and its rows are skipped, their zeroes before and after checked too.
+    """
+    dropped: dict[int, list[int]] = {}
+    for e in events:
+        if e["type"] == "trial_dropped":
+            dropped.setdefault(e["run"], []).append(e["ticks"])
     out, k = [], 0
-    for rec in records:
-        n = rec.n_ticks
+
+    def take(n: int) -> np.ndarray:
+        nonlocal k
         assert not log[k, 1:4].any()  # start_trial: zero force
-        out.append(log[k + 1 : k + 1 + n])
+        rows = log[k + 1 : k + 1 + n]
         k += n + 2
         assert not log[k - 1, 1:4].any()  # end_trial: zero force
+        return rows
+
+    for rec in records:
+        for n in dropped.pop(rec.metadata["run"], []):
+            take(n)
+        out.append(take(rec.n_ticks))
+    assert not dropped, dropped  # every dropped try was of a run that was then written
     assert not log[k:, 1:4].any()  # closing the device: zero force only
     return out
 
@@ -167,7 +184,8 @@ def test_a_session_through_the_adapter_renders_exactly_the_recorded_force(
     config = load_device_config(ROOT / CASES[kind][1])
     mapping = AxisMapping.from_config(config)
     log = force_log(log_path)
-    for rec, rows in zip(records, tick_rows(log, records), strict=True):
+    events = manifest(study)["events"]
+    for rec, rows in zip(records, tick_rows(log, records, events), strict=True):
         s = rec.samples
         expected = np.array(
             [mapping.force(fx, fy) for fx, fy in zip(s["force_cmd_n"], s["force_y_n"], strict=True)]

@@ -19,7 +19,15 @@ from motorlab.tasks.reaching.engine import channel_force, field_force
 
 from .._cli import motorlab
 from .._reaching import ROOT, live_protocol
-from .test_vendor_adapters import CASES, force_log, library, tick_rows, trials, vendor_env
+from .test_vendor_adapters import (
+    CASES,
+    force_log,
+    library,
+    manifest,
+    tick_rows,
+    trials,
+    vendor_env,
+)
 
 CURL = ROOT / "protocols" / "reaching-curl-channel.yaml"
 
@@ -62,7 +70,8 @@ def test_a_reaching_session_renders_exactly_the_recorded_field_force(
     records = trials(tmp_path / "study")
     assert [r.metadata["rendered"] for r in records] == ["none", "curl", "channel", "curl"]
     mapping = AxisMapping.from_config(load_device_config(config))
-    for rec, rows in zip(records, tick_rows(force_log(log_path), records), strict=True):
+    events = manifest(tmp_path / "study")["events"]
+    for rec, rows in zip(records, tick_rows(force_log(log_path), records, events), strict=True):
         s, m = rec.samples, rec.metadata
         cmd = np.column_stack([s["force_x_n"], s["force_y_n"]])
         # what the library received is the recorded command, mapped, to 1e-9 N

@@ -28,7 +28,14 @@ from motorlab.recording import StudyLayout, read_trial
 
 from ..._cli import motorlab
 from ...cli.test_run_cli import free_port
-from ...devices.test_vendor_adapters import CASES, force_log, library, tick_rows, vendor_env
+from ...devices.test_vendor_adapters import (
+    CASES,
+    force_log,
+    library,
+    manifest,
+    tick_rows,
+    vendor_env,
+)
 from .test_live import DOC
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -151,7 +158,8 @@ def test_a_vendor_system_session_sends_the_recorded_force(kind, fd_sdk, openhapt
     config = load_device_config(ROOT / shipped)
     records, _ = _check_records(study, device, protocol, config.max_continuous_force_n)
     mapping = AxisMapping.from_config(config)
-    for rec, rows in zip(records, tick_rows(force_log(log_path), records), strict=True):
+    events = manifest(study)["events"]
+    for rec, rows in zip(records, tick_rows(force_log(log_path), records, events), strict=True):
         cmd = np.column_stack([rec.samples["force_x_n"], rec.samples["force_y_n"]])
         expected = np.array([mapping.force(fx, fy) for fx, fy in cmd])
         np.testing.assert_allclose(rows[:, 1:4], expected, rtol=0, atol=1e-9)
