@@ -1,6 +1,7 @@
 """Test-wide setup: the tests folder is importable, for the small shared helpers in it; the
 modules with the longest tests are collected first; and every trial a session records during
-the run is checked against the force-step rule (:func:`force_steps_of_every_recorded_trial`)."""
+the run is checked against the force-step rule (:func:`force_steps_of_every_recorded_trial`);
+and numpy runs its AVX2 kernels on every machine (:data:`AVX512_TARGETS`)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,10 @@ import pytest
 
 TESTS = Path(__file__).resolve().parent
 sys.path.insert(0, str(TESTS))
+
+from _kernels import switch_off_avx512  # noqa: E402  (before anything imports numpy)
+
+switch_off_avx512()
 
 #: Modules holding the suite's longest tests (20-70 s each under ``pytest -n 2`` on two
 #: cores), longest first.  pytest-xdist hands tests to the workers in collection order, so a

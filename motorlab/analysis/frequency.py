@@ -239,18 +239,58 @@ def _padded_fir(factor: int, n_in: int) -> tuple[NDArray[np.float64], int]:
 KAISER_BETA = 5.0
 
 
+#: Chebyshev coefficients of exp(-x) I0(x) for 0 <= x <= 8 (Cephes' ``i0``, which
+#: scipy.special.i0 evaluates).
+_I0_CHEBYSHEV = (
+    -4.4153416464793395e-18, 3.3307945188222384e-17, -2.431279846547955e-16,
+    1.715391285555133e-15, -1.1685332877993451e-14, 7.676185498604936e-14,
+    -4.856446783111929e-13, 2.95505266312964e-12, -1.726826291441556e-11,
+    9.675809035373237e-11, -5.189795601635263e-10, 2.6598237246823866e-09,
+    -1.300025009986248e-08, 6.046995022541919e-08, -2.670793853940612e-07,
+    1.1173875391201037e-06, -4.4167383584587505e-06, 1.6448448070728896e-05,
+    -5.754195010082104e-05, 0.00018850288509584165, -0.0005763755745385824,
+    0.0016394756169413357, -0.004324309995050576, 0.010546460394594998,
+    -0.02373741480589947, 0.04930528423967071, -0.09490109704804764,
+    0.17162090152220877, -0.3046826723431984, 0.6767952744094761,
+)  # fmt: skip
+
+
+def _i0(x: float) -> float:
+    """The modified Bessel function I0 at ``0 <= x <= 8`` as scipy.special.i0 computes it: the
+    C library's ``exp`` (``math.exp`` is it) times Cephes' Chebyshev series, in its order.
+
+    ``np.i0`` evaluates the same series but with numpy's own ``exp``, whose SIMD kernels
+    (AVX-512 on some processors) give other last bits than the C library's; this one gives
+    scipy's on every machine."""
+    y = x / 2.0 - 2.0
+    b0, b1, b2 = _I0_CHEBYSHEV[0], 0.0, 0.0
+    for c in _I0_CHEBYSHEV[1:]:
+        b2 = b1
+        b1 = b0
+        b0 = y * b1 - b2 + c
+    return math.exp(x) * (0.5 * (b0 - b2))
+
+
+def _kaiser(numtaps: int, beta: float) -> NDArray[np.float64]:
+    """``scipy.signal.windows.kaiser(numtaps, beta)`` (symmetric, ``beta <= 8``), its bits."""
+    n = np.arange(numtaps, dtype=float)
+    alpha = (numtaps - 1) / 2.0
+    arg = beta * np.sqrt(1 - ((n - alpha) / alpha) ** 2.0)
+    return np.array([_i0(float(v)) for v in arg]) / _i0(beta)
+
+
 @functools.lru_cache(maxsize=8)
 def _antialias_fir(factor: int) -> NDArray[np.float64]:
     """The FIR :func:`scipy.signal.resample_poly` designs for down-sampling by ``factor``:
     ``firwin(20 * factor + 1, 1 / factor, window=("kaiser", 5.0))``, designed once (every trial
     of a study uses the same one), in numpy with scipy's operations in scipy's order (the
     same bits): the ideal low-pass ``c sinc(c m)`` (cut-off ``c`` at the new Nyquist rate,
-    ``m`` the taps' offsets from the centre) times the Kaiser window (``np.kaiser`` computes
-    what scipy's does), scaled to unit gain at zero frequency."""
+    ``m`` the taps' offsets from the centre) times the Kaiser window (:func:`_kaiser`),
+    scaled to unit gain at zero frequency."""
     numtaps = 2 * 10 * factor + 1
     cutoff = 1.0 / factor
     m = np.arange(numtaps, dtype=float) - 0.5 * (numtaps - 1)
-    taps = cutoff * np.sinc(cutoff * m) * np.kaiser(numtaps, KAISER_BETA)
+    taps = cutoff * np.sinc(cutoff * m) * _kaiser(numtaps, KAISER_BETA)
     taps /= np.sum(taps)
     taps.setflags(write=False)
     return taps

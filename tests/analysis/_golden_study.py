@@ -6,9 +6,10 @@ and block 2 / force from :func:`motorlab.engine.simulate`, so the study does not
 ``motorlab simulate`` runs its trials (first and last ticks, safety, sample layout beyond the
 fields the analysis reads).  ``tests/data/golden/analysis-small.json`` holds the numbers the
 analysis gave on this study *before* the batch was made faster; regenerate it only for a
-deliberate change of results::
+deliberate change of results (with numpy's AVX2 kernels, as the suite runs it:
+tests/conftest.py)::
 
-    python tests/analysis/_golden_study.py
+    NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_SKX" python tests/analysis/_golden_study.py
 """
 
 from __future__ import annotations
@@ -39,9 +40,13 @@ def _trial_arrays(spec, rng: np.random.Generator, offset_hz: float):
     from motorlab.recording import Phase, empty_samples, empty_timing
 
     switch = spec.switch_time_s if spec.kind == "catch" else spec.duration_s
-    linf, tau = LEVEL_PATH.get(spec.system_names[-1], (0.0, 1.0)) if spec.kind == "catch" else (
-        0.0,
-        1.0,
+    linf, tau = (
+        LEVEL_PATH.get(spec.system_names[-1], (0.0, 1.0))
+        if spec.kind == "catch"
+        else (
+            0.0,
+            1.0,
+        )
     )
     start_hz = spec.systems[0].fn_hz + offset_hz
     syn = catch_trial(
@@ -150,11 +155,15 @@ def analyse(root: Path, *, jobs: int = 1):
 
 
 def main() -> None:
+    """Write the golden file; with ``--print``, print the numbers (JSON) instead."""
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
         study = build_study(Path(tmp) / "study")
         numbers = results_numbers(analyse(study))
+    if "--print" in sys.argv[1:]:
+        print(json.dumps(numbers))
+        return
     GOLDEN.write_text(json.dumps(numbers, indent=0, sort_keys=True) + "\n")
     print(f"wrote {GOLDEN}", file=sys.stderr)
 

@@ -34,7 +34,7 @@ def numbers():
         return results_numbers(analyse(study, jobs=1))
 
 
-def _differences(got: dict, want: dict) -> list[str]:
+def _differences(got: dict, want: dict, rtol: float = RTOL) -> list[str]:
     out = []
     if got["columns"] != want["columns"]:
         return [f"columns {got['columns']} != {want['columns']}"]
@@ -43,7 +43,7 @@ def _differences(got: dict, want: dict) -> list[str]:
     for i, (a, b) in enumerate(zip(got["rows"], want["rows"], strict=True)):
         for col, x, y in zip(got["columns"], a, b, strict=True):
             if isinstance(x, float) and isinstance(y, float):
-                if not math.isclose(x, y, rel_tol=RTOL, abs_tol=0.0):
+                if not math.isclose(x, y, rel_tol=rtol, abs_tol=0.0):
                     out.append(f"row {i} {col}: {x!r} != {y!r}")
             elif x != y:
                 out.append(f"row {i} {col}: {x!r} != {y!r}")
