@@ -2,7 +2,7 @@
 
 numpy picks its float64 sin, cos, exp and log kernels by the processor: AVX2 or AVX-512. The two
 give other last bits, and the suite's golden numbers and digests were written by the AVX2 ones:
-on an AVX-512 machine 23 of them failed by a last bit (a bootstrap bound of the golden study by
+on an AVX-512 machine 26 of them failed by a last bit (a bootstrap bound of the golden study by
 2.6e-12 relative).  The product itself runs what the machine has;
 tests/analysis/test_native_kernels.py checks it there, in processes without this setting.
 """
@@ -28,15 +28,15 @@ def switch_off_avx512() -> None:
 
         raise pytest.UsageError(
             "tests/conftest.py: numpy was imported (by a plugin?) before the suite could switch "
-            f"off its AVX-512 kernels; run with {VARIABLE}='X86_V4 AVX512_SKX'"
+            f"off its AVX-512 kernels; run with {VARIABLE}='{' '.join(AVX512_TARGETS)}'"
         )
 
 
 def avx512_running() -> bool:
     """Whether this process's numpy runs AVX-512 kernels."""
-    from numpy._core._multiarray_umath import __cpu_features__
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
 
-    return bool(__cpu_features__.get("X86_V4") or __cpu_features__.get("AVX512_SKX"))
+    return any(__cpu_features__.get(t) for t in __cpu_dispatch__ if t in AVX512_TARGETS)
 
 
 def native_env() -> dict:

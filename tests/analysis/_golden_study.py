@@ -6,10 +6,10 @@ and block 2 / force from :func:`motorlab.engine.simulate`, so the study does not
 ``motorlab simulate`` runs its trials (first and last ticks, safety, sample layout beyond the
 fields the analysis reads).  ``tests/data/golden/analysis-small.json`` holds the numbers the
 analysis gave on this study *before* the batch was made faster; regenerate it only for a
-deliberate change of results (with numpy's AVX2 kernels, as the suite runs it:
-tests/conftest.py)::
+deliberate change of results, with numpy's AVX2 kernels as the suite runs it
+(``NPY_DISABLE_CPU_FEATURES`` set to tests/_kernels.py's ``AVX512_TARGETS``)::
 
-    NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_SKX" python tests/analysis/_golden_study.py
+    python tests/analysis/_golden_study.py
 """
 
 from __future__ import annotations
