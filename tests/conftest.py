@@ -18,7 +18,7 @@ from _kernels import switch_off_avx512  # noqa: E402  (before anything imports n
 
 switch_off_avx512()
 
-#: Modules holding the suite's longest tests (10-30 s each under ``pytest -n 3`` on two
+#: Modules holding the suite's longest tests (20-70 s each under ``pytest -n 2`` on two
 #: cores), longest first.  pytest-xdist hands tests to the workers in collection order, so a
 #: long test collected last runs alone while the other worker has nothing left: the README's
 #: study block, collected last of all, kept one worker idle for its whole minute.  Collected
