@@ -1,7 +1,7 @@
 """Test-wide setup: the tests folder is importable, for the small shared helpers in it; the
 modules with the longest tests are collected first; and every trial a session records during
 the run is checked against the force-step rule (:func:`force_steps_of_every_recorded_trial`);
-and numpy runs its AVX2 kernels on every machine (:data:`AVX512_TARGETS`)."""
+numpy runs its AVX2 kernels on every machine (:mod:`_kernels`); and compiled bytecode is kept."""
 
 from __future__ import annotations
 
@@ -17,6 +17,14 @@ sys.path.insert(0, str(TESTS))
 from _kernels import switch_off_avx512  # noqa: E402  (before anything imports numpy)
 
 switch_off_avx512()
+
+# The suite starts hundreds of Python processes (sessions, their loop processes, analyses'
+# workers), each importing dozens of motorlab's modules, and each worker rewrites the asserts
+# of every test module it collects.  With PYTHONDONTWRITEBYTECODE (set on some machines) every
+# one of them compiled those from source again; the bytecode is cached here instead
+# (__pycache__ folders, which git ignores).
+os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+sys.dont_write_bytecode = False
 
 #: Modules holding the suite's longest tests (20-70 s each under ``pytest -n 2`` on two
 #: cores), longest first.  pytest-xdist hands tests to the workers in collection order, so a
