@@ -34,7 +34,10 @@ def switch_off_avx512() -> None:
 
 def avx512_running() -> bool:
     """Whether this process's numpy runs AVX-512 kernels."""
-    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    try:
+        from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+    except ImportError:  # numpy 1.26
+        from numpy.core._multiarray_umath import __cpu_dispatch__, __cpu_features__
 
     return any(__cpu_features__.get(t) for t in __cpu_dispatch__ if t in AVX512_TARGETS)
 
