@@ -40,14 +40,8 @@ def _trial_arrays(spec, rng: np.random.Generator, offset_hz: float):
     from motorlab.recording import Phase, empty_samples, empty_timing
 
     switch = spec.switch_time_s if spec.kind == "catch" else spec.duration_s
-    linf, tau = (
-        LEVEL_PATH.get(spec.system_names[-1], (0.0, 1.0))
-        if spec.kind == "catch"
-        else (
-            0.0,
-            1.0,
-        )
-    )
+    catch = spec.kind == "catch"
+    linf, tau = LEVEL_PATH.get(spec.system_names[-1], (0.0, 1.0)) if catch else (0.0, 1.0)
     start_hz = spec.systems[0].fn_hz + offset_hz
     syn = catch_trial(
         rng=rng, l0_hz=start_hz, linf_hz=start_hz + linf, tau_per_s=tau, t_catch_s=switch,

@@ -39,8 +39,8 @@ from motorlab.analysis import frequency as fr
 bad = []
 rng = np.random.default_rng(3)
 for q in range(2, 41):
-    h = firwin(20 * q + 1, 1 / q, window=("kaiser", 5.0))
-    if not np.array_equal(fr._antialias_fir(q).view(np.int64), h.view(np.int64)):
+    fir = firwin(20 * q + 1, 1 / q, window=("kaiser", 5.0))
+    if not np.array_equal(fr._antialias_fir(q).view(np.int64), fir.view(np.int64)):
         bad.append(("fir", q))
     for n in (2 * q + 1, 97, 1000, 5001):
         x = rng.normal(size=n)
