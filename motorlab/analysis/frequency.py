@@ -273,6 +273,10 @@ def _i0(x: float) -> float:
 
 def _kaiser(numtaps: int, beta: float) -> NDArray[np.float64]:
     """``scipy.signal.windows.kaiser(numtaps, beta)`` (symmetric, ``beta <= 8``), its bits."""
+    if not (numtaps >= 2 and 0.0 <= beta <= 8.0):  # :func:`_i0` holds on [0, 8] only
+        raise ValueError(
+            f"_kaiser: expected numtaps >= 2 and 0 <= beta <= 8, found {numtaps}, {beta}"
+        )
     n = np.arange(numtaps, dtype=float)
     alpha = (numtaps - 1) / 2.0
     arg = beta * np.sqrt(1 - ((n - alpha) / alpha) ** 2.0)

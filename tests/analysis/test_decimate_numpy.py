@@ -63,6 +63,17 @@ def test_the_kaiser_fir_is_scipys_firwin_bit_for_bit():
         assert _same_bits(fr._antialias_fir(q), want), q
 
 
+def test_the_kaiser_window_is_scipys_and_refuses_what_its_series_cannot_give():
+    from scipy.signal.windows import kaiser
+
+    for n in (2, 41, 801, 1699):
+        for beta in (0.0, 0.5, 5.0, 8.0):
+            assert _same_bits(fr._kaiser(n, beta), kaiser(n, beta, sym=True)), (n, beta)
+    for n, beta in ((41, 8.5), (41, -1.0), (1, 5.0), (41, float("nan"))):
+        with pytest.raises(ValueError, match="_kaiser"):
+            fr._kaiser(n, beta)
+
+
 @pytest.mark.parametrize("q", [2, 3, 10, 20])
 def test_every_length_to_600_is_resample_poly_bit_for_bit(q):
     # Lengths below the filter's 20 q + 1 taps (both ends extended along the line at once)

@@ -21,6 +21,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from _kernels import native_env
 
 from ._golden_study import GOLDEN, TABLES
@@ -72,11 +73,30 @@ def test_the_golden_study_holds_on_the_machines_kernels():
         assert not diffs, "\n".join([table, *diffs[:10]])
 
 
-def test_the_switch_reaches_the_suites_own_processes():
-    """The suite's children inherit the switch (their golden bits need it); the native ones
-    above do not (or they would check nothing new)."""
+def _cpu_has_avx512() -> bool:
+    """The processor's own word (Linux's /proc/cpuinfo), not numpy's."""
+    try:
+        return "avx512f" in Path("/proc/cpuinfo").read_text().split()
+    except OSError:
+        pytest.skip("no /proc/cpuinfo to tell whether the processor has AVX-512")
+
+
+def test_the_switch_reaches_the_suites_own_processes_and_not_the_native_ones():
+    """The suite's children run the AVX2 kernels (their golden bits need it); the native
+    children run AVX-512 exactly where the processor has it (else the tests above would check
+    nothing new); a numpy imported before the switch is refused, not silently left on AVX-512."""
     script = "import _kernels; print(_kernels.avx512_running())"
-    inherited = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                               cwd=ROOT / "tests", check=True).stdout.strip()  # fmt: skip
-    assert inherited == "False"
-    assert "X86_V4" not in native_env().get("NPY_DISABLE_CPU_FEATURES", "")
+    tests = ROOT / "tests"
+
+    def child(code: str, env=None) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                              cwd=tests, env=env, timeout=120)  # fmt: skip
+
+    assert child(script).stdout.strip() == "False"
+    has = _cpu_has_avx512()
+    assert child(script, native_env()).stdout.strip() == str(has)
+    late = child("import numpy, _kernels; _kernels.switch_off_avx512()", native_env())
+    if has:
+        assert late.returncode != 0 and "before the suite could switch off" in late.stderr
+    else:
+        assert late.returncode == 0, late.stderr
