@@ -51,20 +51,6 @@ def environment(**extra: str) -> dict:
     return env
 
 
-def keep_its_rate(controller: subprocess.Popen) -> None:
-    """The priority a device controller runs at in the tests
-    (:data:`devices.realtime_peer.CONTROLLER_FIFO`, the session's loop process's own, else its
-    nice value) for the controller stand-in, where the machine allows it: a device's controller
-    runs on its own hardware and keeps its rate whatever the host's load.  Starved at load 30,
-    it read the commands in bursts and rendered a 40-tick ramp as 8 stairs; at worst it let the
-    link be lost.  Run at SCHED_FIFO 5, below the loop processes of the other workers' sessions
-    (SCHED_FIFO 10), it let a reaching console session on three workers lose its link in three
-    trials in a row; the other tests' controllers already ran at the loop's own priority."""
-    from devices.realtime_peer import raise_priority
-
-    raise_priority(controller.pid)
-
-
 class Session:
     """A ``motorlab run`` subprocess with ``--monitor``; :attr:`url` once it serves."""
 

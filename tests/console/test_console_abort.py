@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from console._console import TOKEN, environment, keep_its_rate, protocol_text
+from console._console import TOKEN, environment, protocol_text
 from session.test_interrupt import TOKEN as UDP_TOKEN
 from session.test_interrupt import (
     free_port,
@@ -39,7 +39,6 @@ def abort_a_session(folder: Path, protocol: Path, sessions, pages):
     port = free_port()
     log = folder / "force.csv"
     controller = start_controller(port, log)
-    keep_its_rate(controller)
     study = folder / "study"
     session = sessions(protocol, study, "--monitor", "0", device=f"udp:127.0.0.1:{port}",
                        env=environment(MOTORLAB_CONSOLE_TOKEN=TOKEN,

@@ -15,7 +15,8 @@ import numpy as np
 import websockets
 from _cli import motorlab
 from cli.test_run_reaching import udp_protocol
-from console._console import environment, keep_its_rate
+from console._console import environment
+from devices.realtime_peer import raised_priority
 from session.test_interrupt import free_port
 
 from motorlab.recording import read_manifest, read_trial
@@ -53,9 +54,8 @@ def test_a_reaching_session_shows_its_reaches_and_their_results(tmp_path, sessio
     env = environment(MOTORLAB_UDP_TOKEN="0x00c0ffee12345678")
     peer = subprocess.Popen(
         [sys.executable, "-m", "motorlab.devices.udp_peer", "--port", str(port), "--rate", "1000",
-         "--quiet", "--reach", "0.1"], env=env,
+         "--quiet", "--reach", "0.1"], env=env, preexec_fn=raised_priority,
     )  # fmt: skip
-    keep_its_rate(peer)
     study = tmp_path / "study"
     seen, done = {"state": None, "last": {}}, threading.Event()
     try:

@@ -26,22 +26,19 @@ CONTROLLER_FIFO = 10
 CONTROLLER_NICE = -10
 
 
-def raise_priority(pid: int = 0) -> None:
-    """SCHED_FIFO :data:`CONTROLLER_FIFO` for process ``pid`` (0: this one) where allowed, else
-    the nice value :data:`CONTROLLER_NICE`; never fails (a machine that allows neither runs it
-    as before)."""
+def raised_priority() -> None:
+    """SCHED_FIFO :data:`CONTROLLER_FIFO` for this process where allowed, else the nice value
+    :data:`CONTROLLER_NICE` (a child's ``preexec_fn``: threads it starts inherit it); never
+    fails (a machine that allows neither runs it as before).  Only ``os`` calls: a
+    ``preexec_fn`` runs between fork and exec, where a library load could deadlock (the reason
+    it is not :func:`motorlab.session.rtloop.raise_priority`, which also sets the timer slack
+    through ctypes)."""
     try:
-        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(CONTROLLER_FIFO))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(CONTROLLER_FIFO))
         return
     except (AttributeError, OSError):
         pass
     try:
-        os.setpriority(os.PRIO_PROCESS, pid, CONTROLLER_NICE)
+        os.setpriority(os.PRIO_PROCESS, 0, CONTROLLER_NICE)
     except (AttributeError, OSError):
         pass
-
-
-def raised_priority() -> None:
-    """:func:`raise_priority` of this process (a child's ``preexec_fn``: threads it starts
-    inherit it)."""
-    raise_priority(0)

@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 from _protocols import short_protocol
 from _reaching import live_protocol
-from console._console import keep_its_rate
+from devices.realtime_peer import raised_priority
 
 from motorlab.recording import StudyLayout, is_temp_name, read_trial, sha256_file
 
@@ -113,8 +113,8 @@ class Reaching:
             [sys.executable, "-m", "motorlab.devices.udp_peer", "--port", str(port), "--rate",
              "1000", "--quiet", "--reach", "0.1"],
             env={**os.environ, "MOTORLAB_UDP_TOKEN": TOKEN},
+            preexec_fn=raised_priority,  # a controller keeps its rate, whatever the host's load
         )  # fmt: skip
-        keep_its_rate(peer)  # a controller keeps its rate on its own hardware, whatever the load
         try:
             yield f"udp:127.0.0.1:{port}"
         finally:

@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from devices.realtime_peer import raised_priority
 
 from motorlab.protocol import load_protocol
 from motorlab.recording import StudyLayout
@@ -87,7 +88,7 @@ def start_controller(port: int, log: Path) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "motorlab.devices.udp_peer", "--port", str(port), "--rate",
          "500", "--quiet", "--force-log", str(log)],
-        env=environment(), cwd=ROOT,
+        env=environment(), cwd=ROOT, preexec_fn=raised_priority,
     )  # fmt: skip
 
 
