@@ -73,10 +73,14 @@ def test_the_golden_study_holds_on_the_machines_kernels():
         assert not diffs, "\n".join([table, *diffs[:10]])
 
 
+#: The AVX-512 flags numpy's X86_V4 target needs (x86-64-v4).
+X86_V4_FLAGS = {"avx512f", "avx512cd", "avx512bw", "avx512dq", "avx512vl"}
+
+
 def _cpu_has_avx512() -> bool:
     """The processor's own word (Linux's /proc/cpuinfo), not numpy's."""
     try:
-        return "avx512f" in Path("/proc/cpuinfo").read_text().split()
+        return X86_V4_FLAGS <= set(Path("/proc/cpuinfo").read_text().split())
     except OSError:
         pytest.skip("no /proc/cpuinfo to tell whether the processor has AVX-512")
 
