@@ -29,8 +29,8 @@ from .test_golden_study import _differences
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parents[1]
-#: The golden study's numbers on other kernels: 2.6e-12 measured, 400 times that allowed (an
-#: error of formula or of seed moves them by 1e-4 and more).
+#: The golden study's numbers on other kernels: 2.6e-12 measured on an AVX-512 machine, 400
+#: times that allowed for other processors' kernels.
 NATIVE_RTOL = 1e-9
 
 DECIMATION = """
