@@ -81,6 +81,18 @@ def pytest_collection_modifyitems(config, items) -> None:
     items.sort(key=key)  # stable: the rest keep pytest's order
 
 
+def pytest_collection_finish(session) -> None:
+    """Freeze what collection made (the test modules, their items and parametrisations: a
+    quarter of a million objects a worker) out of the cyclic collector's view.  They live
+    until the suite ends anyway, and every full collection walked them all again: 20 CPU-s
+    over the two workers of the analysis, reaching and session folders, 8 CPU-s frozen
+    (measured with a ``gc.callbacks`` timer; forked children inherit the freeze)."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+
+
 #: Modules whose tests record sessions (simulated studies, udp, vendor-adapter, mouse, reaching
 #: and resonance sessions).  When one of their tests recorded a session, the force-step check
 #: must have found trial files: a check that found none would have checked nothing.

@@ -357,9 +357,14 @@ def run_paced_trial(
             state["deadline"] = perf() + period
         return True
 
-    gc_was_enabled = gc.isenabled()
-    gc.collect()
-    gc.disable()
+    # A paced trial runs without the cyclic collector (a full collection in a large process
+    # takes tens of ms: missed deadlines), after one collection before its first tick.  An
+    # unpaced trial has no deadline to miss, and that collection would cost more than the
+    # trial itself (69 ms of an 81 ms 200-tick trial in a test process).
+    gc_paused = paced and gc.isenabled()
+    if gc_paused:
+        gc.collect()
+        gc.disable()
     try:
         if callback:
             # The device's servo thread paces: it calls one tick per servo period.
@@ -379,7 +384,7 @@ def run_paced_trial(
                 if not step(perf()):
                     break
     finally:
-        if gc_was_enabled:
+        if gc_paused:
             gc.enable()
         try:
             device.end_trial()

@@ -171,3 +171,16 @@ def test_a_declared_link_that_drops_stops_the_trial_through_the_ramp():
     result = _run(device)
     assert result.stop == "link_lost"
     assert result.data.samples["force_cmd_n"][-1] == 0.0
+
+
+@pytest.mark.parametrize("paced", [True, False])
+def test_only_a_paced_trial_runs_without_the_cyclic_collector_and_gets_it_back(paced):
+    import gc
+
+    seen = []
+    guard = SafetyGuard(SafetySettings(), 500.0)
+    assert gc.isenabled()
+    run_paced_trial(HoldTrial(n_ticks=5), Counting(), guard=guard, constraint=None,
+                    paced=paced, on_tick=lambda i, s: seen.append(gc.isenabled()))  # fmt: skip
+    assert seen == [not paced] * 5
+    assert gc.isenabled()
