@@ -337,6 +337,16 @@ def write_pdf(report: Report, path: str | Path) -> Path:
         creator=f"motorlab {__version__}",
     )
     doc.addPageTemplates([PageTemplate(id="page", frames=[frame], onPage=on_page)])
-    doc.multiBuild(_story(report, styles, frame._aW, frame._aH))
+    from reportlab import rl_config
+
+    # Binary (Flate only) streams: reportlab's ASCII85 armour of every image and page is a
+    # quarter larger and, without its optional C accelerator, pure Python (0.47 of the 8.2
+    # CPU-s of a three-participant reaching report).  Set for this build only.
+    armoured = rl_config.useA85
+    rl_config.useA85 = 0
+    try:
+        doc.multiBuild(_story(report, styles, frame._aW, frame._aH))
+    finally:
+        rl_config.useA85 = armoured
     path.write_bytes(buf.getvalue())
     return path
