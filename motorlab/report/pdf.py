@@ -339,9 +339,9 @@ def write_pdf(report: Report, path: str | Path) -> Path:
     doc.addPageTemplates([PageTemplate(id="page", frames=[frame], onPage=on_page)])
     from reportlab import rl_config
 
-    # Binary (Flate only) streams: reportlab's ASCII85 armour of every image and page is a
-    # quarter larger and, without its optional C accelerator, pure Python (0.47 of the 8.2
-    # CPU-s of a three-participant reaching report).  Set for this build only.
+    # Binary (Flate only) streams: reportlab's ASCII85 armour makes every image and page a
+    # quarter larger and is pure Python without its optional C accelerator (a three-participant
+    # reaching report: 0.55 -> 0.36 CPU-s, 464 -> 390 KB).  Set for this build only.
     armoured = rl_config.useA85
     rl_config.useA85 = 0
     try:
