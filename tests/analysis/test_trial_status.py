@@ -159,6 +159,36 @@ def test_force_saturated_is_the_time_the_guard_held_the_force_back():
     assert status(*trial(extra={"force_saturated_ticks": 300}), saturated_s=0.31).valid
 
 
+@pytest.mark.parametrize("seed", range(20))
+def test_the_held_ticks_are_those_of_the_guards_definition_on_every_tick(seed):
+    # The status tests only the ticks whose sent force differs from the one asked; the count
+    # must be the definition's over every tick, whatever the file holds (sign flips, NaN,
+    # infinities, fades, ramps, equal values).
+    from motorlab.analysis.trial_status import _saturated_ticks
+    from motorlab.analysis.validity import guard_held_ticks
+    from motorlab.recording import Phase
+
+    rng = np.random.default_rng(seed)
+    meta, s, _ = trial()
+    n = len(s)
+    pool = np.array([0.0, -0.0, 1.0, -1.0, 2.5, 1e300, np.inf, -np.inf, np.nan, 1e-13])
+    asked = np.where(rng.random(n) < 0.5, rng.normal(0, 5, n), rng.choice(pool, n))
+    how = rng.integers(0, 5, n)  # sent: as asked, flipped, scaled down, scaled up, anything
+    sent = np.select(
+        [how == 0, how == 1, how == 2, how == 3],
+        [asked, -asked, asked * rng.uniform(0, 1, n), asked * (1 + 1e-10)],
+        rng.choice(pool, n),
+    )
+    s["force_n"], s["force_cmd_n"] = asked, sent
+    s["envelope"] = np.where(rng.random(n) < 0.8, 1.0, rng.choice([0.5, np.nan, 0.0], n))
+    s["phase"] = rng.integers(0, 3, n)
+    want = guard_held_ticks(np.abs(asked), np.abs(sent), s["envelope"],
+                            ramping=s["phase"] == Phase.RAMP_DOWN)  # fmt: skip
+    assert want > 0
+    with np.errstate(invalid="ignore", over="ignore"):
+        assert _saturated_ticks(meta, s) == want
+
+
 def test_an_abort_is_dropped_before_anything_else():
     meta, s, ev = trial(amplitude_m=0.0)
     ev.insert(1, {"t_s": 2.0, "type": "abort"})
