@@ -180,6 +180,22 @@ def test_pdf_pages_and_table_of_contents(pdf_path, tmp_path):
         assert np.asarray(Image.open(png).convert("L"), dtype=float).std() > 3
 
 
+def test_pdf_streams_are_binary_and_reportlabs_setting_is_left_as_found(report, tmp_path):
+    # write_pdf turns reportlab's ASCII85 armour off for its own build only: no stream of the
+    # file is armoured, and the process-wide setting is what it was before, whatever it was.
+    from reportlab import rl_config
+
+    before = rl_config.useA85
+    try:
+        for setting in (1, 0):
+            rl_config.useA85 = setting
+            data = write_pdf(report, tmp_path / f"report-{setting}.pdf").read_bytes()
+            assert b"/ASCII85Decode" not in data and b"/FlateDecode" in data
+            assert rl_config.useA85 == setting
+    finally:
+        rl_config.useA85 = before
+
+
 def test_report_without_study_or_protocol_says_what_is_missing(results_maker, tmp_path):
     # Three participants and one seating: what is missing is said once a report, so more of
     # either would only draw more figures
