@@ -121,6 +121,9 @@ def test_catch_not_applied_when_the_file_or_the_samples_disagree_with_the_protoc
     assert got.status == "catch_not_applied" and "stay on the first" in got.reason
     got = status(*trial(switch_tick=6100))
     assert got.status == "catch_not_applied" and "6.1 s" in got.reason
+    # Switched from the first tick on: found there, not taken for "never switched".
+    got = status(*trial(switch_tick=0))
+    assert got.status == "catch_not_applied" and "switch at 0 s" in got.reason
     # A seating the protocol lacks: the file's own switch time is the reference.
     assert status(*trial(), seat=None).valid
 
