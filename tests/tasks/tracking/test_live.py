@@ -25,19 +25,21 @@ from motorlab.tasks.tracking.live import (
     run_tracking_session,
 )
 
-# Short trials: T = 2 s (base 0.5 Hz), a lead-in of one period of 1.5 Hz; a lenient watchdog,
-# as the in-process mouse loop runs without real-time priority on a loaded machine.
+# Short trials (the sessions run in real time): T = 1 s (base 1 Hz, the shortest period a
+# protocol may have), a lead-in of one period of the lowest frequency (2 Hz), 1.5 s in all; a
+# lenient watchdog, as the in-process mouse loop runs without real-time priority on a loaded
+# machine.
 DOC = """\
 format_version: 1
 task: tracking
 name: live
 seed: 4
-trial_s: 3.0
+trial_s: 1.5
 target:
-  period_s: 2.0
-  lead_in_s: 1.0
-  x_frequencies_hz: [1.5]
-  y_frequencies_hz: [2.5]
+  period_s: 1.0
+  lead_in_s: 0.5
+  x_frequencies_hz: [2.0]
+  y_frequencies_hz: [3.0]
   peak_speed_m_s: 0.1
 phases:
   - {{name: baseline, trials: 1, plant: {{kind: direct}}}}
@@ -86,7 +88,7 @@ def test_a_headless_mouse_session_records_the_cursor_the_plant_makes(tmp_path, m
         cursor = np.column_stack([s["cursor_x_m"], s["cursor_y_m"]])
         np.testing.assert_allclose(cursor, hand @ m.T, rtol=0, atol=1e-12)
         assert np.hypot(*hand.T).max() > 0.015  # the pointer really moved the hand
-        assert len(s) == 1500 and record.metadata["device"] == "mouse"
+        assert len(s) == 750 and record.metadata["device"] == "mouse"
         assert not np.column_stack([s["force_x_n"], s["force_y_n"]]).any()  # no motors
         assert math.isfinite(record.metadata["rms_error_m"])
     manifest = json.loads((tmp_path / "study/sub-P01/ses-tracking/session.json").read_text())
@@ -106,7 +108,7 @@ def test_a_system_plant_is_refused_on_the_mouse_before_anything_is_written(tmp_p
 
 def test_a_session_reports_its_progress_to_a_monitor(tmp_path):
     # The console asks every live session for its progress; a tracking trial lasts the
-    # protocol's trial length (here 3 s), so the time left is the trials left times that.
+    # protocol's trial length (here 1.5 s), so the time left is the trials left times that.
     from motorlab.tasks.tracking.live import TrackingSession
 
     protocol = loads_protocol(DOC.format(plant="{kind: rotation, angle_deg: 30}", rate=500),
@@ -117,5 +119,5 @@ def test_a_session_reports_its_progress_to_a_monitor(tmp_path):
         session = TrackingSession(protocol, recorder, options, notes=notes,
                                   out=open(tmp_path / "operator.txt", "a"))  # fmt: skip
         got = session.progress()
-    assert got == {"planned": 2, "phase": "baseline", "time_left_s": 6.0, "criterion": None,
+    assert got == {"planned": 2, "phase": "baseline", "time_left_s": 3.0, "criterion": None,
                    "feedback": None}  # fmt: skip

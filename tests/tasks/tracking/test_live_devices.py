@@ -46,10 +46,10 @@ SYSTEM = "{kind: system, m: 0.8, b: 7.2, k: 64.0, G: 1.0}"
 #: Limits under which the guard slews the plant's force (a step bound of 0.01 N a tick at
 #: 500 Hz, the least the protocol allows under a 0.5 N limit), the path a loaded host takes
 #: when the peer's hand jumps.  The udp test's peer shakes the hand by 2 mm at 3 Hz, well above
-#: the system's resonance (1.4 Hz): the plant's force, at most 0.36-0.44 N, then changes by up
-#: to 0.02 N a tick, past the bound on about 500 of the trial's 3,000 values however quiet the
-#: host.  (Before: 20 mm at 0.7 Hz moved it by at most 0.009-0.016 N a tick, past the bound on
-#: 0-2 values, and a quiet run slewed none and failed the test.)
+#: the system's resonance (1.4 Hz): the plant's force, at most about 0.4 N, then changes by up
+#: to 0.02-0.03 N a tick, past the bound on about a sixth of the trial's values (259 of 1,500)
+#: however quiet the host.  (Before: 20 mm at 0.7 Hz moved it by at most 0.009-0.016 N a tick,
+#: past the bound on 0-2 of 3,000 values, and a quiet run slewed none and failed the test.)
 TIGHT = "safety: {force_limit_n: 0.5, watchdog_period_s: 1.0, max_force_rate_n_per_s: 5.0}"
 
 

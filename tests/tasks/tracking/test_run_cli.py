@@ -27,7 +27,7 @@ from motorlab.recording import StudyLayout, read_trial
 
 TESTS = Path(__file__).resolve().parents[2]
 
-# The library-path test's short protocol (3 s trials at 500 Hz, a lenient watchdog), with a
+# The library-path test's short protocol (1.5 s trials at 500 Hz, a lenient watchdog), with a
 # third phase: three plants in three trials.
 PROTOCOL = DOC.format(plant="{kind: rotation, angle_deg: -60}", rate=500).replace(
     "rates:", "  - {name: mirror, trials: 1, plant: {kind: mirror, axis_deg: 0}}\nrates:"
@@ -75,7 +75,7 @@ def test_motorlab_run_records_a_tracking_session_on_the_mouse_and_never_overwrit
         ("baseline", "direct"), ("exposure", "rotation"), ("mirror", "mirror")]  # fmt: skip
     for record in records:
         s = record.samples
-        assert len(s) == 1500  # 3 s at 500 Hz, every tick recorded
+        assert len(s) == 750  # 1.5 s at 500 Hz, every tick recorded
         hand = np.column_stack([s["hand_x_m"], s["hand_y_m"]])
         cursor = np.column_stack([s["cursor_x_m"], s["cursor_y_m"]])
         m = plant_matrix(record.metadata["plant"])
