@@ -26,9 +26,9 @@ switch_off_avx512()
 os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
 sys.dont_write_bytecode = False
 
-#: Modules holding the suite's longest tests (8-36 s each under ``pytest -n 2`` on two cores
-#: in a fresh-clone CI run), longest first.  pytest-xdist hands tests to the workers in
-#: collection order, so a long test collected last runs alone while the other worker has
+#: Modules holding the suite's longest tests (8-36 s each under ``pytest -n 2`` or ``-n 3`` on
+#: two cores in a fresh-clone CI run), longest first.  pytest-xdist hands tests to the workers
+#: in collection order, so a long test collected last runs alone while the other workers have
 #: nothing left: the README's study block, collected last of all, kept one worker idle for its
 #: whole minute.  Collected first, the long tests overlap each other and the short ones fill in
 #: at the end.
