@@ -58,6 +58,7 @@ class Hub:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._lock = threading.Lock()
         self.state_text: str | None = None  # the newest state, for a client that connects
+        self._handed = 0  # published and handed to the server's loop, not yet queued
 
     @property
     def clients(self) -> int:
@@ -73,36 +74,43 @@ class Hub:
             self.state_text = text
         with self._lock:
             loop = self._loop
-        if loop is None or not self._clients:
-            return
+            if loop is None or not self._clients:
+                return
+            self._handed += 1
         try:
             loop.call_soon_threadsafe(self._deliver, text, state)
         except RuntimeError:  # the server's loop has closed
-            pass
+            with self._lock:
+                self._handed -= 1
 
     def drain(self, timeout_s: float = 1.0) -> None:
         """Wait (at most ``timeout_s``) until every client has been sent what was published:
         the last state of a session that ends reaches its pages before the server stops.  A
-        message counts once its send has returned, not once it is taken for sending: on a
-        loaded machine the server stopped between the two, and the page never showed the
-        session's end."""
+        message counts once its send has returned, not once it is taken for sending, nor
+        while it waits for the server's loop to queue it: on a loaded machine the server
+        stopped between those steps, and the page never showed the session's end."""
         import time
 
         deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline and any(
-            c.frames or c.state is not None or c.sending for c in list(self._clients)
+        while time.monotonic() < deadline and (
+            self._handed
+            or any(c.frames or c.state is not None or c.sending for c in list(self._clients))
         ):
             time.sleep(0.02)
 
     def _deliver(self, text: str, state: bool) -> None:
-        for client in self._clients:
-            if state:
-                client.state = text
-            else:
-                if len(client.frames) == QUEUE_FRAMES:
-                    client.dropped += 1
-                client.frames.append(text)
-            client.ready.set()
+        try:
+            for client in self._clients:
+                if state:
+                    client.state = text
+                else:
+                    if len(client.frames) == QUEUE_FRAMES:
+                        client.dropped += 1
+                    client.frames.append(text)
+                client.ready.set()
+        finally:
+            with self._lock:
+                self._handed -= 1
 
     async def serve(self, websocket) -> None:
         """One client's connection, until it closes (a starlette ``WebSocket``)."""

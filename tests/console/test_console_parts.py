@@ -5,6 +5,7 @@ the Foxglove schemas against the recording's own parser."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import math
 import threading
@@ -186,12 +187,10 @@ class SlowPage:
         self.sent.append(text)
 
 
-def test_the_end_of_a_session_waits_until_the_last_state_is_sent_not_only_taken():
-    # drain() counted a state as delivered once the server had taken it for sending; the
-    # console's server then stopped, and on a loaded machine a page of a session aborted at
-    # its waiting screen never showed "aborted" (180 s).
-    hub = Hub()
-    hub.publish({"type": "state", "status": "running"}, state=True)
+@contextlib.contextmanager
+def served(hub: Hub):
+    """A page (:class:`SlowPage`) connected to ``hub`` on a server loop in its own thread: (the
+    loop, the page), after the page has been sent the state it connected to."""
     loop = asyncio.new_event_loop()
     server = threading.Thread(target=loop.run_forever, daemon=True)
     server.start()
@@ -202,6 +201,27 @@ def test_the_end_of_a_session_waits_until_the_last_state_is_sent_not_only_taken(
         loop.call_soon_threadsafe(page.go.set)
         while not page.sent:  # the first send has returned
             time.sleep(0.01)
+        yield loop, page
+    finally:
+
+        async def close() -> None:  # the page's connection ends with the test
+            for task in asyncio.all_tasks():
+                if task is not asyncio.current_task():
+                    task.cancel()
+
+        asyncio.run_coroutine_threadsafe(close(), loop).result(10)
+        loop.call_soon_threadsafe(loop.stop)
+        server.join(10)
+        loop.close()
+
+
+def test_the_end_of_a_session_waits_until_the_last_state_is_sent_not_only_taken():
+    # drain() counted a state as delivered once the server had taken it for sending; the
+    # console's server then stopped, and on a loaded machine a page of a session aborted at
+    # its waiting screen never showed "aborted" (180 s).
+    hub = Hub()
+    hub.publish({"type": "state", "status": "running"}, state=True)
+    with served(hub) as (loop, page):
         loop.call_soon_threadsafe(page.go.clear)
         page.entered.clear()
         hub.publish({"type": "state", "status": "aborted"}, state=True)
@@ -214,14 +234,33 @@ def test_the_end_of_a_session_waits_until_the_last_state_is_sent_not_only_taken(
         drained.join(30)
         assert not drained.is_alive()
         assert json.loads(page.sent[-1]) == {"type": "state", "status": "aborted"}
-    finally:
 
-        async def close() -> None:  # the page's connection ends with the test
-            for task in asyncio.all_tasks():
-                if task is not asyncio.current_task():
-                    task.cancel()
 
-        asyncio.run_coroutine_threadsafe(close(), loop).result(10)
-        loop.call_soon_threadsafe(loop.stop)
-        server.join(10)
-        loop.close()
+def test_the_end_of_a_session_waits_for_a_state_the_servers_loop_has_not_queued_yet():
+    # publish() hands a message to the server's loop, which queues it for the pages when it
+    # next runs; drain() looked only at the pages' queues, so a state published while the loop
+    # was held (a loaded machine: three test workers on two cores) was neither queued nor
+    # sending, drain returned at once, the server stopped, and the page of a session aborted at
+    # its waiting screen never showed "aborted" (180 s).
+    hub = Hub()
+    hub.publish({"type": "state", "status": "running"}, state=True)
+    with served(hub) as (loop, page):
+        held, holding = threading.Event(), threading.Event()
+
+        def hold() -> None:  # the loop's thread, kept from running for a while
+            holding.set()
+            held.wait(30)
+
+        loop.call_soon_threadsafe(hold)
+        try:
+            assert holding.wait(30)
+            hub.publish({"type": "state", "status": "aborted"}, state=True)
+            drained = threading.Thread(target=hub.drain, args=(60.0,))
+            drained.start()
+            drained.join(0.5)
+            assert drained.is_alive()  # the old drain had returned: no page had anything queued
+        finally:
+            held.set()
+        drained.join(30)
+        assert not drained.is_alive()
+        assert json.loads(page.sent[-1]) == {"type": "state", "status": "aborted"}
