@@ -124,6 +124,32 @@ def force_log(path: Path) -> np.ndarray:
     return rows  # t_s, fx, fy, fz, enabled, device
 
 
+def events(path: Path) -> list[tuple[float, str, str]]:
+    """The simulated library's event log (``MLSIM_EVENT_LOG``): (t_s, event, detail) rows, on
+    the clock of the force log."""
+    if not path.exists():
+        return []
+    rows = []
+    for line in path.read_text().splitlines()[1:]:
+        t, event, detail = line.split(",", 2)
+        rows.append((float(t), event, detail))
+    return rows
+
+
+def enabled_s(rows: list[tuple[float, str, str]], until_s: float) -> float:
+    """Seconds of enabled force output up to ``until_s``, from the event log's ``force_output``
+    rows: the clock of the simulated library's fault and NaN scripts."""
+    total, since = 0.0, None
+    for t, event, detail in rows:
+        if event != "force_output" or t > until_s:
+            continue
+        if detail == "1" and since is None:
+            since = t
+        elif detail == "0" and since is not None:
+            total, since = total + t - since, None
+    return total + (until_s - since if since is not None else 0.0)
+
+
 def trials(study: Path):
     return [read_trial(f.path) for f in StudyLayout(study).iter_trial_files()]
 
@@ -283,9 +309,11 @@ def test_a_vendor_error_on_reading_the_handle_ramps_the_force_to_zero(
     # The handle can no longer be read (a lost encoder link), but the device still takes
     # forces: the loop ramps the last commanded force to zero through the guard, unread.
     lib = library(kind, fd_sdk, openhaptics_lib)
+    event_log = tmp_path / "events.csv"
     done, study, log_path = run_session(
-        lib, kind, tmp_path, MLSIM_FAULT_AFTER_S="1.0", MLSIM_FAULT_READS_ONLY="1"
-    )
+        lib, kind, tmp_path, MLSIM_FAULT_AFTER_S="1.0", MLSIM_FAULT_READS_ONLY="1",
+        MLSIM_EVENT_LOG=str(event_log),
+    )  # fmt: skip
     assert done.returncode == 1, done.stderr  # the fault stays: three dropped trials end it
     dropped = [e for e in manifest(study)["events"] if e["type"] == "trial_dropped"]
     assert dropped and dropped[0]["reason"] == "device_error"
@@ -307,7 +335,11 @@ def test_a_vendor_error_on_reading_the_handle_ramps_the_force_to_zero(
         forces[start : start + ramp_ticks], before * (1.0 - k / ramp_ticks), rtol=0, atol=1e-9
     )
     assert not forces[start + ramp_ticks :].any()  # exactly zero from the ramp's end on
-    assert 0.9 <= first[start, 0] - first[0, 0] < 3.0  # after about 1 s of force
+    # The ramp's first step came after the failed read, so after the script's 1 s of enabled
+    # force (timed from the library's own enable, not from the first command logged: a loaded
+    # machine once held the loop 0.12 s between the two, and the 0.9 s the test asked for
+    # between the first command and the ramp's start was 0.88).
+    assert 1.0 <= enabled_s(events(event_log), until_s=first[start + 1, 0]) < 3.0
 
 
 @pytest.mark.slow

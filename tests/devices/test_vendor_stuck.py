@@ -21,20 +21,17 @@ from pathlib import Path
 import pytest
 
 from .._cli import motorlab, motorlab_here
-from .test_vendor_adapters import CASES, ROOT, library, manifest, vendor_env, write_protocol
+from .test_vendor_adapters import (
+    CASES,
+    ROOT,
+    events,
+    library,
+    manifest,
+    vendor_env,
+    write_protocol,
+)
 
 linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-
-
-def events(path: Path) -> list[tuple[float, str, str]]:
-    """The simulated library's event log: (t_s, event, detail) rows."""
-    if not path.exists():
-        return []
-    rows = []
-    for line in path.read_text().splitlines()[1:]:
-        t, event, detail = line.split(",", 2)
-        rows.append((float(t), event, detail))
-    return rows
 
 
 def group_pids(pgid: int) -> list[int]:
