@@ -124,7 +124,7 @@ def force_log(path: Path) -> np.ndarray:
     return rows  # t_s, fx, fy, fz, enabled, device
 
 
-def events(path: Path) -> list[tuple[float, str, str]]:
+def library_events(path: Path) -> list[tuple[float, str, str]]:
     """The simulated library's event log (``MLSIM_EVENT_LOG``): (t_s, event, detail) rows, on
     the clock of the force log."""
     if not path.exists():
@@ -279,11 +279,13 @@ def test_a_vendor_error_mid_trial_drops_the_trial_with_its_text_and_pauses(
     kind, fd_sdk, openhaptics_lib, tmp_path
 ):
     lib = library(kind, fd_sdk, openhaptics_lib)
-    done, study, log_path = run_session(lib, kind, tmp_path, MLSIM_FAULT_AFTER_S="1.0")
+    event_log = tmp_path / "events.csv"
+    done, study, log_path = run_session(lib, kind, tmp_path, MLSIM_FAULT_AFTER_S="1.0",
+                                        MLSIM_EVENT_LOG=str(event_log))  # fmt: skip
     # unattended, the fault stays latched: three dropped trials in a row end the session
     assert done.returncode == 1, done.stderr
-    events = manifest(study)["events"]
-    dropped = [e for e in events if e["type"] == "trial_dropped"]
+    logged = manifest(study)["events"]
+    dropped = [e for e in logged if e["type"] == "trial_dropped"]
     assert dropped and all(e["reason"] == "device_error" for e in dropped)
     assert "error" in dropped[0] and len(dropped[0]["error"]) > 10
     assert "scripted fault" in dropped[0]["error"].lower() or "communication" in (
@@ -296,7 +298,10 @@ def test_a_vendor_error_mid_trial_drops_the_trial_with_its_text_and_pauses(
     # (HDAPI), and the adapter's zeroing in end_trial is the last thing it tries.  What the amplifiers do then is the device's own
     # watchdog's business: see docs/devices.md, first-session checklist.
     enabled = log[log[:, 4] == 1]
-    assert 0.9 <= enabled[-1, 0] - enabled[0, 0] < 3.0  # the fault came after 1 s of force
+    # The fault came after the script's 1 s of enabled force, timed from the library's own
+    # enable (the first command is logged 0.04 s after it on a quiet machine, more on a loaded
+    # one): the last command the library took came just before it.
+    assert 0.9 <= enabled_s(library_events(event_log), until_s=enabled[-1, 0]) <= 1.001
     # the trial stopped at the fault: its ticks cover the time force was on, no more
     assert dropped[0]["ticks"] / CASES[kind][2] < 3.0
 
@@ -339,7 +344,7 @@ def test_a_vendor_error_on_reading_the_handle_ramps_the_force_to_zero(
     # force (timed from the library's own enable, not from the first command logged: a loaded
     # machine once held the loop 0.12 s between the two, and the 0.9 s the test asked for
     # between the first command and the ramp's start was 0.88).
-    assert 1.0 <= enabled_s(events(event_log), until_s=first[start + 1, 0]) < 3.0
+    assert 1.0 <= enabled_s(library_events(event_log), until_s=first[start + 1, 0]) < 3.0
 
 
 @pytest.mark.slow

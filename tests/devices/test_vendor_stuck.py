@@ -24,8 +24,8 @@ from .._cli import motorlab, motorlab_here
 from .test_vendor_adapters import (
     CASES,
     ROOT,
-    events,
     library,
+    library_events,
     manifest,
     vendor_env,
     write_protocol,
@@ -86,7 +86,7 @@ def wait_for_the_device_to_let_go(kind: str, log: Path) -> None:
     """
 
     def let_go() -> bool:
-        rows = events(log)
+        rows = library_events(log)
         blocked = next((t for t, e, _ in rows if e == "blocked"), None)
         if blocked is None:
             return False
@@ -120,7 +120,9 @@ def test_a_vendor_call_stuck_mid_trial_cannot_hold_the_arm_nor_the_session(
     log = tmp_path / "events.csv"
     proc = start_run(lib, kind, tmp_path, MLSIM_BLOCK_AFTER_S="1.0")
     try:
-        wait_for(lambda: any(e[1] == "blocked" for e in events(log)), "the vendor call blocked")
+        wait_for(
+            lambda: any(e[1] == "blocked" for e in library_events(log)), "the vendor call blocked"
+        )
         wait_for_the_device_to_let_go(kind, log)
         sent = time.monotonic()
         if proc.poll() is None:
@@ -148,7 +150,7 @@ def test_a_vendor_call_stuck_mid_trial_cannot_hold_the_arm_nor_the_session(
     first = out.splitlines()[0]
     says = "device watchdog 10 ms" if kind == "forcedimension" else "no device watchdog"
     assert first.startswith("real-time loop process: ") and says in first, out
-    rows = events(log)
+    rows = library_events(log)
     blocked = next(t for t, e, _ in rows if e == "blocked")
     if kind == "forcedimension":
         # the firmware watchdog was armed when the device opened, and zeroed the force after
@@ -181,7 +183,9 @@ def test_a_killed_session_takes_its_stuck_loop_process_with_it_and_can_be_resume
     proc = start_run(lib, kind, tmp_path, MLSIM_BLOCK_AFTER_S="1.0", trial_s=1.0)
     log = tmp_path / "events.csv"
     try:
-        wait_for(lambda: any(e[1] == "blocked" for e in events(log)), "the vendor call blocked")
+        wait_for(
+            lambda: any(e[1] == "blocked" for e in library_events(log)), "the vendor call blocked"
+        )
         if kind == "forcedimension":
             wait_for_the_device_to_let_go(kind, log)
         proc.send_signal(signal.SIGKILL)
@@ -190,7 +194,7 @@ def test_a_killed_session_takes_its_stuck_loop_process_with_it_and_can_be_resume
     finally:
         end_group(proc)
     if kind == "forcedimension":
-        assert any(e == "watchdog_fired" for _, e, _ in events(log))
+        assert any(e == "watchdog_fired" for _, e, _ in library_events(log))
     resumed = motorlab(
         "run", write_protocol(tmp_path, rate, trial_s=1.0), "-p", "P01", "-s", "A", "--device",
         device, "--device-config", ROOT / shipped, "--data", tmp_path / "study", "--headless",
@@ -318,7 +322,7 @@ def test_a_force_dimension_index_past_the_sdks_range_is_refused_not_wrapped(
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and says in lines[0], done.stderr
-    assert not any(e == "open" for _, e, _ in events(log))  # no device was opened
+    assert not any(e == "open" for _, e, _ in library_events(log))  # no device was opened
     assert not (tmp_path / "study" / "sub-P01").exists()
 
 
@@ -450,7 +454,7 @@ def test_the_force_dimension_watchdog_is_armed_to_a_few_periods_where_the_device
         """,
         HOME=str(tmp_path), MLSIM_EVENT_LOG=str(log), MLSIM_FD_NO_WATCHDOG=missing,
     )  # fmt: skip
-    armed = [float(d) for _, e, d in events(log) if e == "watchdog_armed"]
+    armed = [float(d) for _, e, d in library_events(log) if e == "watchdog_armed"]
     if missing:
         # a device without one still runs, and the session's first line says so
         assert armed == [] and shown["stats"]["watchdog_s"] == 0.0
@@ -459,4 +463,4 @@ def test_the_force_dimension_watchdog_is_armed_to_a_few_periods_where_the_device
         # 5 periods at 1 kHz: 40 units of 125 us (the SDK's unit, forcedimension-core's docs)
         assert armed == [pytest.approx(0.005)] and shown["stats"]["watchdog_s"] == 0.005
         assert shown["line"] == "device watchdog 5 ms"
-        assert [e for _, e, _ in events(log)][-2:] == ["watchdog_off", "close"]  # disarmed
+        assert [e for _, e, _ in library_events(log)][-2:] == ["watchdog_off", "close"]  # disarmed
