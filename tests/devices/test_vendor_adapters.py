@@ -300,8 +300,9 @@ def test_a_vendor_error_mid_trial_drops_the_trial_with_its_text_and_pauses(
     enabled = log[log[:, 4] == 1]
     # The fault came after the script's 1 s of enabled force, timed from the library's own
     # enable (the first command is logged 0.04 s after it on a quiet machine, more on a loaded
-    # one): the last command the library took came just before it.
-    assert 0.9 <= enabled_s(library_events(event_log), until_s=enabled[-1, 0]) <= 1.001
+    # one): the last command the library took came before it, by a tick (0.9994-0.9999 s
+    # measured) or a stall shorter than the protocol's 0.25 s watchdog period.
+    assert 0.75 <= enabled_s(library_events(event_log), until_s=enabled[-1, 0]) <= 1.001
     # the trial stopped at the fault: its ticks cover the time force was on, no more
     assert dropped[0]["ticks"] / CASES[kind][2] < 3.0
 
