@@ -44,8 +44,11 @@ design's: how often EM's fit ends lower than EM from the truth, and that fit's e
 two-state learners (``smith`` rates) and as many one-state learners (A 0.99, B 0.03) per
 design and case (``--truths``: one kind only), the share for which EM's BIC picks the true
 number of states (and least squares' BIC, for comparison), and over the first ``--cv`` (20)
-of them the share picked by EM's 5-block cross-validated likelihood.  Finished rows and a
-running tally of the selection go to stderr as they are made.
+of them the share picked by EM's 5-block cross-validated likelihood.  With both truths, per
+method the ceiling of any criterion that thresholds the likelihood-ratio statistic
+``2 (ln L_two - ln L_one)`` (BIC, AIC, a likelihood-ratio test at any level): the best, over
+thresholds, of the smaller share called right, and the ROC area (:func:`separability`).
+Finished rows and a running tally of the selection go to stderr as they are made.
 
     python benchmarks/statespace_em.py [--learners 40] [--selection 100] [--cv 20]
                                        [--jobs 2] [--seed 0] [--rates ...] [--cases ...]
@@ -254,9 +257,28 @@ def selection_task(args) -> dict:
             f, y, clamp=clamp, method=method, n_blocks=5 if use_cv else 0, **options
         )
         out[f"{method}_bic"] = c.by_bic == model
+        ll = dict(zip(c.table["model"], c.table["log_likelihood"], strict=True))
+        out[f"{method}_lr"] = 2.0 * float(ll["two-state"] - ll["one-state"])
         if use_cv:
             out["em_cv"] = c.by_cv == model
     return out
+
+
+def separability(two: list[float], one: list[float]) -> dict[str, float]:
+    """How well the likelihood-ratio statistic ``2 (ln L_two - ln L_one)`` alone can tell
+    two-state learners (``two``) from one-state learners (``one``): the best, over every
+    threshold, of the smaller of the two shares called right (two-state above the threshold,
+    one-state at or below it), that threshold, and the area under the ROC curve.  BIC, AIC
+    and a likelihood-ratio test at any level are each such a threshold, so none can beat the
+    best."""
+    a, b = np.asarray(two, dtype=float), np.asarray(one, dtype=float)
+    best, at = -1.0, math.nan
+    for t in np.unique(np.concatenate([a, b, [-np.inf]])):
+        worse = min(float(np.mean(a > t)), float(np.mean(b <= t)))
+        if worse > best:
+            best, at = worse, float(t)
+    auc = float(np.mean(a[:, None] > b[None, :]) + 0.5 * np.mean(a[:, None] == b[None, :]))
+    return {"best_min_correct": round(best, 3), "threshold": round(at, 3), "auc": round(auc, 3)}
 
 
 def _median(rows, method, keys=QUANTITIES) -> dict[str, float]:
@@ -330,6 +352,7 @@ def main() -> None:
             print(json.dumps({key: out["recovery"][key]}), file=sys.stderr, flush=True)
         for design in args.designs if args.selection else ():
             for case in cases:
+                stats = {}
                 for truth in args.truths:
                     tasks = [
                         (design, case, truth, i, args.seed, noise, i < args.cv, args.measure)
@@ -349,6 +372,14 @@ def main() -> None:
                         "correct_lsq_bic": round(float(np.mean([r["lsq_bic"] for r in rows])), 3),
                         "cv_participants": len(cv),
                         "correct_em_cv": round(float(np.mean(cv)), 3) if cv else None,
+                    }
+                    stats[truth] = rows
+                if len(stats) == 2:  # both truths: how far any threshold on the statistic gets
+                    out["selection"][f"{design}/{case}/likelihood-ratio"] = {
+                        m: separability(
+                            [r[f"{m}_lr"] for r in stats[2]], [r[f"{m}_lr"] for r in stats[1]]
+                        )
+                        for m in ("em", "lsq")
                     }
     out["seconds"] = round(time.perf_counter() - start, 1)
     print(json.dumps(out, indent=1))

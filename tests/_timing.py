@@ -4,14 +4,16 @@ Enabled by ``tests/conftest.py`` when ``MOTORLAB_TEST_TIMES`` names a file: ever
 (setup, call and teardown together) appends one JSON line to it::
 
     {"nodeid": ..., "wall_s": ..., "cpu_s": ..., "children_cpu_s": ...,
-     "queued_s": ..., "load_1min": ...}
+     "queued_s": ..., "load_1min": ..., "worker": ..., "end_unix_s": ...}
 
 ``cpu_s`` is the pytest process's own user + system time (its threads included: the sessions
 a test runs in-process), ``children_cpu_s`` that of the child processes it waited for (a
 subprocess's CPU is counted once it is reaped, with the grandchildren it reaped in turn).
 ``queued_s`` is how long the main thread waited for a core (a loaded machine's share of the
 wall time).  A test whose wall time is far above its CPU and queueing waits: on real-time
-sessions, browsers, sleeps.
+sessions, browsers, sleeps.  ``worker`` is the pytest-xdist worker (``"main"`` without one)
+and ``end_unix_s`` when the test ended: together they show how long each worker sat idle
+while the others finished.
 
 ``python tests/_timing.py FILE...`` sums the lines by folder and estimates the suite's wall
 time for a number of pytest-xdist workers on two cores (:func:`simulate_wall_s`).  It is a
@@ -65,6 +67,8 @@ class TestTimes:
             ),
             "queued_s": round(queued1 - queued0, 4),
             "load_1min": round(os.getloadavg()[0], 2),  # the machine's, for reading wall_s
+            "worker": os.environ.get("PYTEST_XDIST_WORKER", "main"),
+            "end_unix_s": round(time.time(), 3),
         }
         with self.path.open("a", encoding="utf-8") as out:
             out.write(json.dumps(line) + "\n")
@@ -117,7 +121,7 @@ def unloaded_wall_s(line: dict, cores: int = 2) -> float:
 
 def main(argv: list[str]) -> None:
     """``python tests/_timing.py TIMES.jsonl [...]``: wall vs CPU by folder, the slowest tests,
-    and the estimated ``-n 1/2/3/4/6`` wall times on 2 idle cores (from
+    each worker's idle time at the end, and the estimated ``-n 1/2/3/4/6`` wall times on 2 idle cores (from
     :func:`unloaded_wall_s`), as JSON."""
     lines = [json.loads(line) for name in argv for line in Path(name).read_text().splitlines()]
     folders: dict[str, dict[str, float]] = {}
@@ -161,6 +165,13 @@ def main(argv: list[str]) -> None:
             for t in sorted(lines, key=lambda t: -t["wall_s"])[:30]
         ],
     }
+    ends: dict[str, float] = {}
+    for line in lines:
+        if "end_unix_s" in line:
+            ends[line["worker"]] = max(ends.get(line["worker"], 0.0), line["end_unix_s"])
+    if ends:  # how long each worker had nothing left while another still ran
+        last = max(ends.values())
+        out["idle_at_end_s"] = {w: round(last - t, 1) for w, t in sorted(ends.items())}
     print(json.dumps(out, indent=1))
 
 

@@ -76,25 +76,36 @@ def force_rows_above(path: Path, n: int):
     return lambda: path.exists() and len(path.read_text().splitlines()) > n
 
 
-def wait_for_the_device_to_let_go(kind: str, log: Path) -> None:
-    """Wait until the device let go of the handle after the call blocked: the Force Dimension
-    firmware watchdog fired, or the adapter switched OpenHaptics force output off.
+def last_force_s(path: Path) -> float:
+    """When the last force command reached the simulated library (its force log), or -inf."""
+    lines = path.read_text().splitlines()[1:] if path.exists() else []
+    return float(lines[-1].split(",", 1)[0]) if lines else -math.inf
+
+
+def let_go(kind: str, folder: Path) -> bool:
+    """Whether the device let go of the handle after the call blocked: the Force Dimension
+    firmware watchdog fired after the last force command (a stall of the loop before the
+    blocking call can fire it just before the block: nothing commands force after it), or the
+    adapter switched OpenHaptics force output off after the block."""
+    rows = library_events(folder / "events.csv")
+    blocked = next((t for t, e, _ in rows if e == "blocked"), None)
+    if blocked is None:
+        return False
+    if kind == "forcedimension":
+        last = last_force_s(folder / "force.csv")
+        return any(e == "watchdog_fired" and t > last for t, e, _ in rows)
+    return any(e == "force_output" and d == "0" and t > blocked for t, e, d in rows)
+
+
+def wait_for_the_device_to_let_go(kind: str, folder: Path) -> None:
+    """Wait until :func:`let_go`.
 
     The simulated libraries do it in a thread of the loop process, which a loaded machine can
     leave unscheduled for longer than the 10 ms watchdog: a session ended (or killed) at once
     took that thread with it before it ran, where a real device's firmware is on its own.
     """
-
-    def let_go() -> bool:
-        rows = library_events(log)
-        blocked = next((t for t, e, _ in rows if e == "blocked"), None)
-        if blocked is None:
-            return False
-        if kind == "forcedimension":
-            return any(e == "watchdog_fired" and t > blocked for t, e, _ in rows)
-        return any(e == "force_output" and d == "0" and t > blocked for t, e, d in rows)
-
-    wait_for(let_go, f"the {kind} device let go of the handle after the call blocked")
+    wait_for(lambda: let_go(kind, folder), f"the {kind} device let go of the handle after the"
+             " call blocked")  # fmt: skip
 
 
 def end_group(proc) -> None:
@@ -123,7 +134,7 @@ def test_a_vendor_call_stuck_mid_trial_cannot_hold_the_arm_nor_the_session(
         wait_for(
             lambda: any(e[1] == "blocked" for e in library_events(log)), "the vendor call blocked"
         )
-        wait_for_the_device_to_let_go(kind, log)
+        wait_for_the_device_to_let_go(kind, tmp_path)
         sent = time.monotonic()
         if proc.poll() is None:
             if how == "sigterm":
@@ -153,14 +164,12 @@ def test_a_vendor_call_stuck_mid_trial_cannot_hold_the_arm_nor_the_session(
     rows = library_events(log)
     blocked = next(t for t, e, _ in rows if e == "blocked")
     if kind == "forcedimension":
-        # the firmware watchdog was armed when the device opened, and zeroed the force after
-        # the loop stopped sending it
+        # the firmware watchdog was armed when the device opened
         armed = [float(d) for t, e, d in rows if e == "watchdog_armed" and t < blocked]
         assert armed and 0 < armed[-1] <= 0.032
-        assert any(e == "watchdog_fired" and t > blocked for t, e, _ in rows)
-    else:
-        # no watchdog in HDAPI: the adapter switched force output off when the servo went silent
-        assert any(e == "force_output" and d == "0" and t > blocked for t, e, d in rows)
+    # the watchdog zeroed the force after the loop stopped sending it; with no watchdog in
+    # HDAPI, the adapter switched force output off when the servo went silent
+    assert let_go(kind, tmp_path)
     study = manifest(tmp_path / "study")
     assert study["status"] == ends[proc.returncode], study["status"]
     if kind == "openhaptics":
@@ -187,7 +196,7 @@ def test_a_killed_session_takes_its_stuck_loop_process_with_it_and_can_be_resume
             lambda: any(e[1] == "blocked" for e in library_events(log)), "the vendor call blocked"
         )
         if kind == "forcedimension":
-            wait_for_the_device_to_let_go(kind, log)
+            wait_for_the_device_to_let_go(kind, tmp_path)
         proc.send_signal(signal.SIGKILL)
         proc.wait(30)
         wait_for(lambda: group_pids(proc.pid) == [], "the loop process ended", timeout_s=30)
