@@ -19,18 +19,27 @@ Two measurements, printed as one JSON object:
     on the positions the session's verdicts were given, best of 5 passes, per trial: the
     verdict's own cost, without the session's noise around it.
 
+``study_without_fsync`` (with ``--fsync-cost``)
+    The same study with ``os.fsync`` a no-op (in this process and its forked workers), each
+    repeat run right after a ``study`` repeat: what durability costs.  Never a way to simulate,
+    only a measurement: without fsync a crash can lose every trial the page cache still held.
+    ``fsync_share_of_wall`` is ``1 - wall without / wall with`` of the medians.
+
 Each is run ``--repeats`` times (3) and the medians reported (every repeat's figures under
 ``repeats``).  Run with another checkout first on ``PYTHONPATH`` to measure that code in the
 same run (``checkout`` names the one measured).
 
     python benchmarks/simulate.py [--participants 7] [--jobs 2] [--seating S1] [--no-study]
-                                  [--repeats 3]
+                                  [--repeats 3] [--fsync-cost]
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import multiprocessing
+import os
 import shutil
 import statistics
 import sys
@@ -42,19 +51,32 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _rss import PeakRss  # noqa: E402
-from analysis import _cpu_s  # noqa: E402  (the analysis benchmark's CPU clock)
+from _rss import PeakRss
+from analysis import _cpu_s
 
 PROTOCOL = Path(__file__).resolve().parents[1] / "protocols" / "erdogan2014-resonance.yaml"
 
 
-def study_run(participants: int, jobs: int) -> dict:
+@contextlib.contextmanager
+def _without_fsync():
+    """``os.fsync`` a no-op until the block ends (forked workers inherit it)."""
+    if multiprocessing.get_start_method() != "fork":
+        raise SystemExit("--fsync-cost needs the fork start method (the workers must inherit it)")
+    real = os.fsync
+    os.fsync = lambda fd: None
+    try:
+        yield
+    finally:
+        os.fsync = real
+
+
+def study_run(participants: int, jobs: int, *, fsync: bool = True) -> dict:
     from motorlab.session.simulate import simulate_study
 
     tmp = Path(tempfile.mkdtemp(prefix="motorlab-bench-sim-"))
     try:
         cpu, t0 = _cpu_s(), time.perf_counter()
-        with PeakRss() as peak:
+        with PeakRss() as peak, contextlib.nullcontext() if fsync else _without_fsync():
             results = simulate_study(PROTOCOL, tmp / "study", participants=participants, jobs=jobs)
         wall, cpu = time.perf_counter() - t0, _cpu_s() - cpu
         size = sum(p.stat().st_size for p in (tmp / "study").rglob("*.mcap"))
@@ -173,15 +195,26 @@ def main() -> None:
     parser.add_argument("--seating", default="S1")
     parser.add_argument("--no-study", action="store_true", help="Only the one-session split.")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument(
+        "--fsync-cost", action="store_true", help="Also run the study with fsync a no-op."
+    )
     args = parser.parse_args()
     import motorlab
 
     out = {"checkout": Path(motorlab.__file__).parent.parent.name}
     out["session_split"] = _median([session_split(args.seating) for _ in range(args.repeats)])
     if not args.no_study:
-        out["study"] = _median(
-            [study_run(args.participants, args.jobs) for _ in range(args.repeats)]
-        )
+        runs: dict[str, list[dict]] = defaultdict(list)
+        for _ in range(args.repeats):  # alternating, so the machine's drift hits both alike
+            runs["study"].append(study_run(args.participants, args.jobs))
+            if args.fsync_cost:
+                runs["study_without_fsync"].append(
+                    study_run(args.participants, args.jobs, fsync=False)
+                )
+        out.update({k: _median(v) for k, v in runs.items()})
+        if args.fsync_cost:
+            walls = [out[k]["wall_s"] for k in ("study", "study_without_fsync")]
+            out["fsync_share_of_wall"] = round(1.0 - walls[1] / walls[0], 3)
     print(json.dumps(out, indent=1))
 
 
