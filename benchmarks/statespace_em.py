@@ -47,7 +47,8 @@ number of states (and least squares' BIC, for comparison), and over the first ``
 of them the share picked by EM's 5-block cross-validated likelihood.  With both truths, per
 method the ceiling of any criterion that thresholds the likelihood-ratio statistic
 ``2 (ln L_two - ln L_one)`` (BIC, AIC, a likelihood-ratio test at any level): the best, over
-thresholds, of the smaller share called right, and the ROC area (:func:`separability`).
+thresholds, of the smaller share called right, the ROC area, and the two-state learners above
+the one-state learners' 95th percentile: a 5 % test with the exact null (:func:`separability`).
 Finished rows and a running tally of the selection go to stderr as they are made.
 
     python benchmarks/statespace_em.py [--learners 40] [--selection 100] [--cv 20]
@@ -270,7 +271,7 @@ def separability(two: list[float], one: list[float]) -> dict[str, float]:
     threshold, of the smaller of the two shares called right (two-state above the threshold,
     one-state at or below it), that threshold, and the area under the ROC curve.  BIC, AIC
     and a likelihood-ratio test at any level are each such a threshold, so none can beat the
-    best."""
+    best.  The best is found on these participants, so it is optimistic, an upper bound."""
     a, b = np.asarray(two, dtype=float), np.asarray(one, dtype=float)
     best, at = -1.0, math.nan
     for t in np.unique(np.concatenate([a, b, [-np.inf]])):
@@ -278,7 +279,17 @@ def separability(two: list[float], one: list[float]) -> dict[str, float]:
         if worse > best:
             best, at = worse, float(t)
     auc = float(np.mean(a[:, None] > b[None, :]) + 0.5 * np.mean(a[:, None] == b[None, :]))
-    return {"best_min_correct": round(best, 3), "threshold": round(at, 3), "auc": round(auc, 3)}
+    # A test at the 5 % level whose null distribution is exactly the one-state learners' (what
+    # a parametric bootstrap from the true one-state model would give): its share of two-state
+    # learners called two-state.
+    q95 = float(np.quantile(b, 0.95))
+    return {
+        "best_min_correct": round(best, 3),
+        "threshold": round(at, 3),
+        "auc": round(auc, 3),
+        "one_state_q95": round(q95, 3),
+        "two_state_above_q95": round(float(np.mean(a > q95)), 3),
+    }
 
 
 def _median(rows, method, keys=QUANTITIES) -> dict[str, float]:

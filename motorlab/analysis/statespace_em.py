@@ -420,10 +420,14 @@ def _em(prob: Problem, p: EMParams, max_iter: int = _MAX_ITER, boundary: float =
         nr, nv = float(np.linalg.norm(r)), float(np.linalg.norm(dv))
         if nv > 0 and nr > 0:
             alpha = min(-nr / nv, -1.0)
+            # The extrapolated point can leave the model (a variance and a rate underflowing to
+            # 0 make every state 0, and the gain's update 0 / 0): its NaN likelihood drops it
+            # below, and numpy is not to warn the user of it on the way.
             try:
-                p3 = _from_vec(prob, v0 - 2.0 * alpha * r + alpha * alpha * dv)
-                p3 = _m_step(prob, kalman_filter(prob, p3).smoothed(), p3)
-                k3 = kalman_filter(prob, p3)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    p3 = _from_vec(prob, v0 - 2.0 * alpha * r + alpha * alpha * dv)
+                    p3 = _m_step(prob, kalman_filter(prob, p3).smoothed(), p3)
+                    k3 = kalman_filter(prob, p3)
                 steps += 1
                 if math.isfinite(k3.log_likelihood) and k3.log_likelihood >= k2.log_likelihood:
                     best_p, best_k = p3, k3

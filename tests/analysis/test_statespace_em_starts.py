@@ -15,6 +15,7 @@ from the least-squares fit alone, EM ended at ln L 288.33, below the 289.33 of t
 from __future__ import annotations
 
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -61,3 +62,23 @@ def test_em_ends_no_lower_than_the_likelihood_at_the_true_parameters():
                 continue
             ll = kalman_smoother(f, y, moved, q=fit.q, r=fit.r, clamp=clamp).log_likelihood
             assert ll <= fit.log_likelihood + 1e-6
+
+
+def test_an_extrapolated_step_that_zeroes_every_state_is_dropped_without_a_warning():
+    # A one-state learner with state noise on the curl-channel design, fitted as the reaching
+    # analysis fits (channel trials and the direction error): participant 77 of the selection
+    # benchmark's case reaching-curl-channel/state, one-state truth (benchmarks/
+    # statespace_em.py, seed 0; its inputs saved, since the direction error needs the reach
+    # simulation).  One of EM's SQUAREM extrapolations underflowed a rate and the state noise to
+    # 0, every smoothed state was 0 and the gain's update divided 0 by 0: numpy printed two
+    # RuntimeWarnings into the analysis' output.  The step is dropped (its likelihood is NaN) as
+    # before, silently; the fit is the one the code gave before the change (ln L
+    # 713.3467593120056 after 582 EM steps, here to 1e-9: another CPU may round otherwise).
+    data = np.load(Path(__file__).resolve().parents[1] / "data/em-extrapolated-zero-states.npz")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fit = fit_state_space(
+            data["perturbation"], data["measured"], clamp=data["clamp"], gain="fit",
+            error=data["error"], method="em",
+        )  # fmt: skip
+    assert math.isclose(fit.log_likelihood, 713.3467593120056, rel_tol=1e-9, abs_tol=0.0)
