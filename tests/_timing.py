@@ -121,8 +121,8 @@ def unloaded_wall_s(line: dict, cores: int = 2) -> float:
 
 def main(argv: list[str]) -> None:
     """``python tests/_timing.py TIMES.jsonl [...]``: wall vs CPU by folder, the slowest tests,
-    each worker's idle time at the end, and the estimated ``-n 1/2/3/4/6`` wall times on 2 idle cores (from
-    :func:`unloaded_wall_s`), as JSON."""
+    each worker's idle time at the end, and the estimated ``-n 1/2/3/4/6`` wall times on 2
+    idle cores (from :func:`unloaded_wall_s`), as JSON."""
     lines = [json.loads(line) for name in argv for line in Path(name).read_text().splitlines()]
     folders: dict[str, dict[str, float]] = {}
     for line in lines:
