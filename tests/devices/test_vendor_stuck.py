@@ -173,8 +173,12 @@ def test_a_vendor_call_stuck_mid_trial_cannot_hold_the_arm_nor_the_session(
     study = manifest(tmp_path / "study")
     assert study["status"] == ends[proc.returncode], study["status"]
     if kind == "openhaptics":
-        # the operator line says what happened: no ramp could be written without the servo
-        assert "force zeroed at once" in out and "force ramped" not in out, out
+        # the operator line of the stuck servo's trial says what happened: no ramp could be
+        # written without the servo.  A try the loaded machine stalled before the block (dropped
+        # by the session's watchdog, force ramped to zero: a fresh-clone run saw one) is not it.
+        device_errors = [line for line in out.splitlines() if "(device_error)" in line]
+        assert any("force zeroed at once" in line for line in device_errors), out
+        assert not any("force ramped" in line for line in device_errors), out
 
 
 @linux_only
