@@ -431,18 +431,28 @@ def test_a_hostile_inventory_is_one_device_error(inventory):
 
 
 def test_a_reply_that_never_comes_bounds_the_read():
+    # The very first force gets no reply.  Before, the silence began 0.2 s into the commands,
+    # and on a loaded machine an earlier reply, merely later than 20 ms, raised the same error
+    # before the fault had fired (fault_index None); then the unclosed connection held the
+    # service's exit for its whole 60 s bound.  Now no reply but the silent one can be waited
+    # for within the 20 ms, and the service is waited for until it has taken that command.
     import time
 
-    with HaplyService(fault="never", fault_after_s=0.2) as service:
+    with HaplyService(fault="never", fault_after_s=0.0) as service:
         device = open_device(service, reply_wait_s=0.02)
-        device.start_trial(INFO)
-        with pytest.raises(DeviceError, match=r"within 20\.0 ms"):
-            for i in range(5000):  # until the service stops answering (0.2 s of commands)
-                device.read(i / 1000)
-                device.write(0.2, 0.0)
-                time.sleep(0.001)
-        assert service.fault_index is not None
-        device.close()  # the replies still owed never come: closing gives up, bounded
+        try:
+            device.start_trial(INFO)  # its reply is waited for 0.5 s, however loaded the machine
+            device.read(0.0)  # start_trial's reply
+            device.write(0.2, 0.0)  # the first force: never answered
+            with pytest.raises(DeviceError, match=r"within 20\.0 ms"):
+                device.read(0.001)
+            deadline = time.monotonic() + 30.0  # the service's thread may lag the client's
+            while service.fault_index is None and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert service.fault_index == 2  # the handshake, start_trial's zero, then this force
+            assert device.late_replies == 1
+        finally:
+            device.close()  # the replies still owed never come: closing gives up, bounded
 
 
 def test_a_reply_later_than_the_default_wait_ends_the_read(monkeypatch):
