@@ -32,6 +32,7 @@ from motorlab.devices.config import AxisMapping, load_device_config
 from motorlab.errors import DeviceError
 
 from .._cli import motorlab
+from .._waiting import wait_for
 from .haply_service import HaplyService
 from .realtime_peer import raised_priority
 from .test_vendor_adapters import HIDE_BINDINGS, manifest, trials, trials_written, write_protocol
@@ -436,8 +437,6 @@ def test_a_reply_that_never_comes_bounds_the_read():
     # before the fault had fired (fault_index None); then the unclosed connection held the
     # service's exit for its whole 60 s bound.  Now no reply but the silent one can be waited
     # for within the 20 ms, and the service is waited for until it has taken that command.
-    import time
-
     with HaplyService(fault="never", fault_after_s=0.0) as service:
         device = open_device(service, reply_wait_s=0.02)
         try:
@@ -446,9 +445,8 @@ def test_a_reply_that_never_comes_bounds_the_read():
             device.write(0.2, 0.0)  # the first force: never answered
             with pytest.raises(DeviceError, match=r"within 20\.0 ms"):
                 device.read(0.001)
-            deadline = time.monotonic() + 30.0  # the service's thread may lag the client's
-            while service.fault_index is None and time.monotonic() < deadline:
-                time.sleep(0.01)
+            # the service's thread may lag the client's
+            wait_for(lambda: service.fault_index is not None, "the service took the force", 30.0)
             assert service.fault_index == 2  # the handshake, start_trial's zero, then this force
             assert device.late_replies == 1
         finally:

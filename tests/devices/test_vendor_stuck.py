@@ -21,6 +21,7 @@ from pathlib import Path
 import pytest
 
 from .._cli import motorlab, motorlab_here
+from .._waiting import wait_for
 from .test_vendor_adapters import (
     CASES,
     ROOT,
@@ -62,13 +63,6 @@ def start_run(lib, kind: str, tmp_path: Path, *extra_args: str, trial_s: float =
                      MLSIM_HAND_AMPLITUDE_M=amplitude, **env)  # fmt: skip
     return subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)  # fmt: skip
-
-
-def wait_for(predicate, what: str, timeout_s: float = 120.0) -> None:
-    deadline = time.monotonic() + timeout_s  # a bound against a hang, not a timing claim
-    while not predicate():
-        assert time.monotonic() < deadline, f"never happened: {what}"
-        time.sleep(0.05)
 
 
 def force_rows_above(path: Path, n: int):
