@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import numpy as np
 from _benchmarks import load_benchmark
 
 bench = load_benchmark("statespace_em")
@@ -26,10 +25,9 @@ def test_separated_and_identical_statistics():
 
 
 def test_the_exact_null_test_uses_the_one_state_95th_percentile():
-    rng = np.random.default_rng(0)
-    one = rng.chisquare(2, 2000)
-    two = one + 3.0
-    out = bench.separability(list(two), list(one))
-    q95 = float(np.quantile(one, 0.95))
-    assert out["one_state_q95"] == round(q95, 3)
-    assert out["two_state_above_q95"] == round(float(np.mean(two > q95)), 3)
+    # worked by hand, not with the benchmark's own np.quantile: the one-state values 0, 1, ...,
+    # 19 have their 95th percentile (linear interpolation, Hyndman & Fan type 7) at position
+    # 0.95 x 19 = 18.05, so 18.05; of the two-state values, 18.1 and 30 are above it
+    out = bench.separability([10.0, 18.0, 18.1, 30.0], [float(v) for v in range(20)])
+    assert out["one_state_q95"] == 18.05
+    assert out["two_state_above_q95"] == 0.5
