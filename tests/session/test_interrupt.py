@@ -24,6 +24,7 @@ from devices.realtime_peer import raised_priority
 
 from motorlab.protocol import load_protocol
 from motorlab.recording import StudyLayout
+from motorlab.session.safety import SafetyGuard
 
 ROOT = Path(__file__).resolve().parents[2]
 TOKEN = "0x5eed5eed0badf00d"
@@ -129,9 +130,9 @@ def wait_for_strong_force(
     raise AssertionError("the first trial never rendered a force")
 
 
-def ramp_of(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The last stretch of rendered force before it became zero for good: from the last peak of
-    |fx| (after which |fx| never rises) to the first zero.  Returns (t_s, fx_n)."""
+def ramp_of(rows: np.ndarray) -> np.ndarray:
+    """The last stretch of rendered force before it became zero for good: the log's rows from
+    the last peak of |fx| (after which |fx| never rises) to the first zero."""
     fx = rows[:, 3]
     nonzero = np.flatnonzero(fx != 0.0)
     assert nonzero.size, "no force was ever rendered"
@@ -141,7 +142,21 @@ def ramp_of(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     start = last
     while start > 0 and abs(fx[start - 1]) >= abs(fx[start]):
         start -= 1
-    return rows[start : last + 2, 0], fx[start : last + 2]
+    return rows[start : last + 2]
+
+
+def host_ramp_start(values: np.ndarray, ticks: int) -> tuple[int, int] | None:
+    """Where the host's ramp begins in ``values`` (|force| rendered per controller tick, falling
+    to zero): ``(i, j0)``, the first row ``i`` from which every value is ``f * (1 - j / ticks)``
+    for whole ``j`` (the guard's ramp from its last command ``f``; a controller that skipped or
+    repeated host ticks skips or repeats a ``j``), ``values[i]`` being ``j0`` ticks into it.
+    None if no row is.  The swing before the signal is not on that grid, however it curves."""
+    for i in range(len(values) - 1):
+        for j0 in range(ticks // 4 + 1):
+            grid = values[i:] / values[i] * (ticks - j0)
+            if np.all(np.abs(grid - np.round(grid)) < 1e-6 * ticks):
+                return i, j0
+    return None
 
 
 def test_sigint_to_the_process_group_ramps_the_force_and_resume_completes(tmp_path, protocol_file):
@@ -166,23 +181,33 @@ def test_sigint_to_the_process_group_ramps_the_force_and_resume_completes(tmp_pa
         "session interrupted by SIGINT: resume with the same command and --resume"
     ]
 
-    # The controller's log: a ramp over ramp_down_s to exactly zero, not a step.  The host's
-    # ramp is linear over ramp_down_s * 500 = 40 ticks; the controller renders the newest
-    # command each of its own ticks, so on a loaded machine it may skip a few of them.
-    t, fx = ramp_of(read_log(log))
+    # The controller's log: a ramp to exactly zero, not a step.  ramp_of starts at the swing's
+    # last peak, and the signal may come a little after it, so the stretch can begin with the
+    # swing's own fall.  The host's ramp is linear in its ticks from its last command
+    # (ramp_down_s * 500 = 40 of them); the controller renders the newest command each of its own
+    # ticks, so a loaded machine skips or repeats some, and timing the rows against a line
+    # would fail a ramp rendered exactly (it did, with the fall before the ramp in the stretch).
+    # So the ramp is found by its values, each a whole number of ticks down from its start.
+    rows = ramp_of(read_log(log))
+    t, fx = rows[:, 0], rows[:, 3]
     f0 = abs(fx[0])
-    n = RAMP_S * 500
+    n = SafetyGuard(load_protocol(protocol_file).defaults.safety, 500).ramp_ticks
+    assert n == RAMP_S * 500
     assert f0 > 0.2, f"the ramp starts from {f0:.3f} N: the signal came too late in the swing"
     assert np.all(np.diff(np.abs(fx)) <= 0.0) and fx[-1] == 0.0  # monotone, down to zero
     values = np.unique(np.abs(fx[1:-1]))
     assert len(values) >= n / 4, f"{len(values)} intermediate values: a step, not a ramp"
     steps = -np.diff(np.abs(fx))
     assert steps.max() <= 0.25 * f0, f"a jump of {steps.max() / f0:.0%} of the force"
-    duration = t[-1] - t[0]
-    assert 0.5 * RAMP_S <= duration <= 3 * RAMP_S, duration
-    if duration <= 1.5 * RAMP_S:  # not stretched by a stall: then it is a straight line
-        line = f0 * (1.0 - (t - t[0]) / duration)
-        assert np.max(np.abs(np.abs(fx) - line)) < 0.2 * f0
+    assert 0.5 * RAMP_S <= t[-1] - t[0] <= 3 * RAMP_S + 0.1, t[-1] - t[0]  # + the swing's fall
+    if np.array_equal(rows[:, 1], rows[:, 3]):  # rendered as commanded: no command timeout
+        found = host_ramp_start(np.abs(fx), n)
+        assert found is not None, "the rendered force is not the host's linear ramp"
+        i, j0 = found
+        assert abs(fx[i]) > 0.2 and j0 <= n / 4, (fx[i], j0)  # the ramp's start was rendered
+        ticks = np.round(np.abs(fx[i:]) / abs(fx[i]) * (n - j0))
+        assert ticks[-1] == 0 and np.diff(ticks).min() >= -n / 4  # no skip of a quarter
+        assert 0.5 * RAMP_S <= t[-1] - t[i] <= 3 * RAMP_S, t[-1] - t[i]
 
     manifest = json.loads((study / "sub-P01" / "ses-A" / "session.json").read_text())
     assert manifest["status"] == "interrupted"
