@@ -6,12 +6,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
 import pytest
 from console._console import TOKEN, environment, protocol_text
 from session.test_interrupt import TOKEN as UDP_TOKEN
 from session.test_interrupt import (
+    assert_host_ramp,
     free_port,
+    guard_ramp_ticks,
     ramp_of,
     read_log,
     start_controller,
@@ -68,26 +69,23 @@ def test_abort_from_the_console_ramps_the_force_down_and_ends_the_session(
     for attempt in range(ATTEMPTS):
         session, study, log, page = abort_a_session(tmp_path / f"attempt-{attempt}", protocol,
                                                     sessions, pages)  # fmt: skip
-        t, fx = ramp_of(read_log(log))
-        starts.append(abs(fx[0]))
+        rows = ramp_of(read_log(log))
+        starts.append(abs(rows[0, 3]))
         if starts[-1] > STRONG_N:
             break
     out = session.out.read_text()
     assert "session aborted (operator abort during a trial)" in out
     assert "dropped (abort)" in out and "force ramped to zero" in out
 
-    # The force the device rendered: monotone down to exactly zero, in many small steps, and
-    # its last ramp_down_s a straight line to zero (the guard's ramp, linear from the force
-    # at the abort; before it, the swing may already have been falling as the click arrived).
-    f0 = starts[-1]
-    assert f0 > STRONG_N, f"every abort came near a zero of the swing: ramps from {starts} N"
-    assert np.all(np.diff(np.abs(fx)) <= 0.0) and fx[-1] == 0.0
-    assert len(np.unique(np.abs(fx[1:-1]))) >= RAMP_S * RATE_HZ / 4, "a step, not a ramp"
-    assert (-np.diff(np.abs(fx))).max() <= 0.25 * f0
-    last = t >= t[-1] - 0.9 * RAMP_S
-    tw, fw = t[last], np.abs(fx[last])
-    line = fw[0] * (t[-1] - tw) / (t[-1] - tw[0])
-    assert fw[0] > 0 and np.max(np.abs(fw - line)) < 0.2 * fw[0]
+    # The force the device rendered: the guard's ramp, linear from the force at the abort
+    # down to exactly zero (before it, the swing may already have been falling as the click
+    # arrived), as for Ctrl-C.
+    assert starts[-1] > STRONG_N, (
+        f"every abort came near a zero of the swing: ramps from {starts} N"
+    )
+    ticks = guard_ramp_ticks(protocol)
+    assert ticks == RAMP_S * RATE_HZ
+    assert_host_ramp(rows, ticks, RAMP_S)
 
     manifest = read_manifest(study / "sub-P01" / "ses-A" / "session.json")
     assert manifest["status"] == "aborted"

@@ -145,6 +145,41 @@ def ramp_of(rows: np.ndarray) -> np.ndarray:
     return rows[start : last + 2]
 
 
+def guard_ramp_ticks(protocol: Path) -> int:
+    """The ticks of the guard's ramp to zero in a session of ``protocol``."""
+    settings = load_protocol(protocol).defaults
+    return SafetyGuard(settings.safety, settings.rates.haptic_hz).ramp_ticks
+
+
+def assert_host_ramp(rows: np.ndarray, ticks: int, ramp_s: float) -> None:
+    """The controller's log from :func:`ramp_of` shows a ramp to exactly zero, not a step.
+
+    The stretch may begin with the swing's own fall (the signal or click can come after the
+    swing's last peak).  The host's ramp is linear in its ticks from its last command, and the
+    controller renders the newest command each of its own ticks, so a loaded machine skips or
+    repeats some: timing the rows against a line fails a ramp rendered exactly (it did, with
+    the swing's fall in the stretch).  So the ramp is found by its values, each a whole number
+    of the guard's ``ticks`` down from its start (:func:`host_ramp_start`).  A host that
+    stalled past the controller's command timeout leaves the ramp to the controller's own
+    (``test_a_killed_session_leaves_the_controller_ramping_its_force_to_zero``); then only
+    the shape is checked."""
+    t, fx = rows[:, 0], np.abs(rows[:, 3])
+    assert np.all(np.diff(fx) <= 0.0) and fx[-1] == 0.0  # monotone, down to zero
+    values = np.unique(fx[1:-1])
+    assert len(values) >= ticks / 4, f"{len(values)} intermediate values: a step, not a ramp"
+    steps = -np.diff(fx)
+    assert steps.max() <= 0.25 * fx[0], f"a jump of {steps.max() / fx[0]:.0%} of the force"
+    if not np.array_equal(rows[:, 1], rows[:, 3]):  # the controller's own ramp took over
+        return
+    found = host_ramp_start(fx, ticks)
+    assert found is not None, "the rendered force is not the host's linear ramp"
+    i, j0 = found
+    assert fx[i] > 0.0 and j0 <= ticks / 4, (fx[i], j0)  # the ramp's start was rendered
+    k = np.round(fx[i:] / fx[i] * (ticks - j0))
+    assert k[-1] == 0 and np.diff(k).min() >= -ticks / 4, k  # no skip of a quarter
+    assert 0.5 * ramp_s <= t[-1] - t[i] <= 3 * ramp_s, t[-1] - t[i]
+
+
 def host_ramp_start(values: np.ndarray, ticks: int) -> tuple[int, int] | None:
     """Where the host's ramp begins in ``values`` (|force| rendered per controller tick, falling
     to zero): ``(i, j0)``, the first row ``i`` from which every value is ``f * (1 - j / ticks)``
@@ -181,33 +216,13 @@ def test_sigint_to_the_process_group_ramps_the_force_and_resume_completes(tmp_pa
         "session interrupted by SIGINT: resume with the same command and --resume"
     ]
 
-    # The controller's log: a ramp to exactly zero, not a step.  ramp_of starts at the swing's
-    # last peak, and the signal may come a little after it, so the stretch can begin with the
-    # swing's own fall.  The host's ramp is linear in its ticks from its last command
-    # (ramp_down_s * 500 = 40 of them); the controller renders the newest command each of its own
-    # ticks, so a loaded machine skips or repeats some, and timing the rows against a line
-    # would fail a ramp rendered exactly (it did, with the fall before the ramp in the stretch).
-    # So the ramp is found by its values, each a whole number of ticks down from its start.
+    # The controller's log: a ramp over ramp_down_s to exactly zero, not a step.
     rows = ramp_of(read_log(log))
-    t, fx = rows[:, 0], rows[:, 3]
-    f0 = abs(fx[0])
-    n = SafetyGuard(load_protocol(protocol_file).defaults.safety, 500).ramp_ticks
-    assert n == RAMP_S * 500
+    f0 = abs(rows[0, 3])
     assert f0 > 0.2, f"the ramp starts from {f0:.3f} N: the signal came too late in the swing"
-    assert np.all(np.diff(np.abs(fx)) <= 0.0) and fx[-1] == 0.0  # monotone, down to zero
-    values = np.unique(np.abs(fx[1:-1]))
-    assert len(values) >= n / 4, f"{len(values)} intermediate values: a step, not a ramp"
-    steps = -np.diff(np.abs(fx))
-    assert steps.max() <= 0.25 * f0, f"a jump of {steps.max() / f0:.0%} of the force"
-    assert 0.5 * RAMP_S <= t[-1] - t[0] <= 3 * RAMP_S + 0.1, t[-1] - t[0]  # + the swing's fall
-    if np.array_equal(rows[:, 1], rows[:, 3]):  # rendered as commanded: no command timeout
-        found = host_ramp_start(np.abs(fx), n)
-        assert found is not None, "the rendered force is not the host's linear ramp"
-        i, j0 = found
-        assert abs(fx[i]) > 0.2 and j0 <= n / 4, (fx[i], j0)  # the ramp's start was rendered
-        ticks = np.round(np.abs(fx[i:]) / abs(fx[i]) * (n - j0))
-        assert ticks[-1] == 0 and np.diff(ticks).min() >= -n / 4  # no skip of a quarter
-        assert 0.5 * RAMP_S <= t[-1] - t[i] <= 3 * RAMP_S, t[-1] - t[i]
+    ticks = guard_ramp_ticks(protocol_file)
+    assert ticks == RAMP_S * 500
+    assert_host_ramp(rows, ticks, RAMP_S)
 
     manifest = json.loads((study / "sub-P01" / "ses-A" / "session.json").read_text())
     assert manifest["status"] == "interrupted"
