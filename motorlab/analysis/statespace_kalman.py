@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from itertools import chain
 
 import numpy as np
 from numpy.typing import NDArray
 
+from motorlab.analysis._compiled import compiled
 from motorlab.analysis.statespace_fit import Problem, make_problem, prepare
 from motorlab.analysis.statespace_model import (
     MODELS,
@@ -78,29 +78,27 @@ class KalmanResult:
     lag_cov: NDArray[np.float64] = field(repr=False)
 
 
-def _observations(prob: Problem):
-    """Per trial, the measured adaptation (or None) and the error measure with its trial's
-    ``f`` (or None): the filter's scalar measurements of ``s(n)`` before the parameters give
-    their coefficients, offsets and variances."""
+def _inputs(prob: Problem):
+    """The schedule (``u``, ``w``) and the measurements as the kernels take them: per trial
+    whether the adaptation was measured and its value, whether the error measure was and its
+    value with the trial's ``f`` (zeros where not; never read)."""
     n = prob.u.size
-    ys: list = [None] * n
-    yi = np.flatnonzero(prob.mask)
-    for i, value in zip(yi.tolist(), prob.y[yi].tolist(), strict=True):
-        ys[i] = value
-    zs: list = [None] * n
+    u = np.ascontiguousarray(prob.u, dtype=float)
+    w = np.ascontiguousarray(prob.w, dtype=float)
+    ymask = np.ascontiguousarray(prob.mask, dtype=bool)
+    y = np.where(ymask, prob.y, 0.0)
     if prob.has_error:
-        zi = np.flatnonzero(prob.zmask)
-        for i, value, fe in zip(
-            zi.tolist(), prob.z[zi].tolist(), prob.fe[zi].tolist(), strict=True
-        ):
-            zs[i] = (value, fe)
-    return ys, zs
+        zmask = np.ascontiguousarray(prob.zmask, dtype=bool)
+        z, fe = np.where(zmask, prob.z, 0.0), np.where(zmask, prob.fe, 0.0)
+    else:
+        zmask, z, fe = np.zeros(n, dtype=bool), np.zeros(n), np.zeros(n)
+    return u, w, ymask, y, zmask, z, fe
 
 
 class KalmanPass:
     """The Kalman filter's pass over a problem at one point: its log-likelihood, and the
     smoother's moments (:class:`KalmanResult`) computed on the first call of
-    :meth:`smoothed`.  The backward pass costs about three times the forward one, and EM
+    :meth:`smoothed`.  The backward pass costs about as much as the forward one, and EM
     compares many points by their likelihood alone (SQUAREM keeps one of two, a screened
     start only its likelihood)."""
 
@@ -119,91 +117,94 @@ class KalmanPass:
         return self._result
 
 
-def _inputs(prob: Problem):
-    """The schedule as plain floats (``u``, ``w``) and the per-trial measurements."""
-    return (prob.u.tolist(), prob.w.tolist(), *_observations(prob))
+def _example_inputs() -> tuple:
+    u = np.array([0.0, 1.0, 1.0, 0.0])
+    ymask = np.array([True, False, True, True])
+    zmask = ~ymask
+    return (u, u.copy(), ymask, u.copy(), zmask, u.copy(), u.copy())
 
 
-def kalman_filter(prob: Problem, p: EMParams) -> KalmanPass:
-    """Kalman filter of the two-state model, the RTS smoother deferred (:class:`KalmanPass`).
+def _example_filter() -> tuple:
+    return (0.9, 0.1, 0.99, 0.01, 1e-3, 1.0, 1e-2, -1.0, 1e-2, 1.0, 0.0, *_example_inputs())
 
-    Plain floats, as in :func:`.statespace_model.run_states`: with 2x2 matrices this is
-    several times faster than numpy.  The one-state model has its own scalar recursion: the
-    two-state one with the fast process off (rates, variance and state 0) computes the same
-    numbers for the slow process, every fast term being an exact zero.
-    """
-    if prob.model == "one-state":
-        return _filter_one(prob, p)
-    af, bf, as_, bs = p.rates
-    q = p.q
-    uu, ww, ys, zs = _inputs(prob)
-    n = len(uu)
+
+@compiled(_example_filter)
+def _filter_two_kernel(af, bf, as_, bs, q, g, r, c_z, r_z, scale, offset, u, w, ymask, y,
+                       zmask, z, fe):  # fmt: skip
+    """The two-state filter: ``(log-likelihood, predicted, filtered)``, the moments
+    ``(m1, m2, p11, p12, p22)`` per trial before and after its measurements."""
+    n = u.shape[0]
     m1 = m2 = 0.0
     p11 = p12 = p22 = 0.0
     ll = 0.0
-    pred = [None] * n  # (m1, m2, p11, p12, p22) before trial n's measurements
-    filt = [None] * n
+    pred = np.empty((n, 5))
+    filt = np.empty((n, 5))
     # A measurement ``value = c s + d + noise(var)``: the adaptation (c = g, d = 0), then the
-    # error measure (c = -scale, d = scale f + offset), each update written out (no tuple
-    # of coefficients made per trial and call; the same operations in the same order).
-    g, r, c_z, r_z, scale, offset = p.g, p.r, -p.scale, p.r_error, p.scale, p.offset
+    # error measure (c = -scale, d = scale f + offset), each update written out.
     for i in range(n):
-        pred[i] = (m1, m2, p11, p12, p22)
-        value = ys[i]
-        if value is not None:
+        pred[i, 0], pred[i, 1], pred[i, 2], pred[i, 3], pred[i, 4] = m1, m2, p11, p12, p22
+        if ymask[i]:
             h1 = g * (p11 + p12)
             h2 = g * (p12 + p22)
             s = g * (h1 + h2) + r
-            innov = value - g * (m1 + m2) - 0.0
+            innov = y[i] - g * (m1 + m2) - 0.0
             k1, k2 = h1 / s, h2 / s
             m1 += k1 * innov
             m2 += k2 * innov
             p11 -= k1 * h1
             p12 -= k1 * h2
             p22 -= k2 * h2
+            if s <= 0.0:  # math.log's error, which compiled code does not raise (NaN)
+                raise ValueError("math domain error")
             ll -= 0.5 * (_LOG_2PI + math.log(s) + innov * innov / s)
-        error = zs[i]
-        if error is not None:
-            value, fe = error
+        if zmask[i]:
             h1 = c_z * (p11 + p12)
             h2 = c_z * (p12 + p22)
             s = c_z * (h1 + h2) + r_z
-            innov = value - c_z * (m1 + m2) - (scale * fe + offset)
+            innov = z[i] - c_z * (m1 + m2) - (scale * fe[i] + offset)
             k1, k2 = h1 / s, h2 / s
             m1 += k1 * innov
             m2 += k2 * innov
             p11 -= k1 * h1
             p12 -= k1 * h2
             p22 -= k2 * h2
+            if s <= 0.0:  # math.log's error, which compiled code does not raise (NaN)
+                raise ValueError("math domain error")
             ll -= 0.5 * (_LOG_2PI + math.log(s) + innov * innov / s)
-        filt[i] = (m1, m2, p11, p12, p22)
-        wi = ww[i]
+        filt[i, 0], filt[i, 1], filt[i, 2], filt[i, 3], filt[i, 4] = m1, m2, p11, p12, p22
+        wi = w[i]
         f11, f12, f21, f22 = af - wi * bf, -wi * bf, -wi * bs, as_ - wi * bs
-        m1, m2 = f11 * m1 + f12 * m2 + bf * uu[i], f21 * m1 + f22 * m2 + bs * uu[i]
+        m1, m2 = f11 * m1 + f12 * m2 + bf * u[i], f21 * m1 + f22 * m2 + bs * u[i]
         t11, t12 = f11 * p11 + f12 * p12, f11 * p12 + f12 * p22
         t21, t22 = f21 * p11 + f22 * p12, f21 * p12 + f22 * p22
         p11, p12, p22 = t11 * f11 + t12 * f12 + q, t11 * f21 + t12 * f22, t21 * f21 + t22 * f22 + q
-    return KalmanPass(ll, lambda ll: _smooth_two(p.rates, ww, pred, filt, ll))
+    return ll, pred, filt
 
 
-def _smooth_two(rates, ww, pred, filt, ll: float) -> KalmanResult:
-    """The RTS smoother's backward pass over :func:`kalman_filter`'s two-state moments."""
-    af, bf, as_, bs = rates
-    n = len(ww)
-    # Plain floats collected last trial first, the arrays made once at the end; the
-    # transition matrix once per distinct w (0 and 1 on a participant's trials).
-    s1, s2, c11, c12, c22 = filt[-1]
-    rows = [(s1, s2, c11, c12, c22)]
-    lags = []
-    trans = {}
+def _example_smooth_two() -> tuple:
+    _, pred, filt = _filter_two_kernel.py_func(*_example_filter())
+    return (0.9, 0.1, 0.99, 0.01, _example_inputs()[1], pred, filt)
+
+
+@compiled(_example_smooth_two)
+def _smooth_two_kernel(af, bf, as_, bs, w, pred, filt):
+    """The RTS smoother's backward pass over :func:`_filter_two_kernel`'s moments:
+    ``(rows, lags)``, per trial ``(mean_f, mean_s, c11, c12, c22)`` and per pair of trials
+    ``Cov(x(n+1), x(n))`` as ``(11, 12, 21, 22)``."""
+    n = w.shape[0]
+    rows = np.empty((n, 5))
+    lags = np.empty((max(n - 1, 0), 4))
+    if n == 0:
+        return rows, lags
+    last = filt[n - 1]
+    rows[n - 1] = last
+    s1, s2, c11, c12, c22 = last[0], last[1], last[2], last[3], last[4]
     for i in range(n - 2, -1, -1):
-        fm1, fm2, f11_, f12_, f22_ = filt[i]
-        pm1, pm2, q11, q12, q22 = pred[i + 1]
-        wi = ww[i]
-        a = trans.get(wi)
-        if a is None:
-            a = trans[wi] = (af - wi * bf, -wi * bf, -wi * bs, as_ - wi * bs)
-        a11, a12, a21, a22 = a
+        now, nxt = filt[i], pred[i + 1]
+        fm1, fm2, f11_, f12_, f22_ = now[0], now[1], now[2], now[3], now[4]
+        pm1, pm2, q11, q12, q22 = nxt[0], nxt[1], nxt[2], nxt[3], nxt[4]
+        wi = w[i]
+        a11, a12, a21, a22 = af - wi * bf, -wi * bf, -wi * bs, as_ - wi * bs
         # G = P_f F' (2x2), then J = G P_pred^-1.
         g11, g12 = f11_ * a11 + f12_ * a12, f11_ * a21 + f12_ * a22
         g21, g22 = f12_ * a11 + f22_ * a12, f12_ * a21 + f22_ * a22
@@ -221,87 +222,124 @@ def _smooth_two(rates, ww, pred, filt, ll: float) -> KalmanResult:
         e11, e12, e22 = c11 - q11, c12 - q12, c22 - q22
         u11, u12 = j11 * e11 + j12 * e12, j11 * e12 + j12 * e22
         u21, u22 = j21 * e11 + j22 * e12, j21 * e12 + j22 * e22
-        lags.append(
-            (
-                c11 * j11 + c12 * j12,
-                c11 * j21 + c12 * j22,
-                c12 * j11 + c22 * j12,
-                c12 * j21 + c22 * j22,
-            )
-        )
+        lags[i, 0] = c11 * j11 + c12 * j12
+        lags[i, 1] = c11 * j21 + c12 * j22
+        lags[i, 2] = c12 * j11 + c22 * j12
+        lags[i, 3] = c12 * j21 + c22 * j22
         c11, c12, c22 = (
             f11_ + u11 * j11 + u12 * j12,
             f12_ + u11 * j21 + u12 * j22,
             f22_ + u21 * j21 + u22 * j22,
         )
         s1, s2 = s1n, s2n
-        rows.append((s1, s2, c11, c12, c22))
-    # The floats straight into arrays (np.array of a list of tuples costs twice as much).
-    back = np.fromiter(chain.from_iterable(reversed(rows)), float, count=5 * n).reshape(n, 5)
+        rows[i, 0], rows[i, 1], rows[i, 2], rows[i, 3], rows[i, 4] = s1, s2, c11, c12, c22
+    return rows, lags
+
+
+def _example_filter_one() -> tuple:
+    return (0.99, 0.01, 1e-3, 1.0, 1e-2, -1.0, 1e-2, 1.0, 0.0, *_example_inputs())
+
+
+@compiled(_example_filter_one)
+def _filter_one_kernel(a, b, q, g, r, c_z, r_z, scale, offset, u, w, ymask, y, zmask, z, fe):
+    """The one-state filter: the slow process alone, each step the two-state step's slow
+    terms in the same order; ``(log-likelihood, predicted, filtered)`` as (mean, variance)."""
+    n = u.shape[0]
+    m = v = 0.0
+    ll = 0.0
+    pred = np.empty((n, 2))
+    filt = np.empty((n, 2))
+    for i in range(n):
+        pred[i, 0], pred[i, 1] = m, v
+        if ymask[i]:
+            h = g * v
+            s = g * h + r
+            innov = y[i] - g * m - 0.0
+            k = h / s
+            m += k * innov
+            v -= k * h
+            if s <= 0.0:  # math.log's error, which compiled code does not raise (NaN)
+                raise ValueError("math domain error")
+            ll -= 0.5 * (_LOG_2PI + math.log(s) + innov * innov / s)
+        if zmask[i]:
+            h = c_z * v
+            s = c_z * h + r_z
+            innov = z[i] - c_z * m - (scale * fe[i] + offset)
+            k = h / s
+            m += k * innov
+            v -= k * h
+            if s <= 0.0:  # math.log's error, which compiled code does not raise (NaN)
+                raise ValueError("math domain error")
+            ll -= 0.5 * (_LOG_2PI + math.log(s) + innov * innov / s)
+        filt[i, 0], filt[i, 1] = m, v
+        f = a - w[i] * b
+        m = f * m + b * u[i]
+        v = f * v * f + q
+    return ll, pred, filt
+
+
+def _example_smooth_one() -> tuple:
+    _, pred, filt = _filter_one_kernel.py_func(*_example_filter_one())
+    return (0.99, 0.01, _example_inputs()[1], pred, filt)
+
+
+@compiled(_example_smooth_one)
+def _smooth_one_kernel(a, b, w, pred, filt):
+    """The RTS smoother's backward pass over :func:`_filter_one_kernel`'s moments:
+    ``(means, variances, lags)``."""
+    n = w.shape[0]
+    means = np.empty(n)
+    covs = np.empty(n)
+    lags = np.empty(max(n - 1, 0))
+    if n == 0:
+        return means, covs, lags
+    s, c = filt[n - 1, 0], filt[n - 1, 1]
+    means[n - 1], covs[n - 1] = s, c
+    for i in range(n - 2, -1, -1):
+        fm, fv = filt[i, 0], filt[i, 1]
+        pm, pv = pred[i + 1, 0], pred[i + 1, 1]
+        j = fv * (a - w[i] * b) / pv if pv > 0 else 0.0
+        s = fm + j * (s - pm)
+        lags[i] = c * j
+        c = fv + j * (c - pv) * j
+        means[i], covs[i] = s, c
+    return means, covs, lags
+
+
+def kalman_filter(prob: Problem, p: EMParams) -> KalmanPass:
+    """Kalman filter of the two-state model, the RTS smoother deferred (:class:`KalmanPass`).
+
+    Loops over trials on scalars, compiled (:mod:`._compiled`): with 2x2 matrices this is far
+    faster than numpy's operations on small arrays.  The one-state model has its own scalar
+    recursion: the two-state one with the fast process off (rates, variance and state 0)
+    computes the same numbers for the slow process, every fast term being an exact zero.
+    """
+    inputs = _inputs(prob)
+    w = inputs[1]
+    # Plain floats, one compiled signature whatever types the parameters came as.
+    af, bf, as_, bs = (float(v) for v in p.rates)
+    noise = (float(v) for v in (p.q, p.g, p.r, -p.scale, p.r_error, p.scale, p.offset))
+    if prob.model == "one-state":
+        ll, pred, filt = _filter_one_kernel(as_, bs, *noise, *inputs)
+        return KalmanPass(ll, lambda ll: _smooth_one(as_, bs, w, pred, filt, ll))
+    ll, pred, filt = _filter_two_kernel(af, bf, as_, bs, *noise, *inputs)
+    return KalmanPass(ll, lambda ll: _smooth_two((af, bf, as_, bs), w, pred, filt, ll))
+
+
+def _smooth_two(rates, w, pred, filt, ll: float) -> KalmanResult:
+    n = w.shape[0]
+    back, lag = _smooth_two_kernel(*rates, w, pred, filt)
     mean = back[:, :2].copy()
     cov = back[:, (2, 3, 3, 4)].reshape(n, 2, 2)
-    lag = np.fromiter(chain.from_iterable(reversed(lags)), float, count=4 * (n - 1))
     return KalmanResult(ll, mean, cov, lag.reshape(max(n - 1, 0), 2, 2))
 
 
-def _filter_one(prob: Problem, p: EMParams) -> KalmanPass:
-    """:func:`kalman_filter` of the one-state model: the slow process alone, each step the
-    two-state step's slow terms in the same order."""
-    _, _, a, b = p.rates
-    q = p.q
-    uu, ww, ys, zs = _inputs(prob)
-    n = len(uu)
-    m = v = 0.0
-    ll = 0.0
-    pred = [None] * n  # (mean, variance) before trial n's measurements
-    filt = [None] * n
-    g, r, c_z, r_z, scale, offset = p.g, p.r, -p.scale, p.r_error, p.scale, p.offset
-    for i in range(n):
-        pred[i] = (m, v)
-        value = ys[i]
-        if value is not None:
-            h = g * v
-            s = g * h + r
-            innov = value - g * m - 0.0
-            k = h / s
-            m += k * innov
-            v -= k * h
-            ll -= 0.5 * (_LOG_2PI + math.log(s) + innov * innov / s)
-        error = zs[i]
-        if error is not None:
-            value, fe = error
-            h = c_z * v
-            s = c_z * h + r_z
-            innov = value - c_z * m - (scale * fe + offset)
-            k = h / s
-            m += k * innov
-            v -= k * h
-            ll -= 0.5 * (_LOG_2PI + math.log(s) + innov * innov / s)
-        filt[i] = (m, v)
-        f = a - ww[i] * b
-        m = f * m + b * uu[i]
-        v = f * v * f + q
-    return KalmanPass(ll, lambda ll: _smooth_one(a, b, ww, pred, filt, ll))
-
-
-def _smooth_one(a: float, b: float, ww, pred, filt, ll: float) -> KalmanResult:
-    """The RTS smoother's backward pass over :func:`_filter_one`'s moments."""
-    n = len(ww)
-    s, c = filt[-1]
-    means, covs, lags = [s], [c], []
-    for i in range(n - 2, -1, -1):
-        fm, fv = filt[i]
-        pm, pv = pred[i + 1]
-        j = fv * (a - ww[i] * b) / pv if pv > 0 else 0.0
-        s = fm + j * (s - pm)
-        lags.append(c * j)
-        c = fv + j * (c - pv) * j
-        means.append(s)
-        covs.append(c)
-    mean = np.array(means[::-1]).reshape(n, 1)
-    cov = np.array(covs[::-1]).reshape(n, 1, 1)
-    lag = np.array(lags[::-1]).reshape(max(n - 1, 0), 1, 1)
-    return KalmanResult(ll, mean, cov, lag)
+def _smooth_one(a: float, b: float, w, pred, filt, ll: float) -> KalmanResult:
+    n = w.shape[0]
+    means, covs, lags = _smooth_one_kernel(a, b, w, pred, filt)
+    return KalmanResult(
+        ll, means.reshape(n, 1), covs.reshape(n, 1, 1), lags.reshape(max(n - 1, 0), 1, 1)
+    )
 
 
 def filter_smooth(prob: Problem, p: EMParams, smooth: bool = True) -> KalmanResult:

@@ -12,12 +12,12 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from itertools import chain
 from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from motorlab.analysis._compiled import compiled
 from motorlab.errors import AnalysisError, did_you_mean
 
 __all__ = [
@@ -109,46 +109,43 @@ def error_inputs(
     return f * w, w
 
 
-def run_states(
-    u: NDArray[np.float64],
-    w: NDArray[np.float64],
-    p: tuple[float, float, float, float],
-    x0: tuple[float, float],
-    sensitivities: bool,
-) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
-    """The two-state recursion; the one-state model is it with the fast process off.
+def _example_states() -> tuple:
+    u = np.array([0.0, 1.0, 1.0, 0.0])
+    return (u, np.array([1.0, 1.0, 0.0, 1.0]), 0.9, 0.1, 0.99, 0.01, 0.0, 0.0, u.copy())
 
-    The error on trial n is ``u(n) - w(n) x(n)`` (:func:`error_inputs`; a group's mean has ``w``
-    between 0 and 1).  Returns ``x`` per trial and, when asked, ``dx/d(A_f, B_f, A_s, B_s)``
-    per trial (N, 4), carried forward by differentiating the recursion (exact, no finite
-    differences).  Plain floats in a Python loop: with a few hundred trials this is faster
-    than numpy on scalars, and the fit calls it for every step.
-    """
-    af, bf, as_, bs = (float(v) for v in p)
-    xf, xs = float(x0[0]), float(x0[1])
-    uu = u.tolist()
-    ww = w.tolist()
-    n = len(uu)
-    out = [0.0] * n
-    if not sensitivities:
-        for i in range(n):
-            x = xf + xs
-            out[i] = x
-            e = uu[i] - ww[i] * x
-            xf = af * xf + bf * e
-            xs = as_ * xs + bs * e
-        return np.array(out), None
+
+@compiled(_example_states)
+def _states_kernel(u, w, af, bf, as_, bs, xf, xs, out):
+    """The recursion without sensitivities into ``out`` (:func:`run_states`)."""
+    for i in range(u.shape[0]):
+        x = xf + xs
+        out[i] = x
+        e = u[i] - w[i] * x
+        xf = af * xf + bf * e
+        xs = as_ * xs + bs * e
+
+
+def _example_sensitivities() -> tuple:
+    *args, out = _example_states()
+    return (*args, out, np.empty((out.size, 4)))
+
+
+@compiled(_example_sensitivities)
+def _sensitivities_kernel(u, w, af, bf, as_, bs, xf, xs, out, jac):
+    """The recursion and ``dx/d(A_f, B_f, A_s, B_s)`` into ``out`` and ``jac`` (N, 4)."""
     # d(x_f)/d(af, bf, as, bs) and d(x_s)/d(...); x0 does not depend on the parameters.
     f1 = f2 = f3 = f4 = 0.0
     s1 = s2 = s3 = s4 = 0.0
-    jac = [None] * n
-    for i in range(n):
+    for i in range(u.shape[0]):
         x = xf + xs
         out[i] = x
         d1, d2, d3, d4 = f1 + s1, f2 + s2, f3 + s3, f4 + s4
-        jac[i] = (d1, d2, d3, d4)
-        wi = ww[i]
-        e = uu[i] - wi * x
+        jac[i, 0] = d1
+        jac[i, 1] = d2
+        jac[i, 2] = d3
+        jac[i, 3] = d4
+        wi = w[i]
+        e = u[i] - wi * x
         e1, e2, e3, e4 = -wi * d1, -wi * d2, -wi * d3, -wi * d4
         f1, f2, f3, f4 = (
             af * f1 + bf * e1 + xf,
@@ -164,10 +161,33 @@ def run_states(
         )
         xf = af * xf + bf * e
         xs = as_ * xs + bs * e
-    if not n:
-        return np.array(out), np.array(jac)
-    # The floats straight into the array (np.array of a list of tuples costs twice as much).
-    return np.array(out), np.fromiter(chain.from_iterable(jac), float, count=4 * n).reshape(n, 4)
+
+
+def run_states(
+    u: NDArray[np.float64],
+    w: NDArray[np.float64],
+    p: tuple[float, float, float, float],
+    x0: tuple[float, float],
+    sensitivities: bool,
+) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+    """The two-state recursion; the one-state model is it with the fast process off.
+
+    The error on trial n is ``u(n) - w(n) x(n)`` (:func:`error_inputs`; a group's mean has ``w``
+    between 0 and 1).  Returns ``x`` per trial and, when asked, ``dx/d(A_f, B_f, A_s, B_s)``
+    per trial (N, 4), carried forward by differentiating the recursion (exact, no finite
+    differences).  A loop over trials on scalars, compiled (:mod:`._compiled`): the fit calls
+    it for every step.
+    """
+    af, bf, as_, bs = (float(v) for v in p)
+    u = np.ascontiguousarray(u, dtype=float)
+    w = np.ascontiguousarray(w, dtype=float)
+    out = np.empty(u.shape[0])
+    if not sensitivities:
+        _states_kernel(u, w, af, bf, as_, bs, float(x0[0]), float(x0[1]), out)
+        return out, None
+    jac = np.empty((u.shape[0], 4))
+    _sensitivities_kernel(u, w, af, bf, as_, bs, float(x0[0]), float(x0[1]), out, jac)
+    return out, jac
 
 
 def run_states_batch(
@@ -177,63 +197,27 @@ def run_states_batch(
     x0: NDArray[np.float64],
     sensitivities: bool,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
-    """:func:`run_states` of R parameter sets (and schedules) at once, each row bit-identical.
+    """:func:`run_states` of R parameter sets (and schedules) at once: row r is
+    ``run_states(u[r], w[r], p[r], x0[r], ...)``, the same kernel on the same floats.
 
     ``u, w`` shape (R, N), ``p`` (R, 4), ``x0`` (R, 2).  Returns ``x`` (R, N) and, when asked,
-    the sensitivities (R, N, 4).  Each row takes the same float operations in the same order
-    as :func:`run_states` (numpy's elementwise ``+``, ``-`` and ``*`` round as Python's
-    floats do), so row r equals ``run_states(u[r], w[r], p[r], x0[r], ...)`` to the last bit;
-    the loop over trials is the same, but each step works on all R at once.
+    the sensitivities (R, N, 4).
     """
-    uu = np.ascontiguousarray(np.asarray(u, dtype=float).T)
-    ww = np.ascontiguousarray(np.asarray(w, dtype=float).T)
-    n, r = uu.shape
+    u = np.ascontiguousarray(u, dtype=float)
+    w = np.ascontiguousarray(w, dtype=float)
     p = np.asarray(p, dtype=float)
-    af, bf, as_, bs = (p[:, j] for j in range(4))
-    out = np.empty((n, r))
-    # The states of every row, one line each, all updated as ``a * state + b * error`` in one
-    # product: lines x_f, x_s, then (with sensitivities) d x_f / d(af, bf, as, bs) and
-    # d x_s / d(...); ``ca`` and ``cb`` hold each line's a and b.
-    width = 10 if sensitivities else 2
-    ca = np.empty((width, r))
-    cb = np.empty((width, r))
-    ca[0], ca[1], cb[0], cb[1] = af, as_, bf, bs
-    state = np.zeros((width, r))
-    state[0] = x0[:, 0]
-    state[1] = x0[:, 1]
-    nxt = np.empty((width, r))
-    err = np.empty((width, r))
-    tmp = np.empty((width, r))
-    if not sensitivities:
-        for i in range(n):
-            x = state[0] + state[1]
-            out[i] = x
-            err[:] = uu[i] - ww[i] * x
-            np.multiply(ca, state, out=nxt)
-            np.multiply(cb, err, out=tmp)
-            nxt += tmp
-            state, nxt = nxt, state
-        return np.ascontiguousarray(out.T), None
-    ca[2:6], ca[6:] = af, as_
-    cb[2:6], cb[6:] = bf, bs
-    neg_w = -ww
-    jac = np.empty((n, 4, r))
-    for i in range(n):
-        x = state[0] + state[1]
-        out[i] = x
-        d = jac[i]
-        np.add(state[2:6], state[6:], out=d)
-        e = uu[i] - ww[i] * x
-        err[0:2] = e
-        np.multiply(neg_w[i], d, out=err[2:6])  # d e / d(af, bf, as, bs)
-        err[6:] = err[2:6]
-        np.multiply(ca, state, out=nxt)
-        np.multiply(cb, err, out=tmp)
-        nxt += tmp
-        nxt[2::6] += state[0:2]  # d x_f/d af gains x_f, d x_s/d as gains x_s
-        nxt[3::6] += e  # d x_f/d bf and d x_s/d bs gain the error
-        state, nxt = nxt, state
-    return np.ascontiguousarray(out.T), np.ascontiguousarray(jac.transpose(2, 0, 1))
+    x0 = np.asarray(x0, dtype=float)
+    r, n = u.shape
+    out = np.empty((r, n))
+    jac = np.empty((r, n, 4)) if sensitivities else None
+    for i in range(r):
+        af, bf, as_, bs = (float(v) for v in p[i])
+        xf, xs = float(x0[i, 0]), float(x0[i, 1])
+        if jac is None:
+            _states_kernel(u[i], w[i], af, bf, as_, bs, xf, xs, out[i])
+        else:
+            _sensitivities_kernel(u[i], w[i], af, bf, as_, bs, xf, xs, out[i], jac[i])
+    return out, jac
 
 
 def as_two_state(model: str, values: Mapping[str, float]) -> tuple[float, float, float, float]:

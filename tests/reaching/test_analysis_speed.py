@@ -217,6 +217,25 @@ def _old_smooth_two(rates, ww, pred, filt, ll):
     return mean, cov, lag
 
 
+def _old_smooth_one(a, b, ww, pred, filt):
+    """The code before's RTS smoother over the one-state moments: (mean, cov, lag_cov)."""
+    n = len(ww)
+    s, c = filt[-1]
+    means, covs, lags = [s], [c], []
+    for i in range(n - 2, -1, -1):
+        fm, fv = filt[i]
+        pm, pv = pred[i + 1]
+        j = fv * (a - ww[i] * b) / pv if pv > 0 else 0.0
+        s = fm + j * (s - pm)
+        lags.append(c * j)
+        c = fv + j * (c - pv) * j
+        means.append(s)
+        covs.append(c)
+    mean = np.array(means[::-1]).reshape(n, 1)
+    cov = np.array(covs[::-1]).reshape(n, 1, 1)
+    return mean, cov, np.array(lags[::-1]).reshape(max(n - 1, 0), 1, 1)
+
+
 def _textbook_log_likelihood(prob, p):
     """The same model's log-likelihood by a plain matrix Kalman filter in numpy (state
     ``x = (fast, slow)``, ``x(n+1) = F x(n) + b u(n) + noise(q I)``, each measurement a row
@@ -289,14 +308,10 @@ def test_the_kalman_filter_and_smoother_are_the_code_before_to_the_bit(
     new = kalman_filter(prob, p)
     assert new.log_likelihood == ll or (np.isnan(ll) and np.isnan(new.log_likelihood))
     back = new.smoothed()
-    # The smoother over the old forward pass's moments gives the same arrays: the code
-    # before's for two states, the one-state smoother (unchanged) for one.
-    from motorlab.analysis.statespace_kalman import _smooth_one
-
+    # The code before's smoother over the code before's forward pass gives the same arrays.
     ww = prob.w.tolist()
     if model == "one-state":
-        ref = _smooth_one(p.rates[2], p.rates[3], ww, pred, filt, ll)
-        ref = (ref.mean, ref.cov, ref.lag_cov)
+        ref = _old_smooth_one(p.rates[2], p.rates[3], ww, pred, filt)
     else:
         ref = _old_smooth_two(p.rates, ww, pred, filt, ll)
     for name, value in zip(("mean", "cov", "lag_cov"), ref, strict=True):
@@ -340,5 +355,6 @@ def test_the_recursion_s_sensitivities_are_the_code_before_s(n):
     x, jac = run_states(u, w, p, (0.0, 0.0), True)
     x_ref, jac_ref = _old_sensitivities(u, w, p)
     np.testing.assert_array_equal(x, x_ref)
-    assert jac.shape == jac_ref.shape and jac.dtype == jac_ref.dtype
-    np.testing.assert_array_equal(jac, jac_ref)
+    # (N, 4) for every N: the code before gave shape (0,) for an empty schedule
+    assert jac.shape == (n, 4) and jac.dtype == jac_ref.dtype
+    np.testing.assert_array_equal(jac, jac_ref.reshape(n, 4))

@@ -323,6 +323,7 @@ def analyze_reaching_study(
     import pandas as pd
 
     from motorlab import __version__
+    from motorlab.analysis._compiled import warm
     from motorlab.analysis.executors import open_executor
     from motorlab.analysis.study import scan_study
     from motorlab.tasks.reaching import TASK
@@ -351,6 +352,8 @@ def analyze_reaching_study(
     if not jobs_list:
         raise AnalysisError(f"{root}: no reaching session could be read")
     workers = min(jobs, len(jobs_list)) if jobs else None
+    # The state-space loops compiled (or loaded) here once: forked workers inherit them.
+    warm()
     with open_executor(executor, jobs=workers, scheduler=scheduler) as pool:
         outs = pool.map(
             _participant,
