@@ -86,7 +86,7 @@ class Kernel:
         return self._call is not None and self._call is not self.py_func
 
     def _compile(self) -> Callable[..., Any]:
-        with _LOCK:  # threads of one process (the bootstrap's lockstep fits) compile once
+        with _LOCK:  # threads of one process compile a kernel once
             if self._call is None:
                 call = self.py_func
                 if enabled():

@@ -204,13 +204,10 @@ def to_q(model: str, values: Mapping[str, float]) -> NDArray[np.float64]:
     return np.clip(np.array(q, dtype=float), _EDGE, 1.0 - _EDGE)
 
 
-def measure_residuals(
-    prob: Problem, q, states=run_states
-) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
-    """Unweighted residuals of the measured trials and of the error measure (or None);
-    ``states`` runs the recursion (:func:`run_states`, or a batch's stand-in for it)."""
+def measure_residuals(prob: Problem, q) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
+    """Unweighted residuals of the measured trials and of the error measure (or None)."""
     values, g, scale, offset = prob.split(q)
-    x, _ = states(prob.u, prob.w, as_two_state(prob.model, values), (0.0, 0.0), False)
+    x, _ = run_states(prob.u, prob.w, as_two_state(prob.model, values), (0.0, 0.0), False)
     r = g * x[prob.mask] - prob.y[prob.mask]
     if not prob.has_error:
         return r, None
@@ -231,11 +228,10 @@ def bounds(prob: Problem) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     return low, high
 
 
-def fit_once(prob: Problem, starts, sd: tuple[float, float] = (1.0, 1.0), states=run_states):
+def fit_once(prob: Problem, starts, sd: tuple[float, float] = (1.0, 1.0)):
     """Least squares from each start (full optimiser vectors), the measured trials' residuals
     over ``sd[0]`` and the error measure's over ``sd[1]``; the best solution (scipy's
-    OptimizeResult).  ``states`` runs the recursion (:func:`run_states`, or a batch's
-    stand-in that returns the same values: :mod:`.statespace_batch`)."""
+    OptimizeResult)."""
     from scipy.optimize import least_squares
 
     model = prob.model
@@ -263,9 +259,9 @@ def fit_once(prob: Problem, starts, sd: tuple[float, float] = (1.0, 1.0), states
         return p, (float(q[m]) if fit_gain else prob.gain)
 
     def residuals(q):
-        # measure_residuals(prob, q, states), each measure over its sd, in one array
+        # measure_residuals(prob, q), each measure over its sd, in one array
         p, g = params(q)
-        x, _ = states(u, w, p, (0.0, 0.0), False)
+        x, _ = run_states(u, w, p, (0.0, 0.0), False)
         if not prob.has_error:
             return (g * x[mi] - y_m) / sd[0]
         out = np.empty(n_m + n_z)
@@ -275,7 +271,7 @@ def fit_once(prob: Problem, starts, sd: tuple[float, float] = (1.0, 1.0), states
 
     def jacobian(q):
         p, g = params(q)
-        x, jp = states(u, w, p, (0.0, 0.0), True)
+        x, jp = run_states(u, w, p, (0.0, 0.0), True)
         if two:
             a_s, r_a, b_f, r_b = q[:m]
             # Rows d(A_f, B_f, A_s, B_s), columns d(A_s, A_f/A_s, B_f, B_s/B_f).
@@ -380,10 +376,10 @@ def lsq_starts(prob: Problem) -> list[NDArray[np.float64]]:
     return [prob.start(q) for q in (_STARTS_TWO if prob.model == "two-state" else _STARTS_ONE)]
 
 
-def lsq_result(prob: Problem, res, states=run_states) -> StateSpaceFit:
+def lsq_result(prob: Problem, res) -> StateSpaceFit:
     model, mask, y = prob.model, prob.mask, prob.y
     values, g, scale, offset = prob.split(res.x)
-    x, _ = states(prob.u, prob.w, as_two_state(model, values), (0.0, 0.0), False)
+    x, _ = run_states(prob.u, prob.w, as_two_state(model, values), (0.0, 0.0), False)
     curve = g * x
     n = int(mask.sum())
     k = prob.k

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from motorlab.analysis.statespace_fit import Problem, bounds
-from motorlab.analysis.statespace_model import MODELS, run_states, run_states_batch
+from motorlab.analysis.statespace_model import MODELS, run_states_batch
 
 __all__ = ["MAX_ITERATIONS", "solve_stack"]
 
@@ -41,9 +41,6 @@ _FTOL = _XTOL = _GTOL = 1e-12
 #: The first damping, relative to the scaled normal equations' unit diagonal: the refits
 #: start at the fit of the data, near each resample's minimum, where Gauss-Newton steps fit.
 _LAMBDA0 = 1e-3
-#: Fewer problems than this run their recursions one by one (the batch's loop over trials
-#: costs about as much as this many single recursions with sensitivities, at 740 trials).
-_SMALL = 8
 #: A step is taken when the actual reduction is at least this share of the predicted one.
 _ACCEPT = 1e-4
 
@@ -83,16 +80,8 @@ class _Stack:
             self.fe = np.where(zmask, np.array([p.fe[self.zi] for p in problems]), 0.0)
 
     def states(self, rows: NDArray[np.intp], p: NDArray[np.float64]):
-        """The recursion with its sensitivities for ``rows`` at the parameters ``p`` (R, 4):
-        batched, or one by one when so few that a batch's loop costs more (as
-        :mod:`.statespace_batch` decides)."""
-        if rows.size >= _SMALL:
-            return run_states_batch(self.u[rows], self.w[rows], p, np.zeros((rows.size, 2)), True)
-        each = [
-            run_states(self.u[r], self.w[r], pr, (0.0, 0.0), True)
-            for r, pr in zip(rows, p, strict=True)
-        ]
-        return np.array([x for x, _ in each]), np.array([j for _, j in each])
+        """The recursion with its sensitivities for ``rows`` at the parameters ``p`` (R, 4)."""
+        return run_states_batch(self.u[rows], self.w[rows], p, np.zeros((rows.size, 2)), True)
 
     def evaluate(self, rows: NDArray[np.intp], q: NDArray[np.float64]):
         """Half the sum of squares, the gradient ``J'r`` and ``J'J`` of ``rows`` at ``q``."""

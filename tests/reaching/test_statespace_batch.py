@@ -1,5 +1,5 @@
-"""The state-space fits run together (:mod:`motorlab.analysis.statespace_batch`): the same
-numbers, to the last bit, as the fits one at a time.
+"""Many state-space fits at once (:mod:`motorlab.analysis.statespace_batch`) and the batched
+recursion: the same numbers, to the last bit, as the fits and recursions one at a time.
 
 References: :func:`~motorlab.analysis.statespace_model.run_states` (the recursion one
 parameter set at a time) and :func:`~motorlab.analysis.statespace_fit.fit_once` run one fit
