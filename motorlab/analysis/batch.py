@@ -138,16 +138,8 @@ class AnalysisOptions:
 # ----------------------------------------------------------------------------- the study
 
 
-def _import_worker_modules() -> None:
-    """Import what :func:`analyze_session` needs (scipy.signal and the trackers: about a
-    second of CPU) before the pool starts: forked workers inherit it instead of each
-    importing it again, and a process that analyses several studies imports it once."""
-    import importlib
-
-    for name in _WORKER_MODULES:
-        importlib.import_module(name)
-
-
+#: What :func:`analyze_session` needs (scipy.signal and the trackers: about a second of CPU),
+#: imported before the pool starts (:func:`~.executors.preload`).
 _WORKER_MODULES = (
     "scipy.fft",
     "scipy.signal",
@@ -235,7 +227,7 @@ def analyze_study(
         starts with the parameter's name). Bad data never raise: they end up in ``problems``.
     """
     from motorlab import __version__
-    from motorlab.analysis.executors import EXECUTORS, open_executor
+    from motorlab.analysis.executors import EXECUTORS, open_executor, preload
 
     options = options or AnalysisOptions()
     if executor not in EXECUTORS:
@@ -264,7 +256,7 @@ def analyze_study(
         (SessionJob(tuple(trials), options) for trials in sessions.values()),
         key=lambda job: -len(job.trials),
     )
-    _import_worker_modules()
+    preload(_WORKER_MODULES)
     with open_executor(
         executor, jobs=jobs, scheduler=scheduler, cluster_kwargs=cluster_kwargs
     ) as pool:

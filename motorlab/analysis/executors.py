@@ -16,13 +16,23 @@ from typing import Any
 from motorlab._util import exit_with_parent
 from motorlab.errors import AnalysisError, did_you_mean
 
-__all__ = ["EXECUTORS", "Executor", "open_executor"]
+__all__ = ["EXECUTORS", "Executor", "open_executor", "preload"]
 
 EXECUTORS = ("local", "dask")
 #: The longest wait for a ``scheduler`` to answer, s.
 MAX_CONNECT_TIMEOUT_S = 600.0
 
 Progress = Callable[[int, int], None]
+
+
+def preload(modules: Iterable[str]) -> None:
+    """Import what the workers will need before the pool starts: forked workers inherit the
+    modules instead of each importing them again (scipy's alone are about half a second of CPU
+    a worker), and a process that analyses several studies imports them once."""
+    import importlib
+
+    for name in modules:
+        importlib.import_module(name)
 
 
 class Executor:

@@ -358,3 +358,35 @@ def test_the_recursion_s_sensitivities_are_the_code_before_s(n):
     # (N, 4) for every N: the code before gave shape (0,) for an empty schedule
     assert jac.shape == (n, 4) and jac.dtype == jac_ref.dtype
     np.testing.assert_array_equal(jac, jac_ref.reshape(n, 4))
+
+
+def test_the_workers_import_nothing_the_analysis_had_not_imported_before_the_pool(
+    recovery_study,
+):
+    # Forked workers inherit the parent's modules: whatever a participant's analysis imports
+    # on its own (scipy's optimiser alone is about half a second) is paid once per worker.
+    # In a fresh process, as `motorlab analyze` runs, a participant imports nothing new but
+    # pieces pandas loads on first use.
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from pathlib import Path\n"
+        "import motorlab.tasks.reaching.batch as b\n"
+        "seen = []\n"
+        "run = b._participant\n"
+        "def spy(job):\n"
+        "    seen.append(set(sys.modules))\n"
+        "    out = run(job)\n"
+        "    seen.append(set(sys.modules))\n"
+        "    return out\n"
+        "b._participant = spy\n"
+        "b.analyze_reaching_study(Path(sys.argv[1]), options=b.ReachingOptions(4), jobs=1)\n"
+        "print(' '.join(sorted(seen[-1] - seen[0])))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code, str(recovery_study.study)],
+                          capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    new = done.stdout.split()
+    assert [m for m in new if not m.startswith("pandas.")] == [], new

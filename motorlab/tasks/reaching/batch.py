@@ -280,6 +280,24 @@ def _jobs(scan, options: ReachingOptions, problems: list[dict]) -> list[_Job]:
     return jobs
 
 
+#: What :func:`_participant` imports on its first call (scipy's optimiser and statistics, the
+#: reach measures and the state-space fits: about half a second of CPU), imported before the
+#: pool starts (:func:`~motorlab.analysis.executors.preload`).
+_WORKER_MODULES = (
+    "scipy.optimize",
+    "scipy.stats",
+    "motorlab.analysis.statespace",
+    "motorlab.analysis.statespace_checks",
+    "motorlab.analysis.stats",
+    "motorlab.analysis.tables",
+    "motorlab.tasks.reaching.measures",
+    "motorlab.tasks.reaching.schedule",
+    "motorlab.tasks.reaching.statespace_pinned",
+    "motorlab.tasks.reaching.trial",
+    "motorlab.session.safety",
+)
+
+
 def analyze_reaching_study(
     study: str | Path,
     *,
@@ -324,7 +342,7 @@ def analyze_reaching_study(
 
     from motorlab import __version__
     from motorlab.analysis._compiled import warm
-    from motorlab.analysis.executors import open_executor
+    from motorlab.analysis.executors import open_executor, preload
     from motorlab.analysis.study import scan_study
     from motorlab.tasks.reaching import TASK
     from motorlab.tasks.reaching.statespace_tables import study_statespace
@@ -352,8 +370,10 @@ def analyze_reaching_study(
     if not jobs_list:
         raise AnalysisError(f"{root}: no reaching session could be read")
     workers = min(jobs, len(jobs_list)) if jobs else None
-    # The state-space loops compiled (or loaded) here once: forked workers inherit them.
+    # The state-space loops compiled (or loaded) and the workers' modules imported here, once:
+    # forked workers inherit them (and the group's fits below need them too).
     warm()
+    preload(_WORKER_MODULES)
     with open_executor(executor, jobs=workers, scheduler=scheduler) as pool:
         outs = pool.map(
             _participant,
