@@ -32,6 +32,9 @@ PROTOCOL = load_protocol(SHORT)
 SETTINGS = PROTOCOL.seating("A").settings
 LIMIT_N = SETTINGS.safety.force_limit_n  # 10 N (short.yaml keeps the default limits)
 RAMP_LIMIT_S = 0.1  # the safety requirement: zero force within 100 ms
+#: Trials a test runs at most when a stall of the machine itself trips the watchdog before the
+#: event the test makes (a stall it makes, a link loss).
+ATTEMPTS = 3
 
 
 def first_spec() -> TrialSpec:
@@ -165,8 +168,9 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_udp_wrong_token_ignored_and_link_loss_ramps_the_force_to_zero():
-    token = 0x5EED_0000_1234_ABCD
+def _link_loss_trial(token: int):
+    """A paced udp trial fed stray traffic with another token, its controller killed mid-trial:
+    the loop's result."""
     port = free_port()
     peer = subprocess.Popen(
         [sys.executable, "-m", "motorlab.devices.udp_peer", "--port", str(port), "--rate",
@@ -174,16 +178,17 @@ def test_udp_wrong_token_ignored_and_link_loss_ramps_the_force_to_zero():
         env={**os.environ, "MOTORLAB_UDP_TOKEN": hex(token)},
     )  # fmt: skip
     try:
-        # A 0.25 s link timeout: a stall of the shared machine must not look like the link loss
-        # this test causes; the two-tick promise counts from detection whatever the timeout.
-        config = loop_config(
-            f"udp:127.0.0.1:{port}", token=token, connect_timeout_s=10, link_timeout_s=0.25
-        )
+        # A 0.25 s link timeout and watchdog: a stall of the shared machine must not look like
+        # the link loss this test causes (the two-tick promise counts from detection whatever
+        # the timeout), nor trip the watchdog first (the protocol's 20 ms did, with the suite's
+        # real-time tests beside a busy loop: "watchdog", not "link_lost").
+        safety = SETTINGS.safety.model_copy(update={"watchdog_period_s": 0.25})
+        config = loop_config(f"udp:127.0.0.1:{port}", token=token, connect_timeout_s=10,
+                             link_timeout_s=0.25, safety=safety)  # fmt: skip
         loop = LoopProcess(config)
         try:
             host = loop.info["local_address"]
-            spec = first_spec()
-            loop.start_trial(spec, paced=True)
+            loop.start_trial(first_spec(), paced=True)
             # Stray traffic with another token claims the hand sits at 0.12 m: it must be dropped.
             stray = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             for seq in range(1, 200):
@@ -194,14 +199,25 @@ def test_udp_wrong_token_ignored_and_link_loss_ramps_the_force_to_zero():
                 time.sleep(0.003)
             stray.close()
             peer.send_signal(signal.SIGKILL)  # the controller vanishes mid-trial
-            result = wait_result(loop)
+            return wait_result(loop)
         finally:
             loop.close()
     finally:
         peer.kill()
         peer.wait()
+
+
+def test_udp_wrong_token_ignored_and_link_loss_ramps_the_force_to_zero():
+    token = 0x5EED_0000_1234_ABCD
+    spec = first_spec()
+    stops = []
+    for _ in range(ATTEMPTS):  # a stall of 0.25 s trips the watchdog first: run it again
+        result = _link_loss_trial(token)
+        stops.append(result.stop)
+        if result.stop != "watchdog":
+            break
     s = result.data.samples
-    assert result.stop == "link_lost"
+    assert result.stop == "link_lost", stops
     # motorlab's socket is connected to the controller: the kernel drops the stray traffic
     assert result.extra["device_stats"]["dropped_token"] == 0
     assert not np.any(np.isclose(s["x1_m"], 0.12))
@@ -225,7 +241,10 @@ def test_udp_wrong_token_ignored_and_link_loss_ramps_the_force_to_zero():
 def test_a_missed_deadline_trips_the_watchdog_and_ramps_force_to_zero():
     # The paced loop itself (in this process): one tick stalls for 300 ms, three times a
     # 100 ms watchdog period (not the protocol's 20 ms: an ordinary stall of this shared
-    # machine would trip that first, before the stall this test makes).
+    # machine would trip that first, before the stall this test makes).  A loaded machine can
+    # still leave the loop unscheduled for 100 ms before tick 400 (it did, at 0.194 s, with
+    # the suite's real-time tests beside a busy loop): the watchdog then rightly trips there,
+    # and the trial is run again, at most ATTEMPTS times, for the stall the test makes.
     from motorlab.devices.registry import open_device
     from motorlab.session.constraint import YConstraint
     from motorlab.session.rtloop import run_paced_trial
@@ -233,26 +252,34 @@ def test_a_missed_deadline_trips_the_watchdog_and_ramps_force_to_zero():
 
     spec = first_spec()
     stall_at = 400
+    stall_t = (stall_at + 1) / spec.rate_hz  # the watchdog sees it on the tick after it
 
     def on_tick(i, samples):
         if i == stall_at:
             time.sleep(0.3)
 
     safety = SETTINGS.safety.model_copy(update={"watchdog_period_s": 0.1})
-    device = open_device("sim:adaptive", participant="P01")
-    result = run_paced_trial(
-        spec,
-        device,
-        guard=SafetyGuard(safety, spec.rate_hz),
-        constraint=YConstraint(SETTINGS.y_constraint),
-        paced=True,
-        on_tick=on_tick,
-    )
+    early = []
+    for _ in range(ATTEMPTS):
+        device = open_device("sim:adaptive", participant="P01")
+        result = run_paced_trial(
+            spec,
+            device,
+            guard=SafetyGuard(safety, spec.rate_hz),
+            constraint=YConstraint(SETTINGS.y_constraint),
+            paced=True,
+            on_tick=on_tick,
+        )
+        assert result.stop == "watchdog"
+        events = [e for e in result.data.events if e["type"] == "watchdog"]
+        assert len(events) == 1 and events[0]["value"] > 0.1
+        if events[0]["t_s"] >= stall_t - 1e-9:
+            break
+        early.append(events[0]["t_s"])  # a stall of the machine, before the one made here
+    else:
+        raise AssertionError(f"the machine itself stalled first in every attempt: at {early} s")
     s = result.data.samples
-    assert result.stop == "watchdog"
-    events = [e for e in result.data.events if e["type"] == "watchdog"]
-    assert len(events) == 1 and events[0]["value"] > 0.1
-    assert abs(events[0]["t_s"] - (stall_at + 1) / spec.rate_hz) < 1e-9  # the tick after it
+    assert abs(events[0]["t_s"] - stall_t) < 1e-9
     assert abs(s["force_cmd_n"][stall_at]) > 0.0  # force was on when the stall hit
     assert ramp_duration_s(s) <= RAMP_LIMIT_S
     assert np.max(result.data.timing["period_s"]) > 0.25  # the stall is in the timing record
