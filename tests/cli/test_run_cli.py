@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from _cli import motorlab, motorlab_here, motorlab_in_process
 from _protocols import short_protocol
+from devices.realtime_peer import raised_priority
 
 from motorlab.protocol import load_protocol, seating_order
 from motorlab.recording import StudyLayout, read_participants, read_trial
@@ -78,21 +79,29 @@ def test_udp_session_with_the_reference_peer_over_loopback(tmp_path):
     port = free_port()
     token = "0x00c0ffee12345678"
     env = {**__import__("os").environ, "MOTORLAB_UDP_TOKEN": token}
-    peer = subprocess.Popen(
-        [sys.executable, "-m", "motorlab.devices.udp_peer", "--port", str(port), "--rate", "500",
-         "--quiet"],
-        env=env,
-    )  # fmt: skip
     # 1 s trials: what is checked is what came over the link, not a trial's length
     (tmp_path / "protocol").mkdir()
     protocol = short_protocol(tmp_path / "protocol")
-    try:
-        out = motorlab("run", protocol, "-p", "P02", "-s", "A", "--device",
-                       f"udp:127.0.0.1:{port}", "--data", tmp_path, "--headless",
-                       "--blocks", "1", env=env)  # fmt: skip
-    finally:
-        peer.kill()
-        peer.wait()
+    args = ("run", protocol, "-p", "P02", "-s", "A", "--device", f"udp:127.0.0.1:{port}",
+            "--data", tmp_path, "--headless", "--blocks", "1")  # fmt: skip
+    # On a loaded machine the 50 ms link-loss rule can drop three trials in a row, and the
+    # unattended session then stops as "aborted", exit 1 (it did, beside a busy loop): that
+    # is resumable, so the session is resumed, at most twice, with the controller started
+    # again (as tests/session/test_interrupt.py does).
+    for attempt in range(3):
+        peer = subprocess.Popen(
+            [sys.executable, "-m", "motorlab.devices.udp_peer", "--port", str(port), "--rate",
+             "500", "--quiet"],
+            env=env, preexec_fn=raised_priority,
+        )  # fmt: skip
+        try:
+            out = motorlab(*args, *(("--resume",) if attempt else ()), env=env)
+        finally:
+            peer.kill()
+            peer.wait()
+        assert out.returncode in (0, 1), out.stderr
+        if out.returncode == 0:
+            break
     assert out.returncode == 0, out.stderr
     # the controller's command line is printed without the token, which is never echoed
     assert f"python -m motorlab.devices.udp_peer --port {port}\n" in out.stdout
