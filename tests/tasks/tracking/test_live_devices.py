@@ -28,6 +28,7 @@ from motorlab.recording import StudyLayout, read_trial
 
 from ..._cli import motorlab
 from ...cli.test_run_cli import free_port
+from ...devices.realtime_peer import raised_priority
 from ...devices.test_vendor_adapters import (
     CASES,
     force_log,
@@ -125,7 +126,7 @@ def test_a_udp_system_session_renders_the_engine_force(tmp_path):
     peer = subprocess.Popen(
         [sys.executable, "-m", "motorlab.devices.udp_peer", "--port", str(port), "--rate", "500",
          "--quiet", "--amplitude", "0.002", "--frequency", "3.0"],
-        env=env,
+        env=env, preexec_fn=raised_priority,  # keeps its rate beside a loaded machine's work
     )  # fmt: skip
     study = tmp_path / "study"
     device = f"udp:127.0.0.1:{port}"
