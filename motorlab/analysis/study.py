@@ -101,11 +101,28 @@ def _rel(root: Path, path: Path) -> str:
         return str(path)
 
 
-def _refusal(path: Path, root_real: Path, *, follow_links: bool) -> str | None:
+@dataclass(frozen=True)
+class _Folder:
+    """Where a session folder really is, and whether that is inside the study folder."""
+
+    real: Path
+    inside: bool
+
+    @classmethod
+    def of(cls, path: Path, root_real: Path) -> _Folder:
+        real = Path(os.path.realpath(path))
+        return cls(real, real.is_relative_to(root_real))
+
+
+def _refusal(
+    path: Path, root_real: Path, *, follow_links: bool, folder: _Folder | None = None
+) -> str | None:
     """Why ``path`` must not be opened, or None for a regular file the scan may pass on.
 
     Missing paths return None (the caller reports them as missing).  Checked with
-    ``os.lstat`` / ``os.stat`` only: nothing is opened here.
+    ``os.lstat`` / ``os.stat`` only: nothing is opened here.  ``folder``: the path's folder
+    (:meth:`_Folder.of`), so that a file that is not a link costs one ``lstat`` instead of
+    one for each part of its path (a study of 15,000 trials scanned in a second otherwise).
     """
     try:
         own = os.lstat(path)
@@ -113,13 +130,19 @@ def _refusal(path: Path, root_real: Path, *, follow_links: bool) -> str | None:
         return None
     except OSError as exc:
         return f"cannot be examined ({exc.strerror or exc}); not read"
-    try:
-        target = os.stat(path)
-    except OSError:
-        return "is a broken symbolic link; not read"
-    if not stat.S_ISREG(target.st_mode):
-        return f"is {describe_file_type(target.st_mode)}, not a regular file; never opened"
-    real = Path(os.path.realpath(path))
+    if folder is not None and stat.S_ISREG(own.st_mode):
+        # Not a link: the file really is where its folder really is.
+        if follow_links or folder.inside:
+            return None
+        real = folder.real / path.name
+    else:
+        try:
+            target = os.stat(path)
+        except OSError:
+            return "is a broken symbolic link; not read"
+        if not stat.S_ISREG(target.st_mode):
+            return f"is {describe_file_type(target.st_mode)}, not a regular file; never opened"
+        real = Path(os.path.realpath(path))
     if not follow_links and not real.is_relative_to(root_real):
         how = "is a symbolic link" if stat.S_ISLNK(own.st_mode) else "sits in a linked folder"
         return (
@@ -220,6 +243,9 @@ def scan_study(
                 names.add(str(proto.get("name")))
         sessions.append(SessionInfo(ref.participant, ref.seating, str(ref.path), manifest))
         listed: set[str] = set()
+        folder = _Folder.of(ref.path, root_real)
+        # Each trial's path in the study, as _rel gives it, without pathlib for each of them.
+        rel_folder = _rel(root, ref.path)
         entries = (manifest or {}).get("trials") or []
         if not isinstance(entries, list):
             problems.append(
@@ -247,11 +273,12 @@ def scan_study(
                 continue
             listed.add(name)
             path = ref.path / name
-            refusal = _refusal(path, root_real, follow_links=follow_links)
+            rel = f"{rel_folder}/{name}"
+            refusal = _refusal(path, root_real, follow_links=follow_links, folder=folder)
             if refusal is not None:
                 problems.append(
                     _problem(
-                        _rel(root, path),
+                        rel,
                         refusal,
                         participant=ref.participant,
                         seating=ref.seating,
@@ -259,10 +286,10 @@ def scan_study(
                     )
                 )
                 continue
-            if not path.is_file():
+            if not os.path.isfile(path):
                 problems.append(
                     _problem(
-                        _rel(root, path),
+                        rel,
                         "missing: listed in session.json but not in the session folder",
                         participant=ref.participant,
                         seating=ref.seating,
@@ -277,7 +304,7 @@ def scan_study(
                     "run": parsed[2],
                     "kind": parsed[3],
                     "path": str(path),
-                    "file": _rel(root, path),
+                    "file": rel,
                     "expected_sha256": _str_or_none(entry.get("sha256")),
                     "systems": tuple(str(s) for s in systems) if isinstance(systems, list) else (),
                     "block": _int_or_none(entry.get("block")),
@@ -286,16 +313,15 @@ def scan_study(
                     "recorded_verdict": _str_or_none(entry.get("verdict")),
                 }
             )
-        for path in sorted(ref.path.iterdir()):
-            parsed = parse_trial_name(path.name)
-            if (
-                path.name in listed
-                or parsed is None
-                or parsed[:2] != (ref.participant, ref.seating)
-            ):
+        for name in sorted(os.listdir(ref.path)):  # the order of sorted(iterdir())
+            if name in listed:
                 continue
-            rel = _rel(root, path)
-            refusal = _refusal(path, root_real, follow_links=follow_links)
+            parsed = parse_trial_name(name)
+            if parsed is None or parsed[:2] != (ref.participant, ref.seating):
+                continue
+            path = ref.path / name
+            rel = f"{rel_folder}/{name}"
+            refusal = _refusal(path, root_real, follow_links=follow_links, folder=folder)
             if refusal is not None:
                 problems.append(
                     _problem(
