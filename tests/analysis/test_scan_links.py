@@ -99,5 +99,6 @@ def test_a_session_folder_linked_from_outside_is_refused_file_by_file(linked_stu
     assert by_file[f"sub-P01/ses-A/{_name('P01', 3)}"].startswith("is a symbolic link leading")
     assert not [f for f in by_file if f.startswith("sub-P03/")]  # linked from inside: read
     assert {t.file for t in scan.tasks if t.participant == "P03"} == {
-        f"sub-P03/ses-A/{_name('P03', 1)}", f"sub-P03/ses-A/{_name('P03', 2)}"
+        f"sub-P03/ses-A/{_name('P03', 1)}",
+        f"sub-P03/ses-A/{_name('P03', 2)}",
     }
