@@ -375,12 +375,25 @@ def analyze_reaching_study(
     warm()
     preload(_WORKER_MODULES)
     with open_executor(executor, jobs=workers, scheduler=scheduler) as pool:
+        # One participant per task: four a task (the default) sent 20 participants to two
+        # workers as 12 and 8, and the analysis waited on the first for a third of its time.
         outs = pool.map(
             _participant,
             jobs_list,
             progress=None if progress is None else lambda d, n: progress("participants", d, n),
+            chunk_size=1,
         )
         n_workers, executor_name = pool.workers, pool.name
+        curves = [o["curve"] for o in outs if len(o["curve"])]
+        curves = pd.concat(curves, ignore_index=True) if curves else pd.DataFrame()
+        group = None
+        if len(curves) and curves["participant"].nunique() >= 2:
+            # The group's two models fitted at once, one a worker (with its bootstrap, the
+            # longest stretch of the analysis that only one core worked on).
+            group = group_fits(
+                curves, n_boot=options.bootstrap, seed=options.seed, gain=options.gain,
+                mapper=lambda fn, items: pool.map(fn, items, chunk_size=1),
+            )  # fmt: skip
     for o in outs:
         # a listed file that is not there is the scan's problem row already
         problems += [
@@ -392,12 +405,8 @@ def analyze_reaching_study(
         pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=TRIALS_COLUMNS)
     )
     fit_rows = [r for o in outs for r in o["fits"]]
-    curves = [o["curve"] for o in outs if len(o["curve"])]
-    curves = pd.concat(curves, ignore_index=True) if curves else pd.DataFrame()
-    if len(curves) and curves["participant"].nunique() >= 2:
-        rows, group_curve, p = group_fits(
-            curves, n_boot=options.bootstrap, seed=options.seed, gain=options.gain
-        )
+    if group is not None:
+        rows, group_curve, p = group
         fit_rows += rows
         curves = pd.concat([curves, group_curve], ignore_index=True)
         problems += [{"file": "", "problem": x} for x in p]

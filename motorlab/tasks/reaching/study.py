@@ -26,7 +26,7 @@ Every row has the trial's validity (``status``, ``excluded``, ``reason``:
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -418,7 +418,30 @@ def _mode(values):
     return vals[np.argmax(counts)]
 
 
-def group_fits(curves, *, n_boot: int = 200, seed: int = 0, gain: str | None = None):
+def _group_model(item: tuple) -> tuple[Any, str | None]:
+    """One model's group fit with its bootstrap: ``(bootstrap, None)`` or ``(None, problem)``
+    (a module-level function, so that a pool's worker can run it)."""
+    from motorlab.analysis.statespace import bootstrap_group_state_space
+
+    model, fs, ys, cs, n_boot, seed, gain, error = item
+    try:
+        boot = bootstrap_group_state_space(
+            fs, ys, clamp=cs, n_boot=n_boot, seed=_rng(seed, GROUP, model), model=model,
+            gain=gain, error=error,
+        )  # fmt: skip
+    except AnalysisError as exc:
+        return None, f"{model} group fit not made: {exc}"
+    return boot, None
+
+
+def group_fits(
+    curves,
+    *,
+    n_boot: int = 200,
+    seed: int = 0,
+    gain: str | None = None,
+    mapper: Callable[[Callable, list], list] | None = None,
+):
     """The group's fits (participants resampled) and curve from the participants' curves.
 
     The measured curve is, per run, the mean over the participants who measured it; the model
@@ -432,11 +455,12 @@ def group_fits(curves, *, n_boot: int = 200, seed: int = 0, gain: str | None = N
     as in :func:`participant_fits`; the group's error measure is the participants' (per run,
     the mean over those not clamped, against the mean ``f`` they had).
 
+    ``mapper(fn, items)``, a list of ``fn(item)`` in order, runs the two models' fits (a pool's
+    map runs them at once; by default one after the other, here).
+
     Returns ``(fit_rows, curve, problems)`` as :func:`participant_fits`.
     """
     import pandas as pd
-
-    from motorlab.analysis.statespace import bootstrap_group_state_space
 
     people = sorted(set(curves["participant"]))
     present = curves.groupby("run")["participant"].nunique()
@@ -468,16 +492,13 @@ def group_fits(curves, *, n_boot: int = 200, seed: int = 0, gain: str | None = N
         n_err = np.isfinite(errs).sum(axis=0)
         curve["error"] = np.where(n_err > 0, np.nansum(errs, axis=0) / np.maximum(n_err, 1),
                                   np.nan)  # fmt: skip
+    items = [(model, fs, ys, cs, n_boot, seed, gain, error) for model, _ in _MODELS]
+    done = mapper(_group_model, items) if mapper is not None else [_group_model(i) for i in items]
     rows, problems = [], []
-    for model, column in _MODELS:
+    for (_, column), (boot, problem) in zip(_MODELS, done, strict=True):
         curve[column] = math.nan
-        try:
-            boot = bootstrap_group_state_space(
-                fs, ys, clamp=cs, n_boot=n_boot, seed=_rng(seed, GROUP, model), model=model,
-                gain=gain, error=error,
-            )  # fmt: skip
-        except AnalysisError as exc:
-            problems.append(f"{model} group fit not made: {exc}")
+        if boot is None:
+            problems.append(problem)
             continue
         curve[column] = boot.fit.curve
         rows.append(_fit_row(GROUP, boot))
