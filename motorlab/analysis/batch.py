@@ -272,47 +272,40 @@ def analyze_study(
         timings["sessions_wall_s"] = time.perf_counter() - t0
         workers = pool.workers
         executor_name = pool.name
-        by_index = {o.index: o for s in done for o in s.outcomes}
-        outcomes = [by_index[t.index] for t in scan.tasks]
-        timings["read_cpu_s"] = sum(o.read_s for o in outcomes)
-        timings["track_cpu_s"] = sum(o.track_s for o in outcomes)
-        timings["fit_trials_cpu_s"] = sum(o.fit_s for o in outcomes)
-        for task, o in zip(scan.tasks, outcomes, strict=True):
-            if not o.excluded:
-                continue
-            if o.reason.startswith("missing:") and task.file in seen_problem_files:
-                continue
-            problems.append(
-                {
-                    "file": task.file,
-                    "problem": o.reason if o.problem else f"excluded ({o.status}): {o.reason}",
-                    "error_type": o.error_type,
-                    "stage": "read" if o.meta is None else "trial" if o.problem else "validity",
-                    "participant": task.participant,
-                    "seating": task.seating,
-                    "run": task.run,
-                }
-            )
-
-        trials, _groups = trial_table(scan, outcomes, options.estimators)
-        # The cells in the order _cells gives them for the whole study: by participant, seating
-        # and system, then the estimators' order.
-        order = {e: i for i, e in enumerate(options.estimators)}
-        cells = sorted(
-            (c for s in done for c in s.cells), key=lambda c: (c["key"][:3], order[c["key"][3]])
+    by_index = {o.index: o for s in done for o in s.outcomes}
+    outcomes = [by_index[t.index] for t in scan.tasks]
+    timings["read_cpu_s"] = sum(o.read_s for o in outcomes)
+    timings["track_cpu_s"] = sum(o.track_s for o in outcomes)
+    timings["fit_trials_cpu_s"] = sum(o.fit_s for o in outcomes)
+    for task, o in zip(scan.tasks, outcomes, strict=True):
+        if not o.excluded:
+            continue
+        if o.reason.startswith("missing:") and task.file in seen_problem_files:
+            continue
+        problems.append(
+            {
+                "file": task.file,
+                "problem": o.reason if o.problem else f"excluded ({o.status}): {o.reason}",
+                "error_type": o.error_type,
+                "stage": "read" if o.meta is None else "trial" if o.problem else "validity",
+                "participant": task.participant,
+                "seating": task.seating,
+                "run": task.run,
+            }
         )
-        timings["fit_cells_cpu_s"] = sum(c["row"].pop("fit_s") for c in cells if c["row"])
-        fits = fits_table(cells, options, protocol, problems)
-        t0 = time.perf_counter()
 
-        # The tests run on the workers, one a task: the mixed models of a seating with cells
-        # missing are about a second of one core, which the other core would wait out.
-        def on_workers(fn, items):
-            report = None if progress is None else lambda d, n: progress("statistics", d, n)
-            return pool.map(fn, items, chunk_size=1, progress=report)
-
-        anova, pairwise = statistics(fits, options, protocol, problems, mapper=on_workers)
-        timings["statistics_s"] = time.perf_counter() - t0
+    trials, _groups = trial_table(scan, outcomes, options.estimators)
+    # The cells in the order _cells gives them for the whole study: by participant, seating
+    # and system, then the estimators' order.
+    order = {e: i for i, e in enumerate(options.estimators)}
+    cells = sorted(
+        (c for s in done for c in s.cells), key=lambda c: (c["key"][:3], order[c["key"][3]])
+    )
+    timings["fit_cells_cpu_s"] = sum(c["row"].pop("fit_s") for c in cells if c["row"])
+    fits = fits_table(cells, options, protocol, problems)
+    t0 = time.perf_counter()
+    anova, pairwise = statistics(fits, options, protocol, problems, progress)
+    timings["statistics_s"] = time.perf_counter() - t0
     learning, sessions = learning_tables(scan, outcomes, protocol, settings)
     problems_df = sort_problems(problems)
     timings["total_s"] = time.perf_counter() - t_start

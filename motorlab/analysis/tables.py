@@ -10,7 +10,6 @@ column tuples here are the tables' fixed contract (``docs/analysis.md``).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -363,52 +362,109 @@ def fits_table(cells, options, protocol, problems: list[dict]):
     return fits.drop(columns="_e").reset_index(drop=True)
 
 
-def statistics(
-    fits,
-    options,
-    protocol,
-    problems: list[dict],
-    progress=None,
-    mapper: Callable[[Callable, list], list] | None = None,
-):
+def statistics(fits, options, protocol, problems: list[dict], progress=None):
     """anova.csv and pairwise.csv from fits.csv: per seating, tested metric and estimator.
 
     The omnibus test is a repeated-measures ANOVA when every participant has every level, else
     a mixed model (:func:`~motorlab.analysis.stats.omnibus`); the pairwise comparisons are
     Bonferroni-corrected paired t-tests. Every cell or participant left out is noted in
-    ``problems``. ``progress(stage, done, total)`` is called after each test.  ``mapper(fn,
-    items)``, a list of ``fn(item)`` in order, runs the tests (a pool's map runs them on its
-    workers, and then reports the progress itself; by default they run here, in turn).
+    ``problems``. ``progress(stage, done, total)`` is called after each test.
     """
     import pandas as pd
 
+    from motorlab.analysis.stats import omnibus, pairwise_ttests
+
+    anova_rows = []
+    pair_rows = []
     seatings = [s for s in protocol.seating_ids if s in set(fits["seating"])]
     seatings += sorted(set(fits["seating"]) - set(seatings))
-    subs = {}
-    for seating in seatings:
-        for est in options.estimators:
-            sub = fits[(fits["seating"] == seating) & (fits["estimator"] == est)]
-            levels = _level_order(protocol, seating) or sorted(set(sub["system"]))
-            subs[seating, est] = (sub, levels + sorted(set(sub["system"]) - set(levels)))
-    items = [
-        (*subs[s, e], s, m.column, e)
-        for s in seatings
-        for m in TESTED_METRICS
-        for e in options.estimators
+    combos = [
+        (s, m.column, e) for s in seatings for m in TESTED_METRICS for e in options.estimators
     ]
-    if mapper is not None:
-        done = mapper(_tests, items)
-    else:
-        done = []
-        for i, item in enumerate(items, start=1):
-            done.append(_tests(item))
-            if progress is not None:
-                progress("statistics", i, len(items))
-    anova_rows, pair_rows = [], []
-    for row, pairs, notes in done:
-        anova_rows.append(row)
-        pair_rows += pairs
-        problems += notes
+    for i, (seating, metric, est) in enumerate(combos, start=1):
+        sub = fits[(fits["seating"] == seating) & (fits["estimator"] == est)].copy()
+        levels = _level_order(protocol, seating) or sorted(set(sub["system"]))
+        levels += sorted(set(sub["system"]) - set(levels))
+        # Arrays, not Series: a masked assignment to a Series cost more than the test.
+        value = sub[metric].to_numpy(dtype=float, copy=True)
+        why = np.full(len(sub), "", dtype=object)
+        why[sub["n_repetitions"].to_numpy() == 0] = "no usable repetition"
+        why[(why == "") & ~np.isfinite(value)] = "fit failed"
+        if metric == "tau_per_s":
+            bound = (why == "") & np.asarray(~sub["converged"], dtype=bool)
+            why[bound] = "tau on the bound of the allowed range (not identified)"
+            value[bound] = math.nan
+        value[why != ""] = math.nan
+        sub[metric] = value
+        for i in np.flatnonzero(why != ""):
+            idx = sub.index[i]
+            problems.append(
+                {
+                    "file": "",
+                    "problem": f"cell left out: {why[i]}",
+                    "stage": "statistics",
+                    "participant": sub.at[idx, "participant"],
+                    "seating": seating,
+                    "system": sub.at[idx, "system"],
+                    "estimator": est,
+                    "metric": metric,
+                }
+            )
+        present = set(sub["participant"])
+        # A participant with no row at all in this seating for some level is also missing.
+        grid = pd.MultiIndex.from_product(
+            [sorted(present), levels], names=["participant", "system"]
+        )
+        data = sub.set_index(["participant", "system"])[[metric]].reindex(grid).reset_index()
+        data["system"] = pd.Categorical(data["system"], categories=levels)
+        base = {"seating": seating, "metric": metric, "estimator": est}
+        try:
+            res = omnibus(data, dv=metric, within="system", subject="participant").iloc[0]
+            anova_rows.append({**base, **res.to_dict()})
+        except AnalysisError as exc:
+            anova_rows.append({**base, "method": "not_run", "n_participants": len(present)})
+            problems.append(
+                {
+                    "file": "",
+                    "problem": f"omnibus test not run: {exc}",
+                    "stage": "statistics",
+                    "seating": seating,
+                    "estimator": est,
+                    "metric": metric,
+                }
+            )
+            res = None
+        if res is not None:
+            for col, text in (
+                (
+                    "incomplete",
+                    "lacks some levels: in the mixed model; pairs with the missing "
+                    "levels leave them out",
+                ),
+                ("dropped", "has no usable value in this seating: left out of every test"),
+            ):
+                for pid in filter(None, str(res.get(col) or "").split(",")):
+                    problems.append(
+                        {
+                            "file": "",
+                            "problem": f"participant {text}",
+                            "stage": "statistics",
+                            "participant": pid,
+                            "seating": seating,
+                            "estimator": est,
+                            "metric": metric,
+                        }
+                    )
+        try:
+            pw = pairwise_ttests(
+                data, dv=metric, within="system", subject="participant", nan_policy="pairwise"
+            )
+            for _, r in pw.iterrows():
+                pair_rows.append({**base, **r.to_dict()})
+        except AnalysisError:
+            pass
+        if progress is not None:
+            progress("statistics", i, len(combos))
     anova = pd.DataFrame(anova_rows)
     for col in ANOVA_COLUMNS:
         if col not in anova.columns:
@@ -420,96 +476,6 @@ def statistics(
             pairwise[col] = math.nan
     pairwise = pairwise[list(PAIRWISE_COLUMNS)]
     return anova.reset_index(drop=True), pairwise.reset_index(drop=True)
-
-
-def _tests(item: tuple) -> tuple[dict, list[dict], list[dict]]:
-    """One seating's omnibus test and pairwise comparisons of one metric and estimator:
-    ``(anova row, pairwise rows, problem rows)`` (module-level, for a pool's worker)."""
-    import pandas as pd
-
-    from motorlab.analysis.stats import omnibus, pairwise_ttests
-
-    sub, levels, seating, metric, est = item
-    sub = sub.copy()
-    problems: list[dict] = []
-    pair_rows: list[dict] = []
-    # Arrays, not Series: a masked assignment to a Series cost more than the test.
-    value = sub[metric].to_numpy(dtype=float, copy=True)
-    why = np.full(len(sub), "", dtype=object)
-    why[sub["n_repetitions"].to_numpy() == 0] = "no usable repetition"
-    why[(why == "") & ~np.isfinite(value)] = "fit failed"
-    if metric == "tau_per_s":
-        bound = (why == "") & np.asarray(~sub["converged"], dtype=bool)
-        why[bound] = "tau on the bound of the allowed range (not identified)"
-        value[bound] = math.nan
-    value[why != ""] = math.nan
-    sub[metric] = value
-    for i in np.flatnonzero(why != ""):
-        idx = sub.index[i]
-        problems.append(
-            {
-                "file": "",
-                "problem": f"cell left out: {why[i]}",
-                "stage": "statistics",
-                "participant": sub.at[idx, "participant"],
-                "seating": seating,
-                "system": sub.at[idx, "system"],
-                "estimator": est,
-                "metric": metric,
-            }
-        )
-    present = set(sub["participant"])
-    # A participant with no row at all in this seating for some level is also missing.
-    grid = pd.MultiIndex.from_product([sorted(present), levels], names=["participant", "system"])
-    data = sub.set_index(["participant", "system"])[[metric]].reindex(grid).reset_index()
-    data["system"] = pd.Categorical(data["system"], categories=levels)
-    base = {"seating": seating, "metric": metric, "estimator": est}
-    try:
-        res = omnibus(data, dv=metric, within="system", subject="participant").iloc[0]
-        anova_row = {**base, **res.to_dict()}
-    except AnalysisError as exc:
-        anova_row = {**base, "method": "not_run", "n_participants": len(present)}
-        problems.append(
-            {
-                "file": "",
-                "problem": f"omnibus test not run: {exc}",
-                "stage": "statistics",
-                "seating": seating,
-                "estimator": est,
-                "metric": metric,
-            }
-        )
-        res = None
-    if res is not None:
-        for col, text in (
-            (
-                "incomplete",
-                "lacks some levels: in the mixed model; pairs with the missing "
-                "levels leave them out",
-            ),
-            ("dropped", "has no usable value in this seating: left out of every test"),
-        ):
-            for pid in filter(None, str(res.get(col) or "").split(",")):
-                problems.append(
-                    {
-                        "file": "",
-                        "problem": f"participant {text}",
-                        "stage": "statistics",
-                        "participant": pid,
-                        "seating": seating,
-                        "estimator": est,
-                        "metric": metric,
-                    }
-                )
-    try:
-        pw = pairwise_ttests(
-            data, dv=metric, within="system", subject="participant", nan_policy="pairwise"
-        )
-        for _, r in pw.iterrows():
-            pair_rows.append({**base, **r.to_dict()})
-    except AnalysisError:
-        pass
-    return anova_row, pair_rows, problems
 
 
 def learning_tables(
