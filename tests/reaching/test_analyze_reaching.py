@@ -55,6 +55,20 @@ def read(out: Path, name: str) -> pd.DataFrame:
     return pd.read_csv(out / f"{name}.csv", keep_default_na=True)
 
 
+def test_one_process_gives_every_table_of_the_commands_two_workers(recovery, tmp_path):
+    # The command ran with -j 2: participants and the group's two models on two workers.
+    # Here everything runs in this process, one after the other; the numbers may not differ.
+    study, out = recovery
+    res = analyze_reaching_study(study, options=ReachingOptions(bootstrap=BOOT), jobs=1)
+    mine = write_reaching_results(res, tmp_path / "one")
+    compared = 0
+    for name, path in mine.items():
+        if path.suffix == ".csv":
+            assert path.read_bytes() == (out / path.name).read_bytes(), name
+            compared += 1
+    assert compared >= 8 and "group" in set(res.fits["participant"])
+
+
 def test_every_output_file_has_its_columns(recovery):
     study, out = recovery
     expected = {
