@@ -9,9 +9,11 @@ code before the kernels (plain Python loops), and the golden studies check whole
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
+import warnings
 
 import numpy as np
 import pytest
@@ -148,6 +150,40 @@ def test_without_numba_s_compilation_the_python_functions_run():
                          timeout=120, check=True)  # fmt: skip
     x, _ = model.run_states(np.ones(5), np.ones(5), (0.9, 0.1, 0.99, 0.01), (0.0, 0.0), False)
     assert out.stdout.strip() == repr(x.tolist())
+
+
+def _from_source(source: str):
+    """A function defined from text: numba finds no file to cache its machine code beside."""
+    namespace: dict = {}
+    exec(source, namespace)  # the tests' own constant source
+    return namespace["f"]
+
+
+def test_a_loop_with_nowhere_to_cache_is_compiled_in_memory():
+    # numba's cache=True refuses a function it cannot cache (here: no file; for an installed
+    # package, no writable folder): the kernel is then compiled without a cache.
+    kernel = _compiled.Kernel(_from_source("def f(x):\n    return x * 2.0 + 1.0\n"), None)
+    with _no_warning():
+        assert kernel(3.0) == 7.0
+    assert kernel.is_compiled
+
+
+def test_a_loop_numba_cannot_compile_warns_once_and_runs_as_python():
+    # Code numba's version does not take (an object() here): one warning, then Python.
+    source = "def f(x):\n    marker = object()\n    return x * 2.0 if marker else 0.0\n"
+    kernel = _compiled.Kernel(_from_source(source), None)
+    with pytest.warns(RuntimeWarning, match="numba could not compile f .*the same numbers"):
+        assert kernel(3.0) == 6.0
+    with _no_warning():
+        assert kernel(4.0) == 8.0
+    assert not kernel.is_compiled
+
+
+@contextlib.contextmanager
+def _no_warning():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        yield
 
 
 def test_a_session_s_modules_do_not_load_numba():
