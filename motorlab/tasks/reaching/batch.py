@@ -376,7 +376,7 @@ def analyze_reaching_study(
     preload(_WORKER_MODULES)
     with open_executor(executor, jobs=workers, scheduler=scheduler) as pool:
         # One participant per task: four a task (the default) sent 20 participants to two
-        # workers as 12 and 8, and the analysis waited on the first for a third of its time.
+        # workers as 12 and 8, and the analysis waited on the first for four participants.
         outs = pool.map(
             _participant,
             jobs_list,
