@@ -194,6 +194,57 @@ def host_ramp_start(values: np.ndarray, ticks: int) -> tuple[int, int] | None:
     return None
 
 
+def _controller_log(ticks: int, *, host_hz: float, device_hz: float, force: float = 1.1,
+                    j_of_row=None) -> np.ndarray:  # fmt: skip
+    """A controller's log of a swing whose fall is cut by the host's ramp: the swing's rise and
+    part of its fall (a cosine, not on the ramp's grid), then the guard's ramp from ``force``
+    over ``ticks`` host ticks as the controller renders it, row by row at its own rate
+    (``j_of_row(k)``: the host tick row ``k`` shows; by default the rates' own), then zeros."""
+    swing_t = np.arange(0.0, 0.3, 1.0 / device_hz)
+    swing = 1.3 * np.sin(np.pi * swing_t / 0.4)  # peak at 0.2 s, falling to ~1.1 at 0.3 s
+    fall = swing * force / swing[-1]
+    n = int(np.ceil(ticks * device_hz / host_hz)) + 1
+    j_of_row = j_of_row or (lambda k: min(ticks, int(k * host_hz / device_hz)))
+    ramp = np.array([force * (1.0 - j_of_row(k) / ticks) for k in range(n)])
+    fx = np.concatenate([fall, ramp, np.zeros(20)])
+    t = np.arange(fx.size) / device_hz
+    return np.stack([t, fx, np.zeros_like(fx), fx, np.zeros_like(fx)], axis=1)
+
+
+@pytest.mark.parametrize(
+    "ticks, host_hz, device_hz",
+    [(10, 500.0, 1000.0), (40, 1000.0, 1000.0), (250, 1000.0, 500.0), (40, 500.0, 2000.0)],
+)
+def test_the_ramp_check_takes_the_guard_s_ramp_at_other_lengths_and_rates(
+    ticks, host_hz, device_hz
+):
+    # The check the SIGINT and console tests make, on logs whose every value is known: exact
+    # ramps pass at other ramp lengths and rates than the shipped protocol's, with the host
+    # ticks a loaded machine skips and repeats too; a step, a curve and a short ramp fail.
+    ramp_s = ticks / host_hz
+    assert_host_ramp(ramp_of(_controller_log(ticks, host_hz=host_hz, device_hz=device_hz)),
+                     ticks, ramp_s)  # fmt: skip
+    rng = np.random.default_rng(ticks)
+    jumps = np.cumsum(rng.choice([0, 1, 1, 2], size=4 * ticks))  # skipped and repeated ticks
+    ragged = _controller_log(ticks, host_hz=host_hz, device_hz=host_hz,
+                             j_of_row=lambda k: min(ticks, int(jumps[k])))  # fmt: skip
+    assert_host_ramp(ramp_of(ragged), ticks, ramp_s)
+    step = _controller_log(ticks, host_hz=host_hz, device_hz=device_hz,
+                           j_of_row=lambda k: 0 if k < 3 else ticks)  # fmt: skip
+    curve = _controller_log(
+        ticks,
+        host_hz=host_hz,
+        device_hz=device_hz,
+        j_of_row=lambda k: min(ticks, ticks * (1 - np.exp(-k / ticks * 4))),
+    )
+    per_row = host_hz / device_hz  # host ticks a controller row
+    short = _controller_log(ticks, host_hz=host_hz, device_hz=device_hz,
+                            j_of_row=lambda k: min(ticks, int(4 * k * per_row)))  # fmt: skip
+    for bad in (step, curve, short):
+        with pytest.raises(AssertionError):
+            assert_host_ramp(ramp_of(bad), ticks, ramp_s)
+
+
 def test_sigint_to_the_process_group_ramps_the_force_and_resume_completes(tmp_path, protocol_file):
     port = free_port()
     device = f"udp:127.0.0.1:{port}"
