@@ -360,15 +360,23 @@ def test_the_recursion_s_sensitivities_are_the_code_before_s(n):
     np.testing.assert_array_equal(jac, jac_ref.reshape(n, 4))
 
 
-def test_the_workers_import_nothing_the_analysis_had_not_imported_before_the_pool(
-    recovery_study,
-):
+def test_the_workers_import_nothing_the_analysis_had_not_imported_before_the_pool(tmp_path):
     # Forked workers inherit the parent's modules: whatever a participant's analysis imports
     # on its own (scipy's optimiser alone is about half a second) is paid once per worker.
     # In a fresh process, as `motorlab analyze` runs, a participant imports nothing new but
-    # pieces pandas loads on first use.
+    # pieces pandas loads on first use.  (One short participant: the shared three-participant
+    # study cost this test's worker 16 s to build for it alone.)
     import subprocess
     import sys
+
+    from _reaching import SHIPPED_REACHING, shortened
+
+    from motorlab.tasks.reaching.simulate import simulate_reaching_study
+
+    shipped = {p.stem: p for p in SHIPPED_REACHING}["reaching-spontaneous-recovery"]
+    study = tmp_path / "study"
+    simulate_reaching_study(shortened(shipped, tmp_path, [8, 24, 6, 12]), study, participants=1,
+                            jobs=1)  # fmt: skip
 
     code = (
         "import sys\n"
@@ -385,7 +393,7 @@ def test_the_workers_import_nothing_the_analysis_had_not_imported_before_the_poo
         "b.analyze_reaching_study(Path(sys.argv[1]), options=b.ReachingOptions(4), jobs=1)\n"
         "print(' '.join(sorted(seen[-1] - seen[0])))\n"
     )
-    done = subprocess.run([sys.executable, "-c", code, str(recovery_study.study)],
+    done = subprocess.run([sys.executable, "-c", code, str(study)],
                           capture_output=True, text=True, timeout=300)  # fmt: skip
     assert done.returncode == 0, done.stderr
     new = done.stdout.split()
