@@ -385,23 +385,14 @@ def participant_fits(
     participant = str(trials["participant"].iloc[0])
     curve = _schedule(for_fits(trials), runs)
     curve.insert(0, "participant", participant)
-    rows, problems = [], []
     f = curve["perturbation"].to_numpy(float)
     c = curve["clamped"].to_numpy(bool)
     y = curve["measured"].to_numpy(float)
     error, gain = _error_and_gain(curve["error"].to_numpy(float), gain)
-    for model, column in _MODELS:
-        curve[column] = math.nan
-        try:
-            boot = bootstrap_state_space(
-                f, y, clamp=c, n_boot=n_boot, seed=_rng(seed, participant, model), model=model,
-                gain=gain, error=error,
-            )  # fmt: skip
-        except AnalysisError as exc:
-            problems.append(f"{model} fit of {participant} not made: {exc}")
-            continue
-        curve[column] = boot.fit.curve
-        rows.append(_fit_row(participant, boot))
+    rows, problems = _fit_models(
+        curve, bootstrap_state_space, participant, f"fit of {participant}", f, y, c,
+        n_boot=n_boot, seed=seed, gain=gain, error=error,
+    )  # fmt: skip
     return rows, curve[list(CURVES_COLUMNS)], problems
 
 
@@ -418,20 +409,37 @@ def _mode(values):
     return vals[np.argmax(counts)]
 
 
-def _group_model(item: tuple) -> tuple[Any, str | None]:
-    """One model's group fit with its bootstrap: ``(bootstrap, None)`` or ``(None, problem)``
-    (a module-level function, so that a pool's worker can run it)."""
-    from motorlab.analysis.statespace import bootstrap_group_state_space
-
-    model, fs, ys, cs, n_boot, seed, gain, error = item
+def _fit_model(item: tuple) -> tuple[Any, str | None]:
+    """One model's fit with its bootstrap: ``(bootstrap, None)`` or ``(None, problem)`` (a
+    module-level function, so that a pool's worker can run it)."""
+    bootstrap, label, what, model, f, y, clamp, n_boot, seed, gain, error = item
     try:
-        boot = bootstrap_group_state_space(
-            fs, ys, clamp=cs, n_boot=n_boot, seed=_rng(seed, GROUP, model), model=model,
+        boot = bootstrap(
+            f, y, clamp=clamp, n_boot=n_boot, seed=_rng(seed, label, model), model=model,
             gain=gain, error=error,
         )  # fmt: skip
     except AnalysisError as exc:
-        return None, f"{model} group fit not made: {exc}"
+        return None, f"{model} {what} not made: {exc}"
     return boot, None
+
+
+def _fit_models(curve, bootstrap, label, what, f, y, clamp, *, n_boot, seed, gain, error,
+                mapper=None):  # fmt: skip
+    """Both models fitted by ``bootstrap`` (a participant's or the group's), each one's
+    fitted curve put into ``curve``: ``(fit_rows, problems)``.  ``mapper`` as in
+    :func:`group_fits`."""
+    items = [(bootstrap, label, what, model, f, y, clamp, n_boot, seed, gain, error)
+             for model, _ in _MODELS]  # fmt: skip
+    done = mapper(_fit_model, items) if mapper is not None else [_fit_model(i) for i in items]
+    rows, problems = [], []
+    for (_, column), (boot, problem) in zip(_MODELS, done, strict=True):
+        curve[column] = math.nan
+        if boot is None:
+            problems.append(problem)
+            continue
+        curve[column] = boot.fit.curve
+        rows.append(_fit_row(label, boot))
+    return rows, problems
 
 
 def group_fits(
@@ -461,6 +469,8 @@ def group_fits(
     Returns ``(fit_rows, curve, problems)`` as :func:`participant_fits`.
     """
     import pandas as pd
+
+    from motorlab.analysis.statespace import bootstrap_group_state_space
 
     people = sorted(set(curves["participant"]))
     present = curves.groupby("run")["participant"].nunique()
@@ -492,16 +502,10 @@ def group_fits(
         n_err = np.isfinite(errs).sum(axis=0)
         curve["error"] = np.where(n_err > 0, np.nansum(errs, axis=0) / np.maximum(n_err, 1),
                                   np.nan)  # fmt: skip
-    items = [(model, fs, ys, cs, n_boot, seed, gain, error) for model, _ in _MODELS]
-    done = mapper(_group_model, items) if mapper is not None else [_group_model(i) for i in items]
-    rows, problems = [], []
-    for (_, column), (boot, problem) in zip(_MODELS, done, strict=True):
-        curve[column] = math.nan
-        if boot is None:
-            problems.append(problem)
-            continue
-        curve[column] = boot.fit.curve
-        rows.append(_fit_row(GROUP, boot))
+    rows, problems = _fit_models(
+        curve, bootstrap_group_state_space, GROUP, "group fit", fs, ys, cs,
+        n_boot=n_boot, seed=seed, gain=gain, error=error, mapper=mapper,
+    )  # fmt: skip
     return rows, pd.DataFrame(curve)[list(CURVES_COLUMNS)], problems
 
 
