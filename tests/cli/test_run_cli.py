@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from _cli import motorlab, motorlab_here, motorlab_in_process
 from _protocols import short_protocol
-from devices.realtime_peer import raised_priority
+from devices.realtime_peer import aborted_by_a_loaded_machine, raised_priority
 
 from motorlab.protocol import load_protocol, seating_order
 from motorlab.recording import StudyLayout, read_participants, read_trial
@@ -99,7 +99,8 @@ def test_udp_session_with_the_reference_peer_over_loopback(tmp_path):
         finally:
             peer.kill()
             peer.wait()
-        assert out.returncode in (0, 1), out.stderr
+        said = out.stdout + out.stderr
+        assert out.returncode == 0 or aborted_by_a_loaded_machine(said), said
         if out.returncode == 0:
             break
     assert out.returncode == 0, out.stderr

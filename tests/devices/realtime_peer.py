@@ -26,6 +26,15 @@ CONTROLLER_FIFO = 10
 CONTROLLER_NICE = -10
 
 
+def aborted_by_a_loaded_machine(said: str) -> bool:
+    """Whether a session's output says it stopped because three trials in a row were dropped
+    for a link loss or a missed deadline: what a loaded machine causes, and the one ending a
+    test may resume a session for (any other stop is the test's failure)."""
+    return any(
+        f"trials in a row stopped early ({why})" in said for why in ("link_lost", "watchdog")
+    )
+
+
 def raised_priority() -> None:
     """SCHED_FIFO :data:`CONTROLLER_FIFO` for this process where allowed, else the nice value
     :data:`CONTROLLER_NICE` (a child's ``preexec_fn``: threads it starts inherit it); never

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from devices.realtime_peer import raised_priority
+from devices.realtime_peer import aborted_by_a_loaded_machine, raised_priority
 
 from motorlab.protocol import load_protocol
 from motorlab.recording import StudyLayout
@@ -295,7 +295,8 @@ def test_sigint_to_the_process_group_ramps_the_force_and_resume_completes(tmp_pa
             _, err = again.communicate(timeout=120)
         finally:
             controller.wait(timeout=10)
-        assert again.returncode in (0, 1), err.decode() + out.read_text()
+        said = err.decode() + out.read_text()
+        assert again.returncode == 0 or aborted_by_a_loaded_machine(said), said
         if again.returncode == 0:
             break
     assert again.returncode == 0, err.decode() + out.read_text()
