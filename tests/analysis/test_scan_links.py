@@ -30,6 +30,8 @@ def _session(folder: Path, participant: str, listed: list[int], files: dict[int,
         path = folder / _name(participant, run)
         if what == "file":
             path.write_bytes(b"not read by the scan")
+        elif what == "fifo":
+            os.mkfifo(path)
         else:
             path.symlink_to(what)
     trials = [{"file": _name(participant, run), "run": run, "kind": "learning"} for run in listed]
@@ -46,9 +48,11 @@ def linked_study(tmp_path):
     study.mkdir()
     (study / "participants.tsv").write_text("participant_id\nsub-P01\nsub-P02\nsub-P03\n")
     p01 = study / "sub-P01" / "ses-A"
-    # A real folder: a file, a link to it, a link leaving the study, an unlisted file.
-    _session(p01, "P01", [1, 2, 3],
-             {1: "file", 2: p01 / _name("P01", 1), 3: outside / "stray.mcap", 4: "file"})  # fmt: skip
+    # A real folder: a file, a link to it, a link leaving the study, an unlisted file, a link
+    # to nothing and a FIFO.
+    _session(p01, "P01", [1, 2, 3, 5, 6],
+             {1: "file", 2: p01 / _name("P01", 1), 3: outside / "stray.mcap", 4: "file",
+              5: outside / "gone.mcap", 6: "fifo"})  # fmt: skip
     # A folder linked from outside the study: its files, and a link back into the study.
     _session(outside / "ses-A", "P02", [1],
              {1: "file", 2: "file", 3: p01 / _name("P01", 1)})  # fmt: skip
@@ -81,7 +85,7 @@ def test_every_trial_path_is_refused_exactly_as_its_own_real_path_says(linked_st
                 assert problem == expected, rel
                 assert rel not in {t.file for t in scan.tasks}, rel
             checked += 1
-    assert checked == 9
+    assert checked == 11
 
 
 def test_a_session_folder_linked_from_outside_is_refused_file_by_file(linked_study, tmp_path):
@@ -97,6 +101,8 @@ def test_a_session_folder_linked_from_outside_is_refused_file_by_file(linked_stu
     # The link back into the study is a link: its own target decides, and that is inside.
     assert f"sub-P02/ses-A/{_name('P02', 3)}" in {t.file for t in scan.tasks}
     assert by_file[f"sub-P01/ses-A/{_name('P01', 3)}"].startswith("is a symbolic link leading")
+    assert by_file[f"sub-P01/ses-A/{_name('P01', 5)}"] == "is a broken symbolic link; not read"
+    assert "never opened" in by_file[f"sub-P01/ses-A/{_name('P01', 6)}"]
     assert not [f for f in by_file if f.startswith("sub-P03/")]  # linked from inside: read
     assert {t.file for t in scan.tasks if t.participant == "P03"} == {
         f"sub-P03/ses-A/{_name('P03', 1)}",

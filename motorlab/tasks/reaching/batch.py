@@ -371,7 +371,7 @@ def analyze_reaching_study(
         raise AnalysisError(f"{root}: no reaching session could be read")
     workers = min(jobs, len(jobs_list)) if jobs else None
     # The state-space loops compiled (or loaded) and the workers' modules imported here, once:
-    # forked workers inherit them (and the group's fits below need them too).
+    # forked workers inherit them.
     warm()
     preload(_WORKER_MODULES)
     with open_executor(executor, jobs=workers, scheduler=scheduler) as pool:
