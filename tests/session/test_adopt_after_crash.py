@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 from _protocols import short_protocol
 from _reaching import live_protocol
-from devices.realtime_peer import raised_priority
+from devices.realtime_peer import aborted_by_a_loaded_machine, raised_priority
 
 from motorlab.recording import StudyLayout, is_temp_name, read_trial, sha256_file
 
@@ -207,9 +207,10 @@ def _launch(task, protocol: Path, study: Path, device: str, *, resume: bool):
     )  # fmt: skip
 
 
-#: An unattended session that drops three attempts in a row stops as "aborted" (exit 1): a
-#: loaded machine can make it so (the reaching case did, before a third trial was recorded, at
-#: load 9).  That session is resumable, so the test resumes it, at most this many times.
+#: An unattended session that drops three attempts in a row for a link loss or a missed
+#: deadline stops as "aborted" (exit 1): a loaded machine can make it so (the reaching case
+#: did, before a third trial was recorded, at load 9).  That session is resumable, so the test
+#: resumes it, at most this many times.
 ABORTED_RESUMES = 3
 
 
@@ -240,7 +241,8 @@ def _run_until(task, protocol: Path, study: Path, session: Path, *, resume: bool
         err = err.decode()
         if proc.returncode == 0 and not kill:
             return
-        assert proc.returncode == 1 and "session aborted" in err, (proc.returncode, err)
+        # Only an abort a loaded machine causes is resumed: any other stop fails the test.
+        assert proc.returncode == 1 and aborted_by_a_loaded_machine(err), (proc.returncode, err)
         resume = True
     raise AssertionError(f"the session aborted {ABORTED_RESUMES + 1} times in a row: {err}")
 
