@@ -52,12 +52,13 @@ PROTOCOL = Path(__file__).resolve().parents[1] / "protocols" / "erdogan2014-reso
 
 
 def read_one(path: str) -> int:
-    """What the analysis does to a file before any computing: read, checksum, decode."""
-    from motorlab.recording import read_trial
+    """What the analysis does to a file before any computing: read, checksum, decode (the
+    bytes checksummed, read once)."""
+    from motorlab.recording import read_trial_bytes, trial_from_bytes
 
-    data = Path(path).read_bytes()
+    data = read_trial_bytes(path)
     hashlib.sha256(data).hexdigest()
-    return read_trial(path).n_ticks
+    return trial_from_bytes(data, path).n_ticks
 
 
 def _cpu_s() -> float:

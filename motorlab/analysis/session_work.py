@@ -140,7 +140,7 @@ def analyze_trial(job: TrialJob) -> TrialOutcome:
 def _analyze_trial(job: TrialJob, deferred: _Deferred | None = None) -> TrialOutcome:
     """:func:`analyze_trial`, raising what it does not expect.  With ``deferred``, a trial's
     tracking is left to :meth:`_Deferred.finish`, which tracks the trials of a session at once."""
-    from motorlab.recording import read_trial, read_trial_bytes
+    from motorlab.recording import read_trial_bytes, trial_from_bytes
     from motorlab.recording.trialmeta import trial_meta_from_dict
 
     task = job.task
@@ -154,7 +154,6 @@ def _analyze_trial(job: TrialJob, deferred: _Deferred | None = None) -> TrialOut
         out.error_type = type(exc).__name__
         return out.fail(ts.UNREADABLE, f"cannot read ({_short(exc, task.path)})")
     out.sha256 = hashlib.sha256(data).hexdigest()
-    del data
     if task.expected_sha256 is not None and out.sha256 != task.expected_sha256:
         mismatch = (
             f"SHA-256 {out.sha256[:12]} differs from the manifest's {task.expected_sha256[:12]}"
@@ -162,7 +161,8 @@ def _analyze_trial(job: TrialJob, deferred: _Deferred | None = None) -> TrialOut
     else:
         mismatch = None
     try:
-        record = read_trial(task.path)
+        record = trial_from_bytes(data, task.path)  # the bytes checksummed, not a second read
+        del data
         meta = trial_meta_from_dict(record.metadata, where="trial metadata")
     except MotorlabError as exc:
         out.error_type = type(exc).__name__

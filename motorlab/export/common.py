@@ -43,8 +43,8 @@ from motorlab.recording import (
     TrialRecord,
     parse_trial_name,
     read_participants,
-    read_trial,
     read_trial_bytes,
+    trial_from_bytes,
 )
 
 #: ``progress(stage, done, total)``, as the CLI's progress bar takes it.
@@ -396,8 +396,9 @@ def load_trial(source: TrialSource, views: Views) -> LoadedTrial:
         the file name or lacks what an export needs.
     """
     # Read first: a damaged file is reported as damaged, which says more than its checksum.
-    record = read_trial(source.path)
-    sha256 = hashlib.sha256(read_trial_bytes(source.path)).hexdigest()
+    data = read_trial_bytes(source.path)
+    record = trial_from_bytes(data, source.path)
+    sha256 = hashlib.sha256(data).hexdigest()  # of the bytes decoded: the file is read once
     if source.expected_sha256 is not None and sha256 != source.expected_sha256:
         raise RecordingError(
             f"SHA-256 {sha256[:12]} differs from the session manifest's "

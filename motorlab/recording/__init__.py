@@ -34,7 +34,12 @@ from motorlab.recording.model import (
     empty_samples,
     empty_timing,
 )
-from motorlab.recording.reader import read_trial, read_trial_bytes, salvage_trial
+from motorlab.recording.reader import (
+    read_trial,
+    read_trial_bytes,
+    salvage_trial,
+    trial_from_bytes,
+)
 from motorlab.recording.samples import SampleLayout, parse_ros2msg
 from motorlab.recording.schemas import FORMAT_VERSION, SAMPLE_LAYOUT
 from motorlab.recording.summary import TrialSummary, summarize_trial
@@ -70,6 +75,7 @@ __all__ = [
     "salvage_trial",
     "sha256_file",
     "summarize_trial",
+    "trial_from_bytes",
     "update_participant",
     "validate_label",
     "write_manifest_atomic",

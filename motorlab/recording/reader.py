@@ -494,8 +494,25 @@ def read_trial(path: str | Path, *, salvage: bool = False) -> TrialRecord:
     decompressed at most once (the salvage pass reuses the strict pass's work), and event and
     metadata JSON is checked for size and nesting depth before it is parsed.
     """
+    return trial_from_bytes(read_trial_bytes(path), path, salvage=salvage)
+
+
+def trial_from_bytes(data: bytes, path: str | Path, *, salvage: bool = False) -> TrialRecord:
+    """:func:`read_trial` of bytes already read (:func:`read_trial_bytes`) from ``path``, which
+    only names the file in messages.
+
+    A caller that checksums a trial decodes the very bytes it checksummed, and reads the file
+    once: reading it again could decode other bytes than those checked, were the file replaced
+    in between.  Raises as :func:`read_trial` does (bytes longer than a trial file can be are
+    refused as the file would be).
+    """
     path = Path(path)
-    src = _Source(read_trial_bytes(path))
+    if len(data) > MAX_FILE_BYTES:
+        raise RecordingError(
+            f"{path}: expected a trial file of at most {MAX_FILE_BYTES} bytes, "
+            f"found {len(data)} bytes"
+        )
+    src = _Source(data)
     try:
         return to_record(_read_strict(src), path)
     except m.Damage as exc:

@@ -18,7 +18,7 @@ import numpy as np
 
 from motorlab.recording import schemas
 from motorlab.recording.model import TrialRecord
-from motorlab.recording.reader import read_trial, read_trial_bytes
+from motorlab.recording.reader import read_trial_bytes, trial_from_bytes
 
 
 class TrialDescriber(Protocol):
@@ -180,7 +180,7 @@ def summarize_trial(
     """
     path = Path(path)
     raw = read_trial_bytes(path)
-    record = read_trial(path, salvage=salvage)
+    record = trial_from_bytes(raw, path, salvage=salvage)  # the bytes checksummed below
     samples = record.samples
     layout = record.layout
     task = None if find_task is None else find_task(layout.schema_name)

@@ -141,7 +141,7 @@ def _participant(job: _Job) -> dict:
     """Read, measure and fit one participant (the unit of parallel work; never raises)."""
     import pandas as pd
 
-    from motorlab.recording import read_trial, read_trial_bytes
+    from motorlab.recording import read_trial_bytes, trial_from_bytes
     from motorlab.tasks.reaching.layout import LAYOUT
     from motorlab.tasks.reaching.statespace_tables import participant_statespace
     from motorlab.tasks.reaching.study import (
@@ -175,7 +175,7 @@ def _participant(job: _Job) -> dict:
                              "recording)"})  # fmt: skip
             continue
         try:
-            record = read_trial(path)
+            record = trial_from_bytes(data, path)  # the bytes checksummed, not a second read
             if record.layout != LAYOUT:
                 raise AnalysisError(f"a {record.schema_name} trial in a reaching session")
             row = trial_row(record.samples, record.metadata, onset_speed_m_s=job.onset_speed_m_s)

@@ -136,7 +136,7 @@ def analyze_tracking_study(study: Path, *, options: TrackingOptions, follow_link
     from motorlab.analysis.study import scan_study
     from motorlab.analysis.validity import DROPPED
     from motorlab.errors import MotorlabError
-    from motorlab.recording import read_trial
+    from motorlab.recording import read_trial_bytes, trial_from_bytes
     from motorlab.tasks.tracking.validity import (
         TrackingValidity,
         protocol_validity,
@@ -151,7 +151,8 @@ def analyze_tracking_study(study: Path, *, options: TrackingOptions, follow_link
     for done, item in enumerate(scan.tasks, 1):
         stage = "read"
         try:
-            record = read_trial(item.path)
+            data = read_trial_bytes(item.path)
+            record = trial_from_bytes(data, item.path)
             stage = "measure"
             meta = record.metadata
             validity = protocol_validity(record.attachments.get("protocol.yaml"))
@@ -167,7 +168,7 @@ def analyze_tracking_study(study: Path, *, options: TrackingOptions, follow_link
             rows.append({"participant": item.participant, "run": item.run, "phase": "",
                          **empty, "status": DROPPED, "excluded": True, "reason": problem})  # fmt: skip
             continue
-        digests[item.file] = hashlib.sha256(Path(item.path).read_bytes()).hexdigest()
+        digests[item.file] = hashlib.sha256(data).hexdigest()  # the bytes measured
         key = {"participant": item.participant, "run": item.run, "phase": meta["phase"]}
         rows.append({**key, "index_in_phase": meta["index_in_phase"],
                      "plant": meta["plant"]["kind"], **summary, "status": status.status,
