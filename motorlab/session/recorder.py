@@ -20,6 +20,7 @@ knows no task.
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import shutil
 import time
@@ -35,8 +36,9 @@ from motorlab.recording import (
     is_temp_name,
     parse_trial_name,
     read_manifest,
-    read_trial,
+    read_trial_bytes,
     sha256_file,
+    trial_from_bytes,
     update_participant,
     write_trial,
 )
@@ -508,10 +510,11 @@ class SessionRecorder:
             if not found:
                 return
             path = found[0]
-            record = read_trial(path)
+            data = read_trial_bytes(path)  # one read: the entry's digest is of the bytes decoded
+            record = trial_from_bytes(data, path)
             meta = record.metadata
             entry = self.kind.entry(
-                meta, file=path.name, sha256=sha256_file(path), ticks=record.n_ticks,
+                meta, file=path.name, sha256=hashlib.sha256(data).hexdigest(), ticks=record.n_ticks,
                 finished_utc=self.clock(),
             )  # fmt: skip
             if (
