@@ -62,6 +62,16 @@ def reads(monkeypatch) -> collections.Counter:
     return seen
 
 
+@pytest.fixture(scope="module")
+def resonance_study(tmp_path_factory) -> Path:
+    """One participant of the minimal resonance protocol, both seatings, one block (read only)."""
+    from motorlab.session.simulate import simulate_study
+
+    study = tmp_path_factory.mktemp("read-once") / "study"
+    simulate_study(DATA / "minimal.yaml", study, participants=1, blocks=1, seed=3, jobs=1)
+    return study
+
+
 def _trial_files(study: Path) -> dict[str, Path]:
     return {
         f.path.relative_to(study).as_posix(): f.path for f in StudyLayout(study).iter_trial_files()
@@ -84,13 +94,11 @@ def _digests_are_the_files(digests: dict[str, str], files: dict[str, Path]) -> N
     assert digests == {name: sha256_file(p) for name, p in files.items()}
 
 
-def test_the_resonance_analysis_reads_each_trial_once(tmp_path, reads):
+def test_the_resonance_analysis_reads_each_trial_once(resonance_study, reads):
     from motorlab.analysis.batch import AnalysisOptions, analyze_study
     from motorlab.analysis.study import scan_study
-    from motorlab.session.simulate import simulate_study
 
-    study = tmp_path / "study"
-    simulate_study(DATA / "minimal.yaml", study, participants=1, blocks=1, seed=3, jobs=1)
+    study = resonance_study
     files = _trial_files(study)
     reads.clear()
     results = analyze_study(study, options=AnalysisOptions(bootstrap=2), jobs=1)
@@ -131,14 +139,12 @@ def test_the_tracking_analysis_reads_each_trial_once(tmp_path, reads):
     assert results.problems.empty
 
 
-def test_the_summary_and_the_export_read_each_trial_once(tmp_path, reads):
+def test_the_summary_and_the_export_read_each_trial_once(resonance_study, tmp_path, reads):
     from motorlab.export import export_study
     from motorlab.recording import summarize_trial
-    from motorlab.session.simulate import simulate_study
     from motorlab.tasks.registry import export_views
 
-    study = tmp_path / "study"
-    simulate_study(DATA / "minimal.yaml", study, participants=1, blocks=1, seed=3, jobs=1)
+    study = resonance_study
     files = _trial_files(study)
     reads.clear()
     for name, path in files.items():
@@ -149,16 +155,12 @@ def test_the_summary_and_the_export_read_each_trial_once(tmp_path, reads):
     _each_read_once(reads, files)
 
 
-def test_bytes_are_refused_as_their_file_would_be(tmp_path, monkeypatch):
+def test_bytes_are_refused_as_their_file_would_be(resonance_study, monkeypatch):
     import motorlab.recording.reader as reader
     from motorlab.errors import CorruptFileError, RecordingError
     from motorlab.recording import read_trial_bytes, trial_from_bytes
-    from motorlab.session.simulate import simulate_study
 
-    study = tmp_path / "study"
-    simulate_study(DATA / "minimal.yaml", study, participants=1, seatings=["A"], blocks=1, seed=3,
-                   jobs=1)  # fmt: skip
-    path = next(iter(_trial_files(study).values()))
+    path = next(iter(_trial_files(resonance_study).values()))
     data = read_trial_bytes(path)
     assert trial_from_bytes(data, path).n_ticks > 0
     with pytest.raises(CorruptFileError, match=r"^x\.mcap: damaged trial file"):
