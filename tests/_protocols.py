@@ -1,4 +1,5 @@
-"""Variants of the shipped protocol for tests that must hold for more than one protocol."""
+"""Variants of the shipped protocol for tests that must hold for more than one protocol, and a
+short tracking protocol."""
 
 from __future__ import annotations
 
@@ -50,4 +51,34 @@ def short_protocol(folder: Path, *replacements: tuple[str, str], name: str = "sh
         text = text.replace(old, new)
     path = Path(folder) / name
     path.write_text(text, encoding="utf-8")
+    return path
+
+
+#: A short tracking protocol (2 baseline and 3 exposure trials of 6 s at 100 Hz); ``{plant}``
+#: is the exposure's plant.
+SHORT_TRACKING = """\
+format_version: 1
+task: tracking
+name: short
+seed: 2
+trial_s: 6.0
+target:
+  period_s: 4.0
+  lead_in_s: 2.0
+  x_frequencies_hz: [0.5, 1.25]
+  y_frequencies_hz: [0.75, 1.75]
+  peak_speed_m_s: 0.1
+phases:
+  - {{name: baseline, trials: 2, plant: {{kind: direct}}}}
+  - {{name: exposure, trials: 3, plant: {plant}}}
+rates: {{haptic_hz: 100, display_hz: 50}}
+"""
+
+
+def short_tracking_protocol(
+    folder: Path, plant: str = "{kind: rotation, angle_deg: 30}", name: str = "short.yaml"
+) -> Path:
+    """:data:`SHORT_TRACKING` with ``plant`` in its exposure, written into ``folder``."""
+    path = Path(folder) / name
+    path.write_text(SHORT_TRACKING.format(plant=plant))
     return path

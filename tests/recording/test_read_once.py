@@ -4,8 +4,8 @@ The analyses of the three tasks, ``motorlab inspect``'s summary and the exports 
 file twice, once for its SHA-256 and once to decode it, so a file replaced between the two
 reads would have been measured from other bytes than those its digest (checked against the
 session manifest, and written to the results) describes.  Here every read of a trial file goes
-through a counter (the one function that opens a trial file for reading,
-``read_regular_file``), and the digest each of them reports is that of the file.
+through a counter (``read_regular_file``, which opens a trial file for the reader, and
+``Path.read_bytes``), and the digest each of them reports is that of the file.
 """
 
 from __future__ import annotations
@@ -15,28 +15,11 @@ import os
 from pathlib import Path
 
 import pytest
+from _protocols import short_tracking_protocol
 
 from motorlab.recording import StudyLayout, sha256_file
 
 DATA = Path(__file__).resolve().parents[1] / "data" / "protocols"
-
-TRACKING = """\
-format_version: 1
-task: tracking
-name: short
-seed: 2
-trial_s: 6.0
-target:
-  period_s: 4.0
-  lead_in_s: 2.0
-  x_frequencies_hz: [0.5, 1.25]
-  y_frequencies_hz: [0.75, 1.75]
-  peak_speed_m_s: 0.1
-phases:
-  - {name: baseline, trials: 2, plant: {kind: direct}}
-  - {name: exposure, trials: 2, plant: {kind: rotation, angle_deg: 30}}
-rates: {haptic_hz: 100, display_hz: 50}
-"""
 
 
 @pytest.fixture
@@ -128,8 +111,8 @@ def test_the_tracking_analysis_reads_each_trial_once(tmp_path, reads):
     from motorlab.tasks import get_task
     from motorlab.tasks.tracking.analysis import TrackingOptions, analyze_tracking_study
 
-    protocol, study = tmp_path / "tracking.yaml", tmp_path / "study"
-    protocol.write_text(TRACKING)
+    study = tmp_path / "study"
+    protocol = short_tracking_protocol(tmp_path)
     get_task("tracking").simulate_study(protocol, study, participants=1, jobs=1)
     files = _trial_files(study)
     reads.clear()

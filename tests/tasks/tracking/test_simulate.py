@@ -10,35 +10,12 @@ import signal
 import pandas as pd
 import pytest
 from _cli import motorlab_in_process
+from _protocols import short_tracking_protocol
 
 from motorlab.errors import UsageError
 from motorlab.recording import StudyLayout
 from motorlab.session.signals import Interrupted
 from motorlab.tasks import get_task
-
-DOC = """\
-format_version: 1
-task: tracking
-name: short
-seed: 2
-trial_s: 6.0
-target:
-  period_s: 4.0
-  lead_in_s: 2.0
-  x_frequencies_hz: [0.5, 1.25]
-  y_frequencies_hz: [0.75, 1.75]
-  peak_speed_m_s: 0.1
-phases:
-  - {{name: baseline, trials: 2, plant: {{kind: direct}}}}
-  - {{name: exposure, trials: 3, plant: {plant}}}
-rates: {{haptic_hz: 100, display_hz: 50}}
-"""
-
-
-def _protocol(tmp_path, plant="{kind: rotation, angle_deg: 30}"):
-    path = tmp_path / "short.yaml"
-    path.write_text(DOC.format(plant=plant))
-    return path
 
 
 def _digests(study):
@@ -48,7 +25,7 @@ def _digests(study):
 
 def test_an_interrupted_simulation_resumes_to_the_files_of_a_straight_run(tmp_path):
     task = get_task("tracking")
-    path = _protocol(tmp_path)
+    path = short_tracking_protocol(tmp_path)
     task.simulate_study(path, tmp_path / "straight", participants=2, seed=1)
     calls = []
 
@@ -69,7 +46,7 @@ def test_an_interrupted_simulation_resumes_to_the_files_of_a_straight_run(tmp_pa
 
 def test_a_mirror_is_not_simulated(tmp_path):
     with pytest.raises(UsageError, match="mirror plant"):
-        get_task("tracking").simulate_study(_protocol(tmp_path, "{kind: mirror}"),
+        get_task("tracking").simulate_study(short_tracking_protocol(tmp_path, "{kind: mirror}"),
                                             tmp_path / "s", participants=1)  # fmt: skip
     assert not (tmp_path / "s").exists()
 
@@ -78,7 +55,9 @@ def test_a_damaged_trial_is_a_problem_row_and_the_rest_is_analysed(tmp_path, cap
     # The study by the task's simulation, its analysis by the command's main(), both in this
     # process (test_chain.py runs both commands as processes).
     study = tmp_path / "study"
-    get_task("tracking").simulate_study(_protocol(tmp_path), study, participants=2, jobs=1)
+    get_task("tracking").simulate_study(
+        short_tracking_protocol(tmp_path), study, participants=2, jobs=1
+    )
     files = sorted(f.path for f in StudyLayout(study).iter_trial_files())
     files[3].write_bytes(files[3].read_bytes()[:500])  # cut short
     out = motorlab_in_process("analyze", study, "--out", tmp_path / "res", "--bootstrap", "5",
@@ -94,7 +73,7 @@ def test_a_damaged_trial_is_a_problem_row_and_the_rest_is_analysed(tmp_path, cap
 
 def test_options_the_task_lacks_are_refused_in_one_line(tmp_path, capsys):
     # Refused before anything is simulated: main() in this process.
-    path = _protocol(tmp_path)
+    path = short_tracking_protocol(tmp_path)
     for args, words in ((("--seating", "S1"), "no seatings"),
                         (("--blocks", "2"), "no catch blocks")):  # fmt: skip
         out = motorlab_in_process("simulate", path, "-n", "1", "--out", tmp_path / "s", *args,
