@@ -446,6 +446,15 @@ def _device(nwbfile, name: Any):
     name = name if isinstance(name, str) and name else "unknown"
     kind = name.split(":", 1)[0]
     manufacturer = MANUFACTURERS.get(kind)
+    # The manufacturer belongs to the device's model (NWB 2.9: Device.manufacturer is
+    # deprecated); an unknown kind has no model rather than a guessed one.
+    model = None
+    if manufacturer:
+        model = nwbfile.create_device_model(
+            name=kind,
+            manufacturer=manufacturer,
+            description=f"The kind of haptic device motorlab calls {kind!r}.",
+        )
     return nwbfile.create_device(
         name="haptic_device",
         description=(
@@ -453,5 +462,5 @@ def _device(nwbfile, name: Any):
             "session manifest's 'device'). It reads the hand's position and velocity and "
             "renders the commanded force; it has no force sensor."
         ),
-        **({"manufacturer": manufacturer} if manufacturer else {}),
+        **({"model": model} if model is not None else {}),
     )

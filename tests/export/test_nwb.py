@@ -178,6 +178,8 @@ def _read_back(study: Path, out: Path) -> int:
     """Compare every NWB file of ``out`` with the study; return the trials compared."""
     from pynwb import NWBHDF5IO
 
+    from motorlab.export.nwb import MANUFACTURERS
+
     compared = 0
     for session in StudyLayout(study).find_sessions():
         manifest = json.loads(session.manifest_path.read_text())
@@ -198,6 +200,11 @@ def _read_back(study: Path, out: Path) -> int:
 
             assert hashlib.sha256(protocol).hexdigest() == manifest["protocol"]["sha256"]
             assert manifest["protocol"]["sha256"] in f.experiment_description
+            device = f.devices["haptic_device"]
+            assert repr(manifest["device"]) in device.description
+            # The manufacturer is the model's (Device.manufacturer is deprecated in NWB 2.9).
+            assert device.manufacturer is None
+            assert device.model.manufacturer == MANUFACTURERS[manifest["device"].split(":")[0]]
             trials = f.trials.to_dataframe()
             assert len(trials) == len(files)
             hand = f.acquisition["Position"].spatial_series["hand_position"]
