@@ -8,7 +8,7 @@ import os
 import signal
 import time
 
-import httpx
+import httpx2 as httpx
 from console._console import environment
 
 from motorlab.recording import read_manifest

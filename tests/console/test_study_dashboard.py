@@ -13,7 +13,7 @@ import subprocess
 import sys
 import time
 
-import httpx
+import httpx2 as httpx
 import pytest
 from console._console import IMG_TEXT, ROOT, SCRIPT_TEXT, environment
 
