@@ -12,7 +12,7 @@ import stat
 import threading
 import time
 
-import httpx
+import httpx2 as httpx
 import pytest
 import websockets
 from _cli import motorlab_here
