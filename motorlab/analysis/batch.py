@@ -31,6 +31,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
+from numbers import Integral
 from pathlib import Path
 
 from motorlab.analysis.results import AnalysisRecord, StudyResults, write_results
@@ -70,6 +71,11 @@ __all__ = [
 
 Progress = Callable[[str, int, int], None]
 
+#: The most bootstrap resamples per fit (``--bootstrap``), the bound of every task's analysis
+#: (the tracking task's too): each fit holds all its resamples at once, and past a few
+#: thousand the interval's ends no longer move.
+MAX_BOOTSTRAP = 10_000
+
 
 @dataclass(frozen=True)
 class AnalysisOptions:
@@ -85,9 +91,11 @@ class AnalysisOptions:
     reference : {"fd", "fn", "position_peak", "impedance_peak"}
         The catch system's frequency the steady-state error is measured against (fd).
     bootstrap : int
-        Bootstrap resamples of the repetitions per fit (1000; 0 leaves the CI empty).
+        Bootstrap resamples of the repetitions per fit (1000; 0 leaves the CI empty; at most
+        :data:`MAX_BOOTSTRAP`, 10,000, as every task's analysis).
     seed : int
-        Seed of the bootstrap (each cell gets its own generator from it and its labels).
+        Seed of the bootstrap (each cell gets its own generator from it and its labels); an
+        integer ``0 <= seed < 2**63``, as a protocol's seed.
     ci : float
         Coverage of the bootstrap interval (0.95).
     jnd : float
@@ -111,6 +119,7 @@ class AnalysisOptions:
 
     def __post_init__(self) -> None:
         from motorlab.analysis.frequency import METHODS
+        from motorlab.protocol.schedule import check_seed
 
         ests = tuple(dict.fromkeys(str(e).strip() for e in self.estimators if str(e).strip()))
         if not ests:
@@ -127,8 +136,13 @@ class AnalysisOptions:
                 f"reference: expected one of {', '.join(REFERENCES)}, found "
                 f"{self.reference!r}" + did_you_mean(self.reference, REFERENCES)
             )
-        if self.bootstrap < 0:
-            raise AnalysisError(f"bootstrap: expected 0 or more resamples, found {self.bootstrap}")
+        b = self.bootstrap
+        if isinstance(b, bool) or not isinstance(b, Integral) or not 0 <= b <= MAX_BOOTSTRAP:
+            raise AnalysisError(
+                f"bootstrap: expected 0 to {MAX_BOOTSTRAP} resamples, found {b!r:.40}"
+            )
+        object.__setattr__(self, "bootstrap", int(b))
+        object.__setattr__(self, "seed", check_seed(self.seed, error=AnalysisError))
         if not 0 < self.ci < 1:
             raise AnalysisError(f"ci: expected a coverage between 0 and 1, found {self.ci}")
         if not 0 < self.jnd < 1:
@@ -200,7 +214,9 @@ def analyze_study(
         Estimators, reference, bootstrap size and seed (defaults: both estimators, fd, 1000
         resamples, seed 0).
     jobs : int, optional
-        Worker processes (default: one per core; 1 runs everything in this process).
+        Worker processes (default: one per core; 1 runs everything in this process; at most
+        :data:`~motorlab.analysis.executors.MAX_JOBS_PER_CORE` per core).  Never more are
+        started than the study has sessions (participant x seating, the units of work).
     executor : {"local", "dask"}
         A local process pool, or dask.distributed (see
         :func:`~motorlab.analysis.executors.open_executor`).
@@ -227,7 +243,7 @@ def analyze_study(
         starts with the parameter's name). Bad data never raise: they end up in ``problems``.
     """
     from motorlab import __version__
-    from motorlab.analysis.executors import EXECUTORS, open_executor, preload
+    from motorlab.analysis.executors import EXECUTORS, check_jobs, open_executor, preload
 
     options = options or AnalysisOptions()
     if executor not in EXECUTORS:
@@ -235,6 +251,7 @@ def analyze_study(
             f"executor: expected one of {', '.join(EXECUTORS)}, found {executor!r}"
             + did_you_mean(executor, EXECUTORS)
         )
+    check_jobs(jobs)
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
     scan = scan_study(study, follow_links=follow_links)
@@ -258,7 +275,11 @@ def analyze_study(
     )
     preload(_WORKER_MODULES)
     with open_executor(
-        executor, jobs=jobs, scheduler=scheduler, cluster_kwargs=cluster_kwargs
+        executor,
+        jobs=jobs,
+        work_items=len(session_jobs),
+        scheduler=scheduler,
+        cluster_kwargs=cluster_kwargs,
     ) as pool:
         t0 = time.perf_counter()
         # One session per task: a session is about a second of work, and 4 per task would

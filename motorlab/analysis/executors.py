@@ -11,16 +11,21 @@ import math
 import os
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from numbers import Integral
 from typing import Any
 
 from motorlab._util import exit_with_parent
 from motorlab.errors import AnalysisError, did_you_mean
 
-__all__ = ["EXECUTORS", "Executor", "open_executor", "preload"]
+__all__ = ["EXECUTORS", "MAX_JOBS_PER_CORE", "Executor", "check_jobs", "open_executor", "preload"]
 
 EXECUTORS = ("local", "dask")
 #: The longest wait for a ``scheduler`` to answer, s.
 MAX_CONNECT_TIMEOUT_S = 600.0
+#: The most worker processes ``jobs`` may ask for, per core of this machine (``os.cpu_count()``):
+#: the work is CPU-bound, so more only queue for the cores, and each worker is a process of its
+#: own (its memory, its start-up) that a pool starts at once.
+MAX_JOBS_PER_CORE = 4
 
 Progress = Callable[[int, int], None]
 
@@ -310,10 +315,33 @@ def _run_chunk(fn: Callable[[Any], Any], chunk: list[Any]) -> list[Any]:
     return [fn(item) for item in chunk]
 
 
+def check_jobs(jobs: int | None) -> None:
+    """Refuse a ``jobs`` that is not None or a worker count from 1 to
+    :data:`MAX_JOBS_PER_CORE` times the cores of this machine.
+
+    Raises
+    ------
+    AnalysisError
+        The message starts with ``jobs``.
+    """
+    if jobs is None:
+        return
+    if isinstance(jobs, bool) or not isinstance(jobs, Integral) or jobs < 1:
+        raise AnalysisError(f"jobs: expected at least 1, found {jobs!r:.40}")
+    cores = os.cpu_count() or 1
+    if jobs > MAX_JOBS_PER_CORE * cores:
+        shown = str(jobs) if len(str(jobs)) <= 40 else f"{str(jobs)[:40]}..."
+        raise AnalysisError(
+            f"jobs: expected at most {MAX_JOBS_PER_CORE * cores} worker processes "
+            f"({MAX_JOBS_PER_CORE} per core, {cores} cores here), found {shown}"
+        )
+
+
 def open_executor(
     executor: str = "local",
     *,
     jobs: int | None = None,
+    work_items: int | None = None,
     scheduler: str | None = None,
     cluster_kwargs: dict | None = None,
     connect_timeout_s: float = 20.0,
@@ -327,7 +355,10 @@ def open_executor(
         workers. ``dask``: a dask.distributed client, on the scheduler at ``scheduler`` or on
         a new ``LocalCluster`` of ``jobs`` single-threaded worker processes.
     jobs : int, optional
-        Worker count (default: one per core).
+        Worker count (default: one per core; at most :data:`MAX_JOBS_PER_CORE` per core).
+    work_items : int, optional
+        The units of work the caller will map (sessions, participants): no more workers than
+        these are started (one runs in this process).  None: no such cap.
     scheduler : str, optional
         Address of a running dask scheduler (``tcp://host:8786``); only with ``dask``.
     cluster_kwargs : dict, optional
@@ -339,9 +370,9 @@ def open_executor(
     Raises
     ------
     AnalysisError
-        Unknown executor, a scheduler address without ``dask``, a non-positive ``jobs``, a
-        timeout out of bounds, or a scheduler that cannot be reached or is not one (nothing
-        answers, something else answers, a dask worker answers).
+        Unknown executor, a scheduler address without ``dask``, a ``jobs`` out of bounds
+        (:func:`check_jobs`), a timeout out of bounds, or a scheduler that cannot be reached
+        or is not one (nothing answers, something else answers, a dask worker answers).
     """
     if executor not in EXECUTORS:
         raise AnalysisError(
@@ -350,14 +381,16 @@ def open_executor(
         )
     if scheduler and executor != "dask":
         raise AnalysisError("scheduler: only meaningful with executor 'dask'")
-    if jobs is not None and jobs < 1:
-        raise AnalysisError(f"jobs: expected at least 1, found {jobs}")
+    check_jobs(jobs)
     if not (math.isfinite(connect_timeout_s) and 0 < connect_timeout_s <= MAX_CONNECT_TIMEOUT_S):
         raise AnalysisError(
             f"connect_timeout_s: expected seconds above 0 and at most "
             f"{MAX_CONNECT_TIMEOUT_S:g}, found {connect_timeout_s!r}"
         )
     n = jobs or os.cpu_count() or 1
+    if work_items is not None:
+        # More workers than units of work would only start and wait (and each costs a process).
+        n = max(1, min(n, int(work_items)))
     if executor == "dask":
         return _DaskExecutor(n, scheduler, cluster_kwargs, connect_timeout_s)
     if n == 1:

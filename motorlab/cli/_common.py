@@ -208,6 +208,46 @@ def check_output_path(path, flag: str, *, below_bytes: int = 0) -> None:
         )
 
 
+def check_output_file(path, flag: str) -> None:
+    """Refuse, before any work, an output file that cannot be written as a regular file.
+
+    ``path`` may be new (the command makes its missing folders when it writes it) or an
+    existing regular file (replaced).  Anything else there is refused without being opened: a
+    folder, a FIFO (opening one to write blocks until some reader comes), a device; so are a
+    path below a file, a file or nearest existing folder this process may not write, and a
+    name the file system cannot hold (:func:`check_output_path`).  Nothing is made here.
+
+    Raises
+    ------
+    UsageError
+        One line naming ``flag`` and ``path``.
+    """
+    import os
+    import stat
+
+    from motorlab._util import describe_file_type
+    from motorlab.errors import UsageError
+
+    check_output_path(path, flag)
+    try:
+        mode: int | None = os.stat(path).st_mode
+    except FileNotFoundError:
+        mode = None
+    except OSError as exc:  # a parent that is a file, a loop of links, no permission
+        raise UsageError(f"{flag}: {path}: cannot write there ({exc.strerror or exc})") from None
+    if mode is not None and not stat.S_ISREG(mode):
+        raise UsageError(
+            f"{flag}: {path}: expected a regular file to write, found {describe_file_type(mode)}"
+        )
+    target = os.path.abspath(path)
+    if mode is None:  # the nearest existing folder gets the file (or its missing folders)
+        target = os.path.dirname(target)
+        while not os.path.exists(target):
+            target = os.path.dirname(target)
+    if not os.access(target, os.W_OK if mode is not None else os.W_OK | os.X_OK):
+        raise UsageError(f"{flag}: {path}: cannot write there (permission denied on {target})")
+
+
 def check_participant_count(count: int | None, flag: str) -> None:
     """Refuse a participant count above :data:`motorlab.limits.MAX_PARTICIPANTS` (one line),
     before any id, schedule or folder is made for it; None passes (the command's default)."""
@@ -220,3 +260,14 @@ def check_participant_count(count: int | None, flag: str) -> None:
             f"{flag}: at most {MAX_PARTICIPANTS} participants in a study "
             f"(motorlab.limits.MAX_PARTICIPANTS), found {shown}"
         )
+
+
+def check_seed(seed: int | None, flag: str = "--seed") -> None:
+    """Refuse, before anything is read or written, a seed outside ``0 <= seed < 2**63`` (the
+    bounds of a protocol's own seed, :data:`motorlab.protocol.schedule.SEED_LIMIT`) in one
+    line naming ``flag``; None passes (the command's default)."""
+    from motorlab.errors import UsageError
+    from motorlab.protocol.schedule import check_seed as check
+
+    if seed is not None:
+        check(seed, flag, error=UsageError)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from motorlab.cli._common import flag_names, progress_bar
+from motorlab.cli._common import check_seed, flag_names, progress_bar
 
 #: Library parameter -> the flag that sets it (library errors name the parameter).
 FLAGS = {
@@ -39,7 +39,12 @@ def analyze(
         help="Resonance: frequency trackers, comma separated (default spectrogram,hilbert).",
     ),
     jobs: int | None = typer.Option(
-        None, "--jobs", "-j", metavar="N", help="Worker processes (default: one per core)."
+        None,
+        "--jobs",
+        "-j",
+        metavar="N",
+        help="Worker processes (default: one per core; at most 4 per core; never more than "
+        "the study's sessions).",
     ),
     executor: str = typer.Option(
         "local", "--executor", metavar="NAME", help="local (process pool) or dask."
@@ -60,10 +65,10 @@ def analyze(
         None,
         "--bootstrap",
         metavar="N",
-        help="Bootstrap resamples per fit (default 1000; reaching studies 200).",
+        help="Bootstrap resamples per fit (default 1000; reaching studies 200; at most 10000).",
     ),
     seed: int | None = typer.Option(
-        None, "--seed", metavar="N", help="Seed of the bootstrap (default 0)."
+        None, "--seed", metavar="N", help="Seed of the bootstrap (default 0; 0 <= N < 2**63)."
     ),
     follow_links: bool = typer.Option(
         False,
@@ -129,6 +134,7 @@ def analyze(
     from motorlab.tasks.registry import DEFAULT_TASK, task_named
 
     force = force or overwrite
+    check_seed(seed)
     given = {
         "estimators": None if estimator is None else tuple(estimator.split(",")),
         "reference": reference,

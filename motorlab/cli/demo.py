@@ -6,7 +6,12 @@ from pathlib import Path
 
 import typer
 
-from motorlab.cli._common import check_output_path, check_participant_count, flag_names
+from motorlab.cli._common import (
+    check_output_path,
+    check_participant_count,
+    check_seed,
+    flag_names,
+)
 
 #: Library parameter -> the flag that sets it (library errors name the parameter).
 FLAGS = {
@@ -31,7 +36,9 @@ def demo(
         "study; the default is resonance).",
     ),
     force: bool = typer.Option(False, "--force", help="Replace the folder if it is not empty."),
-    seed: int = typer.Option(0, "--seed", metavar="N", help="Seed for schedules and participants."),
+    seed: int = typer.Option(
+        0, "--seed", metavar="N", help="Seed for schedules and participants (0 <= N < 2**63)."
+    ),
     participants: int | None = typer.Option(None, "--participants", metavar="N", hidden=True),
     blocks: int | None = typer.Option(None, "--blocks", metavar="N", hidden=True),
     seating: list[str] = typer.Option(None, "--seating", metavar="ID", hidden=True),
@@ -44,6 +51,7 @@ def demo(
     from motorlab.pipeline import run_demo
 
     check_participant_count(participants, "--participants")
+    check_seed(seed)
     # The study, the results and the reports go below --out: a study's depth and one more.
     check_output_path(out, "--out", below_bytes=2 * OUTPUT_DEPTH_BYTES)
     with flag_names(FLAGS):

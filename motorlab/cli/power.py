@@ -6,7 +6,13 @@ from pathlib import Path
 
 import typer
 
-from motorlab.cli._common import flag_names, progress_bar, signals_interrupt
+from motorlab.cli._common import (
+    check_output_file,
+    check_seed,
+    flag_names,
+    progress_bar,
+    signals_interrupt,
+)
 
 #: Library parameter -> the flag that sets it (library errors name the parameter).
 FLAGS = {
@@ -72,13 +78,20 @@ def power(
         help="Omnibus p: none (as the source) or gg (Greenhouse-Geisser).",
     ),
     seed: int = typer.Option(
-        0, "--seed", metavar="N", help="Seed; the same seed gives the same table."
+        0,
+        "--seed",
+        metavar="N",
+        help="Seed; the same seed gives the same table (0 <= N < 2**63).",
     ),
     executor: str = typer.Option(
         "local", "--executor", metavar="NAME", help="local (process pool) or dask."
     ),
     jobs: int | None = typer.Option(
-        None, "--jobs", "-j", metavar="N", help="Worker processes (default: one per core)."
+        None,
+        "--jobs",
+        "-j",
+        metavar="N",
+        help="Worker processes (default: one per core; at most 4 per core).",
     ),
     scheduler: str | None = typer.Option(
         None,
@@ -102,7 +115,6 @@ def power(
     """Power of the omnibus test and of each pairwise comparison, per participant count."""
     import time
 
-    from motorlab.planning.calibrate import calibrate_from_file
     from motorlab.planning.power import (
         DEFAULT_PRECISION,
         PowerInterrupted,
@@ -113,6 +125,11 @@ def power(
     )
     from motorlab.protocol import load_protocol
 
+    check_seed(seed)
+    if out is not None:  # checked before the simulations, not after them
+        check_output_file(out, "-o/--out")
+    if plot is not None:
+        check_output_file(plot, "--plot")
     with flag_names(FLAGS):
         counts = parse_participants(participants)
         if precision is None:
@@ -120,7 +137,7 @@ def power(
         proto = load_protocol(protocol)
         params = None
         if calibrate is not None:
-            params, summary = calibrate_from_file(calibrate, proto, seating, estimator=estimator)
+            params, summary = _calibrate(calibrate, proto, seating, estimator)
             typer.echo(
                 "calibrated from "
                 + str(calibrate)
@@ -138,6 +155,7 @@ def power(
             alpha=alpha,
             correction=correction,
         )
+        _check_effect(design, effect)
         started = time.perf_counter()
         try:
             with signals_interrupt() as stopped, progress_bar() as progress:
@@ -181,10 +199,50 @@ def power(
     )
 
 
+def _calibrate(path: Path, proto, seating: str, estimator: str):
+    """:func:`~motorlab.planning.calibrate.calibrate_from_file`, a file that is no CSV table
+    (binary, not UTF-8, malformed, empty) refused in one line naming it."""
+    import pandas as pd
+
+    from motorlab.errors import UsageError
+    from motorlab.planning.calibrate import calibrate_from_file
+
+    try:
+        return calibrate_from_file(path, proto, seating, estimator=estimator)
+    except (UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError) as exc:
+        if isinstance(exc, UnicodeDecodeError):
+            raise UsageError(f"--calibrate: {path}: not UTF-8 text (byte {exc.start})") from None
+        why = " ".join(str(exc).split())
+        raise UsageError(f"--calibrate: {path}: expected a fits.csv table ({why})") from None
+
+
+def _check_effect(design, effect: str) -> None:
+    """Refuse, before any simulation, an effect whose population tau cannot be computed (an
+    ``law:ALPHA`` so large that a level's tau overflows, or underflows to 0)."""
+    import math
+
+    from motorlab.errors import UsageError
+
+    for system in design.systems:
+        try:
+            tau = design.params.tau_median_per_s(system)
+        except OverflowError:
+            tau = math.inf
+        if not (math.isfinite(tau) and tau > 0):
+            raise UsageError(
+                f"--effect: {effect!r} gives level {system.label} a median tau of {tau:g} 1/s; "
+                "expected a finite positive rate (choose an ALPHA nearer 0)"
+            )
+
+
 def _write(table, out, plot, proto, seating, metric, design, alpha) -> None:
-    """Print the table, write the CSV and the plot (what exists of them)."""
+    """Print the table, write the CSV and the plot (what exists of them); missing folders
+    are made, as ``motorlab report`` makes them."""
     from motorlab.planning.power import plot_power
 
+    for path in (out, plot):
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
     if out is not None:
         table.to_csv(out, index=False)
     if plot is not None and len(table):

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from motorlab.cli._common import TYPER_STYLE, Command
+from motorlab.cli._common import TYPER_STYLE, Command, check_output_file
 
 app = typer.Typer(**TYPER_STYLE, help="Check and inspect an experiment protocol.")
 
@@ -52,13 +52,18 @@ def schedule(
         None, "--seating", metavar="ID", help="Seating id (resonance protocols)."
     ),
     seed: int = typer.Option(
-        0, "--seed", metavar="N", help="User seed combined with the protocol's seed."
+        0,
+        "--seed",
+        metavar="N",
+        help="User seed combined with the protocol's seed (0 <= N < 2**63).",
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the full plan as JSON."),
 ) -> None:
     """Print the deterministic plan of one participant's session."""
+    from motorlab.cli._common import check_seed
     from motorlab.tasks import load_protocol, task_of
 
+    check_seed(seed)
     protocol = load_protocol(path)
     task = task_of(protocol)
     typer.echo(
@@ -79,6 +84,7 @@ def bode(
     """Magnitude Bode plots of the position and impedance TFs of a protocol's virtual systems."""
     from motorlab.tasks import load_protocol, task_of
 
+    check_output_file(out, "-o/--out")
     protocol = load_protocol(path)
     task_of(protocol).save_bode(protocol, seating, out)
     typer.echo(f"wrote {out}")

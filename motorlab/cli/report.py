@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from motorlab.cli._common import flag_names
+from motorlab.cli._common import check_output_file, flag_names
 
 
 def report(
@@ -48,6 +48,8 @@ def report(
     """Write a self-contained HTML report and/or a PDF report of an analysed study."""
     from motorlab.pipeline import write_report
 
+    for path in output:  # a FIFO there would block the writer after all the work
+        check_output_file(path, "-o/--output")
     with flag_names({"outputs": "-o/--output", "example": "--example"}):
         # The results folder's task writes it, and checks --example as its report takes it.
         done = write_report(results, output, study=study, protocol=protocol, example=example)

@@ -37,7 +37,10 @@ def run(
     ),
     data: Path = typer.Option(Path("data"), "--data", metavar="FOLDER", help="Study folder."),
     seed: int = typer.Option(
-        0, "--seed", metavar="N", help="Seed for the schedule and simulated participants."
+        0,
+        "--seed",
+        metavar="N",
+        help="Seed for the schedule and simulated participants (0 <= N < 2**63).",
     ),
     fast: bool = typer.Option(False, "--fast", help="No real-time pacing (simulated devices)."),
     headless: bool = typer.Option(False, "--headless", help="No window (SDL_VIDEODRIVER=dummy)."),
@@ -114,7 +117,7 @@ def run(
 ) -> None:
     """Run one seating live (resonance: instructions, learning with feedback, catch blocks), or
     one participant's reaches (reaching: hold, go cue, reach, speed feedback)."""
-    from motorlab.cli._common import check_output_path, flag_names
+    from motorlab.cli._common import check_output_path, check_seed, flag_names
     from motorlab.devices.registry import is_udp, parse_udp
     from motorlab.devices.udp import TOKEN_ENV, resolve_token
     from motorlab.errors import UsageError
@@ -126,6 +129,7 @@ def run(
 
     if resume and force:
         raise UsageError("--resume and --force exclude each other; choose one")
+    check_seed(seed)
     check_output_path(data, "--data", below_bytes=OUTPUT_DEPTH_BYTES)
     with flag_names({"lsl_wait_s": "--lsl-wait"}):
         check_wait_s(lsl_wait)

@@ -6,7 +6,12 @@ from pathlib import Path
 
 import typer
 
-from motorlab.cli._common import check_output_path, check_participant_count, progress_bar
+from motorlab.cli._common import (
+    check_output_path,
+    check_participant_count,
+    check_seed,
+    progress_bar,
+)
 
 
 def simulate(
@@ -27,7 +32,9 @@ def simulate(
         help="Simulated-participant model (resonance: phenomenological or adaptive, default "
         "phenomenological; reaching: reaching).",
     ),
-    seed: int = typer.Option(0, "--seed", metavar="N", help="Seed for schedules and participants."),
+    seed: int = typer.Option(
+        0, "--seed", metavar="N", help="Seed for schedules and participants (0 <= N < 2**63)."
+    ),
     blocks: int | None = typer.Option(
         None, "--blocks", metavar="N", help="Catch blocks per session (default: the protocol's)."
     ),
@@ -57,7 +64,11 @@ def simulate(
     from motorlab.tasks import load_protocol, task_of
 
     check_participant_count(participants, "--participants")
+    check_seed(seed)
+    if jobs is not None and jobs < 1:  # the words of `motorlab analyze -j 0`
+        _usage(f"--jobs: expected at least 1, found {jobs}")
     check_output_path(out, "--out", below_bytes=OUTPUT_DEPTH_BYTES)
+    _check_out_folder(out)
     task = task_of(load_protocol(protocol))
     task.refuse_options(
         {
@@ -110,6 +121,28 @@ def _say_written(results, out, wall: float, *, truth: bool) -> None:
     )
     if truth:
         typer.echo(f"truth: {Path(out) / 'truth.csv'}")
+
+
+def _check_out_folder(out: Path) -> None:
+    """Refuse an --out that is, or lies below, something other than a folder (a file, a broken
+    link), before the plan is printed: making the study there would fail half way."""
+    probe = out
+    while True:
+        try:
+            there = probe.is_symlink() or probe.exists()
+        except OSError:  # not for this check to say (the study's own mkdir reports it)
+            return
+        if there:
+            if not probe.is_dir():
+                where = "" if probe == out else f" (in {out})"
+                _usage(
+                    f"--out: {probe} exists and is not a folder{where}; simulate into a new "
+                    "folder or an existing study"
+                )
+            return
+        if probe.parent == probe:
+            return
+        probe = probe.parent
 
 
 def _usage(message: str) -> None:

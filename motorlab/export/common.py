@@ -46,6 +46,7 @@ from motorlab.recording import (
     read_trial_bytes,
     trial_from_bytes,
 )
+from motorlab.recording.layout import MAX_PARTICIPANTS_BYTES
 
 #: ``progress(stage, done, total)``, as the CLI's progress bar takes it.
 Progress = Callable[[str, int, int], None]
@@ -435,9 +436,6 @@ def positive_rate(value: Any) -> float:
         raise ExportError(f"metadata 'rate_hz': expected a positive number, found {value!r}")
     return float(value)
 
-
-#: A participants.tsv has a row of a few cells per participant; larger ones are not read.
-MAX_PARTICIPANTS_BYTES = 16 << 20
 
 
 def study_participants(

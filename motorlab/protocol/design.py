@@ -8,7 +8,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from motorlab.errors import ProtocolError
-from motorlab.protocol.models import SystemSpec
+from motorlab.protocol.models import SYSTEM_BOUNDS, SystemSpec
 
 KEEP = ("position", "impedance")
 
@@ -66,10 +66,52 @@ def resolve_system(source: str, protocol: str | Path | None = None):
     return str(name), spec.to_engine(str(name))
 
 
+def _check_scales(parts: list[str], factors: list[float]) -> None:
+    """Refuse a factor that names a copy of the nominal (x1) or a name given twice.
+
+    Members are named by their factor with 6 significant digits (``x{factor:g}``): two factors
+    with one name would be one YAML key twice, which ``protocol validate`` refuses.
+    """
+    seen: dict[str, str] = {}
+    for part, factor in zip(parts, factors, strict=True):
+        named = f"{factor:g}"
+        if named == "1":
+            written = "" if factor == 1.0 else " (x1 in its name)"
+            raise ProtocolError(
+                f"--scales: a scale of 1 gives a copy of the nominal, found {part}{written}"
+            )
+        if named in seen:
+            first = seen[named]
+            what = f"{part} is given twice" if first == part else f"{first} and {part} name"
+            what += "" if first == part else " the same system"
+            raise ProtocolError(f"--scales: {what} (x{named}); give each scale once")
+        seen[named] = part
+
+
+def _check_member(name: str, params: dict[str, float]) -> None:
+    """Refuse a member that ``protocol validate`` would refuse (SystemSpec's bounds)."""
+    try:
+        SystemSpec.model_validate(params)
+    except ValidationError as exc:
+        field = exc.errors(include_url=False)[0]["loc"][0]
+        low, high = SYSTEM_BOUNDS[field]
+        raise ProtocolError(
+            f"--scales: {name} would have {field} = {params[field]:g}, outside {low:g} to "
+            f"{high:g}; choose a scale closer to 1"
+        ) from None
+
+
 def equivalent_family_yaml(
     source: str, *, keep: str, scales: str, protocol: str | Path | None = None
 ) -> str:
-    """Protocol YAML for the family of ``source`` keeping its ``keep`` TF, checked equivalent."""
+    """Protocol YAML for the family of ``source`` keeping its ``keep`` TF, checked equivalent.
+
+    Raises
+    ------
+    motorlab.errors.ProtocolError
+        For an unknown ``keep`` or system, a scale that is not a positive number, is 1, or
+        names the same member as another, and a member outside the bounds of a system.
+    """
     from motorlab.engine import impedance_family, position_family, require_equivalent
     from motorlab.protocol.describe import family_yaml
 
@@ -77,11 +119,21 @@ def equivalent_family_yaml(
         raise ProtocolError(f"--keep: expected position or impedance, found {keep!r}")
     name, nominal = resolve_system(source, protocol)
     factors = parse_scales(scales)
-    make = position_family if keep == "position" else impedance_family
-    family = list(make(nominal, factors))
-    require_equivalent([nominal, *family], keep)
+    _check_scales([part.strip() for part in str(scales).split(",")], factors)
     safe = re.sub(r"[^A-Za-z0-9_.-]+", "-", name).strip("-") or "nominal"
     # Name each member by the transfer function that its factor scales (the other one is kept).
     scaled = "imp" if keep == "position" else "pos"
     names = [f"{safe}-{scaled}-x{factor:g}" for factor in factors]
+    m, b, k, G = nominal.m, nominal.b, nominal.k, nominal.G
+    for member, c in zip(names, factors, strict=True):
+        # The families' parameters (motorlab.engine.families), checked before they are built:
+        # a factor far from 1 overflows them (the engine then refuses an infinite m).
+        if keep == "position":
+            params = {"m": m * c, "b": b * c, "k": k * c, "G": G}
+        else:
+            params = {"m": m / c, "b": b / c, "k": k / c, "G": G * c}
+        _check_member(member, params)
+    make = position_family if keep == "position" else impedance_family
+    family = list(make(nominal, factors))
+    require_equivalent([nominal, *family], keep)
     return family_yaml(safe, family, keep, names)

@@ -13,6 +13,7 @@ import math
 from typing import Annotated, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator, model_validator
+from pydantic_core import PydanticCustomError
 
 from motorlab import limits
 from motorlab.engine import VirtualSystem
@@ -42,14 +43,42 @@ class _Model(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid", populate_by_name=True)
 
 
+#: Bounds of a virtual system's parameters (docs/task.md §2), inclusive: m kg, b N s/m, k N/m, G
+#: dimensionless.  Decades beyond any haptic device (the source's systems have m 0.2-3.2 kg,
+#: b 0.6-9.6 N s/m, k 16-256 N/m, G 0.08-1.28; desktop devices render walls of a few kN/m),
+#: which keep every derived value of :class:`~motorlab.engine.VirtualSystem` from overflowing
+#: (k m >= 1e-12, so zeta <= 5e11 and fn <= 1.6e5 Hz), as 1e300 would; b = 0 (undamped) stays
+#: allowed, its gains at fn are infinite.
+SYSTEM_BOUNDS = {"m": (1e-6, 1e6), "b": (0.0, 1e6), "k": (1e-6, 1e6), "G": (1e-6, 1e6)}
+
+
 class SystemSpec(_Model):
     """One virtual mass-spring-damper: m x2'' + b x2' + k x2 = G (b x1' + k x1)."""
 
-    m: PositiveFloat = Field(description="mass of block 2, kg")
-    b: NonNegativeFloat = Field(description="damping between the blocks, N s/m")
-    k: PositiveFloat = Field(description="spring between the blocks, N/m")
-    G: PositiveFloat = Field(description="input gain, dimensionless")
+    # strict: a number, not true/false or a numeric string (`m: true` must not pass as 1 kg)
+    m: PositiveFloat = Field(strict=True, description="mass of block 2, kg")
+    b: NonNegativeFloat = Field(strict=True, description="damping between the blocks, N s/m")
+    k: PositiveFloat = Field(strict=True, description="spring between the blocks, N/m")
+    G: PositiveFloat = Field(strict=True, description="input gain, dimensionless")
     label: str | None = Field(default=None, description="human-readable name for tables and plots")
+
+    @field_validator("m", "b", "k", "G")
+    @classmethod
+    def _within_bounds(cls, value: float, info) -> float:
+        # A validator, not Field(ge=, le=): the file format's JSON schema stays as it is, and the
+        # error types are Field bounds' so the message reads "expected a number <= 1e+06".
+        low, high = SYSTEM_BOUNDS[info.field_name]
+        if value > high:
+            raise PydanticCustomError(
+                "less_than_equal", "Input should be less than or equal to {le}", {"le": high}
+            )
+        if value < low:
+            raise PydanticCustomError(
+                "greater_than_equal",
+                "Input should be greater than or equal to {ge}",
+                {"ge": low},
+            )
+        return value
 
     def to_engine(self, name: str) -> VirtualSystem:
         """The engine's :class:`~motorlab.engine.VirtualSystem` for this spec."""

@@ -27,6 +27,23 @@ def stable_hash(text: str) -> int:
     return int.from_bytes(hashlib.sha256(text.encode("utf-8")).digest()[:8], "little")
 
 
+#: Seeds are integers ``0 <= seed < SEED_LIMIT``: a protocol's own ``seed`` (the protocol
+#: models' bound) and a user's ``--seed`` alike.
+SEED_LIMIT = 2**63
+
+
+def check_seed(seed, name: str = "seed", *, error: type[Exception] = ProtocolError) -> int:
+    """``seed`` as an int if it is an integer ``0 <= seed < 2**63`` (:data:`SEED_LIMIT`);
+    else ``error`` with a one-line message that starts with ``name``."""
+    ok = isinstance(seed, int | np.integer) and not isinstance(seed, bool)
+    if not ok or not 0 <= int(seed) < SEED_LIMIT:
+        shown = repr(seed)
+        if len(shown) > 40:
+            shown = f"{shown[:40]}... ({len(shown)} characters)"
+        raise error(f"{name}: expected a non-negative integer below 2**63, found {shown}")
+    return int(seed)
+
+
 def session_rng(
     protocol_seed: int, participant: str, seating: str, seed: int = 0, purpose: str = "schedule"
 ) -> np.random.Generator:
@@ -34,7 +51,13 @@ def session_rng(
 
     Seeded by a :class:`numpy.random.SeedSequence` over the protocol seed, stable hashes of the
     participant id, the seating id and the purpose, and the user's seed.
+
+    Raises
+    ------
+    ProtocolError
+        ``seed`` is not an integer ``0 <= seed < 2**63`` (:func:`check_seed`).
     """
+    check_seed(seed)
     entropy = [
         int(protocol_seed),
         stable_hash(participant),

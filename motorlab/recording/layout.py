@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from motorlab import limits
+from motorlab._util import read_regular_file
 from motorlab.errors import RecordingError
 from motorlab.recording.atomic import ExclusiveLock, is_temp_name, replace_file_atomic
 
@@ -248,6 +249,31 @@ def _cell(value: Any, where: str) -> str:
     return text
 
 
+#: A participants.tsv has a row of a few cells per participant; a larger one is not read.
+MAX_PARTICIPANTS_BYTES = 16 << 20
+
+
+def _participants_lines(path: Path) -> list[str] | None:
+    """The lines of ``participants.tsv``, or None when there is none.
+
+    Only a regular file of at most :data:`MAX_PARTICIPANTS_BYTES` is read
+    (:func:`motorlab._util.read_regular_file`): a FIFO would block the reader, a device never
+    ends; either is refused without being opened for reading.
+    """
+    if not path.exists():
+        return None
+    try:
+        raw = read_regular_file(path, max_bytes=MAX_PARTICIPANTS_BYTES, what="participants table")
+    except ValueError as exc:  # not a regular file, or too large
+        raise RecordingError(f"{path}: {exc}") from None
+    except OSError as exc:
+        raise RecordingError(f"{path}: cannot read ({exc})") from exc
+    try:
+        return raw.decode("utf-8").splitlines()
+    except UnicodeDecodeError as exc:
+        raise RecordingError(f"{path}: cannot read ({exc})") from exc
+
+
 def read_participants(path: str | Path) -> dict[str, dict[str, str]]:
     """Read ``participants.tsv``: participant id (without ``sub-``) -> {column: text}.
 
@@ -257,16 +283,15 @@ def read_participants(path: str | Path) -> dict[str, dict[str, str]]:
     Raises
     ------
     RecordingError
-        The header does not start with ``participant_id``, a row has the wrong number of cells,
-        or an id is not ``sub-<valid label>``; the message gives the line.
+        The table is not a regular file (a FIFO, a device: never opened for reading), is larger
+        than :data:`MAX_PARTICIPANTS_BYTES` or cannot be read; the header does not start with
+        ``participant_id``, a row has the wrong number of cells, or an id is not
+        ``sub-<valid label>``; the message gives the line.
     """
     path = Path(path)
-    if not path.exists():
+    lines = _participants_lines(path)
+    if lines is None:
         return {}
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise RecordingError(f"{path}: cannot read ({exc})") from exc
     if not lines or lines[0].split("\t")[0] != "participant_id":
         raise RecordingError(f"{path}:1: expected a header starting with 'participant_id'")
     columns = lines[0].split("\t")
@@ -333,10 +358,8 @@ def update_participant(
 
 def _update_locked(path: Path, participant: str, columns: dict[str, Any]) -> None:
     rows = read_participants(path)
-    header: list[str] = []
-    if path.exists():
-        first = path.read_text(encoding="utf-8").split("\n", 1)[0]
-        header = first.rstrip("\r").split("\t")[1:]
+    lines = _participants_lines(path)
+    header: list[str] = lines[0].split("\t")[1:] if lines else []
     header += [name for name in columns if name not in header]
     row = rows.setdefault(participant, {})
     for name, value in columns.items():

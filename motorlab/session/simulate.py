@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import io
+import json
 import math
 import os
 import shutil
@@ -28,14 +30,14 @@ from pathlib import Path
 from motorlab._util import exit_with_parent
 from motorlab.devices.registry import open_device
 from motorlab.errors import SessionError
-from motorlab.protocol import Protocol, compile_schedule, load_protocol, seating_order
+from motorlab.protocol import Protocol, SessionPlan, compile_schedule, load_protocol, seating_order
 from motorlab.recording import StudyLayout, read_manifest, update_participant
 from motorlab.recording.atomic import replace_file_atomic
 from motorlab.recording.size import estimate_trial_bytes, human_bytes
 from motorlab.recording.writer import FAST_ZSTD_LEVEL
 from motorlab.session.constraint import YConstraint
 from motorlab.session.machine import SessionMachine
-from motorlab.session.recorder import utc_now
+from motorlab.session.recorder import LOCK_NAME, utc_now
 from motorlab.session.safety import SafetyGuard
 from motorlab.session.seating import SeatingRecorder
 from motorlab.session.signals import Interrupted, StopSignals, ignoring_signals
@@ -172,7 +174,8 @@ def participant_ids(n: int) -> list[str]:
 
 def _simulate_session(args: tuple) -> SessionResult | None:
     """Run (or resume) one session; None when a stop was asked for before it began."""
-    protocol, study, participant, seating, model, seed, blocks, method, params, resume = args
+    (protocol, study, participant, seating, model, seed, blocks, method, params, resume,
+     recorded_params) = args  # fmt: skip
     if stopping():
         return None
     plan = compile_schedule(protocol, participant, seating, seed=seed, blocks=blocks)
@@ -188,6 +191,7 @@ def _simulate_session(args: tuple) -> SessionResult | None:
     recorder = SeatingRecorder.open(
         study, protocol, plan, device=device_name, method=method, resume=resume,
         register_participant=False,
+        extra=None if recorded_params is None else {"model_params": recorded_params},
     )  # fmt: skip
     recorder.zstd_level = FAST_ZSTD_LEVEL  # the same samples, half the time of level 3
     truth: list[dict] = []
@@ -329,8 +333,11 @@ def simulate_study(
         written (e.g. to tell the user how big it will be).
     resume
         Complete a simulation that was interrupted: sessions already complete are skipped
-        (their files untouched), the others are resumed or started.  Without it, an existing
-        session is an error.
+        (their files untouched), the others are resumed or started.  Every session on disk
+        must have been simulated under the same protocol file, model, seed, catch blocks and
+        (where its manifest records them) model parameters
+        (:func:`check_recorded_session`); this is checked before anything is written.
+        Without it, an existing session is an error.
 
     Returns
     -------
@@ -340,8 +347,10 @@ def simulate_study(
     Raises
     ------
     SessionError
-        An existing session in ``out`` (without ``resume``), or less free disk space than the
-        study needs; in both cases nothing is written.
+        ``jobs`` below 1, ``out`` not a folder, an existing session in ``out`` (without
+        ``resume``; with it, one of another protocol or settings, or a session folder without
+        its manifest), or less free disk space than the study needs; in every case nothing is
+        written.
     Interrupted
         SIGINT or SIGTERM arrived; the message says how many sessions are complete.
     """
@@ -349,32 +358,49 @@ def simulate_study(
         raise SessionError(f"model: expected phenomenological or adaptive, found {model!r}")
     if participants < 1:
         raise SessionError(f"participants: expected at least 1, found {participants}")
+    if jobs is not None and jobs < 1:
+        raise SessionError(f"jobs: expected at least 1, found {jobs}")
     protocol = load_protocol(protocol_path)
     wanted = list(seatings) if seatings else list(protocol.seating_ids)
     for s in wanted:
         protocol.seating(s)  # a clear error for an unknown id, before any work
     study = Path(out)
+    if study.exists() and not study.is_dir():
+        raise SessionError(f"{study}: exists and is not a folder; simulate into a folder")
     layout = StudyLayout(study)
+    recorded_params = _params_record(model, params)
     tasks = []
     skipped: dict[int, SessionResult] = {}
     for pid in participant_ids(participants):
         order = [s for s in seating_order(protocol, pid) if s in wanted]
         for seating in order:
             manifest = layout.manifest_path(pid, seating)
-            if manifest.exists():
+            if manifest.exists() or _has_files(manifest.parent):
                 if not resume:
                     raise SessionError(
                         f"{manifest.parent}: already exists; simulate into a new folder "
                         "(existing data is never overwritten) or resume the simulation"
                     )
-                status = read_manifest(manifest).get("status")
+                if not manifest.exists():
+                    raise SessionError(
+                        f"{manifest.parent}: has files but no session.json; move them away to "
+                        "simulate it again, or simulate into another folder"
+                    )
+                # Every session on disk is checked before anything is written: a complete one
+                # is reported as kept only when it is the one this command would simulate.
+                plan = compile_schedule(protocol, pid, seating, seed=seed, blocks=blocks)
+                status = check_recorded_session(
+                    read_manifest(manifest), manifest.parent, protocol, plan,
+                    model=model, method=method, params=recorded_params,
+                )  # fmt: skip
                 if status == "complete":
                     skipped[len(tasks)] = SessionResult(pid, seating, 0, 0, 0.0, (), {}, "skipped")
             # The protocol checked here, not its file read again by every session (parsing
             # the YAML cost a simulated session about 5 % of its CPU).
             tasks.append(
-                (protocol, str(study), pid, seating, model, seed, blocks, method, params, resume)
-            )
+                (protocol, str(study), pid, seating, model, seed, blocks, method, params, resume,
+                 recorded_params)
+            )  # fmt: skip
     planned = plan_study(
         protocol, participants=participants, seatings=wanted, seed=seed, blocks=blocks
     )
@@ -393,7 +419,7 @@ def simulate_study(
     truth = _read_truth(truth_path) if resume and model == "phenomenological" else {}
     todo = [t for i, t in enumerate(tasks) if i not in skipped]
     results: list[SessionResult] = []
-    jobs = max(1, jobs or os.cpu_count() or 1)
+    jobs = jobs or os.cpu_count() or 1
     with session_results(_simulate_session, todo, jobs) as (mapped, signals):
         ran = iter(mapped)
         for i, _task in enumerate(tasks):
@@ -414,6 +440,108 @@ def simulate_study(
             f"interrupted by {signals.received}: {done} of {len(tasks)} sessions complete"
         )
     return results
+
+
+def _has_files(folder: Path) -> bool:
+    """``folder`` exists and holds something besides a session lock."""
+    try:
+        return any(p.name != LOCK_NAME for p in folder.iterdir())
+    except (FileNotFoundError, NotADirectoryError):
+        return False
+
+
+def _params_record(model: str, params) -> dict | None:
+    """The model parameters as a new session's manifest records them (``extra.model_params``):
+    ``params`` or the model's defaults, as JSON gives them back; None if not a dataclass
+    (the device refuses it)."""
+    from motorlab.devices.params import model_params_class
+
+    if params is None:
+        params = model_params_class(model)()
+    if not dataclasses.is_dataclass(params) or isinstance(params, type):
+        return None
+    return json.loads(json.dumps(dataclasses.asdict(params)))
+
+
+def check_recorded_session(
+    manifest: dict,
+    where: Path,
+    protocol: Protocol,
+    plan: SessionPlan,
+    *,
+    model: str,
+    method: str = "exact",
+    params: dict | None = None,
+) -> str | None:
+    """The recorded ``status`` of a session on disk that a resume may keep or continue.
+
+    The session must have been recorded under ``protocol`` (name and SHA-256), by simulated
+    participant ``model`` with ``method``, with the schedule ``plan`` (the same seed and catch
+    blocks) and, where its manifest records them (``extra.model_params``, sessions simulated
+    since this was recorded), the same participant-model ``params``.
+
+    Raises
+    ------
+    SessionError
+        One line naming the session (``where``) and what differs.
+    """
+    advice = "; resume with the same protocol and options, or simulate into another folder"
+    recorded = manifest.get("protocol")
+    name = recorded.get("name") if isinstance(recorded, dict) else None
+    sha = recorded.get("sha256") if isinstance(recorded, dict) else None
+    if not isinstance(name, str) or not isinstance(sha, str):
+        raise SessionError(
+            f"{where}: session.json: protocol: expected its name and sha256, found {recorded!r:.60}"
+        )
+    if sha != protocol.sha256:
+        if name == protocol.name:
+            raise SessionError(
+                f"{where}: recorded under another version of protocol {name!r} (SHA-256 "
+                f"{sha[:12]}..., this file {protocol.sha256[:12]}...); resume with the "
+                "protocol file it was simulated with, or simulate into another folder"
+            )
+        raise SessionError(
+            f"{where}: recorded under protocol {name!r} (SHA-256 {sha[:12]}...), not "
+            f"{protocol.name!r} (SHA-256 {protocol.sha256[:12]}...); resume with the same "
+            "protocol, or simulate into another folder"
+        )
+    differs = []
+    device = manifest.get("device")
+    if device != MODELS[model]:
+        by_device = {v: k for k, v in MODELS.items()}
+        was = f"--model {by_device[device]}" if device in by_device else f"device {device!r}"
+        differs.append(f"{was}, not --model {model}")
+    if manifest.get("method", "exact") != method:
+        differs.append(f"method {manifest.get('method')!r}, not {method!r}")
+    try:
+        schedule = SessionPlan.from_dict(manifest["schedule"])
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise SessionError(
+            f"{where}: session.json: schedule: expected the schedule motorlab compiled, found "
+            f"a malformed one ({type(exc).__name__}: {exc})"
+        ) from None
+    if schedule.seed != plan.seed:
+        differs.append(f"--seed {schedule.seed!r}, not {plan.seed}")
+    if len(schedule.block_orders) != len(plan.block_orders):
+        differs.append(
+            f"{len(schedule.block_orders)} catch blocks (--blocks), not {len(plan.block_orders)}"
+        )
+    if not differs and schedule != plan:
+        differs.append("another schedule than this one")
+    extra = manifest.get("extra")
+    if params is not None and isinstance(extra, dict) and "model_params" in extra:
+        was = extra["model_params"]
+        if was != params:
+            names = sorted(
+                k
+                for k in set(params) | set(was if isinstance(was, dict) else {})
+                if not isinstance(was, dict) or was.get(k, None) != params.get(k, None)
+            )
+            shown = ", ".join(names[:3]) + (", ..." if len(names) > 3 else "")
+            differs.append(f"other participant-model parameters (--params: {shown})")
+    if differs:
+        raise SessionError(f"{where}: simulated with " + "; ".join(differs) + advice)
+    return manifest.get("status")
 
 
 def _register(layout: StudyLayout, protocol: Protocol, result: SessionResult, **kw) -> None:

@@ -18,6 +18,7 @@ import hashlib
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
+from numbers import Integral
 from pathlib import Path
 from typing import Any
 
@@ -47,8 +48,10 @@ Progress = Callable[[str, int, int], None]
 class ReachingOptions:
     """Options of :func:`analyze_reaching_study` (written to ``analysis.json``'s settings).
 
-    ``bootstrap``: parametric resamples per fit (200); ``block_trials``: trials per block of
-    ``blocks.csv`` (None: the number of target directions); ``seed`` of the bootstraps;
+    ``bootstrap``: parametric resamples per fit (200; 1 to 10,000, the bound of every task's
+    analysis, :data:`motorlab.analysis.batch.MAX_BOOTSTRAP`); ``block_trials``: trials per
+    block of ``blocks.csv`` (None: the number of target directions); ``seed`` of the
+    bootstraps (an integer ``0 <= seed < 2**63``, as a protocol's seed);
     ``onset_speed_m_s``: speed threshold of movement onset and end (0.02); ``gain``: the
     state-space fits' output gain, ``"fit"`` (estimated with the direction errors of the
     trials with an error, where the adaptation is measured on channel trials) or ``"fixed"``
@@ -70,11 +73,17 @@ class ReachingOptions:
     diagnose: int = 0
 
     def __post_init__(self) -> None:
+        from motorlab.analysis.batch import MAX_BOOTSTRAP
+        from motorlab.protocol.schedule import check_seed
         from motorlab.tasks.reaching.statespace_tables import check_statespace_options
 
         check_statespace_options(self.cv_blocks, self.lrt_boot, self.diagnose)
-        if isinstance(self.bootstrap, bool) or int(self.bootstrap) < 1:
-            raise AnalysisError(f"bootstrap: expected at least 1 resample, found {self.bootstrap}")
+        b = self.bootstrap
+        if isinstance(b, bool) or not isinstance(b, Integral) or not 1 <= b <= MAX_BOOTSTRAP:
+            raise AnalysisError(
+                f"bootstrap: expected 1 to {MAX_BOOTSTRAP} resamples, found {b!r:.40}"
+            )
+        object.__setattr__(self, "seed", check_seed(self.seed, error=AnalysisError))
         if self.block_trials is not None and int(self.block_trials) < 1:
             raise AnalysisError(
                 f"block_trials: expected a positive number of trials, found {self.block_trials}"
@@ -317,7 +326,9 @@ def analyze_reaching_study(
         folders with a ``motorlab-reach-session/1`` manifest naming the reaching task.
     options : ReachingOptions, optional
     jobs : int, optional
-        Worker processes across participants (default one per core; 1: this process).
+        Worker processes across participants (default one per core; 1: this process; at most
+        :data:`~motorlab.analysis.executors.MAX_JOBS_PER_CORE` per core).  Never more are
+        started than the study has participants' sessions (the units of work).
     executor, scheduler : str, optional
         Where the participants run (:func:`~motorlab.analysis.executors.open_executor`: a
         local process pool, or dask).
@@ -342,7 +353,7 @@ def analyze_reaching_study(
 
     from motorlab import __version__
     from motorlab.analysis._compiled import warm
-    from motorlab.analysis.executors import open_executor, preload
+    from motorlab.analysis.executors import check_jobs, open_executor, preload
     from motorlab.analysis.study import scan_study
     from motorlab.tasks.reaching import TASK
     from motorlab.tasks.reaching.statespace_tables import study_statespace
@@ -358,6 +369,7 @@ def analyze_reaching_study(
     from motorlab.tasks.registry import task_named
 
     options = options or ReachingOptions()
+    check_jobs(jobs)
     root = Path(study)
     scan = scan_study(root, follow_links=follow_links)
     if task_named(scan.task, what=f"{root}: the study's manifests") is not TASK:
@@ -369,12 +381,11 @@ def analyze_reaching_study(
     jobs_list = _jobs(scan, options, problems)
     if not jobs_list:
         raise AnalysisError(f"{root}: no reaching session could be read")
-    workers = min(jobs, len(jobs_list)) if jobs else None
     # The state-space loops compiled (or loaded) and the workers' modules imported here, once:
     # forked workers inherit them.
     warm()
     preload(_WORKER_MODULES)
-    with open_executor(executor, jobs=workers, scheduler=scheduler) as pool:
+    with open_executor(executor, jobs=jobs, work_items=len(jobs_list), scheduler=scheduler) as pool:
         # One participant per task: four a task (the default) sent 20 participants to two
         # workers as 12 and 8, and the analysis waited on the first for four participants.
         outs = pool.map(

@@ -3,10 +3,17 @@
 from __future__ import annotations
 
 import json
+import math
 
 
 def show_lines(protocol, seating: str | None = None, *, as_json: bool = False) -> str:
-    """The systems with m, b, k, G and their derived frequencies and gains, and the seatings."""
+    """The systems with m, b, k, G and their derived frequencies and gains, and the seatings.
+
+    The text shows an infinite gain at fn (an undamped system, b = 0) as ``inf`` and a value
+    that does not exist (fd for zeta >= 1, the |F/X1| peak above its damping limit) as
+    ``none``.  JSON has no infinity: there both are ``null`` (see ``VirtualSystem.derived``),
+    and a ``null`` gain at fn is infinite, since the gains at fn always exist.
+    """
     from motorlab.protocol.describe import UNITS as U
     from motorlab.protocol.describe import describe_systems
 
@@ -27,15 +34,23 @@ def show_lines(protocol, seating: str | None = None, *, as_json: bool = False) -
     )
     lines += [header, units, "-" * len(header)]
 
-    def num(value, fmt):
-        return "none" if value is None else format(value, fmt)
+    def num(value, width, digits):
+        # none: does not exist; inf: infinite; 1e7 and above in 6 significant digits (a gain
+        # of 1e300 would otherwise print 300 digits).
+        if value is None:
+            return f"{'none':>{width}}"
+        if math.isfinite(value) and abs(value) >= 1e7:
+            return f"{value:>{width}.6g}"
+        return f"{value:>{width}.{digits}f}"
 
     for r in rows:
+        # The gains at fn from the system itself: the JSON-ready row has None for infinity.
+        system = protocol.system(r["name"])
         lines.append(
             f"{r['name']:<16} {r['m']:>5g} {r['b']:>5g} {r['k']:>5g} {r['G']:>6g} "
-            f"{r['fn_hz']:>7.4f} {r['zeta']:>6.4f} {num(r['fd_hz'], '>7.4f')} "
-            f"{num(r['position_peak_hz'], '>10.4f')} {num(r['impedance_peak_hz'], '>9.4f')} "
-            f"{r['position_gain_at_fn']:>10.4f} {r['impedance_gain_at_fn']:>9.3f}  "
+            f"{num(r['fn_hz'], 7, 4)} {num(r['zeta'], 6, 4)} {num(r['fd_hz'], 7, 4)} "
+            f"{num(r['position_peak_hz'], 10, 4)} {num(r['impedance_peak_hz'], 9, 4)} "
+            f"{num(system.position_gain_at_fn, 10, 4)} {num(system.impedance_gain_at_fn, 9, 3)}  "
             f"{','.join(r['seatings']) or r['role']}"
         )
     if seating is None:
