@@ -103,7 +103,7 @@ def test_demo_refuses_an_unknown_task_or_options_the_task_lacks_in_one_line(tmp_
          "expected a resonance protocol here"),
         (("--task", "reaching", "--protocol", tmp_path / "none.yaml"), "cannot read protocol"),
         (("--participants", "0"), "error: --participants: expected at least 1, found 0"),
-        (("--task", "reaching", "--bootstrap", "-3"), "error: --bootstrap: expected at least 1"),
+        (("--task", "reaching", "--bootstrap", "-3"), "error: --bootstrap: expected 1 to 10000"),
     ):  # fmt: skip
         out = motorlab_in_process("demo", "--out", out_dir, *extra, capsys=capsys)
         assert out.returncode == 2, out.stderr
