@@ -33,6 +33,23 @@ from motorlab.session.trial import TrialData, TrialSpec
 MANIFEST_FORMAT = "motorlab-session/1"
 
 
+def recorded_plan(manifest: Mapping, where) -> SessionPlan:
+    """The schedule a seating's session manifest records.
+
+    Raises
+    ------
+    SessionError
+        One line naming ``where``: no schedule, or a malformed one.
+    """
+    try:
+        return SessionPlan.from_dict(manifest["schedule"])
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise SessionError(
+            f"{where}: schedule: expected the schedule motorlab compiled, found a malformed "
+            f"one ({type(exc).__name__}: {exc})"
+        ) from None
+
+
 @dataclass(frozen=True)
 class SeatingKind:
     """A seating's session: ``method`` (the engine's integration method) and ``extra`` (kept
@@ -73,13 +90,7 @@ class SeatingKind:
     def check_plan(self, manifest: dict, protocol: Protocol, plan: SessionPlan, where: Path):
         # The trials themselves are held against the schedule when the state machine replays
         # them (SessionMachine(completed=...)).
-        try:
-            recorded = SessionPlan.from_dict(manifest["schedule"])
-        except (KeyError, TypeError, ValueError, AttributeError) as exc:
-            raise SessionError(
-                f"{where}: schedule: expected the schedule motorlab compiled, found a malformed "
-                f"one ({type(exc).__name__}: {exc})"
-            ) from None
+        recorded = recorded_plan(manifest, where)
         if recorded != plan:
             raise SessionError(
                 f"{where}: the recorded schedule differs from this one (another --seed or "

@@ -39,7 +39,7 @@ from motorlab.session.constraint import YConstraint
 from motorlab.session.machine import SessionMachine
 from motorlab.session.recorder import LOCK_NAME, utc_now
 from motorlab.session.safety import SafetyGuard
-from motorlab.session.seating import SeatingRecorder
+from motorlab.session.seating import SeatingRecorder, recorded_plan
 from motorlab.session.signals import Interrupted, StopSignals, ignoring_signals
 from motorlab.session.trial import run_trial
 
@@ -513,13 +513,7 @@ def check_recorded_session(
         differs.append(f"{was}, not --model {model}")
     if manifest.get("method", "exact") != method:
         differs.append(f"method {manifest.get('method')!r}, not {method!r}")
-    try:
-        schedule = SessionPlan.from_dict(manifest["schedule"])
-    except (KeyError, TypeError, ValueError, AttributeError) as exc:
-        raise SessionError(
-            f"{where}: session.json: schedule: expected the schedule motorlab compiled, found "
-            f"a malformed one ({type(exc).__name__}: {exc})"
-        ) from None
+    schedule = recorded_plan(manifest, f"{where}: session.json")
     if schedule.seed != plan.seed:
         differs.append(f"--seed {schedule.seed!r}, not {plan.seed}")
     if len(schedule.block_orders) != len(plan.block_orders):
