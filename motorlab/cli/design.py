@@ -34,11 +34,8 @@ def equivalent(
     ),
 ) -> None:
     """Print a family of systems sharing the nominal's position or impedance TF, as YAML."""
-    from motorlab.errors import UsageError
     from motorlab.protocol.design import equivalent_family_yaml
 
-    try:
-        text = equivalent_family_yaml(source, keep=keep, scales=scales, protocol=protocol)
-    except UnicodeDecodeError as exc:  # a --from file of binary bytes (a protocol says its own)
-        raise UsageError(f"--from: {source}: not UTF-8 text (byte {exc.start})") from None
-    typer.echo(text, nl=False)
+    typer.echo(
+        equivalent_family_yaml(source, keep=keep, scales=scales, protocol=protocol), nl=False
+    )

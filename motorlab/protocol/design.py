@@ -43,7 +43,10 @@ def resolve_system(source: str, protocol: str | Path | None = None):
     text = None
     path = Path(source)
     if path.suffix in (".yaml", ".yml") and path.is_file():
-        text = path.read_text()
+        try:
+            text = path.read_bytes().decode("utf-8")
+        except UnicodeDecodeError as exc:  # binary bytes, or another encoding
+            raise ProtocolError(f"--from: {path}: not UTF-8 text (byte {exc.start})") from None
     elif source.strip().startswith("{") or ":" in source:
         text = source
     if text is None:
