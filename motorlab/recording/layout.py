@@ -289,7 +289,11 @@ def read_participants(path: str | Path) -> dict[str, dict[str, str]]:
         ``sub-<valid label>``; the message gives the line.
     """
     path = Path(path)
-    lines = _participants_lines(path)
+    return _participant_rows(path, _participants_lines(path))
+
+
+def _participant_rows(path: Path, lines: list[str] | None) -> dict[str, dict[str, str]]:
+    """:func:`read_participants` of the table's ``lines`` (None: no table)."""
     if lines is None:
         return {}
     if not lines or lines[0].split("\t")[0] != "participant_id":
@@ -357,8 +361,8 @@ def update_participant(
 
 
 def _update_locked(path: Path, participant: str, columns: dict[str, Any]) -> None:
-    rows = read_participants(path)
-    lines = _participants_lines(path)
+    lines = _participants_lines(path)  # one read: the rows and the header are of one version
+    rows = _participant_rows(path, lines)
     header: list[str] = lines[0].split("\t")[1:] if lines else []
     header += [name for name in columns if name not in header]
     row = rows.setdefault(participant, {})
